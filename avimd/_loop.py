@@ -1,0 +1,174 @@
+"""The compiled asynchronous event loop and the synchronized-state evaluation.
+
+One event of subsystem K at time t (Lew, Marsden, Ortiz and West 2003):
+
+1. drift: x_a += v_a (t - t_a), t_a = t for every particle a of K (piecewise-linear paths);
+2. force: F = -dV_K/dx at the drifted positions (the subsystem's kernel);
+3. kick: v_a += w F_a / m_a with w = h_K, or h_K / 2 for K's first event at t = 0;
+4. reschedule: t_K = (j + 1) h_K, computed from the tick count j, never accumulated.
+
+The loop returns to Python only when it is done, when a Python potential is due, when a kernel asks
+for a larger workspace (neighbor-list overflow), when a force is non-finite, or after
+``max_events`` events (so long runs stay interruptible and can report progress).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .schedule import sift_down
+
+DONE = 0
+PYTHON_EVENT = 1
+OVERFLOW = 2
+NONFINITE = 3
+PAUSED = 4
+
+
+@njit(cache=True, inline="always")
+def _terms(pk, k):
+    cols = pk.idx_cols[k]
+    flat = pk.idx[pk.idx_ptr[k]:pk.idx_ptr[k + 1]]
+    return flat.reshape((flat.size // cols if cols else 0, cols))
+
+
+@njit(cache=True, inline="always")
+def _params(pk, k):
+    cols = pk.par_cols[k]
+    flat = pk.par[pk.par_ptr[k]:pk.par_ptr[k + 1]]
+    return flat.reshape((flat.size // cols if cols else 1, cols))
+
+
+@njit(cache=True)
+def drift(pk, k, t, x, v, t_last, xl, fl):
+    """Drift subsystem k's particles to t, gather them into xl and zero fl; return their count."""
+    p0 = pk.part_ptr[k]
+    n = pk.part_ptr[k + 1] - p0
+    for i in range(n):
+        a = pk.part[p0 + i]
+        dt = t - t_last[a]
+        for d in range(3):
+            x[a, d] += v[a, d] * dt
+            xl[i, d] = x[a, d]
+            fl[i, d] = 0.0
+        t_last[a] = t
+    return n
+
+
+@njit(cache=True)
+def kick(pk, k, v, inv_m, j, fl, n):
+    """Kick subsystem k's particles with the forces in fl[:n]; return the first non-finite
+    particle (global index) or -1, in which case nothing was changed."""
+    p0 = pk.part_ptr[k]
+    for i in range(n):
+        for d in range(3):
+            if not math.isfinite(fl[i, d]):
+                return pk.part[p0 + i]
+    w = pk.h[k] if j[k] > 0 else 0.5 * pk.h[k]
+    for i in range(n):
+        a = pk.part[p0 + i]
+        c = w * inv_m[a]
+        for d in range(3):
+            v[a, d] += c * fl[i, d]
+    return -1
+
+
+@njit(cache=True)
+def reschedule(pk, k, j, next_t, heap, n_evals):
+    """Advance k's tick count, set its next time to j h_K and restore the heap."""
+    j[k] += 1
+    next_t[k] = j[k] * pk.h[k]
+    n_evals[k] += 1
+    sift_down(heap, next_t, 0)
+
+
+@njit(cache=True)
+def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap, n_evals, xl, fl,
+               t_stop, max_events):
+    """Process events with t <= t_stop in (t, id) order.
+
+    Returns ``(status, k, particle, n_done)``: the status code, the subsystem concerned (or -1),
+    the offending particle for NONFINITE (or -1) and the number of events processed.
+    """
+    done = 0
+    while done < max_events:
+        k = heap[0]
+        t = next_t[k]
+        if t > t_stop:
+            return DONE, -1, -1, done
+        kind = pk.kinds[k]
+        if kind < 0:
+            return PYTHON_EVENT, k, -1, done
+        n = drift(pk, k, t, x, v, t_last, xl, fl)
+        iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
+        fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
+        energy = kernels[kind](xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw, fl[:n])
+        if iw[0] != 0:
+            return OVERFLOW, k, -1, done
+        if not math.isfinite(energy):
+            return NONFINITE, k, -1, done
+        bad = kick(pk, k, v, inv_m, j, fl, n)
+        if bad >= 0:
+            return NONFINITE, k, bad, done
+        reschedule(pk, k, j, next_t, heap, n_evals)
+        done += 1
+    return PAUSED, -1, -1, done
+
+
+@njit(cache=True)
+def positions_at(x, v, t_last, time, tol):
+    """Positions of every particle on its straight path at ``time`` (the state is not changed)."""
+    out = np.empty_like(x)
+    for a in range(x.shape[0]):
+        dt = time - t_last[a]
+        if abs(dt) <= tol:
+            dt = 0.0
+        for d in range(3):
+            out[a, d] = x[a, d] + v[a, d] * dt
+    return out
+
+
+@njit(cache=True)
+def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, energies, forces, dv, xl, fl):
+    """Energies and forces of every compiled subsystem at the positions ``xr`` (time ``time``).
+
+    Adds each subsystem's forces into ``forces`` and ``c_K F_K / m`` into ``dv``, with
+    c_K = t_K + h_K / 2 - time where t_K is K's last tick (c_K = h_K / 2 when it ticked at
+    ``time``): the synchronized velocity is ``v - dv``. ``wk`` must be a copy of the run's
+    workspaces. Returns -1, or the first subsystem whose workspace overflowed.
+    """
+    for k in range(pk.kinds.size):
+        kind = pk.kinds[k]
+        if kind < 0:
+            continue
+        p0 = pk.part_ptr[k]
+        n = pk.part_ptr[k + 1] - p0
+        for i in range(n):
+            a = pk.part[p0 + i]
+            for d in range(3):
+                xl[i, d] = xr[a, d]
+                fl[i, d] = 0.0
+        iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
+        fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
+        energies[k] = kernels[kind](xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw,
+                                    fl[:n])
+        if iw[0] != 0:
+            return k
+        c = smear_weight(pk.h[k], j[k], time, tol)
+        for i in range(n):
+            a = pk.part[p0 + i]
+            for d in range(3):
+                forces[a, d] += fl[i, d]
+                dv[a, d] += c * inv_m[a] * fl[i, d]
+    return -1
+
+
+@njit(cache=True)
+def smear_weight(h, j, time, tol):
+    """Part of K's last impulse that lies after ``time`` when each impulse h F is spread evenly
+    over [t_K - h/2, t_K + h/2]: c = t_K + h/2 - time (exactly h/2 when K ticked at ``time``)."""
+    t_k = (j - 1) * h
+    if abs(t_k - time) <= tol:
+        return 0.5 * h
+    return t_k + 0.5 * h - time

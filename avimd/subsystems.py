@@ -1,0 +1,172 @@
+"""Subsystems (a potential, its particles and its own time step) and their compiled form.
+
+:func:`pack` flattens a list of subsystems into the struct-of-arrays the event loop reads
+(:class:`Packed`): kinds, steps, CSR particle lists and the kernels' arrays, all concatenated.
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import InputError, where
+
+
+class Subsystem:
+    """A potential acting on a set of particles with its own time step.
+
+    Parameters
+    ----------
+    potential : potentials.Potential
+        What acts: its energy V_K and forces -dV_K/dx.
+    dt : float
+        The subsystem's time step h_K [ASE time units; use ``ase.units.fs``]. Steps of different
+        subsystems need not be commensurate.
+    particles : array_like of int, optional
+        Global indices of the particles V_K depends on. ``None`` means all particles, except for
+        potentials over explicit terms (bonds, angles...), whose default is the atoms the terms
+        reference.
+    name : str, optional
+        A unique name used in reports and errors (default: potential class and position).
+
+    Examples
+    --------
+    >>> from ase import units
+    >>> from avimd import Subsystem
+    >>> from potentials import HarmonicBond
+    >>> bonds = Subsystem(HarmonicBond([(0, 1)], k=30.0, r0=1.0), dt=0.25 * units.fs)
+    """
+
+    def __init__(self, potential, dt, particles=None, name=None):
+        from potentials import Potential
+
+        label = repr(name) if name is not None else "(unnamed)"
+        if not isinstance(potential, Potential):
+            raise InputError(f"subsystem {label}: potential must be a potentials.Potential, "
+                             f"got {type(potential).__name__}")
+        try:
+            h = float(dt)
+        except (TypeError, ValueError):
+            raise InputError(f"subsystem {label}: dt must be a number, got {dt!r}") from None
+        if not math.isfinite(h) or h <= 0.0:
+            raise InputError(f"subsystem {label}: dt = {dt!r} must be finite and > 0 "
+                             "(ASE time units: e.g. 0.5 * ase.units.fs)")
+        self.potential = potential
+        self.dt = h
+        self.name = name
+        if particles is not None:
+            p = np.asarray(particles)
+            if p.ndim != 1 or (p.size and not np.issubdtype(p.dtype, np.integer)):
+                raise InputError(f"subsystem {label}: particles must be a 1-D sequence of "
+                                 f"integer indices, got {p.dtype} array of shape {p.shape}")
+            p = p.astype(np.int64)
+            uniq, counts = np.unique(p, return_counts=True)
+            if (counts > 1).any():
+                raise InputError(f"subsystem {label}: particle {uniq[counts > 1][0]} is listed "
+                                 "more than once")
+            particles = p
+        self.particles = particles
+
+    def __repr__(self):
+        n = "all" if self.particles is None else len(self.particles)
+        return f"Subsystem({self.potential!r}, dt={self.dt!r}, particles={n}, name={self.name!r})"
+
+
+class Packed(NamedTuple):
+    """The compiled, flattened description of all subsystems (read-only in the loop)."""
+
+    kinds: np.ndarray  # (K,) int64 kernel slot, -1 for Python potentials
+    h: np.ndarray  # (K,) float64 steps
+    part_ptr: np.ndarray  # (K+1,) int64 CSR offsets into part
+    part: np.ndarray  # (P,) int64 global particle indices
+    idx_ptr: np.ndarray  # (K+1,) offsets into idx (flattened)
+    idx_cols: np.ndarray  # (K,) columns of each subsystem's idx
+    idx: np.ndarray  # flattened int64 terms (local indices)
+    par_ptr: np.ndarray
+    par_cols: np.ndarray
+    par: np.ndarray  # flattened float64 parameter rows
+    box: np.ndarray  # (3,) periodic lengths, 0 = open axis
+
+
+class Work(NamedTuple):
+    """Per-subsystem workspaces, mutable in the loop (neighbor lists...)."""
+
+    iw_ptr: np.ndarray
+    iw: np.ndarray
+    fw_ptr: np.ndarray
+    fw: np.ndarray
+
+
+def resolve(subsystems, n_atoms, box):
+    """Validate ``subsystems`` against a system; return names and particle arrays."""
+    if isinstance(subsystems, Subsystem):
+        subsystems = [subsystems]
+    subsystems = list(subsystems) if subsystems is not None else []
+    if not subsystems:
+        raise InputError("the subsystem list is empty: give at least one avimd.Subsystem")
+    names, particles = [], []
+    for k, s in enumerate(subsystems):
+        if not isinstance(s, Subsystem):
+            raise InputError(f"subsystem #{k}: expected avimd.Subsystem, got {type(s).__name__}")
+        name = s.name if s.name is not None else f"{type(s.potential).__name__.lower()}{k}"
+        if name in names:
+            raise InputError(f"subsystem #{k}: name {name!r} is already used by subsystem "
+                             f"#{names.index(name)}; names must be unique")
+        names.append(name)
+        p = s.particles if s.particles is not None else s.potential.default_particles(n_atoms)
+        p = np.ascontiguousarray(p, dtype=np.int64)
+        bad = np.flatnonzero((p < 0) | (p >= n_atoms))
+        if bad.size:
+            raise InputError(f"{where(name, k)}: particle index {p[bad[0]]} is out of range for "
+                             f"{n_atoms} atoms")
+        s.potential.validate(p, n_atoms, box, where(name, k))
+        particles.append(p)
+    return subsystems, names, particles
+
+
+def _concat(arrays, dtype):
+    sizes = [a.size for a in arrays]
+    ptr = np.zeros(len(arrays) + 1, np.int64)
+    np.cumsum(sizes, out=ptr[1:])
+    flat = np.concatenate([a.ravel() for a in arrays]).astype(dtype) if arrays else \
+        np.zeros(0, dtype)
+    return ptr, np.ascontiguousarray(flat)
+
+
+def pack(subsystems, particles, kinds, positions, box):
+    """Flatten validated subsystems into :class:`Packed` and :class:`Work`."""
+    idxs, pars, iws, fws = [], [], [], []
+    for s, p, kind in zip(subsystems, particles, kinds):
+        if kind < 0:  # Python potential: nothing for the kernels
+            idx, par, iw, fw = np.zeros((0, 0), np.int64), np.zeros((1, 0)), \
+                np.zeros(1, np.int64), np.zeros(0)
+        else:
+            idx, par, iw, fw = s.potential.kernel_arrays(p, positions, box)
+        idxs.append(idx)
+        pars.append(par)
+        iws.append(iw)
+        fws.append(fw)
+    part_ptr, part = _concat(particles, np.int64)
+    idx_ptr, idx = _concat(idxs, np.int64)
+    par_ptr, par = _concat(pars, np.float64)
+    packed = Packed(
+        kinds=np.asarray(kinds, np.int64), h=np.array([s.dt for s in subsystems]),
+        part_ptr=part_ptr, part=part,
+        idx_ptr=idx_ptr, idx_cols=np.array([a.shape[1] for a in idxs], np.int64), idx=idx,
+        par_ptr=par_ptr, par_cols=np.array([a.shape[1] for a in pars], np.int64), par=par,
+        box=np.ascontiguousarray(box, dtype=np.float64))
+    return packed, work_from(iws, fws)
+
+
+def work_from(iws, fws):
+    """Concatenate per-subsystem workspaces into a :class:`Work`."""
+    iw_ptr, iw = _concat(iws, np.int64)
+    fw_ptr, fw = _concat(fws, np.float64)
+    return Work(iw_ptr, iw, fw_ptr, fw)
+
+
+def split_work(work):
+    """The per-subsystem workspaces of a :class:`Work` (copies)."""
+    k = len(work.iw_ptr) - 1
+    return ([work.iw[work.iw_ptr[i]:work.iw_ptr[i + 1]].copy() for i in range(k)],
+            [work.fw[work.fw_ptr[i]:work.fw_ptr[i + 1]].copy() for i in range(k)])

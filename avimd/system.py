@@ -1,0 +1,50 @@
+"""Particle data taken from an :class:`ase.Atoms`: positions, velocities, masses and the box."""
+
+import numpy as np
+
+from .errors import InputError
+
+
+def box_lengths(cell, pbc):
+    """(3,) periodic box lengths [Å] with 0.0 on open axes.
+
+    Periodic axes need an orthorhombic cell (the kernels use the orthorhombic minimum image).
+    """
+    cell = np.asarray(cell, dtype=np.float64).reshape(3, 3)
+    pbc = np.broadcast_to(np.asarray(pbc, dtype=bool), (3,))
+    box = np.zeros(3)
+    for d in range(3):
+        if not pbc[d]:
+            continue
+        off = np.delete(cell[d], d)
+        if np.any(np.abs(off) > 1e-12 * max(abs(cell[d, d]), 1.0)) or \
+                np.any(np.abs(np.delete(cell[:, d], d)) > 1e-12 * max(abs(cell[d, d]), 1.0)):
+            raise InputError(f"periodic axis {d}: the cell is not orthorhombic (cell = "
+                             f"{cell.tolist()}); only rectangular periodic boxes are supported")
+        if not np.isfinite(cell[d, d]) or cell[d, d] <= 0.0:
+            raise InputError(f"periodic axis {d}: box length {cell[d, d]} must be > 0")
+        box[d] = cell[d, d]
+    return box
+
+
+def arrays_from_atoms(atoms):
+    """Validated ``(x, v, masses)`` copies from ``atoms`` [Å, Å/ASE time, amu]."""
+    x = np.array(atoms.get_positions(), dtype=np.float64, order="C")
+    v = np.array(atoms.get_velocities(), dtype=np.float64, order="C")
+    m = np.array(atoms.get_masses(), dtype=np.float64)
+    check_finite(x, "position")
+    check_finite(v, "velocity")
+    bad = np.flatnonzero(~(m > 0.0) | ~np.isfinite(m))
+    if bad.size:
+        a = bad[0]
+        raise InputError(f"particle {a} ({atoms[a].symbol}) has mass {m[a]}; masses must be "
+                         "finite and > 0 (set them with atoms.set_masses)")
+    return x, v, m
+
+
+def check_finite(arr, what):
+    """Raise naming the first particle whose row of ``arr`` is not finite."""
+    bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+    if bad.size:
+        a = bad[0]
+        raise InputError(f"particle {a} has a non-finite {what} {arr[a].tolist()}")

@@ -1,0 +1,20 @@
+"""Potential kernels for avimd.
+
+Every potential is a Python object that validates its parameters (:class:`Potential`) plus a Numba
+kernel following one calling convention (:mod:`potentials.kernel`), so built-in and user-written
+potentials run inside the same compiled event loop.
+"""
+
+from .base import CustomPotential, Potential, TermPotential
+from .bonded import HarmonicAngle, HarmonicBond
+from .field import UniformField
+from .kernel import KERNEL_SIGNATURE, KERNEL_TYPE, STATUS_OVERFLOW, minimum_image
+from .pair import LennardJones, Morse, PairPotential
+
+#: Built-in potentials by name (used by checkpoints and configs to rebuild them from data).
+REGISTRY = {cls.__name__: cls for cls in
+            (LennardJones, Morse, HarmonicBond, HarmonicAngle, UniformField)}
+
+__all__ = ["Potential", "TermPotential", "PairPotential", "CustomPotential", "LennardJones",
+           "Morse", "HarmonicBond", "HarmonicAngle", "UniformField", "KERNEL_SIGNATURE",
+           "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image", "REGISTRY"]

@@ -1,0 +1,221 @@
+"""Python-side potential objects: they validate parameters and hand arrays to a compiled kernel.
+
+The split follows HOOMD-blue: Python declares and validates; compiled code computes. A potential
+object never runs per event. For each subsystem it produces, once, the arrays of the kernel
+convention (:mod:`potentials.kernel`): local term indices, parameter rows and workspaces.
+"""
+
+import numpy as np
+
+from avimd.errors import InputError
+
+from .kernel import as_kernel_arrays, STATUS_OVERFLOW  # noqa: F401  (re-exported for users)
+
+
+class Potential:
+    """Base class of every potential.
+
+    Subclasses set :attr:`kernel` (a Numba function compiled for
+    :data:`potentials.kernel.KERNEL_SIGNATURE`) and implement :meth:`arrays`.
+
+    Attributes
+    ----------
+    kernel : numba dispatcher or None
+        The compiled kernel; ``None`` for potentials evaluated in Python (ASE calculators).
+    translation_invariant : bool
+        True when V(x + c) = V(x): linear momentum is then conserved exactly.
+    rotation_invariant : bool
+        True when V(Rx) = V(x) without periodic boundaries: angular momentum is then conserved.
+    """
+
+    kernel = None
+    translation_invariant = True
+    rotation_invariant = True
+
+    def default_particles(self, n_atoms):
+        """Global particle indices used when the subsystem names none (all atoms)."""
+        return np.arange(n_atoms, dtype=np.int64)
+
+    def validate(self, particles, n_atoms, box, where):
+        """Raise :class:`avimd.errors.InputError` naming ``where`` if the potential cannot act on
+        ``particles`` in a box of lengths ``box`` (0 = non-periodic axis)."""
+
+    def arrays(self, particles, positions, box):
+        """Return ``(idx, params, iwork, fwork)`` for the kernel (local term indices)."""
+        raise NotImplementedError
+
+    def kernel_arrays(self, particles, positions, box):
+        """:meth:`arrays`, coerced to the kernel signature's dtypes and layouts."""
+        return as_kernel_arrays(*self.arrays(particles, positions, box))
+
+    def grow(self, iwork, fwork):
+        """Return larger workspaces after the kernel reported :data:`STATUS_OVERFLOW`."""
+        raise RuntimeError(f"{type(self).__name__} reported a workspace overflow but cannot grow")
+
+    def parameters(self):
+        """The constructor arguments, as plain data (used by checkpoints)."""
+        return {}
+
+    def __repr__(self):
+        args = ", ".join(f"{k}={_short(v)}" for k, v in self.parameters().items())
+        return f"{type(self).__name__}({args})"
+
+
+def _short(value):
+    a = np.asarray(value)
+    if a.ndim == 0:
+        return repr(value)
+    return f"<{a.dtype} array {a.shape}>"
+
+
+def per_term(value, n_terms, name, owner):
+    """Broadcast a scalar or per-term parameter to shape (n_terms,), checking it is finite."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.full(n_terms, float(a))
+    elif a.shape != (n_terms,):
+        raise InputError(f"{owner}: {name} must be a scalar or have one value per term "
+                         f"({n_terms}), got shape {a.shape}")
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise InputError(f"{owner}: {name}[{bad[0]}] = {a[bad[0]]} is not finite")
+    return a
+
+
+class TermPotential(Potential):
+    """A potential that is a sum over explicit terms (bonds, angles, dihedrals) of global atoms.
+
+    Its subsystem acts on the atoms its terms reference (unless the subsystem names a superset).
+    """
+
+    arity = 0
+    terms_name = "terms"  # the constructor argument holding the terms (for checkpoints)
+
+    def __init__(self, terms, **params):
+        owner = type(self).__name__
+        t = np.asarray(terms)
+        if t.size == 0:
+            t = t.reshape(0, self.arity)
+        if t.ndim != 2 or t.shape[1] != self.arity:
+            raise InputError(f"{owner}: terms must have shape (m, {self.arity}), got {t.shape}")
+        if not np.issubdtype(t.dtype, np.integer):
+            raise InputError(f"{owner}: term indices must be integers, got dtype {t.dtype}")
+        self.terms = np.ascontiguousarray(t, dtype=np.int64)
+        for row in range(self.arity):
+            for other in range(row + 1, self.arity):
+                same = np.flatnonzero(self.terms[:, row] == self.terms[:, other])
+                if same.size:
+                    m = same[0]
+                    raise InputError(f"{owner}: term {m} {tuple(self.terms[m])} is degenerate "
+                                     f"(atom {self.terms[m, row]} appears twice)")
+        self._params = {k: per_term(v, len(self.terms), k, owner) for k, v in params.items()}
+
+    def default_particles(self, n_atoms):
+        return np.unique(self.terms)
+
+    def validate(self, particles, n_atoms, box, where):
+        if self.terms.size:
+            bad = np.flatnonzero((self.terms < 0) | (self.terms >= n_atoms))
+            if bad.size:
+                m, c = divmod(bad[0], self.arity)
+                raise InputError(f"{where}: {type(self).__name__} term {m} "
+                                 f"{tuple(self.terms[m])} has atom index {self.terms[m, c]} "
+                                 f"out of range for {n_atoms} atoms")
+            missing = np.setdiff1d(np.unique(self.terms), particles)
+            if missing.size:
+                raise InputError(f"{where}: {type(self).__name__} terms reference atom "
+                                 f"{missing[0]}, which is not among the subsystem's particles")
+
+    def arrays(self, particles, positions, box):
+        local = np.full(int(particles.max()) + 1 if particles.size else 0, -1, np.int64)
+        local[particles] = np.arange(particles.size)
+        idx = local[self.terms] if self.terms.size else np.zeros((0, self.arity), np.int64)
+        params = np.column_stack([self._params[k] for k in self._params]) if len(self.terms) \
+            else np.zeros((0, len(self._params)))
+        return idx, params, np.zeros(1, np.int64), np.zeros(0)
+
+    def parameters(self):
+        return {self.terms_name: self.terms, **self._params}
+
+
+class CustomPotential(Potential):
+    """A potential whose kernel is the user's own Numba function.
+
+    Parameters
+    ----------
+    kernel : numba dispatcher
+        ``@njit`` function following :mod:`potentials.kernel` (it is compiled for
+        :data:`~potentials.kernel.KERNEL_SIGNATURE` if it was not already).
+    params : array_like, optional
+        Parameter rows handed to the kernel as ``params`` (2-D; a 1-D array becomes one row).
+    terms : array_like of int, optional
+        (m, arity) terms in *global* atom indices; handed to the kernel in local indices. With
+        terms, the subsystem acts on the atoms they reference by default.
+    iwork_size, fwork_size : int
+        Sizes of the integer and float workspaces (``iwork[0]`` is the status word).
+    translation_invariant, rotation_invariant : bool
+        Declare the symmetries, used by diagnostics to decide what is conserved.
+
+    Examples
+    --------
+    >>> from numba import njit
+    >>> from potentials import KERNEL_SIGNATURE, CustomPotential
+    >>> @njit(KERNEL_SIGNATURE, cache=True)
+    ... def trap(x, box, idx, params, iwork, fwork, forces):
+    ...     k = params[0, 0]
+    ...     energy = 0.0
+    ...     for i in range(x.shape[0]):
+    ...         for d in range(3):
+    ...             energy += 0.5 * k * x[i, d] ** 2
+    ...             forces[i, d] -= k * x[i, d]
+    ...     return energy
+    >>> pot = CustomPotential(trap, params=[[0.5]], translation_invariant=False)
+    """
+
+    def __init__(self, kernel, params=None, terms=None, iwork_size=1, fwork_size=0,
+                 translation_invariant=True, rotation_invariant=True, name=None):
+        if not hasattr(kernel, "py_func"):
+            raise InputError(f"CustomPotential: kernel {kernel!r} is not a Numba @njit function; "
+                             "decorate it with @njit(potentials.KERNEL_SIGNATURE, cache=True)")
+        self.kernel = kernel
+        self.name = name or kernel.__name__
+        p = np.zeros((1, 0)) if params is None else np.asarray(params, dtype=np.float64)
+        self._params_array = p.reshape(1, -1) if p.ndim == 1 else p
+        self.terms = None if terms is None else np.ascontiguousarray(terms, dtype=np.int64)
+        if self.terms is not None and self.terms.ndim != 2:
+            raise InputError(f"CustomPotential {self.name!r}: terms must be 2-D, "
+                             f"got shape {self.terms.shape}")
+        self.iwork_size = max(int(iwork_size), 1)
+        self.fwork_size = int(fwork_size)
+        self.translation_invariant = translation_invariant
+        self.rotation_invariant = rotation_invariant
+
+    def default_particles(self, n_atoms):
+        if self.terms is not None:
+            return np.unique(self.terms)
+        return super().default_particles(n_atoms)
+
+    def validate(self, particles, n_atoms, box, where):
+        if self.terms is not None and self.terms.size:
+            if self.terms.min() < 0 or self.terms.max() >= n_atoms:
+                raise InputError(f"{where}: custom potential {self.name!r} has term indices "
+                                 f"outside 0..{n_atoms - 1}")
+            if np.setdiff1d(self.terms, particles).size:
+                raise InputError(f"{where}: custom potential {self.name!r} terms reference atoms "
+                                 "outside the subsystem's particles")
+
+    def arrays(self, particles, positions, box):
+        if self.terms is not None:
+            local = np.full(int(particles.max()) + 1, -1, np.int64)
+            local[particles] = np.arange(particles.size)
+            idx = local[self.terms]
+        else:
+            idx = np.zeros((0, 0), np.int64)
+        return idx, self._params_array, np.zeros(self.iwork_size, np.int64), \
+            np.zeros(self.fwork_size)
+
+    def parameters(self):
+        out = {"params": self._params_array}
+        if self.terms is not None:
+            out["terms"] = self.terms
+        return out

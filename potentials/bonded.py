@@ -1,0 +1,133 @@
+"""Bonded potentials over explicit terms: harmonic bonds and harmonic angles (OpenMM's forms).
+
+Terms are given in global atom indices; the kernels see local indices (:mod:`potentials.kernel`).
+Displacements use the minimum image on periodic axes, so molecules may straddle the box.
+"""
+
+import math
+
+from numba import njit
+
+from .base import TermPotential
+from .kernel import KERNEL_SIGNATURE, minimum_image
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum 1/2 k (r - r0)^2; idx rows (i, j), params rows (k, r0)."""
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i = idx[m, 0]
+        j = idx[m, 1]
+        k = params[m, 0]
+        r0 = params[m, 1]
+        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
+        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
+        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        dr = r - r0
+        energy += 0.5 * k * dr * dr
+        if r > 0.0:
+            fr = -k * dr / r
+            forces[i, 0] += fr * dx
+            forces[i, 1] += fr * dy
+            forces[i, 2] += fr * dz
+            forces[j, 0] -= fr * dx
+            forces[j, 1] -= fr * dy
+            forces[j, 2] -= fr * dz
+    return energy
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum 1/2 k (theta - theta0)^2; idx rows (i, j, k) with j the vertex, params (k, theta0)."""
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i = idx[m, 0]
+        j = idx[m, 1]
+        l = idx[m, 2]  # noqa: E741
+        kth = params[m, 0]
+        th0 = params[m, 1]
+        ux = minimum_image(x[i, 0] - x[j, 0], box[0])
+        uy = minimum_image(x[i, 1] - x[j, 1], box[1])
+        uz = minimum_image(x[i, 2] - x[j, 2], box[2])
+        wx = minimum_image(x[l, 0] - x[j, 0], box[0])
+        wy = minimum_image(x[l, 1] - x[j, 1], box[1])
+        wz = minimum_image(x[l, 2] - x[j, 2], box[2])
+        ru2 = ux * ux + uy * uy + uz * uz
+        rw2 = wx * wx + wy * wy + wz * wz
+        ruw = math.sqrt(ru2 * rw2)
+        c = (ux * wx + uy * wy + uz * wz) / ruw
+        c = min(1.0, max(-1.0, c))
+        th = math.acos(c)
+        dth = th - th0
+        energy += 0.5 * kth * dth * dth
+        s = math.sqrt(max(1.0 - c * c, 1e-24))
+        # F_i = k (th - th0) / sin(th) * d(cos th)/dx_i, and likewise for l; F_j balances them
+        g = kth * dth / s
+        fix = g * (wx / ruw - c * ux / ru2)
+        fiy = g * (wy / ruw - c * uy / ru2)
+        fiz = g * (wz / ruw - c * uz / ru2)
+        flx = g * (ux / ruw - c * wx / rw2)
+        fly = g * (uy / ruw - c * wy / rw2)
+        flz = g * (uz / ruw - c * wz / rw2)
+        forces[i, 0] += fix
+        forces[i, 1] += fiy
+        forces[i, 2] += fiz
+        forces[l, 0] += flx
+        forces[l, 1] += fly
+        forces[l, 2] += flz
+        forces[j, 0] -= fix + flx
+        forces[j, 1] -= fiy + fly
+        forces[j, 2] -= fiz + flz
+    return energy
+
+
+class HarmonicBond(TermPotential):
+    """Harmonic bonds V = sum 1/2 k (r - r0)^2 (OpenMM's HarmonicBondForce convention).
+
+    Parameters
+    ----------
+    pairs : array_like of int, shape (m, 2)
+        Bonded atoms, global indices.
+    k : float or array_like, shape (m,)
+        Force constants [eV/Å²] (note: LAMMPS's K is k/2).
+    r0 : float or array_like, shape (m,)
+        Rest lengths [Å].
+
+    Examples
+    --------
+    >>> from potentials import HarmonicBond
+    >>> bonds = HarmonicBond([(0, 1), (0, 2)], k=45.93, r0=1.012)
+    """
+
+    arity = 2
+    terms_name = "pairs"
+    kernel = harmonic_bond_kernel
+
+    def __init__(self, pairs, k, r0):
+        super().__init__(pairs, k=k, r0=r0)
+
+
+class HarmonicAngle(TermPotential):
+    """Harmonic angles V = sum 1/2 k (theta - theta0)^2 (OpenMM's HarmonicAngleForce convention).
+
+    Parameters
+    ----------
+    triples : array_like of int, shape (m, 3)
+        (i, j, k) global indices, j the vertex.
+    k : float or array_like, shape (m,)
+        Force constants [eV/rad²].
+    theta0 : float or array_like, shape (m,)
+        Rest angles [rad].
+    """
+
+    arity = 3
+    terms_name = "triples"
+    kernel = harmonic_angle_kernel
+
+    def __init__(self, triples, k, theta0):
+        super().__init__(triples, k=k, theta0=theta0)
+
+
+__all__ = ["HarmonicBond", "HarmonicAngle", "harmonic_bond_kernel", "harmonic_angle_kernel"]

@@ -1,0 +1,70 @@
+"""The calling convention shared by every potential kernel.
+
+A kernel is a Numba function compiled for :data:`KERNEL_SIGNATURE`::
+
+    energy = kernel(x, box, idx, params, iwork, fwork, forces)
+
+=========  ====================  ==========================================================
+argument   type                  meaning
+=========  ====================  ==========================================================
+x          float64[:, ::1]       (n, 3) positions [Å] of the subsystem's own particles, in
+                                 the order of ``Subsystem.particles`` (local indices 0..n-1)
+box        float64[::1]          (3,) periodic box lengths [Å]; 0.0 marks a non-periodic axis
+idx        int64[:, ::1]         (m, arity) terms in *local* indices (bonds, angles...) or a
+                                 (0, 0) array for potentials without terms
+params     float64[:, ::1]       (m, p) parameters, one row per term (or one row in all)
+iwork      int64[::1]            integer workspace owned by the subsystem; ``iwork[0]`` is the
+                                 status word (0 = fine; :data:`STATUS_OVERFLOW` asks Python to
+                                 grow the workspace and call again)
+fwork      float64[::1]          float workspace owned by the subsystem (e.g. neighbor-list
+                                 reference positions)
+forces     float64[:, ::1]       (n, 3) zeroed on entry; the kernel *adds* -dV/dx [eV/Å]
+=========  ====================  ==========================================================
+
+It returns the potential energy V [eV]. A kernel must be a pure function of ``x`` (given its
+workspaces), must not allocate per call in the common path, and is called once per event of its
+subsystem from inside the compiled event loop: it is never wrapped in Python.
+
+Kernels are called through first-class function pointers, so the event loop is compiled (and cached
+on disk) once, whatever kernels a simulation uses, built-in or the user's own.
+"""
+
+import numpy as np
+from numba import njit, types
+
+KERNEL_SIGNATURE = types.float64(
+    types.float64[:, ::1],  # x
+    types.float64[::1],  # box
+    types.int64[:, ::1],  # idx
+    types.float64[:, ::1],  # params
+    types.int64[::1],  # iwork
+    types.float64[::1],  # fwork
+    types.float64[:, ::1],  # forces
+)
+KERNEL_TYPE = types.FunctionType(KERNEL_SIGNATURE)
+
+#: iwork[0] value asking Python to enlarge the subsystem's workspace and retry the event.
+STATUS_OVERFLOW = 1
+
+
+@njit(cache=True, inline="always")
+def minimum_image(d, length):
+    """Wrap one displacement component into [-L/2, L/2] when the axis is periodic (L > 0)."""
+    if length > 0.0:
+        d -= length * np.rint(d / length)
+    return d
+
+
+def as_kernel_arrays(idx, params, iwork, fwork):
+    """Coerce a potential's arrays to the exact dtypes and layouts of :data:`KERNEL_SIGNATURE`."""
+    idx = np.ascontiguousarray(idx, dtype=np.int64)
+    if idx.ndim != 2:
+        idx = idx.reshape(len(idx), -1) if idx.size else np.zeros((0, 0), np.int64)
+    params = np.ascontiguousarray(params, dtype=np.float64)
+    if params.ndim == 1:
+        params = params.reshape(1, -1)
+    iwork = np.ascontiguousarray(iwork, dtype=np.int64).ravel()
+    if iwork.size == 0:
+        iwork = np.zeros(1, np.int64)
+    fwork = np.ascontiguousarray(fwork, dtype=np.float64).ravel()
+    return idx, params, iwork, fwork

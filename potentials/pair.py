@@ -1,0 +1,214 @@
+"""Pair potentials over all particle pairs of a subsystem, truncated at a cutoff.
+
+Energies are shifted to zero at the cutoff and forces truncated there (LAMMPS ``lj/cut`` with
+``pair_modify shift yes``). Distances use the minimum image on periodic axes. Pairs come from a
+Verlet list (cell-list build, skin, displacement-triggered rebuild: :mod:`potentials.neighbors`).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from avimd.errors import InputError
+
+from . import neighbors
+from .base import Potential
+from .kernel import KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
+
+FORM_LJ = 0
+FORM_MORSE = 1
+
+
+@njit(cache=True, inline="always")
+def _pair(form, r2, p):
+    """Energy (unshifted) and -dV/dr / r of one pair at squared distance r2."""
+    if form == FORM_LJ:
+        eps, sig = p[2], p[3]
+        sr2 = sig * sig / r2
+        sr6 = sr2 * sr2 * sr2
+        return 4.0 * eps * (sr6 * sr6 - sr6), 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
+    d, alpha, r0 = p[2], p[3], p[4]
+    r = math.sqrt(r2)
+    ex = math.exp(-alpha * (r - r0))
+    return d * (ex * ex - 2.0 * ex), 2.0 * alpha * d * (ex * ex - ex) / r
+
+
+@njit(cache=True, inline="always")
+def _pair_energy_forces(form, x, box, params, iwork, fwork, forces):
+    p = params[0]
+    rc, skin, shift = p[0], p[1], p[5]
+    n = x.shape[0]
+    if iwork[3] == 0 or neighbors.needs_rebuild(x, fwork, 0.5 * skin):
+        if not neighbors.build_verlet_list(x, box, rc + skin, iwork, fwork):
+            iwork[0] = STATUS_OVERFLOW
+            return 0.0
+    off0 = neighbors.HEADER
+    nb0 = neighbors.HEADER + n + 1
+    rc2 = rc * rc
+    bx, by, bz = box[0], box[1], box[2]
+    energy = 0.0
+    for i in range(n):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        fxi = 0.0
+        fyi = 0.0
+        fzi = 0.0
+        for q in range(iwork[off0 + i], iwork[off0 + i + 1]):
+            j = iwork[nb0 + q]
+            dx = minimum_image(xi - x[j, 0], bx)
+            dy = minimum_image(yi - x[j, 1], by)
+            dz = minimum_image(zi - x[j, 2], bz)
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < rc2:
+                e, fr = _pair(form, r2, p)
+                energy += e - shift
+                fxi += fr * dx
+                fyi += fr * dy
+                fzi += fr * dz
+                forces[j, 0] -= fr * dx
+                forces[j, 1] -= fr * dy
+                forces[j, 2] -= fr * dz
+        forces[i, 0] += fxi
+        forces[i, 1] += fyi
+        forces[i, 2] += fzi
+    return energy
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def lj_kernel(x, box, idx, params, iwork, fwork, forces):
+    """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift]."""
+    return _pair_energy_forces(FORM_LJ, x, box, params, iwork, fwork, forces)
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def morse_kernel(x, box, idx, params, iwork, fwork, forces):
+    """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift]."""
+    return _pair_energy_forces(FORM_MORSE, x, box, params, iwork, fwork, forces)
+
+
+class PairPotential(Potential):
+    """Common part of the cutoff pair potentials (cutoff, skin, neighbor workspace)."""
+
+    form = None
+
+    def __init__(self, cutoff, skin):
+        name = type(self).__name__
+        self.cutoff = _positive(cutoff, "cutoff", name)
+        self.skin = float(skin)
+        if not (math.isfinite(self.skin) and self.skin >= 0.0):
+            raise InputError(f"{name}: skin must be finite and >= 0, got {skin!r}")
+
+    def _row(self):
+        raise NotImplementedError
+
+    def params_row(self):
+        row = self._row()
+        e, _ = _pair(self.form, self.cutoff ** 2, row)
+        row[5] = e
+        return row
+
+    def validate(self, particles, n_atoms, box, where):
+        periodic = box[box > 0]
+        if periodic.size and self.cutoff > 0.5 * periodic.min():
+            raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff} Å is longer "
+                             f"than half the shortest periodic box length "
+                             f"({periodic.min()} Å); use a smaller cutoff or a larger box")
+
+    def arrays(self, particles, positions, box):
+        iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin)
+        return np.zeros((0, 0), np.int64), self.params_row().reshape(1, -1), iwork, fwork
+
+    def grow(self, iwork, fwork):
+        return neighbors.grow(iwork, len(fwork) // 3), fwork
+
+    def neighbor_builds(self, iwork):
+        """How many times the list in ``iwork`` has been built."""
+        return int(iwork[2])
+
+
+class LennardJones(PairPotential):
+    """Lennard-Jones pair potential V(r) = 4 eps [(sigma/r)^12 - (sigma/r)^6] - V(cutoff).
+
+    Parameters
+    ----------
+    epsilon : float
+        Well depth [eV].
+    sigma : float
+        Zero-crossing distance [Å].
+    cutoff : float
+        Cutoff radius [Å]; energy shifted to zero and force truncated there.
+    skin : float, optional
+        Verlet-list skin [Å] (default 0.3 sigma, LAMMPS's default in LJ units).
+
+    Examples
+    --------
+    >>> from potentials import LennardJones
+    >>> lj = LennardJones(epsilon=0.0104, sigma=3.40, cutoff=8.5)
+    """
+
+    form = FORM_LJ
+    kernel = lj_kernel
+
+    def __init__(self, epsilon, sigma, cutoff, skin=None):
+        self.epsilon = _finite(epsilon, "epsilon", "LennardJones")
+        self.sigma = _positive(sigma, "sigma", "LennardJones")
+        super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin)
+
+    def _row(self):
+        return np.array([self.cutoff, self.skin, self.epsilon, self.sigma, 0.0, 0.0])
+
+    def parameters(self):
+        return {"epsilon": self.epsilon, "sigma": self.sigma, "cutoff": self.cutoff,
+                "skin": self.skin}
+
+
+class Morse(PairPotential):
+    """Morse pair potential V(r) = D [exp(-2 alpha (r - r0)) - 2 exp(-alpha (r - r0))] - V(cutoff).
+
+    Parameters
+    ----------
+    D : float
+        Well depth [eV] (V(r0) = -D before the shift).
+    alpha : float
+        Width parameter [1/Å].
+    r0 : float
+        Equilibrium distance [Å].
+    cutoff : float
+        Cutoff radius [Å].
+    skin : float, optional
+        Verlet-list skin [Å] (default 0.1 cutoff).
+    """
+
+    form = FORM_MORSE
+    kernel = morse_kernel
+
+    def __init__(self, D, alpha, r0, cutoff, skin=None):
+        self.D = _finite(D, "D", "Morse")
+        self.alpha = _positive(alpha, "alpha", "Morse")
+        self.r0 = _positive(r0, "r0", "Morse")
+        cutoff = _positive(cutoff, "cutoff", "Morse")
+        super().__init__(cutoff, 0.1 * cutoff if skin is None else skin)
+
+    def _row(self):
+        return np.array([self.cutoff, self.skin, self.D, self.alpha, self.r0, 0.0])
+
+    def parameters(self):
+        return {"D": self.D, "alpha": self.alpha, "r0": self.r0, "cutoff": self.cutoff,
+                "skin": self.skin}
+
+
+def _finite(value, name, owner):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{owner}: {name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise InputError(f"{owner}: {name} must be finite, got {value!r}")
+    return v
+
+
+def _positive(value, name, owner):
+    v = _finite(value, name, owner)
+    if v <= 0.0:
+        raise InputError(f"{owner}: {name} must be > 0, got {value!r}")
+    return v
