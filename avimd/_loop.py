@@ -40,7 +40,7 @@ def _params(pk, k):
     return flat.reshape((flat.size // cols if cols else 1, cols))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def drift(pk, k, t, x, v, t_last, xl, fl):
     """Drift subsystem k's particles to t, gather them into xl and zero fl; return their count."""
     p0 = pk.part_ptr[k]
@@ -56,7 +56,7 @@ def drift(pk, k, t, x, v, t_last, xl, fl):
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def kick(pk, k, v, inv_m, j, fl, n):
     """Kick subsystem k's particles with the forces in fl[:n]; return the first non-finite
     particle (global index) or -1, in which case nothing was changed."""
@@ -74,18 +74,20 @@ def kick(pk, k, v, inv_m, j, fl, n):
     return -1
 
 
-@njit(cache=True)
-def reschedule(pk, k, j, next_t, heap, n_evals):
-    """Advance k's tick count, set its next time to j h_K and restore the heap."""
+@njit(cache=True, inline="always")
+def reschedule(pk, k, j, next_t, heap_t, heap_k, n_evals):
+    """Advance k's tick count, set its next time to j h_K and put it back in the queue (k was
+    at the top)."""
     j[k] += 1
-    next_t[k] = j[k] * pk.h[k]
+    t = j[k] * pk.h[k]
+    next_t[k] = t
     n_evals[k] += 1
-    sift_down(heap, next_t, 0)
+    sift_down(heap_t, heap_k, 0, t, k)
 
 
 @njit(cache=True)
-def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap, n_evals, xl, fl,
-               t_stop, max_events):
+def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap_t, heap_k, n_evals, xl,
+               fl, t_stop, max_events):
     """Process events with t <= t_stop in (t, id) order.
 
     Returns ``(status, k, particle, n_done)``: the status code, the subsystem concerned (or -1),
@@ -93,8 +95,8 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap, n_evals, x
     """
     done = 0
     while done < max_events:
-        k = heap[0]
-        t = next_t[k]
+        k = heap_k[0]
+        t = heap_t[0]
         if t > t_stop:
             return DONE, -1, -1, done
         kind = pk.kinds[k]
@@ -111,7 +113,7 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap, n_evals, x
         bad = kick(pk, k, v, inv_m, j, fl, n)
         if bad >= 0:
             return NONFINITE, k, bad, done
-        reschedule(pk, k, j, next_t, heap, n_evals)
+        reschedule(pk, k, j, next_t, heap_t, heap_k, n_evals)
         done += 1
     return PAUSED, -1, -1, done
 

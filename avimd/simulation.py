@@ -99,8 +99,9 @@ class Simulation:
         self._t_last = np.zeros(n)
         self._j = np.zeros(nk, np.int64)
         self._next_t = np.zeros(nk)
-        self._heap = np.arange(nk, dtype=np.int64)
-        heapify(self._heap, self._next_t)
+        self._heap_t = self._next_t.copy()
+        self._heap_k = np.arange(nk, dtype=np.int64)
+        heapify(self._heap_t, self._heap_k)
         self._n_evals = np.zeros(nk, np.int64)
         nmax = max(1, int(np.diff(self._packed.part_ptr).max()))
         self._xl = np.zeros((nmax, 3))
@@ -135,8 +136,8 @@ class Simulation:
         while True:
             status, k, a, _ = _loop.run_events(
                 self._kernels, self._packed, self._work, self._x, self._v, self._t_last,
-                self._inv_m, self._j, self._next_t, self._heap, self._n_evals, self._xl,
-                self._fl, t_stop, EVENTS_PER_CALL)
+                self._inv_m, self._j, self._next_t, self._heap_t, self._heap_k, self._n_evals,
+                self._xl, self._fl, t_stop, EVENTS_PER_CALL)
             if status == _loop.DONE:
                 break
             if status == _loop.PAUSED:
@@ -147,7 +148,6 @@ class Simulation:
                 self._python_event(k)
             else:
                 self._report = None
-                self._time_fail = float(self._next_t[k])
                 raise self._nonfinite(k, a, self._next_t[k])
         self._time = t_end
         self._report = None
@@ -176,7 +176,8 @@ class Simulation:
         bad = _loop.kick(self._packed, k, self._v, self._inv_m, self._j, self._fl, n)
         if bad >= 0 or not math.isfinite(energy):
             raise self._nonfinite(k, bad, t)
-        _loop.reschedule(self._packed, k, self._j, self._next_t, self._heap, self._n_evals)
+        _loop.reschedule(self._packed, k, self._j, self._next_t, self._heap_t, self._heap_k,
+                         self._n_evals)
 
     def _python_energy_forces(self, k, positions):
         pot = self.subsystems[k].potential

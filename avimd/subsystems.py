@@ -104,22 +104,23 @@ def resolve(subsystems, n_atoms, box):
     subsystems = list(subsystems) if subsystems is not None else []
     if not subsystems:
         raise InputError("the subsystem list is empty: give at least one avimd.Subsystem")
-    names, particles = [], []
+    names, particles, seen = [], [], {}
     for k, s in enumerate(subsystems):
         if not isinstance(s, Subsystem):
             raise InputError(f"subsystem #{k}: expected avimd.Subsystem, got {type(s).__name__}")
         name = s.name if s.name is not None else f"{type(s.potential).__name__.lower()}{k}"
-        if name in names:
+        if name in seen:
             raise InputError(f"subsystem #{k}: name {name!r} is already used by subsystem "
-                             f"#{names.index(name)}; names must be unique")
+                             f"#{seen[name]}; names must be unique")
+        seen[name] = k
         names.append(name)
         p = s.particles if s.particles is not None else s.potential.default_particles(n_atoms)
         p = np.ascontiguousarray(p, dtype=np.int64)
+        s.potential.validate(p, n_atoms, box, where(name, k))  # names bad terms first
         bad = np.flatnonzero((p < 0) | (p >= n_atoms))
         if bad.size:
             raise InputError(f"{where(name, k)}: particle index {p[bad[0]]} is out of range for "
                              f"{n_atoms} atoms")
-        s.potential.validate(p, n_atoms, box, where(name, k))
         particles.append(p)
     return subsystems, names, particles
 

@@ -29,16 +29,16 @@ def box_lengths(cell, pbc):
 
 def arrays_from_atoms(atoms):
     """Validated ``(x, v, masses)`` copies from ``atoms`` [Å, Å/ASE time, amu]."""
-    x = np.array(atoms.get_positions(), dtype=np.float64, order="C")
-    v = np.array(atoms.get_velocities(), dtype=np.float64, order="C")
     m = np.array(atoms.get_masses(), dtype=np.float64)
-    check_finite(x, "position")
-    check_finite(v, "velocity")
     bad = np.flatnonzero(~(m > 0.0) | ~np.isfinite(m))
     if bad.size:
         a = bad[0]
         raise InputError(f"particle {a} ({atoms[a].symbol}) has mass {m[a]}; masses must be "
                          "finite and > 0 (set them with atoms.set_masses)")
+    x = np.array(atoms.get_positions(), dtype=np.float64, order="C")
+    v = np.array(atoms.get_momenta(), dtype=np.float64, order="C") / m[:, None]
+    check_finite(x, "position")
+    check_finite(v, "velocity")
     return x, v, m
 
 

@@ -82,6 +82,12 @@ def per_term(value, n_terms, name, owner):
     return a
 
 
+def to_local(terms, particles):
+    """Global atom indices in ``terms`` as positions in ``particles`` (all must be present)."""
+    order = np.argsort(particles, kind="stable")
+    return order[np.searchsorted(particles[order], terms)].astype(np.int64)
+
+
 class TermPotential(Potential):
     """A potential that is a sum over explicit terms (bonds, angles, dihedrals) of global atoms.
 
@@ -106,30 +112,31 @@ class TermPotential(Potential):
                 same = np.flatnonzero(self.terms[:, row] == self.terms[:, other])
                 if same.size:
                     m = same[0]
-                    raise InputError(f"{owner}: term {m} {tuple(self.terms[m])} is degenerate "
+                    term = tuple(self.terms[m].tolist())
+                    raise InputError(f"{owner}: term {m} {term} is degenerate "
                                      f"(atom {self.terms[m, row]} appears twice)")
         self._params = {k: per_term(v, len(self.terms), k, owner) for k, v in params.items()}
+        self._atoms = np.unique(self.terms)
 
     def default_particles(self, n_atoms):
-        return np.unique(self.terms)
+        return self._atoms
 
     def validate(self, particles, n_atoms, box, where):
         if self.terms.size:
             bad = np.flatnonzero((self.terms < 0) | (self.terms >= n_atoms))
             if bad.size:
                 m, c = divmod(bad[0], self.arity)
-                raise InputError(f"{where}: {type(self).__name__} term {m} "
-                                 f"{tuple(self.terms[m])} has atom index {self.terms[m, c]} "
-                                 f"out of range for {n_atoms} atoms")
-            missing = np.setdiff1d(np.unique(self.terms), particles)
-            if missing.size:
+                term = tuple(self.terms[m].tolist())
+                raise InputError(f"{where}: {type(self).__name__} term {m} {term} has atom "
+                                 f"index {self.terms[m, c]} out of range for {n_atoms} atoms")
+            missing = [] if particles is self._atoms else np.setdiff1d(self._atoms, particles)
+            if len(missing):
                 raise InputError(f"{where}: {type(self).__name__} terms reference atom "
                                  f"{missing[0]}, which is not among the subsystem's particles")
 
     def arrays(self, particles, positions, box):
-        local = np.full(int(particles.max()) + 1 if particles.size else 0, -1, np.int64)
-        local[particles] = np.arange(particles.size)
-        idx = local[self.terms] if self.terms.size else np.zeros((0, self.arity), np.int64)
+        idx = to_local(self.terms, particles) if self.terms.size else \
+            np.zeros((0, self.arity), np.int64)
         params = np.column_stack([self._params[k] for k in self._params]) if len(self.terms) \
             else np.zeros((0, len(self._params)))
         return idx, params, np.zeros(1, np.int64), np.zeros(0)
@@ -206,9 +213,7 @@ class CustomPotential(Potential):
 
     def arrays(self, particles, positions, box):
         if self.terms is not None:
-            local = np.full(int(particles.max()) + 1, -1, np.int64)
-            local[particles] = np.arange(particles.size)
-            idx = local[self.terms]
+            idx = to_local(self.terms, particles)
         else:
             idx = np.zeros((0, 0), np.int64)
         return idx, self._params_array, np.zeros(self.iwork_size, np.int64), \

@@ -103,7 +103,7 @@ class HarmonicBond(TermPotential):
 
     arity = 2
     terms_name = "pairs"
-    kernel = harmonic_bond_kernel
+    kernel = staticmethod(harmonic_bond_kernel)
 
     def __init__(self, pairs, k, r0):
         super().__init__(pairs, k=k, r0=r0)
@@ -124,7 +124,7 @@ class HarmonicAngle(TermPotential):
 
     arity = 3
     terms_name = "triples"
-    kernel = harmonic_angle_kernel
+    kernel = staticmethod(harmonic_angle_kernel)
 
     def __init__(self, triples, k, theta0):
         super().__init__(triples, k=k, theta0=theta0)

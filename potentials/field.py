@@ -37,7 +37,7 @@ class UniformField(Potential):
     >>> field = UniformField([0.0, 0.0, -0.01])
     """
 
-    kernel = uniform_field_kernel
+    kernel = staticmethod(uniform_field_kernel)
     translation_invariant = False
     rotation_invariant = False
 

@@ -147,7 +147,7 @@ class LennardJones(PairPotential):
     """
 
     form = FORM_LJ
-    kernel = lj_kernel
+    kernel = staticmethod(lj_kernel)
 
     def __init__(self, epsilon, sigma, cutoff, skin=None):
         self.epsilon = _finite(epsilon, "epsilon", "LennardJones")
@@ -180,7 +180,7 @@ class Morse(PairPotential):
     """
 
     form = FORM_MORSE
-    kernel = morse_kernel
+    kernel = staticmethod(morse_kernel)
 
     def __init__(self, D, alpha, r0, cutoff, skin=None):
         self.D = _finite(D, "D", "Morse")

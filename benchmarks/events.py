@@ -1,0 +1,87 @@
+"""Event-loop cost: 10,000 bond subsystems (one per dimer), each on its own step.
+
+Prints events per second and the overhead per event beyond the force work, where the force work
+is the same bond kernel called in a compiled loop on the same data (measured in this process).
+
+    python benchmarks/events.py [--bonds 10000] [--duration-fs 2000]
+"""
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from ase import Atoms, units  # noqa: E402
+from numba import njit  # noqa: E402
+
+from avimd import Simulation, Subsystem  # noqa: E402
+from potentials import HarmonicBond  # noqa: E402
+from potentials.bonded import harmonic_bond_kernel  # noqa: E402
+
+
+def dimers(n_bonds, seed=0):
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(0, 100.0 * n_bonds ** (1 / 3), size=(n_bonds, 3))
+    axis = rng.normal(size=(n_bonds, 3))
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    pos = np.empty((2 * n_bonds, 3))
+    pos[0::2] = centres - 0.5 * axis
+    pos[1::2] = centres + 0.55 * axis
+    atoms = Atoms(f"H{2 * n_bonds}", positions=pos)
+    atoms.set_velocities(rng.normal(scale=0.005, size=pos.shape))
+    return atoms
+
+
+@njit(cache=True)
+def _kernel_only(n_calls, x, box, idx, params, iw, fw, f):
+    e = 0.0
+    for _ in range(n_calls):
+        f[:] = 0.0
+        e += harmonic_bond_kernel(x, box, idx, params, iw, fw, f)
+    return e
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--bonds", type=int, default=10_000)
+    parser.add_argument("--duration-fs", type=float, default=2000.0)
+    args = parser.parse_args()
+    rng = np.random.default_rng(1)
+    atoms = dimers(args.bonds)
+    steps = (0.2 + 0.3 * rng.random(args.bonds)) * units.fs  # all distinct
+    t0 = time.perf_counter()
+    subs = [Subsystem(HarmonicBond([(2 * b, 2 * b + 1)], k=30.0, r0=1.0), steps[b])
+            for b in range(args.bonds)]
+    t1 = time.perf_counter()
+    sim = Simulation(atoms, subs)
+    t2 = time.perf_counter()
+    Simulation(dimers(10), subs[:1] if False else [Subsystem(HarmonicBond([(0, 1)], 30.0, 1.0),
+                                                             0.3)]).run(1.0)  # warm
+    n0 = sim.n_events
+    t3 = time.perf_counter()
+    sim.run(args.duration_fs * units.fs)
+    run_s = time.perf_counter() - t3
+    n_ev = sim.n_events - n0
+    rate = n_ev / run_s
+
+    x = np.ascontiguousarray(atoms.positions[:2])
+    idx = np.array([[0, 1]], np.int64)
+    params = np.array([[30.0, 1.0]])
+    f = np.zeros((2, 3))
+    iw, fw = np.zeros(1, np.int64), np.zeros(0)
+    _kernel_only(10, x, np.zeros(3), idx, params, iw, fw, f)
+    n_calls = 5_000_000
+    t4 = time.perf_counter()
+    _kernel_only(n_calls, x, np.zeros(3), idx, params, iw, fw, f)
+    kernel_ns = (time.perf_counter() - t4) / n_calls * 1e9
+    per_event_ns = 1e9 / rate
+    print(f"{args.bonds} bond subsystems: create {t1 - t0:.2f} s, Simulation() {t2 - t1:.2f} s")
+    print(f"{n_ev} events in {run_s:.3f} s  ->  {rate:.3e} events/s ({per_event_ns:.0f} ns/event)")
+    print(f"bond kernel alone: {kernel_ns:.1f} ns/call  ->  loop overhead "
+          f"{per_event_ns - kernel_ns:.0f} ns/event (drift, gather, kick, heap)")
+
+
+if __name__ == "__main__":
+    main()

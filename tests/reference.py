@@ -1,0 +1,110 @@
+"""Independent references written with plain numpy: forces, velocity Verlet, impulse MTS.
+
+Nothing here calls avimd's kernels: every function is a second, straightforward implementation.
+"""
+
+import numpy as np
+
+
+def min_image(d, box):
+    box = np.asarray(box, dtype=float)
+    out = d.copy()
+    per = box > 0
+    out[..., per] -= box[per] * np.round(out[..., per] / box[per])
+    return out
+
+
+def lj_energy_forces(x, eps, sig, rc, box=(0, 0, 0)):
+    """All-pairs LJ, shifted to zero at rc."""
+    n = len(x)
+    d = min_image(x[:, None, :] - x[None, :, :], box)
+    r2 = (d ** 2).sum(-1)
+    iu = np.triu_indices(n, 1)
+    mask = np.zeros((n, n), bool)
+    mask[iu] = r2[iu] < rc * rc
+    r2m = np.where(mask, r2, 1.0)
+    sr6 = (sig * sig / r2m) ** 3
+    shift = 4 * eps * ((sig / rc) ** 12 - (sig / rc) ** 6)
+    e = np.where(mask, 4 * eps * (sr6 ** 2 - sr6) - shift, 0.0).sum()
+    fr = np.where(mask, 24 * eps * (2 * sr6 ** 2 - sr6) / r2m, 0.0)
+    fr = fr + fr.T
+    f = (fr[:, :, None] * d).sum(axis=1)
+    return e, f
+
+
+def morse_energy_forces(x, D, alpha, r0, rc, box=(0, 0, 0)):
+    n = len(x)
+    d = min_image(x[:, None, :] - x[None, :, :], box)
+    r = np.sqrt((d ** 2).sum(-1))
+    iu = np.triu_indices(n, 1)
+    mask = np.zeros((n, n), bool)
+    mask[iu] = r[iu] < rc
+    rm = np.where(mask, r, 1.0)
+    v = lambda s: D * (np.exp(-2 * alpha * (s - r0)) - 2 * np.exp(-alpha * (s - r0)))  # noqa
+    e = np.where(mask, v(rm) - v(rc), 0).sum()
+    dvdr = D * (-2 * alpha * np.exp(-2 * alpha * (rm - r0)) + 2 * alpha * np.exp(-alpha * (rm - r0)))
+    fr = np.where(mask, -dvdr / rm, 0.0)
+    fr = fr + fr.T
+    return e, (fr[:, :, None] * d).sum(axis=1)
+
+
+def bond_energy_forces(x, pairs, k, r0, box=(0, 0, 0)):
+    pairs = np.asarray(pairs)
+    d = min_image(x[pairs[:, 0]] - x[pairs[:, 1]], box)
+    r = np.linalg.norm(d, axis=1)
+    e = 0.5 * (k * (r - r0) ** 2).sum()
+    f = np.zeros_like(x)
+    fi = (-(k * (r - r0)) / r)[:, None] * d
+    np.add.at(f, pairs[:, 0], fi)
+    np.add.at(f, pairs[:, 1], -fi)
+    return e, f
+
+
+def angle_energy(x, triples, k, theta0, box=(0, 0, 0)):
+    t = np.asarray(triples)
+    u = min_image(x[t[:, 0]] - x[t[:, 1]], box)
+    w = min_image(x[t[:, 2]] - x[t[:, 1]], box)
+    c = (u * w).sum(1) / np.linalg.norm(u, axis=1) / np.linalg.norm(w, axis=1)
+    th = np.arccos(np.clip(c, -1, 1))
+    return 0.5 * (k * (th - theta0) ** 2).sum()
+
+
+def numerical_forces(energy_fn, x, h=1e-5):
+    """Central finite differences of ``energy_fn`` at ``x`` (n, 3)."""
+    f = np.zeros_like(x)
+    for a in range(len(x)):
+        for d in range(3):
+            xp = x.copy()
+            xp[a, d] += h
+            xm = x.copy()
+            xm[a, d] -= h
+            f[a, d] = -(energy_fn(xp) - energy_fn(xm)) / (2 * h)
+    return f
+
+
+def velocity_verlet(x, v, m, force_fn, dt, steps):
+    """Textbook velocity Verlet; returns final positions and velocities."""
+    x = x.copy()
+    v = v.copy()
+    f = force_fn(x)
+    for _ in range(steps):
+        v += 0.5 * dt * f / m[:, None]
+        x += dt * v
+        f = force_fn(x)
+        v += 0.5 * dt * f / m[:, None]
+    return x, v
+
+
+def impulse_mts(x, v, m, fast_fn, slow_fn, dt_slow, n_inner, steps):
+    """Textbook r-RESPA / Verlet-I with two levels (slow outer, fast inner)."""
+    x = x.copy()
+    v = v.copy()
+    h = dt_slow / n_inner
+    for _ in range(steps):
+        v += 0.5 * dt_slow * slow_fn(x) / m[:, None]
+        for _ in range(n_inner):
+            v += 0.5 * h * fast_fn(x) / m[:, None]
+            x += h * v
+            v += 0.5 * h * fast_fn(x) / m[:, None]
+        v += 0.5 * dt_slow * slow_fn(x) / m[:, None]
+    return x, v

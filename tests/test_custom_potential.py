@@ -1,0 +1,92 @@
+"""A potential written in the user's own script runs inside the compiled event loop."""
+
+import numpy as np
+import pytest
+from ase import Atoms, units
+from numba import njit
+
+from avimd import InputError, Simulation, Subsystem
+from avimd import _loop
+from potentials import KERNEL_SIGNATURE, CustomPotential, HarmonicBond, LennardJones
+
+from reference import velocity_verlet
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def trap_kernel(x, box, idx, params, iwork, fwork, forces):
+    """An isotropic harmonic trap about params[0, 1:4] with stiffness params[0, 0]."""
+    k = params[0, 0]
+    energy = 0.0
+    for i in range(x.shape[0]):
+        for d in range(3):
+            u = x[i, d] - params[0, 1 + d]
+            energy += 0.5 * k * u * u
+            forces[i, d] -= k * u
+    return energy
+
+
+@njit(cache=True)  # no explicit signature: compiled for the convention when first used
+def pair_spring_kernel(x, box, idx, params, iwork, fwork, forces):
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i, j = idx[m, 0], idx[m, 1]
+        for d in range(3):
+            u = x[i, d] - x[j, d]
+            energy += 0.5 * params[0, 0] * u * u
+            forces[i, d] -= params[0, 0] * u
+            forces[j, d] += params[0, 0] * u
+        iwork[1] += 1  # the kernel's own counter in its workspace
+    return energy
+
+
+def test_custom_kernel_matches_numpy_velocity_verlet():
+    rng = np.random.default_rng(2)
+    atoms = Atoms("Ar4", positions=rng.normal(size=(4, 3)))
+    atoms.set_velocities(rng.normal(scale=0.01, size=(4, 3)))
+    centre = np.array([0.5, -0.2, 0.1])
+    trap = CustomPotential(trap_kernel, params=[[0.3, *centre]], translation_invariant=False)
+    dt = 2 * units.fs
+    sim = Simulation(atoms, [Subsystem(trap, dt)])
+    sim.run(500 * dt)
+    x, v = velocity_verlet(atoms.positions, atoms.get_velocities(), atoms.get_masses(),
+                           lambda y: -0.3 * (y - centre), dt, 500)
+    assert np.allclose(sim.get_positions(), x, rtol=1e-12, atol=1e-12)
+    assert np.allclose(sim.get_velocities(), v, rtol=1e-12, atol=1e-14)
+
+
+def test_custom_term_kernel_mixed_with_built_ins_on_other_steps():
+    atoms = Atoms("Ar3", positions=[(0, 0, 0), (3.9, 0, 0), (0, 4.2, 0.3)])
+    atoms.set_velocities([(0.01, 0, 0), (0, 0.02, 0), (0, 0, -0.01)])
+    springs = CustomPotential(pair_spring_kernel, params=[[0.05]], terms=[(0, 2)], iwork_size=2)
+    subs = [Subsystem(springs, 1.3 * units.fs, name="springs"),
+            Subsystem(HarmonicBond([(0, 1)], 1.0, 3.8), 0.7 * units.fs, name="bond"),
+            Subsystem(LennardJones(0.0104, 3.4, 8.0), 2.9 * units.fs, name="lj")]
+    sim = Simulation(atoms, subs)
+    p0 = sim.linear_momentum()
+    sim.run(3000 * units.fs)
+    assert sim._work.iw[sim._work.iw_ptr[0] + 1] == sim.force_evaluations["springs"]
+    assert np.abs(sim.linear_momentum() - p0).max() < 1e-14
+    e = sim.potential_energy(per_subsystem=True)
+    x = sim.get_positions()
+    assert np.isclose(e["springs"], 0.5 * 0.05 * ((x[0] - x[2]) ** 2).sum(), rtol=1e-12)
+
+
+def test_the_loop_compiles_once_for_any_kernels():
+    # built-in and user kernels share one compiled loop (first-class function pointers)
+    atoms = Atoms("Ar2", positions=[(0, 0, 0), (3.9, 0, 0)])
+    trap = CustomPotential(trap_kernel, params=[[0.3, 0, 0, 0]], translation_invariant=False)
+    for subs in ([Subsystem(trap, 1.0)], [Subsystem(LennardJones(0.01, 3.4, 8.0), 1.0)],
+                 [Subsystem(trap, 1.0), Subsystem(HarmonicBond([(0, 1)], 1.0, 3.8), 0.3)]):
+        sim = Simulation(atoms, subs)
+        sim.run(10.0)
+        sim.total_energy()
+    assert len(_loop.run_events.signatures) == 1
+    assert len(_loop.evaluate.signatures) == 1
+
+
+def test_custom_potential_rejects_plain_python_functions():
+    def not_jitted(x, box, idx, params, iwork, fwork, forces):
+        return 0.0
+
+    with pytest.raises(InputError, match="not a Numba @njit function"):
+        CustomPotential(not_jitted)

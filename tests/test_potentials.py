@@ -1,0 +1,153 @@
+"""Every potential: energy against an independent numpy reference, forces against finite
+differences of the energy, periodic and open, plus the neighbor-list machinery."""
+
+import numpy as np
+import pytest
+from ase import Atoms, units
+
+from avimd import Simulation, Subsystem
+from potentials import (REGISTRY, HarmonicAngle, HarmonicBond, LennardJones, Morse,
+                        UniformField, neighbors)
+
+from reference import (angle_energy, bond_energy_forces, lj_energy_forces, morse_energy_forces,
+                       numerical_forces)
+
+BOX = np.array([12.0, 11.0, 13.0])
+
+
+def random_positions(n=14, seed=3, box=BOX, min_dist=2.2):
+    rng = np.random.default_rng(seed)
+    pts = []
+    while len(pts) < n:
+        p = rng.uniform(0, 1, 3) * box
+        if all(np.linalg.norm(_mi(p - q, box)) > min_dist for q in pts):
+            pts.append(p)
+    return np.array(pts)
+
+
+def _mi(d, box):
+    return d - box * np.round(d / box)
+
+
+def evaluate(potential, x, box):
+    """Energy and forces straight from the kernel, outside any simulation."""
+    box = np.asarray(box, dtype=float)
+    particles = np.asarray(potential.default_particles(len(x)))
+    idx, params, iw, fw = potential.kernel_arrays(particles, x, box)
+    forces = np.zeros((len(particles), 3))
+    e = potential.kernel(np.ascontiguousarray(x[particles]), box, idx, params, iw, fw, forces)
+    full = np.zeros_like(x)
+    full[particles] = forces
+    return e, full
+
+
+def cases():
+    pairs = [(0, 1), (1, 2), (2, 3), (4, 5), (6, 7), (3, 9)]
+    triples = [(0, 1, 2), (1, 2, 3), (4, 5, 6), (2, 3, 9)]
+    return {
+        "LennardJones": LennardJones(0.0104, 3.4, cutoff=5.4),
+        "Morse": Morse(D=0.3, alpha=1.2, r0=2.9, cutoff=5.0),
+        "HarmonicBond": HarmonicBond(pairs, k=np.linspace(1, 3, len(pairs)), r0=2.5),
+        "HarmonicAngle": HarmonicAngle(triples, k=0.8, theta0=np.linspace(1.5, 2.2, 4)),
+        "UniformField": UniformField([0.1, -0.2, 0.3]),
+    }
+
+
+def test_every_registered_potential_has_a_case():
+    assert set(cases()) == set(REGISTRY)
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY))
+@pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
+def test_forces_are_minus_energy_gradient(name, periodic):
+    pot = cases()[name]
+    box = BOX if periodic else np.zeros(3)
+    x = random_positions()
+    e, f = evaluate(pot, x, box)
+    fd = numerical_forces(lambda y: evaluate(pot, y, box)[0], x, h=1e-5)
+    assert np.abs(f).max() > 1e-4, "the test configuration must exercise the potential"
+    assert np.allclose(f, fd, rtol=1e-6, atol=1e-7 * np.abs(f).max())
+
+
+@pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
+def test_energies_match_numpy_references(periodic):
+    box = BOX if periodic else np.zeros(3)
+    x = random_positions()
+    pot = cases()
+    e, f = evaluate(pot["LennardJones"], x, box)
+    e_ref, f_ref = lj_energy_forces(x, 0.0104, 3.4, 5.4, box)
+    assert np.isclose(e, e_ref, rtol=1e-12) and np.allclose(f, f_ref, rtol=1e-10, atol=1e-14)
+    e, f = evaluate(pot["Morse"], x, box)
+    e_ref, f_ref = morse_energy_forces(x, 0.3, 1.2, 2.9, 5.0, box)
+    assert np.isclose(e, e_ref, rtol=1e-12) and np.allclose(f, f_ref, rtol=1e-10, atol=1e-14)
+    b = pot["HarmonicBond"]
+    e, f = evaluate(b, x, box)
+    e_ref, f_ref = bond_energy_forces(x, b.terms, np.linspace(1, 3, 6), 2.5, box)
+    assert np.isclose(e, e_ref, rtol=1e-12) and np.allclose(f, f_ref, rtol=1e-10)
+    a = pot["HarmonicAngle"]
+    assert np.isclose(evaluate(a, x, box)[0],
+                      angle_energy(x, a.terms, 0.8, np.linspace(1.5, 2.2, 4), box), rtol=1e-12)
+
+
+def test_lj_energy_is_zero_at_cutoff_and_force_truncated():
+    lj = LennardJones(0.01, 3.0, cutoff=7.0)
+    for r, zero in ((6.999999, False), (7.000001, True)):
+        e, f = evaluate(lj, np.array([[0.0, 0, 0], [r, 0, 0]]), np.zeros(3))
+        assert abs(e) < 1e-7
+        assert (np.abs(f).max() == 0.0) == zero
+
+
+def test_angle_forces_near_linear_geometry_are_finite():
+    x = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 1e-9, 0]])
+    e, f = evaluate(HarmonicAngle([(0, 1, 2)], k=1.0, theta0=2.0), x, np.zeros(3))
+    assert np.isfinite(f).all() and np.isclose(e, 0.5 * (np.pi - 2.0) ** 2, rtol=1e-8)
+
+
+@pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
+def test_verlet_list_holds_exactly_the_pairs_within_range(periodic):
+    box = np.array([15.0, 16.0, 17.0]) if periodic else np.zeros(3)
+    x = random_positions(n=200, seed=5, box=np.array([15.0, 16.0, 17.0]), min_dist=1.0)
+    r_list = 4.0
+    iw, fw = neighbors.allocate(x, box, r_list)
+    assert neighbors.build_verlet_list(x, box, r_list, iw, fw)
+    n = len(x)
+    off = iw[neighbors.HEADER:neighbors.HEADER + n + 1]
+    nb = iw[neighbors.HEADER + n + 1:]
+    found = {(i, j) for i in range(n) for j in nb[off[i]:off[i + 1]]}
+    d = x[:, None] - x[None]
+    if periodic:
+        d = _mi(d, box)
+    r = np.linalg.norm(d, axis=-1)
+    expected = {(i, j) for i in range(n) for j in range(i + 1, n) if r[i, j] < r_list}
+    assert found == expected and len(expected) > 300
+
+
+def test_neighbor_list_rebuilds_on_displacement_and_grows_on_overflow():
+    # a periodic LJ liquid compressed while running: the list must rebuild and outgrow its slots
+    rng = np.random.default_rng(0)
+    box = 14.0
+    x = random_positions(n=60, seed=7, box=np.full(3, box), min_dist=3.0)
+    atoms = Atoms(f"Ar{len(x)}", positions=x, cell=[box] * 3, pbc=True)
+    atoms.set_velocities(rng.normal(scale=0.02, size=x.shape))
+    pot = LennardJones(0.0104, 3.4, cutoff=6.5, skin=0.5)
+    sim = Simulation(atoms, [Subsystem(pot, 5 * units.fs, name="lj")])
+    cap0 = sim._work.iw[1]
+    # shrink the capacity by hand so the next build overflows and Python must grow it
+    iws, fws = neighbors.fresh(len(x), 5), sim._work.fw.copy()
+    from avimd.subsystems import work_from
+    sim._work = work_from([iws], [fws])
+    sim.run(2000 * units.fs)
+    assert sim._work.iw[1] > 5 and sim._work.iw[1] >= sim._work.iw[4]
+    assert sim.neighbor_list_builds()["lj"] > 2
+    # forces with the grown, rebuilt list still match the all-pairs reference
+    e_ref, f_ref = lj_energy_forces(sim.get_positions(), 0.0104, 3.4, 6.5, np.full(3, box))
+    assert np.isclose(sim.potential_energy(), e_ref, rtol=1e-10)
+    assert np.allclose(sim.get_forces(), f_ref, rtol=1e-9, atol=1e-12)
+    assert cap0 > 5
+
+
+def test_kernels_compile_once():
+    # every built-in kernel has exactly one signature: the convention's
+    for cls in REGISTRY.values():
+        kernel = cls.kernel
+        assert len(kernel.signatures) == 1, cls
