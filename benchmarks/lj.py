@@ -32,7 +32,7 @@ def lj_liquid(cells=20, density=0.8442, temperature=1.44, seed=87287):
     rng = np.random.default_rng(seed)
     v = rng.normal(size=(len(atoms), 3))
     v -= v.mean(axis=0)
-    v *= np.sqrt(3 * (len(atoms) - 1) * temperature / (v ** 2).sum() / 3.0)
+    v *= np.sqrt(3 * (len(atoms) - 1) * temperature / (v ** 2).sum())  # sum m v^2 = 3(N-1) T
     atoms.set_velocities(v)
     return atoms
 
