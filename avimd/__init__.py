@@ -4,10 +4,13 @@ Particles are grouped into subsystems, each a potential with its own particles a
 a compiled event loop advances them asynchronously (Lew, Marsden, Ortiz and West 2003).
 """
 
-from .errors import InputError, SimulationError
-from .simulation import Simulation
-from .subsystems import Subsystem
-
 __version__ = "0.1.0"
 
-__all__ = ["Simulation", "Subsystem", "InputError", "SimulationError", "__version__"]
+from .errors import InputError, SimulationError  # noqa: E402
+from .simulation import Simulation  # noqa: E402
+from .subsystems import Subsystem  # noqa: E402
+from .io.h5md import H5MDWriter  # noqa: E402
+from .integrator import AVI  # noqa: E402
+
+__all__ = ["Simulation", "Subsystem", "AVI", "H5MDWriter", "InputError", "SimulationError",
+           "__version__"]

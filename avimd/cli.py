@@ -14,7 +14,8 @@ from ase import units
 
 from . import __version__
 from .build import polymer_cluster, polymer_subsystems
-from .diagnostics import conservation_table, exceeded, format_table
+from .diagnostics import conservation_table, exceeded, format_table, plot_series, read_series
+from .errors import InputError
 from .simulation import Simulation
 
 PS = 1000 * units.fs
@@ -63,6 +64,27 @@ def _cmd_run(args):
     return 0
 
 
+def _cmd_check(args):
+    try:
+        t, series, periodic = read_series(args.file)
+    except InputError as err:
+        print(f"avimd check: {err}", file=sys.stderr)
+        return 2
+    rows = conservation_table(t, series, periodic=periodic)
+    print(f"{args.file}: {len(t)} frames, {t[-1] - t[0]:g} ps")
+    print(format_table(rows))
+    if args.plot:
+        plot_series(t, series, args.plot)
+        print(f"plot written to {args.plot}")
+    tolerances = {"linear_momentum": args.tol_momentum, "angular_momentum": args.tol_momentum,
+                  "total_energy": args.tol_energy}
+    bad = exceeded(rows, {k: v for k, v in tolerances.items() if v is not None})
+    if bad:
+        print(f"tolerance exceeded: {', '.join(bad)}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="avimd", description=__doc__.split("\n")[0])
     parser.add_argument("--version", action="version", version=f"avimd {__version__}")
@@ -75,6 +97,14 @@ def build_parser():
     run.add_argument("--tol-energy", type=float, default=1e-2,
                      help="max relative energy deviation before a nonzero exit")
     run.set_defaults(func=_cmd_run)
+    check = sub.add_parser("check", help="conservation report of a .traj or .h5md trajectory")
+    check.add_argument("file", help="an ASE .traj or an avimd .h5md file")
+    check.add_argument("--tol-momentum", type=float, default=None,
+                       help="fail if a momentum's max relative deviation exceeds this")
+    check.add_argument("--tol-energy", type=float, default=None,
+                       help="fail if the energy's max relative deviation exceeds this")
+    check.add_argument("--plot", metavar="PNG", help="draw the deviations against time")
+    check.set_defaults(func=_cmd_check)
     return parser
 
 

@@ -68,3 +68,60 @@ def exceeded(rows, tolerances):
         if value > tol:
             bad.append(name)
     return bad
+
+
+def read_series(path):
+    """``(time_ps, series, periodic)`` of the conserved quantities stored in a ``.traj`` or
+    ``.h5md`` file (momenta from the stored momenta / observables, energy kinetic + potential)."""
+    from pathlib import Path
+
+    from .errors import InputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{str(path)!r} does not exist")
+    if path.suffix in (".h5md", ".h5", ".hdf5"):
+        from .io.h5md import read_h5md_observables
+
+        t, obs, periodic = read_h5md_observables(path)
+        series = {k: obs[k] for k in ("linear_momentum", "angular_momentum", "total_energy")
+                  if k in obs}
+        return t, series, periodic
+    import ase.io
+    from ase import units
+
+    try:
+        frames = ase.io.read(path, index=":")
+    except Exception as err:
+        raise InputError(f"{str(path)!r} cannot be read as a trajectory: {err}") from err
+    if not frames:
+        raise InputError(f"{str(path)!r} holds no frames")
+    t = np.array([f.info.get("avimd_time", i) for i, f in enumerate(frames)]) / (1000 * units.fs)
+    p = np.array([f.get_momenta().sum(axis=0) for f in frames])
+    ang = np.array([np.cross(f.positions, f.get_momenta()).sum(axis=0) for f in frames])
+    series = {"linear_momentum": p, "angular_momentum": ang}
+    if all(f.calc is not None and "energy" in f.calc.results for f in frames):
+        series["total_energy"] = np.array([f.get_kinetic_energy() + f.calc.results["energy"]
+                                           for f in frames])
+    return t, series, bool(frames[0].pbc.any())
+
+
+def plot_series(t, series, path):
+    """Deviation of each conserved quantity from its initial value against time, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(series), 1, figsize=(7, 2.4 * len(series)), sharex=True,
+                             squeeze=False)
+    for ax, (name, v) in zip(axes[:, 0], series.items()):
+        v = np.asarray(v)
+        dev = np.linalg.norm(v - v[0], axis=1) if v.ndim == 2 else v - v[0]
+        ax.plot(t, dev, lw=1)
+        ax.set_ylabel(f"{name}\n- initial" if v.ndim == 1 else f"|{name}\n- initial|")
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [ps]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -26,6 +26,28 @@ TIME_TOLERANCE = 1e-9
 _STATUS_TEXT = {_loop.NONFINITE: "a non-finite force or energy"}
 
 
+def _nonnegative(value, what):
+    try:
+        d = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"run: {what} must be a number, got {value!r}") from None
+    if not math.isfinite(d) or d < 0.0:
+        raise InputError(f"run: {what} = {value!r} must be finite and >= 0")
+    return d
+
+
+def _write_all(writers, sim):
+    """Bound writers (``writer.sim is sim``) sample the simulation themselves; ASE trajectory
+    writers get ``sim.get_atoms()``; anything else is called."""
+    for w in writers:
+        if getattr(w, "sim", None) is sim:
+            w.write()
+        elif hasattr(w, "write"):
+            w.write(sim.get_atoms())
+        else:
+            w()
+
+
 class Simulation:
     """Asynchronous variational integration of an :class:`ase.Atoms` under several subsystems.
 
@@ -71,6 +93,11 @@ class Simulation:
     """
 
     def __init__(self, atoms, subsystems):
+        self._setup(atoms, subsystems)
+        self._advance(0.0)  # the half kicks at t = 0
+
+    def _setup(self, atoms, subsystems):
+        """Validate and compile; the state is at t = 0 before any event."""
         if not isinstance(atoms, Atoms):
             raise InputError(f"atoms must be an ase.Atoms, got {type(atoms).__name__}")
         x, v, m = arrays_from_atoms(atoms)
@@ -109,7 +136,6 @@ class Simulation:
         self._tol = TIME_TOLERANCE * float(self._packed.h.min())
         self._time = 0.0
         self._report = None
-        self._advance(0.0)  # the half kicks at t = 0
 
     # ------------------------------------------------------------------ running
     @property
@@ -121,15 +147,48 @@ class Simulation:
     def n_atoms(self):
         return len(self._x)
 
-    def run(self, duration):
-        """Advance simulated time by ``duration`` [ASE time units] (>= 0)."""
-        try:
-            d = float(duration)
-        except (TypeError, ValueError):
-            raise InputError(f"run: duration must be a number, got {duration!r}") from None
-        if not math.isfinite(d) or d < 0.0:
-            raise InputError(f"run: duration = {duration!r} must be finite and >= 0")
-        self._advance(self._time + d)
+    @property
+    def numbers(self):
+        """(n,) atomic numbers."""
+        return self._numbers
+
+    @property
+    def cell(self):
+        """(3, 3) cell [Å]."""
+        return self._cell
+
+    @property
+    def pbc(self):
+        """(3,) periodic flags."""
+        return self._pbc
+
+    def run(self, duration, writers=(), interval=None):
+        """Advance simulated time by ``duration`` [ASE time units] (>= 0).
+
+        Parameters
+        ----------
+        duration : float
+            Simulated time to add [ASE time units].
+        writers : sequence, optional
+            Objects with a ``write()`` method (:class:`avimd.H5MDWriter`) or ASE trajectory
+            writers (given ``get_atoms()``), written every ``interval`` and at the end.
+        interval : float, optional
+            Output interval [ASE time units] (default: only at the end of the run).
+        """
+        d = _nonnegative(duration, "duration")
+        if not writers:
+            self._advance(self._time + d)
+            return
+        every = d if interval is None else _nonnegative(interval, "interval")
+        if every <= 0.0:
+            raise InputError(f"run: interval = {interval!r} must be > 0")
+        start, n_out = self._time, int(math.floor(d / every + 1e-9))
+        for i in range(1, n_out + 1):
+            self._advance(start + i * every)
+            _write_all(writers, self)
+        if self._time < start + d - self._tol:
+            self._advance(start + d)
+            _write_all(writers, self)
 
     def _advance(self, t_end):
         t_stop = t_end + self._tol
@@ -142,7 +201,7 @@ class Simulation:
                 break
             if status == _loop.PAUSED:
                 continue
-            if status == _loop.OVERFLOW:
+            if status == _loop.OVERFLOW:  # the event is retried with a larger workspace
                 self._grow(k)
             elif status == _loop.PYTHON_EVENT:
                 self._python_event(k)
@@ -183,7 +242,7 @@ class Simulation:
         pot = self.subsystems[k].potential
         part = self._packed.part[self._packed.part_ptr[k]:self._packed.part_ptr[k + 1]]
         try:
-            energy, forces = pot.energy_forces(np.array(positions), part, self)
+            energy, forces = pot.python_energy_forces(np.array(positions), part, self)
         except Exception as err:
             raise SimulationError(f"{where(self.names[k], k)}: Python potential failed at "
                                   f"t = {self._next_t[k]:.6g}: {err}", time=float(self._next_t[k]),
@@ -244,6 +303,7 @@ class Simulation:
         atoms = Atoms(numbers=self._numbers, positions=xr, cell=self._cell, pbc=self._pbc,
                       masses=self.masses)
         atoms.set_velocities(vr)
+        atoms.info["avimd_time"] = self._time
         atoms.calc = SinglePointCalculator(atoms, energy=float(energies.sum()),
                                            forces=forces.copy())
         return atoms
@@ -289,3 +349,23 @@ class Simulation:
         iws, _ = split_work(self._work)
         return {name: s.potential.neighbor_builds(iw) for name, s, iw in
                 zip(self.names, self.subsystems, iws) if hasattr(s.potential, "neighbor_builds")}
+
+    # --------------------------------------------------------------- checkpoints
+    def save_checkpoint(self, path, overwrite=False, extra=None):
+        """Write the full integrator state to ``path`` atomically (numpy .npz, no pickle)."""
+        from .io.checkpoint import save
+
+        save(self, path, overwrite=overwrite, extra=extra)
+
+    @classmethod
+    def from_checkpoint(cls, path, subsystems=None, atoms=None):
+        """Rebuild a simulation from :meth:`save_checkpoint` output.
+
+        Built-in potentials are rebuilt from their stored parameters; subsystems with other
+        potentials (custom kernels, ASE calculators) must be handed back in ``subsystems`` (the
+        whole list, checked against the stored one). ``atoms``, if given, must have the stored
+        atom count. Continuing is bit-identical to the uninterrupted run.
+        """
+        from .io.checkpoint import load
+
+        return load(cls, path, subsystems=subsystems, atoms=atoms)[0]

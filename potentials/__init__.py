@@ -5,6 +5,7 @@ kernel following one calling convention (:mod:`potentials.kernel`), so built-in 
 potentials run inside the same compiled event loop.
 """
 
+from .ase_calculator import ASECalculator
 from .base import CustomPotential, Potential, TermPotential
 from .bonded import HarmonicAngle, HarmonicBond
 from .field import UniformField
@@ -15,6 +16,6 @@ from .pair import LennardJones, Morse, PairPotential
 REGISTRY = {cls.__name__: cls for cls in
             (LennardJones, Morse, HarmonicBond, HarmonicAngle, UniformField)}
 
-__all__ = ["Potential", "TermPotential", "PairPotential", "CustomPotential", "LennardJones",
+__all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential", "LennardJones",
            "Morse", "HarmonicBond", "HarmonicAngle", "UniformField", "KERNEL_SIGNATURE",
            "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image", "REGISTRY"]

@@ -48,6 +48,28 @@ class Potential:
         """:meth:`arrays`, coerced to the kernel signature's dtypes and layouts."""
         return as_kernel_arrays(*self.arrays(particles, positions, box))
 
+    def evaluate(self, positions, box, particles=None):
+        """Energy [eV] and (n, 3) forces [eV/Å] on all ``positions``, outside any simulation.
+
+        ``box`` holds the periodic lengths (0 = open axis); ``particles`` defaults to
+        :meth:`default_particles`. Used by :class:`avimd.calculator.PotentialCalculator`.
+        """
+        x = np.ascontiguousarray(positions, dtype=np.float64)
+        box = np.ascontiguousarray(box, dtype=np.float64)
+        p = self.default_particles(len(x)) if particles is None else \
+            np.ascontiguousarray(particles, dtype=np.int64)
+        idx, params, iw, fw = self.kernel_arrays(p, x, box)
+        xl = np.ascontiguousarray(x[p])
+        while True:
+            fl = np.zeros((len(p), 3))
+            energy = self.kernel(xl, box, idx, params, iw, fw, fl)
+            if iw[0] == 0:
+                break
+            iw, fw = self.grow(iw, fw)
+        forces = np.zeros_like(x)
+        forces[p] = fl
+        return float(energy), forces
+
     def grow(self, iwork, fwork):
         """Return larger workspaces after the kernel reported :data:`STATUS_OVERFLOW`."""
         raise RuntimeError(f"{type(self).__name__} reported a workspace overflow but cannot grow")

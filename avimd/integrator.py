@@ -1,0 +1,115 @@
+"""The AVI as an ASE :class:`~ase.md.md.MolecularDynamics`."""
+
+from ase.calculators.singlepoint import SinglePointCalculator
+from ase.md.md import MolecularDynamics
+
+from .errors import InputError
+from .io.h5md import H5MDWriter
+from .io.paths import check_output_path
+from .simulation import Simulation
+from .subsystems import Subsystem
+
+
+class AVI(MolecularDynamics):
+    """Asynchronous variational integrator with ASE's MD interface.
+
+    One ASE step advances simulated time by ``timestep`` (the reporting interval); every event
+    inside it is processed by the compiled loop. After each step the atoms hold the synchronized
+    positions and momenta, and ``atoms.calc`` is a SinglePointCalculator with the energy and
+    forces at that time, so ``MDLogger``, ``Trajectory`` and observers need no extra force
+    evaluation.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        The system; with ``subsystems=None`` its calculator is the single subsystem.
+    timestep : float
+        ASE step = output interval [ASE time units].
+    subsystems : list of avimd.Subsystem, optional
+        The subsystems. ``None``: the attached ASE calculator on all atoms with step
+        ``timestep``, which is then exactly ASE's VelocityVerlet.
+    trajectory, logfile, loginterval :
+        As for any ASE MolecularDynamics.
+    h5md : str or Path, optional
+        Attach an :class:`~avimd.H5MDWriter` every ``loginterval`` steps.
+    h5md_options : dict, optional
+        Keyword arguments of the H5MD writer (fields, compression, precision, overwrite).
+    simulation : avimd.Simulation, optional
+        Continue an existing simulation (used by :meth:`from_checkpoint`).
+
+    Examples
+    --------
+    >>> from ase.calculators.emt import EMT
+    >>> from ase.build import bulk
+    >>> atoms = bulk("Cu", cubic=True)
+    >>> atoms.calc = EMT()
+    >>> dyn = AVI(atoms, timestep=5 * units.fs, trajectory="md.traj")   # doctest: +SKIP
+    >>> dyn.run(10)                                                     # doctest: +SKIP
+    """
+
+    def __init__(self, atoms, timestep, subsystems=None, trajectory=None, logfile=None,
+                 loginterval=1, h5md=None, h5md_options=None, simulation=None, **kwargs):
+        for path, what in ((trajectory, "trajectory"), (h5md, "H5MD file")):
+            if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
+                check_output_path(path, what, overwrite=True)
+        if isinstance(logfile, str) and logfile != "-":
+            check_output_path(logfile, "logfile", overwrite=True)
+        if simulation is None:
+            if subsystems is None:
+                if atoms.calc is None:
+                    raise InputError("AVI: the atoms have no calculator and no subsystems were "
+                                     "given")
+                from potentials import ASECalculator
+
+                subsystems = [Subsystem(ASECalculator(atoms.calc), timestep, name="calculator")]
+            simulation = Simulation(atoms, subsystems)
+        self.sim = simulation
+        self._publish(atoms)
+        super().__init__(atoms, timestep, trajectory=trajectory, logfile=logfile,
+                         loginterval=loginterval, **kwargs)
+        self.h5md = None
+        if h5md is not None:
+            self.h5md = H5MDWriter(h5md, self, **(h5md_options or {}))
+            self.attach(self.h5md, interval=loginterval)
+
+    def _publish(self, atoms=None):
+        """Put the synchronized state into the atoms (no force evaluation)."""
+        atoms = self.atoms if atoms is None else atoms
+        state = self.sim.get_atoms()
+        atoms.set_positions(state.positions, apply_constraint=False)
+        atoms.set_momenta(state.get_momenta(), apply_constraint=False)
+        atoms.info["avimd_time"] = self.sim.time
+        atoms.calc = SinglePointCalculator(atoms, energy=state.calc.results["energy"],
+                                           free_energy=state.calc.results["energy"],
+                                           forces=state.calc.results["forces"])
+
+    def step(self):
+        """Advance simulated time by one ``timestep``."""
+        self.sim.run(self.dt)
+        self._publish()
+
+    def _refresh_properties(self):
+        """Nothing to do: :meth:`step` already published energies and forces."""
+
+    def todict(self):
+        d = super().todict()
+        d["subsystems"] = [{"name": n, "dt": s.dt, "potential": type(s.potential).__name__}
+                           for n, s in zip(self.sim.names, self.sim.subsystems)]
+        return d
+
+    def save_checkpoint(self, path, overwrite=False):
+        """Write the integrator state (and ASE step count) atomically to ``path``."""
+        self.sim.save_checkpoint(path, overwrite=overwrite,
+                                 extra={"nsteps": self.nsteps, "timestep": self.dt})
+
+    @classmethod
+    def from_checkpoint(cls, path, atoms=None, timestep=None, subsystems=None, **kwargs):
+        """Continue from :meth:`save_checkpoint`; ``timestep`` defaults to the stored one."""
+        from .io.checkpoint import load
+
+        sim, extra = load(Simulation, path, subsystems=subsystems, atoms=atoms)
+        atoms = sim.get_atoms() if atoms is None else atoms
+        dyn = cls(atoms, extra.get("timestep") if timestep is None else timestep,
+                  simulation=sim, **kwargs)
+        dyn.nsteps = int(extra.get("nsteps", 0))
+        return dyn

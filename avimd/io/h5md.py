@@ -1,0 +1,228 @@
+"""H5MD 1.1 trajectories (h5py) that MDAnalysis reads with or without a topology.
+
+Layout (what MDAnalysis 2.x's H5MDReader accepts, see its module docs):
+
+* ``h5md`` with ``version = [1, 1]``, ``author`` and ``creator``;
+* ``particles/trajectory/{position,velocity,force}`` with ``value`` (frames, n, 3), ``step`` and
+  ``time``: one sampling, hard-linked ``step``/``time`` datasets;
+* ``particles/trajectory/box`` with ``dimension = 3`` and ``boundary``; on periodic systems a
+  time-dependent ``edges`` (frames, 3);
+* ``observables/<name>`` (kinetic, potential and total energy, one potential energy per subsystem,
+  linear and angular momentum, simulated time) sampled with the particles;
+* ``connectivity/bonds`` (m, 2) when the simulation has bonds, and ``parameters/avimd`` with the
+  subsystems' names, steps and particle counts.
+
+Units: positions Å, velocities Å/ps, forces kJ/(mol Å) (MDAnalysis accepts no eV-based force unit),
+time ps, energies eV, momenta in amu Å/ps and amu Å²/ps. Every frame is flushed to disk, so a run
+killed at any point leaves a file holding every frame written before.
+"""
+
+import numpy as np
+from ase import units
+
+from .. import __version__
+from ..errors import InputError
+from .paths import check_output_path
+
+PS = 1000.0 * units.fs  # one picosecond in ASE time units
+KJ_PER_MOL = units.kJ / units.mol  # one kJ/mol in eV
+FIELDS = ("position", "velocity", "force")
+UNITS = {"position": "Angstrom", "velocity": "Angstrom ps-1", "force": "kJ mol-1 Angstrom-1"}
+
+
+class H5MDWriter:
+    """Append frames of a :class:`~avimd.Simulation` (or an :class:`~avimd.AVI`) to an H5MD file.
+
+    ``write()`` takes the state of the simulation at that moment, so ``dyn.attach(writer,
+    interval=n)`` works as with ASE's Trajectory.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.h5md`` file to create. Its folder must exist.
+    source : avimd.Simulation or avimd.AVI
+        What to sample.
+    fields : sequence of str
+        Which of ``"position"``, ``"velocity"``, ``"force"`` to write (default all three).
+    compression : str or None
+        h5py compression filter (e.g. ``"gzip"``) for the per-particle arrays.
+    precision : {"double", "single"}
+        float64 or float32 for the per-particle arrays (observables stay float64).
+    overwrite : bool
+        Replace an existing file (otherwise that is an error).
+    author : str
+        The ``h5md/author`` name.
+
+    Examples
+    --------
+    >>> writer = H5MDWriter("run.h5md", sim)                # doctest: +SKIP
+    >>> sim.run(1000 * units.fs, writers=[writer], interval=10 * units.fs)  # doctest: +SKIP
+    """
+
+    def __init__(self, path, source, fields=FIELDS, compression=None, precision="double",
+                 overwrite=False, author="N/A"):
+        fields = tuple(fields)
+        unknown = [f for f in fields if f not in FIELDS]
+        if unknown or not fields:
+            raise InputError(f"H5MDWriter: fields must be a non-empty subset of {FIELDS}, "
+                             f"got {fields}")
+        if precision not in ("double", "single"):
+            raise InputError(f"H5MDWriter: precision must be 'double' or 'single', "
+                             f"got {precision!r}")
+        self.path = check_output_path(path, "H5MD file", overwrite=overwrite)
+        self.dyn = source if hasattr(source, "sim") else None
+        self.sim = source.sim if self.dyn is not None else source
+        self.fields = fields
+        self.compression = compression
+        self.dtype = np.float64 if precision == "double" else np.float32
+        self.author = author
+        self._file = None
+        self.frames = 0
+
+    # -------------------------------------------------------------- writing
+    def _open(self):
+        import h5py
+
+        try:
+            f = h5py.File(self.path, "w")
+        except OSError as err:
+            raise InputError(f"H5MD file {str(self.path)!r} cannot be created: {err}") from err
+        n = self.sim.n_atoms
+        h = f.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1], dtype=np.int32)
+        h.create_group("author").attrs["name"] = self.author
+        c = h.create_group("creator")
+        c.attrs["name"] = "avimd"
+        c.attrs["version"] = __version__
+        traj = f.create_group("particles/trajectory")
+        box = traj.create_group("box")
+        box.attrs["dimension"] = 3
+        box.attrs["boundary"] = np.array([b"periodic" if p else b"none" for p in self.sim.pbc])
+        first = None
+        for name in self.fields:
+            g = traj.create_group(name)
+            g.create_dataset("value", (0, n, 3), maxshape=(None, n, 3), chunks=(1, n, 3),
+                             dtype=self.dtype, compression=self.compression)
+            g["value"].attrs["unit"] = UNITS[name]
+            if first is None:
+                first = g
+                g.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(1024,))
+                g.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64,
+                                 chunks=(1024,))
+                g["time"].attrs["unit"] = "ps"
+            else:
+                g["step"] = first["step"]
+                g["time"] = first["time"]
+        if self.sim.pbc.any():
+            e = box.create_group("edges")
+            e.create_dataset("value", (0, 3), maxshape=(None, 3), dtype=np.float64,
+                             chunks=(1024, 3))
+            e["value"].attrs["unit"] = "Angstrom"
+            e["step"] = first["step"]
+            e["time"] = first["time"]
+        obs = f.create_group("observables")
+        for name, shape, unit in self._observable_specs():
+            g = obs.create_group(name)
+            g.create_dataset("value", (0, *shape), maxshape=(None, *shape), dtype=np.float64,
+                             chunks=(1024, *shape))
+            g["value"].attrs["unit"] = unit
+            g["step"] = first["step"]
+            g["time"] = first["time"]
+        bonds = self._bonds()
+        if bonds is not None:
+            con = f.create_group("connectivity")
+            con.create_dataset("bonds", data=bonds)
+            con["bonds"].attrs["particles_group"] = traj.ref
+        par = f.create_group("parameters/avimd")
+        par.create_dataset("subsystem_names", data=np.array(self.sim.names, dtype="S"))
+        par.create_dataset("subsystem_dt_ps", data=np.array([s.dt / PS for s in
+                                                             self.sim.subsystems]))
+        par.create_dataset("subsystem_potentials", data=np.array(
+            [type(s.potential).__name__ for s in self.sim.subsystems], dtype="S"))
+        par.create_dataset("masses", data=self.sim.masses)
+        par.create_dataset("species", data=self.sim.numbers)
+        f.flush()
+        self._file = f
+
+    def _observable_specs(self):
+        specs = [("kinetic_energy", (), "eV"), ("potential_energy", (), "eV"),
+                 ("total_energy", (), "eV"), ("linear_momentum", (3,), "amu Angstrom ps-1"),
+                 ("angular_momentum", (3,), "amu Angstrom2 ps-1"), ("time", (), "ps")]
+        specs += [(f"potential_energy_{name}", (), "eV") for name in self.sim.names]
+        return specs
+
+    def _bonds(self):
+        from potentials import HarmonicBond
+
+        found = [s.potential.terms for s in self.sim.subsystems
+                 if isinstance(s.potential, HarmonicBond) and len(s.potential.terms)]
+        return np.concatenate(found) if found else None
+
+    def write(self):
+        """Append the simulation's current (synchronized) state as one frame and flush."""
+        if self._file is None:
+            self._open()
+        f, sim = self._file, self.sim
+        i = self.frames
+        step = self.dyn.nsteps if self.dyn is not None else i
+        data = {"position": sim.get_positions(), "velocity": sim.get_velocities() * PS,
+                "force": sim.get_forces() / KJ_PER_MOL}
+        traj = f["particles/trajectory"]
+        first = traj[self.fields[0]]
+        for key in ("step", "time"):
+            first[key].resize(i + 1, axis=0)
+        first["step"][i] = step
+        first["time"][i] = sim.time / PS
+        for name in self.fields:
+            d = traj[name]["value"]
+            d.resize(i + 1, axis=0)
+            d[i] = data[name]
+        if "edges" in traj["box"]:
+            d = traj["box/edges/value"]
+            d.resize(i + 1, axis=0)
+            d[i] = np.diag(sim.cell)
+        ke, energies = sim.kinetic_energy(), sim.potential_energy(per_subsystem=True)
+        pe = sum(energies.values())
+        values = {"kinetic_energy": ke, "potential_energy": pe, "total_energy": ke + pe,
+                  "linear_momentum": sim.linear_momentum() * PS,
+                  "angular_momentum": sim.angular_momentum() * PS, "time": sim.time / PS}
+        values.update({f"potential_energy_{k}": e for k, e in energies.items()})
+        obs = f["observables"]
+        for name, value in values.items():
+            d = obs[name]["value"]
+            d.resize(i + 1, axis=0)
+            d[i] = value
+        f.flush()
+        self.frames += 1
+
+    def __call__(self):
+        self.write()
+
+    def close(self):
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def read_h5md_observables(path):
+    """``(time_ps, {name: values}, periodic)`` from an avimd H5MD file's observables."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            obs = f["observables"]
+            series = {name: obs[name]["value"][()] for name in obs}
+            t = obs["time"]["value"][()] if "time" in obs else f[
+                "particles/trajectory/position/time"][()]
+            boundary = f["particles/trajectory/box"].attrs.get("boundary", [])
+            periodic = any(b in (b"periodic", "periodic") for b in boundary)
+    except (OSError, KeyError) as err:
+        raise InputError(f"H5MD file {str(path)!r} is corrupt, truncated or not an avimd H5MD "
+                         f"file: {err}") from err
+    return t, series, periodic
