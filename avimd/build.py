@@ -2,7 +2,6 @@
 
 import numpy as np
 from ase import Atoms, units
-from ase.md.velocitydistribution import MaxwellBoltzmannDistribution
 
 from .subsystems import Subsystem
 
@@ -34,7 +33,9 @@ def polymer_cluster(n_chains=8, n_beads=12, temperature_K=30.0, seed=0):
                 angles.append((first + i - 2, first + i - 1, first + i))
     pos = np.array(pos) + rng.normal(scale=0.05, size=(len(pos), 3))
     atoms = Atoms(f"Ar{len(pos)}", positions=pos)
-    MaxwellBoltzmannDistribution(atoms, temperature_K=temperature_K, rng=rng)
+    kt = units.kB * temperature_K
+    masses = atoms.get_masses()[:, None]
+    atoms.set_momenta(rng.normal(size=pos.shape) * np.sqrt(kt * masses))  # Maxwell-Boltzmann
     return atoms, np.array(bonds), np.array(angles)
 
 

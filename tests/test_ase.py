@@ -1,0 +1,126 @@
+"""ASE integration: AVI as a MolecularDynamics, ASE calculators as subsystems, and the project's
+potentials as an ASE calculator, all checked against ASE itself."""
+
+import numpy as np
+import pytest
+from ase import units
+from ase.build import bulk
+from ase.calculators.emt import EMT
+from ase.calculators.fd import calculate_numerical_forces
+from ase.calculators.lj import LennardJones as AseLJ
+from ase.io import read
+from ase.md.verlet import VelocityVerlet
+from ase.optimize import BFGS
+
+from avimd import AVI, InputError, Simulation, Subsystem
+from avimd.calculator import PotentialCalculator
+from potentials import ASECalculator, HarmonicBond, LennardJones
+
+from conftest import ARGON, lj_cluster
+
+
+class CountingEMT(EMT):
+    calls = 0
+
+    def calculate(self, *args, **kwargs):
+        CountingEMT.calls += 1
+        super().calculate(*args, **kwargs)
+
+
+def copper(seed=0):
+    atoms = bulk("Cu", cubic=True).repeat((2, 2, 2))
+    atoms.rattle(0.05, seed=seed)
+    atoms.set_velocities(np.random.default_rng(seed).normal(scale=0.01, size=(len(atoms), 3)))
+    return atoms
+
+
+def test_avi_with_ase_calculator_matches_velocity_verlet_step_by_step(tmp_path):
+    dt = 5 * units.fs
+    ref = copper()
+    ref.calc = EMT()
+    ours = copper()
+    CountingEMT.calls = 0
+    ours.calc = CountingEMT()
+    vv = VelocityVerlet(ref, timestep=dt)
+    dyn = AVI(ours, timestep=dt, trajectory=str(tmp_path / "md.traj"),
+              logfile=str(tmp_path / "md.log"))
+    for _ in range(15):
+        vv.run(1)
+        dyn.run(1)
+        assert np.allclose(ours.positions, ref.positions, rtol=0, atol=1e-12)
+        assert np.allclose(ours.get_momenta(), ref.get_momenta(), rtol=0, atol=1e-12)
+        assert np.isclose(ours.get_potential_energy(), ref.get_potential_energy(), atol=1e-10)
+    # one force evaluation per step (and one at t = 0): nothing extra for logging or writing
+    assert CountingEMT.calls == 15 + 1
+    frames = read(tmp_path / "md.traj", index=":")
+    assert len(frames) == 16
+    assert np.allclose(frames[-1].positions, ref.positions, atol=1e-12)
+    assert np.allclose(frames[-1].get_forces(), ref.get_forces(), atol=1e-10)
+    log = (tmp_path / "md.log").read_text().splitlines()
+    assert log[0].split()[:2] == ["Time[ps]", "Etot[eV]"] and len(log) == 17
+    assert dyn.get_time() == pytest.approx(15 * dt)
+
+
+def test_ase_calculator_on_a_subset_beside_compiled_subsystems():
+    # LJ from ASE's own calculator on atoms 0..5 must equal avimd's LJ kernel on the same atoms
+    atoms = lj_cluster(n_side=2)
+    sub = list(range(6))
+    ase_lj = ASECalculator(AseLJ(epsilon=ARGON["epsilon"], sigma=ARGON["sigma"], rc=8.0,
+                                 smooth=False))
+    bond = Subsystem(HarmonicBond([(5, 6), (6, 7)], 0.5, 3.9), 0.7 * units.fs, name="bond")
+    a = Simulation(atoms, [Subsystem(ase_lj, 2.3 * units.fs, particles=sub, name="nb"), bond])
+    b = Simulation(atoms, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2.3 * units.fs,
+                                     particles=sub, name="nb"),
+                           Subsystem(HarmonicBond([(5, 6), (6, 7)], 0.5, 3.9), 0.7 * units.fs,
+                                     name="bond")])
+    p0 = a.linear_momentum()
+    a.run(400 * units.fs)
+    b.run(400 * units.fs)
+    assert np.allclose(a.get_positions(), b.get_positions(), rtol=0, atol=1e-10)
+    assert np.allclose(a.get_velocities(), b.get_velocities(), rtol=0, atol=1e-12)
+    assert np.abs(a.linear_momentum() - p0).max() < 1e-14
+    assert a.force_evaluations == b.force_evaluations
+
+
+def test_potential_calculator_passes_ases_numerical_force_check():
+    atoms = bulk("Ar", "fcc", a=5.3, cubic=True).repeat(2)
+    atoms.rattle(0.1, seed=1)
+    atoms.calc = PotentialCalculator([LennardJones(cutoff=5.0, **ARGON)])
+    f = atoms.get_forces()
+    fd = calculate_numerical_forces(atoms, eps=1e-4)
+    assert np.abs(f).max() > 1e-3
+    assert np.allclose(f, fd, atol=1e-7)
+
+
+def test_potential_calculator_drives_ase_optimizer_and_ase_md():
+    atoms = lj_cluster(n_side=2)
+    atoms.calc = PotentialCalculator([LennardJones(cutoff=8.0, **ARGON)])
+    assert BFGS(atoms, logfile=None).run(fmax=1e-4, steps=500)
+    assert np.abs(atoms.get_forces()).max() < 1e-4
+    # ASE's own VelocityVerlet with our calculator = avimd with the same potential
+    start = lj_cluster(n_side=2)
+    ref = start.copy()
+    ref.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    VelocityVerlet(ref, timestep=4 * units.fs).run(50)
+    sim = Simulation(start, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 4 * units.fs)])
+    sim.run(50 * 4 * units.fs)
+    assert np.allclose(sim.get_positions(), ref.positions, rtol=0, atol=1e-11)
+    assert np.isclose(sim.potential_energy(), ref.get_potential_energy(), atol=1e-12)
+
+
+def test_avi_needs_a_calculator_or_subsystems():
+    atoms = lj_cluster(n_side=2)
+    with pytest.raises(InputError, match="no calculator and no subsystems"):
+        AVI(atoms, 1.0)
+
+
+def test_avi_with_subsystems_and_observers():
+    atoms = lj_cluster(n_side=2)
+    subs = [Subsystem(LennardJones(cutoff=8.0, **ARGON), 3 * units.fs)]
+    dyn = AVI(atoms, 12 * units.fs, subsystems=subs)
+    seen = []
+    dyn.attach(lambda: seen.append(dyn.atoms.get_total_energy()), interval=2)
+    dyn.run(10)
+    assert len(seen) == 6  # steps 0, 2, ..., 10
+    assert np.ptp(seen) < 1e-4 * abs(seen[0])
+    assert dyn.sim.force_evaluations["lennardjones0"] == 10 * 4 + 1

@@ -1,0 +1,196 @@
+"""Trajectories (.traj and H5MD) read back by ASE, h5py and MDAnalysis, and `avimd check`."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import h5py
+import MDAnalysis as mda
+import numpy as np
+import pytest
+from ase import units
+from ase.io import Trajectory, read, write
+
+from avimd import AVI, H5MDWriter, InputError, Simulation, Subsystem
+from avimd.cli import main
+from avimd.build import polymer_cluster, polymer_subsystems
+from potentials import LennardJones
+
+from conftest import ARGON, lj_cluster
+
+PS = 1000 * units.fs
+
+
+@pytest.fixture
+def polymer_run(tmp_path):
+    atoms, bonds, angles = polymer_cluster(n_chains=2, n_beads=6)
+    traj, h5 = tmp_path / "run.traj", tmp_path / "run.h5md"
+    dyn = AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
+              trajectory=str(traj), h5md=h5, loginterval=2)
+    dyn.run(10)
+    dyn.h5md.close()
+    return dyn, traj, h5, atoms
+
+
+def test_traj_and_h5md_hold_the_same_frames(polymer_run):
+    dyn, traj, h5, _ = polymer_run
+    frames = read(traj, index=":")
+    u = mda.Universe(str(h5))  # no topology file
+    assert len(frames) == len(u.trajectory) == 6
+    for atoms, ts in zip(frames, u.trajectory):
+        assert np.allclose(ts.positions, atoms.positions, rtol=0, atol=1e-5)
+        assert np.allclose(ts.velocities, atoms.get_velocities() * PS, rtol=1e-6, atol=1e-6)
+        assert np.isclose(ts.time, atoms.info["avimd_time"] / PS)
+        assert np.isclose(ts.data["total_energy"],
+                          atoms.get_kinetic_energy() + atoms.get_potential_energy(), atol=1e-10)
+        # forces written in kJ/(mol Å), read back by MDAnalysis in its own kJ/(mol Å)
+        assert np.allclose(ts.forces, atoms.get_forces() * units.mol / units.kJ, rtol=1e-5,
+                           atol=1e-5)
+    assert ts.dimensions is None  # open system: no box edges
+
+
+def test_h5md_opens_with_a_topology_file(polymer_run, tmp_path):
+    dyn, traj, h5, atoms = polymer_run
+    pdb = tmp_path / "top.pdb"
+    write(pdb, atoms)
+    u = mda.Universe(str(pdb), str(h5))
+    assert len(u.trajectory) == 6 and u.atoms.n_atoms == len(atoms)
+    u.trajectory[-1]
+    last = read(traj, index=-1)
+    assert np.allclose(u.atoms.positions, last.positions, atol=1e-5)
+
+
+def test_h5md_layout_follows_the_spec(polymer_run):
+    dyn, _, h5, atoms = polymer_run
+    with h5py.File(h5, "r") as f:
+        assert list(f["h5md"].attrs["version"]) == [1, 1]
+        assert f["h5md/creator"].attrs["name"] == "avimd"
+        assert "name" in f["h5md/author"].attrs
+        box = f["particles/trajectory/box"]
+        assert box.attrs["dimension"] == 3 and list(box.attrs["boundary"]) == [b"none"] * 3
+        pos = f["particles/trajectory/position"]
+        assert pos["value"].attrs["unit"] == "Angstrom" and pos["time"].attrs["unit"] == "ps"
+        assert f["particles/trajectory/velocity/step"] == pos["step"]  # hard links
+        assert list(pos["step"][()]) == [0, 2, 4, 6, 8, 10]
+        bonds = f["connectivity/bonds"][()]
+        assert bonds.shape == (10, 2)
+        assert f[f["connectivity/bonds"].attrs["particles_group"]] == f["particles/trajectory"]
+        obs = f["observables"]
+        for name in ("kinetic_energy", "potential_energy", "total_energy", "linear_momentum",
+                     "angular_momentum", "time", "potential_energy_bonds",
+                     "potential_energy_angles", "potential_energy_lj"):
+            assert obs[name]["value"].shape[0] == 6, name
+        parts = sum(obs[f"potential_energy_{n}"]["value"][()] for n in ("bonds", "angles", "lj"))
+        assert np.allclose(parts, obs["potential_energy"]["value"][()], rtol=1e-12)
+
+
+def test_periodic_h5md_has_time_dependent_edges_and_options(tmp_path):
+    atoms = lj_cluster(n_side=3)
+    atoms.set_cell([24.0, 25.0, 26.0])
+    atoms.pbc = True
+    sim = Simulation(atoms, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 5 * units.fs)])
+    w = H5MDWriter(tmp_path / "p.h5md", sim, fields=("position",), precision="single",
+                   compression="gzip")
+    sim.run(100 * units.fs, writers=[w], interval=20 * units.fs)
+    w.close()
+    with h5py.File(tmp_path / "p.h5md", "r") as f:
+        traj = f["particles/trajectory"]
+        assert set(traj) == {"box", "position"}
+        assert traj["position/value"].dtype == np.float32
+        assert traj["position/value"].compression == "gzip"
+        assert traj["box/edges/value"].shape == (5, 3)
+    u = mda.Universe(str(tmp_path / "p.h5md"))
+    assert len(u.trajectory) == 5
+    assert np.allclose(u.trajectory[0].dimensions[:3], [24.0, 25.0, 26.0])
+
+
+def test_simulation_run_takes_ase_and_h5md_writers(tmp_path):
+    sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 3.0)])
+    h = H5MDWriter(tmp_path / "s.h5md", sim)
+    with Trajectory(str(tmp_path / "s.traj"), "w") as t:
+        sim.run(100.0, writers=[h, t], interval=25.0)
+    h.close()
+    frames = read(tmp_path / "s.traj", index=":")
+    assert len(frames) == 4 and len(mda.Universe(str(tmp_path / "s.h5md")).trajectory) == 4
+    assert np.isclose(frames[-1].info["avimd_time"], 100.0)
+
+
+def test_h5md_survives_sigkill_with_every_frame_written(tmp_path):
+    path = tmp_path / "killed.h5md"
+    script = textwrap.dedent(f"""
+        import sys, time
+        sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from conftest import lj_cluster, ARGON
+        from avimd import Simulation, Subsystem, H5MDWriter
+        from potentials import LennardJones
+        sim = Simulation(lj_cluster(), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 3.0)])
+        w = H5MDWriter({str(path)!r}, sim)
+        while True:
+            sim.run(3.0)
+            w.write()
+            print(w.frames, flush=True)
+            time.sleep(0.002)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    written = 0
+    deadline = time.time() + 120
+    while written < 25 and time.time() < deadline:
+        written = int(proc.stdout.readline())
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert written >= 25
+    with h5py.File(path, "r") as f:
+        n = f["particles/trajectory/position/value"].shape[0]
+    assert n >= written  # every frame reported before the kill is there
+    u = mda.Universe(str(path))
+    assert len(u.trajectory) == n
+    u.trajectory[-1]
+    assert np.isfinite(u.atoms.positions).all()
+
+
+def test_bad_output_paths(tmp_path):
+    sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 3.0)])
+    with pytest.raises(InputError, match=r"folder .*nowhere.* does not exist"):
+        H5MDWriter(tmp_path / "nowhere" / "x.h5md", sim)
+    with pytest.raises(InputError, match="is a folder, not a file"):
+        H5MDWriter(tmp_path, sim)
+    (tmp_path / "old.h5md").write_bytes(b"precious")
+    with pytest.raises(InputError, match="already exists; pass overwrite=True"):
+        H5MDWriter(tmp_path / "old.h5md", sim)
+    assert (tmp_path / "old.h5md").read_bytes() == b"precious"
+    H5MDWriter(tmp_path / "old.h5md", sim, overwrite=True).write()
+    atoms = lj_cluster(n_side=2)
+    with pytest.raises(InputError, match=r"trajectory .*missing.* does not exist"):
+        AVI(atoms, 1.0, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)],
+            trajectory=str(tmp_path / "missing" / "a.traj"))
+    with pytest.raises(InputError, match="fields must be"):
+        H5MDWriter(tmp_path / "f.h5md", sim, fields=("position", "charge"))
+
+
+def test_check_command_reports_and_fails_on_tolerance(polymer_run, tmp_path, capsys):
+    _, traj, h5, _ = polymer_run
+    assert main(["check", str(traj), "--tol-momentum", "1e-12"]) == 0
+    out = capsys.readouterr().out
+    assert "linear_momentum" in out and "angular_momentum" in out and "total_energy" in out
+    assert main(["check", str(h5), "--tol-energy", "1e-9", "--plot",
+                 str(tmp_path / "c.png")]) == 1
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+    bad = tmp_path / "bad.h5md"
+    bad.write_bytes(b"not hdf5 at all")
+    assert main(["check", str(bad)]) == 2
+    assert "corrupt, truncated" in capsys.readouterr().err
+
+
+def test_check_flags_angular_momentum_under_pbc(tmp_path, capsys):
+    atoms = lj_cluster(n_side=3)
+    atoms.set_cell([24.0, 25.0, 26.0])
+    atoms.pbc = True
+    sim = Simulation(atoms, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 5 * units.fs)])
+    with Trajectory(str(tmp_path / "p.traj"), "w") as t:
+        sim.run(200 * units.fs, writers=[t], interval=20 * units.fs)
+    assert main(["check", str(tmp_path / "p.traj"), "--tol-momentum", "1e-12"]) == 0
+    out = capsys.readouterr().out
+    assert "not conserved under periodic boundaries" in out
