@@ -23,8 +23,6 @@ EVENTS_PER_CALL = 1 << 20
 #: end of a run: such an event is processed in that run, and the subsystem counts as synchronized.
 TIME_TOLERANCE = 1e-9
 
-_STATUS_TEXT = {_loop.NONFINITE: "a non-finite force or energy"}
-
 
 def _nonnegative(value, what):
     try:

@@ -55,10 +55,8 @@ def main():
     subs = [Subsystem(HarmonicBond([(2 * b, 2 * b + 1)], k=30.0, r0=1.0), steps[b])
             for b in range(args.bonds)]
     t1 = time.perf_counter()
-    sim = Simulation(atoms, subs)
+    sim = Simulation(atoms, subs)  # the loop is compiled (or loaded from cache) here
     t2 = time.perf_counter()
-    Simulation(dimers(10), subs[:1] if False else [Subsystem(HarmonicBond([(0, 1)], 30.0, 1.0),
-                                                             0.3)]).run(1.0)  # warm
     n0 = sim.n_events
     t3 = time.perf_counter()
     sim.run(args.duration_fs * units.fs)

@@ -9,7 +9,7 @@ import numpy as np
 
 from avimd.errors import InputError
 
-from .kernel import as_kernel_arrays, STATUS_OVERFLOW  # noqa: F401  (re-exported for users)
+from .kernel import as_kernel_arrays
 
 
 class Potential:

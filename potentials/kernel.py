@@ -59,7 +59,7 @@ def as_kernel_arrays(idx, params, iwork, fwork):
     """Coerce a potential's arrays to the exact dtypes and layouts of :data:`KERNEL_SIGNATURE`."""
     idx = np.ascontiguousarray(idx, dtype=np.int64)
     if idx.ndim != 2:
-        idx = idx.reshape(len(idx), -1) if idx.size else np.zeros((0, 0), np.int64)
+        raise ValueError(f"kernel terms must be a 2-D (m, arity) array, got shape {idx.shape}")
     params = np.ascontiguousarray(params, dtype=np.float64)
     if params.ndim == 1:
         params = params.reshape(1, -1)
