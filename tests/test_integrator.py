@@ -37,7 +37,7 @@ def rel_err(a, b):
 
 def test_equal_steps_is_velocity_verlet_lj_cluster():
     atoms = lj_cluster()
-    dt = 5 * units.fs
+    dt = 2 * units.fs  # 1000 steps = 2 ps, short of the cluster's chaotic error growth
     sim = Simulation(atoms, [Subsystem(LennardJones(cutoff=RC, **ARGON), dt)])
     sim.run(1000 * dt)
     m = atoms.get_masses()
