@@ -31,7 +31,7 @@ def deviation(t, values):
             "drift_rate": drift}
 
 
-def conservation_table(t, series, periodic=False, time_unit="ps"):
+def conservation_table(t, series, periodic=False):
     """Rows ``(name, stats, note)`` for the standard conserved quantities in ``series``
     (a dict with any of 'linear_momentum', 'angular_momentum', 'total_energy')."""
     rows = []

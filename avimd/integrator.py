@@ -75,13 +75,13 @@ class AVI(MolecularDynamics):
     def _publish(self, atoms=None):
         """Put the synchronized state into the atoms (no force evaluation)."""
         atoms = self.atoms if atoms is None else atoms
-        state = self.sim.get_atoms()
-        atoms.set_positions(state.positions, apply_constraint=False)
-        atoms.set_momenta(state.get_momenta(), apply_constraint=False)
-        atoms.info["avimd_time"] = self.sim.time
-        atoms.calc = SinglePointCalculator(atoms, energy=state.calc.results["energy"],
-                                           free_energy=state.calc.results["energy"],
-                                           forces=state.calc.results["forces"])
+        sim = self.sim
+        energy = sim.potential_energy()
+        atoms.set_positions(sim.get_positions(), apply_constraint=False)
+        atoms.set_momenta(sim.masses[:, None] * sim.get_velocities(), apply_constraint=False)
+        atoms.info["avimd_time"] = sim.time
+        atoms.calc = SinglePointCalculator(atoms, energy=energy, free_energy=energy,
+                                           forces=sim.get_forces())
 
     def step(self):
         """Advance simulated time by one ``timestep``."""

@@ -174,10 +174,11 @@ class Simulation:
             Output interval [ASE time units] (default: only at the end of the run).
         """
         d = _nonnegative(duration, "duration")
-        if not writers:
+        if interval is None:
             self._advance(self._time + d)
+            _write_all(writers, self)
             return
-        every = d if interval is None else _nonnegative(interval, "interval")
+        every = _nonnegative(interval, "interval")
         if every <= 0.0:
             raise InputError(f"run: interval = {interval!r} must be > 0")
         start, n_out = self._time, int(math.floor(d / every + 1e-9))

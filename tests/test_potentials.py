@@ -31,14 +31,7 @@ def _mi(d, box):
 
 def evaluate(potential, x, box):
     """Energy and forces straight from the kernel, outside any simulation."""
-    box = np.asarray(box, dtype=float)
-    particles = np.asarray(potential.default_particles(len(x)))
-    idx, params, iw, fw = potential.kernel_arrays(particles, x, box)
-    forces = np.zeros((len(particles), 3))
-    e = potential.kernel(np.ascontiguousarray(x[particles]), box, idx, params, iw, fw, forces)
-    full = np.zeros_like(x)
-    full[particles] = forces
-    return e, full
+    return potential.evaluate(x, np.asarray(box, dtype=float))
 
 
 def cases():
