@@ -6,6 +6,7 @@ Displacements use the minimum image on periodic axes, so molecules may straddle 
 
 import math
 
+import numpy as np
 from numba import njit
 
 from .base import TermPotential
@@ -83,6 +84,48 @@ def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
+@njit(KERNEL_SIGNATURE, cache=True)
+def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l), params (k, n, phi0).
+
+    phi is the IUPAC dihedral (trans = pi), forces as in GROMACS's ``do_dih_fup``."""
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
+        kd, mult, phi0 = params[m, 0], params[m, 1], params[m, 2]
+        rij = np.empty(3)
+        rkj = np.empty(3)
+        rkl = np.empty(3)
+        for d in range(3):
+            rij[d] = minimum_image(x[i, d] - x[j, d], box[d])
+            rkj[d] = minimum_image(x[k, d] - x[j, d], box[d])
+            rkl[d] = minimum_image(x[k, d] - x[l, d], box[d])
+        mv = np.cross(rij, rkj)
+        nv = np.cross(rkj, rkl)
+        m2 = mv @ mv
+        n2 = nv @ nv
+        rkj2 = rkj @ rkj
+        nrkj = math.sqrt(rkj2)
+        if m2 == 0.0 or n2 == 0.0 or nrkj == 0.0:
+            continue  # collinear atoms: phi undefined, no torque
+        phi = math.atan2(nrkj * (rij @ nv), mv @ nv)
+        energy += kd * (1.0 + math.cos(mult * phi - phi0))
+        ddphi = -kd * mult * math.sin(mult * phi - phi0)
+        fi = -ddphi * nrkj / m2 * mv
+        fl = ddphi * nrkj / n2 * nv
+        p = (rij @ rkj) / rkj2
+        q = (rkl @ rkj) / rkj2
+        svec = p * fi - q * fl
+        fj = fi - svec
+        fk = fl + svec
+        for d in range(3):
+            forces[i, d] += fi[d]
+            forces[j, d] -= fj[d]
+            forces[k, d] -= fk[d]
+            forces[l, d] += fl[d]
+    return energy
+
+
 class HarmonicBond(TermPotential):
     """Harmonic bonds V = sum 1/2 k (r - r0)^2 (OpenMM's HarmonicBondForce convention).
 
@@ -130,4 +173,30 @@ class HarmonicAngle(TermPotential):
         super().__init__(triples, k=k, theta0=theta0)
 
 
-__all__ = ["HarmonicBond", "HarmonicAngle", "harmonic_bond_kernel", "harmonic_angle_kernel"]
+class Dihedral(TermPotential):
+    """Periodic (cosine) proper dihedrals V = sum k (1 + cos(n phi - phi0)), OpenMM's
+    PeriodicTorsionForce and CHARMM/AMBER's form.
+
+    Parameters
+    ----------
+    quads : array_like of int, shape (m, 4)
+        (i, j, k, l) global indices; phi is the angle between the (i, j, k) and (j, k, l) planes
+        (IUPAC: trans = pi).
+    k : float or array_like, shape (m,)
+        Barrier heights [eV].
+    n : float or array_like, shape (m,)
+        Multiplicities (usually integers 1..6).
+    phi0 : float or array_like, shape (m,)
+        Phase [rad].
+    """
+
+    arity = 4
+    terms_name = "quads"
+    kernel = staticmethod(periodic_torsion_kernel)
+
+    def __init__(self, quads, k, n, phi0):
+        super().__init__(quads, k=k, n=n, phi0=phi0)
+
+
+__all__ = ["HarmonicBond", "HarmonicAngle", "Dihedral", "harmonic_bond_kernel",
+           "harmonic_angle_kernel", "periodic_torsion_kernel"]

@@ -13,7 +13,7 @@ from numba import njit
 from avimd.errors import InputError
 
 from . import neighbors
-from .base import Potential
+from .base import Potential, to_local
 from .kernel import KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
 
 FORM_LJ = 0
@@ -43,8 +43,7 @@ def _pair_energy_forces(form, x, box, params, iwork, fwork, forces):
         if not neighbors.build_verlet_list(x, box, rc + skin, iwork, fwork):
             iwork[0] = STATUS_OVERFLOW
             return 0.0
-    off0 = neighbors.HEADER
-    nb0 = neighbors.HEADER + n + 1
+    _, _, off0, nb0 = neighbors.layout(iwork, n)
     rc2 = rc * rc
     bx, by, bz = box[0], box[1], box[2]
     energy = 0.0
@@ -91,12 +90,20 @@ class PairPotential(Potential):
 
     form = None
 
-    def __init__(self, cutoff, skin):
+    def __init__(self, cutoff, skin, exclusions=None):
         name = type(self).__name__
         self.cutoff = _positive(cutoff, "cutoff", name)
         self.skin = float(skin)
         if not (math.isfinite(self.skin) and self.skin >= 0.0):
             raise InputError(f"{name}: skin must be finite and >= 0, got {skin!r}")
+        ex = np.zeros((0, 2), np.int64) if exclusions is None else np.asarray(exclusions)
+        if ex.size == 0:
+            ex = ex.reshape(0, 2)
+        if ex.ndim != 2 or ex.shape[1] != 2 or (ex.size and
+                                                not np.issubdtype(ex.dtype, np.integer)):
+            raise InputError(f"{name}: exclusions must be an (m, 2) array of atom index pairs, "
+                             f"got {ex.dtype} array of shape {ex.shape}")
+        self.exclusions = np.ascontiguousarray(ex, dtype=np.int64)
 
     def _row(self):
         raise NotImplementedError
@@ -108,14 +115,26 @@ class PairPotential(Potential):
         return row
 
     def validate(self, particles, n_atoms, box, where):
+        if self.exclusions.size:
+            outside = np.setdiff1d(self.exclusions, particles)
+            if outside.size:
+                raise InputError(f"{where}: {type(self).__name__} excludes a pair with atom "
+                                 f"{outside[0]}, which is not among the subsystem's particles")
         periodic = box[box > 0]
         if periodic.size and self.cutoff > 0.5 * periodic.min():
             raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff} Å is longer "
                              f"than half the shortest periodic box length "
                              f"({periodic.min()} Å); use a smaller cutoff or a larger box")
 
+    def exclusion_csr(self, particles):
+        """The exclusions in local indices, as the CSR stored in the list workspace."""
+        if not self.exclusions.size:
+            return None
+        return neighbors.exclusion_arrays(len(particles), to_local(self.exclusions, particles))
+
     def arrays(self, particles, positions, box):
-        iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin)
+        iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin,
+                                          self.exclusion_csr(particles))
         return np.zeros((0, 0), np.int64), self.params_row().reshape(1, -1), iwork, fwork
 
     def grow(self, iwork, fwork):
@@ -139,6 +158,8 @@ class LennardJones(PairPotential):
         Cutoff radius [Å]; energy shifted to zero and force truncated there.
     skin : float, optional
         Verlet-list skin [Å] (default 0.3 sigma, LAMMPS's default in LJ units).
+    exclusions : array_like of int, shape (m, 2), optional
+        Atom pairs (global indices) that do not interact (bonded neighbours).
 
     Examples
     --------
@@ -149,17 +170,17 @@ class LennardJones(PairPotential):
     form = FORM_LJ
     kernel = staticmethod(lj_kernel)
 
-    def __init__(self, epsilon, sigma, cutoff, skin=None):
+    def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None):
         self.epsilon = _finite(epsilon, "epsilon", "LennardJones")
         self.sigma = _positive(sigma, "sigma", "LennardJones")
-        super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin)
+        super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin, exclusions)
 
     def _row(self):
         return np.array([self.cutoff, self.skin, self.epsilon, self.sigma, 0.0, 0.0])
 
     def parameters(self):
         return {"epsilon": self.epsilon, "sigma": self.sigma, "cutoff": self.cutoff,
-                "skin": self.skin}
+                "skin": self.skin, "exclusions": self.exclusions}
 
 
 class Morse(PairPotential):
@@ -177,24 +198,26 @@ class Morse(PairPotential):
         Cutoff radius [Å].
     skin : float, optional
         Verlet-list skin [Å] (default 0.1 cutoff).
+    exclusions : array_like of int, shape (m, 2), optional
+        Atom pairs (global indices) that do not interact.
     """
 
     form = FORM_MORSE
     kernel = staticmethod(morse_kernel)
 
-    def __init__(self, D, alpha, r0, cutoff, skin=None):
+    def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None):
         self.D = _finite(D, "D", "Morse")
         self.alpha = _positive(alpha, "alpha", "Morse")
         self.r0 = _positive(r0, "r0", "Morse")
         cutoff = _positive(cutoff, "cutoff", "Morse")
-        super().__init__(cutoff, 0.1 * cutoff if skin is None else skin)
+        super().__init__(cutoff, 0.1 * cutoff if skin is None else skin, exclusions)
 
     def _row(self):
         return np.array([self.cutoff, self.skin, self.D, self.alpha, self.r0, 0.0])
 
     def parameters(self):
         return {"D": self.D, "alpha": self.alpha, "r0": self.r0, "cutoff": self.cutoff,
-                "skin": self.skin}
+                "skin": self.skin, "exclusions": self.exclusions}
 
 
 def _finite(value, name, owner):

@@ -108,3 +108,46 @@ def impulse_mts(x, v, m, fast_fn, slow_fn, dt_slow, n_inner, steps):
             v += 0.5 * h * fast_fn(x) / m[:, None]
         v += 0.5 * dt_slow * slow_fn(x) / m[:, None]
     return x, v
+
+
+def nonbonded_energy(x, q, eps, sig, rc, alpha, ke, box=(0, 0, 0), excluded=(), pairs14=(),
+                     s14_lj=0.5, s14_c=1 / 1.2):
+    """LJ (Lorentz-Berthelot, shifted) + DSF Coulomb over all pairs, written from the formulas."""
+    from math import erfc, exp, pi, sqrt
+
+    n = len(x)
+    skip = {tuple(sorted(p)) for p in excluded} | {tuple(sorted(p)) for p in pairs14}
+    scaled = {tuple(sorted(p)) for p in pairs14}
+    e_shift = erfc(alpha * rc) / rc
+    f_shift = erfc(alpha * rc) / rc ** 2 + 2 * alpha / sqrt(pi) * exp(-(alpha * rc) ** 2) / rc
+    energy = sum(-(erfc(alpha * rc) / (2 * rc) + alpha / sqrt(pi)) * ke * qi ** 2 for qi in q)
+    for i in range(n):
+        for j in range(i + 1, n):
+            key = (i, j)
+            if key in skip and key not in scaled:
+                continue
+            sl, sc = (s14_lj, s14_c) if key in scaled else (1.0, 1.0)
+            r = np.linalg.norm(min_image(x[i] - x[j], box))
+            if r >= rc:
+                continue
+            e_ij, s_ij = sqrt(eps[i] * eps[j]), 0.5 * (sig[i] + sig[j])
+            lj = 4 * e_ij * ((s_ij / r) ** 12 - (s_ij / r) ** 6 - (s_ij / rc) ** 12
+                             + (s_ij / rc) ** 6)
+            coul = ke * q[i] * q[j] * (erfc(alpha * r) / r - e_shift + f_shift * (r - rc))
+            energy += sl * lj + sc * coul
+    return energy
+
+
+def dihedral_energy(x, quads, k, n, phi0, box=(0, 0, 0)):
+    """Periodic torsions, phi from the plane normals (IUPAC sign convention)."""
+    e = 0.0
+    for (i, j, kk, l), kd, m, p0 in zip(quads, np.broadcast_to(k, len(quads)),
+                                        np.broadcast_to(n, len(quads)),
+                                        np.broadcast_to(phi0, len(quads))):
+        b1 = min_image(x[j] - x[i], box)
+        b2 = min_image(x[kk] - x[j], box)
+        b3 = min_image(x[l] - x[kk], box)
+        n1, n2 = np.cross(b1, b2), np.cross(b2, b3)
+        phi = np.arctan2(np.linalg.norm(b2) * (b1 @ n2), n1 @ n2)  # trans = pi
+        e += kd * (1 + np.cos(m * phi - p0))
+    return e

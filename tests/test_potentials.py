@@ -6,11 +6,11 @@ import pytest
 from ase import Atoms, units
 
 from avimd import Simulation, Subsystem
-from potentials import (REGISTRY, HarmonicAngle, HarmonicBond, LennardJones, Morse,
-                        UniformField, neighbors)
+from potentials import (COULOMB, REGISTRY, Dihedral, DSFCoulomb, HarmonicAngle, HarmonicBond,
+                        LennardJones, Morse, NonBonded, UniformField, neighbors)
 
-from reference import (angle_energy, bond_energy_forces, lj_energy_forces, morse_energy_forces,
-                       numerical_forces)
+from reference import (angle_energy, bond_energy_forces, dihedral_energy, lj_energy_forces,
+                       morse_energy_forces, nonbonded_energy, numerical_forces)
 
 BOX = np.array([12.0, 11.0, 13.0])
 
@@ -43,7 +43,20 @@ def cases():
         "HarmonicBond": HarmonicBond(pairs, k=np.linspace(1, 3, len(pairs)), r0=2.5),
         "HarmonicAngle": HarmonicAngle(triples, k=0.8, theta0=np.linspace(1.5, 2.2, 4)),
         "UniformField": UniformField([0.1, -0.2, 0.3]),
+        "Dihedral": Dihedral(QUADS, k=[0.1, 0.2, 0.05], n=[1, 2, 3], phi0=[0.0, 0.5, np.pi]),
+        "NonBonded": NonBonded(CHARGES, EPS, SIG, cutoff=5.4, alpha=0.25, exclusions=EXCL,
+                               pairs14=P14),
+        "DSFCoulomb": DSFCoulomb(CHARGES, cutoff=5.4, alpha=0.2),
     }
+
+
+QUADS = [(0, 1, 2, 3), (4, 5, 6, 7), (1, 2, 3, 9)]
+CHARGES = np.array([0.4, -0.8, 0.4, 0.3, -0.3, 0.41, -0.82, 0.41, 0.2, -0.2, 0.1, -0.1, 0.5,
+                    -0.5])
+EPS = np.where(np.arange(14) % 3 == 0, 0.0, 0.0067)  # some atoms without LJ, like water's H
+SIG = np.where(np.arange(14) % 3 == 0, 0.0, 3.1655)
+EXCL = [(0, 1), (1, 2), (0, 2)]
+P14 = [(4, 7)]
 
 
 def test_every_registered_potential_has_a_case():
@@ -80,6 +93,31 @@ def test_energies_match_numpy_references(periodic):
     a = pot["HarmonicAngle"]
     assert np.isclose(evaluate(a, x, box)[0],
                       angle_energy(x, a.terms, 0.8, np.linspace(1.5, 2.2, 4), box), rtol=1e-12)
+    d = pot["Dihedral"]
+    assert np.isclose(evaluate(d, x, box)[0],
+                      dihedral_energy(x, QUADS, [0.1, 0.2, 0.05], [1, 2, 3], [0, 0.5, np.pi], box),
+                      rtol=1e-12)
+    e_nb = nonbonded_energy(x, CHARGES, EPS, SIG, 5.4, 0.25, COULOMB, box, EXCL, P14)
+    assert np.isclose(evaluate(pot["NonBonded"], x, box)[0], e_nb, rtol=1e-12)
+    e_c = nonbonded_energy(x, CHARGES, 0 * EPS, SIG, 5.4, 0.2, COULOMB, box)
+    assert np.isclose(evaluate(pot["DSFCoulomb"], x, box)[0], e_c, rtol=1e-12)
+
+
+def test_dsf_energy_and_force_vanish_at_the_cutoff():
+    pot = DSFCoulomb([1.0, -1.0], cutoff=9.0, alpha=0.2)
+    self_energy = evaluate(pot, np.array([[0.0, 0, 0], [20.0, 0, 0]]), np.zeros(3))[0]
+    for r in (9.0 - 1e-6, 9.0 + 1e-6):
+        e, f = evaluate(pot, np.array([[0.0, 0, 0], [r, 0, 0]]), np.zeros(3))
+        assert abs(e - self_energy) < 1e-7 and np.abs(f).max() < 1e-6
+
+
+def test_exclusions_remove_exactly_the_excluded_pairs():
+    x = random_positions()
+    full = evaluate(LennardJones(0.0104, 3.4, cutoff=5.4), x, BOX)[0]
+    excl = [(0, 1), (2, 5), (7, 3)]
+    part = evaluate(LennardJones(0.0104, 3.4, cutoff=5.4, exclusions=excl), x, BOX)[0]
+    pair = sum(lj_energy_forces(x[list(p)], 0.0104, 3.4, 5.4, BOX)[0] for p in excl)
+    assert abs(pair) > 1e-5 and np.isclose(part, full - pair, rtol=1e-12)
 
 
 def test_lj_energy_is_zero_at_cutoff_and_force_truncated():
@@ -104,8 +142,7 @@ def test_verlet_list_holds_exactly_the_pairs_within_range(periodic):
     iw, fw = neighbors.allocate(x, box, r_list)
     assert neighbors.build_verlet_list(x, box, r_list, iw, fw)
     n = len(x)
-    off = iw[neighbors.HEADER:neighbors.HEADER + n + 1]
-    nb = iw[neighbors.HEADER + n + 1:]
+    off, nb = neighbors.neighbor_lists(iw, n)
     found = {(i, j) for i in range(n) for j in nb[off[i]:off[i + 1]]}
     d = x[:, None] - x[None]
     if periodic:
