@@ -3,6 +3,8 @@
 import numpy as np
 from ase import Atoms, units
 
+from .errors import InputError
+
 from .subsystems import Subsystem
 
 #: Argon-like bead parameters: LJ epsilon [eV], sigma [Å]; bond k [eV/Å²], r0 [Å]; angle k
@@ -48,3 +50,129 @@ def polymer_subsystems(bonds, angles, dt_bonds=4 * units.fs, dt_angles=6 * units
     return [Subsystem(HarmonicBond(bonds, b["k_bond"], b["r0"]), dt_bonds, name="bonds"),
             Subsystem(HarmonicAngle(angles, b["k_angle"], b["theta0"]), dt_angles, name="angles"),
             Subsystem(LennardJones(b["epsilon"], b["sigma"], b["cutoff"]), dt_pair, name="lj")]
+
+
+_KCAL = units.kcal / units.mol  # kcal/mol in eV
+
+#: Flexible water models (Wu, Tepper and Voth 2006; Paesani et al. 2006), in ASE units: bond and
+#: angle force constants for 1/2 k (x - x0)^2 [eV/Å², eV/rad²], r0 [Å], theta0 [rad], charges
+#: [e], O-O LJ [eV, Å] (no LJ on H).
+WATER_MODELS = {
+    "spc/fw": dict(k_bond=1059.162 * _KCAL, r0=1.012, k_angle=75.90 * _KCAL,
+                   theta0=np.radians(113.24), q_o=-0.82, q_h=0.41,
+                   epsilon_o=0.1554253 * _KCAL, sigma_o=3.165492),
+    "q-spc/fw": dict(k_bond=1059.162 * _KCAL, r0=1.000, k_angle=75.90 * _KCAL,
+                     theta0=np.radians(112.0), q_o=-0.84, q_h=0.42,
+                     epsilon_o=0.1554252 * _KCAL, sigma_o=3.165492),
+}
+_WATER_MASS = 15.999 + 2 * 1.008  # amu
+_AMU_PER_A3 = 0.602214076  # 1 g/cm^3 in amu/Å^3
+
+
+def _water_model(model):
+    key = str(model).lower()
+    if key not in WATER_MODELS:
+        raise InputError(f"water model {model!r} is not known; choose one of "
+                         f"{sorted(WATER_MODELS)}")
+    return WATER_MODELS[key]
+
+
+def _random_rotation(rng):
+    q = rng.normal(size=4)
+    a, b, c, d = q / np.linalg.norm(q)
+    return np.array([[a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c)],
+                     [2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b)],
+                     [2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d]])
+
+
+def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7):
+    """A periodic cubic box of flexible water at ``density`` [g/cm³].
+
+    Molecules sit on a shuffled cubic grid with random orientations, redrawn until no two atoms of
+    different molecules are closer than ``min_distance`` [Å]. The returned atoms carry their
+    charges (``initial_charges``), molecule index (``tags``) and topology in
+    ``atoms.info["bonds"]`` and ``atoms.info["angles"]``.
+
+    Examples
+    --------
+    >>> atoms = water_box(64)
+    >>> len(atoms), round(atoms.get_masses().sum() / atoms.get_volume() / 0.602214, 3)
+    (192, 1.0)
+    """
+    n = int(n_molecules)
+    if n < 1:
+        raise InputError(f"water_box: n_molecules must be >= 1, got {n_molecules!r}")
+    if not (float(density) > 0):
+        raise InputError(f"water_box: density must be > 0 g/cm^3, got {density!r}")
+    p = _water_model(model)
+    rng = np.random.default_rng(seed)
+    length = (n * _WATER_MASS / (float(density) * _AMU_PER_A3)) ** (1.0 / 3.0)
+    m = int(np.ceil(n ** (1.0 / 3.0) - 1e-9))
+    grid = (np.indices((m, m, m)).reshape(3, -1).T + 0.5) * (length / m)
+    sites = grid[rng.permutation(len(grid))[:n]]
+    half = 0.5 * p["theta0"]
+    local = p["r0"] * np.array([[0.0, 0.0, 0.0], [np.sin(half), np.cos(half), 0.0],
+                                [-np.sin(half), np.cos(half), 0.0]])
+    pos = np.zeros((3 * n, 3))
+    for w, site in enumerate(sites):
+        for _ in range(200):
+            trial = site + local @ _random_rotation(rng).T
+            if w == 0:
+                break
+            d = trial[:, None, :] - pos[None, :3 * w, :]
+            d -= length * np.round(d / length)
+            if np.sqrt((d ** 2).sum(-1)).min() > min_distance:
+                break
+        else:
+            raise InputError(f"water_box: could not place molecule {w} without overlap at "
+                             f"density {density}; lower the density or min_distance")
+        pos[3 * w:3 * w + 3] = trial
+    atoms = Atoms(("OHH" * n), positions=pos, cell=[length] * 3, pbc=True)
+    atoms.set_initial_charges(np.tile([p["q_o"], p["q_h"], p["q_h"]], n))
+    atoms.set_tags(np.repeat(np.arange(n), 3))
+    o = 3 * np.arange(n)
+    atoms.info["bonds"] = np.concatenate([np.column_stack([o, o + 1]),
+                                          np.column_stack([o, o + 2])])
+    atoms.info["angles"] = np.column_stack([o + 1, o, o + 2])
+    atoms.info["water_model"] = str(model).lower()
+    return atoms
+
+
+def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0):
+    """The usual split of flexible water into three subsystems, each on its own step.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+        From :func:`water_box` (charges and ``info["bonds"]``/``info["angles"]``).
+    dt : dict
+        Steps [ASE time units] for ``"bonds"``, ``"angles"`` and ``"nonbonded"``.
+    cutoff, alpha : float
+        Non-bonded cutoff [Å] and DSF damping [1/Å].
+    model : str, optional
+        Water model (default: the one the atoms were built with).
+
+    Returns
+    -------
+    list of Subsystem
+        ``bonds`` (HarmonicBond), ``angles`` (HarmonicAngle) and ``nonbonded`` (LJ on O-O plus
+        DSF Coulomb, intramolecular pairs excluded).
+    """
+    from potentials import HarmonicAngle, HarmonicBond, NonBonded
+
+    from .topology import Topology
+
+    missing = {"bonds", "angles", "nonbonded"} - set(dt)
+    if missing:
+        raise InputError(f"water_subsystems: dt needs the keys bonds, angles and nonbonded; "
+                         f"missing {sorted(missing)}")
+    p = _water_model(model or atoms.info.get("water_model", "spc/fw"))
+    top = Topology.from_atoms(atoms)
+    is_o = atoms.numbers == 8
+    nb = NonBonded(atoms.get_initial_charges(), np.where(is_o, p["epsilon_o"], 0.0),
+                   np.where(is_o, p["sigma_o"], 0.0), cutoff=cutoff, alpha=alpha, skin=skin,
+                   exclusions=top.exclusions())
+    return [Subsystem(HarmonicBond(top.bonds, p["k_bond"], p["r0"]), dt["bonds"], name="bonds"),
+            Subsystem(HarmonicAngle(top.angles, p["k_angle"], p["theta0"]), dt["angles"],
+                      name="angles"),
+            Subsystem(nb, dt["nonbonded"], name="nonbonded")]
