@@ -16,7 +16,7 @@ def polymer_cluster(n_chains=8, n_beads=12, temperature_K=30.0, seed=0):
     """An open cluster of bead-spring chains (argon-like beads, harmonic bonds and angles).
 
     Returns ``(atoms, bonds, angles)``: an :class:`ase.Atoms` with Maxwell-Boltzmann velocities
-    and the (m, 2) bond and (m, 3) angle index arrays.
+    and the (m, 2) bond and (m, 3) angle index arrays (also in ``atoms.info``).
     """
     rng = np.random.default_rng(seed)
     b = BEAD
@@ -35,6 +35,8 @@ def polymer_cluster(n_chains=8, n_beads=12, temperature_K=30.0, seed=0):
                 angles.append((first + i - 2, first + i - 1, first + i))
     pos = np.array(pos) + rng.normal(scale=0.05, size=(len(pos), 3))
     atoms = Atoms(f"Ar{len(pos)}", positions=pos)
+    atoms.info["bonds"] = np.array(bonds)
+    atoms.info["angles"] = np.array(angles)
     kt = units.kB * temperature_K
     masses = atoms.get_masses()[:, None]
     atoms.set_momenta(rng.normal(size=pos.shape) * np.sqrt(kt * masses))  # Maxwell-Boltzmann

@@ -31,17 +31,29 @@ def deviation(t, values):
             "drift_rate": drift}
 
 
-def conservation_table(t, series, periodic=False):
+def conservation_table(t, series, periodic=False, broken=None):
     """Rows ``(name, stats, note)`` for the standard conserved quantities in ``series``
-    (a dict with any of 'linear_momentum', 'angular_momentum', 'total_energy')."""
-    rows = []
-    for name in ("linear_momentum", "angular_momentum", "total_energy"):
-        if name not in series:
-            continue
-        note = "not conserved under periodic boundaries" if (
-            name == "angular_momentum" and periodic) else ""
-        rows.append((name, deviation(t, series[name]), note))
-    return rows
+    (a dict with any of 'linear_momentum', 'angular_momentum', 'total_energy').
+
+    ``broken`` maps a quantity to the reason it is not conserved (e.g. an external field);
+    angular momentum is marked as not conserved under periodic boundaries. Marked rows are
+    reported but never fail a tolerance."""
+    broken = dict(broken or {})
+    if periodic:
+        broken.setdefault("angular_momentum", "not conserved under periodic boundaries")
+    return [(name, deviation(t, series[name]), broken.get(name, ""))
+            for name in ("linear_momentum", "angular_momentum", "total_energy") if name in series]
+
+
+def broken_symmetries(subsystems, names):
+    """``{quantity: reason}`` for momenta that the subsystems' potentials do not conserve."""
+    out = {}
+    for quantity, attr, what in (("linear_momentum", "translation_invariant", "translation"),
+                                 ("angular_momentum", "rotation_invariant", "rotation")):
+        odd = [n for n, s in zip(names, subsystems) if not getattr(s.potential, attr, True)]
+        if odd:
+            out[quantity] = f"not conserved: {', '.join(odd)} not {what} invariant"
+    return out
 
 
 def format_table(rows, time_unit="ps"):

@@ -183,6 +183,9 @@ class NonBonded(PairPotential):
             raise InputError(f"{where}: {type(self).__name__} has {len(self.charges)} charges "
                              f"for {n_atoms} atoms (give one per atom of the system)")
         super().validate(particles, n_atoms, box, where)
+        if len(self.pairs14) and not np.isin(self.pairs14, particles).all():
+            raise InputError(f"{where}: {type(self).__name__} pairs14 reference atoms outside "
+                             "the subsystem's particles")
 
     def arrays(self, particles, positions, box):
         n = len(particles)

@@ -115,11 +115,6 @@ class PairPotential(Potential):
         return row
 
     def validate(self, particles, n_atoms, box, where):
-        if self.exclusions.size:
-            outside = np.setdiff1d(self.exclusions, particles)
-            if outside.size:
-                raise InputError(f"{where}: {type(self).__name__} excludes a pair with atom "
-                                 f"{outside[0]}, which is not among the subsystem's particles")
         periodic = box[box > 0]
         if periodic.size and self.cutoff > 0.5 * periodic.min():
             raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff} Å is longer "
@@ -127,10 +122,14 @@ class PairPotential(Potential):
                              f"({periodic.min()} Å); use a smaller cutoff or a larger box")
 
     def exclusion_csr(self, particles):
-        """The exclusions in local indices, as the CSR stored in the list workspace."""
-        if not self.exclusions.size:
+        """The exclusions in local indices, as the CSR stored in the list workspace. Pairs with
+        an atom outside the subsystem are dropped: they never interact here anyway (so a whole
+        system's exclusion list can serve a subsystem on a subset)."""
+        inside = np.isin(self.exclusions, particles).all(axis=1)
+        if not inside.any():
             return None
-        return neighbors.exclusion_arrays(len(particles), to_local(self.exclusions, particles))
+        return neighbors.exclusion_arrays(len(particles),
+                                          to_local(self.exclusions[inside], particles))
 
     def arrays(self, particles, positions, box):
         iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin,
@@ -159,7 +158,8 @@ class LennardJones(PairPotential):
     skin : float, optional
         Verlet-list skin [Å] (default 0.3 sigma, LAMMPS's default in LJ units).
     exclusions : array_like of int, shape (m, 2), optional
-        Atom pairs (global indices) that do not interact (bonded neighbours).
+        Atom pairs (global indices) that do not interact (bonded neighbours); pairs with an atom
+        outside the subsystem are ignored.
 
     Examples
     --------

@@ -1,0 +1,437 @@
+"""``avimd run CONFIG``: a TOML description of a run, validated whole before anything starts.
+
+Example (every key is listed in :data:`SCHEMA`)::
+
+    [system]
+    builder = "water_box"                 # or structure = "water.pdb" (ase.io or MDAnalysis)
+    options = { n_molecules = 64, seed = 0 }
+
+    [velocities]
+    temperature_K = 300.0
+    seed = 1
+    zero_momentum = true
+
+    [water]                               # the bonds / angles / non-bonded split
+    dt_fs = { bonds = 0.25, angles = 0.5, nonbonded = 1.0 }
+    cutoff = 6.0
+
+    [[subsystems]]                        # any other potential, on its own step
+    potential = "UniformField"
+    dt_fs = 2.0
+    select = { element = "O" }            # or "all", { range = [0, 30] }, { mdanalysis = "..." }
+    parameters = { force = [0.0, 0.0, -0.001] }
+
+    [run]
+    duration_ps = 1.0
+    sync_fs = 5.0                         # sampling interval (the run is a whole number of them)
+
+    [output]
+    traj = "run.traj"
+    h5md = "run.h5md"
+    interval_fs = 50.0
+    checkpoint = "run.npz"
+    checkpoint_interval_fs = 500.0
+    overwrite = true
+
+Parameters may name topology data instead of giving arrays: ``"bonds"``, ``"angles"``,
+``"dihedrals"``, ``"exclusions"`` (1-2 and 1-3 pairs), ``"pairs14"``, and ``"charges"`` (the
+atoms' charges).
+"""
+
+import math
+import sys
+import time as wallclock
+import tomllib
+from pathlib import Path
+
+import numpy as np
+from ase import units
+
+from .errors import InputError
+
+FS = units.fs
+SCHEMA = {
+    "system": {"builder", "options", "structure", "topology", "guess_bonds", "format"},
+    "velocities": {"temperature_K", "seed", "zero_momentum", "zero_rotation"},
+    "water": {"dt_fs", "cutoff", "alpha", "model", "skin"},
+    "subsystems": {"name", "potential", "dt_fs", "select", "parameters"},
+    "run": {"duration_ps", "sync_fs"},
+    "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
+               "overwrite"},
+}
+TOPOLOGY_WORDS = ("bonds", "angles", "dihedrals", "exclusions", "pairs14")
+
+
+class ConfigError(InputError):
+    """A bad configuration: names the key, the value and what was expected."""
+
+
+class Config:
+    """A parsed, validated configuration ready to :meth:`build` and :meth:`run`."""
+
+    def __init__(self, data, source="<config>", base=Path(".")):
+        self.source = source
+        self.base = Path(base)
+        self.data = data
+        self._check_keys()
+
+    @classmethod
+    def from_file(cls, path):
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"config {str(path)!r} does not exist")
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"config {str(path)!r} is not valid TOML: {err}") from err
+        return cls(data, str(path), path.parent)
+
+    @classmethod
+    def from_string(cls, text, source="<embedded>"):
+        return cls(tomllib.loads(text), source)
+
+    # ------------------------------------------------------------- checking
+    def error(self, key, value, expected):
+        return ConfigError(f"config {self.source}: {key} = {value!r}: expected {expected}")
+
+    def _check_keys(self):
+        unknown = set(self.data) - set(SCHEMA)
+        if unknown:
+            k = sorted(unknown)[0]
+            raise ConfigError(f"config {self.source}: unknown section [{k}]; known sections: "
+                              f"{', '.join(SCHEMA)}")
+        for section, allowed in SCHEMA.items():
+            entries = self.data.get(section, [] if section == "subsystems" else {})
+            if section == "subsystems":
+                if not isinstance(entries, list):
+                    raise self.error("subsystems", entries, "an array of tables "
+                                     "([[subsystems]])")
+                tables = [(f"subsystems[{i}]", e) for i, e in enumerate(entries)]
+            else:
+                tables = [(section, entries)]
+            for label, table in tables:
+                if not isinstance(table, dict):
+                    raise self.error(label, table, "a table")
+                bad = set(table) - allowed
+                if bad:
+                    k = sorted(bad)[0]
+                    raise ConfigError(f"config {self.source}: unknown key {label}.{k}; allowed: "
+                                      f"{', '.join(sorted(allowed))}")
+        if "system" not in self.data:
+            raise ConfigError(f"config {self.source}: missing section [system]")
+        if not self.data.get("subsystems") and "water" not in self.data:
+            raise ConfigError(f"config {self.source}: no subsystems: add [[subsystems]] tables "
+                              "or a [water] section")
+
+    def number(self, key, value, positive=True, allow_zero=False):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not math.isfinite(value):
+            raise self.error(key, value, "a finite number")
+        if positive and (value < 0 or (value == 0 and not allow_zero)):
+            raise self.error(key, value, "a number > 0" if not allow_zero else "a number >= 0")
+        return float(value)
+
+    def path(self, key, value, must_exist=True):
+        if not isinstance(value, str):
+            raise self.error(key, value, "a file path (string)")
+        p = Path(value) if Path(value).is_absolute() else self.base / value
+        if must_exist and not p.is_file():
+            raise self.error(key, value, f"an existing file (no such file {str(p)!r})")
+        return p
+
+    # ------------------------------------------------------------- building
+    def build_atoms(self):
+        """``(atoms, topology or None, universe or None)`` from [system]."""
+        from .build import polymer_cluster, water_box
+        from .topology import Topology
+
+        builders = {"water_box": water_box, "polymer_cluster": polymer_cluster}
+        sys_ = self.data["system"]
+        universe = None
+        if "builder" in sys_ and "structure" in sys_:
+            raise ConfigError(f"config {self.source}: [system] takes builder or structure, "
+                              "not both")
+        if "builder" in sys_:
+            name = sys_["builder"]
+            if name not in builders:
+                raise self.error("system.builder", name, f"one of {sorted(builders)}")
+            options = sys_.get("options", {})
+            if not isinstance(options, dict):
+                raise self.error("system.options", options, "a table of builder arguments")
+            try:
+                result = builders[name](**options)
+            except TypeError as err:
+                raise ConfigError(f"config {self.source}: system.options {options!r} do not fit "
+                                  f"the {name} builder: {err}") from err
+            atoms = result[0] if isinstance(result, tuple) else result
+        elif "structure" in sys_:
+            structure = self.path("system.structure", sys_["structure"])
+            topology_file = sys_.get("topology")
+            if topology_file is not None or sys_.get("guess_bonds"):
+                atoms, universe = self._read_mdanalysis(structure, topology_file)
+            else:
+                import ase.io
+
+                try:
+                    atoms = ase.io.read(structure, format=sys_.get("format"))
+                except Exception as err:
+                    raise self.error("system.structure", sys_["structure"],
+                                     f"a structure ase.io.read can read ({err})") from err
+        else:
+            raise ConfigError(f"config {self.source}: [system] needs builder or structure")
+        topology = None
+        if universe is not None:
+            topology = Topology.from_universe(universe, guess_bonds=bool(sys_.get("guess_bonds")))
+        elif "bonds" in atoms.info:
+            topology = Topology.from_atoms(atoms)
+        return atoms, topology, universe
+
+    def _read_mdanalysis(self, structure, topology_file):
+        import MDAnalysis as mda
+        from ase import Atoms
+
+        args = [str(self.path("system.topology", topology_file))] if topology_file else []
+        try:
+            u = mda.Universe(*args, str(structure))
+        except Exception as err:
+            raise self.error("system.structure", str(structure),
+                             f"a file MDAnalysis can read ({err})") from err
+        if hasattr(u.atoms, "elements"):
+            symbols = [e.capitalize() for e in u.atoms.elements]
+        else:
+            symbols = [t[:1].upper() for t in u.atoms.types]
+        dims = u.dimensions
+        atoms = Atoms(symbols, positions=u.atoms.positions,
+                      cell=dims[:3] if dims is not None else None, pbc=dims is not None)
+        if hasattr(u.atoms, "charges"):
+            atoms.set_initial_charges(u.atoms.charges)
+        return atoms, u
+
+    def select(self, key, spec, atoms, universe):
+        n = len(atoms)
+        if spec is None or spec == "all":
+            return None
+        if isinstance(spec, dict) and len(spec) == 1:
+            (kind, value), = spec.items()
+            if kind == "range":
+                if not (isinstance(value, list) and len(value) == 2
+                        and all(isinstance(v, int) for v in value)):
+                    raise self.error(f"{key}.range", value, "[start, stop] integers")
+                idx = np.arange(n)[value[0]:value[1]]
+            elif kind == "element":
+                idx = np.flatnonzero(np.array(atoms.get_chemical_symbols()) == value)
+            elif kind == "mdanalysis":
+                if universe is None:
+                    import MDAnalysis as mda
+
+                    universe = mda.Universe.empty(n, trajectory=True)
+                    universe.add_TopologyAttr("elements", atoms.get_chemical_symbols())
+                    universe.add_TopologyAttr("names", atoms.get_chemical_symbols())
+                    universe.atoms.positions = atoms.positions
+                try:
+                    idx = universe.select_atoms(value).indices
+                except Exception as err:
+                    raise self.error(f"{key}.mdanalysis", value,
+                                     f"a valid MDAnalysis selection ({err})") from err
+            else:
+                raise self.error(key, spec, "\"all\" or a table with one of range, element, "
+                                 "mdanalysis")
+            if len(idx) == 0:
+                raise self.error(key, spec, "a selection matching at least one atom")
+            return np.asarray(idx, dtype=np.int64)
+        raise self.error(key, spec, "\"all\" or a table with one of range, element, mdanalysis")
+
+    def subsystems(self, atoms, topology, universe):
+        from potentials import REGISTRY
+
+        from .build import water_subsystems
+        from .subsystems import Subsystem
+
+        subs = []
+        if "water" in self.data:
+            w = self.data["water"]
+            dt = w.get("dt_fs")
+            if not isinstance(dt, dict) or set(dt) != {"bonds", "angles", "nonbonded"}:
+                raise self.error("water.dt_fs", dt, "a table with bonds, angles and nonbonded")
+            steps = {k: self.number(f"water.dt_fs.{k}", v) * FS for k, v in dt.items()}
+            kwargs = {k: self.number(f"water.{k}", w[k], allow_zero=(k == "alpha"))
+                      for k in ("cutoff", "alpha", "skin") if k in w}
+            if "model" in w:
+                kwargs["model"] = w["model"]
+            subs += water_subsystems(atoms, steps, **kwargs)
+        for i, entry in enumerate(self.data.get("subsystems", [])):
+            key = f"subsystems[{i}]"
+            name = entry.get("potential")
+            if name not in REGISTRY:
+                raise self.error(f"{key}.potential", name, f"one of {sorted(REGISTRY)}")
+            if "dt_fs" not in entry:
+                raise ConfigError(f"config {self.source}: missing key {key}.dt_fs")
+            dt = self.number(f"{key}.dt_fs", entry["dt_fs"]) * FS
+            params = {}
+            for k, v in entry.get("parameters", {}).items():
+                params[k] = self._parameter(f"{key}.parameters.{k}", v, atoms, topology)
+            particles = self.select(f"{key}.select", entry.get("select"), atoms, universe)
+            try:
+                pot = REGISTRY[name](**params)
+            except TypeError as err:
+                raise ConfigError(f"config {self.source}: {key}.parameters do not fit {name}: "
+                                  f"{err}") from err
+            except InputError as err:
+                raise ConfigError(f"config {self.source}: {key}: {err}") from err
+            subs.append(Subsystem(pot, dt, particles=particles, name=entry.get("name")))
+        return subs
+
+    def _parameter(self, key, value, atoms, topology):
+        if isinstance(value, str) and value in TOPOLOGY_WORDS:
+            if topology is None:
+                raise self.error(key, value, "topology data, but the system has no bonds")
+            return {"bonds": topology.bonds, "angles": topology.angles,
+                    "dihedrals": topology.dihedrals, "exclusions": topology.exclusions(),
+                    "pairs14": topology.pairs14()}[value]
+        if value == "charges":
+            return atoms.get_initial_charges()
+        if isinstance(value, str):
+            raise self.error(key, value, f"a number, an array, 'charges' or one of "
+                             f"{TOPOLOGY_WORDS}")
+        return value
+
+    def velocities(self, atoms):
+        v = self.data.get("velocities")
+        if v is None:
+            return
+        temp = self.number("velocities.temperature_K", v.get("temperature_K", 0.0),
+                           allow_zero=True)
+        seed = v.get("seed", 0)
+        if not isinstance(seed, int):
+            raise self.error("velocities.seed", seed, "an integer")
+        rng = np.random.default_rng(seed)
+        m = atoms.get_masses()[:, None]
+        p = rng.normal(size=(len(atoms), 3)) * np.sqrt(units.kB * temp * m)
+        if v.get("zero_momentum", True):
+            p -= m * (p.sum(axis=0) / m.sum())
+        atoms.set_momenta(p)
+        if v.get("zero_rotation", False):
+            from ase.md.velocitydistribution import ZeroRotation
+
+            ZeroRotation(atoms)
+
+    def run_settings(self):
+        r = self.data.get("run", {})
+        duration = self.number("run.duration_ps", r.get("duration_ps", 1.0)) * 1000 * FS
+        sync = self.number("run.sync_fs", r.get("sync_fs", 10.0)) * FS
+        o = self.data.get("output", {})
+        out = {"overwrite": bool(o.get("overwrite", False))}
+        for key in ("traj", "h5md", "checkpoint"):
+            if key in o:
+                out[key] = self.path(f"output.{key}", o[key], must_exist=False)
+        for key, default in (("interval_fs", None), ("checkpoint_interval_fs", None)):
+            value = o.get(key, default)
+            if value is not None:
+                every = self.number(f"output.{key}", value) * FS
+                ratio = every / sync
+                if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+                    raise self.error(f"output.{key}", value,
+                                     f"a multiple of run.sync_fs = {sync / FS:g}")
+                out[key] = int(round(ratio))
+        return duration, sync, out
+
+    # --------------------------------------------------------------- running
+    def prepare(self):
+        """Build everything (atoms, subsystems, simulation, writers) or raise: nothing is
+        written or run before this succeeds."""
+        from .io.paths import check_output_path
+        from .simulation import Simulation
+
+        atoms, topology, universe = self.build_atoms()
+        self.velocities(atoms)
+        subs = self.subsystems(atoms, topology, universe)
+        duration, sync, out = self.run_settings()
+        for key in ("traj", "h5md", "checkpoint"):
+            if key in out:
+                check_output_path(out[key], f"output.{key}", overwrite=out["overwrite"])
+        sim = Simulation(atoms, subs)
+        return sim, duration, sync, out
+
+    def run(self, quiet=False, stream=sys.stdout):
+        """Run; return ``(simulation, times_ps, series)`` sampled every ``sync_fs``."""
+        from ase.io import Trajectory
+
+        from .io.h5md import H5MDWriter
+
+        sim, duration, sync, out = self.prepare()
+        writers = []
+        if "traj" in out:
+            writers.append(Trajectory(str(out["traj"]), "w"))
+        if "h5md" in out:
+            writers.append(H5MDWriter(out["h5md"], sim, overwrite=out["overwrite"]))
+        every = out.get("interval_fs", 1)
+        ckpt_every = out.get("checkpoint_interval_fs")
+        n_sync = max(1, int(round(duration / sync)))
+        series = {"linear_momentum": [], "angular_momentum": [], "total_energy": []}
+        times = []
+
+        def sample():
+            times.append(sim.time / (1000 * FS))
+            series["linear_momentum"].append(sim.linear_momentum())
+            series["angular_momentum"].append(sim.angular_momentum())
+            series["total_energy"].append(sim.total_energy())
+
+        from ._progress import Progress
+        from .simulation import _write_all
+
+        sample()
+        _write_all(writers, sim)
+        e0 = series["total_energy"][0]
+        progress = Progress(n_sync * sync / (1000 * FS), disable=quiet, stream=stream)
+        start = wallclock.perf_counter()
+        events0 = sim.n_events
+        try:
+            for i in range(1, n_sync + 1):
+                sim.run(sync)
+                sample()
+                if i % every == 0:
+                    _write_all(writers, sim)
+                if ckpt_every and i % ckpt_every == 0:
+                    sim.save_checkpoint(out["checkpoint"], overwrite=True)
+                wall = wallclock.perf_counter() - start
+                drift = (series["total_energy"][-1] - e0) / max(abs(e0), 1e-300)
+                progress.update(times[-1], (sim.n_events - events0) / max(wall, 1e-9), drift)
+        finally:
+            progress.close()
+            for w in writers:
+                w.close()
+        if "checkpoint" in out and not ckpt_every:
+            sim.save_checkpoint(out["checkpoint"], overwrite=True)
+        return sim, np.array(times), {k: np.array(v) for k, v in series.items()}
+
+
+#: The embedded default run (``avimd run`` with no CONFIG): bead-spring chains whose bonds, angles
+#: and LJ pair terms are three subsystems on 4, 6 and 10 fs (a 2 : 3 : 5 ratio r-RESPA cannot
+#: express), sampled at their 60 fs sync points.
+DEFAULT_CONFIG = """
+[system]
+builder = "polymer_cluster"
+options = { n_chains = 8, n_beads = 12, temperature_K = 30.0, seed = 0 }
+
+[[subsystems]]
+name = "bonds"
+potential = "HarmonicBond"
+dt_fs = 4.0
+parameters = { pairs = "bonds", k = 2.0, r0 = 3.8 }
+
+[[subsystems]]
+name = "angles"
+potential = "HarmonicAngle"
+dt_fs = 6.0
+parameters = { triples = "angles", k = 0.5, theta0 = 2.8 }
+
+[[subsystems]]
+name = "lj"
+potential = "LennardJones"
+dt_fs = 10.0
+parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
+
+[run]
+duration_ps = 100.0
+sync_fs = 60.0
+"""

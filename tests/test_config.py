@@ -1,0 +1,167 @@
+"""`avimd run CONFIG`: TOML runs from builders and structure files, and config errors."""
+
+import MDAnalysis as mda
+import numpy as np
+import pytest
+from ase.io import read, write
+
+from avimd import Simulation
+from avimd.build import polymer_cluster, water_box
+from avimd.cli import main
+from avimd.config import Config, ConfigError
+
+WATER = """
+[system]
+builder = "water_box"
+options = {{ n_molecules = 8, seed = 2 }}
+
+[velocities]
+temperature_K = 300.0
+seed = 4
+
+[water]
+dt_fs = {{ bonds = 0.25, angles = 0.5, nonbonded = 1.0 }}
+cutoff = 3.0
+
+[[subsystems]]
+name = "push"
+potential = "UniformField"
+dt_fs = 0.7
+select = {{ element = "O" }}
+parameters = {{ force = [0.0, 0.0, 0.001] }}
+
+[run]
+duration_ps = 0.05
+sync_fs = 1.0
+
+[output]
+traj = "{d}/w.traj"
+h5md = "{d}/w.h5md"
+interval_fs = 10.0
+checkpoint = "{d}/w.npz"
+checkpoint_interval_fs = 25.0
+"""
+
+
+def write_config(tmp_path, text, name="run.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_water_config_runs_with_outputs_and_checkpoint(tmp_path):
+    cfg = Config.from_file(write_config(tmp_path, WATER.format(d=tmp_path)))
+    sim, t, series = cfg.run(quiet=True)
+    assert sim.names == ["bonds", "angles", "nonbonded", "push"]
+    o = np.flatnonzero(sim.numbers == 8)
+    assert np.array_equal(sim.subsystems[3].particles, o)
+    assert np.isclose(sim.time / 1000 / 0.09822694788464063, 0.05, rtol=1e-6)
+    assert len(t) == 51
+    frames = read(tmp_path / "w.traj", index=":")
+    assert len(frames) == 6 and len(mda.Universe(str(tmp_path / "w.h5md")).trajectory) == 6
+    back = Simulation.from_checkpoint(tmp_path / "w.npz")  # written at 25 and 50 fs
+    assert np.isclose(back.time, sim.time)
+    # velocities: Maxwell-Boltzmann at 300 K with zero net momentum
+    p = frames[0].get_momenta()
+    assert np.abs(p.sum(axis=0)).max() < 1e-12
+    assert 150 < frames[0].get_temperature() < 450
+
+
+def test_structure_files_with_topology_and_selections(tmp_path):
+    atoms, bonds, angles = polymer_cluster(n_chains=2, n_beads=5)
+    u = mda.Universe.empty(len(atoms), trajectory=True)
+    u.add_TopologyAttr("names", ["C"] * len(atoms))
+    u.add_TopologyAttr("elements", ["C"] * len(atoms))
+    u.add_TopologyAttr("resids", [1])
+    u.atoms.positions = atoms.positions
+    u.add_TopologyAttr("bonds", [tuple(b) for b in bonds])
+    u.atoms.write(str(tmp_path / "chains.pdb"), bonds="conect")
+    write(tmp_path / "chains.xyz", atoms)
+    text = f"""
+[system]
+structure = "chains.pdb"
+topology = "chains.pdb"
+
+[[subsystems]]
+potential = "HarmonicBond"
+dt_fs = 2.0
+parameters = {{ pairs = "bonds", k = 2.0, r0 = 3.8 }}
+
+[[subsystems]]
+potential = "HarmonicAngle"
+dt_fs = 3.0
+parameters = {{ triples = "angles", k = 0.5, theta0 = 2.8 }}
+
+[[subsystems]]
+potential = "LennardJones"
+dt_fs = 5.0
+select = {{ mdanalysis = "index 0:4" }}
+parameters = {{ epsilon = 0.0104, sigma = 3.4, cutoff = 8.5, exclusions = "exclusions" }}
+
+[run]
+duration_ps = 0.1
+sync_fs = 30.0
+"""
+    sim, t, series = Config.from_file(write_config(tmp_path, text)).run(quiet=True)
+    assert {tuple(sorted(b)) for b in sim.subsystems[0].potential.terms.tolist()} == \
+        {tuple(sorted(b)) for b in bonds.tolist()}
+    assert len(sim.subsystems[1].potential.terms) == len(angles)
+    assert sim.subsystems[2].particles.tolist() == [0, 1, 2, 3, 4]
+    assert np.abs(series["linear_momentum"] - series["linear_momentum"][0]).max() < 1e-13
+    # an ase-readable structure with an index-range selection
+    text2 = """
+[system]
+structure = "chains.xyz"
+
+[[subsystems]]
+potential = "LennardJones"
+dt_fs = 5.0
+select = { range = [2, 8] }
+parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
+"""
+    sim2, _, _ = Config.from_file(write_config(tmp_path, text2, "b.toml")).run(quiet=True)
+    assert sim2.subsystems[0].particles.tolist() == list(range(2, 8))
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda s: s.replace("[run]", "[run]\nlength = 3"), r"unknown key run.length"),
+    (lambda s: s.replace("duration_ps = 0.05", 'duration_ps = "long"'),
+     r"run.duration_ps = 'long': expected a finite number"),
+    (lambda s: s.replace("dt_fs = 0.7", "dt_fs = -0.7"),
+     r"subsystems\[0\].dt_fs = -0.7: expected a number > 0"),
+    (lambda s: s.replace('{ element = "O" }', '{ element = "Xe" }'),
+     r"subsystems\[0\].select = \{'element': 'Xe'\}: expected a selection matching at least "
+     r"one atom"),
+    (lambda s: s.replace('builder = "water_box"', 'structure = "nowhere.pdb"'),
+     r"system.structure = 'nowhere.pdb': expected an existing file"),
+    (lambda s: s.replace('"UniformField"', '"Gravity"'),
+     r"subsystems\[0\].potential = 'Gravity': expected one of"),
+    (lambda s: s.replace("interval_fs = 10.0", "interval_fs = 2.5"),
+     r"output.interval_fs = 2.5: expected a multiple of run.sync_fs = 1"),
+    (lambda s: s + "\n[thermostat]\nT = 3\n", r"unknown section \[thermostat\]"),
+])
+def test_config_errors_name_key_value_and_expectation(tmp_path, edit, message):
+    path = write_config(tmp_path, edit(WATER.format(d=tmp_path)))
+    with pytest.raises(ConfigError, match=message):
+        Config.from_file(path).run(quiet=True)
+    assert not list(tmp_path.glob("w.*"))  # nothing was started or written
+
+
+def test_cli_run_config_and_errors(tmp_path, capsys):
+    path = write_config(tmp_path, WATER.format(d=tmp_path))
+    assert main(["run", str(path), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    # the field breaks translation invariance: reported, and not held against the tolerance
+    assert "not conserved: push not translation invariant" in out
+    bad = write_config(tmp_path, "[system]\nbuilder = 'water_box'\n", "bad.toml")
+    assert main(["run", str(bad), "--quiet"]) == 2
+    assert "no subsystems" in capsys.readouterr().err
+    assert main(["run", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_default_run_is_the_embedded_config(capsys):
+    assert main(["run", "--quiet", "--duration", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "96 atoms, 3 subsystems (bonds 4 fs, angles 6 fs, lj 10 fs)" in out
+    row = next(line for line in out.splitlines() if line.startswith("linear_momentum"))
+    assert float(row.split()[3]) < 1e-12  # max relative deviation
