@@ -1,4 +1,4 @@
-"""The examples run, at a smaller size, and print what they promise."""
+"""Every example runs (at a smaller size) and prints what it promises."""
 
 import re
 import subprocess
@@ -8,9 +8,52 @@ from pathlib import Path
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
+def run(name, *args, cwd=None):
+    return subprocess.run([sys.executable, str(EXAMPLES / name), *args], capture_output=True,
+                          text=True, check=True, cwd=cwd).stdout
+
+
+def value(pattern, text):
+    return float(re.search(pattern, text).group(1))
+
+
+def test_every_example_is_tested():
+    here = Path(__file__).read_text()
+    assert all(f'"{p.name}"' in here for p in EXAMPLES.glob("*.py"))
+
+
 def test_quickstart_conserves_momenta():
-    out = subprocess.run([sys.executable, str(EXAMPLES / "quickstart.py"), "--chains", "2",
-                          "--ps", "2"], capture_output=True, text=True, check=True).stdout
-    for name in ("dP", "dL"):
-        value = float(re.search(rf"\|{name}\| / \|.0\| = (\S+)", out).group(1))
-        assert value < 1e-12, out
+    out = run("quickstart.py", "--chains", "2", "--ps", "2")
+    assert value(r"\|dP\| / \|P0\| = (\S+)", out) < 1e-12
+    assert value(r"\|dL\| / \|L0\| = (\S+)", out) < 1e-12
+
+
+def test_ase_workflow_writes_reads_and_plots(tmp_path):
+    out = run("ase_workflow.py", "--steps", "20", "--out", str(tmp_path))
+    assert value(r"max \|P - P0\| / \|P0\| = (\S+)", out) < 1e-12
+    assert int(re.search(r"(\d+) frames", out).group(1)) == 5
+    assert (tmp_path / "md.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "md.log").read_text().count("\n") == 6
+
+
+def test_flexible_water_on_three_steps():
+    out = run("flexible_water.py", "--molecules", "27", "--ps", "0.06", "--cutoff", "4.5")
+    assert "'bonds': 241, 'angles': 121, 'nonbonded': 41" in out
+    assert value(r"\|P - P0\| = (\S+)", out) < 1e-12
+    assert value(r"std (\S+) eV", out) < 1e-3
+
+
+def test_mts_comparison_prints_cost_against_fluctuation():
+    out = run("mts_comparison.py", "--molecules", "27", "--ps", "0.03", "--cutoff", "4.5")
+    rows = {line[:30].strip(): line[30:].split() for line in out.splitlines()[2:]}
+    assert len(rows) == 6
+    assert rows["VV 0.25"][0] == "121/121/121" and rows["RESPA 0.25/0.5/1"][0] == "121/61/31"
+    std = {k: float(v[2]) for k, v in rows.items()}
+    assert std["VV 0.25"] < std["VV 0.5"]  # smaller steps, smaller fluctuation
+    assert all(float(v[3]) < 1e-12 for v in rows.values())  # momentum, every plan
+
+
+def test_custom_potential_keeps_the_cluster_inside_its_wall():
+    out = run("custom_potential.py")
+    assert value(r"max distance from the centre: (\S+) Å", out) < 13.0
+    assert value(r"\|L - L0\| / \|L0\| = (\S+)", out) < 1e-12
