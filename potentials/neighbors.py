@@ -10,8 +10,10 @@ allocates with head-room, the kernel updates in place and reports overflow)::
     iwork[4]         pairs needed by the last build
     iwork[5]         e, the length of the exclusion list (0: no exclusions)
     then             exclusion CSR offsets (n + 1) and partners (e), both directions, sorted
-    then             list CSR offsets (n + 1): the neighbors j > i of i are nb[off[i]:off[i+1]]
-    then             neighbor indices (capacity), local
+    then             list CSR offsets (n + 1) over rows r, and the row order (n): row r belongs
+                     to particle i = order[r] (rows follow the cell grid, for locality)
+    then             neighbor indices (capacity), local: the partners j of row r are
+                     nb[off[r]:off[r+1]], each pair stored once
 
 ``fwork[:3n]`` holds the positions at the last build. The list is rebuilt when any particle has
 moved by more than half the skin since then (so no pair can cross the cutoff unseen). Excluded
@@ -28,16 +30,18 @@ HEADER = 6
 
 def list_size(n, capacity, n_excluded=0):
     """Length of the iwork array holding a list of ``capacity`` pairs over ``n`` particles."""
-    return HEADER + 2 * (n + 1) + n_excluded + capacity
+    return HEADER + 2 * (n + 1) + n + n_excluded + capacity
 
 
 @njit(cache=True, inline="always")
 def layout(iwork, n):
-    """Start of the exclusion offsets, exclusion partners, list offsets and neighbors."""
+    """Start of the exclusion offsets, exclusion partners, row offsets, row order and
+    neighbors."""
     ex_off0 = HEADER
     ex0 = ex_off0 + n + 1
     off0 = ex0 + iwork[5]
-    return ex_off0, ex0, off0, off0 + n + 1
+    order0 = off0 + n + 1
+    return ex_off0, ex0, off0, order0, order0 + n
 
 
 @njit(cache=True, inline="always")
@@ -62,13 +66,10 @@ def needs_rebuild(x, fwork, half_skin):
 
 
 @njit(cache=True)
-def build_verlet_list(x, box, r_list, iwork, fwork):
-    """Rebuild the half list of pairs closer than ``r_list`` (minimum image); False on overflow."""
+def _grid(x, box, r_list):
+    """Cell grid for a list radius: (lo, width, nc). Periodic axes span the box (at least 3
+    cells, else 1: fewer would visit a cell twice), open axes the particles' extent."""
     n = x.shape[0]
-    cap = iwork[1]
-    ex_off0, ex0, off0, nb0 = layout(iwork, n)
-    any_excluded = iwork[5] > 0
-    # cell grid: periodic axes span the box, open axes the particles' extent
     lo = np.zeros(3)
     width = np.ones(3)
     nc = np.ones(3, np.int64)
@@ -80,7 +81,7 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
             extent = (x[:, d].max() - lo[d]) if n else 0.0
         c = int(extent / r_list) if r_list > 0.0 else 1
         if box[d] > 0.0 and c < 3:
-            c = 1  # fewer than 3 periodic cells would visit one cell twice
+            c = 1
         nc[d] = max(c, 1)
     # keep the grid no larger than a few cells per particle (sparse open systems)
     while nc[0] * nc[1] * nc[2] > 4 * n + 27:
@@ -92,67 +93,123 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
     for d in range(3):
         extent = box[d] if box[d] > 0.0 else ((x[:, d].max() - lo[d]) if n else 0.0)
         width[d] = extent / nc[d] if extent > 0.0 else 1.0
+    return lo, width, nc
+
+
+@njit(cache=True)
+def build_verlet_list(x, box, r_list, iwork, fwork):
+    """Rebuild the half list of pairs closer than ``r_list`` (minimum image); False on overflow.
+
+    Particles are counting-sorted by cell; each cell is paired with itself (later members
+    only) and with its 13 forward neighbours, so every pair is examined once."""
+    n = x.shape[0]
+    cap = iwork[1]
+    ex_off0, ex0, off0, order0, nb0 = layout(iwork, n)
+    any_excluded = iwork[5] > 0
+    lo, width, nc = _grid(x, box, r_list)
     ncells = nc[0] * nc[1] * nc[2]
-    head = np.full(ncells, -1, np.int64)
-    nxt = np.empty(n, np.int64)
-    cell = np.empty((n, 3), np.int64)
+    # wrapped coordinates, cell of each particle, then a counting sort by cell
+    xw = np.empty((n, 3))
+    cell = np.empty(n, np.int64)
     for i in range(n):
+        c = 0
         for d in range(3):
             s = x[i, d] - lo[d]
             if box[d] > 0.0:
                 s -= box[d] * np.floor(s / box[d])
-            c = int(s / width[d])
-            if c >= nc[d]:
-                c = nc[d] - 1
-            elif c < 0:
-                c = 0
-            cell[i, d] = c
-        c = (cell[i, 0] * nc[1] + cell[i, 1]) * nc[2] + cell[i, 2]
-        nxt[i] = head[c]
-        head[c] = i
+            xw[i, d] = s
+            k = min(max(int(s / width[d]), 0), nc[d] - 1)
+            c = c * nc[d] + k
+        cell[i] = c
+    start = np.zeros(ncells + 1, np.int64)
+    for i in range(n):
+        start[cell[i] + 1] += 1
+    for c in range(ncells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    xs = np.empty((n, 3))
+    for i in range(n):
+        q = fill[cell[i]]
+        members[q] = i
+        xs[q, 0] = xw[i, 0]
+        xs[q, 1] = xw[i, 1]
+        xs[q, 2] = xw[i, 2]
+        fill[cell[i]] += 1
+    # forward half stencil (offsets restricted to 0 on single-cell axes)
+    stencil = np.zeros((13, 3), np.int64)
+    ns = 0
+    for a in range(-1, 2):
+        for b in range(-1, 2):
+            for g in range(-1, 2):
+                if (g > 0 or (g == 0 and b > 0) or (g == 0 and b == 0 and a > 0)) and not (
+                        (nc[0] == 1 and a != 0) or (nc[1] == 1 and b != 0)
+                        or (nc[2] == 1 and g != 0)):
+                    stencil[ns, 0] = a
+                    stencil[ns, 1] = b
+                    stencil[ns, 2] = g
+                    ns += 1
+    # a periodic axis with a single cell needs the minimum image; others use cell shifts
+    mi = np.zeros(3)
+    for d in range(3):
+        if box[d] > 0.0 and nc[d] == 1:
+            mi[d] = box[d]
+    m0, m1, m2 = mi[0], mi[1], mi[2]
+    use_mi = m0 > 0.0 or m1 > 0.0 or m2 > 0.0
     rl2 = r_list * r_list
     count = 0
-    for i in range(n):
-        iwork[off0 + i] = count
-        for a in range(-1, 2):
-            ca = cell[i, 0] + a
-            if nc[0] == 1:
-                if a != 0:
+    shift = np.zeros((ns + 1, 3))
+    neigh = np.zeros(ns + 1, np.int64)
+    cc = np.empty(3, np.int64)
+    for c in range(ncells):
+        cc[2] = c % nc[2]
+        cc[1] = (c // nc[2]) % nc[1]
+        cc[0] = c // (nc[1] * nc[2])
+        # the cell itself, then its forward neighbours with their periodic shifts
+        m = 0
+        for s_ in range(-1, ns):
+            c2 = c
+            shift[m, 0] = shift[m, 1] = shift[m, 2] = 0.0
+            if s_ >= 0:
+                c2 = 0
+                inside = True
+                for d in range(3):
+                    k = cc[d] + stencil[s_, d]
+                    if k < 0 or k >= nc[d]:
+                        if box[d] <= 0.0:
+                            inside = False
+                            break
+                        shift[m, d] = -box[d] if k < 0 else box[d]
+                        k %= nc[d]
+                    c2 = c2 * nc[d] + k
+                if not inside:
                     continue
-            elif box[0] > 0.0:
-                ca %= nc[0]
-            elif ca < 0 or ca >= nc[0]:
-                continue
-            for b in range(-1, 2):
-                cb = cell[i, 1] + b
-                if nc[1] == 1:
-                    if b != 0:
-                        continue
-                elif box[1] > 0.0:
-                    cb %= nc[1]
-                elif cb < 0 or cb >= nc[1]:
-                    continue
-                for g in range(-1, 2):
-                    cg = cell[i, 2] + g
-                    if nc[2] == 1:
-                        if g != 0:
+            neigh[m] = c2
+            m += 1
+        for p in range(start[c], start[c + 1]):
+            iwork[off0 + p] = min(count, cap)
+            iwork[order0 + p] = members[p]
+            for u in range(m):
+                c2 = neigh[u]
+                x0 = xs[p, 0] - shift[u, 0]
+                x1 = xs[p, 1] - shift[u, 1]
+                x2 = xs[p, 2] - shift[u, 2]
+                q0 = p + 1 if u == 0 else start[c2]
+                for q in range(q0, start[c2 + 1]):
+                    d0 = x0 - xs[q, 0]
+                    d1 = x1 - xs[q, 1]
+                    d2 = x2 - xs[q, 2]
+                    if use_mi:
+                        d0 = minimum_image(d0, m0)
+                        d1 = minimum_image(d1, m1)
+                        d2 = minimum_image(d2, m2)
+                    if d0 * d0 + d1 * d1 + d2 * d2 < rl2:
+                        j = members[q]
+                        if any_excluded and _excluded(iwork, ex_off0, ex0, members[p], j):
                             continue
-                    elif box[2] > 0.0:
-                        cg %= nc[2]
-                    elif cg < 0 or cg >= nc[2]:
-                        continue
-                    j = head[(ca * nc[1] + cb) * nc[2] + cg]
-                    while j >= 0:
-                        if j > i:
-                            d0 = minimum_image(x[i, 0] - x[j, 0], box[0])
-                            d1 = minimum_image(x[i, 1] - x[j, 1], box[1])
-                            d2 = minimum_image(x[i, 2] - x[j, 2], box[2])
-                            if d0 * d0 + d1 * d1 + d2 * d2 < rl2 and not (
-                                    any_excluded and _excluded(iwork, ex_off0, ex0, i, j)):
-                                if count < cap:
-                                    iwork[nb0 + count] = j
-                                count += 1
-                        j = nxt[j]
+                        if count < cap:
+                            iwork[nb0 + count] = j
+                        count += 1
     iwork[off0 + n] = min(count, cap)
     iwork[4] = count
     if count > cap:
@@ -206,11 +263,12 @@ def exclusions_of(iwork, n):
     return (iwork[HEADER:HEADER + n + 1].copy(), iwork[HEADER + n + 1:HEADER + n + 1 + e].copy())
 
 
-def neighbor_lists(iwork, n):
-    """``(offsets, neighbors)`` of the current list (copies), for inspection and tests."""
-    _, _, off0, nb0 = layout(iwork, n)
-    off = iwork[off0:off0 + n + 1].copy()
-    return off, iwork[nb0:nb0 + off[-1]].copy()
+def neighbor_pairs(iwork, n):
+    """The (m, 2) pairs (i, j) of the current list, for inspection and tests."""
+    _, _, off0, order0, nb0 = layout(iwork, n)
+    off = iwork[off0:off0 + n + 1]
+    rows = np.repeat(iwork[order0:order0 + n], np.diff(off))
+    return np.column_stack([rows, iwork[nb0:nb0 + off[-1]]])
 
 
 def grow(iwork, n, slack=1.25):

@@ -25,7 +25,7 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import to_local
-from .kernel import KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
+from .kernel import FASTMATH, KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
 from .pair import PairPotential, _finite
 
 #: Coulomb constant k_e [eV Å / e^2].
@@ -54,7 +54,7 @@ def _nb_pair(r2, qq, eps, sig, rc, alpha, e_shift, f_shift):
     return energy, fr
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
 def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + DSF Coulomb over the Verlet list, plus scaled 1-4 pairs from ``idx``.
 
@@ -67,7 +67,7 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
         if not neighbors.build_verlet_list(x, box, rc + skin, iwork, fwork):
             iwork[0] = STATUS_OVERFLOW
             return 0.0
-    _, _, off0, nb0 = neighbors.layout(iwork, n)
+    _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     erfc_rc = math.erfc(alpha * rc)
     e_shift = erfc_rc / rc
     f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
@@ -77,14 +77,15 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     self_coef = -(0.5 * erfc_rc / rc + 0.5 * _TWO_OVER_SQRT_PI * alpha) * ke
     for i in range(n):
         energy += self_coef * params[1 + i, 0] * params[1 + i, 0]
-    for i in range(n):
+    for r in range(n):
+        i = iwork[order0 + r]
         qi = ke * params[1 + i, 0]
         ei = params[1 + i, 1]
         si = params[1 + i, 2]
         fxi = 0.0
         fyi = 0.0
         fzi = 0.0
-        for q in range(iwork[off0 + i], iwork[off0 + i + 1]):
+        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
             dx = minimum_image(x[i, 0] - x[j, 0], box[0])
             dy = minimum_image(x[i, 1] - x[j, 1], box[1])

@@ -7,6 +7,7 @@ Verlet list (cell-list build, skin, displacement-triggered rebuild: :mod:`potent
 
 import math
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -14,7 +15,7 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import Potential, to_local
-from .kernel import KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
+from .kernel import FASTMATH, KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
 
 FORM_LJ = 0
 FORM_MORSE = 1
@@ -43,16 +44,17 @@ def _pair_energy_forces(form, x, box, params, iwork, fwork, forces):
         if not neighbors.build_verlet_list(x, box, rc + skin, iwork, fwork):
             iwork[0] = STATUS_OVERFLOW
             return 0.0
-    _, _, off0, nb0 = neighbors.layout(iwork, n)
+    _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     rc2 = rc * rc
     bx, by, bz = box[0], box[1], box[2]
     energy = 0.0
-    for i in range(n):
+    for r in range(n):
+        i = iwork[order0 + r]
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         fxi = 0.0
         fyi = 0.0
         fzi = 0.0
-        for q in range(iwork[off0 + i], iwork[off0 + i + 1]):
+        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
             dx = minimum_image(xi - x[j, 0], bx)
             dy = minimum_image(yi - x[j, 1], by)
@@ -73,15 +75,15 @@ def _pair_energy_forces(form, x, box, params, iwork, fwork, forces):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
-    """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift]."""
+    """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift, threads]."""
     return _pair_energy_forces(FORM_LJ, x, box, params, iwork, fwork, forces)
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
 def morse_kernel(x, box, idx, params, iwork, fwork, forces):
-    """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift]."""
+    """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift, threads]."""
     return _pair_energy_forces(FORM_MORSE, x, box, params, iwork, fwork, forces)
 
 
@@ -90,8 +92,15 @@ class PairPotential(Potential):
 
     form = None
 
-    def __init__(self, cutoff, skin, exclusions=None):
+    threaded_kernel = None
+
+    def __init__(self, cutoff, skin, exclusions=None, threads=False):
         name = type(self).__name__
+        self.threads = bool(threads)
+        if self.threads:
+            if self.threaded_kernel is None:
+                raise InputError(f"{name}: no threaded kernel")
+            self.kernel = self.threaded_kernel
         self.cutoff = _positive(cutoff, "cutoff", name)
         self.skin = float(skin)
         if not (math.isfinite(self.skin) and self.skin >= 0.0):
@@ -109,9 +118,11 @@ class PairPotential(Potential):
         raise NotImplementedError
 
     def params_row(self):
+        """[cutoff, skin, p1, p2, p3, energy at the cutoff, threads]."""
         row = self._row()
         e, _ = _pair(self.form, self.cutoff ** 2, row)
         row[5] = e
+        row[6] = numba.get_num_threads() if self.threads else 1
         return row
 
     def validate(self, particles, n_atoms, box, where):
@@ -160,6 +171,9 @@ class LennardJones(PairPotential):
     exclusions : array_like of int, shape (m, 2), optional
         Atom pairs (global indices) that do not interact (bonded neighbours); pairs with an atom
         outside the subsystem are ignored.
+    threads : bool
+        Compute on all Numba threads (``NUMBA_NUM_THREADS``; per-thread force buffers). Forces
+        agree with the serial kernel to round-off, not bit for bit.
 
     Examples
     --------
@@ -170,17 +184,18 @@ class LennardJones(PairPotential):
     form = FORM_LJ
     kernel = staticmethod(lj_kernel)
 
-    def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None):
+    def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None, threads=False):
         self.epsilon = _finite(epsilon, "epsilon", "LennardJones")
         self.sigma = _positive(sigma, "sigma", "LennardJones")
-        super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin, exclusions)
+        super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin, exclusions,
+                         threads)
 
     def _row(self):
-        return np.array([self.cutoff, self.skin, self.epsilon, self.sigma, 0.0, 0.0])
+        return np.array([self.cutoff, self.skin, self.epsilon, self.sigma, 0.0, 0.0, 1.0])
 
     def parameters(self):
         return {"epsilon": self.epsilon, "sigma": self.sigma, "cutoff": self.cutoff,
-                "skin": self.skin, "exclusions": self.exclusions}
+                "skin": self.skin, "exclusions": self.exclusions, "threads": self.threads}
 
 
 class Morse(PairPotential):
@@ -205,19 +220,19 @@ class Morse(PairPotential):
     form = FORM_MORSE
     kernel = staticmethod(morse_kernel)
 
-    def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None):
+    def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None, threads=False):
         self.D = _finite(D, "D", "Morse")
         self.alpha = _positive(alpha, "alpha", "Morse")
         self.r0 = _positive(r0, "r0", "Morse")
         cutoff = _positive(cutoff, "cutoff", "Morse")
-        super().__init__(cutoff, 0.1 * cutoff if skin is None else skin, exclusions)
+        super().__init__(cutoff, 0.1 * cutoff if skin is None else skin, exclusions, threads)
 
     def _row(self):
-        return np.array([self.cutoff, self.skin, self.D, self.alpha, self.r0, 0.0])
+        return np.array([self.cutoff, self.skin, self.D, self.alpha, self.r0, 0.0, 1.0])
 
     def parameters(self):
         return {"D": self.D, "alpha": self.alpha, "r0": self.r0, "cutoff": self.cutoff,
-                "skin": self.skin, "exclusions": self.exclusions}
+                "skin": self.skin, "exclusions": self.exclusions, "threads": self.threads}
 
 
 def _finite(value, name, owner):
@@ -235,3 +250,83 @@ def _positive(value, name, owner):
     if v <= 0.0:
         raise InputError(f"{owner}: {name} must be > 0, got {value!r}")
     return v
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def _pair_energy_forces_threads(form, x, box, params, iwork, fwork, forces):
+    """:func:`_pair_energy_forces` over threads: each thread owns a block of i and a private
+    force buffer (no shared writes: Numba does not detect prange races), then one reduction."""
+    p = params[0]
+    rc, skin, shift = p[0], p[1], p[5]
+    n = x.shape[0]
+    if iwork[3] == 0 or neighbors.needs_rebuild(x, fwork, 0.5 * skin):
+        if not neighbors.build_verlet_list(x, box, rc + skin, iwork, fwork):
+            iwork[0] = STATUS_OVERFLOW
+            return 0.0
+    _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
+    rc2 = rc * rc
+    bx, by, bz = box[0], box[1], box[2]
+    n_blocks = max(int(p[6]), 1)  # set from numba.get_num_threads() in Python (cacheable)
+    # blocks of equal pair counts, so threads get equal work
+    total = iwork[off0 + n]
+    starts = np.zeros(n_blocks + 1, np.int64)
+    b = 1
+    for r in range(n):
+        if b < n_blocks and iwork[off0 + r] >= b * total // n_blocks:
+            starts[b] = r
+            b += 1
+    while b <= n_blocks:
+        starts[b] = n
+        b += 1
+    buffers = np.zeros((n_blocks, n, 3))
+    energies = np.zeros(n_blocks)
+    for t in numba.prange(n_blocks):
+        f = buffers[t]
+        energy = 0.0
+        for r in range(starts[t], starts[t + 1]):
+            i = iwork[order0 + r]
+            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+            fxi = 0.0
+            fyi = 0.0
+            fzi = 0.0
+            for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
+                j = iwork[nb0 + q]
+                dx = minimum_image(xi - x[j, 0], bx)
+                dy = minimum_image(yi - x[j, 1], by)
+                dz = minimum_image(zi - x[j, 2], bz)
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 < rc2:
+                    e, fr = _pair(form, r2, p)
+                    energy += e - shift
+                    fxi += fr * dx
+                    fyi += fr * dy
+                    fzi += fr * dz
+                    f[j, 0] -= fr * dx
+                    f[j, 1] -= fr * dy
+                    f[j, 2] -= fr * dz
+            f[i, 0] += fxi
+            f[i, 1] += fyi
+            f[i, 2] += fzi
+        energies[t] = energy
+    for i in numba.prange(n):
+        for t in range(n_blocks):
+            forces[i, 0] += buffers[t, i, 0]
+            forces[i, 1] += buffers[t, i, 1]
+            forces[i, 2] += buffers[t, i, 2]
+    return energies.sum()
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def lj_kernel_threads(x, box, idx, params, iwork, fwork, forces):
+    """Lennard-Jones on all Numba threads (``LennardJones(..., threads=True)``)."""
+    return _pair_energy_forces_threads(FORM_LJ, x, box, params, iwork, fwork, forces)
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def morse_kernel_threads(x, box, idx, params, iwork, fwork, forces):
+    """Morse on all Numba threads (``Morse(..., threads=True)``)."""
+    return _pair_energy_forces_threads(FORM_MORSE, x, box, params, iwork, fwork, forces)
+
+
+LennardJones.threaded_kernel = staticmethod(lj_kernel_threads)
+Morse.threaded_kernel = staticmethod(morse_kernel_threads)

@@ -142,8 +142,9 @@ def test_verlet_list_holds_exactly_the_pairs_within_range(periodic):
     iw, fw = neighbors.allocate(x, box, r_list)
     assert neighbors.build_verlet_list(x, box, r_list, iw, fw)
     n = len(x)
-    off, nb = neighbors.neighbor_lists(iw, n)
-    found = {(i, j) for i in range(n) for j in nb[off[i]:off[i + 1]]}
+    pairs = neighbors.neighbor_pairs(iw, n)
+    found = {(min(i, j), max(i, j)) for i, j in pairs.tolist()}
+    assert len(found) == len(pairs)  # each pair once
     d = x[:, None] - x[None]
     if periodic:
         d = _mi(d, box)
@@ -181,3 +182,33 @@ def test_kernels_compile_once():
     for cls in REGISTRY.values():
         kernel = cls.kernel
         assert len(kernel.signatures) == 1, cls
+
+
+@pytest.mark.parametrize("cls, args", [(LennardJones, (0.0104, 3.4, 5.4)),
+                                       (Morse, (0.3, 1.2, 2.9, 5.0))])
+@pytest.mark.parametrize("blocks", [2, 3])
+def test_threaded_pair_kernels_agree_with_serial(cls, args, blocks):
+    x = random_positions(n=120, seed=9, box=np.full(3, 16.0), min_dist=2.0)
+    box = np.full(3, 16.0)
+    serial, threaded = cls(*args), cls(*args, threads=True)
+    e0, f0 = evaluate(serial, x, box)
+    p = np.arange(len(x))
+    idx, params, iw, fw = threaded.kernel_arrays(p, x, box)
+    params[0, 6] = blocks  # force several blocks, whatever the machine's thread count
+    f1 = np.zeros_like(x)
+    e1 = threaded.kernel(np.ascontiguousarray(x), box, idx, params, iw, fw, f1)
+    assert np.isclose(e1, e0, rtol=1e-13)
+    assert np.allclose(f1, f0, rtol=1e-12, atol=1e-14 * np.abs(f0).max())
+
+
+def test_threaded_lj_runs_the_same_trajectory():
+    x = random_positions(n=120, seed=9, box=np.full(3, 16.0), min_dist=3.0)
+    atoms = Atoms(f"Ar{len(x)}", positions=x, cell=[16.0] * 3, pbc=True)
+    atoms.set_velocities(np.random.default_rng(1).normal(scale=0.02, size=x.shape))
+    runs = []
+    for threads in (False, True):
+        sim = Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, 5.4, threads=threads),
+                                           5 * units.fs)])
+        sim.run(250 * units.fs)
+        runs.append(sim.get_positions())
+    assert np.allclose(runs[0], runs[1], rtol=0, atol=1e-9)
