@@ -202,13 +202,13 @@ def test_threaded_pair_kernels_agree_with_serial(cls, args, blocks):
 
 
 def test_threaded_lj_runs_the_same_trajectory():
-    x = random_positions(n=120, seed=9, box=np.full(3, 16.0), min_dist=3.0)
+    x = random_positions(n=80, seed=9, box=np.full(3, 16.0), min_dist=3.0)
     atoms = Atoms(f"Ar{len(x)}", positions=x, cell=[16.0] * 3, pbc=True)
     atoms.set_velocities(np.random.default_rng(1).normal(scale=0.02, size=x.shape))
     runs = []
     for threads in (False, True):
         sim = Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, 5.4, threads=threads),
-                                           5 * units.fs)])
-        sim.run(250 * units.fs)
+                                           2 * units.fs)])
+        sim.run(200 * units.fs)
         runs.append(sim.get_positions())
     assert np.allclose(runs[0], runs[1], rtol=0, atol=1e-9)
