@@ -74,6 +74,27 @@ def _cmd_check(args):
     return 0
 
 
+def _cmd_compare(args):
+    from . import compare as cmp
+
+    scheduler = args.scheduler or ("local" if args.dask else None)
+    try:
+        config = Config.from_file(args.config)
+        if args.scan:
+            plans, scan = cmp.scan_plans(config)
+            rows = cmp.compare(config, plans, scheduler=scheduler)
+        else:
+            rows = cmp.compare(config, scheduler=scheduler)
+    except InputError as err:
+        print(f"avimd compare: {err}", file=sys.stderr)
+        return 2
+    print(cmp.format_rows(rows))
+    if args.plot:
+        (cmp.plot_scan(rows, scan, args.plot) if args.scan else cmp.plot_rows(rows, args.plot))
+        print(f"plot written to {args.plot}")
+    return 0
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="avimd", description=__doc__.split("\n")[0])
     parser.add_argument("--version", action="version", version=f"avimd {__version__}")
@@ -97,6 +118,16 @@ def build_parser():
                        help="fail if the energy's max relative deviation exceeds this")
     check.add_argument("--plot", metavar="PNG", help="draw the deviations against time")
     check.set_defaults(func=_cmd_check)
+    comp = sub.add_parser("compare", help="the same system under several step plans "
+                                          "([compare] section of CONFIG)")
+    comp.add_argument("config", help="TOML config with a [compare] section")
+    comp.add_argument("--scan", action="store_true",
+                      help="sweep the step of [compare.scan] and plot the energy drift")
+    comp.add_argument("--plot", metavar="PNG", help="cost vs accuracy (or drift vs step) plot")
+    comp.add_argument("--dask", action="store_true", help="run the plans on a dask LocalCluster")
+    comp.add_argument("--scheduler", metavar="ADDRESS",
+                      help="run the plans on an existing dask scheduler")
+    comp.set_defaults(func=_cmd_compare)
     return parser
 
 

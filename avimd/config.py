@@ -58,6 +58,7 @@ SCHEMA = {
     "run": {"duration_ps", "sync_fs"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
                "overwrite"},
+    "compare": {"duration_ps", "sample_fs", "plans", "scan"},
 }
 TOPOLOGY_WORDS = ("bonds", "angles", "dihedrals", "exclusions", "pairs14")
 

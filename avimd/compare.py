@@ -1,0 +1,232 @@
+"""The MTS comparison suite: the same system under several step plans.
+
+``compare(config, plans)`` runs one simulation per plan from the same initial state and returns
+a row per plan: force evaluations per subsystem, wall time, energy fluctuation (standard
+deviation of the total energy at the sample times) and drift per ns (least-squares slope), and
+the linear and angular momentum errors. ``avimd compare CONFIG`` prints the table and draws
+cost against accuracy; ``--scan`` sweeps one subsystem's step and plots the energy drift
+against it, marking the fast mode's half and third periods (the linear and nonlinear resonance
+limits of impulse MTS: Fong, Darve and Lew 2008; Ma, Izaguirre and Skeel 2003). Plans are
+independent runs: with ``--dask`` (or ``scheduler=``) they run on a dask.distributed cluster.
+
+Config section::
+
+    [compare]
+    duration_ps = 1.0
+    sample_fs = 3.0              # a common multiple of the plans' rational steps
+    plans = [
+      { name = "VV 0.25", dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 } },
+      { name = "AVI 2:3", dt_fs = { bonds = 0.25, angles = 0.375, nonbonded = 1.5 } },
+    ]
+    [compare.scan]
+    subsystem = "nonbonded"
+    dt_fs = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0]
+    fast_period_fs = 9.0
+"""
+
+import time as wallclock
+
+import numpy as np
+from ase import units
+
+from .config import Config, ConfigError
+from .subsystems import Subsystem
+
+FS = units.fs
+NS = 1e6 * units.fs
+
+
+def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>"):
+    """One plan: ``plan = {"name": ..., "dt_fs": {subsystem: step}}``; returns its row (a dict).
+
+    Takes the config as TOML text so that it can run in another process (Dask workers)."""
+    cfg = Config.from_string(config_text, source)
+    atoms, topology, universe = cfg.build_atoms()
+    cfg.velocities(atoms)
+    base = cfg.subsystems(atoms, topology, universe)
+    from .simulation import Simulation
+
+    names = [s.name or f"{type(s.potential).__name__.lower()}{k}" for k, s in enumerate(base)]
+    steps = plan["dt_fs"]
+    unknown = set(steps) - set(names)
+    if unknown:
+        raise ConfigError(f"config {source}: plan {plan['name']!r} names unknown subsystems "
+                          f"{sorted(unknown)}; the subsystems are {names}")
+    subs = [Subsystem(s.potential, steps.get(n, s.dt / FS) * FS, particles=s.particles, name=n)
+            for s, n in zip(base, names)]
+    sim = Simulation(atoms, subs)
+    p0, l0 = sim.linear_momentum(), sim.angular_momentum()
+    n_samples = max(2, int(round(duration_ps * 1000 / sample_fs)))
+    t, e = np.zeros(n_samples + 1), np.zeros(n_samples + 1)
+    e[0] = sim.total_energy()
+    start = wallclock.perf_counter()
+    for i in range(1, n_samples + 1):
+        sim.run(sample_fs * FS)
+        t[i] = sim.time
+        e[i] = sim.total_energy()
+    wall = wallclock.perf_counter() - start
+    n_mol = max(1, len(atoms))
+    return {"plan": plan["name"], "dt_fs": {n: s.dt / FS for n, s in zip(names, subs)},
+            "force_evaluations": sim.force_evaluations, "wall_s": wall,
+            "energy_std": float(e.std()), "energy_std_per_atom": float(e.std() / n_mol),
+            "drift_per_ns": float(np.polyfit(t / NS, e, 1)[0]),
+            "momentum_error": float(np.linalg.norm(sim.linear_momentum() - p0)),
+            "angular_momentum_error": float(np.linalg.norm(sim.angular_momentum() - l0))}
+
+
+def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None):
+    """Run every plan; return the rows in plan order.
+
+    ``config`` is a :class:`~avimd.config.Config`, a path or TOML text; ``plans`` default to
+    ``[compare].plans``. ``scheduler``: None runs here, ``"local"`` starts a dask LocalCluster,
+    anything else is a dask scheduler address (or a ``distributed.Client``)."""
+    cfg = _as_config(config)
+    section = cfg.data.get("compare", {})
+    plans = plans if plans is not None else section.get("plans")
+    if not plans:
+        raise ConfigError(f"config {cfg.source}: no plans ([compare] plans = [...])")
+    duration = duration_ps if duration_ps is not None else section.get("duration_ps", 1.0)
+    sample = sample_fs if sample_fs is not None else section.get("sample_fs", 10.0)
+    text = _to_toml_text(cfg)
+    if scheduler is None:
+        return [run_plan(text, p, duration, sample, cfg.source) for p in plans]
+    from distributed import Client, LocalCluster
+
+    own = None
+    if isinstance(scheduler, Client):
+        client = scheduler
+    elif scheduler == "local":
+        own = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                           dashboard_address=None)
+        client = Client(own)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = [client.submit(run_plan, text, p, duration, sample, cfg.source, pure=False)
+                   for p in plans]
+        return client.gather(futures)
+    finally:
+        if own is not None:
+            client.close()
+            own.close()
+
+
+def scan_plans(config):
+    """The plans of ``[compare.scan]``: the base plan with one subsystem's step swept."""
+    cfg = _as_config(config)
+    scan = cfg.data.get("compare", {}).get("scan")
+    if not scan:
+        raise ConfigError(f"config {cfg.source}: no [compare.scan] section")
+    base = dict(cfg.data["compare"].get("plans", [{"dt_fs": {}}])[0]["dt_fs"])
+    name = scan["subsystem"]
+    return [{"name": f"{name} {h:g} fs", "dt_fs": {**base, name: float(h)}}
+            for h in scan["dt_fs"]], scan
+
+
+def format_rows(rows):
+    names = list(rows[0]["force_evaluations"])
+    head = (f"{'plan':<28} {'evaluations (' + '/'.join(names) + ')':>34} {'wall s':>8} "
+            f"{'std E [eV]':>11} {'drift eV/ns':>12} {'|dP|':>8} {'|dL|':>8}")
+    lines = [head]
+    for r in rows:
+        ev = "/".join(str(r["force_evaluations"][n]) for n in names)
+        lines.append(f"{r['plan']:<28} {ev:>34} {r['wall_s']:8.2f} {r['energy_std']:11.3e} "
+                     f"{r['drift_per_ns']:12.3e} {r['momentum_error']:8.1e} "
+                     f"{r['angular_momentum_error']:8.1e}")
+    return "\n".join(lines)
+
+
+def plot_rows(rows, path):
+    """Cost (wall time) against accuracy (energy fluctuation), one point per plan."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for r in rows:
+        ax.scatter(r["wall_s"], r["energy_std"])
+        ax.annotate(r["plan"], (r["wall_s"], r["energy_std"]), fontsize=8,
+                    xytext=(4, 4), textcoords="offset points")
+    ax.set_xlabel("wall time [s]")
+    ax.set_ylabel("std of total energy [eV]")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_scan(rows, scan, path):
+    """Energy drift against the swept step, with the fast mode's half and third periods."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = [r["dt_fs"][scan["subsystem"]] for r in rows]
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    ax.semilogy(h, [abs(r["drift_per_ns"]) + 1e-30 for r in rows], "o-")
+    period = scan.get("fast_period_fs")
+    if period:
+        for frac, label in ((0.5, "T/2"), (1 / 3, "T/3")):
+            ax.axvline(frac * period, ls="--", color="gray")
+            ax.text(frac * period, ax.get_ylim()[1], label, va="top", ha="right")
+    ax.set_xlabel(f"{scan['subsystem']} step [fs]")
+    ax.set_ylabel("|energy drift| [eV/ns]")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _as_config(config):
+    from pathlib import Path
+
+    if isinstance(config, Config):
+        return config
+    if isinstance(config, Path) or (isinstance(config, str) and "\n" not in config):
+        return Config.from_file(config)
+    return Config.from_string(config)
+
+
+def _to_toml_text(cfg):
+    """The config as TOML again (workers rebuild the system from it)."""
+    return _dump(cfg.data)
+
+
+def _dump(data, prefix=""):
+    scalars, tables, arrays = [], [], []
+    for k, v in data.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif isinstance(v, list) and v and all(isinstance(e, dict) for e in v):
+            arrays.append((k, v))
+        else:
+            scalars.append(f"{k} = {_value(v)}")
+    out = []
+    if scalars:
+        if prefix:
+            out.append(f"[{prefix}]")
+        out += scalars
+    for k, v in tables:
+        out.append(_dump(v, f"{prefix}.{k}" if prefix else k))
+    for k, v in arrays:
+        for e in v:
+            out.append(f"[[{prefix + '.' if prefix else ''}{k}]]")
+            out += [f"{kk} = {_value(vv)}" for kk, vv in e.items()]
+    return "\n".join(out)
+
+
+def _value(v):
+    import json
+
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return json.dumps(v)
+    return repr(v)

@@ -1,0 +1,87 @@
+"""The MTS comparison suite: plans, table, plots, and Dask-distributed scans."""
+
+import numpy as np
+import pytest
+
+from avimd.cli import main
+from avimd.compare import compare, format_rows, scan_plans
+from avimd.config import Config, ConfigError
+
+CONFIG = """
+[system]
+builder = "water_box"
+options = { n_molecules = 8, seed = 0 }
+
+[velocities]
+temperature_K = 200.0
+seed = 1
+
+[water]
+dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 }
+cutoff = 3.0
+
+[compare]
+duration_ps = 0.03
+sample_fs = 3.0
+plans = [
+  { name = "VV 0.25", dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 } },
+  { name = "VV 0.5", dt_fs = { bonds = 0.5, angles = 0.5, nonbonded = 0.5 } },
+  { name = "RESPA 0.25/0.5/1", dt_fs = { bonds = 0.25, angles = 0.5, nonbonded = 1.0 } },
+  { name = "AVI 2:3", dt_fs = { bonds = 0.25, angles = 0.375, nonbonded = 1.5 } },
+]
+
+[compare.scan]
+subsystem = "nonbonded"
+dt_fs = [0.5, 0.75, 1.0]
+fast_period_fs = 9.0
+"""
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return compare(Config.from_string(CONFIG))
+
+
+def test_plans_count_force_evaluations_and_keep_momentum(rows):
+    by = {r["plan"]: r for r in rows}
+    assert list(by) == ["VV 0.25", "VV 0.5", "RESPA 0.25/0.5/1", "AVI 2:3"]
+    assert by["VV 0.25"]["force_evaluations"] == {"bonds": 121, "angles": 121, "nonbonded": 121}
+    assert by["RESPA 0.25/0.5/1"]["force_evaluations"] == {"bonds": 121, "angles": 61,
+                                                           "nonbonded": 31}
+    assert by["AVI 2:3"]["force_evaluations"] == {"bonds": 121, "angles": 81, "nonbonded": 21}
+    assert all(r["momentum_error"] < 1e-12 for r in rows)
+    # halving every step shrinks the fluctuation (second order: about 4x)
+    assert by["VV 0.25"]["energy_std"] < 0.5 * by["VV 0.5"]["energy_std"]
+    table = format_rows(rows)
+    assert "evaluations (bonds/angles/nonbonded)" in table and len(table.splitlines()) == 5
+
+
+def test_scan_on_a_two_worker_dask_cluster_matches_the_serial_run():
+    plans, scan = scan_plans(Config.from_string(CONFIG))
+    assert [p["dt_fs"]["nonbonded"] for p in plans] == [0.5, 0.75, 1.0]
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        assert len(client.scheduler_info()["workers"]) == 2
+        distributed = compare(CONFIG, plans, scheduler=client)
+    serial = compare(CONFIG, plans)
+    for a, b in zip(distributed, serial):  # same bits, wherever a plan ran
+        assert a["plan"] == b["plan"] and a["energy_std"] == b["energy_std"]
+        assert a["drift_per_ns"] == b["drift_per_ns"]
+
+
+def test_compare_cli_table_plot_and_errors(tmp_path, capsys):
+    path = tmp_path / "c.toml"
+    path.write_text(CONFIG)
+    assert main(["compare", str(path), "--plot", str(tmp_path / "c.png")]) == 0
+    assert "AVI 2:3" in capsys.readouterr().out
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+    assert main(["compare", str(path), "--scan", "--plot", str(tmp_path / "s.png")]) == 0
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+    bad = tmp_path / "bad.toml"
+    bad.write_text(CONFIG.replace("angles = 0.375", "torsions = 0.375"))
+    assert main(["compare", str(bad)]) == 2
+    assert "names unknown subsystems ['torsions']" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="no plans"):
+        compare(CONFIG.split("[compare]")[0])
