@@ -19,16 +19,27 @@ from .kernel import FASTMATH, KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
 
 FORM_LJ = 0
 FORM_MORSE = 1
+FORM_LJ_MDF = 2  # LJ with the Mei-Davenport-Fernando taper (LAMMPS lj/mdf)
 
 
 @njit(cache=True, inline="always")
 def _pair(form, r2, p):
     """Energy (unshifted) and -dV/dr / r of one pair at squared distance r2."""
-    if form == FORM_LJ:
+    if form == FORM_LJ or form == FORM_LJ_MDF:
         eps, sig = p[2], p[3]
         sr2 = sig * sig / r2
         sr6 = sr2 * sr2 * sr2
-        return 4.0 * eps * (sr6 * sr6 - sr6), 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
+        e = 4.0 * eps * (sr6 * sr6 - sr6)
+        fr = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
+        if form == FORM_LJ or r2 <= p[4] * p[4]:
+            return e, fr
+        # taper f = (1 - x)^3 (1 + 3x + 6x^2), x = (r - r_m)/(r_c - r_m); df/dx = -30 x^2 (1-x)^2
+        r = math.sqrt(r2)
+        width = p[0] - p[4]
+        x = (r - p[4]) / width
+        f = (1.0 - x) ** 3 * (1.0 + 3.0 * x + 6.0 * x * x)
+        dfdr = -30.0 * x * x * (1.0 - x) ** 2 / width
+        return e * f, fr * f - e * dfdr / r
     d, alpha, r0 = p[2], p[3], p[4]
     r = math.sqrt(r2)
     ex = math.exp(-alpha * (r - r0))
@@ -79,6 +90,12 @@ def _pair_energy_forces(form, x, box, params, iwork, fwork, forces):
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift, threads]."""
     return _pair_energy_forces(FORM_LJ, x, box, params, iwork, fwork, forces)
+
+
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
+def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
+    """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0, threads]."""
+    return _pair_energy_forces(FORM_LJ_MDF, x, box, params, iwork, fwork, forces)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
@@ -174,6 +191,10 @@ class LennardJones(PairPotential):
     threads : bool
         Compute on all Numba threads (``NUMBA_NUM_THREADS``; per-thread force buffers). Forces
         agree with the serial kernel to round-off, not bit for bit.
+    switch : float, optional
+        Inner radius r_m [Å] of a smooth taper to zero at the cutoff instead of the shift:
+        V = V_LJ (1 - x)^3 (1 + 3x + 6x^2), x = (r - r_m)/(cutoff - r_m), as LAMMPS ``lj/mdf``
+        (Mei, Davenport and Fernando): energy and force continuous, no shift.
 
     Examples
     --------
@@ -184,18 +205,28 @@ class LennardJones(PairPotential):
     form = FORM_LJ
     kernel = staticmethod(lj_kernel)
 
-    def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None, threads=False):
+    def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None, threads=False,
+                 switch=None):
         self.epsilon = _finite(epsilon, "epsilon", "LennardJones")
         self.sigma = _positive(sigma, "sigma", "LennardJones")
         super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin, exclusions,
                          threads)
+        self.switch = None if switch is None else _positive(switch, "switch", "LennardJones")
+        if self.switch is not None:
+            if self.switch >= self.cutoff:
+                raise InputError(f"LennardJones: switch {switch!r} must be below the cutoff "
+                                 f"{self.cutoff}")
+            self.form = FORM_LJ_MDF
+            self.kernel = lj_mdf_kernel_threads if self.threads else lj_mdf_kernel
 
     def _row(self):
-        return np.array([self.cutoff, self.skin, self.epsilon, self.sigma, 0.0, 0.0, 1.0])
+        return np.array([self.cutoff, self.skin, self.epsilon, self.sigma,
+                         0.0 if self.switch is None else self.switch, 0.0, 1.0])
 
     def parameters(self):
         return {"epsilon": self.epsilon, "sigma": self.sigma, "cutoff": self.cutoff,
-                "skin": self.skin, "exclusions": self.exclusions, "threads": self.threads}
+                "skin": self.skin, "exclusions": self.exclusions, "threads": self.threads,
+                "switch": self.switch}
 
 
 class Morse(PairPotential):
@@ -326,6 +357,12 @@ def lj_kernel_threads(x, box, idx, params, iwork, fwork, forces):
 def morse_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Morse on all Numba threads (``Morse(..., threads=True)``)."""
     return _pair_energy_forces_threads(FORM_MORSE, x, box, params, iwork, fwork, forces)
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def lj_mdf_kernel_threads(x, box, idx, params, iwork, fwork, forces):
+    """Tapered Lennard-Jones on all Numba threads."""
+    return _pair_energy_forces_threads(FORM_LJ_MDF, x, box, params, iwork, fwork, forces)
 
 
 LennardJones.threaded_kernel = staticmethod(lj_kernel_threads)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from ase import Atoms, units
 
-from avimd import Simulation, Subsystem
+from avimd import InputError, Simulation, Subsystem
 from potentials import (COULOMB, REGISTRY, Dihedral, DSFCoulomb, HarmonicAngle, HarmonicBond,
                         LennardJones, Morse, NonBonded, UniformField, neighbors)
 
@@ -212,3 +212,23 @@ def test_threaded_lj_runs_the_same_trajectory():
         sim.run(200 * units.fs)
         runs.append(sim.get_positions())
     assert np.allclose(runs[0], runs[1], rtol=0, atol=1e-9)
+
+
+def test_tapered_lj_matches_the_mdf_formula_and_finite_differences():
+    x = random_positions()
+    lj = LennardJones(0.0104, 3.4, cutoff=5.4, switch=4.4)
+    e, f = evaluate(lj, x, BOX)
+    d = x[:, None] - x[None]
+    d -= BOX * np.round(d / BOX)
+    r = np.linalg.norm(d, axis=-1)[np.triu_indices(len(x), 1)]
+    r = r[r < 5.4]
+    xx = np.clip((r - 4.4) / 1.0, 0, 1)
+    taper = (1 - xx) ** 3 * (1 + 3 * xx + 6 * xx ** 2)
+    ref = (4 * 0.0104 * ((3.4 / r) ** 12 - (3.4 / r) ** 6) * taper).sum()
+    assert np.isclose(e, ref, rtol=1e-12) and np.any((r > 4.4) & (r < 5.4))
+    fd = numerical_forces(lambda y: evaluate(lj, y, BOX)[0], x, h=1e-5)
+    assert np.allclose(f, fd, rtol=1e-6, atol=1e-7 * np.abs(f).max())
+    threaded = LennardJones(0.0104, 3.4, cutoff=5.4, switch=4.4, threads=True)
+    assert np.isclose(evaluate(threaded, x, BOX)[0], e, rtol=1e-13)
+    with pytest.raises(InputError, match="switch 6.0 must be below the cutoff"):
+        LennardJones(0.0104, 3.4, cutoff=5.4, switch=6.0)
