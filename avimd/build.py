@@ -178,3 +178,46 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0):
             Subsystem(HarmonicAngle(top.angles, p["k_angle"], p["theta0"]), dt["angles"],
                       name="angles"),
             Subsystem(nb, dt["nonbonded"], name="nonbonded")]
+
+
+def bead_spring_melt(n_chains=96, n_beads=32, density=0.85, temperature=1.0, seed=0):
+    """A periodic bead-spring melt in reduced (LJ) units (sigma = epsilon = m = 1 mapped on
+    Å, eV and amu, so tau is one ASE time unit).
+
+    Beads sit on a simple cubic lattice at the number ``density``, visited along a serpentine
+    path so that consecutive beads are lattice neighbours; the path is cut into chains. The box
+    is orthorhombic, with as many lattice sites as beads. Velocities are Maxwell-Boltzmann at
+    ``temperature`` (in epsilon / k_B) with zero net momentum; bonds are in ``atoms.info``.
+    """
+    n = n_chains * n_beads
+    # lattice dimensions (nx, ny, nz) with nx * ny * nz == n, as cubic as possible
+    best = None
+    for nz in range(1, int(round(n ** (1 / 3))) + 2):
+        if n % nz:
+            continue
+        for ny in range(1, int(np.sqrt(n // nz)) + 1):
+            if (n // nz) % ny:
+                continue
+            dims = sorted((n // nz // ny, ny, nz))
+            if best is None or dims[-1] / dims[0] < best[-1] / best[0]:
+                best = dims
+    nx, ny, nz = best[2], best[1], best[0]
+    a = (1.0 / density) ** (1.0 / 3.0)
+    sites = []
+    for k in range(nz):
+        js = range(ny) if k % 2 == 0 else range(ny - 1, -1, -1)
+        for row, j in enumerate(js):
+            forward = (row + k * ny) % 2 == 0
+            for i in (range(nx) if forward else range(nx - 1, -1, -1)):
+                sites.append((i, j, k))
+    pos = (np.array(sites, float) + 0.5) * a
+    atoms = Atoms(f"C{n}", positions=pos, cell=[nx * a, ny * a, nz * a], pbc=True)
+    atoms.set_masses(np.ones(n))
+    first = np.arange(n_chains) * n_beads
+    bonds = np.concatenate([np.column_stack([first + b, first + b + 1])
+                            for b in range(n_beads - 1)])
+    atoms.info["bonds"] = bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))]
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(n, 3)) * np.sqrt(temperature)
+    atoms.set_velocities(v - v.mean(axis=0))
+    return atoms

@@ -1,0 +1,133 @@
+"""Bead-spring melt: avimd against LAMMPS ``run_style respa`` from the same state.
+
+96 chains of 32 beads at number density 0.85 (reduced units), harmonic bonds (LAMMPS
+K = 2500 epsilon/sigma^2, i.e. k = 5000 in avimd's 1/2 k convention, r0 = 1), LJ smoothly
+tapered between 2.0 and 2.5 sigma (LAMMPS ``lj/mdf 2.0 2.5``, avimd ``switch=2.0``), bonded
+pairs excluded from LJ (``special_bonds lj 0 1 1``). Bonds on dt = 0.002 tau, LJ on 4 dt, 10 tau
+of NVE. Prints wall time and the standard deviation of the total energy sampled every 0.04 tau,
+for velocity Verlet at dt and the two-level split, in both codes, one thread.
+
+    python benchmarks/respa_melt.py [--tau 10]
+"""
+
+import argparse
+import ctypes
+import os
+import sys
+import tempfile
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from avimd import Simulation, Subsystem  # noqa: E402
+from avimd.build import bead_spring_melt  # noqa: E402
+from potentials import HarmonicBond, LennardJones  # noqa: E402
+
+parser = argparse.ArgumentParser()
+parser.add_argument("--tau", type=float, default=10.0)
+parser.add_argument("--chains", type=int, default=96)
+args = parser.parse_args()
+DT, SAMPLE = 0.002, 0.04
+atoms = bead_spring_melt(n_chains=args.chains)
+bonds = atoms.info["bonds"]
+n_samples = int(round(args.tau / SAMPLE))
+print(f"melt: {len(atoms)} beads, {len(bonds)} bonds, box {np.round(atoms.cell.lengths(), 3)}, "
+      f"{args.tau:g} tau, one thread")
+
+
+def avimd_run(h_pair):
+    subs = [Subsystem(HarmonicBond(bonds, 5000.0, 1.0), DT, name="bonds"),
+            Subsystem(LennardJones(1.0, 1.0, 2.5, skin=0.4, switch=2.0, exclusions=bonds), h_pair,
+                      name="lj")]
+    sim = Simulation(atoms, subs)
+    e = [sim.total_energy()]
+    t0 = time.perf_counter()
+    for _ in range(n_samples):
+        sim.run(SAMPLE)
+        e.append(sim.total_energy())
+    return time.perf_counter() - t0, np.std(e), sim.force_evaluations
+
+
+def lammps_run(respa):
+    ctypes.CDLL(os.path.join(sys.prefix, "lib", "libmpi.so.12"), mode=ctypes.RTLD_GLOBAL)
+    from lammps import lammps
+
+    L = atoms.cell.lengths()
+    with tempfile.NamedTemporaryFile("w", suffix=".data", delete=False) as fh:
+        fh.write(f"melt\n\n{len(atoms)} atoms\n{len(bonds)} bonds\n1 atom types\n1 bond types\n"
+                 f"0 {L[0]} xlo xhi\n0 {L[1]} ylo yhi\n0 {L[2]} zlo zhi\n\nMasses\n\n1 1.0\n\n"
+                 "Atoms # bond\n\n")
+        mol = np.arange(len(atoms)) // 32 + 1
+        for i, (x, y, z) in enumerate(atoms.positions):
+            fh.write(f"{i + 1} {mol[i]} 1 {x:.17g} {y:.17g} {z:.17g}\n")
+        fh.write("\nVelocities\n\n")
+        for i, (vx, vy, vz) in enumerate(atoms.get_velocities()):
+            fh.write(f"{i + 1} {vx:.17g} {vy:.17g} {vz:.17g}\n")
+        fh.write("\nBonds\n\n")
+        for k, (i, j) in enumerate(bonds):
+            fh.write(f"{k + 1} 1 {i + 1} {j + 1}\n")
+        data = fh.name
+    log = data + ".log"
+    lmp = lammps(cmdargs=["-screen", "none", "-log", log])
+    lmp.commands_string(f"""
+        units lj
+        atom_style bond
+        read_data {data}
+        pair_style lj/mdf 2.0 2.5
+        pair_coeff 1 1 1.0 1.0
+        bond_style harmonic
+        bond_coeff 1 2500.0 1.0
+        special_bonds lj 0.0 1.0 1.0
+        neighbor 0.4 bin
+        neigh_modify every 1 delay 0 check yes
+        fix 1 all nve
+        thermo_style custom step etotal
+        thermo_modify norm no format float %.15g
+    """)
+    if respa:
+        lmp.commands_string(f"timestep {4 * DT}\nrun_style respa 2 4 bond 1 pair 2")
+        per_sample = int(round(SAMPLE / (4 * DT)))
+    else:
+        lmp.command(f"timestep {DT}")
+        per_sample = int(round(SAMPLE / DT))
+    lmp.command(f"thermo {per_sample}")
+    t0 = time.perf_counter()
+    lmp.command(f"run {n_samples * per_sample}")  # one run; energies read from the log
+    wall = time.perf_counter() - t0
+    lmp.close()
+    e = []
+    for line in open(log):
+        words = line.split()
+        if len(words) == 2 and words[0].isdigit():
+            try:
+                e.append(float(words[1]))
+            except ValueError:
+                pass
+    os.unlink(data)
+    os.unlink(log)
+    assert len(e) == n_samples + 1, len(e)
+    return wall, np.std(e)
+
+
+Simulation(bead_spring_melt(24, 16), [Subsystem(LennardJones(1, 1, 2.5, switch=2.0), DT)]).run(DT)
+rows = []
+for name, h in (("avimd VV dt", DT), ("avimd bonds dt / LJ 4 dt", 4 * DT)):
+    wall, std, ev = avimd_run(h)
+    rows.append((name, wall, std))
+    print(f"{name:<30} wall {wall:7.2f} s   std E {std:.4e}   evaluations {ev}", flush=True)
+try:
+    for name, respa in (("LAMMPS verlet dt", False), ("LAMMPS respa 2 4 bond 1 pair 2", True)):
+        wall, std = lammps_run(respa)
+        rows.append((name, wall, std))
+        print(f"{name:<30} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
+except ImportError as err:
+    print(f"LAMMPS not available ({err})")
+if len(rows) == 4:
+    (_, av, avs), (_, am, ams), (_, lv, lvs), (_, lr, lrs) = rows
+    print(f"\nLAMMPS respa / verlet wall: {lr / lv:.2f}, fluctuation ratio {lrs / lvs:.2f}")
+    print(f"avimd MTS / VV wall: {am / av:.2f}, fluctuation ratio {ams / avs:.2f}")
+    print(f"avimd MTS wall / LAMMPS respa wall: {am / lr:.2f}; "
+          f"fluctuation avimd / LAMMPS: {ams / lrs:.2f}")
