@@ -101,7 +101,6 @@ except ImportError as err:
 # ---- OpenMM (CPU platform; LJ via NonbondedForce, timing only: no cutoff shift there)
 try:
     import openmm
-    from openmm import unit
 
     sigma, eps, mass = 0.34, 0.996, 39.948  # nm, kJ/mol, amu (argon-like reduced mapping)
     tau = np.sqrt(mass * sigma ** 2 / eps)  # ps

@@ -248,6 +248,17 @@ def fresh(n, capacity, exclusions=None, builds=0):
     return iwork
 
 
+@njit(cache=True, inline="always")
+def ensure(x, box, cutoff, skin, iwork, fwork):
+    """Rebuild the list when it is invalid or a particle moved more than half the skin;
+    False (with STATUS_OVERFLOW set) when it did not fit."""
+    if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
+        if not build_verlet_list(x, box, cutoff + skin, iwork, fwork):
+            iwork[0] = STATUS_OVERFLOW
+            return False
+    return True
+
+
 def allocate(x, box, r_list, exclusions=None, slack=1.25):
     """Size a neighbor workspace for positions ``x``: returns ``(iwork, fwork)``."""
     n = len(x)

@@ -25,7 +25,7 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import to_local
-from .kernel import FASTMATH, KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
+from .kernel import FASTMATH, KERNEL_SIGNATURE, minimum_image
 from .pair import PairPotential, _finite
 
 #: Coulomb constant k_e [eV Å / e^2].
@@ -63,10 +63,8 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     n = x.shape[0]
-    if iwork[3] == 0 or neighbors.needs_rebuild(x, fwork, 0.5 * skin):
-        if not neighbors.build_verlet_list(x, box, rc + skin, iwork, fwork):
-            iwork[0] = STATUS_OVERFLOW
-            return 0.0
+    if not neighbors.ensure(x, box, rc, skin, iwork, fwork):
+        return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     erfc_rc = math.erfc(alpha * rc)
     e_shift = erfc_rc / rc

@@ -15,7 +15,7 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import Potential, to_local
-from .kernel import FASTMATH, KERNEL_SIGNATURE, STATUS_OVERFLOW, minimum_image
+from .kernel import FASTMATH, KERNEL_SIGNATURE, minimum_image
 
 FORM_LJ = 0
 FORM_MORSE = 1
@@ -49,17 +49,22 @@ def _pair(form, r2, p):
 @njit(cache=True, inline="always")
 def _pair_energy_forces(form, x, box, params, iwork, fwork, forces):
     p = params[0]
-    rc, skin, shift = p[0], p[1], p[5]
     n = x.shape[0]
-    if iwork[3] == 0 or neighbors.needs_rebuild(x, fwork, 0.5 * skin):
-        if not neighbors.build_verlet_list(x, box, rc + skin, iwork, fwork):
-            iwork[0] = STATUS_OVERFLOW
-            return 0.0
+    if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork):
+        return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
+    return _pair_rows(form, x, box, p, iwork, off0, order0, nb0, 0, n, forces)
+
+
+@njit(cache=True, inline="always")
+def _pair_rows(form, x, box, p, iwork, off0, order0, nb0, r_start, r_stop, forces):
+    """Energy of list rows r_start..r_stop, adding their forces into ``forces``."""
+    rc = p[0]
+    shift = p[5]
     rc2 = rc * rc
     bx, by, bz = box[0], box[1], box[2]
     energy = 0.0
-    for r in range(n):
+    for r in range(r_start, r_stop):
         i = iwork[order0 + r]
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         fxi = 0.0
@@ -288,15 +293,10 @@ def _pair_energy_forces_threads(form, x, box, params, iwork, fwork, forces):
     """:func:`_pair_energy_forces` over threads: each thread owns a block of i and a private
     force buffer (no shared writes: Numba does not detect prange races), then one reduction."""
     p = params[0]
-    rc, skin, shift = p[0], p[1], p[5]
     n = x.shape[0]
-    if iwork[3] == 0 or neighbors.needs_rebuild(x, fwork, 0.5 * skin):
-        if not neighbors.build_verlet_list(x, box, rc + skin, iwork, fwork):
-            iwork[0] = STATUS_OVERFLOW
-            return 0.0
+    if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork):
+        return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
-    rc2 = rc * rc
-    bx, by, bz = box[0], box[1], box[2]
     n_blocks = max(int(p[6]), 1)  # set from numba.get_num_threads() in Python (cacheable)
     # blocks of equal pair counts, so threads get equal work
     total = iwork[off0 + n]
@@ -312,33 +312,8 @@ def _pair_energy_forces_threads(form, x, box, params, iwork, fwork, forces):
     buffers = np.zeros((n_blocks, n, 3))
     energies = np.zeros(n_blocks)
     for t in numba.prange(n_blocks):
-        f = buffers[t]
-        energy = 0.0
-        for r in range(starts[t], starts[t + 1]):
-            i = iwork[order0 + r]
-            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-            fxi = 0.0
-            fyi = 0.0
-            fzi = 0.0
-            for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
-                j = iwork[nb0 + q]
-                dx = minimum_image(xi - x[j, 0], bx)
-                dy = minimum_image(yi - x[j, 1], by)
-                dz = minimum_image(zi - x[j, 2], bz)
-                r2 = dx * dx + dy * dy + dz * dz
-                if r2 < rc2:
-                    e, fr = _pair(form, r2, p)
-                    energy += e - shift
-                    fxi += fr * dx
-                    fyi += fr * dy
-                    fzi += fr * dz
-                    f[j, 0] -= fr * dx
-                    f[j, 1] -= fr * dy
-                    f[j, 2] -= fr * dz
-            f[i, 0] += fxi
-            f[i, 1] += fyi
-            f[i, 2] += fzi
-        energies[t] = energy
+        energies[t] = _pair_rows(form, x, box, p, iwork, off0, order0, nb0, starts[t],
+                                 starts[t + 1], buffers[t])
     for i in numba.prange(n):
         for t in range(n_blocks):
             forces[i, 0] += buffers[t, i, 0]

@@ -1,6 +1,5 @@
 """The MTS comparison suite: plans, table, plots, and Dask-distributed scans."""
 
-import numpy as np
 import pytest
 
 from avimd.cli import main

@@ -6,7 +6,7 @@ import pytest
 from ase.io import read, write
 
 from avimd import Simulation
-from avimd.build import polymer_cluster, water_box
+from avimd.build import polymer_cluster
 from avimd.cli import main
 from avimd.config import Config, ConfigError
 
@@ -77,7 +77,7 @@ def test_structure_files_with_topology_and_selections(tmp_path):
     u.add_TopologyAttr("bonds", [tuple(b) for b in bonds])
     u.atoms.write(str(tmp_path / "chains.pdb"), bonds="conect")
     write(tmp_path / "chains.xyz", atoms)
-    text = f"""
+    text = """
 [system]
 structure = "chains.pdb"
 topology = "chains.pdb"
@@ -85,18 +85,18 @@ topology = "chains.pdb"
 [[subsystems]]
 potential = "HarmonicBond"
 dt_fs = 2.0
-parameters = {{ pairs = "bonds", k = 2.0, r0 = 3.8 }}
+parameters = { pairs = "bonds", k = 2.0, r0 = 3.8 }
 
 [[subsystems]]
 potential = "HarmonicAngle"
 dt_fs = 3.0
-parameters = {{ triples = "angles", k = 0.5, theta0 = 2.8 }}
+parameters = { triples = "angles", k = 0.5, theta0 = 2.8 }
 
 [[subsystems]]
 potential = "LennardJones"
 dt_fs = 5.0
-select = {{ mdanalysis = "index 0:4" }}
-parameters = {{ epsilon = 0.0104, sigma = 3.4, cutoff = 8.5, exclusions = "exclusions" }}
+select = { mdanalysis = "index 0:4" }
+parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5, exclusions = "exclusions" }
 
 [run]
 duration_ps = 0.1

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from ase import Atoms, units
+from ase import Atoms
 
 from avimd import InputError, Simulation, SimulationError, Subsystem
 from potentials import HarmonicAngle, HarmonicBond, LennardJones, Morse
