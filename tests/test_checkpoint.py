@@ -144,3 +144,20 @@ def test_a_crash_while_saving_keeps_the_previous_checkpoint(tmp_path):
         sim = Simulation.from_checkpoint(path)  # whichever version: complete and loadable
         assert sim.n_atoms == 64000
         path.unlink()
+
+
+def test_molecular_potentials_are_rebuilt_from_data(tmp_path):
+    # NonBonded (charges, per-atom LJ, exclusions) and the bonded terms round-trip through JSON
+    from avimd.build import water_box, water_subsystems
+
+    atoms = water_box(8, seed=1)
+    steps = {"bonds": 0.25 * units.fs, "angles": 0.5 * units.fs, "nonbonded": 1.0 * units.fs}
+    sim = Simulation(atoms, water_subsystems(atoms, steps, cutoff=3.0))
+    sim.run(10 * units.fs)
+    sim.save_checkpoint(tmp_path / "w.npz")
+    back = Simulation.from_checkpoint(tmp_path / "w.npz")
+    assert [type(s.potential).__name__ for s in back.subsystems] == \
+        ["HarmonicBond", "HarmonicAngle", "NonBonded"]
+    sim.run(5 * units.fs)
+    back.run(5 * units.fs)
+    assert_same_state(sim, back)
