@@ -17,7 +17,10 @@ import math
 import numpy as np
 from numba import njit
 
-from .schedule import sift_down
+from ._borrowed import borrow, matrix
+from . import schedule
+from .schedule import insert, peek, remove_first
+from .subsystems import Packed, Work
 
 DONE = 0
 PYTHON_EVENT = 1
@@ -28,16 +31,12 @@ PAUSED = 4
 
 @njit(cache=True, inline="always")
 def _terms(pk, k):
-    cols = pk.idx_cols[k]
-    flat = pk.idx[pk.idx_ptr[k]:pk.idx_ptr[k + 1]]
-    return flat.reshape((flat.size // cols if cols else 0, cols))
+    return matrix(pk.idx, pk.idx_ptr[k], pk.idx_rows[k], pk.idx_cols[k])
 
 
 @njit(cache=True, inline="always")
 def _params(pk, k):
-    cols = pk.par_cols[k]
-    flat = pk.par[pk.par_ptr[k]:pk.par_ptr[k + 1]]
-    return flat.reshape((flat.size // cols if cols else 1, cols))
+    return matrix(pk.par, pk.par_ptr[k], pk.par_rows[k], pk.par_cols[k])
 
 
 @njit(cache=True, inline="always")
@@ -61,10 +60,15 @@ def kick(pk, k, v, inv_m, j, fl, n):
     """Kick subsystem k's particles with the forces in fl[:n]; return the first non-finite
     particle (global index) or -1, in which case nothing was changed."""
     p0 = pk.part_ptr[k]
+    probe = 0.0  # f * 0 is 0 for finite f and NaN otherwise: one branch for all components
     for i in range(n):
         for d in range(3):
-            if not math.isfinite(fl[i, d]):
-                return pk.part[p0 + i]
+            probe += fl[i, d] * 0.0
+    if probe != 0.0:
+        for i in range(n):
+            for d in range(3):
+                if not math.isfinite(fl[i, d]):
+                    return pk.part[p0 + i]
     w = pk.h[k] if j[k] > 0 else 0.5 * pk.h[k]
     for i in range(n):
         a = pk.part[p0 + i]
@@ -74,29 +78,51 @@ def kick(pk, k, v, inv_m, j, fl, n):
     return -1
 
 
-@njit(cache=True, inline="always")
-def reschedule(pk, k, j, next_t, heap_t, heap_k, n_evals):
-    """Advance k's tick count, set its next time to j h_K and put it back in the queue (k was
-    at the top)."""
+@njit(cache=True)
+def reschedule(pk, k, j, next_t, queue, n_evals):
+    """Count k's event (the earliest, run outside the loop), advance its tick count and
+    schedule it at j h_K."""
     j[k] += 1
-    t = j[k] * pk.h[k]
-    next_t[k] = t
     n_evals[k] += 1
-    sift_down(heap_t, heap_k, 0, t, k)
+    schedule.reschedule(queue, next_t, k, j[k] * pk.h[k])
+
+
+@njit(cache=True, inline="always")
+def _borrowed(pk, wk, xl, fl):
+    """Owner-free views of the loop's read-mostly arrays (see avimd._borrowed)."""
+    bp = Packed(borrow(pk.kinds), borrow(pk.h), borrow(pk.part_ptr), borrow(pk.part),
+                borrow(pk.idx_ptr), borrow(pk.idx_rows), borrow(pk.idx_cols), borrow(pk.idx),
+                borrow(pk.par_ptr), borrow(pk.par_rows), borrow(pk.par_cols), borrow(pk.par),
+                borrow(pk.box))
+    bw = Work(borrow(wk.iw_ptr), borrow(wk.iw), borrow(wk.fw_ptr), borrow(wk.fw))
+    return bp, bw, borrow(xl), borrow(fl)
 
 
 @njit(cache=True)
-def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap_t, heap_k, n_evals, xl,
-               fl, t_stop, max_events):
+def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, xl, fl, t_stop,
+               max_events):
     """Process events with t <= t_stop in (t, id) order.
 
     Returns ``(status, k, particle, n_done)``: the status code, the subsystem concerned (or -1),
     the offending particle for NONFINITE (or -1) and the number of events processed.
     """
+    pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
+    x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
+    j, next_t, n_evals = borrow(j), borrow(next_t), borrow(n_evals)
+    head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
+    inv_width = queue.inv_width[0]
+    cursor = queue.cursor
+    # the first kernels live in locals: fetching from the typed List costs ~25 ns an event
+    n_kernels = len(kernels)  # >= 1 (Simulation adds potentials.kernel.null_kernel if needed)
+    k0 = kernels[0]
+    k1 = kernels[1] if n_kernels > 1 else k0
+    k2 = kernels[2] if n_kernels > 2 else k0
+    k3 = kernels[3] if n_kernels > 3 else k0
     done = 0
     while done < max_events:
-        k = heap_k[0]
-        t = heap_t[0]
+        k, b = peek(head, next_t, inv_width, cursor[0])
+        cursor[0] = b
+        t = next_t[k]
         if t > t_stop:
             return DONE, -1, -1, done
         kind = pk.kinds[k]
@@ -105,7 +131,17 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap_t, heap_k, 
         n = drift(pk, k, t, x, v, t_last, xl, fl)
         iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
         fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
-        energy = kernels[kind](xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw, fl[:n])
+        if kind == 0:
+            kernel = k0
+        elif kind == 1:
+            kernel = k1
+        elif kind == 2:
+            kernel = k2
+        elif kind == 3:
+            kernel = k3
+        else:
+            kernel = kernels[kind]
+        energy = kernel(xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw, fl[:n])
         if iw[0] != 0:
             return OVERFLOW, k, -1, done
         if not math.isfinite(energy):
@@ -113,7 +149,10 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap_t, heap_k, 
         bad = kick(pk, k, v, inv_m, j, fl, n)
         if bad >= 0:
             return NONFINITE, k, bad, done
-        reschedule(pk, k, j, next_t, heap_t, heap_k, n_evals)
+        remove_first(head, tail, nxt, b)
+        j[k] += 1
+        n_evals[k] += 1
+        insert(head, tail, nxt, next_t, inv_width, k, j[k] * pk.h[k])
         done += 1
     return PAUSED, -1, -1, done
 

@@ -7,11 +7,10 @@ from ase import Atoms
 from ase.calculators.singlepoint import SinglePointCalculator
 from numba.typed import List
 
-from potentials.kernel import KERNEL_TYPE
+from potentials.kernel import KERNEL_TYPE, null_kernel
 
-from . import _loop
+from . import _loop, schedule
 from .errors import InputError, SimulationError, where
-from .schedule import heapify
 from .subsystems import pack, resolve, split_work, work_from
 from .system import arrays_from_atoms, box_lengths
 
@@ -115,6 +114,8 @@ class Simulation:
                 slots[id(kern)] = len(self._kernels)
                 self._kernels.append(kern)
             kinds.append(slots[id(kern)])
+        if not self._kernels:  # only Python potentials: the loop still needs a kernel to type
+            self._kernels.append(null_kernel)
         self._packed, self._work = pack(self.subsystems, particles, kinds, x, self.box)
         self._python = [k for k, kind in enumerate(kinds) if kind < 0]
         n, nk = len(atoms), len(self.subsystems)
@@ -124,9 +125,7 @@ class Simulation:
         self._t_last = np.zeros(n)
         self._j = np.zeros(nk, np.int64)
         self._next_t = np.zeros(nk)
-        self._heap_t = self._next_t.copy()
-        self._heap_k = np.arange(nk, dtype=np.int64)
-        heapify(self._heap_t, self._heap_k)
+        self._queue = schedule.build(self._packed.h, self._next_t)
         self._n_evals = np.zeros(nk, np.int64)
         nmax = max(1, int(np.diff(self._packed.part_ptr).max()))
         self._xl = np.zeros((nmax, 3))
@@ -194,7 +193,7 @@ class Simulation:
         while True:
             status, k, a, _ = _loop.run_events(
                 self._kernels, self._packed, self._work, self._x, self._v, self._t_last,
-                self._inv_m, self._j, self._next_t, self._heap_t, self._heap_k, self._n_evals,
+                self._inv_m, self._j, self._next_t, self._queue, self._n_evals,
                 self._xl, self._fl, t_stop, EVENTS_PER_CALL)
             if status == _loop.DONE:
                 break
@@ -234,8 +233,7 @@ class Simulation:
         bad = _loop.kick(self._packed, k, self._v, self._inv_m, self._j, self._fl, n)
         if bad >= 0 or not math.isfinite(energy):
             raise self._nonfinite(k, bad, t)
-        _loop.reschedule(self._packed, k, self._j, self._next_t, self._heap_t, self._heap_k,
-                         self._n_evals)
+        _loop.reschedule(self._packed, k, self._j, self._next_t, self._queue, self._n_evals)
 
     def _python_energy_forces(self, k, positions):
         pot = self.subsystems[k].potential

@@ -80,9 +80,11 @@ class Packed(NamedTuple):
     part_ptr: np.ndarray  # (K+1,) int64 CSR offsets into part
     part: np.ndarray  # (P,) int64 global particle indices
     idx_ptr: np.ndarray  # (K+1,) offsets into idx (flattened)
+    idx_rows: np.ndarray  # (K,) rows (terms) of each subsystem's idx
     idx_cols: np.ndarray  # (K,) columns of each subsystem's idx
     idx: np.ndarray  # flattened int64 terms (local indices)
     par_ptr: np.ndarray
+    par_rows: np.ndarray
     par_cols: np.ndarray
     par: np.ndarray  # flattened float64 parameter rows
     box: np.ndarray  # (3,) periodic lengths, 0 = open axis
@@ -153,8 +155,10 @@ def pack(subsystems, particles, kinds, positions, box):
     packed = Packed(
         kinds=np.asarray(kinds, np.int64), h=np.array([s.dt for s in subsystems]),
         part_ptr=part_ptr, part=part,
-        idx_ptr=idx_ptr, idx_cols=np.array([a.shape[1] for a in idxs], np.int64), idx=idx,
-        par_ptr=par_ptr, par_cols=np.array([a.shape[1] for a in pars], np.int64), par=par,
+        idx_ptr=idx_ptr, idx_rows=np.array([a.shape[0] for a in idxs], np.int64),
+        idx_cols=np.array([a.shape[1] for a in idxs], np.int64), idx=idx,
+        par_ptr=par_ptr, par_rows=np.array([a.shape[0] for a in pars], np.int64),
+        par_cols=np.array([a.shape[1] for a in pars], np.int64), par=par,
         box=np.ascontiguousarray(box, dtype=np.float64))
     return packed, work_from(iws, fws)
 

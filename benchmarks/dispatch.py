@@ -1,10 +1,13 @@
-"""Per-event cost of the two ways to call a kernel from the compiled loop.
+"""Where an event's time goes: the event loop's pieces, added one at a time.
 
-avimd calls kernels through first-class function pointers held in a typed list, so the loop is
-compiled and cached on disk once whatever kernels are used (a loop specialised on a tuple of
-dispatchers, e.g. with ``literal_unroll``, cannot be cached: numba misses its cache in every new
-process). This prints the events/s of the same loop body calling the bond kernel directly (as a
-specialised loop would) and through the pointer, on N bond subsystems with distinct steps.
+On N bond subsystems with distinct steps (the events.py system), the same event sequence is run
+by stripped-down copies of the loop body:
+
+1. the queue alone (peek, remove, re-insert);
+2. + drift, gather and kick of the subsystem's particles;
+3. + the bond kernel called directly (as a loop specialised on one kernel would);
+4. avimd's own compiled loop, ``avimd._loop.run_events`` (kernels through function pointers,
+   status checks).
 
     python benchmarks/dispatch.py
 """
@@ -20,7 +23,10 @@ from ase import units  # noqa: E402
 from numba import njit  # noqa: E402
 
 from avimd import Simulation, Subsystem  # noqa: E402
-from avimd._loop import _params, _terms, drift, kick, reschedule  # noqa: E402
+from avimd import _loop  # noqa: E402
+from avimd._borrowed import borrow  # noqa: E402
+from avimd._loop import _borrowed, _params, _terms, drift, kick  # noqa: E402
+from avimd.schedule import insert, peek, remove_first  # noqa: E402
 from potentials import HarmonicBond  # noqa: E402
 from potentials.bonded import harmonic_bond_kernel  # noqa: E402
 
@@ -29,42 +35,55 @@ from events import dimers  # noqa: E402
 
 
 @njit(cache=True)
-def _events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, heap_t, heap_k, n_evals, xl, fl,
-            n_events, direct):
+def _events(pk, wk, x, v, t_last, inv_m, j, next_t, q, xl, fl, n_events, level):
+    pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)  # as the loop does
+    x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
     energy = 0.0
+    b = q.cursor[0]
+    w = q.inv_width[0]
     for _ in range(n_events):
-        k = heap_k[0]
-        n = drift(pk, k, heap_t[0], x, v, t_last, xl, fl)
-        iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
-        fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
-        if direct:
-            energy += harmonic_bond_kernel(xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw,
-                                           fw, fl[:n])
-        else:
-            energy += kernels[pk.kinds[k]](xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw,
-                                           fw, fl[:n])
-        kick(pk, k, v, inv_m, j, fl, n)
-        reschedule(pk, k, j, next_t, heap_t, heap_k, n_evals)
+        k, b = peek(q.head, next_t, w, b)
+        if level >= 2:
+            n = drift(pk, k, next_t[k], x, v, t_last, xl, fl)
+            if level >= 3:
+                iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
+                fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
+                energy += harmonic_bond_kernel(xl[:n], pk.box, _terms(pk, k), _params(pk, k),
+                                               iw, fw, fl[:n])
+            kick(pk, k, v, inv_m, j, fl, n)
+        remove_first(q.head, q.tail, q.nxt, b)
+        j[k] += 1
+        insert(q.head, q.tail, q.nxt, next_t, w, k, j[k] * pk.h[k])
+    q.cursor[0] = b
     return energy
 
 
 def main():
-    for n_bonds in (100, 10_000):
+    labels = {1: "queue only", 2: "+ drift, gather, kick", 3: "+ bond kernel, direct call"}
+    for n_bonds in (100, 1000, 10_000):
         rng = np.random.default_rng(1)
         steps = (0.2 + 0.3 * rng.random(n_bonds)) * units.fs
         sim = Simulation(dimers(n_bonds), [
             Subsystem(HarmonicBond([(2 * b, 2 * b + 1)], k=30.0, r0=1.0), steps[b])
             for b in range(n_bonds)])
-        args = (sim._kernels, sim._packed, sim._work, sim._x, sim._v, sim._t_last, sim._inv_m,
-                sim._j, sim._next_t, sim._heap_t, sim._heap_k, sim._n_evals, sim._xl, sim._fl)
-        for direct in (True, False):
-            _events(*args, 1000, direct)
-            n = 3_000_000
+        args = (sim._packed, sim._work, sim._x, sim._v, sim._t_last, sim._inv_m, sim._j,
+                sim._next_t, sim._queue, sim._xl, sim._fl)
+        n = 3_000_000
+        for level in (1, 2, 3):
+            _events(*args, 1000, level)
             t0 = time.perf_counter()
-            _events(*args, n, direct)
+            _events(*args, n, level)
             ns = (time.perf_counter() - t0) / n * 1e9
-            how = "direct call (specialised loop)" if direct else "function pointer (avimd)"
-            print(f"{n_bonds:>6} subsystems, {how:<31}: {ns:6.0f} ns/event")
+            print(f"{n_bonds:>6} subsystems, {labels[level]:<28}: {ns:6.0f} ns/event")
+        loop_args = (sim._kernels, sim._packed, sim._work, sim._x, sim._v, sim._t_last,
+                     sim._inv_m, sim._j, sim._next_t, sim._queue, sim._n_evals, sim._xl, sim._fl,
+                     np.inf)
+        _loop.run_events(*loop_args, 1000)
+        t0 = time.perf_counter()
+        status, _, _, done = _loop.run_events(*loop_args, n)
+        ns = (time.perf_counter() - t0) / done * 1e9
+        assert status == _loop.PAUSED and done == n
+        print(f"{n_bonds:>6} subsystems, {'avimd event loop':<28}: {ns:6.0f} ns/event")
 
 
 if __name__ == "__main__":

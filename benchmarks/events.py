@@ -78,7 +78,7 @@ def main():
     print(f"{args.bonds} bond subsystems: create {t1 - t0:.2f} s, Simulation() {t2 - t1:.2f} s")
     print(f"{n_ev} events in {run_s:.3f} s  ->  {rate:.3e} events/s ({per_event_ns:.0f} ns/event)")
     print(f"bond kernel alone: {kernel_ns:.1f} ns/call  ->  loop overhead "
-          f"{per_event_ns - kernel_ns:.0f} ns/event (drift, gather, kick, heap)")
+          f"{per_event_ns - kernel_ns:.0f} ns/event (queue, drift, gather, kick)")
 
 
 if __name__ == "__main__":

@@ -74,3 +74,9 @@ def as_kernel_arrays(idx, params, iwork, fwork):
         iwork = np.zeros(1, np.int64)
     fwork = np.ascontiguousarray(fwork, dtype=np.float64).ravel()
     return idx, params, iwork, fwork
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def null_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = 0. Fills the event loop's kernel table when no subsystem has a compiled kernel."""
+    return 0.0

@@ -2,7 +2,8 @@
 
 Stored: particle state (x, v and each particle's last event time t_a), masses, numbers, cell and
 pbc; every subsystem's name, step, particles, potential class and parameters (JSON), tick count
-and next event time; the event heap; the potentials' workspaces (neighbor lists); simulated time.
+and next event time (the event queue is rebuilt from these); the potentials' workspaces (neighbor
+lists); simulated time.
 """
 
 import json
@@ -13,12 +14,13 @@ from pathlib import Path
 import numpy as np
 from ase import Atoms
 
+from .. import schedule
 from ..errors import InputError
 from ..subsystems import Subsystem, Work
 from .paths import check_output_path
 
 FORMAT = "avimd-checkpoint-1"
-STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_heap_t", "_heap_k", "_n_evals")
+STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_n_evals")  # the event queue is rebuilt
 
 
 def _jsonable(value):
@@ -115,6 +117,7 @@ def load(cls, path, subsystems=None, atoms=None):
                              f"{sim._packed.part_ptr[k + 1] - sim._packed.part_ptr[k]}")
     for name in STATE:
         getattr(sim, name)[...] = data[name.lstrip("_")]
+    sim._queue = schedule.build(sim._packed.h, sim._next_t)
     sim._work = Work(data["iw_ptr"].copy(), data["iw"].copy(), data["fw_ptr"].copy(),
                      data["fw"].copy())
     sim._time = float(data["time"])

@@ -1,0 +1,54 @@
+"""Borrowed array views for the event loop's hot path.
+
+Numba counts references to every array: each slice taken inside the loop, and each array handed
+to a kernel through a function pointer, costs an atomic increment and decrement of its owner's
+reference count. :func:`borrow` returns a view of the same memory that carries no owner, so slices
+of it are free. Only for use inside a compiled function whose arguments own the memory for the
+whole call (the event loop): a borrowed view must never be returned or stored.
+"""
+
+from numba import types
+from numba.extending import intrinsic
+
+
+@intrinsic
+def borrow(typingctx, arr):
+    """The same array (data, shape, strides) without a reference to its owner."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context, builder, sig, args):
+        src = context.make_array(sig.args[0])(context, builder, args[0])
+        out = context.make_array(sig.return_type)(context, builder)
+        context.populate_array(out, data=src.data, shape=src.shape, strides=src.strides,
+                               itemsize=src.itemsize, meminfo=None, parent=None)
+        return out._getvalue()
+
+    return arr(arr), codegen
+
+
+@intrinsic
+def matrix(typingctx, flat, start, rows, cols):
+    """The C-contiguous (rows, cols) view of ``flat[start:start + rows * cols]``, unchecked and
+    owner-free: the caller guarantees the bounds (numba's ``reshape`` goes through a generic C
+    helper, which costs about 20 ns per call)."""
+    if not (isinstance(flat, types.Array) and flat.ndim == 1 and flat.layout == "C"):
+        return None
+    out_type = types.Array(flat.dtype, 2, "C")
+
+    def codegen(context, builder, sig, args):
+        src = context.make_array(sig.args[0])(context, builder, args[0])
+        _, start, rows, cols = args
+        out = context.make_array(out_type)(context, builder)
+        intp = context.get_value_type(types.intp)
+        itemsize = context.get_constant(types.intp, context.get_abi_sizeof(
+            context.get_data_type(flat.dtype)))
+        data = builder.gep(src.data, [start])
+        shape = [builder.sext(rows, intp) if rows.type != intp else rows,
+                 builder.sext(cols, intp) if cols.type != intp else cols]
+        strides = [builder.mul(shape[1], itemsize), itemsize]
+        context.populate_array(out, data=data, shape=shape, strides=strides, itemsize=itemsize,
+                               meminfo=None, parent=None)
+        return out._getvalue()
+
+    return out_type(flat, types.intp, types.intp, types.intp), codegen
