@@ -13,6 +13,10 @@ openmm = pytest.importorskip("openmm", reason="openmm is not installed (pip inst
 
 EV = units.mol / units.kJ  # kJ/mol per eV, with ASE's own constants
 PS = 1000 * units.fs  # ASE time units per ps
+# g/mol per amu with ASE's CODATA 2014 constants: 1 - 2.6e-10, not 1. ASE's time unit is built
+# from amu, and kJ/mol from N_A, so this factor keeps the two unit systems consistent (without it
+# accelerations differ by 2.6e-10 relative and velocities drift apart at ~2e-9).
+AMU = units._amu * units._Nav * 1e3
 K_BOND, R0, RC = 2.0, 3.8, 8.5
 
 
@@ -21,7 +25,7 @@ def openmm_trajectory(atoms, bonds, h_outer_ps, n_inner, steps):
 
     system = openmm.System()
     for m in atoms.get_masses():
-        system.addParticle(m)
+        system.addParticle(m * AMU)
     bond = openmm.HarmonicBondForce()
     for i, j in bonds:
         bond.addBond(int(i), int(j), R0 / 10, K_BOND * EV * 100)
@@ -56,7 +60,7 @@ def test_nested_steps_equal_openmm_mts_integrator():
     x, v = openmm_trajectory(atoms, bonds, h_outer / PS, n_inner, steps)
     moved = np.abs(sim.get_positions() - atoms.positions).max()
     assert moved > 0.1  # the comparison is over a real trajectory
-    # measured here: positions 2.3e-11, velocities 2.1e-9 relative after 100 outer steps (the
-    # velocity gap is already 7e-11 after one step; its source is not identified)
-    assert np.abs(sim.get_positions() - x).max() / np.abs(x).max() < 1e-9
-    assert np.abs(sim.get_velocities() - v).max() / np.abs(v).max() < 1e-8
+    # measured here: positions 1.3e-15, velocities 6.9e-14 relative after 100 outer steps (the
+    # issue asks for 1e-9)
+    assert np.abs(sim.get_positions() - x).max() / np.abs(x).max() < 1e-12
+    assert np.abs(sim.get_velocities() - v).max() / np.abs(v).max() < 1e-12
