@@ -78,6 +78,16 @@ def kick(pk, k, v, inv_m, j, fl, n):
     return -1
 
 
+@njit(cache=True, inline="always")
+def keep(pk, k, energy, fl, n, last_e, last_f):
+    """Store an event's energy and forces (for reports at its time)."""
+    last_e[k] = energy
+    p0 = pk.part_ptr[k]
+    for i in range(n):
+        for d in range(3):
+            last_f[p0 + i, d] = fl[i, d]
+
+
 @njit(cache=True)
 def reschedule(pk, k, j, next_t, queue, n_evals):
     """Count k's event (the earliest, run outside the loop), advance its tick count and
@@ -99,9 +109,12 @@ def _borrowed(pk, wk, xl, fl):
 
 
 @njit(cache=True)
-def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, xl, fl, t_stop,
-               max_events):
+def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, xl, fl, last_e,
+               last_f, t_stop, max_events):
     """Process events with t <= t_stop in (t, id) order.
+
+    Each event leaves its energy in ``last_e[k]`` and its forces in ``last_f`` (rows
+    ``part_ptr[k]:part_ptr[k+1]``): a report at K's tick time reuses them instead of evaluating.
 
     Returns ``(status, k, particle, n_done)``: the status code, the subsystem concerned (or -1),
     the offending particle for NONFINITE (or -1) and the number of events processed.
@@ -109,6 +122,7 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
     pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
     x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
     j, next_t, n_evals = borrow(j), borrow(next_t), borrow(n_evals)
+    last_e, last_f = borrow(last_e), borrow(last_f)
     head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
     inv_width = queue.inv_width[0]
     cursor = queue.cursor
@@ -149,6 +163,7 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
         bad = kick(pk, k, v, inv_m, j, fl, n)
         if bad >= 0:
             return NONFINITE, k, bad, done
+        keep(pk, k, energy, fl, n, last_e, last_f)
         remove_first(head, tail, nxt, b)
         j[k] += 1
         n_evals[k] += 1
@@ -171,13 +186,16 @@ def positions_at(x, v, t_last, time, tol):
 
 
 @njit(cache=True)
-def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, energies, forces, dv, xl, fl):
+def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, energies, forces,
+             dv, xl, fl):
     """Energies and forces of every compiled subsystem at the positions ``xr`` (time ``time``).
 
     Adds each subsystem's forces into ``forces`` and ``c_K F_K / m`` into ``dv``, with
     c_K = t_K + h_K / 2 - time where t_K is K's last tick (c_K = h_K / 2 when it ticked at
-    ``time``): the synchronized velocity is ``v - dv``. ``wk`` must be a copy of the run's
-    workspaces. Returns -1, or the first subsystem whose workspace overflowed.
+    ``time``): the synchronized velocity is ``v - dv``. Subsystems with ``stale[k]`` False
+    ticked at ``time``, at these very positions: their event's stored energy and forces are
+    used. ``wk`` must be a copy of the run's workspaces whenever any compiled subsystem is
+    stale. Returns -1, or the first subsystem whose workspace overflowed.
     """
     for k in range(pk.kinds.size):
         kind = pk.kinds[k]
@@ -185,17 +203,23 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, energies, forces, dv, xl,
             continue
         p0 = pk.part_ptr[k]
         n = pk.part_ptr[k + 1] - p0
-        for i in range(n):
-            a = pk.part[p0 + i]
-            for d in range(3):
-                xl[i, d] = xr[a, d]
-                fl[i, d] = 0.0
-        iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
-        fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
-        energies[k] = kernels[kind](xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw,
-                                    fl[:n])
-        if iw[0] != 0:
-            return k
+        if stale[k]:
+            for i in range(n):
+                a = pk.part[p0 + i]
+                for d in range(3):
+                    xl[i, d] = xr[a, d]
+                    fl[i, d] = 0.0
+            iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
+            fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
+            energies[k] = kernels[kind](xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw,
+                                        fl[:n])
+            if iw[0] != 0:
+                return k
+        else:
+            energies[k] = last_e[k]
+            for i in range(n):
+                for d in range(3):
+                    fl[i, d] = last_f[p0 + i, d]
         c = smear_weight(pk.h[k], j[k], time, tol)
         for i in range(n):
             a = pk.part[p0 + i]

@@ -36,11 +36,13 @@ FS = units.fs
 NS = 1e6 * units.fs
 
 
-def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>"):
+def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base="."):
     """One plan: ``plan = {"name": ..., "dt_fs": {subsystem: step}}``; returns its row (a dict).
 
-    Takes the config as TOML text so that it can run in another process (Dask workers)."""
-    cfg = Config.from_string(config_text, source)
+    Takes the config as TOML text so that it can run in another process (Dask workers); file
+    paths in it are relative to ``base`` (the config file's folder, which workers on other
+    machines must see at the same absolute path)."""
+    cfg = Config.from_string(config_text, source, base)
     atoms, topology, universe = cfg.build_atoms()
     cfg.velocities(atoms)
     base = cfg.subsystems(atoms, topology, universe)
@@ -88,8 +90,9 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     duration = duration_ps if duration_ps is not None else section.get("duration_ps", 1.0)
     sample = sample_fs if sample_fs is not None else section.get("sample_fs", 10.0)
     text = _to_toml_text(cfg)
+    base = str(cfg.base.resolve())
     if scheduler is None:
-        return [run_plan(text, p, duration, sample, cfg.source) for p in plans]
+        return [run_plan(text, p, duration, sample, cfg.source, base) for p in plans]
     from distributed import Client, LocalCluster
 
     own = None
@@ -102,8 +105,8 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     else:
         client = Client(scheduler)
     try:
-        futures = [client.submit(run_plan, text, p, duration, sample, cfg.source, pure=False)
-                   for p in plans]
+        futures = [client.submit(run_plan, text, p, duration, sample, cfg.source, base,
+                                 pure=False) for p in plans]
         return client.gather(futures)
     finally:
         if own is not None:

@@ -88,8 +88,9 @@ class Config:
         return cls(data, str(path), path.parent)
 
     @classmethod
-    def from_string(cls, text, source="<embedded>"):
-        return cls(tomllib.loads(text), source)
+    def from_string(cls, text, source="<embedded>", base="."):
+        """From TOML text; relative file paths are taken from ``base``."""
+        return cls(tomllib.loads(text), source, Path(base))
 
     # ------------------------------------------------------------- checking
     def error(self, key, value, expected):

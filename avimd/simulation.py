@@ -127,6 +127,8 @@ class Simulation:
         self._next_t = np.zeros(nk)
         self._queue = schedule.build(self._packed.h, self._next_t)
         self._n_evals = np.zeros(nk, np.int64)
+        self._last_e = np.zeros(nk)  # each subsystem's last event: energy and forces
+        self._last_f = np.zeros((len(self._packed.part), 3))
         nmax = max(1, int(np.diff(self._packed.part_ptr).max()))
         self._xl = np.zeros((nmax, 3))
         self._fl = np.zeros((nmax, 3))
@@ -194,7 +196,7 @@ class Simulation:
             status, k, a, _ = _loop.run_events(
                 self._kernels, self._packed, self._work, self._x, self._v, self._t_last,
                 self._inv_m, self._j, self._next_t, self._queue, self._n_evals,
-                self._xl, self._fl, t_stop, EVENTS_PER_CALL)
+                self._xl, self._fl, self._last_e, self._last_f, t_stop, EVENTS_PER_CALL)
             if status == _loop.DONE:
                 break
             if status == _loop.PAUSED:
@@ -233,6 +235,7 @@ class Simulation:
         bad = _loop.kick(self._packed, k, self._v, self._inv_m, self._j, self._fl, n)
         if bad >= 0 or not math.isfinite(energy):
             raise self._nonfinite(k, bad, t)
+        _loop.keep(self._packed, k, energy, self._fl, n, self._last_e, self._last_f)
         _loop.reschedule(self._packed, k, self._j, self._next_t, self._queue, self._n_evals)
 
     def _python_energy_forces(self, k, positions):
@@ -259,21 +262,29 @@ class Simulation:
         xr = _loop.positions_at(self._x, self._v, self._t_last, self._time, self._tol)
         pk = self._packed
         nk = len(self.subsystems)
-        iws, fws = split_work(self._work)  # evaluation must not touch the run's neighbor lists
+        # subsystems that ticked at this time reuse their event's energy and forces
+        stale = (self._j == 0) | (np.abs((self._j - 1) * pk.h - self._time) > self._tol)
+        compiled_stale = bool((stale & (pk.kinds >= 0)).any())
+        # a fresh evaluation must not touch the run's neighbor lists: it gets copies
+        iws, fws = split_work(self._work) if compiled_stale else (None, None)
         while True:
-            work = work_from(iws, fws)
+            work = work_from(iws, fws) if compiled_stale else self._work
             energies = np.zeros(nk)
             forces = np.zeros_like(xr)
             dv = np.zeros_like(xr)
             k = _loop.evaluate(self._kernels, pk, work, xr, self._inv_m, self._j, self._time,
-                               self._tol, energies, forces, dv, self._xl, self._fl)
+                               self._tol, stale, self._last_e, self._last_f, energies, forces,
+                               dv, self._xl, self._fl)
             if k < 0:
                 break
             iws, fws = split_work(work)
             iws[k], fws[k] = self.subsystems[k].potential.grow(iws[k], fws[k])
         for k in self._python:
             part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
-            e, f = self._python_energy_forces(k, xr[part])
+            if stale[k]:
+                e, f = self._python_energy_forces(k, xr[part])
+            else:
+                e, f = self._last_e[k], self._last_f[pk.part_ptr[k]:pk.part_ptr[k + 1]]
             energies[k] = e
             forces[part] += f
             c = _loop.smear_weight(pk.h[k], self._j[k], self._time, self._tol)

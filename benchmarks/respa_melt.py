@@ -5,7 +5,12 @@ K = 2500 epsilon/sigma^2, i.e. k = 5000 in avimd's 1/2 k convention, r0 = 1), LJ
 tapered between 2.0 and 2.5 sigma (LAMMPS ``lj/mdf 2.0 2.5``, avimd ``switch=2.0``), bonded
 pairs excluded from LJ (``special_bonds lj 0 1 1``). Bonds on dt = 0.002 tau, LJ on 4 dt, 10 tau
 of NVE. Prints wall time and the standard deviation of the total energy sampled every 0.04 tau,
-for velocity Verlet at dt and the two-level split, in both codes, one thread.
+for velocity Verlet at dt and the two-level split, in each code, one thread.
+
+OpenMM (CPU platform, one thread) runs the same state with ``VerletIntegrator`` and
+``MTSIntegrator`` (LJ in force group 0 on 4 dt, bonds in group 1 on dt). Its ``NonbondedForce``
+has no MDF taper, so it uses OpenMM's own switch over the same 2.0-2.5 sigma range: the same cost
+class, not the same trajectory.
 
     python benchmarks/respa_melt.py [--tau 10]
 """
@@ -112,6 +117,59 @@ def lammps_run(respa):
     return wall, np.std(e)
 
 
+def openmm_run(mts):
+    import openmm
+    from ase import units
+
+    ev = units.mol / units.kJ  # kJ/mol per eV
+    ps = 1000 * units.fs  # ASE time units per ps
+    amu = units._amu * units._Nav * 1e3  # g/mol per amu with ASE's constants
+    system = openmm.System()
+    L = atoms.cell.lengths() / 10
+    system.setDefaultPeriodicBoxVectors(*(openmm.Vec3(*(np.eye(3)[d] * L[d])) for d in range(3)))
+    for m in atoms.get_masses():
+        system.addParticle(m * amu)
+    bond = openmm.HarmonicBondForce()
+    for i, j in bonds:
+        bond.addBond(int(i), int(j), 0.1, 5000.0 * ev * 100)
+    bond.setForceGroup(1)
+    lj = openmm.NonbondedForce()
+    lj.setNonbondedMethod(openmm.NonbondedForce.CutoffPeriodic)
+    lj.setCutoffDistance(0.25)
+    lj.setUseSwitchingFunction(True)
+    lj.setSwitchingDistance(0.20)
+    lj.setUseDispersionCorrection(False)
+    for _ in range(len(atoms)):
+        lj.addParticle(0.0, 0.1, 1.0 * ev)
+    for i, j in bonds:
+        lj.addException(int(i), int(j), 0.0, 0.1, 0.0)
+    lj.setForceGroup(0)
+    system.addForce(bond)
+    system.addForce(lj)
+    h = DT / ps  # DT ASE time units, in ps
+    if mts:
+        integrator = openmm.MTSIntegrator(4 * h, [(0, 1), (1, 4)])
+        per_sample = int(round(SAMPLE / (4 * DT)))
+    else:
+        integrator = openmm.VerletIntegrator(h)
+        per_sample = int(round(SAMPLE / DT))
+    platform = openmm.Platform.getPlatformByName("CPU")
+    context = openmm.Context(system, integrator, platform, {"Threads": "1"})
+    context.setPositions(atoms.positions / 10)
+    context.setVelocities(atoms.get_velocities() / 10 * ps)
+
+    def energy():
+        st = context.getState(getEnergy=True)
+        return (st.getPotentialEnergy()._value + st.getKineticEnergy()._value) / ev
+
+    e = [energy()]
+    t0 = time.perf_counter()
+    for _ in range(n_samples):
+        integrator.step(per_sample)
+        e.append(energy())
+    return time.perf_counter() - t0, np.std(e)
+
+
 Simulation(bead_spring_melt(24, 16), [Subsystem(LennardJones(1, 1, 2.5, switch=2.0), DT)]).run(DT)
 rows = []
 for name, h in (("avimd VV dt", DT), ("avimd bonds dt / LJ 4 dt", 4 * DT)):
@@ -125,8 +183,22 @@ try:
         print(f"{name:<30} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
 except ImportError as err:
     print(f"LAMMPS not available ({err})")
-if len(rows) == 4:
-    (_, av, avs), (_, am, ams), (_, lv, lvs), (_, lr, lrs) = rows
+try:
+    for name, mts in (("OpenMM CPU Verlet dt", False), ("OpenMM CPU MTSIntegrator 4 dt/dt", True)):
+        wall, std = openmm_run(mts)
+        rows.append((name, wall, std))
+        print(f"{name:<30} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
+except ImportError as err:
+    print(f"OpenMM not available ({err})")
+names = {r[0]: r[1:] for r in rows}
+if "OpenMM CPU Verlet dt" in names:
+    (ov, ovs), (om, oms) = names["OpenMM CPU Verlet dt"], names["OpenMM CPU MTSIntegrator 4 dt/dt"]
+    am, ams = names["avimd bonds dt / LJ 4 dt"]
+    print(f"OpenMM MTS / Verlet wall: {om / ov:.2f}, fluctuation ratio {oms / ovs:.2f}")
+    print(f"avimd MTS wall / OpenMM CPU MTS wall: {am / om:.2f}")
+if "LAMMPS verlet dt" in names:
+    (av, avs), (am, ams) = names["avimd VV dt"], names["avimd bonds dt / LJ 4 dt"]
+    (lv, lvs), (lr, lrs) = names["LAMMPS verlet dt"], names["LAMMPS respa 2 4 bond 1 pair 2"]
     print(f"\nLAMMPS respa / verlet wall: {lr / lv:.2f}, fluctuation ratio {lrs / lvs:.2f}")
     print(f"avimd MTS / VV wall: {am / av:.2f}, fluctuation ratio {ams / avs:.2f}")
     print(f"avimd MTS wall / LAMMPS respa wall: {am / lr:.2f}; "

@@ -34,12 +34,15 @@ def _pair(form, r2, p):
         if form == FORM_LJ or r2 <= p[4] * p[4]:
             return e, fr
         # taper f = (1 - x)^3 (1 + 3x + 6x^2), x = (r - r_m)/(r_c - r_m); df/dx = -30 x^2 (1-x)^2
+        # (products written out: numba lowers float ** int to a pow call)
         r = math.sqrt(r2)
-        width = p[0] - p[4]
-        x = (r - p[4]) / width
-        f = (1.0 - x) ** 3 * (1.0 + 3.0 * x + 6.0 * x * x)
-        dfdr = -30.0 * x * x * (1.0 - x) ** 2 / width
-        return e * f, fr * f - e * dfdr / r
+        inv_width = 1.0 / (p[0] - p[4])
+        x = (r - p[4]) * inv_width
+        omx = 1.0 - x
+        omx2 = omx * omx
+        f = omx2 * omx * (1.0 + 3.0 * x + 6.0 * x * x)
+        dfdr_over_r = -30.0 * x * x * omx2 * inv_width / r
+        return e * f, fr * f - e * dfdr_over_r
     d, alpha, r0 = p[2], p[3], p[4]
     r = math.sqrt(r2)
     ex = math.exp(-alpha * (r - r0))

@@ -86,13 +86,12 @@ def test_compare_cli_table_plot_and_errors(tmp_path, capsys):
         compare(CONFIG.split("[compare]")[0])
 
 
-def test_the_water_example_config_runs_at_a_smaller_size():
+def test_the_water_example_config_runs_briefly(tmp_path, monkeypatch):
     from pathlib import Path
 
+    monkeypatch.chdir(tmp_path)  # the structure file is found next to the config, not in cwd
     cfg = Config.from_file(Path(__file__).resolve().parent.parent / "examples" /
                            "water_compare.toml")
-    cfg.data["system"]["options"]["n_molecules"] = 8
-    cfg.data["water"]["cutoff"] = 3.0
     rows = compare(cfg, cfg.data["compare"]["plans"][:2], duration_ps=0.006)
     assert [r["plan"] for r in rows] == ["VV 0.25", "VV 0.5"]
     assert rows[0]["force_evaluations"]["nonbonded"] == 25

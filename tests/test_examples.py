@@ -57,3 +57,21 @@ def test_custom_potential_keeps_the_cluster_inside_its_wall():
     out = run("custom_potential.py")
     assert value(r"max distance from the centre: (\S+) Å", out) < 13.0
     assert value(r"\|L - L0\| / \|L0\| = (\S+)", out) < 1e-12
+
+
+def test_prepare_water_writes_a_relaxed_liquid_the_water_config_can_read(tmp_path):
+    import ase.io
+    import numpy as np
+
+    from avimd.build import water_box
+
+    out_file = tmp_path / "w.traj"
+    out = run("prepare_water.py", "--molecules", "27", "--ps", "0.02", "--cutoff", "4.5",
+              "--out", str(out_file))
+    assert "wrote" in out
+    atoms = ase.io.read(out_file)
+    lattice = water_box(27, density=1.0, seed=0)
+    assert len(atoms) == 81 and np.array_equal(atoms.info["bonds"], lattice.info["bonds"])
+    assert np.array_equal(atoms.get_initial_charges(), lattice.get_initial_charges())
+    assert np.abs(atoms.positions - lattice.positions).max() > 0.01  # relaxed and moved
+    assert 100 < atoms.get_temperature() < 900  # thermal velocities came with it

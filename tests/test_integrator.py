@@ -205,3 +205,20 @@ def test_uncovered_particle_drifts_freely():
     sim.run(123.0)
     assert np.allclose(sim.get_positions()[7], x7 + 123.0 * v7, rtol=1e-14, atol=1e-12)
     assert np.array_equal(sim.get_velocities()[7], v7)
+
+
+def test_reports_reuse_tick_forces_only_where_they_are_exact():
+    # at 6 fs bonds (1 fs) and lj (3 fs) ticked and reuse their events' forces; angles (4 fs,
+    # last tick 4 fs) are evaluated afresh at the drifted positions. Both must equal the
+    # independent numpy forces at the reported positions.
+    atoms, bonds, angles = chain_cluster()
+    sim = Simulation(atoms, chain_subsystems(bonds, angles, 1 * units.fs, 4 * units.fs,
+                                             3 * units.fs))
+    for t_fs in (6.0, 8.0, 9.5):  # 9.5: nobody ticked, everything fresh
+        sim.run(t_fs * units.fs - sim.time)
+        x = sim.get_positions()
+        assert rel_err(sim.get_forces(), chain_forces(bonds, angles)(x)) < 1e-7  # FD angles
+        e_ref = (lj_energy_forces(x, ARGON["epsilon"], ARGON["sigma"], RC)[0]
+                 + bond_energy_forces(x, bonds, K_BOND, R0)[0]
+                 + angle_energy(x, angles, K_ANGLE, TH0))
+        assert abs(sim.potential_energy() - e_ref) < 1e-12 * abs(e_ref)
