@@ -140,44 +140,57 @@ def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7
     return atoms
 
 
-def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0):
-    """The usual split of flexible water into three subsystems, each on its own step.
+def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, split=None):
+    """The usual split of flexible water into three subsystems, each on its own step (four with
+    a near/far split of the non-bonded terms).
 
     Parameters
     ----------
     atoms : ase.Atoms
         From :func:`water_box` (charges and ``info["bonds"]``/``info["angles"]``).
     dt : dict
-        Steps [ASE time units] for ``"bonds"``, ``"angles"`` and ``"nonbonded"``.
+        Steps [ASE time units] for ``"bonds"``, ``"angles"`` and ``"nonbonded"`` (with
+        ``split``: ``"near"`` and ``"far"`` instead of ``"nonbonded"``).
     cutoff, alpha : float
         Non-bonded cutoff [Å] and DSF damping [1/Å].
     model : str, optional
         Water model (default: the one the atoms were built with).
+    split : (float, float), optional
+        (r_in, r_out) [Å]: the non-bonded terms become ``near`` (switched off between r_in and
+        r_out, over a short neighbour list) and ``far`` (the smooth remainder), as r-RESPA's
+        distance split (:class:`potentials.NonBonded`).
 
     Returns
     -------
     list of Subsystem
         ``bonds`` (HarmonicBond), ``angles`` (HarmonicAngle) and ``nonbonded`` (LJ on O-O plus
-        DSF Coulomb, intramolecular pairs excluded).
+        DSF Coulomb, intramolecular pairs excluded), or ``near`` and ``far``.
     """
     from potentials import HarmonicAngle, HarmonicBond, NonBonded
 
     from .topology import Topology
 
-    missing = {"bonds", "angles", "nonbonded"} - set(dt)
+    keys = ("bonds", "angles") + (("nonbonded",) if split is None else ("near", "far"))
+    missing = set(keys) - set(dt)
     if missing:
-        raise InputError(f"water_subsystems: dt needs the keys bonds, angles and nonbonded; "
+        raise InputError(f"water_subsystems: dt needs the keys {', '.join(keys)}; "
                          f"missing {sorted(missing)}")
     p = _water_model(model or atoms.info.get("water_model", "spc/fw"))
     top = Topology.from_atoms(atoms)
     is_o = atoms.numbers == 8
-    nb = NonBonded(atoms.get_initial_charges(), np.where(is_o, p["epsilon_o"], 0.0),
-                   np.where(is_o, p["sigma_o"], 0.0), cutoff=cutoff, alpha=alpha, skin=skin,
-                   exclusions=top.exclusions())
+    def nonbonded(**kw):
+        return NonBonded(atoms.get_initial_charges(), np.where(is_o, p["epsilon_o"], 0.0),
+                         np.where(is_o, p["sigma_o"], 0.0), cutoff=cutoff, alpha=alpha,
+                         skin=skin, exclusions=top.exclusions(), **kw)
+
+    if split is None:
+        pair_terms = [Subsystem(nonbonded(), dt["nonbonded"], name="nonbonded")]
+    else:
+        pair_terms = [Subsystem(nonbonded(split=split, part=part), dt[part], name=part)
+                      for part in ("near", "far")]
     return [Subsystem(HarmonicBond(top.bonds, p["k_bond"], p["r0"]), dt["bonds"], name="bonds"),
             Subsystem(HarmonicAngle(top.angles, p["k_angle"], p["theta0"]), dt["angles"],
-                      name="angles"),
-            Subsystem(nb, dt["nonbonded"], name="nonbonded")]
+                      name="angles"), *pair_terms]
 
 
 def bead_spring_melt(n_chains=96, n_beads=32, density=0.85, temperature=1.0, seed=0):

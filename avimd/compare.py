@@ -39,10 +39,23 @@ NS = 1e6 * units.fs
 def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base="."):
     """One plan: ``plan = {"name": ..., "dt_fs": {subsystem: step}}``; returns its row (a dict).
 
+    A plan may also give ``"split": [r_in, r_out]``: the [water] non-bonded subsystem becomes
+    ``near`` and ``far`` (:func:`avimd.build.water_subsystems`) for this plan only, so split and
+    unsplit plans compare on the same system (each at its own cost).
+
     Takes the config as TOML text so that it can run in another process (Dask workers); file
     paths in it are relative to ``base`` (the config file's folder, which workers on other
     machines must see at the same absolute path)."""
     cfg = Config.from_string(config_text, source, base)
+    if "split" in plan:
+        water = cfg.data.get("water")
+        if water is None:
+            raise ConfigError(f"config {source}: plan {plan['name']!r} gives a split, which "
+                              "needs a [water] section")
+        dt = dict(water["dt_fs"])
+        slow = dt.pop("nonbonded", None)
+        water["dt_fs"] = {**dt, "near": slow, "far": slow}
+        water["split"] = plan["split"]
     atoms, topology, universe = cfg.build_atoms()
     cfg.velocities(atoms)
     base = cfg.subsystems(atoms, topology, universe)
@@ -127,12 +140,12 @@ def scan_plans(config):
 
 
 def format_rows(rows):
-    names = list(rows[0]["force_evaluations"])
+    names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
     head = (f"{'plan':<28} {'evaluations (' + '/'.join(names) + ')':>34} {'wall s':>8} "
             f"{'std E [eV]':>11} {'drift eV/ns':>12} {'|dP|':>8} {'|dL|':>8}")
     lines = [head]
     for r in rows:
-        ev = "/".join(str(r["force_evaluations"][n]) for n in names)
+        ev = "/".join(str(r["force_evaluations"].get(n, "-")) for n in names)
         lines.append(f"{r['plan']:<28} {ev:>34} {r['wall_s']:8.2f} {r['energy_std']:11.3e} "
                      f"{r['drift_per_ns']:12.3e} {r['momentum_error']:8.1e} "
                      f"{r['angular_momentum_error']:8.1e}")

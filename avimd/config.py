@@ -14,6 +14,7 @@ Example (every key is listed in :data:`SCHEMA`)::
     [water]                               # the bonds / angles / non-bonded split
     dt_fs = { bonds = 0.25, angles = 0.5, nonbonded = 1.0 }
     cutoff = 6.0
+    # split = [4.0, 5.5]                  # near/far non-bonded: dt_fs names near and far
 
     [[subsystems]]                        # any other potential, on its own step
     potential = "UniformField"
@@ -53,7 +54,7 @@ FS = units.fs
 SCHEMA = {
     "system": {"builder", "options", "structure", "topology", "guess_bonds", "format"},
     "velocities": {"temperature_K", "seed", "zero_momentum", "zero_rotation"},
-    "water": {"dt_fs", "cutoff", "alpha", "model", "skin"},
+    "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split"},
     "subsystems": {"name", "potential", "dt_fs", "select", "parameters"},
     "run": {"duration_ps", "sync_fs"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
@@ -253,11 +254,19 @@ class Config:
         if "water" in self.data:
             w = self.data["water"]
             dt = w.get("dt_fs")
-            if not isinstance(dt, dict) or set(dt) != {"bonds", "angles", "nonbonded"}:
-                raise self.error("water.dt_fs", dt, "a table with bonds, angles and nonbonded")
+            split = w.get("split")
+            keys = {"bonds", "angles"} | ({"nonbonded"} if split is None else {"near", "far"})
+            if not isinstance(dt, dict) or set(dt) != keys:
+                raise self.error("water.dt_fs", dt, f"a table with {', '.join(sorted(keys))}"
+                                 + ("" if split is None else " (water.split is set)"))
             steps = {k: self.number(f"water.dt_fs.{k}", v) * FS for k, v in dt.items()}
             kwargs = {k: self.number(f"water.{k}", w[k], allow_zero=(k == "alpha"))
                       for k in ("cutoff", "alpha", "skin") if k in w}
+            if split is not None:
+                if not (isinstance(split, list) and len(split) == 2):
+                    raise self.error("water.split", split, "[r_in, r_out] in Å")
+                kwargs["split"] = tuple(self.number(f"water.split[{i}]", v)
+                                        for i, v in enumerate(split))
             if "model" in w:
                 kwargs["model"] = w["model"]
             subs += water_subsystems(atoms, steps, **kwargs)

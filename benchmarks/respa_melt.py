@@ -175,19 +175,19 @@ rows = []
 for name, h in (("avimd VV dt", DT), ("avimd bonds dt / LJ 4 dt", 4 * DT)):
     wall, std, ev = avimd_run(h)
     rows.append((name, wall, std))
-    print(f"{name:<30} wall {wall:7.2f} s   std E {std:.4e}   evaluations {ev}", flush=True)
+    print(f"{name:<34} wall {wall:7.2f} s   std E {std:.4e}   evaluations {ev}", flush=True)
 try:
     for name, respa in (("LAMMPS verlet dt", False), ("LAMMPS respa 2 4 bond 1 pair 2", True)):
         wall, std = lammps_run(respa)
         rows.append((name, wall, std))
-        print(f"{name:<30} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
+        print(f"{name:<34} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
 except ImportError as err:
     print(f"LAMMPS not available ({err})")
 try:
     for name, mts in (("OpenMM CPU Verlet dt", False), ("OpenMM CPU MTSIntegrator 4 dt/dt", True)):
         wall, std = openmm_run(mts)
         rows.append((name, wall, std))
-        print(f"{name:<30} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
+        print(f"{name:<34} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
 except ImportError as err:
     print(f"OpenMM not available ({err})")
 names = {r[0]: r[1:] for r in rows}

@@ -13,6 +13,13 @@ LAMMPS ``coul/dsf``). With ``alpha = 0`` this is the plain shifted-force Coulomb
 Exclusions: excluded pairs (bonded 1-2 and 1-3 neighbours) have no LJ and no Coulomb at all, not
 even the damped remainder LAMMPS keeps; 1-4 pairs listed in ``pairs14`` interact with both terms
 scaled (``scale14_lj``, ``scale14_coulomb``).
+
+Distance split for multiple time steps (r-RESPA's inner/outer pair split): with
+``split=(r_in, r_out)`` and ``part="near"`` the potential is S(r) U(r), with S = 1 below r_in,
+S = 1 - x^3 (10 - 15 x + 6 x^2), x = (r - r_in)/(r_out - r_in), in between and 0 beyond r_out
+(a C2 switch); ``part="far"`` is (1 - S(r)) U(r) plus the self term. Near and far sum to the
+unsplit potential, so the short-range part can run on a small step over a short neighbour list
+and the smooth remainder on a long one.
 """
 
 import math
@@ -54,27 +61,58 @@ def _nb_pair(r2, qq, eps, sig, rc, alpha, e_shift, f_shift):
     return energy, fr
 
 
+PART_ALL = 0
+PART_NEAR = 1
+PART_FAR = 2
+
+
+@njit(cache=True, inline="always")
+def _switched(part, r2, e, fr, r_in, r_out):
+    """(S e, -d(S U)/dr / r) for the near part, or with 1 - S for the far part."""
+    if part == PART_ALL:
+        return e, fr
+    if r2 <= r_in * r_in:
+        return (e, fr) if part == PART_NEAR else (0.0, 0.0)
+    if r2 >= r_out * r_out:
+        return (0.0, 0.0) if part == PART_NEAR else (e, fr)
+    r = math.sqrt(r2)
+    inv_w = 1.0 / (r_out - r_in)
+    u = (r - r_in) * inv_w
+    s = 1.0 - u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
+    ds_over_r = -30.0 * u * u * (1.0 - u) * (1.0 - u) * inv_w / r  # dS/dr / r
+    if part == PART_FAR:
+        s = 1.0 - s
+        ds_over_r = -ds_over_r
+    return s * e, s * fr - e * ds_over_r
+
+
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
 def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + DSF Coulomb over the Verlet list, plus scaled 1-4 pairs from ``idx``.
 
-    params rows: 0 = [cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb];
-    1..n = per particle [q, sqrt(eps), sigma / 2, 0, 0, 0]."""
+    params rows: 0 = [cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, part, r_in,
+    r_out]; 1..n = per particle [q, sqrt(eps), sigma / 2, 0, 0, 0, 0, 0, 0]. The near part's
+    list reaches r_out + skin only."""
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
+    part = int(g[6])
+    r_in, r_out = g[7], g[8]
     n = x.shape[0]
-    if not neighbors.ensure(x, box, rc, skin, iwork, fwork):
+    r_pair = r_out if part == PART_NEAR else rc  # pairs beyond it contribute nothing
+    if not neighbors.ensure(x, box, r_pair, skin, iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     erfc_rc = math.erfc(alpha * rc)
     e_shift = erfc_rc / rc
     f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
         -alpha * alpha * rc * rc) / rc
-    rc2 = rc * rc
+    rc2 = r_pair * r_pair
+    skip2 = r_in * r_in if part == PART_FAR else -1.0  # the far part is zero inside r_in
     energy = 0.0
-    self_coef = -(0.5 * erfc_rc / rc + 0.5 * _TWO_OVER_SQRT_PI * alpha) * ke
-    for i in range(n):
-        energy += self_coef * params[1 + i, 0] * params[1 + i, 0]
+    if part != PART_NEAR:
+        self_coef = -(0.5 * erfc_rc / rc + 0.5 * _TWO_OVER_SQRT_PI * alpha) * ke
+        for i in range(n):
+            energy += self_coef * params[1 + i, 0] * params[1 + i, 0]
     for r in range(n):
         i = iwork[order0 + r]
         qi = ke * params[1 + i, 0]
@@ -89,9 +127,10 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
             dy = minimum_image(x[i, 1] - x[j, 1], box[1])
             dz = minimum_image(x[i, 2] - x[j, 2], box[2])
             r2 = dx * dx + dy * dy + dz * dz
-            if r2 < rc2:
+            if r2 < rc2 and r2 > skip2:
                 e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
                                  si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+                e, fr = _switched(part, r2, e, fr, r_in, r_out)
                 energy += e
                 fxi += fr * dx
                 fyi += fr * dy
@@ -114,6 +153,7 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
             e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
                              s_lj * params[1 + i, 1] * params[1 + j, 1],
                              params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+            e, fr = _switched(part, r2, e, fr, r_in, r_out)
             energy += e
             forces[i, 0] += fr * dx
             forces[i, 1] += fr * dy
@@ -146,12 +186,24 @@ class NonBonded(PairPotential):
         1-4 pairs, interacting with scaled LJ and Coulomb (they are excluded from the list).
     scale14_lj, scale14_coulomb : float
         The 1-4 scale factors (AMBER: 0.5 and 1/1.2).
+    split : (float, float), optional
+        (r_in, r_out) [Å] of the near/far switch (module docstring); needs ``part``.
+    part : {"all", "near", "far"}
+        Which part of the split this potential is (default "all": no split).
+
+    Examples
+    --------
+    The r-RESPA distance split of one non-bonded potential into two subsystems::
+
+        near = NonBonded(q, eps, sig, cutoff=9.0, split=(4.0, 6.0), part="near")
+        far = NonBonded(q, eps, sig, cutoff=9.0, split=(4.0, 6.0), part="far")
     """
 
     kernel = staticmethod(nonbonded_kernel)
+    PARTS = {"all": PART_ALL, "near": PART_NEAR, "far": PART_FAR}
 
     def __init__(self, charges, epsilon, sigma, cutoff, alpha=0.2, skin=1.0, exclusions=None,
-                 pairs14=None, scale14_lj=0.5, scale14_coulomb=1 / 1.2):
+                 pairs14=None, scale14_lj=0.5, scale14_coulomb=1 / 1.2, split=None, part="all"):
         p14 = np.zeros((0, 2), np.int64) if pairs14 is None else \
             np.asarray(pairs14, dtype=np.int64).reshape(-1, 2)
         ex = np.zeros((0, 2), np.int64) if exclusions is None else \
@@ -176,6 +228,22 @@ class NonBonded(PairPotential):
             raise InputError(f"{name}: alpha must be >= 0, got {alpha!r}")
         self.scale14_lj = _finite(scale14_lj, "scale14_lj", name)
         self.scale14_coulomb = _finite(scale14_coulomb, "scale14_coulomb", name)
+        if part not in self.PARTS:
+            raise InputError(f"{name}: part must be one of {sorted(self.PARTS)}, got {part!r}")
+        self.part = part
+        self.split = None
+        if part != "all" or split is not None:
+            if split is None or part == "all":
+                raise InputError(f"{name}: split=(r_in, r_out) and part='near' or 'far' go "
+                                 f"together, got split={split!r}, part={part!r}")
+            try:
+                r_in, r_out = (float(v) for v in split)
+            except (TypeError, ValueError):
+                raise InputError(f"{name}: split must be (r_in, r_out), got {split!r}") from None
+            if not (0.0 < r_in < r_out <= self.cutoff):
+                raise InputError(f"{name}: split needs 0 < r_in < r_out <= cutoff "
+                                 f"({self.cutoff}), got {split!r}")
+            self.split = (r_in, r_out)
 
     def validate(self, particles, n_atoms, box, where):
         if len(self.charges) != n_atoms:
@@ -188,13 +256,15 @@ class NonBonded(PairPotential):
 
     def arrays(self, particles, positions, box):
         n = len(particles)
-        params = np.zeros((1 + n, 6))
+        params = np.zeros((1 + n, 9))
+        r_in, r_out = self.split if self.split is not None else (self.cutoff, self.cutoff)
         params[0] = [self.cutoff, self.skin, self.alpha, COULOMB, self.scale14_lj,
-                     self.scale14_coulomb]
+                     self.scale14_coulomb, self.PARTS[self.part], r_in, r_out]
         params[1:, 0] = self.charges[particles]
         params[1:, 1] = np.sqrt(self.epsilon[particles])
         params[1:, 2] = 0.5 * self.sigma[particles]
-        iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin,
+        r_list = (r_out if self.part == "near" else self.cutoff) + self.skin
+        iwork, fwork = neighbors.allocate(positions[particles], box, r_list,
                                           self.exclusion_csr(particles))
         idx = to_local(self.pairs14, particles) if len(self.pairs14) else \
             np.zeros((0, 2), np.int64)
@@ -204,19 +274,20 @@ class NonBonded(PairPotential):
         return {"charges": self.charges, "epsilon": self.epsilon, "sigma": self.sigma,
                 "cutoff": self.cutoff, "alpha": self.alpha, "skin": self.skin,
                 "exclusions": self.user_exclusions, "pairs14": self.pairs14,
-                "scale14_lj": self.scale14_lj, "scale14_coulomb": self.scale14_coulomb}
+                "scale14_lj": self.scale14_lj, "scale14_coulomb": self.scale14_coulomb,
+                "split": self.split, "part": self.part}
 
 
 class DSFCoulomb(NonBonded):
     """Damped shifted force Coulomb alone (no LJ): :class:`NonBonded` with epsilon = 0."""
 
     def __init__(self, charges, cutoff, alpha=0.2, skin=1.0, exclusions=None, pairs14=None,
-                 scale14_coulomb=1 / 1.2):
+                 scale14_coulomb=1 / 1.2, split=None, part="all"):
         super().__init__(charges, 0.0, 0.0, cutoff, alpha=alpha, skin=skin,
                          exclusions=exclusions, pairs14=pairs14, scale14_lj=0.0,
-                         scale14_coulomb=scale14_coulomb)
+                         scale14_coulomb=scale14_coulomb, split=split, part=part)
 
     def parameters(self):
         p = super().parameters()
         return {k: p[k] for k in ("charges", "cutoff", "alpha", "skin", "exclusions", "pairs14",
-                                  "scale14_coulomb")}
+                                  "scale14_coulomb", "split", "part")}

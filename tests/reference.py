@@ -111,16 +111,26 @@ def impulse_mts(x, v, m, fast_fn, slow_fn, dt_slow, n_inner, steps):
 
 
 def nonbonded_energy(x, q, eps, sig, rc, alpha, ke, box=(0, 0, 0), excluded=(), pairs14=(),
-                     s14_lj=0.5, s14_c=1 / 1.2):
-    """LJ (Lorentz-Berthelot, shifted) + DSF Coulomb over all pairs, written from the formulas."""
+                     s14_lj=0.5, s14_c=1 / 1.2, split=None, part="all"):
+    """LJ (Lorentz-Berthelot, shifted) + DSF Coulomb over all pairs, written from the formulas;
+    with ``split=(r_in, r_out)`` each pair is weighted by the smoothstep S(r) ("near") or
+    1 - S(r) ("far"), and the self term belongs to "far"."""
     from math import erfc, exp, pi, sqrt
+
+    def weight(r):
+        if part == "all":
+            return 1.0
+        u = min(max((r - split[0]) / (split[1] - split[0]), 0.0), 1.0)
+        s = 1.0 - u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)
+        return s if part == "near" else 1.0 - s
 
     n = len(x)
     skip = {tuple(sorted(p)) for p in excluded} | {tuple(sorted(p)) for p in pairs14}
     scaled = {tuple(sorted(p)) for p in pairs14}
     e_shift = erfc(alpha * rc) / rc
     f_shift = erfc(alpha * rc) / rc ** 2 + 2 * alpha / sqrt(pi) * exp(-(alpha * rc) ** 2) / rc
-    energy = sum(-(erfc(alpha * rc) / (2 * rc) + alpha / sqrt(pi)) * ke * qi ** 2 for qi in q)
+    energy = 0.0 if part == "near" else \
+        sum(-(erfc(alpha * rc) / (2 * rc) + alpha / sqrt(pi)) * ke * qi ** 2 for qi in q)
     for i in range(n):
         for j in range(i + 1, n):
             key = (i, j)
@@ -134,7 +144,7 @@ def nonbonded_energy(x, q, eps, sig, rc, alpha, ke, box=(0, 0, 0), excluded=(), 
             lj = 4 * e_ij * ((s_ij / r) ** 12 - (s_ij / r) ** 6 - (s_ij / rc) ** 12
                              + (s_ij / rc) ** 6)
             coul = ke * q[i] * q[j] * (erfc(alpha * r) / r - e_shift + f_shift * (r - rc))
-            energy += sl * lj + sc * coul
+            energy += weight(r) * (sl * lj + sc * coul)
     return energy
 
 

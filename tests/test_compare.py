@@ -95,3 +95,18 @@ def test_the_water_example_config_runs_briefly(tmp_path, monkeypatch):
     rows = compare(cfg, cfg.data["compare"]["plans"][:2], duration_ps=0.006)
     assert [r["plan"] for r in rows] == ["VV 0.25", "VV 0.5"]
     assert rows[0]["force_evaluations"]["nonbonded"] == 25
+
+
+def test_a_plan_can_split_the_nonbonded_terms_near_and_far():
+    plans = [{"name": "VV", "dt_fs": {"bonds": 0.25, "angles": 0.25, "nonbonded": 0.25}},
+             {"name": "VV split", "split": [1.8, 2.6],
+              "dt_fs": {"bonds": 0.25, "angles": 0.25, "near": 0.25, "far": 0.25}},
+             {"name": "near/far", "split": [1.8, 2.6],
+              "dt_fs": {"bonds": 0.25, "angles": 0.25, "near": 0.5, "far": 1.5}}]
+    rows = compare(Config.from_string(CONFIG), plans, duration_ps=0.012)
+    vv, vv_split, mts = rows
+    assert mts["force_evaluations"] == {"bonds": 49, "angles": 49, "near": 25, "far": 9}
+    # near + far on one step is the unsplit potential: the same energies to round-off
+    assert abs(vv_split["energy_std"] - vv["energy_std"]) < 1e-9 * vv["energy_std"]
+    assert mts["momentum_error"] < 1e-12
+    assert "bonds/angles/nonbonded/near/far" in format_rows(rows)

@@ -232,3 +232,41 @@ def test_tapered_lj_matches_the_mdf_formula_and_finite_differences():
     assert np.isclose(evaluate(threaded, x, BOX)[0], e, rtol=1e-13)
     with pytest.raises(InputError, match="switch 6.0 must be below the cutoff"):
         LennardJones(0.0104, 3.4, cutoff=5.4, switch=6.0)
+
+
+@pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
+def test_near_far_split_sums_to_the_full_nonbonded(periodic):
+    box = BOX if periodic else np.zeros(3)
+    x = random_positions()
+    kw = dict(cutoff=5.4, alpha=0.25, exclusions=EXCL, pairs14=P14)
+    full = NonBonded(CHARGES, EPS, SIG, **kw)
+    e, f = evaluate(full, x, box)
+    parts = {}
+    for part in ("near", "far"):
+        pot = NonBonded(CHARGES, EPS, SIG, split=(3.0, 4.5), part=part, **kw)
+        parts[part] = evaluate(pot, x, box)
+        ref = nonbonded_energy(x, CHARGES, EPS, SIG, 5.4, 0.25, COULOMB, box, EXCL, P14,
+                               split=(3.0, 4.5), part=part)
+        assert np.isclose(parts[part][0], ref, rtol=1e-12)
+        fd = numerical_forces(lambda y: evaluate(pot, y, box)[0], x, h=1e-5)
+        assert np.abs(parts[part][1]).max() > 1e-3
+        assert np.allclose(parts[part][1], fd, rtol=1e-6, atol=1e-7 * np.abs(f).max())
+    assert np.isclose(parts["near"][0] + parts["far"][0], e, rtol=1e-13)
+    assert np.allclose(parts["near"][1] + parts["far"][1], f, rtol=0, atol=1e-13 * np.abs(f).max())
+    # the near list only reaches r_out + skin
+    near = NonBonded(CHARGES, EPS, SIG, split=(3.0, 4.5), part="near", skin=0.5, **kw)
+    idx, params, iw, fw = near.kernel_arrays(np.arange(len(x)), x, box)
+    near.kernel(x, np.asarray(box, float), idx, params, iw, fw, np.zeros_like(x))
+    pairs = neighbors.neighbor_pairs(iw, len(x))
+    d = x[pairs[:, 0]] - x[pairs[:, 1]]
+    d = np.linalg.norm(_mi(d, box) if periodic else d, axis=1)
+    assert len(pairs) and d.max() < 5.0
+
+
+def test_split_arguments_are_checked():
+    for kw, msg in ((dict(split=(3.0, 4.5)), "go together"), (dict(part="near"), "go together"),
+                    (dict(split=(4.5, 3.0), part="far"), "r_in < r_out"),
+                    (dict(split=(3.0, 6.0), part="far"), "<= cutoff"),
+                    (dict(split=(3.0, 4.0), part="middle"), "part must be one of")):
+        with pytest.raises(InputError, match=msg):
+            NonBonded(CHARGES, EPS, SIG, cutoff=5.4, **kw)
