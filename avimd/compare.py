@@ -86,7 +86,18 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
             "energy_std": float(e.std()), "energy_std_per_atom": float(e.std() / n_mol),
             "drift_per_ns": float(np.polyfit(t / NS, e, 1)[0]),
             "momentum_error": float(np.linalg.norm(sim.linear_momentum() - p0)),
-            "angular_momentum_error": float(np.linalg.norm(sim.angular_momentum() - l0))}
+            "angular_momentum_error": float(np.linalg.norm(sim.angular_momentum() - l0)),
+            "not_conserved": _not_conserved(sim)}
+
+
+def _not_conserved(sim):
+    """``{quantity: reason}`` for momenta the plan's system does not conserve (PBC, fields)."""
+    from .diagnostics import broken_symmetries
+
+    out = broken_symmetries(sim.subsystems, sim.names)
+    if sim.box.any():
+        out.setdefault("angular_momentum", "not conserved under periodic boundaries")
+    return out
 
 
 def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None):
@@ -144,11 +155,20 @@ def format_rows(rows):
     head = (f"{'plan':<28} {'evaluations (' + '/'.join(names) + ')':>34} {'wall s':>8} "
             f"{'std E [eV]':>11} {'drift eV/ns':>12} {'|dP|':>8} {'|dL|':>8}")
     lines = [head]
+    notes = {}
     for r in rows:
         ev = "/".join(str(r["force_evaluations"].get(n, "-")) for n in names)
+        broken = r.get("not_conserved", {})
+        errors = []
+        for key, label in (("momentum_error", "linear_momentum"),
+                           ("angular_momentum_error", "angular_momentum")):
+            errors.append(f"{r[key]:8.1e}" if label not in broken else f"{'n/c':>8}")
+            if label in broken:
+                notes[label] = broken[label]
         lines.append(f"{r['plan']:<28} {ev:>34} {r['wall_s']:8.2f} {r['energy_std']:11.3e} "
-                     f"{r['drift_per_ns']:12.3e} {r['momentum_error']:8.1e} "
-                     f"{r['angular_momentum_error']:8.1e}")
+                     f"{r['drift_per_ns']:12.3e} {errors[0]} {errors[1]}")
+    for label, reason in notes.items():
+        lines.append(f"n/c: {label.replace('_', ' ')} {reason}")
     return "\n".join(lines)
 
 

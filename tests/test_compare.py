@@ -52,7 +52,7 @@ def test_plans_count_force_evaluations_and_keep_momentum(rows):
     # halving every step shrinks the fluctuation (second order: about 4x)
     assert by["VV 0.25"]["energy_std"] < 0.5 * by["VV 0.5"]["energy_std"]
     table = format_rows(rows)
-    assert "evaluations (bonds/angles/nonbonded)" in table and len(table.splitlines()) == 5
+    assert "evaluations (bonds/angles/nonbonded)" in table and len(table.splitlines()) == 6
 
 
 def test_scan_on_a_two_worker_dask_cluster_matches_the_serial_run():
@@ -109,4 +109,11 @@ def test_a_plan_can_split_the_nonbonded_terms_near_and_far():
     # near + far on one step is the unsplit potential: the same energies to round-off
     assert abs(vv_split["energy_std"] - vv["energy_std"]) < 1e-9 * vv["energy_std"]
     assert mts["momentum_error"] < 1e-12
-    assert "bonds/angles/nonbonded/near/far" in format_rows(rows)
+    table = format_rows(rows)
+    assert "bonds/angles/nonbonded/near/far" in table
+    # the water box is periodic: |dL| is marked, not printed as an error
+    assert all(r["not_conserved"] == {"angular_momentum": "not conserved under periodic "
+                                      "boundaries"} for r in rows)
+    assert table.splitlines()[1].split()[-1] == "n/c"
+    assert table.splitlines()[-1] == ("n/c: angular momentum not conserved under periodic "
+                                      "boundaries")
