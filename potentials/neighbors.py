@@ -20,6 +20,7 @@ moved by more than half the skin since then (so no pair can cross the cutoff uns
 pairs (bonded neighbours) never enter the list; without exclusions the check is skipped.
 """
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -97,18 +98,12 @@ def _grid(x, box, r_list):
 
 
 @njit(cache=True)
-def build_verlet_list(x, box, r_list, iwork, fwork):
-    """Rebuild the half list of pairs closer than ``r_list`` (minimum image); False on overflow.
-
-    Particles are counting-sorted by cell; each cell is paired with itself (later members
-    only) and with its 13 forward neighbours, so every pair is examined once."""
+def _bin(x, box, r_list):
+    """Cell grid, particles counting-sorted by cell (start, members, sorted wrapped positions),
+    the forward half stencil and the minimum-image lengths for single-cell periodic axes."""
     n = x.shape[0]
-    cap = iwork[1]
-    ex_off0, ex0, off0, order0, nb0 = layout(iwork, n)
-    any_excluded = iwork[5] > 0
     lo, width, nc = _grid(x, box, r_list)
     ncells = nc[0] * nc[1] * nc[2]
-    # wrapped coordinates, cell of each particle, then a counting sort by cell
     xw = np.empty((n, 3))
     cell = np.empty(n, np.int64)
     for i in range(n):
@@ -154,14 +149,25 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
     for d in range(3):
         if box[d] > 0.0 and nc[d] == 1:
             mi[d] = box[d]
+    return nc, start, members, xs, stencil[:ns], mi
+
+
+@njit(cache=True, inline="always")
+def _search(c0, c1, nc, box, start, members, xs, stencil, mi, rl2, iwork, any_excluded,
+            dest, dest0, cap, row_off, order0):
+    """Pairs of the rows of cells c0..c1 (each cell with itself, later members only, and its
+    forward neighbours). Row p's first slot goes to ``row_off[p]`` and its partners to
+    ``dest[dest0 + count]`` while count < cap; the particle of row p to ``iwork[order0 + p]``.
+    Returns the number of pairs found (which may exceed cap)."""
+    ex_off0, ex0, _, _, _ = layout(iwork, members.size)
+    ns = stencil.shape[0]
     m0, m1, m2 = mi[0], mi[1], mi[2]
     use_mi = m0 > 0.0 or m1 > 0.0 or m2 > 0.0
-    rl2 = r_list * r_list
     count = 0
     shift = np.zeros((ns + 1, 3))
     neigh = np.zeros(ns + 1, np.int64)
     cc = np.empty(3, np.int64)
-    for c in range(ncells):
+    for c in range(c0, c1):
         cc[2] = c % nc[2]
         cc[1] = (c // nc[2]) % nc[1]
         cc[0] = c // (nc[1] * nc[2])
@@ -187,7 +193,7 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
             neigh[m] = c2
             m += 1
         for p in range(start[c], start[c + 1]):
-            iwork[off0 + p] = min(count, cap)
+            row_off[p] = min(count, cap)
             iwork[order0 + p] = members[p]
             for u in range(m):
                 c2 = neigh[u]
@@ -208,8 +214,16 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
                         if any_excluded and _excluded(iwork, ex_off0, ex0, members[p], j):
                             continue
                         if count < cap:
-                            iwork[nb0 + count] = j
+                            dest[dest0 + count] = j
                         count += 1
+    return count
+
+
+@njit(cache=True, inline="always")
+def _finish(x, iwork, fwork, off0, count):
+    """Record a build of ``count`` pairs; False (overflow status set) if it did not fit."""
+    n = x.shape[0]
+    cap = iwork[1]
     iwork[off0 + n] = min(count, cap)
     iwork[4] = count
     if count > cap:
@@ -222,6 +236,63 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
     iwork[2] += 1
     iwork[3] = 1
     return True
+
+
+@njit(cache=True)
+def build_verlet_list(x, box, r_list, iwork, fwork):
+    """Rebuild the half list of pairs closer than ``r_list`` (minimum image); False on overflow.
+
+    Particles are counting-sorted by cell; each cell is paired with itself (later members
+    only) and with its 13 forward neighbours, so every pair is examined once."""
+    n = x.shape[0]
+    _, _, off0, order0, nb0 = layout(iwork, n)
+    nc, start, members, xs, stencil, mi = _bin(x, box, r_list)
+    ncells = nc[0] * nc[1] * nc[2]
+    count = _search(0, ncells, nc, box, start, members, xs, stencil, mi, r_list * r_list,
+                    iwork, iwork[5] > 0, iwork, nb0, iwork[1], iwork[off0:off0 + n], order0)
+    return _finish(x, iwork, fwork, off0, count)
+
+
+@njit(cache=True, parallel=True)
+def build_verlet_list_threads(x, box, r_list, iwork, fwork, n_threads):
+    """:func:`build_verlet_list` with the pair search on ``n_threads`` threads.
+
+    Each thread searches a block of cells (blocks of equal particle counts) into a private
+    buffer; the buffers are then copied in block order, so the list is identical to the serial
+    build's. A thread that overflows its buffer makes the whole build run serially."""
+    n = x.shape[0]
+    _, _, off0, order0, nb0 = layout(iwork, n)
+    cap = iwork[1]
+    nc, start, members, xs, stencil, mi = _bin(x, box, r_list)
+    ncells = nc[0] * nc[1] * nc[2]
+    n_threads = max(1, min(n_threads, ncells))
+    bounds = np.zeros(n_threads + 1, np.int64)
+    c = 0
+    for t in range(1, n_threads):
+        while c < ncells and start[c] < t * n // n_threads:
+            c += 1
+        bounds[t] = c
+    bounds[n_threads] = ncells
+    cap_t = cap // n_threads + cap // (2 * n_threads) + 1024
+    buffers = np.empty((n_threads, cap_t), np.int64)
+    counts = np.zeros(n_threads, np.int64)
+    row_off = np.empty(n, np.int64)
+    any_excluded = iwork[5] > 0
+    rl2 = r_list * r_list
+    for t in numba.prange(n_threads):
+        counts[t] = _search(bounds[t], bounds[t + 1], nc, box, start, members, xs, stencil, mi,
+                            rl2, iwork, any_excluded, buffers[t], 0, cap_t, row_off, order0)
+    if (counts > cap_t).any():
+        return build_verlet_list(x, box, r_list, iwork, fwork)
+    total = counts.sum()
+    base = 0
+    for t in range(n_threads):
+        for p in range(start[bounds[t]], start[bounds[t + 1]]):
+            iwork[off0 + p] = min(row_off[p] + base, cap)
+        for q in range(min(counts[t], max(cap - base, 0))):
+            iwork[nb0 + base + q] = buffers[t, q]
+        base += counts[t]
+    return _finish(x, iwork, fwork, off0, total)
 
 
 def exclusion_arrays(n, pairs):
@@ -249,11 +320,15 @@ def fresh(n, capacity, exclusions=None, builds=0):
 
 
 @njit(cache=True, inline="always")
-def ensure(x, box, cutoff, skin, iwork, fwork):
-    """Rebuild the list when it is invalid or a particle moved more than half the skin;
-    False (with STATUS_OVERFLOW set) when it did not fit."""
+def ensure(x, box, cutoff, skin, iwork, fwork, n_threads=1):
+    """Rebuild the list when it is invalid or a particle moved more than half the skin (on
+    ``n_threads`` threads when > 1); False (with STATUS_OVERFLOW set) when it did not fit."""
     if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
-        if not build_verlet_list(x, box, cutoff + skin, iwork, fwork):
+        if n_threads > 1:
+            ok = build_verlet_list_threads(x, box, cutoff + skin, iwork, fwork, n_threads)
+        else:
+            ok = build_verlet_list(x, box, cutoff + skin, iwork, fwork)
+        if not ok:
             iwork[0] = STATUS_OVERFLOW
             return False
     return True

@@ -297,10 +297,10 @@ def _pair_energy_forces_threads(form, x, box, params, iwork, fwork, forces):
     force buffer (no shared writes: Numba does not detect prange races), then one reduction."""
     p = params[0]
     n = x.shape[0]
-    if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork):
+    n_blocks = max(int(p[6]), 1)  # set from numba.get_num_threads() in Python (cacheable)
+    if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork, n_blocks):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
-    n_blocks = max(int(p[6]), 1)  # set from numba.get_num_threads() in Python (cacheable)
     # blocks of equal pair counts, so threads get equal work
     total = iwork[off0 + n]
     starts = np.zeros(n_blocks + 1, np.int64)

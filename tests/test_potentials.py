@@ -270,3 +270,21 @@ def test_split_arguments_are_checked():
                     (dict(split=(3.0, 4.0), part="middle"), "part must be one of")):
         with pytest.raises(InputError, match=msg):
             NonBonded(CHARGES, EPS, SIG, cutoff=5.4, **kw)
+
+
+@pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
+def test_threaded_list_build_equals_the_serial_build(periodic):
+    rng = np.random.default_rng(7)
+    box = np.array([14.0, 15.0, 16.0]) if periodic else np.zeros(3)
+    x = rng.uniform(0, 14.0, size=(400, 3))
+    excl = neighbors.exclusion_arrays(400, [(i, i + 1) for i in range(0, 398, 2)])
+    for n_threads in (2, 3, 7):
+        serial = neighbors.allocate(x, box, 3.0, excl)
+        threaded = (serial[0].copy(), serial[1].copy())
+        assert neighbors.build_verlet_list(x, box, 3.0, *serial)
+        assert neighbors.build_verlet_list_threads(x, box, 3.0, *threaded, n_threads)
+        assert np.array_equal(serial[0], threaded[0]) and np.array_equal(serial[1], threaded[1])
+    # too small a list: both report the overflow and the number of pairs needed
+    small = neighbors.fresh(400, 10, excl)
+    assert not neighbors.build_verlet_list_threads(x, box, 3.0, small, np.zeros(1200), 2)
+    assert small[0] == neighbors.STATUS_OVERFLOW and small[4] == serial[0][4]
