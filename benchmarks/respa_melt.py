@@ -176,20 +176,18 @@ for name, h in (("avimd VV dt", DT), ("avimd bonds dt / LJ 4 dt", 4 * DT)):
     wall, std, ev = avimd_run(h)
     rows.append((name, wall, std))
     print(f"{name:<34} wall {wall:7.2f} s   std E {std:.4e}   evaluations {ev}", flush=True)
-try:
-    for name, respa in (("LAMMPS verlet dt", False), ("LAMMPS respa 2 4 bond 1 pair 2", True)):
-        wall, std = lammps_run(respa)
-        rows.append((name, wall, std))
-        print(f"{name:<34} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
-except ImportError as err:
-    print(f"LAMMPS not available ({err})")
-try:
-    for name, mts in (("OpenMM CPU Verlet dt", False), ("OpenMM CPU MTSIntegrator 4 dt/dt", True)):
-        wall, std = openmm_run(mts)
-        rows.append((name, wall, std))
-        print(f"{name:<34} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
-except ImportError as err:
-    print(f"OpenMM not available ({err})")
+peers = (("LAMMPS", lammps_run, (("LAMMPS verlet dt", False),
+                                 ("LAMMPS respa 2 4 bond 1 pair 2", True))),
+         ("OpenMM", openmm_run, (("OpenMM CPU Verlet dt", False),
+                                 ("OpenMM CPU MTSIntegrator 4 dt/dt", True))))
+for peer, run, variants in peers:
+    try:
+        for name, mts in variants:
+            wall, std = run(mts)
+            rows.append((name, wall, std))
+            print(f"{name:<34} wall {wall:7.2f} s   std E {std:.4e}", flush=True)
+    except ImportError as err:
+        print(f"{peer} not available ({err})")
 names = {r[0]: r[1:] for r in rows}
 if "OpenMM CPU Verlet dt" in names:
     (ov, ovs), (om, oms) = names["OpenMM CPU Verlet dt"], names["OpenMM CPU MTSIntegrator 4 dt/dt"]
