@@ -192,6 +192,10 @@ class Simulation:
 
     def _advance(self, t_end):
         t_stop = t_end + self._tol
+        limit = 2.0 ** 62 / self._queue.inv_width[0]  # the queue's bucket indices are int64
+        if t_stop >= limit:
+            raise InputError(f"run: t = {t_end:.6g} (ASE time units) is beyond the longest run "
+                             f"the event queue can hold for these steps, {limit:.3g}")
         while True:
             status, k, a, _ = _loop.run_events(
                 self._kernels, self._packed, self._work, self._x, self._v, self._t_last,

@@ -120,6 +120,9 @@ def test_bad_run_duration():
     for bad in (-1.0, np.nan, "long"):
         with pytest.raises(InputError, match="duration"):
             sim.run(bad)
+    with pytest.raises(InputError, match="beyond the longest run the event queue can hold"):
+        sim.run(1e30)
+    assert sim.time == 0.0  # nothing ran
 
 
 def test_blown_up_run_stops_with_time_and_subsystem():
