@@ -8,6 +8,7 @@ whole call (the event loop): a borrowed view must never be returned or stored.
 """
 
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 
@@ -52,3 +53,29 @@ def matrix(typingctx, flat, start, rows, cols):
         return out._getvalue()
 
     return out_type(flat, types.intp, types.intp, types.intp), codegen
+
+
+@intrinsic
+def prefetch(typingctx, arr, index):
+    """Hint the CPU to bring ``arr[index]`` (1-D, C-contiguous) into cache; no effect on
+    results. Used to start the next event's memory loads while the current one computes."""
+    if not (isinstance(arr, types.Array) and arr.ndim == 1 and
+            isinstance(index, types.Integer)):
+        return None
+
+    def codegen(context, builder, sig, args):
+        import llvmlite.ir as ir
+
+        src = context.make_array(sig.args[0])(context, builder, args[0])
+        idx = args[1]
+        if idx.type != context.get_value_type(types.intp):
+            idx = builder.sext(idx, context.get_value_type(types.intp))
+        ptr = builder.gep(src.data, [idx])
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0i8")
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.none(arr, index), codegen

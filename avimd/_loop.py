@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._borrowed import borrow, matrix
+from ._borrowed import borrow, matrix, prefetch
 from . import schedule
 from .schedule import insert, peek, remove_first
 from .subsystems import Packed, Work
@@ -108,6 +108,32 @@ def _borrowed(pk, wk, xl, fl):
     return bp, bw, borrow(xl), borrow(fl)
 
 
+@njit(cache=True, inline="always")
+def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, n_evals, last_e, last_f_flat, k):
+    """Start loading what subsystem k's event will read: its metadata, terms, parameters,
+    workspace status word and first particle. A prefetch never faults, even past an end."""
+    prefetch(pk.kinds, k)
+    prefetch(pk.h, k)
+    prefetch(pk.idx_ptr, k)
+    prefetch(pk.par_ptr, k)
+    prefetch(wk.iw_ptr, k)
+    prefetch(wk.fw_ptr, k)
+    prefetch(j, k)
+    prefetch(n_evals, k)
+    prefetch(last_e, k)
+    p0 = pk.part_ptr[k]
+    prefetch(last_f_flat, 3 * p0)
+    if pk.part_ptr[k + 1] > p0:
+        a = pk.part[p0]
+        prefetch(x_flat, 3 * a)
+        prefetch(v_flat, 3 * a)
+        prefetch(t_last, a)
+        prefetch(inv_m, a)
+    prefetch(pk.idx, pk.idx_ptr[k])
+    prefetch(pk.par, pk.par_ptr[k])
+    prefetch(wk.iw, wk.iw_ptr[k])
+
+
 @njit(cache=True)
 def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, xl, fl, last_e,
                last_f, t_stop, max_events):
@@ -132,6 +158,8 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
     k1 = kernels[1] if n_kernels > 1 else k0
     k2 = kernels[2] if n_kernels > 2 else k0
     k3 = kernels[3] if n_kernels > 3 else k0
+    x_flat, v_flat, last_f_flat = x.reshape(-1), v.reshape(-1), last_f.reshape(-1)
+    lookahead = pk.kinds.size > 1
     done = 0
     while done < max_events:
         k, b = peek(head, next_t, inv_width, cursor[0])
@@ -142,6 +170,14 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
         kind = pk.kinds[k]
         if kind < 0:
             return PYTHON_EVENT, k, -1, done
+        remove_first(head, tail, nxt, b)
+        if lookahead:  # the likely next event: its loads overlap this event's work
+            slot = np.int64((j[k] + 1) * pk.h[k] * inv_width) & (head.size - 1)
+            prefetch(head, slot)  # where k will be re-inserted
+            prefetch(tail, slot)
+            k_next, _ = peek(head, next_t, inv_width, b)
+            _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, n_evals, last_e,
+                            last_f_flat, k_next)
         n = drift(pk, k, t, x, v, t_last, xl, fl)
         iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
         fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
@@ -156,15 +192,20 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
         else:
             kernel = kernels[kind]
         energy = kernel(xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw, fl[:n])
+        status = DONE
+        bad = -1
         if iw[0] != 0:
-            return OVERFLOW, k, -1, done
-        if not math.isfinite(energy):
-            return NONFINITE, k, -1, done
-        bad = kick(pk, k, v, inv_m, j, fl, n)
-        if bad >= 0:
-            return NONFINITE, k, bad, done
+            status = OVERFLOW
+        elif not math.isfinite(energy):
+            status = NONFINITE
+        else:
+            bad = kick(pk, k, v, inv_m, j, fl, n)
+            if bad >= 0:
+                status = NONFINITE
+        if status != DONE:  # k goes back at its time, still the earliest
+            insert(head, tail, nxt, next_t, inv_width, k, t)
+            return status, k, bad, done
         keep(pk, k, energy, fl, n, last_e, last_f)
-        remove_first(head, tail, nxt, b)
         j[k] += 1
         n_evals[k] += 1
         insert(head, tail, nxt, next_t, inv_width, k, j[k] * pk.h[k])
