@@ -222,3 +222,33 @@ def test_reports_reuse_tick_forces_only_where_they_are_exact():
                  + bond_energy_forces(x, bonds, K_BOND, R0)[0]
                  + angle_energy(x, angles, K_ANGLE, TH0))
         assert abs(sim.potential_energy() - e_ref) < 1e-12 * abs(e_ref)
+
+
+def test_many_subsystems_with_lookahead_and_a_retried_event_match_one_subsystem():
+    # >= LOOKAHEAD_SUBSYSTEMS subsystems switch on the loop's prefetching; an LJ list that
+    # overflows makes an event fail, go back into the queue and be retried
+    from avimd._loop import LOOKAHEAD_SUBSYSTEMS
+    from avimd.subsystems import split_work, work_from
+    from potentials import neighbors
+
+    atoms, bonds, _ = chain_cluster(n_chains=4, n_beads=6)
+    n_copies = LOOKAHEAD_SUBSYSTEMS // len(bonds) + 1
+    h_bond, h_lj = 2 * units.fs, 6 * units.fs
+    lj = Subsystem(LennardJones(cutoff=RC, **ARGON), h_lj, name="lj")
+    # each bond n_copies times at 1/n_copies of the stiffness, all on the same step: the same
+    # forces as one bond subsystem, summed in another order
+    many = [Subsystem(HarmonicBond([b], K_BOND / n_copies, R0), h_bond, name=f"b{i}_{c}")
+            for c in range(n_copies) for i, b in enumerate(bonds)]
+    assert len(many) + 1 >= LOOKAHEAD_SUBSYSTEMS
+    one = Simulation(atoms, [Subsystem(HarmonicBond(bonds, K_BOND, R0), h_bond), lj])
+    sim = Simulation(atoms, [*many, Subsystem(LennardJones(cutoff=RC, **ARGON), h_lj,
+                                              name="lj")])
+    iws, fws = split_work(sim._work)
+    iws[-1] = neighbors.fresh(len(atoms), 3)  # too small: the next LJ event overflows
+    sim._work = work_from(iws, fws)
+    one.run(600 * units.fs)
+    sim.run(600 * units.fs)
+    assert sim._work.iw[sim._work.iw_ptr[-2] + 1] > 3  # the list was grown and the event redone
+    assert sim.force_evaluations["lj"] == one.force_evaluations["lj"]
+    assert rel_err(sim.get_positions(), one.get_positions()) < 1e-12
+    assert rel_err(sim.get_velocities(), one.get_velocities()) < 1e-11
