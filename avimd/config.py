@@ -145,10 +145,11 @@ class Config:
     # ------------------------------------------------------------- building
     def build_atoms(self):
         """``(atoms, topology or None, universe or None)`` from [system]."""
-        from .build import polymer_cluster, water_box
+        from .build import bead_spring_melt, polymer_cluster, water_box
         from .topology import Topology
 
-        builders = {"water_box": water_box, "polymer_cluster": polymer_cluster}
+        builders = {"water_box": water_box, "polymer_cluster": polymer_cluster,
+                    "bead_spring_melt": bead_spring_melt}
         sys_ = self.data["system"]
         universe = None
         if "builder" in sys_ and "structure" in sys_:

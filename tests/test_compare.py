@@ -117,3 +117,18 @@ def test_a_plan_can_split_the_nonbonded_terms_near_and_far():
     assert table.splitlines()[1].split()[-1] == "n/c"
     assert table.splitlines()[-1] == ("n/c: angular momentum not conserved under periodic "
                                       "boundaries")
+
+
+def test_the_melt_example_config_runs_briefly():
+    from pathlib import Path
+
+    cfg = Config.from_file(Path(__file__).resolve().parent.parent / "examples" /
+                           "melt_compare.toml")
+    cfg.data["system"]["options"].update(n_chains=24, n_beads=16)  # 384 beads
+    plans = [p for p in cfg.data["compare"]["plans"] if p["name"] in ("VV 0.02",
+                                                                       "RESPA 0.02/0.08")]
+    rows = compare(cfg, plans, duration_ps=0.0048)
+    assert [r["force_evaluations"] for r in rows] == [{"bonds": 241, "lj": 241},
+                                                      {"bonds": 241, "lj": 61}]
+    assert all(r["momentum_error"] < 1e-11 for r in rows)
+    assert 0 < rows[0]["energy_std"] < rows[1]["energy_std"]
