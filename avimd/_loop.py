@@ -180,7 +180,15 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
             slot = np.int64((j[k] + 1) * pk.h[k] * inv_width) & (head.size - 1)
             prefetch(head, slot)  # where k will be re-inserted
             prefetch(tail, slot)
-            k_next, _ = peek(head, next_t, inv_width, b)
+            k_next, b_next = peek(head, next_t, inv_width, b)
+            # and the one after it: its metadata, so that the deeper loads above hit next time
+            k_after = nxt[k_next]
+            if k_after < 0 or np.int64(next_t[k_after] * inv_width) > b_next:
+                k_after, _ = peek(head, next_t, inv_width, b_next + 1)
+            prefetch(pk.part_ptr, k_after)
+            prefetch(pk.idx_ptr, k_after)
+            prefetch(pk.par_ptr, k_after)
+            prefetch(wk.iw_ptr, k_after)
             _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, n_evals, last_e,
                             last_f_flat, k_next)
         n = drift(pk, k, t, x, v, t_last, xl, fl)
