@@ -29,7 +29,7 @@ NONFINITE = 3
 PAUSED = 4
 
 #: From this many subsystems on, each event prefetches the next event's data.
-LOOKAHEAD_SUBSYSTEMS = 1000
+LOOKAHEAD_SUBSYSTEMS = 2000
 
 
 @njit(cache=True, inline="always")
@@ -162,8 +162,8 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
     k2 = kernels[2] if n_kernels > 2 else k0
     k3 = kernels[3] if n_kernels > 3 else k0
     x_flat, v_flat, last_f_flat = x.reshape(-1), v.reshape(-1), last_f.reshape(-1)
-    # prefetching pays once the subsystems' data outgrows the caches (measured: it costs ~15 ns
-    # an event at 100 subsystems, saves ~50 at 10,000)
+    # prefetching pays once the subsystems' data outgrows the caches (measured: about even at
+    # 1,000 subsystems, 6-8% faster at 3,000, 25-35% at 10,000)
     lookahead = pk.kinds.size >= LOOKAHEAD_SUBSYSTEMS
     done = 0
     while done < max_events:
