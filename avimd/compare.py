@@ -179,11 +179,12 @@ def plot_rows(rows, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    for r in rows:
-        ax.scatter(r["wall_s"], r["energy_std"])
-        ax.annotate(r["plan"], (r["wall_s"], r["energy_std"]), fontsize=8,
-                    xytext=(4, 4), textcoords="offset points")
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    markers = "osD^vP*Xh<>"
+    for i, r in enumerate(rows):  # a legend, not labels by the points: close plans overlap
+        ax.scatter(r["wall_s"], r["energy_std"], marker=markers[i % len(markers)], s=40,
+                   label=r["plan"])
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
     ax.set_xlabel("wall time [s]")
     ax.set_ylabel("std of total energy [eV]")
     ax.set_yscale("log")
