@@ -9,7 +9,12 @@ One event of subsystem K at time t (Lew, Marsden, Ortiz and West 2003):
 
 The loop returns to Python only when it is done, when a Python potential is due, when a kernel asks
 for a larger workspace (neighbor-list overflow), when a force is non-finite, or after
-``max_events`` events (so long runs stay interruptible and can report progress).
+``max_events`` events (so long runs stay interruptible and can report progress). Each event also
+stores its energy and forces, for reports at its time.
+
+Speed (benchmarks/dispatch.py): the arrays are owner-free views (no reference counting per
+event), kernels sit in local slots, and with many subsystems each event prefetches the data of
+the next one (LOOKAHEAD_SUBSYSTEMS).
 """
 
 import math

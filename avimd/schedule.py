@@ -13,7 +13,7 @@ Keys are unique (ties broken by the smaller id), so events leave the queue in th
 order whatever the bucket width: runs split at any time, or rebuilt from ``next_t`` after a
 restart, replay the same event sequence. At 10,000 subsystems on distinct steps a pop and
 re-insert costs about 35 ns here, against about 115 ns for the binary heap it replaced
-(benchmarks/events.py).
+(`benchmarks/dispatch.py`, "queue only").
 """
 
 from typing import NamedTuple
