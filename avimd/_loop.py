@@ -144,11 +144,12 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, n_evals, last_e, l
 
 @njit(cache=True)
 def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, xl, fl, last_e,
-               last_f, t_stop, max_events):
+               last_f, t_keep, t_stop, max_events):
     """Process events with t <= t_stop in (t, id) order.
 
-    Each event leaves its energy in ``last_e[k]`` and its forces in ``last_f`` (rows
-    ``part_ptr[k]:part_ptr[k+1]``): a report at K's tick time reuses them instead of evaluating.
+    Events at t >= t_keep (those at the end time of the run, up to round-off) leave their energy
+    in ``last_e[k]`` and their forces in ``last_f`` (rows ``part_ptr[k]:part_ptr[k+1]``): a
+    report at K's tick time reuses them instead of evaluating.
 
     Returns ``(status, k, particle, n_done)``: the status code, the subsystem concerned (or -1),
     the offending particle for NONFINITE (or -1) and the number of events processed.
@@ -223,7 +224,8 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
         if status != DONE:  # k goes back at its time, still the earliest
             insert(head, tail, nxt, next_t, inv_width, k, t)
             return status, k, bad, done
-        keep(pk, k, energy, fl, n, last_e, last_f)
+        if t >= t_keep:
+            keep(pk, k, energy, fl, n, last_e, last_f)
         j[k] += 1
         n_evals[k] += 1
         insert(head, tail, nxt, next_t, inv_width, k, j[k] * pk.h[k])

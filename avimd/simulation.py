@@ -200,7 +200,8 @@ class Simulation:
             status, k, a, _ = _loop.run_events(
                 self._kernels, self._packed, self._work, self._x, self._v, self._t_last,
                 self._inv_m, self._j, self._next_t, self._queue, self._n_evals,
-                self._xl, self._fl, self._last_e, self._last_f, t_stop, EVENTS_PER_CALL)
+                self._xl, self._fl, self._last_e, self._last_f, t_end - self._tol, t_stop,
+                EVENTS_PER_CALL)
             if status == _loop.DONE:
                 break
             if status == _loop.PAUSED:
