@@ -97,11 +97,10 @@ def keep(pk, k, energy, fl, n, last_e, last_f):
 
 
 @njit(cache=True)
-def reschedule(pk, k, j, next_t, queue, n_evals):
+def reschedule(pk, k, j, next_t, queue):
     """Count k's event (the earliest, run outside the loop), advance its tick count and
     schedule it at j h_K."""
     j[k] += 1
-    n_evals[k] += 1
     schedule.reschedule(queue, next_t, k, j[k] * pk.h[k])
 
 
@@ -117,7 +116,7 @@ def _borrowed(pk, wk, xl, fl):
 
 
 @njit(cache=True, inline="always")
-def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, n_evals, last_e, last_f_flat, k):
+def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
     """Start loading what subsystem k's event will read: its metadata, terms, parameters,
     workspace status word and first particle. A prefetch never faults, even past an end."""
     prefetch(pk.kinds, k)
@@ -127,10 +126,7 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, n_evals, last_e, l
     prefetch(wk.iw_ptr, k)
     prefetch(wk.fw_ptr, k)
     prefetch(j, k)
-    prefetch(n_evals, k)
-    prefetch(last_e, k)
     p0 = pk.part_ptr[k]
-    prefetch(last_f_flat, 3 * p0)
     if pk.part_ptr[k + 1] > p0:
         a = pk.part[p0]
         prefetch(x_flat, 3 * a)
@@ -143,8 +139,8 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, n_evals, last_e, l
 
 
 @njit(cache=True)
-def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, xl, fl, last_e,
-               last_f, t_keep, t_stop, max_events):
+def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl, last_e, last_f,
+               t_keep, t_stop, max_events):
     """Process events with t <= t_stop in (t, id) order.
 
     Events at t >= t_keep (those at the end time of the run, up to round-off) leave their energy
@@ -156,7 +152,7 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
     """
     pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
     x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
-    j, next_t, n_evals = borrow(j), borrow(next_t), borrow(n_evals)
+    j, next_t = borrow(j), borrow(next_t)
     last_e, last_f = borrow(last_e), borrow(last_f)
     head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
     inv_width = queue.inv_width[0]
@@ -167,7 +163,7 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
     k1 = kernels[1] if n_kernels > 1 else k0
     k2 = kernels[2] if n_kernels > 2 else k0
     k3 = kernels[3] if n_kernels > 3 else k0
-    x_flat, v_flat, last_f_flat = x.reshape(-1), v.reshape(-1), last_f.reshape(-1)
+    x_flat, v_flat = x.reshape(-1), v.reshape(-1)
     # prefetching pays once the subsystems' data outgrows the caches (measured: about even at
     # 1,000 subsystems, 6-8% faster at 3,000, 25-35% at 10,000)
     lookahead = pk.kinds.size >= LOOKAHEAD_SUBSYSTEMS
@@ -195,8 +191,7 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
             prefetch(pk.idx_ptr, k_after)
             prefetch(pk.par_ptr, k_after)
             prefetch(wk.iw_ptr, k_after)
-            _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, n_evals, last_e,
-                            last_f_flat, k_next)
+            _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k_next)
         n = drift(pk, k, t, x, v, t_last, xl, fl)
         iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
         fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
@@ -226,8 +221,7 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, n_evals, 
             return status, k, bad, done
         if t >= t_keep:
             keep(pk, k, energy, fl, n, last_e, last_f)
-        j[k] += 1
-        n_evals[k] += 1
+        j[k] += 1  # also K's force-evaluation count
         insert(head, tail, nxt, next_t, inv_width, k, j[k] * pk.h[k])
         done += 1
     return PAUSED, -1, -1, done

@@ -126,7 +126,6 @@ class Simulation:
         self._j = np.zeros(nk, np.int64)
         self._next_t = np.zeros(nk)
         self._queue = schedule.build(self._packed.h, self._next_t)
-        self._n_evals = np.zeros(nk, np.int64)
         self._last_e = np.zeros(nk)  # each subsystem's last event: energy and forces
         self._last_f = np.zeros((len(self._packed.part), 3))
         nmax = max(1, int(np.diff(self._packed.part_ptr).max()))
@@ -199,9 +198,8 @@ class Simulation:
         while True:
             status, k, a, _ = _loop.run_events(
                 self._kernels, self._packed, self._work, self._x, self._v, self._t_last,
-                self._inv_m, self._j, self._next_t, self._queue, self._n_evals,
-                self._xl, self._fl, self._last_e, self._last_f, t_end - self._tol, t_stop,
-                EVENTS_PER_CALL)
+                self._inv_m, self._j, self._next_t, self._queue, self._xl, self._fl,
+                self._last_e, self._last_f, t_end - self._tol, t_stop, EVENTS_PER_CALL)
             if status == _loop.DONE:
                 break
             if status == _loop.PAUSED:
@@ -241,7 +239,7 @@ class Simulation:
         if bad >= 0 or not math.isfinite(energy):
             raise self._nonfinite(k, bad, t)
         _loop.keep(self._packed, k, energy, self._fl, n, self._last_e, self._last_f)
-        _loop.reschedule(self._packed, k, self._j, self._next_t, self._queue, self._n_evals)
+        _loop.reschedule(self._packed, k, self._j, self._next_t, self._queue)
 
     def _python_energy_forces(self, k, positions):
         pot = self.subsystems[k].potential
@@ -350,12 +348,12 @@ class Simulation:
     @property
     def force_evaluations(self):
         """``{name: number of events}`` per subsystem so far (the t = 0 half kick included)."""
-        return {name: int(c) for name, c in zip(self.names, self._n_evals)}
+        return {name: int(c) for name, c in zip(self.names, self._j)}  # one per tick
 
     @property
     def n_events(self):
         """Total number of events processed."""
-        return int(self._n_evals.sum())
+        return int(self._j.sum())
 
     def neighbor_list_builds(self):
         """``{name: builds}`` for subsystems with a neighbor list."""

@@ -19,7 +19,7 @@ from conftest import ARGON, chain_cluster, lj_cluster
 from test_custom_potential import trap_kernel
 from test_integrator import chain_subsystems
 
-STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_n_evals")
+STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_last_e", "_last_f")
 
 
 def periodic_chains():

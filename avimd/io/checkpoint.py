@@ -21,7 +21,7 @@ from .paths import check_output_path
 
 FORMAT = "avimd-checkpoint-1"
 # the event queue is rebuilt; the last events' energies and forces serve reports at tick times
-STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_n_evals", "_last_e", "_last_f")
+STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_last_e", "_last_f")
 
 
 def _jsonable(value):
