@@ -24,7 +24,7 @@ from numba import njit
 
 from ._borrowed import borrow, matrix, prefetch
 from . import schedule
-from .schedule import insert, peek, remove_first
+from .schedule import earlier, insert, peek, remove_first
 from .subsystems import Packed, Work
 
 DONE = 0
@@ -167,9 +167,13 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl, l
     # prefetching pays once the subsystems' data outgrows the caches (measured: about even at
     # 1,000 subsystems, 6-8% faster at 3,000, 25-35% at 10,000)
     lookahead = pk.kinds.size >= LOOKAHEAD_SUBSYSTEMS
+    k_next, b_next = -1, 0  # with lookahead: the next event, found during the previous one
     done = 0
     while done < max_events:
-        k, b = peek(head, next_t, inv_width, cursor[0])
+        if k_next >= 0:
+            k, b = k_next, b_next
+        else:
+            k, b = peek(head, next_t, inv_width, cursor[0])
         cursor[0] = b
         t = next_t[k]
         if t > t_stop:
@@ -222,7 +226,10 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl, l
         if t >= t_keep:
             keep(pk, k, energy, fl, n, last_e, last_f)
         j[k] += 1  # also K's force-evaluation count
-        insert(head, tail, nxt, next_t, inv_width, k, j[k] * pk.h[k])
+        t_new = j[k] * pk.h[k]
+        insert(head, tail, nxt, next_t, inv_width, k, t_new)
+        if lookahead and earlier(t_new, k, next_t[k_next], k_next):  # k again (tiny step)
+            k_next, b_next = k, np.int64(t_new * inv_width)
         done += 1
     return PAUSED, -1, -1, done
 

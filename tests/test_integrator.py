@@ -5,7 +5,7 @@ import pytest
 from ase import units
 
 from avimd import Simulation, Subsystem
-from potentials import HarmonicAngle, HarmonicBond, LennardJones
+from potentials import HarmonicAngle, HarmonicBond, LennardJones, UniformField
 
 from conftest import ARGON, chain_cluster, lj_cluster
 from reference import (bond_energy_forces, impulse_mts, lj_energy_forces, numerical_forces,
@@ -241,8 +241,10 @@ def test_many_subsystems_with_lookahead_and_a_retried_event_match_one_subsystem(
             for c in range(n_copies) for i, b in enumerate(bonds)]
     assert len(many) + 1 >= LOOKAHEAD_SUBSYSTEMS
     one = Simulation(atoms, [Subsystem(HarmonicBond(bonds, K_BOND, R0), h_bond), lj])
-    sim = Simulation(atoms, [*many, Subsystem(LennardJones(cutoff=RC, **ARGON), h_lj,
-                                              name="lj")])
+    # a zero field on a tiny step is often the next event again right after its own
+    zero = Subsystem(UniformField([0.0, 0.0, 0.0]), 0.1 * units.fs, name="zero")
+    sim = Simulation(atoms, [*many, zero, Subsystem(LennardJones(cutoff=RC, **ARGON), h_lj,
+                                                    name="lj")])
     iws, fws = split_work(sim._work)
     iws[-1] = neighbors.fresh(len(atoms), 3)  # too small: the next LJ event overflows
     sim._work = work_from(iws, fws)
@@ -250,5 +252,6 @@ def test_many_subsystems_with_lookahead_and_a_retried_event_match_one_subsystem(
     sim.run(600 * units.fs)
     assert sim._work.iw[sim._work.iw_ptr[-2] + 1] > 3  # the list was grown and the event redone
     assert sim.force_evaluations["lj"] == one.force_evaluations["lj"]
+    assert sim.force_evaluations["zero"] == 6001
     assert rel_err(sim.get_positions(), one.get_positions()) < 1e-12
     assert rel_err(sim.get_velocities(), one.get_velocities()) < 1e-11
