@@ -23,6 +23,9 @@ import numpy as np
 from numba import njit
 
 from ._borrowed import borrow, matrix, prefetch
+from potentials.bonded import (harmonic_angle_kernel, harmonic_bond_kernel,
+                               periodic_torsion_kernel)
+
 from . import schedule
 from .schedule import earlier, insert, peek, remove_first
 from .subsystems import Packed, Work
@@ -35,6 +38,18 @@ PAUSED = 4
 
 #: From this many subsystems on, each event prefetches the next event's data.
 LOOKAHEAD_SUBSYSTEMS = 2000
+
+#: Cheap built-in kernels the loop calls directly (code i + 1) rather than through a function
+#: pointer, which costs 12-18 ns an event at 10k bond subsystems (benchmarks/events.py).
+DIRECT_KERNELS = (harmonic_bond_kernel, harmonic_angle_kernel, periodic_torsion_kernel)
+
+
+def direct_code(kernel):
+    """The loop's code for ``kernel``: 1 + its place in DIRECT_KERNELS, or 0 (via pointer)."""
+    for i, direct in enumerate(DIRECT_KERNELS):
+        if kernel is direct:
+            return i + 1
+    return 0
 
 
 @njit(cache=True, inline="always")
@@ -139,13 +154,15 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
 
 
 @njit(cache=True)
-def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl, last_e, last_f,
-               t_keep, t_stop, max_events):
+def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl, last_e,
+               last_f, t_keep, t_stop, max_events):
     """Process events with t <= t_stop in (t, id) order.
 
     Events at t >= t_keep (those at the end time of the run, up to round-off) leave their energy
     in ``last_e[k]`` and their forces in ``last_f`` (rows ``part_ptr[k]:part_ptr[k+1]``): a
     report at K's tick time reuses them instead of evaluating.
+
+    ``codes[kind]`` (:func:`direct_code`) says which kernels are called directly.
 
     Returns ``(status, k, particle, n_done)``: the status code, the subsystem concerned (or -1),
     the offending particle for NONFINITE (or -1) and the number of events processed.
@@ -199,17 +216,25 @@ def run_events(kernels, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl, l
         n = drift(pk, k, t, x, v, t_last, xl, fl)
         iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
         fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
-        if kind == 0:
-            kernel = k0
-        elif kind == 1:
-            kernel = k1
-        elif kind == 2:
-            kernel = k2
-        elif kind == 3:
-            kernel = k3
+        terms, params, code = _terms(pk, k), _params(pk, k), codes[kind]
+        if code == 1:
+            energy = harmonic_bond_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+        elif code == 2:
+            energy = harmonic_angle_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+        elif code == 3:
+            energy = periodic_torsion_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
         else:
-            kernel = kernels[kind]
-        energy = kernel(xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw, fl[:n])
+            if kind == 0:
+                kernel = k0
+            elif kind == 1:
+                kernel = k1
+            elif kind == 2:
+                kernel = k2
+            elif kind == 3:
+                kernel = k3
+            else:
+                kernel = kernels[kind]
+            energy = kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
         status = DONE
         bad = -1
         if iw[0] != 0:

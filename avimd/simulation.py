@@ -116,6 +116,7 @@ class Simulation:
             kinds.append(slots[id(kern)])
         if not self._kernels:  # only Python potentials: the loop still needs a kernel to type
             self._kernels.append(null_kernel)
+        self._codes = np.array([_loop.direct_code(k) for k in self._kernels], np.int64)
         self._packed, self._work = pack(self.subsystems, particles, kinds, x, self.box)
         self._python = [k for k, kind in enumerate(kinds) if kind < 0]
         n, nk = len(atoms), len(self.subsystems)
@@ -197,7 +198,7 @@ class Simulation:
                              f"the event queue can hold for these steps, {limit:.3g}")
         while True:
             status, k, a, _ = _loop.run_events(
-                self._kernels, self._packed, self._work, self._x, self._v, self._t_last,
+                self._kernels, self._codes, self._packed, self._work, self._x, self._v, self._t_last,
                 self._inv_m, self._j, self._next_t, self._queue, self._xl, self._fl,
                 self._last_e, self._last_f, t_end - self._tol, t_stop, EVENTS_PER_CALL)
             if status == _loop.DONE:

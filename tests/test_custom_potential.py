@@ -8,7 +8,9 @@ from numba import njit
 from avimd import InputError, Simulation, Subsystem
 from avimd import _loop
 from potentials import KERNEL_SIGNATURE, CustomPotential, HarmonicBond, LennardJones
+from potentials.bonded import harmonic_bond_kernel
 
+from conftest import ARGON, chain_cluster
 from reference import velocity_verlet
 
 
@@ -90,3 +92,26 @@ def test_custom_potential_rejects_plain_python_functions():
 
     with pytest.raises(InputError, match="not a Numba @njit function"):
         CustomPotential(not_jitted)
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def bond_through_a_pointer(x, box, idx, params, iwork, fwork, forces):
+    """The built-in bond kernel behind a user kernel: the loop must call it by pointer."""
+    return harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces)
+
+
+def test_directly_called_built_in_kernels_equal_the_pointer_path():
+    atoms, bonds, _ = chain_cluster(n_chains=2, n_beads=6)
+    direct = HarmonicBond(bonds, 2.0, 3.8)
+    idx, params, _, _ = direct.kernel_arrays(np.arange(len(atoms)), atoms.positions, np.zeros(3))
+    pointer = CustomPotential(bond_through_a_pointer, params=params, terms=bonds)
+    assert _loop.direct_code(direct.kernel) == 1 and _loop.direct_code(pointer.kernel) == 0
+    lj = Subsystem(LennardJones(cutoff=8.5, **ARGON), 3 * units.fs, name="lj")
+    runs = []
+    for pot in (direct, pointer):
+        sim = Simulation(atoms, [Subsystem(pot, 1 * units.fs, name="b"), lj])
+        sim.run(300 * units.fs)
+        runs.append(sim)
+    assert np.array_equal(runs[0].get_positions(), runs[1].get_positions())
+    assert np.array_equal(runs[0].get_velocities(), runs[1].get_velocities())
+    assert runs[0].potential_energy() == runs[1].potential_energy()
