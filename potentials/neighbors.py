@@ -66,30 +66,38 @@ def needs_rebuild(x, fwork, half_skin):
     return False
 
 
+#: Cells per list radius along each axis: cells of width >= r_list / CELL_DIVISIONS, searched over
+#: a stencil reaching CELL_DIVISIONS cells out (finer cells waste fewer distance checks: the
+#: stencil covers about 2.3 list spheres instead of 6.4 with cells of width r_list).
+CELL_DIVISIONS = 2
+
+
 @njit(cache=True)
 def _grid(x, box, r_list):
-    """Cell grid for a list radius: (lo, width, nc). Periodic axes span the box (at least 3
-    cells, else 1: fewer would visit a cell twice), open axes the particles' extent."""
+    """Cell grid for a list radius: (lo, width, nc). Periodic axes span the box (at least
+    2 CELL_DIVISIONS + 1 cells, else 1: fewer would visit a cell twice), open axes the
+    particles' extent."""
     n = x.shape[0]
     lo = np.zeros(3)
     width = np.ones(3)
     nc = np.ones(3, np.int64)
+    min_cells = 2 * CELL_DIVISIONS + 1
     for d in range(3):
         if box[d] > 0.0:
             extent = box[d]
         else:
             lo[d] = x[:, d].min() if n else 0.0
             extent = (x[:, d].max() - lo[d]) if n else 0.0
-        c = int(extent / r_list) if r_list > 0.0 else 1
-        if box[d] > 0.0 and c < 3:
+        c = int(extent * CELL_DIVISIONS / r_list) if r_list > 0.0 else 1
+        if box[d] > 0.0 and c < min_cells:
             c = 1
         nc[d] = max(c, 1)
     # keep the grid no larger than a few cells per particle (sparse open systems)
-    while nc[0] * nc[1] * nc[2] > 4 * n + 27:
+    while nc[0] * nc[1] * nc[2] > 4 * n + 125:
         for d in range(3):
             if nc[d] > 1:
                 nc[d] = max(nc[d] // 2, 1)
-                if box[d] > 0.0 and nc[d] < 3:
+                if box[d] > 0.0 and nc[d] < min_cells:
                     nc[d] = 1
     for d in range(3):
         extent = box[d] if box[d] > 0.0 else ((x[:, d].max() - lo[d]) if n else 0.0)
@@ -131,19 +139,31 @@ def _bin(x, box, r_list):
         xs[q, 1] = xw[i, 1]
         xs[q, 2] = xw[i, 2]
         fill[cell[i]] += 1
-    # forward half stencil (offsets restricted to 0 on single-cell axes)
-    stencil = np.zeros((13, 3), np.int64)
+    # forward half stencil: offsets up to CELL_DIVISIONS cells away whose nearest points are
+    # closer than r_list (restricted to 0 on single-cell axes)
+    reach = CELL_DIVISIONS
+    side = 2 * reach + 1
+    stencil = np.zeros(((side * side * side) // 2, 3), np.int64)
     ns = 0
-    for a in range(-1, 2):
-        for b in range(-1, 2):
-            for g in range(-1, 2):
-                if (g > 0 or (g == 0 and b > 0) or (g == 0 and b == 0 and a > 0)) and not (
-                        (nc[0] == 1 and a != 0) or (nc[1] == 1 and b != 0)
-                        or (nc[2] == 1 and g != 0)):
-                    stencil[ns, 0] = a
-                    stencil[ns, 1] = b
-                    stencil[ns, 2] = g
-                    ns += 1
+    rl2 = r_list * r_list
+    for a in range(-reach, reach + 1):
+        for b in range(-reach, reach + 1):
+            for g in range(-reach, reach + 1):
+                if not (g > 0 or (g == 0 and b > 0) or (g == 0 and b == 0 and a > 0)):
+                    continue
+                if (nc[0] == 1 and a != 0) or (nc[1] == 1 and b != 0) or \
+                        (nc[2] == 1 and g != 0):
+                    continue
+                gap2 = 0.0
+                for d, o in ((0, a), (1, b), (2, g)):
+                    gap = (abs(o) - 1) * width[d] if o != 0 else 0.0
+                    gap2 += gap * gap
+                if gap2 >= rl2:
+                    continue
+                stencil[ns, 0] = a
+                stencil[ns, 1] = b
+                stencil[ns, 2] = g
+                ns += 1
     # a periodic axis with a single cell needs the minimum image; others use cell shifts
     mi = np.zeros(3)
     for d in range(3):
@@ -243,7 +263,7 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
     """Rebuild the half list of pairs closer than ``r_list`` (minimum image); False on overflow.
 
     Particles are counting-sorted by cell; each cell is paired with itself (later members
-    only) and with its 13 forward neighbours, so every pair is examined once."""
+    only) and with the forward half of its stencil, so every pair is examined once."""
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
     nc, start, members, xs, stencil, mi = _bin(x, box, r_list)
