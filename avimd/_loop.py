@@ -20,14 +20,14 @@ the next one (LOOKAHEAD_SUBSYSTEMS).
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, vectorize
 
 from ._borrowed import borrow, matrix, prefetch
 from potentials.bonded import (harmonic_angle_kernel, harmonic_bond_kernel,
                                periodic_torsion_kernel)
 
 from . import schedule
-from .schedule import earlier, insert, peek, remove_first
+from .schedule import bucket, earlier, insert, peek, remove_first
 from .subsystems import Packed, Work
 
 DONE = 0
@@ -200,13 +200,13 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
             return PYTHON_EVENT, k, -1, done
         remove_first(head, tail, nxt, b)
         if lookahead:  # the likely next event: its loads overlap this event's work
-            slot = np.int64((j[k] + 1) * pk.h[k] * inv_width) & (head.size - 1)
+            slot = bucket(inv_width, (j[k] + 1) * pk.h[k]) & (head.size - 1)
             prefetch(head, slot)  # where k will be re-inserted
             prefetch(tail, slot)
             k_next, b_next = peek(head, next_t, inv_width, b)
             # and the one after it: its metadata, so that the deeper loads above hit next time
             k_after = nxt[k_next]
-            if k_after < 0 or np.int64(next_t[k_after] * inv_width) > b_next:
+            if k_after < 0 or bucket(inv_width, next_t[k_after]) > b_next:
                 k_after, _ = peek(head, next_t, inv_width, b_next + 1)
             prefetch(pk.part_ptr, k_after)
             prefetch(pk.idx_ptr, k_after)
@@ -254,7 +254,7 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
         t_new = j[k] * pk.h[k]
         insert(head, tail, nxt, next_t, inv_width, k, t_new)
         if lookahead and earlier(t_new, k, next_t[k_next], k_next):  # k again (tiny step)
-            k_next, b_next = k, np.int64(t_new * inv_width)
+            k_next, b_next = k, bucket(inv_width, t_new)
         done += 1
     return PAUSED, -1, -1, done
 
@@ -320,7 +320,13 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, en
 def smear_weight(h, j, time, tol):
     """Part of K's last impulse that lies after ``time`` when each impulse h F is spread evenly
     over [t_K - h/2, t_K + h/2]: c = t_K + h/2 - time (exactly h/2 when K ticked at ``time``)."""
-    t_k = (j - 1) * h
-    if abs(t_k - time) <= tol:
+    if ticked_at(h, j, time, tol):
         return 0.5 * h
-    return t_k + 0.5 * h - time
+    return (j - 1) * h + 0.5 * h - time
+
+
+@vectorize(["boolean(float64, int64, float64, float64)"], cache=True)
+def ticked_at(h, j, time, tol):
+    """True when a subsystem of step h whose tick count is j had its last event at ``time``
+    (within tol). A ufunc: scalars in compiled code, arrays in :meth:`Simulation._state`."""
+    return j > 0 and abs((j - 1) * h - time) <= tol

@@ -30,6 +30,7 @@ import numpy as np
 from ase import units
 
 from .config import Config, ConfigError
+from .diagnostics import broken_symmetries, mark_periodic
 from .subsystems import Subsystem
 
 FS = units.fs
@@ -87,17 +88,8 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
             "drift_per_ns": float(np.polyfit(t / NS, e, 1)[0]),
             "momentum_error": float(np.linalg.norm(sim.linear_momentum() - p0)),
             "angular_momentum_error": float(np.linalg.norm(sim.angular_momentum() - l0)),
-            "not_conserved": _not_conserved(sim)}
-
-
-def _not_conserved(sim):
-    """``{quantity: reason}`` for momenta the plan's system does not conserve (PBC, fields)."""
-    from .diagnostics import broken_symmetries
-
-    out = broken_symmetries(sim.subsystems, sim.names)
-    if sim.box.any():
-        out.setdefault("angular_momentum", "not conserved under periodic boundaries")
-    return out
+            "not_conserved": mark_periodic(broken_symmetries(sim.subsystems, sim.names),
+                                           bool(sim.box.any()))}
 
 
 def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None):

@@ -38,11 +38,18 @@ def conservation_table(t, series, periodic=False, broken=None):
     ``broken`` maps a quantity to the reason it is not conserved (e.g. an external field);
     angular momentum is marked as not conserved under periodic boundaries. Marked rows are
     reported but never fail a tolerance."""
+    broken = mark_periodic(broken, periodic)
+    return [(name, deviation(t, series[name]), broken.get(name, ""))
+            for name in ("linear_momentum", "angular_momentum", "total_energy") if name in series]
+
+
+def mark_periodic(broken, periodic):
+    """A copy of ``broken`` (``{quantity: reason}``) with angular momentum marked as not
+    conserved when the box is periodic."""
     broken = dict(broken or {})
     if periodic:
         broken.setdefault("angular_momentum", "not conserved under periodic boundaries")
-    return [(name, deviation(t, series[name]), broken.get(name, ""))
-            for name in ("linear_momentum", "angular_momentum", "total_energy") if name in series]
+    return broken
 
 
 def broken_symmetries(subsystems, names):

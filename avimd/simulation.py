@@ -198,8 +198,8 @@ class Simulation:
                              f"the event queue can hold for these steps, {limit:.3g}")
         while True:
             status, k, a, _ = _loop.run_events(
-                self._kernels, self._codes, self._packed, self._work, self._x, self._v, self._t_last,
-                self._inv_m, self._j, self._next_t, self._queue, self._xl, self._fl,
+                self._kernels, self._codes, self._packed, self._work, self._x, self._v,
+                self._t_last, self._inv_m, self._j, self._next_t, self._queue, self._xl, self._fl,
                 self._last_e, self._last_f, t_end - self._tol, t_stop, EVENTS_PER_CALL)
             if status == _loop.DONE:
                 break
@@ -267,7 +267,7 @@ class Simulation:
         pk = self._packed
         nk = len(self.subsystems)
         # subsystems that ticked at this time reuse their event's energy and forces
-        stale = (self._j == 0) | (np.abs((self._j - 1) * pk.h - self._time) > self._tol)
+        stale = ~_loop.ticked_at(pk.h, self._j, self._time, self._tol)
         compiled_stale = bool((stale & (pk.kinds >= 0)).any())
         # a fresh evaluation must not touch the run's neighbor lists: it gets copies
         iws, fws = split_work(self._work) if compiled_stale else (None, None)
