@@ -57,9 +57,10 @@ def matrix(typingctx, flat, start, rows, cols):
 
 @intrinsic
 def prefetch(typingctx, arr, index):
-    """Hint the CPU to bring ``arr[index]`` (1-D, C-contiguous) into cache; no effect on
-    results. Used to start the next event's memory loads while the current one computes."""
-    if not (isinstance(arr, types.Array) and arr.ndim == 1 and
+    """Hint the CPU to bring element ``index`` of the C-contiguous ``arr`` (counted in the
+    flattened array) into cache; no effect on results. Used to start the next event's memory
+    loads while the current one computes."""
+    if not (isinstance(arr, types.Array) and arr.layout == "C" and
             isinstance(index, types.Integer)):
         return None
 

@@ -126,7 +126,7 @@ def _borrowed(pk, wk, xl, fl):
                 borrow(pk.idx_ptr), borrow(pk.idx_rows), borrow(pk.idx_cols), borrow(pk.idx),
                 borrow(pk.par_ptr), borrow(pk.par_rows), borrow(pk.par_cols), borrow(pk.par),
                 borrow(pk.box))
-    bw = Work(borrow(wk.iw_ptr), borrow(wk.iw), borrow(wk.fw_ptr), borrow(wk.fw))
+    bw = Work(borrow(wk.span), borrow(wk.iw), borrow(wk.fw))
     return bp, bw, borrow(xl), borrow(fl)
 
 
@@ -138,8 +138,7 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
     prefetch(pk.h, k)
     prefetch(pk.idx_ptr, k)
     prefetch(pk.par_ptr, k)
-    prefetch(wk.iw_ptr, k)
-    prefetch(wk.fw_ptr, k)
+    prefetch(wk.span, 4 * k)
     prefetch(j, k)
     p0 = pk.part_ptr[k]
     if pk.part_ptr[k + 1] > p0:
@@ -150,7 +149,7 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
         prefetch(inv_m, a)
     prefetch(pk.idx, pk.idx_ptr[k])
     prefetch(pk.par, pk.par_ptr[k])
-    prefetch(wk.iw, wk.iw_ptr[k])
+    prefetch(wk.iw, wk.span[k, 0])
 
 
 @njit(cache=True)
@@ -211,11 +210,11 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
             prefetch(pk.part_ptr, k_after)
             prefetch(pk.idx_ptr, k_after)
             prefetch(pk.par_ptr, k_after)
-            prefetch(wk.iw_ptr, k_after)
+            prefetch(wk.span, 4 * k_after)
             _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k_next)
         n = drift(pk, k, t, x, v, t_last, xl, fl)
-        iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
-        fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
+        iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
+        fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
         terms, params, code = _terms(pk, k), _params(pk, k), codes[kind]
         if code == 1:
             energy = harmonic_bond_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
@@ -296,8 +295,8 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, en
                 for d in range(3):
                     xl[i, d] = xr[a, d]
                     fl[i, d] = 0.0
-            iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
-            fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
+            iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
+            fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
             energies[k] = kernels[kind](xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw,
                                         fl[:n])
             if iw[0] != 0:

@@ -11,7 +11,7 @@ from potentials.kernel import KERNEL_TYPE, null_kernel
 
 from . import _loop, schedule
 from .errors import InputError, SimulationError, where
-from .subsystems import pack, resolve, split_work, work_from
+from .subsystems import Work, grown, pack, resolve, split_work
 from .system import arrays_from_atoms, box_lengths
 
 #: Events processed per call into compiled code before Python gets control back (interrupts,
@@ -117,7 +117,7 @@ class Simulation:
         if not self._kernels:  # only Python potentials: the loop still needs a kernel to type
             self._kernels.append(null_kernel)
         self._codes = np.array([_loop.direct_code(k) for k in self._kernels], np.int64)
-        self._packed, self._work = pack(self.subsystems, particles, kinds, x, self.box)
+        self._packed, self._work = pack(self.subsystems, self.names, particles, kinds, x, self.box)
         self._python = [k for k, kind in enumerate(kinds) if kind < 0]
         n, nk = len(atoms), len(self.subsystems)
         self.masses = m
@@ -225,10 +225,7 @@ class Simulation:
 
     def _grow(self, k):
         """Enlarge subsystem k's workspace after a kernel overflow (the event is then retried)."""
-        iws, fws = split_work(self._work)
-        iws[k], fws[k] = self.subsystems[k].potential.grow(iws[k], fws[k])
-        iws[k][0] = 0
-        self._work = work_from(iws, fws)
+        self._work = grown(self._work, k, self.subsystems[k].potential)
 
     def _python_event(self, k):
         """An event of a Python potential (ASE calculator): drift, evaluate, kick, reschedule."""
@@ -270,9 +267,8 @@ class Simulation:
         stale = ~_loop.ticked_at(pk.h, self._j, self._time, self._tol)
         compiled_stale = bool((stale & (pk.kinds >= 0)).any())
         # a fresh evaluation must not touch the run's neighbor lists: it gets copies
-        iws, fws = split_work(self._work) if compiled_stale else (None, None)
+        work = Work(*(a.copy() for a in self._work)) if compiled_stale else self._work
         while True:
-            work = work_from(iws, fws) if compiled_stale else self._work
             energies = np.zeros(nk)
             forces = np.zeros_like(xr)
             dv = np.zeros_like(xr)
@@ -281,8 +277,7 @@ class Simulation:
                                dv, self._xl, self._fl)
             if k < 0:
                 break
-            iws, fws = split_work(work)
-            iws[k], fws[k] = self.subsystems[k].potential.grow(iws[k], fws[k])
+            work = grown(work, k, self.subsystems[k].potential)
         for k in self._python:
             part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
             if stale[k]:

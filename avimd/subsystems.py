@@ -91,11 +91,16 @@ class Packed(NamedTuple):
 
 
 class Work(NamedTuple):
-    """Per-subsystem workspaces, mutable in the loop (neighbor lists...)."""
+    """Per-subsystem workspaces, mutable in the loop (neighbor lists...).
 
-    iw_ptr: np.ndarray
+    Subsystem k's integer workspace is ``iw[span[k, 0]:span[k, 1]]`` and its float workspace
+    ``fw[span[k, 2]:span[k, 3]]`` (one row: one cache line per event). Subsystems whose
+    potentials share a neighbour list (:meth:`potentials.PairPotential.shares`) have equal
+    spans: they read and rebuild the same list.
+    """
+
+    span: np.ndarray  # (K, 4) int64
     iw: np.ndarray
-    fw_ptr: np.ndarray
     fw: np.ndarray
 
 
@@ -136,15 +141,23 @@ def _concat(arrays, dtype):
     return ptr, np.ascontiguousarray(flat)
 
 
-def pack(subsystems, particles, kinds, positions, box):
+def pack(subsystems, names, particles, kinds, positions, box):
     """Flatten validated subsystems into :class:`Packed` and :class:`Work`."""
     idxs, pars, iws, fws = [], [], [], []
-    for s, p, kind in zip(subsystems, particles, kinds):
+    owners = {}  # shared workspace key -> first subsystem using it
+    for k, (s, p, kind) in enumerate(zip(subsystems, particles, kinds)):
+        key = s.potential.workspace_key() if kind >= 0 else None
         if kind < 0:  # Python potential: nothing for the kernels
             idx, par, iw, fw = np.zeros((0, 0), np.int64), np.zeros((1, 0)), \
                 np.zeros(1, np.int64), np.zeros(0)
         else:
             idx, par, iw, fw = s.potential.kernel_arrays(p, positions, box)
+        if key is not None and id(key) in owners:
+            first = owners[id(key)]
+            _check_sharing(subsystems, names, particles, first, k)
+            iw, fw = iws[first], fws[first]  # the same objects: one span in the Work
+        elif key is not None:
+            owners[id(key)] = k
         idxs.append(idx)
         pars.append(par)
         iws.append(iw)
@@ -163,15 +176,65 @@ def pack(subsystems, particles, kinds, positions, box):
     return packed, work_from(iws, fws)
 
 
+def _check_sharing(subsystems, names, particles, first, k):
+    """Subsystems sharing a neighbour list must act on the same particles with the same step
+    (a pair can move to another share when the list is rebuilt)."""
+    a, b = subsystems[first], subsystems[k]
+    here, there = where(names[k], k), where(names[first], first)
+    if not np.array_equal(particles[first], particles[k]):
+        raise InputError(f"{here} shares a neighbour list with {there} but acts on "
+                         f"other particles ({len(particles[k])} against {len(particles[first])}); "
+                         "shares of one pair potential must act on the same particles")
+    if b.dt != a.dt:
+        raise InputError(f"{here} shares a neighbour list with {there} but has "
+                         f"dt = {b.dt!r} against {a.dt!r}; shares of one pair potential split "
+                         "its pairs by list row, which changes when the list is rebuilt, so "
+                         "they must have the same step")
+
+
 def work_from(iws, fws):
-    """Concatenate per-subsystem workspaces into a :class:`Work`."""
-    iw_ptr, iw = _concat(iws, np.int64)
-    fw_ptr, fw = _concat(fws, np.float64)
-    return Work(iw_ptr, iw, fw_ptr, fw)
+    """Concatenate per-subsystem workspaces into a :class:`Work`. Entries that are the same
+    objects (``iws[a] is iws[b]``: a shared neighbour list) get one copy and equal spans."""
+    span = np.zeros((len(iws), 4), np.int64)
+    seen = {}
+    iparts, fparts = [], []
+    i_end = f_end = 0
+    for k, (iw, fw) in enumerate(zip(iws, fws)):
+        first = seen.setdefault(id(iw), k)
+        if first != k:
+            span[k] = span[first]
+            continue
+        span[k] = (i_end, i_end + iw.size, f_end, f_end + fw.size)
+        i_end += iw.size
+        f_end += fw.size
+        iparts.append(iw.ravel())
+        fparts.append(fw.ravel())
+    iw = np.concatenate(iparts).astype(np.int64) if iparts else np.zeros(0, np.int64)
+    fw = np.concatenate(fparts).astype(np.float64) if fparts else np.zeros(0)
+    return Work(span, np.ascontiguousarray(iw), np.ascontiguousarray(fw))
 
 
 def split_work(work):
-    """The per-subsystem workspaces of a :class:`Work` (copies)."""
-    k = len(work.iw_ptr) - 1
-    return ([work.iw[work.iw_ptr[i]:work.iw_ptr[i + 1]].copy() for i in range(k)],
-            [work.fw[work.fw_ptr[i]:work.fw_ptr[i + 1]].copy() for i in range(k)])
+    """The per-subsystem workspaces of a :class:`Work` (copies; subsystems with equal spans get
+    the same copy, so :func:`work_from` keeps them shared)."""
+    iws, fws, copies = [], [], {}
+    for row in work.span:
+        key = tuple(row)
+        if key not in copies:
+            copies[key] = (work.iw[row[0]:row[1]].copy(), work.fw[row[2]:row[3]].copy())
+        iws.append(copies[key][0])
+        fws.append(copies[key][1])
+    return iws, fws
+
+
+def grown(work, k, potential):
+    """``work`` with subsystem k's workspace (and every subsystem sharing it) enlarged after an
+    overflow (``potential.grow``); the status word is cleared."""
+    iws, fws = split_work(work)
+    old = iws[k]
+    iw, fw = potential.grow(iws[k], fws[k])
+    iw[0] = 0
+    for m in range(len(iws)):
+        if iws[m] is old:
+            iws[m], fws[m] = iw, fw
+    return work_from(iws, fws)

@@ -70,6 +70,11 @@ class Potential:
         forces[p] = fl
         return float(energy), forces
 
+    def workspace_key(self):
+        """An object shared by potentials that read one workspace (a neighbour list split into
+        shares), or None for a workspace of its own."""
+        return None
+
     def grow(self, iwork, fwork):
         """Return larger workspaces after the kernel reported :data:`STATUS_OVERFLOW`."""
         raise RuntimeError(f"{type(self).__name__} reported a workspace overflow but cannot grow")

@@ -200,6 +200,7 @@ class NonBonded(PairPotential):
     """
 
     kernel = staticmethod(nonbonded_kernel)
+    can_share = False  # its 1-4 terms would be repeated by every share
     PARTS = {"all": PART_ALL, "near": PART_NEAR, "far": PART_FAR}
 
     def __init__(self, charges, epsilon, sigma, cutoff, alpha=0.2, skin=1.0, exclusions=None,

@@ -5,6 +5,7 @@ Energies are shifted to zero at the cutoff and forces truncated there (LAMMPS ``
 Verlet list (cell-list build, skin, displacement-triggered rebuild: :mod:`potentials.neighbors`).
 """
 
+import copy
 import math
 
 import numba
@@ -50,13 +51,29 @@ def _pair(form, r2, p):
 
 
 @njit(cache=True, inline="always")
+def _share_rows(p, iwork, off0, n):
+    """The list rows of share p[7] of p[8] (all rows when p[8] == 1): blocks of about equal
+    pair counts, so shares get equal work."""
+    count = int(p[8])
+    if count <= 1:
+        return 0, n
+    s = int(p[7])
+    off = iwork[off0:off0 + n + 1]
+    total = off[n]
+    lo = np.searchsorted(off, s * total // count) if s > 0 else 0
+    hi = np.searchsorted(off, (s + 1) * total // count) if s + 1 < count else n
+    return min(lo, n), min(hi, n)
+
+
+@njit(cache=True, inline="always")
 def _pair_energy_forces(form, x, box, params, iwork, fwork, forces):
     p = params[0]
     n = x.shape[0]
     if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
-    return _pair_rows(form, x, box, p, iwork, off0, order0, nb0, 0, n, forces)
+    r0, r1 = _share_rows(p, iwork, off0, n)
+    return _pair_rows(form, x, box, p, iwork, off0, order0, nb0, r0, r1, forces)
 
 
 @njit(cache=True, inline="always")
@@ -96,19 +113,21 @@ def _pair_rows(form, x, box, p, iwork, off0, order0, nb0, r_start, r_stop, force
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
-    """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift, threads]."""
+    """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift, threads,
+    share, shares]."""
     return _pair_energy_forces(FORM_LJ, x, box, params, iwork, fwork, forces)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
 def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
-    """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0, threads]."""
+    """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0, threads, share,
+    shares]."""
     return _pair_energy_forces(FORM_LJ_MDF, x, box, params, iwork, fwork, forces)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
 def morse_kernel(x, box, idx, params, iwork, fwork, forces):
-    """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift, threads]."""
+    """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift, threads, share, shares]."""
     return _pair_energy_forces(FORM_MORSE, x, box, params, iwork, fwork, forces)
 
 
@@ -119,8 +138,14 @@ class PairPotential(Potential):
 
     threaded_kernel = None
 
-    def __init__(self, cutoff, skin, exclusions=None, threads=False):
+    #: whether :meth:`shares` may split this potential's pairs (False where a kernel has terms
+    #: besides the list, which every share would repeat)
+    can_share = True
+
+    def __init__(self, cutoff, skin, exclusions=None, threads=False, share=None):
         name = type(self).__name__
+        self.share = _share(share, name)
+        self._list_key = None
         self.threads = bool(threads)
         if self.threads:
             if self.threaded_kernel is None:
@@ -143,12 +168,55 @@ class PairPotential(Potential):
         raise NotImplementedError
 
     def params_row(self):
-        """[cutoff, skin, p1, p2, p3, energy at the cutoff, threads]."""
-        row = self._row()
+        """[cutoff, skin, p1, p2, p3, energy at the cutoff, threads, share, shares]."""
+        row = np.zeros(9)
+        row[:7] = self._row()
         e, _ = _pair(self.form, self.cutoff ** 2, row)
         row[5] = e
         row[6] = numba.get_num_threads() if self.threads else 1
+        row[7], row[8] = self.share if self.share is not None else (0, 1)
         return row
+
+    def shares(self, n):
+        """``n`` copies of this potential that split its pairs between ``n`` subsystems over
+        one neighbour list, built once per rebuild and read by all of them.
+
+        Share s computes the s-th of ``n`` blocks of list rows (blocks of equal pair counts);
+        their sum is this potential exactly. Give each share its own subsystem, all on the same
+        particles with the same step (checked): a pair can change block when the list is
+        rebuilt, so the shares are one potential split for bookkeeping or load, not an MTS
+        split (for that, split by distance).
+
+        Examples
+        --------
+        >>> from avimd import Subsystem
+        >>> from potentials import LennardJones
+        >>> a, b = LennardJones(1.0, 1.0, cutoff=2.5).shares(2)
+        >>> subsystems = [Subsystem(a, 0.005, name="lj_a"), Subsystem(b, 0.005, name="lj_b")]
+        """
+        name = type(self).__name__
+        if not self.can_share:
+            raise InputError(f"{name} cannot be split into shares (its kernel has terms "
+                             "besides the pair list)")
+        if self.share is not None:
+            raise InputError(f"{name}: this potential is already share {self.share[0]} of "
+                             f"{self.share[1]}")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise InputError(f"{name}.shares: n must be an integer >= 1, got {n!r}")
+        count = int(n)
+        key = object()  # one list for the whole group (see avimd.subsystems.pack)
+        out = []
+        for s in range(count):
+            part = copy.copy(self)
+            part.share = (s, count)
+            part._list_key = key
+            out.append(part)
+        return out
+
+    def workspace_key(self):
+        """The object naming the neighbour list this potential shares with others (None: its
+        own)."""
+        return self._list_key
 
     def validate(self, particles, n_atoms, box, where):
         periodic = box[box > 0]
@@ -203,6 +271,9 @@ class LennardJones(PairPotential):
         Inner radius r_m [Å] of a smooth taper to zero at the cutoff instead of the shift:
         V = V_LJ (1 - x)^3 (1 + 3x + 6x^2), x = (r - r_m)/(cutoff - r_m), as LAMMPS ``lj/mdf``
         (Mei, Davenport and Fernando): energy and force continuous, no shift.
+    share : (int, int), optional
+        (index, count): compute only that block of the neighbour list's rows. Made by
+        :meth:`~PairPotential.shares`, which also makes the shares read one list.
 
     Examples
     --------
@@ -214,11 +285,11 @@ class LennardJones(PairPotential):
     kernel = staticmethod(lj_kernel)
 
     def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None, threads=False,
-                 switch=None):
+                 switch=None, share=None):
         self.epsilon = _finite(epsilon, "epsilon", "LennardJones")
         self.sigma = _positive(sigma, "sigma", "LennardJones")
         super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin, exclusions,
-                         threads)
+                         threads, share)
         self.switch = None if switch is None else _positive(switch, "switch", "LennardJones")
         if self.switch is not None:
             if self.switch >= self.cutoff:
@@ -234,7 +305,7 @@ class LennardJones(PairPotential):
     def parameters(self):
         return {"epsilon": self.epsilon, "sigma": self.sigma, "cutoff": self.cutoff,
                 "skin": self.skin, "exclusions": self.exclusions, "threads": self.threads,
-                "switch": self.switch}
+                "switch": self.switch, "share": self.share}
 
 
 class Morse(PairPotential):
@@ -254,24 +325,44 @@ class Morse(PairPotential):
         Verlet-list skin [Å] (default 0.1 cutoff).
     exclusions : array_like of int, shape (m, 2), optional
         Atom pairs (global indices) that do not interact.
+    threads, share
+        As for :class:`LennardJones`.
     """
 
     form = FORM_MORSE
     kernel = staticmethod(morse_kernel)
 
-    def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None, threads=False):
+    def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None, threads=False,
+                 share=None):
         self.D = _finite(D, "D", "Morse")
         self.alpha = _positive(alpha, "alpha", "Morse")
         self.r0 = _positive(r0, "r0", "Morse")
         cutoff = _positive(cutoff, "cutoff", "Morse")
-        super().__init__(cutoff, 0.1 * cutoff if skin is None else skin, exclusions, threads)
+        super().__init__(cutoff, 0.1 * cutoff if skin is None else skin, exclusions, threads,
+                         share)
 
     def _row(self):
         return np.array([self.cutoff, self.skin, self.D, self.alpha, self.r0, 0.0, 1.0])
 
     def parameters(self):
         return {"D": self.D, "alpha": self.alpha, "r0": self.r0, "cutoff": self.cutoff,
-                "skin": self.skin, "exclusions": self.exclusions, "threads": self.threads}
+                "skin": self.skin, "exclusions": self.exclusions, "threads": self.threads,
+                "share": self.share}
+
+
+def _share(share, owner):
+    """Validate ``share=(index, count)``; None stays None."""
+    if share is None:
+        return None
+    try:
+        s, count = (int(v) for v in share)
+        ok = all(float(v) == int(v) for v in share)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok or count < 1 or not 0 <= s < count:
+        raise InputError(f"{owner}: share must be (index, count) with integers "
+                         f"0 <= index < count, got {share!r}")
+    return (s, count)
 
 
 def _finite(value, name, owner):
@@ -301,17 +392,17 @@ def _pair_energy_forces_threads(form, x, box, params, iwork, fwork, forces):
     if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork, n_blocks):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
+    r0, r1 = _share_rows(p, iwork, off0, n)
     # blocks of equal pair counts, so threads get equal work
-    total = iwork[off0 + n]
-    starts = np.zeros(n_blocks + 1, np.int64)
+    first = iwork[off0 + r0]
+    total = iwork[off0 + r1] - first
+    starts = np.full(n_blocks + 1, r1, np.int64)
+    starts[0] = r0
     b = 1
-    for r in range(n):
-        if b < n_blocks and iwork[off0 + r] >= b * total // n_blocks:
+    for r in range(r0, r1):
+        if b < n_blocks and iwork[off0 + r] - first >= b * total // n_blocks:
             starts[b] = r
             b += 1
-    while b <= n_blocks:
-        starts[b] = n
-        b += 1
     buffers = np.zeros((n_blocks, n, 3))
     energies = np.zeros(n_blocks)
     for t in numba.prange(n_blocks):

@@ -66,7 +66,7 @@ def test_custom_term_kernel_mixed_with_built_ins_on_other_steps():
     sim = Simulation(atoms, subs)
     p0 = sim.linear_momentum()
     sim.run(3000 * units.fs)
-    assert sim._work.iw[sim._work.iw_ptr[0] + 1] == sim.force_evaluations["springs"]
+    assert sim._work.iw[sim._work.span[0, 0] + 1] == sim.force_evaluations["springs"]
     assert np.abs(sim.linear_momentum() - p0).max() < 1e-14
     e = sim.potential_energy(per_subsystem=True)
     x = sim.get_positions()

@@ -250,7 +250,7 @@ def test_many_subsystems_with_lookahead_and_a_retried_event_match_one_subsystem(
     sim._work = work_from(iws, fws)
     one.run(600 * units.fs)
     sim.run(600 * units.fs)
-    assert sim._work.iw[sim._work.iw_ptr[-2] + 1] > 3  # the list was grown and the event redone
+    assert sim._work.iw[sim._work.span[-1, 0] + 1] > 3  # the list was grown and the event redone
     assert sim.force_evaluations["lj"] == one.force_evaluations["lj"]
     assert sim.force_evaluations["zero"] == 6001
     assert rel_err(sim.get_positions(), one.get_positions()) < 1e-12

@@ -288,3 +288,93 @@ def test_threaded_list_build_equals_the_serial_build(periodic):
     small = neighbors.fresh(400, 10, excl)
     assert not neighbors.build_verlet_list_threads(x, box, 3.0, small, np.zeros(1200), 2)
     assert small[0] == neighbors.STATUS_OVERFLOW and small[4] == serial[0][4]
+
+
+def _liquid(n=80, seed=9, side=16.0):
+    x = random_positions(n=n, seed=seed, box=np.full(3, side), min_dist=3.0)
+    atoms = Atoms(f"Ar{len(x)}", positions=x, cell=[side] * 3, pbc=True)
+    atoms.set_velocities(np.random.default_rng(1).normal(scale=0.02, size=x.shape))
+    return atoms
+
+
+@pytest.mark.parametrize("cls, args", [(LennardJones, (0.0104, 3.4, 5.4)),
+                                       (Morse, (0.3, 1.2, 2.9, 5.0))])
+@pytest.mark.parametrize("count, threads", [(2, False), (3, False), (2, True)])
+def test_shares_split_the_pairs_exactly(cls, args, count, threads):
+    x = random_positions(n=120, seed=9, box=np.full(3, 16.0), min_dist=2.0)
+    box = np.full(3, 16.0)
+    e_ref, f_ref = (lj_energy_forces(x, *args, box) if cls is LennardJones else
+                    morse_energy_forces(x, *args, box))
+    p = np.arange(len(x))
+    shares = cls(*args, threads=threads).shares(count)
+    iw, fw = shares[0].kernel_arrays(p, x, box)[2:]  # one list, read by every share
+    e, f, pairs = [], [], []
+    for s in shares:
+        idx, params, _, _ = s.kernel_arrays(p, x, box)
+        params[0, 6] = 2 if threads else 1  # two blocks, whatever the machine's thread count
+        fs = np.zeros_like(x)
+        e.append(s.kernel(np.ascontiguousarray(x), box, idx, params, iw, fw, fs))
+        f.append(fs)
+    assert iw[2] == 1  # built once, by the first share
+    assert np.isclose(sum(e), e_ref, rtol=1e-12)
+    assert np.allclose(sum(f), f_ref, rtol=1e-11, atol=1e-13 * np.abs(f_ref).max())
+    # blocks of about equal pair counts: every share has work
+    off = iw[neighbors.layout(iw, len(x))[2]:][:len(x) + 1]
+    for s, es in zip(shares, e):
+        rows = np.array([s.share[0] * off[-1] // count, (s.share[0] + 1) * off[-1] // count])
+        pairs.append(np.diff(off[np.searchsorted(off, rows)])[0])
+        assert es != 0.0
+    assert sum(pairs) == off[-1] and min(pairs) > 0.5 * off[-1] / count
+
+
+def test_shares_on_one_step_run_the_unsplit_trajectory_and_checkpoint(tmp_path):
+    atoms = _liquid()
+    pot = LennardJones(0.0104, 3.4, 5.4, skin=0.6)
+    one = Simulation(atoms, [Subsystem(pot, 2 * units.fs, name="lj")])
+    a, b = pot.shares(2)
+    two = Simulation(atoms, [Subsystem(a, 2 * units.fs, name="a"),
+                             Subsystem(b, 2 * units.fs, name="b")])
+    assert np.array_equal(two._work.span[0], two._work.span[1])  # one workspace
+    # a list too small for the next build: the shared list overflows, grows, stays shared
+    from avimd.subsystems import Work
+    iw = neighbors.fresh(len(atoms), 5)
+    fw = two._work.fw.copy()
+    two._work = Work(np.array([[0, iw.size, 0, fw.size]] * 2), iw, fw)
+    one.run(150 * units.fs)
+    two.run(150 * units.fs)
+    assert np.array_equal(two._work.span[0], two._work.span[1]) and two._work.iw[1] > 5
+    assert two.neighbor_list_builds() == {"a": one.neighbor_list_builds()["lj"],
+                                          "b": one.neighbor_list_builds()["lj"]}
+    assert one.neighbor_list_builds()["lj"] > 2
+    assert np.allclose(two.get_positions(), one.get_positions(), rtol=0, atol=1e-10)
+    assert np.allclose(two.get_velocities(), one.get_velocities(), rtol=0, atol=1e-12)
+    e = two.potential_energy(per_subsystem=True)
+    assert np.isclose(e["a"] + e["b"], one.potential_energy(), rtol=1e-11)
+    assert min(e.values()) < 0.6 * one.potential_energy()  # both shares hold pairs
+    # a checkpoint keeps the shares on one list and continues bit for bit
+    two.save_checkpoint(tmp_path / "c.npz")
+    back = Simulation.from_checkpoint(tmp_path / "c.npz")
+    assert np.array_equal(back._work.span[0], back._work.span[1])
+    two.run(100 * units.fs)
+    back.run(100 * units.fs)
+    assert np.array_equal(back.get_positions(), two.get_positions())
+
+
+def test_shares_are_checked():
+    atoms = _liquid(n=20)
+    a, b = LennardJones(0.0104, 3.4, 5.4).shares(2)
+    with pytest.raises(InputError, match=r"subsystem 'b' \(#1\) shares a neighbour list with "
+                                         r"subsystem 'a' \(#0\) but has dt"):
+        Simulation(atoms, [Subsystem(a, 2 * units.fs, name="a"),
+                           Subsystem(b, 3 * units.fs, name="b")])
+    with pytest.raises(InputError, match="'b' \\(#1\\) shares .* other particles"):
+        Simulation(atoms, [Subsystem(a, 2 * units.fs, name="a"),
+                           Subsystem(b, 2 * units.fs, particles=range(10), name="b")])
+    with pytest.raises(InputError, match="already share 0 of 2"):
+        a.shares(2)
+    with pytest.raises(InputError, match="n must be an integer >= 1, got 0"):
+        Morse(0.3, 1.2, 2.9, 5.0).shares(0)
+    with pytest.raises(InputError, match=r"share must be \(index, count\).*got \(2, 2\)"):
+        LennardJones(0.0104, 3.4, 5.4, share=(2, 2))
+    with pytest.raises(InputError, match="NonBonded cannot be split into shares"):
+        cases()["NonBonded"].shares(2)

@@ -19,7 +19,7 @@ from ..errors import InputError
 from ..subsystems import Subsystem, Work
 from .paths import check_output_path
 
-FORMAT = "avimd-checkpoint-1"
+FORMAT = "avimd-checkpoint-2"  # 2: workspaces by span (shared neighbour lists)
 # the event queue is rebuilt; the last events' energies and forces serve reports at tick times
 STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_last_e", "_last_f")
 
@@ -40,7 +40,7 @@ def save(sim, path, overwrite=False, extra=None):
         format=np.array(FORMAT), time=np.array(sim.time), numbers=sim.numbers,
         masses=sim.masses, cell=sim.cell, pbc=sim.pbc, names=np.array(sim.names),
         dt=pk.h, part_ptr=pk.part_ptr, part=pk.part, specs=np.array(json.dumps(specs)),
-        iw_ptr=sim._work.iw_ptr, iw=sim._work.iw, fw_ptr=sim._work.fw_ptr, fw=sim._work.fw,
+        span=sim._work.span, iw=sim._work.iw, fw=sim._work.fw,
         extra=np.array(json.dumps(extra or {})))
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
@@ -119,8 +119,7 @@ def load(cls, path, subsystems=None, atoms=None):
     for name in STATE:
         getattr(sim, name)[...] = data[name.lstrip("_")]
     sim._queue = schedule.build(sim._packed.h, sim._next_t)
-    sim._work = Work(data["iw_ptr"].copy(), data["iw"].copy(), data["fw_ptr"].copy(),
-                     data["fw"].copy())
+    sim._work = Work(data["span"].copy(), data["iw"].copy(), data["fw"].copy())
     sim._time = float(data["time"])
     sim._report = None
     return sim, data["extra"]
