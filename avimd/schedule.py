@@ -3,16 +3,16 @@
 Every subsystem has exactly one pending event, at ``next_t[k]``. Time is cut into buckets of
 width W; bucket b holds the events with ``int(t / W) == b`` and lives in slot ``b mod NB`` of a
 ring of NB slots (a power of two). Each slot is a singly linked list kept sorted by (t, k), so the
-earliest event is the head of the first slot whose head falls in the current bucket. W is set to
-the mean time between events (1 / sum_K 1/h_K), so a bucket holds about one event and popping,
-peeking and inserting are O(1) on average; NB covers the longest step, so a slot rarely holds
+earliest event is the head of the first slot whose head falls in the current bucket. W is a
+quarter of the mean time between events (1 / sum_K 1/h_K; :data:`BUCKETS_PER_EVENT`), so a bucket
+rarely holds more than one event and popping, peeking and inserting are O(1) on average; NB covers the longest step, so a slot rarely holds
 events of later turns of the ring. Events of the same time (steps in common) arrive in id order
 and are appended at the tail in O(1).
 
 Keys are unique (ties broken by the smaller id), so events leave the queue in the exact (t, k)
 order whatever the bucket width: runs split at any time, or rebuilt from ``next_t`` after a
 restart, replay the same event sequence. At 10,000 subsystems on distinct steps a pop and
-re-insert costs about 35 ns here, against about 115 ns for the binary heap it replaced
+re-insert costs 31-36 ns here, against about 115 ns for the binary heap it replaced
 (`benchmarks/dispatch.py`, "queue only").
 """
 
@@ -20,6 +20,12 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+#: Buckets per mean time between events: narrower buckets hold fewer events each, so inserts
+#: rarely walk a list, at the price of skipping empty buckets (sequential and cheap). Measured
+#: on 100-10,000 subsystems with distinct steps: 4 is 4-8 ns an event faster than 1; 8 is
+#: slower again.
+BUCKETS_PER_EVENT = 4
 
 #: Most slots in the ring (the horizon is capped for extreme step ratios; order stays exact).
 MAX_SLOTS = 1 << 20
@@ -122,7 +128,7 @@ def _fill(q, next_t):
 def build(steps, next_t):
     """A queue holding every subsystem k at ``next_t[k]`` (``steps`` are the h_K)."""
     steps = np.asarray(steps, dtype=np.float64)
-    inv_width = float(np.sum(1.0 / steps))  # W = mean time between events
+    inv_width = BUCKETS_PER_EVENT * float(np.sum(1.0 / steps))  # W: see BUCKETS_PER_EVENT
     horizon = float(steps.max()) * inv_width + 2.0
     n_slots = 1 << int(np.ceil(np.log2(min(horizon, MAX_SLOTS))))
     q = Queue(head=np.full(n_slots, -1, np.int64), tail=np.full(n_slots, -1, np.int64),

@@ -46,8 +46,8 @@ def _events(pk, wk, x, v, t_last, inv_m, j, next_t, q, xl, fl, n_events, level):
         if level >= 2:
             n = drift(pk, k, next_t[k], x, v, t_last, xl, fl)
             if level >= 3:
-                iw = wk.iw[wk.iw_ptr[k]:wk.iw_ptr[k + 1]]
-                fw = wk.fw[wk.fw_ptr[k]:wk.fw_ptr[k + 1]]
+                iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
+                fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
                 energy += harmonic_bond_kernel(xl[:n], pk.box, _terms(pk, k), _params(pk, k),
                                                iw, fw, fl[:n])
             kick(pk, k, v, inv_m, j, fl, n)
