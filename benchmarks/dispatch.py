@@ -9,9 +9,13 @@ by stripped-down copies of the loop body:
 4. avimd's own compiled loop, ``avimd._loop.run_events`` (kernels through function pointers,
    status checks).
 
-    python benchmarks/dispatch.py
+    python benchmarks/dispatch.py [--sizes 100 1000 10000] [--events 3000000]
+
+Every variant runs the same events from the same state; the direct-call copy (3) and the loop
+(4) must end in the same state, bit for bit (printed).
 """
 
+import argparse
 import os
 import sys
 import time
@@ -59,31 +63,47 @@ def _events(pk, wk, x, v, t_last, inv_m, j, next_t, q, xl, fl, n_events, level):
 
 
 def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10_000])
+    parser.add_argument("--events", type=int, default=3_000_000)
+    args = parser.parse_args()
     labels = {1: "queue only", 2: "+ drift, gather, kick", 3: "+ bond kernel, direct call"}
-    for n_bonds in (100, 1000, 10_000):
+    n = args.events
+    for n_bonds in args.sizes:
         rng = np.random.default_rng(1)
         steps = (0.2 + 0.3 * rng.random(n_bonds)) * units.fs
         sim = Simulation(dimers(n_bonds), [
             Subsystem(HarmonicBond([(2 * b, 2 * b + 1)], k=30.0, r0=1.0), steps[b])
             for b in range(n_bonds)])
+        state = (sim._x, sim._v, sim._t_last, sim._j, sim._next_t, *sim._queue)
+        start = [a.copy() for a in state]
+
+        def restart():  # every variant runs the same n events from the same state
+            for a, a0 in zip(state, start):
+                a[...] = a0
+
         args = (sim._packed, sim._work, sim._x, sim._v, sim._t_last, sim._inv_m, sim._j,
                 sim._next_t, sim._queue, sim._xl, sim._fl)
-        n = 3_000_000
         for level in (1, 2, 3):
             _events(*args, 1000, level)
+            restart()
             t0 = time.perf_counter()
             _events(*args, n, level)
             ns = (time.perf_counter() - t0) / n * 1e9
             print(f"{n_bonds:>6} subsystems, {labels[level]:<28}: {ns:6.0f} ns/event")
+        copy_end = (sim._x.copy(), sim._v.copy())
         loop_args = (sim._kernels, sim._codes, sim._packed, sim._work, sim._x, sim._v,
                      sim._t_last, sim._inv_m, sim._j, sim._next_t, sim._queue, sim._xl, sim._fl,
                      sim._last_e, sim._last_f, np.inf, np.inf)
         _loop.run_events(*loop_args, 1000)
+        restart()
         t0 = time.perf_counter()
         status, _, _, done = _loop.run_events(*loop_args, n)
         ns = (time.perf_counter() - t0) / done * 1e9
         assert status == _loop.PAUSED and done == n
         print(f"{n_bonds:>6} subsystems, {'avimd event loop':<28}: {ns:6.0f} ns/event")
+        same = np.array_equal(sim._x, copy_end[0]) and np.array_equal(sim._v, copy_end[1])
+        print(f"{n_bonds:>6} subsystems: the loop ends where the direct-call copy does: {same}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,36 @@
+"""The benchmark scripts run at a small size, and what they check of the engine holds (their
+timings are not asserted: speed targets live in the scripts' output, see benchmarks/README.md)."""
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
+
+
+def run(name, *args):
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    return subprocess.run([sys.executable, str(BENCHMARKS / name), *args], capture_output=True,
+                          text=True, check=True, env=env).stdout
+
+
+def test_event_benchmark_counts_one_event_per_tick():
+    out = run("events.py", "--bonds", "300", "--duration-fs", "40", "--repeats", "2")
+    assert "equal: True" in out, out
+    assert len(re.findall(r"events/s", out)) == 3
+
+
+def test_split_benchmark_shares_and_second_subsystem_agree_with_one():
+    out = run("split_lj.py", "--cells", "4", "--steps", "20", "--repeats", "1")
+    assert "second vs one identical: True" in out, out
+    rel = float(re.search(r"\(relative (\S+)\)", out).group(1))
+    dx = float(re.search(r"max \|dx\| (\S+) sigma", out).group(1))
+    assert rel < 1e-12 and dx < 1e-10, out
+
+
+def test_dispatch_breakdown_times_the_loop_s_own_work():
+    # the stripped copy with the direct bond call must do exactly what the loop does
+    out = run("dispatch.py", "--sizes", "100", "2100", "--events", "20000")
+    assert out.count("the loop ends where the direct-call copy does: True") == 2, out
