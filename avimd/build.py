@@ -140,7 +140,8 @@ def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7
     return atoms
 
 
-def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, split=None):
+def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, split=None,
+                     near_skin=None):
     """The usual split of flexible water into three subsystems, each on its own step (four with
     a near/far split of the non-bonded terms).
 
@@ -159,6 +160,10 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
         (r_in, r_out) [Å]: the non-bonded terms become ``near`` (switched off between r_in and
         r_out, over a short neighbour list) and ``far`` (the smooth remainder), as r-RESPA's
         distance split (:class:`potentials.NonBonded`).
+    skin, near_skin : float
+        Verlet-list skins [Å] of the non-bonded list and of the near part's list (default: the
+        same). The near list is short and evaluated often, so a thinner skin (more frequent,
+        cheaper rebuilds) can pay.
 
     Returns
     -------
@@ -178,16 +183,20 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
     p = _water_model(model or atoms.info.get("water_model", "spc/fw"))
     top = Topology.from_atoms(atoms)
     is_o = atoms.numbers == 8
-    def nonbonded(**kw):
+    if near_skin is not None and split is None:
+        raise InputError("water_subsystems: near_skin needs a split (there is no near part)")
+
+    def nonbonded(skin, **kw):
         return NonBonded(atoms.get_initial_charges(), np.where(is_o, p["epsilon_o"], 0.0),
                          np.where(is_o, p["sigma_o"], 0.0), cutoff=cutoff, alpha=alpha,
                          skin=skin, exclusions=top.exclusions(), **kw)
 
     if split is None:
-        pair_terms = [Subsystem(nonbonded(), dt["nonbonded"], name="nonbonded")]
+        pair_terms = [Subsystem(nonbonded(skin), dt["nonbonded"], name="nonbonded")]
     else:
-        pair_terms = [Subsystem(nonbonded(split=split, part=part), dt[part], name=part)
-                      for part in ("near", "far")]
+        skins = {"near": skin if near_skin is None else near_skin, "far": skin}
+        pair_terms = [Subsystem(nonbonded(skins[part], split=split, part=part), dt[part],
+                                name=part) for part in ("near", "far")]
     return [Subsystem(HarmonicBond(top.bonds, p["k_bond"], p["r0"]), dt["bonds"], name="bonds"),
             Subsystem(HarmonicAngle(top.angles, p["k_angle"], p["theta0"]), dt["angles"],
                       name="angles"), *pair_terms]

@@ -42,7 +42,8 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
 
     A plan may also give ``"split": [r_in, r_out]``: the [water] non-bonded subsystem becomes
     ``near`` and ``far`` (:func:`avimd.build.water_subsystems`) for this plan only, so split and
-    unsplit plans compare on the same system (each at its own cost).
+    unsplit plans compare on the same system (each at its own cost), and ``"near_skin"`` with
+    it (a [water] ``near_skin`` applies to split plans only).
 
     Takes the config as TOML text so that it can run in another process (Dask workers); file
     paths in it are relative to ``base`` (the config file's folder, which workers on other
@@ -57,6 +58,14 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
         slow = dt.pop("nonbonded", None)
         water["dt_fs"] = {**dt, "near": slow, "far": slow}
         water["split"] = plan["split"]
+    if "near_skin" in plan:
+        if "split" not in plan:
+            raise ConfigError(f"config {source}: plan {plan['name']!r} gives near_skin "
+                              "without a split")
+        cfg.data["water"]["near_skin"] = plan["near_skin"]
+    water = cfg.data.get("water")
+    if water is not None and "split" not in water:
+        water.pop("near_skin", None)  # [water] near_skin serves the split plans only
     atoms, topology, universe = cfg.build_atoms()
     cfg.velocities(atoms)
     base = cfg.subsystems(atoms, topology, universe)

@@ -15,6 +15,7 @@ Example (every key is listed in :data:`SCHEMA`)::
     dt_fs = { bonds = 0.25, angles = 0.5, nonbonded = 1.0 }
     cutoff = 6.0
     # split = [4.0, 5.5]                  # near/far non-bonded: dt_fs names near and far
+    # near_skin = 0.5                     # the near list's skin [Å] (default: skin)
 
     [[subsystems]]                        # any other potential, on its own step
     potential = "UniformField"
@@ -54,7 +55,7 @@ FS = units.fs
 SCHEMA = {
     "system": {"builder", "options", "structure", "topology", "guess_bonds", "format"},
     "velocities": {"temperature_K", "seed", "zero_momentum", "zero_rotation"},
-    "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split"},
+    "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin"},
     "subsystems": {"name", "potential", "dt_fs", "select", "parameters"},
     "run": {"duration_ps", "sync_fs"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
@@ -262,7 +263,7 @@ class Config:
                                  + ("" if split is None else " (water.split is set)"))
             steps = {k: self.number(f"water.dt_fs.{k}", v) * FS for k, v in dt.items()}
             kwargs = {k: self.number(f"water.{k}", w[k], allow_zero=(k == "alpha"))
-                      for k in ("cutoff", "alpha", "skin") if k in w}
+                      for k in ("cutoff", "alpha", "skin", "near_skin") if k in w}
             if split is not None:
                 if not (isinstance(split, list) and len(split) == 2):
                     raise self.error("water.split", split, "[r_in, r_out] in Å")

@@ -119,6 +119,19 @@ def test_a_plan_can_split_the_nonbonded_terms_near_and_far():
                                       "boundaries")
 
 
+def test_near_skin_applies_to_split_plans_only():
+    # [water] near_skin serves the split plans; the unsplit plan runs as before
+    text = CONFIG.replace("cutoff = 3.0", "cutoff = 3.0\nnear_skin = 0.3")
+    plans = [{"name": "VV", "dt_fs": {"bonds": 0.25, "angles": 0.25, "nonbonded": 0.25}},
+             {"name": "split", "split": [1.8, 2.6], "near_skin": 0.2,
+              "dt_fs": {"bonds": 0.25, "angles": 0.25, "near": 0.5, "far": 1.5}}]
+    rows = compare(Config.from_string(text), plans, duration_ps=0.006)
+    assert rows[1]["force_evaluations"]["far"] == 5
+    with pytest.raises(ConfigError, match="plan 'bad' gives near_skin without a split"):
+        compare(Config.from_string(CONFIG), [{"name": "bad", "near_skin": 0.2, "dt_fs": {
+            "bonds": 0.25, "angles": 0.25, "nonbonded": 0.25}}], duration_ps=0.003)
+
+
 def test_the_melt_example_config_runs_briefly():
     from pathlib import Path
 

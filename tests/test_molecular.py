@@ -101,3 +101,27 @@ def test_flexible_water_on_three_steps_conserves_momentum(water):
 def test_water_subsystems_need_all_three_steps(water):
     with pytest.raises(InputError, match=r"missing \['angles'\]"):
         water_subsystems(water, dt={"bonds": 1.0, "nonbonded": 1.0})
+
+
+def test_a_thinner_near_skin_rebuilds_more_and_changes_no_force(water):
+    atoms = water.copy()
+    rng = np.random.default_rng(2)
+    atoms.set_momenta(rng.normal(size=(len(atoms), 3))
+                      * np.sqrt(units.kB * 300 * atoms.get_masses()[:, None]))
+    dt = {"bonds": 0.25 * units.fs, "angles": 0.25 * units.fs, "near": 0.5 * units.fs,
+          "far": 1.0 * units.fs}
+    runs = {}
+    for near_skin in (None, 0.2):
+        subs = water_subsystems(atoms, dt, cutoff=4.5, split=(2.5, 3.5), near_skin=near_skin)
+        skins = {s.name: s.potential.skin for s in subs if s.name in ("near", "far")}
+        assert skins == {"near": 1.0 if near_skin is None else 0.2, "far": 1.0}
+        sim = Simulation(atoms, subs)
+        sim.run(100 * units.fs)
+        runs[near_skin] = sim
+    thick, thin = runs[None], runs[0.2]
+    assert thin.neighbor_list_builds()["near"] > thick.neighbor_list_builds()["near"] >= 1
+    assert thin.neighbor_list_builds()["far"] == thick.neighbor_list_builds()["far"]
+    # the list holds every pair inside the cutoff either way: the same forces to round-off
+    assert np.allclose(thin.get_positions(), thick.get_positions(), rtol=0, atol=1e-10)
+    with pytest.raises(InputError, match="near_skin needs a split"):
+        water_subsystems(atoms, {"bonds": 1.0, "angles": 1.0, "nonbonded": 1.0}, near_skin=0.5)
