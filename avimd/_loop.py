@@ -27,7 +27,7 @@ from potentials.bonded import (harmonic_angle_kernel, harmonic_bond_kernel,
                                periodic_torsion_kernel)
 
 from . import schedule
-from .schedule import bucket, earlier, insert, peek, remove_first
+from .schedule import bucket, earlier, insert, peek, remove_first, successor
 from .subsystems import Packed, Work
 
 DONE = 0
@@ -183,13 +183,16 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
     # prefetching pays once the subsystems' data outgrows the caches (measured: about even at
     # 1,000 subsystems, 6-8% faster at 3,000, 25-35% at 10,000)
     lookahead = pk.kinds.size >= LOOKAHEAD_SUBSYSTEMS
-    k_next, b_next = -1, 0  # with lookahead: the next event, found during the previous one
+    # with lookahead: the next two events, found during the previous one
+    k_next, b_next, k_after, b_after = -1, 0, -1, 0
     done = 0
     while done < max_events:
         if k_next >= 0:
             k, b = k_next, b_next
         else:
             k, b = peek(head, next_t, inv_width, cursor[0])
+            if lookahead:
+                k_after, b_after = successor(head, nxt, next_t, inv_width, k, b)
         cursor[0] = b
         t = next_t[k]
         if t > t_stop:
@@ -202,11 +205,11 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
             slot = bucket(inv_width, (j[k] + 1) * pk.h[k]) & (head.size - 1)
             prefetch(head, slot)  # where k will be re-inserted
             prefetch(tail, slot)
-            k_next, b_next = peek(head, next_t, inv_width, b)
+            # the earliest event now is the one found after k last time (or k's own previous
+            # re-insertion, put there by the check at the end of the last event)
+            k_next, b_next = k_after, b_after
             # and the one after it: its metadata, so that the deeper loads above hit next time
-            k_after = nxt[k_next]
-            if k_after < 0 or bucket(inv_width, next_t[k_after]) > b_next:
-                k_after, _ = peek(head, next_t, inv_width, b_next + 1)
+            k_after, b_after = successor(head, nxt, next_t, inv_width, k_next, b_next)
             prefetch(pk.part_ptr, k_after)
             prefetch(pk.idx_ptr, k_after)
             prefetch(pk.par_ptr, k_after)
@@ -252,8 +255,12 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
         j[k] += 1  # also K's force-evaluation count
         t_new = j[k] * pk.h[k]
         insert(head, tail, nxt, next_t, inv_width, k, t_new)
-        if lookahead and earlier(t_new, k, next_t[k_next], k_next):  # k again (tiny step)
-            k_next, b_next = k, bucket(inv_width, t_new)
+        if lookahead:  # k may come back before the two events found above (a tiny step)
+            if earlier(t_new, k, next_t[k_next], k_next):
+                k_after, b_after = k_next, b_next
+                k_next, b_next = k, bucket(inv_width, t_new)
+            elif earlier(t_new, k, next_t[k_after], k_after):
+                k_after, b_after = k, bucket(inv_width, t_new)
         done += 1
     return PAUSED, -1, -1, done
 

@@ -96,6 +96,16 @@ def peek(head, next_t, inv_width, b):
 
 
 @njit(cache=True, inline="always")
+def successor(head, nxt, next_t, inv_width, k, b):
+    """``(k2, b2)``: the event right after k, the earliest event (at the head of bucket b's
+    slot), and its bucket. Needs a second event in the queue."""
+    c = nxt[k]
+    if c >= 0 and bucket(inv_width, next_t[c]) <= b:
+        return c, b
+    return peek(head, next_t, inv_width, b + 1)
+
+
+@njit(cache=True, inline="always")
 def remove_first(head, tail, nxt, b):
     """Remove the earliest event, the head of bucket b's slot (as found by :func:`peek`)."""
     s = b & (head.size - 1)
