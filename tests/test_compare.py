@@ -92,9 +92,9 @@ def test_the_water_example_config_runs_briefly(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the structure file is found next to the config, not in cwd
     cfg = Config.from_file(Path(__file__).resolve().parent.parent / "examples" /
                            "water_compare.toml")
-    rows = compare(cfg, cfg.data["compare"]["plans"][:2], duration_ps=0.006)
+    rows = compare(cfg, cfg.data["compare"]["plans"][:2], duration_ps=0.012)  # 2 samples
     assert [r["plan"] for r in rows] == ["VV 0.25", "VV 0.5"]
-    assert rows[0]["force_evaluations"]["nonbonded"] == 25
+    assert rows[0]["force_evaluations"]["nonbonded"] == 49
 
 
 def test_a_plan_can_split_the_nonbonded_terms_near_and_far():
