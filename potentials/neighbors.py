@@ -14,6 +14,7 @@ allocates with head-room, the kernel updates in place and reports overflow)::
                      to particle i = order[r] (rows follow the cell grid, for locality)
     then             neighbor indices (capacity), local: the partners j of row r are
                      nb[off[r]:off[r+1]], each pair stored once
+    then             one spill slot (the search writes every candidate, see _search)
 
 ``fwork[:3n]`` holds the positions at the last build. The list is rebuilt when any particle has
 moved by more than half the skin since then (so no pair can cross the cutoff unseen). Excluded
@@ -31,7 +32,7 @@ HEADER = 6
 
 def list_size(n, capacity, n_excluded=0):
     """Length of the iwork array holding a list of ``capacity`` pairs over ``n`` particles."""
-    return HEADER + 2 * (n + 1) + n + n_excluded + capacity
+    return HEADER + 2 * (n + 1) + n + n_excluded + capacity + 1
 
 
 @njit(cache=True, inline="always")
@@ -177,8 +178,9 @@ def _search(c0, c1, nc, box, start, members, xs, stencil, mi, rl2, iwork, any_ex
             dest, dest0, cap, row_off, order0):
     """Pairs of the rows of cells c0..c1 (each cell with itself, later members only, and its
     forward neighbours). Row p's first slot goes to ``row_off[p]`` and its partners to
-    ``dest[dest0 + count]`` while count < cap; the particle of row p to ``iwork[order0 + p]``.
-    Returns the number of pairs found (which may exceed cap)."""
+    ``dest[dest0 + count]`` while count < cap (``dest[dest0 + cap]`` is a spill slot that
+    receives rejected candidates and overflow); the particle of row p to
+    ``iwork[order0 + p]``. Returns the number of pairs found (which may exceed cap)."""
     ex_off0, ex0, _, _, _ = layout(iwork, members.size)
     ns = stencil.shape[0]
     m0, m1, m2 = mi[0], mi[1], mi[2]
@@ -229,13 +231,16 @@ def _search(c0, c1, nc, box, start, members, xs, stencil, mi, rl2, iwork, any_ex
                         d0 = minimum_image(d0, m0)
                         d1 = minimum_image(d1, m1)
                         d2 = minimum_image(d2, m2)
-                    if d0 * d0 + d1 * d1 + d2 * d2 < rl2:
-                        j = members[q]
-                        if any_excluded and _excluded(iwork, ex_off0, ex0, members[p], j):
-                            continue
-                        if count < cap:
-                            dest[dest0 + count] = j
-                        count += 1
+                    # branch-free compaction: every candidate is written at the next free
+                    # slot (or the spill slot past cap) and kept by counting it. Whether a
+                    # candidate is in range is a coin toss the branch predictor loses; without
+                    # exclusions nothing else is tested (in.lj's liquid: see the README)
+                    j = members[q]
+                    keep = d0 * d0 + d1 * d1 + d2 * d2 < rl2
+                    if any_excluded and keep:
+                        keep = not _excluded(iwork, ex_off0, ex0, members[p], j)
+                    dest[dest0 + min(count, cap)] = j
+                    count += 1 if keep else 0
     return count
 
 
@@ -245,6 +250,7 @@ def _finish(x, iwork, fwork, off0, count):
     n = x.shape[0]
     cap = iwork[1]
     iwork[off0 + n] = min(count, cap)
+    iwork[off0 + 2 * n + 1 + min(count, cap)] = 0  # the search's scratch slot: no stale value
     iwork[4] = count
     if count > cap:
         iwork[3] = 0
@@ -294,7 +300,7 @@ def build_verlet_list_threads(x, box, r_list, iwork, fwork, n_threads):
         bounds[t] = c
     bounds[n_threads] = ncells
     cap_t = cap // n_threads + cap // (2 * n_threads) + 1024
-    buffers = np.empty((n_threads, cap_t), np.int64)
+    buffers = np.empty((n_threads, cap_t + 1), np.int64)  # + the spill slot
     counts = np.zeros(n_threads, np.int64)
     row_off = np.empty(n, np.int64)
     any_excluded = iwork[5] > 0
