@@ -109,7 +109,8 @@ def _grid(x, box, r_list):
 @njit(cache=True)
 def _bin(x, box, r_list):
     """Cell grid, particles counting-sorted by cell (start, members, sorted wrapped positions),
-    the forward half stencil and the minimum-image lengths for single-cell periodic axes."""
+    the forward half stencil as strips and the minimum-image lengths for single-cell periodic
+    axes."""
     n = x.shape[0]
     lo, width, nc = _grid(x, box, r_list)
     ncells = nc[0] * nc[1] * nc[2]
@@ -140,90 +141,125 @@ def _bin(x, box, r_list):
         xs[q, 1] = xw[i, 1]
         xs[q, 2] = xw[i, 2]
         fill[cell[i]] += 1
-    # forward half stencil: offsets up to CELL_DIVISIONS cells away whose nearest points are
-    # closer than r_list (restricted to 0 on single-cell axes)
+    # the forward half stencil as strips along the last axis, whose cells are adjacent in
+    # memory: strip (a, b, g0, g1) is the cells at offsets (a, b, g0..g1). Offsets reach
+    # CELL_DIVISIONS cells out; a cell whose nearest point is r_list or more away is left out
+    # (restricted to 0 on single-cell axes). Strip 0, (0, 0, 0..), starts with the cell itself.
     reach = CELL_DIVISIONS
     side = 2 * reach + 1
-    stencil = np.zeros(((side * side * side) // 2, 3), np.int64)
+    strips = np.zeros((side * side, 4), np.int64)
     ns = 0
     rl2 = r_list * r_list
     for a in range(-reach, reach + 1):
         for b in range(-reach, reach + 1):
-            for g in range(-reach, reach + 1):
-                if not (g > 0 or (g == 0 and b > 0) or (g == 0 and b == 0 and a > 0)):
-                    continue
-                if (nc[0] == 1 and a != 0) or (nc[1] == 1 and b != 0) or \
-                        (nc[2] == 1 and g != 0):
-                    continue
+            if (nc[0] == 1 and a != 0) or (nc[1] == 1 and b != 0):
+                continue
+            g0 = 0 if (b > 0 or (b == 0 and a >= 0)) else 1  # (0, 0, 0) is the cell itself
+            g1 = g0 - 1
+            for g in range(g0, (0 if nc[2] == 1 else reach) + 1):
                 gap2 = 0.0
                 for d, o in ((0, a), (1, b), (2, g)):
                     gap = (abs(o) - 1) * width[d] if o != 0 else 0.0
                     gap2 += gap * gap
-                if gap2 >= rl2:
-                    continue
-                stencil[ns, 0] = a
-                stencil[ns, 1] = b
-                stencil[ns, 2] = g
-                ns += 1
+                if gap2 < rl2:
+                    g1 = g
+            if g1 < g0:
+                continue
+            strips[ns, 0] = a
+            strips[ns, 1] = b
+            strips[ns, 2] = g0
+            strips[ns, 3] = g1
+            ns += 1
+    own = -1
+    for t in range(ns):
+        if strips[t, 0] == 0 and strips[t, 1] == 0:
+            own = t
+    if own > 0:  # the strip holding the cell itself goes first
+        for d in range(4):
+            strips[0, d], strips[own, d] = strips[own, d], strips[0, d]
     # a periodic axis with a single cell needs the minimum image; others use cell shifts
     mi = np.zeros(3)
     for d in range(3):
         if box[d] > 0.0 and nc[d] == 1:
             mi[d] = box[d]
-    return nc, start, members, xs, stencil[:ns], mi
+    return nc, start, members, xs, strips[:ns], mi
 
 
 @njit(cache=True, inline="always")
-def _search(c0, c1, nc, box, start, members, xs, stencil, mi, rl2, iwork, any_excluded,
+def _search(c0, c1, nc, box, start, members, xs, strips, mi, rl2, iwork, any_excluded,
             dest, dest0, cap, row_off, order0):
     """Pairs of the rows of cells c0..c1 (each cell with itself, later members only, and its
     forward neighbours). Row p's first slot goes to ``row_off[p]`` and its partners to
     ``dest[dest0 + count]`` while count < cap (``dest[dest0 + cap]`` is a spill slot that
     receives rejected candidates and overflow); the particle of row p to
-    ``iwork[order0 + p]``. Returns the number of pairs found (which may exceed cap)."""
+    ``iwork[order0 + p]``. Returns the number of pairs found (which may exceed cap).
+
+    A strip of cells adjacent along the last axis is one range of ``members``, split in two
+    where it crosses a periodic boundary: a particle's candidates come in a few long runs
+    rather than one short loop per cell (whose exits the branch predictor misses)."""
     ex_off0, ex0, _, _, _ = layout(iwork, members.size)
-    ns = stencil.shape[0]
+    ns = strips.shape[0]
     m0, m1, m2 = mi[0], mi[1], mi[2]
     use_mi = m0 > 0.0 or m1 > 0.0 or m2 > 0.0
     count = 0
-    shift = np.zeros((ns + 1, 3))
-    neigh = np.zeros(ns + 1, np.int64)
+    lo = np.zeros(2 * ns, np.int64)
+    hi = np.zeros(2 * ns, np.int64)
+    shift = np.zeros((2 * ns, 3))
     cc = np.empty(3, np.int64)
+    n2 = nc[2]
     for c in range(c0, c1):
-        cc[2] = c % nc[2]
-        cc[1] = (c // nc[2]) % nc[1]
-        cc[0] = c // (nc[1] * nc[2])
-        # the cell itself, then its forward neighbours with their periodic shifts
+        cc[2] = c % n2
+        cc[1] = (c // n2) % nc[1]
+        cc[0] = c // (nc[1] * n2)
+        # the cell's runs of candidates: per strip, the part before and after the boundary
         m = 0
-        for s_ in range(-1, ns):
-            c2 = c
-            shift[m, 0] = shift[m, 1] = shift[m, 2] = 0.0
-            if s_ >= 0:
-                c2 = 0
-                inside = True
-                for d in range(3):
-                    k = cc[d] + stencil[s_, d]
-                    if k < 0 or k >= nc[d]:
-                        if box[d] <= 0.0:
-                            inside = False
-                            break
-                        shift[m, d] = -box[d] if k < 0 else box[d]
-                        k %= nc[d]
-                    c2 = c2 * nc[d] + k
-                if not inside:
-                    continue
-            neigh[m] = c2
-            m += 1
+        for t in range(ns):
+            inside = True
+            base = 0
+            s0 = 0.0
+            s1 = 0.0
+            for d in range(2):
+                k = cc[d] + strips[t, d]
+                sh = 0.0
+                if k < 0 or k >= nc[d]:
+                    if box[d] <= 0.0:
+                        inside = False
+                        break
+                    sh = -box[d] if k < 0 else box[d]
+                    k %= nc[d]
+                base = base * nc[d] + k
+                if d == 0:
+                    s0 = sh
+                else:
+                    s1 = sh
+            if not inside:
+                continue
+            base *= n2
+            k_lo = cc[2] + strips[t, 2]
+            k_hi = cc[2] + strips[t, 3]
+            if k_lo < n2:  # the cells before the boundary
+                lo[m] = start[base + k_lo]
+                hi[m] = start[base + min(k_hi, n2 - 1) + 1]
+                shift[m, 0] = s0
+                shift[m, 1] = s1
+                shift[m, 2] = 0.0
+                m += 1
+            if k_hi >= n2 and box[2] > 0.0:  # and past it, one box over
+                lo[m] = start[base + max(k_lo, n2) - n2]
+                hi[m] = start[base + k_hi - n2 + 1]
+                shift[m, 0] = s0
+                shift[m, 1] = s1
+                shift[m, 2] = box[2]
+                m += 1
         for p in range(start[c], start[c + 1]):
             row_off[p] = min(count, cap)
             iwork[order0 + p] = members[p]
             for u in range(m):
-                c2 = neigh[u]
                 x0 = xs[p, 0] - shift[u, 0]
                 x1 = xs[p, 1] - shift[u, 1]
                 x2 = xs[p, 2] - shift[u, 2]
-                q0 = p + 1 if u == 0 else start[c2]
-                for q in range(q0, start[c2 + 1]):
+                q0 = p + 1 if u == 0 else lo[u]  # run 0 starts with the cell itself
+                for q in range(q0, hi[u]):
                     d0 = x0 - xs[q, 0]
                     d1 = x1 - xs[q, 1]
                     d2 = x2 - xs[q, 2]
@@ -272,9 +308,9 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
     only) and with the forward half of its stencil, so every pair is examined once."""
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
-    nc, start, members, xs, stencil, mi = _bin(x, box, r_list)
+    nc, start, members, xs, strips, mi = _bin(x, box, r_list)
     ncells = nc[0] * nc[1] * nc[2]
-    count = _search(0, ncells, nc, box, start, members, xs, stencil, mi, r_list * r_list,
+    count = _search(0, ncells, nc, box, start, members, xs, strips, mi, r_list * r_list,
                     iwork, iwork[5] > 0, iwork, nb0, iwork[1], iwork[off0:off0 + n], order0)
     return _finish(x, iwork, fwork, off0, count)
 
@@ -289,7 +325,7 @@ def build_verlet_list_threads(x, box, r_list, iwork, fwork, n_threads):
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
     cap = iwork[1]
-    nc, start, members, xs, stencil, mi = _bin(x, box, r_list)
+    nc, start, members, xs, strips, mi = _bin(x, box, r_list)
     ncells = nc[0] * nc[1] * nc[2]
     n_threads = max(1, min(n_threads, ncells))
     bounds = np.zeros(n_threads + 1, np.int64)
@@ -306,7 +342,7 @@ def build_verlet_list_threads(x, box, r_list, iwork, fwork, n_threads):
     any_excluded = iwork[5] > 0
     rl2 = r_list * r_list
     for t in numba.prange(n_threads):
-        counts[t] = _search(bounds[t], bounds[t + 1], nc, box, start, members, xs, stencil, mi,
+        counts[t] = _search(bounds[t], bounds[t + 1], nc, box, start, members, xs, strips, mi,
                             rl2, iwork, any_excluded, buffers[t], 0, cap_t, row_off, order0)
     if (counts > cap_t).any():
         return build_verlet_list(x, box, r_list, iwork, fwork)

@@ -153,6 +153,35 @@ def test_verlet_list_holds_exactly_the_pairs_within_range(periodic):
     assert found == expected and len(expected) > 300
 
 
+@pytest.mark.parametrize("box, r_list", [
+    ([15.0, 16.0, 17.0], 2.9),  # many cells on every axis, strips wrap the last one
+    ([15.0, 0.0, 17.0], 3.7),  # an open axis among periodic ones
+    ([6.0, 16.0, 7.0], 3.1),  # single-cell periodic axes: the minimum image
+    ([15.0, 16.0, 5.0], 2.3),  # a single cell on the strips' axis
+    ([0.0, 0.0, 0.0], 5.0),  # open: the grid spans the particles
+])
+def test_cell_search_finds_the_brute_force_pairs_in_every_geometry(box, r_list):
+    box = np.array(box)
+    span = np.where(box > 0, box, 14.0)
+    x = np.random.default_rng(11).uniform(0, 1, (300, 3)) * span
+    x[::7] += span * np.array([1.0, -1.0, 2.0])  # some positions outside the box
+    n = len(x)
+    excl = [(i, i + 1) for i in range(0, n - 1, 3)]
+    for exclusions in (None, neighbors.exclusion_arrays(n, excl)):
+        iw, fw = neighbors.allocate(x, box, r_list, exclusions)
+        assert neighbors.build_verlet_list(x, box, r_list, iw, fw)
+        pairs = neighbors.neighbor_pairs(iw, n)
+        found = {(min(i, j), max(i, j)) for i, j in pairs.tolist()}
+        assert len(found) == len(pairs)  # each pair once
+        d = x[:, None] - x[None]
+        d = np.where(box > 0, d - box * np.round(d / np.where(box > 0, box, 1.0)), d)
+        r = np.linalg.norm(d, axis=-1)
+        skip = set(excl) if exclusions is not None else set()
+        expected = {(i, j) for i in range(n) for j in range(i + 1, n)
+                    if r[i, j] < r_list and (i, j) not in skip}
+        assert found == expected and len(expected) > 100
+
+
 def test_neighbor_list_rebuilds_on_displacement_and_grows_on_overflow():
     # a periodic LJ liquid compressed while running: the list must rebuild and outgrow its slots
     rng = np.random.default_rng(0)
