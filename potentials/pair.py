@@ -32,13 +32,15 @@ def _pair(form, r2, p):
         sr6 = sr2 * sr2 * sr2
         e = 4.0 * eps * (sr6 * sr6 - sr6)
         fr = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
-        if form == FORM_LJ or r2 <= p[4] * p[4]:
+        if form == FORM_LJ:
             return e, fr
         # taper f = (1 - x)^3 (1 + 3x + 6x^2), x = (r - r_m)/(r_c - r_m); df/dx = -30 x^2 (1-x)^2
-        # (products written out: numba lowers float ** int to a pow call)
+        # (products written out: numba lowers float ** int to a pow call). Inside r_m, x is
+        # clamped to 0, where f = 1 and df/dx = 0 exactly: no branch on r_m, whose outcome is
+        # random in a liquid
         r = math.sqrt(r2)
         inv_width = 1.0 / (p[0] - p[4])
-        x = (r - p[4]) * inv_width
+        x = max((r - p[4]) * inv_width, 0.0)
         omx = 1.0 - x
         omx2 = omx * omx
         f = omx2 * omx * (1.0 + 3.0 * x + 6.0 * x * x)
