@@ -6,6 +6,10 @@ a compiled event loop advances them asynchronously (Lew, Marsden, Ortiz and West
 
 __version__ = "0.1.0"
 
+from . import _cache_guard  # noqa: E402
+
+_cache_guard.check()  # before any cached kernel loads: see avimd/_cache_guard.py
+
 from .errors import InputError, SimulationError  # noqa: E402
 from .simulation import Simulation  # noqa: E402
 from .subsystems import Subsystem  # noqa: E402

@@ -5,13 +5,17 @@ kernel following one calling convention (:mod:`potentials.kernel`), so built-in 
 potentials run inside the same compiled event loop.
 """
 
-from .ase_calculator import ASECalculator
-from .base import CustomPotential, Potential, TermPotential
-from .bonded import Dihedral, HarmonicAngle, HarmonicBond
-from .field import UniformField
-from .kernel import KERNEL_SIGNATURE, KERNEL_TYPE, STATUS_OVERFLOW, minimum_image
-from .nonbonded import COULOMB, DSFCoulomb, NonBonded
-from .pair import LennardJones, Morse, PairPotential
+from avimd import _cache_guard  # first: cached kernels load at import (avimd/_cache_guard.py)
+
+_cache_guard.check()
+
+from .ase_calculator import ASECalculator  # noqa: E402
+from .base import CustomPotential, Potential, TermPotential  # noqa: E402
+from .bonded import Dihedral, HarmonicAngle, HarmonicBond  # noqa: E402
+from .field import UniformField  # noqa: E402
+from .kernel import KERNEL_SIGNATURE, KERNEL_TYPE, STATUS_OVERFLOW, minimum_image  # noqa: E402
+from .nonbonded import COULOMB, DSFCoulomb, NonBonded  # noqa: E402
+from .pair import LennardJones, Morse, PairPotential  # noqa: E402
 
 #: Built-in potentials by name (used by checkpoints and configs to rebuild them from data).
 REGISTRY = {cls.__name__: cls for cls in
