@@ -16,7 +16,8 @@ class Progress:
     def update(self, time_ps, events_per_s, drift):
         self.bar.set_postfix_str(f"{events_per_s:.3g} events/s, dE/|E0| {drift:+.2e}",
                                  refresh=False)
-        self.bar.update(time_ps - self.bar.n)
+        # the run's time is a sum of steps: it may pass the total by round-off (tqdm warns)
+        self.bar.update(min(time_ps, self.bar.total) - self.bar.n)
 
     def close(self):
         self.bar.close()

@@ -165,3 +165,13 @@ def test_default_run_is_the_embedded_config(capsys):
     assert "96 atoms, 3 subsystems (bonds 4 fs, angles 6 fs, lj 10 fs)" in out
     row = next(line for line in out.splitlines() if line.startswith("linear_momentum"))
     assert float(row.split()[3]) < 1e-12  # max relative deviation
+
+
+def test_progress_bar_ends_at_the_run_length_without_warnings(capsys, recwarn):
+    # the main job: 1667 sync intervals of 60 fs, whose summed time passes the bar's total by
+    # round-off
+    assert main(["run"]) == 0
+    err = capsys.readouterr().err
+    assert "100%" in err and "100/100 ps" in err
+    assert not [w for w in recwarn if "clamping" in str(w.message)]
+    assert "-00:00" not in err
