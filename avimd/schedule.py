@@ -4,10 +4,10 @@ Every subsystem has exactly one pending event, at ``next_t[k]``. Time is cut int
 width W; bucket b holds the events with ``int(t / W) == b`` and lives in slot ``b mod NB`` of a
 ring of NB slots (a power of two). Each slot is a singly linked list kept sorted by (t, k), so the
 earliest event is the head of the first slot whose head falls in the current bucket. W is a
-quarter of the mean time between events (1 / sum_K 1/h_K; :data:`BUCKETS_PER_EVENT`), so a bucket
-rarely holds more than one event and popping, peeking and inserting are O(1) on average; NB covers the longest step, so a slot rarely holds
-events of later turns of the ring. Events of the same time (steps in common) arrive in id order
-and are appended at the tail in O(1).
+quarter of the mean time between events (1 / sum_K 1/h_K; :data:`BUCKETS_PER_EVENT`), so a
+bucket rarely holds more than one event and popping, peeking and inserting are O(1) on average;
+NB covers the longest step, so a slot rarely holds events of later turns of the ring. Events
+of the same time (steps in common) arrive in id order and are appended at the tail in O(1).
 
 Keys are unique (ties broken by the smaller id), so events leave the queue in the exact (t, k)
 order whatever the bucket width: runs split at any time, or rebuilt from ``next_t`` after a

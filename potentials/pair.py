@@ -189,7 +189,8 @@ class PairPotential(Potential):
         one neighbour list, built once per rebuild and read by all of them.
 
         Share s computes the s-th of ``n`` blocks of list rows (blocks of equal pair counts);
-        their sum is this potential exactly. Give each share its own subsystem, all on the same
+        together they hold every pair once, so their sum is this potential (to round-off: the
+        forces are summed in another order). Give each share its own subsystem, all on the same
         particles with the same step (checked): a pair can change block when the list is
         rebuilt, so the shares are one potential split for bookkeeping or load, not an MTS
         split (for that, split by distance).
