@@ -54,6 +54,19 @@ STATUS_OVERFLOW = 1
 
 
 @njit(cache=True, inline="always")
+def taper(r, r_lo, inv_width):
+    """The C2 switch from 1 at r_lo to 0 at r_lo + 1 / inv_width, and its derivative over r:
+    ``(S, dS/dr / r)`` with S = (1 - x)^3 (1 + 3x + 6x^2) = 1 - x^3 (10 - 15x + 6x^2),
+    x = (r - r_lo) inv_width (LAMMPS lj/mdf's taper, r-RESPA's distance switch). Below r_lo x
+    is clamped to 0, where S = 1 and dS/dr = 0 exactly, so callers need no branch there.
+    Products are written out: numba lowers float ** int to a pow call."""
+    x = max((r - r_lo) * inv_width, 0.0)
+    omx = 1.0 - x
+    omx2 = omx * omx
+    return omx2 * omx * (1.0 + 3.0 * x + 6.0 * x * x), -30.0 * x * x * omx2 * inv_width / r
+
+
+@njit(cache=True, inline="always")
 def minimum_image(d, length):
     """Wrap one displacement component into [-L/2, L/2] when the axis is periodic (L > 0)."""
     if length > 0.0:

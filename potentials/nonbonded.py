@@ -32,7 +32,7 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import to_local
-from .kernel import FASTMATH, KERNEL_SIGNATURE, minimum_image
+from .kernel import FASTMATH, KERNEL_SIGNATURE, minimum_image, taper
 from .pair import PairPotential, _finite
 
 #: Coulomb constant k_e [eV Å / e^2].
@@ -75,11 +75,7 @@ def _switched(part, r2, e, fr, r_in, r_out):
         return (e, fr) if part == PART_NEAR else (0.0, 0.0)
     if r2 >= r_out * r_out:
         return (0.0, 0.0) if part == PART_NEAR else (e, fr)
-    r = math.sqrt(r2)
-    inv_w = 1.0 / (r_out - r_in)
-    u = (r - r_in) * inv_w
-    s = 1.0 - u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
-    ds_over_r = -30.0 * u * u * (1.0 - u) * (1.0 - u) * inv_w / r  # dS/dr / r
+    s, ds_over_r = taper(math.sqrt(r2), r_in, 1.0 / (r_out - r_in))
     if part == PART_FAR:
         s = 1.0 - s
         ds_over_r = -ds_over_r

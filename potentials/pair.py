@@ -16,7 +16,7 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import Potential, to_local
-from .kernel import FASTMATH, KERNEL_SIGNATURE, minimum_image
+from .kernel import FASTMATH, KERNEL_SIGNATURE, minimum_image, taper
 
 FORM_LJ = 0
 FORM_MORSE = 1
@@ -34,17 +34,10 @@ def _pair(form, r2, p):
         fr = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
         if form == FORM_LJ:
             return e, fr
-        # taper f = (1 - x)^3 (1 + 3x + 6x^2), x = (r - r_m)/(r_c - r_m); df/dx = -30 x^2 (1-x)^2
-        # (products written out: numba lowers float ** int to a pow call). Inside r_m, x is
-        # clamped to 0, where f = 1 and df/dx = 0 exactly: no branch on r_m, whose outcome is
-        # random in a liquid
+        # tapered from r_m = p[4] to the cutoff; inside r_m the taper is exactly 1 without a
+        # branch on r_m, whose outcome is random in a liquid
         r = math.sqrt(r2)
-        inv_width = 1.0 / (p[0] - p[4])
-        x = max((r - p[4]) * inv_width, 0.0)
-        omx = 1.0 - x
-        omx2 = omx * omx
-        f = omx2 * omx * (1.0 + 3.0 * x + 6.0 * x * x)
-        dfdr_over_r = -30.0 * x * x * omx2 * inv_width / r
+        f, dfdr_over_r = taper(r, p[4], 1.0 / (p[0] - p[4]))
         return e * f, fr * f - e * dfdr_over_r
     d, alpha, r0 = p[2], p[3], p[4]
     r = math.sqrt(r2)
