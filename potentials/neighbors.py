@@ -286,7 +286,8 @@ def _finish(x, iwork, fwork, off0, count):
     n = x.shape[0]
     cap = iwork[1]
     iwork[off0 + n] = min(count, cap)
-    iwork[off0 + 2 * n + 1 + min(count, cap)] = 0  # the search's scratch slot: no stale value
+    nb0 = layout(iwork, n)[4]
+    iwork[nb0 + min(count, cap)] = 0  # the search's scratch slot: no stale value
     iwork[4] = count
     if count > cap:
         iwork[3] = 0
