@@ -141,9 +141,9 @@ def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7
 
 
 def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, split=None,
-                     near_skin=None):
-    """The usual split of flexible water into three subsystems, each on its own step (four with
-    a near/far split of the non-bonded terms).
+                     near_skin=None, split_by="atom"):
+    """The usual split of flexible water into three subsystems, each on its own step (four or
+    five with a distance split of the non-bonded terms).
 
     Parameters
     ----------
@@ -151,31 +151,40 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
         From :func:`water_box` (charges and ``info["bonds"]``/``info["angles"]``).
     dt : dict
         Steps [ASE time units] for ``"bonds"``, ``"angles"`` and ``"nonbonded"`` (with
-        ``split``: ``"near"`` and ``"far"`` instead of ``"nonbonded"``).
+        ``split``: ``"near"`` and ``"far"`` instead of ``"nonbonded"``, and ``"mid"`` for a
+        split in three).
     cutoff, alpha : float
         Non-bonded cutoff [Å] and DSF damping [1/Å].
     model : str, optional
         Water model (default: the one the atoms were built with).
-    split : (float, float), optional
+    split : (float, float) or (float, float, float, float), optional
         (r_in, r_out) [Å]: the non-bonded terms become ``near`` (switched off between r_in and
         r_out, over a short neighbour list) and ``far`` (the smooth remainder), as r-RESPA's
-        distance split (:class:`potentials.NonBonded`).
+        distance split (:class:`potentials.NonBonded`). With four radii (r_in, r_out, r_in2,
+        r_out2) a middle band ``mid`` (switched on over the first switch and off over the
+        second) goes between them.
+    split_by : {"atom", "molecule"}
+        What the split's switch measures: each atom pair's own distance, or the distance of
+        the two molecules' oxygens, so that whole molecules go from near to far together
+        (group-based switching: the far part is then the smooth field of neutral molecules).
     skin, near_skin : float
-        Verlet-list skins [Å] of the non-bonded list and of the near part's list (default: the
-        same). The near list is short and evaluated often, so a thinner skin (more frequent,
-        cheaper rebuilds) can pay.
+        Verlet-list skins [Å] of the non-bonded list and of the near part's and middle band's
+        lists (default: the same). Those lists are short and evaluated often, so a thinner skin
+        (more frequent, cheaper rebuilds) can pay.
 
     Returns
     -------
     list of Subsystem
         ``bonds`` (HarmonicBond), ``angles`` (HarmonicAngle) and ``nonbonded`` (LJ on O-O plus
-        DSF Coulomb, intramolecular pairs excluded), or ``near`` and ``far``.
+        DSF Coulomb, intramolecular pairs excluded), or ``near`` (``mid``) and ``far``.
     """
     from potentials import HarmonicAngle, HarmonicBond, NonBonded
 
     from .topology import Topology
 
-    keys = ("bonds", "angles") + (("nonbonded",) if split is None else ("near", "far"))
+    parts = () if split is None else (("near", "far") if len(split) != 4 else
+                                      ("near", "mid", "far"))
+    keys = ("bonds", "angles") + (parts or ("nonbonded",))
     missing = set(keys) - set(dt)
     if missing:
         raise InputError(f"water_subsystems: dt needs the keys {', '.join(keys)}; "
@@ -185,6 +194,18 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
     is_o = atoms.numbers == 8
     if near_skin is not None and split is None:
         raise InputError("water_subsystems: near_skin needs a split (there is no near part)")
+    if split_by not in ("atom", "molecule"):
+        raise InputError(f"water_subsystems: split_by must be 'atom' or 'molecule', got "
+                         f"{split_by!r}")
+    groups = None
+    if split is not None and split_by == "molecule":
+        tags = atoms.get_tags()
+        oxygen = np.full(tags.max() + 1, -1, np.int64)
+        oxygen[tags[is_o]] = np.flatnonzero(is_o)
+        groups = oxygen[tags]
+        if (groups < 0).any():
+            raise InputError(f"water_subsystems: molecule {tags[groups < 0][0]} (atom tags) "
+                             "has no oxygen to centre its group on")
 
     def nonbonded(skin, **kw):
         return NonBonded(atoms.get_initial_charges(), np.where(is_o, p["epsilon_o"], 0.0),
@@ -194,9 +215,10 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
     if split is None:
         pair_terms = [Subsystem(nonbonded(skin), dt["nonbonded"], name="nonbonded")]
     else:
-        skins = {"near": skin if near_skin is None else near_skin, "far": skin}
-        pair_terms = [Subsystem(nonbonded(skins[part], split=split, part=part), dt[part],
-                                name=part) for part in ("near", "far")]
+        short = skin if near_skin is None else near_skin
+        pair_terms = [Subsystem(nonbonded(skin if part == "far" else short, split=split,
+                                          part=part, groups=groups), dt[part], name=part)
+                      for part in parts]
     return [Subsystem(HarmonicBond(top.bonds, p["k_bond"], p["r0"]), dt["bonds"], name="bonds"),
             Subsystem(HarmonicAngle(top.angles, p["k_angle"], p["theta0"]), dt["angles"],
                       name="angles"), *pair_terms]

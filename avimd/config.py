@@ -15,7 +15,9 @@ Example (every key is listed in :data:`SCHEMA`)::
     dt_fs = { bonds = 0.25, angles = 0.5, nonbonded = 1.0 }
     cutoff = 6.0
     # split = [4.0, 5.5]                  # near/far non-bonded: dt_fs names near and far
+    #                                     # ([r_in, r_out, r_in2, r_out2]: near, mid and far)
     # near_skin = 0.5                     # the near list's skin [Å] (default: skin)
+    # split_by = "molecule"               # switch on O-O distances (default "atom")
 
     [[subsystems]]                        # any other potential, on its own step
     potential = "UniformField"
@@ -55,7 +57,8 @@ FS = units.fs
 SCHEMA = {
     "system": {"builder", "options", "structure", "topology", "guess_bonds", "format"},
     "velocities": {"temperature_K", "seed", "zero_momentum", "zero_rotation"},
-    "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin"},
+    "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin",
+              "split_by"},
     "subsystems": {"name", "potential", "dt_fs", "select", "parameters"},
     "run": {"duration_ps", "sync_fs"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
@@ -258,6 +261,8 @@ class Config:
             dt = w.get("dt_fs")
             split = w.get("split")
             keys = {"bonds", "angles"} | ({"nonbonded"} if split is None else {"near", "far"})
+            if isinstance(split, list) and len(split) == 4:
+                keys.add("mid")
             if not isinstance(dt, dict) or set(dt) != keys:
                 raise self.error("water.dt_fs", dt, f"a table with {', '.join(sorted(keys))}"
                                  + ("" if split is None else " (water.split is set)"))
@@ -265,12 +270,19 @@ class Config:
             kwargs = {k: self.number(f"water.{k}", w[k], allow_zero=(k == "alpha"))
                       for k in ("cutoff", "alpha", "skin", "near_skin") if k in w}
             if split is not None:
-                if not (isinstance(split, list) and len(split) == 2):
-                    raise self.error("water.split", split, "[r_in, r_out] in Å")
+                if not (isinstance(split, list) and len(split) in (2, 4)):
+                    raise self.error("water.split", split,
+                                     "[r_in, r_out] or [r_in, r_out, r_in2, r_out2] in Å")
                 kwargs["split"] = tuple(self.number(f"water.split[{i}]", v)
                                         for i, v in enumerate(split))
             if "model" in w:
                 kwargs["model"] = w["model"]
+            if "split_by" in w:
+                if split is None:
+                    raise ConfigError(f"config {self.source}: water.split_by needs water.split")
+                if w["split_by"] not in ("atom", "molecule"):
+                    raise self.error("water.split_by", w["split_by"], '"atom" or "molecule"')
+                kwargs["split_by"] = w["split_by"]
             subs += water_subsystems(atoms, steps, **kwargs)
         for i, entry in enumerate(self.data.get("subsystems", [])):
             key = f"subsystems[{i}]"

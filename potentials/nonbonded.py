@@ -19,7 +19,17 @@ Distance split for multiple time steps (r-RESPA's inner/outer pair split): with
 S = 1 - x^3 (10 - 15 x + 6 x^2), x = (r - r_in)/(r_out - r_in), in between and 0 beyond r_out
 (a C2 switch); ``part="far"`` is (1 - S(r)) U(r) plus the self term. Near and far sum to the
 unsplit potential, so the short-range part can run on a small step over a short neighbour list
-and the smooth remainder on a long one.
+and the smooth remainder on a long one. Two switches, ``split=(r_in, r_out, r_in2, r_out2)``,
+give three parts: near S1 U, a middle band (S2 - S1) U (``part="mid"``) and far (1 - S2) U.
+
+Split by groups (``groups``: each atom's group centre, for water its oxygen): the switches
+measure the distance R of the two atoms' group centres instead of r, so a whole molecule pair
+moves from one part to the next at once and the far part is the field of whole, neutral
+molecules. Split by atoms, a water pair at 4-6 Å leaves single charges of +-0.4 e in the far
+part, switched on and off as the hydrogens librate: a far force that changes on the fast
+time scale and limits the far step. The derivative of S(R) acts on the two centres. The near
+part and the middle band loop over a Verlet list of the centres (all atom pairs of every two
+groups in range); the far part over the atom list, skipping the pairs with R < r_in.
 """
 
 import math
@@ -64,22 +74,164 @@ def _nb_pair(r2, qq, eps, sig, rc, alpha, e_shift, f_shift):
 PART_ALL = 0
 PART_NEAR = 1
 PART_FAR = 2
+PART_MID = 3
 
 
 @njit(cache=True, inline="always")
-def _switched(part, r2, e, fr, r_in, r_out):
-    """(S e, -d(S U)/dr / r) for the near part, or with 1 - S for the far part."""
+def _weight(part, r, r_in, r_out, r_in2, r_out2):
+    """(w, dw/dr / r) of a part of the split at distance r: S for the near part, 1 - S for the
+    far part, S - S2 for the middle band (S switching over [r_in, r_out], S2 over [r_in2,
+    r_out2], the inner switch)."""
+    s, ds_over_r = taper(min(max(r, r_in), r_out), r_in, 1.0 / (r_out - r_in))  # S' = 0 outside
+    if part == PART_FAR:
+        return 1.0 - s, -ds_over_r
+    if part == PART_MID:
+        s2, ds2_over_r = taper(min(max(r, r_in2), r_out2), r_in2, 1.0 / (r_out2 - r_in2))
+        return s - s2, ds_over_r - ds2_over_r
+    return s, ds_over_r
+
+
+@njit(cache=True, inline="always")
+def _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2):
+    """(w e, -d(w U)/dr / r) of the pair in its part of the split (:func:`_weight`)."""
     if part == PART_ALL:
         return e, fr
-    if r2 <= r_in * r_in:
-        return (e, fr) if part == PART_NEAR else (0.0, 0.0)
-    if r2 >= r_out * r_out:
-        return (0.0, 0.0) if part == PART_NEAR else (e, fr)
-    s, ds_over_r = taper(math.sqrt(r2), r_in, 1.0 / (r_out - r_in))
-    if part == PART_FAR:
-        s = 1.0 - s
-        ds_over_r = -ds_over_r
-    return s * e, s * fr - e * ds_over_r
+    if part == PART_MID:
+        if r2 <= r_in2 * r_in2 or r2 >= r_out * r_out:
+            return 0.0, 0.0
+    else:
+        if r2 <= r_in * r_in:
+            return (e, fr) if part == PART_NEAR else (0.0, 0.0)
+        if r2 >= r_out * r_out:
+            return (0.0, 0.0) if part == PART_NEAR else (e, fr)
+    w, dw_over_r = _weight(part, math.sqrt(r2), r_in, r_out, r_in2, r_out2)
+    return w * e, w * fr - e * dw_over_r
+
+
+@njit(cache=True, inline="always")
+def _add_grouped(part, x, box, params, i, j, dx, dy, dz, e, fr, r_in, r_out, r_in2, r_out2,
+                 forces):
+    """Add pair (i, j), switched on the distance of its groups' centres, to ``forces``; returns
+    its energy. The switch's derivative acts on the two centres."""
+    ci = int(params[1 + i, 3])
+    cj = int(params[1 + j, 3])
+    gx = minimum_image(x[ci, 0] - x[cj, 0], box[0])
+    gy = minimum_image(x[ci, 1] - x[cj, 1], box[1])
+    gz = minimum_image(x[ci, 2] - x[cj, 2], box[2])
+    s, ds_over_r = _weight(part, math.sqrt(gx * gx + gy * gy + gz * gz), r_in, r_out, r_in2,
+                           r_out2)
+    f = s * fr
+    forces[i, 0] += f * dx
+    forces[i, 1] += f * dy
+    forces[i, 2] += f * dz
+    forces[j, 0] -= f * dx
+    forces[j, 1] -= f * dy
+    forces[j, 2] -= f * dz
+    g = -e * ds_over_r
+    forces[ci, 0] += g * gx
+    forces[ci, 1] += g * gy
+    forces[ci, 2] += g * gz
+    forces[cj, 0] -= g * gx
+    forces[cj, 1] -= g * gy
+    forces[cj, 2] -= g * gz
+    return s * e
+
+
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
+def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
+    """The near part (or the middle band) of a split by groups: every atom pair of every two
+    groups whose centres are closer than r_out, switched on the centres' distance R, over a
+    Verlet list of the m group centres (valid while the centres move less than half the skin,
+    whatever the atoms do inside their groups).
+
+    params as :func:`nonbonded_kernel`'s, with per-particle columns 4 = the next atom of the
+    same group (-1 ends it; a group's chain starts at its centre) and 5 = the centre of group
+    c (rows 1..m), and row 0 column 10 = m. fwork: [3m list positions | 3m centre positions |
+    m]. Atom pairs and centre pairs each take their own minimum image, so the parts sum to the
+    unsplit potential in any box the cutoff fits."""
+    g = params[0]
+    rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
+    part = int(g[6])
+    r_in, r_out, r_in2, r_out2 = g[7], g[8], g[11], g[12]
+    n = x.shape[0]
+    m = int(g[10])
+    xc = fwork[3 * m:6 * m].reshape((m, 3))
+    for c in range(m):
+        a = int(params[1 + c, 5])
+        xc[c, 0] = x[a, 0]
+        xc[c, 1] = x[a, 1]
+        xc[c, 2] = x[a, 2]
+    if not neighbors.ensure(xc, box, r_out, skin, iwork, fwork):
+        return 0.0
+    _, _, off0, order0, nb0 = neighbors.layout(iwork, m)
+    erfc_rc = math.erfc(alpha * rc)
+    e_shift = erfc_rc / rc
+    f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
+        -alpha * alpha * rc * rc) / rc
+    rc2 = rc * rc
+    ro2 = r_out * r_out
+    ri2 = r_in2 * r_in2 if part == PART_MID else -1.0  # the band is zero inside r_in2
+    energy = 0.0
+    for r in range(m):
+        gi = iwork[order0 + r]
+        ci = int(params[1 + gi, 5])
+        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
+            cj = int(params[1 + iwork[nb0 + q], 5])
+            gx = minimum_image(xc[gi, 0] - x[cj, 0], box[0])
+            gy = minimum_image(xc[gi, 1] - x[cj, 1], box[1])
+            gz = minimum_image(xc[gi, 2] - x[cj, 2], box[2])
+            big_r2 = gx * gx + gy * gy + gz * gz
+            if big_r2 >= ro2 or big_r2 <= ri2:
+                continue
+            s, ds_over_r = _weight(part, math.sqrt(big_r2), r_in, r_out, r_in2, r_out2)
+            e_groups = 0.0
+            i = ci
+            while i >= 0:
+                qi = ke * params[1 + i, 0]
+                ei = params[1 + i, 1]
+                si = params[1 + i, 2]
+                j = cj
+                while j >= 0:
+                    dx = minimum_image(x[i, 0] - x[j, 0], box[0])
+                    dy = minimum_image(x[i, 1] - x[j, 1], box[1])
+                    dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+                    r2 = dx * dx + dy * dy + dz * dz
+                    if r2 < rc2:
+                        e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
+                                         si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+                        e_groups += e
+                        f = s * fr
+                        forces[i, 0] += f * dx
+                        forces[i, 1] += f * dy
+                        forces[i, 2] += f * dz
+                        forces[j, 0] -= f * dx
+                        forces[j, 1] -= f * dy
+                        forces[j, 2] -= f * dz
+                    j = int(params[1 + j, 4])
+                i = int(params[1 + i, 4])
+            energy += s * e_groups
+            w = -e_groups * ds_over_r
+            forces[ci, 0] += w * gx
+            forces[ci, 1] += w * gy
+            forces[ci, 2] += w * gz
+            forces[cj, 0] -= w * gx
+            forces[cj, 1] -= w * gy
+            forces[cj, 2] -= w * gz
+    s_lj, s_c = g[4], g[5]
+    for t in range(idx.shape[0]):  # 1-4 pairs (inside groups: R = 0, all in the near part)
+        i = idx[t, 0]
+        j = idx[t, 1]
+        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
+        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
+        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+        r2 = dx * dx + dy * dy + dz * dz
+        if r2 < rc2:
+            e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
+                             s_lj * params[1 + i, 1] * params[1 + j, 1],
+                             params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+            energy += _add_grouped(part, x, box, params, i, j, dx, dy, dz, e, fr, r_in, r_out,
+                                   r_in2, r_out2, forces)
+    return energy
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
@@ -87,14 +239,16 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + DSF Coulomb over the Verlet list, plus scaled 1-4 pairs from ``idx``.
 
     params rows: 0 = [cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, part, r_in,
-    r_out]; 1..n = per particle [q, sqrt(eps), sigma / 2, 0, 0, 0, 0, 0, 0]. The near part's
-    list reaches r_out + skin only."""
+    r_out, grouped, 0]; 1..n = per particle [q, sqrt(eps), sigma / 2, centre, 0...]. The near
+    part's list reaches r_out + skin only. ``grouped`` marks the far part of a split by groups
+    (centre: the local index of the atom's group centre)."""
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     part = int(g[6])
-    r_in, r_out = g[7], g[8]
+    r_in, r_out, r_in2, r_out2 = g[7], g[8], g[11], g[12]
+    grouped = g[9] > 0.0  # the far part of a split by groups
     n = x.shape[0]
-    r_pair = r_out if part == PART_NEAR else rc  # pairs beyond it contribute nothing
+    r_pair = r_out if part == PART_NEAR or part == PART_MID else rc  # none contribute beyond
     if not neighbors.ensure(x, box, r_pair, skin, iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
@@ -102,10 +256,16 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     e_shift = erfc_rc / rc
     f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
         -alpha * alpha * rc * rc) / rc
-    rc2 = r_pair * r_pair
-    skip2 = r_in * r_in if part == PART_FAR else -1.0  # the far part is zero inside r_in
+    rc2 = rc * rc if grouped else r_pair * r_pair
+    ro2 = r_out * r_out
+    ri2 = r_in * r_in
+    skip2 = -1.0  # pairs closer than this contribute nothing
+    if part == PART_FAR and not grouped:
+        skip2 = r_in * r_in
+    elif part == PART_MID:
+        skip2 = r_in2 * r_in2
     energy = 0.0
-    if part != PART_NEAR:
+    if part == PART_ALL or part == PART_FAR:
         self_coef = -(0.5 * erfc_rc / rc + 0.5 * _TWO_OVER_SQRT_PI * alpha) * ke
         for i in range(n):
             energy += self_coef * params[1 + i, 0] * params[1 + i, 0]
@@ -117,6 +277,10 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
         fxi = 0.0
         fyi = 0.0
         fzi = 0.0
+        ci = int(params[1 + i, 3])  # by groups: i's centre and the switch's force on it
+        wxi = 0.0
+        wyi = 0.0
+        wzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
             dx = minimum_image(x[i, 0] - x[j, 0], box[0])
@@ -124,9 +288,36 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
             dz = minimum_image(x[i, 2] - x[j, 2], box[2])
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < rc2 and r2 > skip2:
+                gx = 0.0
+                gy = 0.0
+                gz = 0.0
+                big_r2 = 0.0
+                cj = 0
+                if grouped:  # the centres' separation
+                    cj = int(params[1 + j, 3])
+                    gx = minimum_image(x[ci, 0] - x[cj, 0], box[0])
+                    gy = minimum_image(x[ci, 1] - x[cj, 1], box[1])
+                    gz = minimum_image(x[ci, 2] - x[cj, 2], box[2])
+                    big_r2 = gx * gx + gy * gy + gz * gz
+                    if big_r2 <= ri2:
+                        continue  # the far part is zero inside r_in: spare the erfc
                 e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
                                  si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-                e, fr = _switched(part, r2, e, fr, r_in, r_out)
+                if grouped:
+                    if big_r2 < ro2:  # most far pairs lie beyond the switch, S = 0 there
+                        sw, ds_over_r = _weight(part, math.sqrt(big_r2), r_in, r_out, r_in2,
+                                                r_out2)
+                        w = -e * ds_over_r
+                        e *= sw
+                        fr *= sw
+                        wxi += w * gx
+                        wyi += w * gy
+                        wzi += w * gz
+                        forces[cj, 0] -= w * gx
+                        forces[cj, 1] -= w * gy
+                        forces[cj, 2] -= w * gz
+                else:
+                    e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
                 energy += e
                 fxi += fr * dx
                 fyi += fr * dy
@@ -137,6 +328,9 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
         forces[i, 0] += fxi
         forces[i, 1] += fyi
         forces[i, 2] += fzi
+        forces[ci, 0] += wxi
+        forces[ci, 1] += wyi
+        forces[ci, 2] += wzi
     s_lj, s_c = g[4], g[5]
     for m in range(idx.shape[0]):
         i = idx[m, 0]
@@ -149,7 +343,11 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
             e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
                              s_lj * params[1 + i, 1] * params[1 + j, 1],
                              params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-            e, fr = _switched(part, r2, e, fr, r_in, r_out)
+            if grouped:
+                energy += _add_grouped(part, x, box, params, i, j, dx, dy, dz, e, fr, r_in, r_out,
+                                       r_in2, r_out2, forces)
+                continue
+            e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
             energy += e
             forces[i, 0] += fr * dx
             forces[i, 1] += fr * dy
@@ -182,10 +380,20 @@ class NonBonded(PairPotential):
         1-4 pairs, interacting with scaled LJ and Coulomb (they are excluded from the list).
     scale14_lj, scale14_coulomb : float
         The 1-4 scale factors (AMBER: 0.5 and 1/1.2).
-    split : (float, float), optional
-        (r_in, r_out) [Å] of the near/far switch (module docstring); needs ``part``.
-    part : {"all", "near", "far"}
+    split : (float, float) or (float, float, float, float), optional
+        (r_in, r_out) [Å] of the near/far switch (module docstring), or two switches (r_in,
+        r_out, r_in2, r_out2) with r_out <= r_in2 for three parts, near, mid and far; needs
+        ``part``.
+    part : {"all", "near", "mid", "far"}
         Which part of the split this potential is (default "all": no split).
+    groups : array_like of int, shape (n_atoms,), optional
+        Split by groups: for each atom, the index of its group's centre atom (for water, the
+        molecule's oxygen). The switch then measures the distance R between the two groups'
+        centres, so that whole molecules go from one part to the next together (group-based
+        switching, as CHARMM's group cutoffs): the far part is the smooth field of whole,
+        neutral molecules instead of the sharp remainder of single charges. Every pair inside
+        a group must be excluded (or 1-4) and no exclusion may join two groups. The near part
+        and the middle band run over a list of group centres.
 
     Examples
     --------
@@ -193,14 +401,22 @@ class NonBonded(PairPotential):
 
         near = NonBonded(q, eps, sig, cutoff=9.0, split=(4.0, 6.0), part="near")
         far = NonBonded(q, eps, sig, cutoff=9.0, split=(4.0, 6.0), part="far")
+
+    The same split by water molecules (``groups``: each atom's oxygen), in three parts::
+
+        groups = 3 * (np.arange(n_atoms) // 3)  # O H H, O H H, ...
+        parts = [NonBonded(q, eps, sig, cutoff=9.0, split=(3.5, 4.5, 6.0, 7.5), part=p,
+                           groups=groups, exclusions=intramolecular) for p in
+                 ("near", "mid", "far")]
     """
 
     kernel = staticmethod(nonbonded_kernel)
     can_share = False  # its 1-4 terms would be repeated by every share
-    PARTS = {"all": PART_ALL, "near": PART_NEAR, "far": PART_FAR}
+    PARTS = {"all": PART_ALL, "near": PART_NEAR, "mid": PART_MID, "far": PART_FAR}
 
     def __init__(self, charges, epsilon, sigma, cutoff, alpha=0.2, skin=1.0, exclusions=None,
-                 pairs14=None, scale14_lj=0.5, scale14_coulomb=1 / 1.2, split=None, part="all"):
+                 pairs14=None, scale14_lj=0.5, scale14_coulomb=1 / 1.2, split=None, part="all",
+                 groups=None):
         p14 = np.zeros((0, 2), np.int64) if pairs14 is None else \
             np.asarray(pairs14, dtype=np.int64).reshape(-1, 2)
         ex = np.zeros((0, 2), np.int64) if exclusions is None else \
@@ -234,13 +450,75 @@ class NonBonded(PairPotential):
                 raise InputError(f"{name}: split=(r_in, r_out) and part='near' or 'far' go "
                                  f"together, got split={split!r}, part={part!r}")
             try:
-                r_in, r_out = (float(v) for v in split)
+                radii = tuple(float(v) for v in split)
             except (TypeError, ValueError):
-                raise InputError(f"{name}: split must be (r_in, r_out), got {split!r}") from None
-            if not (0.0 < r_in < r_out <= self.cutoff):
-                raise InputError(f"{name}: split needs 0 < r_in < r_out <= cutoff "
-                                 f"({self.cutoff}), got {split!r}")
-            self.split = (r_in, r_out)
+                radii = ()
+            if len(radii) not in (2, 4):
+                raise InputError(f"{name}: split must be (r_in, r_out) or (r_in, r_out, r_in2, "
+                                 f"r_out2), got {split!r}")
+            ordered = 0.0 < radii[0] < radii[1] and radii[-1] <= self.cutoff
+            if len(radii) == 4:
+                ordered = ordered and radii[1] <= radii[2] < radii[3]
+            if not ordered:
+                raise InputError(f"{name}: split needs 0 < r_in < r_out (<= r_in2 < r_out2) "
+                                 f"<= cutoff ({self.cutoff}), got {split!r}")
+            if part == "mid" and len(radii) != 4:
+                raise InputError(f"{name}: part='mid' needs two switches, split=(r_in, r_out, "
+                                 f"r_in2, r_out2); got {split!r}")
+            self.split = radii
+        self.groups = None
+        if groups is not None:
+            if self.split is None:
+                raise InputError(f"{name}: groups shape the near/far switch; give them with "
+                                 "split=(r_in, r_out)")
+            gr = np.asarray(groups)
+            if gr.shape != (n,) or not np.issubdtype(gr.dtype, np.integer):
+                raise InputError(f"{name}: groups must be one integer per atom ({n}), the "
+                                 f"index of its group's centre atom; got {gr.dtype} array of "
+                                 f"shape {gr.shape}")
+            bad = np.flatnonzero((gr < 0) | (gr >= n))
+            if bad.size:
+                raise InputError(f"{name}: groups[{bad[0]}] = {gr[bad[0]]} is not an atom index "
+                                 f"(0..{n - 1})")
+            bad = np.flatnonzero(gr[gr] != gr)
+            if bad.size:
+                a = int(np.flatnonzero(gr[gr] != gr)[0])
+                raise InputError(f"{name}: atom {a}'s group centre {gr[a]} is in group "
+                                 f"{gr[gr[a]]}: a centre must be its own group's centre")
+            self.groups = gr.astype(np.int64)
+            self._check_groups(name)
+            if part in ("near", "mid"):
+                self.kernel = nonbonded_groups_near_kernel
+
+    def _check_groups(self, name):
+        """A split by groups sees a pair only between groups (the near list is over centres),
+        so every pair inside a group must be excluded or 1-4, and no exclusion may join two
+        groups."""
+        gr = self.groups
+        listed = np.concatenate([self.user_exclusions, self.pairs14])
+        across = np.flatnonzero(gr[listed[:, 0]] != gr[listed[:, 1]])
+        if across.size:
+            a, b = listed[across[0]]
+            raise InputError(f"{name}: excluded or 1-4 pair ({a}, {b}) joins two groups "
+                             f"(centres {gr[a]} and {gr[b]}); a split by groups needs "
+                             "every excluded pair inside one group")
+        known = set(map(tuple, np.sort(listed, axis=1).tolist()))
+        order = np.argsort(gr, kind="stable")
+        bounds = np.flatnonzero(np.diff(gr[order])) + 1
+        for members in np.split(order, bounds):
+            for p in range(len(members)):
+                for q in range(p + 1, len(members)):
+                    pair = tuple(sorted((int(members[p]), int(members[q]))))
+                    if pair not in known:
+                        raise InputError(
+                            f"{name}: atoms {pair[0]} and {pair[1]} share the group of centre "
+                            f"{gr[pair[0]]} but interact; a split by groups needs every pair "
+                            "inside a group excluded (or 1-4)")
+
+    def grow(self, iwork, fwork):
+        if self.groups is None:
+            return super().grow(iwork, fwork)
+        return neighbors.grow(iwork, int(fwork[-1])), fwork
 
     def validate(self, particles, n_atoms, box, where):
         if len(self.charges) != n_atoms:
@@ -250,19 +528,59 @@ class NonBonded(PairPotential):
         if len(self.pairs14) and not np.isin(self.pairs14, particles).all():
             raise InputError(f"{where}: {type(self).__name__} pairs14 reference atoms outside "
                              "the subsystem's particles")
+        if self.groups is not None:
+            outside = np.flatnonzero(~np.isin(self.groups[particles], particles))
+            if outside.size:
+                a = int(particles[outside[0]])
+                raise InputError(f"{where}: {type(self).__name__} atom {a}'s group centre "
+                                 f"{self.groups[a]} is not among the subsystem's particles")
+
+    def _switches(self):
+        """(r_in, r_out, r_in2, r_out2) as the kernels read them: the part's switch, then the
+        inner switch the middle band subtracts (the near part's and the far part's are the
+        first and the second of a three-part split)."""
+        if self.split is None:
+            return self.cutoff, self.cutoff, 0.0, 0.0
+        if len(self.split) == 2:
+            return self.split + (0.0, 0.0)
+        a, b, c, d = self.split
+        return {"near": (a, b, 0.0, 0.0), "mid": (c, d, a, b), "far": (c, d, 0.0, 0.0)}[self.part]
 
     def arrays(self, particles, positions, box):
         n = len(particles)
-        params = np.zeros((1 + n, 9))
-        r_in, r_out = self.split if self.split is not None else (self.cutoff, self.cutoff)
-        params[0] = [self.cutoff, self.skin, self.alpha, COULOMB, self.scale14_lj,
-                     self.scale14_coulomb, self.PARTS[self.part], r_in, r_out]
+        params = np.zeros((1 + n, 13))
+        r_in, r_out, r_in2, r_out2 = self._switches()
+        params[0, :10] = [self.cutoff, self.skin, self.alpha, COULOMB, self.scale14_lj,
+                          self.scale14_coulomb, self.PARTS[self.part], r_in, r_out,
+                          self.groups is not None]
+        params[0, 11:] = [r_in2, r_out2]
         params[1:, 0] = self.charges[particles]
         params[1:, 1] = np.sqrt(self.epsilon[particles])
         params[1:, 2] = 0.5 * self.sigma[particles]
-        r_list = (r_out if self.part == "near" else self.cutoff) + self.skin
-        iwork, fwork = neighbors.allocate(positions[particles], box, r_list,
-                                          self.exclusion_csr(particles))
+        x = positions[particles]
+        if self.groups is None:
+            r_list = (self.cutoff if self.part in ("all", "far") else r_out) + self.skin
+            iwork, fwork = neighbors.allocate(x, box, r_list, self.exclusion_csr(particles))
+        else:
+            centre = to_local(self.groups[particles], particles)
+            params[1:, 3] = centre
+            if self.part == "far":
+                iwork, fwork = neighbors.allocate(x, box, self.cutoff + self.skin,
+                                                  self.exclusion_csr(particles))
+            else:
+                heads = np.unique(centre)  # group c's centre atom, c = 0..m-1
+                m = len(heads)
+                params[0, 10] = m
+                params[1:1 + m, 5] = heads
+                chain = np.full(n, -1, np.int64)  # each group: its centre, then the others
+                last = heads.copy()
+                group = np.searchsorted(heads, centre)
+                for a in np.flatnonzero(centre != np.arange(n)):
+                    chain[last[group[a]]] = a
+                    last[group[a]] = a
+                params[1:, 4] = chain
+                iwork, fwork = neighbors.allocate(x[heads], box, r_out + self.skin)
+                fwork = np.concatenate([fwork, np.zeros(3 * m), [m]])
         idx = to_local(self.pairs14, particles) if len(self.pairs14) else \
             np.zeros((0, 2), np.int64)
         return idx, params, iwork, fwork
@@ -272,7 +590,7 @@ class NonBonded(PairPotential):
                 "cutoff": self.cutoff, "alpha": self.alpha, "skin": self.skin,
                 "exclusions": self.user_exclusions, "pairs14": self.pairs14,
                 "scale14_lj": self.scale14_lj, "scale14_coulomb": self.scale14_coulomb,
-                "split": self.split, "part": self.part}
+                "split": self.split, "part": self.part, "groups": self.groups}
 
 
 class DSFCoulomb(NonBonded):

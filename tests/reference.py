@@ -111,25 +111,31 @@ def impulse_mts(x, v, m, fast_fn, slow_fn, dt_slow, n_inner, steps):
 
 
 def nonbonded_energy(x, q, eps, sig, rc, alpha, ke, box=(0, 0, 0), excluded=(), pairs14=(),
-                     s14_lj=0.5, s14_c=1 / 1.2, split=None, part="all"):
+                     s14_lj=0.5, s14_c=1 / 1.2, split=None, part="all", groups=None):
     """LJ (Lorentz-Berthelot, shifted) + DSF Coulomb over all pairs, written from the formulas;
     with ``split=(r_in, r_out)`` each pair is weighted by the smoothstep S(r) ("near") or
-    1 - S(r) ("far"), and the self term belongs to "far"."""
+    1 - S(r) ("far"), and the self term belongs to "far". With four radii the switches are
+    S1 (first two) and S2: near S1, mid S2 - S1, far 1 - S2. With ``groups`` (each atom's
+    centre atom) the switches measure the distance of the pair's two centres instead."""
     from math import erfc, exp, pi, sqrt
+
+    def smoothstep(r, r_in, r_out):
+        u = min(max((r - r_in) / (r_out - r_in), 0.0), 1.0)
+        return 1.0 - u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)
 
     def weight(r):
         if part == "all":
             return 1.0
-        u = min(max((r - split[0]) / (split[1] - split[0]), 0.0), 1.0)
-        s = 1.0 - u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)
-        return s if part == "near" else 1.0 - s
+        s1 = smoothstep(r, split[0], split[1])
+        s2 = smoothstep(r, split[2], split[3]) if len(split) == 4 else s1
+        return {"near": s1, "mid": s2 - s1, "far": 1.0 - s2}[part]
 
     n = len(x)
     skip = {tuple(sorted(p)) for p in excluded} | {tuple(sorted(p)) for p in pairs14}
     scaled = {tuple(sorted(p)) for p in pairs14}
     e_shift = erfc(alpha * rc) / rc
     f_shift = erfc(alpha * rc) / rc ** 2 + 2 * alpha / sqrt(pi) * exp(-(alpha * rc) ** 2) / rc
-    energy = 0.0 if part == "near" else \
+    energy = 0.0 if part in ("near", "mid") else \
         sum(-(erfc(alpha * rc) / (2 * rc) + alpha / sqrt(pi)) * ke * qi ** 2 for qi in q)
     for i in range(n):
         for j in range(i + 1, n):
@@ -144,7 +150,9 @@ def nonbonded_energy(x, q, eps, sig, rc, alpha, ke, box=(0, 0, 0), excluded=(), 
             lj = 4 * e_ij * ((s_ij / r) ** 12 - (s_ij / r) ** 6 - (s_ij / rc) ** 12
                              + (s_ij / rc) ** 6)
             coul = ke * q[i] * q[j] * (erfc(alpha * r) / r - e_shift + f_shift * (r - rc))
-            energy += weight(r) * (sl * lj + sc * coul)
+            at = r if groups is None else \
+                np.linalg.norm(min_image(x[groups[i]] - x[groups[j]], box))
+            energy += weight(at) * (sl * lj + sc * coul)
     return energy
 
 

@@ -145,3 +145,28 @@ def test_the_melt_example_config_runs_briefly():
                                                       {"bonds": 241, "lj": 61}]
     assert all(r["momentum_error"] < 1e-11 for r in rows)
     assert 0 < rows[0]["energy_std"] < rows[1]["energy_std"]
+
+
+def test_a_plan_can_split_by_molecule_in_three_parts():
+    plans = [{"name": "VV", "dt_fs": {"bonds": 0.25, "angles": 0.25, "nonbonded": 0.25}},
+             {"name": "VV split", "split": [1.8, 2.2, 2.4, 2.9], "split_by": "molecule",
+              "dt_fs": {"bonds": 0.25, "angles": 0.25, "near": 0.25, "mid": 0.25,
+                        "far": 0.25}},
+             {"name": "AVI", "split": [1.8, 2.2, 2.4, 2.9], "split_by": "molecule",
+              "skin": 0.6, "dt_fs": {"bonds": 0.25, "angles": 0.25, "near": 0.5, "mid": 0.75,
+                                     "far": 1.5}}]
+    rows = compare(Config.from_string(CONFIG), plans, duration_ps=0.012)
+    vv, vv_split, avi = rows
+    assert avi["force_evaluations"] == {"bonds": 49, "angles": 49, "near": 25, "mid": 17,
+                                        "far": 9}
+    assert abs(vv_split["energy_std"] - vv["energy_std"]) < 1e-9 * vv["energy_std"]
+    assert avi["momentum_error"] < 1e-12
+    assert "bonds/angles/nonbonded/near/mid/far" in format_rows(rows)
+    for plan, msg in (({"split_by": "molecule"}, "gives split_by without a split"),
+                      ({"split": [1.8, 2.6], "split_by": "oxygen"},
+                       'water.split_by = .oxygen.: expected "atom" or "molecule"')):
+        steps = {"bonds": 0.25, "angles": 0.25, "nonbonded": 0.25} if "split" not in plan \
+            else {"bonds": 0.25, "angles": 0.25, "near": 0.25, "far": 0.25}
+        with pytest.raises(ConfigError, match=msg):
+            compare(Config.from_string(CONFIG), [{"name": "bad", **plan, "dt_fs": steps}],
+                    duration_ps=0.003)

@@ -9,6 +9,8 @@ from ase.io import write
 from avimd import InputError, Simulation
 from avimd.build import WATER_MODELS, water_box, water_subsystems
 from avimd.topology import Topology
+from potentials import COULOMB
+from reference import nonbonded_energy, numerical_forces
 
 
 @pytest.fixture(scope="module")
@@ -125,3 +127,124 @@ def test_a_thinner_near_skin_rebuilds_more_and_changes_no_force(water):
     assert np.allclose(thin.get_positions(), thick.get_positions(), rtol=0, atol=1e-10)
     with pytest.raises(InputError, match="near_skin needs a split"):
         water_subsystems(atoms, {"bonds": 1.0, "angles": 1.0, "nonbonded": 1.0}, near_skin=0.5)
+
+
+SPLITS = {"two": (2.5, 3.5), "three": (2.6, 3.2, 3.4, 4.2)}
+
+
+@pytest.mark.parametrize("radii", SPLITS.values(), ids=SPLITS.keys())
+def test_split_by_molecule_matches_the_reference_and_sums_to_the_unsplit_terms(water, radii):
+    # switched on O-O distances: each part against the formula written out, its forces against
+    # finite differences, and the parts' sum against the unsplit non-bonded terms. Molecules
+    # shifted off their grid, so that O-O distances fill every part's range
+    shift = np.random.default_rng(5).uniform(-0.5, 0.5, (len(water) // 3, 3))
+    x = water.get_positions() + np.repeat(shift, 3, axis=0)
+    box = np.diag(water.cell).copy()
+    names = ("near", "far") if len(radii) == 2 else ("near", "mid", "far")
+    dt = dict.fromkeys(("bonds", "angles") + names, 1.0)
+    parts = water_subsystems(water, dt, cutoff=4.5, split=radii, split_by="molecule")[2:]
+    full = water_subsystems(water, dict.fromkeys(("bonds", "angles", "nonbonded"), 1.0),
+                            cutoff=4.5)[2].potential
+    e_full, f_full = full.evaluate(x, box)
+    oxygen = 3 * (np.arange(len(water)) // 3)
+    assert (parts[0].potential.groups == oxygen).all()
+    pot0 = parts[0].potential
+    e_sum, f_sum = 0.0, np.zeros_like(x)
+    for sub in parts:
+        pot = sub.potential
+        e, f = pot.evaluate(x, box)
+        ref = nonbonded_energy(x, pot0.charges, pot0.epsilon, pot0.sigma, 4.5, pot0.alpha,
+                               COULOMB, box, pot0.user_exclusions, split=radii, part=sub.name,
+                               groups=oxygen)
+        assert np.isclose(e, ref, rtol=1e-11, atol=1e-12), sub.name
+        assert np.abs(f).max() > 1e-2 and np.abs(f.sum(axis=0)).max() < 1e-12
+        some = [0, 1, 2, 40, 41, 79]  # the O and both H of two molecules, one H more
+
+        def energy_of(y, pot=pot, some=some):
+            moved = x.copy()
+            moved[some] = y
+            return pot.evaluate(moved, box)[0]
+
+        fd = numerical_forces(energy_of, x[some], h=1e-5)
+        assert np.allclose(f[some], fd, rtol=1e-6, atol=1e-7 * np.abs(f).max()), sub.name
+        e_sum += e
+        f_sum += f
+    assert np.isclose(e_sum, e_full, rtol=1e-13)
+    assert np.allclose(f_sum, f_full, rtol=0, atol=1e-12 * np.abs(f_full).max())
+    # the switch is not the atoms' own: by atom distances the near part differs
+    by_atom = water_subsystems(water, dt, cutoff=4.5, split=radii)[2].potential
+    assert abs(by_atom.evaluate(x, box)[0] - parts[0].potential.evaluate(x, box)[0]) > 1e-2
+
+
+def test_split_by_molecule_runs_the_unsplit_trajectory_on_one_step(water):
+    atoms = water.copy()
+    rng = np.random.default_rng(4)
+    atoms.set_momenta(rng.normal(size=(len(atoms), 3))
+                      * np.sqrt(units.kB * 300 * atoms.get_masses()[:, None]))
+    h = 0.25 * units.fs
+    names = ("near", "mid", "far")
+    split = water_subsystems(atoms, dict.fromkeys(("bonds", "angles") + names, h), cutoff=4.5,
+                             split=SPLITS["three"], split_by="molecule", near_skin=0.3)
+    whole = water_subsystems(atoms, dict.fromkeys(("bonds", "angles", "nonbonded"), h),
+                             cutoff=4.5)
+    sims = [Simulation(atoms, subs) for subs in (split, whole)]
+    for sim in sims:
+        sim.run(60 * units.fs)
+    assert np.allclose(sims[0].get_positions(), sims[1].get_positions(), rtol=0, atol=1e-10)
+    builds = sims[0].neighbor_list_builds()
+    assert builds["near"] >= 2 and builds["mid"] >= 2  # the centres' lists were rebuilt
+    # on three unrelated steps momentum still holds to round-off
+    steps = {"bonds": h, "angles": 0.2 * units.fs, "near": 0.3 * units.fs,
+             "mid": 0.3 * np.pi * units.fs, "far": 2.0 * units.fs}
+    sim = Simulation(atoms, water_subsystems(atoms, steps, cutoff=4.5, split=SPLITS["three"],
+                                             split_by="molecule"))
+    p0 = sim.linear_momentum()
+    sim.run(100 * units.fs)
+    assert np.abs(sim.linear_momentum() - p0).max() < 1e-13 * np.abs(atoms.get_momenta()).sum()
+
+
+def test_the_centres_list_grows_on_overflow(water):
+    from potentials import neighbors
+
+    x = water.get_positions()
+    box = np.diag(water.cell).copy()
+    dt = dict.fromkeys(("bonds", "angles", "near", "far"), 1.0)
+    near = water_subsystems(water, dt, cutoff=4.5, split=(2.5, 3.5),
+                            split_by="molecule")[2].potential
+    e, f = near.evaluate(x, box)
+    idx, params, iw, fw = near.kernel_arrays(np.arange(len(x)), x, box)
+    small = neighbors.fresh(27, 4)  # room for 4 of the centres' pairs
+    forces = np.zeros_like(x)
+    near.kernel(x, box, idx, params, small, fw, forces)
+    assert small[0] != 0  # overflow reported
+    grown, fw = near.grow(small, fw)
+    forces[:] = 0.0
+    assert np.isclose(near.kernel(x, box, idx, params, grown, fw, forces), e, rtol=1e-13)
+    assert np.allclose(forces, f, rtol=0, atol=1e-13)
+
+
+def test_group_splits_are_checked(water):
+    from potentials import NonBonded
+
+    q = water.get_initial_charges()
+    n = len(q)
+    o = 3 * (np.arange(n) // 3)
+    intra = Topology.from_atoms(water).exclusions()
+    kw = dict(cutoff=4.5, exclusions=intra)
+    for args, msg in (
+            (dict(groups=o), "groups shape the near/far switch"),
+            (dict(split=(2.5, 3.5), part="near", groups=o[:-1]), "one integer per atom"),
+            (dict(split=(2.5, 3.5), part="near", groups=np.where(np.arange(n) == 0, 1, o)),
+             "a centre must be its own group's centre"),
+            (dict(split=(2.5, 3.5), part="near", groups=o, exclusions=intra[3:]),
+             r"atoms \d+ and \d+ share the group of centre 0 but interact"),
+            (dict(split=(2.5, 3.5), part="near", groups=o,
+                  exclusions=np.concatenate([intra, [[0, 3]]])), r"pair \(0, 3\) joins two"),
+            (dict(split=(2.5, 3.5), part="mid"), "part='mid' needs two switches"),
+            (dict(split=(2.5, 3.5, 3.0, 4.0), part="mid"), r"r_out \(<= r_in2 < r_out2\)"),
+            (dict(split=(2.5, 3.5, 4.0), part="far"), "split must be")):
+        with pytest.raises(InputError, match=msg):
+            NonBonded(q, 0.0, 0.0, **{**kw, **args})
+    with pytest.raises(InputError, match="split_by must be 'atom' or 'molecule'"):
+        water_subsystems(water, dict.fromkeys(("bonds", "angles", "near", "far"), 1.0),
+                         split=(2.5, 3.5), split_by="oxygen")
