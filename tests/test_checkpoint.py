@@ -146,18 +146,25 @@ def test_a_crash_while_saving_keeps_the_previous_checkpoint(tmp_path):
         path.unlink()
 
 
-def test_molecular_potentials_are_rebuilt_from_data(tmp_path):
-    # NonBonded (charges, per-atom LJ, exclusions) and the bonded terms round-trip through JSON
+@pytest.mark.parametrize("split", [None, (1.8, 2.2, 2.4, 2.9)], ids=["whole", "by-molecule"])
+def test_molecular_potentials_are_rebuilt_from_data(tmp_path, split):
+    # NonBonded (charges, per-atom LJ, exclusions, a split by molecule in three parts) and the
+    # bonded terms round-trip through JSON
     from avimd.build import water_box, water_subsystems
 
     atoms = water_box(8, seed=1)
     steps = {"bonds": 0.25 * units.fs, "angles": 0.5 * units.fs, "nonbonded": 1.0 * units.fs}
-    sim = Simulation(atoms, water_subsystems(atoms, steps, cutoff=3.0))
+    if split is not None:
+        steps.update(near=steps.pop("nonbonded"), mid=1.5 * units.fs, far=3.0 * units.fs)
+    sim = Simulation(atoms, water_subsystems(atoms, steps, cutoff=3.0, split=split,
+                                             split_by="molecule" if split else "atom"))
     sim.run(10 * units.fs)
     sim.save_checkpoint(tmp_path / "w.npz")
     back = Simulation.from_checkpoint(tmp_path / "w.npz")
     assert [type(s.potential).__name__ for s in back.subsystems] == \
-        ["HarmonicBond", "HarmonicAngle", "NonBonded"]
+        ["HarmonicBond", "HarmonicAngle"] + ["NonBonded"] * (1 if split is None else 3)
+    if split is not None:
+        assert (back.subsystems[2].potential.groups == 3 * (np.arange(24) // 3)).all()
     sim.run(5 * units.fs)
     back.run(5 * units.fs)
     assert_same_state(sim, back)
