@@ -109,6 +109,29 @@ def _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2):
 
 
 @njit(cache=True, inline="always")
+def _group_offsets(x, box, params, u, rc):
+    """u[i] = x_i - x_c under the minimum image (c: atom i's group centre, params column 3).
+    Returns True when every atom is close enough to its centre, rc + 2 max|u| < L/2 on every
+    periodic axis, that centre and atom separations follow from each other (d = D + u_i -
+    u_j) for every pair either part evaluates; else each must take its own minimum image."""
+    reach2 = 0.0
+    for i in range(x.shape[0]):
+        c = int(params[1 + i, 3])
+        u0 = minimum_image(x[i, 0] - x[c, 0], box[0])
+        u1 = minimum_image(x[i, 1] - x[c, 1], box[1])
+        u2 = minimum_image(x[i, 2] - x[c, 2], box[2])
+        u[i, 0] = u0
+        u[i, 1] = u1
+        u[i, 2] = u2
+        reach2 = max(reach2, u0 * u0 + u1 * u1 + u2 * u2)
+    span = rc + 2.0 * math.sqrt(reach2)
+    for d in range(3):
+        if box[d] > 0.0 and span >= 0.5 * box[d]:
+            return False
+    return True
+
+
+@njit(cache=True, inline="always")
 def _add_grouped(part, x, box, params, i, j, dx, dy, dz, e, fr, r_in, r_out, r_in2, r_out2,
                  forces):
     """Add pair (i, j), switched on the distance of its groups' centres, to ``forces``; returns
@@ -147,8 +170,9 @@ def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
     params as :func:`nonbonded_kernel`'s, with per-particle columns 4 = the next atom of the
     same group (-1 ends it; a group's chain starts at its centre) and 5 = the centre of group
     c (rows 1..m), and row 0 column 10 = m. fwork: [3m list positions | 3m centre positions |
-    m]. Atom pairs and centre pairs each take their own minimum image, so the parts sum to the
-    unsplit potential in any box the cutoff fits."""
+    3n offsets from the centres | m]. An atom pair's separation is its centres' plus the two
+    offsets where that is its minimum image (:func:`_group_offsets`), else its own minimum
+    image, so the parts sum to the unsplit potential in any box the cutoff fits."""
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     part = int(g[6])
@@ -156,6 +180,7 @@ def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
     n = x.shape[0]
     m = int(g[10])
     xc = fwork[3 * m:6 * m].reshape((m, 3))
+    u = fwork[6 * m:6 * m + 3 * n].reshape((n, 3))
     for c in range(m):
         a = int(params[1 + c, 5])
         xc[c, 0] = x[a, 0]
@@ -163,6 +188,7 @@ def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
         xc[c, 2] = x[a, 2]
     if not neighbors.ensure(xc, box, r_out, skin, iwork, fwork):
         return 0.0
+    offsets = _group_offsets(x, box, params, u, rc)
     _, _, off0, order0, nb0 = neighbors.layout(iwork, m)
     erfc_rc = math.erfc(alpha * rc)
     e_shift = erfc_rc / rc
@@ -192,9 +218,14 @@ def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
                 si = params[1 + i, 2]
                 j = cj
                 while j >= 0:
-                    dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-                    dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-                    dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+                    if offsets:
+                        dx = gx + u[i, 0] - u[j, 0]
+                        dy = gy + u[i, 1] - u[j, 1]
+                        dz = gz + u[i, 2] - u[j, 2]
+                    else:
+                        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
+                        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
+                        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
                     r2 = dx * dx + dy * dy + dz * dz
                     if r2 < rc2:
                         e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
@@ -241,7 +272,8 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     params rows: 0 = [cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, part, r_in,
     r_out, grouped, 0]; 1..n = per particle [q, sqrt(eps), sigma / 2, centre, 0...]. The near
     part's list reaches r_out + skin only. ``grouped`` marks the far part of a split by groups
-    (centre: the local index of the atom's group centre)."""
+    (centre: the local index of the atom's group centre); its fwork is [3n list positions |
+    3n offsets from the centres | n]."""
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     part = int(g[6])
@@ -251,6 +283,8 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     r_pair = r_out if part == PART_NEAR or part == PART_MID else rc  # none contribute beyond
     if not neighbors.ensure(x, box, r_pair, skin, iwork, fwork):
         return 0.0
+    u = fwork[3 * n:6 * n].reshape((n, 3)) if grouped else fwork[:3 * n].reshape((n, 3))
+    offsets = _group_offsets(x, box, params, u, rc) if grouped else False
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     erfc_rc = math.erfc(alpha * rc)
     e_shift = erfc_rc / rc
@@ -277,7 +311,8 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
         fxi = 0.0
         fyi = 0.0
         fzi = 0.0
-        ci = int(params[1 + i, 3])  # by groups: i's centre and the switch's force on it
+        ci = int(params[1 + i, 3])  # by groups: i's centre and offset, the switch's force
+        uix, uiy, uiz = u[i, 0], u[i, 1], u[i, 2]
         wxi = 0.0
         wyi = 0.0
         wzi = 0.0
@@ -295,9 +330,14 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
                 cj = 0
                 if grouped:  # the centres' separation
                     cj = int(params[1 + j, 3])
-                    gx = minimum_image(x[ci, 0] - x[cj, 0], box[0])
-                    gy = minimum_image(x[ci, 1] - x[cj, 1], box[1])
-                    gz = minimum_image(x[ci, 2] - x[cj, 2], box[2])
+                    if offsets:
+                        gx = dx - uix + u[j, 0]
+                        gy = dy - uiy + u[j, 1]
+                        gz = dz - uiz + u[j, 2]
+                    else:
+                        gx = minimum_image(x[ci, 0] - x[cj, 0], box[0])
+                        gy = minimum_image(x[ci, 1] - x[cj, 1], box[1])
+                        gz = minimum_image(x[ci, 2] - x[cj, 2], box[2])
                     big_r2 = gx * gx + gy * gy + gz * gz
                     if big_r2 <= ri2:
                         continue  # the far part is zero inside r_in: spare the erfc
@@ -567,6 +607,7 @@ class NonBonded(PairPotential):
             if self.part == "far":
                 iwork, fwork = neighbors.allocate(x, box, self.cutoff + self.skin,
                                                   self.exclusion_csr(particles))
+                fwork = np.concatenate([fwork, np.zeros(3 * n), [n]])
             else:
                 heads = np.unique(centre)  # group c's centre atom, c = 0..m-1
                 m = len(heads)
@@ -580,7 +621,7 @@ class NonBonded(PairPotential):
                     last[group[a]] = a
                 params[1:, 4] = chain
                 iwork, fwork = neighbors.allocate(x[heads], box, r_out + self.skin)
-                fwork = np.concatenate([fwork, np.zeros(3 * m), [m]])
+                fwork = np.concatenate([fwork, np.zeros(3 * m + 3 * n), [m]])
         idx = to_local(self.pairs14, particles) if len(self.pairs14) else \
             np.zeros((0, 2), np.int64)
         return idx, params, iwork, fwork

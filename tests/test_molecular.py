@@ -129,22 +129,32 @@ def test_a_thinner_near_skin_rebuilds_more_and_changes_no_force(water):
         water_subsystems(atoms, {"bonds": 1.0, "angles": 1.0, "nonbonded": 1.0}, near_skin=0.5)
 
 
-SPLITS = {"two": (2.5, 3.5), "three": (2.6, 3.2, 3.4, 4.2)}
+SPLITS = {"two": (2.5, 3.5), "three": (2.6, 3.2, 3.4, 4.0)}
 
 
+@pytest.mark.parametrize("box_size", ["small", "large"])
 @pytest.mark.parametrize("radii", SPLITS.values(), ids=SPLITS.keys())
-def test_split_by_molecule_matches_the_reference_and_sums_to_the_unsplit_terms(water, radii):
+def test_split_by_molecule_matches_the_reference_and_sums_to_the_unsplit_terms(water, radii,
+                                                                               box_size):
     # switched on O-O distances: each part against the formula written out, its forces against
     # finite differences, and the parts' sum against the unsplit non-bonded terms. Molecules
-    # shifted off their grid, so that O-O distances fill every part's range
+    # shifted off their grid, so that O-O distances fill every part's range. In the small box
+    # an atom pair's separation is not its centres' plus the offsets (the cutoff plus two O-H
+    # lengths exceeds half the box), so both take their own minimum image; in the large one
+    # the kernels derive one from the other
+    if box_size == "large":
+        water = water_box(64, seed=3)
+    cutoff = 4.5 if box_size == "small" else 4.0
     shift = np.random.default_rng(5).uniform(-0.5, 0.5, (len(water) // 3, 3))
     x = water.get_positions() + np.repeat(shift, 3, axis=0)
     box = np.diag(water.cell).copy()
+    o_h = np.linalg.norm(x[1::3] - x[::3], axis=1).max()
+    assert (cutoff + 2 * o_h < 0.5 * box.min()) == (box_size == "large")
     names = ("near", "far") if len(radii) == 2 else ("near", "mid", "far")
     dt = dict.fromkeys(("bonds", "angles") + names, 1.0)
-    parts = water_subsystems(water, dt, cutoff=4.5, split=radii, split_by="molecule")[2:]
+    parts = water_subsystems(water, dt, cutoff=cutoff, split=radii, split_by="molecule")[2:]
     full = water_subsystems(water, dict.fromkeys(("bonds", "angles", "nonbonded"), 1.0),
-                            cutoff=4.5)[2].potential
+                            cutoff=cutoff)[2].potential
     e_full, f_full = full.evaluate(x, box)
     oxygen = 3 * (np.arange(len(water)) // 3)
     assert (parts[0].potential.groups == oxygen).all()
@@ -153,12 +163,12 @@ def test_split_by_molecule_matches_the_reference_and_sums_to_the_unsplit_terms(w
     for sub in parts:
         pot = sub.potential
         e, f = pot.evaluate(x, box)
-        ref = nonbonded_energy(x, pot0.charges, pot0.epsilon, pot0.sigma, 4.5, pot0.alpha,
+        ref = nonbonded_energy(x, pot0.charges, pot0.epsilon, pot0.sigma, cutoff, pot0.alpha,
                                COULOMB, box, pot0.user_exclusions, split=radii, part=sub.name,
                                groups=oxygen)
         assert np.isclose(e, ref, rtol=1e-11, atol=1e-12), sub.name
         assert np.abs(f).max() > 1e-2 and np.abs(f.sum(axis=0)).max() < 1e-12
-        some = [0, 1, 2, 40, 41, 79]  # the O and both H of two molecules, one H more
+        some = [0, 1, 2, 40, 41, 79]  # the O and both H of one molecule, and three more
 
         def energy_of(y, pot=pot, some=some):
             moved = x.copy()
@@ -172,7 +182,7 @@ def test_split_by_molecule_matches_the_reference_and_sums_to_the_unsplit_terms(w
     assert np.isclose(e_sum, e_full, rtol=1e-13)
     assert np.allclose(f_sum, f_full, rtol=0, atol=1e-12 * np.abs(f_full).max())
     # the switch is not the atoms' own: by atom distances the near part differs
-    by_atom = water_subsystems(water, dt, cutoff=4.5, split=radii)[2].potential
+    by_atom = water_subsystems(water, dt, cutoff=cutoff, split=radii)[2].potential
     assert abs(by_atom.evaluate(x, box)[0] - parts[0].potential.evaluate(x, box)[0]) > 1e-2
 
 
@@ -203,24 +213,26 @@ def test_split_by_molecule_runs_the_unsplit_trajectory_on_one_step(water):
     assert np.abs(sim.linear_momentum() - p0).max() < 1e-13 * np.abs(atoms.get_momenta()).sum()
 
 
-def test_the_centres_list_grows_on_overflow(water):
+def test_the_lists_of_a_split_by_molecule_grow_on_overflow(water):
     from potentials import neighbors
 
     x = water.get_positions()
     box = np.diag(water.cell).copy()
     dt = dict.fromkeys(("bonds", "angles", "near", "far"), 1.0)
-    near = water_subsystems(water, dt, cutoff=4.5, split=(2.5, 3.5),
-                            split_by="molecule")[2].potential
-    e, f = near.evaluate(x, box)
-    idx, params, iw, fw = near.kernel_arrays(np.arange(len(x)), x, box)
-    small = neighbors.fresh(27, 4)  # room for 4 of the centres' pairs
-    forces = np.zeros_like(x)
-    near.kernel(x, box, idx, params, small, fw, forces)
-    assert small[0] != 0  # overflow reported
-    grown, fw = near.grow(small, fw)
-    forces[:] = 0.0
-    assert np.isclose(near.kernel(x, box, idx, params, grown, fw, forces), e, rtol=1e-13)
-    assert np.allclose(forces, f, rtol=0, atol=1e-13)
+    near, far = (s.potential for s in water_subsystems(water, dt, cutoff=4.5, split=(2.5, 3.5),
+                                                       split_by="molecule")[2:])
+    # the near part's list is over the 27 centres, the far part's over the 81 atoms
+    for pot, n_listed in ((near, 27), (far, 81)):
+        e, f = pot.evaluate(x, box)
+        idx, params, iw, fw = pot.kernel_arrays(np.arange(len(x)), x, box)
+        small = neighbors.fresh(n_listed, 4, neighbors.exclusions_of(iw, n_listed))
+        forces = np.zeros_like(x)
+        pot.kernel(x, box, idx, params, small, fw, forces)
+        assert small[0] != 0  # overflow reported
+        grown, fw = pot.grow(small, fw)
+        forces[:] = 0.0
+        assert np.isclose(pot.kernel(x, box, idx, params, grown, fw, forces), e, rtol=1e-13)
+        assert np.allclose(forces, f, rtol=0, atol=1e-13)
 
 
 def test_group_splits_are_checked(water):
