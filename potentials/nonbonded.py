@@ -27,9 +27,9 @@ measure the distance R of the two atoms' group centres instead of r, so a whole 
 moves from one part to the next at once and the far part is the field of whole, neutral
 molecules. Split by atoms, a water pair at 4-6 Å leaves single charges of +-0.4 e in the far
 part, switched on and off as the hydrogens librate: a far force that changes on the fast
-time scale and limits the far step. The derivative of S(R) acts on the two centres. The near
-part and the middle band loop over a Verlet list of the centres (all atom pairs of every two
-groups in range); the far part over the atom list, skipping the pairs with R < r_in.
+time scale and limits the far step. The derivative of S(R) acts on the two centres. Every
+part loops over a Verlet list of the centres (all atom pairs of every two groups in range),
+which the slow centres keep valid for long, and skips the centre pairs it gives no weight.
 """
 
 import math
@@ -111,9 +111,9 @@ def _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2):
 @njit(cache=True, inline="always")
 def _group_offsets(x, box, params, u, rc):
     """u[i] = x_i - x_c under the minimum image (c: atom i's group centre, params column 3).
-    Returns True when every atom is close enough to its centre, rc + 2 max|u| < L/2 on every
-    periodic axis, that centre and atom separations follow from each other (d = D + u_i -
-    u_j) for every pair either part evaluates; else each must take its own minimum image."""
+    Returns (derive, reach): reach = max |u|, and derive = rc + 2 reach < L/2 on every periodic
+    axis, where an atom pair closer than rc has the separation D + u_i - u_j of its centres'
+    (D) as its minimum image; else each takes its own."""
     reach2 = 0.0
     for i in range(x.shape[0]):
         c = int(params[1 + i, 3])
@@ -124,55 +124,33 @@ def _group_offsets(x, box, params, u, rc):
         u[i, 1] = u1
         u[i, 2] = u2
         reach2 = max(reach2, u0 * u0 + u1 * u1 + u2 * u2)
-    span = rc + 2.0 * math.sqrt(reach2)
+    reach = math.sqrt(reach2)
+    derive = True
     for d in range(3):
-        if box[d] > 0.0 and span >= 0.5 * box[d]:
-            return False
-    return True
+        if box[d] > 0.0 and rc + 2.0 * reach >= 0.5 * box[d]:
+            derive = False
+    return derive, reach
 
 
-@njit(cache=True, inline="always")
-def _add_grouped(part, x, box, params, i, j, dx, dy, dz, e, fr, r_in, r_out, r_in2, r_out2,
-                 forces):
-    """Add pair (i, j), switched on the distance of its groups' centres, to ``forces``; returns
-    its energy. The switch's derivative acts on the two centres."""
-    ci = int(params[1 + i, 3])
-    cj = int(params[1 + j, 3])
-    gx = minimum_image(x[ci, 0] - x[cj, 0], box[0])
-    gy = minimum_image(x[ci, 1] - x[cj, 1], box[1])
-    gz = minimum_image(x[ci, 2] - x[cj, 2], box[2])
-    s, ds_over_r = _weight(part, math.sqrt(gx * gx + gy * gy + gz * gz), r_in, r_out, r_in2,
-                           r_out2)
-    f = s * fr
-    forces[i, 0] += f * dx
-    forces[i, 1] += f * dy
-    forces[i, 2] += f * dz
-    forces[j, 0] -= f * dx
-    forces[j, 1] -= f * dy
-    forces[j, 2] -= f * dz
-    g = -e * ds_over_r
-    forces[ci, 0] += g * gx
-    forces[ci, 1] += g * gy
-    forces[ci, 2] += g * gz
-    forces[cj, 0] -= g * gx
-    forces[cj, 1] -= g * gy
-    forces[cj, 2] -= g * gz
-    return s * e
+#: Head-room [Å] on the group reach (the farthest atom from its centre) that the far part's
+#: list of centres allows for: the list is rebuilt, reaching farther, past it.
+REACH_MARGIN = 0.25
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
-def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
-    """The near part (or the middle band) of a split by groups: every atom pair of every two
-    groups whose centres are closer than r_out, switched on the centres' distance R, over a
-    Verlet list of the m group centres (valid while the centres move less than half the skin,
-    whatever the atoms do inside their groups).
+def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
+    """One part of a split by groups: every atom pair (closer than the cutoff) of every two
+    groups, weighted by the part's switch of the distance R of their centres, over a Verlet
+    list of the m group centres. The list is valid while the centres move less than half the
+    skin, whatever the atoms do inside their groups. It reaches r_out for the near part and
+    the middle band, and rc + 2 (reach + REACH_MARGIN) for the far part, where reach is the
+    farthest any atom was from its centre at the build (no pair closer than rc is further
+    apart in R); centre pairs with zero weight are skipped before their atoms.
 
-    params as :func:`nonbonded_kernel`'s, with per-particle columns 4 = the next atom of the
-    same group (-1 ends it; a group's chain starts at its centre) and 5 = the centre of group
-    c (rows 1..m), and row 0 column 10 = m. fwork: [3m list positions | 3m centre positions |
-    3n offsets from the centres | m]. An atom pair's separation is its centres' plus the two
-    offsets where that is its minimum image (:func:`_group_offsets`), else its own minimum
-    image, so the parts sum to the unsplit potential in any box the cutoff fits."""
+    params as :func:`nonbonded_kernel`'s, with per-particle columns 3 = the atom's centre, 4 =
+    the next atom of the same group (-1 ends it; a group's chain starts at its centre), 5 =
+    the centre of group c (rows 1..m), and row 0 column 10 = m. fwork: [3m list positions |
+    3m centre positions | 3n offsets from the centres | reach at the build | m]."""
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     part = int(g[6])
@@ -181,33 +159,52 @@ def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
     m = int(g[10])
     xc = fwork[3 * m:6 * m].reshape((m, 3))
     u = fwork[6 * m:6 * m + 3 * n].reshape((n, 3))
+    k_reach = 6 * m + 3 * n
     for c in range(m):
         a = int(params[1 + c, 5])
         xc[c, 0] = x[a, 0]
         xc[c, 1] = x[a, 1]
         xc[c, 2] = x[a, 2]
-    if not neighbors.ensure(xc, box, r_out, skin, iwork, fwork):
+    derive, reach = _group_offsets(x, box, params, u, rc)
+    r_list = r_out
+    if part == PART_FAR:
+        if reach > fwork[k_reach] + REACH_MARGIN:
+            iwork[3] = 0  # an atom strayed farther from its centre: rebuild, reaching farther
+        if iwork[3] == 0:
+            fwork[k_reach] = reach
+        r_list = rc + 2.0 * (fwork[k_reach] + REACH_MARGIN)
+    if not neighbors.ensure(xc, box, r_list, skin, iwork, fwork):
         return 0.0
-    offsets = _group_offsets(x, box, params, u, rc)
     _, _, off0, order0, nb0 = neighbors.layout(iwork, m)
     erfc_rc = math.erfc(alpha * rc)
     e_shift = erfc_rc / rc
     f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
         -alpha * alpha * rc * rc) / rc
     rc2 = rc * rc
-    ro2 = r_out * r_out
-    ri2 = r_in2 * r_in2 if part == PART_MID else -1.0  # the band is zero inside r_in2
     energy = 0.0
+    # centre pairs closer than r_lo or as far as r_hi have no weight here, or no atom pair
+    # inside the cutoff
+    r_lo = r_in if part == PART_FAR else (r_in2 if part == PART_MID else 0.0)
+    r_hi = rc + 2.0 * reach if part == PART_FAR else r_out
+    lo2 = r_lo * r_lo if r_lo > 0.0 else -1.0
+    hi2 = r_hi * r_hi
+    if part == PART_FAR:
+        self_coef = -(0.5 * erfc_rc / rc + 0.5 * _TWO_OVER_SQRT_PI * alpha) * ke
+        for i in range(n):
+            energy += self_coef * params[1 + i, 0] * params[1 + i, 0]
     for r in range(m):
         gi = iwork[order0 + r]
         ci = int(params[1 + gi, 5])
+        wxi = 0.0
+        wyi = 0.0
+        wzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             cj = int(params[1 + iwork[nb0 + q], 5])
             gx = minimum_image(xc[gi, 0] - x[cj, 0], box[0])
             gy = minimum_image(xc[gi, 1] - x[cj, 1], box[1])
             gz = minimum_image(xc[gi, 2] - x[cj, 2], box[2])
             big_r2 = gx * gx + gy * gy + gz * gz
-            if big_r2 >= ro2 or big_r2 <= ri2:
+            if big_r2 >= hi2 or big_r2 <= lo2:
                 continue
             s, ds_over_r = _weight(part, math.sqrt(big_r2), r_in, r_out, r_in2, r_out2)
             e_groups = 0.0
@@ -216,9 +213,12 @@ def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
                 qi = ke * params[1 + i, 0]
                 ei = params[1 + i, 1]
                 si = params[1 + i, 2]
+                fxi = 0.0
+                fyi = 0.0
+                fzi = 0.0
                 j = cj
                 while j >= 0:
-                    if offsets:
+                    if derive:
                         dx = gx + u[i, 0] - u[j, 0]
                         dy = gy + u[i, 1] - u[j, 1]
                         dz = gz + u[i, 2] - u[j, 2]
@@ -232,22 +232,28 @@ def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
                                          si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
                         e_groups += e
                         f = s * fr
-                        forces[i, 0] += f * dx
-                        forces[i, 1] += f * dy
-                        forces[i, 2] += f * dz
+                        fxi += f * dx
+                        fyi += f * dy
+                        fzi += f * dz
                         forces[j, 0] -= f * dx
                         forces[j, 1] -= f * dy
                         forces[j, 2] -= f * dz
                     j = int(params[1 + j, 4])
+                forces[i, 0] += fxi
+                forces[i, 1] += fyi
+                forces[i, 2] += fzi
                 i = int(params[1 + i, 4])
             energy += s * e_groups
             w = -e_groups * ds_over_r
-            forces[ci, 0] += w * gx
-            forces[ci, 1] += w * gy
-            forces[ci, 2] += w * gz
+            wxi += w * gx
+            wyi += w * gy
+            wzi += w * gz
             forces[cj, 0] -= w * gx
             forces[cj, 1] -= w * gy
             forces[cj, 2] -= w * gz
+        forces[ci, 0] += wxi
+        forces[ci, 1] += wyi
+        forces[ci, 2] += wzi
     s_lj, s_c = g[4], g[5]
     for t in range(idx.shape[0]):  # 1-4 pairs (inside groups: R = 0, all in the near part)
         i = idx[t, 0]
@@ -260,8 +266,14 @@ def nonbonded_groups_near_kernel(x, box, idx, params, iwork, fwork, forces):
             e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
                              s_lj * params[1 + i, 1] * params[1 + j, 1],
                              params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-            energy += _add_grouped(part, x, box, params, i, j, dx, dy, dz, e, fr, r_in, r_out,
-                                   r_in2, r_out2, forces)
+            w, _ = _weight(part, 0.0, r_in, r_out, r_in2, r_out2)
+            energy += w * e
+            forces[i, 0] += w * fr * dx
+            forces[i, 1] += w * fr * dy
+            forces[i, 2] += w * fr * dz
+            forces[j, 0] -= w * fr * dx
+            forces[j, 1] -= w * fr * dy
+            forces[j, 2] -= w * fr * dz
     return energy
 
 
@@ -270,31 +282,24 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + DSF Coulomb over the Verlet list, plus scaled 1-4 pairs from ``idx``.
 
     params rows: 0 = [cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, part, r_in,
-    r_out, grouped, 0]; 1..n = per particle [q, sqrt(eps), sigma / 2, centre, 0...]. The near
-    part's list reaches r_out + skin only. ``grouped`` marks the far part of a split by groups
-    (centre: the local index of the atom's group centre); its fwork is [3n list positions |
-    3n offsets from the centres | n]."""
+    r_out, 0, 0, r_in2, r_out2]; 1..n = per particle [q, sqrt(eps), sigma / 2, 0...]. The near
+    part's and the middle band's lists reach r_out + skin only."""
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     part = int(g[6])
     r_in, r_out, r_in2, r_out2 = g[7], g[8], g[11], g[12]
-    grouped = g[9] > 0.0  # the far part of a split by groups
     n = x.shape[0]
     r_pair = r_out if part == PART_NEAR or part == PART_MID else rc  # none contribute beyond
     if not neighbors.ensure(x, box, r_pair, skin, iwork, fwork):
         return 0.0
-    u = fwork[3 * n:6 * n].reshape((n, 3)) if grouped else fwork[:3 * n].reshape((n, 3))
-    offsets = _group_offsets(x, box, params, u, rc) if grouped else False
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     erfc_rc = math.erfc(alpha * rc)
     e_shift = erfc_rc / rc
     f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
         -alpha * alpha * rc * rc) / rc
-    rc2 = rc * rc if grouped else r_pair * r_pair
-    ro2 = r_out * r_out
-    ri2 = r_in * r_in
+    rc2 = r_pair * r_pair
     skip2 = -1.0  # pairs closer than this contribute nothing
-    if part == PART_FAR and not grouped:
+    if part == PART_FAR:
         skip2 = r_in * r_in
     elif part == PART_MID:
         skip2 = r_in2 * r_in2
@@ -311,11 +316,6 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
         fxi = 0.0
         fyi = 0.0
         fzi = 0.0
-        ci = int(params[1 + i, 3])  # by groups: i's centre and offset, the switch's force
-        uix, uiy, uiz = u[i, 0], u[i, 1], u[i, 2]
-        wxi = 0.0
-        wyi = 0.0
-        wzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
             dx = minimum_image(x[i, 0] - x[j, 0], box[0])
@@ -323,41 +323,9 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
             dz = minimum_image(x[i, 2] - x[j, 2], box[2])
             r2 = dx * dx + dy * dy + dz * dz
             if r2 < rc2 and r2 > skip2:
-                gx = 0.0
-                gy = 0.0
-                gz = 0.0
-                big_r2 = 0.0
-                cj = 0
-                if grouped:  # the centres' separation
-                    cj = int(params[1 + j, 3])
-                    if offsets:
-                        gx = dx - uix + u[j, 0]
-                        gy = dy - uiy + u[j, 1]
-                        gz = dz - uiz + u[j, 2]
-                    else:
-                        gx = minimum_image(x[ci, 0] - x[cj, 0], box[0])
-                        gy = minimum_image(x[ci, 1] - x[cj, 1], box[1])
-                        gz = minimum_image(x[ci, 2] - x[cj, 2], box[2])
-                    big_r2 = gx * gx + gy * gy + gz * gz
-                    if big_r2 <= ri2:
-                        continue  # the far part is zero inside r_in: spare the erfc
                 e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
                                  si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-                if grouped:
-                    if big_r2 < ro2:  # most far pairs lie beyond the switch, S = 0 there
-                        sw, ds_over_r = _weight(part, math.sqrt(big_r2), r_in, r_out, r_in2,
-                                                r_out2)
-                        w = -e * ds_over_r
-                        e *= sw
-                        fr *= sw
-                        wxi += w * gx
-                        wyi += w * gy
-                        wzi += w * gz
-                        forces[cj, 0] -= w * gx
-                        forces[cj, 1] -= w * gy
-                        forces[cj, 2] -= w * gz
-                else:
-                    e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
+                e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
                 energy += e
                 fxi += fr * dx
                 fyi += fr * dy
@@ -368,9 +336,6 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
         forces[i, 0] += fxi
         forces[i, 1] += fyi
         forces[i, 2] += fzi
-        forces[ci, 0] += wxi
-        forces[ci, 1] += wyi
-        forces[ci, 2] += wzi
     s_lj, s_c = g[4], g[5]
     for m in range(idx.shape[0]):
         i = idx[m, 0]
@@ -383,10 +348,6 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
             e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
                              s_lj * params[1 + i, 1] * params[1 + j, 1],
                              params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-            if grouped:
-                energy += _add_grouped(part, x, box, params, i, j, dx, dy, dz, e, fr, r_in, r_out,
-                                       r_in2, r_out2, forces)
-                continue
             e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
             energy += e
             forces[i, 0] += fr * dx
@@ -527,8 +488,7 @@ class NonBonded(PairPotential):
                                  f"{gr[gr[a]]}: a centre must be its own group's centre")
             self.groups = gr.astype(np.int64)
             self._check_groups(name)
-            if part in ("near", "mid"):
-                self.kernel = nonbonded_groups_near_kernel
+            self.kernel = nonbonded_groups_kernel
 
     def _check_groups(self, name):
         """A split by groups sees a pair only between groups (the near list is over centres),
@@ -590,9 +550,8 @@ class NonBonded(PairPotential):
         n = len(particles)
         params = np.zeros((1 + n, 13))
         r_in, r_out, r_in2, r_out2 = self._switches()
-        params[0, :10] = [self.cutoff, self.skin, self.alpha, COULOMB, self.scale14_lj,
-                          self.scale14_coulomb, self.PARTS[self.part], r_in, r_out,
-                          self.groups is not None]
+        params[0, :9] = [self.cutoff, self.skin, self.alpha, COULOMB, self.scale14_lj,
+                         self.scale14_coulomb, self.PARTS[self.part], r_in, r_out]
         params[0, 11:] = [r_in2, r_out2]
         params[1:, 0] = self.charges[particles]
         params[1:, 1] = np.sqrt(self.epsilon[particles])
@@ -604,24 +563,25 @@ class NonBonded(PairPotential):
         else:
             centre = to_local(self.groups[particles], particles)
             params[1:, 3] = centre
-            if self.part == "far":
-                iwork, fwork = neighbors.allocate(x, box, self.cutoff + self.skin,
-                                                  self.exclusion_csr(particles))
-                fwork = np.concatenate([fwork, np.zeros(3 * n), [n]])
-            else:
-                heads = np.unique(centre)  # group c's centre atom, c = 0..m-1
-                m = len(heads)
-                params[0, 10] = m
-                params[1:1 + m, 5] = heads
-                chain = np.full(n, -1, np.int64)  # each group: its centre, then the others
-                last = heads.copy()
-                group = np.searchsorted(heads, centre)
-                for a in np.flatnonzero(centre != np.arange(n)):
-                    chain[last[group[a]]] = a
-                    last[group[a]] = a
-                params[1:, 4] = chain
-                iwork, fwork = neighbors.allocate(x[heads], box, r_out + self.skin)
-                fwork = np.concatenate([fwork, np.zeros(3 * m + 3 * n), [m]])
+            heads = np.unique(centre)  # group c's centre atom, c = 0..m-1
+            m = len(heads)
+            params[0, 10] = m
+            params[1:1 + m, 5] = heads
+            chain = np.full(n, -1, np.int64)  # each group: its centre, then the others
+            last = heads.copy()
+            group = np.searchsorted(heads, centre)
+            for a in np.flatnonzero(centre != np.arange(n)):
+                chain[last[group[a]]] = a
+                last[group[a]] = a
+            params[1:, 4] = chain
+            u = x - x[centre]
+            periodic = box > 0
+            u[:, periodic] -= box[periodic] * np.rint(u[:, periodic] / box[periodic])
+            reach = float(np.sqrt((u * u).sum(axis=1)).max(initial=0.0))
+            r_list = r_out if self.part != "far" else \
+                self.cutoff + 2.0 * (reach + REACH_MARGIN)
+            iwork, fwork = neighbors.allocate(x[heads], box, r_list + self.skin)
+            fwork = np.concatenate([fwork, np.zeros(3 * m + 3 * n), [reach, m]])
         idx = to_local(self.pairs14, particles) if len(self.pairs14) else \
             np.zeros((0, 2), np.int64)
         return idx, params, iwork, fwork
