@@ -260,3 +260,28 @@ def test_group_splits_are_checked(water):
     with pytest.raises(InputError, match="split_by must be 'atom' or 'molecule'"):
         water_subsystems(water, dict.fromkeys(("bonds", "angles", "near", "far"), 1.0),
                          split=(2.5, 3.5), split_by="oxygen")
+
+
+def test_the_far_centres_list_reaches_farther_when_an_atom_strays(water):
+    # the far part's list of centres reaches rc + 2 (reach + margin); a hydrogen pulled out
+    # of its molecule past that margin forces a rebuild that reaches farther, and no pair is
+    # lost: the same energy as a fresh evaluation
+    from potentials.nonbonded import REACH_MARGIN
+
+    x = water.get_positions()
+    box = np.diag(water.cell).copy()
+    dt = dict.fromkeys(("bonds", "angles", "near", "far"), 1.0)
+    far = water_subsystems(water, dt, cutoff=4.5, split=(2.5, 3.5),
+                           split_by="molecule")[3].potential
+    idx, params, iw, fw = far.kernel_arrays(np.arange(len(x)), x, box)
+    forces = np.zeros_like(x)
+    far.kernel(x, box, idx, params, iw, fw, forces)
+    reach, builds = fw[-2], iw[2]
+    stretched = x.copy()
+    bond = stretched[1] - stretched[0]
+    stretched[1] = stretched[0] + bond * (reach + 2 * REACH_MARGIN) / np.linalg.norm(bond)
+    forces[:] = 0.0
+    e = far.kernel(stretched, box, idx, params, iw, fw, forces)
+    assert iw[2] == builds + 1 and fw[-2] > reach + REACH_MARGIN
+    e_fresh, f_fresh = far.evaluate(stretched, box)
+    assert np.isclose(e, e_fresh, rtol=1e-13) and np.allclose(forces, f_fresh, atol=1e-13)
