@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from .base import TermPotential
-from .kernel import KERNEL_SIGNATURE, minimum_image
+from .kernel import KERNEL_SIGNATURE, add_pair_force, minimum_image
 
 
 @njit(KERNEL_SIGNATURE, cache=True)
@@ -30,12 +30,7 @@ def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
         energy += 0.5 * k * dr * dr
         if r > 0.0:
             fr = -k * dr / r
-            forces[i, 0] += fr * dx
-            forces[i, 1] += fr * dy
-            forces[i, 2] += fr * dz
-            forces[j, 0] -= fr * dx
-            forces[j, 1] -= fr * dy
-            forces[j, 2] -= fr * dz
+            add_pair_force(forces, i, j, fr, dx, dy, dz)
     return energy
 
 

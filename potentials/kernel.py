@@ -67,6 +67,18 @@ def taper(r, r_lo, inv_width):
 
 
 @njit(cache=True, inline="always")
+def add_pair_force(forces, i, j, f, dx, dy, dz):
+    """A central pair force: forces[i] += f d and forces[j] -= f d, with f = -dV/dr / r and
+    d = x_i - x_j."""
+    forces[i, 0] += f * dx
+    forces[i, 1] += f * dy
+    forces[i, 2] += f * dz
+    forces[j, 0] -= f * dx
+    forces[j, 1] -= f * dy
+    forces[j, 2] -= f * dz
+
+
+@njit(cache=True, inline="always")
 def minimum_image(d, length):
     """Wrap one displacement component into [-L/2, L/2] when the axis is periodic (L > 0)."""
     if length > 0.0:

@@ -42,7 +42,7 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import to_local
-from .kernel import FASTMATH, KERNEL_SIGNATURE, minimum_image, taper
+from .kernel import FASTMATH, KERNEL_SIGNATURE, add_pair_force, minimum_image, taper
 from .pair import PairPotential, _finite
 
 #: Coulomb constant k_e [eV Å / e^2].
@@ -106,6 +106,51 @@ def _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2):
             return (0.0, 0.0) if part == PART_NEAR else (e, fr)
     w, dw_over_r = _weight(part, math.sqrt(r2), r_in, r_out, r_in2, r_out2)
     return w * e, w * fr - e * dw_over_r
+
+
+@njit(cache=True, inline="always")
+def _dsf_constants(alpha, rc, ke, params, n):
+    """The DSF shifts (e_shift, f_shift) at the cutoff and the self energy of the n atoms'
+    charges (params rows 1..n, column 0)."""
+    erfc_rc = math.erfc(alpha * rc)
+    e_shift = erfc_rc / rc
+    f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
+        -alpha * alpha * rc * rc) / rc
+    self_coef = -(0.5 * erfc_rc / rc + 0.5 * _TWO_OVER_SQRT_PI * alpha) * ke
+    self_energy = 0.0
+    for i in range(n):
+        self_energy += self_coef * params[1 + i, 0] * params[1 + i, 0]
+    return e_shift, f_shift, self_energy
+
+
+@njit(cache=True, inline="always")
+def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in, r_out,
+             r_in2, r_out2, forces):
+    """The scaled 1-4 pairs of ``idx`` in this part of the split: weighted on their distance,
+    or by groups at R = 0 (both atoms in one group); returns their energy."""
+    g = params[0]
+    ke, s_lj, s_c = g[3], g[4], g[5]
+    energy = 0.0
+    for t in range(idx.shape[0]):
+        i = idx[t, 0]
+        j = idx[t, 1]
+        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
+        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
+        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+        r2 = dx * dx + dy * dy + dz * dz
+        if r2 < rc * rc:
+            e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
+                             s_lj * params[1 + i, 1] * params[1 + j, 1],
+                             params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+            if by_groups:
+                w, _ = _weight(part, 0.0, r_in, r_out, r_in2, r_out2)
+                e *= w
+                fr *= w
+            else:
+                e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
+            energy += e
+            add_pair_force(forces, i, j, fr, dx, dy, dz)
+    return energy
 
 
 @njit(cache=True, inline="always")
@@ -176,22 +221,15 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     if not neighbors.ensure(xc, box, r_list, skin, iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, m)
-    erfc_rc = math.erfc(alpha * rc)
-    e_shift = erfc_rc / rc
-    f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
-        -alpha * alpha * rc * rc) / rc
+    e_shift, f_shift, self_energy = _dsf_constants(alpha, rc, ke, params, n)
     rc2 = rc * rc
-    energy = 0.0
+    energy = self_energy if part == PART_FAR else 0.0
     # centre pairs closer than r_lo or as far as r_hi have no weight here, or no atom pair
     # inside the cutoff
     r_lo = r_in if part == PART_FAR else (r_in2 if part == PART_MID else 0.0)
     r_hi = rc + 2.0 * reach if part == PART_FAR else r_out
     lo2 = r_lo * r_lo if r_lo > 0.0 else -1.0
     hi2 = r_hi * r_hi
-    if part == PART_FAR:
-        self_coef = -(0.5 * erfc_rc / rc + 0.5 * _TWO_OVER_SQRT_PI * alpha) * ke
-        for i in range(n):
-            energy += self_coef * params[1 + i, 0] * params[1 + i, 0]
     for r in range(m):
         gi = iwork[order0 + r]
         ci = int(params[1 + gi, 5])
@@ -254,26 +292,9 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
         forces[ci, 0] += wxi
         forces[ci, 1] += wyi
         forces[ci, 2] += wzi
-    s_lj, s_c = g[4], g[5]
-    for t in range(idx.shape[0]):  # 1-4 pairs (inside groups: R = 0, all in the near part)
-        i = idx[t, 0]
-        j = idx[t, 1]
-        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
-        r2 = dx * dx + dy * dy + dz * dz
-        if r2 < rc2:
-            e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
-                             s_lj * params[1 + i, 1] * params[1 + j, 1],
-                             params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-            w, _ = _weight(part, 0.0, r_in, r_out, r_in2, r_out2)
-            energy += w * e
-            forces[i, 0] += w * fr * dx
-            forces[i, 1] += w * fr * dy
-            forces[i, 2] += w * fr * dz
-            forces[j, 0] -= w * fr * dx
-            forces[j, 1] -= w * fr * dy
-            forces[j, 2] -= w * fr * dz
+    # 1-4 pairs lie inside groups: R = 0, all in the near part
+    energy += _pairs14(part, True, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in, r_out,
+                       r_in2, r_out2, forces)
     return energy
 
 
@@ -293,21 +314,14 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     if not neighbors.ensure(x, box, r_pair, skin, iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
-    erfc_rc = math.erfc(alpha * rc)
-    e_shift = erfc_rc / rc
-    f_shift = erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
-        -alpha * alpha * rc * rc) / rc
+    e_shift, f_shift, self_energy = _dsf_constants(alpha, rc, ke, params, n)
     rc2 = r_pair * r_pair
     skip2 = -1.0  # pairs closer than this contribute nothing
     if part == PART_FAR:
         skip2 = r_in * r_in
     elif part == PART_MID:
         skip2 = r_in2 * r_in2
-    energy = 0.0
-    if part == PART_ALL or part == PART_FAR:
-        self_coef = -(0.5 * erfc_rc / rc + 0.5 * _TWO_OVER_SQRT_PI * alpha) * ke
-        for i in range(n):
-            energy += self_coef * params[1 + i, 0] * params[1 + i, 0]
+    energy = self_energy if part == PART_ALL or part == PART_FAR else 0.0
     for r in range(n):
         i = iwork[order0 + r]
         qi = ke * params[1 + i, 0]
@@ -336,26 +350,8 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
         forces[i, 0] += fxi
         forces[i, 1] += fyi
         forces[i, 2] += fzi
-    s_lj, s_c = g[4], g[5]
-    for m in range(idx.shape[0]):
-        i = idx[m, 0]
-        j = idx[m, 1]
-        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
-        r2 = dx * dx + dy * dy + dz * dz
-        if r2 < rc2:
-            e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
-                             s_lj * params[1 + i, 1] * params[1 + j, 1],
-                             params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-            e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
-            energy += e
-            forces[i, 0] += fr * dx
-            forces[i, 1] += fr * dy
-            forces[i, 2] += fr * dz
-            forces[j, 0] -= fr * dx
-            forces[j, 1] -= fr * dy
-            forces[j, 2] -= fr * dz
+    energy += _pairs14(part, False, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in,
+                       r_out, r_in2, r_out2, forces)
     return energy
 
 
