@@ -42,11 +42,9 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
 
     A plan may also give ``"split": [r_in, r_out]``: the [water] non-bonded subsystem becomes
     ``near`` and ``far`` (:func:`avimd.build.water_subsystems`; with four radii ``near``,
-    ``mid`` and ``far``) for this plan only, so split and
-    unsplit plans compare on the same system (each at its own cost), and ``"near_skin"`` with
-    it (a [water] ``near_skin`` applies to split plans only), and ``"split_by"`` (``"atom"`` or
-    ``"molecule"``, likewise). ``"skin"`` sets the plan's non-bonded (far) list skin: a list
-    read every few fs pays for its rebuilds more than one read every step.
+    ``mid`` and ``far``) for this plan only, so split and unsplit plans compare on the same
+    system (each at its own cost). ``"near_skin"`` and ``"split_by"`` (``"atom"`` or
+    ``"molecule"``) go with a split; those of [water] apply to the split plans only.
 
     Takes the config as TOML text so that it can run in another process (Dask workers); file
     paths in it are relative to ``base`` (the config file's folder, which workers on other
@@ -63,21 +61,12 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
         parts = ("near", "mid", "far") if three else ("near", "far")
         water["dt_fs"] = {**dt, **{part: slow for part in parts}}
         water["split"] = plan["split"]
-    if "near_skin" in plan:
-        if "split" not in plan:
-            raise ConfigError(f"config {source}: plan {plan['name']!r} gives near_skin "
-                              "without a split")
-        cfg.data["water"]["near_skin"] = plan["near_skin"]
-    if "skin" in plan:
-        if "water" not in cfg.data:
-            raise ConfigError(f"config {source}: plan {plan['name']!r} gives a skin, which "
-                              "needs a [water] section")
-        cfg.data["water"]["skin"] = plan["skin"]
-    if "split_by" in plan:
-        if "split" not in plan:
-            raise ConfigError(f"config {source}: plan {plan['name']!r} gives split_by "
-                              "without a split")
-        cfg.data["water"]["split_by"] = plan["split_by"]
+    for key in ("near_skin", "split_by"):  # what shapes a split
+        if key in plan:
+            if "split" not in plan:
+                raise ConfigError(f"config {source}: plan {plan['name']!r} gives {key} "
+                                  "without a split")
+            cfg.data["water"][key] = plan[key]
     water = cfg.data.get("water")
     if water is not None and "split" not in water:
         for key in ("near_skin", "split_by"):  # [water]'s serve the split plans only

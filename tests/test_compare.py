@@ -153,8 +153,7 @@ def test_a_plan_can_split_by_molecule_in_three_parts():
               "dt_fs": {"bonds": 0.25, "angles": 0.25, "near": 0.25, "mid": 0.25,
                         "far": 0.25}},
              {"name": "AVI", "split": [1.8, 2.2, 2.4, 2.9], "split_by": "molecule",
-              "skin": 0.6, "dt_fs": {"bonds": 0.25, "angles": 0.25, "near": 0.5, "mid": 0.75,
-                                     "far": 1.5}}]
+              "dt_fs": {"bonds": 0.25, "angles": 0.25, "near": 0.5, "mid": 0.75, "far": 1.5}}]
     rows = compare(Config.from_string(CONFIG), plans, duration_ps=0.012)
     vv, vv_split, avi = rows
     assert avi["force_evaluations"] == {"bonds": 49, "angles": 49, "near": 25, "mid": 17,
