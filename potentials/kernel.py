@@ -79,6 +79,24 @@ def add_pair_force(forces, i, j, f, dx, dy, dz):
 
 
 @njit(cache=True, inline="always")
+def row_pair_force(forces, j, f, dx, dy, dz, fxi, fyi, fzi):
+    """One pair of a list row: forces[j] -= f d, and the row's running force (fxi, fyi, fzi)
+    plus f d returned (written to its atom once, after the row, with :func:`add_force`)."""
+    forces[j, 0] -= f * dx
+    forces[j, 1] -= f * dy
+    forces[j, 2] -= f * dz
+    return fxi + f * dx, fyi + f * dy, fzi + f * dz
+
+
+@njit(cache=True, inline="always")
+def add_force(forces, i, fx, fy, fz):
+    """forces[i] += (fx, fy, fz)."""
+    forces[i, 0] += fx
+    forces[i, 1] += fy
+    forces[i, 2] += fz
+
+
+@njit(cache=True, inline="always")
 def minimum_image(d, length):
     """Wrap one displacement component into [-L/2, L/2] when the axis is periodic (L > 0)."""
     if length > 0.0:

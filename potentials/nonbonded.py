@@ -42,7 +42,8 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import to_local
-from .kernel import FASTMATH, KERNEL_SIGNATURE, add_pair_force, minimum_image, taper
+from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
+                     row_pair_force, taper)
 from .pair import PairPotential, _finite
 
 #: Coulomb constant k_e [eV Å / e^2].
@@ -269,29 +270,15 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
                         e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
                                          si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
                         e_groups += e
-                        f = s * fr
-                        fxi += f * dx
-                        fyi += f * dy
-                        fzi += f * dz
-                        forces[j, 0] -= f * dx
-                        forces[j, 1] -= f * dy
-                        forces[j, 2] -= f * dz
+                        fxi, fyi, fzi = row_pair_force(forces, j, s * fr, dx, dy, dz, fxi,
+                                                       fyi, fzi)
                     j = int(params[1 + j, 4])
-                forces[i, 0] += fxi
-                forces[i, 1] += fyi
-                forces[i, 2] += fzi
+                add_force(forces, i, fxi, fyi, fzi)
                 i = int(params[1 + i, 4])
             energy += s * e_groups
             w = -e_groups * ds_over_r
-            wxi += w * gx
-            wyi += w * gy
-            wzi += w * gz
-            forces[cj, 0] -= w * gx
-            forces[cj, 1] -= w * gy
-            forces[cj, 2] -= w * gz
-        forces[ci, 0] += wxi
-        forces[ci, 1] += wyi
-        forces[ci, 2] += wzi
+            wxi, wyi, wzi = row_pair_force(forces, cj, w, gx, gy, gz, wxi, wyi, wzi)
+        add_force(forces, ci, wxi, wyi, wzi)
     # 1-4 pairs lie inside groups: R = 0, all in the near part
     energy += _pairs14(part, True, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in, r_out,
                        r_in2, r_out2, forces)
@@ -341,15 +328,8 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
                                  si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
                 e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
                 energy += e
-                fxi += fr * dx
-                fyi += fr * dy
-                fzi += fr * dz
-                forces[j, 0] -= fr * dx
-                forces[j, 1] -= fr * dy
-                forces[j, 2] -= fr * dz
-        forces[i, 0] += fxi
-        forces[i, 1] += fyi
-        forces[i, 2] += fzi
+                fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+        add_force(forces, i, fxi, fyi, fzi)
     energy += _pairs14(part, False, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in,
                        r_out, r_in2, r_out2, forces)
     return energy

@@ -16,7 +16,8 @@ from avimd.errors import InputError
 
 from . import neighbors
 from .base import Potential, to_local
-from .kernel import FASTMATH, KERNEL_SIGNATURE, minimum_image, taper
+from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, minimum_image, row_pair_force,
+                     taper)
 
 FORM_LJ = 0
 FORM_MORSE = 1
@@ -99,15 +100,8 @@ def _pair_rows(form, x, box, p, iwork, off0, order0, nb0, r_start, r_stop, force
             inside = r2 < rc2
             energy += (e - shift) if inside else 0.0
             fr = fr if inside else 0.0
-            fxi += fr * dx
-            fyi += fr * dy
-            fzi += fr * dz
-            forces[j, 0] -= fr * dx
-            forces[j, 1] -= fr * dy
-            forces[j, 2] -= fr * dz
-        forces[i, 0] += fxi
-        forces[i, 1] += fyi
-        forces[i, 2] += fzi
+            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+        add_force(forces, i, fxi, fyi, fzi)
     return energy
 
 
