@@ -140,6 +140,10 @@ def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7
     return atoms
 
 
+#: What a water split's switch can measure (:func:`water_subsystems`' ``split_by``).
+SPLIT_BY = ("atom", "molecule")
+
+
 def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, split=None,
                      near_skin=None, split_by="atom"):
     """The usual split of flexible water into three subsystems, each on its own step (four or
@@ -194,7 +198,7 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
     is_o = atoms.numbers == 8
     if near_skin is not None and split is None:
         raise InputError("water_subsystems: near_skin needs a split (there is no near part)")
-    if split_by not in ("atom", "molecule"):
+    if split_by not in SPLIT_BY:
         raise InputError(f"water_subsystems: split_by must be 'atom' or 'molecule', got "
                          f"{split_by!r}")
     groups = None

@@ -252,7 +252,7 @@ class Config:
     def subsystems(self, atoms, topology, universe):
         from potentials import REGISTRY
 
-        from .build import water_subsystems
+        from .build import SPLIT_BY, water_subsystems
         from .subsystems import Subsystem
 
         subs = []
@@ -280,8 +280,9 @@ class Config:
             if "split_by" in w:
                 if split is None:
                     raise ConfigError(f"config {self.source}: water.split_by needs water.split")
-                if w["split_by"] not in ("atom", "molecule"):
-                    raise self.error("water.split_by", w["split_by"], '"atom" or "molecule"')
+                if w["split_by"] not in SPLIT_BY:
+                    raise self.error("water.split_by", w["split_by"],
+                                     " or ".join(f'"{v}"' for v in SPLIT_BY))
                 kwargs["split_by"] = w["split_by"]
             subs += water_subsystems(atoms, steps, **kwargs)
         for i, entry in enumerate(self.data.get("subsystems", [])):

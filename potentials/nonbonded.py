@@ -550,10 +550,9 @@ class NonBonded(PairPotential):
                 chain[last[group[a]]] = a
                 last[group[a]] = a
             params[1:, 4] = chain
-            u = x - x[centre]
-            periodic = box > 0
-            u[:, periodic] -= box[periodic] * np.rint(u[:, periodic] / box[periodic])
-            reach = float(np.sqrt((u * u).sum(axis=1)).max(initial=0.0))
+            _, reach = _group_offsets(np.ascontiguousarray(x, dtype=np.float64),
+                                      np.asarray(box, dtype=np.float64), params,
+                                      np.empty((n, 3)), self.cutoff)
             r_list = r_out if self.part != "far" else \
                 self.cutoff + 2.0 * (reach + REACH_MARGIN)
             iwork, fwork = neighbors.allocate(x[heads], box, r_list + self.skin)
