@@ -178,6 +178,36 @@ def _group_offsets(x, box, params, u, rc):
     return derive, reach
 
 
+@njit(cache=True, inline="always")
+def _group_major(x, params, u, derive, m):
+    """The m groups' atoms in group-major arrays, so that a pair of groups reads two short
+    contiguous runs instead of chasing its chains through params: size[c], member[c, a] (the
+    chain of group c, its centre first), gq[c, a] = (q, sqrt(eps), sigma / 2), gu[c, a] = the
+    offset u from the centre (when ``derive``) or else the position, and zeroed forces gf."""
+    size = np.zeros(m, np.int64)
+    for c in range(m):
+        i = int(params[1 + c, 5])
+        while i >= 0:
+            size[c] += 1
+            i = int(params[1 + i, 4])
+    g_max = size.max() if m > 0 else 1
+    member = np.empty((m, g_max), np.int64)
+    gq = np.empty((m, g_max, 3))
+    gu = np.empty((m, g_max, 3))
+    gf = np.zeros((m, g_max, 3))
+    for c in range(m):
+        i = int(params[1 + c, 5])
+        a = 0
+        while i >= 0:
+            member[c, a] = i
+            for d in range(3):
+                gq[c, a, d] = params[1 + i, d]
+                gu[c, a, d] = u[i, d] if derive else x[i, d]
+            a += 1
+            i = int(params[1 + i, 4])
+    return size, member, gq, gu, gf
+
+
 #: Head-room [Å] on the group reach (the farthest atom from its centre) that the far part's
 #: list of centres allows for: the list is rebuilt, reaching farther, past it.
 REACH_MARGIN = 0.25
@@ -231,54 +261,53 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     r_hi = rc + 2.0 * reach if part == PART_FAR else r_out
     lo2 = r_lo * r_lo if r_lo > 0.0 else -1.0
     hi2 = r_hi * r_hi
+    size, member, gq, gu, gf = _group_major(x, params, u, derive, m)
     for r in range(m):
         gi = iwork[order0 + r]
-        ci = int(params[1 + gi, 5])
         wxi = 0.0
         wyi = 0.0
         wzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
-            cj = int(params[1 + iwork[nb0 + q], 5])
-            gx = minimum_image(xc[gi, 0] - x[cj, 0], box[0])
-            gy = minimum_image(xc[gi, 1] - x[cj, 1], box[1])
-            gz = minimum_image(xc[gi, 2] - x[cj, 2], box[2])
+            gj = iwork[nb0 + q]
+            gx = minimum_image(xc[gi, 0] - xc[gj, 0], box[0])
+            gy = minimum_image(xc[gi, 1] - xc[gj, 1], box[1])
+            gz = minimum_image(xc[gi, 2] - xc[gj, 2], box[2])
             big_r2 = gx * gx + gy * gy + gz * gz
             if big_r2 >= hi2 or big_r2 <= lo2:
                 continue
             s, ds_over_r = _weight(part, math.sqrt(big_r2), r_in, r_out, r_in2, r_out2)
             e_groups = 0.0
-            i = ci
-            while i >= 0:
-                qi = ke * params[1 + i, 0]
-                ei = params[1 + i, 1]
-                si = params[1 + i, 2]
+            for a in range(size[gi]):
+                qi = ke * gq[gi, a, 0]
+                ei = gq[gi, a, 1]
+                si = gq[gi, a, 2]
                 fxi = 0.0
                 fyi = 0.0
                 fzi = 0.0
-                j = cj
-                while j >= 0:
+                for b in range(size[gj]):
                     if derive:
-                        dx = gx + u[i, 0] - u[j, 0]
-                        dy = gy + u[i, 1] - u[j, 1]
-                        dz = gz + u[i, 2] - u[j, 2]
+                        dx = gx + gu[gi, a, 0] - gu[gj, b, 0]
+                        dy = gy + gu[gi, a, 1] - gu[gj, b, 1]
+                        dz = gz + gu[gi, a, 2] - gu[gj, b, 2]
                     else:
-                        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-                        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-                        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+                        dx = minimum_image(gu[gi, a, 0] - gu[gj, b, 0], box[0])
+                        dy = minimum_image(gu[gi, a, 1] - gu[gj, b, 1], box[1])
+                        dz = minimum_image(gu[gi, a, 2] - gu[gj, b, 2], box[2])
                     r2 = dx * dx + dy * dy + dz * dz
                     if r2 < rc2:
-                        e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
-                                         si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+                        e, fr = _nb_pair(r2, qi * gq[gj, b, 0], ei * gq[gj, b, 1],
+                                         si + gq[gj, b, 2], rc, alpha, e_shift, f_shift)
                         e_groups += e
-                        fxi, fyi, fzi = row_pair_force(forces, j, s * fr, dx, dy, dz, fxi,
+                        fxi, fyi, fzi = row_pair_force(gf[gj], b, s * fr, dx, dy, dz, fxi,
                                                        fyi, fzi)
-                    j = int(params[1 + j, 4])
-                add_force(forces, i, fxi, fyi, fzi)
-                i = int(params[1 + i, 4])
+                add_force(gf[gi], a, fxi, fyi, fzi)
             energy += s * e_groups
-            w = -e_groups * ds_over_r
-            wxi, wyi, wzi = row_pair_force(forces, cj, w, gx, gy, gz, wxi, wyi, wzi)
-        add_force(forces, ci, wxi, wyi, wzi)
+            w = -e_groups * ds_over_r  # the switch's force, on the two centres (member 0)
+            wxi, wyi, wzi = row_pair_force(gf[gj], 0, w, gx, gy, gz, wxi, wyi, wzi)
+        add_force(gf[gi], 0, wxi, wyi, wzi)
+    for c in range(m):
+        for a in range(size[c]):
+            add_force(forces, member[c, a], gf[c, a, 0], gf[c, a, 1], gf[c, a, 2])
     # 1-4 pairs lie inside groups: R = 0, all in the near part
     energy += _pairs14(part, True, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in, r_out,
                        r_in2, r_out2, forces)
