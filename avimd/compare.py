@@ -1,9 +1,9 @@
 """The MTS comparison suite: the same system under several step plans.
 
 ``compare(config, plans)`` runs one simulation per plan from the same initial state and returns
-a row per plan: force evaluations per subsystem, wall time, energy fluctuation (standard
-deviation of the total energy at the sample times) and drift per ns (least-squares slope), and
-the linear and angular momentum errors. ``avimd compare CONFIG`` prints the table and draws
+a row per plan: force evaluations per subsystem, wall time (of the integration; the energy
+samples' time apart), energy fluctuation (standard deviation of the total energy at the sample
+times) and drift per ns (least-squares slope), and the linear and angular momentum errors. ``avimd compare CONFIG`` prints the table and draws
 cost against accuracy; ``--scan`` sweeps one subsystem's step and plots the energy drift
 against it, marking the fast mode's half and third periods (the linear and nonlinear resonance
 limits of impulse MTS: Fong, Darve and Lew 2008; Ma, Izaguirre and Skeel 2003). Plans are
@@ -17,11 +17,14 @@ Config section::
     plans = [
       { name = "VV 0.25", dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 } },
       { name = "AVI 2:3", dt_fs = { bonds = 0.25, angles = 0.375, nonbonded = 1.5 } },
+      { name = "AVI 4:7", sample_fs = 7.0, dt_fs = { bonds = 0.25, angles = 0.25,
+        nonbonded = 1.75 } },     # its own sync points
     ]
     [compare.scan]
     subsystem = "nonbonded"
     dt_fs = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0]
     fast_period_fs = 9.0
+    sample_fs = 6.0              # optional: the scan's own sample interval
 """
 
 import time as wallclock
@@ -45,6 +48,18 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
     ``mid`` and ``far``) for this plan only, so split and unsplit plans compare on the same
     system (each at its own cost). ``"near_skin"`` and ``"split_by"`` (``"atom"`` or
     ``"molecule"``) go with a split; those of [water] apply to the split plans only.
+
+    ``"sample_fs"`` in a plan replaces the config's sample interval for that plan. The
+    fluctuation is meant at sync points (times that every step divides), where each energy is
+    velocity Verlet's; ``sync_samples`` says whether every sample is one. Between sync points
+    the energies follow the reported-state rule of :class:`avimd.Simulation`, which smooths the
+    last impulses: on the water box its fluctuation came out a third to a half lower than at
+    the sync points of the same run (benchmarks/water_sampling.py), so such rows do not compare
+    with the others.
+
+    ``wall_s`` is the time of the integration alone; ``report_s`` that of the energy samples,
+    kept apart because a sample between a plan's sync points evaluates every subsystem that did
+    not tick at its time afresh: a cost of the diagnostic, not of the step plan.
 
     Takes the config as TOML text so that it can run in another process (Dask workers); file
     paths in it are relative to ``base`` (the config file's folder, which workers on other
@@ -84,26 +99,41 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
                           f"{sorted(unknown)}; the subsystems are {names}")
     subs = [Subsystem(s.potential, steps.get(n, s.dt / FS) * FS, particles=s.particles, name=n)
             for s, n in zip(base, names)]
+    sample_fs = plan.get("sample_fs", sample_fs)
+    if not (isinstance(sample_fs, (int, float)) and sample_fs > 0):
+        raise ConfigError(f"config {source}: plan {plan['name']!r}: sample_fs = {sample_fs!r} "
+                          "must be a positive number [fs]")
+    sync = all(_divides(s.dt / FS, sample_fs) for s in subs)
     sim = Simulation(atoms, subs)
     p0, l0 = sim.linear_momentum(), sim.angular_momentum()
     n_samples = max(2, int(round(duration_ps * 1000 / sample_fs)))
     t, e = np.zeros(n_samples + 1), np.zeros(n_samples + 1)
     e[0] = sim.total_energy()
-    start = wallclock.perf_counter()
+    wall = report = 0.0  # the integration's time, and the samples' (apart: see the docstring)
     for i in range(1, n_samples + 1):
+        start = wallclock.perf_counter()
         sim.run(sample_fs * FS)
+        middle = wallclock.perf_counter()
         t[i] = sim.time
         e[i] = sim.total_energy()
-    wall = wallclock.perf_counter() - start
+        report += wallclock.perf_counter() - middle
+        wall += middle - start
     n_mol = max(1, len(atoms))
     return {"plan": plan["name"], "dt_fs": {n: s.dt / FS for n, s in zip(names, subs)},
-            "force_evaluations": sim.force_evaluations, "wall_s": wall,
+            "force_evaluations": sim.force_evaluations, "wall_s": wall, "report_s": report,
+            "sample_fs": float(sample_fs), "sync_samples": sync,
             "energy_std": float(e.std()), "energy_std_per_atom": float(e.std() / n_mol),
             "drift_per_ns": float(np.polyfit(t / NS, e, 1)[0]),
             "momentum_error": float(np.linalg.norm(sim.linear_momentum() - p0)),
             "angular_momentum_error": float(np.linalg.norm(sim.angular_momentum() - l0)),
             "not_conserved": mark_periodic(broken_symmetries(sim.subsystems, sim.names),
                                            bool(sim.box.any()))}
+
+
+def _divides(step_fs, interval_fs, rel=1e-9):
+    """True if ``interval_fs`` is a whole multiple of ``step_fs`` (to ``rel``)."""
+    k = round(interval_fs / step_fs)
+    return k >= 1 and abs(k * step_fs - interval_fs) <= rel * interval_fs
 
 
 def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None):
@@ -152,14 +182,15 @@ def scan_plans(config):
         raise ConfigError(f"config {cfg.source}: no [compare.scan] section")
     base = dict(cfg.data["compare"].get("plans", [{"dt_fs": {}}])[0]["dt_fs"])
     name = scan["subsystem"]
-    return [{"name": f"{name} {h:g} fs", "dt_fs": {**base, name: float(h)}}
+    own = {"sample_fs": scan["sample_fs"]} if "sample_fs" in scan else {}  # else [compare]'s
+    return [{"name": f"{name} {h:g} fs", "dt_fs": {**base, name: float(h)}, **own}
             for h in scan["dt_fs"]], scan
 
 
 def format_rows(rows):
     names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
     head = (f"{'plan':<28} {'evaluations (' + '/'.join(names) + ')':>34} {'wall s':>8} "
-            f"{'std E [eV]':>11} {'drift eV/ns':>12} {'|dP|':>8} {'|dL|':>8}")
+            f"{'report s':>8} {'sample fs':>9} {'std E [eV]':>11} {'drift eV/ns':>12} {'|dP|':>8} {'|dL|':>8}")
     lines = [head]
     notes = {}
     for r in rows:
@@ -171,10 +202,18 @@ def format_rows(rows):
             errors.append(f"{r[key]:8.1e}" if label not in broken else f"{'n/c':>8}")
             if label in broken:
                 notes[label] = broken[label]
-        lines.append(f"{r['plan']:<28} {ev:>34} {r['wall_s']:8.2f} {r['energy_std']:11.3e} "
+        sample = f"{r['sample_fs']:g}" + ("" if r["sync_samples"] else "*")
+        if not r["sync_samples"]:
+            notes["*"] = ("samples between sync points: energies by the reported-state rule, "
+                          "smoother than at sync points (not comparable)")
+        lines.append(f"{r['plan']:<28} {ev:>34} {r['wall_s']:8.2f} {r['report_s']:8.2f} "
+                     f"{sample:>9} {r['energy_std']:11.3e} "
                      f"{r['drift_per_ns']:12.3e} {errors[0]} {errors[1]}")
     for label, reason in notes.items():
-        lines.append(f"n/c: {label.replace('_', ' ')} {reason}")
+        if label == "*":
+            lines.append(f"*: {reason}")
+        else:
+            lines.append(f"n/c: {label.replace('_', ' ')} {reason}")
     return "\n".join(lines)
 
 

@@ -169,3 +169,29 @@ def test_a_plan_can_split_by_molecule_in_three_parts():
         with pytest.raises(ConfigError, match=msg):
             compare(Config.from_string(CONFIG), [{"name": "bad", **plan, "dt_fs": steps}],
                     duration_ps=0.003)
+
+
+def test_samples_off_the_sync_points_are_flagged_and_a_plan_can_set_its_own_interval():
+    steps = {"bonds": 0.25, "angles": 0.25, "nonbonded": 1.75}
+    plans = [{"name": "off", "dt_fs": steps},  # 1.75 fs does not divide the 3 fs samples
+             {"name": "own", "sample_fs": 3.5, "dt_fs": steps}]
+    off, own = compare(Config.from_string(CONFIG), plans, duration_ps=0.021)  # 7 or 6 samples
+    assert (off["sample_fs"], off["sync_samples"]) == (3.0, False)
+    assert (own["sample_fs"], own["sync_samples"]) == (3.5, True)
+    # the same trajectory either way: sampling never changes the state
+    assert off["force_evaluations"] == own["force_evaluations"] == {
+        "bonds": 85, "angles": 85, "nonbonded": 13}
+    table = format_rows([off, own]).splitlines()
+    assert table[1].split()[-5] == "3*" and table[2].split()[-5] == "3.5"
+    assert table[-1].startswith("*: samples between sync points")
+    with pytest.raises(ConfigError, match="plan 'bad': sample_fs = -1.0 must be a positive"):
+        compare(Config.from_string(CONFIG), [{"name": "bad", "sample_fs": -1.0, "dt_fs": steps}],
+                duration_ps=0.003)
+
+
+def test_a_scan_can_set_its_own_sample_interval():
+    plans, _ = scan_plans(Config.from_string(CONFIG))
+    assert all("sample_fs" not in p for p in plans)  # [compare] sample_fs serves them
+    text = CONFIG.replace("fast_period_fs = 9.0", "fast_period_fs = 9.0\nsample_fs = 1.5")
+    plans, _ = scan_plans(Config.from_string(text))
+    assert [p["sample_fs"] for p in plans] == [1.5, 1.5, 1.5]
