@@ -285,3 +285,46 @@ def test_the_far_centres_list_reaches_farther_when_an_atom_strays(water):
     assert iw[2] == builds + 1 and fw[-2] > reach + REACH_MARGIN
     e_fresh, f_fresh = far.evaluate(stretched, box)
     assert np.isclose(e, e_fresh, rtol=1e-13) and np.allclose(forces, f_fresh, atol=1e-13)
+
+
+def test_groups_of_different_sizes_split_exactly(water):
+    # ions are groups of one atom beside the three-atom waters; one ion comes first, so the
+    # groups are neither equal in size nor in atom order
+    from potentials import NonBonded
+
+    rng = np.random.default_rng(7)
+    box = np.diag(water.cell).copy()
+    spots = rng.uniform(0.0, box, size=(400, 3))  # the two farthest from every water atom
+    d = spots[:, None] - water.positions[None]
+    d -= box * np.round(d / box)
+    ions = spots[np.argsort(np.linalg.norm(d, axis=-1).min(axis=1))[-2:]]
+    x = np.concatenate([ions[:1], water.get_positions(), ions[1:]])
+    n = len(x)
+    q = np.concatenate([[1.0], water.get_initial_charges(), [-1.0]])
+    eps = np.concatenate([[0.01], np.where(q[1:-1] < 0, 0.0067, 0.0), [0.005]])
+    sig = np.concatenate([[2.5], np.where(q[1:-1] < 0, 3.166, 0.0), [4.0]])
+    groups = np.concatenate([[0], 1 + 3 * (np.arange(n - 2) // 3), [n - 1]])
+    intra = Topology.from_atoms(water).exclusions() + 1
+    kw = dict(cutoff=4.5, exclusions=intra, groups=groups, split=SPLITS["three"])
+    full = NonBonded(q, eps, sig, cutoff=4.5, exclusions=intra)
+    e_full, f_full = full.evaluate(x, box)
+    e_sum, f_sum = 0.0, np.zeros_like(x)
+    for part in ("near", "mid", "far"):
+        pot = NonBonded(q, eps, sig, part=part, **kw)
+        e, f = pot.evaluate(x, box)
+        ref = nonbonded_energy(x, q, eps, sig, 4.5, pot.alpha, COULOMB, box, intra,
+                               split=SPLITS["three"], part=part, groups=groups)
+        assert np.isclose(e, ref, rtol=1e-11, atol=1e-12), part
+        some = [0, n - 1, 1, 2, 3]  # both ions and one water
+
+        def energy_of(y, pot=pot, some=some):
+            moved = x.copy()
+            moved[some] = y
+            return pot.evaluate(moved, box)[0]
+
+        fd = numerical_forces(energy_of, x[some], h=1e-5)
+        assert np.allclose(f[some], fd, rtol=1e-6, atol=1e-7 * np.abs(f).max()), part
+        e_sum += e
+        f_sum += f
+    assert np.isclose(e_sum, e_full, rtol=1e-13)
+    assert np.allclose(f_sum, f_full, rtol=0, atol=1e-12 * np.abs(f_full).max())
