@@ -3,11 +3,12 @@
 ``compare(config, plans)`` runs one simulation per plan from the same initial state and returns
 a row per plan: force evaluations per subsystem, wall time (of the integration; the energy
 samples' time apart), energy fluctuation (standard deviation of the total energy at the sample
-times) and drift per ns (least-squares slope), and the linear and angular momentum errors. ``avimd compare CONFIG`` prints the table and draws
-cost against accuracy; ``--scan`` sweeps one subsystem's step and plots the energy drift
-against it, marking the fast mode's half and third periods (the linear and nonlinear resonance
-limits of impulse MTS: Fong, Darve and Lew 2008; Ma, Izaguirre and Skeel 2003). Plans are
-independent runs: with ``--dask`` (or ``scheduler=``) they run on a dask.distributed cluster.
+times) and drift per ns (least-squares slope), and the linear and angular momentum errors.
+``avimd compare CONFIG`` prints the table and draws cost against accuracy; ``--scan`` sweeps
+one subsystem's step and plots the energy drift against it, marking the fast mode's half and
+third periods (the linear and nonlinear resonance limits of impulse MTS: Fong, Darve and Lew
+2008; Ma, Izaguirre and Skeel 2003). Plans are independent runs: with ``--dask`` (or
+``scheduler=``) they run on a dask.distributed cluster.
 
 Config section::
 
@@ -109,6 +110,7 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
     n_samples = max(2, int(round(duration_ps * 1000 / sample_fs)))
     t, e = np.zeros(n_samples + 1), np.zeros(n_samples + 1)
     e[0] = sim.total_energy()
+    sim.run(0.0)  # the t = 0 half kicks, untimed: they compile the loop if Numba's cache is cold
     wall = report = 0.0  # the integration's time, and the samples' (apart: see the docstring)
     for i in range(1, n_samples + 1):
         start = wallclock.perf_counter()
@@ -190,7 +192,8 @@ def scan_plans(config):
 def format_rows(rows):
     names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
     head = (f"{'plan':<28} {'evaluations (' + '/'.join(names) + ')':>34} {'wall s':>8} "
-            f"{'report s':>8} {'sample fs':>9} {'std E [eV]':>11} {'drift eV/ns':>12} {'|dP|':>8} {'|dL|':>8}")
+            f"{'report s':>8} {'sample fs':>9} {'std E [eV]':>11} {'drift eV/ns':>12} "
+            f"{'|dP|':>8} {'|dL|':>8}")
     lines = [head]
     notes = {}
     for r in rows:
