@@ -92,9 +92,15 @@ def test_the_water_example_config_runs_briefly(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the structure file is found next to the config, not in cwd
     cfg = Config.from_file(Path(__file__).resolve().parent.parent / "examples" /
                            "water_compare.toml")
-    rows = compare(cfg, cfg.data["compare"]["plans"][:2], duration_ps=0.012)  # 2 samples
+    rows = compare(cfg, cfg.data["compare"]["plans"][:2], duration_ps=0.012)  # 6 samples
     assert [r["plan"] for r in rows] == ["VV 0.25", "VV 0.5"]
     assert rows[0]["force_evaluations"]["nonbonded"] == 49
+    # the best AVI plan of the table, at its own 12 fs sync points
+    best = [p for p in cfg.data["compare"]["plans"] if p["name"] == "AVI mol .15/.3/.3/(6/7)/2.4"]
+    row, = compare(cfg, best, duration_ps=0.024)
+    assert row["force_evaluations"] == {"bonds": 161, "angles": 81, "near": 81, "mid": 29,
+                                        "far": 11}
+    assert row["sample_fs"] == 12.0 and row["sync_samples"]
 
 
 def test_a_plan_can_split_the_nonbonded_terms_near_and_far():
