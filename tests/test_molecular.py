@@ -287,17 +287,24 @@ def test_the_far_centres_list_reaches_farther_when_an_atom_strays(water):
     assert np.isclose(e, e_fresh, rtol=1e-13) and np.allclose(forces, f_fresh, atol=1e-13)
 
 
-def test_groups_of_different_sizes_split_exactly(water):
+@pytest.mark.parametrize("cutoff, radii, gap", [(4.5, SPLITS["three"], None),
+                                                 (2.5, (1.6, 2.0, 2.1, 2.4), 2.2)],
+                         ids=["own images", "derived separations"])
+def test_groups_of_different_sizes_split_exactly(water, cutoff, radii, gap):
     # ions are groups of one atom beside the three-atom waters; one ion comes first, so the
-    # groups are neither equal in size nor in atom order
+    # groups are neither equal in size nor in atom order. With the short cutoff the box allows
+    # the separations derived from the centres' (rc + 2 reach < L/2), and each ion sits about
+    # `gap` from its nearest atom, inside the cutoff; else as far from every atom as it can.
     from potentials import NonBonded
 
     rng = np.random.default_rng(7)
     box = np.diag(water.cell).copy()
-    spots = rng.uniform(0.0, box, size=(400, 3))  # the two farthest from every water atom
+    assert (cutoff + 2 * 1.02 < 0.5 * box.min()) == (gap is not None)
+    spots = rng.uniform(0.0, box, size=(400, 3))
     d = spots[:, None] - water.positions[None]
     d -= box * np.round(d / box)
-    ions = spots[np.argsort(np.linalg.norm(d, axis=-1).min(axis=1))[-2:]]
+    nearest = np.linalg.norm(d, axis=-1).min(axis=1)
+    ions = spots[np.argsort(-nearest if gap is None else np.abs(nearest - gap))[:2]]
     x = np.concatenate([ions[:1], water.get_positions(), ions[1:]])
     n = len(x)
     q = np.concatenate([[1.0], water.get_initial_charges(), [-1.0]])
@@ -305,15 +312,16 @@ def test_groups_of_different_sizes_split_exactly(water):
     sig = np.concatenate([[2.5], np.where(q[1:-1] < 0, 3.166, 0.0), [4.0]])
     groups = np.concatenate([[0], 1 + 3 * (np.arange(n - 2) // 3), [n - 1]])
     intra = Topology.from_atoms(water).exclusions() + 1
-    kw = dict(cutoff=4.5, exclusions=intra, groups=groups, split=SPLITS["three"])
-    full = NonBonded(q, eps, sig, cutoff=4.5, exclusions=intra)
+    kw = dict(cutoff=cutoff, exclusions=intra, groups=groups, split=radii)
+    full = NonBonded(q, eps, sig, cutoff=cutoff, exclusions=intra)
     e_full, f_full = full.evaluate(x, box)
+    assert np.abs(f_full[[0, n - 1]]).max() > 1e-2  # the ions are inside the cutoff of some atom
     e_sum, f_sum = 0.0, np.zeros_like(x)
     for part in ("near", "mid", "far"):
         pot = NonBonded(q, eps, sig, part=part, **kw)
         e, f = pot.evaluate(x, box)
-        ref = nonbonded_energy(x, q, eps, sig, 4.5, pot.alpha, COULOMB, box, intra,
-                               split=SPLITS["three"], part=part, groups=groups)
+        ref = nonbonded_energy(x, q, eps, sig, cutoff, pot.alpha, COULOMB, box, intra,
+                               split=radii, part=part, groups=groups)
         assert np.isclose(e, ref, rtol=1e-11, atol=1e-12), part
         some = [0, n - 1, 1, 2, 3]  # both ions and one water
 
