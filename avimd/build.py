@@ -144,6 +144,15 @@ def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7
 SPLIT_BY = ("atom", "molecule")
 
 
+def split_parts(split):
+    """The non-bonded subsystems a water ``split`` makes: none without one, ``near`` and
+    ``far`` for (r_in, r_out), and ``near``, ``mid`` and ``far`` for four radii."""
+    if split is None:
+        return ()
+    four = not isinstance(split, str) and hasattr(split, "__len__") and len(split) == 4
+    return ("near", "mid", "far") if four else ("near", "far")
+
+
 def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, split=None,
                      near_skin=None, split_by="atom"):
     """The usual split of flexible water into three subsystems, each on its own step (four or
@@ -186,8 +195,7 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
 
     from .topology import Topology
 
-    parts = () if split is None else (("near", "far") if len(split) != 4 else
-                                      ("near", "mid", "far"))
+    parts = split_parts(split)
     keys = ("bonds", "angles") + (parts or ("nonbonded",))
     missing = set(keys) - set(dt)
     if missing:
@@ -199,8 +207,8 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
     if near_skin is not None and split is None:
         raise InputError("water_subsystems: near_skin needs a split (there is no near part)")
     if split_by not in SPLIT_BY:
-        raise InputError(f"water_subsystems: split_by must be 'atom' or 'molecule', got "
-                         f"{split_by!r}")
+        raise InputError(f"water_subsystems: split_by must be "
+                         f"{' or '.join(repr(v) for v in SPLIT_BY)}, got {split_by!r}")
     groups = None
     if split is not None and split_by == "molecule":
         tags = atoms.get_tags()

@@ -33,6 +33,7 @@ import time as wallclock
 import numpy as np
 from ase import units
 
+from .build import split_parts
 from .config import Config, ConfigError
 from .diagnostics import broken_symmetries, mark_periodic
 from .subsystems import Subsystem
@@ -73,9 +74,7 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
                               "needs a [water] section")
         dt = dict(water["dt_fs"])
         slow = dt.pop("nonbonded", None)
-        three = isinstance(plan["split"], list) and len(plan["split"]) == 4
-        parts = ("near", "mid", "far") if three else ("near", "far")
-        water["dt_fs"] = {**dt, **{part: slow for part in parts}}
+        water["dt_fs"] = {**dt, **{part: slow for part in split_parts(plan["split"])}}
         water["split"] = plan["split"]
     for key in ("near_skin", "split_by"):  # what shapes a split
         if key in plan:

@@ -252,7 +252,7 @@ class Config:
     def subsystems(self, atoms, topology, universe):
         from potentials import REGISTRY
 
-        from .build import SPLIT_BY, water_subsystems
+        from .build import SPLIT_BY, split_parts, water_subsystems
         from .subsystems import Subsystem
 
         subs = []
@@ -260,9 +260,7 @@ class Config:
             w = self.data["water"]
             dt = w.get("dt_fs")
             split = w.get("split")
-            keys = {"bonds", "angles"} | ({"nonbonded"} if split is None else {"near", "far"})
-            if isinstance(split, list) and len(split) == 4:
-                keys.add("mid")
+            keys = {"bonds", "angles"} | set(split_parts(split) or ("nonbonded",))
             if not isinstance(dt, dict) or set(dt) != keys:
                 raise self.error("water.dt_fs", dt, f"a table with {', '.join(sorted(keys))}"
                                  + ("" if split is None else " (water.split is set)"))
