@@ -88,3 +88,14 @@ def check(root=None):
         return removed
     except OSError:
         return 0
+
+
+def cold(root=None):
+    """True when the event loop has no compiled copy on disk yet (a first run compiles the
+    kernels: about a minute of silence without a word from the caller)."""
+    root = Path(root if root is not None else Path(__file__).resolve().parent.parent)
+    try:
+        return not any(any(folder.glob("_loop.run_events-*.nbi"))
+                       for folder in _cache_dirs(root))
+    except OSError:
+        return False

@@ -8,9 +8,15 @@ One event of subsystem K at time t (Lew, Marsden, Ortiz and West 2003):
 4. reschedule: t_K = (j + 1) h_K, computed from the tick count j, never accumulated.
 
 The loop returns to Python only when it is done, when a Python potential is due, when a kernel asks
-for a larger workspace (neighbor-list overflow), when a force is non-finite, or after
-``max_events`` events (so long runs stay interruptible and can report progress). Each event also
-stores its energy and forces, for reports at its time.
+for a larger workspace (neighbor-list overflow), when a force is non-finite, when a drift moves a
+particle farther than ``max_dx`` (a run blowing up), or after ``max_events`` events (Python sizes
+that count to a wall-clock budget, so long runs stay interruptible and can report progress). Each
+event also stores its energy and forces, for reports at its time.
+
+Whatever makes the loop return, the event that stopped it has not been applied and its subsystem
+is still in the queue at its time. An exception raised by a kernel (a user kernel's bounds check)
+leaves the loop with that subsystem taken off the queue: Python rebuilds the queue from
+``next_t`` (:meth:`avimd.Simulation._advance`), which holds the same keys.
 
 Speed (benchmarks/dispatch.py): the arrays are owner-free views (no reference counting per
 event), kernels sit in local slots, and with many subsystems each event prefetches the data of
@@ -35,6 +41,7 @@ PYTHON_EVENT = 1
 OVERFLOW = 2
 NONFINITE = 3
 PAUSED = 4
+RUNAWAY = 5
 
 #: From this many subsystems on, each event prefetches the next event's data.
 LOOKAHEAD_SUBSYSTEMS = 2000
@@ -63,19 +70,28 @@ def _params(pk, k):
 
 
 @njit(cache=True, inline="always")
-def drift(pk, k, t, x, v, t_last, xl, fl):
-    """Drift subsystem k's particles to t, gather them into xl and zero fl; return their count."""
+def drift(pk, k, t, x, v, t_last, xl, fl, max_dx2):
+    """Drift subsystem k's particles to t, gather them into xl and zero fl.
+
+    Returns ``(n, a)``: their count and the first particle (global index) that moved farther
+    than sqrt(max_dx2) in this drift, or -1 (the test is a never-taken branch per particle)."""
     p0 = pk.part_ptr[k]
     n = pk.part_ptr[k + 1] - p0
+    far = -1
     for i in range(n):
         a = pk.part[p0 + i]
         dt = t - t_last[a]
+        d2 = 0.0
         for d in range(3):
-            x[a, d] += v[a, d] * dt
+            dx = v[a, d] * dt
+            d2 += dx * dx
+            x[a, d] += dx
             xl[i, d] = x[a, d]
             fl[i, d] = 0.0
         t_last[a] = t
-    return n
+        if d2 > max_dx2 and far < 0:
+            far = a
+    return n, far
 
 
 @njit(cache=True, inline="always")
@@ -154,7 +170,7 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
 
 @njit(cache=True)
 def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl, last_e,
-               last_f, t_keep, t_stop, max_events):
+               last_f, t_keep, t_stop, max_events, max_dx2):
     """Process events with t <= t_stop in (t, id) order.
 
     Events at t >= t_keep (those at the end time of the run, up to round-off) leave their energy
@@ -163,8 +179,12 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
 
     ``codes[kind]`` (:func:`direct_code`) says which kernels are called directly.
 
+    A drift that moves a particle farther than sqrt(max_dx2) [Å] returns RUNAWAY before the
+    forces are evaluated (the drift itself stays: positions are on their straight paths).
+
     Returns ``(status, k, particle, n_done)``: the status code, the subsystem concerned (or -1),
-    the offending particle for NONFINITE (or -1) and the number of events processed.
+    the offending particle for NONFINITE and RUNAWAY (or -1) and the number of events
+    processed.
     """
     pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
     x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
@@ -215,7 +235,10 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
             prefetch(pk.par_ptr, k_after)
             prefetch(wk.span, 4 * k_after)
             _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k_next)
-        n = drift(pk, k, t, x, v, t_last, xl, fl)
+        n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
+        if far >= 0:
+            insert(head, tail, nxt, next_t, inv_width, k, t)
+            return RUNAWAY, k, far, done
         iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
         fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
         terms, params, code = _terms(pk, k), _params(pk, k), codes[kind]

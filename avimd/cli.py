@@ -4,63 +4,72 @@
 embedded default: an open cluster of bead-spring chains whose bonds, angles and pair (LJ) terms
 are three subsystems on steps of 4, 6 and 10 fs (2 : 3 : 5, a non-nested ratio that r-RESPA cannot
 express). It ends with the conservation report of ``avimd check``.
+
+Exit status (every command): 0 success; 1 a conservation tolerance was exceeded; 2 bad input (a
+config, a file, an option or a value); 3 the simulation failed (non-finite forces, a blown-up run,
+a failing potential); 4 an I/O error while writing or reading; 5 out of memory; 130 interrupted
+(Ctrl-C). Each failure prints one line naming it on stderr, never a traceback.
+
+Nothing here imports Numba code until a command needs it: ``avimd --help`` answers at once.
 """
 
 import argparse
 import sys
-import time as wallclock
 
-from ase import units
+EXIT_OK, EXIT_TOLERANCE, EXIT_INPUT, EXIT_SIMULATION, EXIT_IO, EXIT_MEMORY = 0, 1, 2, 3, 4, 5
+EXIT_INTERRUPTED = 130
+FS_PER_PS = 1000.0
 
-from . import __version__
-from .config import DEFAULT_CONFIG, Config
-from .diagnostics import (broken_symmetries, conservation_table, exceeded, format_table,
-                          plot_series, read_series)
-from .errors import InputError
-
-PS = 1000 * units.fs
 
 
 def _cmd_run(args):
-    try:
-        config = Config.from_file(args.config) if args.config else \
-            Config.from_string(DEFAULT_CONFIG)
-        if args.duration is not None:
-            config.data.setdefault("run", {})["duration_ps"] = args.duration
-        if not args.quiet:
-            print(f"avimd {__version__}: {config.source}", file=sys.stderr)
-        start = wallclock.perf_counter()
-        sim, t, series = config.run(quiet=args.quiet, stream=sys.stderr)
-    except InputError as err:
-        print(f"avimd run: {err}", file=sys.stderr)
-        return 2
-    wall = wallclock.perf_counter() - start
+    from ase import units
+
+    from . import _cache_guard
+    from .config import DEFAULT_CONFIG, Config
+    from .diagnostics import broken_symmetries, conservation_table, exceeded, format_table
+
+    config = Config.from_file(args.config) if args.config else \
+        Config.from_string(DEFAULT_CONFIG)
+    if args.duration is not None:
+        config.data.setdefault("run", {})["duration_ps"] = args.duration
+    if not args.quiet:
+        print(f"avimd {_version()}: {config.source}", file=sys.stderr)
+        if _cache_guard.cold():
+            print("compiling kernels (first run only, about a minute)...", file=sys.stderr,
+                  flush=True)
+    sim, t, series = config.run(quiet=args.quiet, stream=sys.stderr, restart=args.restart)
     steps = ", ".join(f"{n} {s.dt / units.fs:g} fs" for n, s in zip(sim.names, sim.subsystems))
     evals = ", ".join(f"{k} {v}" for k, v in sim.force_evaluations.items())
+    wall, events = config.integration_seconds, config.integration_events
     print(f"{sim.n_atoms} atoms, {len(sim.subsystems)} subsystems ({steps})")
-    print(f"ran {sim.time / PS:g} ps: {sim.n_events} events in {wall:.2f} s "
-          f"({sim.n_events / wall:.3g} events/s); force evaluations: {evals}")
+    print(f"ran {sim.time / units.fs / FS_PER_PS:g} ps: {events} events in {wall:.2f} s of "
+          f"integration ({events / max(wall, 1e-9):.3g} events/s, set-up and compilation "
+          f"excluded); force evaluations: {evals}")
     rows = conservation_table(t, series, periodic=bool(sim.box.any()),
                               broken=broken_symmetries(sim.subsystems, sim.names))
-    print("conservation at the sampled times (momenta in amu Å / ASE time, energy in eV):")
+    print(_TABLE_HEADER)
     print(format_table(rows))
     bad = exceeded(rows, {"linear_momentum": args.tol_momentum,
                           "angular_momentum": args.tol_momentum,
                           "total_energy": args.tol_energy})
     if bad:
-        print(f"tolerance exceeded: {', '.join(bad)}", file=sys.stderr)
-        return 1
-    return 0
+        print(f"avimd run: tolerance exceeded: {', '.join(bad)}", file=sys.stderr)
+        return EXIT_TOLERANCE
+    return EXIT_OK
+
+
+_TABLE_HEADER = ("conservation at the sampled times (momenta in amu Å/ps and amu Å²/ps, energy "
+                 "in eV; 'max rel' is relative to the scale named in 'relative to')")
 
 
 def _cmd_check(args):
-    try:
-        t, series, periodic = read_series(args.file)
-    except InputError as err:
-        print(f"avimd check: {err}", file=sys.stderr)
-        return 2
+    from .diagnostics import conservation_table, exceeded, format_table, plot_series, read_series
+
+    t, series, periodic = read_series(args.file, dt_fs=args.dt)
     rows = conservation_table(t, series, periodic=periodic)
     print(f"{args.file}: {len(t)} frames, {t[-1] - t[0]:g} ps")
+    print(_TABLE_HEADER)
     print(format_table(rows))
     if args.plot:
         plot_series(t, series, args.plot)
@@ -69,53 +78,79 @@ def _cmd_check(args):
                   "total_energy": args.tol_energy}
     bad = exceeded(rows, {k: v for k, v in tolerances.items() if v is not None})
     if bad:
-        print(f"tolerance exceeded: {', '.join(bad)}", file=sys.stderr)
-        return 1
-    return 0
+        print(f"avimd check: tolerance exceeded: {', '.join(bad)}", file=sys.stderr)
+        return EXIT_TOLERANCE
+    return EXIT_OK
 
 
 def _cmd_compare(args):
     from . import compare as cmp
 
+    from .config import Config
+
     scheduler = args.scheduler or ("local" if args.dask else None)
-    try:
-        config = Config.from_file(args.config)
-        if args.scan:
-            plans, scan = cmp.scan_plans(config)
-            rows = cmp.compare(config, plans, scheduler=scheduler)
-        else:
-            rows = cmp.compare(config, scheduler=scheduler)
-    except InputError as err:
-        print(f"avimd compare: {err}", file=sys.stderr)
-        return 2
+    config = Config.from_file(args.config)
+    if args.scan:
+        plans, scan = cmp.scan_plans(config)
+        rows = cmp.compare(config, plans, scheduler=scheduler)
+    else:
+        rows = cmp.compare(config, scheduler=scheduler)
     print(cmp.format_rows(rows))
     if args.plot:
         (cmp.plot_scan(rows, scan, args.plot) if args.scan else cmp.plot_rows(rows, args.plot))
         print(f"plot written to {args.plot}")
-    return 0
+    return EXIT_OK
+
+
+def _version():
+    from . import __version__
+
+    return __version__
+
+
+def _positive_float(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0.0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
+    return value
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog="avimd", description=__doc__.split("\n")[0])
-    parser.add_argument("--version", action="version", version=f"avimd {__version__}")
+    parser = argparse.ArgumentParser(
+        prog="avimd", description=__doc__.split("\n")[0],
+        epilog="exit status: 0 ok, 1 tolerance exceeded, 2 bad input, 3 simulation failed, "
+               "4 I/O error, 5 out of memory, 130 interrupted")
+    parser.add_argument("--version", action="version", version=f"avimd {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a TOML config (default: the embedded system) and "
                                      "report conservation")
     run.add_argument("config", nargs="?", help="TOML run description (see avimd.config)")
-    run.add_argument("--duration", type=float, default=None,
+    run.add_argument("--duration", type=_positive_float, default=None,
                      help="simulated time [ps], overriding the config")
+    run.add_argument("--restart", metavar="CHECKPOINT", default=None,
+                     help="continue from a checkpoint of this config's run (bit for bit) up to "
+                          "the run's duration; outputs are appended to")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the report")
-    run.add_argument("--tol-momentum", type=float, default=1e-10,
-                     help="max relative momentum deviation before a nonzero exit")
-    run.add_argument("--tol-energy", type=float, default=1e-2,
-                     help="max relative energy deviation before a nonzero exit")
+    run.add_argument("--tol-momentum", type=_positive_float, default=1e-10,
+                     help="max momentum deviation relative to sum |m v| (and sum |x × m v|) "
+                          "before exit status 1")
+    run.add_argument("--tol-energy", type=_positive_float, default=1e-2,
+                     help="max energy deviation relative to the mean kinetic energy before "
+                          "exit status 1")
     run.set_defaults(func=_cmd_run)
     check = sub.add_parser("check", help="conservation report of a .traj or .h5md trajectory")
     check.add_argument("file", help="an ASE .traj or an avimd .h5md file")
-    check.add_argument("--tol-momentum", type=float, default=None,
-                       help="fail if a momentum's max relative deviation exceeds this")
-    check.add_argument("--tol-energy", type=float, default=None,
-                       help="fail if the energy's max relative deviation exceeds this")
+    check.add_argument("--tol-momentum", type=_positive_float, default=None,
+                       help="fail if a momentum's deviation relative to sum |m v| (or "
+                            "sum |x × m v|) exceeds this")
+    check.add_argument("--tol-energy", type=_positive_float, default=None,
+                       help="fail if the energy's deviation relative to the mean kinetic "
+                            "energy exceeds this")
+    check.add_argument("--dt", type=_positive_float, default=None, metavar="FS",
+                       help="time between frames [fs], for a .traj that stores no times")
     check.add_argument("--plot", metavar="PNG", help="draw the deviations against time")
     check.set_defaults(func=_cmd_check)
     comp = sub.add_parser("compare", help="the same system under several step plans "
@@ -133,7 +168,30 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    command = f"avimd {args.command}"
+    from .errors import InputError, SimulationError
+
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print(f"{command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except SimulationError as err:
+        print(f"{command}: simulation failed: {err}", file=sys.stderr)
+        return EXIT_SIMULATION
+    except (InputError, UnicodeDecodeError, OverflowError) as err:
+        print(f"{command}: {err}", file=sys.stderr)
+        return EXIT_INPUT
+    except MemoryError:
+        print(f"{command}: out of memory (a system or a run too large for this machine?)",
+              file=sys.stderr)
+        return EXIT_MEMORY
+    except OSError as err:
+        print(f"{command}: I/O error: {err}", file=sys.stderr)
+        return EXIT_IO
+    except ValueError as err:
+        print(f"{command}: bad input: {err}", file=sys.stderr)
+        return EXIT_INPUT
 
 
 if __name__ == "__main__":

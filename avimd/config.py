@@ -52,6 +52,7 @@ import numpy as np
 from ase import units
 
 from .errors import InputError
+from .io.paths import check_distinct
 
 FS = units.fs
 SCHEMA = {
@@ -87,7 +88,10 @@ class Config:
         if not path.is_file():
             raise ConfigError(f"config {str(path)!r} does not exist")
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except UnicodeDecodeError as err:
+            raise ConfigError(f"config {str(path)!r} is not a text (UTF-8 TOML) file: "
+                              f"{err}") from None
         except tomllib.TOMLDecodeError as err:
             raise ConfigError(f"config {str(path)!r} is not valid TOML: {err}") from err
         return cls(data, str(path), path.parent)
@@ -223,8 +227,12 @@ class Config:
             (kind, value), = spec.items()
             if kind == "range":
                 if not (isinstance(value, list) and len(value) == 2
-                        and all(isinstance(v, int) for v in value)):
+                        and all(isinstance(v, int) and not isinstance(v, bool)
+                                for v in value)):
                     raise self.error(f"{key}.range", value, "[start, stop] integers")
+                if not 0 <= value[0] < value[1] <= n:
+                    raise self.error(f"{key}.range", value, f"[start, stop] with 0 <= start < "
+                                     f"stop <= {n} (the system has {n} atoms)")
                 idx = np.arange(n)[value[0]:value[1]]
             elif kind == "element":
                 idx = np.flatnonzero(np.array(atoms.get_chemical_symbols()) == value)
@@ -339,89 +347,169 @@ class Config:
 
             ZeroRotation(atoms)
 
+    def flag(self, key, value):
+        """A TOML boolean, strictly: the string "false" is an error, not True."""
+        if not isinstance(value, bool):
+            raise self.error(key, value, "true or false (a TOML boolean, unquoted)")
+        return value
+
     def run_settings(self):
+        """``(duration, sync, outputs)``, every key and every combination checked."""
         r = self.data.get("run", {})
         duration = self.number("run.duration_ps", r.get("duration_ps", 1.0)) * 1000 * FS
         sync = self.number("run.sync_fs", r.get("sync_fs", 10.0)) * FS
+        if sync > duration * (1 + 1e-12):
+            raise self.error("run.sync_fs", sync / FS, f"at most run.duration_ps = "
+                             f"{duration / (1000 * FS):g} ps (one sample interval is longer "
+                             "than the run)")
+        n_sync = duration / sync
+        if abs(n_sync - round(n_sync)) > 1e-9 * max(1.0, n_sync):
+            lo, hi = math.floor(n_sync) * sync, math.ceil(n_sync) * sync
+            raise self.error("run.duration_ps", duration / (1000 * FS),
+                             f"a whole number of run.sync_fs = {sync / FS:g} fs intervals "
+                             f"(e.g. {lo / (1000 * FS):g} or {hi / (1000 * FS):g} ps); the run "
+                             "is sampled at its sync points")
         o = self.data.get("output", {})
-        out = {"overwrite": bool(o.get("overwrite", False))}
+        out = {"overwrite": self.flag("output.overwrite", o.get("overwrite", False))}
         for key in ("traj", "h5md", "checkpoint"):
             if key in o:
                 out[key] = self.path(f"output.{key}", o[key], must_exist=False)
-        for key, default in (("interval_fs", None), ("checkpoint_interval_fs", None)):
-            value = o.get(key, default)
+        try:
+            check_distinct({f"output.{k}": out.get(k) for k in ("traj", "h5md", "checkpoint")})
+        except InputError as err:
+            raise ConfigError(f"config {self.source}: {err}") from None
+        if "checkpoint_interval_fs" in o and "checkpoint" not in o:
+            raise ConfigError(f"config {self.source}: output.checkpoint_interval_fs needs "
+                              "output.checkpoint (the file to write)")
+        if "interval_fs" in o and "traj" not in o and "h5md" not in o:
+            raise ConfigError(f"config {self.source}: output.interval_fs needs output.traj or "
+                              "output.h5md (a trajectory to write)")
+        for key in ("interval_fs", "checkpoint_interval_fs"):
+            value = o.get(key)
             if value is not None:
                 every = self.number(f"output.{key}", value) * FS
                 ratio = every / sync
                 if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
                     raise self.error(f"output.{key}", value,
                                      f"a multiple of run.sync_fs = {sync / FS:g}")
+                if every > duration * (1 + 1e-12):
+                    raise self.error(f"output.{key}", value,
+                                     f"at most the run, {duration / FS:g} fs")
                 out[key] = int(round(ratio))
         return duration, sync, out
 
     # --------------------------------------------------------------- running
-    def prepare(self):
+    def prepare(self, restart=None):
         """Build everything (atoms, subsystems, simulation, writers) or raise: nothing is
-        written or run before this succeeds."""
+        written or run before this succeeds. With ``restart`` (a checkpoint of this config's
+        run), the simulation continues from it and the trajectories are appended to."""
         from .io.paths import check_output_path
         from .simulation import Simulation
 
         atoms, topology, universe = self.build_atoms()
+        if len(atoms) == 0:
+            raise ConfigError(f"config {self.source}: [system] has no atoms")
         self.velocities(atoms)
         subs = self.subsystems(atoms, topology, universe)
         duration, sync, out = self.run_settings()
         for key in ("traj", "h5md", "checkpoint"):
             if key in out:
-                check_output_path(out[key], f"output.{key}", overwrite=out["overwrite"])
-        sim = Simulation(atoms, subs)
+                appended = restart is not None and key != "checkpoint"
+                check_output_path(out[key], f"output.{key}",
+                                  overwrite=out["overwrite"] or appended or
+                                  (restart is not None and key == "checkpoint"))
+        if restart is not None:
+            sim = Simulation.from_checkpoint(self.path("--restart", str(restart)) if not
+                                             Path(restart).is_absolute() else restart,
+                                             subsystems=subs, atoms=atoms)
+            done = sim.time / sync
+            if abs(done - round(done)) > 1e-6 or sim.time > duration * (1 + 1e-12):
+                raise ConfigError(f"config {self.source}: checkpoint {str(restart)!r} is at "
+                                  f"t = {sim.time / FS:g} fs, not at a sync point of this run "
+                                  f"(run.sync_fs = {sync / FS:g}) within its "
+                                  f"{duration / FS:g} fs")
+        else:
+            sim = Simulation(atoms, subs)
+        limit = 2.0 ** 62 / sim._queue.inv_width[0]
+        if duration >= limit:
+            raise self.error("run.duration_ps", duration / (1000 * FS),
+                             f"a run the event queue can hold for these steps (< "
+                             f"{limit / (1000 * FS):.3g} ps)")
         return sim, duration, sync, out
 
-    def run(self, quiet=False, stream=sys.stdout):
-        """Run; return ``(simulation, times_ps, series)`` sampled every ``sync_fs``."""
-        from ase.io import Trajectory
+    def run(self, quiet=False, stream=sys.stdout, restart=None):
+        """Run; return ``(simulation, times_ps, series)`` sampled every ``sync_fs``.
 
+        With ``restart``, continue from that checkpoint to the run's duration (bit for bit
+        the uninterrupted run); frames written after the checkpoint's time are dropped from the
+        trajectories before they are appended to. The integration's own wall time and event
+        count are left in ``integration_seconds`` and ``integration_events``."""
         from .io.h5md import H5MDWriter
+        from .io.traj import TrajWriter
 
-        sim, duration, sync, out = self.prepare()
+        sim, duration, sync, out = self.prepare(restart=restart)
+        append = restart is not None
         writers = []
-        if "traj" in out:
-            writers.append(Trajectory(str(out["traj"]), "w"))
-        if "h5md" in out:
-            writers.append(H5MDWriter(out["h5md"], sim, overwrite=out["overwrite"]))
+        try:
+            if "traj" in out:
+                writers.append(TrajWriter(out["traj"], sim, append=append,
+                                          overwrite=out["overwrite"]))
+            if "h5md" in out:
+                writers.append(H5MDWriter(out["h5md"], sim, overwrite=out["overwrite"],
+                                          append=append))
+        except BaseException:
+            for w in writers:
+                w.close()
+            raise
         every = out.get("interval_fs", 1)
         ckpt_every = out.get("checkpoint_interval_fs")
         n_sync = max(1, int(round(duration / sync)))
-        series = {"linear_momentum": [], "angular_momentum": [], "total_energy": []}
+        first = int(round(sim.time / sync))
+        series = {"linear_momentum": [], "angular_momentum": [], "total_energy": [],
+                  "momentum_scale": [], "angular_momentum_scale": [], "kinetic_energy": []}
         times = []
 
         def sample():
+            from .diagnostics import momentum_scales
+
             times.append(sim.time / (1000 * FS))
-            series["linear_momentum"].append(sim.linear_momentum())
-            series["angular_momentum"].append(sim.angular_momentum())
+            ps = 1000 * FS
+            series["linear_momentum"].append(sim.linear_momentum() * ps)
+            series["angular_momentum"].append(sim.angular_momentum() * ps)
             series["total_energy"].append(sim.total_energy())
+            series["kinetic_energy"].append(sim.kinetic_energy())
+            p_scale, l_scale = momentum_scales(sim.get_positions(), sim.masses, sim._v)
+            series["momentum_scale"].append(p_scale * ps)
+            series["angular_momentum_scale"].append(l_scale * ps)
 
         from ._progress import Progress
         from .simulation import _write_all
 
         sample()
-        _write_all(writers, sim)
+        if not append:
+            _write_all(writers, sim)
         e0 = series["total_energy"][0]
-        progress = Progress(n_sync * sync / (1000 * FS), disable=quiet, stream=stream)
-        start = wallclock.perf_counter()
+        progress = Progress((n_sync - first) * sync / (1000 * FS), disable=quiet,
+                            stream=stream)
+        wall = 0.0
         events0 = sim.n_events
         try:
-            for i in range(1, n_sync + 1):
+            for i in range(first + 1, n_sync + 1):
+                start = wallclock.perf_counter()
                 sim.run(sync)
+                wall += wallclock.perf_counter() - start
                 sample()
                 if i % every == 0:
                     _write_all(writers, sim)
                 if ckpt_every and i % ckpt_every == 0:
                     sim.save_checkpoint(out["checkpoint"], overwrite=True)
-                wall = wallclock.perf_counter() - start
                 drift = (series["total_energy"][-1] - e0) / max(abs(e0), 1e-300)
-                progress.update(times[-1], (sim.n_events - events0) / max(wall, 1e-9), drift)
+                progress.update(times[-1] - times[0], (sim.n_events - events0) / max(wall, 1e-9),
+                                drift)
         finally:
             progress.close()
+            self.integration_seconds = wall
+            self.integration_events = sim.n_events - events0
             for w in writers:
                 w.close()
         if "checkpoint" in out and not ckpt_every:
@@ -456,6 +544,6 @@ dt_fs = 10.0
 parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
 
 [run]
-duration_ps = 100.0
+duration_ps = 99.96
 sync_fs = 60.0
 """

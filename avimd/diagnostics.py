@@ -7,19 +7,42 @@ norm of the deviation from the first sample).
 import numpy as np
 
 
-def deviation(t, values):
+#: What each quantity's relative deviation is measured against (the series key holding it, and
+#: the name the report prints). A momentum is judged against its scale, sum |m v| or
+#: sum |x × m v|, not its initial value (zero for a run with zero net momentum); the energy
+#: against the mean kinetic energy, so the energy zero does not matter.
+SCALES = {"linear_momentum": ("momentum_scale", "sum|m v|"),
+          "angular_momentum": ("angular_momentum_scale", "sum|x×m v|"),
+          "total_energy": ("kinetic_energy", "mean KE")}
+
+
+def momentum_scales(positions, masses, velocities):
+    """``(sum_a |m_a v_a|, sum_a |x_a × m_a v_a|)``: the scales of the total momenta, against
+    which their round-off is judged."""
+    p = masses[:, None] * velocities
+    return (float(np.linalg.norm(p, axis=1).sum()),
+            float(np.linalg.norm(np.cross(positions, p), axis=1).sum()))
+
+
+def deviation(t, values, scale=None):
     """Statistics of a conserved quantity's deviation from its first sample.
 
     Returns a dict with ``initial`` (value at t[0]), ``max_abs`` (max |x(t) - x(t0)|, norm for
-    vectors), ``max_rel`` (max_abs / |x(t0)|, NaN when the initial value is zero) and
+    vectors), ``max_rel`` (max_abs / scale, NaN without a positive scale), ``scale`` and
     ``drift_rate`` (slope of a least-squares line through the deviation, per unit of t; for
-    vectors the norm of the per-component slopes).
+    vectors the norm of the per-component slopes). ``scale`` defaults to |x(t0)|.
     """
     t = np.asarray(t, dtype=float)
     v = np.asarray(values, dtype=float)
+    if len(t) == 0 or len(v) != len(t):
+        from .errors import InputError
+
+        raise InputError(f"a series needs one value per sample time: {len(v)} values for "
+                         f"{len(t)} times")
     dev = v - v[0]
     absdev = np.linalg.norm(dev, axis=1) if v.ndim == 2 else np.abs(dev)
-    scale = np.linalg.norm(v[0]) if v.ndim == 2 else abs(v[0])
+    if scale is None:
+        scale = np.linalg.norm(v[0]) if v.ndim == 2 else abs(v[0])
     if len(t) > 1 and np.ptp(t) > 0:
         slope = np.polyfit(t - t[0], dev, 1)[0]
         drift = float(np.linalg.norm(slope)) if v.ndim == 2 else float(slope)
@@ -28,7 +51,7 @@ def deviation(t, values):
     return {"initial": v[0].copy() if v.ndim == 2 else float(v[0]),
             "max_abs": float(absdev.max()),
             "max_rel": float(absdev.max() / scale) if scale > 0 else float("nan"),
-            "drift_rate": drift}
+            "scale": float(scale), "drift_rate": drift}
 
 
 def conservation_table(t, series, periodic=False, broken=None):
@@ -39,8 +62,14 @@ def conservation_table(t, series, periodic=False, broken=None):
     angular momentum is marked as not conserved under periodic boundaries. Marked rows are
     reported but never fail a tolerance."""
     broken = mark_periodic(broken, periodic)
-    return [(name, deviation(t, series[name]), broken.get(name, ""))
-            for name in ("linear_momentum", "angular_momentum", "total_energy") if name in series]
+    rows = []
+    for name in ("linear_momentum", "angular_momentum", "total_energy"):
+        if name not in series:
+            continue
+        key, _ = SCALES[name]
+        scale = float(np.mean(series[key])) if key in series and len(series[key]) else None
+        rows.append((name, deviation(t, series[name], scale=scale), broken.get(name, "")))
+    return rows
 
 
 def mark_periodic(broken, periodic):
@@ -65,14 +94,17 @@ def broken_symmetries(subsystems, names):
 
 def format_table(rows, time_unit="ps"):
     """A plain-text report of :func:`conservation_table` rows."""
-    lines = [f"{'quantity':<18} {'initial':>14} {'max |dev|':>11} {'max rel':>10} "
-             f"{'drift / ' + time_unit:>12}  note"]
+    lines = [f"{'quantity':<18} {'unit':<12} {'initial':>14} {'max |dev|':>11} {'max rel':>10} "
+             f"{'relative to':>12} {'drift / ' + time_unit:>12}  note"]
+    units = {"linear_momentum": "amu Å/ps", "angular_momentum": "amu Å²/ps",
+             "total_energy": "eV"}
     for name, s, note in rows:
         init = s["initial"]
         init_s = f"{np.linalg.norm(init):14.6g}" if np.ndim(init) else f"{init:14.8g}"
         rel = "-" if np.isnan(s["max_rel"]) else f"{s['max_rel']:10.2e}"
-        lines.append(f"{name:<18} {init_s} {s['max_abs']:11.3e} {rel:>10} "
-                     f"{s['drift_rate']:12.3e}  {note}".rstrip())
+        against = SCALES[name][1] if name in SCALES else "|initial|"
+        lines.append(f"{name:<18} {units.get(name, ''):<12} {init_s} {s['max_abs']:11.3e} "
+                     f"{rel:>10} {against:>12} {s['drift_rate']:12.3e}  {note}".rstrip())
     return "\n".join(lines)
 
 
@@ -89,9 +121,12 @@ def exceeded(rows, tolerances):
     return bad
 
 
-def read_series(path):
+def read_series(path, dt_fs=None):
     """``(time_ps, series, periodic)`` of the conserved quantities stored in a ``.traj`` or
-    ``.h5md`` file (momenta from the stored momenta / observables, energy kinetic + potential)."""
+    ``.h5md`` file (momenta from the stored momenta / observables, energy kinetic + potential),
+    with their scales (:data:`SCALES`). Momenta are in amu Å/ps (and amu Å²/ps) from either
+    format. The time comes from the file (avimd's ``avimd_time``, ASE MD's ``time`` in the
+    frame info); a ``.traj`` without either needs ``dt_fs``, the time between frames."""
     from pathlib import Path
 
     from .errors import InputError
@@ -103,8 +138,9 @@ def read_series(path):
         from .io.h5md import read_h5md_observables
 
         t, obs, periodic = read_h5md_observables(path)
-        series = {k: obs[k] for k in ("linear_momentum", "angular_momentum", "total_energy")
-                  if k in obs}
+        wanted = ("linear_momentum", "angular_momentum", "total_energy") + tuple(
+            key for key, _ in SCALES.values())
+        series = {k: obs[k] for k in wanted if k in obs}
         return t, series, periodic
     import ase.io
     from ase import units
@@ -115,10 +151,33 @@ def read_series(path):
         raise InputError(f"{str(path)!r} cannot be read as a trajectory: {err}") from err
     if not frames:
         raise InputError(f"{str(path)!r} holds no frames")
-    t = np.array([f.info.get("avimd_time", i) for i, f in enumerate(frames)]) / (1000 * units.fs)
-    p = np.array([f.get_momenta().sum(axis=0) for f in frames])
-    ang = np.array([np.cross(f.positions, f.get_momenta()).sum(axis=0) for f in frames])
-    series = {"linear_momentum": p, "angular_momentum": ang}
+    ps = 1000 * units.fs
+    info_time = [f.info.get("avimd_time", f.info.get("time")) for f in frames]
+    if all(x is not None for x in info_time):
+        t = np.array(info_time, dtype=float) / ps
+    elif dt_fs is not None:
+        t = np.arange(len(frames)) * float(dt_fs) / 1000.0
+    else:
+        hint = ""
+        try:
+            from ase.io.trajectory import Trajectory
+
+            with Trajectory(str(path)) as tr:
+                step = (tr.description or {}).get("timestep")
+            if step:
+                hint = (f" (its MD step is {step / units.fs:g} fs, but frames may be written "
+                        "every few steps)")
+        except Exception:
+            pass
+        raise InputError(f"{str(path)!r} stores no time in its frames (neither avimd_time nor "
+                         f"ASE's time){hint}: give the time between frames with --dt FS")
+    p = np.array([f.get_momenta().sum(axis=0) for f in frames]) * ps
+    ang = np.array([np.cross(f.positions, f.get_momenta()).sum(axis=0) for f in frames]) * ps
+    scales = np.array([momentum_scales(f.positions, f.get_masses(), f.get_velocities())
+                       for f in frames]) * ps
+    series = {"linear_momentum": p, "angular_momentum": ang,
+              "momentum_scale": scales[:, 0], "angular_momentum_scale": scales[:, 1],
+              "kinetic_energy": np.array([f.get_kinetic_energy() for f in frames])}
     if all(f.calc is not None and "energy" in f.calc.results for f in frames):
         series["total_energy"] = np.array([f.get_kinetic_energy() + f.calc.results["energy"]
                                            for f in frames])

@@ -5,7 +5,7 @@ from ase.md.md import MolecularDynamics
 
 from .errors import InputError
 from .io.h5md import H5MDWriter
-from .io.paths import check_output_path
+from .io.paths import check_distinct, check_output_path, check_overwrite_flag
 from .simulation import Simulation
 from .subsystems import Subsystem
 
@@ -33,7 +33,11 @@ class AVI(MolecularDynamics):
     h5md : str or Path, optional
         Attach an :class:`~avimd.H5MDWriter` every ``loginterval`` steps.
     h5md_options : dict, optional
-        Keyword arguments of the H5MD writer (fields, compression, precision, overwrite).
+        Keyword arguments of the H5MD writer (fields, compression, precision).
+    overwrite : bool
+        Replace existing ``trajectory``, ``h5md`` and ``logfile`` files. Default False: an
+        existing output file is an error, raised before any file is opened (the rule of every
+        avimd output: ``.traj``, H5MD and checkpoints).
     simulation : avimd.Simulation, optional
         Continue an existing simulation (used by :meth:`from_checkpoint`).
 
@@ -48,12 +52,18 @@ class AVI(MolecularDynamics):
     """
 
     def __init__(self, atoms, timestep, subsystems=None, trajectory=None, logfile=None,
-                 loginterval=1, h5md=None, h5md_options=None, simulation=None, **kwargs):
-        for path, what in ((trajectory, "trajectory"), (h5md, "H5MD file")):
+                 loginterval=1, h5md=None, h5md_options=None, simulation=None, overwrite=False,
+                 **kwargs):
+        check_overwrite_flag(overwrite, "AVI: overwrite")
+        options = dict(h5md_options or {})
+        if "overwrite" in options:
+            raise InputError("AVI: give overwrite to AVI itself (one rule for every output), "
+                             "not in h5md_options")
+        log = logfile if isinstance(logfile, str) and logfile != "-" else None
+        check_distinct({"trajectory": trajectory, "h5md": h5md, "logfile": log})
+        for path, what in ((trajectory, "trajectory"), (h5md, "H5MD file"), (log, "logfile")):
             if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
-                check_output_path(path, what, overwrite=True)
-        if isinstance(logfile, str) and logfile != "-":
-            check_output_path(logfile, "logfile", overwrite=True)
+                check_output_path(path, what, overwrite=overwrite)
         if simulation is None:
             if subsystems is None:
                 if atoms.calc is None:
@@ -69,7 +79,7 @@ class AVI(MolecularDynamics):
                          loginterval=loginterval, **kwargs)
         self.h5md = None
         if h5md is not None:
-            self.h5md = H5MDWriter(h5md, self, **(h5md_options or {}))
+            self.h5md = H5MDWriter(h5md, self, overwrite=overwrite, **options)
             self.attach(self.h5md, interval=loginterval)
 
     def _publish(self, atoms=None):

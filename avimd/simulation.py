@@ -1,9 +1,10 @@
 """The simulation: particle state, subsystems and the run/report cycle around the event loop."""
 
 import math
+import time as wallclock
 
 import numpy as np
-from ase import Atoms
+from ase import Atoms, units
 from ase.calculators.singlepoint import SinglePointCalculator
 from numba.typed import List
 
@@ -14,9 +15,22 @@ from .errors import InputError, SimulationError, where
 from .subsystems import Work, grown, pack, resolve, split_work
 from .system import arrays_from_atoms, box_lengths
 
-#: Events processed per call into compiled code before Python gets control back (interrupts,
-#: progress); large enough that the return costs nothing measurable.
-EVENTS_PER_CALL = 1 << 20
+#: Wall-clock time [s] the compiled loop runs before Python gets control back (Ctrl-C, progress,
+#: the kinetic-energy watch): the event count of each call is sized from the rate of the last
+#: ones, between MIN_EVENTS_PER_CALL and MAX_EVENTS_PER_CALL.
+CALL_SECONDS = 0.1
+MIN_EVENTS_PER_CALL = 64
+MAX_EVENTS_PER_CALL = 1 << 24
+
+#: Default of ``Simulation(max_displacement=...)`` [Å]: a particle drifting farther than this in
+#: one event stops the run (a step far too long for its forces).
+MAX_DISPLACEMENT = 5.0
+
+#: Default of ``Simulation(runaway_factor=...)``: a run stops when the kinetic energy exceeds
+#: this many times its value at the start of the run (or the kinetic energy of
+#: RUNAWAY_FLOOR_K kelvin, if larger: a run started at rest).
+RUNAWAY_FACTOR = 1e4
+RUNAWAY_FLOOR_K = 10.0
 
 #: Relative tolerance (of the smallest step) under which an event time counts as equal to the
 #: end of a run: such an event is processed in that run, and the subsystem counts as synchronized.
@@ -24,6 +38,8 @@ TIME_TOLERANCE = 1e-9
 
 
 def _nonnegative(value, what):
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        raise InputError(f"run: {what} must be a number [ASE time units], got {value!r}")
     try:
         d = float(value)
     except (TypeError, ValueError):
@@ -43,6 +59,14 @@ def _write_all(writers, sim):
             w.write(sim.get_atoms())
         else:
             w()
+
+
+def _list(indices, most=8):
+    """``[3, 7, 9]`` or ``[3, 7, ... (120 in all)]``: particle indices for a message."""
+    idx = [int(i) for i in np.asarray(indices).ravel()]
+    if len(idx) <= most:
+        return str(idx)
+    return "[" + ", ".join(map(str, idx[:most])) + f", ... ({len(idx)} in all)]"
 
 
 class Simulation:
@@ -89,9 +113,33 @@ class Simulation:
     True
     """
 
-    def __init__(self, atoms, subsystems):
+    def __init__(self, atoms, subsystems, *, max_displacement=MAX_DISPLACEMENT,
+                 runaway_factor=RUNAWAY_FACTOR):
         self._setup(atoms, subsystems)
+        self.set_runaway_limits(max_displacement, runaway_factor)
         self._advance(0.0)  # the half kicks at t = 0
+
+    def set_runaway_limits(self, max_displacement=MAX_DISPLACEMENT,
+                           runaway_factor=RUNAWAY_FACTOR):
+        """How a run that blows up is detected (each limit ``None`` to switch it off).
+
+        Parameters
+        ----------
+        max_displacement : float or None
+            Largest distance [Å] a particle may drift in one event; farther stops the run
+            before that event's forces are applied.
+        runaway_factor : float or None
+            Largest growth of the kinetic energy within one ``run`` call, relative to its value
+            at the start of the call (or to the kinetic energy of ``RUNAWAY_FLOOR_K`` kelvin).
+        """
+        for value, what in ((max_displacement, "max_displacement"),
+                            (runaway_factor, "runaway_factor")):
+            if value is not None and (isinstance(value, bool) or not isinstance(
+                    value, (int, float, np.integer, np.floating)) or not value > 0.0):
+                raise InputError(f"Simulation: {what} must be a number > 0 or None, "
+                                 f"got {value!r}")
+        self._max_dx2 = math.inf if max_displacement is None else float(max_displacement) ** 2
+        self._runaway_factor = math.inf if runaway_factor is None else float(runaway_factor)
 
     def _setup(self, atoms, subsystems):
         """Validate and compile; the state is at t = 0 before any event."""
@@ -99,10 +147,21 @@ class Simulation:
             raise InputError(f"atoms must be an ase.Atoms, got {type(atoms).__name__}")
         x, v, m = arrays_from_atoms(atoms)
         self._numbers = atoms.get_atomic_numbers().copy()
+        # what the atoms carried besides the state (charges, tags, bonds in info...): reported
+        # atoms and trajectories keep it, so their output can be fed back as input
+        state = {"numbers", "positions", "momenta", "masses"}
+        self._carried_arrays = {k: np.array(a) for k, a in atoms.arrays.items()
+                                if k not in state}
+        self._carried_info = {k: (np.array(val) if isinstance(val, np.ndarray) else val)
+                              for k, val in atoms.info.items() if k != "avimd_time"}
         self._cell = atoms.get_cell().array.copy()
         self._pbc = atoms.get_pbc().copy()
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
+        for k, (s, p) in enumerate(zip(self.subsystems, particles)):
+            check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
+            if check is not None:
+                check(p, x, self.box, where(self.names[k], k))
         self._kernels = List.empty_list(KERNEL_TYPE)
         slots, kinds = {}, []
         for s in self.subsystems:
@@ -135,6 +194,11 @@ class Simulation:
         self._tol = TIME_TOLERANCE * float(self._packed.h.min())
         self._time = 0.0
         self._report = None
+        self._failed = None  # the SimulationError that stopped the run, if one did
+        self._unkept = False  # True: the events at ``time`` did not keep their forces
+        self._events_per_call = 4096  # resized to CALL_SECONDS of wall time per call
+        self._max_dx2 = MAX_DISPLACEMENT ** 2
+        self._runaway_factor = RUNAWAY_FACTOR
 
     # ------------------------------------------------------------------ running
     @property
@@ -175,6 +239,10 @@ class Simulation:
             Output interval [ASE time units] (default: only at the end of the run).
         """
         d = _nonnegative(duration, "duration")
+        writers = list(writers) if writers is not None else []
+        for w in writers:  # before anything runs
+            if not (getattr(w, "sim", None) is self or hasattr(w, "write") or callable(w)):
+                raise InputError(f"run: writer {w!r} has no write() method and is not callable")
         if interval is None:
             self._advance(self._time + d)
             _write_all(writers, self)
@@ -190,38 +258,181 @@ class Simulation:
             self._advance(start + d)
             _write_all(writers, self)
 
+    @property
+    def failed(self):
+        """The :class:`~avimd.SimulationError` that stopped this simulation, or None.
+
+        A failed simulation can still be reported and checkpointed (its state is the one just
+        before the failing event), but every later :meth:`run` raises."""
+        return self._failed
+
     def _advance(self, t_end):
+        if self._failed is not None:
+            raise SimulationError(f"this simulation stopped at t = {self._time / units.fs:.6g} fs "
+                                  f"after an error and cannot run on: {self._failed}; build a "
+                                  "new one (or load a checkpoint)", time=self._failed.time,
+                                  subsystem=self._failed.subsystem,
+                                  particle=self._failed.particle)
         t_stop = t_end + self._tol
         limit = 2.0 ** 62 / self._queue.inv_width[0]  # the queue's bucket indices are int64
         if t_stop >= limit:
-            raise InputError(f"run: t = {t_end:.6g} (ASE time units) is beyond the longest run "
-                             f"the event queue can hold for these steps, {limit:.3g}")
-        while True:
-            status, k, a, _ = _loop.run_events(
-                self._kernels, self._codes, self._packed, self._work, self._x, self._v,
-                self._t_last, self._inv_m, self._j, self._next_t, self._queue, self._xl, self._fl,
-                self._last_e, self._last_f, t_end - self._tol, t_stop, EVENTS_PER_CALL)
-            if status == _loop.DONE:
-                break
-            if status == _loop.PAUSED:
-                continue
-            if status == _loop.OVERFLOW:  # the event is retried with a larger workspace
-                self._grow(k)
-            elif status == _loop.PYTHON_EVENT:
-                self._python_event(k)
-            else:
-                self._report = None
-                raise self._nonfinite(k, a, self._next_t[k])
+            raise InputError(f"run: t = {t_end / units.fs:.6g} fs is beyond the longest run "
+                             f"the event queue can hold for these steps, "
+                             f"{limit / units.fs:.3g} fs")
+        # the kinetic-energy watch (not for the t = 0 half kicks: nothing is integrated yet)
+        ke_limit = self._runaway_factor * max(self._kinetic_avi(), 1.5 * self.n_atoms *
+                                              units.kB * RUNAWAY_FLOOR_K) if t_end > 0 else \
+            math.inf
+        try:
+            while True:
+                n_call = self._events_per_call
+                start = wallclock.perf_counter()
+                try:
+                    status, k, a, done = _loop.run_events(
+                        self._kernels, self._codes, self._packed, self._work, self._x, self._v,
+                        self._t_last, self._inv_m, self._j, self._next_t, self._queue, self._xl,
+                        self._fl, self._last_e, self._last_f, t_end - self._tol, t_stop, n_call,
+                        self._max_dx2)
+                except Exception as err:  # raised in a kernel: the queue lost that subsystem
+                    raise self._fail(self._kernel_exception(err)) from err
+                if status == _loop.PAUSED:
+                    wall = wallclock.perf_counter() - start
+                    rate = done / max(wall, 1e-6)
+                    self._events_per_call = int(min(max(rate * CALL_SECONDS, MIN_EVENTS_PER_CALL),
+                                                    MAX_EVENTS_PER_CALL))
+                if math.isfinite(ke_limit) and done and self._kinetic_avi() > ke_limit:
+                    raise self._fail(self._runaway_energy(ke_limit))
+                if status == _loop.DONE:
+                    break
+                if status == _loop.PAUSED:
+                    continue
+                if status == _loop.OVERFLOW:  # the event is retried with a larger workspace
+                    self._grow(k)
+                elif status == _loop.PYTHON_EVENT:
+                    self._python_event(k)
+                elif status == _loop.RUNAWAY:
+                    raise self._fail(self._runaway_drift(k, a))
+                else:
+                    raise self._fail(self._nonfinite(k, a, self._next_t[k]))
+        except SimulationError as err:  # a Python potential's, or one of the above
+            if self._failed is None:
+                self._fail(err)
+            raise
+        except KeyboardInterrupt:
+            # stop at the last event processed: the state is consistent there, and a later run
+            # continues the same event sequence
+            self._time = max(self._time, self._last_event_time())
+            self._report = None
+            self._unkept = True  # the last events ran before t_keep: their forces were not kept
+            raise
         self._time = t_end
         self._report = None
+        self._unkept = False
+
+    def _last_event_time(self):
+        ticked = self._j > 0
+        return float(((self._j[ticked] - 1) * self._packed.h[ticked]).max()) if \
+            ticked.any() else 0.0
+
+    def _kinetic_avi(self):
+        return 0.5 * float(np.einsum("a,ad,ad->", self.masses, self._v, self._v))
+
+    def _fail(self, err):
+        """Mark the simulation failed (every later run raises ``err``); its reported time is
+        its last event's, where the state is consistent."""
+        self._failed = err
+        self._time = max(self._time, self._last_event_time())
+        self._report = None
+        self._unkept = True
+        return err
+
+    def _earliest(self):
+        """The subsystem with the earliest pending event (the (t, k) order of the queue)."""
+        return int(np.lexsort((np.arange(len(self._next_t)), self._next_t))[0])
+
+    def _kernel_exception(self, err):
+        # the failing subsystem was taken off the queue; its key is still in next_t, so a
+        # rebuilt queue is the one before the failing event
+        self._queue = schedule.build(self._packed.h, self._next_t)
+        k = self._earliest()
+        t = float(self._next_t[k])
+        part = self._particles_of(k)
+        return SimulationError(
+            f"{where(self.names[k], k)} failed at t = {t / units.fs:.6g} fs (event "
+            f"{self._j[k]} of that subsystem, on its {len(part)} particles "
+            f"{_list(part)}): {type(err).__name__}: {err}", time=t, subsystem=self.names[k],
+            particle=None)
+
+    def _particles_of(self, k):
+        return self._packed.part[self._packed.part_ptr[k]:self._packed.part_ptr[k + 1]]
 
     def _nonfinite(self, k, a, t):
-        part = f" on particle {a}" if a >= 0 else ""
+        part = self._particles_of(k)
+        bad = part[~np.isfinite(self._fl[:len(part)]).all(axis=1)]
+        if bad.size:
+            what = f"a non-finite force on particles {_list(bad)}"
+        else:
+            what = "a non-finite energy"
+        close = self._closest_pair(part)
+        hint = (f" (particles {close[0]} and {close[1]} are {close[2]:.3g} Å apart)"
+                if close is not None and close[2] < 0.5 else "")
         return SimulationError(
-            f"{where(self.names[k], k)} produced a non-finite force or energy{part} at "
-            f"t = {t:.6g} (ASE time units; event {self._j[k]} of that subsystem): the run "
-            "stopped before applying it (step too large, overlapping atoms or bad parameters?)",
-            time=float(t), subsystem=self.names[k], particle=int(a) if a >= 0 else None)
+            f"{where(self.names[k], k)} produced {what} at t = {t / units.fs:.6g} fs (event "
+            f"{self._j[k]} of that subsystem){hint}: the run stopped before applying it (step "
+            "too large, overlapping atoms or bad parameters?)",
+            time=float(t), subsystem=self.names[k],
+            particle=int(bad[0]) if bad.size else (int(a) if a >= 0 else None))
+
+    def _closest_pair(self, part):
+        """(a, b, distance [Å]) of the closest pair among ``part`` (minimum image), if small."""
+        if len(part) < 2 or len(part) > 4000:
+            return None
+        x = self._x[part]
+        with np.errstate(all="ignore"):  # a blown-up state may overflow here
+            d = x[:, None, :] - x[None, :, :]
+            box = self.box
+            per = box > 0
+            d[..., per] -= box[per] * np.rint(d[..., per] / box[per])
+            r = np.sqrt((d * d).sum(-1))
+        r[~np.isfinite(r)] = np.inf
+        r[np.diag_indices(len(part))] = np.inf
+        i, j = np.unravel_index(np.argmin(r), r.shape)
+        return int(part[min(i, j)]), int(part[max(i, j)]), float(r[i, j])
+
+    def _steps_on(self, a):
+        """``[(h, k)]`` of the subsystems acting on particle a, longest step first."""
+        pk = self._packed
+        on = [k for k in range(len(self.subsystems))
+              if a in pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]]
+        return sorted(((float(pk.h[k]), k) for k in on), reverse=True)
+
+    def _runaway_drift(self, k, a):
+        t = float(self._next_t[k])
+        limit = math.sqrt(self._max_dx2)
+        speed = float(np.linalg.norm(self._v[a]))
+        steps = self._steps_on(a)
+        h, kl = steps[0]
+        return SimulationError(
+            f"run blown up: particle {a} drifted more than {limit:g} Å in one event of "
+            f"{where(self.names[k], k)} at t = {t / units.fs:.6g} fs (speed {speed / units.fs:.3g}"
+            f" Å/fs); the step of {where(self.names[kl], kl)}, {h / units.fs:g} fs, is probably "
+            "too long (the longest acting on it). Raise the limit with "
+            "Simulation(max_displacement=...) if such moves are real.",
+            time=t, subsystem=self.names[k], particle=int(a))
+
+    def _runaway_energy(self, ke_limit):
+        ke = self._kinetic_avi()
+        t = self._last_event_time()
+        k = int(np.argmax(self._packed.h))
+        a = int(np.argmax(np.einsum("ad,ad->a", self._v, self._v) * self.masses))
+        return SimulationError(
+            f"run blown up: the kinetic energy reached {ke:.4g} eV by t = {t / units.fs:.6g} fs, "
+            f"more than {self._runaway_factor:g} times its value at the start of the run "
+            f"(limit {ke_limit:.4g} eV; fastest particle {a}); a step is probably too long, "
+            f"most likely the longest, {where(self.names[k], k)} at "
+            f"{self._packed.h[k] / units.fs:g} fs. Raise the limit with "
+            "Simulation(runaway_factor=...) if the heating is real.",
+            time=t, subsystem=self.names[k], particle=a)
 
     def _grow(self, k):
         """Enlarge subsystem k's workspace after a kernel overflow (the event is then retried)."""
@@ -230,12 +441,15 @@ class Simulation:
     def _python_event(self, k):
         """An event of a Python potential (ASE calculator): drift, evaluate, kick, reschedule."""
         t = float(self._next_t[k])
-        n = _loop.drift(self._packed, k, t, self._x, self._v, self._t_last, self._xl, self._fl)
+        n, far = _loop.drift(self._packed, k, t, self._x, self._v, self._t_last, self._xl,
+                             self._fl, self._max_dx2)
+        if far >= 0:
+            raise self._fail(self._runaway_drift(k, far))
         energy, forces = self._python_energy_forces(k, self._xl[:n])
         self._fl[:n] = forces
         bad = _loop.kick(self._packed, k, self._v, self._inv_m, self._j, self._fl, n)
         if bad >= 0 or not math.isfinite(energy):
-            raise self._nonfinite(k, bad, t)
+            raise self._fail(self._nonfinite(k, bad, t))
         _loop.keep(self._packed, k, energy, self._fl, n, self._last_e, self._last_f)
         _loop.reschedule(self._packed, k, self._j, self._next_t, self._queue)
 
@@ -264,7 +478,7 @@ class Simulation:
         pk = self._packed
         nk = len(self.subsystems)
         # subsystems that ticked at this time reuse their event's energy and forces
-        stale = ~_loop.ticked_at(pk.h, self._j, self._time, self._tol)
+        stale = ~_loop.ticked_at(pk.h, self._j, self._time, self._tol) | self._unkept
         compiled_stale = bool((stale & (pk.kinds >= 0)).any())
         # a fresh evaluation must not touch the run's neighbor lists: it gets copies
         work = Work(*(a.copy() for a in self._work)) if compiled_stale else self._work
@@ -272,9 +486,14 @@ class Simulation:
             energies = np.zeros(nk)
             forces = np.zeros_like(xr)
             dv = np.zeros_like(xr)
-            k = _loop.evaluate(self._kernels, pk, work, xr, self._inv_m, self._j, self._time,
-                               self._tol, stale, self._last_e, self._last_f, energies, forces,
-                               dv, self._xl, self._fl)
+            try:
+                k = _loop.evaluate(self._kernels, pk, work, xr, self._inv_m, self._j,
+                                   self._time, self._tol, stale, self._last_e, self._last_f,
+                                   energies, forces, dv, self._xl, self._fl)
+            except Exception as err:  # raised in a kernel: nothing of the run was changed
+                raise SimulationError(f"evaluating the state at t = {self._time / units.fs:.6g} "
+                                      f"fs failed in a kernel: {type(err).__name__}: {err}",
+                                      time=self._time) from err
             if k < 0:
                 break
             work = grown(work, k, self.subsystems[k].potential)
@@ -305,10 +524,16 @@ class Simulation:
 
     def get_atoms(self):
         """An :class:`ase.Atoms` of the synchronized state at ``time``, with a
-        SinglePointCalculator holding the potential energy and forces."""
+        SinglePointCalculator holding the potential energy and forces, and everything else the
+        input atoms carried (charges, tags, ``info`` such as bonds and angles); the time
+        [ASE time units] is in ``info["avimd_time"]``."""
         xr, vr, forces, energies = self._state()
         atoms = Atoms(numbers=self._numbers, positions=xr, cell=self._cell, pbc=self._pbc,
                       masses=self.masses)
+        for key, value in getattr(self, "_carried_arrays", {}).items():
+            atoms.arrays[key] = value.copy()
+        atoms.info.update({k: (v.copy() if isinstance(v, np.ndarray) else v)
+                           for k, v in getattr(self, "_carried_info", {}).items()})
         atoms.set_velocities(vr)
         atoms.info["avimd_time"] = self._time
         atoms.calc = SinglePointCalculator(atoms, energy=float(energies.sum()),

@@ -48,7 +48,7 @@ def _events(pk, wk, x, v, t_last, inv_m, j, next_t, q, xl, fl, n_events, level):
     for _ in range(n_events):
         k, b = peek(q.head, next_t, w, b)
         if level >= 2:
-            n = drift(pk, k, next_t[k], x, v, t_last, xl, fl)
+            n, _ = drift(pk, k, next_t[k], x, v, t_last, xl, fl, np.inf)
             if level >= 3:
                 iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
                 fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
@@ -95,10 +95,10 @@ def main():
         loop_args = (sim._kernels, sim._codes, sim._packed, sim._work, sim._x, sim._v,
                      sim._t_last, sim._inv_m, sim._j, sim._next_t, sim._queue, sim._xl, sim._fl,
                      sim._last_e, sim._last_f, np.inf, np.inf)
-        _loop.run_events(*loop_args, 1000)
+        _loop.run_events(*loop_args, 1000, np.inf)
         restart()
         t0 = time.perf_counter()
-        status, _, _, done = _loop.run_events(*loop_args, n)
+        status, _, _, done = _loop.run_events(*loop_args, n, np.inf)
         ns = (time.perf_counter() - t0) / done * 1e9
         assert status == _loop.PAUSED and done == n
         print(f"{n_bonds:>6} subsystems, {'avimd event loop':<28}: {ns:6.0f} ns/event")

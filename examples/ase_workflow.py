@@ -25,7 +25,8 @@ atoms, bonds, angles = polymer_cluster(n_chains=6, n_beads=10)
 
 # 2. run: one ASE step = 60 fs of simulated time, all events inside it in compiled code
 dyn = AVI(atoms, timestep=60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
-          trajectory=str(out / "md.traj"), logfile=str(out / "md.log"), loginterval=5)
+          trajectory=str(out / "md.traj"), logfile=str(out / "md.log"), loginterval=5,
+          overwrite=True)  # a re-run replaces its own outputs (the default refuses)
 dyn.run(args.steps)
 
 # 3. read the trajectory back with plain ASE

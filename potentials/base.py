@@ -5,11 +5,27 @@ object never runs per event. For each subsystem it produces, once, the arrays of
 convention (:mod:`potentials.kernel`): local term indices, parameter rows and workspaces.
 """
 
+import inspect
+import os
+
 import numpy as np
 
 from avimd.errors import InputError
 
-from .kernel import as_kernel_arrays
+from .kernel import KERNEL_SIGNATURE, as_kernel_arrays
+
+#: The kernel convention as a user reads it in error messages.
+SIGNATURE_TEXT = ("@njit(potentials.KERNEL_SIGNATURE, cache=True)\n"
+                  "def kernel(x, box, idx, params, iwork, fwork, forces) -> float:\n"
+                  "    x: float64[:, ::1] (n, 3) [Å]; box: float64[::1] (3,) [Å]; "
+                  "idx: int64[:, ::1] (m, arity);\n"
+                  "    params: float64[:, ::1] (rows, p); iwork: int64[::1]; "
+                  "fwork: float64[::1];\n"
+                  "    forces: float64[:, ::1] (n, 3), add -dV/dx [eV/Å]; "
+                  "return the energy V [eV] (a float)")
+
+#: Environment switch: AVIMD_CHECK_KERNELS=1 makes every CustomPotential checked (check=True).
+CHECK_ENV = "AVIMD_CHECK_KERNELS"
 
 
 class Potential:
@@ -189,6 +205,12 @@ class CustomPotential(Potential):
         Sizes of the integer and float workspaces (``iwork[0]`` is the status word).
     translation_invariant, rotation_invariant : bool
         Declare the symmetries, used by diagnostics to decide what is conserved.
+    check : bool, optional
+        Run the kernel with Numba's bounds checking (an index past an array raises IndexError,
+        reported as a SimulationError naming the subsystem) and validate its output once when
+        the simulation is built (finite energy and forces, forces = -dV/dx by finite
+        differences, zero net force if translation invariant, purity). Slower: for developing a
+        kernel. Default: the environment variable ``AVIMD_CHECK_KERNELS=1``, else False.
 
     Examples
     --------
@@ -207,22 +229,95 @@ class CustomPotential(Potential):
     """
 
     def __init__(self, kernel, params=None, terms=None, iwork_size=1, fwork_size=0,
-                 translation_invariant=True, rotation_invariant=True, name=None):
+                 translation_invariant=True, rotation_invariant=True, name=None, check=None):
         if not hasattr(kernel, "py_func"):
             raise InputError(f"CustomPotential: kernel {kernel!r} is not a Numba @njit function; "
-                             "decorate it with @njit(potentials.KERNEL_SIGNATURE, cache=True)")
-        self.kernel = kernel
+                             f"write it as\n{SIGNATURE_TEXT}")
         self.name = name or kernel.__name__
-        p = np.zeros((1, 0)) if params is None else np.asarray(params, dtype=np.float64)
-        self._params_array = p.reshape(1, -1) if p.ndim == 1 else p
-        self.terms = None if terms is None else np.ascontiguousarray(terms, dtype=np.int64)
-        if self.terms is not None and self.terms.ndim != 2:
-            raise InputError(f"CustomPotential {self.name!r}: terms must be 2-D, "
-                             f"got shape {self.terms.shape}")
+        owner = f"CustomPotential {self.name!r}"
+        _compile_for_convention(kernel, owner)
+        if check is None:
+            check = os.environ.get(CHECK_ENV, "").strip().lower() in ("1", "true", "yes", "on")
+        if not isinstance(check, (bool, np.bool_)):
+            raise InputError(f"{owner}: check must be True or False, got {check!r}")
+        self.check = bool(check)
+        self.user_kernel = kernel
+        self.kernel = _bounds_checked(kernel) if self.check else kernel
+        try:
+            p = np.zeros((1, 0)) if params is None else np.asarray(params, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"{owner}: params must be a numeric array, got {params!r}") from None
+        if p.ndim > 2:
+            raise InputError(f"{owner}: params must be 1-D or 2-D, got shape {p.shape}")
+        self._params_array = p.reshape(1, -1) if p.ndim <= 1 else p
+        if terms is not None:
+            t = np.asarray(terms)
+            if t.ndim != 2 or (t.size and not np.issubdtype(t.dtype, np.integer)):
+                raise InputError(f"{owner}: terms must be a 2-D array of integer atom indices, "
+                                 f"got {t.dtype} array of shape {t.shape}")
+            self.terms = np.ascontiguousarray(t, dtype=np.int64)
+        else:
+            self.terms = None
+        for value, what in ((iwork_size, "iwork_size"), (fwork_size, "fwork_size")):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise InputError(f"{owner}: {what} must be an integer >= 0, got {value!r}")
         self.iwork_size = max(int(iwork_size), 1)
         self.fwork_size = int(fwork_size)
-        self.translation_invariant = translation_invariant
-        self.rotation_invariant = rotation_invariant
+        self.translation_invariant = bool(translation_invariant)
+        self.rotation_invariant = bool(rotation_invariant)
+
+    def self_check(self, particles, positions, box, where):
+        """With ``check=True``: run the kernel once, bounds-checked, on the subsystem's own
+        arrays and validate what it returns (a finite energy, finite forces summing to zero
+        when translation invariant, forces equal to -dV/dx by central differences, the same
+        result on a second call). Raises :class:`InputError` naming ``where``."""
+        if not self.check:
+            return
+        owner = f"{where}: custom kernel {self.name!r} (check=True)"
+        idx, params, iw, fw = self.kernel_arrays(particles, positions, box)
+        x = np.ascontiguousarray(positions[particles], dtype=np.float64)
+
+        def call(xx):
+            f = np.zeros_like(xx)
+            try:
+                e = self.kernel(xx, box, idx, params, iw.copy(), fw.copy(), f)
+            except Exception as err:
+                hint = (" (no params were given: params is an empty (1, 0) array)"
+                        if params.size == 0 else f" (params has shape {params.shape})")
+                raise InputError(f"{owner} failed: {type(err).__name__}: {err}{hint}; idx has "
+                                 f"shape {idx.shape}, x and forces {x.shape}, iwork "
+                                 f"{iw.shape}, fwork {fw.shape}") from err
+            return e, f
+
+        energy, forces = call(x)
+        if not np.isfinite(energy):
+            raise InputError(f"{owner} returned a non-finite energy {energy!r}")
+        bad = np.flatnonzero(~np.isfinite(forces).all(axis=1))
+        if bad.size:
+            raise InputError(f"{owner} returned a non-finite force on local particle {bad[0]} "
+                             f"(global {particles[bad[0]]}): {forces[bad[0]].tolist()}")
+        again, forces2 = call(x)
+        if again != energy or not np.array_equal(forces, forces2):
+            raise InputError(f"{owner} is not a pure function of x: two calls gave energies "
+                             f"{energy!r} and {again!r}")
+        scale = np.abs(forces).sum() + 1e-300
+        if self.translation_invariant and np.abs(forces.sum(axis=0)).max() > 1e-8 * scale:
+            raise InputError(f"{owner}: declared translation_invariant but its forces sum to "
+                             f"{forces.sum(axis=0).tolist()} eV/Å (pass "
+                             "translation_invariant=False if it is not)")
+        rng = np.random.default_rng(0)
+        for _ in range(min(6, x.size)):
+            i, d = int(rng.integers(len(x))), int(rng.integers(3))
+            h = 1e-5 * max(1.0, abs(x[i, d]))
+            xp, xm = x.copy(), x.copy()
+            xp[i, d] += h
+            xm[i, d] -= h
+            fd = -(call(xp)[0] - call(xm)[0]) / (2 * h)
+            tol = 1e-4 * max(abs(fd), abs(forces[i, d])) + 1e-6 * scale / x.size + 1e-9
+            if abs(fd - forces[i, d]) > tol:
+                raise InputError(f"{owner}: the force on local particle {i}, axis {d}, is "
+                                 f"{forces[i, d]:.6g} eV/Å but -dV/dx by central differences "
+                                 f"is {fd:.6g}: forces must be -dV/dx (added into forces)")
 
     def default_particles(self, n_atoms):
         if self.terms is not None:
@@ -251,3 +346,45 @@ class CustomPotential(Potential):
         if self.terms is not None:
             out["terms"] = self.terms
         return out
+
+
+def _compile_for_convention(kernel, owner):
+    """Compile ``kernel`` for KERNEL_SIGNATURE, or raise an InputError that shows the
+    convention (not a raw Numba typing error later, at Simulation(...))."""
+    try:
+        n_args = len(inspect.signature(kernel.py_func).parameters)
+    except (TypeError, ValueError):
+        n_args = 7
+    if n_args != 7:
+        raise InputError(f"{owner}: the kernel takes {n_args} arguments, the convention has 7; "
+                         f"write it as\n{SIGNATURE_TEXT}")
+    sig = KERNEL_SIGNATURE
+    compiled = [s for s in kernel.nopython_signatures if tuple(s.args) == tuple(sig.args)]
+    if not compiled:
+        try:
+            kernel.compile(sig)
+        except Exception as err:
+            first = str(err).strip().splitlines()
+            detail = " ".join(line.strip() for line in first[:6] if line.strip())
+            raise InputError(f"{owner}: the kernel does not compile for the kernel convention "
+                             f"({type(err).__name__}: {detail[:600]}); it must read\n"
+                             f"{SIGNATURE_TEXT}") from None
+        compiled = [s for s in kernel.nopython_signatures if tuple(s.args) == tuple(sig.args)]
+    ret = compiled[0].return_type
+    if ret != sig.return_type:
+        raise InputError(f"{owner}: the kernel returns {ret}, the convention returns the energy "
+                         f"as float64 (return energy); it must read\n{SIGNATURE_TEXT}")
+
+
+_CHECKED = {}
+
+
+def _bounds_checked(kernel):
+    """The same Python function compiled with Numba's bounds checking (an out-of-range index
+    raises IndexError instead of reading or writing past an array)."""
+    from numba import njit
+
+    key = kernel.py_func
+    if key not in _CHECKED:
+        _CHECKED[key] = njit(KERNEL_SIGNATURE, boundscheck=True)(kernel.py_func)
+    return _CHECKED[key]

@@ -13,7 +13,7 @@ from .base import TermPotential
 from .kernel import KERNEL_SIGNATURE, add_pair_force, minimum_image
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum 1/2 k (r - r0)^2; idx rows (i, j), params rows (k, r0)."""
     energy = 0.0
@@ -34,7 +34,7 @@ def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum 1/2 k (theta - theta0)^2; idx rows (i, j, k) with j the vertex, params (k, theta0)."""
     energy = 0.0
@@ -79,7 +79,7 @@ def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l), params (k, n, phi0).
 

@@ -9,7 +9,7 @@ from .base import Potential
 from .kernel import KERNEL_SIGNATURE
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def uniform_field_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = -sum_a F_a . x_a with one force row for all particles or one row per particle."""
     per_particle = params.shape[0] > 1

@@ -21,6 +21,8 @@ moved by more than half the skin since then (so no pair can cross the cutoff uns
 pairs (bonded neighbours) never enter the list; without exclusions the check is skipped.
 """
 
+import math
+
 import numba
 import numpy as np
 from numba import njit
@@ -83,18 +85,21 @@ def _grid(x, box, r_list):
     width = np.ones(3)
     nc = np.ones(3, np.int64)
     min_cells = 2 * CELL_DIVISIONS + 1
+    # at most a few cells per particle (sparse open systems): counted in floating point, so an
+    # open system 1e7 Å wide (1e21 cells at the list radius) cannot overflow int64
+    max_cells = 4.0 * n + 125.0
     for d in range(3):
         if box[d] > 0.0:
             extent = box[d]
         else:
             lo[d] = x[:, d].min() if n else 0.0
             extent = (x[:, d].max() - lo[d]) if n else 0.0
-        c = int(extent * CELL_DIVISIONS / r_list) if r_list > 0.0 else 1
+        c = min(extent * CELL_DIVISIONS / r_list, max_cells) if r_list > 0.0 else 1.0
+        c = max(math.floor(c), 1.0)
         if box[d] > 0.0 and c < min_cells:
-            c = 1
-        nc[d] = max(c, 1)
-    # keep the grid no larger than a few cells per particle (sparse open systems)
-    while nc[0] * nc[1] * nc[2] > 4 * n + 125:
+            c = 1.0
+        nc[d] = np.int64(c)
+    while float(nc[0]) * float(nc[1]) * float(nc[2]) > max_cells:
         for d in range(3):
             if nc[d] > 1:
                 nc[d] = max(nc[d] // 2, 1)

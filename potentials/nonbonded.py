@@ -213,7 +213,7 @@ def _group_major(x, params, u, derive, m):
 REACH_MARGIN = 0.25
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     """One part of a split by groups: every atom pair (closer than the cutoff) of every two
     groups, weighted by the part's switch of the distance R of their centres, over a Verlet
@@ -314,7 +314,7 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + DSF Coulomb over the Verlet list, plus scaled 1-4 pairs from ``idx``.
 

@@ -105,21 +105,21 @@ def _pair_rows(form, x, box, p, iwork, off0, order0, nb0, r_start, r_stop, force
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift, threads,
     share, shares]."""
     return _pair_energy_forces(FORM_LJ, x, box, params, iwork, fwork, forces)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
     """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0, threads, share,
     shares]."""
     return _pair_energy_forces(FORM_LJ_MDF, x, box, params, iwork, fwork, forces)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH)
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def morse_kernel(x, box, idx, params, iwork, fwork, forces):
     """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift, threads, share, shares]."""
     return _pair_energy_forces(FORM_MORSE, x, box, params, iwork, fwork, forces)
@@ -377,7 +377,7 @@ def _positive(value, name, owner):
     return v
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
+@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
 def _pair_energy_forces_threads(form, x, box, params, iwork, fwork, forces):
     """:func:`_pair_energy_forces` over threads: each thread owns a block of i and a private
     force buffer (no shared writes: Numba does not detect prange races), then one reduction."""
@@ -411,19 +411,19 @@ def _pair_energy_forces_threads(form, x, box, params, iwork, fwork, forces):
     return energies.sum()
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def lj_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones on all Numba threads (``LennardJones(..., threads=True)``)."""
     return _pair_energy_forces_threads(FORM_LJ, x, box, params, iwork, fwork, forces)
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def morse_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Morse on all Numba threads (``Morse(..., threads=True)``)."""
     return _pair_energy_forces_threads(FORM_MORSE, x, box, params, iwork, fwork, forces)
 
 
-@njit(KERNEL_SIGNATURE, cache=True)
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def lj_mdf_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Tapered Lennard-Jones on all Numba threads."""
     return _pair_energy_forces_threads(FORM_LJ_MDF, x, box, params, iwork, fwork, forces)

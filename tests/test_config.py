@@ -99,7 +99,7 @@ select = { mdanalysis = "index 0:4" }
 parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5, exclusions = "exclusions" }
 
 [run]
-duration_ps = 0.1
+duration_ps = 0.09
 sync_fs = 30.0
 """
     sim, t, series = Config.from_file(write_config(tmp_path, text)).run(quiet=True)
@@ -139,6 +139,30 @@ parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
     (lambda s: s.replace("interval_fs = 10.0", "interval_fs = 2.5"),
      r"output.interval_fs = 2.5: expected a multiple of run.sync_fs = 1"),
     (lambda s: s + "\n[thermostat]\nT = 3\n", r"unknown section \[thermostat\]"),
+    # combinations that were accepted, or failed only after a file was created
+    (lambda s: s.replace("[output]", '[output]\noverwrite = "false"'),
+     r"output.overwrite = 'false': expected true or false \(a TOML boolean"),
+    (lambda s: s.replace("w.h5md", "w.traj"), r"output.traj and output.h5md are the same file"),
+    (lambda s: s.replace("w.npz", "w.h5md"), r"output.h5md and output.checkpoint are the same"),
+    (lambda s: "\n".join(l for l in s.splitlines() if not l.startswith("checkpoint =")),
+     r"output.checkpoint_interval_fs needs output.checkpoint"),
+    (lambda s: "\n".join(l for l in s.splitlines() if not l.startswith(("traj =", "h5md ="))),
+     r"output.interval_fs needs output.traj or output.h5md"),
+    (lambda s: s.replace("sync_fs = 1.0", "sync_fs = 70.0"),
+     r"run.sync_fs = 70.0: expected at most run.duration_ps = 0.05 ps"),
+    (lambda s: s.replace("duration_ps = 0.05", "duration_ps = 0.0505"),
+     r"run.duration_ps = 0.0505: expected a whole number of run.sync_fs = 1 fs intervals "
+     r"\(e.g. 0.05 or 0.051 ps\)"),
+    (lambda s: s.replace('{ element = "O" }', "{ range = [0, 30] }"),
+     r"subsystems\[0\].select.range = \[0, 30\]: expected .*stop <= 24 \(the system has 24"),
+    (lambda s: s.replace('{ element = "O" }', "{ range = [5, 2] }"),
+     r"subsystems\[0\].select.range = \[5, 2\]"),
+    (lambda s: s.replace("duration_ps = 0.05", "duration_ps = 1e20").replace(
+        "sync_fs = 1.0", "sync_fs = 1e19").replace("interval_fs = 10.0", "interval_fs = 1e19")
+        .replace("checkpoint_interval_fs = 25.0", "checkpoint_interval_fs = 1e19"),
+     r"run.duration_ps = 1e\+20: expected a run the event queue can hold"),
+    (lambda s: s.replace("interval_fs = 10.0", "interval_fs = 100.0"),
+     r"output.interval_fs = 100.0: expected at most the run, 50 fs"),
 ])
 def test_config_errors_name_key_value_and_expectation(tmp_path, edit, message):
     path = write_config(tmp_path, edit(WATER.format(d=tmp_path)))
@@ -164,12 +188,13 @@ def test_default_run_is_the_embedded_config(capsys):
     out = capsys.readouterr().out
     assert "96 atoms, 3 subsystems (bonds 4 fs, angles 6 fs, lj 10 fs)" in out
     row = next(line for line in out.splitlines() if line.startswith("linear_momentum"))
-    assert float(row.split()[3]) < 1e-12  # max relative deviation
+    assert row.split()[1:3] == ["amu", "Å/ps"]
+    assert float(row.split()[5]) < 1e-12  # max deviation relative to sum |m v|
 
 
 def test_progress_bar_ends_at_the_run_length_without_warnings(capsys, recwarn):
-    # the main job: 1667 sync intervals of 60 fs, whose summed time passes the bar's total by
-    # round-off
+    # the main job: 1666 sync intervals of 60 fs (99.96 ps), whose summed time passes the bar's
+    # total by round-off
     assert main(["run"]) == 0
     err = capsys.readouterr().err
     assert "100%" in err and "100/100 ps" in err

@@ -90,7 +90,7 @@ def test_custom_potential_rejects_plain_python_functions():
     def not_jitted(x, box, idx, params, iwork, fwork, forces):
         return 0.0
 
-    with pytest.raises(InputError, match="not a Numba @njit function"):
+    with pytest.raises(InputError, match=r"not a Numba @njit function(.|\n)*def kernel\(x, box"):
         CustomPotential(not_jitted)
 
 
@@ -115,3 +115,114 @@ def test_directly_called_built_in_kernels_equal_the_pointer_path():
     assert np.array_equal(runs[0].get_positions(), runs[1].get_positions())
     assert np.array_equal(runs[0].get_velocities(), runs[1].get_velocities())
     assert runs[0].potential_energy() == runs[1].potential_energy()
+
+
+# ------------------------------------------------------------- signature and checked mode
+def three_args(x, box, idx):
+    return 0.0
+
+
+def returns_nothing(x, box, idx, params, iwork, fwork, forces):
+    for i in range(x.shape[0]):
+        forces[i, 0] -= x[i, 0]
+
+
+def bad_types(x, box, idx, params, iwork, fwork, forces):
+    return "energy"
+
+
+@pytest.mark.parametrize("func, why", [
+    (three_args, r"takes 3 arguments, the convention has 7"),
+    (returns_nothing, r"does not compile for the kernel convention|returns none"),
+    (bad_types, r"does not compile for the kernel convention"),
+])
+def test_wrong_kernels_fail_at_construction_showing_the_convention(func, why):
+    with pytest.raises(InputError, match=why) as err:
+        CustomPotential(njit(func))
+    assert "def kernel(x, box, idx, params, iwork, fwork, forces) -> float" in str(err.value)
+
+
+@njit(cache=True)
+def reads_params(x, box, idx, params, iwork, fwork, forces):
+    energy = 0.0
+    for i in range(x.shape[0]):
+        energy += params[0, 0] * x[i, 0]
+        forces[i, 0] -= params[0, 0]
+    return energy
+
+
+@njit(cache=True)
+def writes_past_forces(x, box, idx, params, iwork, fwork, forces):
+    energy = 0.0
+    for i in range(x.shape[0] + 1):
+        forces[i, 0] -= 0.0
+    return energy
+
+
+@njit(cache=True)
+def wrong_sign(x, box, idx, params, iwork, fwork, forces):
+    energy = 0.0
+    for i in range(x.shape[0]):
+        energy += 0.5 * x[i, 0] ** 2
+        forces[i, 0] += x[i, 0]
+    return energy
+
+
+def _two_atoms():
+    atoms = Atoms("Ar2", positions=[(0.3, 0, 0), (3.9, 0.1, 0)])
+    return atoms
+
+
+@pytest.mark.parametrize("kernel, message", [
+    (reads_params, r"subsystem 'mine' \(#0\): custom kernel 'reads_params' \(check=True\) "
+                   r"failed: IndexError.*no params were given"),
+    (writes_past_forces, r"subsystem 'mine' \(#0\): custom kernel 'writes_past_forces' .*"
+                         r"IndexError"),
+    (wrong_sign, r"the force on local particle \d, axis 0, is .* central differences"),
+])
+def test_checked_mode_catches_what_the_fast_path_reads_as_garbage(kernel, message):
+    pot = CustomPotential(kernel, check=True, translation_invariant=False)
+    with pytest.raises(InputError, match=message):
+        Simulation(_two_atoms(), [Subsystem(pot, 1.0, name="mine")])
+    # unchecked, the same kernel runs (reading whatever lies past the arrays)
+    assert not CustomPotential(kernel, translation_invariant=False).check
+
+
+def test_checked_mode_by_environment_and_net_force_check(monkeypatch):
+    monkeypatch.setenv("AVIMD_CHECK_KERNELS", "1")
+    trap = CustomPotential(trap_kernel, params=[[0.3, 0, 0, 0]])  # says translation invariant
+    assert trap.check
+    with pytest.raises(InputError, match=r"declared translation_invariant but its forces sum"):
+        Simulation(_two_atoms(), [Subsystem(trap, 1.0)])
+    ok = CustomPotential(trap_kernel, params=[[0.3, 0, 0, 0]], translation_invariant=False)
+    sim = Simulation(_two_atoms(), [Subsystem(ok, 1.0)])  # a correct kernel passes, and runs
+    sim.run(50.0)
+    fast = Simulation(_two_atoms(), [Subsystem(CustomPotential(
+        trap_kernel, params=[[0.3, 0, 0, 0]], translation_invariant=False, check=False), 1.0)])
+    fast.run(50.0)
+    assert np.array_equal(sim.get_positions(), fast.get_positions())
+
+
+@njit(cache=True)
+def index_past_after_a_while(x, box, idx, params, iwork, fwork, forces):
+    energy = 0.0
+    n = x.shape[0] + (1 if x[0, 0] > 1.0 else 0)  # reads past x once particle 0 passes 1 Å
+    for i in range(n):
+        energy += 0.01 * x[i, 0] ** 2
+        forces[i, 0] -= 0.02 * x[i, 0]
+    return energy
+
+
+def test_checked_kernel_out_of_bounds_in_the_loop_is_a_simulation_error():
+    from avimd import SimulationError
+
+    atoms = _two_atoms()
+    atoms.set_velocities([(0.5, 0, 0), (0, 0, 0)])
+    pot = CustomPotential(index_past_after_a_while, check=True, translation_invariant=False,
+                          rotation_invariant=False)
+    sim = Simulation(atoms, [Subsystem(pot, 1.0 * units.fs, name="mine")])
+    with pytest.raises(SimulationError, match=r"subsystem 'mine' \(#0\) failed at t = .* fs .*"
+                                              r"IndexError"):
+        sim.run(100 * units.fs)
+    with pytest.raises(SimulationError, match="cannot run on"):
+        sim.run(1.0)

@@ -130,10 +130,16 @@ def test_blown_up_run_stops_with_time_and_subsystem():
     atoms = Atoms("Ar3", positions=[(0, 0, 0), (1.1, 0, 0), (9.0, 0, 0)])
     subs = [Subsystem(HarmonicBond([(0, 1)], k=1000.0, r0=1.0), 4.0, name="bond"),
             Subsystem(LennardJones(0.0104, 3.4, cutoff=8.0), 1.0, particles=[1, 2], name="lj")]
-    sim = Simulation(atoms, subs)
+    sim = Simulation(atoms, subs, max_displacement=None, runaway_factor=None)
     with pytest.raises(SimulationError, match=r"subsystem 'bond' \(#0\) produced a non-finite "
-                                              r"force or energy.* at t = ") as err:
+                                              r"force on particles \[0, 1\] at t = ") as err:
         sim.run(1e4)
     assert err.value.subsystem == "bond" and 0 < err.value.time < 1e4
     # the failing kick was not applied: velocities stay finite
     assert np.isfinite(sim._v).all()
+    # with the runaway watch on (the default), the same run stops long before overflow
+    sim = Simulation(atoms, subs)
+    with pytest.raises(SimulationError, match=r"run blown up: .*subsystem 'bond' \(#0\).*"
+                                              r"probably too long") as err:
+        sim.run(1e4)
+    assert err.value.subsystem in ("bond", "lj") and err.value.particle in (0, 1)

@@ -98,7 +98,7 @@ def test_periodic_h5md_has_time_dependent_edges_and_options(tmp_path):
     w.close()
     with h5py.File(tmp_path / "p.h5md", "r") as f:
         traj = f["particles/trajectory"]
-        assert set(traj) == {"box", "position"}
+        assert set(traj) == {"box", "position", "species", "mass"}
         assert traj["position/value"].dtype == np.float32
         assert traj["position/value"].compression == "gzip"
         assert traj["box/edges/value"].shape == (5, 3)

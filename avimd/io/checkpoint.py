@@ -41,7 +41,7 @@ def save(sim, path, overwrite=False, extra=None):
         masses=sim.masses, cell=sim.cell, pbc=sim.pbc, names=np.array(sim.names),
         dt=pk.h, part_ptr=pk.part_ptr, part=pk.part, specs=np.array(json.dumps(specs)),
         span=sim._work.span, iw=sim._work.iw, fw=sim._work.fw,
-        extra=np.array(json.dumps(extra or {})))
+        extra=np.array(json.dumps(extra or {})), unkept=np.array(sim._unkept))
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as fh:
@@ -121,5 +121,6 @@ def load(cls, path, subsystems=None, atoms=None):
     sim._queue = schedule.build(sim._packed.h, sim._next_t)
     sim._work = Work(data["span"].copy(), data["iw"].copy(), data["fw"].copy())
     sim._time = float(data["time"])
+    sim._unkept = bool(data["unkept"]) if "unkept" in data else False
     sim._report = None
     return sim, data["extra"]

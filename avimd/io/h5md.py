@@ -9,8 +9,22 @@ Layout (what MDAnalysis 2.x's H5MDReader accepts, see its module docs):
   time-dependent ``edges`` (frames, 3);
 * ``observables/<name>`` (kinetic, potential and total energy, one potential energy per subsystem,
   linear and angular momentum, simulated time) sampled with the particles;
+* ``particles/trajectory/{species,mass,charge}``: time-independent per-particle data (atomic
+  numbers, masses [amu], charges [e]) where the H5MD specification puts them;
 * ``connectivity/bonds`` (m, 2) when the simulation has bonds, and ``parameters/avimd`` with the
   subsystems' names, steps and particle counts.
+
+MDAnalysis's H5MD reader takes positions, velocities, forces, box and time, and the
+observables into ``ts.data``; ``observables/dt`` (the time since the previous frame [ps]) gives
+it ``dt``. It has no H5MD topology parser, so masses need one: importing :mod:`avimd.io.h5md`
+(``import avimd.io.h5md``, done by any avimd run) registers a parser for the H5MD format that
+reads species, masses and charges from these datasets, so that ``MDAnalysis.Universe("run.h5md")``
+has elements, masses and charges without a topology file.
+
+A restarted run appends (``append=True``): frames written after the checkpoint's time are dropped
+first. Before every frame the free disk space is checked, and any error while writing raises an
+OSError naming the frame that failed (the frames before it stay readable); ``write()`` after
+``close()`` is refused.
 
 Units: positions Å, velocities Å/ps, forces kJ/(mol Å) (MDAnalysis accepts no eV-based force unit),
 time ps, energies eV, momenta in amu Å/ps and amu Å²/ps. Every frame is flushed to disk, so a run
@@ -22,7 +36,7 @@ from ase import units
 
 from .. import __version__
 from ..errors import InputError
-from .paths import check_output_path
+from .paths import check_output_path, check_overwrite_flag
 
 PS = 1000.0 * units.fs  # one picosecond in ASE time units
 KJ_PER_MOL = units.kJ / units.mol  # one kJ/mol in eV
@@ -60,7 +74,7 @@ class H5MDWriter:
     """
 
     def __init__(self, path, source, fields=FIELDS, compression=None, precision="double",
-                 overwrite=False, author="N/A"):
+                 overwrite=False, author="N/A", append=False):
         fields = tuple(fields)
         unknown = [f for f in fields if f not in FIELDS]
         if unknown or not fields:
@@ -69,7 +83,10 @@ class H5MDWriter:
         if precision not in ("double", "single"):
             raise InputError(f"H5MDWriter: precision must be 'double' or 'single', "
                              f"got {precision!r}")
-        self.path = check_output_path(path, "H5MD file", overwrite=overwrite)
+        check_overwrite_flag(overwrite, "H5MDWriter: overwrite")
+        check_overwrite_flag(append, "H5MDWriter: append")
+        self.path = check_output_path(path, "H5MD file", overwrite=overwrite or append)
+        self.append = bool(append) and self.path.exists()
         self.dyn = source if hasattr(source, "sim") else None
         self.sim = source.sim if self.dyn is not None else source
         self.fields = fields
@@ -77,12 +94,23 @@ class H5MDWriter:
         self.dtype = np.float64 if precision == "double" else np.float32
         self.author = author
         self._file = None
+        self._closed = False
         self.frames = 0
+        names = getattr(self.sim, "names", [])
+        bad = [n for n in names if "/" in n or not n.isascii() or not n.isprintable() or
+               n in (".", "..")]
+        if bad:
+            raise InputError(f"H5MDWriter: subsystem name {bad[0]!r} cannot name an H5MD "
+                             "observable (use printable ASCII without '/')")
+        if self.append:  # now: the frames after the simulation's present time are dropped
+            self._open()
 
     # -------------------------------------------------------------- writing
     def _open(self):
         import h5py
 
+        if self.append:
+            return self._reopen()
         try:
             f = h5py.File(self.path, "w")
         except OSError as err:
@@ -141,13 +169,59 @@ class H5MDWriter:
             [type(s.potential).__name__ for s in self.sim.subsystems], dtype="S"))
         par.create_dataset("masses", data=self.sim.masses)
         par.create_dataset("species", data=self.sim.numbers)
+        traj.create_dataset("species", data=self.sim.numbers.astype(np.int32))
+        traj.create_dataset("mass", data=self.sim.masses)
+        traj["mass"].attrs["unit"] = "amu"
+        charges = getattr(self.sim, "_carried_arrays", {}).get("initial_charges")
+        if charges is not None:
+            traj.create_dataset("charge", data=np.asarray(charges, dtype=np.float64))
+            traj["charge"].attrs["unit"] = "e"
         f.flush()
         self._file = f
 
+    def _reopen(self):
+        """Continue an existing avimd H5MD file of this system at the simulation's time."""
+        import h5py
+
+        where = f"H5MD file {str(self.path)!r}"
+        try:
+            f = h5py.File(self.path, "a")
+        except OSError as err:
+            raise InputError(f"{where} cannot be opened to append: {err}") from err
+        try:
+            traj = f["particles/trajectory"]
+            first = traj[self.fields[0]]
+            shape = first["value"].shape
+            names = [x.decode() for x in f["parameters/avimd/subsystem_names"][()]]
+            if shape[1:] != (self.sim.n_atoms, 3) or names != list(self.sim.names) or \
+                    any(name not in traj for name in self.fields):
+                raise InputError(f"{where} is from another system or written with other fields "
+                                 f"({shape[1]} particles, subsystems {names}, fields "
+                                 f"{[k for k in FIELDS if k in traj]}): cannot append")
+            times = first["time"][()]
+        except (KeyError, OSError) as err:
+            f.close()
+            raise InputError(f"{where} is not an avimd H5MD file: cannot append "
+                             f"({err})") from err
+        except InputError:
+            f.close()
+            raise
+        keep = int(np.count_nonzero(times <= self.sim.time / PS * (1 + 1e-12) + 1e-15))
+        resizable = [traj[name]["value"] for name in self.fields] + \
+            [first["step"], first["time"]] + \
+            ([traj["box/edges/value"]] if "edges" in traj["box"] else []) + \
+            [f["observables"][name]["value"] for name in f["observables"]]
+        for d in resizable:
+            d.resize(keep, axis=0)
+        f.flush()
+        self._file = f
+        self.frames = keep
     def _observable_specs(self):
         specs = [("kinetic_energy", (), "eV"), ("potential_energy", (), "eV"),
                  ("total_energy", (), "eV"), ("linear_momentum", (3,), "amu Angstrom ps-1"),
-                 ("angular_momentum", (3,), "amu Angstrom2 ps-1"), ("time", (), "ps")]
+                 ("angular_momentum", (3,), "amu Angstrom2 ps-1"), ("time", (), "ps"),
+                 ("dt", (), "ps"), ("momentum_scale", (), "amu Angstrom ps-1"),
+                 ("angular_momentum_scale", (), "amu Angstrom2 ps-1")]
         specs += [(f"potential_energy_{name}", (), "eV") for name in self.sim.names]
         return specs
 
@@ -159,9 +233,56 @@ class H5MDWriter:
         return np.concatenate(found) if found else None
 
     def write(self):
-        """Append the simulation's current (synchronized) state as one frame and flush."""
+        """Append the simulation's current (synchronized) state as one frame and flush.
+
+        Raises OSError naming the frame if it cannot be written (no space left, an I/O error):
+        the frames before it stay readable."""
+        if self._closed:
+            raise InputError(f"H5MD file {str(self.path)!r}: write() after close() (it would "
+                             "replace the frames written); open a new writer with append=True")
         if self._file is None:
             self._open()
+        self._check_space()
+        try:
+            self._write_frame()
+        except Exception as err:
+            self._abandon()
+            raise OSError(f"H5MD file {str(self.path)!r}: frame {self.frames} could not be "
+                          f"written ({type(err).__name__}: {err}); frames 0..{self.frames - 1} "
+                          "were written before it") from err
+
+    def _frame_bytes(self):
+        n = self.sim.n_atoms
+        return len(self.fields) * n * 3 * np.dtype(self.dtype).itemsize + \
+            8 * (16 + len(self.sim.names))
+
+    def _check_space(self):
+        """Refuse a frame that the disk cannot hold (HDF5 does not always say, and a file whose
+        last flush failed can be unreadable)."""
+        import os
+
+        try:
+            st = os.statvfs(self.path.parent if str(self.path.parent) else ".")
+        except OSError:
+            return
+        free = st.f_bavail * st.f_frsize
+        need = 2 * self._frame_bytes() + (256 << 10)
+        if free < need:
+            raise OSError(f"H5MD file {str(self.path)!r}: no space left for frame {self.frames} "
+                          f"({free} bytes free, {need} needed); frames 0..{self.frames - 1} "
+                          "are on disk")
+
+    def _abandon(self):
+        """After a failed frame: close what can be closed and refuse further writes."""
+        f, self._file = self._file, None
+        self._closed = True
+        if f is not None:
+            try:
+                f.close()
+            except Exception:
+                pass
+
+    def _write_frame(self):
         f, sim = self._file, self.sim
         i = self.frames
         step = self.dyn.nsteps if self.dyn is not None else i
@@ -186,7 +307,19 @@ class H5MDWriter:
         values = {"kinetic_energy": ke, "potential_energy": pe, "total_energy": ke + pe,
                   "linear_momentum": sim.linear_momentum() * PS,
                   "angular_momentum": sim.angular_momentum() * PS, "time": sim.time / PS}
+        from ..diagnostics import momentum_scales
+
+        p_scale, l_scale = momentum_scales(data["position"], sim.masses, sim._v)
+        values["momentum_scale"] = p_scale * PS
+        values["angular_momentum_scale"] = l_scale * PS
         values.update({f"potential_energy_{k}": e for k, e in energies.items()})
+        # the time since the previous frame: MDAnalysis reads observables into ts.data, where
+        # ts.dt finds it (the first frame gets the second's interval when that is written)
+        times = first["time"]
+        values["dt"] = float(times[i] - times[i - 1]) if i > 0 else 0.0
+        if i == 1:
+            obs_dt = f["observables/dt/value"]
+            obs_dt[0] = values["dt"]
         obs = f["observables"]
         for name, value in values.items():
             d = obs[name]["value"]
@@ -199,9 +332,15 @@ class H5MDWriter:
         self.write()
 
     def close(self):
+        """Close the file; later writes are refused."""
+        self._closed = True
         if self._file is not None:
-            self._file.close()
-            self._file = None
+            f, self._file = self._file, None
+            try:
+                f.close()
+            except Exception as err:
+                raise OSError(f"H5MD file {str(self.path)!r}: closing failed ({err}); the "
+                              f"{self.frames} frames were flushed before") from err
 
     def __enter__(self):
         return self
@@ -222,7 +361,26 @@ def read_h5md_observables(path):
                 "particles/trajectory/position/time"][()]
             boundary = f["particles/trajectory/box"].attrs.get("boundary", [])
             periodic = any(b in (b"periodic", "periodic") for b in boundary)
-    except (OSError, KeyError) as err:
+    except (OSError, KeyError, TypeError, ValueError) as err:
         raise InputError(f"H5MD file {str(path)!r} is corrupt, truncated or not an avimd H5MD "
                          f"file: {err}") from err
+    if len(t) == 0:
+        raise InputError(f"H5MD file {str(path)!r} holds no frames")
+    uneven = {name: len(v) for name, v in series.items() if len(v) != len(t)}
+    if uneven:
+        name = sorted(uneven)[0]
+        raise InputError(f"H5MD file {str(path)!r} is inconsistent: observable {name!r} has "
+                         f"{uneven[name]} frames, time has {len(t)}")
     return t, series, periodic
+
+
+def _register_mdanalysis_parser():
+    """Teach MDAnalysis to read species, masses and charges of H5MD files (its own H5MD support
+    has no topology parser: a Universe of an .h5md alone has no masses)."""
+    try:
+        from .h5md_topology import H5MDParser  # noqa: F401  (registers itself by its format)
+    except ImportError:  # MDAnalysis absent or changed: the files stay plain H5MD
+        pass
+
+
+_register_mdanalysis_parser()

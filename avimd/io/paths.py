@@ -20,3 +20,24 @@ def check_output_path(path, what, overwrite=True):
     if path.exists() and not overwrite:
         raise InputError(f"{what} {str(path)!r} already exists; pass overwrite=True to replace it")
     return path
+
+
+def check_distinct(paths):
+    """Raise if two outputs (``{what: path}``, None entries ignored) name one file: writing both
+    would corrupt both."""
+    seen = {}
+    for what, path in paths.items():
+        if path is None or not (isinstance(path, (str, bytes)) or hasattr(path, "__fspath__")):
+            continue
+        key = os.path.realpath(os.fsdecode(path))
+        if key in seen:
+            raise InputError(f"{seen[key]} and {what} are the same file {os.fsdecode(path)!r}; "
+                             "give each output its own path")
+        seen[key] = what
+
+
+def check_overwrite_flag(value, what="overwrite"):
+    """``overwrite`` must be a real boolean (the string "false" is not False)."""
+    if not isinstance(value, bool):
+        raise InputError(f"{what} must be true or false (a boolean), got {value!r}")
+    return value

@@ -1,0 +1,330 @@
+"""Outputs and reports: one overwrite rule, append on restart, kept atom data, H5MD that
+MDAnalysis reads with masses and dt, write errors raised at the frame that failed, `avimd check`
+tolerances relative to the momentum and energy scales, and distinct CLI exit codes."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+
+import h5py
+import MDAnalysis as mda
+import numpy as np
+import pytest
+from ase import units
+from ase.io import read
+from ase.md.verlet import VelocityVerlet
+
+from avimd import AVI, H5MDWriter, InputError, Simulation, Subsystem
+from avimd.build import polymer_cluster, polymer_subsystems, water_box, water_subsystems
+from avimd.cli import main
+from avimd.config import Config
+from avimd.io.traj import TrajWriter
+from potentials import LennardJones
+
+from conftest import ARGON, lj_cluster
+
+
+def small_water():
+    atoms = water_box(27, density=1.0, seed=0)
+    subs = water_subsystems(atoms, dt={"bonds": 0.25 * units.fs, "angles": 0.5 * units.fs,
+                                       "nonbonded": 1.0 * units.fs}, cutoff=4.0)
+    return atoms, subs
+
+
+def test_avi_run_twice_refuses_before_touching_either_file(tmp_path):
+    atoms, bonds, angles = polymer_cluster(n_chains=2, n_beads=5)
+    traj, h5 = tmp_path / "run.traj", tmp_path / "run.h5md"
+    dyn = AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
+              trajectory=str(traj), h5md=h5)
+    dyn.run(3)
+    dyn.h5md.close()
+    dyn.close()
+    size = traj.stat().st_size
+    frames = len(read(traj, index=":"))
+    with pytest.raises(InputError, match=r"trajectory .*run.traj' already exists; pass "
+                                         r"overwrite=True"):
+        AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
+            trajectory=str(traj), h5md=h5)
+    assert traj.stat().st_size == size and len(read(traj, index=":")) == frames
+    with pytest.raises(InputError, match=r"H5MD file .*run.h5md' already exists"):
+        AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles), h5md=h5)
+    with pytest.raises(InputError, match=r"trajectory and h5md are the same file"):
+        AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
+            trajectory=str(tmp_path / "x"), h5md=tmp_path / "x")
+    with pytest.raises(InputError, match=r"overwrite must be true or false"):
+        AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
+            trajectory=str(traj), overwrite="false")
+    dyn = AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
+              trajectory=str(traj), h5md=h5, overwrite=True)
+    dyn.run(1)
+    dyn.h5md.close()
+    assert len(read(traj, index=":")) == 2  # replaced: frames 0 and 1
+
+
+def test_reported_atoms_and_traj_keep_charges_tags_and_bonds(tmp_path):
+    atoms, subs = small_water()
+    sim = Simulation(atoms, subs)
+    sim.run(5 * units.fs)
+    out = sim.get_atoms()
+    assert np.array_equal(out.get_initial_charges(), atoms.get_initial_charges())
+    assert np.array_equal(out.get_tags(), atoms.get_tags())
+    assert np.array_equal(out.info["bonds"], atoms.info["bonds"])
+    w = TrajWriter(tmp_path / "w.traj", sim)
+    w.write()
+    w.close()
+    back = read(tmp_path / "w.traj")
+    assert np.array_equal(back.get_initial_charges(), atoms.get_initial_charges())
+    # fed back to the water split, it gives the same forces as the original atoms
+    again = Simulation(back, water_subsystems(back, dt={"bonds": 0.25 * units.fs,
+                                                        "angles": 0.5 * units.fs,
+                                                        "nonbonded": 1.0 * units.fs},
+                                              cutoff=4.0))
+    assert again.potential_energy() == pytest.approx(sim.potential_energy(), rel=1e-9)
+    with pytest.raises(InputError, match="write\\(\\) after close\\(\\)"):
+        w.write()
+
+
+def test_h5md_has_species_masses_charges_and_dt_for_mdanalysis(tmp_path):
+    atoms, subs = small_water()
+    sim = Simulation(atoms, subs)
+    w = H5MDWriter(tmp_path / "w.h5md", sim)
+    w.write()
+    sim.run(10 * units.fs, writers=[w], interval=2 * units.fs)
+    w.close()
+    with h5py.File(tmp_path / "w.h5md", "r") as f:
+        traj = f["particles/trajectory"]
+        assert np.array_equal(traj["species"][()], atoms.numbers)
+        assert np.allclose(traj["mass"][()], atoms.get_masses())
+        assert np.allclose(traj["charge"][()], atoms.get_initial_charges())
+    u = mda.Universe(str(tmp_path / "w.h5md"))
+    assert np.allclose(u.atoms.masses, atoms.get_masses())
+    assert np.allclose(u.atoms.charges, atoms.get_initial_charges())
+    assert list(u.atoms.elements[:3]) == ["O", "H", "H"]
+    assert u.trajectory.dt == pytest.approx(0.002)  # ps
+    assert len(u.trajectory) == 6
+    u.trajectory.close()
+    with pytest.raises(InputError, match=r"write\(\) after close\(\) \(it would replace"):
+        w.write()
+
+
+def test_h5md_append_drops_frames_after_the_restart_time(tmp_path):
+    atoms, subs = small_water()
+    sim = Simulation(atoms, subs)
+    ckpt = tmp_path / "c.npz"
+    w = H5MDWriter(tmp_path / "w.h5md", sim)
+    w.write()
+    sim.run(4 * units.fs, writers=[w], interval=2 * units.fs)
+    sim.save_checkpoint(ckpt)
+    sim.run(4 * units.fs, writers=[w], interval=2 * units.fs)  # frames a crash would leave
+    w.close()
+    full = {k: v.copy() for k, v in _h5(tmp_path / "w.h5md").items()}
+    # restart from the checkpoint and append: frames after 4 fs are rewritten, not doubled
+    again = Simulation.from_checkpoint(ckpt, subsystems=small_water()[1], atoms=atoms)
+    w2 = H5MDWriter(tmp_path / "w.h5md", again, append=True)
+    again.run(4 * units.fs, writers=[w2], interval=2 * units.fs)
+    w2.close()
+    appended = _h5(tmp_path / "w.h5md")
+    assert np.allclose(appended["time"], [0, 0.002, 0.004, 0.006, 0.008])
+    assert np.array_equal(appended["position"], full["position"])  # bit for bit
+
+
+def _h5(path):
+    with h5py.File(path, "r") as f:
+        return {"time": f["particles/trajectory/position/time"][()],
+                "position": f["particles/trajectory/position/value"][()]}
+
+
+def test_h5md_on_a_full_disk_raises_at_the_frame_that_failed(tmp_path):
+    mount = tmp_path / "small"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        atoms = lj_cluster(n_side=5)  # 125 atoms: ~9 kB a frame
+        sim = Simulation(atoms, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 5 * units.fs)])
+        w = H5MDWriter(mount / "full.h5md", sim)
+        with pytest.raises(OSError, match=r"frame (\d+)") as err:
+            for _ in range(400):
+                sim.run(5 * units.fs)
+                w.write()
+        failed = int(re.search(r"frame (\d+)", str(err.value)).group(1))
+        assert w.frames > 5
+        with pytest.raises(OSError, match=f"frame {w.frames}"):  # still refused, still named
+            w.write()
+        w.close()
+        # every frame before the failing one is on disk and readable, none is zeros
+        with h5py.File(mount / "full.h5md", "r") as f:
+            pos = f["particles/trajectory/position/value"][()]
+        assert len(pos) == w.frames
+        assert failed == w.frames
+        assert (np.abs(pos).sum(axis=(1, 2)) > 0).all()
+    finally:
+        subprocess.run(["umount", "-l", str(mount)])  # lazy: even with a handle left open
+
+
+def test_check_uses_momentum_and_energy_scales(tmp_path, capsys):
+    # zero net momentum (the default [velocities]) made every correct run "fail"
+    atoms, bonds, angles = polymer_cluster(n_chains=2, n_beads=6)
+    p = atoms.get_momenta()
+    atoms.set_momenta(p - p.mean(axis=0))
+    h5 = tmp_path / "w.h5md"
+    dyn = AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles), h5md=h5,
+              trajectory=str(tmp_path / "w.traj"))
+    dyn.run(20)
+    dyn.h5md.close()
+    dyn.close()
+    assert main(["check", str(h5), "--tol-momentum", "1e-10"]) == 0
+    out = capsys.readouterr().out
+    assert "sum|m v|" in out and "mean KE" in out and "amu Å/ps" in out
+    assert main(["check", str(tmp_path / "w.traj"), "--tol-momentum", "1e-10"]) == 0
+    out_traj = capsys.readouterr().out
+    # the same numbers (momenta in amu Å/ps) from the .traj and the H5MD file of one run
+    row_h5 = next(line for line in out.splitlines() if line.startswith("total_energy"))
+    row_traj = next(line for line in out_traj.splitlines() if line.startswith("total_energy"))
+    assert row_h5.split()[2:4] == row_traj.split()[2:4]
+    # the energy tolerance does not depend on where the energy zero lies
+    assert main(["check", str(h5), "--tol-energy", "1e-9"]) == 1
+
+
+def test_check_on_plain_ase_traj_needs_its_time(tmp_path, capsys):
+    from avimd.calculator import PotentialCalculator
+
+    atoms = lj_cluster(n_side=2)
+    atoms.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    dyn = VelocityVerlet(atoms, 2 * units.fs, trajectory=str(tmp_path / "vv.traj"),
+                         loginterval=10)
+    dyn.run(100)
+    dyn.close()
+    assert main(["check", str(tmp_path / "vv.traj")]) == 2
+    assert "stores no time in its frames" in capsys.readouterr().err
+    assert main(["check", str(tmp_path / "vv.traj"), "--dt", "20"]) == 0
+    assert "11 frames, 0.2 ps" in capsys.readouterr().out
+
+
+def test_check_rejects_empty_and_uneven_files(tmp_path, capsys):
+    with h5py.File(tmp_path / "empty.h5md", "w") as f:
+        f.create_group("observables/time").create_dataset("value", data=np.zeros(0))
+        f.create_group("particles/trajectory/box")
+    assert main(["check", str(tmp_path / "empty.h5md")]) == 2
+    assert "holds no frames" in capsys.readouterr().err
+    with h5py.File(tmp_path / "uneven.h5md", "w") as f:
+        f.create_group("observables/time").create_dataset("value", data=np.arange(3.0))
+        f.create_group("observables/total_energy").create_dataset("value", data=np.arange(2.0))
+        f.create_group("particles/trajectory/box")
+    assert main(["check", str(tmp_path / "uneven.h5md")]) == 2
+    assert "'total_energy' has 2 frames, time has 3" in capsys.readouterr().err
+
+
+def _cli(*args, cwd=None, timeout=120):
+    return subprocess.run([sys.executable, "-m", "avimd", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout,
+                          env={**os.environ, "PYTHONPATH": os.getcwd()})
+
+
+def test_cli_exit_codes_are_distinct_and_messages_one_line(tmp_path):
+    (tmp_path / "binary.toml").write_bytes(b"\xff\xfe\x00garbage")
+    r = _cli("run", str(tmp_path / "binary.toml"), cwd=tmp_path)
+    assert r.returncode == 2 and "not a text (UTF-8 TOML) file" in r.stderr
+    assert "Traceback" not in r.stderr
+    (tmp_path / "huge.toml").write_text("[system]\nbuilder = 'polymer_cluster'\n"
+                                        "[[subsystems]]\npotential = 'LennardJones'\n"
+                                        "dt_fs = 10.0\nparameters = { epsilon = 0.01, "
+                                        "sigma = 3.4, cutoff = 8.5 }\n[run]\n"
+                                        "duration_ps = 1e308\nsync_fs = 1e307\n")
+    r = _cli("run", str(tmp_path / "huge.toml"), "--quiet", cwd=tmp_path)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    (tmp_path / "blow.toml").write_text("[system]\nbuilder = 'polymer_cluster'\n"
+                                        "[[subsystems]]\npotential = 'LennardJones'\n"
+                                        "dt_fs = 500.0\nparameters = { epsilon = 0.0104, "
+                                        "sigma = 3.4, cutoff = 8.5 }\n[run]\n"
+                                        "duration_ps = 200.0\nsync_fs = 1000.0\n")
+    r = _cli("run", str(tmp_path / "blow.toml"), "--quiet", cwd=tmp_path)
+    assert r.returncode == 3 and "simulation failed: run blown up" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_cli_help_imports_no_numba():
+    r = subprocess.run([sys.executable, "-c", "import sys; from avimd.cli import main\n"
+                        "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+                        "print('numba' in sys.modules)"], capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": os.getcwd()}, timeout=60)
+    assert r.stdout.strip().splitlines()[-1] == "False", r.stderr
+    assert "exit status: 0 ok, 1 tolerance exceeded, 2 bad input" in r.stdout
+
+
+def test_public_submodules_reachable_and_shadowing_potentials_named(tmp_path):
+    import avimd
+
+    assert callable(avimd.build.water_box) and hasattr(avimd.topology, "Topology")
+    assert hasattr(avimd.compare, "compare") and hasattr(avimd.calculator,
+                                                         "PotentialCalculator")
+    (tmp_path / "potentials.py").write_text("x = 1\n")
+    r = subprocess.run([sys.executable, "-c", "import avimd"], capture_output=True, text=True,
+                       cwd=tmp_path, env={**os.environ, "PYTHONPATH": f"{tmp_path}:{os.getcwd()}"})
+    assert r.returncode != 0
+    assert "potentials.py shadows avimd's 'potentials' package" in r.stderr
+
+
+def test_run_refuses_bad_writers_and_durations_before_advancing():
+    sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    for bad in ("10", True, None, -1.0, float("nan")):
+        with pytest.raises(InputError, match=r"run: duration"):
+            sim.run(bad)
+    with pytest.raises(InputError, match=r"writer <object .*> has no write\(\) method"):
+        sim.run(10.0, writers=[object()])
+    assert sim.time == 0.0
+
+
+def test_restart_continues_bit_for_bit_and_appends(tmp_path):
+    text = f"""
+[system]
+builder = "polymer_cluster"
+options = {{ n_chains = 2, n_beads = 6, seed = 0 }}
+
+[[subsystems]]
+potential = "HarmonicBond"
+dt_fs = 4.0
+parameters = {{ pairs = "bonds", k = 2.0, r0 = 3.8 }}
+
+[[subsystems]]
+potential = "LennardJones"
+dt_fs = 10.0
+parameters = {{ epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }}
+
+[run]
+duration_ps = 1.2
+sync_fs = 20.0
+
+[output]
+traj = "{tmp_path}/r.traj"
+h5md = "{tmp_path}/r.h5md"
+interval_fs = 40.0
+checkpoint = "{tmp_path}/r.npz"
+checkpoint_interval_fs = 400.0
+"""
+    (tmp_path / "r.toml").write_text(text)
+    full, _, _ = Config.from_file(tmp_path / "r.toml").run(quiet=True)
+    h5_full = _h5(tmp_path / "r.h5md")
+    n_traj = len(read(tmp_path / "r.traj", index=":"))
+    # keep the checkpoint written at 0.8 ps and the outputs as a kill after it leaves them
+    half = tmp_path / "half"
+    half.mkdir()
+    short = text.replace("duration_ps = 1.2", "duration_ps = 0.96").replace(str(tmp_path),
+                                                                             str(half))
+    (half / "r.toml").write_text(short)
+    Config.from_file(half / "r.toml").run(quiet=True)
+    assert main(["run", str(half / "r.toml"), "--quiet"]) == 2  # outputs exist: refused
+    (half / "full.toml").write_text(short.replace("duration_ps = 0.96", "duration_ps = 1.2"))
+    code = main(["run", str(half / "full.toml"), "--quiet", "--restart", str(half / "r.npz")])
+    assert code == 0
+    resumed = Simulation.from_checkpoint(half / "r.npz", subsystems=full.subsystems)
+    assert resumed.time == pytest.approx(full.time)
+    assert np.array_equal(resumed._x, full._x) and np.array_equal(resumed._v, full._v)
+    h5_half = _h5(half / "r.h5md")
+    assert np.array_equal(h5_half["time"], h5_full["time"])
+    assert np.array_equal(h5_half["position"], h5_full["position"])
+    assert len(read(half / "r.traj", index=":")) == n_traj
+    shutil.rmtree(half)
