@@ -118,8 +118,13 @@ class AVI(MolecularDynamics):
         from .io.checkpoint import load
 
         sim, extra = load(Simulation, path, subsystems=subsystems, atoms=atoms)
+        if timestep is None:
+            timestep = extra.get("timestep")
+            if timestep is None:
+                raise InputError(f"AVI.from_checkpoint: checkpoint {str(path)!r} was written by "
+                                 "a Simulation or avimd run, which has no ASE step: pass "
+                                 "timestep=... [ASE time units]")
         atoms = sim.get_atoms() if atoms is None else atoms
-        dyn = cls(atoms, extra.get("timestep") if timestep is None else timestep,
-                  simulation=sim, **kwargs)
+        dyn = cls(atoms, timestep, simulation=sim, **kwargs)
         dyn.nsteps = int(extra.get("nsteps", 0))
         return dyn

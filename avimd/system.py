@@ -39,7 +39,20 @@ def arrays_from_atoms(atoms):
     v = np.array(atoms.get_momenta(), dtype=np.float64, order="C") / m[:, None]
     check_finite(x, "position")
     check_finite(v, "velocity")
+    check_kinetic(m, v)
     return x, v, m
+
+
+def check_kinetic(m, v):
+    """Raise naming the first particle whose kinetic energy is not a finite number (a speed
+    such as 1e306 Å/ASE time passes the finiteness test but its energy overflows)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        ke = 0.5 * m * np.einsum("ad,ad->a", v, v)
+    bad = np.flatnonzero(~np.isfinite(ke))
+    if bad.size:
+        a = bad[0]
+        raise InputError(f"particle {a} has a velocity {v[a].tolist()} [Å / ASE time] whose "
+                         "kinetic energy is not finite")
 
 
 def check_finite(arr, what):

@@ -99,6 +99,19 @@ class Potential:
         """The constructor arguments, as plain data (used by checkpoints)."""
         return {}
 
+    def check_workspace(self, iwork, fwork, fresh_iwork, fresh_fwork):
+        """Why a stored workspace (a checkpoint's) cannot be trusted against a fresh one of
+        this potential, or None. The default asks for the same sizes, a clear status word and
+        finite floats; potentials with structured workspaces check more."""
+        if len(iwork) != len(fresh_iwork) or len(fwork) != len(fresh_fwork):
+            return (f"its workspace sizes ({len(iwork)}, {len(fwork)}) differ from this "
+                    f"potential's ({len(fresh_iwork)}, {len(fresh_fwork)})")
+        if iwork[0] != 0:
+            return f"its status word is {int(iwork[0])}"
+        if not np.isfinite(fwork).all():
+            return "its float workspace holds non-finite values"
+        return None
+
     def __repr__(self):
         args = ", ".join(f"{k}={_short(v)}" for k, v in self.parameters().items())
         return f"{type(self).__name__}({args})"

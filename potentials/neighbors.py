@@ -428,3 +428,35 @@ def neighbor_pairs(iwork, n):
 def grow(iwork, n, slack=1.25):
     """A larger, invalid workspace after an overflow (keeps exclusions and the build count)."""
     return fresh(n, int(iwork[4] * slack) + 16, exclusions_of(iwork, n), builds=iwork[2])
+
+
+def check_list(iwork, n, reference):
+    """Why the list workspace ``iwork`` over ``n`` particles cannot be trusted, or None.
+
+    ``reference`` is a fresh workspace of the same potential (:func:`allocate`): the exclusions
+    must be its own; the list, if marked valid, must hold row offsets that rise from 0 to its
+    count, a row order that is a permutation of 0..n-1 and neighbours in 0..n-1. Used on
+    workspaces loaded from a checkpoint before the loop reads them unchecked."""
+    iwork = np.asarray(iwork)
+    if iwork.ndim != 1 or len(iwork) < HEADER + 2 * (n + 1) + n + 1:
+        return f"the list workspace has {len(iwork)} entries, too few for {n} particles"
+    e = int(iwork[5])
+    if e != int(reference[5]) or not np.array_equal(iwork[HEADER:HEADER + n + 1 + e],
+                                                    reference[HEADER:HEADER + n + 1 + e]):
+        return "its exclusions differ from the potential's"
+    capacity = len(iwork) - list_size(n, 0, e)
+    if int(iwork[1]) != capacity or iwork[0] != 0 or int(iwork[2]) < 0:
+        return "its header is inconsistent (capacity, status or build count)"
+    if iwork[3] == 0:
+        return None  # marked invalid: rebuilt at the next event
+    count = int(iwork[4])
+    _, _, off0, order0, nb0 = layout(iwork, n)
+    off = iwork[off0:off0 + n + 1]
+    if not 0 <= count <= capacity or off[0] != 0 or off[-1] != count or (np.diff(off) < 0).any():
+        return "its row offsets are inconsistent"
+    if not np.array_equal(np.sort(iwork[order0:order0 + n]), np.arange(n)):
+        return "its row order is not a permutation of the particles"
+    nb = iwork[nb0:nb0 + count]
+    if count and (nb.min() < 0 or nb.max() >= n):
+        return "it lists a neighbour index out of range"
+    return None

@@ -525,6 +525,9 @@ class NonBonded(PairPotential):
             return super().grow(iwork, fwork)
         return neighbors.grow(iwork, int(fwork[-1])), fwork
 
+    def list_particles(self, fresh_fwork):
+        return len(fresh_fwork) // 3 if self.groups is None else int(fresh_fwork[-1])
+
     def validate(self, particles, n_atoms, box, where):
         if len(self.charges) != n_atoms:
             raise InputError(f"{where}: {type(self).__name__} has {len(self.charges)} charges "

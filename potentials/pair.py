@@ -238,6 +238,15 @@ class PairPotential(Potential):
     def grow(self, iwork, fwork):
         return neighbors.grow(iwork, len(fwork) // 3), fwork
 
+    def list_particles(self, fresh_fwork):
+        """How many particles the neighbour list runs over (from a fresh float workspace)."""
+        return len(fresh_fwork) // 3
+
+    def check_workspace(self, iwork, fwork, fresh_iwork, fresh_fwork):
+        if len(fwork) != len(fresh_fwork) or not np.isfinite(fwork).all():
+            return "its float workspace does not fit this potential's"
+        return neighbors.check_list(iwork, self.list_particles(fresh_fwork), fresh_iwork)
+
     def neighbor_builds(self, iwork):
         """How many times the list in ``iwork`` has been built."""
         return int(iwork[2])

@@ -168,3 +168,93 @@ def test_molecular_potentials_are_rebuilt_from_data(tmp_path, split):
     sim.run(5 * units.fs)
     back.run(5 * units.fs)
     assert_same_state(sim, back)
+
+
+# ------------------------------------------------------ a loaded file is validated, not trusted
+def _saved(tmp_path):
+    atoms = lj_cluster(n_side=3)
+    sim = Simulation(atoms, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs,
+                                       name="lj")])
+    sim.run(100 * units.fs)
+    path = tmp_path / "c.npz"
+    sim.save_checkpoint(path)
+    return sim, path
+
+
+def _tampered(path, out, **changes):
+    with np.load(path, allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files}
+    for key, edit in changes.items():
+        data[key] = edit(data[key].copy())
+    with open(out, "wb") as fh:
+        np.savez(fh, **data)
+    return out
+
+
+def _neighbour_slot(iw):
+    iw = iw.copy()
+    iw[-2] = 10 ** 9  # inside the neighbour array of the (valid) list
+    return iw
+
+
+def test_crafted_neighbour_indices_are_rebuilt_not_trusted(tmp_path):
+    sim, path = _saved(tmp_path)
+    # a list marked valid whose every neighbour index points far outside the system
+    n = sim.n_atoms
+
+    def poison(iw):
+        from potentials import neighbors
+
+        _, _, off0, order0, nb0 = neighbors.layout(iw, n)
+        iw[nb0:nb0 + iw[4]] = 10 ** 9
+        return iw
+
+    bad = _tampered(path, tmp_path / "bad.npz", iw=poison)
+    again = Simulation.from_checkpoint(bad)
+    assert again.rebuilt_workspaces == ["lj"]
+    again.run(50 * units.fs)  # the landed loader segfaulted here
+    ref = Simulation.from_checkpoint(path)
+    ref.run(50 * units.fs)
+    assert again.total_energy() == pytest.approx(ref.total_energy(), rel=1e-10)
+    assert Simulation.from_checkpoint(path).rebuilt_workspaces == []
+
+
+@pytest.mark.parametrize("key, edit, message", [
+    ("time", lambda a: np.array(np.nan), r"time = .*nan.* must be a finite number"),
+    ("time", lambda a: np.array(1e9), r"do not agree"),
+    ("next_t", lambda a: a + 1.0, r"is scheduled at .* not at its tick count"),
+    ("j", lambda a: a - 10 ** 6, r"tick counts j must be integers >= 0"),
+    ("x", lambda a: np.where(np.arange(a.size).reshape(a.shape) == 4, np.inf, a),
+     r"particle 1 has a non-finite position"),
+    ("x", lambda a: a[:-1], r"x has shape \(26, 3\), expected \(27, 3\)"),
+    ("part_ptr", lambda a: a[:1], r"subsystem tables do not agree"),
+    ("specs", lambda a: np.array("[{]"), r"corrupt or truncated"),
+    ("masses", lambda a: -a, r"particle 0 \(Ar\) has mass -"),
+    ("v", lambda a: a * 1e306, r"particle 0 has a velocity .* whose kinetic energy is not finite"),
+])
+def test_inconsistent_checkpoints_are_refused_by_name(tmp_path, key, edit, message):
+    _, path = _saved(tmp_path)
+    bad = _tampered(path, tmp_path / "bad.npz", **{key: edit})
+    with pytest.raises(InputError, match=message):
+        Simulation.from_checkpoint(bad)
+
+
+def test_reloading_with_another_cutoff_rebuilds_the_list(tmp_path):
+    sim, path = _saved(tmp_path)
+    longer = [Subsystem(LennardJones(cutoff=11.0, **ARGON), 2 * units.fs, name="lj")]
+    again = Simulation.from_checkpoint(path, subsystems=longer)
+    assert again.rebuilt_workspaces == ["lj"]
+    x = sim.get_positions()
+    e_ref, _ = LennardJones(cutoff=11.0, **ARGON).evaluate(x, np.zeros(3))
+    # the landed loader reused the stored list: E = 0 eV against the real energy
+    assert again.potential_energy() == pytest.approx(e_ref, rel=1e-12)
+
+
+def test_avi_from_a_simulation_checkpoint_asks_for_its_step(tmp_path):
+    _, path = _saved(tmp_path)
+    with pytest.raises(InputError, match=r"written by a Simulation or avimd run.*pass "
+                                         r"timestep="):
+        AVI.from_checkpoint(path)
+    dyn = AVI.from_checkpoint(path, timestep=10 * units.fs)
+    dyn.run(2)
+    assert dyn.sim.time == pytest.approx(120 * units.fs)

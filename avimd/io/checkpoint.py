@@ -79,7 +79,24 @@ def load(cls, path, subsystems=None, atoms=None):
     from potentials import REGISTRY
 
     data = _read(path)
+    missing = [k for k in ("numbers", "x", "v", "t_last", "j", "next_t", "last_e", "last_f",
+                           "masses", "cell", "pbc", "names", "dt", "part_ptr", "part", "span",
+                           "iw", "fw", "time") if k not in data]
+    if missing:
+        raise InputError(f"checkpoint {str(path)!r} is incomplete: it has no {missing[0]!r}")
     n = len(data["numbers"])
+    for key in ("x", "v"):
+        if data[key].shape != (n, 3):
+            raise InputError(f"checkpoint {str(path)!r} is inconsistent: {key} has shape "
+                             f"{data[key].shape}, expected {(n, 3)}")
+    if data["masses"].shape != (n,):
+        raise InputError(f"checkpoint {str(path)!r} is inconsistent: masses has shape "
+                         f"{data['masses'].shape}, expected {(n,)}")
+    if len(data["part_ptr"]) != len(data["names"]) + 1 or len(data["specs"]) != len(
+            data["names"]) or (np.diff(data["part_ptr"]) < 0).any() or \
+            data["part_ptr"][-1] != len(data["part"]) or data["part_ptr"][0] != 0:
+        raise InputError(f"checkpoint {str(path)!r} is inconsistent: its subsystem tables "
+                         "do not agree")
     names = [str(x) for x in data["names"]]
     parts = [data["part"][data["part_ptr"][k]:data["part_ptr"][k + 1]]
              for k in range(len(names))]
@@ -94,8 +111,12 @@ def load(cls, path, subsystems=None, atoms=None):
                 raise InputError(f"checkpoint {str(path)!r}: subsystem {name!r} uses "
                                  f"{spec['potential']}, which cannot be rebuilt from data; pass "
                                  "the subsystems (all of them) with subsystems=[...]")
-            subsystems.append(Subsystem(pot_cls(**spec["parameters"]), float(dt), particles=p,
-                                        name=name))
+            try:
+                pot = pot_cls(**spec["parameters"])
+            except (TypeError, ValueError) as err:
+                raise InputError(f"checkpoint {str(path)!r}: subsystem {name!r}'s stored "
+                                 f"{spec['potential']} parameters are invalid: {err}") from err
+            subsystems.append(Subsystem(pot, float(dt), particles=p, name=name))
     else:
         subsystems = list(subsystems)
         if len(subsystems) != len(names):
@@ -116,11 +137,100 @@ def load(cls, path, subsystems=None, atoms=None):
             raise InputError(f"checkpoint {str(path)!r} is from a different system: subsystem "
                              f"#{k} there is {want} on {len(p)} particles, here {got} on "
                              f"{sim._packed.part_ptr[k + 1] - sim._packed.part_ptr[k]}")
+    where = f"checkpoint {str(path)!r}"
+    _check_state(data, sim, where)
     for name in STATE:
         getattr(sim, name)[...] = data[name.lstrip("_")]
-    sim._queue = schedule.build(sim._packed.h, sim._next_t)
-    sim._work = Work(data["span"].copy(), data["iw"].copy(), data["fw"].copy())
     sim._time = float(data["time"])
     sim._unkept = bool(data["unkept"]) if "unkept" in data else False
+    sim._queue = schedule.build(sim._packed.h, sim._next_t)
+    sim._work, rebuilt = _trusted_work(data, sim, specs=data["specs"], where=where)
+    if rebuilt:
+        sim._unkept = True  # the stored last forces belong to other parameters or lists
+    sim.rebuilt_workspaces = rebuilt
     sim._report = None
     return sim, data["extra"]
+
+
+def _check_state(data, sim, where):
+    """Validate the stored particle and schedule state before the loop reads it unchecked."""
+    n, nk = sim.n_atoms, len(sim.subsystems)
+    shapes = {"x": (n, 3), "v": (n, 3), "t_last": (n,), "j": (nk,), "next_t": (nk,),
+              "last_e": (nk,), "last_f": sim._last_f.shape}
+    for key, shape in shapes.items():
+        if data[key].shape != shape:
+            raise InputError(f"{where} is inconsistent: {key} has shape {data[key].shape}, "
+                             f"expected {shape}")
+    time = data["time"]
+    if time.shape != () or not np.isfinite(time) or time < 0:
+        raise InputError(f"{where}: time = {time!r} must be a finite number >= 0")
+    for key in ("x", "v", "t_last", "next_t"):
+        bad = np.flatnonzero(~np.isfinite(np.asarray(data[key], dtype=float)).reshape(
+            len(data[key]), -1).all(axis=1))
+        if bad.size:
+            raise InputError(f"{where}: {key}[{bad[0]}] is not finite")
+    from ..system import check_kinetic
+
+    check_kinetic(sim.masses, data["v"])
+    j = data["j"]
+    if not np.issubdtype(j.dtype, np.integer) or (j < 0).any():
+        raise InputError(f"{where}: the tick counts j must be integers >= 0")
+    h = sim._packed.h
+    off = np.flatnonzero(data["next_t"] != j * h)
+    if off.size:
+        k = off[0]
+        raise InputError(f"{where}: subsystem {sim.names[k]!r} is scheduled at "
+                         f"{data['next_t'][k]!r}, not at its tick count times its step "
+                         f"({j[k]} x {h[k]!r})")
+    tol = 1e-9 * float(h.min()) + 1e-12 * float(time)
+    if (data["t_last"] > float(time) + tol).any() or float(time) > (j * h).min() + tol:
+        raise InputError(f"{where}: the particle clocks, the schedule and the time "
+                         f"{float(time)!r} do not agree")
+
+
+def _spec_parameters(potential):
+    return {k: _jsonable(v) for k, v in potential.parameters().items()}
+
+
+def _trusted_work(data, sim, specs, where):
+    """The workspaces to continue with: the stored ones where they are proven consistent with
+    the potential (same parameters, a valid structure), fresh ones built from the stored
+    positions elsewhere. Returns ``(work, names of the subsystems rebuilt)``."""
+    from ..subsystems import split_work, work_from
+
+    fresh = sim._work
+    span, iw, fw = data["span"], data["iw"], data["fw"]
+    nk = len(sim.subsystems)
+    ok_spans = (span.shape == (nk, 4) and np.issubdtype(span.dtype, np.integer)
+                and (span >= 0).all() and (span[:, 0] <= span[:, 1]).all()
+                and (span[:, 2] <= span[:, 3]).all() and (span[:, 1] <= len(iw)).all()
+                and (span[:, 3] <= len(fw)).all() and np.issubdtype(iw.dtype, np.integer))
+    fresh_iws, fresh_fws = split_work(fresh)
+    if not ok_spans:
+        return fresh, list(sim.names)
+    stored_iws, stored_fws = split_work(Work(span, iw.astype(np.int64), fw.astype(np.float64)))
+    choice = {}
+    for k, s in enumerate(sim.subsystems):
+        key = id(fresh_iws[k])
+        pot = s.potential
+        same = specs[k]["parameters"] == json.loads(json.dumps(_spec_parameters(pot)))
+        reason = None if same else "its parameters differ from the stored ones"
+        if reason is None and pot.kernel is not None:
+            reason = pot.check_workspace(stored_iws[k], stored_fws[k], fresh_iws[k],
+                                         fresh_fws[k])
+        stored = (stored_iws[k], stored_fws[k]) if reason is None else None
+        if key in choice and (choice[key] is None or stored is None
+                              or choice[key][0] is not stored_iws[k]):
+            stored = None
+        choice[key] = stored
+    iws, fws, rebuilt = [], [], []
+    for k in range(nk):
+        c = choice[id(fresh_iws[k])]
+        if c is None:
+            iws.append(fresh_iws[k])
+            fws.append(fresh_fws[k])
+            rebuilt.append(sim.names[k])
+        else:
+            iws.append(c[0])
+            fws.append(c[1])
+    return work_from(iws, fws), rebuilt
