@@ -1,5 +1,6 @@
 """The AVI as an ASE :class:`~ase.md.md.MolecularDynamics`."""
 
+import numpy as np
 from ase.calculators.singlepoint import SinglePointCalculator
 from ase.md.md import MolecularDynamics
 
@@ -92,9 +93,21 @@ class AVI(MolecularDynamics):
         atoms.info["avimd_time"] = sim.time
         atoms.calc = SinglePointCalculator(atoms, energy=energy, free_energy=energy,
                                            forces=sim.get_forces())
+        self._published = (atoms.get_positions().copy(), atoms.get_momenta().copy())
 
     def step(self):
-        """Advance simulated time by one ``timestep``."""
+        """Advance simulated time by one ``timestep``.
+
+        Changes an observer made to the atoms since the last step (moved atoms, rescaled
+        momenta) are taken over first: the integrator is re-initialised from the changed state
+        (:meth:`avimd.Simulation.set_state`; exact at a sync point), as every ASE integrator
+        honours them."""
+        x, p = self.atoms.get_positions(), self.atoms.get_momenta()
+        x0, p0 = self._published
+        moved, kicked = not np.array_equal(x, x0), not np.array_equal(p, p0)
+        if moved or kicked:
+            self.sim.set_state(positions=x if moved else None,
+                               velocities=p / self.sim.masses[:, None] if kicked else None)
         self.sim.run(self.dt)
         self._publish()
 

@@ -61,6 +61,22 @@ def _write_all(writers, sim):
             w()
 
 
+def frozen_atoms(atoms):
+    """(n,) bool: the atoms an ASE ``FixAtoms`` holds. Any other ASE constraint is refused
+    (constrained dynamics is not there yet, and ignoring one silently is wrong)."""
+    from ase.constraints import FixAtoms
+
+    fixed = np.zeros(len(atoms), bool)
+    for c in atoms.constraints:
+        if isinstance(c, FixAtoms):
+            fixed[c.get_indices()] = True
+        else:
+            raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
+                             "cannot honour yet (only FixAtoms is); remove it (del "
+                             "atoms.constraints) or constrain otherwise")
+    return fixed
+
+
 def _list(indices, most=8):
     """``[3, 7, 9]`` or ``[3, 7, ... (120 in all)]``: particle indices for a message."""
     idx = [int(i) for i in np.asarray(indices).ravel()]
@@ -145,7 +161,11 @@ class Simulation:
         """Validate and compile; the state is at t = 0 before any event."""
         if not isinstance(atoms, Atoms):
             raise InputError(f"atoms must be an ase.Atoms, got {type(atoms).__name__}")
+        if len(atoms) == 0:
+            raise InputError("atoms: the system has no atoms")
+        fixed = frozen_atoms(atoms)
         x, v, m = arrays_from_atoms(atoms)
+        v[fixed] = 0.0
         self._numbers = atoms.get_atomic_numbers().copy()
         # what the atoms carried besides the state (charges, tags, bonds in info...): reported
         # atoms and trajectories keep it, so their output can be fed back as input
@@ -181,6 +201,8 @@ class Simulation:
         n, nk = len(atoms), len(self.subsystems)
         self.masses = m
         self._inv_m = 1.0 / m
+        self._inv_m[fixed] = 0.0  # FixAtoms: never kicked, so never drifted
+        self.fixed = fixed
         self._x, self._v = x, v
         self._t_last = np.zeros(n)
         self._j = np.zeros(nk, np.int64)
@@ -469,6 +491,61 @@ class Simulation:
                                   subsystem=self.names[k])
         return float(energy), forces
 
+    def set_state(self, positions=None, velocities=None):
+        """Replace the synchronized positions [Å] and/or velocities [Å / ASE time] at
+        ``time`` (what an ASE observer does between steps: rescaling momenta, moving an atom).
+
+        The integrator is re-initialised from the new state: every particle's clock is set to
+        ``time`` and the AVI velocities are chosen so that the reported velocities are exactly
+        the ones given, with each subsystem's pending half impulse recomputed from the forces
+        at the new positions. At a sync point (a time that is a multiple of every step) this is
+        exactly velocity Verlet restarted from the new state. Frozen atoms (FixAtoms) keep
+        zero velocity. Either argument left out keeps the current value.
+        """
+        from .system import check_finite, check_kinetic
+
+        xr, vr, _, _ = self._state()
+        x_new = xr if positions is None else self._per_atom(positions, "positions")
+        v_new = vr if velocities is None else self._per_atom(velocities, "velocities")
+        check_finite(x_new, "position")
+        check_finite(v_new, "velocity")
+        check_kinetic(self.masses, v_new)
+        v_new = v_new.copy()
+        v_new[self.fixed] = 0.0
+        x_old, v_old, t_old = self._x.copy(), self._v.copy(), self._t_last.copy()
+        unkept_old = self._unkept
+        self._x[...] = x_new
+        self._t_last[...] = self._time
+        self._unkept = True  # the kept forces belong to the old positions
+        self._report = None
+        try:
+            _, v_reported, _, _ = self._state()
+        except Exception:
+            self._x[...], self._v[...], self._t_last[...] = x_old, v_old, t_old
+            self._unkept = unkept_old
+            self._report = None
+            raise
+        self._v += v_new - v_reported  # so that the reported velocities are v_new
+        self._report = None
+
+    def set_positions(self, positions):
+        """:meth:`set_state` with new positions [Å] only."""
+        self.set_state(positions=positions)
+
+    def set_velocities(self, velocities):
+        """:meth:`set_state` with new velocities [Å / ASE time] only."""
+        self.set_state(velocities=velocities)
+
+    def _per_atom(self, values, what):
+        try:
+            a = np.array(values, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(f"set_state: {what} must be a numeric (n, 3) array") from None
+        if a.shape != (self.n_atoms, 3):
+            raise InputError(f"set_state: {what} must have shape {(self.n_atoms, 3)}, "
+                             f"got {a.shape}")
+        return a
+
     # ---------------------------------------------------------------- reporting
     def _state(self):
         """(positions, velocities, forces, per-subsystem energies) at ``time``, cached."""
@@ -557,7 +634,8 @@ class Simulation:
         return self.kinetic_energy() + self.potential_energy()
 
     def linear_momentum(self):
-        """(3,) total linear momentum sum m_a v_a [amu Å / ASE time] of the AVI velocities."""
+        """(3,) total linear momentum sum m_a v_a [amu Å / ASE time] of the AVI velocities.
+        (Not conserved when atoms are frozen with FixAtoms: their reaction force is missing.)"""
         return self.masses @ self._v
 
     def angular_momentum(self):

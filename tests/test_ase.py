@@ -124,3 +124,80 @@ def test_avi_with_subsystems_and_observers():
     assert len(seen) == 6  # steps 0, 2, ..., 10
     assert np.ptp(seen) < 1e-4 * abs(seen[0])
     assert dyn.sim.force_evaluations["lennardjones0"] == 10 * 4 + 1
+
+
+# ---------------------------------------------------------------- observers and constraints
+def test_observer_changes_are_honoured_as_by_ase_velocity_verlet():
+    # an observer that rescales momenta and moves an atom; the landed AVI undid both silently
+    dt = 5 * units.fs
+
+    def observer(atoms):
+        def act():
+            atoms.set_momenta(0.9 * atoms.get_momenta())
+            pos = atoms.get_positions()
+            pos[3] += (0.01, 0.0, -0.02)
+            atoms.set_positions(pos)
+        return act
+
+    ref = copper()
+    ref.calc = EMT()
+    vv = VelocityVerlet(ref, timestep=dt)
+    vv.attach(observer(ref), interval=3)
+    ours = copper()
+    ours.calc = EMT()
+    dyn = AVI(ours, timestep=dt)
+    dyn.attach(observer(ours), interval=3)
+    vv.run(12)
+    dyn.run(12)
+    assert np.allclose(ours.positions, ref.positions, rtol=0, atol=1e-11)
+    assert np.allclose(ours.get_momenta(), ref.get_momenta(), rtol=0, atol=1e-11)
+
+
+def test_set_state_at_a_sync_point_is_a_velocity_verlet_restart():
+    atoms = lj_cluster(n_side=3)
+    subs = lambda: [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs, name="a"),  # noqa: E731
+                    Subsystem(HarmonicBond([(0, 1)], k=0.5, r0=3.9), 1 * units.fs, name="b")]
+    sim = Simulation(atoms, subs())
+    sim.run(40 * units.fs)  # a sync point of 2 and 1 fs
+    x = sim.get_positions() + 0.01
+    v = 0.5 * sim.get_velocities()
+    sim.set_state(positions=x, velocities=v)
+    assert np.array_equal(sim.get_positions(), x) and np.allclose(sim.get_velocities(), v,
+                                                                  rtol=0, atol=1e-15)
+    fresh_atoms = atoms.copy()
+    fresh_atoms.set_positions(x)
+    fresh_atoms.set_velocities(v)
+    fresh = Simulation(fresh_atoms, subs())
+    sim.run(100 * units.fs)
+    fresh.run(100 * units.fs)
+    assert np.allclose(sim.get_positions(), fresh.get_positions(), rtol=0, atol=1e-12)
+    assert np.allclose(sim.get_velocities(), fresh.get_velocities(), rtol=0, atol=1e-14)
+    with pytest.raises(InputError, match=r"set_state: positions must have shape \(27, 3\)"):
+        sim.set_positions(np.zeros((3, 3)))
+    with pytest.raises(InputError, match=r"particle 2 has a non-finite velocity"):
+        bad = sim.get_velocities()
+        bad[2, 0] = np.nan
+        sim.set_velocities(bad)
+
+
+def test_fix_atoms_are_frozen_and_other_constraints_refused():
+    from ase.constraints import FixAtoms, FixBondLengths
+
+    atoms = lj_cluster(n_side=3)
+    atoms.set_constraint(FixAtoms(indices=[0, 5]))
+    sim = Simulation(atoms, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])
+    sim.run(500 * units.fs)
+    assert np.array_equal(sim.get_positions()[[0, 5]], atoms.positions[[0, 5]])
+    assert not sim.get_velocities()[[0, 5]].any()
+    assert not np.allclose(sim.get_positions()[1], atoms.positions[1])
+    # the others move as under ASE's VelocityVerlet with the same FixAtoms
+    ref = atoms.copy()
+    ref.set_constraint(FixAtoms(indices=[0, 5]))
+    ref.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    VelocityVerlet(ref, timestep=2 * units.fs).run(250)
+    assert np.allclose(sim.get_positions(), ref.positions, rtol=0, atol=1e-10)
+    bonded = lj_cluster(n_side=2)
+    bonded.set_constraint(FixBondLengths([(0, 1)]))
+    with pytest.raises(InputError, match=r"ASE constraint FixBondLengths, which avimd cannot "
+                                         r"honour yet \(only FixAtoms is\)"):
+        Simulation(bonded, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])

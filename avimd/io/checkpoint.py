@@ -41,7 +41,8 @@ def save(sim, path, overwrite=False, extra=None):
         masses=sim.masses, cell=sim.cell, pbc=sim.pbc, names=np.array(sim.names),
         dt=pk.h, part_ptr=pk.part_ptr, part=pk.part, specs=np.array(json.dumps(specs)),
         span=sim._work.span, iw=sim._work.iw, fw=sim._work.fw,
-        extra=np.array(json.dumps(extra or {})), unkept=np.array(sim._unkept))
+        extra=np.array(json.dumps(extra or {})), unkept=np.array(sim._unkept),
+        fixed=sim.fixed)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as fh:
@@ -143,6 +144,13 @@ def load(cls, path, subsystems=None, atoms=None):
         getattr(sim, name)[...] = data[name.lstrip("_")]
     sim._time = float(data["time"])
     sim._unkept = bool(data["unkept"]) if "unkept" in data else False
+    if "fixed" in data:  # FixAtoms of the run that wrote it
+        fixed = data["fixed"]
+        if fixed.shape != (sim.n_atoms,) or fixed.dtype != bool:
+            raise InputError(f"{where}: its frozen-atom mask has shape {fixed.shape}, dtype "
+                             f"{fixed.dtype}")
+        sim.fixed = fixed.copy()
+        sim._inv_m[fixed] = 0.0
     sim._queue = schedule.build(sim._packed.h, sim._next_t)
     sim._work, rebuilt = _trusted_work(data, sim, specs=data["specs"], where=where)
     if rebuilt:
