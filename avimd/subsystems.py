@@ -44,6 +44,10 @@ class Subsystem:
         if not isinstance(potential, Potential):
             raise InputError(f"subsystem {label}: potential must be a potentials.Potential, "
                              f"got {type(potential).__name__}")
+        if isinstance(dt, (str, bytes, bool, np.bool_)) or not np.isscalar(dt) and \
+                np.ndim(dt) != 0:
+            raise InputError(f"subsystem {label}: dt must be a number [ASE time units, e.g. "
+                             f"0.5 * ase.units.fs], got {dt!r}")
         try:
             h = float(dt)
         except (TypeError, ValueError):
@@ -51,6 +55,9 @@ class Subsystem:
         if not math.isfinite(h) or h <= 0.0:
             raise InputError(f"subsystem {label}: dt = {dt!r} must be finite and > 0 "
                              "(ASE time units: e.g. 0.5 * ase.units.fs)")
+        if name is not None and (not isinstance(name, str) or not name.strip()):
+            raise InputError(f"subsystem {label}: name must be a non-empty string, got "
+                             f"{name!r}")
         self.potential = potential
         self.dt = h
         self.name = name
@@ -59,6 +66,11 @@ class Subsystem:
             if p.ndim != 1 or (p.size and not np.issubdtype(p.dtype, np.integer)):
                 raise InputError(f"subsystem {label}: particles must be a 1-D sequence of "
                                  f"integer indices, got {p.dtype} array of shape {p.shape}")
+            if p.size == 0:
+                raise InputError(f"subsystem {label}: particles is empty; give at least one "
+                                 "index (or None for all)")
+            if p.dtype.kind == "u" and p.max() > np.iinfo(np.int64).max:
+                raise InputError(f"subsystem {label}: particle index {p.max()} is too large")
             p = p.astype(np.int64)
             uniq, counts = np.unique(p, return_counts=True)
             if (counts > 1).any():
@@ -111,10 +123,14 @@ def resolve(subsystems, n_atoms, box):
     subsystems = list(subsystems) if subsystems is not None else []
     if not subsystems:
         raise InputError("the subsystem list is empty: give at least one avimd.Subsystem")
-    names, particles, seen = [], [], {}
+    names, particles, seen, objects = [], [], {}, {}
     for k, s in enumerate(subsystems):
         if not isinstance(s, Subsystem):
             raise InputError(f"subsystem #{k}: expected avimd.Subsystem, got {type(s).__name__}")
+        if id(s) in objects:
+            raise InputError(f"subsystem #{k} is the same Subsystem object as #{objects[id(s)]}: "
+                             "its forces would be applied twice; make a second Subsystem")
+        objects[id(s)] = k
         name = s.name if s.name is not None else f"{type(s.potential).__name__.lower()}{k}"
         if name in seen:
             raise InputError(f"subsystem #{k}: name {name!r} is already used by subsystem "

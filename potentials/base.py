@@ -124,17 +124,93 @@ def _short(value):
     return f"<{a.dtype} array {a.shape}>"
 
 
-def per_term(value, n_terms, name, owner):
-    """Broadcast a scalar or per-term parameter to shape (n_terms,), checking it is finite."""
-    a = np.asarray(value, dtype=np.float64)
+def numeric_array(value, name, owner):
+    """``value`` as a float64 array, refusing strings, booleans and objects (``k="2.0"`` or
+    ``skin=True`` are mistakes, not numbers)."""
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "iuf":
+        raise InputError(f"{owner}: {name} must be a number or an array of numbers, got "
+                         f"{value!r}")
+    return raw.astype(np.float64)
+
+
+def number(value, name, owner, minimum=None, positive=False, maximum=None, unit=""):
+    """One finite number, strictly typed: ``minimum`` (inclusive), ``positive`` (> 0) and
+    ``maximum`` (inclusive) are checked and named in the message."""
+    a = numeric_array(value, name, owner)
+    if a.ndim != 0:
+        raise InputError(f"{owner}: {name} must be one number, got shape {a.shape}")
+    v = float(a)
+    _check_range(np.array([v]), name, owner, minimum, positive, maximum, unit, scalar=True)
+    return v
+
+
+def _check_range(a, name, owner, minimum, positive, maximum, unit, scalar=False):
+    def label(i):
+        return name if scalar else f"{name}[{i}]"
+
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise InputError(f"{owner}: {label(bad[0])} = {a[bad[0]]} is not finite")
+    u = f" {unit}" if unit else ""
+    if positive:
+        bad = np.flatnonzero(a <= 0)
+        if bad.size:
+            raise InputError(f"{owner}: {label(bad[0])} = {a[bad[0]]:g}{u} must be > 0")
+    if minimum is not None:
+        bad = np.flatnonzero(a < minimum)
+        if bad.size:
+            raise InputError(f"{owner}: {label(bad[0])} = {a[bad[0]]:g}{u} must be >= "
+                             f"{minimum:g}")
+    if maximum is not None:
+        bad = np.flatnonzero(a > maximum)
+        if bad.size:
+            raise InputError(f"{owner}: {label(bad[0])} = {a[bad[0]]:g}{u} must be <= "
+                             f"{maximum:g}")
+
+
+def flag(value, name, owner):
+    """A strict boolean (``threads="no"`` is a mistake, not True)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{owner}: {name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def index_array(value, name, owner, columns):
+    """An (m, columns) int64 array of atom indices: integers only (floats are not truncated),
+    no value that wraps in int64, none negative."""
+    a = np.asarray(value)
+    if a.size == 0:
+        return np.zeros((0, columns), np.int64)
+    if a.dtype.kind not in "iu":
+        raise InputError(f"{owner}: {name} must be integer atom indices, got {a.dtype} values "
+                         f"such as {a.ravel()[0].item()!r}")
+    if a.dtype.kind == "u" and a.max() > np.iinfo(np.int64).max:
+        raise InputError(f"{owner}: {name} holds {a.max()}, too large for an atom index")
+    if a.ndim == 1 and columns > 1 and a.size % columns:
+        raise InputError(f"{owner}: {name} has {a.size} indices, not a whole number of "
+                         f"{columns}-atom entries")
+    a = a.reshape(-1, columns) if a.ndim == 1 else a
+    if a.ndim != 2 or a.shape[1] != columns:
+        raise InputError(f"{owner}: {name} must have shape (m, {columns}), got {a.shape}")
+    a = a.astype(np.int64)
+    bad = np.flatnonzero(a.ravel() < 0)
+    if bad.size:
+        m, c = divmod(int(bad[0]), columns)
+        raise InputError(f"{owner}: {name}[{m}] = {a[m].tolist()} has a negative index")
+    return np.ascontiguousarray(a)
+
+
+def per_term(value, n_terms, name, owner, minimum=None, positive=False, maximum=None, unit=""):
+    """Broadcast a scalar or per-term parameter to shape (n_terms,), checking it is a finite
+    number in range."""
+    a = numeric_array(value, name, owner)
     if a.ndim == 0:
         a = np.full(n_terms, float(a))
     elif a.shape != (n_terms,):
         raise InputError(f"{owner}: {name} must be a scalar or have one value per term "
                          f"({n_terms}), got shape {a.shape}")
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise InputError(f"{owner}: {name}[{bad[0]}] = {a[bad[0]]} is not finite")
+    _check_range(a, name, owner, minimum, positive, maximum, unit)
     return a
 
 
@@ -153,6 +229,9 @@ class TermPotential(Potential):
     arity = 0
     terms_name = "terms"  # the constructor argument holding the terms (for checkpoints)
 
+    #: per parameter name: the keyword arguments of :func:`per_term` (its allowed range)
+    ranges = {}
+
     def __init__(self, terms, **params):
         owner = type(self).__name__
         t = np.asarray(terms)
@@ -162,7 +241,7 @@ class TermPotential(Potential):
             raise InputError(f"{owner}: terms must have shape (m, {self.arity}), got {t.shape}")
         if not np.issubdtype(t.dtype, np.integer):
             raise InputError(f"{owner}: term indices must be integers, got dtype {t.dtype}")
-        self.terms = np.ascontiguousarray(t, dtype=np.int64)
+        self.terms = index_array(t, self.terms_name, owner, self.arity)
         for row in range(self.arity):
             for other in range(row + 1, self.arity):
                 same = np.flatnonzero(self.terms[:, row] == self.terms[:, other])
@@ -171,7 +250,8 @@ class TermPotential(Potential):
                     term = tuple(self.terms[m].tolist())
                     raise InputError(f"{owner}: term {m} {term} is degenerate "
                                      f"(atom {self.terms[m, row]} appears twice)")
-        self._params = {k: per_term(v, len(self.terms), k, owner) for k, v in params.items()}
+        self._params = {k: per_term(v, len(self.terms), k, owner, **self.ranges.get(k, {}))
+                        for k, v in params.items()}
         self._atoms = np.unique(self.terms)
 
     def default_particles(self, n_atoms):

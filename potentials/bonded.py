@@ -9,7 +9,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .base import TermPotential
+from avimd.errors import InputError
+
+from .base import TermPotential, numeric_array
 from .kernel import KERNEL_SIGNATURE, add_pair_force, minimum_image
 
 
@@ -142,6 +144,7 @@ class HarmonicBond(TermPotential):
     arity = 2
     terms_name = "pairs"
     kernel = staticmethod(harmonic_bond_kernel)
+    ranges = {"k": dict(minimum=0.0, unit="eV/Å²"), "r0": dict(minimum=0.0, unit="Å")}
 
     def __init__(self, pairs, k, r0):
         super().__init__(pairs, k=k, r0=r0)
@@ -163,8 +166,16 @@ class HarmonicAngle(TermPotential):
     arity = 3
     terms_name = "triples"
     kernel = staticmethod(harmonic_angle_kernel)
+    ranges = {"k": dict(minimum=0.0, unit="eV/rad²")}
 
     def __init__(self, triples, k, theta0):
+        theta = numeric_array(theta0, "theta0", "HarmonicAngle")
+        outside = np.flatnonzero(~((theta >= 0.0) & (theta <= np.pi)).ravel())
+        if outside.size:
+            bad = float(theta.ravel()[outside[0]])
+            hint = (f" (degrees? {bad:g}° is {np.radians(bad):.6g} rad)"
+                    if np.pi < bad <= 180.0 else "")
+            raise InputError(f"HarmonicAngle: theta0 = {bad:g} rad is outside [0, pi]{hint}")
         super().__init__(triples, k=k, theta0=theta0)
 
 
@@ -189,7 +200,14 @@ class Dihedral(TermPotential):
     terms_name = "quads"
     kernel = staticmethod(periodic_torsion_kernel)
 
+    ranges = {"n": dict(minimum=0.0)}
+
     def __init__(self, quads, k, n, phi0):
+        mult = numeric_array(n, "n", "Dihedral")
+        odd = np.flatnonzero((mult != np.round(mult)).ravel())
+        if odd.size:
+            raise InputError(f"Dihedral: multiplicity n = {mult.ravel()[odd[0]]:g} must be a "
+                             "whole number (the periodicity of the torsion)")
         super().__init__(quads, k=k, n=n, phi0=phi0)
 
 

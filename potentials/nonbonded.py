@@ -41,7 +41,7 @@ from numba import njit
 from avimd.errors import InputError
 
 from . import neighbors
-from .base import to_local
+from .base import index_array, number, numeric_array, to_local
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
                      row_pair_force, taper)
 from .pair import PairPotential, _finite
@@ -423,18 +423,27 @@ class NonBonded(PairPotential):
     def __init__(self, charges, epsilon, sigma, cutoff, alpha=0.2, skin=1.0, exclusions=None,
                  pairs14=None, scale14_lj=0.5, scale14_coulomb=1 / 1.2, split=None, part="all",
                  groups=None):
-        p14 = np.zeros((0, 2), np.int64) if pairs14 is None else \
-            np.asarray(pairs14, dtype=np.int64).reshape(-1, 2)
-        ex = np.zeros((0, 2), np.int64) if exclusions is None else \
-            np.asarray(exclusions).reshape(-1, 2)
-        super().__init__(cutoff, skin, np.concatenate([ex, p14]).astype(np.int64))
-        self.user_exclusions = ex.astype(np.int64)
-        self.pairs14 = p14
         name = type(self).__name__
-        self.charges = np.atleast_1d(np.asarray(charges, dtype=np.float64))
+        p14 = index_array(np.zeros((0, 2), np.int64) if pairs14 is None else pairs14,
+                          "pairs14", name, 2)
+        ex = index_array(np.zeros((0, 2), np.int64) if exclusions is None else exclusions,
+                         "exclusions", name, 2)
+        super().__init__(cutoff, skin, np.concatenate([ex, p14]).astype(np.int64))
+        self.user_exclusions = ex
+        self.pairs14 = p14
+        self.charges = np.atleast_1d(numeric_array(charges, "charges", name))
+        if self.charges.ndim != 1:
+            raise InputError(f"{name}: charges must be one number per atom (1-D), got shape "
+                             f"{self.charges.shape}")
         n = len(self.charges)
-        self.epsilon = np.broadcast_to(np.asarray(epsilon, dtype=np.float64), (n,)).copy()
-        self.sigma = np.broadcast_to(np.asarray(sigma, dtype=np.float64), (n,)).copy()
+        per_atom = {}
+        for key, value in (("epsilon", epsilon), ("sigma", sigma)):
+            a = numeric_array(value, key, name)
+            if a.ndim > 1 or (a.ndim == 1 and len(a) != n):
+                raise InputError(f"{name}: {key} must be one number or one per atom ({n}, as "
+                                 f"the charges), got shape {a.shape}")
+            per_atom[key] = np.broadcast_to(a, (n,)).copy()
+        self.epsilon, self.sigma = per_atom["epsilon"], per_atom["sigma"]
         for key, arr in (("charges", self.charges), ("epsilon", self.epsilon),
                          ("sigma", self.sigma)):
             bad = np.flatnonzero(~np.isfinite(arr))
@@ -445,8 +454,9 @@ class NonBonded(PairPotential):
         self.alpha = _finite(alpha, "alpha", name)
         if self.alpha < 0:
             raise InputError(f"{name}: alpha must be >= 0, got {alpha!r}")
-        self.scale14_lj = _finite(scale14_lj, "scale14_lj", name)
-        self.scale14_coulomb = _finite(scale14_coulomb, "scale14_coulomb", name)
+        self.scale14_lj = number(scale14_lj, "scale14_lj", name, minimum=0.0, maximum=1.0)
+        self.scale14_coulomb = number(scale14_coulomb, "scale14_coulomb", name, minimum=0.0,
+                                      maximum=1.0)
         if part not in self.PARTS:
             raise InputError(f"{name}: part must be one of {sorted(self.PARTS)}, got {part!r}")
         self.part = part

@@ -15,7 +15,7 @@ from numba import njit
 from avimd.errors import InputError
 
 from . import neighbors
-from .base import Potential, to_local
+from .base import Potential, flag, index_array, number, to_local
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, minimum_image, row_pair_force,
                      taper)
 
@@ -140,23 +140,15 @@ class PairPotential(Potential):
         name = type(self).__name__
         self.share = _share(share, name)
         self._list_key = None
-        self.threads = bool(threads)
+        self.threads = flag(threads, "threads", name)
         if self.threads:
             if self.threaded_kernel is None:
                 raise InputError(f"{name}: no threaded kernel")
             self.kernel = self.threaded_kernel
         self.cutoff = _positive(cutoff, "cutoff", name)
-        self.skin = float(skin)
-        if not (math.isfinite(self.skin) and self.skin >= 0.0):
-            raise InputError(f"{name}: skin must be finite and >= 0, got {skin!r}")
-        ex = np.zeros((0, 2), np.int64) if exclusions is None else np.asarray(exclusions)
-        if ex.size == 0:
-            ex = ex.reshape(0, 2)
-        if ex.ndim != 2 or ex.shape[1] != 2 or (ex.size and
-                                                not np.issubdtype(ex.dtype, np.integer)):
-            raise InputError(f"{name}: exclusions must be an (m, 2) array of atom index pairs, "
-                             f"got {ex.dtype} array of shape {ex.shape}")
-        self.exclusions = np.ascontiguousarray(ex, dtype=np.int64)
+        self.skin = number(skin, "skin", name, minimum=0.0, unit="Å")
+        ex = np.zeros((0, 2), np.int64) if exclusions is None else exclusions
+        self.exclusions = index_array(ex, "exclusions", name, 2)
 
     def _row(self):
         raise NotImplementedError
@@ -214,6 +206,11 @@ class PairPotential(Potential):
         return self._list_key
 
     def validate(self, particles, n_atoms, box, where):
+        if self.exclusions.size and self.exclusions.max() >= n_atoms:
+            m = int(np.argmax(self.exclusions.max(axis=1)))
+            raise InputError(f"{where}: {type(self).__name__} exclusion {m} "
+                             f"{tuple(self.exclusions[m].tolist())} names an atom beyond the "
+                             f"{n_atoms} of the system")
         periodic = box[box > 0]
         if periodic.size and self.cutoff > 0.5 * periodic.min():
             raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff} Å is longer "
@@ -290,7 +287,7 @@ class LennardJones(PairPotential):
 
     def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None, threads=False,
                  switch=None, share=None):
-        self.epsilon = _finite(epsilon, "epsilon", "LennardJones")
+        self.epsilon = number(epsilon, "epsilon", "LennardJones", minimum=0.0, unit="eV")
         self.sigma = _positive(sigma, "sigma", "LennardJones")
         super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin, exclusions,
                          threads, share)
@@ -338,7 +335,7 @@ class Morse(PairPotential):
 
     def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None, threads=False,
                  share=None):
-        self.D = _finite(D, "D", "Morse")
+        self.D = number(D, "D", "Morse", minimum=0.0, unit="eV")
         self.alpha = _positive(alpha, "alpha", "Morse")
         self.r0 = _positive(r0, "r0", "Morse")
         cutoff = _positive(cutoff, "cutoff", "Morse")
@@ -370,20 +367,11 @@ def _share(share, owner):
 
 
 def _finite(value, name, owner):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{owner}: {name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise InputError(f"{owner}: {name} must be finite, got {value!r}")
-    return v
+    return number(value, name, owner)
 
 
 def _positive(value, name, owner):
-    v = _finite(value, name, owner)
-    if v <= 0.0:
-        raise InputError(f"{owner}: {name} must be > 0, got {value!r}")
-    return v
+    return number(value, name, owner, positive=True)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")

@@ -106,7 +106,7 @@ def test_empty_subsystem_list_and_wrong_types():
 
 
 def test_bad_parameters():
-    with pytest.raises(InputError, match="LennardJones: sigma must be > 0"):
+    with pytest.raises(InputError, match="LennardJones: sigma = -3.4 must be > 0"):
         LennardJones(0.01, -3.4, 8.0)
     with pytest.raises(InputError, match=r"HarmonicBond: k must be a scalar or have one value per "
                                          r"term \(2\)"):
