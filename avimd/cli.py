@@ -90,11 +90,17 @@ def _cmd_compare(args):
 
     scheduler = args.scheduler or ("local" if args.dask else None)
     config = Config.from_file(args.config)
+    def progress(i, n, row):
+        print(f"avimd compare: plan {i}/{n} {row['plan']!r}: {row['wall_s']:.2f} s",
+              file=sys.stderr, flush=True)
+
+    options = dict(scheduler=scheduler, duration_ps=args.duration, only=args.plans,
+                   repeat=args.repeat, progress=None if args.quiet else progress)
     if args.scan:
         plans, scan = cmp.scan_plans(config)
-        rows = cmp.compare(config, plans, scheduler=scheduler)
+        rows = cmp.compare(config, plans, **options)
     else:
-        rows = cmp.compare(config, scheduler=scheduler)
+        rows = cmp.compare(config, **options)
     print(cmp.format_rows(rows))
     if args.plot:
         (cmp.plot_scan(rows, scan, args.plot) if args.scan else cmp.plot_rows(rows, args.plot))
@@ -159,6 +165,13 @@ def build_parser():
     comp.add_argument("--scan", action="store_true",
                       help="sweep the step of [compare.scan] and plot the energy drift")
     comp.add_argument("--plot", metavar="PNG", help="cost vs accuracy (or drift vs step) plot")
+    comp.add_argument("--duration", type=_positive_float, default=None,
+                      help="simulated time per plan [ps], overriding [compare] duration_ps")
+    comp.add_argument("--plans", nargs="+", metavar="NAME", default=None,
+                      help="run only the plans of these names")
+    comp.add_argument("--repeat", type=int, default=1, metavar="N",
+                      help="time each plan N times: median wall time and its spread")
+    comp.add_argument("--quiet", action="store_true", help="no per-plan progress lines")
     comp.add_argument("--dask", action="store_true", help="run the plans on a dask LocalCluster")
     comp.add_argument("--scheduler", metavar="ADDRESS",
                       help="run the plans on an existing dask scheduler")

@@ -41,6 +41,43 @@ from .subsystems import Subsystem
 FS = units.fs
 NS = 1e6 * units.fs
 
+#: The keys a plan may have (anything else is refused, naming the plan).
+PLAN_KEYS = {"name", "dt_fs", "split", "near_skin", "split_by", "sample_fs"}
+
+
+def check_plans(plans, source="<compare>"):
+    """Refuse plans that would not be what their table row says: unknown keys (a typo such as
+    ``dtfs`` was ignored), missing names or steps, duplicate names."""
+    if not isinstance(plans, list) or not plans:
+        raise ConfigError(f"config {source}: [compare] plans must be a non-empty array of "
+                          "plan tables")
+    seen = set()
+    for i, plan in enumerate(plans):
+        if not isinstance(plan, dict):
+            raise ConfigError(f"config {source}: plan #{i} must be a table, got {plan!r}")
+        name = plan.get("name")
+        label = f"plan #{i}" + (f" {name!r}" if name is not None else "")
+        if not isinstance(name, str) or not name:
+            raise ConfigError(f"config {source}: {label} needs a name (a string)")
+        unknown = sorted(set(plan) - PLAN_KEYS)
+        if unknown:
+            raise ConfigError(f"config {source}: {label} has unknown key {unknown[0]!r}; a plan "
+                              f"takes {', '.join(sorted(PLAN_KEYS))}")
+        if name in seen:
+            raise ConfigError(f"config {source}: {label}: the name is used by another plan; "
+                              "plan names must be unique")
+        seen.add(name)
+        steps = plan.get("dt_fs")
+        if not isinstance(steps, dict) or not steps:
+            raise ConfigError(f"config {source}: {label} needs dt_fs, a table of steps [fs] "
+                              "by subsystem")
+        for sub, h in steps.items():
+            if isinstance(h, bool) or not isinstance(h, (int, float)) or not h > 0 or \
+                    h == float("inf"):
+                raise ConfigError(f"config {source}: {label}: dt_fs.{sub} = {h!r} must be a "
+                                  "number > 0 [fs]")
+    return plans
+
 
 def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base="."):
     """One plan: ``plan = {"name": ..., "dt_fs": {subsystem: step}}``; returns its row (a dict).
@@ -97,6 +134,11 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
     if unknown:
         raise ConfigError(f"config {source}: plan {plan['name']!r} names unknown subsystems "
                           f"{sorted(unknown)}; the subsystems are {names}")
+    left_out = [n for n in names if n not in steps]
+    if left_out:
+        raise ConfigError(f"config {source}: plan {plan['name']!r} gives no step for "
+                          f"{', '.join(left_out)}; a plan must give every subsystem's step "
+                          f"(the subsystems are {names})")
     subs = [Subsystem(s.potential, steps.get(n, s.dt / FS) * FS, particles=s.particles, name=n)
             for s, n in zip(base, names)]
     sample_fs = plan.get("sample_fs", sample_fs)
@@ -122,7 +164,7 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
     n_mol = max(1, len(atoms))
     return {"plan": plan["name"], "dt_fs": {n: s.dt / FS for n, s in zip(names, subs)},
             "force_evaluations": sim.force_evaluations, "wall_s": wall, "report_s": report,
-            "sample_fs": float(sample_fs), "sync_samples": sync,
+            "sample_fs": float(sample_fs), "sync_samples": sync, "n_samples": int(n_samples + 1),
             "energy_std": float(e.std()), "energy_std_per_atom": float(e.std() / n_mol),
             "drift_per_ns": float(np.polyfit(t / NS, e, 1)[0]),
             "momentum_error": float(np.linalg.norm(sim.linear_momentum() - p0)),
@@ -137,23 +179,43 @@ def _divides(step_fs, interval_fs, rel=1e-9):
     return k >= 1 and abs(k * step_fs - interval_fs) <= rel * interval_fs
 
 
-def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None):
+def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None, only=None,
+            repeat=1, progress=None):
     """Run every plan; return the rows in plan order.
 
     ``config`` is a :class:`~avimd.config.Config`, a path or TOML text; ``plans`` default to
-    ``[compare].plans``. ``scheduler``: None runs here, ``"local"`` starts a dask LocalCluster,
-    anything else is a dask scheduler address (or a ``distributed.Client``)."""
+    ``[compare].plans``; ``only`` keeps the plans of those names. ``repeat`` runs each plan that
+    many times: the row's ``wall_s`` is the median, ``wall_spread_s`` (min, max). ``progress``
+    is called as ``progress(i, n, row)`` after each plan. ``scheduler``: None runs here,
+    ``"local"`` starts a dask LocalCluster, anything else is a dask scheduler address (or a
+    ``distributed.Client``)."""
     cfg = _as_config(config)
     section = cfg.data.get("compare", {})
     plans = plans if plans is not None else section.get("plans")
     if not plans:
         raise ConfigError(f"config {cfg.source}: no plans ([compare] plans = [...])")
+    check_plans(plans, cfg.source)
+    if only:
+        names = [p["name"] for p in plans]
+        missing = [n for n in only if n not in names]
+        if missing:
+            raise ConfigError(f"config {cfg.source}: no plan named {missing[0]!r}; the plans "
+                              f"are {names}")
+        plans = [p for p in plans if p["name"] in only]
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
+        raise ConfigError(f"compare: repeat must be an integer >= 1, got {repeat!r}")
     duration = duration_ps if duration_ps is not None else section.get("duration_ps", 1.0)
     sample = sample_fs if sample_fs is not None else section.get("sample_fs", 10.0)
     text = _to_toml_text(cfg)
     base = str(cfg.base.resolve())
     if scheduler is None:
-        return [run_plan(text, p, duration, sample, cfg.source, base) for p in plans]
+        rows = []
+        for i, p in enumerate(plans):
+            runs = [run_plan(text, p, duration, sample, cfg.source, base) for _ in range(repeat)]
+            rows.append(_merge_repeats(runs))
+            if progress is not None:
+                progress(i + 1, len(plans), rows[-1])
+        return rows
     from distributed import Client, LocalCluster
 
     own = None
@@ -166,13 +228,61 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     else:
         client = Client(scheduler)
     try:
-        futures = [client.submit(run_plan, text, p, duration, sample, cfg.source, base,
-                                 pure=False) for p in plans]
-        return client.gather(futures)
+        futures = [[client.submit(run_plan, text, p, duration, sample, cfg.source, base,
+                                  pure=False) for _ in range(repeat)] for p in plans]
+        return [_merge_repeats(client.gather(f)) for f in futures]
     finally:
         if own is not None:
             client.close()
             own.close()
+
+
+def _merge_repeats(runs):
+    """One row from repeated runs of a plan: the median wall time and its spread (the physics
+    of every repeat is the same, bit for bit)."""
+    row = dict(runs[0])
+    walls = sorted(r["wall_s"] for r in runs)
+    row["wall_s"] = float(np.median(walls))
+    row["wall_spread_s"] = (walls[0], walls[-1])
+    row["repeats"] = len(runs)
+    return row
+
+
+def plan_kind(row):
+    """``"VV"`` (one step for all), ``"nested"`` (each step divides the next larger: r-RESPA)
+    or ``"AVI"`` (anything else)."""
+    steps = sorted(set(round(h, 12) for h in row["dt_fs"].values()))
+    if len(steps) == 1:
+        return "VV"
+    for a, b in zip(steps, steps[1:]):
+        if not _divides(a, b):
+            return "AVI"
+    return "nested"
+
+
+def analyse(rows):
+    """Per row: cost relative to the velocity Verlet baseline (the first plan with one step for
+    all, or None), relative to the cheapest nested (or VV) plan at least as accurate (the
+    nested frontier at equal fluctuation), and whether it is Pareto-optimal (no plan both
+    cheaper and steadier). Only rows sampled at sync points enter the comparison."""
+    vv = next((r for r in rows if plan_kind(r) == "VV" and r["sync_samples"]), None)
+    frontier = [r for r in rows if plan_kind(r) in ("VV", "nested") and r["sync_samples"]]
+    out = []
+    for r in rows:
+        info = {"kind": plan_kind(r), "vs_vv": None, "vs_nested": None, "pareto": False}
+        if r["sync_samples"]:
+            if vv is not None:
+                info["vs_vv"] = r["wall_s"] / vv["wall_s"]
+            ok = [f for f in frontier if f["energy_std"] <= r["energy_std"] and f is not r]
+            if ok:
+                info["vs_nested"] = r["wall_s"] / min(f["wall_s"] for f in ok)
+            info["pareto"] = not any(o is not r and o["sync_samples"] and
+                                     o["wall_s"] <= r["wall_s"] and
+                                     o["energy_std"] <= r["energy_std"] and
+                                     (o["wall_s"] < r["wall_s"] or
+                                      o["energy_std"] < r["energy_std"]) for o in rows)
+        out.append(info)
+    return out
 
 
 def scan_plans(config):
@@ -189,13 +299,20 @@ def scan_plans(config):
 
 
 def format_rows(rows):
+    """The comparison table: per plan its cost (force evaluations, wall time, and relative to
+    velocity Verlet and to the nested frontier at equal fluctuation), its accuracy (std E per
+    atom over the samples, drift, momentum errors) and a mark on the Pareto-optimal plans."""
     names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
-    head = (f"{'plan':<28} {'evaluations (' + '/'.join(names) + ')':>34} {'wall s':>8} "
-            f"{'report s':>8} {'sample fs':>9} {'std E [eV]':>11} {'drift eV/ns':>12} "
-            f"{'|dP|':>8} {'|dL|':>8}")
+    head = (f"{'P':1} {'plan':<28} {'kind':>6} {'evaluations (' + '/'.join(names) + ')':>34} "
+            f"{'wall s':>8} {'spread s':>11} {'x VV':>6} {'x nest':>6} {'report s':>8} "
+            f"{'sample fs':>9} {'n':>5} {'std E [eV]':>11} {'per atom':>9} "
+            f"{'drift eV/ns':>12} {'|dP|':>8} {'|dL|':>8}")
     lines = [head]
-    notes = {}
-    for r in rows:
+    notes = {"P": "Pareto-optimal: no other plan is both cheaper and steadier (sync samples)",
+             "x VV": "wall time relative to the velocity Verlet plan (one step for all)",
+             "x nest": "wall time relative to the cheapest nested (r-RESPA) or VV plan that is "
+                       "at least as steady"}
+    for r, info in zip(rows, analyse(rows)):
         ev = "/".join(str(r["force_evaluations"].get(n, "-")) for n in names)
         broken = r.get("not_conserved", {})
         errors = []
@@ -208,12 +325,20 @@ def format_rows(rows):
         if not r["sync_samples"]:
             notes["*"] = ("samples between sync points: energies by the reported-state rule, "
                           "smoother than at sync points (not comparable)")
-        lines.append(f"{r['plan']:<28} {ev:>34} {r['wall_s']:8.2f} {r['report_s']:8.2f} "
-                     f"{sample:>9} {r['energy_std']:11.3e} "
-                     f"{r['drift_per_ns']:12.3e} {errors[0]} {errors[1]}")
+        spread = r.get("wall_spread_s")
+        spread_s = f"{spread[0]:.2f}-{spread[1]:.2f}" if spread and r.get("repeats", 1) > 1 \
+            else "-"
+        rel = [f"{v:6.2f}" if v is not None else f"{'-':>6}"
+               for v in (info["vs_vv"], info["vs_nested"])]
+        mark = "P" if info["pareto"] else "."
+        lines.append(f"{mark:1} {r['plan']:<28} {info['kind']:>6} {ev:>34} {r['wall_s']:8.2f} "
+                     f"{spread_s:>11} {rel[0]} {rel[1]} {r['report_s']:8.2f} {sample:>9} "
+                     f"{r.get('n_samples', 0):5d} {r['energy_std']:11.3e} "
+                     f"{r['energy_std_per_atom']:9.2e} {r['drift_per_ns']:12.3e} "
+                     f"{errors[0]} {errors[1]}")
     for label, reason in notes.items():
-        if label == "*":
-            lines.append(f"*: {reason}")
+        if label in ("*", "P", "x VV", "x nest"):
+            lines.append(f"{label}: {reason}")
         else:
             lines.append(f"n/c: {label.replace('_', ' ')} {reason}")
     return "\n".join(lines)

@@ -283,6 +283,11 @@ class Config:
                                         for i, v in enumerate(split))
             if "model" in w:
                 kwargs["model"] = w["model"]
+            if split is None and ("near_skin" in w or "split_by" in w):
+                key = "near_skin" if "near_skin" in w else "split_by"
+                hint = (" (this config's [compare] plans give the splits: it is for avimd "
+                        "compare)" if "compare" in self.data else "")
+                raise ConfigError(f"config {self.source}: water.{key} needs water.split{hint}")
             if "split_by" in w:
                 if split is None:
                     raise ConfigError(f"config {self.source}: water.split_by needs water.split")

@@ -9,10 +9,16 @@ release the lattice's excess energy, not how they hold a liquid's, so this scrip
 3. rescales the velocities to the target temperature and runs NVE again;
 4. writes the state (positions, momenta, charges, bonds and angles in ``info``) as an ASE .traj.
 
-    python examples/prepare_water.py [--molecules 512] [--ps 1.0] [--out examples/water_512.traj]
+    python examples/prepare_water.py [--molecules 512] [--ps 1.0] [--out water_512.traj]
+
+The output goes to the current folder unless --out says otherwise (the shipped
+examples/water_512.traj was written with --out examples/water_512.traj); an existing file is
+not replaced without --overwrite.
 """
 
 import argparse
+import os
+import sys
 
 import ase.io
 import numpy as np
@@ -30,7 +36,9 @@ def main(argv=None):
     parser.add_argument("--ps", type=float, default=1.0, help="NVE equilibration, in total")
     parser.add_argument("--temperature", type=float, default=300.0)
     parser.add_argument("--cutoff", type=float, default=9.0)
-    parser.add_argument("--out", default="examples/water_512.traj")
+    parser.add_argument("--out", default=None,
+                        help="output .traj (default: water_<molecules>.traj here)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     args = parser.parse_args(argv)
 
     atoms = water_box(args.molecules, density=1.0, seed=0)
@@ -53,6 +61,10 @@ def main(argv=None):
         print(f"stage {stage + 1}: {temperature:.0f} K after {half / units.fs / 1000:.2f} ps")
         if stage == 0:
             atoms.set_velocities(atoms.get_velocities() * np.sqrt(args.temperature / temperature))
+    out = args.out or f"water_{args.molecules}.traj"
+    if os.path.exists(out) and not args.overwrite:
+        sys.exit(f"prepare_water.py: {out} exists; pass --overwrite to replace it")
+    args.out = out
     ase.io.write(args.out, atoms)
     print(f"wrote {args.out}: {len(atoms) // 3} molecules at {atoms.get_temperature():.0f} K")
 

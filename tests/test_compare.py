@@ -3,7 +3,7 @@
 import pytest
 
 from avimd.cli import main
-from avimd.compare import compare, format_rows, scan_plans
+from avimd.compare import analyse, compare, format_rows, plan_kind, scan_plans
 from avimd.config import Config, ConfigError
 
 CONFIG = """
@@ -52,7 +52,8 @@ def test_plans_count_force_evaluations_and_keep_momentum(rows):
     # halving every step shrinks the fluctuation (second order: about 4x)
     assert by["VV 0.25"]["energy_std"] < 0.5 * by["VV 0.5"]["energy_std"]
     table = format_rows(rows)
-    assert "evaluations (bonds/angles/nonbonded)" in table and len(table.splitlines()) == 6
+    assert "evaluations (bonds/angles/nonbonded)" in table and len(table.splitlines()) >= 1 + 4 + 3
+    assert "P: Pareto-optimal" in table and "x nest:" in table
 
 
 def test_scan_on_a_two_worker_dask_cluster_matches_the_serial_run():
@@ -188,7 +189,7 @@ def test_samples_off_the_sync_points_are_flagged_and_a_plan_can_set_its_own_inte
     assert off["force_evaluations"] == own["force_evaluations"] == {
         "bonds": 85, "angles": 85, "nonbonded": 13}
     table = format_rows([off, own]).splitlines()
-    assert table[1].split()[-5] == "3*" and table[2].split()[-5] == "3.5"
+    assert table[1].split()[-7] == "3*" and table[2].split()[-7] == "3.5"
     assert table[-1].startswith("*: samples between sync points")
     with pytest.raises(ConfigError, match="plan 'bad': sample_fs = -1.0 must be a positive"):
         compare(Config.from_string(CONFIG), [{"name": "bad", "sample_fs": -1.0, "dt_fs": steps}],
@@ -201,3 +202,72 @@ def test_a_scan_can_set_its_own_sample_interval():
     text = CONFIG.replace("fast_period_fs = 9.0", "fast_period_fs = 9.0\nsample_fs = 1.5")
     plans, _ = scan_plans(Config.from_string(text))
     assert [p["sample_fs"] for p in plans] == [1.5, 1.5, 1.5]
+
+
+
+# ------------------------------------------------- plans that are not what their row says
+@pytest.mark.parametrize("plan, message", [
+    ('{ name = "VV 0.04", dt_fs = { bonds = 0.04, angles = 0.04 } }',
+     r"plan 'VV 0.04' gives no step for nonbonded; a plan must give every subsystem's step"),
+    ('{ name = "typo", dtfs = { bonds = 0.25 } }', r"plan #3 'typo' has unknown key 'dtfs'"),
+    ('{ name = "VV 0.25", dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 } }',
+     r"plan #3 'VV 0.25': the name is used by another plan"),
+    ('{ dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 } }',
+     r"plan #3 needs a name"),
+    ('{ name = "neg", dt_fs = { bonds = -0.25, angles = 0.25, nonbonded = 0.25 } }',
+     r"plan #3 'neg': dt_fs.bonds = -0.25 must be a number > 0"),
+    ('{ name = "odd", dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25, lj = 1.0 } }',
+     r"plan 'odd' names unknown subsystems \['lj'\]"),
+])
+def test_plans_are_refused_naming_the_plan(plan, message):
+    text = CONFIG.replace('  { name = "AVI 2:3"', f"  {plan},\n  {{ name = \"AVI 2:3\"")
+    with pytest.raises(ConfigError, match=message):
+        compare(Config.from_string(text))
+
+
+def _row(name, steps, wall, std, sync=True):
+    return {"plan": name, "dt_fs": steps, "wall_s": wall, "energy_std": std,
+            "sync_samples": sync}
+
+
+def test_analysis_relative_costs_frontier_and_pareto():
+    rows = [_row("VV", {"a": 0.25, "b": 0.25}, 10.0, 1.0),
+            _row("nested fast", {"a": 0.25, "b": 0.5}, 6.0, 2.0),
+            _row("nested slow", {"a": 0.25, "b": 1.0}, 4.0, 5.0),
+            _row("AVI", {"a": 0.25, "b": 0.6}, 5.0, 1.8),
+            _row("AVI bad", {"a": 0.3, "b": 0.7}, 7.0, 3.0),
+            _row("unsynced", {"a": 0.25, "b": 0.25 * 2 ** 0.5}, 1.0, 0.1, sync=False)]
+    assert [plan_kind(r) for r in rows] == ["VV", "nested", "nested", "AVI", "AVI", "AVI"]
+    info = {r["plan"]: i for r, i in zip(rows, analyse(rows))}
+    assert info["VV"]["vs_vv"] == 1.0 and info["AVI"]["vs_vv"] == 0.5
+    # the cheapest nested or VV plan at least as steady as the AVI (1.8): VV itself (10 s)
+    assert info["AVI"]["vs_nested"] == pytest.approx(0.5)
+    assert info["AVI bad"]["vs_nested"] == pytest.approx(7.0 / 6.0)
+    assert info["VV"]["vs_nested"] is None  # nothing else is as steady
+    pareto = [n for n, i in info.items() if i["pareto"]]
+    assert pareto == ["VV", "AVI", "nested slow"] or set(pareto) == {"VV", "AVI", "nested slow"}
+    assert info["unsynced"]["vs_vv"] is None and not info["unsynced"]["pareto"]
+
+
+def test_cli_compare_takes_plans_duration_and_repeat(tmp_path, capsys):
+    path = tmp_path / "c.toml"
+    path.write_text(CONFIG)
+    assert main(["compare", str(path), "--plans", "VV 0.5", "AVI 2:3", "--duration", "0.012",
+                 "--repeat", "3"]) == 0
+    captured = capsys.readouterr()
+    out = captured.out.splitlines()
+    assert [line.split()[1] for line in out[1:3]] == ["VV", "AVI"]
+    assert "plan 1/2 'VV 0.5'" in captured.err and "plan 2/2 'AVI 2:3'" in captured.err
+    row = out[2].split()
+    assert "-" in row[row.index("AVI") + 5]  # the wall time's spread over the three runs
+    assert " 5 " in out[2]  # 0.012 ps sampled every 3 fs: 5 samples
+    assert main(["compare", str(path), "--plans", "nope"]) == 2
+    assert "no plan named 'nope'" in capsys.readouterr().err
+
+
+def test_shipped_compare_config_says_which_command_runs_it(capsys):
+    from pathlib import Path
+
+    config = Path(__file__).resolve().parent.parent / "examples" / "water_compare.toml"
+    assert main(["run", str(config), "--quiet"]) == 2
+    assert "it is for avimd compare" in capsys.readouterr().err

@@ -65,10 +65,15 @@ def test_prepare_water_writes_a_relaxed_liquid_the_water_config_can_read(tmp_pat
 
     from avimd.build import water_box
 
-    out_file = tmp_path / "w.traj"
+    # without --out it writes into the current folder (it overwrote the shipped file before)
     out = run("prepare_water.py", "--molecules", "27", "--ps", "0.02", "--cutoff", "4.5",
-              "--out", str(out_file))
-    assert "wrote" in out
+              cwd=tmp_path)
+    out_file = tmp_path / "water_27.traj"
+    assert "wrote water_27.traj" in out and out_file.is_file()
+    again = subprocess.run([sys.executable, str(EXAMPLES / "prepare_water.py"), "--molecules",
+                            "27", "--ps", "0.02", "--cutoff", "4.5"], capture_output=True,
+                           text=True, cwd=tmp_path)
+    assert again.returncode != 0 and "pass --overwrite" in again.stderr
     atoms = ase.io.read(out_file)
     lattice = water_box(27, density=1.0, seed=0)
     assert len(atoms) == 81 and np.array_equal(atoms.info["bonds"], lattice.info["bonds"])
