@@ -140,6 +140,25 @@ def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7
     return atoms
 
 
+def water_molecules(atoms):
+    """(n,) molecule index of each atom of a water system, checked: atoms from
+    :func:`water_box` (their tags), or any system whose atoms come as O H H, O H H, ... (a PDB
+    or LAMMPS data file of water). Raises naming the first atom out of that order."""
+    z = atoms.numbers
+    if "bonds" in atoms.info and atoms.get_tags().any():
+        return atoms.get_tags()
+    if len(z) == 0 or len(z) % 3:
+        raise InputError(f"water_subsystems: {len(z)} atoms are not whole O H H molecules")
+    want = np.tile([8, 1, 1], len(z) // 3)
+    bad = np.flatnonzero(z != want)
+    if bad.size:
+        a = int(bad[0])
+        raise InputError(f"water_subsystems: atom {a} is {atoms[a].symbol}, expected "
+                         f"{'O' if want[a] == 8 else 'H'}: a water system without a topology "
+                         "must list its atoms as O H H per molecule")
+    return np.repeat(np.arange(len(z) // 3), 3)
+
+
 #: What a water split's switch can measure (:func:`water_subsystems`' ``split_by``).
 SPLIT_BY = ("atom", "molecule")
 
@@ -197,13 +216,28 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
 
     parts = split_parts(split)
     keys = ("bonds", "angles") + (parts or ("nonbonded",))
+    if isinstance(dt, (int, float, np.integer, np.floating)) and not isinstance(dt, bool):
+        dt = {k: float(dt) for k in keys}  # one step for every part: velocity Verlet
+    if not isinstance(dt, dict):
+        raise InputError(f"water_subsystems: dt must be one step or a dict of steps [ASE time "
+                         f"units] with the keys {', '.join(keys)}; got {dt!r}")
     missing = set(keys) - set(dt)
     if missing:
         raise InputError(f"water_subsystems: dt needs the keys {', '.join(keys)}; "
                          f"missing {sorted(missing)}")
     p = _water_model(model or atoms.info.get("water_model", "spc/fw"))
-    top = Topology.from_atoms(atoms)
+    molecule = water_molecules(atoms)
+    if "bonds" in atoms.info:
+        top = Topology.from_atoms(atoms)
+    else:  # any O H H water (a PDB, a LAMMPS data file): the topology from the atom order
+        o = 3 * np.arange(len(atoms) // 3)
+        top = Topology.from_bonds(np.concatenate([np.column_stack([o, o + 1]),
+                                                  np.column_stack([o, o + 2])]), len(atoms),
+                                  angles=np.column_stack([o + 1, o, o + 2]))
     is_o = atoms.numbers == 8
+    charges = atoms.get_initial_charges()
+    if not charges.any():  # none carried: the model's
+        charges = np.where(is_o, p["q_o"], p["q_h"])
     if near_skin is not None and split is None:
         raise InputError("water_subsystems: near_skin needs a split (there is no near part)")
     if split_by not in SPLIT_BY:
@@ -211,7 +245,7 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
                          f"{' or '.join(repr(v) for v in SPLIT_BY)}, got {split_by!r}")
     groups = None
     if split is not None and split_by == "molecule":
-        tags = atoms.get_tags()
+        tags = atoms.get_tags() if "bonds" in atoms.info else molecule
         oxygen = np.full(tags.max() + 1, -1, np.int64)
         oxygen[tags[is_o]] = np.flatnonzero(is_o)
         groups = oxygen[tags]
@@ -220,7 +254,7 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
                              "has no oxygen to centre its group on")
 
     def nonbonded(skin, **kw):
-        return NonBonded(atoms.get_initial_charges(), np.where(is_o, p["epsilon_o"], 0.0),
+        return NonBonded(charges, np.where(is_o, p["epsilon_o"], 0.0),
                          np.where(is_o, p["sigma_o"], 0.0), cutoff=cutoff, alpha=alpha,
                          skin=skin, exclusions=top.exclusions(), **kw)
 

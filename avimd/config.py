@@ -56,7 +56,7 @@ from .io.paths import check_distinct
 
 FS = units.fs
 SCHEMA = {
-    "system": {"builder", "options", "structure", "topology", "guess_bonds", "format"},
+    "system": {"builder", "options", "structure", "topology", "guess_bonds", "format", "types"},
     "velocities": {"temperature_K", "seed", "zero_momentum", "zero_rotation"},
     "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin",
               "split_by"},
@@ -193,7 +193,12 @@ class Config:
             raise ConfigError(f"config {self.source}: [system] needs builder or structure")
         topology = None
         if universe is not None:
-            topology = Topology.from_universe(universe, guess_bonds=bool(sys_.get("guess_bonds")))
+            try:
+                topology = Topology.from_universe(universe,
+                                                  guess_bonds=bool(sys_.get("guess_bonds")))
+            except InputError:
+                topology = None  # no bonds in the file: [water] builds its own, and a
+                # parameter naming topology data says the system has no bonds
         elif "bonds" in atoms.info:
             topology = Topology.from_atoms(atoms)
         return atoms, topology, universe
@@ -208,16 +213,52 @@ class Config:
         except Exception as err:
             raise self.error("system.structure", str(structure),
                              f"a file MDAnalysis can read ({err})") from err
-        if hasattr(u.atoms, "elements"):
-            symbols = [e.capitalize() for e in u.atoms.elements]
-        else:
-            symbols = [t[:1].upper() for t in u.atoms.types]
+        symbols = self._symbols(u)
         dims = u.dimensions
         atoms = Atoms(symbols, positions=u.atoms.positions,
                       cell=dims[:3] if dims is not None else None, pbc=dims is not None)
+        if hasattr(u.atoms, "masses") and (u.atoms.masses > 0).all():
+            atoms.set_masses(u.atoms.masses)  # the file's own (a LAMMPS data file's Masses)
         if hasattr(u.atoms, "charges"):
             atoms.set_initial_charges(u.atoms.charges)
         return atoms, u
+
+    def _symbols(self, u):
+        """Element symbols of a universe's atoms: its elements, else each atom type through
+        [system] types = { 1 = "O", ... }, else the type itself when it is an element, else
+        the element whose mass the type's mass is (LAMMPS data files have numeric types)."""
+        from ase.data import atomic_masses, chemical_symbols
+
+        table = self.data["system"].get("types", {})
+        if not isinstance(table, dict) or not all(v in chemical_symbols[1:]
+                                                  for v in table.values()):
+            raise self.error("system.types", table, 'a table of atom types to element symbols, '
+                             'e.g. { 1 = "O", 2 = "H" }')
+        if hasattr(u.atoms, "elements") and not table:
+            elements = [str(e).capitalize() for e in u.atoms.elements]
+            if all(e in chemical_symbols[1:] for e in elements):
+                return elements
+        types = [str(t) for t in u.atoms.types]
+        masses = u.atoms.masses if hasattr(u.atoms, "masses") else None
+        out, cache = [], {}
+        for i, t in enumerate(types):
+            if t not in cache:
+                if t in table:
+                    cache[t] = table[t]
+                elif t.capitalize() in chemical_symbols[1:]:
+                    cache[t] = t.capitalize()
+                elif masses is not None and masses[i] > 0:
+                    z = int(np.argmin(np.abs(atomic_masses[1:] - masses[i]))) + 1
+                    if abs(atomic_masses[z] - masses[i]) > 0.1:
+                        raise self.error("system.types", table, f"an element for atom type "
+                                         f"{t!r} (mass {masses[i]:g} amu matches no element: "
+                                         f"give [system] types = {{ {t} = \"X\" }})")
+                    cache[t] = chemical_symbols[z]
+                else:
+                    raise self.error("system.types", table, f"an element for atom type {t!r} "
+                                     f"(give [system] types = {{ {t} = \"O\", ... }})")
+            out.append(cache[t])
+        return out
 
     def select(self, key, spec, atoms, universe):
         n = len(atoms)
@@ -326,6 +367,9 @@ class Config:
                     "dihedrals": topology.dihedrals, "exclusions": topology.exclusions(),
                     "pairs14": topology.pairs14()}[value]
         if value == "charges":
+            if "initial_charges" not in atoms.arrays:
+                raise self.error(key, value, "charges carried by the atoms, but the system has "
+                                 "none (a builder that sets them, or a structure with charges)")
             return atoms.get_initial_charges()
         if isinstance(value, str):
             raise self.error(key, value, f"a number, an array, 'charges' or one of "
