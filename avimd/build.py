@@ -109,19 +109,30 @@ def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7
     p = _water_model(model)
     rng = np.random.default_rng(seed)
     length = (n * _WATER_MASS / (float(density) * _AMU_PER_A3)) ** (1.0 / 3.0)
-    m = int(np.ceil(n ** (1.0 / 3.0) - 1e-9))
-    grid = (np.indices((m, m, m)).reshape(3, -1).T + 0.5) * (length / m)
-    sites = grid[rng.permutation(len(grid))[:n]]
+    sites = _lattice_sites(n, length)
+    sites = sites[rng.permutation(len(sites))[:n]]
     half = 0.5 * p["theta0"]
     local = p["r0"] * np.array([[0.0, 0.0, 0.0], [np.sin(half), np.cos(half), 0.0],
                                 [-np.sin(half), np.cos(half), 0.0]])
+    # only molecules on sites closer than this can come within min_distance of each other
+    from scipy.spatial import cKDTree
+
+    reach = 2.0 * p["r0"] + min_distance + 1e-9
+    tree = cKDTree(np.mod(sites, length), boxsize=length)
+    near = tree.query_ball_point(np.mod(sites, length), reach)
     pos = np.zeros((3 * n, 3))
-    for w, site in enumerate(sites):
+    from tqdm import tqdm
+
+    for w in tqdm(range(n), desc="water_box", unit="molecule", disable=n < 100_000):
+        site = sites[w]
+        placed = [u for u in near[w] if u < w]
+        others = pos[np.concatenate([3 * np.array(placed, np.int64)[:, None] +
+                                     np.arange(3)]).ravel()] if placed else np.zeros((0, 3))
         for _ in range(200):
             trial = site + local @ _random_rotation(rng).T
-            if w == 0:
+            if w == 0 or not placed:
                 break
-            d = trial[:, None, :] - pos[None, :3 * w, :]
+            d = trial[:, None, :] - others[None, :, :]
             d -= length * np.round(d / length)
             if np.sqrt((d ** 2).sum(-1)).min() > min_distance:
                 break
@@ -157,6 +168,34 @@ def water_molecules(atoms):
                          f"{'O' if want[a] == 8 else 'H'}: a water system without a topology "
                          "must list its atoms as O H H per molecule")
     return np.repeat(np.arange(len(z) // 3), 3)
+
+
+def _lattice_sites(n, length):
+    """Sites for n molecules in a cube of side ``length``: the simple cubic grid when n is a
+    cube (m^3 sites), else the simple, body- or face-centred cubic lattice with at least n
+    sites whose nearest sites are farthest apart (16 molecules: bcc, 2 x 2^3 sites, instead of
+    27 simple cubic sites 25% closer together, where the landed builder could not place
+    them)."""
+    m = int(round(n ** (1.0 / 3.0)))
+    if m ** 3 != n:
+        m = int(np.ceil(n ** (1.0 / 3.0) - 1e-9))
+    options = [(1.0, np.zeros((1, 3)))]
+    if m ** 3 != n:
+        options += [(np.sqrt(3.0) / 2.0, np.array([[0, 0, 0], [0.5, 0.5, 0.5]])),
+                    (1.0 / np.sqrt(2.0), np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5],
+                                                   [0, 0.5, 0.5]]))]
+    best = None
+    for factor, basis in options:
+        k = int(np.ceil((n / len(basis)) ** (1.0 / 3.0) - 1e-9))
+        while len(basis) * k ** 3 < n:
+            k += 1
+        spacing = length / k * factor
+        if best is None or spacing > best[0] + 1e-12:
+            best = (spacing, k, basis)
+    _, k, basis = best
+    cells = np.indices((k, k, k)).reshape(3, -1).T
+    offset = 0.5 if len(basis) == 1 else 0.25  # inside the box, away from its faces
+    return ((cells[:, None, :] + basis[None, :, :]).reshape(-1, 3) + offset) * (length / k)
 
 
 #: What a water split's switch can measure (:func:`water_subsystems`' ``split_by``).

@@ -258,3 +258,13 @@ def test_avi_from_a_simulation_checkpoint_asks_for_its_step(tmp_path):
     dyn = AVI.from_checkpoint(path, timestep=10 * units.fs)
     dyn.run(2)
     assert dyn.sim.time == pytest.approx(120 * units.fs)
+
+
+def test_temporaries_of_killed_saves_are_cleared(tmp_path):
+    sim, path = _saved(tmp_path)
+    stale = tmp_path / ".c.npz.tmp-999999999"  # no such process
+    stale.write_bytes(b"half a checkpoint")
+    live = tmp_path / f".c.npz.tmp-{os.getppid()}"  # a running process: not ours to delete
+    live.write_bytes(b"in progress")
+    sim.save_checkpoint(path, overwrite=True)
+    assert not stale.exists() and live.exists()

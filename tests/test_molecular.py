@@ -336,3 +336,17 @@ def test_groups_of_different_sizes_split_exactly(water, cutoff, radii, gap):
         f_sum += f
     assert np.isclose(e_sum, e_full, rtol=1e-13)
     assert np.allclose(f_sum, f_full, rtol=0, atol=1e-12 * np.abs(f_full).max())
+
+
+@pytest.mark.parametrize("n", [16, 10, 100, 250])
+def test_water_box_of_any_size_at_the_default_density(n):
+    # the landed builder failed for any n that is not a cube (16: 27 sites too close)
+    from avimd.build import water_box
+
+    atoms = water_box(n)
+    assert len(atoms) == 3 * n
+    density = atoms.get_masses().sum() / atoms.get_volume() / 0.602214076
+    assert density == pytest.approx(1.0, rel=1e-6)
+    d = atoms.get_all_distances(mic=True)
+    other = atoms.get_tags()[:, None] != atoms.get_tags()[None, :]
+    assert d[other].min() > 1.7  # min_distance between molecules

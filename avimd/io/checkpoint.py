@@ -43,6 +43,7 @@ def save(sim, path, overwrite=False, extra=None):
         span=sim._work.span, iw=sim._work.iw, fw=sim._work.fw,
         extra=np.array(json.dumps(extra or {})), unkept=np.array(sim._unkept),
         fixed=sim.fixed)
+    _remove_stale_temporaries(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as fh:
@@ -53,6 +54,21 @@ def save(sim, path, overwrite=False, extra=None):
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _remove_stale_temporaries(path):
+    """Delete ``.NAME.tmp-PID`` files that saves killed before their rename left behind (the
+    PID no longer runs); a save in progress elsewhere keeps its own."""
+    for tmp in path.parent.glob(f".{path.name}.tmp-*"):
+        pid = tmp.name.rsplit("-", 1)[-1]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+        except (PermissionError, OverflowError):
+            pass
 
 
 def _read(path):
