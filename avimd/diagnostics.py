@@ -145,10 +145,15 @@ def read_series(path, dt_fs=None):
     import ase.io
     from ase import units
 
-    try:
-        frames = ase.io.read(path, index=":")
-    except Exception as err:
-        raise InputError(f"{str(path)!r} cannot be read as a trajectory: {err}") from err
+    if path.suffix == ".traj":  # up to a last frame that a kill cut short
+        from .io.traj import complete_frames
+
+        frames, _ = complete_frames(path)
+    else:
+        try:
+            frames = ase.io.read(path, index=":")
+        except Exception as err:
+            raise InputError(f"{str(path)!r} cannot be read as a trajectory: {err}") from err
     if not frames:
         raise InputError(f"{str(path)!r} holds no frames")
     ps = 1000 * units.fs

@@ -290,10 +290,6 @@ class H5MDWriter:
                 "force": sim.get_forces() / KJ_PER_MOL}
         traj = f["particles/trajectory"]
         first = traj[self.fields[0]]
-        for key in ("step", "time"):
-            first[key].resize(i + 1, axis=0)
-        first["step"][i] = step
-        first["time"][i] = sim.time / PS
         for name in self.fields:
             d = traj[name]["value"]
             d.resize(i + 1, axis=0)
@@ -316,7 +312,7 @@ class H5MDWriter:
         # the time since the previous frame: MDAnalysis reads observables into ts.data, where
         # ts.dt finds it (the first frame gets the second's interval when that is written)
         times = first["time"]
-        values["dt"] = float(times[i] - times[i - 1]) if i > 0 else 0.0
+        values["dt"] = float(sim.time / PS - times[i - 1]) if i > 0 else 0.0
         if i == 1:
             obs_dt = f["observables/dt/value"]
             obs_dt[0] = values["dt"]
@@ -325,6 +321,12 @@ class H5MDWriter:
             d = obs[name]["value"]
             d.resize(i + 1, axis=0)
             d[i] = value
+        # the shared step and time go last: a frame counts once its time is written, so a
+        # write cut short (a kill) leaves at most a partial row beyond the frames that count
+        for key in ("step", "time"):
+            first[key].resize(i + 1, axis=0)
+        first["step"][i] = step
+        first["time"][i] = sim.time / PS
         f.flush()
         self.frames += 1
 
@@ -357,8 +359,9 @@ def read_h5md_observables(path):
         with h5py.File(path, "r") as f:
             obs = f["observables"]
             series = {name: obs[name]["value"][()] for name in obs}
-            t = obs["time"]["value"][()] if "time" in obs else f[
-                "particles/trajectory/position/time"][()]
+            traj = f["particles/trajectory"]
+            field = next((name for name in FIELDS if name in traj), None)
+            t = traj[field]["time"][()] if field is not None else obs["time"]["value"][()]
             boundary = f["particles/trajectory/box"].attrs.get("boundary", [])
             periodic = any(b in (b"periodic", "periodic") for b in boundary)
     except (OSError, KeyError, TypeError, ValueError) as err:
@@ -366,12 +369,14 @@ def read_h5md_observables(path):
                          f"file: {err}") from err
     if len(t) == 0:
         raise InputError(f"H5MD file {str(path)!r} holds no frames")
-    uneven = {name: len(v) for name, v in series.items() if len(v) != len(t)}
-    if uneven:
-        name = sorted(uneven)[0]
+    # a frame counts once its time is written (the writer's last step): a row beyond that is
+    # a write cut short by a kill, and is left out; fewer rows than times is corruption
+    short = {name: len(v) for name, v in series.items() if len(v) < len(t)}
+    if short:
+        name = sorted(short)[0]
         raise InputError(f"H5MD file {str(path)!r} is inconsistent: observable {name!r} has "
-                         f"{uneven[name]} frames, time has {len(t)}")
-    return t, series, periodic
+                         f"{short[name]} frames, time has {len(t)}")
+    return t, {name: v[:len(t)] for name, v in series.items()}, periodic
 
 
 def _register_mdanalysis_parser():

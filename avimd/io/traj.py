@@ -11,6 +11,27 @@ from ..errors import InputError
 from .paths import check_output_path
 
 
+def complete_frames(path):
+    """``(frames, cut)``: the frames of an ASE trajectory up to the first that cannot be read
+    (a write cut short by a kill), and whether one was cut. Raises InputError when not even
+    the file's header can be read."""
+    from ase.io.trajectory import Trajectory
+
+    try:
+        reader = Trajectory(str(path))
+    except Exception as err:
+        raise InputError(f"trajectory {str(path)!r} cannot be read: {err}") from err
+    frames, cut = [], False
+    with reader:
+        for i in range(len(reader)):
+            try:
+                frames.append(reader[i])
+            except Exception:
+                cut = True
+                break
+    return frames, cut
+
+
 class TrajWriter:
     """Append frames of a :class:`~avimd.Simulation` to an ASE trajectory.
 
@@ -41,14 +62,9 @@ class TrajWriter:
         from ase.io.trajectory import Trajectory
 
         tol = 1e-9 * max(abs(time), 1.0)
-        try:
-            with Trajectory(str(self.path)) as tr:
-                frames = [a for a in tr]
-        except Exception as err:
-            raise InputError(f"trajectory {str(self.path)!r} cannot be appended to: it cannot "
-                             f"be read ({err})") from err
+        frames, cut = complete_frames(self.path)
         keep = [a for a in frames if a.info.get("avimd_time", 0.0) <= time + tol]
-        if len(keep) == len(frames):
+        if len(keep) == len(frames) and not cut:
             return
         tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
         try:
