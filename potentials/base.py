@@ -338,7 +338,7 @@ class CustomPotential(Potential):
         self.kernel = _bounds_checked(kernel) if self.check else kernel
         try:
             p = np.zeros((1, 0)) if params is None else np.asarray(params, dtype=np.float64)
-        except (TypeError, ValueError) as err:
+        except (TypeError, ValueError):
             raise InputError(f"{owner}: params must be a numeric array, got {params!r}") from None
         if p.ndim > 2:
             raise InputError(f"{owner}: params must be 1-D or 2-D, got shape {p.shape}")
