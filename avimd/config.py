@@ -28,6 +28,9 @@ Example (every key is listed in :data:`SCHEMA`)::
     [run]
     duration_ps = 1.0
     sync_fs = 5.0                         # sampling interval (the run is a whole number of them)
+    # max_displacement = 5.0              # [Å] a drift longer than this in one event stops
+    # runaway_factor = 1e4                # the run; so does kinetic energy growing this much
+    #                                     # (false switches either off)
 
     [output]
     traj = "run.traj"
@@ -61,7 +64,7 @@ SCHEMA = {
     "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin",
               "split_by"},
     "subsystems": {"name", "potential", "dt_fs", "select", "parameters"},
-    "run": {"duration_ps", "sync_fs"},
+    "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
                "overwrite"},
     "compare": {"duration_ps", "sample_fs", "plans", "scan"},
@@ -479,6 +482,20 @@ class Config:
                                   f"{duration / FS:g} fs")
         else:
             sim = Simulation(atoms, subs)
+        run = self.data.get("run", {})
+        limits = {}
+        for key in ("max_displacement", "runaway_factor"):
+            if key in run:
+                value = run[key]
+                limits[key] = None if value is False else self.number(f"run.{key}", value)
+        if limits:
+            sim.set_runaway_limits(limits.get("max_displacement", sim._max_dx2 ** 0.5),
+                                   limits.get("runaway_factor", sim._runaway_factor))
+        self.notes = [f"run.sync_fs = {sync / FS:g} fs is not a multiple of the step of "
+                      f"{name} ({s.dt / FS:g} fs): the samples fall between its ticks, where "
+                      "energies follow the reported-state rule (not velocity Verlet's)"
+                      for name, s in zip(sim.names, sim.subsystems)
+                      if abs(sync / s.dt - round(sync / s.dt)) > 1e-6]
         limit = 2.0 ** 62 / sim._queue.inv_width[0]
         if duration >= limit:
             raise self.error("run.duration_ps", duration / (1000 * FS),
@@ -497,6 +514,9 @@ class Config:
         from .io.traj import TrajWriter
 
         sim, duration, sync, out = self.prepare(restart=restart)
+        if not quiet:
+            for note in self.notes:
+                print(f"note: {note}", file=stream)
         append = restart is not None
         writers = []
         try:

@@ -196,13 +196,17 @@ def plot_series(t, series, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(series), 1, figsize=(7, 2.4 * len(series)), sharex=True,
+    units = {"linear_momentum": "amu Å/ps", "angular_momentum": "amu Å²/ps",
+             "total_energy": "eV"}
+    shown = {k: v for k, v in series.items() if k in units}
+    fig, axes = plt.subplots(len(shown), 1, figsize=(7, 2.4 * len(shown)), sharex=True,
                              squeeze=False)
-    for ax, (name, v) in zip(axes[:, 0], series.items()):
+    for ax, (name, v) in zip(axes[:, 0], shown.items()):
         v = np.asarray(v)
         dev = np.linalg.norm(v - v[0], axis=1) if v.ndim == 2 else v - v[0]
         ax.plot(t, dev, lw=1)
-        ax.set_ylabel(f"{name}\n- initial" if v.ndim == 1 else f"|{name}\n- initial|")
+        label = f"{name}\n- initial" if v.ndim == 1 else f"|{name}\n- initial|"
+        ax.set_ylabel(f"{label} [{units[name]}]")
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time [ps]")
     fig.tight_layout()

@@ -200,3 +200,34 @@ def test_progress_bar_ends_at_the_run_length_without_warnings(capsys, recwarn):
     assert "100%" in err and "100/100 ps" in err
     assert not [w for w in recwarn if "clamping" in str(w.message)]
     assert "-00:00" not in err
+
+
+def test_sync_that_no_step_divides_is_said_and_runaway_limits_configurable(tmp_path, capsys):
+    import io
+
+    text = """
+[system]
+builder = "polymer_cluster"
+options = { n_chains = 2, n_beads = 4, seed = 0 }
+
+[[subsystems]]
+name = "lj"
+potential = "LennardJones"
+dt_fs = 7.0
+parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
+
+[run]
+duration_ps = 0.1
+sync_fs = 10.0
+max_displacement = 0.001
+"""
+    stream = io.StringIO()
+    cfg = Config.from_file(write_config(tmp_path, text))
+    with pytest.raises(Exception, match=r"run blown up: particle \d+ drifted more than 0.001 Å"):
+        cfg.run(stream=stream)
+    assert "note: run.sync_fs = 10 fs is not a multiple of the step of lj (7 fs)" in \
+        stream.getvalue()
+    off = write_config(tmp_path, text.replace("max_displacement = 0.001",
+                                              "max_displacement = false"), "off.toml")
+    sim, _, _ = Config.from_file(off).run(quiet=True)
+    assert sim._max_dx2 == float("inf")
