@@ -18,8 +18,8 @@ from ase import Atoms, units
 from numba import njit
 
 from avimd import Simulation, SimulationError, Subsystem
-from potentials import (KERNEL_SIGNATURE, CustomPotential, HarmonicAngle, LennardJones, Morse,
-                        NonBonded)
+from potentials import (KERNEL_SIGNATURE, CustomPotential, DSFCoulomb, HarmonicAngle,
+                        LennardJones, Morse, NonBonded)
 
 from conftest import lj_cluster
 
@@ -42,6 +42,10 @@ COINCIDENT = {
     "HarmonicAngle": lambda: HarmonicAngle([(0, 1, 2)], k=1.0, theta0=2.0),
     "NonBonded": lambda: NonBonded(charges=[0.4, -0.4, 0.0], epsilon=[0.01] * 3,
                                    sigma=[3.0] * 3, cutoff=8.0),
+    "DSFCoulomb": lambda: DSFCoulomb(charges=[0.4, -0.4, 0.0], cutoff=8.0),
+    "NonBonded near": lambda: NonBonded(charges=[0.4, -0.4, 0.0], epsilon=[0.01] * 3,
+                                        sigma=[3.0] * 3, cutoff=8.0, split=(3.0, 4.0),
+                                        part="near"),
 }
 
 

@@ -246,6 +246,29 @@ def test_cli_exit_codes_are_distinct_and_messages_one_line(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+def test_cli_out_of_memory_exits_5(tmp_path):
+    (tmp_path / "mem.toml").write_text("[system]\nbuilder = 'water_box'\n"
+                                       "options = { n_molecules = 1000000000000 }\n[water]\n"
+                                       "dt_fs = { bonds = 0.25, angles = 0.5, nonbonded = 1.0 }\n")
+    r = subprocess.run(["bash", "-c", f"ulimit -v 8000000; {sys.executable} -m avimd run "
+                        "mem.toml --quiet"], capture_output=True, text=True, cwd=tmp_path,
+                       env={**os.environ, "PYTHONPATH": os.getcwd()}, timeout=120)
+    assert r.returncode == 5 and "avimd run: out of memory" in r.stderr, r.stderr
+
+
+def test_cold_start_is_detected(tmp_path):
+    from avimd import _cache_guard
+
+    root = tmp_path / "copy"
+    for pkg in ("avimd", "potentials"):
+        shutil.copytree(os.path.join(os.getcwd(), pkg), root / pkg,
+                        ignore=shutil.ignore_patterns("__pycache__"))
+    assert _cache_guard.cold(root)  # no compiled loop on disk: the CLI says it compiles
+    sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    sim.run(1.0)
+    assert not _cache_guard.cold()  # this checkout's loop is cached now
+
+
 def test_cli_help_imports_no_numba():
     r = subprocess.run([sys.executable, "-c", "import sys; from avimd.cli import main\n"
                         "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
@@ -328,3 +351,38 @@ checkpoint_interval_fs = 400.0
     assert np.array_equal(h5_half["position"], h5_full["position"])
     assert len(read(half / "r.traj", index=":")) == n_traj
     shutil.rmtree(half)
+
+
+def test_cli_run_on_a_full_disk_exits_4_naming_the_frame(tmp_path):
+    mount = tmp_path / "small"
+    mount.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(mount)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        (tmp_path / "full.toml").write_text(f"""
+[system]
+builder = "polymer_cluster"
+options = {{ n_chains = 8, n_beads = 12, seed = 0 }}
+
+[[subsystems]]
+potential = "LennardJones"
+dt_fs = 10.0
+parameters = {{ epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }}
+
+[run]
+duration_ps = 20.0
+sync_fs = 20.0
+
+[output]
+h5md = "{mount}/run.h5md"
+""")
+        r = _cli("run", str(tmp_path / "full.toml"), "--quiet", cwd=tmp_path)
+        assert r.returncode == 4, r.stderr
+        assert re.search(r"avimd run: I/O error: H5MD file .*no space left for frame (\d+)",
+                         r.stderr) and "Traceback" not in r.stderr
+        n = int(re.search(r"frame (\d+)", r.stderr).group(1))
+        with h5py.File(mount / "run.h5md", "r") as f:  # every frame before it is there
+            assert len(f["particles/trajectory/position/time"]) == n
+    finally:
+        subprocess.run(["umount", "-l", str(mount)])
