@@ -471,9 +471,9 @@ class Config:
                                   overwrite=out["overwrite"] or appended or
                                   (restart is not None and key == "checkpoint"))
         if restart is not None:
-            sim = Simulation.from_checkpoint(self.path("--restart", str(restart)) if not
-                                             Path(restart).is_absolute() else restart,
-                                             subsystems=subs, atoms=atoms)
+            if not Path(restart).is_file():  # a command-line path: from the current folder
+                raise ConfigError(f"--restart {str(restart)!r}: no such checkpoint file")
+            sim = Simulation.from_checkpoint(restart, subsystems=subs, atoms=atoms)
             done = sim.time / sync
             if abs(done - round(done)) > 1e-6 or sim.time > duration * (1 + 1e-12):
                 raise ConfigError(f"config {self.source}: checkpoint {str(restart)!r} is at "

@@ -448,7 +448,7 @@ def test_bad_config_is_refused_before_anything_is_written(tmp_path, old, new, pa
     (["check", "x.h5md", "--dt", "nan"], 2, r"argument --dt: 'nan' must be a finite number"),
     (["compare", "missing.toml"], 2, r"config 'missing.toml' does not exist"),
     (["run", "missing.toml"], 2, r"config 'missing.toml' does not exist"),
-    (["run", "--restart", "missing.npz"], 2, r"does not exist|missing.npz"),
+    (["run", "--restart", "missing.npz"], 2, r"--restart .missing.npz.: no such checkpoint file"),
 ])
 def test_cli_bad_arguments_exit_2_naming_them(tmp_path, monkeypatch, capsys, args, code,
                                               pattern):
