@@ -386,3 +386,22 @@ h5md = "{mount}/run.h5md"
             assert len(f["particles/trajectory/position/time"]) == n
     finally:
         subprocess.run(["umount", "-l", str(mount)])
+
+
+def test_a_sigint_during_a_frame_write_waits_for_the_frame(tmp_path):
+    import signal as sig
+
+    from avimd.io.atomic import uninterrupted
+
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with uninterrupted():
+            os.kill(os.getpid(), sig.SIGINT)  # arrives mid-"write"
+            done.append("the rest of the frame")
+    assert done == ["the rest of the frame"]
+    assert sig.getsignal(sig.SIGINT) is sig.default_int_handler
+    sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    w = TrajWriter(tmp_path / "a.traj", sim)
+    w.write()
+    w.close()
+    assert read(tmp_path / "a.traj").info["avimd_time"] == 0.0

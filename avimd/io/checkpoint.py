@@ -17,6 +17,7 @@ from ase import Atoms
 from .. import schedule
 from ..errors import InputError
 from ..subsystems import Subsystem, Work
+from .atomic import uninterrupted
 from .paths import check_output_path
 
 FORMAT = "avimd-checkpoint-2"  # 2: workspaces by span (shared neighbour lists)
@@ -46,11 +47,12 @@ def save(sim, path, overwrite=False, extra=None):
     _remove_stale_temporaries(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)  # atomic: the previous checkpoint survives any crash before this
+        with uninterrupted():  # a Ctrl-C waits for the save to end
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)  # atomic: the previous checkpoint survives a crash before
     finally:
         if tmp.exists():
             tmp.unlink()

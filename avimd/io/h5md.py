@@ -36,6 +36,7 @@ from ase import units
 
 from .. import __version__
 from ..errors import InputError
+from .atomic import uninterrupted
 from .paths import check_output_path, check_overwrite_flag
 
 PS = 1000.0 * units.fs  # one picosecond in ASE time units
@@ -244,7 +245,8 @@ class H5MDWriter:
             self._open()
         self._check_space()
         try:
-            self._write_frame()
+            with uninterrupted():  # a Ctrl-C waits for the frame to be whole
+                self._write_frame()
         except Exception as err:
             self._abandon()
             raise OSError(f"H5MD file {str(self.path)!r}: frame {self.frames} could not be "

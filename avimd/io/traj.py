@@ -8,6 +8,7 @@ bonds), so a written frame can be fed back as input. ASE syncs the file after ev
 import os
 
 from ..errors import InputError
+from .atomic import uninterrupted
 from .paths import check_output_path
 
 
@@ -84,7 +85,9 @@ class TrajWriter:
             from ase.io.trajectory import Trajectory
 
             self._writer = Trajectory(str(self.path), self._mode)
-        self._writer.write(self.sim.get_atoms())
+        atoms = self.sim.get_atoms()
+        with uninterrupted():  # a Ctrl-C waits for the frame to be whole
+            self._writer.write(atoms)
 
     def __call__(self):
         self.write()
