@@ -169,3 +169,42 @@ def dihedral_energy(x, quads, k, n, phi0, box=(0, 0, 0)):
         phi = np.arctan2(np.linalg.norm(b2) * (b1 @ n2), n1 @ n2)  # trans = pi
         e += kd * (1 + np.cos(m * phi - p0))
     return e
+
+
+def naive_avi(x, v, m, parts, t_end, rel_tol=1e-9):
+    """The AVI of Lew, Marsden, Ortiz and West (2003) as a plain event loop over a heapq.
+
+    ``parts`` is a list of ``(force_fn, particles, h)``: ``force_fn(y)`` returns the forces on
+    ``particles`` at their positions ``y``. Each subsystem K has events at t = j h_K (j = 0, 1,
+    ...), processed in (t, K) order up to ``t_end``: drift K's particles on straight lines to t,
+    evaluate its forces there, kick with h_K F / m (h_K / 2 at t = 0). Returns the reported state
+    at ``t_end``: every particle's straight path there, and the velocities minus, per subsystem,
+    the part of its last impulse after ``t_end`` (impulses spread over [t_K - h/2, t_K + h/2],
+    forces at the reported positions), as ``(positions, velocities, avi_velocities)``.
+    """
+    import heapq
+
+    x, v = x.copy(), v.copy()
+    clock = np.zeros(len(x))
+    ticks = [0] * len(parts)
+    tol = rel_tol * min(h for _, _, h in parts)
+    heap = [(0.0, k) for k in range(len(parts))]
+    heapq.heapify(heap)
+    while heap[0][0] <= t_end + tol:
+        t, k = heapq.heappop(heap)
+        force_fn, p, h = parts[k]
+        x[p] += v[p] * (t - clock[p])[:, None]
+        clock[p] = t
+        w = h if ticks[k] else 0.5 * h
+        v[p] += w * force_fn(x[p]) / m[p, None]
+        ticks[k] += 1
+        heapq.heappush(heap, (ticks[k] * h, k))
+    dt = t_end - clock
+    dt[np.abs(dt) <= tol] = 0.0
+    xr = x + v * dt[:, None]
+    vr = v.copy()
+    for (force_fn, p, h), j in zip(parts, ticks):
+        last = (j - 1) * h
+        c = 0.5 * h if abs(last - t_end) <= tol else last + 0.5 * h - t_end
+        vr[p] -= c * force_fn(xr[p]) / m[p, None]
+    return xr, vr, v
