@@ -14,12 +14,6 @@ import importlib  # noqa: E402
 import importlib.util  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from . import _cache_guard  # noqa: E402
-
-_cache_guard.check()  # before any cached kernel loads: see avimd/_cache_guard.py
-
-from .errors import InputError, SimulationError  # noqa: E402
-
 
 def _check_potentials_package():
     """A user's own ``potentials.py`` (or folder) ahead on sys.path hides avimd's kernels
@@ -40,12 +34,19 @@ def _check_potentials_package():
 
 _check_potentials_package()
 
+from potentials import _cache_guard  # noqa: E402, F401  (checks the caches: see its module)
+
+from .errors import InputError, SimulationError  # noqa: E402
+
 #: Public names and the submodule that defines each.
 _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integrator",
             "H5MDWriter": "io.h5md"}
 #: Public submodules, importable as attributes (``avimd.build.water_box``).
 _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnostics", "io",
                "simulation", "subsystems", "integrator", "schedule", "system", "cli", "errors")
+
+__all__ = ["Simulation", "Subsystem", "AVI", "H5MDWriter", "InputError", "SimulationError",
+           "__version__"]
 
 
 def __getattr__(name):
@@ -60,7 +61,3 @@ def __getattr__(name):
 
 def __dir__():
     return sorted(set(globals()) | set(_EXPORTS) | set(_SUBMODULES))
-
-
-__all__ = ["Simulation", "Subsystem", "AVI", "H5MDWriter", "InputError", "SimulationError",
-           "__version__"]

@@ -25,7 +25,7 @@ FS_PER_PS = 1000.0
 def _cmd_run(args):
     from ase import units
 
-    from . import _cache_guard
+    from potentials import _cache_guard
     from .config import DEFAULT_CONFIG, Config
     from .diagnostics import broken_symmetries, conservation_table, exceeded, format_table
 

@@ -3,26 +3,51 @@
 Every potential is a Python object that validates its parameters (:class:`Potential`) plus a Numba
 kernel following one calling convention (:mod:`potentials.kernel`), so built-in and user-written
 potentials run inside the same compiled event loop.
+
+This package is the layer below :mod:`avimd`: it imports nothing from it (its errors live in
+:mod:`potentials.errors`, the cache guard in :mod:`potentials._cache_guard`). The names below load
+on first use (PEP 562), so importing the package compiles nothing until a kernel is needed.
 """
 
-from avimd import _cache_guard  # first: cached kernels load at import (avimd/_cache_guard.py)
+import importlib
 
-_cache_guard.check()
+from . import _cache_guard
 
-from .ase_calculator import ASECalculator  # noqa: E402
-from .base import CustomPotential, Potential, TermPotential  # noqa: E402
-from .bonded import Dihedral, HarmonicAngle, HarmonicBond  # noqa: E402
-from .field import UniformField  # noqa: E402
-from .kernel import KERNEL_SIGNATURE, KERNEL_TYPE, STATUS_OVERFLOW, minimum_image  # noqa: E402
-from .nonbonded import COULOMB, DSFCoulomb, NonBonded  # noqa: E402
-from .pair import LennardJones, Morse, PairPotential  # noqa: E402
+_cache_guard.check()  # first: cached kernels load when their modules import
+
+#: Public names and the submodule that defines each.
+_EXPORTS = {
+    "ASECalculator": "ase_calculator", "Potential": "base", "TermPotential": "base",
+    "CustomPotential": "base", "Dihedral": "bonded", "HarmonicAngle": "bonded",
+    "HarmonicBond": "bonded", "UniformField": "field", "KERNEL_SIGNATURE": "kernel",
+    "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel", "minimum_image": "kernel",
+    "COULOMB": "nonbonded", "DSFCoulomb": "nonbonded", "NonBonded": "nonbonded",
+    "LennardJones": "pair", "Morse": "pair", "PairPotential": "pair",
+    "InputError": "errors", "SimulationError": "errors",
+}
 
 #: Built-in potentials by name (used by checkpoints and configs to rebuild them from data).
-REGISTRY = {cls.__name__: cls for cls in
-            (LennardJones, Morse, HarmonicBond, HarmonicAngle, Dihedral, NonBonded, DSFCoulomb,
-             UniformField)}
+_REGISTERED = ("LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "NonBonded",
+               "DSFCoulomb", "UniformField")
 
-__all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential", "LennardJones",
-           "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "NonBonded", "DSFCoulomb",
-           "COULOMB", "UniformField", "KERNEL_SIGNATURE",
-           "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image", "REGISTRY"]
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    if name == "REGISTRY":
+        registry = {n: __getattr__(n) for n in _REGISTERED}
+        globals()["REGISTRY"] = registry
+        return registry
+    raise AttributeError(f"module 'potentials' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS) | {"REGISTRY"})
+
+
+__all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential",
+           "LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "NonBonded",
+           "DSFCoulomb", "COULOMB", "UniformField", "KERNEL_SIGNATURE", "KERNEL_TYPE",
+           "STATUS_OVERFLOW", "minimum_image", "REGISTRY"]

@@ -3,9 +3,8 @@
 import numpy as np
 from ase import Atoms
 
-from avimd.errors import InputError
-
 from .base import Potential
+from .errors import InputError
 
 
 class ASECalculator(Potential):

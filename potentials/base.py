@@ -10,8 +10,7 @@ import os
 
 import numpy as np
 
-from avimd.errors import InputError
-
+from .errors import InputError
 from .kernel import KERNEL_SIGNATURE, as_kernel_arrays
 
 #: The kernel convention as a user reads it in error messages.

@@ -9,9 +9,8 @@ import math
 import numpy as np
 from numba import njit
 
-from avimd.errors import InputError
-
 from .base import TermPotential, numeric_array
+from .errors import InputError
 from .kernel import KERNEL_SIGNATURE, add_pair_force, minimum_image
 
 

@@ -3,9 +3,8 @@
 import numpy as np
 from numba import njit
 
-from avimd.errors import InputError
-
 from .base import Potential
+from .errors import InputError
 from .kernel import KERNEL_SIGNATURE
 
 

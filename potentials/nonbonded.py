@@ -38,10 +38,9 @@ import numpy as np
 from ase import units
 from numba import njit
 
-from avimd.errors import InputError
-
 from . import neighbors
 from .base import index_array, number, numeric_array, to_local
+from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
                      row_pair_force, taper)
 from .pair import PairPotential, _finite

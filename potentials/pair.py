@@ -12,10 +12,9 @@ import numba
 import numpy as np
 from numba import njit
 
-from avimd.errors import InputError
-
 from . import neighbors
 from .base import Potential, flag, index_array, number, to_local
+from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, minimum_image, row_pair_force,
                      taper)
 

@@ -1,10 +1,10 @@
 """Numba cache files of the packages go when any of their sources changes (numba does not
-track calls across files: avimd/_cache_guard.py)."""
+track calls across files: potentials/_cache_guard.py)."""
 
 import hashlib
 import os
 
-from avimd import _cache_guard
+from potentials import _cache_guard
 
 
 def _layout(root):

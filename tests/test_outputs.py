@@ -257,7 +257,7 @@ def test_cli_out_of_memory_exits_5(tmp_path):
 
 
 def test_cold_start_is_detected(tmp_path):
-    from avimd import _cache_guard
+    from potentials import _cache_guard
 
     root = tmp_path / "copy"
     for pkg in ("avimd", "potentials"):
