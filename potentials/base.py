@@ -234,8 +234,8 @@ class TermPotential(Potential):
     def __init__(self, terms, **params):
         owner = type(self).__name__
         t = np.asarray(terms)
-        if t.size == 0:
-            t = t.reshape(0, self.arity)
+        if t.size == 0:  # no terms ([] reads as float64): an empty integer table
+            t = np.zeros((0, self.arity), np.int64)
         if t.ndim != 2 or t.shape[1] != self.arity:
             raise InputError(f"{owner}: terms must have shape (m, {self.arity}), got {t.shape}")
         if not np.issubdtype(t.dtype, np.integer):

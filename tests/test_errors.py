@@ -143,3 +143,10 @@ def test_blown_up_run_stops_with_time_and_subsystem():
                                               r"probably too long") as err:
         sim.run(1e4)
     assert err.value.subsystem in ("bond", "lj") and err.value.particle in (0, 1)
+
+
+def test_empty_term_lists_are_accepted():
+    # [] reads as a float64 array: it was refused as "term indices must be integers"
+    bonds = HarmonicBond([], k=1.0, r0=1.0)
+    assert bonds.terms.shape == (0, 2) and bonds.terms.dtype == np.int64
+    assert HarmonicAngle([], k=1.0, theta0=1.9).terms.shape == (0, 3)
