@@ -12,6 +12,7 @@ from potentials.kernel import KERNEL_TYPE, null_kernel
 
 from . import _loop, schedule
 from .errors import InputError, SimulationError, where
+from .io.atomic import uninterrupted
 from .subsystems import Work, grown, pack, resolve, split_work
 from .system import arrays_from_atoms, box_lengths
 
@@ -310,11 +311,14 @@ class Simulation:
                 n_call = self._events_per_call
                 start = wallclock.perf_counter()
                 try:
-                    status, k, a, done = _loop.run_events(
-                        self._kernels, self._codes, self._packed, self._work, self._x, self._v,
-                        self._t_last, self._inv_m, self._j, self._next_t, self._queue, self._xl,
-                        self._fl, self._last_e, self._last_f, t_end - self._tol, t_stop, n_call,
-                        self._max_dx2)
+                    # a Ctrl-C while Numba unboxes the arguments would surface as a TypeError
+                    # from inside the call: it is held until the call returns (<= ~0.1 s)
+                    with uninterrupted():
+                        status, k, a, done = _loop.run_events(
+                            self._kernels, self._codes, self._packed, self._work, self._x,
+                            self._v, self._t_last, self._inv_m, self._j, self._next_t,
+                            self._queue, self._xl, self._fl, self._last_e, self._last_f,
+                            t_end - self._tol, t_stop, n_call, self._max_dx2)
                 except Exception as err:  # raised in a kernel: the queue lost that subsystem
                     raise self._fail(self._kernel_exception(err)) from err
                 if status == _loop.PAUSED:
@@ -564,9 +568,10 @@ class Simulation:
             forces = np.zeros_like(xr)
             dv = np.zeros_like(xr)
             try:
-                k = _loop.evaluate(self._kernels, pk, work, xr, self._inv_m, self._j,
-                                   self._time, self._tol, stale, self._last_e, self._last_f,
-                                   energies, forces, dv, self._xl, self._fl)
+                with uninterrupted():  # as for run_events: Ctrl-C waits for the call
+                    k = _loop.evaluate(self._kernels, pk, work, xr, self._inv_m, self._j,
+                                       self._time, self._tol, stale, self._last_e,
+                                       self._last_f, energies, forces, dv, self._xl, self._fl)
             except Exception as err:  # raised in a kernel: nothing of the run was changed
                 raise SimulationError(f"evaluating the state at t = {self._time / units.fs:.6g} "
                                       f"fs failed in a kernel: {type(err).__name__}: {err}",
