@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import sys
+from contextlib import contextmanager
 
 import h5py
 import MDAnalysis as mda
@@ -136,13 +137,22 @@ def _h5(path):
                 "position": f["particles/trajectory/position/value"][()]}
 
 
-def test_h5md_on_a_full_disk_raises_at_the_frame_that_failed(tmp_path):
-    mount = tmp_path / "small"
-    mount.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount)],
+@contextmanager
+def small_disk(folder, size):
+    """A real filesystem of ``size`` (a tmpfs, e.g. "1m") mounted at ``folder``; skips without
+    root. Unmounted lazily, so a handle a failing test left open cannot keep it mounted."""
+    folder.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
                       capture_output=True).returncode != 0:
         pytest.skip("cannot mount a small tmpfs here (needs root)")
     try:
+        yield folder
+    finally:
+        subprocess.run(["umount", "-l", str(folder)])
+
+
+def test_h5md_on_a_full_disk_raises_at_the_frame_that_failed(tmp_path):
+    with small_disk(tmp_path / "small", "1m") as mount:
         atoms = lj_cluster(n_side=5)  # 125 atoms: ~9 kB a frame
         sim = Simulation(atoms, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 5 * units.fs)])
         w = H5MDWriter(mount / "full.h5md", sim)
@@ -161,8 +171,6 @@ def test_h5md_on_a_full_disk_raises_at_the_frame_that_failed(tmp_path):
         assert len(pos) == w.frames
         assert failed == w.frames
         assert (np.abs(pos).sum(axis=(1, 2)) > 0).all()
-    finally:
-        subprocess.run(["umount", "-l", str(mount)])  # lazy: even with a handle left open
 
 
 def test_check_uses_momentum_and_energy_scales(tmp_path, capsys):
@@ -354,12 +362,7 @@ checkpoint_interval_fs = 400.0
 
 
 def test_cli_run_on_a_full_disk_exits_4_naming_the_frame(tmp_path):
-    mount = tmp_path / "small"
-    mount.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(mount)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a small tmpfs here (needs root)")
-    try:
+    with small_disk(tmp_path / "small", "600k") as mount:
         (tmp_path / "full.toml").write_text(f"""
 [system]
 builder = "polymer_cluster"
@@ -384,8 +387,6 @@ h5md = "{mount}/run.h5md"
         n = int(re.search(r"frame (\d+)", r.stderr).group(1))
         with h5py.File(mount / "run.h5md", "r") as f:  # every frame before it is there
             assert len(f["particles/trajectory/position/time"]) == n
-    finally:
-        subprocess.run(["umount", "-l", str(mount)])
 
 
 def test_a_sigint_during_a_frame_write_waits_for_the_frame(tmp_path):
