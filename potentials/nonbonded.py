@@ -43,7 +43,7 @@ from .base import index_array, number, numeric_array, to_local
 from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
                      row_pair_force, taper)
-from .pair import PairPotential, _finite
+from .pair import PairPotential
 
 #: Coulomb constant k_e [eV Å / e^2].
 COULOMB = units.Hartree * units.Bohr
@@ -450,7 +450,7 @@ class NonBonded(PairPotential):
                 raise InputError(f"{name}: {key}[{bad[0]}] = {arr[bad[0]]} is not finite")
         if (self.epsilon < 0).any() or (self.sigma < 0).any():
             raise InputError(f"{name}: epsilon and sigma must be >= 0")
-        self.alpha = _finite(alpha, "alpha", name)
+        self.alpha = number(alpha, "alpha", name)
         if self.alpha < 0:
             raise InputError(f"{name}: alpha must be >= 0, got {alpha!r}")
         self.scale14_lj = number(scale14_lj, "scale14_lj", name, minimum=0.0, maximum=1.0)

@@ -144,7 +144,7 @@ class PairPotential(Potential):
             if self.threaded_kernel is None:
                 raise InputError(f"{name}: no threaded kernel")
             self.kernel = self.threaded_kernel
-        self.cutoff = _positive(cutoff, "cutoff", name)
+        self.cutoff = number(cutoff, "cutoff", name, positive=True)
         self.skin = number(skin, "skin", name, minimum=0.0, unit="Å")
         ex = np.zeros((0, 2), np.int64) if exclusions is None else exclusions
         self.exclusions = index_array(ex, "exclusions", name, 2)
@@ -287,10 +287,11 @@ class LennardJones(PairPotential):
     def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None, threads=False,
                  switch=None, share=None):
         self.epsilon = number(epsilon, "epsilon", "LennardJones", minimum=0.0, unit="eV")
-        self.sigma = _positive(sigma, "sigma", "LennardJones")
+        self.sigma = number(sigma, "sigma", "LennardJones", positive=True)
         super().__init__(cutoff, 0.3 * self.sigma if skin is None else skin, exclusions,
                          threads, share)
-        self.switch = None if switch is None else _positive(switch, "switch", "LennardJones")
+        self.switch = None if switch is None else number(switch, "switch", "LennardJones",
+                                                         positive=True)
         if self.switch is not None:
             if self.switch >= self.cutoff:
                 raise InputError(f"LennardJones: switch {switch!r} must be below the cutoff "
@@ -335,9 +336,9 @@ class Morse(PairPotential):
     def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None, threads=False,
                  share=None):
         self.D = number(D, "D", "Morse", minimum=0.0, unit="eV")
-        self.alpha = _positive(alpha, "alpha", "Morse")
-        self.r0 = _positive(r0, "r0", "Morse")
-        cutoff = _positive(cutoff, "cutoff", "Morse")
+        self.alpha = number(alpha, "alpha", "Morse", positive=True)
+        self.r0 = number(r0, "r0", "Morse", positive=True)
+        cutoff = number(cutoff, "cutoff", "Morse", positive=True)
         super().__init__(cutoff, 0.1 * cutoff if skin is None else skin, exclusions, threads,
                          share)
 
@@ -363,14 +364,6 @@ def _share(share, owner):
         raise InputError(f"{owner}: share must be (index, count) with integers "
                          f"0 <= index < count, got {share!r}")
     return (s, count)
-
-
-def _finite(value, name, owner):
-    return number(value, name, owner)
-
-
-def _positive(value, name, owner):
-    return number(value, name, owner, positive=True)
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
