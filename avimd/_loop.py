@@ -4,8 +4,13 @@ One event of subsystem K at time t (Lew, Marsden, Ortiz and West 2003):
 
 1. drift: x_a += v_a (t - t_a), t_a = t for every particle a of K (piecewise-linear paths);
 2. force: F = -dV_K/dx at the drifted positions (the subsystem's kernel);
-3. kick: v_a += w F_a / m_a with w = h_K, or h_K / 2 for K's first event at t = 0;
-4. reschedule: t_K = (j + 1) h_K, computed from the tick count j, never accumulated.
+3. kick: v_a += w F_a / m_a with w = h_K, or (phase_K + 1/2) h_K for K's first event;
+4. reschedule: t_K = (j + 1 + phase_K) h_K, computed from the tick count j, never accumulated.
+
+A forcing subsystem (``action`` VELOCITY: friction, a thermostat) replaces steps 2-3 by its
+kernel's update of its particles' velocities (:mod:`potentials.forcing`). Its events are at
+(j + phase_K) h_K too; a phase of 1/2 puts a thermostat between the kicks of a force on the same
+step, which is BAOAB.
 
 The loop returns to Python only when it is done, when a Python potential is due, when a kernel asks
 for a larger workspace (neighbor-list overflow), when a force is non-finite, when a drift moves a
@@ -43,6 +48,10 @@ NONFINITE = 3
 PAUSED = 4
 RUNAWAY = 5
 
+#: ``Packed.action`` values: what an event of the subsystem does after the drift.
+KICK = 0  # a force kernel's impulse (``potentials.kernel``)
+VELOCITY = 1  # a forcing kernel's velocity update (``potentials.forcing``)
+
 #: From this many subsystems on, each event prefetches the next event's data.
 LOOKAHEAD_SUBSYSTEMS = 2000
 
@@ -70,8 +79,15 @@ def _params(pk, k):
 
 
 @njit(cache=True, inline="always")
+def event_time(pk, k, j):
+    """Time of event j (0, 1, ...) of subsystem k: (j + phase_K) h_K, from the count, never
+    accumulated."""
+    return (j + pk.phase[k]) * pk.h[k]
+
+
+@njit(cache=True, inline="always")
 def drift(pk, k, t, x, v, t_last, xl, fl, max_dx2):
-    """Drift subsystem k's particles to t, gather them into xl and zero fl.
+    """Step 1: drift subsystem k's particles to t, gather them into xl and zero fl.
 
     Returns ``(n, a)``: their count and the first particle (global index) that moved farther
     than sqrt(max_dx2) in this drift, or -1 (the test is a never-taken branch per particle)."""
@@ -95,25 +111,62 @@ def drift(pk, k, t, x, v, t_last, xl, fl, max_dx2):
 
 
 @njit(cache=True, inline="always")
-def kick(pk, k, v, inv_m, j, fl, n):
-    """Kick subsystem k's particles with the forces in fl[:n]; return the first non-finite
-    particle (global index) or -1, in which case nothing was changed."""
-    p0 = pk.part_ptr[k]
+def first_nonfinite(pk, k, fl, n):
+    """The first particle (global index) of k whose row in fl[:n] is not finite, or -1."""
     probe = 0.0  # f * 0 is 0 for finite f and NaN otherwise: one branch for all components
     for i in range(n):
         for d in range(3):
             probe += fl[i, d] * 0.0
     if probe != 0.0:
+        p0 = pk.part_ptr[k]
         for i in range(n):
             for d in range(3):
                 if not math.isfinite(fl[i, d]):
                     return pk.part[p0 + i]
-    w = pk.h[k] if j[k] > 0 else 0.5 * pk.h[k]
+    return -1
+
+
+@njit(cache=True, inline="always")
+def kick(pk, k, v, inv_m, j, fl, n):
+    """Step 3: kick subsystem k's particles with the forces in fl[:n]; return the first
+    non-finite particle (global index) or -1, in which case nothing was changed. The weight is
+    h_K, or (phase_K + 1/2) h_K at K's first event (the impulse of [0, t_0 + h_K / 2])."""
+    bad = first_nonfinite(pk, k, fl, n)
+    if bad >= 0:
+        return bad
+    p0 = pk.part_ptr[k]
+    w = pk.h[k] if j[k] > 0 else (pk.phase[k] + 0.5) * pk.h[k]
     for i in range(n):
         a = pk.part[p0 + i]
         c = w * inv_m[a]
         for d in range(3):
             v[a, d] += c * fl[i, d]
+    return -1
+
+
+@njit(cache=True, inline="always")
+def gather_velocities(pk, k, v, inv_m, vl, ml, n):
+    """Copy subsystem k's velocities and inverse masses into vl[:n] and ml[:n]."""
+    p0 = pk.part_ptr[k]
+    for i in range(n):
+        a = pk.part[p0 + i]
+        ml[i] = inv_m[a]
+        for d in range(3):
+            vl[i, d] = v[a, d]
+
+
+@njit(cache=True, inline="always")
+def scatter_velocities(pk, k, v, vl, n):
+    """Write vl[:n] back as subsystem k's velocities; the first non-finite particle (global
+    index) or -1, in which case nothing was changed."""
+    bad = first_nonfinite(pk, k, vl, n)
+    if bad >= 0:
+        return bad
+    p0 = pk.part_ptr[k]
+    for i in range(n):
+        a = pk.part[p0 + i]
+        for d in range(3):
+            v[a, d] = vl[i, d]
     return -1
 
 
@@ -129,16 +182,17 @@ def keep(pk, k, energy, fl, n, last_e, last_f):
 
 @njit(cache=True)
 def reschedule(pk, k, j, next_t, queue):
-    """Count k's event (the earliest, run outside the loop), advance its tick count and
-    schedule it at j h_K."""
+    """Step 4 for an event run outside the loop: count it, advance k's tick count and
+    schedule its next event."""
     j[k] += 1
-    schedule.reschedule(queue, next_t, k, j[k] * pk.h[k])
+    schedule.reschedule(queue, next_t, k, event_time(pk, k, j[k]))
 
 
 @njit(cache=True, inline="always")
 def _borrowed(pk, wk, xl, fl):
     """Owner-free views of the loop's read-mostly arrays (see avimd._borrowed)."""
-    bp = Packed(borrow(pk.kinds), borrow(pk.h), borrow(pk.part_ptr), borrow(pk.part),
+    bp = Packed(borrow(pk.kinds), borrow(pk.h), borrow(pk.phase), borrow(pk.action),
+                borrow(pk.key), borrow(pk.part_ptr), borrow(pk.part),
                 borrow(pk.idx_ptr), borrow(pk.idx_rows), borrow(pk.idx_cols), borrow(pk.idx),
                 borrow(pk.par_ptr), borrow(pk.par_rows), borrow(pk.par_cols), borrow(pk.par),
                 borrow(pk.box))
@@ -168,14 +222,76 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
     prefetch(wk.iw, wk.span[k, 0])
 
 
+@njit(cache=True, inline="always")
+def _event(k0, k1, k2, k3, kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, xl, fl,
+           ml, last_e, last_f, work_done, k, t, t_keep, max_dx2):
+    """One event of subsystem k at time t, steps 1-3 of the AVI (the caller reschedules):
+
+    1. drift: x_a += v_a (t - t_a), t_a = t for every particle a of K;
+    2. force: F = -dV_K/dx at the drifted positions (K's kernel), or for a forcing subsystem
+       its velocity update;
+    3. kick: v_a += w F_a / m_a (the forcing's updated velocities are written back instead).
+
+    Returns ``(status, particle)``: DONE, or why the event was not applied (RUNAWAY: the drift
+    stays; OVERFLOW, NONFINITE: nothing after the drift changed)."""
+    n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
+    if far >= 0:
+        return RUNAWAY, far
+    kind = pk.kinds[k]
+    iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
+    fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
+    terms, params = _terms(pk, k), _params(pk, k)
+    if pk.action[k] == VELOCITY:
+        gather_velocities(pk, k, v, inv_m, fl, ml, n)
+        work = forcings[kind](xl[:n], fl[:n], ml[:n], pk.box, terms, params, iw, fw, t,
+                              pk.h[k], j[k], pk.key[k])
+        if iw[0] != 0:
+            return OVERFLOW, -1
+        bad = scatter_velocities(pk, k, v, fl, n)
+        if bad >= 0:
+            return NONFINITE, bad
+        work_done[k] += work
+        return DONE, -1
+    code = codes[kind]
+    if code == 1:
+        energy = harmonic_bond_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+    elif code == 2:
+        energy = harmonic_angle_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+    elif code == 3:
+        energy = periodic_torsion_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+    else:
+        if kind == 0:
+            kernel = k0
+        elif kind == 1:
+            kernel = k1
+        elif kind == 2:
+            kernel = k2
+        elif kind == 3:
+            kernel = k3
+        else:
+            kernel = kernels[kind]
+        energy = kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+    if iw[0] != 0:
+        return OVERFLOW, -1
+    if not math.isfinite(energy):
+        return NONFINITE, -1
+    bad = kick(pk, k, v, inv_m, j, fl, n)
+    if bad >= 0:
+        return NONFINITE, bad
+    if t >= t_keep:
+        keep(pk, k, energy, fl, n, last_e, last_f)
+    return DONE, -1
+
+
 @njit(cache=True)
-def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl, last_e,
-               last_f, t_keep, t_stop, max_events, max_dx2):
+def run_events(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl,
+               ml, last_e, last_f, work_done, t_keep, t_stop, max_events, max_dx2):
     """Process events with t <= t_stop in (t, id) order.
 
     Events at t >= t_keep (those at the end time of the run, up to round-off) leave their energy
     in ``last_e[k]`` and their forces in ``last_f`` (rows ``part_ptr[k]:part_ptr[k+1]``): a
-    report at K's tick time reuses them instead of evaluating.
+    report at K's tick time reuses them instead of evaluating. A forcing's event adds the work
+    it did to ``work_done[k]``.
 
     ``codes[kind]`` (:func:`direct_code`) says which kernels are called directly.
 
@@ -184,12 +300,28 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
 
     Returns ``(status, k, particle, n_done)``: the status code, the subsystem concerned (or -1),
     the offending particle for NONFINITE and RUNAWAY (or -1) and the number of events
-    processed.
+    processed. With LOOKAHEAD_SUBSYSTEMS subsystems or more the variant that prefetches the next
+    events runs (:func:`run_events_lookahead`); both process the same events in the same order.
     """
+    if pk.kinds.size >= LOOKAHEAD_SUBSYSTEMS:
+        return run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j,
+                                    next_t, queue, xl, fl, ml, last_e, last_f, work_done, t_keep,
+                                    t_stop, max_events, max_dx2)
+    return run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t,
+                            queue, xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop,
+                            max_events, max_dx2)
+
+
+@njit(cache=True)
+def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue,
+                     xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop, max_events,
+                     max_dx2):
+    """:func:`run_events` for up to a few thousand subsystems: take the earliest event, apply
+    it (:func:`_event`: drift, force, kick) and reschedule it (step 4)."""
     pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
     x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
-    j, next_t = borrow(j), borrow(next_t)
-    last_e, last_f = borrow(last_e), borrow(last_f)
+    j, next_t, ml = borrow(j), borrow(next_t), borrow(ml)
+    last_e, last_f, work_done = borrow(last_e), borrow(last_f), borrow(work_done)
     head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
     inv_width = queue.inv_width[0]
     cursor = queue.cursor
@@ -199,11 +331,49 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
     k1 = kernels[1] if n_kernels > 1 else k0
     k2 = kernels[2] if n_kernels > 2 else k0
     k3 = kernels[3] if n_kernels > 3 else k0
+    done = 0
+    while done < max_events:
+        k, b = peek(head, next_t, inv_width, cursor[0])
+        cursor[0] = b
+        t = next_t[k]
+        if t > t_stop:
+            return DONE, -1, -1, done
+        if pk.kinds[k] < 0:
+            return PYTHON_EVENT, k, -1, done
+        remove_first(head, tail, nxt, b)
+        status, bad = _event(k0, k1, k2, k3, kernels, forcings, codes, pk, wk, x, v, t_last,
+                             inv_m, j, xl, fl, ml, last_e, last_f, work_done, k, t, t_keep,
+                             max_dx2)
+        if status != DONE:  # k goes back at its time, still the earliest
+            insert(head, tail, nxt, next_t, inv_width, k, t)
+            return status, k, bad, done
+        j[k] += 1  # also K's event count
+        insert(head, tail, nxt, next_t, inv_width, k, event_time(pk, k, j[k]))
+        done += 1
+    return PAUSED, -1, -1, done
+
+
+@njit(cache=True)
+def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t,
+                         queue, xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop,
+                         max_events, max_dx2):
+    """:func:`run_events_plain` with the next two events found one event ahead and their data
+    prefetched: once the subsystems' data outgrows the caches this pays (measured: about even
+    at 1,000 subsystems, 6-8% faster at 3,000, 25-35% at 10,000)."""
+    pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
+    x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
+    j, next_t, ml = borrow(j), borrow(next_t), borrow(ml)
+    last_e, last_f, work_done = borrow(last_e), borrow(last_f), borrow(work_done)
+    head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
+    inv_width = queue.inv_width[0]
+    cursor = queue.cursor
+    n_kernels = len(kernels)
+    k0 = kernels[0]
+    k1 = kernels[1] if n_kernels > 1 else k0
+    k2 = kernels[2] if n_kernels > 2 else k0
+    k3 = kernels[3] if n_kernels > 3 else k0
     x_flat, v_flat = x.reshape(-1), v.reshape(-1)
-    # prefetching pays once the subsystems' data outgrows the caches (measured: about even at
-    # 1,000 subsystems, 6-8% faster at 3,000, 25-35% at 10,000)
-    lookahead = pk.kinds.size >= LOOKAHEAD_SUBSYSTEMS
-    # with lookahead: the next two events, found during the previous one
+    # the next two events, found during the previous one
     k_next, b_next, k_after, b_after = -1, 0, -1, 0
     done = 0
     while done < max_events:
@@ -211,79 +381,43 @@ def run_events(kernels, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl
             k, b = k_next, b_next
         else:
             k, b = peek(head, next_t, inv_width, cursor[0])
-            if lookahead:
-                k_after, b_after = successor(head, nxt, next_t, inv_width, k, b)
+            k_after, b_after = successor(head, nxt, next_t, inv_width, k, b)
         cursor[0] = b
         t = next_t[k]
         if t > t_stop:
             return DONE, -1, -1, done
-        kind = pk.kinds[k]
-        if kind < 0:
+        if pk.kinds[k] < 0:
             return PYTHON_EVENT, k, -1, done
         remove_first(head, tail, nxt, b)
-        if lookahead:  # the likely next event: its loads overlap this event's work
-            slot = bucket(inv_width, (j[k] + 1) * pk.h[k]) & (head.size - 1)
-            prefetch(head, slot)  # where k will be re-inserted
-            prefetch(tail, slot)
-            # the earliest event now is the one found after k last time (or k's own previous
-            # re-insertion, put there by the check at the end of the last event)
-            k_next, b_next = k_after, b_after
-            # and the one after it: its metadata, so that the deeper loads above hit next time
-            k_after, b_after = successor(head, nxt, next_t, inv_width, k_next, b_next)
-            prefetch(pk.part_ptr, k_after)
-            prefetch(pk.idx_ptr, k_after)
-            prefetch(pk.par_ptr, k_after)
-            prefetch(wk.span, 4 * k_after)
-            _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k_next)
-        n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
-        if far >= 0:
-            insert(head, tail, nxt, next_t, inv_width, k, t)
-            return RUNAWAY, k, far, done
-        iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
-        fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
-        terms, params, code = _terms(pk, k), _params(pk, k), codes[kind]
-        if code == 1:
-            energy = harmonic_bond_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
-        elif code == 2:
-            energy = harmonic_angle_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
-        elif code == 3:
-            energy = periodic_torsion_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
-        else:
-            if kind == 0:
-                kernel = k0
-            elif kind == 1:
-                kernel = k1
-            elif kind == 2:
-                kernel = k2
-            elif kind == 3:
-                kernel = k3
-            else:
-                kernel = kernels[kind]
-            energy = kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
-        status = DONE
-        bad = -1
-        if iw[0] != 0:
-            status = OVERFLOW
-        elif not math.isfinite(energy):
-            status = NONFINITE
-        else:
-            bad = kick(pk, k, v, inv_m, j, fl, n)
-            if bad >= 0:
-                status = NONFINITE
-        if status != DONE:  # k goes back at its time, still the earliest
+        # the likely next event: its loads overlap this event's work
+        slot = bucket(inv_width, event_time(pk, k, j[k] + 1)) & (head.size - 1)
+        prefetch(head, slot)  # where k will be re-inserted
+        prefetch(tail, slot)
+        # the earliest event now is the one found after k last time (or k's own previous
+        # re-insertion, put there by the check at the end of the last event)
+        k_next, b_next = k_after, b_after
+        # and the one after it: its metadata, so that the deeper loads above hit next time
+        k_after, b_after = successor(head, nxt, next_t, inv_width, k_next, b_next)
+        prefetch(pk.part_ptr, k_after)
+        prefetch(pk.idx_ptr, k_after)
+        prefetch(pk.par_ptr, k_after)
+        prefetch(wk.span, 4 * k_after)
+        _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k_next)
+        status, bad = _event(k0, k1, k2, k3, kernels, forcings, codes, pk, wk, x, v, t_last,
+                             inv_m, j, xl, fl, ml, last_e, last_f, work_done, k, t, t_keep,
+                             max_dx2)
+        if status != DONE:
             insert(head, tail, nxt, next_t, inv_width, k, t)
             return status, k, bad, done
-        if t >= t_keep:
-            keep(pk, k, energy, fl, n, last_e, last_f)
-        j[k] += 1  # also K's force-evaluation count
-        t_new = j[k] * pk.h[k]
+        j[k] += 1
+        t_new = event_time(pk, k, j[k])
         insert(head, tail, nxt, next_t, inv_width, k, t_new)
-        if lookahead:  # k may come back before the two events found above (a tiny step)
-            if earlier(t_new, k, next_t[k_next], k_next):
-                k_after, b_after = k_next, b_next
-                k_next, b_next = k, bucket(inv_width, t_new)
-            elif earlier(t_new, k, next_t[k_after], k_after):
-                k_after, b_after = k, bucket(inv_width, t_new)
+        # k may come back before the two events found above (a tiny step)
+        if earlier(t_new, k, next_t[k_next], k_next):
+            k_after, b_after = k_next, b_next
+            k_next, b_next = k, bucket(inv_width, t_new)
+        elif earlier(t_new, k, next_t[k_after], k_after):
+            k_after, b_after = k, bucket(inv_width, t_new)
         done += 1
     return PAUSED, -1, -1, done
 
@@ -315,7 +449,7 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, en
     """
     for k in range(pk.kinds.size):
         kind = pk.kinds[k]
-        if kind < 0:
+        if kind < 0 or pk.action[k] != KICK:  # Python potentials; forcings have no energy
             continue
         p0 = pk.part_ptr[k]
         n = pk.part_ptr[k + 1] - p0
@@ -336,7 +470,7 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, en
             for i in range(n):
                 for d in range(3):
                     fl[i, d] = last_f[p0 + i, d]
-        c = smear_weight(pk.h[k], j[k], time, tol)
+        c = smear_weight(pk.h[k], pk.phase[k], j[k], time, tol)
         for i in range(n):
             a = pk.part[p0 + i]
             for d in range(3):
@@ -346,16 +480,21 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, en
 
 
 @njit(cache=True)
-def smear_weight(h, j, time, tol):
+def smear_weight(h, phase, j, time, tol):
     """Part of K's last impulse that lies after ``time`` when each impulse h F is spread evenly
-    over [t_K - h/2, t_K + h/2]: c = t_K + h/2 - time (exactly h/2 when K ticked at ``time``)."""
-    if ticked_at(h, j, time, tol):
+    over [t_K - h/2, t_K + h/2]: c = t_K + h/2 - time (exactly h/2 when K ticked at ``time``).
+    Before K's first event (a phase > 0) the first impulse, of [0, t_0 + h/2], is still to
+    come: c = -time adds its part up to ``time``."""
+    if ticked_at(h, phase, j, time, tol):
         return 0.5 * h
-    return (j - 1) * h + 0.5 * h - time
+    if j == 0:
+        return -time
+    return (j - 1 + phase) * h + 0.5 * h - time
 
 
-@vectorize(["boolean(float64, int64, float64, float64)"], cache=True)
-def ticked_at(h, j, time, tol):
-    """True when a subsystem of step h whose tick count is j had its last event at ``time``
-    (within tol). A ufunc: scalars in compiled code, arrays in :meth:`Simulation._state`."""
-    return j > 0 and abs((j - 1) * h - time) <= tol
+@vectorize(["boolean(float64, float64, int64, float64, float64)"], cache=True)
+def ticked_at(h, phase, j, time, tol):
+    """True when a subsystem of step h and phase ``phase`` whose tick count is j had its last
+    event at ``time`` (within tol). A ufunc: scalars in compiled code, arrays in
+    :meth:`Simulation._state`."""
+    return j > 0 and abs((j - 1 + phase) * h - time) <= tol

@@ -1,4 +1,5 @@
-"""The run progress bar (tqdm): simulated time, wall time, events per second, energy drift."""
+"""The run progress bar (tqdm): simulated time, wall time, events per second, temperature and
+energy drift (or, with a thermostat, no drift: the energy is not conserved)."""
 
 import sys
 
@@ -13,9 +14,13 @@ class Progress:
                         bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} ps [{elapsed}<{remaining}"
                                    "{postfix}]", dynamic_ncols=True, mininterval=0.5)
 
-    def update(self, time_ps, events_per_s, drift):
-        self.bar.set_postfix_str(f"{events_per_s:.3g} events/s, dE/|E0| {drift:+.2e}",
-                                 refresh=False)
+    def update(self, time_ps, events_per_s, drift, temperature_K=None):
+        parts = [f"{events_per_s:.3g} events/s"]
+        if temperature_K is not None:
+            parts.append(f"T {temperature_K:.4g} K")
+        if drift is not None:
+            parts.append(f"dE/|E0| {drift:+.2e}")
+        self.bar.set_postfix_str(", ".join(parts), refresh=False)
         # the run's time is a sum of steps: it may pass the total by round-off (tqdm warns)
         self.bar.update(min(time_ps, self.bar.total) - self.bar.n)
 

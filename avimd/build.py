@@ -6,6 +6,7 @@ from ase import Atoms, units
 from .errors import InputError
 
 from .subsystems import Subsystem
+from .system import maxwell_boltzmann
 
 #: Argon-like bead parameters: LJ epsilon [eV], sigma [Å]; bond k [eV/Å²], r0 [Å]; angle k
 #: [eV/rad²], theta0 [rad].
@@ -37,9 +38,7 @@ def polymer_cluster(n_chains=8, n_beads=12, temperature_K=30.0, seed=0):
     atoms = Atoms(f"Ar{len(pos)}", positions=pos)
     atoms.info["bonds"] = np.array(bonds)
     atoms.info["angles"] = np.array(angles)
-    kt = units.kB * temperature_K
-    masses = atoms.get_masses()[:, None]
-    atoms.set_momenta(rng.normal(size=pos.shape) * np.sqrt(kt * masses))  # Maxwell-Boltzmann
+    atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), temperature_K, rng))
     return atoms, np.array(bonds), np.array(angles)
 
 

@@ -18,7 +18,6 @@ import sys
 
 EXIT_OK, EXIT_TOLERANCE, EXIT_INPUT, EXIT_SIMULATION, EXIT_IO, EXIT_MEMORY = 0, 1, 2, 3, 4, 5
 EXIT_INTERRUPTED = 130
-FS_PER_PS = 1000.0
 
 
 
@@ -26,7 +25,9 @@ def _cmd_run(args):
     from ase import units
 
     from potentials import _cache_guard
+
     from .config import DEFAULT_CONFIG, Config
+    from .units import FS_PER_PS
     from .diagnostics import broken_symmetries, conservation_table, exceeded, format_table
 
     config = Config.from_file(args.config) if args.config else \
@@ -46,6 +47,11 @@ def _cmd_run(args):
     print(f"ran {sim.time / units.fs / FS_PER_PS:g} ps: {events} events in {wall:.2f} s of "
           f"integration ({events / max(wall, 1e-9):.3g} events/s, set-up and compilation "
           f"excluded); force evaluations: {evals}")
+    dof = 3 * int((~sim.fixed).sum())
+    if dof and len(series.get("kinetic_energy", ())):
+        temps = 2.0 * series["kinetic_energy"] / (dof * units.kB)
+        print(f"temperature: mean {temps.mean():.4g} K, last {temps[-1]:.4g} K (2 KE / "
+              f"(3 N k_B) at the {len(temps)} sampled times)")
     rows = conservation_table(t, series, periodic=bool(sim.box.any()),
                               broken=broken_symmetries(sim.subsystems, sim.names))
     print(_TABLE_HEADER)
@@ -64,10 +70,12 @@ _TABLE_HEADER = ("conservation at the sampled times (momenta in amu Å/ps and am
 
 
 def _cmd_check(args):
-    from .diagnostics import conservation_table, exceeded, format_table, plot_series, read_series
+    from .diagnostics import (conservation_table, exceeded, format_table, plot_series,
+                              read_not_conserved, read_series)
 
     t, series, periodic = read_series(args.file, dt_fs=args.dt)
-    rows = conservation_table(t, series, periodic=periodic)
+    rows = conservation_table(t, series, periodic=periodic,
+                              broken=read_not_conserved(args.file))
     print(f"{args.file}: {len(t)} frames, {t[-1] - t[0]:g} ps")
     print(_TABLE_HEADER)
     print(format_table(rows))
@@ -207,5 +215,23 @@ def main(argv=None):
         return EXIT_INPUT
 
 
+def entry():
+    """The ``avimd`` command: :func:`main`, and its exit code as the process's. A Ctrl-C that
+    lands after the command's own handler (the run just ended, files closed) is not turned into
+    Python's uncaught-KeyboardInterrupt exit (-SIGINT): it counts as an interruption if the
+    command had not returned, and changes nothing if it had."""
+    import signal
+
+    try:
+        try:
+            code = main()
+        except KeyboardInterrupt:
+            print("avimd: interrupted", file=sys.stderr)
+            code = EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

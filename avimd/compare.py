@@ -37,9 +37,7 @@ from .build import split_parts
 from .config import Config, ConfigError
 from .diagnostics import broken_symmetries, mark_periodic
 from .subsystems import Subsystem
-
-FS = units.fs
-NS = 1e6 * units.fs
+from .units import FS, NS, TIME_TOLERANCE
 
 #: The keys a plan may have (anything else is refused, naming the plan).
 PLAN_KEYS = {"name", "dt_fs", "split", "near_skin", "split_by", "sample_fs"}
@@ -79,7 +77,7 @@ def check_plans(plans, source="<compare>"):
     return plans
 
 
-def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base="."):
+def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base="."):
     """One plan: ``plan = {"name": ..., "dt_fs": {subsystem: step}}``; returns its row (a dict).
 
     A plan may also give ``"split": [r_in, r_out]``: the [water] non-bonded subsystem becomes
@@ -100,10 +98,18 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
     kept apart because a sample between a plan's sync points evaluates every subsystem that did
     not tick at its time afresh: a cost of the diagnostic, not of the step plan.
 
-    Takes the config as TOML text so that it can run in another process (Dask workers); file
-    paths in it are relative to ``base`` (the config file's folder, which workers on other
-    machines must see at the same absolute path)."""
-    cfg = Config.from_string(config_text, source, base)
+    Takes the config as its parsed data (a dict of plain values: Dask sends it to other
+    processes as it is) and copies it before a plan edits it; file paths in it are relative to
+    ``base`` (the config file's folder, which workers on other machines must see at the same
+    absolute path).
+
+    With a thermostat the row also has the mean kinetic temperature and the mean and standard
+    deviation of the potential energy over the samples (``temperature_K``,
+    ``potential_energy_mean``, ``potential_energy_std``): the configurational averages that
+    NVT plans compare on."""
+    import copy
+
+    cfg = Config(copy.deepcopy(config_data), source, base)
     if "split" in plan:
         water = cfg.data.get("water")
         if water is None:
@@ -128,7 +134,8 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
     base = cfg.subsystems(atoms, topology, universe)
     from .simulation import Simulation
 
-    names = [s.name or f"{type(s.potential).__name__.lower()}{k}" for k, s in enumerate(base)]
+    names = [s.name or f"{getattr(s.potential, 'label', type(s.potential).__name__).lower()}{k}"
+             for k, s in enumerate(base)]
     steps = plan["dt_fs"]
     unknown = set(steps) - set(names)
     if unknown:
@@ -139,8 +146,8 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
         raise ConfigError(f"config {source}: plan {plan['name']!r} gives no step for "
                           f"{', '.join(left_out)}; a plan must give every subsystem's step "
                           f"(the subsystems are {names})")
-    subs = [Subsystem(s.potential, steps.get(n, s.dt / FS) * FS, particles=s.particles, name=n)
-            for s, n in zip(base, names)]
+    subs = [Subsystem(s.potential, steps.get(n, s.dt / FS) * FS, particles=s.particles, name=n,
+                      phase=s.phase) for s, n in zip(base, names)]
     sample_fs = plan.get("sample_fs", sample_fs)
     if not (isinstance(sample_fs, (int, float)) and sample_fs > 0):
         raise ConfigError(f"config {source}: plan {plan['name']!r}: sample_fs = {sample_fs!r} "
@@ -150,7 +157,9 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
     p0, l0 = sim.linear_momentum(), sim.angular_momentum()
     n_samples = max(2, int(round(duration_ps * 1000 / sample_fs)))
     t, e = np.zeros(n_samples + 1), np.zeros(n_samples + 1)
-    e[0] = sim.total_energy()
+    ke, pe = np.zeros(n_samples + 1), np.zeros(n_samples + 1)
+    ke[0], pe[0] = sim.kinetic_energy(), sim.potential_energy()
+    e[0] = ke[0] + pe[0]
     sim.run(0.0)  # the t = 0 half kicks, untimed: they compile the loop if Numba's cache is cold
     wall = report = 0.0  # the integration's time, and the samples' (apart: see the docstring)
     for i in range(1, n_samples + 1):
@@ -158,11 +167,16 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
         sim.run(sample_fs * FS)
         middle = wallclock.perf_counter()
         t[i] = sim.time
-        e[i] = sim.total_energy()
+        ke[i], pe[i] = sim.kinetic_energy(), sim.potential_energy()
+        e[i] = ke[i] + pe[i]
         report += wallclock.perf_counter() - middle
         wall += middle - start
     n_mol = max(1, len(atoms))
-    return {"plan": plan["name"], "dt_fs": {n: s.dt / FS for n, s in zip(names, subs)},
+    dof = max(1, 3 * int((~sim.fixed).sum()))
+    return {"temperature_K": float(2 * ke[1:].mean() / (dof * units.kB)),
+            "potential_energy_mean": float(pe[1:].mean()),
+            "potential_energy_std": float(pe[1:].std()),
+            "plan": plan["name"], "dt_fs": {n: s.dt / FS for n, s in zip(names, subs)},
             "force_evaluations": sim.force_evaluations, "wall_s": wall, "report_s": report,
             "sample_fs": float(sample_fs), "sync_samples": sync, "n_samples": int(n_samples + 1),
             "energy_std": float(e.std()), "energy_std_per_atom": float(e.std() / n_mol),
@@ -173,7 +187,7 @@ def run_plan(config_text, plan, duration_ps, sample_fs, source="<compare>", base
                                            bool(sim.box.any()))}
 
 
-def _divides(step_fs, interval_fs, rel=1e-9):
+def _divides(step_fs, interval_fs, rel=TIME_TOLERANCE):
     """True if ``interval_fs`` is a whole multiple of ``step_fs`` (to ``rel``)."""
     k = round(interval_fs / step_fs)
     return k >= 1 and abs(k * step_fs - interval_fs) <= rel * interval_fs
@@ -206,12 +220,12 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
         raise ConfigError(f"compare: repeat must be an integer >= 1, got {repeat!r}")
     duration = duration_ps if duration_ps is not None else section.get("duration_ps", 1.0)
     sample = sample_fs if sample_fs is not None else section.get("sample_fs", 10.0)
-    text = _to_toml_text(cfg)
+    data = cfg.data
     base = str(cfg.base.resolve())
     if scheduler is None:
         rows = []
         for i, p in enumerate(plans):
-            runs = [run_plan(text, p, duration, sample, cfg.source, base) for _ in range(repeat)]
+            runs = [run_plan(data, p, duration, sample, cfg.source, base) for _ in range(repeat)]
             rows.append(_merge_repeats(runs))
             if progress is not None:
                 progress(i + 1, len(plans), rows[-1])
@@ -228,7 +242,7 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     else:
         client = Client(scheduler)
     try:
-        futures = [[client.submit(run_plan, text, p, duration, sample, cfg.source, base,
+        futures = [[client.submit(run_plan, data, p, duration, sample, cfg.source, base,
                                   pure=False) for _ in range(repeat)] for p in plans]
         return [_merge_repeats(client.gather(f)) for f in futures]
     finally:
@@ -397,45 +411,3 @@ def _as_config(config):
     if isinstance(config, Path) or (isinstance(config, str) and "\n" not in config):
         return Config.from_file(config)
     return Config.from_string(config)
-
-
-def _to_toml_text(cfg):
-    """The config as TOML again (workers rebuild the system from it)."""
-    return _dump(cfg.data)
-
-
-def _dump(data, prefix=""):
-    scalars, tables, arrays = [], [], []
-    for k, v in data.items():
-        if isinstance(v, dict):
-            tables.append((k, v))
-        elif isinstance(v, list) and v and all(isinstance(e, dict) for e in v):
-            arrays.append((k, v))
-        else:
-            scalars.append(f"{k} = {_value(v)}")
-    out = []
-    if scalars:
-        if prefix:
-            out.append(f"[{prefix}]")
-        out += scalars
-    for k, v in tables:
-        out.append(_dump(v, f"{prefix}.{k}" if prefix else k))
-    for k, v in arrays:
-        for e in v:
-            out.append(f"[[{prefix + '.' if prefix else ''}{k}]]")
-            out += [f"{kk} = {_value(vv)}" for kk, vv in e.items()]
-    return "\n".join(out)
-
-
-def _value(v):
-    import json
-
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + " }"
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, str):
-        return json.dumps(v)
-    return repr(v)

@@ -25,6 +25,14 @@ Example (every key is listed in :data:`SCHEMA`)::
     select = { element = "O" }            # or "all", { range = [0, 30] }, { mdanalysis = "..." }
     parameters = { force = [0.0, 0.0, -0.001] }
 
+    [thermostat]                          # optional: Langevin on its own step and phase
+    kind = "langevin"                     # or "pairwise_langevin" (conserves momentum;
+    temperature_K = 300.0                 #   needs cutoff = ... [Å])
+    friction_per_ps = 1.0
+    dt_fs = 2.0
+    # phase = 0.5                         # events at (j + phase) dt (0.5: BAOAB with a
+    # seed = 0                            #   force on the same step)
+
     [run]
     duration_ps = 1.0
     sync_fs = 5.0                         # sampling interval (the run is a whole number of them)
@@ -39,6 +47,11 @@ Example (every key is listed in :data:`SCHEMA`)::
     checkpoint = "run.npz"
     checkpoint_interval_fs = 500.0
     overwrite = true
+
+A ``[[subsystems]]`` entry may also be a forcing: ``potential = "langevin"`` (parameters
+``temperature_K``, ``friction_per_ps``, ``seed``), ``"damping"`` (``friction_per_ps``) or
+``"pairwise_langevin"`` (also ``cutoff``, ``skin``); any entry takes ``phase`` (default 0, 0.5
+for the thermostats).
 
 Parameters may name topology data instead of giving arrays: ``"bonds"``, ``"angles"``,
 ``"dihedrals"``, ``"exclusions"`` (1-2 and 1-3 pairs), ``"pairs14"``, and ``"charges"`` (the
@@ -57,19 +70,28 @@ from ase import units
 from .errors import InputError
 from .io.paths import check_distinct
 
-FS = units.fs
+from .units import FS, PS, whole_multiple
+
 SCHEMA = {
     "system": {"builder", "options", "structure", "topology", "guess_bonds", "format", "types"},
     "velocities": {"temperature_K", "seed", "zero_momentum", "zero_rotation"},
     "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin",
               "split_by"},
-    "subsystems": {"name", "potential", "dt_fs", "select", "parameters"},
+    "subsystems": {"name", "potential", "dt_fs", "select", "parameters", "phase"},
+    "thermostat": {"kind", "temperature_K", "friction_per_ps", "dt_fs", "seed", "phase",
+                   "cutoff", "skin", "select", "name"},
     "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
                "overwrite"},
     "compare": {"duration_ps", "sample_fs", "plans", "scan"},
 }
 TOPOLOGY_WORDS = ("bonds", "angles", "dihedrals", "exclusions", "pairs14")
+#: Forcing subsystems by their config name, with the parameters each takes (friction in 1/ps,
+#: as OpenMM's LangevinMiddleIntegrator; temperatures in K; cutoff and skin in Å).
+FORCINGS = {"langevin": ("Langevin", {"temperature_K", "friction_per_ps", "seed"}),
+            "damping": ("Damping", {"friction_per_ps"}),
+            "pairwise_langevin": ("PairwiseLangevin", {"temperature_K", "friction_per_ps",
+                                                       "cutoff", "skin", "seed"})}
 
 
 class ConfigError(InputError):
@@ -343,11 +365,18 @@ class Config:
         for i, entry in enumerate(self.data.get("subsystems", [])):
             key = f"subsystems[{i}]"
             name = entry.get("potential")
-            if name not in REGISTRY:
-                raise self.error(f"{key}.potential", name, f"one of {sorted(REGISTRY)}")
+            if name not in REGISTRY and name not in FORCINGS:
+                raise self.error(f"{key}.potential", name,
+                                 f"one of {sorted(REGISTRY) + sorted(FORCINGS)}")
             if "dt_fs" not in entry:
                 raise ConfigError(f"config {self.source}: missing key {key}.dt_fs")
             dt = self.number(f"{key}.dt_fs", entry["dt_fs"]) * FS
+            phase = entry.get("phase", 0.5 if name in FORCINGS and name != "damping" else 0.0)
+            if name in FORCINGS:
+                particles = self.select(f"{key}.select", entry.get("select"), atoms, universe)
+                subs.append(self.forcing(key, name, entry.get("parameters", {}), dt, particles,
+                                         entry.get("name"), phase))
+                continue
             params = {}
             for k, v in entry.get("parameters", {}).items():
                 params[k] = self._parameter(f"{key}.parameters.{k}", v, atoms, topology)
@@ -359,8 +388,54 @@ class Config:
                                   f"{err}") from err
             except InputError as err:
                 raise ConfigError(f"config {self.source}: {key}: {err}") from err
-            subs.append(Subsystem(pot, dt, particles=particles, name=entry.get("name")))
+            try:
+                subs.append(Subsystem(pot, dt, particles=particles, name=entry.get("name"),
+                                      phase=phase))
+            except InputError as err:
+                raise ConfigError(f"config {self.source}: {key}: {err}") from err
+        if "thermostat" in self.data:
+            t = dict(self.data["thermostat"])
+            kind = t.pop("kind", "langevin")
+            if kind not in ("langevin", "pairwise_langevin"):
+                raise self.error("thermostat.kind", kind, '"langevin" or "pairwise_langevin"')
+            if "dt_fs" not in t:
+                raise ConfigError(f"config {self.source}: missing key thermostat.dt_fs")
+            dt = self.number("thermostat.dt_fs", t.pop("dt_fs")) * FS
+            particles = self.select("thermostat.select", t.pop("select", None), atoms, universe)
+            name, phase = t.pop("name", "thermostat"), t.pop("phase", 0.5)
+            subs.append(self.forcing("thermostat", kind, t, dt, particles, name, phase))
         return subs
+
+    def forcing(self, key, kind, params, dt, particles, name, phase):
+        """A Damping, Langevin or PairwiseLangevin subsystem from config parameters."""
+        import avimd
+
+        cls_name, allowed = FORCINGS[kind]
+        if not isinstance(params, dict):
+            raise self.error(f"{key}.parameters", params, "a table")
+        unknown = sorted(set(params) - allowed)
+        if unknown:
+            raise self.error(f"{key}.{unknown[0]}", params[unknown[0]],
+                             f"one of {sorted(allowed)} for {kind}")
+        missing = sorted(allowed - set(params) - {"seed", "skin"})
+        if missing:
+            raise ConfigError(f"config {self.source}: {key} ({kind}) needs {missing[0]}")
+        kwargs = {}
+        for k, v in params.items():
+            if k == "seed":
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise self.error(f"{key}.seed", v, "an integer")
+                kwargs["seed"] = v
+            elif k == "friction_per_ps":
+                kwargs["friction"] = self.number(f"{key}.friction_per_ps", v,
+                                                 allow_zero=True) / PS
+            else:
+                kwargs[k] = self.number(f"{key}.{k}", v, allow_zero=(k == "temperature_K"))
+        try:
+            return getattr(avimd, cls_name)(dt=dt, particles=particles, name=name, phase=phase,
+                                            **kwargs)
+        except InputError as err:
+            raise ConfigError(f"config {self.source}: {key}: {err}") from err
 
     def _parameter(self, key, value, atoms, topology):
         if isinstance(value, str) and value in TOPOLOGY_WORDS:
@@ -388,12 +463,11 @@ class Config:
         seed = v.get("seed", 0)
         if not isinstance(seed, int):
             raise self.error("velocities.seed", seed, "an integer")
-        rng = np.random.default_rng(seed)
-        m = atoms.get_masses()[:, None]
-        p = rng.normal(size=(len(atoms), 3)) * np.sqrt(units.kB * temp * m)
-        if v.get("zero_momentum", True):
-            p -= m * (p.sum(axis=0) / m.sum())
-        atoms.set_momenta(p)
+        from .system import maxwell_boltzmann
+
+        zero = self.flag("velocities.zero_momentum", v.get("zero_momentum", True))
+        atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), temp,
+                                            np.random.default_rng(seed), zero_momentum=zero))
         if v.get("zero_rotation", False):
             from ase.md.velocitydistribution import ZeroRotation
 
@@ -401,7 +475,9 @@ class Config:
 
     def flag(self, key, value):
         """A TOML boolean, strictly: the string "false" is an error, not True."""
-        if not isinstance(value, bool):
+        from potentials.base import is_flag
+
+        if not is_flag(value):
             raise self.error(key, value, "true or false (a TOML boolean, unquoted)")
         return value
 
@@ -415,7 +491,7 @@ class Config:
                              f"{duration / (1000 * FS):g} ps (one sample interval is longer "
                              "than the run)")
         n_sync = duration / sync
-        if abs(n_sync - round(n_sync)) > 1e-9 * max(1.0, n_sync):
+        if not whole_multiple(n_sync):
             lo, hi = math.floor(n_sync) * sync, math.ceil(n_sync) * sync
             raise self.error("run.duration_ps", duration / (1000 * FS),
                              f"a whole number of run.sync_fs = {sync / FS:g} fs intervals "
@@ -441,7 +517,7 @@ class Config:
             if value is not None:
                 every = self.number(f"output.{key}", value) * FS
                 ratio = every / sync
-                if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+                if not whole_multiple(ratio):
                     raise self.error(f"output.{key}", value,
                                      f"a multiple of run.sync_fs = {sync / FS:g}")
                 if every > duration * (1 + 1e-12):
@@ -558,6 +634,11 @@ class Config:
         if not append:
             _write_all(writers, sim)
         e0 = series["total_energy"][0]
+        forced = "total_energy" in sim.not_conserved  # a thermostat: no drift to show
+        dof = 3 * int((~sim.fixed).sum())
+
+        def temperature(ke):
+            return 2.0 * ke / (dof * units.kB) if dof else 0.0
         progress = Progress((n_sync - first) * sync / (1000 * FS), disable=quiet,
                             stream=stream)
         wall = 0.0
@@ -572,9 +653,10 @@ class Config:
                     _write_all(writers, sim)
                 if ckpt_every and i % ckpt_every == 0:
                     sim.save_checkpoint(out["checkpoint"], overwrite=True)
-                drift = (series["total_energy"][-1] - e0) / max(abs(e0), 1e-300)
+                drift = None if forced else \
+                    (series["total_energy"][-1] - e0) / max(abs(e0), 1e-300)
                 progress.update(times[-1] - times[0], (sim.n_events - events0) / max(wall, 1e-9),
-                                drift)
+                                drift, temperature(series["kinetic_energy"][-1]))
         finally:
             progress.close()
             self.integration_seconds = wall

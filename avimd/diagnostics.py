@@ -82,14 +82,57 @@ def mark_periodic(broken, periodic):
 
 
 def broken_symmetries(subsystems, names):
-    """``{quantity: reason}`` for momenta that the subsystems' potentials do not conserve."""
+    """``{quantity: reason}`` for the momenta (and energy) that the subsystems do not conserve:
+    potentials that are not translation or rotation invariant, and forcings (friction,
+    thermostats), named by kind and subsystem (``"not conserved: Langevin (bath)"``)."""
     out = {}
+    forcings = [(n, s.potential) for n, s in zip(names, subsystems)
+                if getattr(s.potential, "action", "kick") == "velocity"]
     for quantity, attr, what in (("linear_momentum", "translation_invariant", "translation"),
                                  ("angular_momentum", "rotation_invariant", "rotation")):
-        odd = [n for n, s in zip(names, subsystems) if not getattr(s.potential, attr, True)]
-        if odd:
-            out[quantity] = f"not conserved: {', '.join(odd)} not {what} invariant"
+        forced = [f"{p.label} ({n})" for n, p in forcings if not getattr(p, attr, False)]
+        odd = [n for n, s in zip(names, subsystems) if not getattr(s.potential, attr, True)
+               and getattr(s.potential, "action", "kick") != "velocity"]
+        reasons = ([", ".join(forced)] if forced else []) + \
+            ([f"{', '.join(odd)} not {what} invariant"] if odd else [])
+        if reasons:
+            out[quantity] = "not conserved: " + "; ".join(reasons)
+    if forcings:
+        out["total_energy"] = "not conserved: " + ", ".join(f"{p.label} ({n})"
+                                                            for n, p in forcings)
     return out
+
+
+def read_not_conserved(path):
+    """The ``{quantity: reason}`` that avimd stored in a trajectory (.traj frames' info, H5MD
+    observables' attribute) for what its run did not conserve; {} if none."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        if path.suffix in (".h5md", ".h5", ".hdf5"):
+            import h5py
+
+            with h5py.File(path, "r") as f:
+                raw = f["observables"].attrs.get("avimd_not_conserved") if \
+                    "observables" in f else None
+        elif path.suffix == ".traj":
+            from .io.traj import complete_frames
+
+            frames, _ = complete_frames(path)
+            raw = frames[0].info.get("avimd_not_conserved") if frames else None
+        else:
+            return {}
+        if raw is None:
+            return {}
+        data = json.loads(raw if isinstance(raw, str) else raw.decode())
+    except (OSError, ValueError, KeyError):
+        return {}
+    if not isinstance(data, dict):
+        return {}
+    return {str(k): str(v) for k, v in data.items()
+            if k in ("linear_momentum", "angular_momentum", "total_energy")}
 
 
 def format_table(rows, time_unit="ps"):
@@ -156,7 +199,7 @@ def read_series(path, dt_fs=None):
             raise InputError(f"{str(path)!r} cannot be read as a trajectory: {err}") from err
     if not frames:
         raise InputError(f"{str(path)!r} holds no frames")
-    ps = 1000 * units.fs
+    from .units import PS as ps
     info_time = [f.info.get("avimd_time", f.info.get("time")) for f in frames]
     if all(x is not None for x in info_time):
         t = np.array(info_time, dtype=float) / ps

@@ -6,7 +6,9 @@ from ase.md.md import MolecularDynamics
 
 from .errors import InputError
 from .io.h5md import H5MDWriter
-from .io.paths import check_distinct, check_output_path, check_overwrite_flag
+from potentials.base import flag
+
+from .io.paths import check_distinct, check_output_path
 from .simulation import Simulation
 from .subsystems import Subsystem
 
@@ -55,7 +57,7 @@ class AVI(MolecularDynamics):
     def __init__(self, atoms, timestep, subsystems=None, trajectory=None, logfile=None,
                  loginterval=1, h5md=None, h5md_options=None, simulation=None, overwrite=False,
                  **kwargs):
-        check_overwrite_flag(overwrite, "AVI: overwrite")
+        flag(overwrite, "overwrite", "AVI")
         options = dict(h5md_options or {})
         if "overwrite" in options:
             raise InputError("AVI: give overwrite to AVI itself (one rule for every output), "

@@ -8,12 +8,14 @@ from ase import Atoms, units
 from ase.calculators.singlepoint import SinglePointCalculator
 from numba.typed import List
 
+from potentials.forcing import FORCING_TYPE, null_forcing
 from potentials.kernel import KERNEL_TYPE, null_kernel
+from potentials.noise import subsystem_key
 
 from . import _loop, schedule
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
-from .subsystems import Work, grown, pack, resolve, split_work
+from .subsystems import Work, grown, pack, resolve, split_work, work_from
 from .system import arrays_from_atoms, box_lengths
 
 #: Wall-clock time [s] the compiled loop runs before Python gets control back (Ctrl-C, progress,
@@ -35,7 +37,7 @@ RUNAWAY_FLOOR_K = 10.0
 
 #: Relative tolerance (of the smallest step) under which an event time counts as equal to the
 #: end of a run: such an event is processed in that run, and the subsystem counts as synchronized.
-TIME_TOLERANCE = 1e-9
+from .units import TIME_TOLERANCE  # noqa: E402  (one tolerance for every module)
 
 
 def _nonnegative(value, what):
@@ -104,6 +106,10 @@ class Simulation:
       it is a continuous, second-order estimate.
     * ``linear_momentum()`` and ``angular_momentum()`` use the AVI velocities themselves, which is
       what the discrete Noether theorem conserves to round-off.
+    * velocity updates (the events of :class:`avimd.Damping`, :class:`avimd.Langevin`, any
+      forcing) are not spread: the reported velocities hold every update at or before
+      ``time`` and none after it. With BAOAB (a force on h, Langevin on h at phase 1/2) the
+      reported velocities at multiples of h are BAOAB's full-step velocities.
 
     Reporting never changes the state: ``run(a); run(b)`` is bit-identical to ``run(a + b)``.
     An event whose time is within ``TIME_TOLERANCE * min(h)`` of the end of a run is processed in
@@ -174,7 +180,8 @@ class Simulation:
         self._carried_arrays = {k: np.array(a) for k, a in atoms.arrays.items()
                                 if k not in state}
         self._carried_info = {k: (np.array(val) if isinstance(val, np.ndarray) else val)
-                              for k, val in atoms.info.items() if k != "avimd_time"}
+                              for k, val in atoms.info.items()
+                              if k not in ("avimd_time", "avimd_not_conserved")}
         self._cell = atoms.get_cell().array.copy()
         self._pbc = atoms.get_pbc().copy()
         self.box = box_lengths(self._cell, self._pbc)
@@ -183,21 +190,30 @@ class Simulation:
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
             if check is not None:
                 check(p, x, self.box, where(self.names[k], k))
+        # two kernel tables: force kernels (kicks) and forcing kernels (velocity updates)
         self._kernels = List.empty_list(KERNEL_TYPE)
-        slots, kinds = {}, []
-        for s in self.subsystems:
+        self._forcings = List.empty_list(FORCING_TYPE)
+        slots, kinds, actions, keys = {}, [], [], []
+        for k, s in enumerate(self.subsystems):
             kern = s.potential.kernel
+            forcing = getattr(s.potential, "action", "kick") == "velocity"
+            actions.append(_loop.VELOCITY if forcing else _loop.KICK)
+            keys.append(subsystem_key(getattr(s.potential, "seed", 0), k))
             if kern is None:
                 kinds.append(-1)
                 continue
-            if id(kern) not in slots:
-                slots[id(kern)] = len(self._kernels)
-                self._kernels.append(kern)
-            kinds.append(slots[id(kern)])
+            table = self._forcings if forcing else self._kernels
+            if (forcing, id(kern)) not in slots:
+                slots[(forcing, id(kern))] = len(table)
+                table.append(kern)
+            kinds.append(slots[(forcing, id(kern))])
         if not self._kernels:  # only Python potentials: the loop still needs a kernel to type
             self._kernels.append(null_kernel)
+        if not self._forcings:
+            self._forcings.append(null_forcing)
         self._codes = np.array([_loop.direct_code(k) for k in self._kernels], np.int64)
-        self._packed, self._work = pack(self.subsystems, self.names, particles, kinds, x, self.box)
+        self._packed, self._work = pack(self.subsystems, self.names, particles, kinds, actions,
+                                        keys, x, self.box)
         self._python = [k for k, kind in enumerate(kinds) if kind < 0]
         n, nk = len(atoms), len(self.subsystems)
         self.masses = m
@@ -207,13 +223,15 @@ class Simulation:
         self._x, self._v = x, v
         self._t_last = np.zeros(n)
         self._j = np.zeros(nk, np.int64)
-        self._next_t = np.zeros(nk)
+        self._next_t = self._packed.phase * self._packed.h  # event 0 of each subsystem
+        self._work_done = np.zeros(nk)  # each forcing's work on its particles so far [eV]
         self._queue = schedule.build(self._packed.h, self._next_t)
         self._last_e = np.zeros(nk)  # each subsystem's last event: energy and forces
         self._last_f = np.zeros((len(self._packed.part), 3))
         nmax = max(1, int(np.diff(self._packed.part_ptr).max()))
         self._xl = np.zeros((nmax, 3))
         self._fl = np.zeros((nmax, 3))
+        self._ml = np.zeros(nmax)
         self._tol = TIME_TOLERANCE * float(self._packed.h.min())
         self._time = 0.0
         self._report = None
@@ -273,7 +291,7 @@ class Simulation:
         every = _nonnegative(interval, "interval")
         if every <= 0.0:
             raise InputError(f"run: interval = {interval!r} must be > 0")
-        start, n_out = self._time, int(math.floor(d / every + 1e-9))
+        start, n_out = self._time, int(math.floor(d / every + TIME_TOLERANCE))
         for i in range(1, n_out + 1):
             self._advance(start + i * every)
             _write_all(writers, self)
@@ -315,10 +333,11 @@ class Simulation:
                     # from inside the call: it is held until the call returns (<= ~0.1 s)
                     with uninterrupted():
                         status, k, a, done = _loop.run_events(
-                            self._kernels, self._codes, self._packed, self._work, self._x,
-                            self._v, self._t_last, self._inv_m, self._j, self._next_t,
-                            self._queue, self._xl, self._fl, self._last_e, self._last_f,
-                            t_end - self._tol, t_stop, n_call, self._max_dx2)
+                            self._kernels, self._forcings, self._codes, self._packed,
+                            self._work, self._x, self._v, self._t_last, self._inv_m, self._j,
+                            self._next_t, self._queue, self._xl, self._fl, self._ml,
+                            self._last_e, self._last_f, self._work_done, t_end - self._tol,
+                            t_stop, n_call, self._max_dx2)
                 except Exception as err:  # raised in a kernel: the queue lost that subsystem
                     raise self._fail(self._kernel_exception(err)) from err
                 if status == _loop.PAUSED:
@@ -357,7 +376,8 @@ class Simulation:
 
     def _last_event_time(self):
         ticked = self._j > 0
-        return float(((self._j[ticked] - 1) * self._packed.h[ticked]).max()) if \
+        pk = self._packed
+        return float(((self._j[ticked] - 1 + pk.phase[ticked]) * pk.h[ticked]).max()) if \
             ticked.any() else 0.0
 
     def _kinetic_avi(self):
@@ -395,8 +415,10 @@ class Simulation:
     def _nonfinite(self, k, a, t):
         part = self._particles_of(k)
         bad = part[~np.isfinite(self._fl[:len(part)]).all(axis=1)]
+        velocity = self._packed.action[k] == _loop.VELOCITY
         if bad.size:
-            what = f"a non-finite force on particles {_list(bad)}"
+            what = (f"non-finite velocities of particles {_list(bad)}" if velocity else
+                    f"a non-finite force on particles {_list(bad)}")
         else:
             what = "a non-finite energy"
         close = self._closest_pair(part)
@@ -531,6 +553,20 @@ class Simulation:
             raise
         self._v += v_new - v_reported  # so that the reported velocities are v_new
         self._report = None
+        self._restart_forcings()
+
+    def _restart_forcings(self):
+        """Forcings whose workspace remembers the old state (Damping's previous positions)
+        start afresh from the new one."""
+        pk = self._packed
+        forcing = [k for k in range(len(self.subsystems)) if pk.action[k] == _loop.VELOCITY
+                   and pk.kinds[k] >= 0]
+        if not forcing:
+            return
+        iws, fws = split_work(self._work)
+        for k in forcing:
+            iws[k], fws[k] = self.subsystems[k].potential.restarted(iws[k], fws[k])
+        self._work = work_from(iws, fws)
 
     def set_positions(self, positions):
         """:meth:`set_state` with new positions [Å] only."""
@@ -559,8 +595,8 @@ class Simulation:
         pk = self._packed
         nk = len(self.subsystems)
         # subsystems that ticked at this time reuse their event's energy and forces
-        stale = ~_loop.ticked_at(pk.h, self._j, self._time, self._tol) | self._unkept
-        compiled_stale = bool((stale & (pk.kinds >= 0)).any())
+        stale = ~_loop.ticked_at(pk.h, pk.phase, self._j, self._time, self._tol) | self._unkept
+        compiled_stale = bool((stale & (pk.kinds >= 0) & (pk.action == _loop.KICK)).any())
         # a fresh evaluation must not touch the run's neighbor lists: it gets copies
         work = Work(*(a.copy() for a in self._work)) if compiled_stale else self._work
         while True:
@@ -587,7 +623,7 @@ class Simulation:
                 e, f = self._last_e[k], self._last_f[pk.part_ptr[k]:pk.part_ptr[k + 1]]
             energies[k] = e
             forces[part] += f
-            c = _loop.smear_weight(pk.h[k], self._j[k], self._time, self._tol)
+            c = _loop.smear_weight(pk.h[k], pk.phase[k], self._j[k], self._time, self._tol)
             dv[part] += c * f * self._inv_m[part, None]
         self._report = (xr, self._v - dv, forces, energies)
         return self._report
@@ -618,6 +654,10 @@ class Simulation:
                            for k, v in getattr(self, "_carried_info", {}).items()})
         atoms.set_velocities(vr)
         atoms.info["avimd_time"] = self._time
+        if self.not_conserved:  # for avimd check on a trajectory of these frames
+            import json
+
+            atoms.info["avimd_not_conserved"] = json.dumps(self.not_conserved)
         atoms.calc = SinglePointCalculator(atoms, energy=float(energies.sum()),
                                            forces=forces.copy())
         return atoms
@@ -653,6 +693,36 @@ class Simulation:
     def force_evaluations(self):
         """``{name: number of events}`` per subsystem so far (the t = 0 half kick included)."""
         return {name: int(c) for name, c in zip(self.names, self._j)}  # one per tick
+
+    @property
+    def not_conserved(self):
+        """``{quantity: reason}`` for the momenta and energy this simulation's subsystems do not
+        conserve (an external field, a thermostat), as ``avimd check`` reports them."""
+        from .diagnostics import broken_symmetries
+
+        if getattr(self, "_not_conserved", None) is None:
+            self._not_conserved = broken_symmetries(self.subsystems, self.names)
+        return self._not_conserved
+
+    @property
+    def state(self):
+        """The integrator's raw state (:class:`avimd.state.State`: positions at each
+        particle's clock, AVI velocities, clocks, tick counts, pending event times, random
+        keys, forcing work), as read-only views."""
+        from .state import State, read_only
+
+        return State(self._time, read_only(self._x), read_only(self._v),
+                     read_only(self._t_last), read_only(self._j), read_only(self._next_t),
+                     read_only(self._packed.key), read_only(self._work_done))
+
+    def forcing_work(self):
+        """``{name: work [eV]}``: what each forcing subsystem (friction, thermostat) has done
+        on its particles' kinetic energy since t = 0 (a thermostat's heat with the opposite
+        sign). With only Damping, ``total_energy() - sum(forcing_work().values())`` is
+        conserved as the energy of a conservative run is."""
+        pk = self._packed
+        return {name: float(w) for k, (name, w) in enumerate(zip(self.names, self._work_done))
+                if pk.action[k] == _loop.VELOCITY}
 
     @property
     def n_events(self):

@@ -28,6 +28,10 @@ class Subsystem:
         reference.
     name : str, optional
         A unique name used in reports and errors (default: potential class and position).
+    phase : float, optional
+        Events at (j + phase) h_K, j = 0, 1, ... (default 0), with 0 <= phase < 1. A force's
+        first kick then has the weight (phase + 1/2) h_K, the impulse of [0, t_0 + h_K / 2].
+        A thermostat at phase 1/2 on the step of the force is BAOAB (:class:`avimd.Langevin`).
 
     Examples
     --------
@@ -37,7 +41,7 @@ class Subsystem:
     >>> bonds = Subsystem(HarmonicBond([(0, 1)], k=30.0, r0=1.0), dt=0.25 * units.fs)
     """
 
-    def __init__(self, potential, dt, particles=None, name=None):
+    def __init__(self, potential, dt, particles=None, name=None, phase=0.0):
         from potentials import Potential
 
         label = repr(name) if name is not None else "(unnamed)"
@@ -58,8 +62,17 @@ class Subsystem:
         if name is not None and (not isinstance(name, str) or not name.strip()):
             raise InputError(f"subsystem {label}: name must be a non-empty string, got "
                              f"{name!r}")
+        if isinstance(phase, (str, bytes, bool, np.bool_)) or not np.isscalar(phase) or \
+                not isinstance(phase, (int, float, np.integer, np.floating)) or \
+                not 0.0 <= float(phase) < 1.0:
+            raise InputError(f"subsystem {label}: phase must be a number in [0, 1) (events at "
+                             f"(j + phase) dt), got {phase!r}")
+        check_step = getattr(potential, "check_step", None)
+        if check_step is not None:
+            check_step(h, f"subsystem {label}")
         self.potential = potential
         self.dt = h
+        self.phase = float(phase)
         self.name = name
         if particles is not None:
             p = np.asarray(particles)
@@ -81,14 +94,19 @@ class Subsystem:
 
     def __repr__(self):
         n = "all" if self.particles is None else len(self.particles)
-        return f"Subsystem({self.potential!r}, dt={self.dt!r}, particles={n}, name={self.name!r})"
+        phase = f", phase={self.phase!r}" if self.phase else ""
+        return (f"{type(self).__name__}({self.potential!r}, dt={self.dt!r}, particles={n}, "
+                f"name={self.name!r}{phase})")
 
 
 class Packed(NamedTuple):
     """The compiled, flattened description of all subsystems (read-only in the loop)."""
 
-    kinds: np.ndarray  # (K,) int64 kernel slot, -1 for Python potentials
+    kinds: np.ndarray  # (K,) int64 kernel slot (of the kick or forcing table), -1: Python
     h: np.ndarray  # (K,) float64 steps
+    phase: np.ndarray  # (K,) float64 phases: events at (j + phase) h
+    action: np.ndarray  # (K,) int64 avimd._loop.KICK or VELOCITY (a forcing)
+    key: np.ndarray  # (K,) int64 random keys of forcings (potentials.noise)
     part_ptr: np.ndarray  # (K+1,) int64 CSR offsets into part
     part: np.ndarray  # (P,) int64 global particle indices
     idx_ptr: np.ndarray  # (K+1,) offsets into idx (flattened)
@@ -131,7 +149,8 @@ def resolve(subsystems, n_atoms, box):
             raise InputError(f"subsystem #{k} is the same Subsystem object as #{objects[id(s)]}: "
                              "its forces would be applied twice; make a second Subsystem")
         objects[id(s)] = k
-        name = s.name if s.name is not None else f"{type(s.potential).__name__.lower()}{k}"
+        label = getattr(s.potential, "label", type(s.potential).__name__)
+        name = s.name if s.name is not None else f"{label.lower()}{k}"
         if name in seen:
             raise InputError(f"subsystem #{k}: name {name!r} is already used by subsystem "
                              f"#{seen[name]}; names must be unique")
@@ -157,7 +176,7 @@ def _concat(arrays, dtype):
     return ptr, np.ascontiguousarray(flat)
 
 
-def pack(subsystems, names, particles, kinds, positions, box):
+def pack(subsystems, names, particles, kinds, actions, keys, positions, box):
     """Flatten validated subsystems into :class:`Packed` and :class:`Work`."""
     idxs, pars, iws, fws = [], [], [], []
     owners = {}  # shared workspace key -> first subsystem using it
@@ -183,6 +202,8 @@ def pack(subsystems, names, particles, kinds, positions, box):
     par_ptr, par = _concat(pars, np.float64)
     packed = Packed(
         kinds=np.asarray(kinds, np.int64), h=np.array([s.dt for s in subsystems]),
+        phase=np.array([s.phase for s in subsystems], np.float64),
+        action=np.asarray(actions, np.int64), key=np.asarray(keys, np.int64),
         part_ptr=part_ptr, part=part,
         idx_ptr=idx_ptr, idx_rows=np.array([a.shape[0] for a in idxs], np.int64),
         idx_cols=np.array([a.shape[1] for a in idxs], np.int64), idx=idx,

@@ -5,6 +5,20 @@ import numpy as np
 from .errors import InputError
 
 
+def maxwell_boltzmann(masses, temperature_K, rng, zero_momentum=False):
+    """(n, 3) momenta [amu Å / ASE time] drawn from the Maxwell-Boltzmann distribution at
+    ``temperature_K``: p = xi sqrt(k_B T m), xi standard normal from ``rng`` (a
+    ``numpy.random.Generator``; one (n, 3) draw, so a seed gives the same momenta everywhere).
+    ``zero_momentum`` removes the total momentum afterwards (the centre of mass at rest)."""
+    from ase import units
+
+    m = np.asarray(masses, dtype=np.float64)[:, None]
+    p = rng.normal(size=(len(m), 3)) * np.sqrt(units.kB * float(temperature_K) * m)
+    if zero_momentum:
+        p -= m * (p.sum(axis=0) / m.sum())
+    return p
+
+
 def box_lengths(cell, pbc):
     """(3,) periodic box lengths [Å] with 0.0 on open axes.
 

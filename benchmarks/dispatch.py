@@ -92,9 +92,9 @@ def main():
             ns = (time.perf_counter() - t0) / n * 1e9
             print(f"{n_bonds:>6} subsystems, {labels[level]:<28}: {ns:6.0f} ns/event")
         copy_end = (sim._x.copy(), sim._v.copy())
-        loop_args = (sim._kernels, sim._codes, sim._packed, sim._work, sim._x, sim._v,
-                     sim._t_last, sim._inv_m, sim._j, sim._next_t, sim._queue, sim._xl, sim._fl,
-                     sim._last_e, sim._last_f, np.inf, np.inf)
+        loop_args = (sim._kernels, sim._forcings, sim._codes, sim._packed, sim._work, sim._x,
+                     sim._v, sim._t_last, sim._inv_m, sim._j, sim._next_t, sim._queue, sim._xl,
+                     sim._fl, sim._ml, sim._last_e, sim._last_f, sim._work_done, np.inf, np.inf)
         _loop.run_events(*loop_args, 1000, np.inf)
         restart()
         t0 = time.perf_counter()

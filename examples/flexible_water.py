@@ -13,6 +13,7 @@ from ase.optimize import FIRE
 from avimd import Simulation
 from avimd.build import water_box, water_subsystems
 from avimd.calculator import PotentialCalculator
+from avimd.system import maxwell_boltzmann
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--molecules", type=int, default=216)
@@ -29,10 +30,8 @@ steps = {"bonds": 0.25 * units.fs, "angles": 0.5 * units.fs, "nonbonded": 1.5 * 
 atoms.calc = PotentialCalculator(water_subsystems(atoms, steps, cutoff=cutoff))
 FIRE(atoms, logfile=None).run(fmax=0.1, steps=300)
 rng = np.random.default_rng(1)
-m = atoms.get_masses()[:, None]
 # 600 K from the relaxed minimum: equipartition brings it to about 300 K
-p = rng.normal(size=(len(atoms), 3)) * np.sqrt(units.kB * 600.0 * m)
-atoms.set_momenta(p - m * p.sum(axis=0) / m.sum())
+atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), 600.0, rng, zero_momentum=True))
 
 # O-H stretches (period ~9 fs) on 0.25 fs, bends on 0.5 fs, intermolecular forces on 1.5 fs:
 # steps 1 : 2 : 6, meeting every 1.5 fs; the non-bonded step stays under a third of the

@@ -18,6 +18,7 @@ from ase.optimize import FIRE
 from avimd import Simulation
 from avimd.build import water_box, water_subsystems
 from avimd.calculator import PotentialCalculator
+from avimd.system import maxwell_boltzmann
 
 PLANS = {  # steps in fs for bonds, angles, non-bonded
     "VV 0.25": (0.25, 0.25, 0.25),
@@ -40,9 +41,7 @@ start.calc = PotentialCalculator(water_subsystems(start, dict.fromkeys(
     ("bonds", "angles", "nonbonded"), 1.0), cutoff=cutoff))
 FIRE(start, logfile=None).run(fmax=0.1, steps=300)
 rng = np.random.default_rng(1)
-m = start.get_masses()[:, None]
-p = rng.normal(size=(len(start), 3)) * np.sqrt(units.kB * 600.0 * m)
-start.set_momenta(p - m * p.sum(axis=0) / m.sum())
+start.set_momenta(maxwell_boltzmann(start.get_masses(), 600.0, rng, zero_momentum=True))
 start.calc = None
 
 n_mol = len(start) // 3

@@ -28,6 +28,7 @@ from ase.optimize import FIRE
 from avimd import Simulation
 from avimd.build import water_box, water_subsystems
 from avimd.calculator import PotentialCalculator
+from avimd.system import maxwell_boltzmann
 
 
 def main(argv=None):
@@ -48,9 +49,8 @@ def main(argv=None):
     FIRE(atoms, logfile=None).run(fmax=0.1, steps=300)
     atoms.calc = None
     rng = np.random.default_rng(1)
-    m = atoms.get_masses()[:, None]
-    p = rng.normal(size=(len(atoms), 3)) * np.sqrt(units.kB * 2 * args.temperature * m)
-    atoms.set_momenta(p - m * p.sum(axis=0) / m.sum())
+    atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), 2 * args.temperature, rng,
+                                        zero_momentum=True))
     half = 0.5 * args.ps * 1000 * units.fs
     for stage in range(2):
         sim = Simulation(atoms, water_subsystems(atoms, steps, cutoff=cutoff))

@@ -23,12 +23,16 @@ _EXPORTS = {
     "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel", "minimum_image": "kernel",
     "COULOMB": "nonbonded", "DSFCoulomb": "nonbonded", "NonBonded": "nonbonded",
     "LennardJones": "pair", "Morse": "pair", "PairPotential": "pair",
-    "InputError": "errors", "SimulationError": "errors",
+    "InputError": "errors", "SimulationError": "errors", "Forcing": "forcing",
+    "LinearDamping": "forcing", "OrnsteinUhlenbeck": "forcing",
+    "PairwiseOrnsteinUhlenbeck": "forcing", "FORCING_SIGNATURE": "forcing",
+    "FORCING_TYPE": "forcing",
 }
 
 #: Built-in potentials by name (used by checkpoints and configs to rebuild them from data).
 _REGISTERED = ("LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "NonBonded",
-               "DSFCoulomb", "UniformField")
+               "DSFCoulomb", "UniformField", "LinearDamping", "OrnsteinUhlenbeck",
+               "PairwiseOrnsteinUhlenbeck")
 
 
 def __getattr__(name):
@@ -50,4 +54,5 @@ def __dir__():
 __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential",
            "LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "NonBonded",
            "DSFCoulomb", "COULOMB", "UniformField", "KERNEL_SIGNATURE", "KERNEL_TYPE",
-           "STATUS_OVERFLOW", "minimum_image", "REGISTRY"]
+           "STATUS_OVERFLOW", "minimum_image", "REGISTRY", "Forcing", "LinearDamping",
+           "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck", "FORCING_SIGNATURE", "FORCING_TYPE"]

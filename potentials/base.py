@@ -44,6 +44,9 @@ class Potential:
     """
 
     kernel = None
+    #: what an event does: "kick" (a force kernel) or "velocity" (a forcing: friction,
+    #: thermostats; :mod:`potentials.forcing`)
+    action = "kick"
     translation_invariant = True
     rotation_invariant = True
 
@@ -168,10 +171,16 @@ def _check_range(a, name, owner, minimum, positive, maximum, unit, scalar=False)
                              f"{maximum:g}")
 
 
+def is_flag(value):
+    """True for a real boolean only (the string "false" and the number 1 are not)."""
+    return isinstance(value, (bool, np.bool_))
+
+
 def flag(value, name, owner):
-    """A strict boolean (``threads="no"`` is a mistake, not True)."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise InputError(f"{owner}: {name} must be True or False, got {value!r}")
+    """A strict boolean (``threads="no"`` or ``overwrite="false"`` is a mistake, not True): the
+    one check behind every boolean option, in potentials, writers and configs."""
+    if not is_flag(value):
+        raise InputError(f"{owner}: {name} must be True or False (a boolean), got {value!r}")
     return bool(value)
 
 
@@ -330,9 +339,7 @@ class CustomPotential(Potential):
         _compile_for_convention(kernel, owner)
         if check is None:
             check = os.environ.get(CHECK_ENV, "").strip().lower() in ("1", "true", "yes", "on")
-        if not isinstance(check, (bool, np.bool_)):
-            raise InputError(f"{owner}: check must be True or False, got {check!r}")
-        self.check = bool(check)
+        self.check = flag(check, "check", owner)
         self.user_kernel = kernel
         self.kernel = _bounds_checked(kernel) if self.check else kernel
         try:

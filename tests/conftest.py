@@ -3,8 +3,38 @@
 import numpy as np
 import pytest
 from ase import Atoms
+from numba import njit
+
+from potentials.kernel import KERNEL_SIGNATURE
 
 ARGON = dict(epsilon=0.0104, sigma=3.40)
+#: The bead-spring chains' parameters: LJ cutoff [Å], bond and angle constants.
+RC = 8.5
+K_BOND, R0 = 2.0, 3.8
+K_ANGLE, TH0 = 0.5, 2.8
+
+
+@njit(KERNEL_SIGNATURE, cache=True)
+def trap_kernel(x, box, idx, params, iwork, fwork, forces):
+    """An isotropic harmonic trap about params[0, 1:4] with stiffness params[0, 0]."""
+    k = params[0, 0]
+    energy = 0.0
+    for i in range(x.shape[0]):
+        for d in range(3):
+            u = x[i, d] - params[0, 1 + d]
+            energy += 0.5 * k * u * u
+            forces[i, d] -= k * u
+    return energy
+
+
+def chain_subsystems(bonds, angles, dt_bond, dt_angle, dt_lj):
+    """Bonds, angles and LJ of :func:`chain_cluster` as three subsystems on their own steps."""
+    from avimd import Subsystem
+    from potentials import HarmonicAngle, HarmonicBond, LennardJones
+
+    return [Subsystem(HarmonicBond(bonds, K_BOND, R0), dt_bond, name="bonds"),
+            Subsystem(HarmonicAngle(angles, K_ANGLE, TH0), dt_angle, name="angles"),
+            Subsystem(LennardJones(cutoff=RC, **ARGON), dt_lj, name="lj")]
 
 
 def lj_cluster(n_side=3, spacing=3.9, temperature_scale=0.01, seed=0):

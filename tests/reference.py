@@ -174,37 +174,49 @@ def dihedral_energy(x, quads, k, n, phi0, box=(0, 0, 0)):
 def naive_avi(x, v, m, parts, t_end, rel_tol=1e-9):
     """The AVI of Lew, Marsden, Ortiz and West (2003) as a plain event loop over a heapq.
 
-    ``parts`` is a list of ``(force_fn, particles, h)``: ``force_fn(y)`` returns the forces on
-    ``particles`` at their positions ``y``. Each subsystem K has events at t = j h_K (j = 0, 1,
-    ...), processed in (t, K) order up to ``t_end``: drift K's particles on straight lines to t,
-    evaluate its forces there, kick with h_K F / m (h_K / 2 at t = 0). Returns the reported state
-    at ``t_end``: every particle's straight path there, and the velocities minus, per subsystem,
-    the part of its last impulse after ``t_end`` (impulses spread over [t_K - h/2, t_K + h/2],
-    forces at the reported positions), as ``(positions, velocities, avi_velocities)``.
+    ``parts`` is a list of ``(fn, particles, h)`` or ``(fn, particles, h, phase, kind)``. A
+    ``"force"`` subsystem's ``fn(y)`` returns the forces on ``particles`` at their positions
+    ``y``; a ``"velocity"`` subsystem's ``fn(y, u, m, tick)`` returns their new velocities (a
+    forcing: friction, a thermostat). Each subsystem K has events at t = (j + phase_K) h_K
+    (j = 0, 1, ...), processed in (t, K) order up to ``t_end``: drift K's particles on straight
+    lines to t, then either kick with h_K F / m ((phase + 1/2) h_K at the first event) or
+    replace their velocities. Returns the reported state at ``t_end``: every particle's
+    straight path there, and the velocities minus, per force subsystem, the part of its last
+    impulse after ``t_end`` (impulses spread over [t_K - h/2, t_K + h/2], forces at the reported
+    positions; velocity updates are not spread), as ``(positions, velocities, avi_velocities)``.
     """
     import heapq
 
+    parts = [tuple(p) + (0.0, "force") if len(p) == 3 else tuple(p) for p in parts]
     x, v = x.copy(), v.copy()
     clock = np.zeros(len(x))
     ticks = [0] * len(parts)
-    tol = rel_tol * min(h for _, _, h in parts)
-    heap = [(0.0, k) for k in range(len(parts))]
+    tol = rel_tol * min(p[2] for p in parts)
+    heap = [(phase * h, k) for k, (_, _, h, phase, _) in enumerate(parts)]
     heapq.heapify(heap)
     while heap[0][0] <= t_end + tol:
         t, k = heapq.heappop(heap)
-        force_fn, p, h = parts[k]
+        fn, p, h, phase, kind = parts[k]
         x[p] += v[p] * (t - clock[p])[:, None]
         clock[p] = t
-        w = h if ticks[k] else 0.5 * h
-        v[p] += w * force_fn(x[p]) / m[p, None]
+        if kind == "force":
+            w = h if ticks[k] else (phase + 0.5) * h
+            v[p] += w * fn(x[p]) / m[p, None]
+        else:
+            v[p] = fn(x[p].copy(), v[p].copy(), m[p], ticks[k])
         ticks[k] += 1
-        heapq.heappush(heap, (ticks[k] * h, k))
+        heapq.heappush(heap, ((ticks[k] + phase) * h, k))
     dt = t_end - clock
     dt[np.abs(dt) <= tol] = 0.0
     xr = x + v * dt[:, None]
     vr = v.copy()
-    for (force_fn, p, h), j in zip(parts, ticks):
-        last = (j - 1) * h
-        c = 0.5 * h if abs(last - t_end) <= tol else last + 0.5 * h - t_end
-        vr[p] -= c * force_fn(xr[p]) / m[p, None]
+    for (fn, p, h, phase, kind), j in zip(parts, ticks):
+        if kind != "force":
+            continue
+        last = (j - 1 + phase) * h
+        if j == 0:  # the first impulse, of [0, t_0 + h/2], is still to come
+            c = -t_end
+        else:
+            c = 0.5 * h if abs(last - t_end) <= tol else last + 0.5 * h - t_end
+        vr[p] -= c * fn(xr[p]) / m[p, None]
     return xr, vr, v

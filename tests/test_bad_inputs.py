@@ -57,7 +57,7 @@ for key, values in {"epsilon": ["x", True, NAN, INF, -1.0, [1.0, 2.0]],
         case(lambda key=key, v=v: lj(**{key: v}), rf"LennardJones: {key}")
 case(lambda: lj(switch=9.0), r"LennardJones: switch 9.0 must be below the cutoff 8.0")
 for v in ("no", 1, None, "True"):
-    case(lambda v=v: lj(threads=v), rf"LennardJones: threads must be True or False, got {v!r}")
+    case(lambda v=v: lj(threads=v), rf"LennardJones: threads must be True or False \(a boolean\), got {v!r}")
 for key, values in {"D": ["x", -1.0, NAN], "alpha": [0.0, -1.0, "1"], "r0": [-2.0, 0.0, INF],
                     "cutoff": [0.0, "8"]}.items():
     for v in values:
@@ -153,7 +153,7 @@ case(lambda: CustomPotential(lambda *a: 0.0), r"CustomPotential: kernel .* is no
                                               r"@njit function")
 case(lambda: CustomPotential(njit(_two_args)), r"CustomPotential '_two_args': the kernel takes 2 "
                                                r"arguments, the convention has 7")
-case(lambda: CustomPotential(_zero, check="yes"), r"check must be True or False, got 'yes'")
+case(lambda: CustomPotential(_zero, check="yes"), r"check must be True or False \(a boolean\), got 'yes'")
 case(lambda: CustomPotential(_zero, iwork_size=-1), r"iwork_size must be an integer >= 0, got -1")
 case(lambda: CustomPotential(_zero, fwork_size=2.5), r"fwork_size must be an integer >= 0, got "
                                                      r"2.5")
@@ -335,9 +335,9 @@ def _writer(tmp_path=None, **kw):
 case(lambda: _writer(fields=("position", "charge")), r"fields must be a non-empty subset")
 case(lambda: _writer(fields=()), r"fields must be a non-empty subset")
 case(lambda: _writer(precision="half"), r"precision must be 'double' or 'single', got 'half'")
-case(lambda: _writer(overwrite="no"), r"H5MDWriter: overwrite must be true or false .* got "
+case(lambda: _writer(overwrite="no"), r"H5MDWriter: overwrite must be True or False \(a boolean\), got "
                                       r"'no'")
-case(lambda: _writer(append=1), r"H5MDWriter: append must be true or false .* got 1")
+case(lambda: _writer(append=1), r"H5MDWriter: append must be True or False \(a boolean\), got 1")
 case(lambda: _writer(sim={"subs": [Subsystem(lj(), 1.0, name="a/b")]}),
      r"subsystem name 'a/b' cannot name an H5MD observable")
 case(lambda: _writer(sim={"subs": [Subsystem(lj(), 1.0, name="énergie")]}),

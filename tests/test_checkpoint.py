@@ -15,9 +15,7 @@ from avimd import AVI, InputError, Simulation, Subsystem
 from avimd.build import polymer_cluster, polymer_subsystems
 from potentials import CustomPotential, LennardJones
 
-from conftest import ARGON, chain_cluster, lj_cluster
-from test_custom_potential import trap_kernel
-from test_integrator import chain_subsystems
+from conftest import ARGON, chain_cluster, chain_subsystems, lj_cluster, trap_kernel
 
 STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_last_e", "_last_f")
 

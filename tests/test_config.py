@@ -138,7 +138,7 @@ parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
      r"subsystems\[0\].potential = 'Gravity': expected one of"),
     (lambda s: s.replace("interval_fs = 10.0", "interval_fs = 2.5"),
      r"output.interval_fs = 2.5: expected a multiple of run.sync_fs = 1"),
-    (lambda s: s + "\n[thermostat]\nT = 3\n", r"unknown section \[thermostat\]"),
+    (lambda s: s + "\n[barostat]\nP = 3\n", r"unknown section \[barostat\]"),
     # combinations that were accepted, or failed only after a file was created
     (lambda s: s.replace("[output]", '[output]\noverwrite = "false"'),
      r"output.overwrite = 'false': expected true or false \(a TOML boolean"),

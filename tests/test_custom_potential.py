@@ -10,21 +10,8 @@ from avimd import _loop
 from potentials import KERNEL_SIGNATURE, CustomPotential, HarmonicBond, LennardJones
 from potentials.bonded import harmonic_bond_kernel
 
-from conftest import ARGON, chain_cluster
+from conftest import ARGON, chain_cluster, trap_kernel
 from reference import velocity_verlet
-
-
-@njit(KERNEL_SIGNATURE, cache=True)
-def trap_kernel(x, box, idx, params, iwork, fwork, forces):
-    """An isotropic harmonic trap about params[0, 1:4] with stiffness params[0, 0]."""
-    k = params[0, 0]
-    energy = 0.0
-    for i in range(x.shape[0]):
-        for d in range(3):
-            u = x[i, d] - params[0, 1 + d]
-            energy += 0.5 * k * u * u
-            forces[i, d] -= k * u
-    return energy
 
 
 @njit(cache=True)  # no explicit signature: compiled for the convention when first used

@@ -5,21 +5,13 @@ import pytest
 from ase import units
 
 from avimd import Simulation, Subsystem
-from potentials import HarmonicAngle, HarmonicBond, LennardJones, UniformField
+from potentials import HarmonicBond, LennardJones, UniformField
 
-from conftest import ARGON, chain_cluster, lj_cluster
+from conftest import (ARGON, K_ANGLE, K_BOND, R0, RC, TH0, chain_cluster, chain_subsystems,
+                      lj_cluster)
 from reference import (bond_energy_forces, impulse_mts, lj_energy_forces, numerical_forces,
                        angle_energy, velocity_verlet)
 
-RC = 8.5
-K_BOND, R0 = 2.0, 3.8
-K_ANGLE, TH0 = 0.5, 2.8
-
-
-def chain_subsystems(bonds, angles, dt_bond, dt_angle, dt_lj):
-    return [Subsystem(HarmonicBond(bonds, K_BOND, R0), dt_bond, name="bonds"),
-            Subsystem(HarmonicAngle(angles, K_ANGLE, TH0), dt_angle, name="angles"),
-            Subsystem(LennardJones(cutoff=RC, **ARGON), dt_lj, name="lj")]
 
 
 def chain_forces(bonds, angles):

@@ -8,6 +8,7 @@ from ase.io import write
 
 from avimd import InputError, Simulation
 from avimd.build import WATER_MODELS, water_box, water_subsystems
+from avimd.system import maxwell_boltzmann
 from avimd.topology import Topology
 from potentials import COULOMB
 from reference import nonbonded_energy, numerical_forces
@@ -83,8 +84,7 @@ def test_topology_from_mdanalysis_conect_and_guessed_bonds(water, tmp_path):
 def test_flexible_water_on_three_steps_conserves_momentum(water):
     atoms = water.copy()
     rng = np.random.default_rng(0)
-    atoms.set_momenta(rng.normal(size=(len(atoms), 3))
-                      * np.sqrt(units.kB * 300 * atoms.get_masses()[:, None]))
+    atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), 300, rng))
     subs = water_subsystems(atoms, cutoff=4.5, dt={"bonds": 0.25 * units.fs,
                                                    "angles": 0.25 * np.sqrt(2) * units.fs,
                                                    "nonbonded": 0.25 * np.pi * units.fs})
@@ -108,8 +108,7 @@ def test_water_subsystems_need_all_three_steps(water):
 def test_a_thinner_near_skin_rebuilds_more_and_changes_no_force(water):
     atoms = water.copy()
     rng = np.random.default_rng(2)
-    atoms.set_momenta(rng.normal(size=(len(atoms), 3))
-                      * np.sqrt(units.kB * 300 * atoms.get_masses()[:, None]))
+    atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), 300, rng))
     dt = {"bonds": 0.25 * units.fs, "angles": 0.25 * units.fs, "near": 0.5 * units.fs,
           "far": 1.0 * units.fs}
     runs = {}
@@ -189,8 +188,7 @@ def test_split_by_molecule_matches_the_reference_and_sums_to_the_unsplit_terms(w
 def test_split_by_molecule_runs_the_unsplit_trajectory_on_one_step(water):
     atoms = water.copy()
     rng = np.random.default_rng(4)
-    atoms.set_momenta(rng.normal(size=(len(atoms), 3))
-                      * np.sqrt(units.kB * 300 * atoms.get_masses()[:, None]))
+    atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), 300, rng))
     h = 0.25 * units.fs
     names = ("near", "mid", "far")
     split = water_subsystems(atoms, dict.fromkeys(("bonds", "angles") + names, h), cutoff=4.5,

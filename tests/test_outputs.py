@@ -54,7 +54,7 @@ def test_avi_run_twice_refuses_before_touching_either_file(tmp_path):
     with pytest.raises(InputError, match=r"trajectory and h5md are the same file"):
         AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
             trajectory=str(tmp_path / "x"), h5md=tmp_path / "x")
-    with pytest.raises(InputError, match=r"overwrite must be true or false"):
+    with pytest.raises(InputError, match=r"overwrite must be True or False \(a boolean\)"):
         AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
             trajectory=str(traj), overwrite="false")
     dyn = AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),

@@ -59,11 +59,18 @@ EXCL = [(0, 1), (1, 2), (0, 2)]
 P14 = [(4, 7)]
 
 
+#: the registered force potentials (the forcings, which have no energy, are tested in
+#: test_forcing.py)
+FORCE_POTENTIALS = sorted(n for n, c in REGISTRY.items() if c.action == "kick")
+
+
 def test_every_registered_potential_has_a_case():
-    assert set(cases()) == set(REGISTRY)
+    assert set(cases()) == set(FORCE_POTENTIALS)
+    assert set(REGISTRY) - set(FORCE_POTENTIALS) == {"LinearDamping", "OrnsteinUhlenbeck",
+                                                      "PairwiseOrnsteinUhlenbeck"}
 
 
-@pytest.mark.parametrize("name", sorted(REGISTRY))
+@pytest.mark.parametrize("name", FORCE_POTENTIALS)
 @pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
 def test_forces_are_minus_energy_gradient(name, periodic):
     pot = cases()[name]

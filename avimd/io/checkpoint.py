@@ -1,8 +1,8 @@
 """Checkpoints: the full integrator state as data (a numpy .npz archive, never a pickle).
 
 Stored: particle state (x, v and each particle's last event time t_a), masses, numbers, cell and
-pbc; every subsystem's name, step, particles, potential class and parameters (JSON), tick count
-and next event time (the event queue is rebuilt from these); the potentials' workspaces (neighbor
+pbc; every subsystem's name, step, phase, particles, potential class and parameters (JSON, the
+seeds of stochastic ones included), tick count, next event time and a forcing's work so far (the event queue is rebuilt from these); the potentials' workspaces (neighbor
 lists); simulated time.
 """
 
@@ -18,11 +18,14 @@ from .. import schedule
 from ..errors import InputError
 from ..subsystems import Subsystem, Work
 from .atomic import uninterrupted
+from ..units import TIME_TOLERANCE
 from .paths import check_output_path
 
-FORMAT = "avimd-checkpoint-2"  # 2: workspaces by span (shared neighbour lists)
-# the event queue is rebuilt; the last events' energies and forces serve reports at tick times
-STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_last_e", "_last_f")
+FORMAT = "avimd-checkpoint-3"  # 2: workspaces by span (shared neighbour lists); 3: phases,
+# forcings' work. The event queue is rebuilt; the last events' energies and forces serve reports
+# at tick times. The random state of stochastic subsystems is their tick counts and seeds
+# (counter-based noise, potentials.noise), so it is restored bit for bit with them.
+STATE = ("_x", "_v", "_t_last", "_j", "_next_t", "_last_e", "_last_f", "_work_done")
 
 
 def _jsonable(value):
@@ -36,11 +39,14 @@ def save(sim, path, overwrite=False, extra=None):
     specs = [{"potential": type(s.potential).__name__,
               "parameters": {k: _jsonable(v) for k, v in s.potential.parameters().items()}}
              for s in sim.subsystems]
-    arrays = {name.lstrip("_"): getattr(sim, name) for name in STATE}
+    state = sim.state
+    arrays = {"x": state.positions, "v": state.velocities, "t_last": state.clocks,
+              "j": state.ticks, "next_t": state.next_times, "work_done": state.work,
+              "last_e": sim._last_e, "last_f": sim._last_f, "keys": state.keys}
     arrays.update(
-        format=np.array(FORMAT), time=np.array(sim.time), numbers=sim.numbers,
+        format=np.array(FORMAT), time=np.array(state.time), numbers=sim.numbers,
         masses=sim.masses, cell=sim.cell, pbc=sim.pbc, names=np.array(sim.names),
-        dt=pk.h, part_ptr=pk.part_ptr, part=pk.part, specs=np.array(json.dumps(specs)),
+        dt=pk.h, phase=pk.phase, part_ptr=pk.part_ptr, part=pk.part, specs=np.array(json.dumps(specs)),
         span=sim._work.span, iw=sim._work.iw, fw=sim._work.fw,
         extra=np.array(json.dumps(extra or {})), unkept=np.array(sim._unkept),
         fixed=sim.fixed)
@@ -99,8 +105,8 @@ def load(cls, path, subsystems=None, atoms=None):
 
     data = _read(path)
     missing = [k for k in ("numbers", "x", "v", "t_last", "j", "next_t", "last_e", "last_f",
-                           "masses", "cell", "pbc", "names", "dt", "part_ptr", "part", "span",
-                           "iw", "fw", "time") if k not in data]
+                           "work_done", "masses", "cell", "pbc", "names", "dt", "phase",
+                           "part_ptr", "part", "span", "iw", "fw", "time") if k not in data]
     if missing:
         raise InputError(f"checkpoint {str(path)!r} is incomplete: it has no {missing[0]!r}")
     n = len(data["numbers"])
@@ -112,6 +118,10 @@ def load(cls, path, subsystems=None, atoms=None):
         raise InputError(f"checkpoint {str(path)!r} is inconsistent: masses has shape "
                          f"{data['masses'].shape}, expected {(n,)}")
     if len(data["part_ptr"]) != len(data["names"]) + 1 or len(data["specs"]) != len(
+            data["names"]) or data["phase"].shape != data["dt"].shape or len(
+            data["dt"]) != len(data["names"]) or not np.issubdtype(data["phase"].dtype,
+                                                                   np.floating) or \
+            not ((data["phase"] >= 0) & (data["phase"] < 1)).all() or len(data["specs"]) != len(
             data["names"]) or (np.diff(data["part_ptr"]) < 0).any() or \
             data["part_ptr"][-1] != len(data["part"]) or data["part_ptr"][0] != 0:
         raise InputError(f"checkpoint {str(path)!r} is inconsistent: its subsystem tables "
@@ -124,7 +134,8 @@ def load(cls, path, subsystems=None, atoms=None):
                          f"atoms, the atoms given have {len(atoms)}")
     if subsystems is None:
         subsystems = []
-        for name, dt, p, spec in zip(names, data["dt"], parts, data["specs"]):
+        for name, dt, phase, p, spec in zip(names, data["dt"], data["phase"], parts,
+                                            data["specs"]):
             pot_cls = REGISTRY.get(spec["potential"])
             if pot_cls is None:
                 raise InputError(f"checkpoint {str(path)!r}: subsystem {name!r} uses "
@@ -135,7 +146,8 @@ def load(cls, path, subsystems=None, atoms=None):
             except (TypeError, ValueError) as err:
                 raise InputError(f"checkpoint {str(path)!r}: subsystem {name!r}'s stored "
                                  f"{spec['potential']} parameters are invalid: {err}") from err
-            subsystems.append(Subsystem(pot, float(dt), particles=p, name=name))
+            subsystems.append(Subsystem(pot, float(dt), particles=p, name=name,
+                                        phase=float(phase)))
     else:
         subsystems = list(subsystems)
         if len(subsystems) != len(names):
@@ -146,10 +158,11 @@ def load(cls, path, subsystems=None, atoms=None):
                    pbc=data["pbc"], masses=data["masses"])
     sim = cls.__new__(cls)
     sim._setup(system, subsystems)
-    for k, (name, dt, p, spec) in enumerate(zip(names, data["dt"], parts, data["specs"])):
+    for k, (name, dt, phase, p, spec) in enumerate(zip(names, data["dt"], data["phase"], parts,
+                                                        data["specs"])):
         here = sim.subsystems[k]
-        got = (sim.names[k], here.dt, type(here.potential).__name__)
-        want = (name, float(dt), spec["potential"])
+        got = (sim.names[k], here.dt, here.phase, type(here.potential).__name__)
+        want = (name, float(dt), float(phase), spec["potential"])
         same_particles = np.array_equal(sim._packed.part[sim._packed.part_ptr[k]:
                                                          sim._packed.part_ptr[k + 1]], p)
         if got != want or not same_particles:
@@ -158,6 +171,14 @@ def load(cls, path, subsystems=None, atoms=None):
                              f"{sim._packed.part_ptr[k + 1] - sim._packed.part_ptr[k]}")
     where = f"checkpoint {str(path)!r}"
     _check_state(data, sim, where)
+    keys = data.get("keys", sim._packed.key)
+    if keys.shape != sim._packed.key.shape:
+        raise InputError(f"{where} is inconsistent: keys has shape {keys.shape}")
+    if not np.array_equal(keys, sim._packed.key):
+        k = int(np.flatnonzero(keys != sim._packed.key)[0])
+        raise InputError(f"{where}: subsystem {sim.names[k]!r}'s random key differs from the "
+                         "stored one (another seed or subsystem order): the run would not "
+                         "continue the same noise")
     for name in STATE:
         getattr(sim, name)[...] = data[name.lstrip("_")]
     sim._time = float(data["time"])
@@ -182,7 +203,7 @@ def _check_state(data, sim, where):
     """Validate the stored particle and schedule state before the loop reads it unchecked."""
     n, nk = sim.n_atoms, len(sim.subsystems)
     shapes = {"x": (n, 3), "v": (n, 3), "t_last": (n,), "j": (nk,), "next_t": (nk,),
-              "last_e": (nk,), "last_f": sim._last_f.shape}
+              "last_e": (nk,), "last_f": sim._last_f.shape, "work_done": (nk,)}
     for key, shape in shapes.items():
         if data[key].shape != shape:
             raise InputError(f"{where} is inconsistent: {key} has shape {data[key].shape}, "
@@ -190,7 +211,7 @@ def _check_state(data, sim, where):
     time = data["time"]
     if time.shape != () or not np.isfinite(time) or time < 0:
         raise InputError(f"{where}: time = {time!r} must be a finite number >= 0")
-    for key in ("x", "v", "t_last", "next_t"):
+    for key in ("x", "v", "t_last", "next_t", "work_done"):
         bad = np.flatnonzero(~np.isfinite(np.asarray(data[key], dtype=float)).reshape(
             len(data[key]), -1).all(axis=1))
         if bad.size:
@@ -201,15 +222,17 @@ def _check_state(data, sim, where):
     j = data["j"]
     if not np.issubdtype(j.dtype, np.integer) or (j < 0).any():
         raise InputError(f"{where}: the tick counts j must be integers >= 0")
-    h = sim._packed.h
-    off = np.flatnonzero(data["next_t"] != j * h)
+    h, phase = sim._packed.h, sim._packed.phase
+    due = (j + phase) * h
+    off = np.flatnonzero(data["next_t"] != due)
     if off.size:
         k = off[0]
         raise InputError(f"{where}: subsystem {sim.names[k]!r} is scheduled at "
-                         f"{data['next_t'][k]!r}, not at its tick count times its step "
-                         f"({j[k]} x {h[k]!r})")
-    tol = 1e-9 * float(h.min()) + 1e-12 * float(time)
-    if (data["t_last"] > float(time) + tol).any() or float(time) > (j * h).min() + tol:
+                         f"{float(data['next_t'][k])!r}, not at its tick count plus its phase, "
+                         f"times its step (({int(j[k])} + {float(phase[k])!r}) x "
+                         f"{float(h[k])!r})")
+    tol = TIME_TOLERANCE * float(h.min()) + 1e-12 * float(time)
+    if (data["t_last"] > float(time) + tol).any() or float(time) > due.min() + tol:
         raise InputError(f"{where}: the particle clocks, the schedule and the time "
                          f"{float(time)!r} do not agree")
 

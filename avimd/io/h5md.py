@@ -32,15 +32,14 @@ killed at any point leaves a file holding every frame written before.
 """
 
 import numpy as np
-from ase import units
+
+from potentials.base import flag
 
 from .. import __version__
 from ..errors import InputError
+from ..units import KJ_PER_MOL, PS  # noqa: F401  (also this module's names)
 from .atomic import uninterrupted
-from .paths import check_output_path, check_overwrite_flag
-
-PS = 1000.0 * units.fs  # one picosecond in ASE time units
-KJ_PER_MOL = units.kJ / units.mol  # one kJ/mol in eV
+from .paths import check_output_path
 FIELDS = ("position", "velocity", "force")
 UNITS = {"position": "Angstrom", "velocity": "Angstrom ps-1", "force": "kJ mol-1 Angstrom-1"}
 
@@ -84,8 +83,8 @@ class H5MDWriter:
         if precision not in ("double", "single"):
             raise InputError(f"H5MDWriter: precision must be 'double' or 'single', "
                              f"got {precision!r}")
-        check_overwrite_flag(overwrite, "H5MDWriter: overwrite")
-        check_overwrite_flag(append, "H5MDWriter: append")
+        flag(overwrite, "overwrite", "H5MDWriter")
+        flag(append, "append", "H5MDWriter")
         self.path = check_output_path(path, "H5MD file", overwrite=overwrite or append)
         self.append = bool(append) and self.path.exists()
         self.dyn = source if hasattr(source, "sim") else None
@@ -150,6 +149,11 @@ class H5MDWriter:
             e["step"] = first["step"]
             e["time"] = first["time"]
         obs = f.create_group("observables")
+        broken = getattr(self.sim, "not_conserved", {})
+        if broken:  # for avimd check: what this run does not conserve, and why
+            import json
+
+            obs.attrs["avimd_not_conserved"] = json.dumps(broken)
         for name, shape, unit in self._observable_specs():
             g = obs.create_group(name)
             g.create_dataset("value", (0, *shape), maxshape=(None, *shape), dtype=np.float64,
@@ -323,8 +327,11 @@ class H5MDWriter:
             d = obs[name]["value"]
             d.resize(i + 1, axis=0)
             d[i] = value
-        # the shared step and time go last: a frame counts once its time is written, so a
-        # write cut short (a kill) leaves at most a partial row beyond the frames that count
+        # the shared step and time go last, after the rest is on disk: a frame counts once its
+        # time is written, so a write cut short (a kill) leaves at most a partial row beyond the
+        # frames that count. One flush would not do: HDF5 writes its cached chunks in no set
+        # order, and a kill inside that flush could leave the time on disk but not the positions
+        f.flush()
         for key in ("step", "time"):
             first[key].resize(i + 1, axis=0)
         first["step"][i] = step

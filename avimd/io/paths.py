@@ -35,9 +35,3 @@ def check_distinct(paths):
                              "give each output its own path")
         seen[key] = what
 
-
-def check_overwrite_flag(value, what="overwrite"):
-    """``overwrite`` must be a real boolean (the string "false" is not False)."""
-    if not isinstance(value, bool):
-        raise InputError(f"{what} must be true or false (a boolean), got {value!r}")
-    return value

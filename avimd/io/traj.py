@@ -8,6 +8,7 @@ bonds), so a written frame can be fed back as input. ASE syncs the file after ev
 import os
 
 from ..errors import InputError
+from ..units import TIME_TOLERANCE
 from .atomic import uninterrupted
 from .paths import check_output_path
 
@@ -62,7 +63,7 @@ class TrajWriter:
     def _trim_after(self, time):
         from ase.io.trajectory import Trajectory
 
-        tol = 1e-9 * max(abs(time), 1.0)
+        tol = TIME_TOLERANCE * max(abs(time), 1.0)
         frames, cut = complete_frames(self.path)
         keep = [a for a in frames if a.info.get("avimd_time", 0.0) <= time + tol]
         if len(keep) == len(frames) and not cut:

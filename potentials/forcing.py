@@ -1,0 +1,363 @@
+"""Forcing kernels: events that update velocities (friction, thermostats) instead of kicking.
+
+A forcing kernel is a Numba function compiled for :data:`FORCING_SIGNATURE`::
+
+    work = kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key)
+
+=========  ====================  ==========================================================
+argument   type                  meaning
+=========  ====================  ==========================================================
+x          float64[:, ::1]       (n, 3) positions [Å] of the subsystem's particles at ``t``
+                                 (drifted there by the loop; read only)
+v          float64[:, ::1]       (n, 3) their velocities [Å / ASE time], updated in place
+inv_m      float64[::1]          (n,) inverse masses [1/amu]; 0 for a frozen atom, whose
+                                 velocity must stay 0
+box        float64[::1]          (3,) periodic lengths [Å], 0.0 on an open axis
+idx        int64[:, ::1]         terms in local indices, or (0, 0)
+params     float64[:, ::1]       parameter rows
+iwork      int64[::1]            integer workspace (``iwork[0]`` the status word, as for a
+                                 potential kernel: STATUS_OVERFLOW asks for a larger one)
+fwork      float64[::1]          float workspace (kept across events and in checkpoints)
+t          float64               the event's time [ASE time]
+h          float64               the subsystem's step [ASE time]
+tick       int64                 the event's count, 0 for the first: with ``key`` it selects
+                                 the random numbers (:mod:`potentials.noise`)
+key        int64                 the subsystem's random key (its seed and place)
+=========  ====================  ==========================================================
+
+It returns the work done on the particles, the change of their kinetic energy [eV] (a
+thermostat's heat with the opposite sign). The loop gathers ``v`` and ``inv_m``, calls the
+kernel, checks that the new velocities are finite and writes them back.
+
+The built-in forcings (each is a subsystem: :class:`avimd.Damping`, :class:`avimd.Langevin`,
+:class:`avimd.PairwiseLangevin` put them on a step and a phase):
+
+* :class:`LinearDamping`: the discrete Lagrange-d'Alembert force of linear friction;
+* :class:`OrnsteinUhlenbeck`: the exact Ornstein-Uhlenbeck velocity update (the "O" of BAOAB);
+* :class:`PairwiseOrnsteinUhlenbeck`: the exact Ornstein-Uhlenbeck update of each close pair's
+  relative velocity along its separation (a DPD-type thermostat that conserves momentum).
+"""
+
+import math
+
+import numpy as np
+from numba import njit, types
+
+from . import neighbors
+from .base import Potential, number
+from .errors import InputError
+from .kernel import minimum_image
+from .noise import normal1, normal3
+
+#: ase.units.kB [eV/K] (ASE's CODATA 2014 value; written out so that this layer needs no ase).
+KB_EV_PER_K = 8.617330337217213e-05
+
+FORCING_SIGNATURE = types.float64(
+    types.float64[:, ::1],  # x
+    types.float64[:, ::1],  # v
+    types.float64[::1],  # inv_m
+    types.float64[::1],  # box
+    types.int64[:, ::1],  # idx
+    types.float64[:, ::1],  # params
+    types.int64[::1],  # iwork
+    types.float64[::1],  # fwork
+    types.float64,  # t
+    types.float64,  # h
+    types.int64,  # tick
+    types.int64,  # key
+)
+FORCING_TYPE = types.FunctionType(FORCING_SIGNATURE)
+
+
+@njit(FORCING_SIGNATURE, cache=True)
+def null_forcing(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
+    """Changes nothing. Fills the loop's forcing table when no subsystem has a forcing."""
+    return 0.0
+
+
+@njit(FORCING_SIGNATURE, cache=True, error_model="numpy")
+def damping_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
+    """v_a -= friction (q_a - q_a^prev) at each event but the first; stores q in fwork.
+
+    ``iwork[1]`` is 1 once a previous position is stored (cleared by a restart of the state)."""
+    friction = params[0, 0]
+    n = x.shape[0]
+    work = 0.0
+    if iwork[1] != 0:
+        for i in range(n):
+            if inv_m[i] == 0.0:
+                continue
+            v2 = 0.0
+            w2 = 0.0
+            for d in range(3):
+                old = v[i, d]
+                new = old - friction * (x[i, d] - fwork[3 * i + d])
+                v[i, d] = new
+                v2 += old * old
+                w2 += new * new
+            work += 0.5 * (w2 - v2) / inv_m[i]
+    for i in range(n):
+        for d in range(3):
+            fwork[3 * i + d] = x[i, d]
+    iwork[1] = 1
+    return work
+
+
+@njit(FORCING_SIGNATURE, cache=True, error_model="numpy")
+def ornstein_uhlenbeck_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
+    """v <- a v + sqrt((1 - a^2) kT / m) xi, a = exp(-friction h); params row [friction, kT]."""
+    friction, kt = params[0, 0], params[0, 1]
+    a = math.exp(-friction * h)
+    s = math.sqrt(-math.expm1(-2.0 * friction * h) * kt)  # sqrt((1 - a^2) kT), accurate
+    work = 0.0
+    for i in range(x.shape[0]):
+        im = inv_m[i]
+        if im == 0.0:
+            continue
+        sig = s * math.sqrt(im)
+        z0, z1, z2 = normal3(key, tick, i)
+        v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
+        n0, n1, n2 = a * v0 + sig * z0, a * v1 + sig * z1, a * v2 + sig * z2
+        v[i, 0], v[i, 1], v[i, 2] = n0, n1, n2
+        work += 0.5 * ((n0 * n0 + n1 * n1 + n2 * n2) - (v0 * v0 + v1 * v1 + v2 * v2)) / im
+    return work
+
+
+@njit(FORCING_SIGNATURE, cache=True, error_model="numpy")
+def pairwise_ou_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
+    """For each pair closer than the cutoff, in list order: the exact OU update of its relative
+    velocity u = e . (v_i - v_j) along e = (x_i - x_j) / r with rate friction w(r)^2,
+    w = 1 - r / cutoff, and the equal and opposite impulses that make it.
+    params row [cutoff, skin, friction, kT]."""
+    p = params[0]
+    rc, skin, friction, kt = p[0], p[1], p[2], p[3]
+    n = x.shape[0]
+    if not neighbors.ensure(x, box, rc, skin, iwork, fwork):
+        return 0.0
+    _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
+    rc2 = rc * rc
+    work = 0.0
+    for r in range(n):
+        i = iwork[order0 + r]
+        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
+            j = iwork[nb0 + q]
+            dx = minimum_image(x[i, 0] - x[j, 0], box[0])
+            dy = minimum_image(x[i, 1] - x[j, 1], box[1])
+            dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+            r2 = dx * dx + dy * dy + dz * dz
+            mu_inv = inv_m[i] + inv_m[j]
+            if r2 >= rc2 or r2 == 0.0 or mu_inv == 0.0:
+                continue
+            dist = math.sqrt(r2)
+            ex, ey, ez = dx / dist, dy / dist, dz / dist
+            w = 1.0 - dist / rc
+            rate = friction * w * w * h
+            a = math.exp(-rate)
+            s = math.sqrt(-math.expm1(-2.0 * rate) * kt * mu_inv)
+            u = ex * (v[i, 0] - v[j, 0]) + ey * (v[i, 1] - v[j, 1]) + ez * (v[i, 2] - v[j, 2])
+            lo, hi = (i, j) if i < j else (j, i)
+            du = (a - 1.0) * u + s * normal1(key, tick, lo * n + hi)
+            dp = du / mu_inv  # the impulse on i along e [amu Å / ASE time]; -dp on j
+            work += dp * u + 0.5 * dp * dp * mu_inv
+            ci, cj = dp * inv_m[i], dp * inv_m[j]
+            v[i, 0] += ci * ex
+            v[i, 1] += ci * ey
+            v[i, 2] += ci * ez
+            v[j, 0] -= cj * ex
+            v[j, 1] -= cj * ey
+            v[j, 2] -= cj * ez
+    return work
+
+
+class Forcing(Potential):
+    """Base of the velocity-update subsystems' potentials: ``kernel`` follows
+    :data:`FORCING_SIGNATURE`; they have no energy and exert no conservative force.
+
+    Attributes
+    ----------
+    conserves : str
+        What the forcing leaves exactly conserved, for ``avimd check``: ``"none"``,
+        ``"linear"`` (linear momentum) or ``"linear+angular"`` (and angular momentum in an
+        open system).
+    seed : int
+        The random seed (0 for deterministic forcings).
+    """
+
+    action = "velocity"
+    conserves = "none"
+    translation_invariant = False
+    rotation_invariant = False
+    seed = 0
+    label = "forcing"
+
+    def evaluate(self, positions, box, particles=None):
+        raise InputError(f"{type(self).__name__} is a forcing (a velocity update): it has no "
+                         "energy or forces to evaluate")
+
+    def restarted(self, iwork, fwork):
+        """The workspaces after the state was replaced (``Simulation.set_state``)."""
+        return iwork, fwork
+
+
+def _seed(value, owner):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise InputError(f"{owner}: seed must be a non-negative integer, got {value!r}")
+    if not 0 <= int(value) < 2 ** 63:
+        raise InputError(f"{owner}: seed = {value} must be in [0, 2**63)")
+    return int(value)
+
+
+class LinearDamping(Forcing):
+    """Linear friction as the discrete Lagrange-d'Alembert force of the lecture (slides 33-34).
+
+    On each interval [t_k, t_{k+1}] of the subsystem's events (step h) the discrete forces are
+    ``f+(q_k, q_{k+1}) = -lambda (q_{k+1} - q_k) / (t_{k+1} - t_k)`` and ``f- = 0``, with
+    ``lambda = friction m h``. The forced discrete Euler-Lagrange equations
+
+        D2 L_d(q_{k-1}, q_k) + D1 L_d(q_k, q_{k+1}) + f+(q_{k-1}, q_k) + f-(q_k, q_{k+1}) = 0
+
+    read, in the AVI's momentum form, as the jump of each particle's momentum at event k of
+    this subsystem (whose own Lagrangian has no potential):
+
+        m (v_k+ - v_k-) = f+(q_{k-1}, q_k) = -friction m (q_k - q_{k-1}),
+
+    that is ``v <- v - friction (q_k - q_{k-1})``, explicit in the positions at this and the
+    previous event. The first event has no previous interval: it only stores q_0. A free
+    particle's speed then decays as (1 - friction h)^k, the continuous rate ``friction`` to
+    first order in h.
+
+    Parameters
+    ----------
+    friction : float
+        Damping rate [1/ASE time], as ASE's ``Langevin(friction=...)``; ``friction * h`` must
+        be below 1.
+    """
+
+    kernel = staticmethod(damping_kernel)
+    label = "Damping"
+
+    def __init__(self, friction):
+        self.friction = number(friction, "friction", "Damping", minimum=0.0,
+                               unit="1/ASE time")
+
+    def arrays(self, particles, positions, box):
+        n = len(particles)
+        return np.zeros((0, 0), np.int64), np.array([[self.friction]]), \
+            np.zeros(2, np.int64), np.zeros(3 * n)
+
+    def validate(self, particles, n_atoms, box, where):
+        pass
+
+    def check_step(self, h, where):
+        if self.friction * h >= 1.0:
+            raise InputError(f"{where}: friction * dt = {self.friction * h:g} must be < 1 "
+                             "(the explicit friction update overshoots)")
+
+    def restarted(self, iwork, fwork):
+        iwork = iwork.copy()
+        iwork[1] = 0  # the stored positions belong to the old state
+        return iwork, fwork
+
+    def parameters(self):
+        return {"friction": self.friction}
+
+
+class OrnsteinUhlenbeck(Forcing):
+    """The exact Ornstein-Uhlenbeck velocity update at temperature T, the "O" step of BAOAB:
+    ``v <- a v + sqrt((1 - a^2) k_B T / m) xi``, ``a = exp(-friction h)``, xi standard normal
+    from a counter-based generator (:mod:`potentials.noise`).
+
+    Parameters
+    ----------
+    temperature_K : float
+        Target temperature [K].
+    friction : float
+        Friction [1/ASE time] (as ASE's ``Langevin``; e.g. ``0.01 / ase.units.fs``).
+    seed : int
+        Random seed.
+    """
+
+    kernel = staticmethod(ornstein_uhlenbeck_kernel)
+    label = "Langevin"
+
+    def __init__(self, temperature_K, friction, seed=0):
+        self.temperature_K = number(temperature_K, "temperature_K", "Langevin", minimum=0.0,
+                                    unit="K")
+        self.friction = number(friction, "friction", "Langevin", minimum=0.0,
+                               unit="1/ASE time")
+        self.seed = _seed(seed, "Langevin")
+
+    def arrays(self, particles, positions, box):
+        return np.zeros((0, 0), np.int64), \
+            np.array([[self.friction, KB_EV_PER_K * self.temperature_K]]), \
+            np.zeros(1, np.int64), np.zeros(0)
+
+    def parameters(self):
+        return {"temperature_K": self.temperature_K, "friction": self.friction,
+                "seed": self.seed}
+
+
+class PairwiseOrnsteinUhlenbeck(Forcing):
+    """A DPD-type pairwise thermostat: for each pair closer than ``cutoff``, in neighbour-list
+    order, the exact Ornstein-Uhlenbeck update of its relative velocity along its separation,
+    ``u <- a u + sqrt((1 - a^2) k_B T / mu) xi`` with ``a = exp(-friction w(r)^2 h)``,
+    ``w = 1 - r / cutoff`` and mu the pair's reduced mass (a sequential, Shardlow-type
+    splitting), applied as equal and opposite impulses along the separation. Linear momentum
+    is conserved exactly, and, the impulses being central, angular momentum in an open system;
+    the Maxwell distribution of velocities is left invariant by every pair update.
+
+    Parameters
+    ----------
+    temperature_K : float
+        Target temperature [K].
+    friction : float
+        Relaxation rate [1/ASE time] of a pair's relative velocity at zero separation.
+    cutoff : float
+        Pair range [Å].
+    skin : float, optional
+        Verlet-list skin [Å] (default 0.1 cutoff).
+    seed : int
+        Random seed.
+    """
+
+    kernel = staticmethod(pairwise_ou_kernel)
+    label = "PairwiseLangevin"
+    conserves = "linear+angular"
+    translation_invariant = True
+    rotation_invariant = True
+
+    def __init__(self, temperature_K, friction, cutoff, skin=None, seed=0):
+        owner = "PairwiseLangevin"
+        self.temperature_K = number(temperature_K, "temperature_K", owner, minimum=0.0,
+                                    unit="K")
+        self.friction = number(friction, "friction", owner, minimum=0.0, unit="1/ASE time")
+        self.cutoff = number(cutoff, "cutoff", owner, positive=True, unit="Å")
+        self.skin = number(0.1 * self.cutoff if skin is None else skin, "skin", owner,
+                           minimum=0.0, unit="Å")
+        self.seed = _seed(seed, owner)
+
+    def validate(self, particles, n_atoms, box, where):
+        per = box > 0
+        if per.any() and (self.cutoff + self.skin) * 2 > box[per].min():
+            raise InputError(f"{where}: cutoff + skin = {self.cutoff + self.skin:g} Å exceeds "
+                             f"half the smallest periodic length {box[per].min():g} Å")
+
+    def arrays(self, particles, positions, box):
+        iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin)
+        row = [self.cutoff, self.skin, self.friction, KB_EV_PER_K * self.temperature_K]
+        return np.zeros((0, 0), np.int64), np.array([row]), iwork, fwork
+
+    def grow(self, iwork, fwork):
+        return neighbors.grow(iwork, len(fwork) // 3), fwork
+
+    def check_workspace(self, iwork, fwork, fresh_iwork, fresh_fwork):
+        if len(fwork) != len(fresh_fwork) or not np.isfinite(fwork).all():
+            return "its float workspace does not fit this potential's"
+        return neighbors.check_list(iwork, len(fresh_fwork) // 3, fresh_iwork)
+
+    def neighbor_builds(self, iwork):
+        return int(iwork[2])
+
+    def parameters(self):
+        return {"temperature_K": self.temperature_K, "friction": self.friction,
+                "cutoff": self.cutoff, "skin": self.skin, "seed": self.seed}
