@@ -7,7 +7,7 @@ One event of subsystem K at time t (Lew, Marsden, Ortiz and West 2003):
 3. kick: v_a += w F_a / m_a with w = h_K, or (phase_K + 1/2) h_K for K's first event;
 4. reschedule: t_K = (j + 1 + phase_K) h_K, computed from the tick count j, never accumulated.
 
-A forcing subsystem (``action`` VELOCITY: friction, a thermostat) replaces steps 2-3 by its
+A forcing subsystem (``kinds[k] <= -2``: friction, a thermostat) replaces steps 2-3 by its
 kernel's update of its particles' velocities (:mod:`potentials.forcing`). Its events are at
 (j + phase_K) h_K too; a phase of 1/2 puts a thermostat between the kicks of a force on the same
 step, which is BAOAB.
@@ -48,9 +48,17 @@ NONFINITE = 3
 PAUSED = 4
 RUNAWAY = 5
 
-#: ``Packed.action`` values: what an event of the subsystem does after the drift.
-KICK = 0  # a force kernel's impulse (``potentials.kernel``)
-VELOCITY = 1  # a forcing kernel's velocity update (``potentials.forcing``)
+#: ``Packed.kinds`` values: k >= 0 is a force kernel's slot (its events kick), PYTHON a potential
+#: evaluated in Python, and k <= FORCING the forcing kernel of slot FORCING - k (its events
+#: update velocities, ``potentials.forcing``). One array, read once per event, says both what an
+#: event does and which kernel does it.
+PYTHON = -1
+FORCING = -2
+
+
+def forcing_kind(slot):
+    """The ``kinds`` value of forcing slot ``slot``."""
+    return FORCING - slot
 
 #: From this many subsystems on, each event prefetches the next event's data.
 LOOKAHEAD_SUBSYSTEMS = 2000
@@ -191,8 +199,7 @@ def reschedule(pk, k, j, next_t, queue):
 @njit(cache=True, inline="always")
 def _borrowed(pk, wk, xl, fl):
     """Owner-free views of the loop's read-mostly arrays (see avimd._borrowed)."""
-    bp = Packed(borrow(pk.kinds), borrow(pk.h), borrow(pk.phase), borrow(pk.action),
-                borrow(pk.key), borrow(pk.part_ptr), borrow(pk.part),
+    bp = Packed(borrow(pk.kinds), borrow(pk.h), borrow(pk.phase), borrow(pk.key), borrow(pk.part_ptr), borrow(pk.part),
                 borrow(pk.idx_ptr), borrow(pk.idx_rows), borrow(pk.idx_cols), borrow(pk.idx),
                 borrow(pk.par_ptr), borrow(pk.par_rows), borrow(pk.par_cols), borrow(pk.par),
                 borrow(pk.box))
@@ -206,6 +213,7 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
     workspace status word and first particle. A prefetch never faults, even past an end."""
     prefetch(pk.kinds, k)
     prefetch(pk.h, k)
+    prefetch(pk.phase, k)
     prefetch(pk.idx_ptr, k)
     prefetch(pk.par_ptr, k)
     prefetch(wk.span, 4 * k)
@@ -223,36 +231,14 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
 
 
 @njit(cache=True, inline="always")
-def _event(k0, k1, k2, k3, kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, xl, fl,
-           ml, last_e, last_f, work_done, k, t, t_keep, max_dx2):
-    """One event of subsystem k at time t, steps 1-3 of the AVI (the caller reschedules):
-
-    1. drift: x_a += v_a (t - t_a), t_a = t for every particle a of K;
-    2. force: F = -dV_K/dx at the drifted positions (K's kernel), or for a forcing subsystem
-       its velocity update;
-    3. kick: v_a += w F_a / m_a (the forcing's updated velocities are written back instead).
-
-    Returns ``(status, particle)``: DONE, or why the event was not applied (RUNAWAY: the drift
-    stays; OVERFLOW, NONFINITE: nothing after the drift changed)."""
-    n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
-    if far >= 0:
-        return RUNAWAY, far
-    kind = pk.kinds[k]
+def force_and_kick(kernel, code, pk, wk, v, inv_m, j, xl, fl, n, last_e, last_f, k, t, t_keep):
+    """Steps 2 and 3 of an event of a force subsystem k at time t, its particles drifted into
+    xl[:n]: F = -dV_K/dx (the kernel, or a built-in one called directly when ``code`` > 0),
+    then the kick v_a += w F_a / m_a. Returns ``(status, particle)``: DONE, or why the event
+    was not applied (OVERFLOW, NONFINITE: nothing after the drift changed)."""
     iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
     fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
     terms, params = _terms(pk, k), _params(pk, k)
-    if pk.action[k] == VELOCITY:
-        gather_velocities(pk, k, v, inv_m, fl, ml, n)
-        work = forcings[kind](xl[:n], fl[:n], ml[:n], pk.box, terms, params, iw, fw, t,
-                              pk.h[k], j[k], pk.key[k])
-        if iw[0] != 0:
-            return OVERFLOW, -1
-        bad = scatter_velocities(pk, k, v, fl, n)
-        if bad >= 0:
-            return NONFINITE, bad
-        work_done[k] += work
-        return DONE, -1
-    code = codes[kind]
     if code == 1:
         energy = harmonic_bond_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     elif code == 2:
@@ -260,16 +246,6 @@ def _event(k0, k1, k2, k3, kernels, forcings, codes, pk, wk, x, v, t_last, inv_m
     elif code == 3:
         energy = periodic_torsion_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     else:
-        if kind == 0:
-            kernel = k0
-        elif kind == 1:
-            kernel = k1
-        elif kind == 2:
-            kernel = k2
-        elif kind == 3:
-            kernel = k3
-        else:
-            kernel = kernels[kind]
         energy = kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     if iw[0] != 0:
         return OVERFLOW, -1
@@ -280,6 +256,25 @@ def _event(k0, k1, k2, k3, kernels, forcings, codes, pk, wk, x, v, t_last, inv_m
         return NONFINITE, bad
     if t >= t_keep:
         keep(pk, k, energy, fl, n, last_e, last_f)
+    return DONE, -1
+
+
+@njit(cache=True, inline="always")
+def velocity_update(forcing, pk, wk, v, inv_m, j, xl, vl, ml, n, work_done, k, t):
+    """Steps 2 and 3 of an event of a forcing subsystem k (friction, a thermostat): its kernel
+    updates the velocities of its particles (drifted into xl[:n]), which are written back.
+    Returns ``(status, particle)`` as :func:`force_and_kick`."""
+    iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
+    fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
+    gather_velocities(pk, k, v, inv_m, vl, ml, n)
+    work = forcing(xl[:n], vl[:n], ml[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw, t,
+                   pk.h[k], j[k], pk.key[k])
+    if iw[0] != 0:
+        return OVERFLOW, -1
+    bad = scatter_velocities(pk, k, v, vl, n)
+    if bad >= 0:
+        return NONFINITE, bad
+    work_done[k] += work
     return DONE, -1
 
 
@@ -317,10 +312,11 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
                      xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop, max_events,
                      max_dx2):
     """:func:`run_events` for up to a few thousand subsystems: take the earliest event, apply
-    it (:func:`_event`: drift, force, kick) and reschedule it (step 4)."""
+    it (drift, then :func:`force_and_kick` or :func:`velocity_update`) and reschedule it
+    (step 4)."""
     pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
     x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
-    j, next_t, ml = borrow(j), borrow(next_t), borrow(ml)
+    j, next_t, ml, codes = borrow(j), borrow(next_t), borrow(ml), borrow(codes)
     last_e, last_f, work_done = borrow(last_e), borrow(last_f), borrow(work_done)
     head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
     inv_width = queue.inv_width[0]
@@ -338,12 +334,30 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
         t = next_t[k]
         if t > t_stop:
             return DONE, -1, -1, done
-        if pk.kinds[k] < 0:
+        kind = pk.kinds[k]
+        if kind == PYTHON:
             return PYTHON_EVENT, k, -1, done
         remove_first(head, tail, nxt, b)
-        status, bad = _event(k0, k1, k2, k3, kernels, forcings, codes, pk, wk, x, v, t_last,
-                             inv_m, j, xl, fl, ml, last_e, last_f, work_done, k, t, t_keep,
-                             max_dx2)
+        # the event: 1. drift, 2. force (or velocity update), 3. kick
+        n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
+        if far >= 0:
+            status, bad = RUNAWAY, far
+        elif kind >= 0:
+            if kind == 0:  # (a typed List passed to an inlined function costs a reference
+                kernel = k0  # count per event: the kernel is picked here)
+            elif kind == 1:
+                kernel = k1
+            elif kind == 2:
+                kernel = k2
+            elif kind == 3:
+                kernel = k3
+            else:
+                kernel = kernels[kind]
+            status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl, n,
+                                         last_e, last_f, k, t, t_keep)
+        else:
+            status, bad = velocity_update(forcings[FORCING - kind], pk, wk, v, inv_m, j, xl, fl,
+                                          ml, n, work_done, k, t)
         if status != DONE:  # k goes back at its time, still the earliest
             insert(head, tail, nxt, next_t, inv_width, k, t)
             return status, k, bad, done
@@ -362,7 +376,7 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
     at 1,000 subsystems, 6-8% faster at 3,000, 25-35% at 10,000)."""
     pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
     x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
-    j, next_t, ml = borrow(j), borrow(next_t), borrow(ml)
+    j, next_t, ml, codes = borrow(j), borrow(next_t), borrow(ml), borrow(codes)
     last_e, last_f, work_done = borrow(last_e), borrow(last_f), borrow(work_done)
     head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
     inv_width = queue.inv_width[0]
@@ -386,7 +400,8 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
         t = next_t[k]
         if t > t_stop:
             return DONE, -1, -1, done
-        if pk.kinds[k] < 0:
+        kind = pk.kinds[k]
+        if kind == PYTHON:
             return PYTHON_EVENT, k, -1, done
         remove_first(head, tail, nxt, b)
         # the likely next event: its loads overlap this event's work
@@ -403,9 +418,26 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
         prefetch(pk.par_ptr, k_after)
         prefetch(wk.span, 4 * k_after)
         _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k_next)
-        status, bad = _event(k0, k1, k2, k3, kernels, forcings, codes, pk, wk, x, v, t_last,
-                             inv_m, j, xl, fl, ml, last_e, last_f, work_done, k, t, t_keep,
-                             max_dx2)
+        # the event: 1. drift, 2. force (or velocity update), 3. kick
+        n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
+        if far >= 0:
+            status, bad = RUNAWAY, far
+        elif kind >= 0:
+            if kind == 0:  # (a typed List passed to an inlined function costs a reference
+                kernel = k0  # count per event: the kernel is picked here)
+            elif kind == 1:
+                kernel = k1
+            elif kind == 2:
+                kernel = k2
+            elif kind == 3:
+                kernel = k3
+            else:
+                kernel = kernels[kind]
+            status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl, n,
+                                         last_e, last_f, k, t, t_keep)
+        else:
+            status, bad = velocity_update(forcings[FORCING - kind], pk, wk, v, inv_m, j, xl, fl,
+                                          ml, n, work_done, k, t)
         if status != DONE:
             insert(head, tail, nxt, next_t, inv_width, k, t)
             return status, k, bad, done
@@ -449,7 +481,7 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, en
     """
     for k in range(pk.kinds.size):
         kind = pk.kinds[k]
-        if kind < 0 or pk.action[k] != KICK:  # Python potentials; forcings have no energy
+        if kind < 0:  # Python potentials (done by the caller); forcings have no energy
             continue
         p0 = pk.part_ptr[k]
         n = pk.part_ptr[k + 1] - p0

@@ -4,10 +4,10 @@ import numpy as np
 from ase.calculators.singlepoint import SinglePointCalculator
 from ase.md.md import MolecularDynamics
 
-from .errors import InputError
-from .io.h5md import H5MDWriter
 from potentials.base import flag
 
+from .errors import InputError
+from .io.h5md import H5MDWriter
 from .io.paths import check_distinct, check_output_path
 from .simulation import Simulation
 from .subsystems import Subsystem
@@ -93,6 +93,10 @@ class AVI(MolecularDynamics):
         atoms.set_positions(sim.get_positions(), apply_constraint=False)
         atoms.set_momenta(sim.masses[:, None] * sim.get_velocities(), apply_constraint=False)
         atoms.info["avimd_time"] = sim.time
+        if sim.not_conserved:  # for avimd check on the trajectory
+            import json
+
+            atoms.info["avimd_not_conserved"] = json.dumps(sim.not_conserved)
         atoms.calc = SinglePointCalculator(atoms, energy=energy, free_energy=energy,
                                            forces=sim.get_forces())
         self._published = (atoms.get_positions().copy(), atoms.get_momenta().copy())

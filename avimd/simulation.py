@@ -193,28 +193,28 @@ class Simulation:
         # two kernel tables: force kernels (kicks) and forcing kernels (velocity updates)
         self._kernels = List.empty_list(KERNEL_TYPE)
         self._forcings = List.empty_list(FORCING_TYPE)
-        slots, kinds, actions, keys = {}, [], [], []
+        slots, kinds, keys = {}, [], []
         for k, s in enumerate(self.subsystems):
             kern = s.potential.kernel
             forcing = getattr(s.potential, "action", "kick") == "velocity"
-            actions.append(_loop.VELOCITY if forcing else _loop.KICK)
             keys.append(subsystem_key(getattr(s.potential, "seed", 0), k))
             if kern is None:
-                kinds.append(-1)
+                kinds.append(_loop.PYTHON)
                 continue
             table = self._forcings if forcing else self._kernels
             if (forcing, id(kern)) not in slots:
                 slots[(forcing, id(kern))] = len(table)
                 table.append(kern)
-            kinds.append(slots[(forcing, id(kern))])
+            slot = slots[(forcing, id(kern))]
+            kinds.append(_loop.forcing_kind(slot) if forcing else slot)
         if not self._kernels:  # only Python potentials: the loop still needs a kernel to type
             self._kernels.append(null_kernel)
         if not self._forcings:
             self._forcings.append(null_forcing)
         self._codes = np.array([_loop.direct_code(k) for k in self._kernels], np.int64)
-        self._packed, self._work = pack(self.subsystems, self.names, particles, kinds, actions,
-                                        keys, x, self.box)
-        self._python = [k for k, kind in enumerate(kinds) if kind < 0]
+        self._packed, self._work = pack(self.subsystems, self.names, particles, kinds, keys, x,
+                                        self.box)
+        self._python = [k for k, kind in enumerate(kinds) if kind == _loop.PYTHON]
         n, nk = len(atoms), len(self.subsystems)
         self.masses = m
         self._inv_m = 1.0 / m
@@ -415,7 +415,7 @@ class Simulation:
     def _nonfinite(self, k, a, t):
         part = self._particles_of(k)
         bad = part[~np.isfinite(self._fl[:len(part)]).all(axis=1)]
-        velocity = self._packed.action[k] == _loop.VELOCITY
+        velocity = self._packed.kinds[k] <= _loop.FORCING
         if bad.size:
             what = (f"non-finite velocities of particles {_list(bad)}" if velocity else
                     f"a non-finite force on particles {_list(bad)}")
@@ -559,8 +559,7 @@ class Simulation:
         """Forcings whose workspace remembers the old state (Damping's previous positions)
         start afresh from the new one."""
         pk = self._packed
-        forcing = [k for k in range(len(self.subsystems)) if pk.action[k] == _loop.VELOCITY
-                   and pk.kinds[k] >= 0]
+        forcing = [k for k in range(len(self.subsystems)) if pk.kinds[k] <= _loop.FORCING]
         if not forcing:
             return
         iws, fws = split_work(self._work)
@@ -596,7 +595,7 @@ class Simulation:
         nk = len(self.subsystems)
         # subsystems that ticked at this time reuse their event's energy and forces
         stale = ~_loop.ticked_at(pk.h, pk.phase, self._j, self._time, self._tol) | self._unkept
-        compiled_stale = bool((stale & (pk.kinds >= 0) & (pk.action == _loop.KICK)).any())
+        compiled_stale = bool((stale & (pk.kinds >= 0)).any())
         # a fresh evaluation must not touch the run's neighbor lists: it gets copies
         work = Work(*(a.copy() for a in self._work)) if compiled_stale else self._work
         while True:
@@ -722,7 +721,7 @@ class Simulation:
         conserved as the energy of a conservative run is."""
         pk = self._packed
         return {name: float(w) for k, (name, w) in enumerate(zip(self.names, self._work_done))
-                if pk.action[k] == _loop.VELOCITY}
+                if pk.kinds[k] <= _loop.FORCING}
 
     @property
     def n_events(self):

@@ -102,10 +102,9 @@ class Subsystem:
 class Packed(NamedTuple):
     """The compiled, flattened description of all subsystems (read-only in the loop)."""
 
-    kinds: np.ndarray  # (K,) int64 kernel slot (of the kick or forcing table), -1: Python
+    kinds: np.ndarray  # (K,) int64 kernel slot >= 0, -1 Python, <= -2 forcing (avimd._loop)
     h: np.ndarray  # (K,) float64 steps
     phase: np.ndarray  # (K,) float64 phases: events at (j + phase) h
-    action: np.ndarray  # (K,) int64 avimd._loop.KICK or VELOCITY (a forcing)
     key: np.ndarray  # (K,) int64 random keys of forcings (potentials.noise)
     part_ptr: np.ndarray  # (K+1,) int64 CSR offsets into part
     part: np.ndarray  # (P,) int64 global particle indices
@@ -176,13 +175,13 @@ def _concat(arrays, dtype):
     return ptr, np.ascontiguousarray(flat)
 
 
-def pack(subsystems, names, particles, kinds, actions, keys, positions, box):
+def pack(subsystems, names, particles, kinds, keys, positions, box):
     """Flatten validated subsystems into :class:`Packed` and :class:`Work`."""
     idxs, pars, iws, fws = [], [], [], []
     owners = {}  # shared workspace key -> first subsystem using it
     for k, (s, p, kind) in enumerate(zip(subsystems, particles, kinds)):
         key = s.potential.workspace_key() if kind >= 0 else None
-        if kind < 0:  # Python potential: nothing for the kernels
+        if kind == -1:  # Python potential: nothing for the kernels
             idx, par, iw, fw = np.zeros((0, 0), np.int64), np.zeros((1, 0)), \
                 np.zeros(1, np.int64), np.zeros(0)
         else:
@@ -203,7 +202,7 @@ def pack(subsystems, names, particles, kinds, actions, keys, positions, box):
     packed = Packed(
         kinds=np.asarray(kinds, np.int64), h=np.array([s.dt for s in subsystems]),
         phase=np.array([s.phase for s in subsystems], np.float64),
-        action=np.asarray(actions, np.int64), key=np.asarray(keys, np.int64),
+        key=np.asarray(keys, np.int64),
         part_ptr=part_ptr, part=part,
         idx_ptr=idx_ptr, idx_rows=np.array([a.shape[0] for a in idxs], np.int64),
         idx_cols=np.array([a.shape[1] for a in idxs], np.int64), idx=idx,

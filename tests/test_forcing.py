@@ -508,3 +508,61 @@ def test_boltzmann_constant_matches_ase():
     from potentials.forcing import KB_EV_PER_K
 
     assert KB_EV_PER_K == units.kB
+
+
+def test_ase_workflow_with_a_calculator_subsystem_and_a_langevin_bath(tmp_path):
+    """An ASE calculator (EMT) drives the force subsystem of an AVI ASE dynamics with a
+    Langevin bath on its own step: reproducible, and the bath heats the crystal."""
+    from ase.build import bulk
+    from ase.calculators.emt import EMT
+    from ase.io import read
+
+    from avimd import AVI
+    from potentials import ASECalculator
+
+    def run(path):
+        atoms = bulk("Cu", cubic=True).repeat((2, 2, 2))
+        atoms.rattle(0.01, seed=1)
+        h = 2 * units.fs
+        subs = [Subsystem(ASECalculator(EMT()), h, name="emt"),
+                Langevin(600.0, 0.05 / units.fs, 2 * h, seed=5, name="bath")]
+        dyn = AVI(atoms, 10 * units.fs, subsystems=subs, trajectory=str(path))
+        dyn.run(30)
+        dyn.close()
+        return atoms, dyn
+
+    a, dyn = run(tmp_path / "a.traj")
+    b, _ = run(tmp_path / "b.traj")
+    assert np.array_equal(a.get_momenta(), b.get_momenta())
+    assert a.get_temperature() > 150.0  # from ~0 K towards 600 K in 300 fs
+    frames = read(tmp_path / "a.traj", index=":")
+    assert len(frames) == 31 and "Langevin (bath)" in frames[-1].info["avimd_not_conserved"]
+
+
+def test_compare_plans_with_a_thermostat_step_report_temperature_and_potential_energy(tmp_path):
+    """A plan gives the thermostat's step like any subsystem's; NVT rows carry T, <PE> and
+    std PE, and are marked as not conserving energy."""
+    from avimd.compare import compare
+
+    extra = """
+[thermostat]
+temperature_K = 60.0
+friction_per_ps = 10.0
+dt_fs = 10.0
+
+[compare]
+duration_ps = 0.6
+sample_fs = 60.0
+plans = [
+  { name = "nested", dt_fs = { bonds = 2.0, lj = 10.0, thermostat = 10.0 } },
+  { name = "AVI", dt_fs = { bonds = 3.0, lj = 12.0, thermostat = 5.0 } },
+]
+"""
+    rows = compare(CHAIN_CONFIG.format(extra=extra))
+    assert [r["plan"] for r in rows] == ["nested", "AVI"]
+    for r in rows:
+        assert r["dt_fs"]["thermostat"] in (10.0, 5.0)
+        assert 0 < r["temperature_K"] < 1000 and r["potential_energy_std"] > 0
+        assert "Langevin (thermostat)" in r["not_conserved"]["total_energy"]
+    assert rows[0]["force_evaluations"]["thermostat"] == 60  # at (j + 1/2) 10 fs
+    assert rows[1]["force_evaluations"]["thermostat"] == 120  # at (j + 1/2) 5 fs up to 600 fs

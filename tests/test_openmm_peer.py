@@ -64,3 +64,69 @@ def test_nested_steps_equal_openmm_mts_integrator():
     # issue asks for 1e-9)
     assert np.abs(sim.get_positions() - x).max() / np.abs(x).max() < 1e-12
     assert np.abs(sim.get_velocities() - v).max() / np.abs(v).max() < 1e-12
+
+
+def _block_mean(x, n_blocks=10):
+    x = np.asarray(x)
+    blocks = np.array([b.mean() for b in np.array_split(x, n_blocks)])
+    return x.mean(), blocks.std(ddof=1) / np.sqrt(n_blocks)
+
+
+def test_langevin_lj_liquid_matches_openmm_langevin_middle_averages():
+    """BAOAB (a force on h, avimd.Langevin on h at phase 1/2) against OpenMM's
+    LangevinMiddleIntegrator at the same state point: the same mean temperature and potential
+    energy within statistical error (108 argon atoms, T* = 1, rho* = 0.8)."""
+    from ase.lattice.cubic import FaceCenteredCubic
+
+    from avimd import Langevin
+    from avimd.system import maxwell_boltzmann
+
+    temp, h_fs, friction_ps, eps, sig = 120.0, 4.0, 5.0, ARGON["epsilon"], ARGON["sigma"]
+    a = (4 / (0.8 / sig ** 3)) ** (1 / 3)
+    atoms = FaceCenteredCubic("Ar", size=(3, 3, 3), latticeconstant=a)
+    n, box = len(atoms), atoms.cell[0, 0]
+    rc = 0.49 * box
+    atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), temp, np.random.default_rng(0)))
+    equil, samples, every = 2500, 1500, 10  # steps
+    h = h_fs * units.fs
+    sim = Simulation(atoms, [Subsystem(LennardJones(cutoff=rc, **ARGON), h),
+                             Langevin(temp, friction_ps / PS, h, seed=3)])
+    sim.run(equil * h)
+    ours_t, ours_pe = [], []
+    for _ in range(samples):
+        sim.run(every * h)
+        ours_t.append(2 * sim.kinetic_energy() / (3 * n * units.kB))
+        ours_pe.append(sim.potential_energy() / n)
+
+    system = openmm.System()
+    system.setDefaultPeriodicBoxVectors(*(np.eye(3) * box / 10))
+    for m in atoms.get_masses():
+        system.addParticle(m * AMU)
+    s, e, r = sig / 10, eps * EV, rc / 10
+    shift = 4 * e * ((s / r) ** 12 - (s / r) ** 6)
+    lj = openmm.CustomNonbondedForce(f"4*{e}*(({s}/r)^12-({s}/r)^6) - {shift}")
+    lj.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffPeriodic)
+    lj.setCutoffDistance(r)
+    for _ in range(n):
+        lj.addParticle([])
+    system.addForce(lj)
+    integrator = openmm.LangevinMiddleIntegrator(temp, friction_ps, h_fs / 1000)
+    integrator.setRandomNumberSeed(7)
+    context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    context.setPositions(atoms.positions / 10)
+    context.setVelocities(atoms.get_velocities() / 10 * PS)
+    integrator.step(equil)
+    peer_t, peer_pe = [], []
+    kj = openmm.unit.kilojoule_per_mole
+    for _ in range(samples):
+        integrator.step(every)
+        state = context.getState(getEnergy=True)
+        peer_t.append(2 * state.getKineticEnergy().value_in_unit(kj) / EV / (3 * n * units.kB))
+        peer_pe.append(state.getPotentialEnergy().value_in_unit(kj) / EV / n)
+
+    (t1, dt1), (t2, dt2) = _block_mean(ours_t), _block_mean(peer_t)
+    (e1, de1), (e2, de2) = _block_mean(ours_pe), _block_mean(peer_pe)
+    assert max(de1, de2) < 0.01 * abs(e1)  # the averages are sharp enough to mean something
+    assert abs(e1 - e2) < 4 * np.hypot(de1, de2), (e1, de1, e2, de2)
+    for t, dt in ((t1, dt1), (t2, dt2)):
+        assert abs(t - temp) < 4 * dt + 0.01 * temp, (t, dt)

@@ -1,0 +1,215 @@
+"""MTS Langevin on flexible water: OpenMM's MTSLangevinIntegrator against avimd plans with the
+thermostat as a subsystem of its own.
+
+SPC/Fw water (``avimd.build.water_box``, periodic), bonds and angles fast, LJ + DSF Coulomb
+(cutoff 9 Å, alpha 0.2 / Å) slow, 300 K, friction 1/ps. OpenMM gets the same potential:
+``HarmonicBondForce``, ``HarmonicAngleForce`` and a ``CustomNonbondedForce`` with avimd's DSF
+and shifted LJ expression (1-2 and 1-3 pairs excluded; the DSF self term, a constant, is added
+to its energy). Every run starts from the same state, equilibrated here first.
+
+Plans (steps in fs; evaluations per ps in brackets in the table):
+
+* OpenMM ``MTSLangevinIntegrator(300 K, 1/ps, 2 fs, [(nonbonded, 1), (bonded, 8)])``
+  (BAOAB-RESPA, CPU platform, one thread);
+* avimd nested: bonds 0.25, angles 0.25, nonbonded 2, Langevin 2 at phase 1/2;
+* avimd AVI: bonds 0.25, angles 0.375, nonbonded 2.5, Langevin 2.5 at phase 1/2: not nested
+  (0.375 does not divide 2.5), and 20% fewer non-bonded evaluations.
+
+Printed per plan: wall time of the sampled part, mean temperature, mean and standard deviation
+of the potential energy per molecule (standard errors from 10 blocks), and the RMS difference of
+the O-O g(r) (0-8.5 Å, 0.1 Å bins) from OpenMM's.
+
+    python benchmarks/water_langevin.py [--molecules 216] [--ps 20]
+"""
+
+import argparse
+import math
+import os
+import time
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+from ase import units  # noqa: E402
+
+from avimd import Langevin, Simulation, Subsystem  # noqa: E402
+from avimd.build import water_box, water_subsystems  # noqa: E402
+from avimd.units import KJ_PER_MOL, PS  # noqa: E402
+
+AMU = units._amu * units._Nav * 1e3  # g/mol per amu with ASE's constants
+EV = 1.0 / KJ_PER_MOL  # kJ/mol per eV
+CUTOFF, ALPHA, TEMP, FRICTION_PS = 9.0, 0.2, 300.0, 1.0
+BINS = np.arange(0.0, 8.55, 0.1)
+
+
+def gr_oo(frames, box, oxygens):
+    """O-O radial distribution function of the frames (minimum image, cubic box)."""
+    hist = np.zeros(len(BINS) - 1)
+    n = len(oxygens)
+    for x in frames:
+        o = x[oxygens]
+        d = o[:, None, :] - o[None, :, :]
+        d -= box * np.rint(d / box)
+        r = np.sqrt((d * d).sum(-1))[np.triu_indices(n, 1)]
+        hist += np.histogram(r, BINS)[0]
+    shell = 4.0 / 3.0 * math.pi * (BINS[1:] ** 3 - BINS[:-1] ** 3)
+    ideal = shell * (n / box ** 3) * n / 2 * len(frames)
+    return hist / ideal
+
+
+def block_se(x, n_blocks=10):
+    blocks = np.array([b.mean() for b in np.array_split(np.asarray(x), n_blocks)])
+    return float(blocks.std(ddof=1) / math.sqrt(n_blocks))
+
+
+def avimd_plan(atoms, dt_fs, thermostat_fs, duration_ps, every_fs, seed=1):
+    subs = water_subsystems(atoms, {k: dt_fs[k] * units.fs for k in ("bonds", "angles",
+                                                                     "nonbonded")},
+                            cutoff=CUTOFF, alpha=ALPHA)
+    subs.append(Langevin(TEMP, FRICTION_PS / PS, thermostat_fs * units.fs, seed=seed,
+                         name="thermostat"))
+    sim = Simulation(atoms, subs)
+    sim.run(0.0)
+    n_mol = len(atoms) // 3
+    ts, pes, frames = [], [], []
+    wall = 0.0
+    for _ in range(int(round(duration_ps * 1000 / every_fs))):
+        t0 = time.perf_counter()
+        sim.run(every_fs * units.fs)
+        wall += time.perf_counter() - t0
+        ts.append(2 * sim.kinetic_energy() / (3 * len(atoms) * units.kB))
+        pes.append(sim.potential_energy() / n_mol)
+        frames.append(sim.get_positions())
+    evals = {k: v / duration_ps for k, v in sim.force_evaluations.items()}
+    return wall, np.array(ts), np.array(pes), frames, evals, sim
+
+
+def openmm_system(atoms):
+    import openmm
+
+    from potentials import COULOMB
+
+    q = atoms.get_initial_charges()
+    system = openmm.System()
+    system.setDefaultPeriodicBoxVectors(*(np.diag(atoms.cell.lengths()) / 10))
+    for m in atoms.get_masses():
+        system.addParticle(m * AMU)
+    subs = water_subsystems(atoms, {"bonds": 1.0, "angles": 1.0, "nonbonded": 1.0},
+                            cutoff=CUTOFF, alpha=ALPHA)
+    par = {s.name: s.potential.parameters() for s in subs}
+    bp, ap, nb = par["bonds"], par["angles"], par["nonbonded"]
+    bonds = openmm.HarmonicBondForce()
+    kb = np.broadcast_to(bp["k"], (len(bp["pairs"]),))
+    r0 = np.broadcast_to(bp["r0"], (len(bp["pairs"]),))
+    for (i, j), k, r in zip(bp["pairs"], kb, r0):
+        bonds.addBond(int(i), int(j), r / 10, k * EV * 100)
+    angles = openmm.HarmonicAngleForce()
+    ka = np.broadcast_to(ap["k"], (len(ap["triples"]),))
+    th = np.broadcast_to(ap["theta0"], (len(ap["triples"]),))
+    for (i, j, k), kk, t in zip(ap["triples"], ka, th):
+        angles.addAngle(int(i), int(j), int(k), t, kk * EV)
+    ke = COULOMB * EV / 10  # kJ/mol nm / e^2
+    rc, a = CUTOFF / 10, ALPHA * 10
+    e_shift = math.erfc(a * rc) / rc
+    f_shift = math.erfc(a * rc) / rc ** 2 + 2 * a / math.sqrt(math.pi) * math.exp(
+        -a * a * rc * rc) / rc
+    expr = (f"4*eps*((sig/r)^12-(sig/r)^6-(sig/{rc})^12+(sig/{rc})^6)"
+            f"+{ke}*q1*q2*(erfc({a}*r)/r-{e_shift}+{f_shift}*(r-{rc}));"
+            "eps=sqrt(eps1*eps2); sig=0.5*(sig1+sig2)")
+    pair = openmm.CustomNonbondedForce(expr)
+    for name in ("q", "eps", "sig"):
+        pair.addPerParticleParameter(name)
+    eps = np.broadcast_to(nb["epsilon"], (len(atoms),))
+    sig = np.broadcast_to(nb["sigma"], (len(atoms),))
+    for qi, ei, si in zip(q, eps, sig):
+        pair.addParticle([qi, ei * EV, si / 10])
+    for i, j in nb["exclusions"]:
+        pair.addExclusion(int(i), int(j))
+    pair.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffPeriodic)
+    pair.setCutoffDistance(rc)
+    self_energy = -(0.5 * math.erfc(ALPHA * CUTOFF) / CUTOFF + ALPHA / math.sqrt(math.pi)) * \
+        COULOMB * float((q * q).sum())  # eV, the DSF self term avimd includes
+    pair.setForceGroup(0)
+    bonds.setForceGroup(1)
+    angles.setForceGroup(1)
+    for f in (pair, bonds, angles):
+        system.addForce(f)
+    return system, self_energy
+
+
+def openmm_plan(atoms, duration_ps, every_fs, seed=2):
+    import openmm
+    from openmm.mtsintegrator import MTSLangevinIntegrator
+
+    system, self_energy = openmm_system(atoms)
+    integ = MTSLangevinIntegrator(TEMP, FRICTION_PS, 0.002, [(0, 1), (1, 8)])
+    integ.setRandomNumberSeed(seed)
+    ctx = openmm.Context(system, integ, openmm.Platform.getPlatformByName("CPU"),
+                         {"Threads": "1"})
+    ctx.setPositions(atoms.positions / 10)
+    ctx.setVelocities(atoms.get_velocities() / 10 * PS)
+    n_mol = len(atoms) // 3
+    per = int(round(every_fs / 2.0))
+    ts, pes, frames = [], [], []
+    wall = 0.0
+    kj = openmm.unit.kilojoule_per_mole
+    for _ in range(int(round(duration_ps * 1000 / every_fs))):
+        t0 = time.perf_counter()
+        integ.step(per)
+        st = ctx.getState(getEnergy=True, getPositions=True)
+        wall += time.perf_counter() - t0
+        ts.append(2 * st.getKineticEnergy().value_in_unit(kj) / EV /
+                  (3 * len(atoms) * units.kB))
+        pes.append((st.getPotentialEnergy().value_in_unit(kj) / EV + self_energy) / n_mol)
+        frames.append(np.array(st.getPositions(asNumpy=True)._value) * 10)
+    evals = {"nonbonded": 500.0, "bonds+angles": 4000.0}
+    return wall, np.array(ts), np.array(pes), frames, evals
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--molecules", type=int, default=216)
+    ap.add_argument("--ps", type=float, default=20.0, help="sampled time per plan [ps]")
+    ap.add_argument("--equil-ps", type=float, default=10.0)
+    ap.add_argument("--every-fs", type=float, default=20.0)
+    args = ap.parse_args()
+    atoms = water_box(args.molecules, seed=0)
+    box = atoms.cell.lengths()[0]
+    oxygens = np.flatnonzero(atoms.get_atomic_numbers() == 8)
+    # a common, equilibrated start: small steps and a strong thermostat, then the plans
+    start = atoms.copy()
+    subs = water_subsystems(start, 0.25 * units.fs, cutoff=CUTOFF, alpha=ALPHA)
+    sim = Simulation(start, subs + [Langevin(TEMP, 10.0 / PS, 0.25 * units.fs, seed=9)])
+    sim.run(args.equil_ps * PS)
+    start = sim.get_atoms()
+    start.calc = None
+    print(f"SPC/Fw water, {args.molecules} molecules, box {box:.3f} Å, {TEMP:g} K, friction "
+          f"{FRICTION_PS:g}/ps, cutoff {CUTOFF:g} Å (DSF alpha {ALPHA:g}/Å); {args.ps:g} ps "
+          f"sampled every {args.every_fs:g} fs per plan after {args.equil_ps:g} ps of common "
+          "equilibration")
+    rows = []
+    try:
+        wall, ts, pes, frames, evals = openmm_plan(start, args.ps, args.every_fs)
+        rows.append(("OpenMM MTSLangevin 2/0.25", wall, ts, pes, frames, evals))
+    except ImportError:
+        print("(openmm is not installed: its row is left out)")
+    plans = [("avimd nested 0.25/0.25/2, Langevin 2",
+              {"bonds": 0.25, "angles": 0.25, "nonbonded": 2.0}, 2.0),
+             ("avimd AVI 0.25/0.375/2.5, Langevin 2.5",
+              {"bonds": 0.25, "angles": 0.375, "nonbonded": 2.5}, 2.5)]
+    for name, dt, th in plans:
+        wall, ts, pes, frames, evals, _ = avimd_plan(start, dt, th, args.ps, args.every_fs)
+        rows.append((name, wall, ts, pes, frames, evals))
+    ref = gr_oo(rows[0][4], box, oxygens)
+    print(f"{'plan':<40} {'wall s':>7} {'T [K]':>15} {'<PE> [eV/molecule]':>22} "
+          f"{'std PE':>8} {'g(r) RMS diff':>13}  evaluations per ps")
+    for name, wall, ts, pes, frames, evals in rows:
+        g = gr_oo(frames, box, oxygens)
+        diff = float(np.sqrt(np.mean((g - ref) ** 2)))
+        ev = ", ".join(f"{k} {v:.0f}" for k, v in evals.items() if k != "thermostat")
+        print(f"{name:<40} {wall:7.1f} {ts.mean():8.2f} +- {block_se(ts):4.2f} "
+              f"{pes.mean():12.5f} +- {block_se(pes):.5f} {pes.std():8.5f} {diff:13.4f}  {ev}")
+
+
+if __name__ == "__main__":
+    main()
