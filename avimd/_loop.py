@@ -34,8 +34,7 @@ import numpy as np
 from numba import njit, vectorize
 
 from ._borrowed import borrow, matrix, prefetch
-from potentials.bonded import (harmonic_angle_kernel, harmonic_bond_kernel,
-                               periodic_torsion_kernel)
+from potentials.registry import direct_kernels
 
 from . import schedule
 from .schedule import bucket, earlier, insert, peek, remove_first, successor
@@ -64,8 +63,10 @@ def forcing_kind(slot):
 LOOKAHEAD_SUBSYSTEMS = 2000
 
 #: Cheap built-in kernels the loop calls directly (code i + 1) rather than through a function
-#: pointer, which costs 12-18 ns an event at 10k bond subsystems (benchmarks/events.py).
-DIRECT_KERNELS = (harmonic_bond_kernel, harmonic_angle_kernel, periodic_torsion_kernel)
+#: pointer, which costs 12-18 ns an event at 10k bond subsystems (benchmarks/events.py). The
+#: registry says which (``potentials.registry.SPECS``, ``direct=True``), not this module.
+DIRECT_KERNELS = direct_kernels()
+_D1, _D2, _D3 = DIRECT_KERNELS
 
 
 def direct_code(kernel):
@@ -240,11 +241,11 @@ def force_and_kick(kernel, code, pk, wk, v, inv_m, j, xl, fl, n, last_e, last_f,
     fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
     terms, params = _terms(pk, k), _params(pk, k)
     if code == 1:
-        energy = harmonic_bond_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+        energy = _D1(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     elif code == 2:
-        energy = harmonic_angle_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+        energy = _D2(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     elif code == 3:
-        energy = periodic_torsion_kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
+        energy = _D3(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     else:
         energy = kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     if iw[0] != 0:

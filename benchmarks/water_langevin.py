@@ -32,13 +32,13 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 from ase import units  # noqa: E402
 
-from avimd import Langevin, Simulation, Subsystem  # noqa: E402
+from avimd import Langevin, Simulation  # noqa: E402
 from avimd.build import water_box, water_subsystems  # noqa: E402
 from avimd.units import KJ_PER_MOL, PS  # noqa: E402
 
 AMU = units._amu * units._Nav * 1e3  # g/mol per amu with ASE's constants
 EV = 1.0 / KJ_PER_MOL  # kJ/mol per eV
-CUTOFF, ALPHA, TEMP, FRICTION_PS = 9.0, 0.2, 300.0, 1.0
+CUTOFF, ALPHA, TEMP, FRICTION_PS = 9.0, 0.2, 300.0, 1.0  # --cutoff replaces CUTOFF
 BINS = np.arange(0.0, 8.55, 0.1)
 
 
@@ -148,11 +148,17 @@ def openmm_plan(atoms, duration_ps, every_fs, seed=2):
                          {"Threads": "1"})
     ctx.setPositions(atoms.positions / 10)
     ctx.setVelocities(atoms.get_velocities() / 10 * PS)
+    kj = openmm.unit.kilojoule_per_mole
+    e_peer = ctx.getState(getEnergy=True).getPotentialEnergy().value_in_unit(kj) / EV + \
+        self_energy
+    ours = Simulation(atoms, water_subsystems(atoms, 1.0, cutoff=CUTOFF, alpha=ALPHA))
+    print(f"the same potential: at the start avimd {ours.potential_energy():.6f} eV, OpenMM "
+          f"{e_peer:.6f} eV (relative difference {e_peer / ours.potential_energy() - 1:.1e}, "
+          "OpenMM's CPU platform sums in single precision)")
     n_mol = len(atoms) // 3
     per = int(round(every_fs / 2.0))
     ts, pes, frames = [], [], []
     wall = 0.0
-    kj = openmm.unit.kilojoule_per_mole
     for _ in range(int(round(duration_ps * 1000 / every_fs))):
         t0 = time.perf_counter()
         integ.step(per)
@@ -172,7 +178,10 @@ def main():
     ap.add_argument("--ps", type=float, default=20.0, help="sampled time per plan [ps]")
     ap.add_argument("--equil-ps", type=float, default=10.0)
     ap.add_argument("--every-fs", type=float, default=20.0)
+    ap.add_argument("--cutoff", type=float, default=9.0, help="[Å] (a small box needs less)")
     args = ap.parse_args()
+    global CUTOFF
+    CUTOFF = args.cutoff
     atoms = water_box(args.molecules, seed=0)
     box = atoms.cell.lengths()[0]
     oxygens = np.flatnonzero(atoms.get_atomic_numbers() == 8)

@@ -29,10 +29,6 @@ _EXPORTS = {
     "FORCING_TYPE": "forcing",
 }
 
-#: Built-in potentials by name (used by checkpoints and configs to rebuild them from data).
-_REGISTERED = ("LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "NonBonded",
-               "DSFCoulomb", "UniformField", "LinearDamping", "OrnsteinUhlenbeck",
-               "PairwiseOrnsteinUhlenbeck")
 
 
 def __getattr__(name):
@@ -41,9 +37,13 @@ def __getattr__(name):
         globals()[name] = value
         return value
     if name == "REGISTRY":
-        registry = {n: __getattr__(n) for n in _REGISTERED}
-        globals()["REGISTRY"] = registry
-        return registry
+        # built-in potentials by name (checkpoints and configs rebuild them from data): the
+        # table of potentials.registry, the one place a built-in is registered
+        from .registry import registry
+
+        table = registry()
+        globals()["REGISTRY"] = table
+        return table
     raise AttributeError(f"module 'potentials' has no attribute {name!r}")
 
 

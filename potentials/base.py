@@ -11,6 +11,7 @@ import os
 import numpy as np
 
 from .errors import InputError
+from .registry import SpecKernel
 from .kernel import KERNEL_SIGNATURE, as_kernel_arrays
 
 #: The kernel convention as a user reads it in error messages.
@@ -43,7 +44,7 @@ class Potential:
         True when V(Rx) = V(x) without periodic boundaries: angular momentum is then conserved.
     """
 
-    kernel = None
+    kernel = SpecKernel()  # a registered potential's default kernel (potentials.registry)
     #: what an event does: "kick" (a force kernel) or "velocity" (a forcing: friction,
     #: thermostats; :mod:`potentials.forcing`)
     action = "kick"

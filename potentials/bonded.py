@@ -142,7 +142,6 @@ class HarmonicBond(TermPotential):
 
     arity = 2
     terms_name = "pairs"
-    kernel = staticmethod(harmonic_bond_kernel)
     ranges = {"k": dict(minimum=0.0, unit="eV/Å²"), "r0": dict(minimum=0.0, unit="Å")}
 
     def __init__(self, pairs, k, r0):
@@ -164,7 +163,6 @@ class HarmonicAngle(TermPotential):
 
     arity = 3
     terms_name = "triples"
-    kernel = staticmethod(harmonic_angle_kernel)
     ranges = {"k": dict(minimum=0.0, unit="eV/rad²")}
 
     def __init__(self, triples, k, theta0):
@@ -197,7 +195,6 @@ class Dihedral(TermPotential):
 
     arity = 4
     terms_name = "quads"
-    kernel = staticmethod(periodic_torsion_kernel)
 
     ranges = {"n": dict(minimum=0.0)}
 

@@ -36,7 +36,6 @@ class UniformField(Potential):
     >>> field = UniformField([0.0, 0.0, -0.01])
     """
 
-    kernel = staticmethod(uniform_field_kernel)
     translation_invariant = False
     rotation_invariant = False
 

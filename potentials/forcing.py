@@ -233,7 +233,6 @@ class LinearDamping(Forcing):
         be below 1.
     """
 
-    kernel = staticmethod(damping_kernel)
     label = "Damping"
 
     def __init__(self, friction):
@@ -277,7 +276,6 @@ class OrnsteinUhlenbeck(Forcing):
         Random seed.
     """
 
-    kernel = staticmethod(ornstein_uhlenbeck_kernel)
     label = "Langevin"
 
     def __init__(self, temperature_K, friction, seed=0):
@@ -320,7 +318,6 @@ class PairwiseOrnsteinUhlenbeck(Forcing):
         Random seed.
     """
 
-    kernel = staticmethod(pairwise_ou_kernel)
     label = "PairwiseLangevin"
     conserves = "linear+angular"
     translation_invariant = True

@@ -415,7 +415,6 @@ class NonBonded(PairPotential):
                  ("near", "mid", "far")]
     """
 
-    kernel = staticmethod(nonbonded_kernel)
     can_share = False  # its 1-4 terms would be repeated by every share
     PARTS = {"all": PART_ALL, "near": PART_NEAR, "mid": PART_MID, "far": PART_FAR}
 

@@ -282,7 +282,6 @@ class LennardJones(PairPotential):
     """
 
     form = FORM_LJ
-    kernel = staticmethod(lj_kernel)
 
     def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None, threads=False,
                  switch=None, share=None):
@@ -331,7 +330,6 @@ class Morse(PairPotential):
     """
 
     form = FORM_MORSE
-    kernel = staticmethod(morse_kernel)
 
     def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None, threads=False,
                  share=None):

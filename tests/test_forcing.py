@@ -566,3 +566,30 @@ plans = [
         assert "Langevin (thermostat)" in r["not_conserved"]["total_energy"]
     assert rows[0]["force_evaluations"]["thermostat"] == 60  # at (j + 1/2) 10 fs
     assert rows[1]["force_evaluations"]["thermostat"] == 120  # at (j + 1/2) 5 fs up to 600 fs
+
+
+def test_counter_based_noise_is_standard_normal_and_independent():
+    """potentials.noise against scipy's normal distribution: moments, a KS test, and no
+    correlation between components, neighbouring slots, ticks and keys."""
+    from numba import njit
+    from scipy import stats
+
+    @njit
+    def draw(key, tick, n):
+        out = np.empty((n, 3))
+        for i in range(n):
+            out[i, 0], out[i, 1], out[i, 2] = normal3(key, tick, i)
+        return out
+
+    z = draw(subsystem_key(3, 0), 5, 200_000)
+    assert np.allclose(z.mean(axis=0), 0.0, atol=0.01)
+    assert np.allclose(z.var(axis=0), 1.0, atol=0.015)
+    assert np.allclose((z ** 4).mean(axis=0), 3.0, atol=0.06)
+    for d in range(3):
+        assert stats.kstest(z[:, d], "norm").pvalue > 1e-3
+    others = [z[1:, 0], draw(subsystem_key(3, 0), 6, 200_000)[:-1, 0],
+              draw(subsystem_key(3, 1), 5, 200_000)[:-1, 0],
+              draw(subsystem_key(4, 0), 5, 200_000)[:-1, 0], z[:-1, 1], z[:-1, 2]]
+    for other in others:
+        assert abs(np.corrcoef(z[:-1, 0], other)[0, 1]) < 0.01
+    assert np.array_equal(draw(7, 2, 10), draw(7, 2, 10))  # a pure function of its counters

@@ -414,3 +414,29 @@ def test_shares_are_checked():
         LennardJones(0.0104, 3.4, 5.4, share=(2, 2))
     with pytest.raises(InputError, match="NonBonded cannot be split into shares"):
         cases()["NonBonded"].shares(2)
+
+
+def test_the_registry_is_the_one_place_a_potential_is_registered():
+    """potentials.registry.SPECS gives REGISTRY, each class's kernel, the loop's direct-call
+    kernels and the parameter columns; a user's subclass inherits its kernel."""
+    from avimd import _loop
+    from potentials import registry
+    from potentials.bonded import (harmonic_angle_kernel, harmonic_bond_kernel,
+                                   periodic_torsion_kernel)
+
+    assert set(REGISTRY) == set(registry.SPECS)
+    assert _loop.DIRECT_KERNELS == (harmonic_bond_kernel, harmonic_angle_kernel,
+                                    periodic_torsion_kernel)
+    for name, pot in cases().items():
+        spec = registry.SPECS[name]
+        assert REGISTRY[name].kernel is registry.kernel(name)
+        assert pot.kernel in [registry.kernel(name, k) for k in spec.kernels]
+        _, params, _, _ = pot.kernel_arrays(np.arange(14), random_positions(), BOX)
+        if spec.rows in ("one", "per term"):
+            assert params.shape[1] == len(spec.columns), name
+
+    class Stiffer(HarmonicBond):
+        pass
+
+    assert Stiffer([(0, 1)], k=1.0, r0=1.0).kernel is harmonic_bond_kernel
+    assert _loop.direct_code(Stiffer.kernel) == 1

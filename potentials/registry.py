@@ -1,0 +1,99 @@
+"""The built-in potentials, one spec each: where the class lives, which kernels it runs, the
+columns of its parameter rows, and whether the event loop calls its kernel directly.
+
+This table is the one place a built-in potential is registered. From it come
+:data:`potentials.REGISTRY` (checkpoints and configs rebuild potentials by class name), each
+class's default ``kernel`` (:class:`SpecKernel`), and the kernels ``avimd._loop`` calls
+directly instead of through a function pointer (:func:`direct_kernels`: cheap kernels on many
+small subsystems, where the pointer costs 12-18 ns an event, ``benchmarks/events.py``). Looking a
+spec up imports nothing; :func:`direct_kernels` imports only the modules of the direct ones.
+"""
+
+import importlib
+from typing import NamedTuple
+
+
+class Spec(NamedTuple):
+    """What the loop and the checkpoints need to know about one built-in potential."""
+
+    module: str  #: the submodule of ``potentials`` defining the class and its kernels
+    kernels: tuple  #: kernel names in that module, the default first (variants: threads...)
+    columns: tuple  #: the columns of a parameter row, in order
+    rows: str = "one"  #: "one" row in all, "per term", or "header + per particle"
+    direct: bool = False  #: the event loop calls the default kernel directly
+
+
+_PAIR = ("cutoff", "skin", "p1", "p2", "p3", "energy at the cutoff", "threads", "share",
+         "shares")
+_NONBONDED = ("header: cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, part, r_in, "
+              "r_out, -, groups m, r_in2, r_out2",
+              "per particle: q, sqrt(eps), sigma / 2, centre, next in group, centre of group")
+
+SPECS = {
+    "HarmonicBond": Spec("bonded", ("harmonic_bond_kernel",), ("k", "r0"), "per term",
+                         direct=True),
+    "HarmonicAngle": Spec("bonded", ("harmonic_angle_kernel",), ("k", "theta0"), "per term",
+                          direct=True),
+    "Dihedral": Spec("bonded", ("periodic_torsion_kernel",), ("k", "n", "phi0"), "per term",
+                     direct=True),
+    "LennardJones": Spec("pair", ("lj_kernel", "lj_kernel_threads", "lj_mdf_kernel",
+                                  "lj_mdf_kernel_threads"), _PAIR),
+    "Morse": Spec("pair", ("morse_kernel", "morse_kernel_threads"), _PAIR),
+    "NonBonded": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
+                      "header + per particle"),
+    "DSFCoulomb": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
+                       "header + per particle"),
+    "UniformField": Spec("field", ("uniform_field_kernel",), ("fx", "fy", "fz"),
+                         "one or per particle"),
+    "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),
+    "OrnsteinUhlenbeck": Spec("forcing", ("ornstein_uhlenbeck_kernel",), ("friction", "kT")),
+    "PairwiseOrnsteinUhlenbeck": Spec("forcing", ("pairwise_ou_kernel",),
+                                      ("cutoff", "skin", "friction", "kT")),
+}
+
+#: How many kernels the event loop can call directly (its code paths 1..3).
+DIRECT_SLOTS = 3
+
+
+def kernel(name, which=0):
+    """Kernel ``which`` (an index into the spec's kernels, or a kernel name) of potential
+    ``name``."""
+    spec = SPECS[name]
+    fn = spec.kernels[which] if isinstance(which, int) else which
+    if fn not in spec.kernels:
+        raise KeyError(f"{name} has no kernel {fn!r}; its kernels are {spec.kernels}")
+    return getattr(importlib.import_module(f"potentials.{spec.module}"), fn)
+
+
+def potential_class(name):
+    """The class of the registered potential ``name``."""
+    return getattr(importlib.import_module(f"potentials.{SPECS[name].module}"), name)
+
+
+def registry():
+    """``{name: class}`` of every registered potential (imports their modules)."""
+    return {name: potential_class(name) for name in SPECS}
+
+
+def direct_kernels():
+    """The kernels the event loop calls directly, in its code order (code i + 1 is entry i);
+    unused slots hold ``potentials.kernel.null_kernel``."""
+    from .kernel import null_kernel
+
+    chosen = [kernel(name) for name, spec in SPECS.items() if spec.direct]
+    if len(chosen) > DIRECT_SLOTS:
+        raise RuntimeError(f"{len(chosen)} kernels are marked direct; the loop has "
+                           f"{DIRECT_SLOTS} direct slots")
+    return tuple(chosen + [null_kernel] * (DIRECT_SLOTS - len(chosen)))
+
+
+class SpecKernel:
+    """The class attribute ``kernel`` of a registered potential: its spec's default kernel
+    (an instance may choose a variant by assigning ``self.kernel``)."""
+
+    def __get__(self, obj, cls):
+        for base in cls.__mro__:  # a user's subclass of a built-in inherits its kernel
+            spec = SPECS.get(base.__name__)
+            if spec is not None and base.__module__ == f"potentials.{spec.module}":
+                return kernel(base.__name__)
+        return None
