@@ -12,14 +12,19 @@ Plans (steps in fs; evaluations per ps in brackets in the table):
 * OpenMM ``MTSLangevinIntegrator(300 K, 1/ps, 2 fs, [(nonbonded, 1), (bonded, 8)])``
   (BAOAB-RESPA, CPU platform, one thread);
 * avimd nested: bonds 0.25, angles 0.25, nonbonded 2, Langevin 2 at phase 1/2;
-* avimd AVI: bonds 0.25, angles 0.375, nonbonded 2.5, Langevin 2.5 at phase 1/2: not nested
-  (0.375 does not divide 2.5), and 20% fewer non-bonded evaluations.
+* avimd AVI: bonds 0.25, angles 0.3, nonbonded 2.25, Langevin 2.25 (11% fewer non-bonded
+  evaluations), and bonds 0.25, angles 0.375, nonbonded 2.5, Langevin 2.5 (20% fewer): not
+  nested (the angle step divides neither the bond's multiple nor the non-bonded step).
 
 Printed per plan: wall time of the sampled part, mean temperature, mean and standard deviation
 of the potential energy per molecule (standard errors from 10 blocks), and the RMS difference of
 the O-O g(r) (0-8.5 Å, 0.1 Å bins) from OpenMM's.
 
-    python benchmarks/water_langevin.py [--molecules 216] [--ps 20]
+    python benchmarks/water_langevin.py [--molecules 216] [--ps 20] [--no-openmm]
+
+OpenMM has no DSF Coulomb: its CustomNonbondedForce (a compiled expression with erfc) on the CPU
+platform is far slower than its native NonbondedForce, so its wall time here says nothing about
+OpenMM's speed on its own force field; the averages are what this comparison is for.
 """
 
 import argparse
@@ -179,6 +184,8 @@ def main():
     ap.add_argument("--equil-ps", type=float, default=10.0)
     ap.add_argument("--every-fs", type=float, default=20.0)
     ap.add_argument("--cutoff", type=float, default=9.0, help="[Å] (a small box needs less)")
+    ap.add_argument("--no-openmm", action="store_true",
+                    help="avimd plans only (the g(r) reference is then the nested plan)")
     args = ap.parse_args()
     global CUTOFF
     CUTOFF = args.cutoff
@@ -198,12 +205,15 @@ def main():
           "equilibration")
     rows = []
     try:
-        wall, ts, pes, frames, evals = openmm_plan(start, args.ps, args.every_fs)
-        rows.append(("OpenMM MTSLangevin 2/0.25", wall, ts, pes, frames, evals))
+        if not args.no_openmm:
+            wall, ts, pes, frames, evals = openmm_plan(start, args.ps, args.every_fs)
+            rows.append(("OpenMM MTSLangevin 2/0.25", wall, ts, pes, frames, evals))
     except ImportError:
         print("(openmm is not installed: its row is left out)")
     plans = [("avimd nested 0.25/0.25/2, Langevin 2",
               {"bonds": 0.25, "angles": 0.25, "nonbonded": 2.0}, 2.0),
+             ("avimd AVI 0.25/0.3/2.25, Langevin 2.25",
+              {"bonds": 0.25, "angles": 0.3, "nonbonded": 2.25}, 2.25),
              ("avimd AVI 0.25/0.375/2.5, Langevin 2.5",
               {"bonds": 0.25, "angles": 0.375, "nonbonded": 2.5}, 2.5)]
     for name, dt, th in plans:
