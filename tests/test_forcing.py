@@ -444,40 +444,43 @@ def test_config_thermostat_errors_are_named(tmp_path, extra, message):
         Config.from_string(CHAIN_CONFIG.format(extra=extra), base=tmp_path).prepare()
 
 
-def test_avimd_run_and_check_mark_momentum_not_conserved_under_langevin(tmp_path, capsys):
+def _run_then_check(tmp_path, monkeypatch, capsys, extra, checked):
+    """``avimd run`` of CHAIN_CONFIG with ``extra``, then ``avimd check`` of each file in
+    ``checked``: the run's report and ``{file: {quantity: its table line}}``."""
     from avimd.cli import main
 
+    (tmp_path / "run.toml").write_text(CHAIN_CONFIG.format(extra=extra))
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "run.toml", "--quiet"]) == 0
+    report = capsys.readouterr().out
+    tables = {}
+    for name in checked:
+        assert main(["check", name, "--tol-momentum", "1e-12"]) == 0, name
+        out = capsys.readouterr().out
+        tables[name] = {line.split()[0]: line for line in out.splitlines() if line.strip()}
+    return report, tables
+
+
+def test_avimd_run_and_check_mark_momentum_not_conserved_under_langevin(tmp_path, monkeypatch,
+                                                                         capsys):
     extra = """
 [thermostat]
 temperature_K = 80.0
 friction_per_ps = 5.0
 dt_fs = 10.0
 """
-    (tmp_path / "run.toml").write_text(CHAIN_CONFIG.format(extra=extra))
-    import os
-
-    cwd = os.getcwd()
-    os.chdir(tmp_path)
-    try:
-        assert main(["run", "run.toml", "--quiet"]) == 0
-        out = capsys.readouterr().out
-        assert "temperature: mean" in out
-        assert "not conserved: Langevin (thermostat)" in out
-        for name in ("run.h5md", "run.traj"):
-            assert main(["check", name, "--tol-momentum", "1e-12"]) == 0, name
-            out = capsys.readouterr().out
-            lines = {line.split()[0]: line for line in out.splitlines() if line.strip()}
-            assert "not conserved: Langevin (thermostat)" in lines["linear_momentum"], out
-            assert "not conserved: Langevin (thermostat)" in lines["total_energy"], out
-    finally:
-        os.chdir(cwd)
+    report, tables = _run_then_check(tmp_path, monkeypatch, capsys, extra,
+                                     ("run.h5md", "run.traj"))
+    assert "temperature: mean" in report
+    assert "not conserved: Langevin (thermostat)" in report
+    for name, lines in tables.items():
+        assert "not conserved: Langevin (thermostat)" in lines["linear_momentum"], name
+        assert "not conserved: Langevin (thermostat)" in lines["total_energy"], name
 
 
-def test_pairwise_langevin_run_passes_a_round_off_momentum_check(tmp_path, capsys):
+def test_pairwise_langevin_run_passes_a_round_off_momentum_check(tmp_path, monkeypatch, capsys):
     """The momentum-conserving thermostat: avimd check finds P and L conserved to round-off
     (no note) while the energy is marked."""
-    from avimd.cli import main
-
     extra = """
 [thermostat]
 kind = "pairwise_langevin"
@@ -486,22 +489,11 @@ friction_per_ps = 20.0
 cutoff = 6.0
 dt_fs = 10.0
 """
-    (tmp_path / "run.toml").write_text(CHAIN_CONFIG.format(extra=extra))
-    import os
-
-    cwd = os.getcwd()
-    os.chdir(tmp_path)
-    try:
-        assert main(["run", "run.toml", "--quiet"]) == 0
-        capsys.readouterr()
-        assert main(["check", "run.h5md", "--tol-momentum", "1e-12"]) == 0
-        out = capsys.readouterr().out
-        lines = {line.split()[0]: line for line in out.splitlines() if line.strip()}
-        assert "not conserved" not in lines["linear_momentum"]
-        assert "not conserved" not in lines["angular_momentum"]
-        assert "PairwiseLangevin (thermostat)" in lines["total_energy"]
-    finally:
-        os.chdir(cwd)
+    _, tables = _run_then_check(tmp_path, monkeypatch, capsys, extra, ("run.h5md",))
+    lines = tables["run.h5md"]
+    assert "not conserved" not in lines["linear_momentum"]
+    assert "not conserved" not in lines["angular_momentum"]
+    assert "PairwiseLangevin (thermostat)" in lines["total_energy"]
 
 
 def test_boltzmann_constant_matches_ase():
