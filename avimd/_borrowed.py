@@ -32,7 +32,7 @@ def borrow(typingctx, arr):
 def matrix(typingctx, flat, start, rows, cols):
     """The C-contiguous (rows, cols) view of ``flat[start:start + rows * cols]``, unchecked and
     owner-free: the caller guarantees the bounds (numba's ``reshape`` goes through a generic C
-    helper, which costs about 20 ns per call)."""
+    helper, costly per event: benchmarks/README.md, "Design measurements")."""
     if not (isinstance(flat, types.Array) and flat.ndim == 1 and flat.layout == "C"):
         return None
     out_type = types.Array(flat.dtype, 2, "C")

@@ -63,8 +63,9 @@ def forcing_kind(slot):
 LOOKAHEAD_SUBSYSTEMS = 2000
 
 #: Cheap built-in kernels the loop calls directly (code i + 1) rather than through a function
-#: pointer, which costs 12-18 ns an event at 10k bond subsystems (benchmarks/events.py). The
-#: registry says which (``potentials.registry.SPECS``, ``direct=True``), not this module.
+#: pointer, which costs more than the kernel itself on small subsystems (benchmarks/README.md,
+#: "Design measurements"). The registry says which (``potentials.registry.SPECS``,
+#: ``direct=True``), not this module.
 DIRECT_KERNELS = direct_kernels()
 _D1, _D2, _D3 = DIRECT_KERNELS
 
@@ -322,7 +323,8 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
     head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
     inv_width = queue.inv_width[0]
     cursor = queue.cursor
-    # the first kernels live in locals: fetching from the typed List costs ~25 ns an event
+    # the first kernels live in locals: a fetch from the typed List per event costs more than
+    # a direct kernel call (benchmarks/README.md, "Design measurements")
     n_kernels = len(kernels)  # >= 1 (Simulation adds potentials.kernel.null_kernel if needed)
     k0 = kernels[0]
     k1 = kernels[1] if n_kernels > 1 else k0
@@ -344,8 +346,8 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
         if far >= 0:
             status, bad = RUNAWAY, far
         elif kind >= 0:
-            if kind == 0:  # (a typed List passed to an inlined function costs a reference
-                kernel = k0  # count per event: the kernel is picked here)
+            if kind == 0:  # (picked here: a typed List passed to an inlined function costs a
+                kernel = k0  # reference count per event, benchmarks/README.md)
             elif kind == 1:
                 kernel = k1
             elif kind == 2:
@@ -373,8 +375,8 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
                          queue, xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop,
                          max_events, max_dx2):
     """:func:`run_events_plain` with the next two events found one event ahead and their data
-    prefetched: once the subsystems' data outgrows the caches this pays (measured: about even
-    at 1,000 subsystems, 6-8% faster at 3,000, 25-35% at 10,000)."""
+    prefetched: once the subsystems' data outgrows the caches this pays (from about
+    LOOKAHEAD_SUBSYSTEMS on: benchmarks/README.md, "Design measurements")."""
     pk, wk, xl, fl = _borrowed(pk, wk, xl, fl)
     x, v, t_last, inv_m = borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
     j, next_t, ml, codes = borrow(j), borrow(next_t), borrow(ml), borrow(codes)
@@ -424,8 +426,8 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
         if far >= 0:
             status, bad = RUNAWAY, far
         elif kind >= 0:
-            if kind == 0:  # (a typed List passed to an inlined function costs a reference
-                kernel = k0  # count per event: the kernel is picked here)
+            if kind == 0:  # (picked here: a typed List passed to an inlined function costs a
+                kernel = k0  # reference count per event, benchmarks/README.md)
             elif kind == 1:
                 kernel = k1
             elif kind == 2:

@@ -11,9 +11,8 @@ of the same time (steps in common) arrive in id order and are appended at the ta
 
 Keys are unique (ties broken by the smaller id), so events leave the queue in the exact (t, k)
 order whatever the bucket width: runs split at any time, or rebuilt from ``next_t`` after a
-restart, replay the same event sequence. At 10,000 subsystems on distinct steps a pop and
-re-insert costs 31-36 ns here, against about 115 ns for the binary heap it replaced
-(`benchmarks/dispatch.py`, "queue only").
+restart, replay the same event sequence. It replaced a binary heap, at a third of its cost per
+pop and re-insert with 10,000 subsystems (benchmarks/README.md, "Design measurements").
 """
 
 from typing import NamedTuple
@@ -22,9 +21,8 @@ import numpy as np
 from numba import njit
 
 #: Buckets per mean time between events: narrower buckets hold fewer events each, so inserts
-#: rarely walk a list, at the price of skipping empty buckets (sequential and cheap). Measured
-#: on 100-10,000 subsystems with distinct steps: 4 is 4-8 ns an event faster than 1; 8 is
-#: slower again.
+#: rarely walk a list, at the price of skipping empty buckets (sequential and cheap); 4 beat 1
+#: and 8 (benchmarks/README.md, "Design measurements").
 BUCKETS_PER_EVENT = 4
 
 #: Most slots in the ring (the horizon is capped for extreme step ratios; order stays exact).

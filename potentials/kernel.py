@@ -46,7 +46,7 @@ KERNEL_TYPE = types.FunctionType(KERNEL_SIGNATURE)
 #: LLVM fast-math flags for the pair kernels: fused multiply-add, reciprocal for division and
 #: no signed zeros. No reassociation ("reassoc") and no finite-math assumptions ("nnan",
 #: "ninf"): sums keep their order, so results stay deterministic and non-finite forces are still
-#: caught. About 25% faster on the LJ pair loop (benchmarks/lj.py).
+#: caught. Faster on the LJ pair loop (benchmarks/README.md, "Design measurements").
 FASTMATH = {"contract", "arcp", "nsz"}
 
 #: iwork[0] value asking Python to enlarge the subsystem's workspace and retry the event.

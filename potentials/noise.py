@@ -44,7 +44,8 @@ def uniform(root, n):
 @njit(cache=True, inline="always")
 def normal_pair(root, n):
     """Two independent standard normal deviates from a stream, by Marsaglia's polar method
-    (one log and one square root, no trigonometry: about a third faster than Box-Muller here):
+    (one log and one square root, no trigonometry; faster than Box-Muller, see
+    benchmarks/README.md, "Design measurements"):
     uniform pairs (2u - 1, 2w - 1) from draws n, n + 1, then n + 2, n + 3, ... until one falls
     inside the unit disc (probability pi / 4 each). Returns ``(z0, z1, next n)``."""
     while True:

@@ -93,8 +93,8 @@ def _pair_rows(form, x, box, p, iwork, off0, order0, nb0, r_start, r_stop, force
             r2 = dx * dx + dy * dy + dz * dz
             # every listed pair is evaluated and the ones beyond the cutoff masked to zero (a
             # select, not a branch): in a liquid about 30% of list pairs lie in the skin, at
-            # random, and the mispredicted branch cost more than the wasted arithmetic (in.lj's
-            # liquid: 14.0 against 10.1 ms an evaluation; the same bits)
+            # random, and the mispredicted branch cost more than the wasted arithmetic (the same
+            # bits; benchmarks/README.md, "What made the difference")
             e, fr = _pair(form, r2, p)
             inside = r2 < rc2
             energy += (e - shift) if inside else 0.0

@@ -5,8 +5,9 @@ This table is the one place a built-in potential is registered. From it come
 :data:`potentials.REGISTRY` (checkpoints and configs rebuild potentials by class name), each
 class's default ``kernel`` (:class:`SpecKernel`), and the kernels ``avimd._loop`` calls
 directly instead of through a function pointer (:func:`direct_kernels`: cheap kernels on many
-small subsystems, where the pointer costs 12-18 ns an event, ``benchmarks/events.py``). Looking a
-spec up imports nothing; :func:`direct_kernels` imports only the modules of the direct ones.
+small subsystems, where the pointer costs more than the kernel; benchmarks/README.md, "Design
+measurements"). Looking a spec up imports nothing; :func:`direct_kernels` imports only the
+modules of the direct ones.
 """
 
 import importlib
