@@ -408,7 +408,7 @@ class Config:
 
     def forcing(self, key, kind, params, dt, particles, name, phase):
         """A Damping, Langevin or PairwiseLangevin subsystem from config parameters."""
-        import avimd
+        from . import thermostats
 
         cls_name, allowed = FORCINGS[kind]
         if not isinstance(params, dict):
@@ -432,8 +432,8 @@ class Config:
             else:
                 kwargs[k] = self.number(f"{key}.{k}", v, allow_zero=(k == "temperature_K"))
         try:
-            return getattr(avimd, cls_name)(dt=dt, particles=particles, name=name, phase=phase,
-                                            **kwargs)
+            return getattr(thermostats, cls_name)(dt=dt, particles=particles, name=name,
+                                                  phase=phase, **kwargs)
         except InputError as err:
             raise ConfigError(f"config {self.source}: {key}: {err}") from err
 

@@ -87,12 +87,12 @@ def broken_symmetries(subsystems, names):
     thermostats), named by kind and subsystem (``"not conserved: Langevin (bath)"``)."""
     out = {}
     forcings = [(n, s.potential) for n, s in zip(names, subsystems)
-                if getattr(s.potential, "action", "kick") == "velocity"]
+                if s.potential.action == "velocity"]
     for quantity, attr, what in (("linear_momentum", "translation_invariant", "translation"),
                                  ("angular_momentum", "rotation_invariant", "rotation")):
         forced = [f"{p.label} ({n})" for n, p in forcings if not getattr(p, attr, False)]
         odd = [n for n, s in zip(names, subsystems) if not getattr(s.potential, attr, True)
-               and getattr(s.potential, "action", "kick") != "velocity"]
+               and s.potential.action != "velocity"]
         reasons = ([", ".join(forced)] if forced else []) + \
             ([f"{', '.join(odd)} not {what} invariant"] if odd else [])
         if reasons:

@@ -196,7 +196,7 @@ class Simulation:
         slots, kinds, keys = {}, [], []
         for k, s in enumerate(self.subsystems):
             kern = s.potential.kernel
-            forcing = getattr(s.potential, "action", "kick") == "velocity"
+            forcing = s.potential.action == "velocity"
             keys.append(subsystem_key(getattr(s.potential, "seed", 0), k))
             if kern is None:
                 kinds.append(_loop.PYTHON)
@@ -236,6 +236,7 @@ class Simulation:
         self._time = 0.0
         self._report = None
         self._failed = None  # the SimulationError that stopped the run, if one did
+        self._not_conserved = None  # what the subsystems do not conserve (computed once)
         self._unkept = False  # True: the events at ``time`` did not keep their forces
         self._events_per_call = 4096  # resized to CALL_SECONDS of wall time per call
         self._max_dx2 = MAX_DISPLACEMENT ** 2
@@ -699,7 +700,7 @@ class Simulation:
         conserve (an external field, a thermostat), as ``avimd check`` reports them."""
         from .diagnostics import broken_symmetries
 
-        if getattr(self, "_not_conserved", None) is None:
+        if self._not_conserved is None:
             self._not_conserved = broken_symmetries(self.subsystems, self.names)
         return self._not_conserved
 
