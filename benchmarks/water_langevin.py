@@ -14,7 +14,9 @@ Plans (steps in fs; evaluations per ps in brackets in the table):
 * avimd nested: bonds 0.25, angles 0.25, nonbonded 2, Langevin 2 at phase 1/2;
 * avimd AVI: bonds 0.25, angles 0.3, nonbonded 2.25, Langevin 2.25 (11% fewer non-bonded
   evaluations), and bonds 0.25, angles 0.375, nonbonded 2.5, Langevin 2.5 (20% fewer): not
-  nested (the angle step divides neither the bond's multiple nor the non-bonded step).
+  nested (the angle step divides neither the bond's multiple nor the non-bonded step);
+* avimd AVI split: bonds 0.25, angles 0.375, the non-bonded part split by molecule at 4-5.5 Å,
+  near 2 and far 3.5 with Langevin 2, or near 1.5 and far 3 with Langevin 1.5.
 
 Printed per plan: wall time of the sampled part, mean temperature, mean and standard deviation
 of the potential energy per molecule (standard errors from 10 blocks), and the RMS difference of
@@ -68,9 +70,11 @@ def block_se(x, n_blocks=10):
 
 
 def avimd_plan(atoms, dt_fs, thermostat_fs, duration_ps, every_fs, seed=1):
-    subs = water_subsystems(atoms, {k: dt_fs[k] * units.fs for k in ("bonds", "angles",
-                                                                     "nonbonded")},
-                            cutoff=CUTOFF, alpha=ALPHA)
+    """One avimd plan; ``dt_fs`` with ``near`` and ``far`` steps splits the non-bonded part by
+    molecule at 4.0-5.5 Å (r-RESPA's distance split, :class:`potentials.NonBonded`)."""
+    split = {"split": (4.0, 5.5), "split_by": "molecule"} if "near" in dt_fs else {}
+    subs = water_subsystems(atoms, {k: h * units.fs for k, h in dt_fs.items()}, cutoff=CUTOFF,
+                            alpha=ALPHA, **split)
     subs.append(Langevin(TEMP, FRICTION_PS / PS, thermostat_fs * units.fs, seed=seed,
                          name="thermostat"))
     sim = Simulation(atoms, subs)
@@ -184,6 +188,8 @@ def main():
     ap.add_argument("--equil-ps", type=float, default=10.0)
     ap.add_argument("--every-fs", type=float, default=20.0)
     ap.add_argument("--cutoff", type=float, default=9.0, help="[Å] (a small box needs less)")
+    ap.add_argument("--plans", nargs="+", metavar="WORD",
+                    help="only the avimd plans whose names contain one of these words")
     ap.add_argument("--no-openmm", action="store_true",
                     help="avimd plans only (the g(r) reference is then the nested plan)")
     args = ap.parse_args()
@@ -215,7 +221,13 @@ def main():
              ("avimd AVI 0.25/0.3/2.25, Langevin 2.25",
               {"bonds": 0.25, "angles": 0.3, "nonbonded": 2.25}, 2.25),
              ("avimd AVI 0.25/0.375/2.5, Langevin 2.5",
-              {"bonds": 0.25, "angles": 0.375, "nonbonded": 2.5}, 2.5)]
+              {"bonds": 0.25, "angles": 0.375, "nonbonded": 2.5}, 2.5),
+             ("avimd AVI split 0.25/0.375/near 2/far 3.5",
+              {"bonds": 0.25, "angles": 0.375, "near": 2.0, "far": 3.5}, 2.0),
+             ("avimd AVI split 0.25/0.375/near 1.5/far 3",
+              {"bonds": 0.25, "angles": 0.375, "near": 1.5, "far": 3.0}, 1.5)]
+    if args.plans:
+        plans = [p for p in plans if any(word in p[0] for word in args.plans)]
     for name, dt, th in plans:
         wall, ts, pes, frames, evals, _ = avimd_plan(start, dt, th, args.ps, args.every_fs)
         rows.append((name, wall, ts, pes, frames, evals))

@@ -34,3 +34,14 @@ def test_dispatch_breakdown_times_the_loop_s_own_work():
     # the stripped copy with the direct bond call must do exactly what the loop does
     out = run("dispatch.py", "--sizes", "100", "2100", "--events", "20000")
     assert out.count("the loop ends where the direct-call copy does: True") == 2, out
+
+
+def test_langevin_benchmark_prints_its_cost_and_baoab_tables():
+    out = run("langevin.py", "--part", "cost", "--particles", "500", "--events", "5",
+              "--repeats", "1")
+    assert "avimd Langevin event" in out and "ASE Langevin.step - forces" in out, out
+    out = run("langevin.py", "--part", "baoab", "--samples", "20")
+    rows = re.findall(r"^\s+(\d\.\d\d)\s+(\S+) \+- \S+\s+(\S+) \+- ", out, re.M)
+    assert [r[0] for r in rows] == ["0.50", "1.00", "1.50"], out
+    for _, baoab, at_kicks in rows:  # 20 samples: loose, but the kick-time bias is large
+        assert abs(float(baoab) - 1.0) < 0.1 and float(at_kicks) > 1.5, out
