@@ -173,18 +173,19 @@ class Forcing(Potential):
     """Base of the velocity-update subsystems' potentials: ``kernel`` follows
     :data:`FORCING_SIGNATURE`; they have no energy and exert no conservative force.
 
+    What a forcing leaves exactly conserved is said, for ``avimd check``, by the flags every
+    potential has: ``translation_invariant`` (linear momentum) and ``rotation_invariant``
+    (angular momentum in an open system); both False by default.
+
     Attributes
     ----------
-    conserves : str
-        What the forcing leaves exactly conserved, for ``avimd check``: ``"none"``,
-        ``"linear"`` (linear momentum) or ``"linear+angular"`` (and angular momentum in an
-        open system).
     seed : int
         The random seed (0 for deterministic forcings).
+    label : str
+        The kind's name in reports and default subsystem names ("Langevin").
     """
 
     action = "velocity"
-    conserves = "none"
     translation_invariant = False
     rotation_invariant = False
     seed = 0
@@ -319,7 +320,6 @@ class PairwiseOrnsteinUhlenbeck(Forcing):
     """
 
     label = "PairwiseLangevin"
-    conserves = "linear+angular"
     translation_invariant = True
     rotation_invariant = True
 
