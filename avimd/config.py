@@ -623,7 +623,8 @@ class Config:
             series["angular_momentum"].append(sim.angular_momentum() * ps)
             series["total_energy"].append(sim.total_energy())
             series["kinetic_energy"].append(sim.kinetic_energy())
-            p_scale, l_scale = momentum_scales(sim.get_positions(), sim.masses, sim._v)
+            p_scale, l_scale = momentum_scales(sim.get_positions(), sim.masses,
+                                              sim.state.velocities)
             series["momentum_scale"].append(p_scale * ps)
             series["angular_momentum_scale"].append(l_scale * ps)
 

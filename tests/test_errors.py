@@ -136,7 +136,7 @@ def test_blown_up_run_stops_with_time_and_subsystem():
         sim.run(1e4)
     assert err.value.subsystem == "bond" and 0 < err.value.time < 1e4
     # the failing kick was not applied: velocities stay finite
-    assert np.isfinite(sim._v).all()
+    assert np.isfinite(sim.state.velocities).all()
     # with the runaway watch on (the default), the same run stops long before overflow
     sim = Simulation(atoms, subs)
     with pytest.raises(SimulationError, match=r"run blown up: .*subsystem 'bond' \(#0\).*"

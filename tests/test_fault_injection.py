@@ -125,7 +125,8 @@ def test_killed_run_leaves_readable_files_and_restarts_bit_for_bit(tmp_path, ref
     assert proc.returncode == 0, err
     resumed = Simulation.from_checkpoint(tmp_path / "run.npz")
     assert resumed.time == whole.time
-    assert np.array_equal(resumed._x, whole._x) and np.array_equal(resumed._v, whole._v)
+    assert np.array_equal(resumed.state.positions, whole.state.positions)
+    assert np.array_equal(resumed.state.velocities, whole.state.velocities)
     n_h5, n_traj, cut = _check_outputs(tmp_path)
     expected = int(round(DURATION_PS / 0.12)) + 1  # frames at 0, 0.12, ... ps
     assert n_h5 == expected and n_traj == expected and not cut

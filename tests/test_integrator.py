@@ -159,7 +159,8 @@ def test_split_runs_are_bit_identical_and_deterministic():
     steps = (h, np.sqrt(2) * h, np.e * h)
 
     def state(sim):
-        return [sim._x, sim._v, sim._t_last, sim._j, sim._next_t]
+        s = sim.state
+        return [s.positions, s.velocities, s.clocks, s.ticks, s.next_times]
 
     one = Simulation(atoms, chain_subsystems(bonds, angles, *steps))
     one.run(1234.5 * units.fs)

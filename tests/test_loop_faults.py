@@ -176,7 +176,8 @@ SIGINT_SCRIPT = textwrap.dedent("""
     sim.run(T - sim.time)
     ref = make()
     ref.run(T)
-    same = np.array_equal(sim._x, ref._x) and np.array_equal(sim._v, ref._v)
+    a, b = sim.state, ref.state
+    same = np.array_equal(a.positions, b.positions) and np.array_equal(a.velocities, b.velocities)
     print("resumed", same, flush=True)
 """)
 

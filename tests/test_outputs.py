@@ -353,7 +353,8 @@ checkpoint_interval_fs = 400.0
     assert code == 0
     resumed = Simulation.from_checkpoint(half / "r.npz", subsystems=full.subsystems)
     assert resumed.time == pytest.approx(full.time)
-    assert np.array_equal(resumed._x, full._x) and np.array_equal(resumed._v, full._v)
+    assert np.array_equal(resumed.state.positions, full.state.positions)
+    assert np.array_equal(resumed.state.velocities, full.state.velocities)
     h5_half = _h5(half / "r.h5md")
     assert np.array_equal(h5_half["time"], h5_full["time"])
     assert np.array_equal(h5_half["position"], h5_full["position"])

@@ -311,7 +311,8 @@ class H5MDWriter:
                   "angular_momentum": sim.angular_momentum() * PS, "time": sim.time / PS}
         from ..diagnostics import momentum_scales
 
-        p_scale, l_scale = momentum_scales(data["position"], sim.masses, sim._v)
+        p_scale, l_scale = momentum_scales(data["position"], sim.masses,
+                                          sim.state.velocities)
         values["momentum_scale"] = p_scale * PS
         values["angular_momentum_scale"] = l_scale * PS
         values.update({f"potential_energy_{k}": e for k, e in energies.items()})
