@@ -28,7 +28,7 @@ def _cmd_run(args):
 
     from .config import DEFAULT_CONFIG, Config
     from .units import FS_PER_PS
-    from .diagnostics import broken_symmetries, conservation_table, exceeded, format_table
+    from .diagnostics import conservation_table, exceeded, format_table
 
     config = Config.from_file(args.config) if args.config else \
         Config.from_string(DEFAULT_CONFIG)
@@ -47,13 +47,12 @@ def _cmd_run(args):
     print(f"ran {sim.time / units.fs / FS_PER_PS:g} ps: {events} events in {wall:.2f} s of "
           f"integration ({events / max(wall, 1e-9):.3g} events/s, set-up and compilation "
           f"excluded); force evaluations: {evals}")
-    dof = 3 * int((~sim.fixed).sum())
-    if dof and len(series.get("kinetic_energy", ())):
-        temps = 2.0 * series["kinetic_energy"] / (dof * units.kB)
+    if len(series.get("kinetic_energy", ())):
+        temps = sim.temperature(series["kinetic_energy"])
         print(f"temperature: mean {temps.mean():.4g} K, last {temps[-1]:.4g} K (2 KE / "
               f"(3 N k_B) at the {len(temps)} sampled times)")
     rows = conservation_table(t, series, periodic=bool(sim.box.any()),
-                              broken=broken_symmetries(sim.subsystems, sim.names))
+                              broken=sim.not_conserved)
     print(_TABLE_HEADER)
     print(format_table(rows))
     bad = exceeded(rows, {"linear_momentum": args.tol_momentum,

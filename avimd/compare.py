@@ -31,12 +31,11 @@ Config section::
 import time as wallclock
 
 import numpy as np
-from ase import units
 
 from .build import split_parts
 from .config import Config, ConfigError
-from .diagnostics import broken_symmetries, mark_periodic
-from .subsystems import Subsystem
+from .diagnostics import mark_periodic
+from .subsystems import Subsystem, default_name
 from .units import FS, NS, TIME_TOLERANCE
 
 #: The keys a plan may have (anything else is refused, naming the plan).
@@ -134,8 +133,7 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
     base = cfg.subsystems(atoms, topology, universe)
     from .simulation import Simulation
 
-    names = [s.name or f"{getattr(s.potential, 'label', type(s.potential).__name__).lower()}{k}"
-             for k, s in enumerate(base)]
+    names = [default_name(s, k) for k, s in enumerate(base)]
     steps = plan["dt_fs"]
     unknown = set(steps) - set(names)
     if unknown:
@@ -172,8 +170,7 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
         report += wallclock.perf_counter() - middle
         wall += middle - start
     n_mol = max(1, len(atoms))
-    dof = max(1, 3 * int((~sim.fixed).sum()))
-    return {"temperature_K": float(2 * ke[1:].mean() / (dof * units.kB)),
+    return {"temperature_K": float(sim.temperature(ke[1:].mean())),
             "potential_energy_mean": float(pe[1:].mean()),
             "potential_energy_std": float(pe[1:].std()),
             "plan": plan["name"], "dt_fs": {n: s.dt / FS for n, s in zip(names, subs)},
@@ -183,7 +180,7 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
             "drift_per_ns": float(np.polyfit(t / NS, e, 1)[0]),
             "momentum_error": float(np.linalg.norm(sim.linear_momentum() - p0)),
             "angular_momentum_error": float(np.linalg.norm(sim.angular_momentum() - l0)),
-            "not_conserved": mark_periodic(broken_symmetries(sim.subsystems, sim.names),
+            "not_conserved": mark_periodic(sim.not_conserved,
                                            bool(sim.box.any()))}
 
 

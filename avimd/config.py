@@ -65,7 +65,6 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
-from ase import units
 
 from .errors import InputError
 from .io.paths import check_distinct
@@ -636,10 +635,6 @@ class Config:
             _write_all(writers, sim)
         e0 = series["total_energy"][0]
         forced = "total_energy" in sim.not_conserved  # a thermostat: no drift to show
-        dof = 3 * int((~sim.fixed).sum())
-
-        def temperature(ke):
-            return 2.0 * ke / (dof * units.kB) if dof else 0.0
         progress = Progress((n_sync - first) * sync / (1000 * FS), disable=quiet,
                             stream=stream)
         wall = 0.0
@@ -657,7 +652,7 @@ class Config:
                 drift = None if forced else \
                     (series["total_energy"][-1] - e0) / max(abs(e0), 1e-300)
                 progress.update(times[-1] - times[0], (sim.n_events - events0) / max(wall, 1e-9),
-                                drift, temperature(series["kinetic_energy"][-1]))
+                                drift, sim.temperature(series["kinetic_energy"][-1]))
         finally:
             progress.close()
             self.integration_seconds = wall

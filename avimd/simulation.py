@@ -674,6 +674,14 @@ class Simulation:
             return {name: float(e) for name, e in zip(self.names, energies)}
         return float(energies.sum())
 
+    def temperature(self, kinetic_energy=None):
+        """Kinetic temperature [K], 2 KE / (3 N k_B) over the N atoms not frozen (centre of
+        mass included), of the synchronized velocities or of the kinetic energies [eV] given
+        (a number or an array of samples); 0 when every atom is frozen."""
+        ke = self.kinetic_energy() if kinetic_energy is None else np.asarray(kinetic_energy)
+        dof = 3 * int((~self.fixed).sum())
+        return 2.0 * ke / (dof * units.kB) if dof else 0.0 * ke
+
     def total_energy(self):
         """Kinetic plus potential energy [eV] at ``time``."""
         return self.kinetic_energy() + self.potential_energy()

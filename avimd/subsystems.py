@@ -133,6 +133,15 @@ class Work(NamedTuple):
     fw: np.ndarray
 
 
+def default_name(subsystem, k):
+    """The subsystem's name, or for subsystem number k without one its potential's kind and k
+    (``langevin3``, ``lennardjones1``)."""
+    if subsystem.name is not None:
+        return subsystem.name
+    label = getattr(subsystem.potential, "label", type(subsystem.potential).__name__)
+    return f"{label.lower()}{k}"
+
+
 def resolve(subsystems, n_atoms, box):
     """Validate ``subsystems`` against a system; return names and particle arrays."""
     if isinstance(subsystems, Subsystem):
@@ -148,8 +157,7 @@ def resolve(subsystems, n_atoms, box):
             raise InputError(f"subsystem #{k} is the same Subsystem object as #{objects[id(s)]}: "
                              "its forces would be applied twice; make a second Subsystem")
         objects[id(s)] = k
-        label = getattr(s.potential, "label", type(s.potential).__name__)
-        name = s.name if s.name is not None else f"{label.lower()}{k}"
+        name = default_name(s, k)
         if name in seen:
             raise InputError(f"subsystem #{k}: name {name!r} is already used by subsystem "
                              f"#{seen[name]}; names must be unique")
