@@ -11,18 +11,22 @@ Plans (steps in fs; evaluations per ps in brackets in the table):
 
 * OpenMM ``MTSLangevinIntegrator(300 K, 1/ps, 2 fs, [(nonbonded, 1), (bonded, 8)])``
   (BAOAB-RESPA, CPU platform, one thread);
+* avimd reference: bonds 0.25, angles 0.25, nonbonded 0.5, Langevin 0.5 (four times the
+  nested plan's non-bonded evaluations: the averages of small steps, which every plan's bias is
+  measured against);
 * avimd nested: bonds 0.25, angles 0.25, nonbonded 2, Langevin 2 at phase 1/2;
 * avimd AVI: bonds 0.25, angles 0.3, nonbonded 2.25, Langevin 2.25 (11% fewer non-bonded
   evaluations), and bonds 0.25, angles 0.375, nonbonded 2.5, Langevin 2.5 (20% fewer): not
   nested (the angle step divides neither the bond's multiple nor the non-bonded step);
 * avimd AVI split: bonds 0.25, angles 0.375, the non-bonded part split by molecule at 4-5.5 Å,
-  near 2 and far 3.5 with Langevin 2, or near 1.5 and far 3 with Langevin 1.5.
+  near 2 and far 2.5, 3 or 3.5 with Langevin 2, or near 1.5 and far 3 with Langevin 1.5.
 
 Printed per plan: wall time of the sampled part, mean temperature, mean and standard deviation
-of the potential energy per molecule (standard errors from 10 blocks), and the RMS difference of
-the O-O g(r) (0-8.5 Å, 0.1 Å bins) from OpenMM's.
+of the potential energy per molecule (standard errors from 10 blocks), its difference from the
+reference plan's in combined standard errors, and the RMS difference of the O-O g(r) (0-8.5 Å,
+0.1 Å bins) from OpenMM's (from the reference plan's without OpenMM).
 
-    python benchmarks/water_langevin.py [--molecules 216] [--ps 20] [--no-openmm]
+    python benchmarks/water_langevin.py [--molecules 216] [--ps 20] [--no-openmm] [--plans WORD...]
 
 OpenMM has no DSF Coulomb: its CustomNonbondedForce (a compiled expression with erfc) on the CPU
 platform is far slower than its native NonbondedForce, so its wall time here says nothing about
@@ -191,7 +195,7 @@ def main():
     ap.add_argument("--plans", nargs="+", metavar="WORD",
                     help="only the avimd plans whose names contain one of these words")
     ap.add_argument("--no-openmm", action="store_true",
-                    help="avimd plans only (the g(r) reference is then the nested plan)")
+                    help="avimd plans only (the g(r) reference is then the reference plan)")
     args = ap.parse_args()
     global CUTOFF
     CUTOFF = args.cutoff
@@ -216,12 +220,18 @@ def main():
             rows.append(("OpenMM MTSLangevin 2/0.25", wall, ts, pes, frames, evals))
     except ImportError:
         print("(openmm is not installed: its row is left out)")
-    plans = [("avimd nested 0.25/0.25/2, Langevin 2",
+    plans = [("avimd reference 0.25/0.25/0.5, Langevin 0.5",
+              {"bonds": 0.25, "angles": 0.25, "nonbonded": 0.5}, 0.5),
+             ("avimd nested 0.25/0.25/2, Langevin 2",
               {"bonds": 0.25, "angles": 0.25, "nonbonded": 2.0}, 2.0),
              ("avimd AVI 0.25/0.3/2.25, Langevin 2.25",
               {"bonds": 0.25, "angles": 0.3, "nonbonded": 2.25}, 2.25),
              ("avimd AVI 0.25/0.375/2.5, Langevin 2.5",
               {"bonds": 0.25, "angles": 0.375, "nonbonded": 2.5}, 2.5),
+             ("avimd AVI split 0.25/0.375/near 2/far 2.5",
+              {"bonds": 0.25, "angles": 0.375, "near": 2.0, "far": 2.5}, 2.0),
+             ("avimd AVI split 0.25/0.375/near 2/far 3",
+              {"bonds": 0.25, "angles": 0.375, "near": 2.0, "far": 3.0}, 2.0),
              ("avimd AVI split 0.25/0.375/near 2/far 3.5",
               {"bonds": 0.25, "angles": 0.375, "near": 2.0, "far": 3.5}, 2.0),
              ("avimd AVI split 0.25/0.375/near 1.5/far 3",
@@ -232,14 +242,21 @@ def main():
         wall, ts, pes, frames, evals, _ = avimd_plan(start, dt, th, args.ps, args.every_fs)
         rows.append((name, wall, ts, pes, frames, evals))
     ref = gr_oo(rows[0][4], box, oxygens)
-    print(f"{'plan':<40} {'wall s':>7} {'T [K]':>15} {'<PE> [eV/molecule]':>22} "
-          f"{'std PE':>8} {'g(r) RMS diff':>13}  evaluations per ps")
+    small = [r for r in rows if "reference" in r[0]]
+    pe_ref = (small[0][3].mean(), block_se(small[0][3])) if small else None
+    print(f"{'plan':<44} {'wall s':>7} {'T [K]':>15} {'<PE> [eV/molecule]':>22} "
+          f"{'std PE':>8} {'vs ref [sigma]':>14} {'g(r) RMS diff':>13}  evaluations per ps")
     for name, wall, ts, pes, frames, evals in rows:
         g = gr_oo(frames, box, oxygens)
         diff = float(np.sqrt(np.mean((g - ref) ** 2)))
         ev = ", ".join(f"{k} {v:.0f}" for k, v in evals.items() if k != "thermostat")
-        print(f"{name:<40} {wall:7.1f} {ts.mean():8.2f} +- {block_se(ts):4.2f} "
-              f"{pes.mean():12.5f} +- {block_se(pes):.5f} {pes.std():8.5f} {diff:13.4f}  {ev}")
+        bias = "-"
+        if pe_ref is not None:
+            d = pes.mean() - pe_ref[0]
+            bias = f"{d:+.5f} ({d / math.hypot(block_se(pes), pe_ref[1]):+.1f})"
+        print(f"{name:<44} {wall:7.1f} {ts.mean():8.2f} +- {block_se(ts):4.2f} "
+              f"{pes.mean():12.5f} +- {block_se(pes):.5f} {pes.std():8.5f} {bias:>18} "
+              f"{diff:13.4f}  {ev}")
 
 
 if __name__ == "__main__":
