@@ -241,6 +241,10 @@ class TermPotential(Potential):
     #: per parameter name: the keyword arguments of :func:`per_term` (its allowed range)
     ranges = {}
 
+    #: parameters that are whole numbers (a torsion's multiplicity): the kernel reads them as
+    #: integer columns of ``idx`` after the atoms, not from ``params``
+    integer_params = ()
+
     def __init__(self, terms, **params):
         owner = type(self).__name__
         t = np.asarray(terms)
@@ -280,10 +284,14 @@ class TermPotential(Potential):
                                  f"{missing[0]}, which is not among the subsystem's particles")
 
     def arrays(self, particles, positions, box):
-        idx = to_local(self.terms, particles) if self.terms.size else \
-            np.zeros((0, self.arity), np.int64)
-        params = np.column_stack([self._params[k] for k in self._params]) if len(self.terms) \
-            else np.zeros((0, len(self._params)))
+        ints = [k for k in self._params if k in self.integer_params]
+        floats = [k for k in self._params if k not in self.integer_params]
+        m = len(self.terms)
+        local = to_local(self.terms, particles) if m else np.zeros((0, self.arity), np.int64)
+        idx = np.column_stack([local] + [np.rint(self._params[k]).astype(np.int64)
+                                         for k in ints]) if ints else local
+        params = np.column_stack([self._params[k] for k in floats]) if m else \
+            np.zeros((0, len(floats)))
         return idx, params, np.zeros(1, np.int64), np.zeros(0)
 
     def parameters(self):

@@ -82,13 +82,13 @@ def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l), params (k, n, phi0).
+    """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l, n), params (k, phi0).
 
     phi is the IUPAC dihedral (trans = pi), forces as in GROMACS's ``do_dih_fup``."""
     energy = 0.0
     for m in range(idx.shape[0]):
         i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
-        kd, mult, phi0 = params[m, 0], params[m, 1], params[m, 2]
+        kd, mult, phi0 = params[m, 0], float(idx[m, 4]), params[m, 1]
         rij = np.empty(3)
         rkj = np.empty(3)
         rkl = np.empty(3)
@@ -187,14 +187,15 @@ class Dihedral(TermPotential):
         (IUPAC: trans = pi).
     k : float or array_like, shape (m,)
         Barrier heights [eV].
-    n : float or array_like, shape (m,)
-        Multiplicities (usually integers 1..6).
+    n : int or array_like, shape (m,)
+        Multiplicities (whole numbers, usually 1..6).
     phi0 : float or array_like, shape (m,)
         Phase [rad].
     """
 
     arity = 4
     terms_name = "quads"
+    integer_params = ("n",)
 
     ranges = {"n": dict(minimum=0.0)}
 

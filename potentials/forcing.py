@@ -46,8 +46,8 @@ from numba import njit, types
 from . import neighbors
 from .base import Potential, number
 from .errors import InputError
-from .kernel import minimum_image
 from .noise import normal1, normal3
+from .pair_loop import visit_pairs
 
 #: ase.units.kB [eV/K] (ASE's CODATA 2014 value; written out so that this layer needs no ase).
 KB_EV_PER_K = 8.617330337217213e-05
@@ -123,6 +123,33 @@ def ornstein_uhlenbeck_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h,
     return work
 
 
+@njit(cache=True, inline="always")
+def _pair_ou(ctx, i, j, dx, dy, dz, r2):
+    """The OU update of one pair (:func:`pairwise_ou_kernel`); returns its work."""
+    v, inv_m, rc2, rc, friction, kt, h, key, tick, n = ctx
+    mu_inv = inv_m[i] + inv_m[j]
+    if r2 >= rc2 or r2 == 0.0 or mu_inv == 0.0:
+        return 0.0
+    dist = math.sqrt(r2)
+    ex, ey, ez = dx / dist, dy / dist, dz / dist
+    w = 1.0 - dist / rc
+    rate = friction * w * w * h
+    a = math.exp(-rate)
+    s = math.sqrt(-math.expm1(-2.0 * rate) * kt * mu_inv)
+    u = ex * (v[i, 0] - v[j, 0]) + ey * (v[i, 1] - v[j, 1]) + ez * (v[i, 2] - v[j, 2])
+    lo, hi = (i, j) if i < j else (j, i)
+    du = (a - 1.0) * u + s * normal1(key, tick, lo * n + hi)
+    dp = du / mu_inv  # the impulse on i along e [amu Å / ASE time]; -dp on j
+    ci, cj = dp * inv_m[i], dp * inv_m[j]
+    v[i, 0] += ci * ex
+    v[i, 1] += ci * ey
+    v[i, 2] += ci * ez
+    v[j, 0] -= cj * ex
+    v[j, 1] -= cj * ey
+    v[j, 2] -= cj * ez
+    return dp * u + 0.5 * dp * dp * mu_inv
+
+
 @njit(FORCING_SIGNATURE, cache=True, error_model="numpy")
 def pairwise_ou_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
     """For each pair closer than the cutoff, in list order: the exact OU update of its relative
@@ -135,38 +162,8 @@ def pairwise_ou_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, 
     if not neighbors.ensure(x, box, rc, skin, iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
-    rc2 = rc * rc
-    work = 0.0
-    for r in range(n):
-        i = iwork[order0 + r]
-        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
-            j = iwork[nb0 + q]
-            dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-            dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-            dz = minimum_image(x[i, 2] - x[j, 2], box[2])
-            r2 = dx * dx + dy * dy + dz * dz
-            mu_inv = inv_m[i] + inv_m[j]
-            if r2 >= rc2 or r2 == 0.0 or mu_inv == 0.0:
-                continue
-            dist = math.sqrt(r2)
-            ex, ey, ez = dx / dist, dy / dist, dz / dist
-            w = 1.0 - dist / rc
-            rate = friction * w * w * h
-            a = math.exp(-rate)
-            s = math.sqrt(-math.expm1(-2.0 * rate) * kt * mu_inv)
-            u = ex * (v[i, 0] - v[j, 0]) + ey * (v[i, 1] - v[j, 1]) + ez * (v[i, 2] - v[j, 2])
-            lo, hi = (i, j) if i < j else (j, i)
-            du = (a - 1.0) * u + s * normal1(key, tick, lo * n + hi)
-            dp = du / mu_inv  # the impulse on i along e [amu Å / ASE time]; -dp on j
-            work += dp * u + 0.5 * dp * dp * mu_inv
-            ci, cj = dp * inv_m[i], dp * inv_m[j]
-            v[i, 0] += ci * ex
-            v[i, 1] += ci * ey
-            v[i, 2] += ci * ez
-            v[j, 0] -= cj * ex
-            v[j, 1] -= cj * ey
-            v[j, 2] -= cj * ez
-    return work
+    ctx = (v, inv_m, rc * rc, rc, friction, kt, h, key, tick, n)
+    return visit_pairs(_pair_ou, ctx, x, box, iwork, off0, order0, nb0, n)
 
 
 class Forcing(Potential):
@@ -296,7 +293,7 @@ class OrnsteinUhlenbeck(Forcing):
                 "seed": self.seed}
 
 
-class PairwiseOrnsteinUhlenbeck(Forcing):
+class PairwiseOrnsteinUhlenbeck(neighbors.ListWorkspace, Forcing):
     """A DPD-type pairwise thermostat: for each pair closer than ``cutoff``, in neighbour-list
     order, the exact Ornstein-Uhlenbeck update of its relative velocity along its separation,
     ``u <- a u + sqrt((1 - a^2) k_B T / mu) xi`` with ``a = exp(-friction w(r)^2 h)``,
@@ -343,17 +340,6 @@ class PairwiseOrnsteinUhlenbeck(Forcing):
         iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin)
         row = [self.cutoff, self.skin, self.friction, KB_EV_PER_K * self.temperature_K]
         return np.zeros((0, 0), np.int64), np.array([row]), iwork, fwork
-
-    def grow(self, iwork, fwork):
-        return neighbors.grow(iwork, len(fwork) // 3), fwork
-
-    def check_workspace(self, iwork, fwork, fresh_iwork, fresh_fwork):
-        if len(fwork) != len(fresh_fwork) or not np.isfinite(fwork).all():
-            return "its float workspace does not fit this potential's"
-        return neighbors.check_list(iwork, len(fresh_fwork) // 3, fresh_iwork)
-
-    def neighbor_builds(self, iwork):
-        return int(iwork[2])
 
     def parameters(self):
         return {"temperature_K": self.temperature_K, "friction": self.friction,

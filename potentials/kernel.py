@@ -10,9 +10,12 @@ argument   type                  meaning
 x          float64[:, ::1]       (n, 3) positions [Å] of the subsystem's own particles, in
                                  the order of ``Subsystem.particles`` (local indices 0..n-1)
 box        float64[::1]          (3,) periodic box lengths [Å]; 0.0 marks a non-periodic axis
-idx        int64[:, ::1]         (m, arity) terms in *local* indices (bonds, angles...) or a
-                                 (0, 0) array for potentials without terms
-params     float64[:, ::1]       (m, p) parameters, one row per term (or one row in all)
+idx        int64[:, ::1]         the potential's integer data: (m, arity) terms in *local*
+                                 indices (bonds, angles...) with any whole-number parameters
+                                 after the atoms, a row of settings (a pair potential's
+                                 thread blocks and share), or a (0, 0) array
+params     float64[:, ::1]       (m, p) float parameters, one row per term (or one row in
+                                 all); integers never ride here
 iwork      int64[::1]            integer workspace owned by the subsystem; ``iwork[0]`` is the
                                  status word (0 = fine; :data:`STATUS_OVERFLOW` asks Python to
                                  grow the workspace and call again)

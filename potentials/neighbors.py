@@ -411,6 +411,12 @@ def allocate(x, box, r_list, exclusions=None, slack=1.25):
     return fresh(n, int(probe[4] * slack) + 16, exclusions), fwork
 
 
+def rows_of(iwork):
+    """How many particles (list rows) the list workspace ``iwork`` is laid out for, from its
+    length and header (:func:`list_size`)."""
+    return (len(iwork) - list_size(0, int(iwork[1]), int(iwork[5]))) // 3
+
+
 def exclusions_of(iwork, n):
     """The exclusion CSR stored in ``iwork``."""
     e = int(iwork[5])
@@ -425,8 +431,9 @@ def neighbor_pairs(iwork, n):
     return np.column_stack([rows, iwork[nb0:nb0 + off[-1]]])
 
 
-def grow(iwork, n, slack=1.25):
+def grow(iwork, slack=1.25):
     """A larger, invalid workspace after an overflow (keeps exclusions and the build count)."""
+    n = rows_of(iwork)
     return fresh(n, int(iwork[4] * slack) + 16, exclusions_of(iwork, n), builds=iwork[2])
 
 
@@ -460,3 +467,21 @@ def check_list(iwork, n, reference):
     if count and (nb.min() < 0 or nb.max() >= n):
         return "it lists a neighbour index out of range"
     return None
+
+
+class ListWorkspace:
+    """The workspace methods of a potential whose ``iwork`` is one neighbour list (mixed into
+    :class:`potentials.base.Potential` subclasses): growing it after an overflow, checking a
+    loaded one against a fresh one, counting its builds."""
+
+    def grow(self, iwork, fwork):
+        return grow(iwork), fwork
+
+    def check_workspace(self, iwork, fwork, fresh_iwork, fresh_fwork):
+        if len(fwork) != len(fresh_fwork) or not np.isfinite(fwork).all():
+            return "its float workspace does not fit this potential's"
+        return check_list(iwork, rows_of(fresh_iwork), fresh_iwork)
+
+    def neighbor_builds(self, iwork):
+        """How many times the list in ``iwork`` has been built."""
+        return int(iwork[2])

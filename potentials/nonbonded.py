@@ -44,6 +44,7 @@ from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
                      row_pair_force, taper)
 from .pair import PairPotential
+from .pair_loop import pair_rows
 
 #: Coulomb constant k_e [eV Å / e^2].
 COULOMB = units.Hartree * units.Bohr
@@ -75,6 +76,19 @@ PART_ALL = 0
 PART_NEAR = 1
 PART_FAR = 2
 PART_MID = 3
+
+# The kernels' data. params (float) row 0: [cutoff, skin, alpha, k_e, scale14_lj,
+# scale14_coulomb, r_in, r_out, r_in2, r_out2]; rows 1..n: per particle [q, sqrt(eps),
+# sigma / 2]. idx (int, two columns) row 0: [part, m groups (0: no groups)]; with groups, rows
+# 1..n: per particle [its centre, the next atom of its group (-1 ends the chain, which starts at
+# the centre)] and rows n+1..n+m: [the centre of group c, -1]; then the 1-4 pairs.
+
+
+@njit(cache=True, inline="always")
+def first_pair14(idx, n):
+    """The idx row of the first 1-4 pair (after the header and the group rows)."""
+    m = idx[0, 1]
+    return 1 + (n + m if m > 0 else 0)
 
 
 @njit(cache=True, inline="always")
@@ -131,7 +145,7 @@ def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, 
     g = params[0]
     ke, s_lj, s_c = g[3], g[4], g[5]
     energy = 0.0
-    for t in range(idx.shape[0]):
+    for t in range(first_pair14(idx, x.shape[0]), idx.shape[0]):
         i = idx[t, 0]
         j = idx[t, 1]
         dx = minimum_image(x[i, 0] - x[j, 0], box[0])
@@ -154,14 +168,14 @@ def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, 
 
 
 @njit(cache=True, inline="always")
-def _group_offsets(x, box, params, u, rc):
-    """u[i] = x_i - x_c under the minimum image (c: atom i's group centre, params column 3).
+def _group_offsets(x, box, idx, u, rc):
+    """u[i] = x_i - x_c under the minimum image (c: atom i's group centre, idx row 1 + i).
     Returns (derive, reach): reach = max |u|, and derive = rc + 2 reach < L/2 on every periodic
     axis, where an atom pair closer than rc has the separation D + u_i - u_j of its centres'
     (D) as its minimum image; else each takes its own."""
     reach2 = 0.0
     for i in range(x.shape[0]):
-        c = int(params[1 + i, 3])
+        c = idx[1 + i, 0]
         u0 = minimum_image(x[i, 0] - x[c, 0], box[0])
         u1 = minimum_image(x[i, 1] - x[c, 1], box[1])
         u2 = minimum_image(x[i, 2] - x[c, 2], box[2])
@@ -178,24 +192,25 @@ def _group_offsets(x, box, params, u, rc):
 
 
 @njit(cache=True, inline="always")
-def _group_major(x, params, u, derive, m):
+def _group_major(x, idx, params, u, derive, m):
     """The m groups' atoms in group-major arrays, so that a pair of groups reads two short
     contiguous runs instead of chasing its chains through params: size[c], member[c, a] (the
     chain of group c, its centre first), gq[c, a] = (q, sqrt(eps), sigma / 2), gu[c, a] = the
     offset u from the centre (when ``derive``) or else the position, and zeroed forces gf."""
+    n = x.shape[0]
     size = np.zeros(m, np.int64)
     for c in range(m):
-        i = int(params[1 + c, 5])
+        i = idx[1 + n + c, 0]
         while i >= 0:
             size[c] += 1
-            i = int(params[1 + i, 4])
+            i = idx[1 + i, 1]
     g_max = size.max() if m > 0 else 1
     member = np.empty((m, g_max), np.int64)
     gq = np.empty((m, g_max, 3))
     gu = np.empty((m, g_max, 3))
     gf = np.zeros((m, g_max, 3))
     for c in range(m):
-        i = int(params[1 + c, 5])
+        i = idx[1 + n + c, 0]
         a = 0
         while i >= 0:
             member[c, a] = i
@@ -203,7 +218,7 @@ def _group_major(x, params, u, derive, m):
                 gq[c, a, d] = params[1 + i, d]
                 gu[c, a, d] = u[i, d] if derive else x[i, d]
             a += 1
-            i = int(params[1 + i, 4])
+            i = idx[1 + i, 1]
     return size, member, gq, gu, gf
 
 
@@ -222,25 +237,22 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     farthest any atom was from its centre at the build (no pair closer than rc is further
     apart in R); centre pairs with zero weight are skipped before their atoms.
 
-    params as :func:`nonbonded_kernel`'s, with per-particle columns 3 = the atom's centre, 4 =
-    the next atom of the same group (-1 ends it; a group's chain starts at its centre), 5 =
-    the centre of group c (rows 1..m), and row 0 column 10 = m. fwork: [3m list positions |
-    3m centre positions | 3n offsets from the centres | reach at the build | m]."""
+    params and idx as described above (the group rows of idx in use). fwork: [3m list
+    positions | 3m centre positions | 3n offsets from the centres | reach at the build]."""
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
-    part = int(g[6])
-    r_in, r_out, r_in2, r_out2 = g[7], g[8], g[11], g[12]
+    r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
+    part, m = idx[0, 0], idx[0, 1]
     n = x.shape[0]
-    m = int(g[10])
     xc = fwork[3 * m:6 * m].reshape((m, 3))
     u = fwork[6 * m:6 * m + 3 * n].reshape((n, 3))
     k_reach = 6 * m + 3 * n
     for c in range(m):
-        a = int(params[1 + c, 5])
+        a = idx[1 + n + c, 0]
         xc[c, 0] = x[a, 0]
         xc[c, 1] = x[a, 1]
         xc[c, 2] = x[a, 2]
-    derive, reach = _group_offsets(x, box, params, u, rc)
+    derive, reach = _group_offsets(x, box, idx, u, rc)
     r_list = r_out
     if part == PART_FAR:
         if reach > fwork[k_reach] + REACH_MARGIN:
@@ -260,7 +272,7 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     r_hi = rc + 2.0 * reach if part == PART_FAR else r_out
     lo2 = r_lo * r_lo if r_lo > 0.0 else -1.0
     hi2 = r_hi * r_hi
-    size, member, gq, gu, gf = _group_major(x, params, u, derive, m)
+    size, member, gq, gu, gf = _group_major(x, idx, params, u, derive, m)
     for r in range(m):
         gi = iwork[order0 + r]
         wxi = 0.0
@@ -313,51 +325,50 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
+@njit(cache=True, inline="always")
+def _atom_row(c, params, i):
+    """The row function of :func:`nonbonded_kernel` (potentials.pair_loop): atom i's charge
+    times k_e, sqrt(eps) and sigma / 2, with the kernel's constants c."""
+    return (c[0] * params[1 + i, 0], params[1 + i, 1], params[1 + i, 2]) + c[1:]
+
+
+@njit(cache=True, inline="always")
+def _atom_pair(ctx, params, j, r2):
+    """The pair function of :func:`nonbonded_kernel`: LJ + DSF in the part of the split, zero
+    beyond the list's reach or closer than where the part begins."""
+    qi, ei, si, rc2, skip2, rc, alpha, e_shift, f_shift, part, r_in, r_out, r_in2, r_out2 = ctx
+    if r2 < rc2 and r2 > skip2:
+        e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
+                         si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+        return _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
+    return 0.0, 0.0
+
+
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
-    """LJ + DSF Coulomb over the Verlet list, plus scaled 1-4 pairs from ``idx``.
-
-    params rows: 0 = [cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, part, r_in,
-    r_out, 0, 0, r_in2, r_out2]; 1..n = per particle [q, sqrt(eps), sigma / 2, 0...]. The near
-    part's and the middle band's lists reach r_out + skin only."""
+    """LJ + DSF Coulomb over the Verlet list, plus the scaled 1-4 pairs of ``idx`` (params and
+    idx as described above). The near part's and the middle band's lists reach r_out + skin
+    only."""
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
-    part = int(g[6])
-    r_in, r_out, r_in2, r_out2 = g[7], g[8], g[11], g[12]
+    r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
+    part = idx[0, 0]
     n = x.shape[0]
     r_pair = r_out if part == PART_NEAR or part == PART_MID else rc  # none contribute beyond
     if not neighbors.ensure(x, box, r_pair, skin, iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     e_shift, f_shift, self_energy = _dsf_constants(alpha, rc, ke, params, n)
-    rc2 = r_pair * r_pair
     skip2 = -1.0  # pairs closer than this contribute nothing
     if part == PART_FAR:
         skip2 = r_in * r_in
     elif part == PART_MID:
         skip2 = r_in2 * r_in2
     energy = self_energy if part == PART_ALL or part == PART_FAR else 0.0
-    for r in range(n):
-        i = iwork[order0 + r]
-        qi = ke * params[1 + i, 0]
-        ei = params[1 + i, 1]
-        si = params[1 + i, 2]
-        fxi = 0.0
-        fyi = 0.0
-        fzi = 0.0
-        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
-            j = iwork[nb0 + q]
-            dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-            dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-            dz = minimum_image(x[i, 2] - x[j, 2], box[2])
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 < rc2 and r2 > skip2:
-                e, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
-                                 si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-                e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
-                energy += e
-                fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
-        add_force(forces, i, fxi, fyi, fzi)
+    consts = (ke, r_pair * r_pair, skip2, rc, alpha, e_shift, f_shift, part, r_in, r_out, r_in2,
+              r_out2)
+    energy += pair_rows(_atom_row, _atom_pair, consts, x, box, params, iwork, off0, order0, nb0,
+                        0, n, forces)
     energy += _pairs14(part, False, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in,
                        r_out, r_in2, r_out2, forces)
     return energy
@@ -528,14 +539,6 @@ class NonBonded(PairPotential):
                             f"{gr[pair[0]]} but interact; a split by groups needs every pair "
                             "inside a group excluded (or 1-4)")
 
-    def grow(self, iwork, fwork):
-        if self.groups is None:
-            return super().grow(iwork, fwork)
-        return neighbors.grow(iwork, int(fwork[-1])), fwork
-
-    def list_particles(self, fresh_fwork):
-        return len(fresh_fwork) // 3 if self.groups is None else int(fresh_fwork[-1])
-
     def validate(self, particles, n_atoms, box, where):
         if len(self.charges) != n_atoms:
             raise InputError(f"{where}: {type(self).__name__} has {len(self.charges)} charges "
@@ -564,42 +567,40 @@ class NonBonded(PairPotential):
 
     def arrays(self, particles, positions, box):
         n = len(particles)
-        params = np.zeros((1 + n, 13))
+        params = np.zeros((1 + n, 10))
         r_in, r_out, r_in2, r_out2 = self._switches()
-        params[0, :9] = [self.cutoff, self.skin, self.alpha, COULOMB, self.scale14_lj,
-                         self.scale14_coulomb, self.PARTS[self.part], r_in, r_out]
-        params[0, 11:] = [r_in2, r_out2]
+        params[0] = [self.cutoff, self.skin, self.alpha, COULOMB, self.scale14_lj,
+                     self.scale14_coulomb, r_in, r_out, r_in2, r_out2]
         params[1:, 0] = self.charges[particles]
         params[1:, 1] = np.sqrt(self.epsilon[particles])
         params[1:, 2] = 0.5 * self.sigma[particles]
+        header = np.array([[self.PARTS[self.part], 0]], np.int64)
+        pairs14 = to_local(self.pairs14, particles) if len(self.pairs14) else \
+            np.zeros((0, 2), np.int64)
         x = positions[particles]
         if self.groups is None:
             r_list = (self.cutoff if self.part in ("all", "far") else r_out) + self.skin
             iwork, fwork = neighbors.allocate(x, box, r_list, self.exclusion_csr(particles))
-        else:
-            centre = to_local(self.groups[particles], particles)
-            params[1:, 3] = centre
-            heads = np.unique(centre)  # group c's centre atom, c = 0..m-1
-            m = len(heads)
-            params[0, 10] = m
-            params[1:1 + m, 5] = heads
-            chain = np.full(n, -1, np.int64)  # each group: its centre, then the others
-            last = heads.copy()
-            group = np.searchsorted(heads, centre)
-            for a in np.flatnonzero(centre != np.arange(n)):
-                chain[last[group[a]]] = a
-                last[group[a]] = a
-            params[1:, 4] = chain
-            _, reach = _group_offsets(np.ascontiguousarray(x, dtype=np.float64),
-                                      np.asarray(box, dtype=np.float64), params,
-                                      np.empty((n, 3)), self.cutoff)
-            r_list = r_out if self.part != "far" else \
-                self.cutoff + 2.0 * (reach + REACH_MARGIN)
-            iwork, fwork = neighbors.allocate(x[heads], box, r_list + self.skin)
-            fwork = np.concatenate([fwork, np.zeros(3 * m + 3 * n), [reach, m]])
-        idx = to_local(self.pairs14, particles) if len(self.pairs14) else \
-            np.zeros((0, 2), np.int64)
-        return idx, params, iwork, fwork
+            return np.concatenate([header, pairs14]), params, iwork, fwork
+        centre = to_local(self.groups[particles], particles)
+        heads = np.unique(centre)  # group c's centre atom, c = 0..m-1
+        m = len(heads)
+        header[0, 1] = m
+        chain = np.full(n, -1, np.int64)  # each group: its centre, then the others
+        last = heads.copy()
+        group = np.searchsorted(heads, centre)
+        for a in np.flatnonzero(centre != np.arange(n)):
+            chain[last[group[a]]] = a
+            last[group[a]] = a
+        idx = np.concatenate([header, np.column_stack([centre, chain]),
+                              np.column_stack([heads, np.full(m, -1)]), pairs14])
+        idx = np.ascontiguousarray(idx, dtype=np.int64)
+        _, reach = _group_offsets(np.ascontiguousarray(x, dtype=np.float64),
+                                  np.asarray(box, dtype=np.float64), idx, np.empty((n, 3)),
+                                  self.cutoff)
+        r_list = r_out if self.part != "far" else self.cutoff + 2.0 * (reach + REACH_MARGIN)
+        iwork, fwork = neighbors.allocate(x[heads], box, r_list + self.skin)
+        return idx, params, iwork, np.concatenate([fwork, np.zeros(3 * m + 3 * n), [reach]])
 
     def parameters(self):
         return {"charges": self.charges, "epsilon": self.epsilon, "sigma": self.sigma,

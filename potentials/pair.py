@@ -15,44 +15,77 @@ from numba import njit
 from . import neighbors
 from .base import Potential, flag, index_array, number, to_local
 from .errors import InputError
-from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, minimum_image, row_pair_force,
-                     taper)
+from .kernel import FASTMATH, KERNEL_SIGNATURE, taper
+from .pair_loop import pair_rows, same_row
 
-FORM_LJ = 0
-FORM_MORSE = 1
-FORM_LJ_MDF = 2  # LJ with the Mei-Davenport-Fernando taper (LAMMPS lj/mdf)
+#: Columns of a pair potential's integer row (its ``idx``, one row): how many thread blocks
+#: (1 unless ``threads``), and which share of how many (0 of 1 unless :meth:`shares`).
+I_THREADS, I_SHARE, I_SHARES = 0, 1, 2
 
 
 @njit(cache=True, inline="always")
-def _pair(form, r2, p):
-    """Energy (unshifted) and -dV/dr / r of one pair at squared distance r2."""
-    if form == FORM_LJ or form == FORM_LJ_MDF:
-        eps, sig = p[2], p[3]
-        sr2 = sig * sig / r2
-        sr6 = sr2 * sr2 * sr2
-        e = 4.0 * eps * (sr6 * sr6 - sr6)
-        fr = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
-        if form == FORM_LJ:
-            return e, fr
-        # tapered from r_m = p[4] to the cutoff; inside r_m the taper is exactly 1 without a
-        # branch on r_m, whose outcome is random in a liquid
-        r = math.sqrt(r2)
-        f, dfdr_over_r = taper(r, p[4], 1.0 / (p[0] - p[4]))
-        return e * f, fr * f - e * dfdr_over_r
-    d, alpha, r0 = p[2], p[3], p[4]
+def lj_pair_energy(r2, eps, sig):
+    """Lennard-Jones energy (unshifted) and -dV/dr / r at squared distance r2."""
+    sr2 = sig * sig / r2
+    sr6 = sr2 * sr2 * sr2
+    return 4.0 * eps * (sr6 * sr6 - sr6), 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
+
+
+@njit(cache=True, inline="always")
+def morse_pair_energy(r2, d, alpha, r0):
+    """Morse energy (unshifted) and -dV/dr / r at squared distance r2."""
     r = math.sqrt(r2)
     ex = math.exp(-alpha * (r - r0))
     return d * (ex * ex - 2.0 * ex), 2.0 * alpha * d * (ex * ex - ex) / r
 
 
+# The pair functions of potentials.pair_loop.pair_rows. Their constants c (pair_consts): cutoff
+# squared, the energy at the cutoff, the three parameters of the params row, the cutoff. Every
+# listed pair is evaluated and the ones beyond the cutoff masked to zero (a select, not a
+# branch): in a liquid about 30% of list pairs lie in the skin, at random, and the mispredicted
+# branch cost more than the wasted arithmetic (benchmarks/README.md, "What made the difference").
+
 @njit(cache=True, inline="always")
-def _share_rows(p, iwork, off0, n):
-    """The list rows of share p[7] of p[8] (all rows when p[8] == 1): blocks of about equal
-    pair counts, so shares get equal work."""
-    count = int(p[8])
+def _masked(c, r2, e, fr):
+    inside = r2 < c[0]
+    return ((e - c[1]) if inside else 0.0), (fr if inside else 0.0)
+
+
+@njit(cache=True, inline="always")
+def _lj_pair(c, params, j, r2):
+    e, fr = lj_pair_energy(r2, c[2], c[3])
+    return _masked(c, r2, e, fr)
+
+
+@njit(cache=True, inline="always")
+def _lj_mdf_pair(c, params, j, r2):
+    """LJ tapered from r_m = c[4] to the cutoff; inside r_m the taper is exactly 1 without a
+    branch on r_m, whose outcome is random in a liquid."""
+    e, fr = lj_pair_energy(r2, c[2], c[3])
+    f, dfdr_over_r = taper(math.sqrt(r2), c[4], 1.0 / (c[5] - c[4]))
+    return _masked(c, r2, e * f, fr * f - e * dfdr_over_r)
+
+
+@njit(cache=True, inline="always")
+def _morse_pair(c, params, j, r2):
+    e, fr = morse_pair_energy(r2, c[2], c[3], c[4])
+    return _masked(c, r2, e, fr)
+
+
+@njit(cache=True, inline="always")
+def pair_consts(p):
+    """The pair functions' constants from a params row [cutoff, skin, p1, p2, p3, shift]."""
+    return (p[0] * p[0], p[5], p[2], p[3], p[4], p[0])
+
+
+@njit(cache=True, inline="always")
+def _share_rows(settings, iwork, off0, n):
+    """The list rows of share ``settings[I_SHARE]`` of ``settings[I_SHARES]`` (all rows for one
+    share): blocks of about equal pair counts, so shares get equal work."""
+    count = settings[I_SHARES]
     if count <= 1:
         return 0, n
-    s = int(p[7])
+    s = settings[I_SHARE]
     off = iwork[off0:off0 + n + 1]
     total = off[n]
     lo = np.searchsorted(off, s * total // count) if s > 0 else 0
@@ -61,73 +94,40 @@ def _share_rows(p, iwork, off0, n):
 
 
 @njit(cache=True, inline="always")
-def _pair_energy_forces(form, x, box, params, iwork, fwork, forces):
+def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces):
     p = params[0]
     n = x.shape[0]
     if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
-    r0, r1 = _share_rows(p, iwork, off0, n)
-    return _pair_rows(form, x, box, p, iwork, off0, order0, nb0, r0, r1, forces)
-
-
-@njit(cache=True, inline="always")
-def _pair_rows(form, x, box, p, iwork, off0, order0, nb0, r_start, r_stop, forces):
-    """Energy of list rows r_start..r_stop, adding their forces into ``forces``."""
-    rc = p[0]
-    shift = p[5]
-    rc2 = rc * rc
-    bx, by, bz = box[0], box[1], box[2]
-    energy = 0.0
-    for r in range(r_start, r_stop):
-        i = iwork[order0 + r]
-        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        fxi = 0.0
-        fyi = 0.0
-        fzi = 0.0
-        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
-            j = iwork[nb0 + q]
-            dx = minimum_image(xi - x[j, 0], bx)
-            dy = minimum_image(yi - x[j, 1], by)
-            dz = minimum_image(zi - x[j, 2], bz)
-            r2 = dx * dx + dy * dy + dz * dz
-            # every listed pair is evaluated and the ones beyond the cutoff masked to zero (a
-            # select, not a branch): in a liquid about 30% of list pairs lie in the skin, at
-            # random, and the mispredicted branch cost more than the wasted arithmetic (the same
-            # bits; benchmarks/README.md, "What made the difference")
-            e, fr = _pair(form, r2, p)
-            inside = r2 < rc2
-            energy += (e - shift) if inside else 0.0
-            fr = fr if inside else 0.0
-            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
-        add_force(forces, i, fxi, fyi, fzi)
-    return energy
+    r0, r1 = _share_rows(idx[0], iwork, off0, n)
+    return pair_rows(same_row, pair, pair_consts(p), x, box, params, iwork, off0, order0, nb0,
+                     r0, r1, forces)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
-    """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift, threads,
-    share, shares]."""
-    return _pair_energy_forces(FORM_LJ, x, box, params, iwork, fwork, forces)
+    """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift]; idx
+    row: [thread blocks, share, shares]."""
+    return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
-    """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0, threads, share,
-    shares]."""
-    return _pair_energy_forces(FORM_LJ_MDF, x, box, params, iwork, fwork, forces)
+    """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0]; idx as
+    :func:`lj_kernel`'s."""
+    return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def morse_kernel(x, box, idx, params, iwork, fwork, forces):
-    """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift, threads, share, shares]."""
-    return _pair_energy_forces(FORM_MORSE, x, box, params, iwork, fwork, forces)
+    """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift]; idx as
+    :func:`lj_kernel`'s."""
+    return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces)
 
 
-class PairPotential(Potential):
+class PairPotential(neighbors.ListWorkspace, Potential):
     """Common part of the cutoff pair potentials (cutoff, skin, neighbor workspace)."""
-
-    form = None
 
     threaded_kernel = None
 
@@ -150,16 +150,19 @@ class PairPotential(Potential):
         self.exclusions = index_array(ex, "exclusions", name, 2)
 
     def _row(self):
+        """[cutoff, skin, p1, p2, p3, energy at the cutoff]."""
         raise NotImplementedError
 
     def params_row(self):
-        """[cutoff, skin, p1, p2, p3, energy at the cutoff, threads, share, shares]."""
-        row = np.zeros(9)
-        row[:7] = self._row()
-        e, _ = _pair(self.form, self.cutoff ** 2, row)
-        row[5] = e
-        row[6] = numba.get_num_threads() if self.threads else 1
-        row[7], row[8] = self.share if self.share is not None else (0, 1)
+        """The kernel's float parameters, [cutoff, skin, p1, p2, p3, energy at the cutoff]."""
+        return np.asarray(self._row(), dtype=np.float64)
+
+    def settings_row(self):
+        """The kernel's integer settings (its ``idx``, one row): [thread blocks, share,
+        shares]."""
+        row = np.zeros(3, np.int64)
+        row[I_THREADS] = numba.get_num_threads() if self.threads else 1
+        row[I_SHARE], row[I_SHARES] = self.share if self.share is not None else (0, 1)
         return row
 
     def shares(self, n):
@@ -229,23 +232,7 @@ class PairPotential(Potential):
     def arrays(self, particles, positions, box):
         iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin,
                                           self.exclusion_csr(particles))
-        return np.zeros((0, 0), np.int64), self.params_row().reshape(1, -1), iwork, fwork
-
-    def grow(self, iwork, fwork):
-        return neighbors.grow(iwork, len(fwork) // 3), fwork
-
-    def list_particles(self, fresh_fwork):
-        """How many particles the neighbour list runs over (from a fresh float workspace)."""
-        return len(fresh_fwork) // 3
-
-    def check_workspace(self, iwork, fwork, fresh_iwork, fresh_fwork):
-        if len(fwork) != len(fresh_fwork) or not np.isfinite(fwork).all():
-            return "its float workspace does not fit this potential's"
-        return neighbors.check_list(iwork, self.list_particles(fresh_fwork), fresh_iwork)
-
-    def neighbor_builds(self, iwork):
-        """How many times the list in ``iwork`` has been built."""
-        return int(iwork[2])
+        return self.settings_row().reshape(1, -1), self.params_row().reshape(1, -1), iwork, fwork
 
 
 class LennardJones(PairPotential):
@@ -281,8 +268,6 @@ class LennardJones(PairPotential):
     >>> lj = LennardJones(epsilon=0.0104, sigma=3.40, cutoff=8.5)
     """
 
-    form = FORM_LJ
-
     def __init__(self, epsilon, sigma, cutoff, skin=None, exclusions=None, threads=False,
                  switch=None, share=None):
         self.epsilon = number(epsilon, "epsilon", "LennardJones", minimum=0.0, unit="eV")
@@ -295,12 +280,13 @@ class LennardJones(PairPotential):
             if self.switch >= self.cutoff:
                 raise InputError(f"LennardJones: switch {switch!r} must be below the cutoff "
                                  f"{self.cutoff}")
-            self.form = FORM_LJ_MDF
             self.kernel = lj_mdf_kernel_threads if self.threads else lj_mdf_kernel
 
     def _row(self):
-        return np.array([self.cutoff, self.skin, self.epsilon, self.sigma,
-                         0.0 if self.switch is None else self.switch, 0.0, 1.0])
+        shift = 0.0 if self.switch is not None else \
+            lj_pair_energy(self.cutoff ** 2, self.epsilon, self.sigma)[0]  # the taper ends at 0
+        return [self.cutoff, self.skin, self.epsilon, self.sigma,
+                0.0 if self.switch is None else self.switch, shift]
 
     def parameters(self):
         return {"epsilon": self.epsilon, "sigma": self.sigma, "cutoff": self.cutoff,
@@ -329,8 +315,6 @@ class Morse(PairPotential):
         As for :class:`LennardJones`.
     """
 
-    form = FORM_MORSE
-
     def __init__(self, D, alpha, r0, cutoff, skin=None, exclusions=None, threads=False,
                  share=None):
         self.D = number(D, "D", "Morse", minimum=0.0, unit="eV")
@@ -341,7 +325,8 @@ class Morse(PairPotential):
                          share)
 
     def _row(self):
-        return np.array([self.cutoff, self.skin, self.D, self.alpha, self.r0, 0.0, 1.0])
+        return [self.cutoff, self.skin, self.D, self.alpha, self.r0,
+                morse_pair_energy(self.cutoff ** 2, self.D, self.alpha, self.r0)[0]]
 
     def parameters(self):
         return {"D": self.D, "alpha": self.alpha, "r0": self.r0, "cutoff": self.cutoff,
@@ -364,56 +349,99 @@ def _share(share, owner):
     return (s, count)
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _pair_energy_forces_threads(form, x, box, params, iwork, fwork, forces):
-    """:func:`_pair_energy_forces` over threads: each thread owns a block of i and a private
-    force buffer (no shared writes: Numba does not detect prange races), then one reduction."""
+@njit(cache=True, inline="always")
+def threaded_blocks(x, box, idx, params, iwork, fwork):
+    """The set-up of a threaded pair kernel: the list (built on the threads), the share's rows
+    cut into blocks of equal pair counts, one per thread (``idx[0, I_THREADS]``, set from
+    numba.get_num_threads() in Python, so the kernel stays cacheable), and a private force
+    buffer per block (no shared writes: Numba does not detect prange races). Returns
+    (ok, off0, order0, nb0, starts, buffers, energies); ok is False when the list overflowed."""
     p = params[0]
     n = x.shape[0]
-    n_blocks = max(int(p[6]), 1)  # set from numba.get_num_threads() in Python (cacheable)
+    n_blocks = max(idx[0, I_THREADS], 1)
+    starts = np.zeros(n_blocks + 1, np.int64)
+    buffers = np.zeros((n_blocks, n, 3))
+    energies = np.zeros(n_blocks)
     if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork, n_blocks):
-        return 0.0
+        return False, 0, 0, 0, starts, buffers, energies
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
-    r0, r1 = _share_rows(p, iwork, off0, n)
-    # blocks of equal pair counts, so threads get equal work
+    r0, r1 = _share_rows(idx[0], iwork, off0, n)
     first = iwork[off0 + r0]
     total = iwork[off0 + r1] - first
-    starts = np.full(n_blocks + 1, r1, np.int64)
+    starts[:] = r1
     starts[0] = r0
     b = 1
     for r in range(r0, r1):
         if b < n_blocks and iwork[off0 + r] - first >= b * total // n_blocks:
             starts[b] = r
             b += 1
-    buffers = np.zeros((n_blocks, n, 3))
-    energies = np.zeros(n_blocks)
-    for t in numba.prange(n_blocks):
-        energies[t] = _pair_rows(form, x, box, p, iwork, off0, order0, nb0, starts[t],
-                                 starts[t + 1], buffers[t])
-    for i in numba.prange(n):
-        for t in range(n_blocks):
+    return True, off0, order0, nb0, starts, buffers, energies
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _sum_blocks(forces, buffers, energies):
+    """Add the blocks' force buffers into ``forces``; the total of their energies."""
+    for i in numba.prange(forces.shape[0]):
+        for t in range(buffers.shape[0]):
             forces[i, 0] += buffers[t, i, 0]
             forces[i, 1] += buffers[t, i, 1]
             forces[i, 2] += buffers[t, i, 2]
     return energies.sum()
 
 
+# One parallel loop over the blocks per pair function: it names its pair function itself, as
+# Numba cannot cache a parallel function that is given one (potentials.pair_loop).
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+def _lj_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energies):
+    c = pair_consts(params[0])
+    for t in numba.prange(len(energies)):
+        energies[t] = pair_rows(same_row, _lj_pair, c, x, box, params, iwork, off0, order0, nb0,
+                                starts[t], starts[t + 1], buffers[t])
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+def _lj_mdf_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energies):
+    c = pair_consts(params[0])
+    for t in numba.prange(len(energies)):
+        energies[t] = pair_rows(same_row, _lj_mdf_pair, c, x, box, params, iwork, off0, order0,
+                                nb0, starts[t], starts[t + 1], buffers[t])
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+def _morse_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energies):
+    c = pair_consts(params[0])
+    for t in numba.prange(len(energies)):
+        energies[t] = pair_rows(same_row, _morse_pair, c, x, box, params, iwork, off0, order0,
+                                nb0, starts[t], starts[t + 1], buffers[t])
+
+
+@njit(cache=True, inline="always")
+def _threaded(blocks, x, box, idx, params, iwork, fwork, forces):
+    ok, off0, order0, nb0, starts, buffers, energies = threaded_blocks(x, box, idx, params,
+                                                                       iwork, fwork)
+    if not ok:
+        return 0.0
+    blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energies)
+    return _sum_blocks(forces, buffers, energies)
+
+
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def lj_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones on all Numba threads (``LennardJones(..., threads=True)``)."""
-    return _pair_energy_forces_threads(FORM_LJ, x, box, params, iwork, fwork, forces)
-
-
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def morse_kernel_threads(x, box, idx, params, iwork, fwork, forces):
-    """Morse on all Numba threads (``Morse(..., threads=True)``)."""
-    return _pair_energy_forces_threads(FORM_MORSE, x, box, params, iwork, fwork, forces)
+    return _threaded(_lj_blocks, x, box, idx, params, iwork, fwork, forces)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def lj_mdf_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Tapered Lennard-Jones on all Numba threads."""
-    return _pair_energy_forces_threads(FORM_LJ_MDF, x, box, params, iwork, fwork, forces)
+    return _threaded(_lj_mdf_blocks, x, box, idx, params, iwork, fwork, forces)
+
+
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def morse_kernel_threads(x, box, idx, params, iwork, fwork, forces):
+    """Morse on all Numba threads (``Morse(..., threads=True)``)."""
+    return _threaded(_morse_blocks, x, box, idx, params, iwork, fwork, forces)
 
 
 LennardJones.threaded_kernel = staticmethod(lj_kernel_threads)

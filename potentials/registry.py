@@ -1,5 +1,7 @@
 """The built-in potentials, one spec each: where the class lives, which kernels it runs, the
-columns of its parameter rows, and whether the event loop calls its kernel directly.
+columns of its float parameter rows (``params``) and of its integer rows (``idx``), and whether
+the event loop calls its kernel directly. Integers (indices, counts, flags) ride in ``idx``,
+never in ``params``.
 
 This table is the one place a built-in potential is registered. From it come
 :data:`potentials.REGISTRY` (checkpoints and configs rebuild potentials by class name), each
@@ -19,31 +21,36 @@ class Spec(NamedTuple):
 
     module: str  #: the submodule of ``potentials`` defining the class and its kernels
     kernels: tuple  #: kernel names in that module, the default first (variants: threads...)
-    columns: tuple  #: the columns of a parameter row, in order
+    columns: tuple  #: the columns of a float parameter row, in order
     rows: str = "one"  #: "one" row in all, "per term", or "header + per particle"
+    integers: tuple = ()  #: the columns of an integer row (idx), in order
+    integer_rows: str = "per term"  #: "per term", "one" (settings) or a layout
     direct: bool = False  #: the event loop calls the default kernel directly
 
 
-_PAIR = ("cutoff", "skin", "p1", "p2", "p3", "energy at the cutoff", "threads", "share",
-         "shares")
-_NONBONDED = ("header: cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, part, r_in, "
-              "r_out, -, groups m, r_in2, r_out2",
-              "per particle: q, sqrt(eps), sigma / 2, centre, next in group, centre of group")
+_PAIR = ("cutoff", "skin", "p1", "p2", "p3", "energy at the cutoff")
+_PAIR_INTEGERS = ("thread blocks", "share", "shares")
+_NONBONDED = ("header: cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, r_in, r_out, "
+              "r_in2, r_out2", "per particle: q, sqrt(eps), sigma / 2")
+_NONBONDED_INTEGERS = ("header: part, groups m", "with groups, per particle: centre, next in "
+                       "group; per group: centre, -1", "per 1-4 pair: i, j")
+_NONBONDED_LAYOUT = "header, (per particle, per group,) per 1-4 pair"
 
 SPECS = {
     "HarmonicBond": Spec("bonded", ("harmonic_bond_kernel",), ("k", "r0"), "per term",
-                         direct=True),
+                         ("i", "j"), direct=True),
     "HarmonicAngle": Spec("bonded", ("harmonic_angle_kernel",), ("k", "theta0"), "per term",
-                          direct=True),
-    "Dihedral": Spec("bonded", ("periodic_torsion_kernel",), ("k", "n", "phi0"), "per term",
-                     direct=True),
+                          ("i", "j", "k"), direct=True),
+    "Dihedral": Spec("bonded", ("periodic_torsion_kernel",), ("k", "phi0"), "per term",
+                     ("i", "j", "k", "l", "n"), direct=True),
     "LennardJones": Spec("pair", ("lj_kernel", "lj_kernel_threads", "lj_mdf_kernel",
-                                  "lj_mdf_kernel_threads"), _PAIR),
-    "Morse": Spec("pair", ("morse_kernel", "morse_kernel_threads"), _PAIR),
+                                  "lj_mdf_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS, "one"),
+    "Morse": Spec("pair", ("morse_kernel", "morse_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS,
+                  "one"),
     "NonBonded": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
-                      "header + per particle"),
+                      "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT),
     "DSFCoulomb": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
-                       "header + per particle"),
+                       "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT),
     "UniformField": Spec("field", ("uniform_field_kernel",), ("fx", "fy", "fz"),
                          "one or per particle"),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),

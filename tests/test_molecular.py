@@ -274,13 +274,13 @@ def test_the_far_centres_list_reaches_farther_when_an_atom_strays(water):
     idx, params, iw, fw = far.kernel_arrays(np.arange(len(x)), x, box)
     forces = np.zeros_like(x)
     far.kernel(x, box, idx, params, iw, fw, forces)
-    reach, builds = fw[-2], iw[2]
+    reach, builds = fw[-1], iw[2]
     stretched = x.copy()
     bond = stretched[1] - stretched[0]
     stretched[1] = stretched[0] + bond * (reach + 2 * REACH_MARGIN) / np.linalg.norm(bond)
     forces[:] = 0.0
     e = far.kernel(stretched, box, idx, params, iw, fw, forces)
-    assert iw[2] == builds + 1 and fw[-2] > reach + REACH_MARGIN
+    assert iw[2] == builds + 1 and fw[-1] > reach + REACH_MARGIN
     e_fresh, f_fresh = far.evaluate(stretched, box)
     assert np.isclose(e, e_fresh, rtol=1e-13) and np.allclose(forces, f_fresh, atol=1e-13)
 

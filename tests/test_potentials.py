@@ -8,6 +8,7 @@ from ase import Atoms, units
 from avimd import InputError, Simulation, Subsystem
 from potentials import (COULOMB, REGISTRY, Dihedral, DSFCoulomb, HarmonicAngle, HarmonicBond,
                         LennardJones, Morse, NonBonded, UniformField, neighbors)
+from potentials.pair import I_THREADS
 
 from reference import (angle_energy, bond_energy_forces, dihedral_energy, lj_energy_forces,
                        morse_energy_forces, nonbonded_energy, numerical_forces)
@@ -230,7 +231,7 @@ def test_threaded_pair_kernels_agree_with_serial(cls, args, blocks):
     e0, f0 = evaluate(serial, x, box)
     p = np.arange(len(x))
     idx, params, iw, fw = threaded.kernel_arrays(p, x, box)
-    params[0, 6] = blocks  # force several blocks, whatever the machine's thread count
+    idx[0, I_THREADS] = blocks  # force several blocks, whatever the machine's thread count
     f1 = np.zeros_like(x)
     e1 = threaded.kernel(np.ascontiguousarray(x), box, idx, params, iw, fw, f1)
     assert np.isclose(e1, e0, rtol=1e-13)
@@ -347,7 +348,7 @@ def test_shares_split_the_pairs_exactly(cls, args, count, threads):
     e, f, pairs = [], [], []
     for s in shares:
         idx, params, _, _ = s.kernel_arrays(p, x, box)
-        params[0, 6] = 2 if threads else 1  # two blocks, whatever the machine's thread count
+        idx[0, I_THREADS] = 2 if threads else 1  # two blocks, whatever the thread count
         fs = np.zeros_like(x)
         e.append(s.kernel(np.ascontiguousarray(x), box, idx, params, iw, fw, fs))
         f.append(fs)
@@ -431,9 +432,12 @@ def test_the_registry_is_the_one_place_a_potential_is_registered():
         spec = registry.SPECS[name]
         assert REGISTRY[name].kernel is registry.kernel(name)
         assert pot.kernel in [registry.kernel(name, k) for k in spec.kernels]
-        _, params, _, _ = pot.kernel_arrays(np.arange(14), random_positions(), BOX)
+        idx, params, _, _ = pot.kernel_arrays(np.arange(14), random_positions(), BOX)
         if spec.rows in ("one", "per term"):
             assert params.shape[1] == len(spec.columns), name
+        if spec.integer_rows in ("one", "per term"):
+            assert idx.shape[1] == len(spec.integers), name
+        assert params.dtype == np.float64 and idx.dtype == np.int64
 
     class Stiffer(HarmonicBond):
         pass

@@ -1,0 +1,77 @@
+"""The loops over a Verlet list's pairs, written once for every kernel that walks a list.
+
+A kernel supplies what one pair does, these functions the walk (rows in the list's cell order,
+minimum-image separations, forces summed per row and written to the row's atom once):
+
+* :func:`pair_rows` sums a conservative pair energy and adds its central forces. The kernel
+  gives two functions, inlined into the loop:
+
+  - ``row(consts, params, i) -> ctx``: what the row's atom i brings (its charge...) together
+    with the kernel's constants, read once per row;
+  - ``pair(ctx, params, j, r2) -> (e, fr)``: the energy of the pair (i, j) at squared distance
+    r2 and fr = -dV/dr / r; (0.0, 0.0) for a listed pair out of range.
+
+  Used by :mod:`potentials.pair` (LJ, tapered LJ, Morse: one pair function each, serial or
+  threaded) and :mod:`potentials.nonbonded` (LJ + DSF Coulomb and its distance-split parts).
+* :func:`visit_pairs` calls ``visit(ctx, i, j, dx, dy, dz, r2) -> float`` on every listed
+  pair in the same order and sums what it returns: for updates that act on both atoms of a pair
+  at once, in sequence, as the pairwise thermostat's (:mod:`potentials.forcing`).
+
+The row and pair functions are compile-time arguments (Numba specialises the inlined loop for
+each), so a kernel pays no call per pair. Pass them from a cached kernel as globals; a parallel
+function must name them itself (Numba cannot cache a parallel function given a function
+argument), see :mod:`potentials.pair`'s threaded kernels.
+"""
+
+from numba import njit
+
+from .kernel import add_force, minimum_image, row_pair_force
+
+
+@njit(cache=True, inline="always")
+def same_row(consts, params, i):
+    """The ``row`` function of a potential whose pairs all share one parameter set."""
+    return consts
+
+
+@njit(cache=True, inline="always")
+def pair_rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop,
+              forces):
+    """Energy of list rows r_start..r_stop of the list in ``iwork`` (CSR row offsets at off0,
+    row order at order0, neighbours at nb0: :func:`potentials.neighbors.layout`), adding their
+    forces into ``forces``."""
+    bx, by, bz = box[0], box[1], box[2]
+    energy = 0.0
+    for r in range(r_start, r_stop):
+        i = iwork[order0 + r]
+        ctx = row(consts, params, i)
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        fxi = 0.0
+        fyi = 0.0
+        fzi = 0.0
+        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
+            j = iwork[nb0 + q]
+            dx = minimum_image(xi - x[j, 0], bx)
+            dy = minimum_image(yi - x[j, 1], by)
+            dz = minimum_image(zi - x[j, 2], bz)
+            e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+            energy += e
+            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+        add_force(forces, i, fxi, fyi, fzi)
+    return energy
+
+
+@njit(cache=True, inline="always")
+def visit_pairs(visit, ctx, x, box, iwork, off0, order0, nb0, n):
+    """Sum of ``visit(ctx, i, j, dx, dy, dz, r2)`` over every pair of the list's n rows, in
+    list order, (dx, dy, dz) = x_i - x_j under the minimum image."""
+    total = 0.0
+    for r in range(n):
+        i = iwork[order0 + r]
+        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
+            j = iwork[nb0 + q]
+            dx = minimum_image(x[i, 0] - x[j, 0], box[0])
+            dy = minimum_image(x[i, 1] - x[j, 1], box[1])
+            dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+            total += visit(ctx, i, j, dx, dy, dz, dx * dx + dy * dy + dz * dz)
+    return total
