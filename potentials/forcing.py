@@ -46,6 +46,7 @@ from numba import njit, types
 from . import neighbors
 from .base import Potential, number
 from .errors import InputError
+from .kernel import add_force
 from .noise import normal1, normal3
 from .pair_loop import visit_pairs
 
@@ -140,13 +141,9 @@ def _pair_ou(ctx, i, j, dx, dy, dz, r2):
     lo, hi = (i, j) if i < j else (j, i)
     du = (a - 1.0) * u + s * normal1(key, tick, lo * n + hi)
     dp = du / mu_inv  # the impulse on i along e [amu Å / ASE time]; -dp on j
-    ci, cj = dp * inv_m[i], dp * inv_m[j]
-    v[i, 0] += ci * ex
-    v[i, 1] += ci * ey
-    v[i, 2] += ci * ez
-    v[j, 0] -= cj * ex
-    v[j, 1] -= cj * ey
-    v[j, 2] -= cj * ez
+    ci, cj = dp * inv_m[i], -dp * inv_m[j]
+    add_force(v, i, ci * ex, ci * ey, ci * ez)  # the impulses' velocity changes
+    add_force(v, j, cj * ex, cj * ey, cj * ez)
     return dp * u + 0.5 * dp * dp * mu_inv
 
 
