@@ -233,6 +233,30 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
 
 
 @njit(cache=True, inline="always")
+def first_kernels(kernels):
+    """The table's first four kernels (the first repeated where there are fewer), taken once
+    per call into locals: a fetch from the typed List per event costs more than a direct
+    kernel call, and a List handed to an inlined function costs a reference count per event
+    (benchmarks/README.md, "Design measurements")."""
+    n = len(kernels)  # >= 1 (Simulation adds potentials.kernel.null_kernel if needed)
+    k0 = kernels[0]
+    return (k0, kernels[1] if n > 1 else k0, kernels[2] if n > 2 else k0,
+            kernels[3] if n > 3 else k0)
+
+
+@njit(cache=True, inline="always")
+def first_kernel(kind, k0, k1, k2, k3):
+    """Kernel ``kind`` (< 4) of :func:`first_kernels`' locals."""
+    if kind == 0:
+        return k0
+    if kind == 1:
+        return k1
+    if kind == 2:
+        return k2
+    return k3
+
+
+@njit(cache=True, inline="always")
 def force_and_kick(kernel, code, pk, wk, v, inv_m, j, xl, fl, n, last_e, last_f, k, t, t_keep):
     """Steps 2 and 3 of an event of a force subsystem k at time t, its particles drifted into
     xl[:n]: F = -dV_K/dx (the kernel, or a built-in one called directly when ``code`` > 0),
@@ -323,13 +347,7 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
     head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
     inv_width = queue.inv_width[0]
     cursor = queue.cursor
-    # the first kernels live in locals: a fetch from the typed List per event costs more than
-    # a direct kernel call (benchmarks/README.md, "Design measurements")
-    n_kernels = len(kernels)  # >= 1 (Simulation adds potentials.kernel.null_kernel if needed)
-    k0 = kernels[0]
-    k1 = kernels[1] if n_kernels > 1 else k0
-    k2 = kernels[2] if n_kernels > 2 else k0
-    k3 = kernels[3] if n_kernels > 3 else k0
+    k0, k1, k2, k3 = first_kernels(kernels)
     done = 0
     while done < max_events:
         k, b = peek(head, next_t, inv_width, cursor[0])
@@ -346,16 +364,7 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
         if far >= 0:
             status, bad = RUNAWAY, far
         elif kind >= 0:
-            if kind == 0:  # (picked here: a typed List passed to an inlined function costs a
-                kernel = k0  # reference count per event, benchmarks/README.md)
-            elif kind == 1:
-                kernel = k1
-            elif kind == 2:
-                kernel = k2
-            elif kind == 3:
-                kernel = k3
-            else:
-                kernel = kernels[kind]
+            kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernels[kind]
             status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl, n,
                                          last_e, last_f, k, t, t_keep)
         else:
@@ -384,11 +393,7 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
     head, tail, nxt = borrow(queue.head), borrow(queue.tail), borrow(queue.nxt)
     inv_width = queue.inv_width[0]
     cursor = queue.cursor
-    n_kernels = len(kernels)
-    k0 = kernels[0]
-    k1 = kernels[1] if n_kernels > 1 else k0
-    k2 = kernels[2] if n_kernels > 2 else k0
-    k3 = kernels[3] if n_kernels > 3 else k0
+    k0, k1, k2, k3 = first_kernels(kernels)
     x_flat, v_flat = x.reshape(-1), v.reshape(-1)
     # the next two events, found during the previous one
     k_next, b_next, k_after, b_after = -1, 0, -1, 0
@@ -426,16 +431,7 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
         if far >= 0:
             status, bad = RUNAWAY, far
         elif kind >= 0:
-            if kind == 0:  # (picked here: a typed List passed to an inlined function costs a
-                kernel = k0  # reference count per event, benchmarks/README.md)
-            elif kind == 1:
-                kernel = k1
-            elif kind == 2:
-                kernel = k2
-            elif kind == 3:
-                kernel = k3
-            else:
-                kernel = kernels[kind]
+            kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernels[kind]
             status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl, n,
                                          last_e, last_f, k, t, t_keep)
         else:
