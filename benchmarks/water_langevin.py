@@ -23,10 +23,17 @@ Plans (steps in fs; evaluations per ps in brackets in the table):
 
 Printed per plan: wall time of the sampled part, mean temperature, mean and standard deviation
 of the potential energy per molecule (standard errors from 10 blocks), its difference from the
-reference plan's in combined standard errors, and the RMS difference of the O-O g(r) (0-8.5 Å,
-0.1 Å bins) from OpenMM's (from the reference plan's without OpenMM).
+reference plan's (with ``--middle-fs``, OpenMM's) in combined standard errors, and the RMS
+difference of the O-O g(r) (0-8.5 Å, 0.1 Å bins) from OpenMM's (from the reference plan's
+without OpenMM). ``--json PATH`` also writes the rows.
 
-    python benchmarks/water_langevin.py [--molecules 216] [--ps 20] [--no-openmm] [--plans WORD...]
+    python benchmarks/water_langevin.py [--molecules 216] [--ps 20] [--no-openmm]
+                                        [--plans WORD...] [--json PATH]
+    python benchmarks/water_langevin.py --middle-fs 1 --molecules 64 --cutoff 6 --ps 40
+
+With ``--middle-fs H`` it runs one plan instead, every force and Langevin on the one step H, the
+BAOAB of OpenMM's ``LangevinMiddleIntegrator``, against that integrator at the same state point
+(the same stationary distribution, the same step's bias: the averages must agree).
 
 OpenMM has no DSF Coulomb: its CustomNonbondedForce (a compiled expression with erfc) on the CPU
 platform is far slower than its native NonbondedForce, so its wall time here says nothing about
@@ -34,6 +41,7 @@ OpenMM's speed on its own force field; the averages are what this comparison is 
 """
 
 import argparse
+import json
 import math
 import os
 import time
@@ -150,12 +158,19 @@ def openmm_system(atoms):
     return system, self_energy
 
 
-def openmm_plan(atoms, duration_ps, every_fs, seed=2):
+def openmm_plan(atoms, duration_ps, every_fs, seed=2, middle_fs=None):
+    """OpenMM's MTSLangevinIntegrator (2 fs, bonded forces 8 times per step), or with
+    ``middle_fs`` its LangevinMiddleIntegrator on that one step."""
     import openmm
     from openmm.mtsintegrator import MTSLangevinIntegrator
 
     system, self_energy = openmm_system(atoms)
-    integ = MTSLangevinIntegrator(TEMP, FRICTION_PS, 0.002, [(0, 1), (1, 8)])
+    if middle_fs is None:
+        integ = MTSLangevinIntegrator(TEMP, FRICTION_PS, 0.002, [(0, 1), (1, 8)])
+        step_fs = 2.0
+    else:
+        integ = openmm.LangevinMiddleIntegrator(TEMP, FRICTION_PS, middle_fs / 1000)
+        step_fs = middle_fs
     integ.setRandomNumberSeed(seed)
     ctx = openmm.Context(system, integ, openmm.Platform.getPlatformByName("CPU"),
                          {"Threads": "1"})
@@ -169,7 +184,7 @@ def openmm_plan(atoms, duration_ps, every_fs, seed=2):
           f"{e_peer:.6f} eV (relative difference {e_peer / ours.potential_energy() - 1:.1e}, "
           "OpenMM's CPU platform sums in single precision)")
     n_mol = len(atoms) // 3
-    per = int(round(every_fs / 2.0))
+    per = int(round(every_fs / step_fs))
     ts, pes, frames = [], [], []
     wall = 0.0
     for _ in range(int(round(duration_ps * 1000 / every_fs))):
@@ -181,7 +196,8 @@ def openmm_plan(atoms, duration_ps, every_fs, seed=2):
                   (3 * len(atoms) * units.kB))
         pes.append((st.getPotentialEnergy().value_in_unit(kj) / EV + self_energy) / n_mol)
         frames.append(np.array(st.getPositions(asNumpy=True)._value) * 10)
-    evals = {"nonbonded": 500.0, "bonds+angles": 4000.0}
+    per_ps = 1000.0 / step_fs
+    evals = {"nonbonded": per_ps, "bonds+angles": per_ps * (8 if middle_fs is None else 1)}
     return wall, np.array(ts), np.array(pes), frames, evals
 
 
@@ -194,6 +210,10 @@ def main():
     ap.add_argument("--cutoff", type=float, default=9.0, help="[Å] (a small box needs less)")
     ap.add_argument("--plans", nargs="+", metavar="WORD",
                     help="only the avimd plans whose names contain one of these words")
+    ap.add_argument("--middle-fs", type=float, metavar="H",
+                    help="instead of the MTS plans: every force and Langevin on one step H "
+                         "[fs] against OpenMM's LangevinMiddleIntegrator (both BAOAB)")
+    ap.add_argument("--json", metavar="PATH", help="also write the table's rows to PATH")
     ap.add_argument("--no-openmm", action="store_true",
                     help="avimd plans only (the g(r) reference is then the reference plan)")
     args = ap.parse_args()
@@ -214,10 +234,14 @@ def main():
           f"sampled every {args.every_fs:g} fs per plan after {args.equil_ps:g} ps of common "
           "equilibration")
     rows = []
+    middle = args.middle_fs
     try:
         if not args.no_openmm:
-            wall, ts, pes, frames, evals = openmm_plan(start, args.ps, args.every_fs)
-            rows.append(("OpenMM MTSLangevin 2/0.25", wall, ts, pes, frames, evals))
+            wall, ts, pes, frames, evals = openmm_plan(start, args.ps, args.every_fs,
+                                                       middle_fs=middle)
+            name = "OpenMM MTSLangevin 2/0.25" if middle is None else \
+                f"OpenMM LangevinMiddle {middle:g}"
+            rows.append((name, wall, ts, pes, frames, evals))
     except ImportError:
         print("(openmm is not installed: its row is left out)")
     plans = [("avimd reference 0.25/0.25/0.5, Langevin 0.5",
@@ -238,14 +262,19 @@ def main():
               {"bonds": 0.25, "angles": 0.375, "near": 1.5, "far": 3.0}, 1.5)]
     if args.plans:
         plans = [p for p in plans if any(word in p[0] for word in args.plans)]
+    if middle is not None:  # one step for every force, Langevin at its middle: BAOAB
+        plans = [(f"avimd one step {middle:g}, Langevin {middle:g}",
+                  dict.fromkeys(("bonds", "angles", "nonbonded"), middle), middle)]
     for name, dt, th in plans:
         wall, ts, pes, frames, evals, _ = avimd_plan(start, dt, th, args.ps, args.every_fs)
         rows.append((name, wall, ts, pes, frames, evals))
     ref = gr_oo(rows[0][4], box, oxygens)
-    small = [r for r in rows if "reference" in r[0]]
+    # the bias of <PE> against the small-step plan, or with --middle-fs against OpenMM's
+    small = [r for r in rows if "reference" in r[0] or (middle is not None and "OpenMM" in r[0])]
     pe_ref = (small[0][3].mean(), block_se(small[0][3])) if small else None
     print(f"{'plan':<44} {'wall s':>7} {'T [K]':>15} {'<PE> [eV/molecule]':>22} "
           f"{'std PE':>8} {'vs ref [sigma]':>14} {'g(r) RMS diff':>13}  evaluations per ps")
+    table = []
     for name, wall, ts, pes, frames, evals in rows:
         g = gr_oo(frames, box, oxygens)
         diff = float(np.sqrt(np.mean((g - ref) ** 2)))
@@ -257,6 +286,12 @@ def main():
         print(f"{name:<44} {wall:7.1f} {ts.mean():8.2f} +- {block_se(ts):4.2f} "
               f"{pes.mean():12.5f} +- {block_se(pes):.5f} {pes.std():8.5f} {bias:>18} "
               f"{diff:13.4f}  {ev}")
+        table.append({"plan": name, "wall_s": wall, "T_K": ts.mean(), "T_se": block_se(ts),
+                      "pe": pes.mean(), "pe_se": block_se(pes), "pe_std": pes.std(),
+                      "gr_rms_diff": diff, "evaluations_per_ps": evals})
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(table, f, indent=1)
 
 
 if __name__ == "__main__":

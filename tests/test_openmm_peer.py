@@ -130,3 +130,29 @@ def test_langevin_lj_liquid_matches_openmm_langevin_middle_averages():
     assert abs(e1 - e2) < 4 * np.hypot(de1, de2), (e1, de1, e2, de2)
     for t, dt in ((t1, dt1), (t2, dt2)):
         assert abs(t - temp) < 4 * dt + 0.01 * temp, (t, dt)
+
+
+def test_langevin_water_matches_openmm_langevin_middle_averages(tmp_path):
+    """SPC/Fw water (32 molecules, DSF Coulomb): bonds, angles and non-bonded on one step with
+    avimd.Langevin at its middle, against OpenMM's LangevinMiddleIntegrator on that step from
+    the same equilibrated start (benchmarks/water_langevin.py --middle-fs, the same potential in
+    OpenMM): mean temperature and potential energy agree within statistical error."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / "water_langevin.py"
+    out = tmp_path / "rows.json"
+    subprocess.run([sys.executable, str(script), "--middle-fs", "1", "--molecules", "32",
+                    "--cutoff", "4.5", "--ps", "20", "--equil-ps", "5", "--json", str(out)],
+                   check=True, capture_output=True, text=True,
+                   env=dict(os.environ, NUMBA_NUM_THREADS="1"))
+    peer, ours = json.loads(out.read_text())
+    assert peer["plan"].startswith("OpenMM") and ours["plan"].startswith("avimd one step")
+    assert max(peer["pe_se"], ours["pe_se"]) < 0.005  # eV/molecule: sharp enough to test
+    assert abs(ours["pe"] - peer["pe"]) < 4 * np.hypot(ours["pe_se"], peer["pe_se"]), (ours, peer)
+    assert abs(ours["T_K"] - peer["T_K"]) < 4 * np.hypot(ours["T_se"], peer["T_se"]), (ours, peer)
+    for row in (ours, peer):
+        assert abs(row["T_K"] - 300.0) < 4 * row["T_se"] + 3.0, row
