@@ -18,6 +18,10 @@ Plans (steps in fs; evaluations per ps in brackets in the table):
 * avimd AVI: bonds 0.25, angles 0.3, nonbonded 2.25, Langevin 2.25 (11% fewer non-bonded
   evaluations), and bonds 0.25, angles 0.375, nonbonded 2.5, Langevin 2.5 (20% fewer): not
   nested (the angle step divides neither the bond's multiple nor the non-bonded step);
+* avimd AVI 0.3/0.45/2: the nested plan's non-bonded step, the bonded steps not dividing it
+  (bonds 0.3, angles 0.45; 17% and 44% fewer bonded evaluations);
+* avimd nested split: bonds 0.25, angles 0.25, the non-bonded part split by molecule at
+  4-5.5 Å, near 2 and far 4, Langevin 2 (r-RESPA's own distance split);
 * avimd AVI split: bonds 0.25, angles 0.375, the non-bonded part split by molecule at 4-5.5 Å,
   near 2 and far 2.5, 3 or 3.5 with Langevin 2, or near 1.5 and far 3 with Langevin 1.5.
 
@@ -252,6 +256,10 @@ def main():
               {"bonds": 0.25, "angles": 0.3, "nonbonded": 2.25}, 2.25),
              ("avimd AVI 0.25/0.375/2.5, Langevin 2.5",
               {"bonds": 0.25, "angles": 0.375, "nonbonded": 2.5}, 2.5),
+             ("avimd AVI 0.3/0.45/2, Langevin 2",
+              {"bonds": 0.3, "angles": 0.45, "nonbonded": 2.0}, 2.0),
+             ("avimd nested split 0.25/0.25/near 2/far 4",
+              {"bonds": 0.25, "angles": 0.25, "near": 2.0, "far": 4.0}, 2.0),
              ("avimd AVI split 0.25/0.375/near 2/far 2.5",
               {"bonds": 0.25, "angles": 0.375, "near": 2.0, "far": 2.5}, 2.0),
              ("avimd AVI split 0.25/0.375/near 2/far 3",
