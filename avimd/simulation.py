@@ -682,6 +682,37 @@ class Simulation:
         dof = 3 * int((~self.fixed).sum())
         return 2.0 * ke / (dof * units.kB) if dof else 0.0 * ke
 
+    def thermostat_temperature(self, name=None):
+        """Kinetic temperature [K] of a Langevin thermostat's particles right after its last
+        event, 2 KE / (3 N k_B) over its N particles not frozen: the velocities the exact OU
+        update leaves, BAOAB's midpoint ones, which OpenMM's LangevinMiddleIntegrator reports.
+
+        For a harmonic mode these are thermal at any stable step, while the synchronized
+        (full-step) velocities of :meth:`temperature` read (1 - h^2 w^2 / 4) of it: flexible
+        water under BAOAB at 1 fs reads about 9 K cold from its O-H stretches. ``name`` picks
+        the thermostat (needed when there are several). NaN before its first event and after
+        :meth:`set_state`."""
+        from potentials.forcing import OrnsteinUhlenbeck
+
+        baths = [k for k, s in enumerate(self.subsystems)
+                 if isinstance(s.potential, OrnsteinUhlenbeck)]
+        names = [self.names[k] for k in baths]
+        if not baths:
+            raise InputError("thermostat_temperature: no Langevin subsystem")
+        if name is None and len(baths) > 1:
+            raise InputError(f"thermostat_temperature: {len(baths)} Langevin subsystems "
+                             f"({', '.join(names)}); name one")
+        if name is not None and name not in names:
+            raise InputError(f"thermostat_temperature: no Langevin subsystem named {name!r} "
+                             f"(there are: {', '.join(names)})")
+        k = baths[0] if name is None else baths[names.index(name)]
+        _, fws = split_work(self._work)
+        ke = self.subsystems[k].potential.kinetic_energy_after_update(fws[k])
+        pk = self._packed
+        part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
+        dof = 3 * int((self._inv_m[part] > 0).sum())
+        return math.nan if ke is None or dof == 0 else 2.0 * ke / (dof * units.kB)
+
     def total_energy(self):
         """Kinetic plus potential energy [eV] at ``time``."""
         return self.kinetic_energy() + self.potential_energy()

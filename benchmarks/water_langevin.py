@@ -25,7 +25,9 @@ Plans (steps in fs; evaluations per ps in brackets in the table):
 * avimd AVI split: bonds 0.25, angles 0.375, the non-bonded part split by molecule at 4-5.5 Å,
   near 2 and far 2.5, 3 or 3.5 with Langevin 2, or near 1.5 and far 3 with Langevin 1.5.
 
-Printed per plan: wall time of the sampled part, mean temperature, mean and standard deviation
+Printed per plan: wall time of the sampled part, mean temperature (of the synchronized
+velocities, and "T bath" of the velocities the thermostat leaves, ``thermostat_temperature``:
+BAOAB's midpoint ones, which LangevinMiddle reports), mean and standard deviation
 of the potential energy per molecule (standard errors from 10 blocks), its difference from the
 reference plan's (with ``--middle-fs``, OpenMM's) in combined standard errors, and the RMS
 difference of the O-O g(r) (0-8.5 Å, 0.1 Å bins) from OpenMM's (from the reference plan's
@@ -96,17 +98,18 @@ def avimd_plan(atoms, dt_fs, thermostat_fs, duration_ps, every_fs, seed=1):
     sim = Simulation(atoms, subs)
     sim.run(0.0)
     n_mol = len(atoms) // 3
-    ts, pes, frames = [], [], []
+    ts, pes, frames, mids = [], [], [], []
     wall = 0.0
     for _ in range(int(round(duration_ps * 1000 / every_fs))):
         t0 = time.perf_counter()
         sim.run(every_fs * units.fs)
         wall += time.perf_counter() - t0
-        ts.append(2 * sim.kinetic_energy() / (3 * len(atoms) * units.kB))
+        ts.append(sim.temperature())
+        mids.append(sim.thermostat_temperature())
         pes.append(sim.potential_energy() / n_mol)
         frames.append(sim.get_positions())
     evals = {k: v / duration_ps for k, v in sim.force_evaluations.items()}
-    return wall, np.array(ts), np.array(pes), frames, evals, sim
+    return wall, np.array(ts), np.array(pes), frames, evals, np.array(mids)
 
 
 def openmm_system(atoms):
@@ -202,7 +205,9 @@ def openmm_plan(atoms, duration_ps, every_fs, seed=2, middle_fs=None):
         frames.append(np.array(st.getPositions(asNumpy=True)._value) * 10)
     per_ps = 1000.0 / step_fs
     evals = {"nonbonded": per_ps, "bonds+angles": per_ps * (8 if middle_fs is None else 1)}
-    return wall, np.array(ts), np.array(pes), frames, evals
+    # LangevinMiddle's velocities are the ones its O step leaves (thermostat_temperature's)
+    return wall, np.array(ts), np.array(pes), frames, evals, \
+        None if middle_fs is None else np.array(ts)
 
 
 def main():
@@ -241,11 +246,11 @@ def main():
     middle = args.middle_fs
     try:
         if not args.no_openmm:
-            wall, ts, pes, frames, evals = openmm_plan(start, args.ps, args.every_fs,
-                                                       middle_fs=middle)
+            wall, ts, pes, frames, evals, mids = openmm_plan(start, args.ps, args.every_fs,
+                                                             middle_fs=middle)
             name = "OpenMM MTSLangevin 2/0.25" if middle is None else \
                 f"OpenMM LangevinMiddle {middle:g}"
-            rows.append((name, wall, ts, pes, frames, evals))
+            rows.append((name, wall, ts, pes, frames, evals, mids))
     except ImportError:
         print("(openmm is not installed: its row is left out)")
     plans = [("avimd reference 0.25/0.25/0.5, Langevin 0.5",
@@ -274,16 +279,16 @@ def main():
         plans = [(f"avimd one step {middle:g}, Langevin {middle:g}",
                   dict.fromkeys(("bonds", "angles", "nonbonded"), middle), middle)]
     for name, dt, th in plans:
-        wall, ts, pes, frames, evals, _ = avimd_plan(start, dt, th, args.ps, args.every_fs)
-        rows.append((name, wall, ts, pes, frames, evals))
+        rows.append((name, *avimd_plan(start, dt, th, args.ps, args.every_fs)))
     ref = gr_oo(rows[0][4], box, oxygens)
     # the bias of <PE> against the small-step plan, or with --middle-fs against OpenMM's
     small = [r for r in rows if "reference" in r[0] or (middle is not None and "OpenMM" in r[0])]
     pe_ref = (small[0][3].mean(), block_se(small[0][3])) if small else None
-    print(f"{'plan':<44} {'wall s':>7} {'T [K]':>15} {'<PE> [eV/molecule]':>22} "
-          f"{'std PE':>8} {'vs ref [sigma]':>14} {'g(r) RMS diff':>13}  evaluations per ps")
+    print(f"{'plan':<44} {'wall s':>7} {'T [K]':>15} {'T bath [K]':>15} "
+          f"{'<PE> [eV/molecule]':>22} {'std PE':>8} {'vs ref [sigma]':>14} "
+          f"{'g(r) RMS diff':>13}  evaluations per ps")
     table = []
-    for name, wall, ts, pes, frames, evals in rows:
+    for name, wall, ts, pes, frames, evals, mids in rows:
         g = gr_oo(frames, box, oxygens)
         diff = float(np.sqrt(np.mean((g - ref) ** 2)))
         ev = ", ".join(f"{k} {v:.0f}" for k, v in evals.items() if k != "thermostat")
@@ -291,10 +296,13 @@ def main():
         if pe_ref is not None:
             d = pes.mean() - pe_ref[0]
             bias = f"{d:+.5f} ({d / math.hypot(block_se(pes), pe_ref[1]):+.1f})"
-        print(f"{name:<44} {wall:7.1f} {ts.mean():8.2f} +- {block_se(ts):4.2f} "
+        bath = "-" if mids is None else f"{mids.mean():8.2f} +- {block_se(mids):4.2f}"
+        print(f"{name:<44} {wall:7.1f} {ts.mean():8.2f} +- {block_se(ts):4.2f} {bath:>15} "
               f"{pes.mean():12.5f} +- {block_se(pes):.5f} {pes.std():8.5f} {bias:>18} "
               f"{diff:13.4f}  {ev}")
         table.append({"plan": name, "wall_s": wall, "T_K": ts.mean(), "T_se": block_se(ts),
+                      "T_bath_K": None if mids is None else mids.mean(),
+                      "T_bath_se": None if mids is None else block_se(mids),
                       "pe": pes.mean(), "pe_se": block_se(pes), "pe_std": pes.std(),
                       "gr_rms_diff": diff, "evaluations_per_ps": evals})
     if args.json:

@@ -106,11 +106,13 @@ def damping_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key)
 
 @njit(FORCING_SIGNATURE, cache=True, error_model="numpy")
 def ornstein_uhlenbeck_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
-    """v <- a v + sqrt((1 - a^2) kT / m) xi, a = exp(-friction h); params row [friction, kT]."""
+    """v <- a v + sqrt((1 - a^2) kT / m) xi, a = exp(-friction h); params row [friction, kT];
+    fwork[0] is set to 2 KE [eV] of the particles after the update (sum m v^2)."""
     friction, kt = params[0, 0], params[0, 1]
     a = math.exp(-friction * h)
     s = math.sqrt(-math.expm1(-2.0 * friction * h) * kt)  # sqrt((1 - a^2) kT), accurate
     work = 0.0
+    two_ke = 0.0
     for i in range(x.shape[0]):
         im = inv_m[i]
         if im == 0.0:
@@ -121,6 +123,8 @@ def ornstein_uhlenbeck_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h,
         n0, n1, n2 = a * v0 + sig * z0, a * v1 + sig * z1, a * v2 + sig * z2
         v[i, 0], v[i, 1], v[i, 2] = n0, n1, n2
         work += 0.5 * ((n0 * n0 + n1 * n1 + n2 * n2) - (v0 * v0 + v1 * v1 + v2 * v2)) / im
+        two_ke += (n0 * n0 + n1 * n1 + n2 * n2) / im
+    fwork[0] = two_ke
     return work
 
 
@@ -256,6 +260,11 @@ class LinearDamping(Forcing):
         return {"friction": self.friction}
 
 
+#: fwork[0] of an Ornstein-Uhlenbeck subsystem before its first update (a kinetic energy is
+#: never negative, and the value stays finite for the checkpoint check)
+NO_UPDATE = -1.0
+
+
 class OrnsteinUhlenbeck(Forcing):
     """The exact Ornstein-Uhlenbeck velocity update at temperature T, the "O" step of BAOAB:
     ``v <- a v + sqrt((1 - a^2) k_B T / m) xi``, ``a = exp(-friction h)``, xi standard normal
@@ -281,9 +290,21 @@ class OrnsteinUhlenbeck(Forcing):
         self.seed = _seed(seed, "Langevin")
 
     def arrays(self, particles, positions, box):
+        # fwork[0]: 2 KE after the last update (NO_UPDATE before the first)
         return np.zeros((0, 0), np.int64), \
             np.array([[self.friction, KB_EV_PER_K * self.temperature_K]]), \
-            np.zeros(1, np.int64), np.zeros(0)
+            np.zeros(1, np.int64), np.full(1, NO_UPDATE)
+
+    def restarted(self, iwork, fwork):
+        fwork = fwork.copy()
+        fwork[0] = NO_UPDATE  # the velocities it left were replaced
+        return iwork, fwork
+
+    @staticmethod
+    def kinetic_energy_after_update(fwork):
+        """Kinetic energy [eV] of the particles right after the last update (from the
+        subsystem's float workspace), or None before the first update or after a restart."""
+        return None if fwork[0] == NO_UPDATE else 0.5 * float(fwork[0])
 
     def parameters(self):
         return {"temperature_K": self.temperature_K, "friction": self.friction,

@@ -102,7 +102,10 @@ def test_damping_refuses_a_step_that_overshoots():
 
 
 # ---------------------------------------------------------------------------- Langevin
-def _trap_variance(phase, h_omega=1.5, n=1000, samples=150, seed=1):
+def _trap_samples(phase, h_omega=1.5, n=1000, samples=150, seed=1):
+    """<x^2> / (kT / k), and the mean temperature of the synchronized velocities and of the
+    thermostat's, over 1000 harmonic traps under a force on h and Langevin on h at ``phase``,
+    all divided by the target."""
     k_spring, temperature = 1.0, 300.0
     atoms = particles(n, seed=seed, spread=0.1, speed=0.0)
     m = atoms.get_masses()[0]
@@ -111,20 +114,50 @@ def _trap_variance(phase, h_omega=1.5, n=1000, samples=150, seed=1):
                              Langevin(temperature, 1.0 / h, h, phase=phase, seed=seed)],
                      max_displacement=None)
     sim.run(100 * h)
-    xs = []
+    xs, t_sync, t_bath = [], [], []
     for _ in range(samples):
         sim.run(4 * h)
         xs.append(sim.get_positions())
-    return np.var(xs) / (units.kB * temperature / k_spring)
+        t_sync.append(sim.temperature())
+        t_bath.append(sim.thermostat_temperature())
+    return (np.var(xs) / (units.kB * temperature / k_spring), np.mean(t_sync) / temperature,
+            np.mean(t_bath) / temperature)
 
 
 def test_baoab_samples_the_exact_position_variance_at_h_omega_1_5():
     """A force on h and Langevin on h at phase 1/2 is BAOAB, exact for the configurations of a
-    harmonic trap at any stable step; the thermostat at the kick times is biased."""
-    baoab = _trap_variance(0.5)
-    at_kicks = _trap_variance(0.0)
+    harmonic trap at any stable step; the thermostat at the kick times is biased. BAOAB's
+    full-step velocities read (1 - h^2 w^2 / 4) of the temperature, the ones its thermostat
+    leaves (thermostat_temperature, OpenMM LangevinMiddle's) the temperature itself."""
+    baoab, t_sync, t_bath = _trap_samples(0.5)
+    at_kicks, _, _ = _trap_samples(0.0)
     assert baoab == pytest.approx(1.0, abs=0.03)  # 450k samples, correlated over ~1 h
     assert at_kicks > 1.3  # tens of percent off (about 2.6 here)
+    assert t_sync == pytest.approx(1.0 - 1.5 ** 2 / 4, rel=0.03)
+    assert t_bath == pytest.approx(1.0, abs=0.02)
+
+
+def test_thermostat_temperature_names_its_bath_and_restarts():
+    atoms = particles(20, seed=2, spread=0.1, speed=0.0)
+    h = 1.0 * units.fs
+    subs = [Subsystem(trap(1.0), h), Langevin(300.0, 0.1 / h, h, name="a"),
+            Langevin(300.0, 0.1 / h, h, particles=[0, 1], name="b")]
+    sim = Simulation(atoms, subs, max_displacement=None)
+    assert math.isnan(sim.thermostat_temperature("a"))  # no event yet
+    with pytest.raises(InputError, match="2 Langevin subsystems \\(a, b\\); name one"):
+        sim.thermostat_temperature()
+    with pytest.raises(InputError, match="no Langevin subsystem named 'c'"):
+        sim.thermostat_temperature("c")
+    sim.run(3 * h)
+    assert np.isfinite(sim.thermostat_temperature("b"))
+    sim.set_state(velocities=sim.get_velocities())
+    assert math.isnan(sim.thermostat_temperature("b"))
+    with pytest.raises(InputError, match="no Langevin subsystem"):
+        Simulation(atoms, subs[:1], max_displacement=None).thermostat_temperature()
+    # with nothing else acting, the velocities its last update left are the current ones
+    alone = Simulation(atoms, [Langevin(300.0, 0.1 / h, h)], max_displacement=None)
+    alone.run(3 * h)
+    assert alone.thermostat_temperature() == pytest.approx(alone.temperature(), rel=1e-13)
 
 
 def test_langevin_matches_the_naive_twin_with_every_event_kind():

@@ -136,7 +136,8 @@ def test_langevin_water_matches_openmm_langevin_middle_averages(tmp_path):
     """SPC/Fw water (32 molecules, DSF Coulomb): bonds, angles and non-bonded on one step with
     avimd.Langevin at its middle, against OpenMM's LangevinMiddleIntegrator on that step from
     the same equilibrated start (benchmarks/water_langevin.py --middle-fs, the same potential in
-    OpenMM): mean temperature and potential energy agree within statistical error."""
+    OpenMM): mean temperature (of the velocities the thermostat leaves, which LangevinMiddle
+    reports) and potential energy agree within statistical error."""
     import json
     import os
     import subprocess
@@ -153,6 +154,9 @@ def test_langevin_water_matches_openmm_langevin_middle_averages(tmp_path):
     assert peer["plan"].startswith("OpenMM") and ours["plan"].startswith("avimd one step")
     assert max(peer["pe_se"], ours["pe_se"]) < 0.005  # eV/molecule: sharp enough to test
     assert abs(ours["pe"] - peer["pe"]) < 4 * np.hypot(ours["pe_se"], peer["pe_se"]), (ours, peer)
-    assert abs(ours["T_K"] - peer["T_K"]) < 4 * np.hypot(ours["T_se"], peer["T_se"]), (ours, peer)
-    for row in (ours, peer):
-        assert abs(row["T_K"] - 300.0) < 4 * row["T_se"] + 3.0, row
+    # LangevinMiddle reports the velocities its O step leaves: thermostat_temperature's (the
+    # synchronized full-step velocities read cold on the O-H stretches, about 9 K at 1 fs)
+    assert abs(ours["T_bath_K"] - peer["T_K"]) < 4 * np.hypot(ours["T_bath_se"], peer["T_se"]), \
+        (ours, peer)
+    for t, se in ((ours["T_bath_K"], ours["T_bath_se"]), (peer["T_K"], peer["T_se"])):
+        assert abs(t - 300.0) < 4 * se + 3.0, (ours, peer)
