@@ -22,8 +22,9 @@ Plans (steps in fs; evaluations per ps in brackets in the table):
   (bonds 0.3, angles 0.45; 17% and 44% fewer bonded evaluations);
 * avimd nested split: bonds 0.25, angles 0.25, the non-bonded part split by molecule at
   4-5.5 Å, near 2 and far 4, Langevin 2 (r-RESPA's own distance split);
-* avimd AVI split: bonds 0.25, angles 0.375, the non-bonded part split by molecule at 4-5.5 Å,
-  near 2 and far 2.5, 3 or 3.5 with Langevin 2, or near 1.5 and far 3 with Langevin 1.5.
+* avimd AVI split: bonds 0.25, angles 0.25 or 0.375, the non-bonded part split by molecule at
+  4-5.5 Å, near 2 and far 2.5, 3 or 3.5 with Langevin 2, or near 1.5 and far 3 with Langevin
+  1.5 (the far step not a multiple of the near one).
 
 Printed per plan: wall time of the sampled part, mean temperature (of the synchronized
 velocities, and "T bath" of the velocities the thermostat leaves, ``thermostat_temperature``:
@@ -265,6 +266,10 @@ def main():
               {"bonds": 0.3, "angles": 0.45, "nonbonded": 2.0}, 2.0),
              ("avimd nested split 0.25/0.25/near 2/far 4",
               {"bonds": 0.25, "angles": 0.25, "near": 2.0, "far": 4.0}, 2.0),
+             ("avimd AVI split 0.25/0.25/near 2/far 3",
+              {"bonds": 0.25, "angles": 0.25, "near": 2.0, "far": 3.0}, 2.0),
+             ("avimd AVI split 0.25/0.25/near 2/far 3.5",
+              {"bonds": 0.25, "angles": 0.25, "near": 2.0, "far": 3.5}, 2.0),
              ("avimd AVI split 0.25/0.375/near 2/far 2.5",
               {"bonds": 0.25, "angles": 0.375, "near": 2.0, "far": 2.5}, 2.0),
              ("avimd AVI split 0.25/0.375/near 2/far 3",
