@@ -8,7 +8,7 @@ from ase import Atoms, units
 from ase.calculators.singlepoint import SinglePointCalculator
 from numba.typed import List
 
-from potentials.forcing import FORCING_TYPE, null_forcing
+from potentials.forcing import FORCING_TYPE, OrnsteinUhlenbeck, null_forcing
 from potentials.kernel import KERNEL_TYPE, null_kernel
 from potentials.noise import subsystem_key
 
@@ -692,8 +692,6 @@ class Simulation:
         water under BAOAB at 1 fs reads about 9 K cold from its O-H stretches. ``name`` picks
         the thermostat (needed when there are several). NaN before its first event and after
         :meth:`set_state`."""
-        from potentials.forcing import OrnsteinUhlenbeck
-
         baths = [k for k, s in enumerate(self.subsystems)
                  if isinstance(s.potential, OrnsteinUhlenbeck)]
         names = [self.names[k] for k in baths]
