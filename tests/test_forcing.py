@@ -137,7 +137,7 @@ def test_baoab_samples_the_exact_position_variance_at_h_omega_1_5():
     assert t_bath == pytest.approx(1.0, abs=0.02)
 
 
-def test_thermostat_temperature_names_its_bath_and_restarts():
+def test_thermostat_temperature_names_its_bath_and_restarts(tmp_path):
     atoms = particles(20, seed=2, spread=0.1, speed=0.0)
     h = 1.0 * units.fs
     subs = [Subsystem(trap(1.0), h), Langevin(300.0, 0.1 / h, h, name="a"),
@@ -150,6 +150,9 @@ def test_thermostat_temperature_names_its_bath_and_restarts():
         sim.thermostat_temperature("c")
     sim.run(3 * h)
     assert np.isfinite(sim.thermostat_temperature("b"))
+    sim.save_checkpoint(tmp_path / "bath.npz")  # the record is part of the workspace
+    again = Simulation.from_checkpoint(tmp_path / "bath.npz", subsystems=subs)
+    assert again.thermostat_temperature("b") == sim.thermostat_temperature("b")
     sim.set_state(velocities=sim.get_velocities())
     assert math.isnan(sim.thermostat_temperature("b"))
     with pytest.raises(InputError, match="no Langevin subsystem"):
