@@ -80,3 +80,12 @@ def test_prepare_water_writes_a_relaxed_liquid_the_water_config_can_read(tmp_pat
     assert np.array_equal(atoms.get_initial_charges(), lattice.get_initial_charges())
     assert np.abs(atoms.positions - lattice.positions).max() > 0.01  # relaxed and moved
     assert 100 < atoms.get_temperature() < 900  # thermal velocities came with it
+
+
+def test_polhodes_stay_on_the_sphere(tmp_path):
+    out = run("polhodes.py", "--time", "20", "--out", str(tmp_path / "p.png"))
+    casimir = [float(v) for v in re.findall(r"max \|\|M\| - \|M0\|\| / \|M0\| = (\S+);", out)]
+    energies = [float(v) for v in re.findall(r"max \|E / E0 - 1\| = (\S+)", out)]
+    assert len(casimir) == 2 and max(casimir) < 1e-12
+    assert 1e-5 < energies[0] < 1e-2 and energies[1] < 1e-12  # NO_SQUISH bounded, MV exact
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
