@@ -220,3 +220,20 @@ def naive_avi(x, v, m, parts, t_end, rel_tol=1e-9):
             c = 0.5 * h if abs(last - t_end) <= tol else last + 0.5 * h - t_end
         vr[p] -= c * fn(xr[p]) / m[p, None]
     return xr, vr, v
+
+
+def free_rigid_body(rot0, m0, inertia, t_end):
+    """(Q, M) of a free rigid body at t_end: Euler's equations dM/dt = M x w and the
+    orientation's kinematics dQ/dt = Q w^ (w = M / I, body frame; Q body to space), integrated
+    by scipy's DOP853 at tight tolerance."""
+    from scipy.integrate import solve_ivp
+
+    def rhs(_, y):
+        m, q = y[:3], y[3:].reshape(3, 3)
+        w = m / inertia
+        hat = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        return np.concatenate([np.cross(m, w), (q @ hat).ravel()])
+
+    sol = solve_ivp(rhs, (0, t_end), np.concatenate([m0, np.asarray(rot0).ravel()]),
+                    method="DOP853", rtol=1e-13, atol=1e-14)
+    return sol.y[3:, -1].reshape(3, 3), sol.y[:3, -1]

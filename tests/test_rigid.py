@@ -3,29 +3,21 @@ the orientation's kinematics integrated by scipy's DOP853 at tight tolerance."""
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from avimd.rigid import (body_momentum, cayley, conjugate_momentum, matrix_quaternion,
                          moser_veselov_free, no_squish_free, principal_frame,
                          quaternion_matrix)
 
+from reference import free_rigid_body
+
 INERTIA = np.array([1.0, 2.0, 3.5])  # an asymmetric top [amu Å²]
 M0 = np.array([0.3, 1.1, -0.4])  # body angular momentum [amu Å² / ASE time], near axis 2
 Q0 = Rotation.from_rotvec([0.3, -0.2, 0.5]).as_matrix()
 
 
-def exact(t_end, rot0=Q0, m0=M0, inertia=INERTIA):
-    """(Q, M) at t_end: dM/dt = M x w, dQ/dt = Q w^, w = M / I (body frame)."""
-    def rhs(_, y):
-        m, q = y[:3], y[3:].reshape(3, 3)
-        w = m / inertia
-        hat = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-        return np.concatenate([np.cross(m, w), (q @ hat).ravel()])
-
-    sol = solve_ivp(rhs, (0, t_end), np.concatenate([m0, rot0.ravel()]), method="DOP853",
-                    rtol=1e-13, atol=1e-14)
-    return sol.y[3:, -1].reshape(3, 3), sol.y[:3, -1]
+def exact(t_end):
+    return free_rigid_body(Q0, M0, INERTIA, t_end)
 
 
 def run_no_squish(h, steps):
