@@ -1,6 +1,7 @@
-"""Holonomic bond constraints |x_i - x_j| = d_ij: the SHAKE position projection and the RATTLE
-velocity projection (Andersen, J. Comput. Phys. 52, 24, 1983), the building blocks of
-constrained molecules in the AVI (not yet wired into the event loop).
+"""Holonomic bond constraints |x_i - x_j| = d_ij: the SHAKE position projection, its closed form
+SETTLE for rigid water, and the RATTLE velocity projection (Andersen, J. Comput. Phys. 52, 24,
+1983), the building blocks of constrained molecules in the AVI (not yet wired into the event
+loop).
 
 RATTLE is velocity Verlet with Lagrange multipliers, a constrained variational integrator
 (symplectic on the constraint manifold: Leimkuhler and Skeel, J. Comput. Phys. 112, 117, 1994).
@@ -87,3 +88,69 @@ def rattle_velocities(x, v, pairs, inv_m, box, tol=1e-10, max_iter=500):
         if done:
             return sweep
     return -1
+
+
+@njit(cache=True, inline="always")
+def _image(d, box):
+    out = np.empty(3)
+    for k in range(3):
+        out[k] = minimum_image(d[k], box[k])
+    return out
+
+
+@njit(cache=True)
+def settle(x, ref, v, h, waters, m_o, m_h, d_oh, d_hh, box):
+    """SETTLE (Miyamoto and Kollman, J. Comput. Chem. 13, 952, 1992): the closed-form solution
+    of :func:`shake`'s problem for rigid three-site water. ``waters`` (m, 3) holds each
+    molecule's (O, H, H) indices, ``ref`` the positions at the start of the step (on the
+    constraints), ``x`` the drifted ones, corrected in place with v += dx / h. The centre of
+    mass of each molecule is kept; the displacements are those a fully converged SHAKE makes."""
+    wohh = m_o + 2.0 * m_h
+    rc = 0.5 * d_hh
+    height = np.sqrt(d_oh * d_oh - rc * rc)
+    ra = 2.0 * m_h * height / wohh
+    rb = height - ra
+    for w in range(waters.shape[0]):
+        o, b, c = waters[w, 0], waters[w, 1], waters[w, 2]
+        b0 = _image(ref[b] - ref[o], box)  # the old bond vectors
+        c0 = _image(ref[c] - ref[o], box)
+        b1r = _image(x[b] - x[o], box)
+        c1r = _image(x[c] - x[o], box)
+        com_rel = m_h * (b1r + c1r) / wohh  # from the oxygen
+        com = x[o] + com_rel
+        a1, b1, c1 = -com_rel, b1r - com_rel, c1r - com_rel
+        # a frame with z normal to the old plane and x normal to z and the new oxygen
+        zax = np.cross(b0, c0)
+        xax = np.cross(a1, zax)
+        yax = np.cross(zax, xax)
+        zax /= np.linalg.norm(zax)
+        xax /= np.linalg.norm(xax)
+        yax /= np.linalg.norm(yax)
+        xb0d, yb0d = np.dot(xax, b0), np.dot(yax, b0)
+        xc0d, yc0d = np.dot(xax, c0), np.dot(yax, c0)
+        za1d = np.dot(zax, a1)
+        xb1d, yb1d, zb1d = np.dot(xax, b1), np.dot(yax, b1), np.dot(zax, b1)
+        xc1d, yc1d, zc1d = np.dot(xax, c1), np.dot(yax, c1), np.dot(zax, c1)
+        sinphi = za1d / ra
+        cosphi = np.sqrt(1.0 - sinphi * sinphi)
+        sinpsi = (zb1d - zc1d) / (2.0 * rc * cosphi)
+        cospsi = np.sqrt(1.0 - sinpsi * sinpsi)
+        ya2d = ra * cosphi
+        xb2d = -rc * cospsi
+        t1 = -rb * cosphi
+        t2 = rc * sinpsi * sinphi
+        yb2d = t1 - t2
+        yc2d = t1 + t2
+        alpa = xb2d * (xb0d - xc0d) + yb0d * yb2d + yc0d * yc2d
+        beta = xb2d * (yc0d - yb0d) + xb0d * yb2d + xc0d * yc2d
+        gama = xb0d * yb1d - xb1d * yb0d + xc0d * yc1d - xc1d * yc0d
+        al2be2 = alpa * alpa + beta * beta
+        sinthe = (alpa * gama - beta * np.sqrt(al2be2 - gama * gama)) / al2be2
+        costhe = np.sqrt(1.0 - sinthe * sinthe)
+        local = ((o, -ya2d * sinthe, ya2d * costhe, za1d),
+                 (b, xb2d * costhe - yb2d * sinthe, xb2d * sinthe + yb2d * costhe, zb1d),
+                 (c, -xb2d * costhe - yc2d * sinthe, -xb2d * sinthe + yc2d * costhe, zc1d))
+        for a, lx, ly, lz in local:
+            dx = _image(com + lx * xax + ly * yax + lz * zax - x[a], box)
+            x[a] += dx
+            v[a] += dx / h

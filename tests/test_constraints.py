@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from avimd.constraints import rattle_velocities, shake
+from avimd.constraints import rattle_velocities, settle, shake
 from avimd.rigid import principal_frame
 
 from reference import free_rigid_body
@@ -110,3 +110,20 @@ def test_rattle_on_a_free_rigid_triangle_is_second_order_against_the_rigid_flow(
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     assert np.all(np.abs(ratios - 4.0) < 0.5), (errors, ratios)
     assert errors[-1] < 3e-3  # [Å]; measured 1.6e-3 at 400 steps
+
+
+@pytest.mark.parametrize("box", [0.0, 8.0])
+def test_settle_is_the_converged_shake_of_rigid_water(box):
+    x0, pairs, lengths, inv_m = molecules(10, seed=4, box=max(box, 20.0))
+    if box:  # wrap every atom into the box: molecules straddle its faces
+        x0 = x0 % box
+    v = np.random.default_rng(1).normal(scale=0.02, size=x0.shape)
+    b = np.full(3, box)
+    x = x0 + v
+    xs, vs, xt, vt = x.copy(), v.copy(), x.copy(), v.copy()
+    assert shake(xs, x0, vs, 1.0, pairs, lengths, inv_m, b, 1e-14, 5000) > 0
+    waters = np.arange(len(x0)).reshape(-1, 3)
+    settle(xt, x0, vt, 1.0, waters, MASSES[0], MASSES[1], R_OH, R_HH, b)
+    assert np.abs(xt - xs).max() < 1e-12 and np.abs(vt - vs).max() < 1e-12
+    m = 1.0 / inv_m
+    assert np.abs(m @ vt - m @ v).max() < 1e-13 * np.abs(m[:, None] * v).sum()
