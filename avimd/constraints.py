@@ -63,13 +63,15 @@ def shake(x, ref, v, h, pairs, lengths, inv_m, box, tol=1e-10, max_iter=500):
 def rattle_velocities(x, v, pairs, inv_m, box, tol=1e-10, max_iter=500):
     """Remove from ``v`` every pair's relative velocity along its bond, so that
     (x_i - x_j) . (v_i - v_j) = 0 for each constraint to ``tol`` (relative to |r| times the
-    largest relative speed seen); returns the sweeps taken, or -1 without convergence."""
-    scale = 0.0
-    for c in range(pairs.shape[0]):
-        i, j = pairs[c, 0], pairs[c, 1]
-        for d in range(3):
-            scale = max(scale, abs(v[i, d] - v[j, d]))
+    largest relative speed of a pair at the start of the sweep, so that a large normal part
+    of the input does not loosen the test); returns the sweeps taken, or -1 without
+    convergence."""
     for sweep in range(1, max_iter + 1):
+        scale = 0.0
+        for c in range(pairs.shape[0]):
+            i, j = pairs[c, 0], pairs[c, 1]
+            for d in range(3):
+                scale = max(scale, abs(v[i, d] - v[j, d]))
         done = True
         for c in range(pairs.shape[0]):
             i, j = pairs[c, 0], pairs[c, 1]
@@ -96,6 +98,26 @@ def _image(d, box):
     for k in range(3):
         out[k] = minimum_image(d[k], box[k])
     return out
+
+
+@njit(cache=True)
+def _along_old_bonds(dx, b0, c0, m_o, m_h):
+    """Replace the displacements dx (O, H1, H2) of a water by the pair impulses along its old
+    bonds (O-H1 b0 = H1 - O, O-H2 c0, H1-H2 c0 - b0) that fit them best (least squares in
+    the multipliers): equal and opposite along each bond, so the molecule's linear and
+    angular momentum are unchanged to round-off."""
+    s = (b0, c0, c0 - b0)
+    # dx_O = -(l0 b0 + l1 c0) / m_o, dx_H1 = (l0 b0 - l2 s2) / m_h, dx_H2 = (l1 c0 + l2 s2) / m_h
+    cols = np.zeros((9, 3))
+    for d in range(3):
+        cols[d, 0], cols[d, 1] = -b0[d] / m_o, -c0[d] / m_o
+        cols[3 + d, 0], cols[3 + d, 2] = b0[d] / m_h, -s[2][d] / m_h
+        cols[6 + d, 1], cols[6 + d, 2] = c0[d] / m_h, s[2][d] / m_h
+    lam = np.linalg.solve(cols.T @ cols, cols.T @ dx.ravel())
+    out = cols @ lam
+    for i in range(3):
+        for d in range(3):
+            dx[i, d] = out[3 * i + d]
 
 
 @njit(cache=True)
@@ -150,7 +172,12 @@ def settle(x, ref, v, h, waters, m_o, m_h, d_oh, d_hh, box):
         local = ((o, -ya2d * sinthe, ya2d * costhe, za1d),
                  (b, xb2d * costhe - yb2d * sinthe, xb2d * sinthe + yb2d * costhe, zb1d),
                  (c, -xb2d * costhe - yc2d * sinthe, -xb2d * sinthe + yc2d * costhe, zc1d))
-        for a, lx, ly, lz in local:
-            dx = _image(com + lx * xax + ly * yax + lz * zax - x[a], box)
-            x[a] += dx
-            v[a] += dx / h
+        dx = np.empty((3, 3))
+        for i, (a, lx, ly, lz) in enumerate(local):
+            dx[i] = _image(com + lx * xax + ly * yax + lz * zax - x[a], box)
+        # as impulses along the old bonds (what SETTLE's displacements are, exactly): then no
+        # round-off of the absolute positions above reaches the momenta
+        _along_old_bonds(dx, b0, c0, m_o, m_h)
+        for i, a in enumerate((o, b, c)):
+            x[a] += dx[i]
+            v[a] += dx[i] / h
