@@ -41,14 +41,15 @@ from .errors import InputError, SimulationError  # noqa: E402
 #: Public names and the submodule that defines each.
 _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integrator",
             "H5MDWriter": "io.h5md", "Damping": "thermostats", "Langevin": "thermostats",
-            "PairwiseLangevin": "thermostats"}
+            "PairwiseLangevin": "thermostats", "BondConstraints": "holonomic",
+            "RigidBodies": "holonomic"}
 #: Public submodules, importable as attributes (``avimd.build.water_box``).
 _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnostics", "io",
                "simulation", "subsystems", "integrator", "schedule", "system", "cli", "errors",
-               "thermostats")
+               "thermostats", "holonomic", "clusters", "constraints", "rigid")
 
 __all__ = ["Simulation", "Subsystem", "AVI", "H5MDWriter", "Damping", "Langevin",
-           "PairwiseLangevin", "InputError", "SimulationError", "__version__"]
+           "PairwiseLangevin", "BondConstraints", "RigidBodies", "InputError", "SimulationError", "__version__"]
 
 
 def __getattr__(name):

@@ -36,7 +36,7 @@ from numba import njit, vectorize
 from ._borrowed import borrow, matrix, prefetch
 from potentials.registry import direct_kernels
 
-from . import schedule
+from . import clusters, schedule
 from .schedule import bucket, earlier, insert, peek, remove_first, successor
 from .subsystems import Packed, Work
 
@@ -46,6 +46,7 @@ OVERFLOW = 2
 NONFINITE = 3
 PAUSED = 4
 RUNAWAY = 5
+CONSTRAINT = 6
 
 #: ``Packed.kinds`` values: k >= 0 is a force kernel's slot (its events kick), PYTHON a potential
 #: evaluated in Python, and k <= FORCING the forcing kernel of slot FORCING - k (its events
@@ -304,8 +305,29 @@ def velocity_update(forcing, pk, wk, v, inv_m, j, xl, vl, ml, n, work_done, k, t
     return DONE, -1
 
 
+@njit(cache=True, inline="always")
+def drift_clusters(cl, pk, k, t, x, v, t_last, inv_m, max_dx2):
+    """Step 1 for the clusters (constrained molecules, rigid bodies) touching subsystem k: each
+    drifts as a whole (:mod:`avimd.clusters`). Returns ``(status, particle)``: DONE, or
+    CONSTRAINT (SHAKE did not converge) or RUNAWAY, with an atom of the cluster concerned."""
+    if cl.sub_ptr[k + 1] == cl.sub_ptr[k]:
+        return DONE, -1
+    status, c, a = clusters.drift_clusters(cl, k, t, x, v, t_last, inv_m, pk.box, max_dx2)
+    if status == clusters.OK:
+        return DONE, -1
+    return (CONSTRAINT if status == clusters.NOT_CONVERGED else RUNAWAY), a
+
+
+@njit(cache=True, inline="always")
+def project_clusters(cl, pk, k, x, v, inv_m):
+    """Step 3's end for the clusters touching subsystem k: their velocities projected onto the
+    tangent space after its kick or velocity update (never fails)."""
+    if cl.sub_ptr[k + 1] > cl.sub_ptr[k]:
+        clusters.project_clusters(cl, k, x, v, inv_m, pk.box)
+
+
 @njit(cache=True)
-def run_events(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, xl, fl,
+def run_events(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, cl, xl, fl,
                ml, last_e, last_f, work_done, t_keep, t_stop, max_events, max_dx2):
     """Process events with t <= t_stop in (t, id) order.
 
@@ -326,16 +348,16 @@ def run_events(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t,
     """
     if pk.kinds.size >= LOOKAHEAD_SUBSYSTEMS:
         return run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j,
-                                    next_t, queue, xl, fl, ml, last_e, last_f, work_done, t_keep,
+                                    next_t, queue, cl, xl, fl, ml, last_e, last_f, work_done, t_keep,
                                     t_stop, max_events, max_dx2)
     return run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t,
-                            queue, xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop,
+                            queue, cl, xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop,
                             max_events, max_dx2)
 
 
 @njit(cache=True)
 def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue,
-                     xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop, max_events,
+                     cl, xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop, max_events,
                      max_dx2):
     """:func:`run_events` for up to a few thousand subsystems: take the earliest event, apply
     it (drift, then :func:`force_and_kick` or :func:`velocity_update`) and reschedule it
@@ -360,16 +382,23 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
             return PYTHON_EVENT, k, -1, done
         remove_first(head, tail, nxt, b)
         # the event: 1. drift, 2. force (or velocity update), 3. kick
-        n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
-        if far >= 0:
-            status, bad = RUNAWAY, far
-        elif kind >= 0:
-            kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernels[kind]
-            status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl, n,
-                                         last_e, last_f, k, t, t_keep)
-        else:
-            status, bad = velocity_update(forcings[FORCING - kind], pk, wk, v, inv_m, j, xl, fl,
-                                          ml, n, work_done, k, t)
+        status, bad = DONE, -1
+        if cl is not None:  # (a None cl prunes the clusters' code at compile time)
+            status, bad = drift_clusters(cl, pk, k, t, x, v, t_last, inv_m, max_dx2)
+        if status == DONE:
+            n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
+            if far >= 0:
+                status, bad = RUNAWAY, far
+            elif kind >= 0:
+                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernels[kind]
+                status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl,
+                                             n, last_e, last_f, k, t, t_keep)
+            else:
+                status, bad = velocity_update(forcings[FORCING - kind], pk, wk, v, inv_m, j, xl,
+                                              fl, ml, n, work_done, k, t)
+            if cl is not None:
+                if status == DONE:
+                    project_clusters(cl, pk, k, x, v, inv_m)
         if status != DONE:  # k goes back at its time, still the earliest
             insert(head, tail, nxt, next_t, inv_width, k, t)
             return status, k, bad, done
@@ -381,7 +410,7 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
 
 @njit(cache=True)
 def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t,
-                         queue, xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop,
+                         queue, cl, xl, fl, ml, last_e, last_f, work_done, t_keep, t_stop,
                          max_events, max_dx2):
     """:func:`run_events_plain` with the next two events found one event ahead and their data
     prefetched: once the subsystems' data outgrows the caches this pays (from about
@@ -427,16 +456,23 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
         prefetch(wk.span, 4 * k_after)
         _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k_next)
         # the event: 1. drift, 2. force (or velocity update), 3. kick
-        n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
-        if far >= 0:
-            status, bad = RUNAWAY, far
-        elif kind >= 0:
-            kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernels[kind]
-            status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl, n,
-                                         last_e, last_f, k, t, t_keep)
-        else:
-            status, bad = velocity_update(forcings[FORCING - kind], pk, wk, v, inv_m, j, xl, fl,
-                                          ml, n, work_done, k, t)
+        status, bad = DONE, -1
+        if cl is not None:  # (a None cl prunes the clusters' code at compile time)
+            status, bad = drift_clusters(cl, pk, k, t, x, v, t_last, inv_m, max_dx2)
+        if status == DONE:
+            n, far = drift(pk, k, t, x, v, t_last, xl, fl, max_dx2)
+            if far >= 0:
+                status, bad = RUNAWAY, far
+            elif kind >= 0:
+                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernels[kind]
+                status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl,
+                                             n, last_e, last_f, k, t, t_keep)
+            else:
+                status, bad = velocity_update(forcings[FORCING - kind], pk, wk, v, inv_m, j, xl,
+                                              fl, ml, n, work_done, k, t)
+            if cl is not None:
+                if status == DONE:
+                    project_clusters(cl, pk, k, x, v, inv_m)
         if status != DONE:
             insert(head, tail, nxt, next_t, inv_width, k, t)
             return status, k, bad, done

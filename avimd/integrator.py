@@ -41,6 +41,9 @@ class AVI(MolecularDynamics):
         Replace existing ``trajectory``, ``h5md`` and ``logfile`` files. Default False: an
         existing output file is an error, raised before any file is opened (the rule of every
         avimd output: ``.traj``, H5MD and checkpoints).
+    constraints : list of avimd.BondConstraints and avimd.RigidBodies, optional
+        Constrained molecules and rigid bodies (added to the ASE ``FixBondLengths`` the atoms
+        carry), as for :class:`avimd.Simulation`.
     simulation : avimd.Simulation, optional
         Continue an existing simulation (used by :meth:`from_checkpoint`).
 
@@ -56,7 +59,7 @@ class AVI(MolecularDynamics):
 
     def __init__(self, atoms, timestep, subsystems=None, trajectory=None, logfile=None,
                  loginterval=1, h5md=None, h5md_options=None, simulation=None, overwrite=False,
-                 **kwargs):
+                 constraints=(), **kwargs):
         flag(overwrite, "overwrite", "AVI")
         options = dict(h5md_options or {})
         if "overwrite" in options:
@@ -75,7 +78,7 @@ class AVI(MolecularDynamics):
                 from potentials import ASECalculator
 
                 subsystems = [Subsystem(ASECalculator(atoms.calc), timestep, name="calculator")]
-            simulation = Simulation(atoms, subsystems)
+            simulation = Simulation(atoms, subsystems, constraints=constraints)
         self.sim = simulation
         self._publish(atoms)
         super().__init__(atoms, timestep, trajectory=trajectory, logfile=logfile,

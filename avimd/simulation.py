@@ -12,7 +12,7 @@ from potentials.forcing import FORCING_TYPE, OrnsteinUhlenbeck, null_forcing
 from potentials.kernel import KERNEL_TYPE, null_kernel
 from potentials.noise import subsystem_key
 
-from . import _loop, schedule
+from . import _loop, clusters, holonomic, schedule
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
 from .subsystems import Work, grown, pack, resolve, split_work, work_from
@@ -64,22 +64,6 @@ def _write_all(writers, sim):
             w()
 
 
-def frozen_atoms(atoms):
-    """(n,) bool: the atoms an ASE ``FixAtoms`` holds. Any other ASE constraint is refused
-    (constrained dynamics is not there yet, and ignoring one silently is wrong)."""
-    from ase.constraints import FixAtoms
-
-    fixed = np.zeros(len(atoms), bool)
-    for c in atoms.constraints:
-        if isinstance(c, FixAtoms):
-            fixed[c.get_indices()] = True
-        else:
-            raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
-                             "cannot honour yet (only FixAtoms is); remove it (del "
-                             "atoms.constraints) or constrain otherwise")
-    return fixed
-
-
 def _list(indices, most=8):
     """``[3, 7, 9]`` or ``[3, 7, ... (120 in all)]``: particle indices for a message."""
     idx = [int(i) for i in np.asarray(indices).ravel()]
@@ -122,6 +106,10 @@ class Simulation:
         Periodic axes need an orthorhombic cell. Positions are never wrapped.
     subsystems : list of avimd.Subsystem
         The potentials with their particles and steps.
+    constraints : list of avimd.BondConstraints and avimd.RigidBodies, optional
+        Constrained molecules and rigid bodies (:mod:`avimd.clusters`: each drifts as a whole,
+        on its own clock). ASE's ``FixBondLengths`` on the atoms is added to them, and
+        ``FixAtoms`` freezes atoms; any other ASE constraint is refused.
 
     Examples
     --------
@@ -136,9 +124,9 @@ class Simulation:
     True
     """
 
-    def __init__(self, atoms, subsystems, *, max_displacement=MAX_DISPLACEMENT,
+    def __init__(self, atoms, subsystems, *, constraints=(), max_displacement=MAX_DISPLACEMENT,
                  runaway_factor=RUNAWAY_FACTOR):
-        self._setup(atoms, subsystems)
+        self._setup(atoms, subsystems, constraints)
         self.set_runaway_limits(max_displacement, runaway_factor)
         self._advance(0.0)  # the half kicks at t = 0
 
@@ -164,13 +152,20 @@ class Simulation:
         self._max_dx2 = math.inf if max_displacement is None else float(max_displacement) ** 2
         self._runaway_factor = math.inf if runaway_factor is None else float(runaway_factor)
 
-    def _setup(self, atoms, subsystems):
+    def _setup(self, atoms, subsystems, constraints=()):
         """Validate and compile; the state is at t = 0 before any event."""
         if not isinstance(atoms, Atoms):
             raise InputError(f"atoms must be an ase.Atoms, got {type(atoms).__name__}")
         if len(atoms) == 0:
             raise InputError("atoms: the system has no atoms")
-        fixed = frozen_atoms(atoms)
+        fixed, from_ase = holonomic.from_ase(atoms)
+        if isinstance(constraints, (holonomic.BondConstraints, holonomic.RigidBodies)):
+            constraints = [constraints]
+        try:
+            constraints = from_ase + list(constraints if constraints is not None else ())
+        except TypeError:
+            raise InputError("constraints must be a list of avimd.BondConstraints and "
+                             f"avimd.RigidBodies, got {type(constraints).__name__}") from None
         x, v, m = arrays_from_atoms(atoms)
         v[fixed] = 0.0
         self._numbers = atoms.get_atomic_numbers().copy()
@@ -216,6 +211,12 @@ class Simulation:
                                         self.box)
         self._python = [k for k, kind in enumerate(kinds) if kind == _loop.PYTHON]
         n, nk = len(atoms), len(self.subsystems)
+        if constraints:  # x and v are put on the constraints here
+            self._clusters, self._removed_dof, self._cluster_labels, self.constraints = \
+                holonomic.build(constraints, x, v, m, fixed, self.box, particles)
+        else:
+            self._clusters, self._removed_dof, self._cluster_labels, self.constraints = \
+                clusters.no_clusters(nk), 0, [], []
         self.masses = m
         self._inv_m = 1.0 / m
         self._inv_m[fixed] = 0.0  # FixAtoms: never kicked, so never drifted
@@ -336,7 +337,9 @@ class Simulation:
                         status, k, a, done = _loop.run_events(
                             self._kernels, self._forcings, self._codes, self._packed,
                             self._work, self._x, self._v, self._t_last, self._inv_m, self._j,
-                            self._next_t, self._queue, self._xl, self._fl, self._ml,
+                            self._next_t, self._queue,
+                            self._clusters if self._clusters.kind.size else None, self._xl,
+                            self._fl, self._ml,
                             self._last_e, self._last_f, self._work_done, t_end - self._tol,
                             t_stop, n_call, self._max_dx2)
                 except Exception as err:  # raised in a kernel: the queue lost that subsystem
@@ -358,6 +361,8 @@ class Simulation:
                     self._python_event(k)
                 elif status == _loop.RUNAWAY:
                     raise self._fail(self._runaway_drift(k, a))
+                elif status == _loop.CONSTRAINT:
+                    raise self._fail(self._constraint_failure(k, a))
                 else:
                     raise self._fail(self._nonfinite(k, a, self._next_t[k]))
         except SimulationError as err:  # a Python potential's, or one of the above
@@ -483,6 +488,21 @@ class Simulation:
             "Simulation(runaway_factor=...) if the heating is real.",
             time=t, subsystem=self.names[k], particle=a)
 
+    def _constraint_failure(self, k, a):
+        t = float(self._next_t[k])
+        owner = self._cluster_of(a)
+        return SimulationError(
+            f"{self._cluster_labels[owner]} could not be drifted to t = {t / units.fs:.6g} fs "
+            f"for an event of {where(self.names[k], k)}: the projection onto its constraints "
+            "did not converge (a bond turned by 90 degrees or more in one drift: a step far "
+            "too long, or overlapping atoms); the run stopped before that event",
+            time=t, subsystem=self.names[k], particle=int(a))
+
+    def _cluster_of(self, a):
+        cl = self._clusters
+        place = int(np.flatnonzero(cl.atoms == a)[0])
+        return int(np.searchsorted(cl.atom_ptr, place, side="right") - 1)
+
     def _grow(self, k):
         """Enlarge subsystem k's workspace after a kernel overflow (the event is then retried)."""
         self._work = grown(self._work, k, self.subsystems[k].potential)
@@ -490,6 +510,13 @@ class Simulation:
     def _python_event(self, k):
         """An event of a Python potential (ASE calculator): drift, evaluate, kick, reschedule."""
         t = float(self._next_t[k])
+        status, a = _loop.drift_clusters(self._clusters, self._packed, k, t, self._x, self._v,
+                                         self._t_last, self._inv_m, self._max_dx2) if \
+            self._clusters.kind.size else (_loop.DONE, -1)
+        if status == _loop.RUNAWAY:
+            raise self._fail(self._runaway_drift(k, a))
+        if status == _loop.CONSTRAINT:
+            raise self._fail(self._constraint_failure(k, a))
         n, far = _loop.drift(self._packed, k, t, self._x, self._v, self._t_last, self._xl,
                              self._fl, self._max_dx2)
         if far >= 0:
@@ -499,6 +526,9 @@ class Simulation:
         bad = _loop.kick(self._packed, k, self._v, self._inv_m, self._j, self._fl, n)
         if bad >= 0 or not math.isfinite(energy):
             raise self._fail(self._nonfinite(k, bad, t))
+        if self._clusters.kind.size:
+            _loop.project_clusters(self._clusters, self._packed, k, self._x, self._v,
+                                   self._inv_m)
         _loop.keep(self._packed, k, energy, self._fl, n, self._last_e, self._last_f)
         _loop.reschedule(self._packed, k, self._j, self._next_t, self._queue)
 
@@ -541,18 +571,27 @@ class Simulation:
         v_new[self.fixed] = 0.0
         x_old, v_old, t_old = self._x.copy(), self._v.copy(), self._t_last.copy()
         unkept_old = self._unkept
+        cl = self._clusters
+        bodies_old = tuple(a.copy() for a in (cl.com, cl.vcom, cl.quat, cl.ang))
         self._x[...] = x_new
         self._t_last[...] = self._time
         self._unkept = True  # the kept forces belong to the old positions
         self._report = None
         try:
+            if positions is not None and self._clusters.kind.size:
+                holonomic.refit(self._clusters, self._x, self.masses, self._inv_m, self.box,
+                                self._cluster_labels)
             _, v_reported, _, _ = self._state()
         except Exception:
             self._x[...], self._v[...], self._t_last[...] = x_old, v_old, t_old
+            for a, a0 in zip((cl.com, cl.vcom, cl.quat, cl.ang), bodies_old):
+                a[...] = a0
             self._unkept = unkept_old
             self._report = None
             raise
         self._v += v_new - v_reported  # so that the reported velocities are v_new
+        if self._clusters.kind.size:  # (their tangent part, for constrained atoms)
+            clusters.project_all(self._clusters, self._x, self._v, self._inv_m, self.box)
         self._report = None
         self._restart_forcings()
 
@@ -592,6 +631,19 @@ class Simulation:
         if self._report is not None:
             return self._report
         xr = _loop.positions_at(self._x, self._v, self._t_last, self._time, self._tol)
+        cl = self._clusters
+        vb = self._v  # the velocities the positions at ``time`` moved with
+        if cl.kind.size:  # clusters on their constrained flights to ``time``
+            vb = self._v.copy()
+            com_t, quat_t = np.empty_like(cl.com), np.empty_like(cl.quat)
+            c = clusters.synchronized_paths(cl, self._x, self._v, self._t_last, self._time,
+                                            self._tol, self._inv_m, self.box, xr, vb, com_t,
+                                            quat_t)
+            if c >= 0:
+                raise SimulationError(f"{self._cluster_labels[c]} could not be drifted to "
+                                      f"t = {self._time / units.fs:.6g} fs for a report: the "
+                                      "projection onto its constraints did not converge",
+                                      time=self._time)
         pk = self._packed
         nk = len(self.subsystems)
         # subsystems that ticked at this time reuse their event's energy and forces
@@ -625,7 +677,11 @@ class Simulation:
             forces[part] += f
             c = _loop.smear_weight(pk.h[k], pk.phase[k], self._j[k], self._time, self._tol)
             dv[part] += c * f * self._inv_m[part, None]
-        self._report = (xr, self._v - dv, forces, energies)
+        vr = vb - dv
+        if cl.kind.size:  # synchronized velocities are tangent to the constraints
+            clusters.synchronized_velocities(cl, xr, vr, self._inv_m, self.box, com_t, quat_t)
+        self._report = (xr, vr, forces, energies)
+        self._moved_with = vb
         return self._report
 
     def get_positions(self):
@@ -674,12 +730,20 @@ class Simulation:
             return {name: float(e) for name, e in zip(self.names, energies)}
         return float(energies.sum())
 
+    @property
+    def degrees_of_freedom(self):
+        """3 N over the N atoms not frozen, less what the constraints remove: one per
+        independent bond constraint, 3 n - 6 per rigid body of n atoms (3 n - 5 if linear).
+        The centre of mass is counted (as ASE's ``Atoms.get_temperature`` does)."""
+        return 3 * int((~self.fixed).sum()) - self._removed_dof
+
     def temperature(self, kinetic_energy=None):
-        """Kinetic temperature [K], 2 KE / (3 N k_B) over the N atoms not frozen (centre of
-        mass included), of the synchronized velocities or of the kinetic energies [eV] given
-        (a number or an array of samples); 0 when every atom is frozen."""
+        """Kinetic temperature [K], 2 KE / (k_B dof) with dof the :attr:`degrees_of_freedom`
+        (constraints and frozen atoms removed, centre of mass included), of the synchronized
+        velocities or of the kinetic energies [eV] given (a number or an array of samples);
+        0 when nothing can move."""
         ke = self.kinetic_energy() if kinetic_energy is None else np.asarray(kinetic_energy)
-        dof = 3 * int((~self.fixed).sum())
+        dof = self.degrees_of_freedom
         return 2.0 * ke / (dof * units.kB) if dof else 0.0 * ke
 
     def thermostat_temperature(self, name=None):
@@ -704,9 +768,13 @@ class Simulation:
             raise InputError(f"thermostat_temperature: no Langevin subsystem named {name!r} "
                              f"(there are: {', '.join(names)})")
         k = baths[0] if name is None else baths[names.index(name)]
+        pk = self._packed
+        if self._clusters.sub_ptr[k + 1] > self._clusters.sub_ptr[k]:
+            raise InputError(f"thermostat_temperature: {where(self.names[k], k)} acts on "
+                             "constrained atoms, whose velocities are projected after its "
+                             "update; use temperature() (it counts the constraints)")
         _, fws = split_work(self._work)
         ke = self.subsystems[k].potential.kinetic_energy_after_update(fws[k])
-        pk = self._packed
         part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
         dof = 3 * int((self._inv_m[part] > 0).sum())
         return math.nan if ke is None or dof == 0 else 2.0 * ke / (dof * units.kB)
@@ -722,9 +790,11 @@ class Simulation:
 
     def angular_momentum(self):
         """(3,) angular momentum about the origin, sum x_a(t) x m_a v_a, of the AVI velocities
-        (conserved only without periodic boundaries)."""
+        (conserved only without periodic boundaries). A constrained molecule or rigid body
+        whose clock is behind ``time`` counts with the velocities of its free flight to
+        ``time`` (for a free particle: its own)."""
         xr = self._state()[0]
-        return np.cross(xr, self.masses[:, None] * self._v).sum(axis=0)
+        return np.cross(xr, self.masses[:, None] * self._moved_with).sum(axis=0)
 
     @property
     def force_evaluations(self):

@@ -180,7 +180,7 @@ def test_set_state_at_a_sync_point_is_a_velocity_verlet_restart():
         sim.set_velocities(bad)
 
 
-def test_fix_atoms_are_frozen_and_other_constraints_refused():
+def test_fix_atoms_are_frozen_and_unknown_constraints_refused():
     from ase.constraints import FixAtoms, FixBondLengths
 
     atoms = lj_cluster(n_side=3)
@@ -196,8 +196,12 @@ def test_fix_atoms_are_frozen_and_other_constraints_refused():
     ref.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
     VelocityVerlet(ref, timestep=2 * units.fs).run(250)
     assert np.allclose(sim.get_positions(), ref.positions, rtol=0, atol=1e-10)
+    # FixBondLengths is honoured (tests/test_constrained_dynamics.py); what avimd has no
+    # counterpart for is refused, naming what it does map
+    from ase.constraints import FixCom
+
     bonded = lj_cluster(n_side=2)
-    bonded.set_constraint(FixBondLengths([(0, 1)]))
-    with pytest.raises(InputError, match=r"ASE constraint FixBondLengths, which avimd cannot "
-                                         r"honour yet \(only FixAtoms is\)"):
+    bonded.set_constraint([FixBondLengths([(0, 1)]), FixCom()])
+    with pytest.raises(InputError, match=r"ASE constraint FixCom, which avimd cannot honour "
+                                         r"\(FixAtoms and FixBondLengths are mapped"):
         Simulation(bonded, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])

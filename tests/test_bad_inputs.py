@@ -250,7 +250,8 @@ def _constrained(constraint):
     return _sim(atoms=atoms)
 
 
-case(lambda: _constrained(FixBondLengths([(0, 1)])), r"ASE constraint FixBondLengths")
+case(lambda: _constrained(FixBondLengths([(0, 1)], bondlengths=[-2.0])),
+     r"BondConstraints: length -2.0 of pair \(0, 1\) must be finite and > 0")
 case(lambda: _constrained(FixCartesian(0)), r"ASE constraint FixCartesian")
 
 

@@ -160,3 +160,67 @@ def test_langevin_water_matches_openmm_langevin_middle_averages(tmp_path):
         (ours, peer)
     for t, se in ((ours["T_bath_K"], ours["T_bath_se"]), (peer["T_K"], peer["T_se"])):
         assert abs(t - 300.0) < 4 * se + 3.0, (ours, peer)
+
+
+def test_constrained_water_equals_openmm_verlet_with_constraints():
+    """One step, rigid three-site molecules: SHAKE/SETTLE positions with RATTLE velocities
+    against OpenMM's VerletIntegrator with constraints (leapfrog: the same positions from the
+    same half-step velocity), Reference platform, constraint tolerance 1e-12, 100 steps."""
+    from scipy.spatial.transform import Rotation
+
+    from avimd import BondConstraints
+
+    theta = np.radians(109.47)
+    shape = np.array([[0, 0, 0], [1.0, 0, 0], [np.cos(theta), np.sin(theta), 0]])
+    grid = np.array([[i, j, k] for i in range(2) for j in range(2) for k in range(2)]) * 3.0
+    pos = np.concatenate([g + shape @ Rotation.random(random_state=k).as_matrix().T
+                          for k, g in enumerate(grid)])
+    from ase import Atoms
+
+    atoms = Atoms("OH2" * 8, positions=pos)
+    atoms.set_velocities(np.random.default_rng(2).normal(scale=0.02, size=pos.shape))
+    n = len(atoms)
+    rigid = np.concatenate([np.array([[0, 1], [0, 2], [1, 2]]) + 3 * k for k in range(8)])
+    springs = np.array([(3 * a, 3 * b) for a in range(8) for b in range(a + 1, 8)
+                        if np.linalg.norm(grid[a] - grid[b]) < 3.1])  # O-O, lattice edges
+    k_spring, r0 = 1.5, 2.6
+    h, steps = 1.0 * units.fs, 100
+    out = {}
+    for settle in (True, False):
+        sim = Simulation(atoms.copy(), [Subsystem(HarmonicBond(springs, k_spring, r0), h)],
+                         constraints=[BondConstraints(rigid, tol=1e-13, settle=settle)])
+        x0, v0 = sim.get_positions(), sim.get_velocities()
+        a0 = sim.get_forces() / sim.masses[:, None]
+        sim.run(steps * h)
+        out[settle] = sim.get_positions()
+
+    system = openmm.System()
+    for m in atoms.get_masses():
+        system.addParticle(m * AMU)
+    for i, j in rigid:
+        system.addConstraint(int(i), int(j), float(np.linalg.norm(x0[i] - x0[j])) / 10)
+    bond = openmm.HarmonicBondForce()
+    for i, j in springs:
+        bond.addBond(int(i), int(j), r0 / 10, k_spring * EV * 100)
+    system.addForce(bond)
+    integrator = openmm.VerletIntegrator(h / PS)
+    integrator.setConstraintTolerance(1e-12)
+    context = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    context.setPositions(x0 / 10)
+    context.setVelocities((v0 - 0.5 * h * a0) / 10 * PS)  # leapfrog's v(-h/2)
+    integrator.step(steps)
+    x = np.array(context.getState(getPositions=True).getPositions(asNumpy=True)._value) * 10
+    moved = np.abs(x - x0).max()
+    assert moved > 0.3  # molecules moved and turned
+    # OpenMM's Reference platform holds these constraints only to 1.5e-8 relative (2^-26, the
+    # square root of the double epsilon: its SETTLE and CCMA here, whatever the tolerance set),
+    # so that is the agreement to expect: measured 2.8e-8 Å after one step, 9.8e-8 Å after
+    # 100, the same for our SETTLE and SHAKE paths (which agree with each other to 5e-13 Å)
+    r = np.linalg.norm(x[rigid[:, 0]] - x[rigid[:, 1]], axis=1)
+    d = np.linalg.norm(x0[rigid[:, 0]] - x0[rigid[:, 1]], axis=1)
+    peer_tol = np.abs(r / d - 1).max()
+    assert 1e-9 < peer_tol < 1e-7
+    for settle in (True, False):
+        assert np.abs(out[settle] - x).max() < 2e-7, (settle, np.abs(out[settle] - x).max())
+    assert np.abs(out[True] - out[False]).max() < 1e-10
+    assert n == 24

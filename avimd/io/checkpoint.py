@@ -2,8 +2,9 @@
 
 Stored: particle state (x, v and each particle's last event time t_a), masses, numbers, cell and
 pbc; every subsystem's name, step, phase, particles, potential class and parameters (JSON, the
-seeds of stochastic ones included), tick count, next event time and a forcing's work so far (the event queue is rebuilt from these); the potentials' workspaces (neighbor
-lists); simulated time.
+seeds of stochastic ones included), tick count, next event time and a forcing's work so far
+(the event queue is rebuilt from these); the potentials' workspaces (neighbor lists); the
+constraints (JSON) with the rigid bodies' state and shapes; simulated time.
 """
 
 import json
@@ -49,7 +50,12 @@ def save(sim, path, overwrite=False, extra=None):
         dt=pk.h, phase=pk.phase, part_ptr=pk.part_ptr, part=pk.part, specs=np.array(json.dumps(specs)),
         span=sim._work.span, iw=sim._work.iw, fw=sim._work.fw,
         extra=np.array(json.dumps(extra or {})), unkept=np.array(sim._unkept),
-        fixed=sim.fixed)
+        fixed=sim.fixed,
+        constraints=np.array(json.dumps([c.to_dict() for c in sim.constraints])))
+    cl = sim._clusters
+    if cl.body.size and (cl.body >= 0).any():  # rigid bodies: their state and shapes
+        arrays.update(body_com=cl.com, body_vcom=cl.vcom, body_quat=cl.quat, body_ang=cl.ang,
+                      body_local=cl.local, body_inertia=cl.inertia)
     _remove_stale_temporaries(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
@@ -156,8 +162,18 @@ def load(cls, path, subsystems=None, atoms=None):
                              f"{len(subsystems)} were given")
     system = Atoms(numbers=data["numbers"], positions=data["x"], cell=data["cell"],
                    pbc=data["pbc"], masses=data["masses"])
+    from ..holonomic import from_dict
+
+    try:
+        stored = json.loads(str(data["constraints"])) if "constraints" in data else []
+        if not isinstance(stored, list):
+            raise InputError("not a list")
+        constraints = [from_dict(c) for c in stored]
+    except (ValueError, InputError) as err:
+        raise InputError(f"checkpoint {str(path)!r}: its constraints are invalid: {err}") \
+            from None
     sim = cls.__new__(cls)
-    sim._setup(system, subsystems)
+    sim._setup(system, subsystems, constraints)
     for k, (name, dt, phase, p, spec) in enumerate(zip(names, data["dt"], data["phase"], parts,
                                                         data["specs"])):
         here = sim.subsystems[k]
@@ -190,6 +206,7 @@ def load(cls, path, subsystems=None, atoms=None):
                              f"{fixed.dtype}")
         sim.fixed = fixed.copy()
         sim._inv_m[fixed] = 0.0
+    _restore_bodies(data, sim, where)
     sim._queue = schedule.build(sim._packed.h, sim._next_t)
     sim._work, rebuilt = _trusted_work(data, sim, specs=data["specs"], where=where)
     if rebuilt:
@@ -235,6 +252,30 @@ def _check_state(data, sim, where):
     if (data["t_last"] > float(time) + tol).any() or float(time) > due.min() + tol:
         raise InputError(f"{where}: the particle clocks, the schedule and the time "
                          f"{float(time)!r} do not agree")
+
+
+def _restore_bodies(data, sim, where):
+    """The rigid bodies' stored state (centre, its velocity, orientation, angular momentum,
+    shape, moments), validated, in place of the one rebuilt from the stored positions."""
+    cl = sim._clusters
+    fields = {"body_com": cl.com, "body_vcom": cl.vcom, "body_quat": cl.quat,
+              "body_ang": cl.ang, "body_local": cl.local, "body_inertia": cl.inertia}
+    if not (cl.body >= 0).any():
+        return
+    for key, target in fields.items():
+        if key not in data:
+            raise InputError(f"{where} is incomplete: it has rigid bodies but no {key!r}")
+        a = data[key]
+        if a.shape != target.shape or not np.issubdtype(a.dtype, np.floating) or \
+                not np.isfinite(a).all():
+            raise InputError(f"{where}: {key} has shape {a.shape} (expected {target.shape}) "
+                             "or values that are not finite")
+    if np.abs(np.linalg.norm(data["body_quat"], axis=1) - 1.0).max() > 1e-10:
+        raise InputError(f"{where}: body_quat holds quaternions that are not unit ones")
+    if (data["body_inertia"] < 0).any():
+        raise InputError(f"{where}: body_inertia holds negative moments")
+    for key, target in fields.items():
+        target[...] = data[key]
 
 
 def _spec_parameters(potential):

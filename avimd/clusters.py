@@ -1,0 +1,392 @@
+"""Units of drift: constrained clusters and rigid bodies inside the asynchronous event loop.
+
+Without constraints the unit of drift is the particle: an event drifts each particle of its
+subsystem on its straight path. A **cluster** (the atoms joined by bond constraints, a rigid
+three-site water, a rigid body) moves only as a whole. An event of subsystem K therefore
+
+1. drifts every cluster touching K's particles to the event time t, as a whole, on the
+   constrained free flight (the cluster's atoms share one clock):
+
+   * bond constraints (RATTLE): x' = x + dt v, projected back onto |x_i - x_j| = d_ij along the
+     bond vectors of x (SHAKE, :func:`avimd.constraints.shake`), with v' = (x' - x) / dt;
+   * rigid water (SETTLE): the same projection in closed form (:func:`avimd.constraints.settle`);
+   * a rigid body: its centre of mass on its straight line and its orientation by the free
+     rigid-body flow (NO_SQUISH or Moser-Veselov, :mod:`avimd.rigid`), the atoms at
+     X + Q b_a with velocities V + w x (x_a - X);
+
+2. applies K's kick (or velocity update) to its particles as usual;
+3. projects the velocities of every cluster it touched onto the constraint manifold's tangent
+   space, the M-orthogonal projection: RATTLE's second multiplier for bonds
+   (:func:`avimd.constraints.rattle_velocities`); for a rigid body its linear and angular
+   momentum taken from the kicked atoms (P = sum m v, L = sum m (x - X) x v: the force and
+   torque kick) and the atoms' velocities set back to the rigid ones.
+
+This is RATTLE with asynchronous kicks (the constrained discrete Lagrangian of the AVI, with
+Lagrange multipliers for the holonomic constraints: the drift's multiplier keeps the positions
+on the manifold, the projection's keeps the velocities tangent). Each correction is an internal
+force (a central pair impulse, or a rigid body's own reaction), so the linear and angular
+momenta of invariant potentials are conserved to round-off for any steps. Since the projection
+is linear at fixed positions, two events at one time project as one: with a single step this
+is velocity Verlet with RATTLE (SHAKE positions, RATTLE velocities) and, for rigid bodies,
+LAMMPS's ``fix rigid/nve`` splitting (half kicks of P and L around a NO_SQUISH flight).
+
+Where it differs from r-RESPA RATTLE: LAMMPS's ``fix rattle`` under ``run_style respa``
+constrains at every level of the nested loop and OpenMM's MTS integrators only around the
+innermost step; here there are no levels, and the constraint is enforced wherever the cluster
+is touched: the positions at every drift (any event of any subsystem acting on one of its
+atoms) and the velocities after every kick or velocity update.
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from .constraints import rattle_velocities, settle, shake
+from .rigid import conjugate_momentum, no_squish_free, moser_veselov_free, quaternion_matrix
+
+#: ``Clusters.kind`` values.
+RATTLE = 0  # bond constraints
+SETTLE = 1  # rigid three-site water (O, H, H): pairs O-H, O-H, H-H
+NO_SQUISH = 2  # rigid body, NO_SQUISH free flight
+MOSER_VESELOV = 3  # rigid body, Moser-Veselov free flight
+
+#: Sweeps SHAKE and RATTLE may take before a cluster counts as failed.
+MAX_SWEEPS = 1000
+
+#: Status of :func:`drift_clusters` and :func:`project_clusters`.
+OK = 0
+NOT_CONVERGED = 1
+TOO_FAR = 2
+
+_WATER = np.array([[0, 1, 2]], np.int64)
+
+
+class Clusters(NamedTuple):
+    """Every cluster of a simulation, flattened (``atom_ptr``, ``con_ptr`` and ``sub_ptr`` are
+    CSR offsets). ``com``, ``vcom``, ``quat`` and ``ang`` are the rigid bodies' state at their
+    clock (the clock of their atoms); the last four arrays are scratch."""
+
+    kind: np.ndarray  # (nc,) int64, RATTLE, SETTLE, NO_SQUISH or MOSER_VESELOV
+    atom_ptr: np.ndarray  # (nc+1,) int64
+    atoms: np.ndarray  # global indices of each cluster's atoms
+    con_ptr: np.ndarray  # (nc+1,) int64
+    pairs: np.ndarray  # (ncon, 2) int64 constrained pairs, local to the cluster's atoms
+    lengths: np.ndarray  # (ncon,) float64 [Å]
+    tol: np.ndarray  # (nc,) float64 relative tolerance of SHAKE and RATTLE
+    body: np.ndarray  # (nc,) int64 row of the rigid-body arrays, or -1
+    com: np.ndarray  # (nb, 3) centre of mass [Å]
+    vcom: np.ndarray  # (nb, 3) its velocity [Å / ASE time]
+    quat: np.ndarray  # (nb, 4) orientation, body to space (scalar first)
+    ang: np.ndarray  # (nb, 3) angular momentum about the centre of mass, space frame
+    inertia: np.ndarray  # (nb, 3) principal moments [amu Å²]
+    mass: np.ndarray  # (nb,) [amu]
+    local: np.ndarray  # (len(atoms), 3) body-frame coordinates of rigid bodies' atoms [Å]
+    sub_ptr: np.ndarray  # (K+1,) int64
+    sub: np.ndarray  # the clusters touching each subsystem's particles
+    xs: np.ndarray  # (nmax, 3) scratch
+    rs: np.ndarray
+    vs: np.ndarray
+    ms: np.ndarray  # (nmax,)
+
+
+def no_clusters(n_subsystems):
+    """The empty :class:`Clusters` (a simulation without constraints)."""
+    z3 = np.zeros((0, 3))
+    return Clusters(np.zeros(0, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64),
+                    np.zeros(1, np.int64), np.zeros((0, 2), np.int64), np.zeros(0),
+                    np.zeros(0), np.zeros(0, np.int64), z3.copy(), z3.copy(), np.zeros((0, 4)),
+                    z3.copy(), z3.copy(), np.zeros(0), z3.copy(),
+                    np.zeros(n_subsystems + 1, np.int64), np.zeros(0, np.int64),
+                    np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1))
+
+
+@njit(cache=True)
+def quaternion_of(rot):
+    """The unit quaternion (scalar first) of a rotation matrix (Shepperd's method)."""
+    tr = rot[0, 0] + rot[1, 1] + rot[2, 2]
+    q = np.empty(4)
+    if tr >= rot[0, 0] and tr >= rot[1, 1] and tr >= rot[2, 2]:
+        s = math.sqrt(1.0 + tr) * 2.0
+        q[0], q[1] = 0.25 * s, (rot[2, 1] - rot[1, 2]) / s
+        q[2], q[3] = (rot[0, 2] - rot[2, 0]) / s, (rot[1, 0] - rot[0, 1]) / s
+    elif rot[0, 0] >= rot[1, 1] and rot[0, 0] >= rot[2, 2]:
+        s = math.sqrt(1.0 + rot[0, 0] - rot[1, 1] - rot[2, 2]) * 2.0
+        q[0], q[1] = (rot[2, 1] - rot[1, 2]) / s, 0.25 * s
+        q[2], q[3] = (rot[0, 1] + rot[1, 0]) / s, (rot[0, 2] + rot[2, 0]) / s
+    elif rot[1, 1] >= rot[2, 2]:
+        s = math.sqrt(1.0 + rot[1, 1] - rot[0, 0] - rot[2, 2]) * 2.0
+        q[0], q[1] = (rot[0, 2] - rot[2, 0]) / s, (rot[0, 1] + rot[1, 0]) / s
+        q[2], q[3] = 0.25 * s, (rot[1, 2] + rot[2, 1]) / s
+    else:
+        s = math.sqrt(1.0 + rot[2, 2] - rot[0, 0] - rot[1, 1]) * 2.0
+        q[0], q[1] = (rot[1, 0] - rot[0, 1]) / s, (rot[0, 2] + rot[2, 0]) / s
+        q[2], q[3] = (rot[1, 2] + rot[2, 1]) / s, 0.25 * s
+    return q / np.sqrt(np.dot(q, q))
+
+
+@njit(cache=True, inline="always")
+def _angular_velocity(rot, inertia, ang):
+    """w = Q I^-1 Q^T L (a zero moment, the axis of a linear body, gives no rotation)."""
+    mb = rot.T @ ang
+    for i in range(3):
+        mb[i] = 0.0 if inertia[i] == 0.0 else mb[i] / inertia[i]
+    return rot @ mb
+
+
+@njit(cache=True)
+def _flight(cl, c, dt, x, v, inv_m, box, com, quat):
+    """Cluster c's constrained free flight over dt from its state (x, v at its clock; a rigid
+    body's from ``com``, ``quat`` and its stored velocity and angular momentum): its new
+    positions and velocities go to ``cl.xs`` and ``cl.vs`` (rows 0..n-1), a rigid body's new
+    centre and orientation to ``com`` and ``quat`` (overwritten). Returns OK or
+    NOT_CONVERGED (SHAKE, or Moser-Veselov's Newton solve)."""
+    a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+    kind = cl.kind[c]
+    xs, vs = cl.xs, cl.vs
+    if kind == RATTLE or kind == SETTLE:
+        rs, ms = cl.rs, cl.ms
+        for i in range(n):
+            a = cl.atoms[a0 + i]
+            ms[i] = inv_m[a]
+            for d in range(3):
+                rs[i, d] = x[a, d]
+                vs[i, d] = v[a, d]
+                xs[i, d] = x[a, d] + v[a, d] * dt
+        p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+        if kind == RATTLE:
+            if shake(xs[:n], rs[:n], vs[:n], dt, cl.pairs[p0:p1], cl.lengths[p0:p1], ms[:n],
+                     box, cl.tol[c], MAX_SWEEPS) < 0:
+                return NOT_CONVERGED
+        else:
+            settle(xs[:3], rs[:3], vs[:3], dt, _WATER, 1.0 / ms[0], 1.0 / ms[1],
+                   cl.lengths[p0], cl.lengths[p0 + 2], box)
+            for i in range(3):
+                for d in range(3):
+                    if not math.isfinite(xs[i, d]):
+                        return NOT_CONVERGED  # the molecule turned too far for SETTLE
+        return OK
+    b = cl.body[c]
+    inertia, ang = cl.inertia[b], cl.ang[b]
+    rot = quaternion_matrix(quat)
+    if kind == NO_SQUISH:
+        q = quat.copy()
+        p = conjugate_momentum(q, rot.T @ ang)
+        no_squish_free(q, p, inertia, dt)
+        q /= np.sqrt(np.dot(q, q))
+        quat[:] = q
+        rot = quaternion_matrix(quat)
+    else:
+        pi = rot.T @ ang
+        if moser_veselov_free(rot, pi, inertia, dt) < 0:
+            return NOT_CONVERGED
+        quat[:] = quaternion_of(rot)
+        rot = quaternion_matrix(quat)
+    omega = _angular_velocity(rot, inertia, ang)
+    for d in range(3):
+        com[d] += cl.vcom[b, d] * dt
+    for i in range(n):
+        r = rot @ cl.local[a0 + i]
+        w = np.cross(omega, r)
+        for d in range(3):
+            xs[i, d] = com[d] + r[d]
+            vs[i, d] = cl.vcom[b, d] + w[d]
+    return OK
+
+
+@njit(cache=True)
+def drift_clusters(cl, k, t, x, v, t_last, inv_m, box, max_dx2):
+    """Step 1 for subsystem k's clusters: drift each (as a whole) to t. Returns
+    ``(status, cluster, particle)``: OK, or NOT_CONVERGED / TOO_FAR (an atom would move
+    farther than sqrt(max_dx2)) for the cluster named, which is then left where it was (the
+    clusters before it stay drifted: each is on its own path)."""
+    com, quat = np.empty(3), np.empty(4)
+    for s in range(cl.sub_ptr[k], cl.sub_ptr[k + 1]):
+        c = cl.sub[s]
+        a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+        dt = t - t_last[cl.atoms[a0]]
+        if dt == 0.0:
+            continue
+        b = cl.body[c]
+        if b >= 0:
+            com[:] = cl.com[b]
+            quat[:] = cl.quat[b]
+        if _flight(cl, c, dt, x, v, inv_m, box, com, quat) != OK:
+            return NOT_CONVERGED, c, cl.atoms[a0]
+        for i in range(n):
+            a = cl.atoms[a0 + i]
+            d2 = 0.0
+            for d in range(3):
+                dx = cl.xs[i, d] - x[a, d]
+                d2 += dx * dx
+            if d2 > max_dx2:
+                return TOO_FAR, c, a
+        for i in range(n):
+            a = cl.atoms[a0 + i]
+            t_last[a] = t
+            for d in range(3):
+                x[a, d] = cl.xs[i, d]
+                v[a, d] = cl.vs[i, d]
+        if b >= 0:
+            cl.com[b] = com
+            cl.quat[b] = quat
+    return OK, -1, -1
+
+
+@njit(cache=True)
+def _tangent_solve(x, v, pairs, inv_m, box):
+    """The tangent projection by one linear solve, (G M^-1 G^T) mu = G v, v -= M^-1 G^T mu:
+    the fallback where RATTLE's sweeps converge slowly (the constraints are independent, which
+    :func:`avimd.holonomic.build` checks, so the matrix is positive definite)."""
+    m = pairs.shape[0]
+    g = np.empty((m, 3))
+    for c in range(m):
+        i, j = pairs[c, 0], pairs[c, 1]
+        for d in range(3):
+            dd = x[i, d] - x[j, d]
+            g[c, d] = dd if box[d] <= 0.0 else dd - box[d] * np.rint(dd / box[d])
+    a = np.zeros((m, m))
+    rhs = np.zeros(m)
+    for c in range(m):
+        i, j = pairs[c, 0], pairs[c, 1]
+        for d in range(3):
+            rhs[c] += g[c, d] * (v[i, d] - v[j, d])
+        for e in range(m):
+            k, l = pairs[e, 0], pairs[e, 1]
+            w = (inv_m[i] if i == k else 0.0) - (inv_m[i] if i == l else 0.0) - \
+                (inv_m[j] if j == k else 0.0) + (inv_m[j] if j == l else 0.0)
+            if w != 0.0:
+                a[c, e] = w * (g[c, 0] * g[e, 0] + g[c, 1] * g[e, 1] + g[c, 2] * g[e, 2])
+    mu = np.linalg.solve(a, rhs)
+    for c in range(m):
+        i, j = pairs[c, 0], pairs[c, 1]
+        for d in range(3):
+            v[i, d] -= inv_m[i] * mu[c] * g[c, d]
+            v[j, d] += inv_m[j] * mu[c] * g[c, d]
+
+
+@njit(cache=True)
+def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
+    """Project cluster c's velocities ``v`` (at positions ``x``) in place onto the tangent
+    space; a rigid body's centre ``com`` and orientation ``quat`` are given, its new centre
+    velocity and angular momentum written to ``vcom`` and ``ang``. Always succeeds (RATTLE's
+    sweeps, or a direct solve where they are slow)."""
+    a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+    kind = cl.kind[c]
+    xs, vs, ms = cl.xs, cl.vs, cl.ms
+    if kind == RATTLE or kind == SETTLE:
+        for i in range(n):
+            a = cl.atoms[a0 + i]
+            ms[i] = inv_m[a]
+            for d in range(3):
+                xs[i, d] = x[a, d]
+                vs[i, d] = v[a, d]
+        p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+        if rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
+                             MAX_SWEEPS) < 0:
+            _tangent_solve(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
+        for i in range(n):
+            a = cl.atoms[a0 + i]
+            for d in range(3):
+                v[a, d] = vs[i, d]
+        return OK
+    b = cl.body[c]
+    p = np.zeros(3)
+    lr = np.zeros(3)
+    for i in range(n):
+        a = cl.atoms[a0 + i]
+        m = 1.0 / inv_m[a]
+        r = x[a] - com
+        mv = m * v[a]
+        p += mv
+        lr += np.cross(r, mv)
+    for d in range(3):
+        vcom[d] = p[d] / cl.mass[b]
+        ang[d] = lr[d]
+    omega = _angular_velocity(quaternion_matrix(quat), cl.inertia[b], ang)
+    for i in range(n):
+        a = cl.atoms[a0 + i]
+        w = np.cross(omega, x[a] - com)
+        for d in range(3):
+            v[a, d] = vcom[d] + w[d]
+    return OK
+
+
+@njit(cache=True)
+def _project_state(cl, c, x, v, inv_m, box):
+    """:func:`_project` of cluster c of the state (a rigid body's momenta updated)."""
+    b = cl.body[c]
+    if b >= 0:
+        return _project(cl, c, x, v, inv_m, box, cl.com[b], cl.quat[b], cl.vcom[b], cl.ang[b])
+    return _project(cl, c, x, v, inv_m, box, cl.ms[:0], cl.ms[:0], cl.ms[:0], cl.ms[:0])
+
+
+@njit(cache=True)
+def project_clusters(cl, k, x, v, inv_m, box):
+    """Step 3 for subsystem k's clusters, after its kick: project their velocities onto the
+    tangent space (a rigid body's momenta become the kicked ones). The first cluster that did
+    not converge, or -1 (the clusters before it are projected, it and those after are not)."""
+    for s in range(cl.sub_ptr[k], cl.sub_ptr[k + 1]):
+        c = cl.sub[s]
+        if _project_state(cl, c, x, v, inv_m, box) != OK:
+            return c
+    return -1
+
+
+@njit(cache=True)
+def project_all(cl, x, v, inv_m, box):
+    """Project every cluster's velocities (and set the rigid bodies' momenta from them); the
+    first cluster that did not converge, or -1."""
+    for c in range(cl.kind.size):
+        if _project_state(cl, c, x, v, inv_m, box) != OK:
+            return c
+    return -1
+
+
+@njit(cache=True)
+def synchronized_paths(cl, x, v, t_last, time, tol, inv_m, box, xr, vb, com_t, quat_t):
+    """For reports at ``time``: every cluster's positions and velocities after its free flight
+    to ``time`` into xr and vb (rows of its atoms; the state is not changed), rigid bodies'
+    centre and orientation into com_t and quat_t. The first cluster whose flight did not
+    converge, or -1."""
+    for c in range(cl.kind.size):
+        a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+        b = cl.body[c]
+        if b >= 0:
+            com_t[b] = cl.com[b]
+            quat_t[b] = cl.quat[b]
+        dt = time - t_last[cl.atoms[a0]]
+        if abs(dt) <= tol:
+            for i in range(n):
+                a = cl.atoms[a0 + i]
+                xr[a] = x[a]
+                vb[a] = v[a]
+            continue
+        if b >= 0:
+            status = _flight(cl, c, dt, x, v, inv_m, box, com_t[b], quat_t[b])
+        else:
+            status = _flight(cl, c, dt, x, v, inv_m, box, cl.ms[:0], cl.ms[:0])
+        if status != OK:
+            return c
+        for i in range(n):
+            a = cl.atoms[a0 + i]
+            xr[a] = cl.xs[i]
+            vb[a] = cl.vs[i]
+    return -1
+
+
+@njit(cache=True)
+def synchronized_velocities(cl, xr, vr, inv_m, box, com_t, quat_t):
+    """Project the reported velocities vr (at the reported positions xr) of every cluster onto
+    its tangent space; the first cluster that did not converge, or -1."""
+    vcom, ang = np.empty(3), np.empty(3)
+    for c in range(cl.kind.size):
+        b = cl.body[c]
+        if b >= 0:
+            status = _project(cl, c, xr, vr, inv_m, box, com_t[b], quat_t[b], vcom, ang)
+        else:
+            status = _project(cl, c, xr, vr, inv_m, box, cl.ms[:0], cl.ms[:0], vcom, ang)
+        if status != OK:
+            return c
+    return -1

@@ -1,0 +1,469 @@
+"""Holonomic constraints as users give them: :class:`BondConstraints` and :class:`RigidBodies`
+(``Simulation(atoms, subsystems, constraints=[...])``), ASE's ``FixBondLengths`` mapped onto
+them, and their compiled form (:class:`avimd.clusters.Clusters`) with the degrees of freedom
+they remove.
+"""
+
+import numpy as np
+
+from . import clusters as cm
+from .errors import InputError
+from .rigid import matrix_quaternion, principal_frame
+
+#: Relative size of a principal moment under which a rigid body counts as linear (that axis
+#: carries no rotation, and the body has 5 degrees of freedom).
+LINEAR_MOMENT = 1e-10
+
+ROTATIONS = {"no_squish": cm.NO_SQUISH, "moser-veselov": cm.MOSER_VESELOV}
+
+
+def _index_array(values, n_atoms, what, shape_last=None):
+    try:
+        a = np.asarray(values)
+    except (TypeError, ValueError):
+        raise InputError(f"{what} must be an array of atom indices") from None
+    if a.size and not np.issubdtype(a.dtype, np.integer):
+        raise InputError(f"{what} must hold integer atom indices, got dtype {a.dtype}")
+    a = a.astype(np.int64).reshape(-1, shape_last) if shape_last else a.astype(np.int64)
+    if n_atoms is not None:
+        bad = np.flatnonzero((a.ravel() < 0) | (a.ravel() >= n_atoms))
+        if bad.size:
+            raise InputError(f"{what}: atom index {int(a.ravel()[bad[0]])} is out of range for "
+                             f"{n_atoms} atoms")
+    return a
+
+
+class BondConstraints:
+    """Fixed distances |x_i - x_j| = d_ij, held by RATTLE (SHAKE on the positions at every
+    drift, the tangent projection of the velocities after every kick); the atoms joined by
+    constraints drift as one cluster (:mod:`avimd.clusters`).
+
+    Parameters
+    ----------
+    pairs : (m, 2) array_like of int
+        The constrained atom pairs.
+    lengths : (m,) array_like of float, optional
+        Their lengths [Å]; default: the distances in the atoms given to the simulation.
+    tol : float
+        Relative tolerance of SHAKE (| |r|^2 / d^2 - 1 | / 2) and of RATTLE's velocity
+        projection.
+    settle : bool
+        Clusters that are rigid three-site water (an apex bonded to two atoms of equal mass at
+        equal distances, those two also constrained) drift by SETTLE, SHAKE's closed form.
+    """
+
+    def __init__(self, pairs, lengths=None, tol=1e-10, settle=True):
+        self.pairs = _index_array(pairs, None, "BondConstraints: pairs", 2)
+        if self.pairs.shape[0] == 0:
+            raise InputError("BondConstraints: no pairs given")
+        same = np.flatnonzero(self.pairs[:, 0] == self.pairs[:, 1])
+        if same.size:
+            raise InputError(f"BondConstraints: pair {int(same[0])} constrains atom "
+                             f"{int(self.pairs[same[0], 0])} to itself")
+        key = np.sort(self.pairs, axis=1)
+        _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+        if (counts > 1).any():
+            dup = key[first[np.argmax(counts > 1)]]
+            raise InputError(f"BondConstraints: the pair ({int(dup[0])}, {int(dup[1])}) is given "
+                             "twice")
+        if lengths is not None:
+            d = np.asarray(lengths, dtype=np.float64).ravel()
+            if d.shape != (self.pairs.shape[0],):
+                raise InputError(f"BondConstraints: {d.size} lengths for "
+                                 f"{self.pairs.shape[0]} pairs")
+            bad = np.flatnonzero(~np.isfinite(d) | (d <= 0.0))
+            if bad.size:
+                i, j = (int(a) for a in self.pairs[bad[0]])
+                raise InputError(f"BondConstraints: length {float(d[bad[0]])!r} of pair "
+                                 f"({i}, {j}) must be finite and > 0 [Å]")
+            self.lengths = d
+        else:
+            self.lengths = None
+        if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)) or \
+                not 0.0 < float(tol) < 1e-2:
+            raise InputError(f"BondConstraints: tol must be a number in (0, 0.01), got {tol!r}")
+        self.tol = float(tol)
+        self.settle = bool(settle)
+
+    def __repr__(self):
+        return f"BondConstraints({len(self.pairs)} pairs, tol={self.tol:g})"
+
+    def to_dict(self):
+        """The constraints as JSON-able data (checkpoints)."""
+        return {"type": "BondConstraints", "pairs": self.pairs.tolist(),
+                "lengths": None if self.lengths is None else self.lengths.tolist(),
+                "tol": self.tol, "settle": self.settle}
+
+
+class RigidBodies:
+    """Groups of atoms that move as rigid bodies: each keeps its centre of mass, orientation
+    and angular momentum; kicks on its atoms become force and torque kicks, and between events
+    it follows the free rigid-body flow (:mod:`avimd.rigid`) on its own clock.
+
+    Parameters
+    ----------
+    groups : sequence of sequences of int
+        The atoms of each body (two or more each; a body's shape is the one in the atoms given
+        to the simulation).
+    rotation : {"no_squish", "moser-veselov"}
+        The free flight: NO_SQUISH (Miller et al. 2002, explicit, as LAMMPS's fix rigid/nve) or
+        the Moser-Veselov discrete rigid body (implicit, exact energy of the free flight).
+    name : str, optional
+        A label for messages.
+    """
+
+    def __init__(self, groups, rotation="no_squish", name=None):
+        if rotation not in ROTATIONS:
+            raise InputError(f"RigidBodies: rotation must be one of {sorted(ROTATIONS)}, got "
+                             f"{rotation!r}")
+        try:
+            groups = [np.asarray(g) for g in groups]
+        except TypeError:
+            raise InputError("RigidBodies: groups must be a sequence of atom index lists") \
+                from None
+        if not groups:
+            raise InputError("RigidBodies: no groups given")
+        self.groups = []
+        for i, g in enumerate(groups):
+            g = _index_array(g, None, f"RigidBodies: group {i}").ravel()
+            if g.size < 2:
+                raise InputError(f"RigidBodies: group {i} has {g.size} atom(s); a rigid body "
+                                 "needs two or more")
+            if np.unique(g).size != g.size:
+                raise InputError(f"RigidBodies: group {i} lists an atom twice")
+            self.groups.append(g)
+        self.rotation = rotation
+        self.name = name
+
+    def __repr__(self):
+        return f"RigidBodies({len(self.groups)} bodies, rotation={self.rotation!r})"
+
+    def to_dict(self):
+        """The bodies as JSON-able data (checkpoints)."""
+        return {"type": "RigidBodies", "groups": [g.tolist() for g in self.groups],
+                "rotation": self.rotation, "name": self.name}
+
+
+def from_dict(d):
+    """:class:`BondConstraints` or :class:`RigidBodies` from ``to_dict`` data (validated as a
+    user's input is)."""
+    if not isinstance(d, dict) or d.get("type") not in ("BondConstraints", "RigidBodies"):
+        raise InputError(f"not a stored constraint: {str(d)[:80]!r}")
+    try:
+        if d["type"] == "BondConstraints":
+            return BondConstraints(d["pairs"], lengths=d["lengths"], tol=d["tol"],
+                                   settle=d["settle"])
+        return RigidBodies(d["groups"], rotation=d["rotation"], name=d["name"])
+    except KeyError as err:
+        raise InputError(f"stored {d['type']} has no {err.args[0]!r}") from None
+
+
+def from_ase(atoms):
+    """(fixed (n,) bool, [BondConstraints]) from the ASE constraints ``atoms`` carry:
+    ``FixAtoms`` and ``FixBondLengths`` (and ``FixBondLength``); any other is refused."""
+    from ase.constraints import FixAtoms, FixBondLengths
+
+    fixed = np.zeros(len(atoms), bool)
+    out = []
+    for c in atoms.constraints:
+        if isinstance(c, FixAtoms):
+            fixed[c.get_indices()] = True
+        elif isinstance(c, FixBondLengths):
+            lengths = None if c.bondlengths is None else np.asarray(c.bondlengths, float)
+            tol = float(getattr(c, "tolerance", 1e-13))
+            out.append(BondConstraints(np.asarray(c.pairs), lengths=lengths,
+                                       tol=min(max(tol, 1e-14), 1e-3)))
+        else:
+            raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
+                             "cannot honour (FixAtoms and FixBondLengths are mapped onto its "
+                             "own; for rigid molecules pass avimd.RigidBodies or "
+                             "avimd.BondConstraints as Simulation(constraints=...)); remove it "
+                             "(del atoms.constraints) or constrain otherwise")
+    return fixed, out
+
+
+def _components(pairs, n_atoms):
+    """Connected components of the constraint graph: (atoms, pair indices) each, atoms in
+    increasing order."""
+    parent = np.arange(n_atoms)
+
+    def root(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for i, j in pairs:
+        ri, rj = root(i), root(j)
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
+    roots = np.array([root(a) for a in range(n_atoms)])
+    groups = {}
+    for c, (i, _) in enumerate(pairs):
+        groups.setdefault(roots[i], []).append(c)
+    out = []
+    for r, cons in sorted(groups.items()):
+        atoms = np.flatnonzero(roots == r)
+        out.append((atoms, np.asarray(cons)))
+    return out
+
+
+def _water_order(atoms, local_pairs, lengths, masses):
+    """For a three-atom, three-constraint cluster that SETTLE can take: the order (apex, b, c)
+    of its atoms (indices into ``atoms``), else None."""
+    if len(atoms) != 3 or len(local_pairs) != 3:
+        return None
+    for apex in range(3):
+        b, c = [i for i in range(3) if i != apex]
+        d = {}
+        for (i, j), length in zip(local_pairs, lengths):
+            d[frozenset((int(i), int(j)))] = length
+        d_ab, d_ac = d[frozenset((apex, b))], d[frozenset((apex, c))]
+        if abs(d_ab - d_ac) <= 1e-12 * d_ab and masses[b] == masses[c]:
+            return apex, b, c
+    return None
+
+
+def _rank(x, pairs, free):
+    """Rank of the constraint Jacobian over the free atoms (the degrees of freedom removed)."""
+    n = x.shape[0]
+    g = np.zeros((len(pairs), 3 * n))
+    for c, (i, j) in enumerate(pairs):
+        r = x[i] - x[j]
+        g[c, 3 * i:3 * i + 3] = r
+        g[c, 3 * j:3 * j + 3] = -r
+    cols = np.repeat(free, 3)
+    return int(np.linalg.matrix_rank(g[:, cols])) if cols.any() else 0
+
+
+def _images(x, box):
+    """Positions of one molecule made whole: each atom at its minimum image from the first."""
+    x = np.array(x, dtype=np.float64)
+    per = box > 0
+    d = x - x[0]
+    d[:, per] -= box[per] * np.rint(d[:, per] / box[per])
+    return x[0] + d
+
+
+def build(constraints, x, v, masses, fixed, box, particles):
+    """Validate ``constraints`` against the system and compile them.
+
+    Puts ``x`` on the constraints and ``v`` on their tangent space, in place (the start of the
+    run). Returns ``(Clusters, removed degrees of freedom, labels, resolved)`` with
+    ``labels[c]`` a description of cluster c for messages and ``resolved`` the constraints
+    with every length made explicit (what a checkpoint stores)."""
+    n = len(x)
+    owner = np.full(n, -1, np.int64)  # cluster of each atom
+    kinds, atom_lists, pair_lists, length_lists, tols, bodies = [], [], [], [], [], []
+    labels, removed, resolved = [], 0, []
+    body_rows = []  # (com, vcom, quat, ang, inertia, mass)
+    local_rows = []
+
+    def claim(atoms, label):
+        taken = atoms[owner[atoms] >= 0]
+        if taken.size:
+            raise InputError(f"{label}: atom {int(taken[0])} is already in "
+                             f"{labels[owner[taken[0]]]};"
+                             " an atom can be in one cluster of constraints or one rigid body")
+        owner[atoms] = len(kinds)
+
+    for spec in constraints:
+        if isinstance(spec, BondConstraints):
+            pairs = spec.pairs
+            bad = np.flatnonzero((pairs.ravel() < 0) | (pairs.ravel() >= n))
+            if bad.size:
+                raise InputError(f"{spec!r}: atom index {int(pairs.ravel()[bad[0]])} is out of "
+                                 f"range for {n} atoms")
+            lengths = spec.lengths if spec.lengths is not None else np.linalg.norm(
+                _pair_vectors(x, pairs, box), axis=1)
+            resolved.append(BondConstraints(pairs, lengths, spec.tol, spec.settle))
+            both = np.flatnonzero(fixed[pairs[:, 0]] & fixed[pairs[:, 1]])
+            if both.size:
+                raise InputError(f"{spec!r}: pair {tuple(int(a) for a in pairs[both[0]])} joins "
+                                 "two atoms "
+                                 "frozen by FixAtoms")
+            for atoms, cons in _components(pairs, n):
+                label = (f"the bond constraints on atoms {[int(a) for a in atoms[:6]]}"
+                         f"{' ...' if len(atoms) > 6 else ''}")
+                claim(atoms, label)
+                where = {a: i for i, a in enumerate(atoms)}
+                local = np.array([[where[i], where[j]] for i, j in pairs[cons]], np.int64)
+                d = lengths[cons]
+                kind = cm.RATTLE
+                order = _water_order(atoms, local, d, masses[atoms]) if spec.settle and \
+                    not fixed[atoms].any() else None
+                if order is not None:
+                    atoms = atoms[list(order)]
+                    inv = {old: new for new, old in enumerate(order)}
+                    dist = {frozenset((inv[i], inv[j])): length for (i, j), length in
+                            zip(local, d)}
+                    local = np.array([[0, 1], [0, 2], [1, 2]], np.int64)
+                    d = np.array([dist[frozenset((0, 1))], dist[frozenset((0, 2))],
+                                  dist[frozenset((1, 2))]])
+                    kind = cm.SETTLE
+                kinds.append(kind)
+                atom_lists.append(atoms)
+                pair_lists.append(local)
+                length_lists.append(d)
+                tols.append(spec.tol)
+                bodies.append(-1)
+                labels.append(label)
+                local_rows.append(np.zeros((len(atoms), 3)))
+                rank = _rank(_images(x[atoms], box), local, ~fixed[atoms])
+                if rank < len(local):
+                    raise InputError(f"{label}: its {len(local)} constraints are not "
+                                     f"independent (they fix only {rank} distances: a "
+                                     "redundant or collinear set); drop the redundant ones or "
+                                     "make the molecule an avimd.RigidBodies")
+                removed += rank
+        elif isinstance(spec, RigidBodies):
+            resolved.append(spec)
+            for g, atoms in enumerate(spec.groups):
+                label = (f"rigid body {g}{f' of {spec.name}' if spec.name else ''} (atoms "
+                         f"{[int(a) for a in atoms[:6]]}{' ...' if len(atoms) > 6 else ''})")
+                bad = atoms[(atoms < 0) | (atoms >= n)]
+                if bad.size:
+                    raise InputError(f"{label}: atom index {int(bad[0])} is out of range for {n} "
+                                     "atoms")
+                if fixed[atoms].any():
+                    raise InputError(f"{label}: atom {int(atoms[fixed[atoms]][0])} is frozen by "
+                                     "FixAtoms; a rigid body cannot hold a frozen atom")
+                claim(atoms, label)
+                whole = _images(x[atoms], box)
+                com, moments, axes, body = principal_frame(whole, masses[atoms])
+                if moments[2] <= 0.0:
+                    raise InputError(f"{label}: its atoms all sit at one point")
+                linear = moments[0] <= LINEAR_MOMENT * moments[2]
+                if linear:
+                    moments[0] = 0.0
+                    body[:, 1:] = 0.0
+                quat = matrix_quaternion(axes)
+                kinds.append(ROTATIONS[spec.rotation])
+                atom_lists.append(atoms)
+                pair_lists.append(np.zeros((0, 2), np.int64))
+                length_lists.append(np.zeros(0))
+                tols.append(0.0)
+                bodies.append(len(body_rows))
+                body_rows.append((com, np.zeros(3), quat, np.zeros(3), moments,
+                                  masses[atoms].sum()))
+                local_rows.append(body)
+                labels.append(label)
+                removed += 3 * len(atoms) - (5 if linear else 6)
+        else:
+            raise InputError(f"constraints: expected avimd.BondConstraints or "
+                             f"avimd.RigidBodies, got {type(spec).__name__}")
+    nc = len(kinds)
+    sub_lists = [np.unique(owner[p][owner[p] >= 0]) for p in particles]
+    atom_ptr = np.zeros(nc + 1, np.int64)
+    np.cumsum([len(a) for a in atom_lists], out=atom_ptr[1:])
+    con_ptr = np.zeros(nc + 1, np.int64)
+    np.cumsum([len(p) for p in pair_lists], out=con_ptr[1:])
+    sub_ptr = np.zeros(len(particles) + 1, np.int64)
+    np.cumsum([len(s) for s in sub_lists], out=sub_ptr[1:])
+    nmax = max([len(a) for a in atom_lists] + [1])
+    rows = list(zip(*body_rows)) if body_rows else [[]] * 6
+
+    def stack(i, shape):
+        return np.ascontiguousarray(np.array(rows[i], np.float64).reshape(shape))
+
+    nb = len(body_rows)
+    cl = cm.Clusters(
+        kind=np.array(kinds, np.int64), atom_ptr=atom_ptr,
+        atoms=np.concatenate(atom_lists).astype(np.int64),
+        con_ptr=con_ptr, pairs=np.ascontiguousarray(np.concatenate(pair_lists), np.int64),
+        lengths=np.concatenate(length_lists).astype(np.float64), tol=np.array(tols),
+        body=np.array(bodies, np.int64), com=stack(0, (nb, 3)), vcom=stack(1, (nb, 3)),
+        quat=stack(2, (nb, 4)), ang=stack(3, (nb, 3)), inertia=stack(4, (nb, 3)),
+        mass=stack(5, (nb,)), local=np.ascontiguousarray(np.concatenate(local_rows)),
+        sub_ptr=sub_ptr,
+        sub=np.concatenate(sub_lists).astype(np.int64) if sub_lists else np.zeros(0, np.int64),
+        xs=np.zeros((nmax, 3)), rs=np.zeros((nmax, 3)), vs=np.zeros((nmax, 3)),
+        ms=np.zeros(nmax))
+    inv_m = np.where(fixed, 0.0, 1.0 / masses)
+    status = place(cl, x, v, inv_m, box)
+    if status >= 0:
+        raise InputError(f"{labels[status]}: the starting positions cannot be put on the "
+                         "constraints (SHAKE did not converge: lengths far from the geometry?)")
+    return cl, removed, labels, resolved
+
+
+def _pair_vectors(x, pairs, box):
+    d = x[pairs[:, 0]] - x[pairs[:, 1]]
+    per = box > 0
+    d[:, per] -= box[per] * np.rint(d[:, per] / box[per])
+    return d
+
+
+def place(cl, x, v, inv_m, box):
+    """Put every cluster of ``cl`` on its constraints, in place: bond clusters' positions by
+    SHAKE from themselves, rigid bodies' atoms at X + Q b (their centre, orientation and
+    shape from their stored state); then project the velocities (and set the bodies'
+    momenta). Returns -1, or the first cluster that failed."""
+    from .constraints import shake
+
+    for c in range(cl.kind.size):
+        atoms = cl.atoms[cl.atom_ptr[c]:cl.atom_ptr[c + 1]]
+        if cl.body[c] >= 0:
+            b = cl.body[c]
+            from .rigid import quaternion_matrix
+
+            x[atoms] = cl.com[b] + cl.local[cl.atom_ptr[c]:cl.atom_ptr[c + 1]] @ \
+                quaternion_matrix(cl.quat[b]).T
+            continue
+        p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+        xs = x[atoms].copy()
+        scratch = np.zeros_like(xs)
+        if shake(xs, xs.copy(), scratch, 1.0, cl.pairs[p0:p1], cl.lengths[p0:p1],
+                 inv_m[atoms], box, cl.tol[c], cm.MAX_SWEEPS) < 0:
+            return c
+        x[atoms] = xs
+    return cm.project_all(cl, x, v, inv_m, box)
+
+
+#: Largest deviation [Å] from a cluster's shape that :func:`refit` puts back silently.
+REFIT_TOLERANCE = 1e-6
+
+
+def refit(cl, x, masses, inv_m, box, labels):
+    """Put every cluster back on its constraints after new positions were set, in place: rigid
+    bodies get the centre and orientation that fit their atoms best (Kabsch, mass-weighted) and
+    their atoms the exact shape; bond clusters are SHAKEn from themselves. Raises InputError
+    naming the first cluster whose atoms are farther than REFIT_TOLERANCE from its shape."""
+    from .constraints import shake
+    from .rigid import quaternion_matrix
+
+    for c in range(cl.kind.size):
+        a0, a1 = cl.atom_ptr[c], cl.atom_ptr[c + 1]
+        atoms = cl.atoms[a0:a1]
+        whole = _images(x[atoms], box)
+        if cl.body[c] >= 0:
+            b = cl.body[c]
+            m = masses[atoms]
+            com = m @ whole / m.sum()
+            body = cl.local[a0:a1]
+            u, _, vt = np.linalg.svd(body.T @ (m[:, None] * (whole - com)))
+            flip = np.sign(np.linalg.det(u @ vt))  # (a planar body: either, equally good)
+            rot = (u @ np.diag([1.0, 1.0, flip]) @ vt).T
+            fitted = com + body @ rot.T
+            off = float(np.abs(fitted - whole).max())
+            quat = matrix_quaternion(rot)
+            if off > REFIT_TOLERANCE:
+                raise InputError(f"set_state: {labels[c]} is off its rigid shape by "
+                                 f"{off:.3g} Å in the new positions (at most "
+                                 f"{REFIT_TOLERANCE:g} Å; move it as a whole)")
+            cl.com[b], cl.quat[b] = com, quat
+            x[atoms] = com + body @ quaternion_matrix(quat).T
+            continue
+        p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+        pairs, lengths = cl.pairs[p0:p1], cl.lengths[p0:p1]
+        r = np.linalg.norm(whole[pairs[:, 0]] - whole[pairs[:, 1]], axis=1)
+        off = float(np.abs(r - lengths).max())
+        if off > REFIT_TOLERANCE:
+            raise InputError(f"set_state: {labels[c]} is off its constrained lengths by "
+                             f"{off:.3g} Å in the new positions (at most "
+                             f"{REFIT_TOLERANCE:g} Å)")
+        xs = x[atoms].copy()
+        if shake(xs, xs.copy(), np.zeros_like(xs), 1.0, pairs, lengths, inv_m[atoms], box,
+                 cl.tol[c], cm.MAX_SWEEPS) < 0:
+            raise InputError(f"set_state: {labels[c]} cannot be put back on its constraints")
+        x[atoms] = xs

@@ -1,0 +1,389 @@
+"""Constrained molecules and rigid bodies in the event loop (avimd.clusters): the discrete
+Noether theorem under incommensurate steps, shapes held to round-off, RATTLE against a plain
+numpy RATTLE, Moser-Veselov bodies against RATTLE triangles (the two are one integrator), the
+free asymmetric top in the loop against the exact flow, second order, degrees of freedom in a
+Langevin run, ASE's FixBondLengths, set_state and checkpoints."""
+
+import numpy as np
+import pytest
+from ase import Atoms, units
+from ase.constraints import FixAtoms, FixBondLengths, FixCartesian
+from scipy.spatial.transform import Rotation
+
+from avimd import (AVI, BondConstraints, InputError, Langevin, RigidBodies, Simulation,
+                   Subsystem)
+from avimd import clusters
+from avimd.rigid import quaternion_matrix
+from potentials import HarmonicBond, LennardJones
+
+from reference import free_rigid_body
+
+THETA = np.radians(109.47)
+SHAPE = np.array([[0, 0, 0], [1.0, 0, 0], [np.cos(THETA), np.sin(THETA), 0]])  # O, H, H [Å]
+STEPS = np.array([1.0, np.sqrt(2.0), np.pi]) * units.fs
+
+
+def waters(n_side=2, spacing=3.2, speed=0.01, seed=0):
+    """n_side^3 three-site molecules of rigid-water shape on a lattice, random orientations
+    and velocities [Å / ASE time]."""
+    rng = np.random.default_rng(seed)
+    grid = np.array([[i, j, k] for i in range(n_side) for j in range(n_side)
+                     for k in range(n_side)]) * spacing
+    pos = np.concatenate([g + SHAPE @ Rotation.random(random_state=seed + k).as_matrix().T
+                          for k, g in enumerate(grid)])
+    atoms = Atoms("OH2" * len(grid), positions=pos)
+    atoms.set_velocities(rng.normal(scale=speed, size=pos.shape))
+    return atoms
+
+
+def bonds_of(n):
+    return np.concatenate([np.array([[0, 1], [0, 2], [1, 2]]) + 3 * k for k in range(n)])
+
+
+def groups_of(n):
+    return [list(range(3 * k, 3 * k + 3)) for k in range(n)]
+
+
+def constraints(kind, n):
+    if kind == "rattle":
+        return [BondConstraints(bonds_of(n), settle=False)]
+    if kind == "settle":
+        return [BondConstraints(bonds_of(n))]
+    return [RigidBodies(groups_of(n), rotation=kind)]
+
+
+def subsystems(n_atoms, steps=STEPS):
+    """Three LJ subsystems on overlapping particle sets (oxygens, hydrogens, every other atom),
+    none acting within a molecule's own atoms more than the constraints absorb."""
+    o = np.arange(0, n_atoms, 3)
+    h = np.setdiff1d(np.arange(n_atoms), o)
+    return [Subsystem(LennardJones(epsilon=0.01, sigma=2.8, cutoff=7.0), dt=steps[0],
+                      particles=o, name="oo"),
+            Subsystem(LennardJones(epsilon=0.005, sigma=1.5, cutoff=7.0), dt=steps[1],
+                      particles=h, name="hh"),
+            Subsystem(LennardJones(epsilon=0.002, sigma=1.5, cutoff=7.0), dt=steps[2],
+                      particles=np.arange(0, n_atoms, 2), name="even")]
+
+
+def shape_error(x, n):
+    """Largest relative change of the three intramolecular distances."""
+    b = bonds_of(n)
+    r = np.linalg.norm(x[b[:, 0]] - x[b[:, 1]], axis=1)
+    d = np.tile([1.0, 1.0, np.linalg.norm(SHAPE[1] - SHAPE[2])], n)
+    return np.abs(r / d - 1.0).max()
+
+
+KINDS = ["rattle", "settle", "no_squish", "moser-veselov"]
+CODES = {"rattle": clusters.RATTLE, "settle": clusters.SETTLE,
+         "no_squish": clusters.NO_SQUISH, "moser-veselov": clusters.MOSER_VESELOV}
+SHAPE_TOL = {"rattle": 3e-10, "settle": 1e-12, "no_squish": 1e-13, "moser-veselov": 1e-13}
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_momenta_exact_and_shapes_held_under_incommensurate_steps(kind):
+    atoms = waters()
+    n = len(atoms) // 3
+    sim = Simulation(atoms, subsystems(len(atoms)), constraints=constraints(kind, n))
+    assert (sim._clusters.kind == CODES[kind]).all()
+    p0, l0 = sim.linear_momentum(), sim.angular_momentum()
+    scale_p = np.abs(sim.masses[:, None] * sim.get_velocities()).sum()
+    scale_l = np.abs(np.cross(sim.get_positions(), sim.masses[:, None] *
+                              sim.get_velocities())).sum()
+    for t_end in (97.3, 333.3, 500.0):  # reports between sync points too
+        sim.run(t_end * units.fs - sim.time)
+        assert np.abs(sim.linear_momentum() - p0).max() <= 1e-12 * scale_p
+        assert np.abs(sim.angular_momentum() - l0).max() <= 1e-12 * scale_l
+        x, v = sim.get_positions(), sim.get_velocities()
+        assert shape_error(x, n) <= SHAPE_TOL[kind]
+        # the reported velocities are tangent: no bond stretches at this time
+        b = bonds_of(n)
+        stretch = np.einsum("ad,ad->a", x[b[:, 0]] - x[b[:, 1]], v[b[:, 0]] - v[b[:, 1]])
+        assert np.abs(stretch).max() <= 1e-9 * np.abs(v).max()
+    assert sim.degrees_of_freedom == 6 * n
+    # the clusters really moved and turned: a run that kept them still would pass the above
+    assert np.abs(sim.get_positions() - atoms.get_positions()).max() > 0.5
+
+
+def numpy_rattle(x, v, m, pairs, d, force, h, steps, tol=1e-13):
+    """Velocity Verlet with SHAKE and RATTLE, written plainly (the reference)."""
+    x, v = x.copy(), v.copy()
+    f = force(x)
+    for _ in range(steps):
+        vh = v + 0.5 * h * f / m[:, None]
+        xn = x + h * vh
+        for _ in range(1000):  # SHAKE along the old bonds
+            worst = 0.0
+            for (i, j), dij in zip(pairs, d):
+                r = xn[i] - xn[j]
+                diff = dij ** 2 - r @ r
+                worst = max(worst, abs(diff) / dij ** 2)
+                s = x[i] - x[j]
+                g = diff / (2 * (1 / m[i] + 1 / m[j]) * (r @ s))
+                xn[i] += g * s / m[i]
+                xn[j] -= g * s / m[j]
+                vh[i] += g * s / m[i] / h
+                vh[j] -= g * s / m[j] / h
+            if worst < tol:
+                break
+        x = xn
+        f = force(x)
+        v = vh + 0.5 * h * f / m[:, None]
+        for _ in range(1000):  # RATTLE: no relative velocity along a bond
+            worst = 0.0
+            for (i, j), dij in zip(pairs, d):
+                r = x[i] - x[j]
+                rv = r @ (v[i] - v[j])
+                worst = max(worst, abs(rv))
+                k = rv / ((r @ r) * (1 / m[i] + 1 / m[j]))
+                v[i] -= k * r / m[i]
+                v[j] += k * r / m[j]
+            if worst < 1e-16:
+                break
+    return x, v
+
+
+def test_one_step_rattle_is_velocity_verlet_with_rattle():
+    atoms = waters()
+    n = len(atoms) // 3
+    o = np.arange(0, len(atoms), 3)
+    lj = LennardJones(epsilon=0.01, sigma=2.8, cutoff=7.0)
+    h = 1.0 * units.fs
+    sim = Simulation(atoms, [Subsystem(lj, dt=h, particles=o)],
+                     constraints=[BondConstraints(bonds_of(n), tol=1e-13, settle=False)])
+    x0, v0 = sim.get_positions(), sim.get_velocities()
+    sim.run(50 * h)
+
+    from reference import lj_energy_forces
+
+    def force(x):
+        f = np.zeros_like(x)
+        f[o] = lj_energy_forces(x[o], 0.01, 2.8, 7.0)[1]
+        return f
+
+    b = bonds_of(n)
+    d = np.linalg.norm(x0[b[:, 0]] - x0[b[:, 1]], axis=1)
+    x, v = numpy_rattle(x0, v0, sim.masses, b, d, force, h, 50)
+    assert np.abs(sim.get_positions() - x).max() < 1e-10
+    assert np.abs(sim.get_velocities() - v).max() < 1e-10 * np.abs(v).max() + 1e-14
+
+
+def test_moser_veselov_bodies_are_rattle_triangles():
+    """RATTLE on a rigid body's distance constraints is the Moser-Veselov discrete rigid body
+    (McLachlan and Scovel 1995; Reich 1994): two independent code paths, one trajectory."""
+    atoms = waters()
+    n = len(atoms) // 3
+    out = {}
+    for kind, cons in (("rattle", [BondConstraints(bonds_of(n), tol=1e-13, settle=False)]),
+                       ("mv", [RigidBodies(groups_of(n), rotation="moser-veselov")]),
+                       ("ns", [RigidBodies(groups_of(n), rotation="no_squish")])):
+        sim = Simulation(atoms.copy(), subsystems(len(atoms)), constraints=cons)
+        sim.run(300 * units.fs)
+        out[kind] = sim.get_positions()
+    assert np.abs(out["mv"] - out["rattle"]).max() < 1e-9
+    # NO_SQUISH is another second-order splitting: close, but not the same trajectory
+    assert 1e-7 < np.abs(out["ns"] - out["rattle"]).max() < 1e-2
+
+
+INERTIA_SHAPE = np.array([[0.0, 0, 0], [1.2, 0, 0], [0, 0.8, 0], [0.3, 0.2, 0.9]])
+
+
+def top_run(rotation, h, t_end):
+    """One asymmetric rigid body whose only forces are internal (no torque): every event is
+    a free flight of step h."""
+    atoms = Atoms("C4", positions=INERTIA_SHAPE)
+    atoms.set_masses([12.0, 4.0, 7.0, 3.0])
+    rng = np.random.default_rng(3)
+    atoms.set_velocities(rng.normal(scale=0.02, size=(4, 3)))
+    pairs = [(0, 1), (1, 2), (2, 3)]
+    internal = Subsystem(HarmonicBond(pairs, k=1.0, r0=0.5), dt=h)
+    sim = Simulation(atoms, [internal], constraints=[RigidBodies([[0, 1, 2, 3]],
+                                                                rotation=rotation)])
+    cl = sim._clusters
+    rot0, m0 = quaternion_matrix(cl.quat[0]), quaternion_matrix(cl.quat[0]).T @ cl.ang[0]
+    sim.run(t_end)
+    return sim, cl, rot0, m0
+
+
+@pytest.mark.parametrize("rotation", ["no_squish", "moser-veselov"])
+def test_free_asymmetric_top_in_the_loop_against_the_exact_flow(rotation):
+    t_end = 200 * units.fs
+    errors = []
+    for h in (4 * units.fs, 2 * units.fs, 1 * units.fs):
+        sim, cl, rot0, m0 = top_run(rotation, h, t_end)
+        rot_exact, m_exact = free_rigid_body(rot0, m0, cl.inertia[0], t_end)
+        rot = quaternion_matrix(cl.quat[0])
+        errors.append(np.abs(rot - rot_exact).max())
+        m_body = rot.T @ cl.ang[0]
+        assert abs(np.linalg.norm(m_body) / np.linalg.norm(m0) - 1) < 1e-13  # Casimir |M|
+        energy = 0.5 * (m_body ** 2 / cl.inertia[0]).sum()
+        energy0 = 0.5 * (m0 ** 2 / cl.inertia[0]).sum()
+        assert abs(energy / energy0 - 1) < (1e-12 if rotation == "moser-veselov" else 1e-2)
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    assert errors[0] > 1e-6  # the flight is not exact at these steps
+    assert ((ratios > 3.5) & (ratios < 4.5)).all(), (errors, ratios)
+
+
+@pytest.mark.parametrize("kind", ["rattle", "no_squish"])
+def test_second_order_under_incommensurate_steps(kind):
+    atoms = waters(speed=0.02)
+    n = len(atoms) // 3
+    t_end = 60 * units.fs
+
+    def run(scale):
+        sim = Simulation(atoms.copy(), subsystems(len(atoms), STEPS * scale),
+                         constraints=constraints(kind, n))
+        sim.run(t_end)
+        return sim.get_positions()
+
+    ref = run(1 / 32)
+    e = [np.abs(run(s) - ref).max() for s in (1.0, 0.5, 0.25)]
+    # incommensurate steps give the error constant a jitter from step to step (where the last
+    # events fall): the order over the whole range, not each ratio, is the claim
+    order = np.log2(e[0] / e[2]) / 2
+    assert 1.7 < order < 2.4, (e, order)
+
+
+@pytest.mark.parametrize("kind", ["settle", "no_squish"])
+def test_langevin_temperature_counts_the_constrained_degrees_of_freedom(kind):
+    atoms = waters(n_side=3, spacing=3.1, speed=0.005)
+    n = len(atoms) // 3
+    o = np.arange(0, len(atoms), 3)
+    h = 1.0 * units.fs
+    subs = [Subsystem(LennardJones(epsilon=0.005, sigma=2.8, cutoff=6.0), dt=h, particles=o),
+            Langevin(300.0, friction=20 / (1000 * units.fs), dt=h, seed=4, name="bath")]
+    sim = Simulation(atoms, subs, constraints=constraints(kind, n))
+    assert sim.degrees_of_freedom == 6 * n  # 3 translations and 3 rotations a molecule
+    sim.run(2000 * units.fs)
+    temps = []
+    for _ in range(300):
+        sim.run(40 * units.fs)
+        temps.append(sim.temperature())
+    mean, sem = np.mean(temps), np.std(temps) / np.sqrt(len(temps) / 4)  # ~4 samples / tau
+    # equipartition over 6 n degrees of freedom (3 per atom would read 2/3 of it: 200 K)
+    assert abs(mean - 300.0) < max(4 * sem, 6.0), (mean, sem)
+    with pytest.raises(InputError, match="constrained atoms"):
+        sim.thermostat_temperature()
+
+
+def test_fix_bond_lengths_maps_onto_bond_constraints():
+    atoms = waters()
+    n = len(atoms) // 3
+    plain = Simulation(atoms.copy(), subsystems(len(atoms)),
+                       constraints=[BondConstraints(bonds_of(n), tol=1e-13)])
+    fixed = atoms.copy()
+    fixed.set_constraint(FixBondLengths(bonds_of(n), tolerance=1e-13))
+    mapped = Simulation(fixed, subsystems(len(atoms)))
+    for sim in (plain, mapped):
+        sim.run(100 * units.fs)
+    assert np.array_equal(plain.get_positions(), mapped.get_positions())
+    assert mapped.degrees_of_freedom == 6 * n
+    # ASE's own temperature agrees on the degrees of freedom
+    assert mapped.get_atoms().get_kinetic_energy() == pytest.approx(mapped.kinetic_energy())
+    # and the ASE integrator runs it, FixAtoms and FixBondLengths together
+    both = atoms.copy()
+    both.set_constraint([FixAtoms([0]), FixBondLengths([(3, 4), (3, 5), (4, 5)])])
+    dyn = AVI(both, 1.0 * units.fs, subsystems=subsystems(len(atoms)))
+    dyn.run(20)
+    x = both.get_positions()
+    assert np.linalg.norm(x[3] - x[4]) == pytest.approx(1.0, abs=1e-9)
+    assert np.array_equal(x[0], atoms.positions[0])
+    assert dyn.sim.degrees_of_freedom == 3 * len(atoms) - 3 - 3
+
+
+def test_other_ase_constraints_are_refused():
+    atoms = waters()
+    atoms.set_constraint(FixCartesian(0, mask=(1, 0, 0)))
+    with pytest.raises(InputError, match="ASE constraint FixCartesian"):
+        Simulation(atoms, subsystems(len(atoms)))
+
+
+BAD = [
+    (lambda n: [BondConstraints([(0, 1)]), BondConstraints([(1, 2)])], r"already in"),
+    (lambda n: [BondConstraints([(0, 1)]), RigidBodies([[1, 2, 0]])],
+     r"rigid body 0 \(atoms \[1, 2, 0\]\): atom 1 is already in the bond constraints"),
+    (lambda n: [BondConstraints([(0, 99)])], r"out of range"),
+    (lambda n: [BondConstraints([(0, 0)])], r"to itself"),
+    (lambda n: [BondConstraints([(0, 1), (1, 0)])], r"given twice"),
+    (lambda n: [BondConstraints([(0, 1)], lengths=[-1.0])], r"must be finite and > 0"),
+    (lambda n: [BondConstraints([(0, 1)], tol=0.5)], r"tol must be"),
+    (lambda n: [RigidBodies([[0]])], r"two or more"),
+    (lambda n: [RigidBodies([[0, 1, 1]])], r"lists an atom twice"),
+    (lambda n: [RigidBodies([[0, 1, 2]], rotation="euler")], r"rotation must be one of"),
+    (lambda n: ["bonds"], r"expected avimd.BondConstraints"),
+]
+
+
+@pytest.mark.parametrize("make, message", BAD)
+def test_bad_constraints_are_named(make, message):
+    atoms = waters()
+    with pytest.raises(InputError, match=message):
+        Simulation(atoms, subsystems(len(atoms)), constraints=make(len(atoms) // 3))
+
+
+def test_redundant_constraints_and_frozen_bodies_are_refused():
+    line = Atoms("C3", positions=[(0, 0, 0), (1, 0, 0), (2, 0, 0)])
+    sub = [Subsystem(HarmonicBond([(0, 1)], k=1.0, r0=1.0), dt=units.fs)]
+    with pytest.raises(InputError, match="not independent"):
+        Simulation(line, sub, constraints=[BondConstraints([(0, 1), (1, 2), (0, 2)])])
+    frozen = waters()
+    frozen.set_constraint(FixAtoms([1]))
+    with pytest.raises(InputError, match="frozen by FixAtoms"):
+        Simulation(frozen, subsystems(len(frozen)), constraints=[RigidBodies([[0, 1, 2]])])
+    # a linear body is fine, with 5 degrees of freedom
+    sim = Simulation(line, sub, constraints=[RigidBodies([[0, 1, 2]])])
+    assert sim.degrees_of_freedom == 5
+
+
+@pytest.mark.parametrize("kind", ["settle", "no_squish"])
+def test_set_state_keeps_the_constraints(kind):
+    atoms = waters()
+    n = len(atoms) // 3
+    sim = Simulation(atoms, subsystems(len(atoms)), constraints=constraints(kind, n))
+    sim.run(10 * units.fs)
+    v = sim.get_velocities()
+    sim.set_velocities(1.1 * v)  # a rescaling thermostat's move: tangent velocities stay
+    # (to the tolerance of the velocity projection, 1e-10 relative)
+    assert np.allclose(sim.get_velocities(), 1.1 * v, rtol=0, atol=1e-9 * np.abs(v).max())
+    x = sim.get_positions()
+    sim.set_positions(x + np.array([0.5, -0.2, 0.1]))  # molecules moved as a whole
+    sim.run(10 * units.fs)
+    assert shape_error(sim.get_positions(), n) < 1e-12
+    state = sim.state.positions.copy()
+    bent = sim.get_positions()
+    bent[1] += 0.05
+    with pytest.raises(InputError, match="off its"):
+        sim.set_positions(bent)
+    assert np.array_equal(sim.state.positions, state)  # nothing changed
+    sim.run(5 * units.fs)
+
+
+@pytest.mark.parametrize("kind", ["rattle", "no_squish"])
+def test_checkpoint_continues_bit_for_bit(kind, tmp_path):
+    atoms = waters()
+    n = len(atoms) // 3
+    sim = Simulation(atoms, subsystems(len(atoms)), constraints=constraints(kind, n))
+    sim.run(33.3 * units.fs)
+    sim.save_checkpoint(tmp_path / "c.npz")
+    sim.run(40 * units.fs)
+    back = Simulation.from_checkpoint(tmp_path / "c.npz")
+    back.run(40 * units.fs)
+    assert np.array_equal(back.state.positions, sim.state.positions)
+    assert np.array_equal(back.get_velocities(), sim.get_velocities())
+    assert back.degrees_of_freedom == sim.degrees_of_freedom
+
+
+def test_a_drift_that_cannot_be_constrained_stops_the_run_with_a_message():
+    atoms = waters(speed=0.0)
+    n = len(atoms) // 3
+    v = np.zeros((len(atoms), 3))
+    v[1] = [0, 0, 30.0]  # a hydrogen thrown out of its plane: 15 Å per step on a 1 Å bond
+    atoms.set_velocities(v)
+    sim = Simulation(atoms, subsystems(len(atoms), STEPS * 5),
+                     constraints=[BondConstraints(bonds_of(n), settle=False)],
+                     max_displacement=None)
+    from avimd import SimulationError
+
+    with pytest.raises(SimulationError, match="bond constraints on atoms"):
+        sim.run(100 * units.fs)
+    x = sim.get_positions()  # the state before the failing event is reportable and whole
+    assert shape_error(x, n) < 1e-9
