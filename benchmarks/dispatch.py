@@ -93,8 +93,8 @@ def main():
             print(f"{n_bonds:>6} subsystems, {labels[level]:<28}: {ns:6.0f} ns/event")
         copy_end = (sim._x.copy(), sim._v.copy())
         loop_args = (sim._kernels, sim._forcings, sim._codes, sim._packed, sim._work, sim._x,
-                     sim._v, sim._t_last, sim._inv_m, sim._j, sim._next_t, sim._queue, sim._xl,
-                     sim._fl, sim._ml, sim._last_e, sim._last_f, sim._work_done, np.inf, np.inf)
+                     sim._v, sim._t_last, sim._inv_m, sim._j, sim._next_t, sim._queue,
+                     None, sim._xl, sim._fl, sim._ml, sim._last_e, sim._last_f, sim._work_done, np.inf, np.inf)
         _loop.run_events(*loop_args, 1000, np.inf)
         restart()
         t0 = time.perf_counter()
