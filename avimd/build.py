@@ -55,9 +55,9 @@ def polymer_subsystems(bonds, angles, dt_bonds=4 * units.fs, dt_angles=6 * units
 
 _KCAL = units.kcal / units.mol  # kcal/mol in eV
 
-#: Flexible water models (Wu, Tepper and Voth 2006; Paesani et al. 2006), in ASE units: bond and
-#: angle force constants for 1/2 k (x - x0)^2 [eV/Å², eV/rad²], r0 [Å], theta0 [rad], charges
-#: [e], O-O LJ [eV, Å] (no LJ on H).
+#: Water models in ASE units: flexible ones (Wu, Tepper and Voth 2006; Paesani et al. 2006) with
+#: bond and angle force constants for 1/2 k (x - x0)^2 [eV/Å², eV/rad²], and rigid ones
+#: (``rigid=True``); r0 [Å], theta0 [rad], charges [e], O-O LJ [eV, Å] (no LJ on H).
 WATER_MODELS = {
     "spc/fw": dict(k_bond=1059.162 * _KCAL, r0=1.012, k_angle=75.90 * _KCAL,
                    theta0=np.radians(113.24), q_o=-0.82, q_h=0.41,
@@ -65,6 +65,15 @@ WATER_MODELS = {
     "q-spc/fw": dict(k_bond=1059.162 * _KCAL, r0=1.000, k_angle=75.90 * _KCAL,
                      theta0=np.radians(112.0), q_o=-0.84, q_h=0.42,
                      epsilon_o=0.1554252 * _KCAL, sigma_o=3.165492),
+    # rigid models: geometry held by constraints (SETTLE), no bond or angle terms. SPC/E:
+    # Berendsen, Grigera and Straatsma, J. Phys. Chem. 91, 6269 (1987); TIP3P: Jorgensen,
+    # Chandrasekhar, Madura, Impey and Klein, J. Chem. Phys. 79, 926 (1983). The LJ values are
+    # those of OpenMM's spce.xml and tip3p.xml (SPC/E's published 0.1554 kcal/mol and 3.166 Å
+    # differ from them by 0.06% and 0.004%), so that results compare to OpenMM's exactly.
+    "spc/e": dict(rigid=True, r0=1.0, theta0=1.91061193216, q_o=-0.8476, q_h=0.4238,
+                  epsilon_o=0.6497752 * units.kJ / units.mol, sigma_o=3.1657195050398818),
+    "tip3p": dict(rigid=True, r0=0.9572, theta0=1.82421813418, q_o=-0.834, q_h=0.417,
+                  epsilon_o=0.635968 * units.kJ / units.mol, sigma_o=3.1507524065751241),
 }
 _WATER_MASS = 15.999 + 2 * 1.008  # amu
 _AMU_PER_A3 = 0.602214076  # 1 g/cm^3 in amu/Å^3
@@ -87,7 +96,9 @@ def _random_rotation(rng):
 
 
 def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7):
-    """A periodic cubic box of flexible water at ``density`` [g/cm³].
+    """A periodic cubic box of water at ``density`` [g/cm³]: flexible (``"spc/fw"``,
+    ``"q-spc/fw"``) or rigid (``"spc/e"``, ``"tip3p"``; :func:`water_subsystems` then also
+    returns the constraints that hold them), molecules at the model's geometry.
 
     Molecules sit on a shuffled cubic grid with random orientations, redrawn until no two atoms of
     different molecules are closer than ``min_distance`` [Å]. The returned atoms carry their
@@ -244,16 +255,22 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
 
     Returns
     -------
-    list of Subsystem
+    list of Subsystem, or (list of Subsystem, list of BondConstraints) for a rigid model
         ``bonds`` (HarmonicBond), ``angles`` (HarmonicAngle) and ``nonbonded`` (LJ on O-O plus
-        DSF Coulomb, intramolecular pairs excluded), or ``near`` (``mid``) and ``far``.
+        DSF Coulomb, intramolecular pairs excluded), or ``near`` (``mid``) and ``far``. A rigid
+        model (``"spc/e"``, ``"tip3p"``) has no bond or angle subsystems (nor ``dt`` keys for
+        them): it returns the non-bonded ones with the constraints to pass as
+        ``Simulation(atoms, subsystems, constraints=constraints)`` (SETTLE,
+        :func:`water_constraints`).
     """
     from potentials import HarmonicAngle, HarmonicBond, NonBonded
 
     from .topology import Topology
 
     parts = split_parts(split)
-    keys = ("bonds", "angles") + (parts or ("nonbonded",))
+    p = _water_model(model or atoms.info.get("water_model", "spc/fw"))
+    rigid = p.get("rigid", False)
+    keys = (() if rigid else ("bonds", "angles")) + (parts or ("nonbonded",))
     if isinstance(dt, (int, float, np.integer, np.floating)) and not isinstance(dt, bool):
         dt = {k: float(dt) for k in keys}  # one step for every part: velocity Verlet
     if not isinstance(dt, dict):
@@ -263,7 +280,11 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
     if missing:
         raise InputError(f"water_subsystems: dt needs the keys {', '.join(keys)}; "
                          f"missing {sorted(missing)}")
-    p = _water_model(model or atoms.info.get("water_model", "spc/fw"))
+    extra = set(dt) - set(keys)
+    if rigid and extra & {"bonds", "angles"}:
+        raise InputError(f"water_subsystems: the rigid model {model or atoms.info['water_model']!r} "
+                         "has no bond or angle terms (its constraints hold the geometry); "
+                         f"drop the steps {sorted(extra & {'bonds', 'angles'})}")
     molecule = water_molecules(atoms)
     if "bonds" in atoms.info:
         top = Topology.from_atoms(atoms)
@@ -303,9 +324,38 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
         pair_terms = [Subsystem(nonbonded(skin if part == "far" else short, split=split,
                                           part=part, groups=groups), dt[part], name=part)
                       for part in parts]
+    if rigid:
+        return pair_terms, water_constraints(atoms, model)
     return [Subsystem(HarmonicBond(top.bonds, p["k_bond"], p["r0"]), dt["bonds"], name="bonds"),
             Subsystem(HarmonicAngle(top.angles, p["k_angle"], p["theta0"]), dt["angles"],
                       name="angles"), *pair_terms]
+
+
+def water_constraints(atoms, model=None):
+    """[BondConstraints] holding every molecule of a water system at its rigid model's
+    geometry (O-H, O-H and H-H distances): SETTLE drifts them (:mod:`avimd.clusters`)."""
+    from .holonomic import BondConstraints
+
+    name = model or atoms.info.get("water_model", "spc/fw")
+    p = _water_model(name)
+    if not p.get("rigid", False):
+        raise InputError(f"water_constraints: {name!r} is a flexible model (its bonds and "
+                         "angles are potentials); use a rigid one: "
+                         f"{sorted(k for k, v in WATER_MODELS.items() if v.get('rigid'))}")
+    molecule = water_molecules(atoms)
+    is_o = atoms.numbers == 8
+    pairs = []
+    for m in np.unique(molecule):
+        atoms_m = np.flatnonzero(molecule == m)
+        o = atoms_m[is_o[atoms_m]]
+        h = atoms_m[~is_o[atoms_m]]
+        if len(o) != 1 or len(h) != 2:
+            raise InputError(f"water_constraints: molecule {m} has {len(o)} O and {len(h)} "
+                             "other atoms, not O H H")
+        pairs += [(o[0], h[0]), (o[0], h[1]), (h[0], h[1])]
+    d_hh = 2.0 * p["r0"] * np.sin(0.5 * p["theta0"])
+    lengths = np.tile([p["r0"], p["r0"], d_hh], len(pairs) // 3)
+    return [BondConstraints(np.array(pairs, np.int64), lengths=lengths)]
 
 
 def bead_spring_melt(n_chains=96, n_beads=32, density=0.85, temperature=1.0, seed=0):

@@ -331,6 +331,15 @@ class Config:
         subs = []
         if "water" in self.data:
             w = self.data["water"]
+            if "model" in w:
+                from .build import WATER_MODELS
+
+                if WATER_MODELS.get(str(w["model"]).lower(), {}).get("rigid"):
+                    raise ConfigError(
+                        f"config {self.source}: water.model = {w['model']!r} is a rigid model, "
+                        "which needs constraints; configs do not take them yet: use the Python "
+                        "API (subsystems, constraints = avimd.build.water_subsystems(...); "
+                        "Simulation(atoms, subsystems, constraints=constraints))")
             dt = w.get("dt_fs")
             split = w.get("split")
             keys = {"bonds", "angles"} | set(split_parts(split) or ("nonbonded",))

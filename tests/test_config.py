@@ -163,6 +163,9 @@ parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
      r"run.duration_ps = 1e\+20: expected a run the event queue can hold"),
     (lambda s: s.replace("interval_fs = 10.0", "interval_fs = 100.0"),
      r"output.interval_fs = 100.0: expected at most the run, 50 fs"),
+    (lambda s: s.replace("cutoff = 3.0", 'cutoff = 3.0\nmodel = "spc/e"'),
+     r"water.model = 'spc/e' is a rigid model, which needs constraints; configs do not take "
+     r"them yet"),
 ])
 def test_config_errors_name_key_value_and_expectation(tmp_path, edit, message):
     path = write_config(tmp_path, edit(WATER.format(d=tmp_path)))

@@ -348,3 +348,58 @@ def test_water_box_of_any_size_at_the_default_density(n):
     d = atoms.get_all_distances(mic=True)
     other = atoms.get_tags()[:, None] != atoms.get_tags()[None, :]
     assert d[other].min() > 1.7  # min_distance between molecules
+
+
+@pytest.mark.parametrize("model", ["spc/e", "tip3p"])
+def test_rigid_water_models_run_under_settle(model):
+    from avimd import BondConstraints, Simulation
+    from avimd import clusters
+    from avimd.build import WATER_MODELS, water_constraints
+
+    p = WATER_MODELS[model]
+    atoms = water_box(64, model=model, seed=2)
+    x = atoms.positions
+    r = np.linalg.norm(x[1::3] - x[0::3], axis=1)
+    cos = np.einsum("ad,ad->a", x[1::3] - x[0::3], x[2::3] - x[0::3]) / r ** 2
+    assert np.allclose(r, p["r0"], rtol=1e-12) and np.allclose(np.arccos(cos), p["theta0"])
+    subs, cons = water_subsystems(atoms, 2 * units.fs, cutoff=5.0)
+    assert [s.name for s in subs] == ["nonbonded"]
+    assert isinstance(cons[0], BondConstraints)
+    sim = Simulation(atoms, subs, constraints=cons)
+    assert (sim._clusters.kind == clusters.SETTLE).all() and sim.degrees_of_freedom == 6 * 64
+    p0 = sim.linear_momentum()
+    sim.run(100 * units.fs)
+    y = sim.get_positions()
+    b = np.linalg.norm(y[1::3] - y[0::3], axis=1)
+    hh = np.linalg.norm(y[1::3] - y[2::3], axis=1)
+    assert np.abs(b / p["r0"] - 1).max() < 1e-12
+    assert np.abs(hh / (2 * p["r0"] * np.sin(p["theta0"] / 2)) - 1).max() < 1e-12
+    assert np.abs(sim.linear_momentum() - p0).max() < 1e-12 * np.abs(
+        sim.masses[:, None] * sim.get_velocities()).sum()
+    assert sim.temperature() > 10  # it moved
+    with pytest.raises(InputError, match="no bond or angle terms"):
+        water_subsystems(atoms, {"bonds": units.fs, "angles": units.fs, "nonbonded": units.fs})
+    with pytest.raises(InputError, match="flexible model"):
+        water_constraints(water_box(8))
+
+
+@pytest.mark.parametrize("model, xml", [("spc/e", "spce.xml"), ("tip3p", "tip3p.xml")])
+def test_rigid_water_parameters_are_openmm_s(model, xml):
+    openmm_app = pytest.importorskip("openmm.app", reason="openmm is not installed")
+    import os
+    import xml.etree.ElementTree as ET
+
+    from avimd.build import WATER_MODELS
+
+    p = WATER_MODELS[model]
+    root = ET.parse(os.path.join(os.path.dirname(openmm_app.__file__), "data", xml)).getroot()
+    bond = root.find("HarmonicBondForce/Bond").attrib
+    angle = root.find("HarmonicAngleForce/Angle").attrib
+    o, h = root.findall("NonbondedForce/Atom")
+    assert float(bond["length"]) * 10 == pytest.approx(p["r0"], rel=1e-12)
+    assert float(angle["angle"]) == pytest.approx(p["theta0"], rel=1e-12)
+    assert float(o.attrib["charge"]) == p["q_o"] and float(h.attrib["charge"]) == p["q_h"]
+    assert float(o.attrib["sigma"]) * 10 == pytest.approx(p["sigma_o"], rel=1e-12)
+    assert float(o.attrib["epsilon"]) * units.kJ / units.mol == pytest.approx(p["epsilon_o"],
+                                                                              rel=1e-12)
+    assert float(h.attrib["epsilon"]) == 0.0
