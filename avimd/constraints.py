@@ -1,7 +1,7 @@
 """Holonomic bond constraints |x_i - x_j| = d_ij: the SHAKE position projection, its closed form
 SETTLE for rigid water, and the RATTLE velocity projection (Andersen, J. Comput. Phys. 52, 24,
-1983), the building blocks of constrained molecules in the AVI (not yet wired into the event
-loop).
+1983), the building blocks of constrained molecules in the AVI (:mod:`avimd.clusters` uses them in
+the event loop).
 
 RATTLE is velocity Verlet with Lagrange multipliers, a constrained variational integrator
 (symplectic on the constraint manifold: Leimkuhler and Skeel, J. Comput. Phys. 112, 117, 1994).

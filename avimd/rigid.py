@@ -1,5 +1,5 @@
-"""Free rigid-body flights on SO(3): the building blocks of rigid molecules in the AVI (not yet
-wired into the event loop).
+"""Free rigid-body flights on SO(3): the building blocks of rigid molecules in the AVI
+(:mod:`avimd.clusters` flies avimd.RigidBodies with them between events).
 
 A body has a diagonal inertia tensor I = diag(I1, I2, I3) [amu Å²] in its principal frame, an
 orientation (a unit quaternion q = (q0, q1, q2, q3), scalar first, or a rotation matrix Q, both

@@ -69,7 +69,12 @@ def test_the_loop_compiles_once_for_any_kernels():
         sim = Simulation(atoms, subs)
         sim.run(10.0)
         sim.total_energy()
-    assert len(_loop.run_events.signatures) == 1
+    # one loop for every kernel table; a second only for constrained systems (their cluster
+    # table instead of None, which prunes the clusters' code), whatever their kernels
+    from numba import types
+
+    cluster_arg = [sig[12] for sig in _loop.run_events.signatures]
+    assert cluster_arg.count(types.none) == 1 and len(cluster_arg) <= 2
     assert len(_loop.evaluate.signatures) == 1
 
 
