@@ -55,7 +55,7 @@ MOSER_VESELOV = 3  # rigid body, Moser-Veselov free flight
 #: Sweeps SHAKE and RATTLE may take before a cluster counts as failed.
 MAX_SWEEPS = 1000
 
-#: Status of :func:`drift_clusters` and :func:`project_clusters`.
+#: Status of :func:`drift_clusters` and of a cluster's flight (:func:`_flight`).
 OK = 0
 NOT_CONVERGED = 1
 TOO_FAR = 2
@@ -270,8 +270,8 @@ def _tangent_solve(x, v, pairs, inv_m, box):
 def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     """Project cluster c's velocities ``v`` (at positions ``x``) in place onto the tangent
     space; a rigid body's centre ``com`` and orientation ``quat`` are given, its new centre
-    velocity and angular momentum written to ``vcom`` and ``ang``. Always succeeds (RATTLE's
-    sweeps, or a direct solve where they are slow)."""
+    velocity and angular momentum written to ``vcom`` and ``ang``. It cannot fail: RATTLE's
+    sweeps, or a direct solve where they are slow."""
     a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
     kind = cl.kind[c]
     xs, vs, ms = cl.xs, cl.vs, cl.ms
@@ -290,7 +290,7 @@ def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
             a = cl.atoms[a0 + i]
             for d in range(3):
                 v[a, d] = vs[i, d]
-        return OK
+        return
     b = cl.body[c]
     p = np.zeros(3)
     lr = np.zeros(3)
@@ -310,7 +310,6 @@ def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
         w = np.cross(omega, x[a] - com)
         for d in range(3):
             v[a, d] = vcom[d] + w[d]
-    return OK
 
 
 @njit(cache=True)
@@ -318,30 +317,24 @@ def _project_state(cl, c, x, v, inv_m, box):
     """:func:`_project` of cluster c of the state (a rigid body's momenta updated)."""
     b = cl.body[c]
     if b >= 0:
-        return _project(cl, c, x, v, inv_m, box, cl.com[b], cl.quat[b], cl.vcom[b], cl.ang[b])
-    return _project(cl, c, x, v, inv_m, box, cl.ms[:0], cl.ms[:0], cl.ms[:0], cl.ms[:0])
+        _project(cl, c, x, v, inv_m, box, cl.com[b], cl.quat[b], cl.vcom[b], cl.ang[b])
+    else:
+        _project(cl, c, x, v, inv_m, box, cl.ms[:0], cl.ms[:0], cl.ms[:0], cl.ms[:0])
 
 
 @njit(cache=True)
 def project_clusters(cl, k, x, v, inv_m, box):
     """Step 3 for subsystem k's clusters, after its kick: project their velocities onto the
-    tangent space (a rigid body's momenta become the kicked ones). The first cluster that did
-    not converge, or -1 (the clusters before it are projected, it and those after are not)."""
+    tangent space (a rigid body's momenta become the kicked ones)."""
     for s in range(cl.sub_ptr[k], cl.sub_ptr[k + 1]):
-        c = cl.sub[s]
-        if _project_state(cl, c, x, v, inv_m, box) != OK:
-            return c
-    return -1
+        _project_state(cl, cl.sub[s], x, v, inv_m, box)
 
 
 @njit(cache=True)
 def project_all(cl, x, v, inv_m, box):
-    """Project every cluster's velocities (and set the rigid bodies' momenta from them); the
-    first cluster that did not converge, or -1."""
+    """Project every cluster's velocities (and set the rigid bodies' momenta from them)."""
     for c in range(cl.kind.size):
-        if _project_state(cl, c, x, v, inv_m, box) != OK:
-            return c
-    return -1
+        _project_state(cl, c, x, v, inv_m, box)
 
 
 @njit(cache=True)
@@ -379,14 +372,11 @@ def synchronized_paths(cl, x, v, t_last, time, tol, inv_m, box, xr, vb, com_t, q
 @njit(cache=True)
 def synchronized_velocities(cl, xr, vr, inv_m, box, com_t, quat_t):
     """Project the reported velocities vr (at the reported positions xr) of every cluster onto
-    its tangent space; the first cluster that did not converge, or -1."""
+    its tangent space (the state is not changed)."""
     vcom, ang = np.empty(3), np.empty(3)
     for c in range(cl.kind.size):
         b = cl.body[c]
         if b >= 0:
-            status = _project(cl, c, xr, vr, inv_m, box, com_t[b], quat_t[b], vcom, ang)
+            _project(cl, c, xr, vr, inv_m, box, com_t[b], quat_t[b], vcom, ang)
         else:
-            status = _project(cl, c, xr, vr, inv_m, box, cl.ms[:0], cl.ms[:0], vcom, ang)
-        if status != OK:
-            return c
-    return -1
+            _project(cl, c, xr, vr, inv_m, box, cl.ms[:0], cl.ms[:0], vcom, ang)

@@ -7,8 +7,9 @@ they remove.
 import numpy as np
 
 from . import clusters as cm
+from .constraints import shake
 from .errors import InputError
-from .rigid import matrix_quaternion, principal_frame
+from .rigid import matrix_quaternion, principal_frame, quaternion_matrix
 
 #: Relative size of a principal moment under which a rigid body counts as linear (that axis
 #: carries no rotation, and the body has 5 degrees of freedom).
@@ -399,14 +400,10 @@ def place(cl, x, v, inv_m, box):
     SHAKE from themselves, rigid bodies' atoms at X + Q b (their centre, orientation and
     shape from their stored state); then project the velocities (and set the bodies'
     momenta). Returns -1, or the first cluster that failed."""
-    from .constraints import shake
-
     for c in range(cl.kind.size):
         atoms = cl.atoms[cl.atom_ptr[c]:cl.atom_ptr[c + 1]]
         if cl.body[c] >= 0:
             b = cl.body[c]
-            from .rigid import quaternion_matrix
-
             x[atoms] = cl.com[b] + cl.local[cl.atom_ptr[c]:cl.atom_ptr[c + 1]] @ \
                 quaternion_matrix(cl.quat[b]).T
             continue
@@ -417,7 +414,8 @@ def place(cl, x, v, inv_m, box):
                  inv_m[atoms], box, cl.tol[c], cm.MAX_SWEEPS) < 0:
             return c
         x[atoms] = xs
-    return cm.project_all(cl, x, v, inv_m, box)
+    cm.project_all(cl, x, v, inv_m, box)
+    return -1
 
 
 #: Largest deviation [Å] from a cluster's shape that :func:`refit` puts back silently.
@@ -429,9 +427,6 @@ def refit(cl, x, masses, inv_m, box, labels):
     bodies get the centre and orientation that fit their atoms best (Kabsch, mass-weighted) and
     their atoms the exact shape; bond clusters are SHAKEn from themselves. Raises InputError
     naming the first cluster whose atoms are farther than REFIT_TOLERANCE from its shape."""
-    from .constraints import shake
-    from .rigid import quaternion_matrix
-
     for c in range(cl.kind.size):
         a0, a1 = cl.atom_ptr[c], cl.atom_ptr[c + 1]
         atoms = cl.atoms[a0:a1]
