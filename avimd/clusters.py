@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .constraints import rattle_velocities, settle, shake
+from .constraints import bond_vector, rattle_velocities, settle, shake
 from .rigid import conjugate_momentum, no_squish_free, moser_veselov_free, quaternion_matrix
 
 #: ``Clusters.kind`` values.
@@ -135,6 +135,19 @@ def _angular_velocity(rot, inertia, ang):
     return rot @ mb
 
 
+@njit(cache=True, inline="always")
+def _gather(cl, c, x, v, inv_m, xs):
+    """Copy cluster c's positions into xs, its velocities into ``cl.vs`` and its inverse
+    masses into ``cl.ms`` (rows 0..n-1, local order)."""
+    a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+    for i in range(n):
+        a = cl.atoms[a0 + i]
+        cl.ms[i] = inv_m[a]
+        for d in range(3):
+            xs[i, d] = x[a, d]
+            cl.vs[i, d] = v[a, d]
+
+
 @njit(cache=True)
 def _flight(cl, c, dt, x, v, inv_m, box, com, quat):
     """Cluster c's constrained free flight over dt from its state (x, v at its clock; a rigid
@@ -147,13 +160,10 @@ def _flight(cl, c, dt, x, v, inv_m, box, com, quat):
     xs, vs = cl.xs, cl.vs
     if kind == RATTLE or kind == SETTLE:
         rs, ms = cl.rs, cl.ms
+        _gather(cl, c, x, v, inv_m, rs)
         for i in range(n):
-            a = cl.atoms[a0 + i]
-            ms[i] = inv_m[a]
             for d in range(3):
-                rs[i, d] = x[a, d]
-                vs[i, d] = v[a, d]
-                xs[i, d] = x[a, d] + v[a, d] * dt
+                xs[i, d] = rs[i, d] + vs[i, d] * dt
         p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
         if kind == RATTLE:
             if shake(xs[:n], rs[:n], vs[:n], dt, cl.pairs[p0:p1], cl.lengths[p0:p1], ms[:n],
@@ -242,10 +252,7 @@ def _tangent_solve(x, v, pairs, inv_m, box):
     m = pairs.shape[0]
     g = np.empty((m, 3))
     for c in range(m):
-        i, j = pairs[c, 0], pairs[c, 1]
-        for d in range(3):
-            dd = x[i, d] - x[j, d]
-            g[c, d] = dd if box[d] <= 0.0 else dd - box[d] * np.rint(dd / box[d])
+        g[c, 0], g[c, 1], g[c, 2] = bond_vector(x, box, pairs[c, 0], pairs[c, 1])
     a = np.zeros((m, m))
     rhs = np.zeros(m)
     for c in range(m):
@@ -276,12 +283,7 @@ def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     kind = cl.kind[c]
     xs, vs, ms = cl.xs, cl.vs, cl.ms
     if kind == RATTLE or kind == SETTLE:
-        for i in range(n):
-            a = cl.atoms[a0 + i]
-            ms[i] = inv_m[a]
-            for d in range(3):
-                xs[i, d] = x[a, d]
-                vs[i, d] = v[a, d]
+        _gather(cl, c, x, v, inv_m, xs)
         p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
         if rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
                              MAX_SWEEPS) < 0:

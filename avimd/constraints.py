@@ -22,7 +22,8 @@ from potentials.kernel import minimum_image
 
 
 @njit(cache=True, inline="always")
-def _bond(x, box, i, j):
+def bond_vector(x, box, i, j):
+    """x_i - x_j as three numbers, minimum image on periodic axes."""
     return (minimum_image(x[i, 0] - x[j, 0], box[0]), minimum_image(x[i, 1] - x[j, 1], box[1]),
             minimum_image(x[i, 2] - x[j, 2], box[2]))
 
@@ -39,11 +40,11 @@ def shake(x, ref, v, h, pairs, lengths, inv_m, box, tol=1e-10, max_iter=500):
         for c in range(pairs.shape[0]):
             i, j = pairs[c, 0], pairs[c, 1]
             d2 = lengths[c] * lengths[c]
-            rx, ry, rz = _bond(x, box, i, j)
+            rx, ry, rz = bond_vector(x, box, i, j)
             diff = d2 - (rx * rx + ry * ry + rz * rz)
             if abs(diff) > 2.0 * tol * d2:
                 done = False
-                sx, sy, sz = _bond(ref, box, i, j)
+                sx, sy, sz = bond_vector(ref, box, i, j)
                 w = inv_m[i] + inv_m[j]
                 dot = rx * sx + ry * sy + rz * sz
                 if dot <= 0.0 or w == 0.0:
@@ -75,7 +76,7 @@ def rattle_velocities(x, v, pairs, inv_m, box, tol=1e-10, max_iter=500):
         done = True
         for c in range(pairs.shape[0]):
             i, j = pairs[c, 0], pairs[c, 1]
-            rx, ry, rz = _bond(x, box, i, j)
+            rx, ry, rz = bond_vector(x, box, i, j)
             r2 = rx * rx + ry * ry + rz * rz
             rv = rx * (v[i, 0] - v[j, 0]) + ry * (v[i, 1] - v[j, 1]) + rz * (v[i, 2] - v[j, 2])
             if abs(rv) > tol * np.sqrt(r2) * scale:

@@ -10,6 +10,7 @@ from . import clusters as cm
 from .constraints import shake
 from .errors import InputError
 from .rigid import matrix_quaternion, principal_frame, quaternion_matrix
+from .system import minimum_images
 
 #: Relative size of a principal moment under which a rigid body counts as linear (that axis
 #: carries no rotation, and the body has 5 degrees of freedom).
@@ -214,11 +215,9 @@ def _water_order(atoms, local_pairs, lengths, masses):
     of its atoms (indices into ``atoms``), else None."""
     if len(atoms) != 3 or len(local_pairs) != 3:
         return None
+    d = {frozenset((int(i), int(j))): length for (i, j), length in zip(local_pairs, lengths)}
     for apex in range(3):
         b, c = [i for i in range(3) if i != apex]
-        d = {}
-        for (i, j), length in zip(local_pairs, lengths):
-            d[frozenset((int(i), int(j)))] = length
         d_ab, d_ac = d[frozenset((apex, b))], d[frozenset((apex, c))]
         if abs(d_ab - d_ac) <= 1e-12 * d_ab and masses[b] == masses[c]:
             return apex, b, c
@@ -240,10 +239,7 @@ def _rank(x, pairs, free):
 def _images(x, box):
     """Positions of one molecule made whole: each atom at its minimum image from the first."""
     x = np.array(x, dtype=np.float64)
-    per = box > 0
-    d = x - x[0]
-    d[:, per] -= box[per] * np.rint(d[:, per] / box[per])
-    return x[0] + d
+    return x[0] + minimum_images(x - x[0], box)
 
 
 def build(constraints, x, v, masses, fixed, box, particles):
@@ -276,7 +272,7 @@ def build(constraints, x, v, masses, fixed, box, particles):
                 raise InputError(f"{spec!r}: atom index {int(pairs.ravel()[bad[0]])} is out of "
                                  f"range for {n} atoms")
             lengths = spec.lengths if spec.lengths is not None else np.linalg.norm(
-                _pair_vectors(x, pairs, box), axis=1)
+                minimum_images(x[pairs[:, 0]] - x[pairs[:, 1]], box), axis=1)
             resolved.append(BondConstraints(pairs, lengths, spec.tol, spec.settle))
             both = np.flatnonzero(fixed[pairs[:, 0]] & fixed[pairs[:, 1]])
             if both.size:
@@ -386,13 +382,6 @@ def build(constraints, x, v, masses, fixed, box, particles):
         raise InputError(f"{labels[status]}: the starting positions cannot be put on the "
                          "constraints (SHAKE did not converge: lengths far from the geometry?)")
     return cl, removed, labels, resolved
-
-
-def _pair_vectors(x, pairs, box):
-    d = x[pairs[:, 0]] - x[pairs[:, 1]]
-    per = box > 0
-    d[:, per] -= box[per] * np.rint(d[:, per] / box[per])
-    return d
 
 
 def place(cl, x, v, inv_m, box):

@@ -16,7 +16,7 @@ from . import _loop, clusters, holonomic, schedule
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
 from .subsystems import Work, grown, pack, resolve, split_work, work_from
-from .system import arrays_from_atoms, box_lengths
+from .system import arrays_from_atoms, box_lengths, minimum_images
 
 #: Wall-clock time [s] the compiled loop runs before Python gets control back (Ctrl-C, progress,
 #: the kinetic-energy watch): the event count of each call is sized from the rate of the last
@@ -443,10 +443,7 @@ class Simulation:
             return None
         x = self._x[part]
         with np.errstate(all="ignore"):  # a blown-up state may overflow here
-            d = x[:, None, :] - x[None, :, :]
-            box = self.box
-            per = box > 0
-            d[..., per] -= box[per] * np.rint(d[..., per] / box[per])
+            d = minimum_images(x[:, None, :] - x[None, :, :], self.box)
             r = np.sqrt((d * d).sum(-1))
         r[~np.isfinite(r)] = np.inf
         r[np.diag_indices(len(part))] = np.inf

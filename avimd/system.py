@@ -41,6 +41,14 @@ def box_lengths(cell, pbc):
     return box
 
 
+def minimum_images(d, box):
+    """Displacements ``d`` (..., 3) [Å] wrapped to their minimum images on the periodic axes
+    (box length > 0), in place; returns ``d``."""
+    per = np.asarray(box) > 0
+    d[..., per] -= box[per] * np.rint(d[..., per] / box[per])
+    return d
+
+
 def arrays_from_atoms(atoms):
     """Validated ``(x, v, masses)`` copies from ``atoms`` [Å, Å/ASE time, amu]."""
     m = np.array(atoms.get_masses(), dtype=np.float64)
