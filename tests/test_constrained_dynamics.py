@@ -387,3 +387,70 @@ def test_a_drift_that_cannot_be_constrained_stops_the_run_with_a_message():
         sim.run(100 * units.fs)
     x = sim.get_positions()  # the state before the failing event is reportable and whole
     assert shape_error(x, n) < 1e-9
+
+
+def _rigid_nudge(x, groups, eps, rng_state):
+    """x with each molecule moved rigidly by eps (a translation and an exact rotation about
+    its centre, directions fixed by rng_state): the shape is exact, so the perturbed state is
+    on the constraint manifold for bonds and bodies alike."""
+    rng = np.random.default_rng(rng_state)
+    out = x.copy()
+    for g in groups:
+        shift, turn = rng.normal(size=3), rng.normal(size=3)
+        c = x[g].mean(axis=0)
+        rot = Rotation.from_rotvec(eps * turn).as_matrix()
+        out[g] = c + (x[g] - c) @ rot.T + eps * shift
+    return out
+
+
+@pytest.mark.parametrize("kind, damped", [("rattle", False), ("no_squish", False),
+                                          ("rattle", True)])
+def test_the_map_between_sync_points_is_symplectic(kind, damped):
+    """Phi*omega = omega on the constrained phase space: omega(DPhi a, DPhi b) = omega(a, b)
+    for tangent vectors a, b of the constraint manifold (central differences of rigid moves of
+    the molecules and of velocity kicks, projected by the simulation itself), over 4 sync
+    periods of the AVI steps 1, 2, 3 fs. With friction (Damping) the same test must fail."""
+    atoms = waters(n_side=2, spacing=3.0, speed=0.02)
+    atoms = atoms[:6]  # two molecules
+    n = 2
+    groups = groups_of(n)
+    steps = np.array([1.0, 2.0, 3.0]) * units.fs
+    eps = 1e-5
+
+    def flow(x, v):
+        a = atoms.copy()
+        a.positions = x
+        a.set_velocities(v)
+        subs = subsystems(6, steps)
+        if damped:
+            from avimd import Damping
+
+            subs.append(Damping(0.05 / units.fs, dt=units.fs))
+        sim = Simulation(a, subs, constraints=constraints(kind, n))
+        start = np.concatenate([sim.get_positions().ravel(),
+                                (sim.masses[:, None] * sim.get_velocities()).ravel()])
+        sim.run(24 * units.fs)
+        end = np.concatenate([sim.get_positions().ravel(),
+                              (sim.masses[:, None] * sim.get_velocities()).ravel()])
+        return start, end
+
+    x0, v0 = atoms.positions, atoms.get_velocities()
+    tangents = []
+    for k in range(6):
+        w = np.random.default_rng(100 + k).normal(scale=0.02, size=v0.shape)
+        plus = flow(_rigid_nudge(x0, groups, eps, k), v0 + eps * w)
+        minus = flow(_rigid_nudge(x0, groups, -eps, k), v0 - eps * w)
+        tangents.append([(p - m) / (2 * eps) for p, m in zip(plus, minus)])
+
+    def omega(a, b):
+        d = a.size // 2
+        return a[:d] @ b[d:] - a[d:] @ b[:d]
+
+    before = np.array([[omega(a[0], b[0]) for b in tangents] for a in tangents])
+    after = np.array([[omega(a[1], b[1]) for b in tangents] for a in tangents])
+    change = np.abs(after - before).max() / np.abs(before).max()
+    # measured: 2e-8 (RATTLE, its tolerance 1e-10 over eps), 2e-9 (NO_SQUISH), 0.71 damped
+    if damped:
+        assert change > 1e-2  # friction contracts phase space: the test can fail
+    else:
+        assert change < 1e-6, change
