@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .constraints import bond_vector, rattle_velocities, settle, shake
+from .constraints import bond_vector, rattle_velocities, rattle_velocities3, settle, shake
 from .rigid import conjugate_momentum, no_squish_free, moser_veselov_free, quaternion_matrix
 
 #: ``Clusters.kind`` values.
@@ -285,8 +285,10 @@ def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     if kind == RATTLE or kind == SETTLE:
         _gather(cl, c, x, v, inv_m, xs)
         p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
-        if rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
-                             MAX_SWEEPS) < 0:
+        if p1 - p0 == 3:  # rigid water, a rigid triangle: the closed form
+            rattle_velocities3(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
+        elif rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
+                               MAX_SWEEPS) < 0:
             _tangent_solve(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
         for i in range(n):
             a = cl.atoms[a0 + i]

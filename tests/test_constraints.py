@@ -127,3 +127,20 @@ def test_settle_is_the_converged_shake_of_rigid_water(box):
     assert np.abs(xt - xs).max() < 1e-12 and np.abs(vt - vs).max() < 1e-12
     m = 1.0 / inv_m
     assert np.abs(m @ vt - m @ v).max() < 1e-13 * np.abs(m[:, None] * v).sum()
+
+
+def test_closed_form_velocity_projection_equals_converged_rattle():
+    from avimd.constraints import rattle_velocities3
+
+    x, pairs, lengths, inv_m = molecules(6)
+    rng = np.random.default_rng(5)
+    v = rng.normal(scale=0.05, size=x.shape)
+    for box in (0.0, 20.0):
+        ref, fast = v.copy(), v.copy()
+        assert rattle_velocities(x, ref, pairs, inv_m, np.full(3, box), 1e-15, 10000) > 0
+        for k in range(6):
+            rattle_velocities3(x, fast, pairs[3 * k:3 * k + 3], inv_m, np.full(3, box))
+        assert np.abs(fast - ref).max() < 1e-13 * np.abs(v).max()
+        stretch = np.einsum("ad,ad->a", x[pairs[:, 0]] - x[pairs[:, 1]],
+                            fast[pairs[:, 0]] - fast[pairs[:, 1]])
+        assert np.abs(stretch).max() < 1e-14
