@@ -151,7 +151,7 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
         raise ConfigError(f"config {source}: plan {plan['name']!r}: sample_fs = {sample_fs!r} "
                           "must be a positive number [fs]")
     sync = all(_divides(s.dt / FS, sample_fs) for s in subs)
-    sim = Simulation(atoms, subs)
+    sim = Simulation(atoms, subs, constraints=cfg.constraints)
     p0, l0 = sim.linear_momentum(), sim.angular_momentum()
     n_samples = max(2, int(round(duration_ps * 1000 / sample_fs)))
     t, e = np.zeros(n_samples + 1), np.zeros(n_samples + 1)

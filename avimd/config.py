@@ -329,23 +329,22 @@ class Config:
         from .subsystems import Subsystem
 
         subs = []
+        self.constraints = []  # of a rigid water model; the simulation takes them
         if "water" in self.data:
             w = self.data["water"]
-            if "model" in w:
-                from .build import WATER_MODELS
+            from .build import WATER_MODELS
 
-                if WATER_MODELS.get(str(w["model"]).lower(), {}).get("rigid"):
-                    raise ConfigError(
-                        f"config {self.source}: water.model = {w['model']!r} is a rigid model, "
-                        "which needs constraints; configs do not take them yet: use the Python "
-                        "API (subsystems, constraints = avimd.build.water_subsystems(...); "
-                        "Simulation(atoms, subsystems, constraints=constraints))")
+            model = w.get("model", atoms.info.get("water_model", "spc/fw"))
+            rigid = WATER_MODELS.get(str(model).lower(), {}).get("rigid", False)
             dt = w.get("dt_fs")
             split = w.get("split")
-            keys = {"bonds", "angles"} | set(split_parts(split) or ("nonbonded",))
+            keys = (set() if rigid else {"bonds", "angles"}) | set(split_parts(split) or
+                                                                   ("nonbonded",))
             if not isinstance(dt, dict) or set(dt) != keys:
                 raise self.error("water.dt_fs", dt, f"a table with {', '.join(sorted(keys))}"
-                                 + ("" if split is None else " (water.split is set)"))
+                                 + ("" if split is None else " (water.split is set)")
+                                 + (f" (the rigid model {model!r} has no bonds or angles: "
+                                    "constraints hold them)" if rigid else ""))
             steps = {k: self.number(f"water.dt_fs.{k}", v) * FS for k, v in dt.items()}
             kwargs = {k: self.number(f"water.{k}", w[k], allow_zero=(k == "alpha"))
                       for k in ("cutoff", "alpha", "skin", "near_skin") if k in w}
@@ -369,7 +368,10 @@ class Config:
                     raise self.error("water.split_by", w["split_by"],
                                      " or ".join(f'"{v}"' for v in SPLIT_BY))
                 kwargs["split_by"] = w["split_by"]
-            subs += water_subsystems(atoms, steps, **kwargs)
+            made = water_subsystems(atoms, steps, **kwargs)
+            if rigid:  # the non-bonded subsystems and the constraints (SETTLE)
+                made, self.constraints = made
+            subs += made
         for i, entry in enumerate(self.data.get("subsystems", [])):
             key = f"subsystems[{i}]"
             name = entry.get("potential")
@@ -565,7 +567,7 @@ class Config:
                                   f"(run.sync_fs = {sync / FS:g}) within its "
                                   f"{duration / FS:g} fs")
         else:
-            sim = Simulation(atoms, subs)
+            sim = Simulation(atoms, subs, constraints=self.constraints)
         run = self.data.get("run", {})
         limits = {}
         for key in ("max_displacement", "runaway_factor"):

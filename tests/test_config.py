@@ -164,8 +164,8 @@ parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
     (lambda s: s.replace("interval_fs = 10.0", "interval_fs = 100.0"),
      r"output.interval_fs = 100.0: expected at most the run, 50 fs"),
     (lambda s: s.replace("cutoff = 3.0", 'cutoff = 3.0\nmodel = "spc/e"'),
-     r"water.model = 'spc/e' is a rigid model, which needs constraints; configs do not take "
-     r"them yet"),
+     r"water.dt_fs = .*expected a table with nonbonded \(the rigid model 'spc/e' has no bonds "
+     r"or angles: constraints hold them\)"),
 ])
 def test_config_errors_name_key_value_and_expectation(tmp_path, edit, message):
     path = write_config(tmp_path, edit(WATER.format(d=tmp_path)))
@@ -234,3 +234,44 @@ max_displacement = 0.001
                                               "max_displacement = false"), "off.toml")
     sim, _, _ = Config.from_file(off).run(quiet=True)
     assert sim._max_dx2 == float("inf")
+
+
+RIGID = """
+[system]
+builder = "water_box"
+options = {{ n_molecules = 27, seed = 2, model = "spc/e" }}
+
+[velocities]
+temperature_K = 300.0
+seed = 4
+
+[water]
+dt_fs = {{ nonbonded = 2.0 }}
+cutoff = 4.0
+
+[run]
+duration_ps = 0.04
+sync_fs = 2.0
+
+[output]
+traj = "{d}/w.traj"
+interval_fs = 20.0
+checkpoint = "{d}/w.npz"
+"""
+
+
+def test_rigid_water_config_runs_under_its_constraints_and_compares(tmp_path):
+    from avimd import clusters
+    from avimd.compare import run_plan
+
+    cfg = Config.from_file(write_config(tmp_path, RIGID.format(d=tmp_path)))
+    sim, t, series = cfg.run(quiet=True)
+    assert sim.names == ["nonbonded"]
+    assert (sim._clusters.kind == clusters.SETTLE).all() and sim.degrees_of_freedom == 6 * 27
+    x = read(tmp_path / "w.traj", index=-1).positions
+    assert np.allclose(np.linalg.norm(x[1::3] - x[0::3], axis=1), 1.0, rtol=0, atol=1e-12)
+    back = Simulation.from_checkpoint(tmp_path / "w.npz")
+    assert back.degrees_of_freedom == sim.degrees_of_freedom
+    row = run_plan(Config.from_file(write_config(tmp_path, RIGID.format(d=tmp_path))).data,
+                   {"name": "VV 1", "dt_fs": {"nonbonded": 1.0}}, 0.01, 2.0)
+    assert row["momentum_error"] < 1e-10 and 150 < row["temperature_K"] < 1500
