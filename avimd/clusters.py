@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .constraints import bond_vector, rattle_velocities, rattle_velocities3, settle, shake
+from .constraints import rattle_velocities, rattle_velocities3, settle, shake, tangent_solve
 from .rigid import conjugate_momentum, no_squish_free, moser_veselov_free, quaternion_matrix
 
 #: ``Clusters.kind`` values.
@@ -245,35 +245,6 @@ def drift_clusters(cl, k, t, x, v, t_last, inv_m, box, max_dx2):
 
 
 @njit(cache=True)
-def _tangent_solve(x, v, pairs, inv_m, box):
-    """The tangent projection by one linear solve, (G M^-1 G^T) mu = G v, v -= M^-1 G^T mu:
-    the fallback where RATTLE's sweeps converge slowly (the constraints are independent, which
-    :func:`avimd.holonomic.build` checks, so the matrix is positive definite)."""
-    m = pairs.shape[0]
-    g = np.empty((m, 3))
-    for c in range(m):
-        g[c, 0], g[c, 1], g[c, 2] = bond_vector(x, box, pairs[c, 0], pairs[c, 1])
-    a = np.zeros((m, m))
-    rhs = np.zeros(m)
-    for c in range(m):
-        i, j = pairs[c, 0], pairs[c, 1]
-        for d in range(3):
-            rhs[c] += g[c, d] * (v[i, d] - v[j, d])
-        for e in range(m):
-            k, l = pairs[e, 0], pairs[e, 1]
-            w = (inv_m[i] if i == k else 0.0) - (inv_m[i] if i == l else 0.0) - \
-                (inv_m[j] if j == k else 0.0) + (inv_m[j] if j == l else 0.0)
-            if w != 0.0:
-                a[c, e] = w * (g[c, 0] * g[e, 0] + g[c, 1] * g[e, 1] + g[c, 2] * g[e, 2])
-    mu = np.linalg.solve(a, rhs)
-    for c in range(m):
-        i, j = pairs[c, 0], pairs[c, 1]
-        for d in range(3):
-            v[i, d] -= inv_m[i] * mu[c] * g[c, d]
-            v[j, d] += inv_m[j] * mu[c] * g[c, d]
-
-
-@njit(cache=True)
 def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     """Project cluster c's velocities ``v`` (at positions ``x``) in place onto the tangent
     space; a rigid body's centre ``com`` and orientation ``quat`` are given, its new centre
@@ -289,7 +260,7 @@ def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
             rattle_velocities3(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
         elif rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
                                MAX_SWEEPS) < 0:
-            _tangent_solve(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
+            tangent_solve(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
         for i in range(n):
             a = cl.atoms[a0 + i]
             for d in range(3):

@@ -270,3 +270,30 @@ def rattle_velocities3(x, v, pairs, inv_m, box):
         for d in range(3):
             v[i, d] -= inv_m[i] * mu[c] * g[c][d]
             v[j, d] += inv_m[j] * mu[c] * g[c][d]
+
+
+@njit(cache=True)
+def tangent_solve(x, v, pairs, inv_m, box):
+    """The tangent projection by one linear solve, (G M^-1 G^T) mu = G v, v -= M^-1 G^T mu:
+    the fallback where RATTLE's sweeps converge slowly (the constraints are independent, which
+    avimd.holonomic.build checks, so the matrix is positive definite)."""
+    m = pairs.shape[0]
+    g = np.empty((m, 3))
+    for c in range(m):
+        g[c, 0], g[c, 1], g[c, 2] = bond_vector(x, box, pairs[c, 0], pairs[c, 1])
+    a = np.zeros((m, m))
+    rhs = np.zeros(m)
+    for c in range(m):
+        i, j = pairs[c, 0], pairs[c, 1]
+        for d in range(3):
+            rhs[c] += g[c, d] * (v[i, d] - v[j, d])
+        for e in range(m):
+            w = _coupling(pairs, inv_m, c, e)
+            if w != 0.0:
+                a[c, e] = w * (g[c, 0] * g[e, 0] + g[c, 1] * g[e, 1] + g[c, 2] * g[e, 2])
+    mu = np.linalg.solve(a, rhs)
+    for c in range(m):
+        i, j = pairs[c, 0], pairs[c, 1]
+        for d in range(3):
+            v[i, d] -= inv_m[i] * mu[c] * g[c, d]
+            v[j, d] += inv_m[j] * mu[c] * g[c, d]

@@ -130,7 +130,7 @@ def test_settle_is_the_converged_shake_of_rigid_water(box):
 
 
 def test_closed_form_velocity_projection_equals_converged_rattle():
-    from avimd.constraints import rattle_velocities3
+    from avimd.constraints import rattle_velocities3, tangent_solve
 
     x, pairs, lengths, inv_m = molecules(6)
     rng = np.random.default_rng(5)
@@ -144,3 +144,7 @@ def test_closed_form_velocity_projection_equals_converged_rattle():
         stretch = np.einsum("ad,ad->a", x[pairs[:, 0]] - x[pairs[:, 1]],
                             fast[pairs[:, 0]] - fast[pairs[:, 1]])
         assert np.abs(stretch).max() < 1e-14
+        # the direct solve (RATTLE's fallback) for all 18 constraints at once
+        direct = v.copy()
+        tangent_solve(x, direct, pairs, inv_m, np.full(3, box))
+        assert np.abs(direct - ref).max() < 1e-13 * np.abs(v).max()
