@@ -43,6 +43,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from ._borrowed import borrow
 from .constraints import rattle_velocities, rattle_velocities3, settle, shake, tangent_solve
 from .rigid import conjugate_momentum, no_squish_free, moser_veselov_free, quaternion_matrix
 
@@ -205,12 +206,24 @@ def _flight(cl, c, dt, x, v, inv_m, box, com, quat):
     return OK
 
 
+@njit(cache=True, inline="always")
+def _borrowed(cl):
+    """The table as owner-free views (avimd._borrowed): no reference counting per access in
+    the per-cluster loops below."""
+    return Clusters(borrow(cl.kind), borrow(cl.atom_ptr), borrow(cl.atoms), borrow(cl.con_ptr),
+                    borrow(cl.pairs), borrow(cl.lengths), borrow(cl.tol), borrow(cl.body),
+                    borrow(cl.com), borrow(cl.vcom), borrow(cl.quat), borrow(cl.ang),
+                    borrow(cl.inertia), borrow(cl.mass), borrow(cl.local), borrow(cl.sub_ptr),
+                    borrow(cl.sub), borrow(cl.xs), borrow(cl.rs), borrow(cl.vs), borrow(cl.ms))
+
+
 @njit(cache=True)
 def drift_clusters(cl, k, t, x, v, t_last, inv_m, box, max_dx2):
     """Step 1 for subsystem k's clusters: drift each (as a whole) to t. Returns
     ``(status, cluster, particle)``: OK, or NOT_CONVERGED / TOO_FAR (an atom would move
     farther than sqrt(max_dx2)) for the cluster named, which is then left where it was (the
     clusters before it stay drifted: each is on its own path)."""
+    cl, x, v, t_last, inv_m = _borrowed(cl), borrow(x), borrow(v), borrow(t_last), borrow(inv_m)
     com, quat = np.empty(3), np.empty(4)
     for s in range(cl.sub_ptr[k], cl.sub_ptr[k + 1]):
         c = cl.sub[s]
@@ -301,6 +314,7 @@ def _project_state(cl, c, x, v, inv_m, box):
 def project_clusters(cl, k, x, v, inv_m, box):
     """Step 3 for subsystem k's clusters, after its kick: project their velocities onto the
     tangent space (a rigid body's momenta become the kicked ones)."""
+    cl, x, v, inv_m = _borrowed(cl), borrow(x), borrow(v), borrow(inv_m)
     for s in range(cl.sub_ptr[k], cl.sub_ptr[k + 1]):
         _project_state(cl, cl.sub[s], x, v, inv_m, box)
 
