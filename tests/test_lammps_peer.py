@@ -134,3 +134,83 @@ def test_rattle_equals_lammps_fix_rattle(tmp_path):
     assert np.abs(xl - x0).max() > 0.5
     err_x, err_v = np.abs(x - xl).max(), np.abs(v - vl).max() / np.abs(vl).max()
     assert err_x < 1e-11 and err_v < 1e-11, (err_x, err_v)
+
+
+def _spce_run(tmp_path, charged, steps):
+    """(ours, LAMMPS's) positions, velocities and t = 0 forces of 64 rigid SPC/E molecules
+    (periodic, LJ and DSF Coulomb, or LJ alone) after ``steps`` of 1 fs: NO_SQUISH bodies
+    against lj/cut/coul/dsf with fix rigid/nve. LAMMPS's force constants (qqrd2e, mvv2e) are
+    compensated on its side, in the charges and epsilon."""
+    from avimd.build import WATER_MODELS, water_box, water_subsystems
+    from avimd.system import maxwell_boltzmann
+    from potentials import COULOMB
+
+    p = WATER_MODELS["spc/e"]
+    atoms = water_box(64, model="spc/e", seed=3)
+    if not charged:
+        atoms.set_initial_charges(np.full(len(atoms), 1e-30))  # (all zero reads: the model's)
+    atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), 300.0, np.random.default_rng(4),
+                                        zero_momentum=True))
+    n, box = len(atoms), atoms.cell.lengths()
+    h, rc, alpha = 1.0 * units.fs, 6.0, 0.2
+    subs, _ = water_subsystems(atoms, h, cutoff=rc, alpha=alpha)
+    sim = Simulation(atoms, subs, constraints=[RigidBodies(groups_of(n // 3))])
+    x0, v0, f0 = sim.get_positions(), sim.get_velocities(), sim.get_forces()
+    sim.run(steps * h)
+    qqrd2e = 14.399645  # LAMMPS metal units
+    q = atoms.get_initial_charges() * np.sqrt(COULOMB / (qqrd2e * LAMMPS_SCALE))
+    m = atoms.get_masses()
+    lines = ["spce", "", f"{n} atoms", "2 atom types", ""]
+    lines += [f"0 {float(box[k])!r} {c}lo {c}hi" for k, c in enumerate("xyz")]
+    lines += ["", "Masses", "", f"1 {float(m[0])!r}", f"2 {float(m[1])!r}", "",
+              "Atoms # full", ""]
+    for i in range(n):
+        lines.append(f"{i + 1} {i // 3 + 1} {1 if i % 3 == 0 else 2} {float(q[i])!r} "
+                     + " ".join(repr(float(c)) for c in x0[i]))
+    lines += ["", "Velocities", ""]
+    lines += [f"{i + 1} " + " ".join(repr(float(c * PS)) for c in v0[i]) for i in range(n)]
+    (tmp_path / "w.data").write_text("\n".join(lines) + "\n")
+    lmp = _lammps()
+    setup = f"""
+        units metal
+        atom_style full
+        atom_modify map array sort 0 0
+        boundary p p p
+        read_data {tmp_path / 'w.data'}
+        pair_style lj/cut/coul/dsf {alpha} {rc}
+        pair_coeff 1 1 {p['epsilon_o'] / LAMMPS_SCALE!r} {p['sigma_o']!r}
+        pair_coeff 1 2 0.0 1.0
+        pair_coeff 2 2 0.0 1.0
+        neighbor 2.0 bin
+        neigh_modify every 1 delay 0 check yes exclude molecule/intra all
+        fix 1 all rigid/nve molecule
+        timestep {h / PS!r}
+        run 0
+        """
+    lmp.commands_string(setup)
+    fl = np.ctypeslib.as_array(lmp.gather_atoms("f", 1, 3)).reshape(n, 3) * LAMMPS_SCALE
+    lmp.command(f"run {steps}")
+    xl = np.ctypeslib.as_array(lmp.gather_atoms("x", 1, 3)).reshape(n, 3)
+    vl = np.ctypeslib.as_array(lmp.gather_atoms("v", 1, 3)).reshape(n, 3) / PS
+    lmp.close()
+    return (x0, sim.get_positions(), sim.get_velocities(), f0), (xl, vl, fl), box
+
+
+def test_rigid_spce_water_equals_lammps_fix_rigid_nve(tmp_path):
+    """Rigid SPC/E under one step against LAMMPS fix rigid/nve. With its LJ alone the two are
+    equal to round-off (measured: 6.2e-13 Å after 100 steps), so the integrators are the same.
+    With the DSF Coulomb, LAMMPS's lj/cut/coul/dsf evaluates erfc by a polynomial
+    approximation (Abramowitz-Stegun, error up to 1.5e-7): its forces differ from ours by 2.1e-7
+    of the largest force at t = 0, and the trajectories drift apart from that (5e-10 Å after
+    one step, 7e-6 Å after 100, as a 1e-7 force difference does in a liquid); the test holds
+    that agreement to the force difference it starts from."""
+    from avimd.system import minimum_images
+
+    (x0, x, v, _), (xl, vl, _), box = _spce_run(tmp_path, charged=False, steps=100)
+    assert np.abs(minimum_images(xl - x0, box)).max() > 0.3  # molecules moved and turned
+    assert np.abs(minimum_images(x - xl, box)).max() < 1e-11
+    assert np.abs(v - vl).max() < 1e-11 * np.abs(vl).max()
+    (x0, x, v, f0), (xl, vl, fl), box = _spce_run(tmp_path, charged=True, steps=1)
+    force_gap = np.abs(f0 - fl).max() / np.abs(f0).max()
+    assert 1e-9 < force_gap < 5e-7  # LAMMPS's erfc approximation, not round-off
+    assert np.abs(minimum_images(x - xl, box)).max() < 1e-8
