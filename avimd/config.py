@@ -25,6 +25,12 @@ Example (every key is listed in :data:`SCHEMA`)::
     select = { element = "O" }            # or "all", { range = [0, 30] }, { mdanalysis = "..." }
     parameters = { force = [0.0, 0.0, -0.001] }
 
+    [[constraints]]                       # optional: constrained bonds or rigid bodies
+    bonds = "hydrogen"                    # every topology bond to H (or pairs = [[i, j], ...],
+    tol = 1e-10                           #   lengths = [...]); or rigid = "molecules" (or
+                                          #   groups = [[...]]) with rotation = "no_squish"
+                                          # ([water] model = "spc/e" / "tip3p" brings its own)
+
     [thermostat]                          # optional: Langevin on its own step and phase
     kind = "langevin"                     # or "pairwise_langevin" (conserves momentum;
     temperature_K = 300.0                 #   needs cutoff = ... [Å])
@@ -77,6 +83,7 @@ SCHEMA = {
     "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin",
               "split_by"},
     "subsystems": {"name", "potential", "dt_fs", "select", "parameters", "phase"},
+    "constraints": {"bonds", "pairs", "lengths", "tol", "rigid", "groups", "rotation"},
     "thermostat": {"kind", "temperature_K", "friction_per_ps", "dt_fs", "seed", "phase",
                    "cutoff", "skin", "select", "name"},
     "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor"},
@@ -136,12 +143,12 @@ class Config:
             raise ConfigError(f"config {self.source}: unknown section [{k}]; known sections: "
                               f"{', '.join(SCHEMA)}")
         for section, allowed in SCHEMA.items():
-            entries = self.data.get(section, [] if section == "subsystems" else {})
-            if section == "subsystems":
+            arrays = ("subsystems", "constraints")
+            entries = self.data.get(section, [] if section in arrays else {})
+            if section in arrays:
                 if not isinstance(entries, list):
-                    raise self.error("subsystems", entries, "an array of tables "
-                                     "([[subsystems]])")
-                tables = [(f"subsystems[{i}]", e) for i, e in enumerate(entries)]
+                    raise self.error(section, entries, f"an array of tables ([[{section}]])")
+                tables = [(f"{section}[{i}]", e) for i, e in enumerate(entries)]
             else:
                 tables = [(section, entries)]
             for label, table in tables:
@@ -414,7 +421,68 @@ class Config:
             particles = self.select("thermostat.select", t.pop("select", None), atoms, universe)
             name, phase = t.pop("name", "thermostat"), t.pop("phase", 0.5)
             subs.append(self.forcing("thermostat", kind, t, dt, particles, name, phase))
+        for i, entry in enumerate(self.data.get("constraints", [])):
+            self.constraints.append(self.constraint(f"constraints[{i}]", entry, atoms,
+                                                    topology))
         return subs
+
+    def constraint(self, key, entry, atoms, topology):
+        """One [[constraints]] table: bond constraints (``bonds = "hydrogen"``: every bond of
+        the topology to a hydrogen, or ``pairs`` with optional ``lengths``; ``tol``) or rigid
+        bodies (``rigid = "molecules"``: each molecule of the topology, or ``groups``;
+        ``rotation``)."""
+        from .holonomic import BondConstraints, RigidBodies
+
+        bonded = {"bonds", "pairs", "lengths", "tol"} & set(entry)
+        rigid = {"rigid", "groups", "rotation"} & set(entry)
+        if bool(bonded) == bool(rigid):
+            raise ConfigError(f"config {self.source}: {key} must give bond constraints (bonds "
+                              "or pairs) or rigid bodies (rigid or groups), not "
+                              f"{'both' if bonded else 'neither'}")
+        try:
+            if bonded:
+                if ("bonds" in entry) == ("pairs" in entry):
+                    raise ConfigError(f"config {self.source}: {key} needs one of bonds = "
+                                      '"hydrogen" and pairs = [[i, j], ...]')
+                if "bonds" in entry:
+                    if entry["bonds"] != "hydrogen":
+                        raise self.error(f"{key}.bonds", entry["bonds"], '"hydrogen"')
+                    pairs = self._topology_bonds(key, topology)
+                    pairs = pairs[(atoms.numbers[pairs] == 1).any(axis=1)]
+                    if not len(pairs):
+                        raise ConfigError(f"config {self.source}: {key}: the topology has no "
+                                          "bond to a hydrogen")
+                else:
+                    pairs = entry["pairs"]
+                tol = self.number(f"{key}.tol", entry["tol"]) if "tol" in entry else 1e-10
+                return BondConstraints(pairs, lengths=entry.get("lengths"), tol=tol)
+            if ("rigid" in entry) == ("groups" in entry):
+                raise ConfigError(f"config {self.source}: {key} needs one of rigid = "
+                                  '"molecules" and groups = [[i, j, ...], ...]')
+            if "rigid" in entry:
+                if entry["rigid"] != "molecules":
+                    raise self.error(f"{key}.rigid", entry["rigid"], '"molecules"')
+                groups = self._molecules(key, atoms, topology)
+            else:
+                groups = entry["groups"]
+            return RigidBodies(groups, rotation=entry.get("rotation", "no_squish"))
+        except ConfigError:
+            raise
+        except InputError as err:
+            raise ConfigError(f"config {self.source}: {key}: {err}") from err
+
+    def _topology_bonds(self, key, topology):
+        if topology is None or not len(topology.bonds):
+            raise ConfigError(f"config {self.source}: {key}: the system has no bonds to take "
+                              "(give [system] topology or a structure with bonds, or pairs)")
+        return np.asarray(topology.bonds, np.int64)
+
+    def _molecules(self, key, atoms, topology):
+        """Each molecule's atoms: the connected parts of the topology's bonds."""
+        from .holonomic import bond_components
+
+        pairs = self._topology_bonds(key, topology)
+        return [list(a) for a, _ in bond_components(pairs, len(atoms)) if len(a) > 1]
 
     def forcing(self, key, kind, params, dt, particles, name, phase):
         """A Damping, Langevin or PairwiseLangevin subsystem from config parameters."""

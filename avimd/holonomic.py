@@ -184,7 +184,7 @@ def from_ase(atoms):
     return fixed, out
 
 
-def _components(pairs, n_atoms):
+def bond_components(pairs, n_atoms):
     """Connected components of the constraint graph: (atoms, pair indices) each, atoms in
     increasing order."""
     parent = np.arange(n_atoms)
@@ -279,7 +279,7 @@ def build(constraints, x, v, masses, fixed, box, particles):
                 raise InputError(f"{spec!r}: pair {tuple(int(a) for a in pairs[both[0]])} joins "
                                  "two atoms "
                                  "frozen by FixAtoms")
-            for atoms, cons in _components(pairs, n):
+            for atoms, cons in bond_components(pairs, n):
                 label = (f"the bond constraints on atoms {[int(a) for a in atoms[:6]]}"
                          f"{' ...' if len(atoms) > 6 else ''}")
                 claim(atoms, label)

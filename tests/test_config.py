@@ -275,3 +275,28 @@ def test_rigid_water_config_runs_under_its_constraints_and_compares(tmp_path):
     row = run_plan(Config.from_file(write_config(tmp_path, RIGID.format(d=tmp_path))).data,
                    {"name": "VV 1", "dt_fs": {"nonbonded": 1.0}}, 0.01, 2.0)
     assert row["momentum_error"] < 1e-10 and 150 < row["temperature_K"] < 1500
+
+
+@pytest.mark.parametrize("table, dof_per_molecule", [('bonds = "hydrogen"', 9 - 2),
+                                                     ('rigid = "molecules"', 6)])
+def test_constraints_tables_of_a_config(tmp_path, table, dof_per_molecule):
+    text = WATER.format(d=tmp_path) + f"\n[[constraints]]\n{table}\n"
+    sim, _, _ = Config.from_file(write_config(tmp_path, text)).run(quiet=True)
+    assert sim.degrees_of_freedom == 8 * dof_per_molecule
+    x = sim.get_positions()
+    start = Config.from_file(write_config(tmp_path, text, "again.toml")).build_atoms()[0]
+    r0 = np.linalg.norm(start.positions[1::3] - start.positions[0::3], axis=1)
+    assert np.abs(np.linalg.norm(x[1::3] - x[0::3], axis=1) - r0).max() < 1e-8
+
+
+@pytest.mark.parametrize("table, message", [
+    ('bonds = "all"', r'constraints\[0\].bonds = .all.: expected "hydrogen"'),
+    ('rigid = "molecules"\npairs = [[0, 1]]', r"not both"),
+    ('pairs = [[0, 0]]', r"constraints\[0\]: BondConstraints: pair 0 constrains atom 0 to "
+                         r"itself"),
+    ('rotation = "euler"\ngroups = [[0, 1, 2]]', r"rotation must be one of"),
+])
+def test_constraints_table_errors(tmp_path, table, message):
+    text = WATER.format(d=tmp_path) + f"\n[[constraints]]\n{table}\n"
+    with pytest.raises(ConfigError, match=message):
+        Config.from_file(write_config(tmp_path, text)).run(quiet=True)
