@@ -21,9 +21,26 @@ three-site water, a rigid body) moves only as a whole. An event of subsystem K t
    momentum taken from the kicked atoms (P = sum m v, L = sum m (x - X) x v: the force and
    torque kick) and the atoms' velocities set back to the rigid ones.
 
-This is RATTLE with asynchronous kicks (the constrained discrete Lagrangian of the AVI, with
-Lagrange multipliers for the holonomic constraints: the drift's multiplier keeps the positions
-on the manifold, the projection's keeps the velocities tangent). Each correction is an internal
+**As a constrained variational integrator** (Lew's thesis, chapter 7; Marsden and West 2001,
+section 3.5). Take the AVI's discrete action: kinetic terms m |x_a^{i+1} - x_a^i|^2 / (2 dt)
+over each particle's own time intervals, minus h_K V_K at each event of K. Add a Lagrange
+multiplier term lambda . g(x) for the constraints g(x) = 0 of each cluster, wherever the
+cluster's configuration is a node of the discrete path. All of a cluster's atoms must then
+share their nodes: a constraint couples their positions at one time, so the cluster drifts as
+one. Varying the action gives the discrete Euler-Lagrange equations. At a node of the cluster
+at time t they read
+
+    p^+ = p^- - h_K grad V_K - G(x)^T mu,      g(x) = 0,
+
+with p^- = M (x - x_prev) / dt_prev and p^+ = M (x_next - x) / dt_next. The multiplier
+splits in two. The part that puts x_next on the manifold is SHAKE's, applied along G(x), the
+old bond vectors. The part that makes p^+ tangent, G(x) M^-1 p^+ = 0 (the hidden constraint,
+as in RATTLE's position-momentum form), is the projection after the kick. This is RATTLE with
+asynchronous kicks, symplectic on the constraint manifold (tests/test_constrained_dynamics.py
+checks that at sync points). For a rigid body the constraints are the body's distances. Its
+free flight between nodes is then the discrete rigid body: exactly, for Moser-Veselov (equal
+to RATTLE on the distance constraints), or its NO_SQUISH splitting. Each correction is an
+internal
 force (a central pair impulse, or a rigid body's own reaction), so the linear and angular
 momenta of invariant potentials are conserved to round-off for any steps. Since the projection
 is linear at fixed positions, two events at one time project as one: with a single step this
