@@ -39,13 +39,14 @@ as in RATTLE's position-momentum form), is the projection after the kick. This i
 asynchronous kicks, symplectic on the constraint manifold (tests/test_constrained_dynamics.py
 checks that at sync points). For a rigid body the constraints are the body's distances. Its
 free flight between nodes is then the discrete rigid body: exactly, for Moser-Veselov (equal
-to RATTLE on the distance constraints), or its NO_SQUISH splitting. Each correction is an
-internal
-force (a central pair impulse, or a rigid body's own reaction), so the linear and angular
-momenta of invariant potentials are conserved to round-off for any steps. Since the projection
-is linear at fixed positions, two events at one time project as one: with a single step this
-is velocity Verlet with RATTLE (SHAKE positions, RATTLE velocities) and, for rigid bodies,
-LAMMPS's ``fix rigid/nve`` splitting (half kicks of P and L around a NO_SQUISH flight).
+to RATTLE on the distance constraints), or its NO_SQUISH splitting.
+
+Each correction is an internal force (a central pair impulse, or a rigid body's own
+reaction), so the linear and angular momenta of invariant potentials are conserved to
+round-off for any steps. Since the projection is linear at fixed positions, two events at
+one time project as one: with a single step this is velocity Verlet with RATTLE (SHAKE
+positions, RATTLE velocities) and, for rigid bodies, LAMMPS's ``fix rigid/nve`` splitting
+(half kicks of P and L around a NO_SQUISH flight).
 
 Where it differs from r-RESPA RATTLE: LAMMPS's ``fix rattle`` under ``run_style respa``
 constrains at every level of the nested loop and OpenMM's MTS integrators only around the
