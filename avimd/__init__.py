@@ -46,7 +46,7 @@ _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integ
 #: Public submodules, importable as attributes (``avimd.build.water_box``).
 _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnostics", "io",
                "simulation", "subsystems", "integrator", "schedule", "system", "cli", "errors",
-               "thermostats", "holonomic", "clusters", "constraints", "rigid")
+               "thermostats", "holonomic", "clusters", "constraints", "rigid", "forcefield")
 
 __all__ = ["Simulation", "Subsystem", "AVI", "H5MDWriter", "Damping", "Langevin",
            "PairwiseLangevin", "BondConstraints", "RigidBodies", "InputError", "SimulationError", "__version__"]

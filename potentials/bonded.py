@@ -1,4 +1,5 @@
-"""Bonded potentials over explicit terms: harmonic bonds and harmonic angles (OpenMM's forms).
+"""Bonded potentials over explicit terms: harmonic bonds, harmonic angles, periodic and
+Ryckaert-Bellemans torsions (OpenMM's forms).
 
 Terms are given in global atom indices; the kernels see local indices (:mod:`potentials.kernel`).
 Displacements use the minimum image on periodic axes, so molecules may straddle the box.
@@ -80,6 +81,24 @@ def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
+@njit(cache=True, inline="always")
+def _torsion_forces(ddphi, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k, l, forces):  # noqa: E741
+    """Add the forces of a torsion energy with dV/dphi = ``ddphi`` (GROMACS's do_dih_fup)."""
+    nrkj = math.sqrt(rkj2)
+    fi = -ddphi * nrkj / m2 * mv
+    fl = ddphi * nrkj / n2 * nv
+    p = (rij @ rkj) / rkj2
+    q = (rkl @ rkj) / rkj2
+    svec = p * fi - q * fl
+    fj = fi - svec
+    fk = fl + svec
+    for d in range(3):
+        forces[i, d] += fi[d]
+        forces[j, d] -= fj[d]
+        forces[k, d] -= fk[d]
+        forces[l, d] += fl[d]
+
+
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l, n), params (k, phi0).
@@ -106,19 +125,44 @@ def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
             continue  # collinear atoms: phi undefined, no torque
         phi = math.atan2(nrkj * (rij @ nv), mv @ nv)
         energy += kd * (1.0 + math.cos(mult * phi - phi0))
-        ddphi = -kd * mult * math.sin(mult * phi - phi0)
-        fi = -ddphi * nrkj / m2 * mv
-        fl = ddphi * nrkj / n2 * nv
-        p = (rij @ rkj) / rkj2
-        q = (rkl @ rkj) / rkj2
-        svec = p * fi - q * fl
-        fj = fi - svec
-        fk = fl + svec
+        _torsion_forces(-kd * mult * math.sin(mult * phi - phi0), rij, rkj, rkl, mv, nv, m2,
+                        n2, rkj2, i, j, k, l, forces)
+    return energy
+
+
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum_n C_n cos^n(psi), psi = phi - pi, n = 0..5 (Ryckaert-Bellemans, OpenMM's
+    RBTorsionForce; phi as in :func:`periodic_torsion_kernel`); idx rows (i, j, k, l), params
+    rows (C_0..C_5)."""
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
+        rij = np.empty(3)
+        rkj = np.empty(3)
+        rkl = np.empty(3)
         for d in range(3):
-            forces[i, d] += fi[d]
-            forces[j, d] -= fj[d]
-            forces[k, d] -= fk[d]
-            forces[l, d] += fl[d]
+            rij[d] = minimum_image(x[i, d] - x[j, d], box[d])
+            rkj[d] = minimum_image(x[k, d] - x[j, d], box[d])
+            rkl[d] = minimum_image(x[k, d] - x[l, d], box[d])
+        mv = np.cross(rij, rkj)
+        nv = np.cross(rkj, rkl)
+        m2 = mv @ mv
+        n2 = nv @ nv
+        rkj2 = rkj @ rkj
+        if m2 == 0.0 or n2 == 0.0 or rkj2 == 0.0:
+            continue
+        phi = math.atan2(math.sqrt(rkj2) * (rij @ nv), mv @ nv)
+        c = math.cos(phi - math.pi)
+        s = math.sin(phi - math.pi)
+        power = 1.0  # cos^n psi
+        dv_dc = 0.0
+        for n in range(6):
+            if n > 0:
+                dv_dc += n * params[m, n] * power
+                power *= c
+            energy += params[m, n] * power
+        _torsion_forces(-dv_dc * s, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k, l, forces)
     return energy
 
 
@@ -208,5 +252,24 @@ class Dihedral(TermPotential):
         super().__init__(quads, k=k, n=n, phi0=phi0)
 
 
-__all__ = ["HarmonicBond", "HarmonicAngle", "Dihedral", "harmonic_bond_kernel",
-           "harmonic_angle_kernel", "periodic_torsion_kernel"]
+class RBTorsion(TermPotential):
+    """Ryckaert-Bellemans torsions V = sum_{n=0}^{5} C_n cos^n(psi), psi = phi - pi (OpenMM's
+    RBTorsionForce, GROMACS's dihedral type 3; phi as for :class:`Dihedral`, IUPAC).
+
+    Parameters
+    ----------
+    quads : array_like of int, shape (m, 4)
+        (i, j, k, l) global indices.
+    c0, c1, c2, c3, c4, c5 : float or array_like, shape (m,)
+        The coefficients [eV].
+    """
+
+    arity = 4
+    terms_name = "quads"
+
+    def __init__(self, quads, c0, c1, c2, c3, c4, c5):
+        super().__init__(quads, c0=c0, c1=c1, c2=c2, c3=c3, c4=c4, c5=c5)
+
+
+__all__ = ["HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion", "harmonic_bond_kernel",
+           "harmonic_angle_kernel", "periodic_torsion_kernel", "rb_torsion_kernel"]

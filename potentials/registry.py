@@ -34,6 +34,8 @@ _NONBONDED = ("header: cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, r_
               "r_in2, r_out2", "per particle: q, sqrt(eps), sigma / 2")
 _NONBONDED_INTEGERS = ("header: part, groups m", "with groups, per particle: centre, next in "
                        "group; per group: centre, -1", "per 1-4 pair: i, j")
+_LJ_COULOMB = ("header: cutoff, skin, alpha, k_e, k_rf, c_rf, switch, constant energy",
+               "per particle: q, sqrt(eps), sigma / 2")
 _NONBONDED_LAYOUT = "header, (per particle, per group,) per 1-4 pair"
 
 SPECS = {
@@ -43,6 +45,12 @@ SPECS = {
                           ("i", "j", "k"), direct=True),
     "Dihedral": Spec("bonded", ("periodic_torsion_kernel",), ("k", "phi0"), "per term",
                      ("i", "j", "k", "l", "n"), direct=True),
+    "RBTorsion": Spec("bonded", ("rb_torsion_kernel",), ("c0", "c1", "c2", "c3", "c4", "c5"),
+                      "per term", ("i", "j", "k", "l")),
+    "LJCoulomb": Spec("lj_coulomb", ("lj_coulomb_kernel",), _LJ_COULOMB,
+                      "header + per particle", ("method",), "one"),
+    "LJCoulombPairs": Spec("lj_coulomb", ("lj_coulomb_pairs_kernel",),
+                           ("k_e qq", "sigma", "epsilon"), "per term", ("i", "j")),
     "LennardJones": Spec("pair", ("lj_kernel", "lj_kernel_threads", "lj_mdf_kernel",
                                   "lj_mdf_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS, "one"),
     "Morse": Spec("pair", ("morse_kernel", "morse_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS,

@@ -1,0 +1,470 @@
+"""OpenMM systems as avimd experiments: every force of an ``openmm.System`` becomes one or more
+subsystems, with the units converted and the system's constraints kept.
+
+==========================  ==============================================================
+OpenMM force                subsystems (names)
+==========================  ==============================================================
+HarmonicBondForce           ``HarmonicBondForce``: :class:`potentials.HarmonicBond`
+HarmonicAngleForce          ``HarmonicAngleForce``: :class:`potentials.HarmonicAngle`
+PeriodicTorsionForce        ``PeriodicTorsionForce``: :class:`potentials.Dihedral`
+RBTorsionForce              ``RBTorsionForce``: :class:`potentials.RBTorsion`
+NonbondedForce              ``NonbondedForce.direct``: :class:`potentials.LJCoulomb` (LJ and
+                            Coulomb of the method, every exception excluded, the dispersion
+                            correction); ``NonbondedForce.exceptions``:
+                            :class:`potentials.LJCoulombPairs` (the exceptions that interact:
+                            scaled 1-4 pairs); ``NonbondedForce.reciprocal`` (Ewald and PME):
+                            :class:`potentials.EwaldSum`
+CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
+==========================  ==============================================================
+
+A second force of one class gets the suffix ``#2`` (``HarmonicBondForce#2``). Any other force,
+a virtual site, a triclinic box or a NonbondedForce feature avimd does not compute (LJPME,
+parameter offsets) is refused by name, never skipped.
+
+Units: nm -> Å (x 10), kJ/mol -> eV with ASE's constants (``ase.units.kJ / ase.units.mol``),
+masses in Da = amu; the Coulomb constant is OpenMM's ONE_4PI_EPS0 (138.935457644382 kJ/mol
+nm / e²), so the converted force field is OpenMM's to round-off. Method by method:
+NoCutoff -> "nocutoff"; CutoffNonPeriodic, CutoffPeriodic -> "cutoff" (reaction field with
+OpenMM's dielectric); Ewald, PME -> "ewald" plus the reciprocal part, with alpha and the grid
+(or kmax) that OpenMM would choose from ``ewaldErrorTolerance`` unless the force sets them
+(:func:`potentials.ewald.pme_parameters`, :func:`~potentials.ewald.ewald_parameters`).
+
+Constraints (``constraints="keep"``, the default) ride on the atoms as ASE's
+``FixBondLengths``, which :class:`avimd.Simulation` and :class:`avimd.AVI` map onto
+:class:`avimd.BondConstraints` (rigid three-site water by SETTLE); ``"drop"`` leaves them out
+and says which constrained pairs then have no bond term.
+"""
+
+import logging
+import math
+import numbers
+
+import numpy as np
+from ase import Atoms, units
+
+from .errors import InputError
+
+log = logging.getLogger("avimd")
+
+#: OpenMM's Coulomb constant ONE_4PI_EPS0 [kJ/mol nm / e^2] (openmm SimTKOpenMMRealType.h).
+OPENMM_COULOMB = 138.93545764438198
+#: One kJ/mol in eV (ASE's constants).
+KJ_PER_MOL = units.kJ / units.mol
+#: One nm in Å.
+NM = 10.0
+
+SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
+             "RBTorsionForce", "NonbondedForce", "CMMotionRemover")
+
+
+def _openmm():
+    try:
+        import openmm
+    except ImportError as err:
+        raise InputError("avimd.forcefield needs OpenMM: python -m pip install openmm") from err
+    return openmm
+
+
+def _strip(value, unit_name):
+    """A plain float array from an OpenMM Quantity in ``unit_name``, a list of them (box
+    vectors), or a plain array (taken to be in that unit already)."""
+    openmm = _openmm()
+    unit = _unit(unit_name)
+
+    def plain(v):
+        if isinstance(v, openmm.unit.Quantity):
+            v = v.value_in_unit(unit)
+        if isinstance(v, (list, tuple)) or (hasattr(v, "__len__") and not isinstance(
+                v, np.ndarray)):
+            return [plain(e) for e in v]
+        return v
+
+    try:
+        return np.asarray(plain(value), dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"from_openmm: could not read {value!r:.80} as numbers in "
+                         f"{unit_name}: {err}") from None
+
+
+_UNITS = {}
+
+
+def _unit(expression):
+    """An openmm.unit unit from our own expression ("kilojoule_per_mole/nanometer**2")."""
+    if expression not in _UNITS:
+        _UNITS[expression] = eval(expression, {}, vars(_openmm().unit))  # noqa: S307
+    return _UNITS[expression]
+
+
+def _value(quantity, unit_name):
+    """A float in ``unit_name`` from an OpenMM Quantity (a plain number is already in it)."""
+    if hasattr(quantity, "value_in_unit"):
+        return float(quantity.value_in_unit(_unit(unit_name)))
+    return float(quantity)
+
+
+def _box(system, box_vectors):
+    """(3, 3) box [Å] or None for an open system; refuses triclinic boxes."""
+    if box_vectors is None:
+        if not system.usesPeriodicBoundaryConditions():
+            return None
+        box_vectors = system.getDefaultPeriodicBoxVectors()
+    box = _strip(box_vectors, "nanometer") * NM
+    if box.shape != (3, 3):
+        raise InputError(f"from_openmm: box_vectors must be three vectors (3, 3) in nm, got "
+                         f"shape {box.shape}")
+    off = box - np.diag(np.diag(box))
+    if np.abs(off).max() > 0.0:
+        raise InputError(f"from_openmm: the box is triclinic ({box.round(6).tolist()} Å); "
+                         "avimd runs orthorhombic boxes only so far")
+    return box
+
+
+def _numbers(system, topology):
+    """Atomic numbers: from the topology's elements, else the element nearest in mass."""
+    from ase.data import atomic_masses
+
+    n = system.getNumParticles()
+    if topology is not None:
+        atoms = list(topology.atoms())
+        if len(atoms) != n:
+            raise InputError(f"from_openmm: the topology has {len(atoms)} atoms, the system "
+                             f"{n} particles")
+        return np.array([a.element.atomic_number if a.element is not None else 0
+                         for a in atoms], np.int64)
+    masses = np.array([_value(system.getParticleMass(i), "dalton") for i in range(n)])
+    return np.array([int(np.argmin(np.abs(atomic_masses[1:] - m))) + 1 if m > 0 else 0
+                     for m in masses], np.int64)
+
+
+def _steps(dt, names):
+    """{subsystem name: step} from one step or a dict keyed by name or force class."""
+    if isinstance(dt, dict):
+        known = set(names) | {n.split(".")[0] for n in names}
+        unknown = sorted(set(dt) - known)
+        if unknown:
+            raise InputError(f"from_openmm: dt names {unknown[0]!r}, which is not a part of this "
+                             f"system; its parts are {', '.join(names)} (a force's class name "
+                             "sets all its parts)")
+        out = {}
+        for name in names:
+            for key in (name, name.split(".")[0]):
+                if key in dt:
+                    out[name] = dt[key]
+                    break
+            else:
+                raise InputError(f"from_openmm: dt gives no step for {name!r} (give it, or its "
+                                 f"force's class {name.split('.')[0]!r})")
+        return out
+    return {name: dt for name in names}
+
+
+def _nonbonded(force, n, box, skin, notes):
+    """The parts of a NonbondedForce: [(suffix, potential)]."""
+    import potentials
+    from potentials.ewald import ewald_parameters, pme_parameters
+
+    openmm = _openmm()
+    nbf = openmm.NonbondedForce
+    method = force.getNonbondedMethod()
+    names = {nbf.NoCutoff: "NoCutoff", nbf.CutoffNonPeriodic: "CutoffNonPeriodic",
+             nbf.CutoffPeriodic: "CutoffPeriodic", nbf.Ewald: "Ewald", nbf.PME: "PME",
+             nbf.LJPME: "LJPME"}
+    label = names.get(method, str(method))
+    if method == nbf.LJPME:
+        raise InputError("from_openmm: NonbondedForce method LJPME is not supported (avimd has "
+                         "no dispersion PME); use PME with the dispersion correction")
+    if force.getNumParticleParameterOffsets() or force.getNumExceptionParameterOffsets():
+        raise InputError("from_openmm: NonbondedForce has parameter offsets (global "
+                         "parameters that shift charges or LJ); avimd does not support them")
+    q = np.zeros(n)
+    sigma = np.zeros(n)
+    eps = np.zeros(n)
+    for i in range(n):
+        qi, si, ei = force.getParticleParameters(i)
+        q[i] = _value(qi, "elementary_charge")
+        sigma[i] = _value(si, "nanometer") * NM
+        eps[i] = _value(ei, "kilojoule_per_mole") * KJ_PER_MOL
+    m = force.getNumExceptions()
+    pairs = np.zeros((m, 2), np.int64)
+    qq = np.zeros(m)
+    ex_sigma = np.zeros(m)
+    ex_eps = np.zeros(m)
+    for k in range(m):
+        i, j, c, s, e = force.getExceptionParameters(k)
+        pairs[k] = (i, j)
+        qq[k] = _value(c, "elementary_charge**2")
+        ex_sigma[k] = _value(s, "nanometer") * NM
+        ex_eps[k] = _value(e, "kilojoule_per_mole") * KJ_PER_MOL
+    ke = OPENMM_COULOMB * KJ_PER_MOL * NM
+    cutoff = _value(force.getCutoffDistance(), "nanometer") * NM
+    switch = _value(force.getSwitchingDistance(), "nanometer") * NM \
+        if force.getUseSwitchingFunction() else None
+    periodic = method in (nbf.CutoffPeriodic, nbf.Ewald, nbf.PME)
+    if periodic and box is None:
+        raise InputError(f"from_openmm: NonbondedForce method {label} needs a periodic box "
+                         "(give box_vectors or set the system's default box)")
+    kind = {nbf.NoCutoff: "nocutoff", nbf.CutoffNonPeriodic: "cutoff",
+            nbf.CutoffPeriodic: "cutoff", nbf.Ewald: "ewald", nbf.PME: "ewald"}[method]
+    alpha = 0.0
+    recip = None
+    if method in (nbf.Ewald, nbf.PME):
+        lengths = np.diag(box) / NM  # OpenMM's rule reads nm
+        tol = force.getEwaldErrorTolerance()
+        if method == nbf.PME:
+            a, nx, ny, nz = force.getPMEParameters()
+            a = _value(a, "nanometer**-1")
+            if a > 0.0:
+                grid = (nx, ny, nz)
+            else:
+                a, grid = pme_parameters(cutoff / NM, tol, lengths)
+            recip = dict(method="pme", grid=tuple(int(g) for g in grid))
+            notes.append(f"PME: alpha {a:.6g} / nm, grid {grid}, order 5 (ewaldErrorTolerance "
+                         f"{tol:g})")
+        else:
+            a, kmax = ewald_parameters(cutoff / NM, tol, lengths)
+            recip = dict(method="ewald", kmax=kmax)
+            notes.append(f"Ewald: alpha {a:.6g} / nm, kmax {kmax} (ewaldErrorTolerance {tol:g})")
+        alpha = a / NM
+    direct = potentials.LJCoulomb(
+        q, sigma, eps, method=kind, cutoff=cutoff if kind != "nocutoff" else 1.0,
+        coulomb=ke, alpha=alpha, dielectric=force.getReactionFieldDielectric(),
+        switch=switch, dispersion_correction=bool(force.getUseDispersionCorrection()
+                                                  and periodic),
+        exclusions=pairs, skin=skin)
+    parts = [("direct", direct)]
+    live = np.flatnonzero((qq != 0.0) | (ex_eps != 0.0))
+    if live.size:
+        parts.append(("exceptions", potentials.LJCoulombPairs(
+            pairs[live], qq[live], ex_sigma[live], ex_eps[live], coulomb=ke)))
+    if recip is not None:
+        parts.append(("reciprocal", potentials.EwaldSum(q, alpha, exclusions=pairs,
+                                                         coulomb=ke, order=5, **recip)))
+    return parts
+
+
+def _bonded(force, name):
+    import potentials
+
+    n_terms = getattr(force, {"HarmonicBondForce": "getNumBonds",
+                              "HarmonicAngleForce": "getNumAngles",
+                              "PeriodicTorsionForce": "getNumTorsions",
+                              "RBTorsionForce": "getNumTorsions"}[name])()
+    if n_terms == 0:
+        return None
+    rows = []
+    if name == "HarmonicBondForce":
+        for t in range(n_terms):
+            i, j, r0, k = force.getBondParameters(t)
+            rows.append((i, j, _value(r0, "nanometer") * NM,
+                         _value(k, "kilojoule_per_mole/nanometer**2") * KJ_PER_MOL / NM ** 2))
+        a = np.array(rows, dtype=object)
+        return potentials.HarmonicBond(a[:, :2].astype(np.int64), k=a[:, 3].astype(float),
+                                       r0=a[:, 2].astype(float))
+    if name == "HarmonicAngleForce":
+        for t in range(n_terms):
+            i, j, k, th, kth = force.getAngleParameters(t)
+            rows.append((i, j, k, _value(th, "radian"),
+                         _value(kth, "kilojoule_per_mole/radian**2") * KJ_PER_MOL))
+        a = np.array(rows, dtype=object)
+        return potentials.HarmonicAngle(a[:, :3].astype(np.int64), k=a[:, 4].astype(float),
+                                        theta0=a[:, 3].astype(float))
+    if name == "PeriodicTorsionForce":
+        for t in range(n_terms):
+            i, j, k, l, per, phase, kd = force.getTorsionParameters(t)  # noqa: E741
+            rows.append((i, j, k, l, per, _value(phase, "radian"),
+                         _value(kd, "kilojoule_per_mole") * KJ_PER_MOL))
+        a = np.array(rows, dtype=object)
+        return potentials.Dihedral(a[:, :4].astype(np.int64), k=a[:, 6].astype(float),
+                                   n=a[:, 4].astype(np.int64), phi0=a[:, 5].astype(float))
+    for t in range(n_terms):
+        p = force.getTorsionParameters(t)
+        rows.append(tuple(p[:4]) + tuple(_value(c, "kilojoule_per_mole") * KJ_PER_MOL
+                                         for c in p[4:]))
+    a = np.array(rows, dtype=object)
+    c = a[:, 4:].astype(float)
+    return potentials.RBTorsion(a[:, :4].astype(np.int64), *c.T)
+
+
+def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", topology=None,
+                skin=1.0):
+    """``(atoms, subsystems)`` of an OpenMM ``System`` (module docstring).
+
+    Parameters
+    ----------
+    system : openmm.System
+    positions : openmm Quantity or array_like, shape (n, 3)
+        Positions; a plain array is read in nm.
+    dt : float or dict
+        The step [ASE time units] of every part, or a dict ``{name: step}`` keyed by subsystem
+        name (``"NonbondedForce.reciprocal"``) or force class (``"NonbondedForce"``, all its
+        parts).
+    box_vectors : openmm Quantity or (3, 3) array_like, optional
+        The periodic box [nm]; default the system's default box when it is periodic.
+    constraints : {"keep", "drop"}
+        Keep the system's constraints (as ASE FixBondLengths on the atoms) or drop them.
+    topology : openmm.app.Topology, optional
+        For the chemical elements (otherwise guessed from the masses).
+    skin : float
+        Verlet-list skin [Å] of the non-bonded direct part.
+
+    Returns
+    -------
+    atoms : ase.Atoms
+        Positions [Å], masses [amu], the box as its cell (pbc when periodic), the constraints,
+        and ``info["openmm_notes"]``: what the import decided (PME parameters, dropped forces).
+    subsystems : list of avimd.Subsystem
+    """
+    from .subsystems import Subsystem
+
+    openmm = _openmm()
+    if not isinstance(system, openmm.System):
+        raise InputError(f"from_openmm: system must be an openmm.System, got "
+                         f"{type(system).__name__}")
+    if constraints not in ("keep", "drop"):
+        raise InputError(f"from_openmm: constraints must be 'keep' or 'drop', got "
+                         f"{constraints!r}")
+    n = system.getNumParticles()
+    x = _strip(positions, "nanometer") * NM
+    if x.shape != (n, 3):
+        raise InputError(f"from_openmm: positions have shape {x.shape}, the system has {n} "
+                         "particles: give (n, 3) positions in nm")
+    if not np.isfinite(x).all():
+        raise InputError("from_openmm: positions are not all finite")
+    for i in range(n):
+        if system.isVirtualSite(i):
+            raise InputError(f"from_openmm: particle {i} is a virtual site (e.g. TIP4P's M "
+                             "site); avimd does not support virtual sites")
+    box = _box(system, box_vectors)
+    masses = np.array([_value(system.getParticleMass(i), "dalton") for i in range(n)])
+    notes = []
+    parts = []
+    seen = {}
+    for f_index, force in enumerate(system.getForces()):
+        name = type(force).__name__
+        if name not in SUPPORTED:
+            raise InputError(f"from_openmm: force #{f_index} is a {name}, which avimd cannot "
+                             f"represent (it imports {', '.join(SUPPORTED)}); remove it from "
+                             "the system or replace it")
+        if name == "CMMotionRemover":
+            notes.append(f"force #{f_index} CMMotionRemover dropped: the AVI conserves the "
+                         "total momentum itself")
+            continue
+        seen[name] = seen.get(name, 0) + 1
+        label = name if seen[name] == 1 else f"{name}#{seen[name]}"
+        if name == "NonbondedForce":
+            for suffix, pot in _nonbonded(force, n, box, skin, notes):
+                parts.append((f"{label}.{suffix}", pot))
+        else:
+            pot = _bonded(force, name)
+            if pot is not None:
+                parts.append((label, pot))
+            else:
+                notes.append(f"force #{f_index} {name} has no terms: no subsystem")
+    if not parts:
+        raise InputError("from_openmm: the system has no forces avimd can run")
+    steps = _steps(dt, [p[0] for p in parts])
+    subsystems = [Subsystem(pot, steps[name], name=name) for name, pot in parts]
+    frozen = np.flatnonzero(masses == 0.0)
+    atoms = Atoms(numbers=_numbers(system, topology), positions=x,
+                  cell=box if box is not None else np.zeros((3, 3)),
+                  pbc=box is not None)
+    safe = masses.copy()
+    safe[frozen] = 1.0  # massless particles are immobile in OpenMM: FixAtoms here
+    atoms.set_masses(safe)
+    fixes = []
+    if frozen.size:
+        from ase.constraints import FixAtoms
+
+        fixes.append(FixAtoms(indices=frozen))
+        notes.append(f"{frozen.size} massless particles are fixed (FixAtoms), as OpenMM "
+                     "holds them")
+    m = system.getNumConstraints()
+    if m:
+        pairs = np.zeros((m, 2), np.int64)
+        lengths = np.zeros(m)
+        for k in range(m):
+            i, j, d = system.getConstraintParameters(k)
+            pairs[k] = (i, j)
+            lengths[k] = _value(d, "nanometer") * NM
+        if constraints == "keep":
+            from ase.constraints import FixBondLengths
+
+            fixes.append(FixBondLengths(pairs, bondlengths=lengths, tolerance=1e-10))
+            notes.append(f"{m} constraints kept (FixBondLengths: SHAKE/RATTLE, SETTLE for "
+                         "rigid water)")
+        else:
+            bonded = set()
+            for name, pot in parts:
+                if name.startswith("HarmonicBondForce"):
+                    bonded |= set(map(tuple, np.sort(pot.terms, axis=1).tolist()))
+            loose = [tuple(p) for p in np.sort(pairs, axis=1).tolist() if tuple(p) not in bonded]
+            notes.append(f"{m} constraints dropped; {len(loose)} of those pairs have no bond "
+                         "term" + (f" (first {loose[0]})" if loose else ""))
+    if fixes:
+        atoms.set_constraint(fixes)
+    atoms.info["openmm_notes"] = notes
+    for note in notes:
+        log.info("from_openmm: %s", note)
+    return atoms, subsystems
+
+
+def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
+                      constraints=None, rigid_water=False, ewald_error_tolerance=5e-4,
+                      keep_constraints="keep", skin=1.0):
+    """``(atoms, subsystems)`` from a PDB file and OpenMM force-field XML files, through
+    ``openmm.app.ForceField.createSystem``.
+
+    Parameters
+    ----------
+    pdb : str or path
+    forcefield_xmls : list of str
+        e.g. ``["amber14-all.xml", "amber14/tip3pfb.xml"]``.
+    dt : float or dict
+        As for :func:`from_openmm`.
+    nonbonded : {"NoCutoff", "CutoffNonPeriodic", "CutoffPeriodic", "Ewald", "PME"}
+    cutoff_nm : float
+        The non-bonded cutoff [nm].
+    constraints : {None, "HBonds", "AllBonds", "HAngles"}
+        OpenMM's createSystem constraints; ``rigid_water`` its rigidWater.
+    ewald_error_tolerance : float
+    keep_constraints, skin
+        :func:`from_openmm`'s ``constraints`` and ``skin``.
+    """
+    openmm = _openmm()
+    from openmm import app
+
+    methods = ("NoCutoff", "CutoffNonPeriodic", "CutoffPeriodic", "Ewald", "PME")
+    if nonbonded not in methods:
+        raise InputError(f"from_openmm_files: nonbonded must be one of {methods}, got "
+                         f"{nonbonded!r}")
+    kinds = {None: None, "HBonds": app.HBonds, "AllBonds": app.AllBonds,
+             "HAngles": app.HAngles}
+    if constraints not in kinds:
+        raise InputError(f"from_openmm_files: constraints must be one of {list(kinds)}, got "
+                         f"{constraints!r}")
+    if not (isinstance(cutoff_nm, numbers.Real) and math.isfinite(cutoff_nm) and cutoff_nm > 0):
+        raise InputError(f"from_openmm_files: cutoff_nm must be a number > 0, got "
+                         f"{cutoff_nm!r}")
+    try:
+        structure = app.PDBFile(str(pdb))
+    except Exception as err:
+        raise InputError(f"from_openmm_files: cannot read PDB {str(pdb)!r}: {err}") from err
+    try:
+        ff = app.ForceField(*forcefield_xmls)
+    except Exception as err:
+        raise InputError(f"from_openmm_files: cannot load force field {forcefield_xmls!r}: "
+                         f"{err}") from err
+    try:
+        system = ff.createSystem(structure.topology, nonbondedMethod=getattr(app, nonbonded),
+                                 nonbondedCutoff=cutoff_nm * openmm.unit.nanometer,
+                                 constraints=kinds[constraints], rigidWater=rigid_water,
+                                 ewaldErrorTolerance=ewald_error_tolerance)
+    except Exception as err:
+        raise InputError(f"from_openmm_files: OpenMM could not build the system: {err}") \
+            from err
+    return from_openmm(system, structure.positions, dt, constraints=keep_constraints,
+                       topology=structure.topology, skin=skin)
+
+
+__all__ = ["from_openmm", "from_openmm_files", "OPENMM_COULOMB", "KJ_PER_MOL"]

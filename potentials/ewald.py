@@ -1,0 +1,399 @@
+"""The long-range part of an Ewald sum in an orthorhombic periodic box: smooth particle-mesh
+Ewald (Essmann et al., J. Chem. Phys. 103, 8577, 1995) or the plain Ewald k-space sum, with the
+terms that go with it, as OpenMM defines them for its NonbondedForce:
+
+    E = E_recip + E_self + E_excl + E_net
+    E_recip = k_e / (2 pi V) sum_{m != 0} exp(-pi^2 m^2 / alpha^2) / m^2 |S(m)|^2
+    E_self = -k_e alpha / sqrt(pi) sum_i q_i^2
+    E_excl = -k_e sum_{excluded (i, j)} q_i q_j erf(alpha r_ij) / r_ij
+    E_net = -k_e pi Q^2 / (2 V alpha^2)          (Q = sum_i q_i: the neutralising background)
+
+With the real-space part erfc(alpha r)/r (:class:`potentials.lj_coulomb.LJCoulomb`, method
+"ewald") this is the Coulomb energy of the periodic system with the excluded pairs taken out.
+E_excl belongs here, not with the exclusions: the reciprocal sum contains the excluded pairs'
+erf(alpha r)/r, which is stiff in r only in the sum, and so the whole of this potential is
+smooth and can take the slowest step of a multiple-time-step plan.
+
+PME: charges spread on an (n_x, n_y, n_z) grid with cardinal B-splines of ``order`` (OpenMM: 5),
+a forward real FFT (scipy.fft), the influence function exp(-pi^2 m^2 / alpha^2) / (pi V m^2
+B(m)) with B the Euler exponential spline moduli (a modulus below 1e-7 replaced by its two
+neighbours' mean, as OpenMM's reference platform does), the inverse FFT, and forces gathered
+with the splines' derivatives. The spreading and gathering are compiled; the FFTs are
+scipy's. The subsystem is evaluated in Python per event (its kernel is None), which costs
+about 50 µs besides the work. Ewald: the k-space sum over |n_d| < kmax_d, compiled.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .base import Potential, index_array, number, numeric_array, to_local
+from .errors import InputError
+
+_SQRT_PI = math.sqrt(math.pi)
+
+
+@njit(cache=True)
+def _splines(frac, order, theta, dtheta):
+    """Cardinal B-spline weights M_order(frac + order - 1 - a) (a = 0..order-1, the grid
+    points floor(u) + a) and their derivatives, by the recursion M_n(u) = (u M_{n-1}(u) +
+    (n - u) M_{n-1}(u - 1)) / (n - 1)."""
+    theta[:] = 0.0
+    theta[0] = 1.0 - frac
+    theta[1] = frac
+    for k in range(3, order + 1):
+        if k == order:  # the derivative from order - 1
+            dtheta[0] = -theta[0]
+            for a in range(1, order):
+                dtheta[a] = theta[a - 1] - theta[a]
+        div = 1.0 / (k - 1.0)
+        theta[k - 1] = div * frac * theta[k - 2]
+        for a in range(k - 2, 0, -1):
+            theta[a] = div * ((frac + k - 1 - a) * theta[a - 1] + (a + 1 - frac) * theta[a])
+        theta[0] = div * (1.0 - frac) * theta[0]
+
+
+@njit(cache=True)
+def _grid_points(x, box, ngrid, order, base, theta, dtheta):
+    """Per atom and axis: the first grid point (base) and the order weights and derivatives
+    (theta, dtheta) from its fractional coordinate wrapped into [0, 1)."""
+    n = x.shape[0]
+    for i in range(n):
+        for d in range(3):
+            s = x[i, d] / box[d]
+            t = (s - math.floor(s)) * ngrid[d]
+            ti = int(t)
+            base[i, d] = ti % ngrid[d]
+            _splines(t - ti, order, theta[i, d], dtheta[i, d])
+
+
+@njit(cache=True)
+def _spread(q, ngrid, order, base, theta, grid):
+    grid[:] = 0.0
+    for i in range(len(q)):
+        if q[i] == 0.0:
+            continue
+        for a in range(order):
+            ia = (base[i, 0] + a) % ngrid[0]
+            wa = q[i] * theta[i, 0, a]
+            for b in range(order):
+                ib = (base[i, 1] + b) % ngrid[1]
+                wab = wa * theta[i, 1, b]
+                for c in range(order):
+                    grid[ia, ib, (base[i, 2] + c) % ngrid[2]] += wab * theta[i, 2, c]
+
+
+@njit(cache=True)
+def _gather(q, box, ngrid, order, base, theta, dtheta, phi, forces):
+    for i in range(len(q)):
+        if q[i] == 0.0:
+            continue
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        for a in range(order):
+            ia = (base[i, 0] + a) % ngrid[0]
+            ta = theta[i, 0, a]
+            da = dtheta[i, 0, a]
+            for b in range(order):
+                ib = (base[i, 1] + b) % ngrid[1]
+                tb = theta[i, 1, b]
+                db = dtheta[i, 1, b]
+                for c in range(order):
+                    p = phi[ia, ib, (base[i, 2] + c) % ngrid[2]]
+                    tc = theta[i, 2, c]
+                    fx += da * tb * tc * p
+                    fy += ta * db * tc * p
+                    fz += ta * tb * dtheta[i, 2, c] * p
+        forces[i, 0] -= q[i] * fx * ngrid[0] / box[0]
+        forces[i, 1] -= q[i] * fy * ngrid[1] / box[1]
+        forces[i, 2] -= q[i] * fz * ngrid[2] / box[2]
+
+
+@njit(cache=True)
+def _excluded_pairs(x, box, pairs, qq, alpha, forces):
+    """E_excl / k_e over the excluded pairs (qq = q_i q_j), adding its forces (over k_e)."""
+    energy = 0.0
+    c = 2.0 * alpha / _SQRT_PI
+    for m in range(pairs.shape[0]):
+        i = pairs[m, 0]
+        j = pairs[m, 1]
+        d = np.empty(3)
+        for a in range(3):
+            v = x[i, a] - x[j, a]
+            d[a] = v - box[a] * np.rint(v / box[a])
+        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        if r2 == 0.0:
+            energy -= qq[m] * c
+            continue
+        r = math.sqrt(r2)
+        erf_r = math.erf(alpha * r)
+        energy -= qq[m] * erf_r / r
+        fr = qq[m] * (c * math.exp(-alpha * alpha * r2) / r - erf_r / r2) / r
+        for a in range(3):
+            forces[i, a] += fr * d[a]
+            forces[j, a] -= fr * d[a]
+    return energy
+
+
+@njit(cache=True)
+def _ewald_kspace(x, box, q, alpha, kmax, forces):
+    """E_recip / k_e of the Ewald sum over the k = 2 pi (n_x / L_x, ...) with |n_d| < kmax_d,
+    n != 0 (half the space, doubled), adding its forces (over k_e)."""
+    n = x.shape[0]
+    kx_n, ky_n, kz_n = kmax[0], kmax[1], kmax[2]
+    ex = np.empty((n, kx_n), np.complex128)
+    ey = np.empty((n, 2 * ky_n - 1), np.complex128)
+    ez = np.empty((n, 2 * kz_n - 1), np.complex128)
+    for i in range(n):
+        for a in range(kx_n):
+            ex[i, a] = np.exp(1j * 2.0 * math.pi * a * x[i, 0] / box[0])
+        for b in range(-ky_n + 1, ky_n):
+            ey[i, b + ky_n - 1] = np.exp(1j * 2.0 * math.pi * b * x[i, 1] / box[1])
+        for c in range(-kz_n + 1, kz_n):
+            ez[i, c + kz_n - 1] = np.exp(1j * 2.0 * math.pi * c * x[i, 2] / box[2])
+    volume = box[0] * box[1] * box[2]
+    energy = 0.0
+    phase = np.empty(n, np.complex128)
+    for a in range(kx_n):
+        for b in range(-ky_n + 1, ky_n):
+            for c in range(-kz_n + 1, kz_n):
+                if a == 0 and b == 0 and c == 0:
+                    continue
+                kx = 2.0 * math.pi * a / box[0]
+                ky = 2.0 * math.pi * b / box[1]
+                kz = 2.0 * math.pi * c / box[2]
+                k2 = kx * kx + ky * ky + kz * kz
+                weight = 2.0 if a > 0 else 1.0
+                ak = weight * 4.0 * math.pi / k2 * math.exp(-k2 / (4.0 * alpha * alpha)) / volume
+                s = 0.0 + 0.0j
+                for i in range(n):
+                    phase[i] = ex[i, a] * ey[i, b + ky_n - 1] * ez[i, c + kz_n - 1]
+                    s += q[i] * phase[i]
+                energy += 0.5 * ak * (s.real * s.real + s.imag * s.imag)
+                for i in range(n):
+                    im = (phase[i] * s.conjugate()).imag
+                    g = ak * q[i] * im
+                    forces[i, 0] += g * kx
+                    forces[i, 1] += g * ky
+                    forces[i, 2] += g * kz
+    return energy
+
+
+def spline_moduli(n, order):
+    """|sum_{k=0}^{n-1} M_order(k + 1) exp(2 pi i m k / n)|^2 for m = 0..n-1 (the B-spline
+    Euler factors), moduli below 1e-7 replaced by their neighbours' mean."""
+    theta, dtheta = np.zeros(order), np.zeros(order)
+    _splines(0.0, order, theta, dtheta)  # M_order(order - 1 - a) at a = 0..order-1
+    values = np.zeros(n)
+    values[1:min(order + 1, n)] = theta[:min(order, n - 1)]
+    m = np.arange(n)
+    arg = 2.0 * np.pi * np.outer(m, np.arange(n)) / n
+    mod = (values * np.cos(arg)).sum(axis=1) ** 2 + (values * np.sin(arg)).sum(axis=1) ** 2
+    small = np.flatnonzero(mod < 1e-7)
+    mod[small] = 0.5 * (mod[(small - 1) % n] + mod[(small + 1) % n])
+    return mod
+
+
+def pme_parameters(cutoff, tolerance, box):
+    """OpenMM's rule for PME: alpha = sqrt(-ln(2 tol)) / r_c and n_d = ceil(2 alpha L_d / (3
+    tol^(1/5))), at least 6 (units of ``cutoff`` and ``box``)."""
+    alpha = math.sqrt(-math.log(2.0 * tolerance)) / cutoff
+    grid = [max(int(math.ceil(2.0 * alpha * length / (3.0 * tolerance ** 0.2))), 6)
+            for length in box]
+    return alpha, tuple(grid)
+
+
+def ewald_parameters(cutoff, tolerance, box):
+    """OpenMM's rule for the Ewald sum: alpha as for PME, and per axis the smallest kmax with
+    0.05 sqrt(L alpha) kmax exp(-(pi kmax / (L alpha))^2) below the tolerance, made odd."""
+    alpha = math.sqrt(-math.log(2.0 * tolerance)) / cutoff
+
+    def error(width, k):
+        t = k * math.pi / (width * alpha)
+        return tolerance - 0.05 * math.sqrt(width * alpha) * k * math.exp(-t * t)
+
+    kmax = []
+    for width in box:
+        k = 10
+        if error(width, k) > 0.0:
+            while error(width, k) > 0.0 and k > 0:
+                k -= 1
+            k += 1
+        else:
+            while error(width, k) < 0.0:
+                k += 1
+        kmax.append(k + 1 if k % 2 == 0 else k)
+    return alpha, tuple(kmax)
+
+
+class EwaldSum(Potential):
+    """The long-range part of an Ewald sum (module docstring): PME or the plain k-space sum,
+    with the self term, the excluded pairs' correction and the neutralising background.
+
+    Parameters
+    ----------
+    charges : array_like, shape (n_atoms,)
+        [e], every atom of the system.
+    alpha : float
+        The splitting parameter [1/Å] (the real-space part's erfc(alpha r)).
+    method : {"pme", "ewald"}
+    grid : (int, int, int)
+        PME grid points per axis (method "pme").
+    kmax : (int, int, int)
+        Ewald wave vectors per axis, |n_d| < kmax_d (method "ewald").
+    order : int
+        PME B-spline order (OpenMM: 5).
+    exclusions : array_like of int, shape (m, 2), optional
+        Pairs whose reciprocal-space interaction is taken out (global indices; OpenMM: every
+        exception).
+    coulomb : float
+        k_e [eV Å / e²] (default :data:`potentials.nonbonded.COULOMB`).
+    """
+
+    kernel = None  # evaluated in Python per event (scipy's FFT), see the module docstring
+    rotation_invariant = False  # periodic
+
+    def __init__(self, charges, alpha, method="pme", grid=None, kmax=None, order=5,
+                 exclusions=None, coulomb=None):
+        name = type(self).__name__
+        self.charges = np.atleast_1d(numeric_array(charges, "charges", name))
+        bad = np.flatnonzero(~np.isfinite(self.charges))
+        if bad.size:
+            raise InputError(f"{name}: charges[{bad[0]}] = {self.charges[bad[0]]} is not finite")
+        self.alpha = number(alpha, "alpha", name, positive=True, unit="1/Å")
+        if method not in ("pme", "ewald"):
+            raise InputError(f"{name}: method must be 'pme' or 'ewald', got {method!r}")
+        self.method = method
+        # the k-space sum's forces cancel exactly; PME's grid breaks translation invariance
+        # at its interpolation error (its forces sum to ~1e-5 of a force, not to round-off)
+        self.translation_invariant = method == "ewald"
+        sizes = grid if method == "pme" else kmax
+        what = "grid" if method == "pme" else "kmax"
+        try:
+            sizes = tuple(sizes)
+        except TypeError:
+            sizes = ()
+        if len(sizes) != 3 or not all(isinstance(v, (int, np.integer)) and not isinstance(
+                v, bool) and v >= 1 for v in sizes):
+            raise InputError(f"{name}: method {method!r} needs {what} = three whole numbers "
+                             f">= 1, got {grid if method == 'pme' else kmax!r}")
+        self.grid = tuple(int(v) for v in sizes) if method == "pme" else None
+        self.kmax = tuple(int(v) for v in sizes) if method == "ewald" else None
+        if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or \
+                not 3 <= order <= 12:
+            raise InputError(f"{name}: order must be a whole number in 3..12, got {order!r}")
+        self.order = int(order)
+        if self.grid is not None and min(self.grid) < self.order:
+            raise InputError(f"{name}: grid {self.grid} must have at least order "
+                             f"({self.order}) points per axis")
+        self.exclusions = index_array(np.zeros((0, 2), np.int64) if exclusions is None else
+                                      exclusions, "exclusions", name, 2)
+        from .nonbonded import COULOMB
+
+        self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb", name,
+                                                              positive=True)
+        self._cache = None
+
+    def validate(self, particles, n_atoms, box, where):
+        name = type(self).__name__
+        if len(self.charges) != n_atoms:
+            raise InputError(f"{where}: {name} has {len(self.charges)} charges for {n_atoms} "
+                             "atoms (give one per atom of the system)")
+        if not (np.asarray(box) > 0).all():
+            raise InputError(f"{where}: {name} needs a box periodic on all three axes, got "
+                             f"{np.asarray(box).tolist()} Å")
+        if self.exclusions.size and self.exclusions.max() >= n_atoms:
+            raise InputError(f"{where}: {name} exclusions name atom {self.exclusions.max()}, "
+                             f"beyond the {n_atoms} of the system")
+
+    def _setup(self, particles):
+        key = particles.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        q = np.ascontiguousarray(self.charges[particles])
+        inside = np.isin(self.exclusions, particles).all(axis=1)
+        pairs = to_local(self.exclusions[inside], particles) if inside.any() else \
+            np.zeros((0, 2), np.int64)
+        pairs = np.ascontiguousarray(pairs, dtype=np.int64).reshape(-1, 2)
+        qq = np.ascontiguousarray(q[pairs[:, 0]] * q[pairs[:, 1]]) if len(pairs) else \
+            np.zeros(0)
+        n = len(particles)
+        tables = dict(q=q, pairs=pairs, qq=qq, q2=float(q @ q), total=float(q.sum()))
+        if self.method == "pme":
+            tables.update(base=np.zeros((n, 3), np.int64),
+                          theta=np.zeros((n, 3, self.order)),
+                          dtheta=np.zeros((n, 3, self.order)),
+                          grid=np.zeros(self.grid), ngrid=np.array(self.grid, np.int64),
+                          moduli=[spline_moduli(g, self.order) for g in self.grid])
+        self._cache = (key, tables)
+        return tables
+
+    def _influence(self, box, t):
+        """exp(-pi^2 m^2 / alpha^2) / (pi V m^2 B(m)) on the real-FFT half grid (0 at m = 0),
+        cached per box."""
+        box = tuple(float(b) for b in box)
+        if t.get("box") == box:
+            return t["influence"]
+        nx, ny, nz = self.grid
+        m = [np.fft.fftfreq(g, 1.0 / g) for g in self.grid]  # 0, 1, ..., -1
+        mx = m[0][:, None, None] / box[0]
+        my = m[1][None, :, None] / box[1]
+        mz = np.arange(nz // 2 + 1)[None, None, :] / box[2]
+        m2 = mx * mx + my * my + mz * mz
+        mod = t["moduli"][0][:, None, None] * t["moduli"][1][None, :, None] * \
+            t["moduli"][2][None, None, :nz // 2 + 1]
+        m2[0, 0, 0] = 1.0
+        g = np.exp(-np.pi ** 2 * m2 / self.alpha ** 2) / (np.pi * box[0] * box[1] * box[2] *
+                                                           m2 * mod)
+        g[0, 0, 0] = 0.0
+        t["box"], t["influence"] = box, g
+        return g
+
+    def energy_forces(self, x, box, particles):
+        """Energy [eV] and (n, 3) forces [eV/Å] on the positions ``x`` [Å] of ``particles``
+        in the orthorhombic box of lengths ``box`` [Å]."""
+        import scipy.fft
+
+        t = self._setup(np.ascontiguousarray(particles, dtype=np.int64))
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        box = np.ascontiguousarray(box, dtype=np.float64)
+        forces = np.zeros_like(x)
+        if self.method == "pme":
+            _grid_points(x, box, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"])
+            _spread(t["q"], t["ngrid"], self.order, t["base"], t["theta"], t["grid"])
+            g = self._influence(box, t)
+            phi = scipy.fft.irfftn(g * scipy.fft.rfftn(t["grid"]), s=t["grid"].shape)
+            phi *= phi.size
+            energy = 0.5 * float(np.sum(t["grid"] * phi))
+            _gather(t["q"], box, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"],
+                    phi, forces)
+        else:
+            energy = _ewald_kspace(x, box, t["q"], self.alpha, np.array(self.kmax, np.int64),
+                                   forces)
+        energy += _excluded_pairs(x, box, t["pairs"], t["qq"], self.alpha, forces)
+        energy -= self.alpha / _SQRT_PI * t["q2"]
+        energy -= math.pi * t["total"] ** 2 / (2.0 * float(np.prod(box)) * self.alpha ** 2)
+        forces *= self.coulomb
+        return self.coulomb * energy, forces
+
+    def python_energy_forces(self, positions, particles, sim):
+        """The event's evaluation (avimd calls it with the subsystem's positions)."""
+        return self.energy_forces(positions, sim.box, particles)
+
+    def evaluate(self, positions, box, particles=None):
+        x = np.ascontiguousarray(positions, dtype=np.float64)
+        p = np.arange(len(x)) if particles is None else np.asarray(particles, np.int64)
+        energy, fl = self.energy_forces(x[p], box, p)
+        forces = np.zeros_like(x)
+        forces[p] = fl
+        return energy, forces
+
+    def parameters(self):
+        return {"charges": self.charges, "alpha": self.alpha, "method": self.method,
+                "grid": self.grid, "kmax": self.kmax, "order": self.order,
+                "exclusions": self.exclusions, "coulomb": self.coulomb}
+
+
+__all__ = ["EwaldSum", "pme_parameters", "ewald_parameters", "spline_moduli"]

@@ -1,0 +1,393 @@
+"""Lennard-Jones plus Coulomb in the forms of OpenMM's ``NonbondedForce``: the direct part
+(:class:`LJCoulomb`) and the listed pairs that replace it (:class:`LJCoulombPairs`, OpenMM's
+exceptions).
+
+Per atom i: charge q_i [e], sigma_i [Å], epsilon_i [eV]; Lorentz-Berthelot mixing,
+sigma_ij = (sigma_i + sigma_j) / 2, eps_ij = sqrt(eps_i eps_j). Pair energy
+4 eps_ij [(sigma_ij/r)^12 - (sigma_ij/r)^6] + k_e q_i q_j c(r) with, by ``method``:
+
+===============  ==========================================================================
+``"nocutoff"``   c = 1/r over every pair (no cutoff, no periodic box)
+``"cutoff"``     reaction field inside r_c: c = 1/r + k_rf r^2 - c_rf, k_rf = (eps_s - 1) /
+                 ((2 eps_s + 1) r_c^3), c_rf = 3 eps_s / ((2 eps_s + 1) r_c) (eps_s: the
+                 solvent's dielectric, ``dielectric``); OpenMM's CutoffNonPeriodic and
+                 CutoffPeriodic (periodic when the box is)
+``"ewald"``      the real-space part of an Ewald sum, c = erfc(alpha r)/r inside r_c (OpenMM's
+                 Ewald and PME; the rest is :mod:`potentials.ewald`)
+===============  ==========================================================================
+
+With a cutoff, both terms are truncated at r_c and not shifted, as OpenMM does (energy jumps
+where a pair crosses r_c). ``switch`` = r_s multiplies the LJ term by OpenMM's switch
+S = 1 - 10 x^3 + 15 x^4 - 6 x^5, x = (r - r_s)/(r_c - r_s). ``dispersion_correction`` adds
+OpenMM's long-range LJ correction, a constant C / V for the box volume V, with C from the
+atom classes (:func:`dispersion_coefficient`).
+
+Excluded pairs (``exclusions``: OpenMM's exceptions, every one of them) have no direct term
+here: their interaction, if any, is a :class:`LJCoulombPairs` term (plain 1/r and LJ, no
+cutoff, as OpenMM computes exceptions).
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import neighbors
+from .base import TermPotential, flag, number, numeric_array
+from .errors import InputError
+from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
+                     row_pair_force)
+from .pair import PairPotential
+from .pair_loop import pair_rows
+
+METHOD_NOCUTOFF = 0
+METHOD_CUTOFF = 1
+METHOD_EWALD = 2
+METHODS = {"nocutoff": METHOD_NOCUTOFF, "cutoff": METHOD_CUTOFF, "ewald": METHOD_EWALD}
+
+_TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
+
+
+@njit(cache=True, inline="always")
+def _lj_coulomb(r2, qq, eps, sig, method, alpha, k_rf, c_rf, r_s, r_c):
+    """Energy and -dV/dr / r of one pair (qq = k_e q_i q_j, eps and sig mixed)."""
+    energy = 0.0
+    fr = 0.0
+    if eps != 0.0:
+        sr2 = sig * sig / r2
+        sr6 = sr2 * sr2 * sr2
+        e_lj = 4.0 * eps * (sr6 * sr6 - sr6)
+        f_lj = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
+        if r_s > 0.0 and r2 > r_s * r_s:
+            r = math.sqrt(r2)
+            x = (r - r_s) / (r_c - r_s)
+            x2 = x * x
+            s = 1.0 + x2 * x * (-10.0 + x * (15.0 - 6.0 * x))
+            ds = x2 * (-30.0 + x * (60.0 - 30.0 * x)) / (r_c - r_s)  # dS/dr
+            f_lj = f_lj * s - e_lj * ds / r
+            e_lj *= s
+        energy += e_lj
+        fr += f_lj
+    if qq != 0.0:
+        r = math.sqrt(r2)
+        if method == METHOD_EWALD:
+            erfc_r = math.erfc(alpha * r)
+            energy += qq * erfc_r / r
+            fr += qq * (erfc_r / r + _TWO_OVER_SQRT_PI * alpha * math.exp(-alpha * alpha * r2)) \
+                / r2
+        elif method == METHOD_CUTOFF:
+            energy += qq * (1.0 / r + k_rf * r2 - c_rf)
+            fr += qq * (1.0 / (r2 * r) - 2.0 * k_rf)
+        else:
+            energy += qq / r
+            fr += qq / (r2 * r)
+    return energy, fr
+
+
+@njit(cache=True, inline="always")
+def _row(c, params, i):
+    """The row function (potentials.pair_loop): atom i's k_e q, sqrt(eps), sigma / 2, then the
+    kernel's constants."""
+    return (c[0] * params[1 + i, 0], params[1 + i, 1], params[1 + i, 2]) + c[1:]
+
+
+@njit(cache=True, inline="always")
+def _pair(ctx, params, j, r2):
+    qi, ei, si, rc2, method, alpha, k_rf, c_rf, r_s, r_c = ctx
+    if r2 < rc2:
+        return _lj_coulomb(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
+                           si + params[1 + j, 2], method, alpha, k_rf, c_rf, r_s, r_c)
+    return 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def _all_pairs(x, box, params, iwork, fwork, consts, forces):
+    """Every pair i < j not excluded (no cutoff): excluded partners of row i are marked in
+    fwork[3n:4n] (with i + 1) from the exclusion CSR in iwork."""
+    n = x.shape[0]
+    ex_off0, ex0, _, _, _ = neighbors.layout(iwork, n)
+    mark = fwork[3 * n:4 * n]
+    ke = consts[0]
+    method, alpha, k_rf, c_rf, r_s, r_c = consts[2:]
+    energy = 0.0
+    for i in range(n):
+        for q in range(iwork[ex_off0 + i], iwork[ex_off0 + i + 1]):
+            mark[iwork[ex0 + q]] = i + 1.0
+        qi = ke * params[1 + i, 0]
+        ei = params[1 + i, 1]
+        si = params[1 + i, 2]
+        fxi = 0.0
+        fyi = 0.0
+        fzi = 0.0
+        for j in range(i + 1, n):
+            if mark[j] == i + 1.0:
+                continue
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            e, fr = _lj_coulomb(dx * dx + dy * dy + dz * dz, qi * params[1 + j, 0],
+                                ei * params[1 + j, 1], si + params[1 + j, 2], method, alpha,
+                                k_rf, c_rf, r_s, r_c)
+            energy += e
+            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+        add_force(forces, i, fxi, fyi, fzi)
+    return energy
+
+
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
+    """LJ + Coulomb (OpenMM's direct forms) over a Verlet list, or over all pairs for the
+    method without cutoff. params row 0: [cutoff, skin, alpha, k_e, k_rf, c_rf, switch,
+    constant energy (the dispersion correction)], rows 1..n: [q, sqrt(eps), sigma / 2]; idx
+    row 0: [method]."""
+    g = params[0]
+    rc, skin, alpha, ke, k_rf, c_rf, r_s, e_const = g[0], g[1], g[2], g[3], g[4], g[5], g[6], \
+        g[7]
+    method = idx[0, 0]
+    n = x.shape[0]
+    if method == METHOD_NOCUTOFF:
+        consts = (ke, 0.0, method, alpha, k_rf, c_rf, r_s, rc)
+        return _all_pairs(x, box, params, iwork, fwork, consts, forces)
+    if not neighbors.ensure(x, box, rc, skin, iwork, fwork):
+        return 0.0
+    _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
+    consts = (ke, rc * rc, method, alpha, k_rf, c_rf, r_s, rc)
+    return e_const + pair_rows(_row, _pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
+                               n, forces)
+
+
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def lj_coulomb_pairs_kernel(x, box, idx, params, iwork, fwork, forces):
+    """Listed pairs: V = k_e qq / r + 4 eps [(sigma/r)^12 - (sigma/r)^6], no cutoff; idx rows
+    (i, j), params rows (k_e qq, sigma, eps)."""
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i = idx[m, 0]
+        j = idx[m, 1]
+        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
+        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
+        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+        e, fr = _lj_coulomb(dx * dx + dy * dy + dz * dz, params[m, 0], params[m, 2],
+                            params[m, 1], METHOD_NOCUTOFF, 0.0, 0.0, 0.0, 0.0, 0.0)
+        energy += e
+        add_pair_force(forces, i, j, fr, dx, dy, dz)
+    return energy
+
+
+def switch_integral(power, r_s, r_c):
+    """J_n = int_{r_s}^{r_c} (1 - S(r)) r^(2-n) dr + r_c^(3-n) / (n - 3): the part of
+    int r^(2-n) dr over [r_s, inf) that the switched, truncated potential leaves out (r_s =
+    r_c: no switch). Gauss-Legendre with 64 nodes (the integrand is smooth on the interval)."""
+    tail = r_c ** (3 - power) / (power - 3)
+    if r_s >= r_c:
+        return tail
+    t, w = np.polynomial.legendre.leggauss(64)
+    r = r_s + (r_c - r_s) * (t + 1.0) / 2.0
+    x = (r - r_s) / (r_c - r_s)
+    s = 1.0 - 10.0 * x ** 3 + 15.0 * x ** 4 - 6.0 * x ** 5
+    return float(np.sum(w * (1.0 - s) * r ** (2.0 - power)) * (r_c - r_s) / 2.0) + tail
+
+
+def dispersion_coefficient(sigma, epsilon, cutoff, switch=None):
+    """OpenMM's long-range dispersion correction as a coefficient C [eV Å³] (energy C / V).
+
+    Atoms fall into classes of equal (sigma, epsilon); the average of 4 eps (sigma^12 J_12 -
+    sigma^6 J_6) over the N (N + 1) / 2 pairs of classes (a class with itself n (n + 1) / 2
+    times, two classes n_a n_b times) is multiplied by 2 pi N^2 (OpenMM's
+    ``NonbondedForceImpl::calcDispersionCorrection``; J_n from :func:`switch_integral`)."""
+    sigma = np.asarray(sigma, float)
+    epsilon = np.asarray(epsilon, float)
+    n = len(sigma)
+    classes, counts = np.unique(np.column_stack([sigma, epsilon]), axis=0, return_counts=True)
+    r_s = cutoff if switch is None else switch
+    j12, j6 = switch_integral(12, r_s, cutoff), switch_integral(6, r_s, cutoff)
+    s_mix = 0.5 * (classes[:, None, 0] + classes[None, :, 0])
+    e_mix = np.sqrt(classes[:, None, 1] * classes[None, :, 1])
+    pairs = np.outer(counts, counts).astype(float)
+    np.fill_diagonal(pairs, counts * (counts + 1) / 2.0)
+    pairs = np.triu(pairs)  # each pair of classes once
+    s6 = s_mix ** 6
+    total = np.sum(pairs * 4.0 * e_mix * (s6 * s6 * j12 - s6 * j6))
+    return 2.0 * math.pi * n * n * total / (n * (n + 1) / 2.0)
+
+
+class LJCoulomb(PairPotential):
+    """Lennard-Jones plus Coulomb in OpenMM's direct forms (module docstring).
+
+    Parameters
+    ----------
+    charges, sigma, epsilon : array_like, shape (n_atoms,)
+        Per-atom charge [e], sigma [Å] and epsilon [eV] of every atom of the system.
+    method : {"nocutoff", "cutoff", "ewald"}
+        The Coulomb form (module docstring).
+    cutoff : float
+        r_c [Å] (ignored by "nocutoff").
+    coulomb : float
+        k_e [eV Å / e²]; :data:`potentials.nonbonded.COULOMB` by default (OpenMM imports pass
+        OpenMM's own value, converted).
+    alpha : float
+        Ewald splitting parameter [1/Å] ("ewald").
+    dielectric : float
+        eps_s of the reaction field ("cutoff"; OpenMM's default 78.3).
+    switch : float, optional
+        r_s [Å] of the LJ switch (below the cutoff).
+    dispersion_correction : bool
+        Add OpenMM's long-range LJ correction C / V (periodic box only).
+    exclusions : array_like of int, shape (m, 2), optional
+        Pairs with no direct term (global indices).
+    skin : float
+        Verlet-list skin [Å].
+    """
+
+    can_share = False
+
+    def __init__(self, charges, sigma, epsilon, method="cutoff", cutoff=10.0, coulomb=None,
+                 alpha=0.0, dielectric=78.3, switch=None, dispersion_correction=False,
+                 exclusions=None, skin=1.0):
+        name = type(self).__name__
+        if method not in METHODS:
+            raise InputError(f"{name}: method must be one of {sorted(METHODS)}, got {method!r}")
+        self.method = method
+        super().__init__(cutoff, skin, exclusions)
+        self.charges = np.atleast_1d(numeric_array(charges, "charges", name))
+        n = len(self.charges)
+        per_atom = {}
+        for key, value in (("sigma", sigma), ("epsilon", epsilon)):
+            a = numeric_array(value, key, name)
+            if a.ndim > 1 or (a.ndim == 1 and len(a) != n):
+                raise InputError(f"{name}: {key} must be one number or one per atom ({n}, as "
+                                 f"the charges), got shape {a.shape}")
+            per_atom[key] = np.broadcast_to(a, (n,)).copy()
+        self.sigma, self.epsilon = per_atom["sigma"], per_atom["epsilon"]
+        for key, arr in (("charges", self.charges), ("sigma", self.sigma),
+                         ("epsilon", self.epsilon)):
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                raise InputError(f"{name}: {key}[{bad[0]}] = {arr[bad[0]]} is not finite")
+        for key, arr in (("sigma", self.sigma), ("epsilon", self.epsilon)):
+            bad = np.flatnonzero(arr < 0)
+            if bad.size:
+                raise InputError(f"{name}: {key}[{bad[0]}] = {arr[bad[0]]:g} must be >= 0")
+        from .nonbonded import COULOMB
+
+        self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb", name,
+                                                              positive=True)
+        self.alpha = number(alpha, "alpha", name, minimum=0.0, unit="1/Å")
+        if method == "ewald" and self.alpha <= 0.0:
+            raise InputError(f"{name}: method 'ewald' needs alpha > 0 [1/Å], got {alpha!r}")
+        self.dielectric = number(dielectric, "dielectric", name, minimum=1.0)
+        self.switch = None if switch is None else number(switch, "switch", name, positive=True,
+                                                         unit="Å")
+        if self.switch is not None and self.switch >= self.cutoff:
+            raise InputError(f"{name}: switch {self.switch:g} Å must be below the cutoff "
+                             f"{self.cutoff:g} Å")
+        self.dispersion_correction = flag(dispersion_correction, "dispersion_correction", name)
+        if self.dispersion_correction and method == "nocutoff":
+            raise InputError(f"{name}: the dispersion correction needs a cutoff and a periodic "
+                             "box (method 'nocutoff' has neither)")
+        self.translation_invariant = True
+        self.rotation_invariant = True
+
+    def validate(self, particles, n_atoms, box, where):
+        name = type(self).__name__
+        if len(self.charges) != n_atoms:
+            raise InputError(f"{where}: {name} has {len(self.charges)} charges for {n_atoms} "
+                             "atoms (give one per atom of the system)")
+        if self.method == "nocutoff" and (np.asarray(box) > 0).any():
+            raise InputError(f"{where}: {name} method 'nocutoff' is for open boundaries; the "
+                             f"box is periodic ({np.asarray(box).tolist()} Å): use 'cutoff' "
+                             "or 'ewald'")
+        if self.dispersion_correction and not (np.asarray(box) > 0).all():
+            raise InputError(f"{where}: {name}: the dispersion correction needs a box periodic "
+                             f"on all three axes, got {np.asarray(box).tolist()} Å")
+        if self.method != "nocutoff":
+            super().validate(particles, n_atoms, box, where)
+
+    def reaction_field(self):
+        """(k_rf [1/Å³], c_rf [1/Å]) of the reaction field (zeros unless method "cutoff")."""
+        if self.method != "cutoff":
+            return 0.0, 0.0
+        e, rc = self.dielectric, self.cutoff
+        return (e - 1.0) / ((2.0 * e + 1.0) * rc ** 3), 3.0 * e / ((2.0 * e + 1.0) * rc)
+
+    def dispersion_energy(self, box):
+        """The dispersion correction [eV] in a box of lengths ``box`` [Å] (0 without it)."""
+        if not self.dispersion_correction:
+            return 0.0
+        return dispersion_coefficient(self.sigma, self.epsilon, self.cutoff,
+                                      self.switch) / float(np.prod(box))
+
+    def arrays(self, particles, positions, box):
+        n = len(particles)
+        params = np.zeros((1 + n, 8))
+        k_rf, c_rf = self.reaction_field()
+        params[0] = [self.cutoff, self.skin, self.alpha, self.coulomb, k_rf, c_rf,
+                     0.0 if self.switch is None else self.switch, self.dispersion_energy(box)]
+        params[1:, 0] = self.charges[particles]
+        params[1:, 1] = np.sqrt(self.epsilon[particles])
+        params[1:, 2] = 0.5 * self.sigma[particles]
+        idx = np.array([[METHODS[self.method]]], np.int64)
+        if self.method == "nocutoff":
+            iwork = neighbors.fresh(n, 0, self.exclusion_csr(particles))
+            return idx, params, iwork, np.zeros(4 * n)
+        iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin,
+                                          self.exclusion_csr(particles))
+        return idx, params, iwork, fwork
+
+    def check_workspace(self, iwork, fwork, fresh_iwork, fresh_fwork):
+        if self.method == "nocutoff":
+            if not np.array_equal(iwork, fresh_iwork) or len(fwork) != len(fresh_fwork):
+                return "its exclusion table differs from this potential's"
+            return None
+        return super().check_workspace(iwork, fwork, fresh_iwork, fresh_fwork)
+
+    def parameters(self):
+        return {"charges": self.charges, "sigma": self.sigma, "epsilon": self.epsilon,
+                "method": self.method, "cutoff": self.cutoff, "coulomb": self.coulomb,
+                "alpha": self.alpha, "dielectric": self.dielectric, "switch": self.switch,
+                "dispersion_correction": self.dispersion_correction,
+                "exclusions": self.exclusions, "skin": self.skin}
+
+
+class LJCoulombPairs(TermPotential):
+    """Listed pairs with their own parameters, V = k_e qq / r + 4 eps [(sigma/r)^12 -
+    (sigma/r)^6], no cutoff (OpenMM's NonbondedForce exceptions: scaled 1-4 pairs).
+
+    Parameters
+    ----------
+    pairs : array_like of int, shape (m, 2)
+        Global atom indices.
+    charge_products : float or array_like, shape (m,)
+        qq [e²] (already scaled: OpenMM's chargeProd).
+    sigma : float or array_like, shape (m,)
+        [Å].
+    epsilon : float or array_like, shape (m,)
+        [eV] (already mixed and scaled).
+    coulomb : float
+        k_e [eV Å / e²] (default :data:`potentials.nonbonded.COULOMB`).
+    """
+
+    arity = 2
+    terms_name = "pairs"
+    ranges = {"sigma": dict(minimum=0.0, unit="Å"), "epsilon": dict(minimum=0.0, unit="eV")}
+
+    def __init__(self, pairs, charge_products, sigma, epsilon, coulomb=None):
+        from .nonbonded import COULOMB
+
+        self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb",
+                                                              "LJCoulombPairs", positive=True)
+        super().__init__(pairs, charge_products=charge_products, sigma=sigma, epsilon=epsilon)
+
+    def arrays(self, particles, positions, box):
+        idx, params, iwork, fwork = super().arrays(particles, positions, box)
+        params = params.copy()
+        if len(params):
+            params[:, 0] *= self.coulomb
+        return idx, params, iwork, fwork
+
+    def parameters(self):
+        return {**super().parameters(), "coulomb": self.coulomb}
+
+
+__all__ = ["LJCoulomb", "LJCoulombPairs", "lj_coulomb_kernel", "lj_coulomb_pairs_kernel",
+           "dispersion_coefficient", "switch_integral"]
