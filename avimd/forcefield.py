@@ -17,12 +17,15 @@ NonbondedForce              ``NonbondedForce.direct``: :class:`potentials.LJCoul
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
 
-A second force of one class gets the suffix ``#2`` (``HarmonicBondForce#2``). Any other force,
+Bonded terms and exceptions use the minimum image in a periodic box; OpenMM's bonded forces
+use raw separations unless they say otherwise. The two agree whenever each term's atoms lie
+within half a box of each other (molecules whole or wrapped). A second force of one class gets the suffix ``#2`` (``HarmonicBondForce#2``). Any other force,
 a virtual site, a triclinic box or a NonbondedForce feature avimd does not compute (LJPME,
 parameter offsets) is refused by name, never skipped.
 
 Units: nm -> Å (x 10), kJ/mol -> eV with ASE's constants (``ase.units.kJ / ase.units.mol``),
-masses in Da = amu; the Coulomb constant is OpenMM's ONE_4PI_EPS0 (138.935457644382 kJ/mol
+masses Da -> amu with ASE's constants (:data:`DA`, 1 - 2.6e-10: the accelerations are then
+OpenMM's exactly); the Coulomb constant is OpenMM's ONE_4PI_EPS0 (138.935457644382 kJ/mol
 nm / e²), so the converted force field is OpenMM's to round-off. Method by method:
 NoCutoff -> "nocutoff"; CutoffNonPeriodic, CutoffPeriodic -> "cutoff" (reaction field with
 OpenMM's dielectric); Ewald, PME -> "ewald" plus the reciprocal part, with alpha and the grid
@@ -52,6 +55,10 @@ OPENMM_COULOMB = 138.93545764438198
 KJ_PER_MOL = units.kJ / units.mol
 #: One nm in Å.
 NM = 10.0
+#: One Da (g/mol) in amu with ASE's constants (1 - 2.6e-10 with CODATA 2014): OpenMM's kJ/mol
+#: and Da are consistent through N_A, ASE's eV and amu through the kg, so masses converted
+#: with it give OpenMM's accelerations exactly (1:1 they would differ by 2.6e-10 relative).
+DA = 1.0 / (units._amu * units._Nav * 1e3)
 
 SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
              "RBTorsionForce", "NonbondedForce", "CMMotionRemover")
@@ -369,7 +376,7 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
     atoms = Atoms(numbers=_numbers(system, topology), positions=x,
                   cell=box if box is not None else np.zeros((3, 3)),
                   pbc=box is not None)
-    safe = masses.copy()
+    safe = masses * DA
     safe[frozen] = 1.0  # massless particles are immobile in OpenMM: FixAtoms here
     atoms.set_masses(safe)
     fixes = []

@@ -1,0 +1,356 @@
+"""OpenMM systems imported as avimd subsystems (avimd.forcefield), against OpenMM's Reference
+platform (double precision) force by force, and PME against a plain numpy Ewald sum."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+from ase import units
+
+from avimd import InputError, Simulation
+from avimd.forcefield import DA, KJ_PER_MOL, from_openmm, from_openmm_files
+
+openmm = pytest.importorskip("openmm", reason="openmm is not installed (pip install .[test])")
+from openmm import app  # noqa: E402
+from openmm import unit as u  # noqa: E402
+
+DATA = os.path.join(os.path.dirname(openmm.__file__), "app", "data")
+PS = 1000 * units.fs
+FORCE = KJ_PER_MOL / 10  # (kJ/mol/nm) in eV/Å
+
+
+def villin(method, constraints=None, rigid_water=False, solvent=True, tol=5e-4):
+    """The villin headpiece in water shipped with OpenMM (8867 atoms), amber14-all +
+    amber14/tip3pfb, or the peptide alone (water deleted, 582 atoms)."""
+    pdb = app.PDBFile(os.path.join(DATA, "test.pdb"))
+    top, pos = pdb.topology, pdb.positions
+    if not solvent:
+        modeller = app.Modeller(top, pos)
+        modeller.deleteWater()
+        top, pos = modeller.topology, modeller.positions
+    ff = app.ForceField("amber14-all.xml", "amber14/tip3pfb.xml")
+    kw = dict(nonbondedCutoff=0.9 * u.nanometer) if method != app.NoCutoff else {}
+    system = ff.createSystem(top, nonbondedMethod=method, constraints=constraints,
+                             rigidWater=rigid_water, ewaldErrorTolerance=tol, **kw)
+    return system, top, pos
+
+
+def reference_context(system, positions, integrator=None):
+    ctx = openmm.Context(system, integrator or openmm.VerletIntegrator(1e-3),
+                         openmm.Platform.getPlatformByName("Reference"))
+    ctx.setPositions(positions)
+    return ctx
+
+
+def openmm_parts(system, positions):
+    """{force class name: (energy [eV], forces [eV/Å])}, one force group each."""
+    for k, f in enumerate(system.getForces()):
+        f.setForceGroup(k)
+    ctx = reference_context(system, positions)
+    out = {}
+    for k, f in enumerate(system.getForces()):
+        s = ctx.getState(getEnergy=True, getForces=True, groups={k})
+        out[type(f).__name__] = (s.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) *
+                                 KJ_PER_MOL, s.getForces(asNumpy=True)._value * FORCE)
+    return out
+
+
+def avimd_parts(atoms, subsystems):
+    """{force class name: (energy, forces)}: the parts of each OpenMM force summed."""
+    x = atoms.get_positions()
+    box = np.diag(atoms.cell.array).copy() if atoms.pbc.all() else np.zeros(3)
+    out = {}
+    for s in subsystems:
+        e, f = s.potential.evaluate(x, box)
+        key = s.name.split(".")[0]
+        e0, f0 = out.get(key, (0.0, 0.0))
+        out[key] = (e0 + e, f0 + f)
+    return out
+
+
+def compare(system, top, pos, bonded_rel=1e-9, force_rel=1e-5, energy_rel=1e-9):
+    """Per OpenMM force: relative energy error and max force error over the RMS force."""
+    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
+    ref = openmm_parts(system, pos)
+    ours = avimd_parts(atoms, subs)
+    assert set(ours) == set(ref) - {"CMMotionRemover"}
+    report = {}
+    for name, (e, f) in ours.items():
+        e0, f0 = ref[name]
+        rms = np.sqrt((f0 ** 2).sum(axis=1).mean())
+        report[name] = (abs(e - e0) / abs(e0), np.abs(f - f0).max() / rms)
+        tol = bonded_rel if name != "NonbondedForce" else energy_rel
+        assert report[name][0] < tol, (name, report[name])
+        assert report[name][1] < force_rel, (name, report[name])
+    return atoms, subs, report
+
+
+@pytest.fixture(scope="module")
+def villin_pme():
+    return villin(app.PME)
+
+
+def test_villin_pme_equals_openmm_reference_per_force(villin_pme):
+    """PME (tolerance 5e-4, alpha and grid by OpenMM's rule): every force to round-off, since
+    the same algorithm (order-5 B-splines, the same grid and moduli) is computed; measured
+    1e-12 relative on the non-bonded energy, 1.3e-13 of the RMS force."""
+    system, top, pos = villin_pme
+    atoms, subs, report = compare(system, top, pos)
+    names = [s.name for s in subs]
+    assert names == ["HarmonicBondForce", "NonbondedForce.direct", "NonbondedForce.exceptions",
+                     "NonbondedForce.reciprocal", "PeriodicTorsionForce", "HarmonicAngleForce"]
+    assert any("CMMotionRemover dropped" in n for n in atoms.info["openmm_notes"])
+    ctx = reference_context(system, pos)
+    nb = [f for f in system.getForces() if isinstance(f, openmm.NonbondedForce)][0]
+    alpha, nx, ny, nz = nb.getPMEParametersInContext(ctx)
+    recip = subs[3].potential
+    assert recip.grid == (nx, ny, nz)
+    assert recip.alpha == pytest.approx(alpha / 10, rel=1e-14)
+    assert len(atoms) == 8867 and atoms.pbc.all()
+    mass = system.getParticleMass(0).value_in_unit(u.dalton)
+    assert atoms.get_masses()[0] == pytest.approx(mass * DA, rel=1e-15)
+
+
+@pytest.mark.parametrize("method", ["Ewald", "CutoffPeriodic"])
+def test_villin_ewald_and_reaction_field_equal_openmm_reference(method):
+    system, top, pos = villin(getattr(app, method))
+    _, subs, _ = compare(system, top, pos)
+    direct = [s for s in subs if s.name == "NonbondedForce.direct"][0].potential
+    assert direct.method == ("ewald" if method == "Ewald" else "cutoff")
+    assert direct.dispersion_correction
+
+
+def test_peptide_in_vacuum_no_cutoff_equals_openmm_reference():
+    system, top, pos = villin(app.NoCutoff, solvent=False)
+    atoms, subs, report = compare(system, top, pos)
+    assert not atoms.pbc.any() and len(atoms) < 1000
+    assert "NonbondedForce.reciprocal" not in [s.name for s in subs]
+
+
+def test_cutoff_nonperiodic_switch_and_rb_torsions_equal_openmm():
+    """A water box (OpenMM's tip3p.pdb) with CutoffNonPeriodic, then CutoffPeriodic with the
+    LJ switch and the dispersion correction, plus random Ryckaert-Bellemans torsions."""
+    pdb = app.PDBFile(os.path.join(DATA, "tip3p.pdb"))
+    ff = app.ForceField("amber14/tip3pfb.xml")
+    rng = np.random.default_rng(3)
+    for method, switch in ((app.CutoffNonPeriodic, False), (app.CutoffPeriodic, True)):
+        system = ff.createSystem(pdb.topology, nonbondedMethod=method,
+                                 nonbondedCutoff=0.8 * u.nanometer, rigidWater=False)
+        nb = [f for f in system.getForces() if isinstance(f, openmm.NonbondedForce)][0]
+        if switch:
+            nb.setUseSwitchingFunction(True)
+            nb.setSwitchingDistance(0.65)
+            nb.setUseDispersionCorrection(True)
+        rb = openmm.RBTorsionForce()  # a water's three atoms and the nearest other oxygen
+        x = pdb.positions.value_in_unit(u.nanometer)
+        oxygens = np.arange(0, system.getNumParticles(), 3)
+        for w in rng.choice(oxygens, 12, replace=False):
+            d = np.linalg.norm(np.array([x[o] for o in oxygens]) - np.array(x[w]), axis=1)
+            d[oxygens == w] = np.inf
+            rb.addTorsion(int(w + 1), int(w), int(w + 2), int(oxygens[np.argmin(d)]),
+                          *rng.normal(scale=2.0, size=6))
+        system.addForce(rb)
+        _, subs, report = compare(system, pdb.topology, pdb.positions)
+        assert "RBTorsionForce" in report
+        direct = [s for s in subs if s.name == "NonbondedForce.direct"][0].potential
+        assert (direct.switch is not None) == switch
+
+
+def _charges_system(n, box_nm, charges, method, tol):
+    system = openmm.System()
+    system.setDefaultPeriodicBoxVectors(*(np.eye(3) * box_nm))
+    nb = openmm.NonbondedForce()
+    for q in charges:
+        system.addParticle(20.0)
+        nb.addParticle(float(q), 0.3, 0.4)
+    nb.setNonbondedMethod(method)
+    nb.setCutoffDistance(0.45 * box_nm)
+    nb.setEwaldErrorTolerance(tol)
+    nb.setUseDispersionCorrection(False)
+    nb.addException(0, 1, 0.0, 0.3, 0.0)  # an exclusion: its reciprocal part comes out
+    nb.addException(2, 3, 0.25 * charges[2] * charges[3], 0.3, 0.2)  # a scaled pair
+    system.addForce(nb)
+    return system
+
+
+def test_net_charge_and_exceptions_under_pme_equal_openmm():
+    """A charged system (net +1 e): the neutralising background term, an exclusion's
+    reciprocal correction and a scaled exception, PME and Ewald."""
+    rng = np.random.default_rng(5)
+    n = 40
+    q = rng.normal(size=n)
+    q += (1.0 - q.sum()) / n
+    pos = rng.uniform(0, 2.0, size=(n, 3))
+    pos[1] = pos[0] + 0.1
+    pos[3] = pos[2] + [0.0, 0.12, 0.0]
+    for method in (openmm.NonbondedForce.PME, openmm.NonbondedForce.Ewald):
+        system = _charges_system(n, 2.0, q, method, 1e-5)
+        atoms, subs = from_openmm(system, pos, 1.0)
+        ctx = reference_context(system, pos)
+        s = ctx.getState(getEnergy=True, getForces=True)
+        e0 = s.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) * KJ_PER_MOL
+        f0 = s.getForces(asNumpy=True)._value * FORCE
+        x, box = atoms.get_positions(), np.diag(atoms.cell.array).copy()
+        e = sum(sub.potential.evaluate(x, box)[0] for sub in subs)
+        f = sum(sub.potential.evaluate(x, box)[1] for sub in subs)
+        assert abs(e - e0) < 1e-11 * abs(e0) + 1e-11
+        assert np.abs(f - f0).max() < 1e-11 * np.abs(f0).max()
+
+
+def numpy_ewald(x, q, box, alpha, r_max, k_max, ke):
+    """The Ewald sum of point charges written out in plain numpy: real-space images up to
+    r_max, wave vectors |n| <= k_max, the self term and the neutral background."""
+    n = len(x)
+    energy = 0.0
+    shifts = np.array([(a, b, c) for a in range(-2, 3) for b in range(-2, 3)
+                       for c in range(-2, 3)]) * box
+    for i in range(n):
+        d = x[i] - x[None, :, :] + shifts[:, None, :]  # (images, n, 3)
+        r = np.linalg.norm(d, axis=2)
+        mask = (r > 0) & (r < r_max)
+        energy += 0.5 * q[i] * np.sum((q[None, :] * np.vectorize(math.erfc)(alpha * r) /
+                                       np.where(r > 0, r, 1.0))[mask])
+    grid = np.array([(a, b, c) for a in range(-k_max, k_max + 1)
+                     for b in range(-k_max, k_max + 1) for c in range(-k_max, k_max + 1)
+                     if (a, b, c) != (0, 0, 0)])
+    k = 2 * np.pi * grid / box
+    k2 = (k ** 2).sum(axis=1)
+    s = (q[None, :] * np.exp(1j * k @ x.T)).sum(axis=1)
+    volume = np.prod(box)
+    energy += np.sum(2 * np.pi / volume * np.exp(-k2 / (4 * alpha ** 2)) / k2 * np.abs(s) ** 2)
+    energy -= alpha / np.sqrt(np.pi) * np.sum(q ** 2)
+    energy -= np.pi * q.sum() ** 2 / (2 * volume * alpha ** 2)
+    return ke * energy
+
+
+def test_pme_converges_to_a_plain_numpy_ewald_sum():
+    """PME plus the erfc real-space part against the Ewald sum written out in numpy: the
+    error falls with the tolerance (OpenMM's rule for alpha and the grid) and reaches 1e-6
+    relative at tolerance 1e-6."""
+    import potentials
+    from potentials.ewald import pme_parameters
+
+    rng = np.random.default_rng(11)
+    n, box = 24, np.array([11.0, 12.0, 13.0])
+    x = rng.uniform(0, 1, size=(n, 3)) * box
+    q = rng.normal(size=n)
+    q -= q.mean()
+    cutoff = 5.4
+    errors = []
+    for tol in (1e-3, 1e-4, 1e-5, 1e-6):
+        alpha, grid = pme_parameters(cutoff, tol, box)
+        direct = potentials.LJCoulomb(q, 0.0, 0.0, method="ewald", cutoff=cutoff, alpha=alpha,
+                                      skin=0.5)
+        recip = potentials.EwaldSum(q, alpha, grid=grid)
+        e = direct.evaluate(x, box)[0] + recip.evaluate(x, box)[0]
+        ref = numpy_ewald(x, q, box, alpha, cutoff, 14, potentials.COULOMB)
+        errors.append(abs(e - ref) / abs(ref))
+    assert errors[-1] < 1e-6, errors
+    assert errors[0] > 10 * errors[-1], errors
+
+
+def test_velocity_verlet_matches_openmm_verlet_integrator(villin_pme):
+    """10 steps of 0.5 fs, flexible water and PME, every part on one step (velocity Verlet)
+    against OpenMM's VerletIntegrator (leapfrog from v(-h/2)), Reference platform, without its
+    CMMotionRemover (which avimd drops): equal to round-off, since the forces are."""
+    system, top, pos = villin_pme
+    h, steps = 0.5 * units.fs, 10
+    atoms, subs = from_openmm(system, pos, h, topology=top)
+    rng = np.random.default_rng(0)
+    v = rng.normal(scale=0.005, size=(len(atoms), 3))
+    m = atoms.get_masses()
+    atoms.set_velocities(v - (m[:, None] * v).sum(axis=0) / m.sum())  # no centre-of-mass motion
+    sim = Simulation(atoms, subs)
+    system = openmm.XmlSerializer.clone(system)
+    for k in reversed(range(system.getNumForces())):  # avimd drops it: OpenMM must too
+        if isinstance(system.getForce(k), openmm.CMMotionRemover):
+            system.removeForce(k)
+    x0, v0 = sim.get_positions(), sim.get_velocities()
+    a0 = sim.get_forces() / sim.masses[:, None]
+    sim.run(steps * h)
+    integrator = openmm.VerletIntegrator(h / PS)
+    ctx = reference_context(system, x0 / 10, integrator)
+    ctx.setVelocities((v0 - 0.5 * h * a0) / 10 * PS)
+    integrator.step(steps)
+    x = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value * 10
+    moved = np.abs(x - x0).max()
+    diff = np.abs(sim.get_positions() - x).max()
+    assert moved > 0.02
+    assert diff < 1e-11, (diff, moved)  # measured 1.8e-13 Å
+
+
+def test_constraints_are_kept_as_rattle_and_settle():
+    """HBonds and rigid water become FixBondLengths on the atoms, which the simulation runs as
+    RATTLE and SETTLE: after 10 steps of 2 fs the 582-atom peptide's H bonds and the waters of
+    a small box hold their lengths; "drop" drops them and says which pairs have no bond."""
+    from ase.constraints import FixBondLengths
+
+    system, top, pos = villin(app.NoCutoff, constraints=app.HBonds, solvent=False)
+    atoms, subs = from_openmm(system, pos, 2.0 * units.fs, topology=top)
+    fix = [c for c in atoms.constraints if isinstance(c, FixBondLengths)]
+    assert len(fix) == 1 and len(fix[0].pairs) == system.getNumConstraints()
+    sim = Simulation(atoms, subs)
+    assert sim.degrees_of_freedom == 3 * len(atoms) - system.getNumConstraints()
+    sim.run(20 * units.fs)
+    x = sim.get_positions()
+    pairs = np.array(fix[0].pairs)
+    r = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+    assert np.abs(r / np.array(fix[0].bondlengths) - 1).max() < 1e-9
+    dropped, _ = from_openmm(system, pos, 1.0, constraints="drop", topology=top)
+    assert not dropped.constraints
+    assert any("constraints dropped" in n and "no bond term" in n
+               for n in dropped.info["openmm_notes"])
+
+
+def test_from_openmm_files_and_the_step_dict():
+    pdb = os.path.join(DATA, "tip3p.pdb")
+    atoms, subs = from_openmm_files(pdb, ["amber14/tip3pfb.xml"],
+                                    {"NonbondedForce.reciprocal": 2.0, "NonbondedForce": 1.0,
+                                     "HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5},
+                                    nonbonded="PME", cutoff_nm=0.8)
+    steps = {s.name: s.dt for s in subs}
+    assert steps == {"HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5,
+                     "NonbondedForce.direct": 1.0, "NonbondedForce.exceptions": 1.0,
+                     "NonbondedForce.reciprocal": 2.0} or steps == {
+        "HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5, "NonbondedForce.direct": 1.0,
+        "NonbondedForce.reciprocal": 2.0}
+    with pytest.raises(InputError, match="gives no step for 'HarmonicAngleForce'"):
+        from_openmm_files(pdb, ["amber14/tip3pfb.xml"], {"HarmonicBondForce": 0.5,
+                                                          "NonbondedForce": 1.0})
+    with pytest.raises(InputError, match="'Torsions', which is not a part"):
+        from_openmm_files(pdb, ["amber14/tip3pfb.xml"], {"Torsions": 1.0})
+    with pytest.raises(InputError, match="nonbonded must be one of"):
+        from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 1.0, nonbonded="pme")
+
+
+def test_what_cannot_be_represented_is_refused_by_name():
+    system = openmm.System()
+    for _ in range(3):
+        system.addParticle(1.0)
+    system.addForce(openmm.CustomBondForce("r^2"))
+    with pytest.raises(InputError, match="force #0 is a CustomBondForce"):
+        from_openmm(system, np.zeros((3, 3)), 1.0)
+    system = openmm.System()
+    for _ in range(3):
+        system.addParticle(1.0)
+    system.setVirtualSite(2, openmm.TwoParticleAverageSite(0, 1, 0.5, 0.5))
+    with pytest.raises(InputError, match="particle 2 is a virtual site"):
+        from_openmm(system, np.zeros((3, 3)), 1.0)
+    system = openmm.System()
+    system.addParticle(1.0)
+    system.setDefaultPeriodicBoxVectors([2, 0, 0], [0.5, 2, 0], [0, 0, 2])
+    nb = openmm.NonbondedForce()
+    nb.addParticle(0.0, 0.3, 0.0)
+    nb.setNonbondedMethod(openmm.NonbondedForce.PME)
+    system.addForce(nb)
+    with pytest.raises(InputError, match="triclinic"):
+        from_openmm(system, np.zeros((1, 3)), 1.0)
+    nb.setNonbondedMethod(openmm.NonbondedForce.LJPME)
+    system.setDefaultPeriodicBoxVectors([2, 0, 0], [0, 2, 0], [0, 0, 2])
+    with pytest.raises(InputError, match="LJPME"):
+        from_openmm(system, np.zeros((1, 3)), 1.0)
+    with pytest.raises(InputError, match="positions have shape"):
+        from_openmm(system, np.zeros((2, 3)), 1.0)
+    with pytest.raises(InputError, match="constraints must be 'keep' or 'drop'"):
+        from_openmm(system, np.zeros((1, 3)), 1.0, constraints="yes")
