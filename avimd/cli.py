@@ -50,7 +50,8 @@ def _cmd_run(args):
     if len(series.get("kinetic_energy", ())):
         temps = sim.temperature(series["kinetic_energy"])
         print(f"temperature: mean {temps.mean():.4g} K, last {temps[-1]:.4g} K (2 KE / "
-              f"(3 N k_B) at the {len(temps)} sampled times)")
+              f"(k_B dof), dof = {sim.degrees_of_freedom}, at the {len(temps)} sampled "
+              "times)")
     rows = conservation_table(t, series, periodic=bool(sim.box.any()),
                               broken=sim.not_conserved)
     print(_TABLE_HEADER)

@@ -5,6 +5,11 @@ Example (every key is listed in :data:`SCHEMA`)::
     [system]
     builder = "water_box"                 # or structure = "water.pdb" (ase.io or MDAnalysis)
     options = { n_molecules = 64, seed = 0 }
+    # or an OpenMM force field (avimd.forcefield): its forces become the subsystems
+    # openmm = { pdb = "protein.pdb", forcefield = ["amber14-all.xml", "amber14/tip3pfb.xml"],
+    #            nonbonded = "PME", cutoff_nm = 0.9, constraints = "HBonds",
+    #            rigid_water = true, dt_fs = { NonbondedForce = 2.0,
+    #            "NonbondedForce.reciprocal" = 4.0, HarmonicAngleForce = 1.0, ... } }
 
     [velocities]
     temperature_K = 300.0
@@ -78,7 +83,8 @@ from .io.paths import check_distinct
 from .units import FS, PS, whole_multiple
 
 SCHEMA = {
-    "system": {"builder", "options", "structure", "topology", "guess_bonds", "format", "types"},
+    "system": {"builder", "options", "structure", "topology", "guess_bonds", "format", "types",
+               "openmm"},
     "velocities": {"temperature_K", "seed", "zero_momentum", "zero_rotation"},
     "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin",
               "split_by"},
@@ -161,7 +167,8 @@ class Config:
                                       f"{', '.join(sorted(allowed))}")
         if "system" not in self.data:
             raise ConfigError(f"config {self.source}: missing section [system]")
-        if not self.data.get("subsystems") and "water" not in self.data:
+        if not self.data.get("subsystems") and "water" not in self.data and \
+                "openmm" not in self.data.get("system", {}):
             raise ConfigError(f"config {self.source}: no subsystems: add [[subsystems]] tables "
                               "or a [water] section")
 
@@ -191,9 +198,14 @@ class Config:
                     "bead_spring_melt": bead_spring_melt}
         sys_ = self.data["system"]
         universe = None
-        if "builder" in sys_ and "structure" in sys_:
-            raise ConfigError(f"config {self.source}: [system] takes builder or structure, "
-                              "not both")
+        self._openmm_subsystems = []
+        given = [k for k in ("builder", "structure", "openmm") if k in sys_]
+        if len(given) > 1:
+            raise ConfigError(f"config {self.source}: [system] takes one of builder, structure "
+                              f"and openmm, not {' and '.join(given)}")
+        if "openmm" in sys_:
+            atoms, self._openmm_subsystems = self._openmm(sys_["openmm"])
+            return atoms, None, None
         if "builder" in sys_:
             name = sys_["builder"]
             if name not in builders:
@@ -233,6 +245,54 @@ class Config:
         elif "bonds" in atoms.info:
             topology = Topology.from_atoms(atoms)
         return atoms, topology, universe
+
+    #: The keys of [system] openmm = {...} (avimd.forcefield.from_openmm_files).
+    OPENMM_KEYS = {"pdb", "forcefield", "nonbonded", "cutoff_nm", "constraints", "rigid_water",
+                   "ewald_error_tolerance", "dt_fs", "skin"}
+
+    def _openmm(self, table):
+        """``[system] openmm = { pdb = ..., forcefield = [...], nonbonded = "PME", cutoff_nm =
+        0.9, dt_fs = 1.0 or { part = step } }``: the system and its subsystems through
+        :func:`avimd.forcefield.from_openmm_files` (force-field files are OpenMM's own names
+        or paths from the config's folder)."""
+        from .forcefield import from_openmm_files
+
+        if not isinstance(table, dict):
+            raise self.error("system.openmm", table, "a table { pdb = ..., forcefield = [...] }")
+        bad = sorted(set(table) - self.OPENMM_KEYS)
+        if bad:
+            raise ConfigError(f"config {self.source}: unknown key system.openmm.{bad[0]}; "
+                              f"allowed: {', '.join(sorted(self.OPENMM_KEYS))}")
+        for key in ("pdb", "forcefield", "dt_fs"):
+            if key not in table:
+                raise ConfigError(f"config {self.source}: missing key system.openmm.{key}")
+        pdb = self.path("system.openmm.pdb", table["pdb"])
+        xmls = table["forcefield"]
+        if not isinstance(xmls, list) or not xmls or not all(isinstance(x, str) for x in xmls):
+            raise self.error("system.openmm.forcefield", xmls,
+                             'a list of force-field files, e.g. ["amber14-all.xml", '
+                             '"amber14/tip3pfb.xml"]')
+        xmls = [str(self.base / x) if (self.base / x).is_file() else x for x in xmls]
+        dt = table["dt_fs"]
+        if isinstance(dt, dict):
+            steps = {k: self.number(f"system.openmm.dt_fs.{k}", v) * FS for k, v in dt.items()}
+        else:
+            steps = self.number("system.openmm.dt_fs", dt) * FS
+        kwargs = {}
+        for key in ("nonbonded", "constraints"):
+            if key in table:
+                kwargs[key] = table[key]
+        for key in ("cutoff_nm", "ewald_error_tolerance", "skin"):
+            if key in table:
+                kwargs[key] = self.number(f"system.openmm.{key}", table[key])
+        if "rigid_water" in table:
+            kwargs["rigid_water"] = self.flag("system.openmm.rigid_water", table["rigid_water"])
+        try:
+            return from_openmm_files(pdb, xmls, steps, **kwargs)
+        except ConfigError:
+            raise
+        except InputError as err:
+            raise ConfigError(f"config {self.source}: system.openmm: {err}") from err
 
     def _read_mdanalysis(self, structure, topology_file):
         import MDAnalysis as mda
@@ -335,7 +395,7 @@ class Config:
         from .build import SPLIT_BY, split_parts, water_subsystems
         from .subsystems import Subsystem
 
-        subs = []
+        subs = list(getattr(self, "_openmm_subsystems", []))
         self.constraints = []  # of a rigid water model; the simulation takes them
         if "water" in self.data:
             w = self.data["water"]

@@ -354,3 +354,49 @@ def test_what_cannot_be_represented_is_refused_by_name():
         from_openmm(system, np.zeros((2, 3)), 1.0)
     with pytest.raises(InputError, match="constraints must be 'keep' or 'drop'"):
         from_openmm(system, np.zeros((1, 3)), 1.0, constraints="yes")
+
+
+def test_config_openmm_system_runs_and_compares(tmp_path):
+    """[system] openmm = {...}: the force field's parts are the subsystems, named in dt_fs and
+    in [compare] plans (velocity Verlet against the reciprocal part on twice the step)."""
+    from avimd.compare import compare
+    from avimd.config import Config, ConfigError
+
+    pdb = os.path.join(DATA, "tip3p.pdb")
+    text = f"""
+[system]
+openmm = {{ pdb = "{pdb}", forcefield = ["amber14/tip3pfb.xml"], nonbonded = "PME", \
+cutoff_nm = 0.8, rigid_water = true, dt_fs = {{ NonbondedForce = 1.0, \
+"NonbondedForce.reciprocal" = 2.0 }} }}
+[velocities]
+temperature_K = 300.0
+seed = 2
+[run]
+duration_ps = 0.01
+sync_fs = 2.0
+[compare]
+duration_ps = 0.01
+sample_fs = 2.0
+plans = [
+  {{ name = "VV 1", dt_fs = {{ "NonbondedForce.direct" = 1.0, \
+"NonbondedForce.reciprocal" = 1.0 }} }},
+  {{ name = "RESPA 1/2", dt_fs = {{ "NonbondedForce.direct" = 1.0, \
+"NonbondedForce.reciprocal" = 2.0 }} }},
+]
+"""
+    cfg = Config.from_string(text, base=tmp_path)
+    sim, duration, _, _ = cfg.prepare()
+    assert sim.names == ["NonbondedForce.direct", "NonbondedForce.reciprocal"]
+    assert [s.dt / units.fs for s in sim.subsystems] == pytest.approx([1.0, 2.0])
+    assert sim.constraints and sim.degrees_of_freedom == 3 * len(sim.masses) - 3 * 895
+    sim.run(duration)
+    assert sim.force_evaluations == {"NonbondedForce.direct": 11,
+                                     "NonbondedForce.reciprocal": 6}
+    rows = compare(cfg)
+    assert [r["plan"] for r in rows] == ["VV 1", "RESPA 1/2"]
+    assert rows[1]["force_evaluations"]["NonbondedForce.reciprocal"] < \
+        rows[0]["force_evaluations"]["NonbondedForce.reciprocal"]
+    assert all(r["energy_std"] < 0.05 for r in rows)
+    bad = text.replace('nonbonded = "PME"', 'nonbonded = "PME", cutof = 1')
+    with pytest.raises(ConfigError, match="unknown key system.openmm.cutof"):
+        Config.from_string(bad, base=tmp_path).prepare()
