@@ -56,15 +56,17 @@ def _splines(frac, order, theta, dtheta):
 
 @njit(cache=True)
 def _grid_points(x, box, ngrid, order, base, theta, dtheta):
-    """Per atom and axis: the first grid point (base) and the order weights and derivatives
-    (theta, dtheta) from its fractional coordinate wrapped into [0, 1)."""
+    """Per atom and axis: the order grid points it spreads to, wrapped (base[i, d, a] =
+    (floor(u) + a) mod n_d: no modulo in the spreading and gathering loops), and their weights
+    and derivatives (theta, dtheta), from the fractional coordinate wrapped into [0, 1)."""
     n = x.shape[0]
     for i in range(n):
         for d in range(3):
             s = x[i, d] / box[d]
             t = (s - math.floor(s)) * ngrid[d]
             ti = int(t)
-            base[i, d] = ti % ngrid[d]
+            for a in range(order):
+                base[i, d, a] = (ti + a) % ngrid[d]
             _splines(t - ti, order, theta[i, d], dtheta[i, d])
 
 
@@ -75,13 +77,14 @@ def _spread(q, ngrid, order, base, theta, grid):
         if q[i] == 0.0:
             continue
         for a in range(order):
-            ia = (base[i, 0] + a) % ngrid[0]
+            ia = base[i, 0, a]
             wa = q[i] * theta[i, 0, a]
             for b in range(order):
-                ib = (base[i, 1] + b) % ngrid[1]
+                ib = base[i, 1, b]
                 wab = wa * theta[i, 1, b]
+                row = grid[ia, ib]
                 for c in range(order):
-                    grid[ia, ib, (base[i, 2] + c) % ngrid[2]] += wab * theta[i, 2, c]
+                    row[base[i, 2, c]] += wab * theta[i, 2, c]
 
 
 @njit(cache=True)
@@ -93,19 +96,23 @@ def _gather(q, box, ngrid, order, base, theta, dtheta, phi, forces):
         fy = 0.0
         fz = 0.0
         for a in range(order):
-            ia = (base[i, 0] + a) % ngrid[0]
+            ia = base[i, 0, a]
             ta = theta[i, 0, a]
             da = dtheta[i, 0, a]
             for b in range(order):
-                ib = (base[i, 1] + b) % ngrid[1]
+                ib = base[i, 1, b]
                 tb = theta[i, 1, b]
                 db = dtheta[i, 1, b]
+                row = phi[ia, ib]
+                sx = 0.0  # sums over c of theta_c phi and dtheta_c phi
+                sz = 0.0
                 for c in range(order):
-                    p = phi[ia, ib, (base[i, 2] + c) % ngrid[2]]
-                    tc = theta[i, 2, c]
-                    fx += da * tb * tc * p
-                    fy += ta * db * tc * p
-                    fz += ta * tb * dtheta[i, 2, c] * p
+                    p = row[base[i, 2, c]]
+                    sx += theta[i, 2, c] * p
+                    sz += dtheta[i, 2, c] * p
+                fx += da * tb * sx
+                fy += ta * db * sx
+                fz += ta * tb * sz
         forces[i, 0] -= q[i] * fx * ngrid[0] / box[0]
         forces[i, 1] -= q[i] * fy * ngrid[1] / box[1]
         forces[i, 2] -= q[i] * fz * ngrid[2] / box[2]
@@ -322,7 +329,7 @@ class EwaldSum(Potential):
         n = len(particles)
         tables = dict(q=q, pairs=pairs, qq=qq, q2=float(q @ q), total=float(q.sum()))
         if self.method == "pme":
-            tables.update(base=np.zeros((n, 3), np.int64),
+            tables.update(base=np.zeros((n, 3, self.order), np.int64),
                           theta=np.zeros((n, 3, self.order)),
                           dtheta=np.zeros((n, 3, self.order)),
                           grid=np.zeros(self.grid), ngrid=np.array(self.grid, np.int64),

@@ -35,7 +35,8 @@ _NONBONDED = ("header: cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, r_
 _NONBONDED_INTEGERS = ("header: part, groups m", "with groups, per particle: centre, next in "
                        "group; per group: centre, -1", "per 1-4 pair: i, j")
 _LJ_COULOMB = ("header: cutoff, skin, alpha, k_e, k_rf, c_rf, switch, constant energy",
-               "per particle: q, sqrt(eps), sigma / 2")
+               "per particle: q, sqrt(eps), sigma / 2",
+               "method ewald: the erfc and exp(-x^2) tables, a piece a row")
 _NONBONDED_LAYOUT = "header, (per particle, per group,) per 1-4 pair"
 
 SPECS = {
