@@ -1,0 +1,139 @@
+"""MTS plans on a real force field: the villin headpiece in water (8,867 atoms, amber14-all +
+amber14/tip3pfb, PME 0.9 nm, H bonds constrained, rigid water), velocity Verlet against nested
+plans as OpenMM's MTSIntegrator splits them (the reciprocal part slow) and non-nested AVI plans,
+through ``avimd compare``; then the nested plan 2/4 fs run by OpenMM's CPU platform
+(``MTSIntegrator(4 fs, [(reciprocal, 1), (rest, 2)])``, mixed precision, one thread) from the
+same positions, sampled the same way, as one more row.
+
+    pip install ".[bench]"
+    python benchmarks/villin_mts.py [--duration 1.0] [--repeat 1]
+
+Accuracy is the standard deviation of the total energy at the sample times (every plan's sync
+points); cost the wall time of the integration. One thread.
+"""
+
+import argparse
+import os
+import time
+
+parser = argparse.ArgumentParser()
+parser.add_argument("--duration", type=float, default=1.0, help="ps per plan")
+parser.add_argument("--repeat", type=int, default=1)
+parser.add_argument("--only", nargs="*", default=None)
+args = parser.parse_args()
+os.environ["NUMBA_NUM_THREADS"] = "1"
+os.environ["OMP_NUM_THREADS"] = "1"
+
+import numpy as np  # noqa: E402
+import openmm  # noqa: E402
+from openmm import app  # noqa: E402
+from openmm import unit as u  # noqa: E402
+
+from avimd.compare import compare, format_rows  # noqa: E402
+from avimd.config import Config  # noqa: E402
+
+PDB = os.path.join(os.path.dirname(openmm.__file__), "app", "data", "test.pdb")
+BONDED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce")
+DIRECT = ("NonbondedForce.direct", "NonbondedForce.exceptions")
+RECIP = "NonbondedForce.reciprocal"
+
+
+def plan(name, bonded, direct, recip, sample=None):
+    steps = {**{k: bonded for k in BONDED}, **{k: direct for k in DIRECT}, RECIP: recip}
+    out = {"name": name, "dt_fs": steps}
+    if sample is not None:
+        out["sample_fs"] = sample
+    return out
+
+
+PLANS = [
+    plan("VV 1", 1.0, 1.0, 1.0),
+    plan("VV 2", 2.0, 2.0, 2.0),
+    plan("RESPA 2/4 (OpenMM split)", 2.0, 2.0, 4.0),
+    plan("RESPA 2/6", 2.0, 2.0, 6.0, sample=12.0),
+    plan("RESPA 1/2/4", 1.0, 2.0, 4.0),
+    plan("RESPA 1/2/6", 1.0, 2.0, 6.0, sample=12.0),
+    plan("AVI 2/5", 2.0, 2.0, 5.0, sample=20.0),
+    plan("AVI 1.5/2.5/5", 1.5, 2.5, 5.0, sample=15.0),
+    plan("AVI 2/2.5/5", 2.0, 2.5, 5.0, sample=10.0),
+]
+SAMPLE_FS = 4.0
+CONFIG = f"""
+[system]
+openmm = {{ pdb = "{PDB}", forcefield = ["amber14-all.xml", "amber14/tip3pfb.xml"], \
+nonbonded = "PME", cutoff_nm = 0.9, constraints = "HBonds", rigid_water = true, dt_fs = 2.0 }}
+[velocities]
+temperature_K = 300.0
+seed = 1
+zero_momentum = true
+"""
+
+
+def openmm_mts_row(duration_ps, sample_fs):
+    """The nested plan 2/4 fs by OpenMM's MTSIntegrator, CPU platform, one thread, from the
+    same positions (and velocities drawn at 300 K by avimd's config, converted)."""
+    from avimd.forcefield import KJ_PER_MOL
+
+    cfg = Config.from_string(CONFIG)
+    atoms, _, _ = cfg.build_atoms()
+    cfg.velocities(atoms)
+    pdb = app.PDBFile(PDB)
+    ff = app.ForceField("amber14-all.xml", "amber14/tip3pfb.xml")
+    system = ff.createSystem(pdb.topology, nonbondedMethod=app.PME,
+                             nonbondedCutoff=0.9 * u.nanometer, constraints=app.HBonds,
+                             rigidWater=True)
+    for k in reversed(range(system.getNumForces())):
+        force = system.getForce(k)
+        if isinstance(force, openmm.CMMotionRemover):
+            system.removeForce(k)
+        elif isinstance(force, openmm.NonbondedForce):
+            force.setReciprocalSpaceForceGroup(1)
+    integrator = openmm.MTSIntegrator(4 * u.femtoseconds, [(1, 1), (0, 2)])
+    ctx = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("CPU"),
+                         {"Threads": "1"})
+    ctx.setPositions(pdb.positions)
+    ctx.applyConstraints(1e-10)
+    from ase import units
+
+    ctx.setVelocities(atoms.get_velocities() / 10 * 1000 * units.fs)  # Å/ASE-time -> nm/ps
+    ctx.applyVelocityConstraints(1e-10)
+    n = int(round(duration_ps * 1000 / sample_fs))
+    per = int(round(sample_fs / 4.0))
+    energies = []
+
+    def total():
+        s = ctx.getState(getEnergy=True)
+        return (s.getPotentialEnergy() + s.getKineticEnergy()).value_in_unit(
+            u.kilojoule_per_mole) * KJ_PER_MOL
+
+    energies.append(total())
+    wall = 0.0
+    for _ in range(n):
+        t0 = time.perf_counter()
+        integrator.step(per)
+        ctx.getState()  # waits
+        wall += time.perf_counter() - t0
+        energies.append(total())
+    e = np.array(energies)
+    t = np.arange(len(e)) * sample_fs * 1e-6  # ns
+    return {"plan": "OpenMM CPU MTS 2/4", "wall_s": wall, "energy_std": float(e.std()),
+            "energy_std_per_atom": float(e.std() / len(atoms)),
+            "drift_per_ns": float(np.polyfit(t, e, 1)[0]), "n_samples": len(e)}
+
+
+if __name__ == "__main__":
+    plans = [p for p in PLANS if args.only is None or p["name"] in args.only]
+    cfg = Config.from_string(CONFIG)
+
+    def progress(i, n, row):
+        print(f"  plan {i}/{n} {row['plan']}: wall {row['wall_s']:.1f} s, std E "
+              f"{row['energy_std']:.3e} eV", flush=True)
+
+    rows = compare(cfg, plans=plans, duration_ps=args.duration, sample_fs=SAMPLE_FS,
+                   repeat=args.repeat, progress=progress)
+    print(format_rows(rows))
+    row = openmm_mts_row(args.duration, SAMPLE_FS)
+    print(f"  {row['plan']:<28} wall {row['wall_s']:8.2f} s  std E {row['energy_std']:11.3e} eV "
+          f"(per atom {row['energy_std_per_atom']:.2e})  drift {row['drift_per_ns']:.3e} eV/ns "
+          f" samples {row['n_samples']} every {SAMPLE_FS:g} fs (mixed precision; constraint "
+          "tolerance 1e-5, OpenMM's default)")
