@@ -8,6 +8,7 @@ HarmonicBondForce           ``HarmonicBondForce``: :class:`potentials.HarmonicBo
 HarmonicAngleForce          ``HarmonicAngleForce``: :class:`potentials.HarmonicAngle`
 PeriodicTorsionForce        ``PeriodicTorsionForce``: :class:`potentials.Dihedral`
 RBTorsionForce              ``RBTorsionForce``: :class:`potentials.RBTorsion`
+CMAPTorsionForce            ``CMAPTorsionForce``: :class:`potentials.CMAPTorsion`
 NonbondedForce              ``NonbondedForce.direct``: :class:`potentials.LJCoulomb` (LJ and
                             Coulomb of the method, every exception excluded, the dispersion
                             correction); ``NonbondedForce.exceptions``:
@@ -61,7 +62,7 @@ NM = 10.0
 DA = 1.0 / (units._amu * units._Nav * 1e3)
 
 SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
-             "RBTorsionForce", "NonbondedForce", "CMMotionRemover")
+             "RBTorsionForce", "CMAPTorsionForce", "NonbondedForce", "CMMotionRemover")
 
 
 def _openmm():
@@ -253,6 +254,8 @@ def _nonbonded(force, n, box, skin, notes):
 def _bonded(force, name):
     import potentials
 
+    if name == "CMAPTorsionForce":
+        return _cmap(force)
     n_terms = getattr(force, {"HarmonicBondForce": "getNumBonds",
                               "HarmonicAngleForce": "getNumAngles",
                               "PeriodicTorsionForce": "getNumTorsions",
@@ -291,6 +294,21 @@ def _bonded(force, name):
     a = np.array(rows, dtype=object)
     c = a[:, 4:].astype(float)
     return potentials.RBTorsion(a[:, :4].astype(np.int64), *c.T)
+
+
+def _cmap(force):
+    import potentials
+
+    if force.getNumTorsions() == 0:
+        return None
+    maps = []
+    for k in range(force.getNumMaps()):
+        size, energy = force.getMapParameters(k)
+        flat = np.array([_value(e, "kilojoule_per_mole") for e in energy]) * KJ_PER_MOL
+        maps.append(flat.reshape(size, size).T)  # OpenMM: energy[i + size j] at (phi_i, psi_j)
+    rows = [force.getTorsionParameters(t) for t in range(force.getNumTorsions())]
+    a = np.array(rows, dtype=np.int64)
+    return potentials.CMAPTorsion(a[:, 1:9], maps, a[:, 0])
 
 
 def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", topology=None,

@@ -19,7 +19,7 @@ _cache_guard.check()  # first: cached kernels load when their modules import
 _EXPORTS = {
     "ASECalculator": "ase_calculator", "Potential": "base", "TermPotential": "base",
     "CustomPotential": "base", "Dihedral": "bonded", "HarmonicAngle": "bonded",
-    "HarmonicBond": "bonded", "RBTorsion": "bonded", "LJCoulomb": "lj_coulomb",
+    "HarmonicBond": "bonded", "RBTorsion": "bonded", "CMAPTorsion": "bonded", "LJCoulomb": "lj_coulomb",
     "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "UniformField": "field",
     "KERNEL_SIGNATURE": "kernel", "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel",
     "minimum_image": "kernel", "COULOMB": "nonbonded", "DSFCoulomb": "nonbonded",
@@ -54,7 +54,7 @@ def __dir__():
 
 __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential",
            "LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion",
-           "NonBonded", "LJCoulomb", "LJCoulombPairs", "EwaldSum",
+           "CMAPTorsion", "NonBonded", "LJCoulomb", "LJCoulombPairs", "EwaldSum",
            "DSFCoulomb", "COULOMB", "UniformField", "KERNEL_SIGNATURE", "KERNEL_TYPE",
            "STATUS_OVERFLOW", "minimum_image", "REGISTRY", "Forcing", "LinearDamping",
            "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck", "FORCING_SIGNATURE", "FORCING_TYPE"]

@@ -10,7 +10,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .base import TermPotential, numeric_array
+from .base import Potential, TermPotential, index_array, numeric_array, to_local
 from .errors import InputError
 from .kernel import KERNEL_SIGNATURE, add_pair_force, minimum_image
 
@@ -166,6 +166,69 @@ def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
+@njit(cache=True, inline="always")
+def _dihedral(x, box, i, j, k, l):  # noqa: E741
+    """(phi, rij, rkj, rkl, m, n, |m|^2, |n|^2, |rkj|^2) of the dihedral (i, j, k, l), phi as
+    in :func:`periodic_torsion_kernel` (phi = 0 and |m|^2 = 0 when it is undefined)."""
+    rij = np.empty(3)
+    rkj = np.empty(3)
+    rkl = np.empty(3)
+    for d in range(3):
+        rij[d] = minimum_image(x[i, d] - x[j, d], box[d])
+        rkj[d] = minimum_image(x[k, d] - x[j, d], box[d])
+        rkl[d] = minimum_image(x[k, d] - x[l, d], box[d])
+    mv = np.cross(rij, rkj)
+    nv = np.cross(rkj, rkl)
+    m2 = mv @ mv
+    n2 = nv @ nv
+    rkj2 = rkj @ rkj
+    if m2 == 0.0 or n2 == 0.0 or rkj2 == 0.0:
+        return 0.0, rij, rkj, rkl, mv, nv, 0.0, n2, rkj2
+    return math.atan2(math.sqrt(rkj2) * (rij @ nv), mv @ nv), rij, rkj, rkl, mv, nv, m2, n2, \
+        rkj2
+
+
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def cmap_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum E_map(phi, psi), the bicubic patch of the term's map (OpenMM's
+    CMAPTorsionForce); idx rows (a1..a4, b1..b4, map size, first patch row), params rows: the
+    16 coefficients c[4 p + q] of u^p v^q of every patch (maps one after another, patch (s, t)
+    at row first + s size + t), u, v the local coordinates in the patch."""
+    energy = 0.0
+    two_pi = 2.0 * math.pi
+    for m in range(idx.shape[0]):
+        phi, aij, akj, akl, am, an, am2, an2, akj2 = _dihedral(x, box, idx[m, 0], idx[m, 1],
+                                                              idx[m, 2], idx[m, 3])
+        psi, bij, bkj, bkl, bm, bn, bm2, bn2, bkj2 = _dihedral(x, box, idx[m, 4], idx[m, 5],
+                                                              idx[m, 6], idx[m, 7])
+        size = idx[m, 8]
+        delta = two_pi / size
+        phi = phi % two_pi
+        psi = psi % two_pi
+        s = min(int(phi / delta), size - 1)
+        t = min(int(psi / delta), size - 1)
+        u = phi / delta - s
+        v = psi / delta - t
+        c = params[idx[m, 9] + s * size + t]
+        e = 0.0
+        de_du = 0.0
+        de_dv = 0.0
+        for p in range(3, -1, -1):  # Horner in u over the cubics in v
+            row = ((c[4 * p + 3] * v + c[4 * p + 2]) * v + c[4 * p + 1]) * v + c[4 * p]
+            drow = (3.0 * c[4 * p + 3] * v + 2.0 * c[4 * p + 2]) * v + c[4 * p + 1]
+            de_du = de_du * u + e
+            e = e * u + row
+            de_dv = de_dv * u + drow
+        energy += e
+        if am2 > 0.0:
+            _torsion_forces(de_du / delta, aij, akj, akl, am, an, am2, an2, akj2, idx[m, 0],
+                            idx[m, 1], idx[m, 2], idx[m, 3], forces)
+        if bm2 > 0.0:
+            _torsion_forces(de_dv / delta, bij, bkj, bkl, bm, bn, bm2, bn2, bkj2, idx[m, 4],
+                            idx[m, 5], idx[m, 6], idx[m, 7], forces)
+    return energy
+
+
 class HarmonicBond(TermPotential):
     """Harmonic bonds V = sum 1/2 k (r - r0)^2 (OpenMM's HarmonicBondForce convention).
 
@@ -271,5 +334,112 @@ class RBTorsion(TermPotential):
         super().__init__(quads, c0=c0, c1=c1, c2=c2, c3=c3, c4=c4, c5=c5)
 
 
-__all__ = ["HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion", "harmonic_bond_kernel",
-           "harmonic_angle_kernel", "periodic_torsion_kernel", "rb_torsion_kernel"]
+def cmap_coefficients(energy):
+    """The bicubic patches of one periodic map: ``energy[i, j]`` [eV] at phi = 2 pi i / n, psi
+    = 2 pi j / n; returns (n * n, 16) coefficients c[4 p + q] of u^p v^q, patch (s, t) at row
+    s n + t. Derivatives at the grid points from periodic cubic splines along each axis (the
+    cross derivative along the second axis of the first's), as OpenMM's
+    ``CMAPTorsionForceImpl::calcMapDerivatives``; each patch is then the bicubic Hermite
+    interpolant of the values and derivatives at its corners."""
+    from scipy.interpolate import CubicSpline
+
+    e = np.asarray(energy, dtype=np.float64)
+    n = e.shape[0]
+    delta = 2.0 * np.pi / n
+    grid = np.arange(n + 1) * delta
+
+    def derivative(values, axis):
+        closed = np.concatenate([values, np.take(values, [0], axis=axis)], axis=axis)
+        spline = CubicSpline(grid, closed, axis=axis, bc_type="periodic")
+        return np.take(spline(grid, 1), np.arange(n), axis=axis)
+
+    d1 = derivative(e, 0)
+    d2 = derivative(e, 1)
+    d12 = derivative(d1, 1)
+    hermite = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [-3, 3, -2, -1], [2, -2, 1, 1]])
+    out = np.zeros((n * n, 16))
+    for s in range(n):
+        for t in range(n):
+            a, b = (s, (s + 1) % n), (t, (t + 1) % n)
+            f = np.zeros((4, 4))
+            f[:2, :2] = e[np.ix_(a, b)]
+            f[:2, 2:] = d2[np.ix_(a, b)] * delta
+            f[2:, :2] = d1[np.ix_(a, b)] * delta
+            f[2:, 2:] = d12[np.ix_(a, b)] * delta * delta
+            out[s * n + t] = (hermite @ f @ hermite.T).ravel()
+    return out
+
+
+class CMAPTorsion(TermPotential):
+    """Correction maps on pairs of dihedrals, V = sum E_map(phi, psi) (OpenMM's
+    CMAPTorsionForce, CHARMM's CMAP): bicubic interpolation of periodic energy grids.
+
+    Parameters
+    ----------
+    terms : array_like of int, shape (m, 8)
+        (a1, a2, a3, a4, b1, b2, b3, b4): phi is the dihedral of the a's, psi of the b's
+        (as :class:`Dihedral`'s phi).
+    maps : list of array_like, each (n, n)
+        Energies [eV], ``maps[k][i, j]`` at phi = 2 pi i / n, psi = 2 pi j / n.
+    map_index : array_like of int, shape (m,)
+        The map of each term.
+    """
+
+    arity = 8
+    terms_name = "terms"
+
+    def __init__(self, terms, maps, map_index):
+        t = np.asarray(terms)
+        self.maps = []
+        for k, grid in enumerate(maps):
+            g = numeric_array(grid, f"maps[{k}]", "CMAPTorsion")
+            if g.ndim != 2 or g.shape[0] != g.shape[1] or g.shape[0] < 4:
+                raise InputError(f"CMAPTorsion: maps[{k}] must be a square grid of at least "
+                                 f"4 x 4 energies, got shape {g.shape}")
+            if not np.isfinite(g).all():
+                raise InputError(f"CMAPTorsion: maps[{k}] holds non-finite energies")
+            self.maps.append(g)
+        index = np.asarray(map_index)
+        if index.shape != (len(t),) or (index.size and not np.issubdtype(index.dtype,
+                                                                         np.integer)):
+            raise InputError(f"CMAPTorsion: map_index must be one integer per term "
+                             f"({len(t)}), got {index.dtype} array of shape {index.shape}")
+        bad = np.flatnonzero((index < 0) | (index >= len(self.maps)))
+        if bad.size:
+            raise InputError(f"CMAPTorsion: term {bad[0]} uses map {index[bad[0]]}, but there "
+                             f"are {len(self.maps)} maps")
+        self.map_index = index.astype(np.int64)
+        self._coefficients = [cmap_coefficients(g) for g in self.maps]
+        self._first = np.cumsum([0] + [len(c) for c in self._coefficients])[:-1]
+        # the two dihedrals may share atoms: TermPotential's degenerate-term check is per
+        # dihedral here
+        for half in (t[:, :4], t[:, 4:]) if t.size else ():
+            for a in range(4):
+                for b in range(a + 1, 4):
+                    same = np.flatnonzero(half[:, a] == half[:, b])
+                    if same.size:
+                        raise InputError(f"CMAPTorsion: term {same[0]} "
+                                         f"{tuple(t[same[0]].tolist())} has a degenerate "
+                                         "dihedral (an atom twice)")
+        Potential.__init__(self)
+        owner = "CMAPTorsion"
+        self.terms = index_array(t if t.size else np.zeros((0, 8), np.int64), "terms", owner, 8)
+        self._params = {}
+        self._atoms = np.unique(self.terms)
+
+    def arrays(self, particles, positions, box):
+        m = len(self.terms)
+        local = to_local(self.terms, particles) if m else np.zeros((0, 8), np.int64)
+        sizes = np.array([len(g) for g in self.maps], np.int64)
+        idx = np.column_stack([local, sizes[self.map_index], self._first[self.map_index]]) \
+            if m else np.zeros((0, 10), np.int64)
+        params = np.concatenate(self._coefficients) if self._coefficients else np.zeros((0, 16))
+        return idx, params, np.zeros(1, np.int64), np.zeros(0)
+
+    def parameters(self):
+        return {"terms": self.terms, "maps": self.maps, "map_index": self.map_index}
+
+
+__all__ = ["HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion", "CMAPTorsion",
+           "harmonic_bond_kernel", "harmonic_angle_kernel", "periodic_torsion_kernel",
+           "rb_torsion_kernel", "cmap_kernel", "cmap_coefficients"]

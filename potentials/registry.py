@@ -48,6 +48,10 @@ SPECS = {
                      ("i", "j", "k", "l", "n"), direct=True),
     "RBTorsion": Spec("bonded", ("rb_torsion_kernel",), ("c0", "c1", "c2", "c3", "c4", "c5"),
                       "per term", ("i", "j", "k", "l")),
+    "CMAPTorsion": Spec("bonded", ("cmap_kernel",), tuple(f"c{p}{q} (u^{p} v^{q})" for p in
+                                                          range(4) for q in range(4)),
+                        "per patch", ("a1", "a2", "a3", "a4", "b1", "b2", "b3", "b4",
+                                      "map size", "first patch row")),
     "LJCoulomb": Spec("lj_coulomb", ("lj_coulomb_kernel",), _LJ_COULOMB,
                       "header + per particle", ("method",), "one"),
     "LJCoulombPairs": Spec("lj_coulomb", ("lj_coulomb_pairs_kernel",),

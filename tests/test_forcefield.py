@@ -20,16 +20,19 @@ PS = 1000 * units.fs
 FORCE = KJ_PER_MOL / 10  # (kJ/mol/nm) in eV/Å
 
 
-def villin(method, constraints=None, rigid_water=False, solvent=True, tol=5e-4):
+def villin(method, constraints=None, rigid_water=False, solvent=True, tol=5e-4,
+           forcefield=("amber14-all.xml", "amber14/tip3pfb.xml")):
     """The villin headpiece in water shipped with OpenMM (8867 atoms), amber14-all +
-    amber14/tip3pfb, or the peptide alone (water deleted, 582 atoms)."""
+    amber14/tip3pfb, or the peptide alone (water and ions deleted)."""
     pdb = app.PDBFile(os.path.join(DATA, "test.pdb"))
     top, pos = pdb.topology, pdb.positions
     if not solvent:
         modeller = app.Modeller(top, pos)
         modeller.deleteWater()
+        modeller.delete([r for r in modeller.topology.residues()
+                         if r.name.upper() in ("CL", "NA")])
         top, pos = modeller.topology, modeller.positions
-    ff = app.ForceField("amber14-all.xml", "amber14/tip3pfb.xml")
+    ff = app.ForceField(*forcefield)
     kw = dict(nonbondedCutoff=0.9 * u.nanometer) if method != app.NoCutoff else {}
     system = ff.createSystem(top, nonbondedMethod=method, constraints=constraints,
                              rigidWater=rigid_water, ewaldErrorTolerance=tol, **kw)
@@ -126,6 +129,16 @@ def test_peptide_in_vacuum_no_cutoff_equals_openmm_reference():
     atoms, subs, report = compare(system, top, pos)
     assert not atoms.pbc.any() and len(atoms) < 1000
     assert "NonbondedForce.reciprocal" not in [s.name for s in subs]
+
+
+def test_cmap_of_amber19_equals_openmm_reference():
+    """ff19SB (amber19-all) brings CMAP correction maps: the peptide in vacuum, every force
+    (CMAPTorsionForce through bicubic patches of periodic-spline derivatives) to round-off."""
+    system, top, pos = villin(app.NoCutoff, solvent=False,
+                              forcefield=("amber19-all.xml",))
+    assert any(isinstance(f, openmm.CMAPTorsionForce) for f in system.getForces())
+    _, subs, report = compare(system, top, pos)
+    assert "CMAPTorsionForce" in report
 
 
 def test_cutoff_nonperiodic_switch_and_rb_torsions_equal_openmm():
