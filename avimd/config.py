@@ -8,7 +8,8 @@ Example (every key is listed in :data:`SCHEMA`)::
     # or an OpenMM force field (avimd.forcefield): its forces become the subsystems
     # openmm = { pdb = "protein.pdb", forcefield = ["amber14-all.xml", "amber14/tip3pfb.xml"],
     #            nonbonded = "PME", cutoff_nm = 0.9, constraints = "HBonds",
-    #            rigid_water = true, dt_fs = { NonbondedForce = 2.0,
+    #            rigid_water = true, direct_split = [5.0, 7.0],  # [Å]: .direct.near/.far
+    #            dt_fs = { NonbondedForce = 2.0,
     #            "NonbondedForce.reciprocal" = 4.0, HarmonicAngleForce = 1.0, ... } }
 
     [velocities]
@@ -248,7 +249,7 @@ class Config:
 
     #: The keys of [system] openmm = {...} (avimd.forcefield.from_openmm_files).
     OPENMM_KEYS = {"pdb", "forcefield", "nonbonded", "cutoff_nm", "constraints", "rigid_water",
-                   "ewald_error_tolerance", "dt_fs", "skin"}
+                   "ewald_error_tolerance", "dt_fs", "skin", "direct_split"}
 
     def _openmm(self, table):
         """``[system] openmm = { pdb = ..., forcefield = [...], nonbonded = "PME", cutoff_nm =
@@ -285,6 +286,12 @@ class Config:
         for key in ("cutoff_nm", "ewald_error_tolerance", "skin"):
             if key in table:
                 kwargs[key] = self.number(f"system.openmm.{key}", table[key])
+        if "direct_split" in table:
+            split = table["direct_split"]
+            if not (isinstance(split, list) and len(split) == 2):
+                raise self.error("system.openmm.direct_split", split, "[r_in, r_out] in Å")
+            kwargs["direct_split"] = tuple(self.number(f"system.openmm.direct_split[{i}]", v)
+                                           for i, v in enumerate(split))
         if "rigid_water" in table:
             kwargs["rigid_water"] = self.flag("system.openmm.rigid_water", table["rigid_water"])
         try:

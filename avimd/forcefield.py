@@ -11,7 +11,8 @@ RBTorsionForce              ``RBTorsionForce``: :class:`potentials.RBTorsion`
 CMAPTorsionForce            ``CMAPTorsionForce``: :class:`potentials.CMAPTorsion`
 NonbondedForce              ``NonbondedForce.direct``: :class:`potentials.LJCoulomb` (LJ and
                             Coulomb of the method, every exception excluded, the dispersion
-                            correction); ``NonbondedForce.exceptions``:
+                            correction; or ``.direct.near`` and ``.direct.far`` with
+                            ``direct_split``); ``NonbondedForce.exceptions``:
                             :class:`potentials.LJCoulombPairs` (the exceptions that interact:
                             scaled 1-4 pairs); ``NonbondedForce.reciprocal`` (Ewald and PME):
                             :class:`potentials.EwaldSum`
@@ -145,10 +146,18 @@ def _numbers(system, topology):
                      for m in masses], np.int64)
 
 
+def _prefixes(name):
+    """"A.b.c" -> ["A.b.c", "A.b", "A"]: the keys a step may be given under, most specific
+    first."""
+    parts = name.split(".")
+    return [".".join(parts[:k]) for k in range(len(parts), 0, -1)]
+
+
 def _steps(dt, names):
-    """{subsystem name: step} from one step or a dict keyed by name or force class."""
+    """{subsystem name: step} from one step or a dict keyed by name, by a part's prefix
+    ("NonbondedForce.direct" for its near and far parts) or by force class."""
     if isinstance(dt, dict):
-        known = set(names) | {n.split(".")[0] for n in names}
+        known = {p for n in names for p in _prefixes(n)}
         unknown = sorted(set(dt) - known)
         if unknown:
             raise InputError(f"from_openmm: dt names {unknown[0]!r}, which is not a part of this "
@@ -156,7 +165,7 @@ def _steps(dt, names):
                              "sets all its parts)")
         out = {}
         for name in names:
-            for key in (name, name.split(".")[0]):
+            for key in _prefixes(name):
                 if key in dt:
                     out[name] = dt[key]
                     break
@@ -167,7 +176,7 @@ def _steps(dt, names):
     return {name: dt for name in names}
 
 
-def _nonbonded(force, n, box, skin, notes):
+def _nonbonded(force, n, box, skin, notes, direct_split=None):
     """The parts of a NonbondedForce: [(suffix, potential)]."""
     import potentials
     from potentials.ewald import ewald_parameters, pme_parameters
@@ -234,13 +243,19 @@ def _nonbonded(force, n, box, skin, notes):
             recip = dict(method="ewald", kmax=kmax)
             notes.append(f"Ewald: alpha {a:.6g} / nm, kmax {kmax} (ewaldErrorTolerance {tol:g})")
         alpha = a / NM
-    direct = potentials.LJCoulomb(
-        q, sigma, eps, method=kind, cutoff=cutoff if kind != "nocutoff" else 1.0,
-        coulomb=ke, alpha=alpha, dielectric=force.getReactionFieldDielectric(),
-        switch=switch, dispersion_correction=bool(force.getUseDispersionCorrection()
-                                                  and periodic),
-        exclusions=pairs, skin=skin)
-    parts = [("direct", direct)]
+    common = dict(method=kind, cutoff=cutoff if kind != "nocutoff" else 1.0, coulomb=ke,
+                  alpha=alpha, dielectric=force.getReactionFieldDielectric(), switch=switch,
+                  dispersion_correction=bool(force.getUseDispersionCorrection() and periodic),
+                  exclusions=pairs, skin=skin)
+    if direct_split is None:
+        parts = [("direct", potentials.LJCoulomb(q, sigma, eps, **common))]
+    else:
+        if kind == "nocutoff":
+            raise InputError("from_openmm: direct_split needs a cutoff; NonbondedForce method "
+                             f"{label} has none")
+        parts = [(f"direct.{p}", potentials.LJCoulomb(q, sigma, eps, split=direct_split,
+                                                       part=p, **common))
+                 for p in ("near", "far")]
     live = np.flatnonzero((qq != 0.0) | (ex_eps != 0.0))
     if live.size:
         parts.append(("exceptions", potentials.LJCoulombPairs(
@@ -312,7 +327,7 @@ def _cmap(force):
 
 
 def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", topology=None,
-                skin=1.0):
+                skin=1.0, direct_split=None):
     """``(atoms, subsystems)`` of an OpenMM ``System`` (module docstring).
 
     Parameters
@@ -332,6 +347,12 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
         For the chemical elements (otherwise guessed from the masses).
     skin : float
         Verlet-list skin [Å] of the non-bonded direct part.
+    direct_split : (float, float), optional
+        (r_in, r_out) [Å]: the direct part as two subsystems, ``NonbondedForce.direct.near``
+        (switched off from r_in to r_out, over a list reaching r_out only) and
+        ``NonbondedForce.direct.far`` (the smooth remainder), for r-RESPA's distance split
+        (:class:`potentials.LJCoulomb`'s ``split``). ``dt`` may give both as
+        ``"NonbondedForce.direct"``.
 
     Returns
     -------
@@ -378,7 +399,7 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
         seen[name] = seen.get(name, 0) + 1
         label = name if seen[name] == 1 else f"{name}#{seen[name]}"
         if name == "NonbondedForce":
-            for suffix, pot in _nonbonded(force, n, box, skin, notes):
+            for suffix, pot in _nonbonded(force, n, box, skin, notes, direct_split):
                 parts.append((f"{label}.{suffix}", pot))
         else:
             pot = _bonded(force, name)
@@ -436,7 +457,7 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
 
 def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
                       constraints=None, rigid_water=False, ewald_error_tolerance=5e-4,
-                      keep_constraints="keep", skin=1.0):
+                      keep_constraints="keep", skin=1.0, direct_split=None):
     """``(atoms, subsystems)`` from a PDB file and OpenMM force-field XML files, through
     ``openmm.app.ForceField.createSystem``.
 
@@ -453,8 +474,8 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
     constraints : {None, "HBonds", "AllBonds", "HAngles"}
         OpenMM's createSystem constraints; ``rigid_water`` its rigidWater.
     ewald_error_tolerance : float
-    keep_constraints, skin
-        :func:`from_openmm`'s ``constraints`` and ``skin``.
+    keep_constraints, skin, direct_split
+        :func:`from_openmm`'s ``constraints``, ``skin`` and ``direct_split``.
     """
     openmm = _openmm()
     from openmm import app
@@ -489,7 +510,7 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
         raise InputError(f"from_openmm_files: OpenMM could not build the system: {err}") \
             from err
     return from_openmm(system, structure.positions, dt, constraints=keep_constraints,
-                       topology=structure.topology, skin=skin)
+                       topology=structure.topology, skin=skin, direct_split=direct_split)
 
 
 __all__ = ["from_openmm", "from_openmm_files", "OPENMM_COULOMB", "KJ_PER_MOL"]

@@ -36,7 +36,7 @@ from . import neighbors
 from .base import TermPotential, flag, number, numeric_array
 from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
-                     row_pair_force)
+                     row_pair_force, taper)
 from .pair import PairPotential
 from .pair_loop import pair_rows
 
@@ -132,7 +132,7 @@ def _erfcx_gauss(x, params, row0, inv_h):
 def _ewald_pair(ctx, params, j, r2):
     """LJ + erfc(alpha r)/r Coulomb without branches on the pair (masked past the cutoff):
     the Ewald direct part, the hot loop of a PME system."""
-    qi, ei, si, rc2, row0, alpha, inv_h, r_s, r_c = ctx
+    qi, ei, si, rc2, row0, alpha, inv_h, r_s, r_c, part, r_in, r_out = ctx
     qq = qi * params[1 + j, 0]
     eps = ei * params[1 + j, 1]
     sig = si + params[1 + j, 2]
@@ -154,6 +154,7 @@ def _ewald_pair(ctx, params, j, r2):
     erfc_r = gauss * erfcx_r
     e = e_lj + qq * erfc_r * inv_r
     fr = f_lj + qq * (erfc_r * inv_r + _TWO_OVER_SQRT_PI * alpha * gauss) * inv_r2
+    e, fr = _split(part, r2, e, fr, r_in, r_out)
     inside = r2 < rc2
     return (e if inside else 0.0), (fr if inside else 0.0)
 
@@ -172,11 +173,33 @@ def _row(c, params, i):
 
 @njit(cache=True, inline="always")
 def _pair(ctx, params, j, r2):
-    qi, ei, si, rc2, method, alpha, k_rf, c_rf, r_s, r_c = ctx
+    qi, ei, si, rc2, method, alpha, k_rf, c_rf, r_s, r_c, part, r_in, r_out = ctx
     if r2 < rc2:
-        return _lj_coulomb(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
-                           si + params[1 + j, 2], method, alpha, k_rf, c_rf, r_s, r_c)
+        e, fr = _lj_coulomb(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
+                            si + params[1 + j, 2], method, alpha, k_rf, c_rf, r_s, r_c)
+        return _split(part, r2, e, fr, r_in, r_out)
     return 0.0, 0.0
+
+
+PART_ALL = 0
+PART_NEAR = 1
+PART_FAR = 2
+PARTS = {"all": PART_ALL, "near": PART_NEAR, "far": PART_FAR}
+
+
+@njit(cache=True, inline="always")
+def _split(part, r2, e, fr, r_in, r_out):
+    """(w e, -d(w U)/dr / r) of a pair in its part of the distance split: w = S(r) for the
+    near part, 1 - S(r) for the far part, S the C2 switch from 1 at r_in to 0 at r_out
+    (potentials.kernel.taper); the whole pair for part "all"."""
+    if part == PART_ALL:
+        return e, fr
+    r = math.sqrt(r2)
+    w, dw_over_r = taper(min(max(r, r_in), r_out), r_in, 1.0 / (r_out - r_in))
+    if part == PART_FAR:
+        w = 1.0 - w
+        dw_over_r = -dw_over_r
+    return w * e, w * fr - e * dw_over_r
 
 
 @njit(cache=True, inline="always")
@@ -217,24 +240,29 @@ def _all_pairs(x, box, params, iwork, fwork, consts, forces):
 def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + Coulomb (OpenMM's direct forms) over a Verlet list, or over all pairs for the
     method without cutoff. params row 0: [cutoff, skin, alpha, k_e, k_rf, c_rf, switch,
-    constant energy (the dispersion correction)], rows 1..n: [q, sqrt(eps), sigma / 2], then
-    for method "ewald" the erfc table (:func:`erfc_table`); idx row 0: [method]."""
+    constant energy (the dispersion correction), r_in, r_out], rows 1..n: [q, sqrt(eps),
+    sigma / 2], then for method "ewald" the erfc table (:func:`erfc_table`); idx row 0:
+    [method, part]."""
     g = params[0]
     rc, skin, alpha, ke, k_rf, c_rf, r_s, e_const = g[0], g[1], g[2], g[3], g[4], g[5], g[6], \
         g[7]
+    r_in, r_out = params[0, 8], params[0, 9]
     method = idx[0, 0]
+    part = idx[0, 1]
     n = x.shape[0]
     if method == METHOD_NOCUTOFF:
         consts = (ke, 0.0, method, alpha, k_rf, c_rf, r_s, rc)
         return _all_pairs(x, box, params, iwork, fwork, consts, forces)
-    if not neighbors.ensure(x, box, rc, skin, iwork, fwork):
+    reach = r_out if part == PART_NEAR else rc  # the near part's list ends at r_out + skin
+    if not neighbors.ensure(x, box, reach, skin, iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     if method == METHOD_EWALD:  # the erfc table follows the particle rows
-        consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (alpha * (rc + skin)), r_s, rc)
+        consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (alpha * (rc + skin)), r_s, rc,
+                  part, r_in, r_out)
         return e_const + pair_rows(_ewald_row, _ewald_pair, consts, x, box, params, iwork,
                                    off0, order0, nb0, 0, n, forces)
-    consts = (ke, rc * rc, method, alpha, k_rf, c_rf, r_s, rc)
+    consts = (ke, rc * rc, method, alpha, k_rf, c_rf, r_s, rc, part, r_in, r_out)
     return e_const + pair_rows(_row, _pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
                                n, forces)
 
@@ -320,13 +348,19 @@ class LJCoulomb(PairPotential):
         Pairs with no direct term (global indices).
     skin : float
         Verlet-list skin [Å].
+    split : (float, float), optional
+        (r_in, r_out) [Å] of a distance split for multiple time steps, with ``part``: "near"
+        is S(r) U(r) over a list reaching r_out only, "far" (1 - S(r)) U(r) plus the
+        dispersion correction, S the C2 switch from 1 at r_in to 0 at r_out; near + far is the
+        whole potential (to round-off).
+    part : {"all", "near", "far"}
     """
 
     can_share = False
 
     def __init__(self, charges, sigma, epsilon, method="cutoff", cutoff=10.0, coulomb=None,
                  alpha=0.0, dielectric=78.3, switch=None, dispersion_correction=False,
-                 exclusions=None, skin=1.0):
+                 exclusions=None, skin=1.0, split=None, part="all"):
         name = type(self).__name__
         if method not in METHODS:
             raise InputError(f"{name}: method must be one of {sorted(METHODS)}, got {method!r}")
@@ -368,6 +402,22 @@ class LJCoulomb(PairPotential):
         if self.dispersion_correction and method == "nocutoff":
             raise InputError(f"{name}: the dispersion correction needs a cutoff and a periodic "
                              "box (method 'nocutoff' has neither)")
+        if part not in PARTS:
+            raise InputError(f"{name}: part must be one of {sorted(PARTS)}, got {part!r}")
+        self.part = part
+        self.split = None
+        if part != "all" or split is not None:
+            try:
+                radii = tuple(float(v) for v in split)
+            except (TypeError, ValueError):
+                radii = ()
+            if part == "all" or len(radii) != 2 or not 0.0 < radii[0] < radii[1] <= \
+                    self.cutoff or method == "nocutoff":
+                raise InputError(f"{name}: a distance split needs split=(r_in, r_out) with 0 < "
+                                 f"r_in < r_out <= cutoff ({self.cutoff:g} Å), part 'near' or "
+                                 f"'far' and a cutoff method; got split={split!r}, "
+                                 f"part={part!r}, method={method!r}")
+            self.split = radii
         self.translation_invariant = True
         self.rotation_invariant = True
 
@@ -395,27 +445,31 @@ class LJCoulomb(PairPotential):
 
     def dispersion_energy(self, box):
         """The dispersion correction [eV] in a box of lengths ``box`` [Å] (0 without it)."""
-        if not self.dispersion_correction:
+        if not self.dispersion_correction or self.part == "near":
             return 0.0
         return dispersion_coefficient(self.sigma, self.epsilon, self.cutoff,
                                       self.switch) / float(np.prod(box))
 
     def arrays(self, particles, positions, box):
         n = len(particles)
-        params = np.zeros((1 + n, 8))
+        params = np.zeros((1 + n, 10))
         k_rf, c_rf = self.reaction_field()
-        params[0] = [self.cutoff, self.skin, self.alpha, self.coulomb, k_rf, c_rf,
+        r_in, r_out = self.split if self.split is not None else (0.0, 0.0)
+        params[0, 8:] = r_in, r_out
+        params[0, :8] = [self.cutoff, self.skin, self.alpha, self.coulomb, k_rf, c_rf,
                      0.0 if self.switch is None else self.switch, self.dispersion_energy(box)]
         params[1:, 0] = self.charges[particles]
         params[1:, 1] = np.sqrt(self.epsilon[particles])
         params[1:, 2] = 0.5 * self.sigma[particles]
         if self.method == "ewald":  # erfc(x) on [0, alpha (cutoff + skin)]: the list's reach
-            params = np.concatenate([params, erfc_table(self.alpha * (self.cutoff + self.skin))])
-        idx = np.array([[METHODS[self.method]]], np.int64)
+            table = erfc_table(self.alpha * (self.cutoff + self.skin))
+            params = np.concatenate([params, np.pad(table, ((0, 0), (0, 2)))])
+        idx = np.array([[METHODS[self.method], PARTS[self.part]]], np.int64)
         if self.method == "nocutoff":
             iwork = neighbors.fresh(n, 0, self.exclusion_csr(particles))
             return idx, params, iwork, np.zeros(4 * n)
-        iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin,
+        reach = self.split[1] if self.part == "near" else self.cutoff
+        iwork, fwork = neighbors.allocate(positions[particles], box, reach + self.skin,
                                           self.exclusion_csr(particles))
         return idx, params, iwork, fwork
 
@@ -431,7 +485,8 @@ class LJCoulomb(PairPotential):
                 "method": self.method, "cutoff": self.cutoff, "coulomb": self.coulomb,
                 "alpha": self.alpha, "dielectric": self.dielectric, "switch": self.switch,
                 "dispersion_correction": self.dispersion_correction,
-                "exclusions": self.exclusions, "skin": self.skin}
+                "exclusions": self.exclusions, "skin": self.skin, "split": self.split,
+                "part": self.part}
 
 
 class LJCoulombPairs(TermPotential):

@@ -34,7 +34,8 @@ _NONBONDED = ("header: cutoff, skin, alpha, k_e, scale14_lj, scale14_coulomb, r_
               "r_in2, r_out2", "per particle: q, sqrt(eps), sigma / 2")
 _NONBONDED_INTEGERS = ("header: part, groups m", "with groups, per particle: centre, next in "
                        "group; per group: centre, -1", "per 1-4 pair: i, j")
-_LJ_COULOMB = ("header: cutoff, skin, alpha, k_e, k_rf, c_rf, switch, constant energy",
+_LJ_COULOMB = ("header: cutoff, skin, alpha, k_e, k_rf, c_rf, switch, constant energy, r_in, "
+               "r_out",
                "per particle: q, sqrt(eps), sigma / 2",
                "method ewald: the erfc and exp(-x^2) tables, a piece a row")
 _NONBONDED_LAYOUT = "header, (per particle, per group,) per 1-4 pair"
@@ -53,7 +54,7 @@ SPECS = {
                         "per patch", ("a1", "a2", "a3", "a4", "b1", "b2", "b3", "b4",
                                       "map size", "first patch row")),
     "LJCoulomb": Spec("lj_coulomb", ("lj_coulomb_kernel",), _LJ_COULOMB,
-                      "header + per particle", ("method",), "one"),
+                      "header + per particle", ("method", "part"), "one"),
     "LJCoulombPairs": Spec("lj_coulomb", ("lj_coulomb_pairs_kernel",),
                            ("k_e qq", "sigma", "epsilon"), "per term", ("i", "j")),
     "LennardJones": Spec("pair", ("lj_kernel", "lj_kernel_threads", "lj_mdf_kernel",

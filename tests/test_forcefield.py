@@ -413,3 +413,42 @@ plans = [
     bad = text.replace('nonbonded = "PME"', 'nonbonded = "PME", cutof = 1')
     with pytest.raises(ConfigError, match="unknown key system.openmm.cutof"):
         Config.from_string(bad, base=tmp_path).prepare()
+
+
+def test_direct_split_parts_sum_to_the_whole(villin_pme):
+    """direct_split=(r_in, r_out): NonbondedForce.direct.near + .far equal the unsplit direct
+    part to round-off (PME's erfc and the reaction field); the near list reaches r_out only,
+    and "NonbondedForce.direct" sets both parts' steps."""
+    system, top, pos = villin_pme
+    atoms, whole = from_openmm(system, pos, 1.0, topology=top)
+    atoms, split = from_openmm(system, pos, {"NonbondedForce.direct": 0.5,
+                                             "NonbondedForce": 2.0, "HarmonicBondForce": 0.25,
+                                             "HarmonicAngleForce": 0.25,
+                                             "PeriodicTorsionForce": 1.0},
+                               topology=top, direct_split=(5.0, 7.0))
+    steps = {s.name: s.dt for s in split}
+    assert steps["NonbondedForce.direct.near"] == steps["NonbondedForce.direct.far"] == 0.5
+    assert steps["NonbondedForce.reciprocal"] == 2.0
+    x, box = atoms.get_positions(), np.diag(atoms.cell.array).copy()
+    e0, f0 = [s for s in whole if s.name == "NonbondedForce.direct"][0].potential.evaluate(x, box)
+    near, far = (s.potential for s in split if s.name.startswith("NonbondedForce.direct."))
+    (e1, f1), (e2, f2) = near.evaluate(x, box), far.evaluate(x, box)
+    assert abs(e1 + e2 - e0) < 1e-11 * abs(e0)
+    assert np.abs(f1 + f2 - f0).max() < 1e-11 * np.abs(f0).max()
+    assert abs(e1) > 0.1 * abs(e0) and abs(e2) > 1e-3 * abs(e0)  # both parts carry energy
+    import potentials
+
+    for method in ("cutoff", "ewald"):
+        kw = dict(method=method, cutoff=9.0, alpha=0.29, exclusions=near.exclusions,
+                  coulomb=near.coulomb)
+        parts = [potentials.LJCoulomb(near.charges, near.sigma, near.epsilon, split=(5.0, 7.0),
+                                      part=p, **kw) for p in ("near", "far")]
+        total = potentials.LJCoulomb(near.charges, near.sigma, near.epsilon, **kw)
+        e, f = total.evaluate(x, box)
+        es, fs = zip(*(p.evaluate(x, box) for p in parts))
+        assert abs(sum(es) - e) < 1e-11 * abs(e) and np.abs(sum(fs) - f).max() < 1e-10
+    capacity = [p.kernel_arrays(np.arange(len(x)), x, box)[2][1] for p in (parts[0], total)]
+    assert capacity[0] < 0.6 * capacity[1]  # the near list: (7 + 1)^3 / (9 + 1)^3 of the pairs
+    with pytest.raises(InputError, match="distance split needs"):
+        potentials.LJCoulomb(near.charges, near.sigma, near.epsilon, split=(5.0, 12.0),
+                             part="near", cutoff=9.0)
