@@ -21,9 +21,10 @@ CMMotionRemover             none: dropped with a note (the AVI conserves momentu
 
 Bonded terms and exceptions use the minimum image in a periodic box; OpenMM's bonded forces
 use raw separations unless they say otherwise. The two agree whenever each term's atoms lie
-within half a box of each other (molecules whole or wrapped). A second force of one class gets the suffix ``#2`` (``HarmonicBondForce#2``). Any other force,
-a virtual site, a triclinic box or a NonbondedForce feature avimd does not compute (LJPME,
-parameter offsets) is refused by name, never skipped.
+within half a box of each other (molecules whole or wrapped). A second force of one class gets
+the suffix ``#2`` (``HarmonicBondForce#2``). Any other force, a virtual site, a triclinic box or
+a NonbondedForce feature avimd does not compute (LJPME, parameter offsets) is refused by name,
+never skipped.
 
 Units: nm -> Å (x 10), kJ/mol -> eV with ASE's constants (``ase.units.kJ / ase.units.mol``),
 masses Da -> amu with ASE's constants (:data:`DA`, 1 - 2.6e-10: the accelerations are then

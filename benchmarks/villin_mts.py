@@ -6,7 +6,10 @@ through ``avimd compare``; then the nested plan 2/4 fs run by OpenMM's CPU platf
 same positions, sampled the same way, as one more row.
 
     pip install ".[bench]"
-    python benchmarks/villin_mts.py [--duration 1.0] [--repeat 1]
+    python benchmarks/villin_mts.py [--duration 1.0] [--repeat 1] [--split]
+
+``--split`` runs the plans with the direct part split at 5-7 Å (``direct_split``): near (with
+the exceptions) / far steps, r-RESPA's distance split, nested and not.
 
 Accuracy is the standard deviation of the total energy at the sample times (every plan's sync
 points); cost the wall time of the integration. One thread.
@@ -20,6 +23,9 @@ parser = argparse.ArgumentParser()
 parser.add_argument("--duration", type=float, default=1.0, help="ps per plan")
 parser.add_argument("--repeat", type=int, default=1)
 parser.add_argument("--only", nargs="*", default=None)
+parser.add_argument("--split", action="store_true",
+                    help="the direct part split at 5-7 Å into near and far subsystems "
+                         "(plans with near/far steps)")
 args = parser.parse_args()
 os.environ["NUMBA_NUM_THREADS"] = "1"
 os.environ["OMP_NUM_THREADS"] = "1"
@@ -38,8 +44,15 @@ DIRECT = ("NonbondedForce.direct", "NonbondedForce.exceptions")
 RECIP = "NonbondedForce.reciprocal"
 
 
-def plan(name, bonded, direct, recip, sample=None):
-    steps = {**{k: bonded for k in BONDED}, **{k: direct for k in DIRECT}, RECIP: recip}
+def plan(name, bonded, direct, recip, sample=None, far=None):
+    """Steps [fs] of the bonded terms, the direct part (its near part under --split, with
+    the exceptions), the far part (--split) and the reciprocal part."""
+    if far is None:
+        steps = {**{k: bonded for k in BONDED}, **{k: direct for k in DIRECT}, RECIP: recip}
+    else:
+        steps = {**{k: bonded for k in BONDED}, "NonbondedForce.direct.near": direct,
+                 "NonbondedForce.exceptions": direct, "NonbondedForce.direct.far": far,
+                 RECIP: recip}
     out = {"name": name, "dt_fs": steps}
     if sample is not None:
         out["sample_fs"] = sample
@@ -53,9 +66,21 @@ PLANS = [
     plan("RESPA 2/6", 2.0, 2.0, 6.0, sample=12.0),
     plan("RESPA 1/2/4", 1.0, 2.0, 4.0),
     plan("RESPA 1/2/6", 1.0, 2.0, 6.0, sample=12.0),
+    plan("VV 2.5", 2.5, 2.5, 2.5, sample=5.0),
+    plan("RESPA 2.5/5", 2.5, 2.5, 5.0, sample=5.0),
+    plan("RESPA 1.25/2.5/5", 1.25, 2.5, 5.0, sample=5.0),
     plan("AVI 2/5", 2.0, 2.0, 5.0, sample=20.0),
     plan("AVI 1.5/2.5/5", 1.5, 2.5, 5.0, sample=15.0),
     plan("AVI 2/2.5/5", 2.0, 2.5, 5.0, sample=10.0),
+]
+SPLIT_PLANS = [
+    plan("VV 2 (split)", 2.0, 2.0, 2.0, far=2.0),
+    plan("RESPA 2/4/4", 2.0, 2.0, 4.0, far=4.0),
+    plan("RESPA 2/4/8", 2.0, 2.0, 8.0, far=4.0, sample=8.0),
+    plan("RESPA 1/2/4/4", 1.0, 2.0, 4.0, far=4.0),
+    plan("AVI 2/5/5", 2.0, 2.0, 5.0, far=5.0, sample=10.0),
+    plan("AVI 2/2.5/5/5", 2.0, 2.5, 5.0, far=5.0, sample=10.0),
+    plan("AVI 1.5/2.5/5/7.5", 1.5, 2.5, 7.5, far=5.0, sample=15.0),
 ]
 SAMPLE_FS = 4.0
 CONFIG = f"""
@@ -122,8 +147,11 @@ def openmm_mts_row(duration_ps, sample_fs):
 
 
 if __name__ == "__main__":
-    plans = [p for p in PLANS if args.only is None or p["name"] in args.only]
-    cfg = Config.from_string(CONFIG)
+    chosen = SPLIT_PLANS if args.split else PLANS
+    plans = [p for p in chosen if args.only is None or p["name"] in args.only]
+    split = "rigid_water = true, direct_split = [5.0, 7.0],"
+    text = CONFIG.replace("rigid_water = true,", split) if args.split else CONFIG
+    cfg = Config.from_string(text)
 
     def progress(i, n, row):
         print(f"  plan {i}/{n} {row['plan']}: wall {row['wall_s']:.1f} s, std E "
@@ -132,6 +160,8 @@ if __name__ == "__main__":
     rows = compare(cfg, plans=plans, duration_ps=args.duration, sample_fs=SAMPLE_FS,
                    repeat=args.repeat, progress=progress)
     print(format_rows(rows))
+    if args.split:
+        raise SystemExit(0)  # the OpenMM row is the unsplit run's
     row = openmm_mts_row(args.duration, SAMPLE_FS)
     print(f"  {row['plan']:<28} wall {row['wall_s']:8.2f} s  std E {row['energy_std']:11.3e} eV "
           f"(per atom {row['energy_std_per_atom']:.2e})  drift {row['drift_per_ns']:.3e} eV/ns "

@@ -19,7 +19,8 @@ _cache_guard.check()  # first: cached kernels load when their modules import
 _EXPORTS = {
     "ASECalculator": "ase_calculator", "Potential": "base", "TermPotential": "base",
     "CustomPotential": "base", "Dihedral": "bonded", "HarmonicAngle": "bonded",
-    "HarmonicBond": "bonded", "RBTorsion": "bonded", "CMAPTorsion": "bonded", "LJCoulomb": "lj_coulomb",
+    "HarmonicBond": "bonded", "RBTorsion": "bonded", "CMAPTorsion": "bonded",
+    "LJCoulomb": "lj_coulomb",
     "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "UniformField": "field",
     "KERNEL_SIGNATURE": "kernel", "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel",
     "minimum_image": "kernel", "COULOMB": "nonbonded", "DSFCoulomb": "nonbonded",
