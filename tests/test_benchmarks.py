@@ -45,3 +45,12 @@ def test_langevin_benchmark_prints_its_cost_and_baoab_tables():
     assert [r[0] for r in rows] == ["0.50", "1.00", "1.50"], out
     for _, baoab, at_kicks in rows:  # 20 samples: loose, but the kick-time bias is large
         assert abs(float(baoab) - 1.0) < 0.1 and float(at_kicks) > 1.5, out
+
+
+def test_force_field_benchmark_prints_its_ratio_and_split():
+    import pytest
+
+    pytest.importorskip("openmm", reason="openmm is not installed")
+    out = run("openmm_villin.py", "--steps", "2", "--repeats", "1")
+    assert re.search(r"ratio avimd / OpenMM CPU over 1 runs: \d", out), out
+    assert re.search(r"bonded \S+, direct \S+, reciprocal \S+", out), out
