@@ -452,3 +452,38 @@ def test_direct_split_parts_sum_to_the_whole(villin_pme):
     with pytest.raises(InputError, match="distance split needs"):
         potentials.LJCoulomb(near.charges, near.sigma, near.epsilon, split=(5.0, 12.0),
                              part="near", cutoff=9.0)
+
+
+def test_checkpoints_continue_imported_systems_bit_for_bit(tmp_path):
+    """The compiled parts (bonds, angles, torsions, CMAP, LJCoulomb, exceptions) are rebuilt
+    from a checkpoint's data; the PME part (Python, scipy's FFT) is passed back with the
+    subsystems. Both continue exactly as the uninterrupted run."""
+    from ase.constraints import FixBondLengths  # noqa: F401  (the constraints ride on atoms)
+
+    system, top, pos = villin(app.NoCutoff, solvent=False, forcefield=("amber19-all.xml",))
+    h = 0.5 * units.fs
+    atoms, subs = from_openmm(system, pos, h, topology=top)
+    atoms.set_velocities(np.random.default_rng(4).normal(scale=0.003, size=(len(atoms), 3)))
+    a = Simulation(atoms.copy(), subs)
+    a.run(4 * h)
+    path = tmp_path / "peptide.npz"
+    a.save_checkpoint(path)
+    a.run(4 * h)
+    b = Simulation.from_checkpoint(path)  # rebuilt from data
+    assert [type(s.potential).__name__ for s in b.subsystems] == \
+        [type(s.potential).__name__ for s in subs]
+    b.run(4 * h)
+    assert np.array_equal(a.get_positions(), b.get_positions())
+
+    system, top, pos = villin(app.PME)
+    atoms, subs = from_openmm(system, pos, h, topology=top)
+    a = Simulation(atoms.copy(), subs)
+    a.run(2 * h)
+    path = tmp_path / "villin.npz"
+    a.save_checkpoint(path)
+    with pytest.raises(InputError, match="EwaldSum, which cannot be rebuilt from data"):
+        Simulation.from_checkpoint(path)
+    a.run(2 * h)
+    b = Simulation.from_checkpoint(path, subsystems=subs)
+    b.run(2 * h)
+    assert np.array_equal(a.get_positions(), b.get_positions())
