@@ -223,6 +223,36 @@ def per_term(value, n_terms, name, owner, minimum=None, positive=False, maximum=
     return a
 
 
+def per_atom_values(owner, charges, **values):
+    """Per-atom parameters as a charged potential takes them: ``charges`` (1-D, one per atom
+    of the system) and each of ``values`` (a number or one per atom, broadcast), all finite;
+    returns ``(charges, {name: array})``."""
+    q = np.atleast_1d(numeric_array(charges, "charges", owner))
+    if q.ndim != 1:
+        raise InputError(f"{owner}: charges must be one number per atom (1-D), got shape "
+                         f"{q.shape}")
+    n = len(q)
+    out = {}
+    for key, value in values.items():
+        a = numeric_array(value, key, owner)
+        if a.ndim > 1 or (a.ndim == 1 and len(a) != n):
+            raise InputError(f"{owner}: {key} must be one number or one per atom ({n}, as the "
+                             f"charges), got shape {a.shape}")
+        out[key] = np.broadcast_to(a, (n,)).copy()
+    for key, arr in (("charges", q), *out.items()):
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if bad.size:
+            raise InputError(f"{owner}: {key}[{bad[0]}] = {arr[bad[0]]} is not finite")
+    return q, out
+
+
+def check_charge_count(potential, n_atoms, where):
+    """A charged potential's charges must be one per atom of the system."""
+    if len(potential.charges) != n_atoms:
+        raise InputError(f"{where}: {type(potential).__name__} has {len(potential.charges)} "
+                         f"charges for {n_atoms} atoms (give one per atom of the system)")
+
+
 def to_local(terms, particles):
     """Global atom indices in ``terms`` as positions in ``particles`` (all must be present)."""
     order = np.argsort(particles, kind="stable")

@@ -99,73 +99,6 @@ def _torsion_forces(ddphi, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k, l, forc
         forces[l, d] += fl[d]
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l, n), params (k, phi0).
-
-    phi is the IUPAC dihedral (trans = pi), forces as in GROMACS's ``do_dih_fup``."""
-    energy = 0.0
-    for m in range(idx.shape[0]):
-        i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
-        kd, mult, phi0 = params[m, 0], float(idx[m, 4]), params[m, 1]
-        rij = np.empty(3)
-        rkj = np.empty(3)
-        rkl = np.empty(3)
-        for d in range(3):
-            rij[d] = minimum_image(x[i, d] - x[j, d], box[d])
-            rkj[d] = minimum_image(x[k, d] - x[j, d], box[d])
-            rkl[d] = minimum_image(x[k, d] - x[l, d], box[d])
-        mv = np.cross(rij, rkj)
-        nv = np.cross(rkj, rkl)
-        m2 = mv @ mv
-        n2 = nv @ nv
-        rkj2 = rkj @ rkj
-        nrkj = math.sqrt(rkj2)
-        if m2 == 0.0 or n2 == 0.0 or nrkj == 0.0:
-            continue  # collinear atoms: phi undefined, no torque
-        phi = math.atan2(nrkj * (rij @ nv), mv @ nv)
-        energy += kd * (1.0 + math.cos(mult * phi - phi0))
-        _torsion_forces(-kd * mult * math.sin(mult * phi - phi0), rij, rkj, rkl, mv, nv, m2,
-                        n2, rkj2, i, j, k, l, forces)
-    return energy
-
-
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V = sum_n C_n cos^n(psi), psi = phi - pi, n = 0..5 (Ryckaert-Bellemans, OpenMM's
-    RBTorsionForce; phi as in :func:`periodic_torsion_kernel`); idx rows (i, j, k, l), params
-    rows (C_0..C_5)."""
-    energy = 0.0
-    for m in range(idx.shape[0]):
-        i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
-        rij = np.empty(3)
-        rkj = np.empty(3)
-        rkl = np.empty(3)
-        for d in range(3):
-            rij[d] = minimum_image(x[i, d] - x[j, d], box[d])
-            rkj[d] = minimum_image(x[k, d] - x[j, d], box[d])
-            rkl[d] = minimum_image(x[k, d] - x[l, d], box[d])
-        mv = np.cross(rij, rkj)
-        nv = np.cross(rkj, rkl)
-        m2 = mv @ mv
-        n2 = nv @ nv
-        rkj2 = rkj @ rkj
-        if m2 == 0.0 or n2 == 0.0 or rkj2 == 0.0:
-            continue
-        phi = math.atan2(math.sqrt(rkj2) * (rij @ nv), mv @ nv)
-        c = math.cos(phi - math.pi)
-        s = math.sin(phi - math.pi)
-        power = 1.0  # cos^n psi
-        dv_dc = 0.0
-        for n in range(6):
-            if n > 0:
-                dv_dc += n * params[m, n] * power
-                power *= c
-            energy += params[m, n] * power
-        _torsion_forces(-dv_dc * s, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k, l, forces)
-    return energy
-
-
 @njit(cache=True, inline="always")
 def _dihedral(x, box, i, j, k, l):  # noqa: E741
     """(phi, rij, rkj, rkl, m, n, |m|^2, |n|^2, |rkj|^2) of the dihedral (i, j, k, l), phi as
@@ -186,6 +119,48 @@ def _dihedral(x, box, i, j, k, l):  # noqa: E741
         return 0.0, rij, rkj, rkl, mv, nv, 0.0, n2, rkj2
     return math.atan2(math.sqrt(rkj2) * (rij @ nv), mv @ nv), rij, rkj, rkl, mv, nv, m2, n2, \
         rkj2
+
+
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l, n), params (k, phi0).
+
+    phi is the IUPAC dihedral (trans = pi), forces as in GROMACS's ``do_dih_fup``."""
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
+        kd, mult, phi0 = params[m, 0], float(idx[m, 4]), params[m, 1]
+        phi, rij, rkj, rkl, mv, nv, m2, n2, rkj2 = _dihedral(x, box, i, j, k, l)
+        if m2 == 0.0:
+            continue  # collinear atoms: phi undefined, no torque
+        energy += kd * (1.0 + math.cos(mult * phi - phi0))
+        _torsion_forces(-kd * mult * math.sin(mult * phi - phi0), rij, rkj, rkl, mv, nv, m2,
+                        n2, rkj2, i, j, k, l, forces)
+    return energy
+
+
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum_n C_n cos^n(psi), psi = phi - pi, n = 0..5 (Ryckaert-Bellemans, OpenMM's
+    RBTorsionForce; phi as in :func:`periodic_torsion_kernel`); idx rows (i, j, k, l), params
+    rows (C_0..C_5)."""
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
+        phi, rij, rkj, rkl, mv, nv, m2, n2, rkj2 = _dihedral(x, box, i, j, k, l)
+        if m2 == 0.0:
+            continue
+        c = math.cos(phi - math.pi)
+        s = math.sin(phi - math.pi)
+        power = 1.0  # cos^n psi
+        dv_dc = 0.0
+        for n in range(6):
+            if n > 0:
+                dv_dc += n * params[m, n] * power
+                power *= c
+            energy += params[m, n] * power
+        _torsion_forces(-dv_dc * s, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k, l, forces)
+    return energy
 
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")

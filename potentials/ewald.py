@@ -28,7 +28,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .base import Potential, index_array, number, numeric_array, to_local
+from .base import (Potential, check_charge_count, index_array, number, per_atom_values,
+                   to_local)
 from .errors import InputError
 
 _SQRT_PI = math.sqrt(math.pi)
@@ -265,10 +266,7 @@ class EwaldSum(Potential):
     def __init__(self, charges, alpha, method="pme", grid=None, kmax=None, order=5,
                  exclusions=None, coulomb=None):
         name = type(self).__name__
-        self.charges = np.atleast_1d(numeric_array(charges, "charges", name))
-        bad = np.flatnonzero(~np.isfinite(self.charges))
-        if bad.size:
-            raise InputError(f"{name}: charges[{bad[0]}] = {self.charges[bad[0]]} is not finite")
+        self.charges, _ = per_atom_values(name, charges)
         self.alpha = number(alpha, "alpha", name, positive=True, unit="1/Å")
         if method not in ("pme", "ewald"):
             raise InputError(f"{name}: method must be 'pme' or 'ewald', got {method!r}")
@@ -305,9 +303,7 @@ class EwaldSum(Potential):
 
     def validate(self, particles, n_atoms, box, where):
         name = type(self).__name__
-        if len(self.charges) != n_atoms:
-            raise InputError(f"{where}: {name} has {len(self.charges)} charges for {n_atoms} "
-                             "atoms (give one per atom of the system)")
+        check_charge_count(self, n_atoms, where)
         if not (np.asarray(box) > 0).all():
             raise InputError(f"{where}: {name} needs a box periodic on all three axes, got "
                              f"{np.asarray(box).tolist()} Å")

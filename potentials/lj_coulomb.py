@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 from . import neighbors
-from .base import TermPotential, flag, number, numeric_array
+from .base import TermPotential, check_charge_count, flag, number, per_atom_values
 from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
                      row_pair_force, taper)
@@ -366,21 +366,8 @@ class LJCoulomb(PairPotential):
             raise InputError(f"{name}: method must be one of {sorted(METHODS)}, got {method!r}")
         self.method = method
         super().__init__(cutoff, skin, exclusions)
-        self.charges = np.atleast_1d(numeric_array(charges, "charges", name))
-        n = len(self.charges)
-        per_atom = {}
-        for key, value in (("sigma", sigma), ("epsilon", epsilon)):
-            a = numeric_array(value, key, name)
-            if a.ndim > 1 or (a.ndim == 1 and len(a) != n):
-                raise InputError(f"{name}: {key} must be one number or one per atom ({n}, as "
-                                 f"the charges), got shape {a.shape}")
-            per_atom[key] = np.broadcast_to(a, (n,)).copy()
+        self.charges, per_atom = per_atom_values(name, charges, sigma=sigma, epsilon=epsilon)
         self.sigma, self.epsilon = per_atom["sigma"], per_atom["epsilon"]
-        for key, arr in (("charges", self.charges), ("sigma", self.sigma),
-                         ("epsilon", self.epsilon)):
-            bad = np.flatnonzero(~np.isfinite(arr))
-            if bad.size:
-                raise InputError(f"{name}: {key}[{bad[0]}] = {arr[bad[0]]} is not finite")
         for key, arr in (("sigma", self.sigma), ("epsilon", self.epsilon)):
             bad = np.flatnonzero(arr < 0)
             if bad.size:
@@ -423,9 +410,7 @@ class LJCoulomb(PairPotential):
 
     def validate(self, particles, n_atoms, box, where):
         name = type(self).__name__
-        if len(self.charges) != n_atoms:
-            raise InputError(f"{where}: {name} has {len(self.charges)} charges for {n_atoms} "
-                             "atoms (give one per atom of the system)")
+        check_charge_count(self, n_atoms, where)
         if self.method == "nocutoff" and (np.asarray(box) > 0).any():
             raise InputError(f"{where}: {name} method 'nocutoff' is for open boundaries; the "
                              f"box is periodic ({np.asarray(box).tolist()} Å): use 'cutoff' "

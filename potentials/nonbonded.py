@@ -39,7 +39,7 @@ from ase import units
 from numba import njit
 
 from . import neighbors
-from .base import index_array, number, numeric_array, to_local
+from .base import check_charge_count, index_array, number, per_atom_values, to_local
 from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
                      row_pair_force, taper)
@@ -440,24 +440,9 @@ class NonBonded(PairPotential):
         super().__init__(cutoff, skin, np.concatenate([ex, p14]).astype(np.int64))
         self.user_exclusions = ex
         self.pairs14 = p14
-        self.charges = np.atleast_1d(numeric_array(charges, "charges", name))
-        if self.charges.ndim != 1:
-            raise InputError(f"{name}: charges must be one number per atom (1-D), got shape "
-                             f"{self.charges.shape}")
+        self.charges, per_atom = per_atom_values(name, charges, epsilon=epsilon, sigma=sigma)
         n = len(self.charges)
-        per_atom = {}
-        for key, value in (("epsilon", epsilon), ("sigma", sigma)):
-            a = numeric_array(value, key, name)
-            if a.ndim > 1 or (a.ndim == 1 and len(a) != n):
-                raise InputError(f"{name}: {key} must be one number or one per atom ({n}, as "
-                                 f"the charges), got shape {a.shape}")
-            per_atom[key] = np.broadcast_to(a, (n,)).copy()
         self.epsilon, self.sigma = per_atom["epsilon"], per_atom["sigma"]
-        for key, arr in (("charges", self.charges), ("epsilon", self.epsilon),
-                         ("sigma", self.sigma)):
-            bad = np.flatnonzero(~np.isfinite(arr))
-            if bad.size:
-                raise InputError(f"{name}: {key}[{bad[0]}] = {arr[bad[0]]} is not finite")
         if (self.epsilon < 0).any() or (self.sigma < 0).any():
             raise InputError(f"{name}: epsilon and sigma must be >= 0")
         self.alpha = number(alpha, "alpha", name)
@@ -540,9 +525,7 @@ class NonBonded(PairPotential):
                             "inside a group excluded (or 1-4)")
 
     def validate(self, particles, n_atoms, box, where):
-        if len(self.charges) != n_atoms:
-            raise InputError(f"{where}: {type(self).__name__} has {len(self.charges)} charges "
-                             f"for {n_atoms} atoms (give one per atom of the system)")
+        check_charge_count(self, n_atoms, where)
         super().validate(particles, n_atoms, box, where)
         if len(self.pairs14) and not np.isin(self.pairs14, particles).all():
             raise InputError(f"{where}: {type(self).__name__} pairs14 reference atoms outside "

@@ -171,6 +171,18 @@ def dihedral_energy(x, quads, k, n, phi0, box=(0, 0, 0)):
     return e
 
 
+def dihedral_angles(x, quads, box=(0, 0, 0)):
+    """The IUPAC dihedral angle of each quad (as :func:`dihedral_energy` measures it)."""
+    out = []
+    for i, j, kk, l in quads:
+        b1 = min_image(x[j] - x[i], box)
+        b2 = min_image(x[kk] - x[j], box)
+        b3 = min_image(x[l] - x[kk], box)
+        n1, n2 = np.cross(b1, b2), np.cross(b2, b3)
+        out.append(np.arctan2(np.linalg.norm(b2) * (b1 @ n2), n1 @ n2))
+    return np.array(out)
+
+
 def naive_avi(x, v, m, parts, t_end, rel_tol=1e-9):
     """The AVI of Lew, Marsden, Ortiz and West (2003) as a plain event loop over a heapq.
 

@@ -6,12 +6,14 @@ import pytest
 from ase import Atoms, units
 
 from avimd import InputError, Simulation, Subsystem
-from potentials import (COULOMB, REGISTRY, Dihedral, DSFCoulomb, HarmonicAngle, HarmonicBond,
-                        LennardJones, Morse, NonBonded, UniformField, neighbors)
+from potentials import (COULOMB, REGISTRY, CMAPTorsion, Dihedral, DSFCoulomb, HarmonicAngle,
+                        HarmonicBond, LennardJones, LJCoulomb, LJCoulombPairs, Morse, NonBonded,
+                        RBTorsion, UniformField, neighbors)
 from potentials.pair import I_THREADS
 
-from reference import (angle_energy, bond_energy_forces, dihedral_energy, lj_energy_forces,
-                       morse_energy_forces, nonbonded_energy, numerical_forces)
+from reference import (angle_energy, bond_energy_forces, dihedral_angles, dihedral_energy,
+                       lj_energy_forces, min_image, morse_energy_forces, nonbonded_energy,
+                       numerical_forces)
 
 BOX = np.array([12.0, 11.0, 13.0])
 
@@ -48,7 +50,26 @@ def cases():
         "NonBonded": NonBonded(CHARGES, EPS, SIG, cutoff=5.4, alpha=0.25, exclusions=EXCL,
                                pairs14=P14),
         "DSFCoulomb": DSFCoulomb(CHARGES, cutoff=5.4, alpha=0.2),
+        "RBTorsion": RBTorsion(QUADS, *RB.T),
+        "CMAPTorsion": CMAPTorsion(CMAP_TERMS, [cmap_grid(12), cmap_grid(9, 1)], [0, 1]),
+        # the Ewald real space with the LJ switch, the far part of a distance split
+        "LJCoulomb": LJCoulomb(CHARGES, SIG, EPS, method="ewald", cutoff=5.4, alpha=0.3,
+                               switch=4.6, exclusions=EXCL, split=(3.0, 4.5), part="far"),
+        "LJCoulombPairs": LJCoulombPairs(EXCL + P14, [0.1, -0.3, 0.2, 0.15], 3.0,
+                                         [0.0, 0.01, 0.0, 0.02]),
     }
+
+
+RB = np.array([[0.3, -0.2, 0.5, 0.1, -0.05, 0.02], [0.1, 0.4, -0.3, 0.2, 0.1, -0.1],
+               [-0.2, 0.1, 0.2, -0.4, 0.3, 0.05]])  # C0..C5 [eV] per quad
+CMAP_TERMS = [(0, 1, 2, 3, 1, 2, 3, 9), (4, 5, 6, 7, 5, 6, 7, 8)]
+
+
+def cmap_grid(n, shift=0):
+    """A smooth periodic map [eV] on an n x n grid (phi_i, psi_j = 2 pi i / n, 2 pi j / n)."""
+    phi = 2 * np.pi * np.arange(n) / n
+    a, b = np.meshgrid(phi, phi, indexing="ij")
+    return 0.05 * np.cos(a + shift) + 0.03 * np.sin(2 * b) + 0.02 * np.cos(a - b)
 
 
 QUADS = [(0, 1, 2, 3), (4, 5, 6, 7), (1, 2, 3, 9)]
@@ -81,6 +102,56 @@ def test_forces_are_minus_energy_gradient(name, periodic):
     fd = numerical_forces(lambda y: evaluate(pot, y, box)[0], x, h=1e-5)
     assert np.abs(f).max() > 1e-4, "the test configuration must exercise the potential"
     assert np.allclose(f, fd, rtol=1e-6, atol=1e-7 * np.abs(f).max())
+
+
+@pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
+def test_openmm_forms_match_numpy_references(periodic):
+    """RB torsions, exception pairs, OpenMM's reaction field and Ewald real space, and CMAP at
+    its grid points (where the bicubic patches interpolate the map exactly)."""
+    import math
+
+    box = BOX if periodic else np.zeros(3)
+    x = random_positions()
+    pot = cases()
+    psi = dihedral_angles(x, QUADS, box) - np.pi
+    e_rb = sum(RB[m, n] * np.cos(psi[m]) ** n for m in range(len(QUADS)) for n in range(6))
+    assert np.isclose(evaluate(pot["RBTorsion"], x, box)[0], e_rb, rtol=1e-12)
+    pairs, qq, eps = EXCL + P14, [0.1, -0.3, 0.2, 0.15], [0.0, 0.01, 0.0, 0.02]
+    e_ex = 0.0
+    for (i, j), c, e in zip(pairs, qq, eps):
+        r = np.linalg.norm(min_image(x[i] - x[j], box))
+        e_ex += COULOMB * c / r + 4 * e * ((3.0 / r) ** 12 - (3.0 / r) ** 6)
+    assert np.isclose(evaluate(pot["LJCoulombPairs"], x, box)[0], e_ex, rtol=1e-12)
+    excluded = {tuple(sorted(p)) for p in EXCL}
+    for method in ("cutoff", "ewald"):
+        direct = LJCoulomb(CHARGES, SIG, EPS, method=method, cutoff=5.4, alpha=0.3,
+                           exclusions=EXCL)
+        k_rf, c_rf = direct.reaction_field()
+        e_ref = 0.0
+        for i in range(len(x)):
+            for j in range(i + 1, len(x)):
+                r = np.linalg.norm(min_image(x[i] - x[j], box))
+                if (i, j) in excluded or r >= 5.4:
+                    continue
+                s, e = (SIG[i] + SIG[j]) / 2, np.sqrt(EPS[i] * EPS[j])
+                c = (math.erfc(0.3 * r) / r if method == "ewald" else
+                     1 / r + k_rf * r * r - c_rf)
+                e_ref += 4 * e * ((s / r) ** 12 - (s / r) ** 6) + COULOMB * CHARGES[i] * \
+                    CHARGES[j] * c
+        assert np.isclose(evaluate(direct, x, box)[0], e_ref, rtol=1e-12), method
+    # CMAP: the bicubic Hermite patches with spline derivatives are the tensor-product periodic
+    # cubic spline of the map, written here with scipy's splines one axis after the other
+    from scipy.interpolate import CubicSpline
+
+    grid = cmap_grid(12)
+    knots = 2 * np.pi * np.arange(13) / 12
+    phi = dihedral_angles(x, [(0, 1, 2, 3)], box)[0] % (2 * np.pi)
+    psi = dihedral_angles(x, [(1, 2, 3, 9)], box)[0] % (2 * np.pi)
+    closed = np.vstack([grid, grid[:1]])
+    along_phi = CubicSpline(knots, closed, bc_type="periodic")(phi)
+    e_map = CubicSpline(knots, np.append(along_phi, along_phi[0]), bc_type="periodic")(psi)
+    cmap = CMAPTorsion([(0, 1, 2, 3, 1, 2, 3, 9)], [grid], [0])
+    assert np.isclose(evaluate(cmap, x, box)[0], e_map, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
