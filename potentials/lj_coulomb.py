@@ -137,10 +137,13 @@ def _ewald_pair(ctx, params, j, r2):
     eps = ei * params[1 + j, 1]
     sig = si + params[1 + j, 2]
     inv_r2 = 1.0 / r2
-    sr2 = sig * sig * inv_r2
-    sr6 = sr2 * sr2 * sr2
-    e_lj = 4.0 * eps * (sr6 * sr6 - sr6)
-    f_lj = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) * inv_r2
+    e_lj = 0.0
+    f_lj = 0.0
+    if ei != 0.0:  # the same for the whole row (its atom): water's H rows skip LJ
+        sr2 = sig * sig * inv_r2
+        sr6 = sr2 * sr2 * sr2
+        e_lj = 4.0 * eps * (sr6 * sr6 - sr6)
+        f_lj = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) * inv_r2
     if r_s > 0.0 and r2 > r_s * r_s:
         r = math.sqrt(r2)
         x = (r - r_s) / (r_c - r_s)
