@@ -89,3 +89,13 @@ def test_polhodes_stay_on_the_sphere(tmp_path):
     assert len(casimir) == 2 and max(casimir) < 1e-12
     assert 1e-5 < energies[0] < 1e-2 and energies[1] < 1e-12  # NO_SQUISH bounded, MV exact
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_openmm_forcefield_example_equals_openmm_and_runs():
+    import pytest
+
+    pytest.importorskip("openmm", reason="openmm is not installed")
+    out = run("openmm_forcefield.py", "--fs", "4")
+    assert value(r"relative difference (\S+)\)", out) < 1e-10
+    assert "NonbondedForce.reciprocal       4 fs" in out
+    assert "'NonbondedForce.direct': 3, 'NonbondedForce.reciprocal': 2" in out
