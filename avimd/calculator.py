@@ -14,7 +14,8 @@ class PotentialCalculator(Calculator):
     Parameters
     ----------
     potentials : potentials.Potential or Subsystem, or a list of them
-        Compiled potentials (for subsystems, their particles are used and steps ignored).
+        Compiled potentials, or PME (:class:`potentials.EwaldSum`, evaluated in Python); for
+        subsystems, their particles are used and steps ignored.
 
     Examples
     --------
@@ -36,8 +37,9 @@ class PotentialCalculator(Calculator):
         for item in items:
             pot, part = (item.potential, item.particles) if isinstance(item, Subsystem) \
                 else (item, None)
-            if getattr(pot, "kernel", None) is None:
-                raise InputError(f"PotentialCalculator: {pot!r} has no compiled kernel")
+            if getattr(pot, "kernel", None) is None and not hasattr(pot, "energy_forces"):
+                raise InputError(f"PotentialCalculator: {pot!r} has no compiled kernel (an "
+                                 "ASE calculator is used directly, not through this one)")
             self.terms.append((pot, part))
 
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):

@@ -59,16 +59,20 @@ def _splines(frac, order, theta, dtheta):
 def _grid_points(x, box, ngrid, order, base, theta, dtheta):
     """Per atom and axis: the order grid points it spreads to, wrapped (base[i, d, a] =
     (floor(u) + a) mod n_d: no modulo in the spreading and gathering loops), and their weights
-    and derivatives (theta, dtheta), from the fractional coordinate wrapped into [0, 1)."""
+    and derivatives (theta, dtheta), from the fractional coordinate wrapped into [0, 1).
+    Returns the first atom with a non-finite coordinate, or -1."""
     n = x.shape[0]
     for i in range(n):
         for d in range(3):
             s = x[i, d] / box[d]
+            if not math.isfinite(s):
+                return i  # a blown-up position: no grid point (int(nan) would index anywhere)
             t = (s - math.floor(s)) * ngrid[d]
-            ti = int(t)
+            ti = min(int(t), ngrid[d] - 1)  # t = n_d exactly when s - floor(s) rounds to 1
             for a in range(order):
                 base[i, d, a] = (ti + a) % ngrid[d]
             _splines(t - ti, order, theta[i, d], dtheta[i, d])
+    return -1
 
 
 @njit(cache=True)
@@ -363,6 +367,10 @@ class EwaldSum(Potential):
         x = np.ascontiguousarray(x, dtype=np.float64)
         box = np.ascontiguousarray(box, dtype=np.float64)
         forces = np.zeros_like(x)
+        bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
+        if bad.size:
+            raise FloatingPointError(f"{type(self).__name__}: particle {int(bad[0])} (local) has "
+                                     f"a non-finite position {x[bad[0]].tolist()}")
         if self.method == "pme":
             _grid_points(x, box, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"])
             _spread(t["q"], t["ngrid"], self.order, t["base"], t["theta"], t["grid"])

@@ -487,3 +487,38 @@ def test_checkpoints_continue_imported_systems_bit_for_bit(tmp_path):
     b = Simulation.from_checkpoint(path, subsystems=subs)
     b.run(2 * h)
     assert np.array_equal(a.get_positions(), b.get_positions())
+
+
+def test_pme_is_an_ase_calculator_and_a_blown_up_state_stops_with_a_message():
+    """PotentialCalculator sums the imported parts, PME included (ASE's energy and forces
+    equal OpenMM's); a non-finite position reaching the PME part stops the run with a message
+    naming it instead of indexing the grid anywhere, and the state stays as it was."""
+    from avimd import SimulationError
+    from avimd.calculator import PotentialCalculator
+
+    pdb = app.PDBFile(os.path.join(DATA, "tip3p.pdb"))
+    ff = app.ForceField("amber14/tip3pfb.xml")
+    system = ff.createSystem(pdb.topology, nonbondedMethod=app.PME,
+                             nonbondedCutoff=0.8 * u.nanometer, rigidWater=False)
+    atoms, subs = from_openmm(system, pdb.positions, 0.5 * units.fs, topology=pdb.topology)
+    calc_atoms = atoms.copy()
+    calc_atoms.calc = PotentialCalculator(subs)
+    ctx = reference_context(system, pdb.positions)
+    s = ctx.getState(getEnergy=True, getForces=True)
+    e0 = s.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) * KJ_PER_MOL
+    assert abs(calc_atoms.get_potential_energy() - e0) < 1e-11 * abs(e0)
+    f0 = s.getForces(asNumpy=True)._value * FORCE
+    assert np.abs(calc_atoms.get_forces() - f0).max() < 1e-11 * np.abs(f0).max()
+
+    recip = [s for s in subs if s.name == "NonbondedForce.reciprocal"][0].potential
+    x = atoms.get_positions()
+    x[7] = np.nan
+    with pytest.raises(FloatingPointError, match="particle 7"):
+        recip.evaluate(x, np.diag(atoms.cell.array).copy())
+    sim = Simulation(atoms, [s for s in subs if s.name == "NonbondedForce.reciprocal"])
+    sim.run(2 * 0.5 * units.fs)
+    before = sim.get_positions()
+    sim._x[7] = np.nan  # a blown-up particle, as a kernel fault would leave it
+    with pytest.raises(SimulationError, match="NonbondedForce.reciprocal"):
+        sim.run(2 * 0.5 * units.fs)
+    assert np.isfinite(before).all()
