@@ -458,8 +458,6 @@ def test_checkpoints_continue_imported_systems_bit_for_bit(tmp_path):
     """The compiled parts (bonds, angles, torsions, CMAP, LJCoulomb, exceptions) are rebuilt
     from a checkpoint's data; the PME part (Python, scipy's FFT) is passed back with the
     subsystems. Both continue exactly as the uninterrupted run."""
-    from ase.constraints import FixBondLengths  # noqa: F401  (the constraints ride on atoms)
-
     system, top, pos = villin(app.NoCutoff, solvent=False, forcefield=("amber19-all.xml",))
     h = 0.5 * units.fs
     atoms, subs = from_openmm(system, pos, h, topology=top)
