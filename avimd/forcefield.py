@@ -217,7 +217,7 @@ def _nonbonded(force, n, box, skin, notes, direct_split=None):
     ke = OPENMM_COULOMB * KJ_PER_MOL * NM
     cutoff = _value(force.getCutoffDistance(), "nanometer") * NM
     switch = _value(force.getSwitchingDistance(), "nanometer") * NM \
-        if force.getUseSwitchingFunction() else None
+        if force.getUseSwitchingFunction() and method != nbf.NoCutoff else None  # (ignored)
     periodic = method in (nbf.CutoffPeriodic, nbf.Ewald, nbf.PME)
     if periodic and box is None:
         raise InputError(f"from_openmm: NonbondedForce method {label} needs a periodic box "
@@ -395,7 +395,7 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
                              "the system or replace it")
         if name == "CMMotionRemover":
             notes.append(f"force #{f_index} CMMotionRemover dropped: the AVI conserves the "
-                         "total momentum itself")
+                         "total momentum itself (PME to its interpolation error)")
             continue
         seen[name] = seen.get(name, 0) + 1
         label = name if seen[name] == 1 else f"{name}#{seen[name]}"
