@@ -36,7 +36,8 @@ from . import neighbors
 from .base import TermPotential, check_charge_count, flag, number, per_atom_values
 from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
-                     row_pair_force, taper)
+                     row_pair_force)
+from .nonbonded import COULOMB, PART_ALL, PART_FAR, PART_NEAR, _switched
 from .pair import PairPotential
 from .pair_loop import pair_rows
 
@@ -157,7 +158,7 @@ def _ewald_pair(ctx, params, j, r2):
     erfc_r = gauss * erfcx_r
     e = e_lj + qq * erfc_r * inv_r
     fr = f_lj + qq * (erfc_r * inv_r + _TWO_OVER_SQRT_PI * alpha * gauss) * inv_r2
-    e, fr = _split(part, r2, e, fr, r_in, r_out)
+    e, fr = _switched(part, r2, e, fr, r_in, r_out, 0.0, 0.0)
     inside = r2 < rc2
     return (e if inside else 0.0), (fr if inside else 0.0)
 
@@ -180,29 +181,13 @@ def _pair(ctx, params, j, r2):
     if r2 < rc2:
         e, fr = _lj_coulomb(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
                             si + params[1 + j, 2], method, alpha, k_rf, c_rf, r_s, r_c)
-        return _split(part, r2, e, fr, r_in, r_out)
+        return _switched(part, r2, e, fr, r_in, r_out, 0.0, 0.0)
     return 0.0, 0.0
 
 
-PART_ALL = 0
-PART_NEAR = 1
-PART_FAR = 2
+#: The parts of a distance split, numbered as :mod:`potentials.nonbonded`'s (whose switch
+#: weighting, ``_switched``, serves both).
 PARTS = {"all": PART_ALL, "near": PART_NEAR, "far": PART_FAR}
-
-
-@njit(cache=True, inline="always")
-def _split(part, r2, e, fr, r_in, r_out):
-    """(w e, -d(w U)/dr / r) of a pair in its part of the distance split: w = S(r) for the
-    near part, 1 - S(r) for the far part, S the C2 switch from 1 at r_in to 0 at r_out
-    (potentials.kernel.taper); the whole pair for part "all"."""
-    if part == PART_ALL:
-        return e, fr
-    r = math.sqrt(r2)
-    w, dw_over_r = taper(min(max(r, r_in), r_out), r_in, 1.0 / (r_out - r_in))
-    if part == PART_FAR:
-        w = 1.0 - w
-        dw_over_r = -dw_over_r
-    return w * e, w * fr - e * dw_over_r
 
 
 @njit(cache=True, inline="always")
@@ -375,8 +360,6 @@ class LJCoulomb(PairPotential):
             bad = np.flatnonzero(arr < 0)
             if bad.size:
                 raise InputError(f"{name}: {key}[{bad[0]}] = {arr[bad[0]]:g} must be >= 0")
-        from .nonbonded import COULOMB
-
         self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb", name,
                                                               positive=True)
         self.alpha = number(alpha, "alpha", name, minimum=0.0, unit="1/Å")
@@ -500,8 +483,6 @@ class LJCoulombPairs(TermPotential):
     ranges = {"sigma": dict(minimum=0.0, unit="Å"), "epsilon": dict(minimum=0.0, unit="eV")}
 
     def __init__(self, pairs, charge_products, sigma, epsilon, coulomb=None):
-        from .nonbonded import COULOMB
-
         self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb",
                                                               "LJCoulombPairs", positive=True)
         super().__init__(pairs, charge_products=charge_products, sigma=sigma, epsilon=epsilon)
