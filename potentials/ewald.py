@@ -343,7 +343,7 @@ class EwaldSum(Potential):
         box = tuple(float(b) for b in box)
         if t.get("box") == box:
             return t["influence"]
-        nx, ny, nz = self.grid
+        nz = self.grid[2]
         m = [np.fft.fftfreq(g, 1.0 / g) for g in self.grid]  # 0, 1, ..., -1
         mx = m[0][:, None, None] / box[0]
         my = m[1][None, :, None] / box[1]
