@@ -5,7 +5,8 @@ amber14-all + amber14/tip3pfb, flexible water, PME with a 0.9 nm cutoff and
 ewaldErrorTolerance 5e-4 (alpha and grid by OpenMM's rule, the same in both codes), velocity
 Verlet at 0.5 fs. Prints the time per step of avimd (every part on one step) and of OpenMM's
 CPU platform (``VerletIntegrator``, mixed single precision with hand-written SIMD; one thread),
-their ratio, and avimd's split between bonded, direct (LJ + erfc Coulomb over the Verlet list,
+their ratio, OpenMM's Reference platform (double precision) for scale, and avimd's split
+between bonded, direct (LJ + erfc Coulomb over the Verlet list,
 with the exceptions) and reciprocal (PME) parts, each timed by five evaluations of its own at
 the final state (list kept: no rebuild in them; the step's time includes the rebuilds).
 
@@ -62,6 +63,17 @@ def openmm_step_seconds():
     return (time.perf_counter() - t0) / args.steps
 
 
+def reference_step_seconds(steps=2):
+    """OpenMM's Reference platform (double precision, no SIMD) for scale: a few steps."""
+    integrator = openmm.VerletIntegrator(H * u.femtoseconds)
+    ctx = openmm.Context(system, integrator, openmm.Platform.getPlatformByName("Reference"))
+    ctx.setPositions(pdb.positions)
+    integrator.step(1)
+    t0 = time.perf_counter()
+    integrator.step(steps)
+    return (time.perf_counter() - t0) / steps
+
+
 def avimd_step_seconds():
     atoms, subs = from_openmm(system, pdb.positions, H * units.fs, topology=pdb.topology)
     rng = np.random.default_rng(1)
@@ -108,6 +120,9 @@ for r in range(args.repeats):
           f"ms/step, ratio {t_avi / t_omm:.2f}; avimd parts (ms an evaluation): bonded "
           f"{bonded * 1e3:.1f}, direct {direct * 1e3:.1f}, reciprocal {recip * 1e3:.1f}",
           flush=True)
+t_ref = reference_step_seconds()
+print(f"OpenMM Reference (double precision) {t_ref * 1e3:.0f} ms/step: avimd takes "
+      f"{np.median([a for a, _ in rows]) / t_ref:.2f} of its time")
 ratios = [a / b for a, b in rows]
 print(f"ratio avimd / OpenMM CPU over {len(rows)} runs: {min(ratios):.2f}-{max(ratios):.2f} "
       f"(median {np.median(ratios):.2f})")
