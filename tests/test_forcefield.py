@@ -323,11 +323,9 @@ def test_from_openmm_files_and_the_step_dict():
                                      "HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5},
                                     nonbonded="PME", cutoff_nm=0.8)
     steps = {s.name: s.dt for s in subs}
+    # water's exceptions are pure exclusions (no 1-4 pairs): no exceptions subsystem
     assert steps == {"HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5,
-                     "NonbondedForce.direct": 1.0, "NonbondedForce.exceptions": 1.0,
-                     "NonbondedForce.reciprocal": 2.0} or steps == {
-        "HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5, "NonbondedForce.direct": 1.0,
-        "NonbondedForce.reciprocal": 2.0}
+                     "NonbondedForce.direct": 1.0, "NonbondedForce.reciprocal": 2.0}
     with pytest.raises(InputError, match="gives no step for 'HarmonicAngleForce'"):
         from_openmm_files(pdb, ["amber14/tip3pfb.xml"], {"HarmonicBondForce": 0.5,
                                                           "NonbondedForce": 1.0})
