@@ -455,7 +455,9 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
         prefetch(pk.par_ptr, k_after)
         prefetch(wk.span, 4 * k_after)
         _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k_next)
-        # the event: 1. drift, 2. force (or velocity update), 3. kick
+        # the event: 1. drift, 2. force (or velocity update), 3. kick. The same body as
+        # run_events_plain's, written out on purpose: one @njit(inline="always") helper for
+        # both cost 78-80 against 68 ns an event (benchmarks/events.py --bonds 3000, 2026-12-15)
         status, bad = DONE, -1
         if cl is not None:  # (a None cl prunes the clusters' code at compile time)
             status, bad = drift_clusters(cl, pk, k, t, x, v, t_last, inv_m, max_dx2)
