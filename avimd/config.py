@@ -118,6 +118,7 @@ class Config:
         self.source = source
         self.base = Path(base)
         self.data = data
+        self._openmm_subsystems = []  # made by build_atoms from [system] openmm
         self._check_keys()
 
     @classmethod
@@ -402,7 +403,7 @@ class Config:
         from .build import SPLIT_BY, split_parts, water_subsystems
         from .subsystems import Subsystem
 
-        subs = list(getattr(self, "_openmm_subsystems", []))
+        subs = list(self._openmm_subsystems)
         self.constraints = []  # of a rigid water model; the simulation takes them
         if "water" in self.data:
             w = self.data["water"]

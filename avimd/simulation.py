@@ -536,8 +536,8 @@ class Simulation:
             energy, forces = pot.python_energy_forces(np.array(positions), part, self)
         except Exception as err:
             raise SimulationError(f"{where(self.names[k], k)}: Python potential failed at "
-                                  f"t = {self._next_t[k] / units.fs:.6g} fs: {err}", time=float(self._next_t[k]),
-                                  subsystem=self.names[k]) from err
+                                  f"t = {self._next_t[k] / units.fs:.6g} fs: {err}",
+                                  time=float(self._next_t[k]), subsystem=self.names[k]) from err
         forces = np.asarray(forces, dtype=np.float64)
         if forces.shape != (len(part), 3):
             raise SimulationError(f"{where(self.names[k], k)}: Python potential returned forces "
