@@ -9,7 +9,14 @@ from .system import box_lengths
 
 
 class PotentialCalculator(Calculator):
-    """Sum of avimd potentials as an ASE calculator (energy, forces, per-potential energies).
+    """Sum of avimd potentials as an ASE calculator (energy, forces, stress, per-potential
+    energies).
+
+    The stress [eV/Å³, ASE's Voigt order xx, yy, zz, yz, xz, xy] is -W / V from each
+    potential's virial W (:mod:`potentials.virial`) in a cell periodic on all three axes, so
+    ASE's cell filters relax boxes with it; the ideal-gas part is ASE's to add
+    (``atoms.get_stress(include_ideal_gas=True)``). Asking for it raises an error naming a
+    potential that has no virial (an external field, a user's kernel).
 
     Parameters
     ----------
@@ -28,7 +35,8 @@ class PotentialCalculator(Calculator):
     True
     """
 
-    implemented_properties = ["energy", "free_energy", "forces", "energies_by_potential"]
+    implemented_properties = ["energy", "free_energy", "forces", "stress",
+                              "energies_by_potential"]
 
     def __init__(self, potentials, **kwargs):
         super().__init__(**kwargs)
@@ -46,14 +54,26 @@ class PotentialCalculator(Calculator):
         super().calculate(atoms, properties, system_changes)
         box = box_lengths(self.atoms.cell.array, self.atoms.pbc)
         x = self.atoms.get_positions()
-        energy, forces, parts = 0.0, np.zeros_like(x), []
+        want_stress = "stress" in properties
+        if want_stress and not (box > 0).all():
+            raise InputError("PotentialCalculator: the stress needs a cell periodic on all "
+                             f"three axes (pbc = {np.asarray(self.atoms.pbc).tolist()})")
+        energy, forces, parts, virial = 0.0, np.zeros_like(x), [], np.zeros((3, 3))
         for pot, part in self.terms:
             where = f"PotentialCalculator term {type(pot).__name__}"
             p = pot.default_particles(len(x)) if part is None else part
             pot.validate(np.asarray(p, dtype=np.int64), len(x), box, where)
-            e, f = pot.evaluate(x, box, p)
+            if want_stress:
+                e, f, w = pot.evaluate_virial(x, box, p)
+                virial += w
+            else:
+                e, f = pot.evaluate(x, box, p)
             energy += e
             forces += f
             parts.append(e)
         self.results = {"energy": energy, "free_energy": energy, "forces": forces,
                         "energies_by_potential": np.array(parts)}
+        if want_stress:
+            sigma = -virial / float(np.prod(box))
+            self.results["stress"] = np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2],
+                                               sigma[1, 2], sigma[0, 2], sigma[0, 1]])

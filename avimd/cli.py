@@ -52,6 +52,12 @@ def _cmd_run(args):
         print(f"temperature: mean {temps.mean():.4g} K, last {temps[-1]:.4g} K (2 KE / "
               f"(k_B dof), dof = {sim.degrees_of_freedom}, at the {len(temps)} sampled "
               "times)")
+    if len(series.get("pressure", ())):
+        p = series["pressure"]
+        molecular = " (molecular: constrained clusters at their centres of mass)" \
+            if sim.molecular_pressure else ""
+        print(f"pressure: mean {p.mean():.4g} bar, last {p[-1]:.4g} bar{molecular}, at the "
+              f"{len(p)} sampled times")
     rows = conservation_table(t, series, periodic=bool(sim.box.any()),
                               broken=sim.not_conserved)
     print(_TABLE_HEADER)

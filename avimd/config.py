@@ -81,7 +81,7 @@ import numpy as np
 from .errors import InputError
 from .io.paths import check_distinct
 
-from .units import FS, PS, whole_multiple
+from .units import BAR, FS, PS, whole_multiple
 
 SCHEMA = {
     "system": {"builder", "options", "structure", "topology", "guess_bonds", "format", "types",
@@ -759,6 +759,10 @@ class Config:
         series = {"linear_momentum": [], "angular_momentum": [], "total_energy": [],
                   "momentum_scale": [], "angular_momentum_scale": [], "kinetic_energy": []}
         times = []
+        # the pressure [bar] where it is defined (a periodic box, a virial from every potential)
+        with_pressure = sim.pressure_unavailable() is None
+        if with_pressure:
+            series["pressure"] = []
 
         def sample():
             from .diagnostics import momentum_scales
@@ -769,6 +773,8 @@ class Config:
             series["angular_momentum"].append(sim.angular_momentum() * ps)
             series["total_energy"].append(sim.total_energy())
             series["kinetic_energy"].append(sim.kinetic_energy())
+            if with_pressure:
+                series["pressure"].append(sim.pressure() / BAR)
             p_scale, l_scale = momentum_scales(sim.get_positions(), sim.masses,
                                               sim.state.velocities)
             series["momentum_scale"].append(p_scale * ps)

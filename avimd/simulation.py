@@ -72,6 +72,16 @@ def _list(indices, most=8):
     return "[" + ", ".join(map(str, idx[:most])) + f", ... ({len(idx)} in all)]"
 
 
+def _has_virial(pot):
+    """Whether potential ``pot`` gives a virial (:mod:`potentials.virial`)."""
+    mode = getattr(pot, "virial_kind", None)
+    if mode == "kernel":
+        from potentials.virial import virial_function
+
+        return virial_function(pot) is not None
+    return mode is not None
+
+
 class Simulation:
     """Asynchronous variational integration of an :class:`ase.Atoms` under several subsystems.
 
@@ -775,6 +785,87 @@ class Simulation:
         part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
         dof = 3 * int((self._inv_m[part] > 0).sum())
         return math.nan if ke is None or dof == 0 else 2.0 * ke / (dof * units.kB)
+
+    def pressure_unavailable(self):
+        """Why :meth:`pressure` cannot be computed here (a sentence), or None when it can: it
+        needs a box periodic on all three axes and a virial from every potential."""
+        if not (self.box > 0).all():
+            return "the box is not periodic on all three axes"
+        for k, sub in enumerate(self.subsystems):
+            pot = sub.potential
+            if pot.action == "kick" and not _has_virial(pot):
+                reason = pot.no_virial_reason or "it has no virial"
+                return f"{where(self.names[k], k)} ({type(pot).__name__}) has no virial: {reason}"
+        return None
+
+    def virial(self):
+        """(3, 3) virial W [eV] of all the potentials at ``time``, the sum over subsystems of
+        -dV/d(strain) (:mod:`potentials.virial`), on fresh workspaces (the run is left
+        untouched). Forcings (thermostats, friction) have none."""
+        return self._virial()[0]
+
+    def _virial(self):
+        why = self.pressure_unavailable()
+        if why is not None:
+            raise InputError(f"virial: {why}")
+        xr = self._state()[0]
+        pk = self._packed
+        w, forces = np.zeros((3, 3)), np.zeros_like(xr)
+        for k, sub in enumerate(self.subsystems):
+            pot = sub.potential
+            if pot.action != "kick":
+                continue
+            part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
+            try:
+                if hasattr(pot, "python_virial"):
+                    f, wk = pot.python_virial(np.array(xr[part]), part, self)
+                    forces[part] += f
+                else:
+                    _, f, wk = pot.evaluate_virial(xr, self.box, part)
+                    forces += f
+            except InputError:
+                raise
+            except Exception as err:
+                raise SimulationError(f"{where(self.names[k], k)}: its virial failed at "
+                                      f"t = {self._time / units.fs:.6g} fs: "
+                                      f"{type(err).__name__}: {err}", time=self._time,
+                                      subsystem=self.names[k]) from err
+            w += wk
+        return w, forces
+
+    @property
+    def molecular_pressure(self):
+        """True when :meth:`pressure` is the molecular one (there are constrained clusters)."""
+        return bool(self._clusters.kind.size)
+
+    def pressure(self, tensor=False):
+        """Pressure [eV/Å³; divide by ``ase.units.bar`` for bar] at ``time``:
+        P = (2 K + tr W) / (3 V) from the synchronized velocities' kinetic energy K, the
+        :meth:`virial` W and the box volume V; with ``tensor``, the (3, 3)
+        (sum m v v^T + W) / V.
+
+        With constraints or rigid bodies this is the molecular pressure: each constrained
+        cluster counts as one particle at its centre of mass (its kinetic energy that of the
+        centre, its virial less sum (x_i - R) F_i over its atoms), so the constraint forces,
+        internal to the clusters, drop out. Its average equals the atomic pressure's (Ciccotti
+        and Ryckaert 1986); instantaneous values differ."""
+        w, forces = self._virial()
+        xr, vr = self._state()[:2]
+        m = self.masses
+        kin = np.einsum("a,ap,aq->pq", m, vr, vr)
+        cl = self._clusters
+        for c in range(len(cl.kind)):
+            atoms = cl.atoms[cl.atom_ptr[c]:cl.atom_ptr[c + 1]]
+            mc = m[atoms]
+            u = xr[atoms] - xr[atoms[0]]
+            minimum_images(u, self.box)
+            r = mc @ u / mc.sum()
+            vc = mc @ vr[atoms] / mc.sum()
+            kin -= np.einsum("a,ap,aq->pq", mc, vr[atoms], vr[atoms])
+            kin += mc.sum() * np.outer(vc, vc)
+            w -= (u - r).T @ forces[atoms]
+        p = (kin + w) / float(np.prod(self.box))
+        return p if tensor else float(np.trace(p)) / 3.0
 
     def total_energy(self):
         """Kinetic plus potential energy [eV] at ``time``."""

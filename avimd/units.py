@@ -12,6 +12,7 @@ PS = 1000.0 * units.fs  #: one picosecond in ASE time units
 NS = 1e6 * units.fs  #: one nanosecond in ASE time units
 FS_PER_PS = 1000.0
 KJ_PER_MOL = units.kJ / units.mol  #: one kJ/mol in eV
+BAR = units.bar  #: one bar in eV/Å³ (pressures are reported in bar, as LAMMPS metal and OpenMM)
 
 #: Relative tolerance under which two times (or a time and a whole number of steps or
 #: intervals) count as equal: of the smallest step for event times (an event within it of the

@@ -51,5 +51,22 @@ class ASECalculator(Potential):
             self._atoms.set_positions(positions)
         return self._atoms.get_potential_energy(), self._atoms.get_forces()
 
+    @property
+    def virial_kind(self):
+        """"calculator" when the calculator computes the stress (its virial is -stress V),
+        else None (:mod:`potentials.virial`)."""
+        return "calculator" if "stress" in getattr(self.calc, "implemented_properties",
+                                                   ()) else None
+
+    @property
+    def no_virial_reason(self):
+        return f"the ASE calculator {type(self.calc).__name__} does not compute the stress"
+
+    def python_virial(self, positions, particles, sim):
+        """(forces, virial W = -stress x volume [eV]) of the calculator on ``positions``."""
+        _, forces = self.python_energy_forces(positions, particles, sim)
+        stress = self._atoms.get_stress(voigt=False)
+        return forces, -stress * self._atoms.get_volume()
+
     def parameters(self):
         return {"calc": type(self.calc).__name__}

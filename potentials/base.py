@@ -50,6 +50,11 @@ class Potential:
     action = "kick"
     translation_invariant = True
     rotation_invariant = True
+    #: how the virial (stress) is computed: "kernel" (the registry's virial beside the kernel),
+    #: "terms" (each term alone) or None (none: :attr:`no_virial_reason` says why);
+    #: :mod:`potentials.virial`
+    virial_kind = "kernel"
+    no_virial_reason = ""
 
     def default_particles(self, n_atoms):
         """Global particle indices used when the subsystem names none (all atoms)."""
@@ -88,6 +93,14 @@ class Potential:
         forces = np.zeros_like(x)
         forces[p] = fl
         return float(energy), forces
+
+    def evaluate_virial(self, positions, box, particles=None):
+        """:meth:`evaluate` with the virial: ``(energy [eV], forces [eV/Å], W [eV])``, W the
+        3x3 tensor -dV/d(strain) (:mod:`potentials.virial`; ASE's stress is -W / volume).
+        Fresh workspaces, as :meth:`evaluate`."""
+        from .virial import evaluate_virial
+
+        return evaluate_virial(self, positions, box, particles)
 
     def workspace_key(self):
         """An object shared by potentials that read one workspace (a neighbour list split into
@@ -267,6 +280,9 @@ class TermPotential(Potential):
 
     arity = 0
     terms_name = "terms"  # the constructor argument holding the terms (for checkpoints)
+    virial_kind = "terms"
+    #: params row t is term t's (CMAP's rows are patches, which its terms index)
+    per_term_params = True
 
     #: per parameter name: the keyword arguments of :func:`per_term` (its allowed range)
     ranges = {}
@@ -367,6 +383,10 @@ class CustomPotential(Potential):
     ...     return energy
     >>> pot = CustomPotential(trap, params=[[0.5]], translation_invariant=False)
     """
+
+    virial_kind = None
+    no_virial_reason = ("a user's kernel does not say what its terms are; evaluate the "
+                        "virial in the kernel's own terms or leave the stress out")
 
     def __init__(self, kernel, params=None, terms=None, iwork_size=1, fwork_size=0,
                  translation_invariant=True, rotation_invariant=True, name=None, check=None):

@@ -362,6 +362,7 @@ class CMAPTorsion(TermPotential):
 
     arity = 8
     terms_name = "terms"
+    per_term_params = False
 
     def __init__(self, terms, maps, map_index):
         t = np.asarray(terms)

@@ -124,8 +124,9 @@ def _gather(q, box, ngrid, order, base, theta, dtheta, phi, forces):
 
 
 @njit(cache=True)
-def _excluded_pairs(x, box, pairs, qq, alpha, forces):
-    """E_excl / k_e over the excluded pairs (qq = q_i q_j), adding its forces (over k_e)."""
+def _excluded_pairs(x, box, pairs, qq, alpha, forces, w):
+    """E_excl / k_e over the excluded pairs (qq = q_i q_j), adding its forces and its virial
+    into ``w`` (both over k_e)."""
     energy = 0.0
     c = 2.0 * alpha / _SQRT_PI
     for m in range(pairs.shape[0]):
@@ -146,13 +147,16 @@ def _excluded_pairs(x, box, pairs, qq, alpha, forces):
         for a in range(3):
             forces[i, a] += fr * d[a]
             forces[j, a] -= fr * d[a]
+            for b in range(3):
+                w[a, b] += fr * d[a] * d[b]
     return energy
 
 
 @njit(cache=True)
-def _ewald_kspace(x, box, q, alpha, kmax, forces):
+def _ewald_kspace(x, box, q, alpha, kmax, forces, w):
     """E_recip / k_e of the Ewald sum over the k = 2 pi (n_x / L_x, ...) with |n_d| < kmax_d,
-    n != 0 (half the space, doubled), adding its forces (over k_e)."""
+    n != 0 (half the space, doubled), adding its forces and its virial into ``w`` (over k_e):
+    each k's energy E_k times delta_ab - 2 (1 / k^2 + 1 / (4 alpha^2)) k_a k_b."""
     n = x.shape[0]
     kx_n, ky_n, kz_n = kmax[0], kmax[1], kmax[2]
     ex = np.empty((n, kx_n), np.complex128)
@@ -183,7 +187,14 @@ def _ewald_kspace(x, box, q, alpha, kmax, forces):
                 for i in range(n):
                     phase[i] = ex[i, a] * ey[i, b + ky_n - 1] * ez[i, c + kz_n - 1]
                     s += q[i] * phase[i]
-                energy += 0.5 * ak * (s.real * s.real + s.imag * s.imag)
+                e_k = 0.5 * ak * (s.real * s.real + s.imag * s.imag)
+                energy += e_k
+                c = 2.0 * (1.0 / k2 + 0.25 / (alpha * alpha))
+                kv = (kx, ky, kz)
+                for p in range(3):
+                    w[p, p] += e_k
+                    for r in range(3):
+                        w[p, r] -= e_k * c * kv[p] * kv[r]
                 for i in range(n):
                     im = (phase[i] * s.conjugate()).imag
                     g = ak * q[i] * im
@@ -265,6 +276,7 @@ class EwaldSum(Potential):
     """
 
     kernel = None  # evaluated in Python per event (scipy's FFT), see the module docstring
+    virial_kind = "own"  # EwaldSum.evaluate_virial (potentials.virial)
     rotation_invariant = False  # periodic
 
     def __init__(self, charges, alpha, method="pme", grid=None, kmax=None, order=5,
@@ -358,15 +370,43 @@ class EwaldSum(Potential):
         t["box"], t["influence"] = box, g
         return g
 
-    def energy_forces(self, x, box, particles):
+    def _pme_virial(self, box, spectrum):
+        """The reciprocal-space virial (over k_e) from the charge grid's spectrum
+        (``rfftn`` of the grid): sum over m of E_m [delta_ab - 2 (1 / m^2 + pi^2 / alpha^2)
+        m_a m_b], E_m = g(m) |F(m)|^2 / 2 on the whole grid (Essmann et al. 1995, eq. 2.52;
+        the moduli B(m) do not depend on the box)."""
+        t = self._cache[1]
+        g = self._influence(box, t)
+        nz = self.grid[2]
+        weight = np.full(nz // 2 + 1, 2.0)
+        weight[0] = 1.0
+        if nz % 2 == 0:
+            weight[-1] = 1.0
+        e_m = 0.5 * g * weight[None, None, :] * (spectrum.real ** 2 + spectrum.imag ** 2)
+        m = [np.fft.fftfreq(n, 1.0 / n) for n in self.grid]
+        mv = [m[0][:, None, None] / box[0], m[1][None, :, None] / box[1],
+              np.arange(nz // 2 + 1)[None, None, :] / box[2]]
+        m2 = mv[0] ** 2 + mv[1] ** 2 + mv[2] ** 2
+        m2[0, 0, 0] = 1.0  # E_m = 0 there
+        c = 2.0 * (1.0 / m2 + np.pi ** 2 / self.alpha ** 2) * e_m
+        w = np.eye(3) * e_m.sum()
+        for a in range(3):
+            for b in range(a, 3):
+                w[a, b] -= float(np.sum(c * mv[a] * mv[b]))
+                w[b, a] = w[a, b]
+        return w
+
+    def energy_forces(self, x, box, particles, virial=None):
         """Energy [eV] and (n, 3) forces [eV/Å] on the positions ``x`` [Å] of ``particles``
-        in the orthorhombic box of lengths ``box`` [Å]."""
+        in the orthorhombic box of lengths ``box`` [Å]; with ``virial`` (a 3x3 array), its
+        virial [eV] is added there (:mod:`potentials.virial`)."""
         import scipy.fft
 
         t = self._setup(np.ascontiguousarray(particles, dtype=np.int64))
         x = np.ascontiguousarray(x, dtype=np.float64)
         box = np.ascontiguousarray(box, dtype=np.float64)
         forces = np.zeros_like(x)
+        w = np.zeros((3, 3))
         bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
         if bad.size:
             raise FloatingPointError(f"{type(self).__name__}: particle {int(bad[0])} (local) has "
@@ -375,18 +415,24 @@ class EwaldSum(Potential):
             _grid_points(x, box, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"])
             _spread(t["q"], t["ngrid"], self.order, t["base"], t["theta"], t["grid"])
             g = self._influence(box, t)
-            phi = scipy.fft.irfftn(g * scipy.fft.rfftn(t["grid"]), s=t["grid"].shape)
+            spectrum = scipy.fft.rfftn(t["grid"])
+            if virial is not None:
+                w += self._pme_virial(box, spectrum)
+            phi = scipy.fft.irfftn(g * spectrum, s=t["grid"].shape)
             phi *= phi.size
             energy = 0.5 * float(np.sum(t["grid"] * phi))
             _gather(t["q"], box, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"],
                     phi, forces)
         else:
             energy = _ewald_kspace(x, box, t["q"], self.alpha, np.array(self.kmax, np.int64),
-                                   forces)
-        energy += _excluded_pairs(x, box, t["pairs"], t["qq"], self.alpha, forces)
+                                   forces, w)
+        energy += _excluded_pairs(x, box, t["pairs"], t["qq"], self.alpha, forces, w)
         energy -= self.alpha / _SQRT_PI * t["q2"]
-        energy -= math.pi * t["total"] ** 2 / (2.0 * float(np.prod(box)) * self.alpha ** 2)
+        background = -math.pi * t["total"] ** 2 / (2.0 * float(np.prod(box)) * self.alpha ** 2)
+        energy += background
         forces *= self.coulomb
+        if virial is not None:  # the background ~ 1 / V: its virial is itself on the diagonal
+            virial += self.coulomb * (w + background * np.eye(3))
         return self.coulomb * energy, forces
 
     def python_energy_forces(self, positions, particles, sim):
@@ -400,6 +446,15 @@ class EwaldSum(Potential):
         forces = np.zeros_like(x)
         forces[p] = fl
         return energy, forces
+
+    def evaluate_virial(self, positions, box, particles=None):
+        x = np.ascontiguousarray(positions, dtype=np.float64)
+        p = np.arange(len(x)) if particles is None else np.asarray(particles, np.int64)
+        w = np.zeros((3, 3))
+        energy, fl = self.energy_forces(x[p], box, p, virial=w)
+        forces = np.zeros_like(x)
+        forces[p] = fl
+        return energy, forces, w
 
     def parameters(self):
         return {"charges": self.charges, "alpha": self.alpha, "method": self.method,

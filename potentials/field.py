@@ -38,6 +38,8 @@ class UniformField(Potential):
 
     translation_invariant = False
     rotation_invariant = False
+    virial_kind = None
+    no_virial_reason = "an external field's virial depends on the origin of coordinates"
 
     def __init__(self, force):
         f = np.asarray(force, dtype=np.float64)

@@ -186,6 +186,8 @@ class Forcing(Potential):
     action = "velocity"
     translation_invariant = False
     rotation_invariant = False
+    virial_kind = None
+    no_virial_reason = "a forcing (a velocity update) has no energy"
     seed = 0
     label = "forcing"
 

@@ -82,6 +82,21 @@ def add_pair_force(forces, i, j, f, dx, dy, dz):
 
 
 @njit(cache=True, inline="always")
+def add_pair_virial(w, f, dx, dy, dz):
+    """The virial of a central pair force f d (d = x_i - x_j, f = -dV/dr / r) into the 3x3
+    ``w``: w += f d d^T (:mod:`potentials.virial`)."""
+    w[0, 0] += f * dx * dx
+    w[0, 1] += f * dx * dy
+    w[0, 2] += f * dx * dz
+    w[1, 0] += f * dy * dx
+    w[1, 1] += f * dy * dy
+    w[1, 2] += f * dy * dz
+    w[2, 0] += f * dz * dx
+    w[2, 1] += f * dz * dy
+    w[2, 2] += f * dz * dz
+
+
+@njit(cache=True, inline="always")
 def row_pair_force(forces, j, f, dx, dy, dz, fxi, fyi, fzi):
     """One pair of a list row: forces[j] -= f d, and the row's running force (fxi, fyi, fzi)
     plus f d returned (written to its atom once, after the row, with :func:`add_force`)."""

@@ -35,11 +35,11 @@ from numba import njit
 from . import neighbors
 from .base import TermPotential, check_charge_count, flag, number, per_atom_values
 from .errors import InputError
-from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
-                     row_pair_force)
+from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_pair_virial,
+                     minimum_image, row_pair_force)
 from .nonbonded import COULOMB, PART_ALL, PART_FAR, PART_NEAR, _switched
 from .pair import PairPotential
-from .pair_loop import pair_rows
+from .pair_loop import pair_rows_virial
 
 METHOD_NOCUTOFF = 0
 METHOD_CUTOFF = 1
@@ -191,7 +191,7 @@ PARTS = {"all": PART_ALL, "near": PART_NEAR, "far": PART_FAR}
 
 
 @njit(cache=True, inline="always")
-def _all_pairs(x, box, params, iwork, fwork, consts, forces):
+def _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial):
     """Every pair i < j not excluded (no cutoff): excluded partners of row i are marked in
     fwork[3n:4n] (with i + 1) from the exclusion CSR in iwork."""
     n = x.shape[0]
@@ -220,17 +220,15 @@ def _all_pairs(x, box, params, iwork, fwork, consts, forces):
                                 k_rf, c_rf, r_s, r_c)
             energy += e
             fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+            if with_virial:
+                add_pair_virial(w, fr, dx, dy, dz)
         add_force(forces, i, fxi, fyi, fzi)
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
-def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
-    """LJ + Coulomb (OpenMM's direct forms) over a Verlet list, or over all pairs for the
-    method without cutoff. params row 0: [cutoff, skin, alpha, k_e, k_rf, c_rf, switch,
-    constant energy (the dispersion correction), r_in, r_out], rows 1..n: [q, sqrt(eps),
-    sigma / 2], then for method "ewald" the erfc table (:func:`erfc_table`); idx row 0:
-    [method, part]."""
+@njit(cache=True, inline="always")
+def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial):
+    """The body of :func:`lj_coulomb_kernel` and :func:`lj_coulomb_virial`."""
     g = params[0]
     rc, skin, alpha, ke, k_rf, c_rf, r_s, e_const = g[0], g[1], g[2], g[3], g[4], g[5], g[6], \
         g[7]
@@ -240,19 +238,39 @@ def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
     n = x.shape[0]
     if method == METHOD_NOCUTOFF:
         consts = (ke, 0.0, method, alpha, k_rf, c_rf, r_s, rc)
-        return _all_pairs(x, box, params, iwork, fwork, consts, forces)
+        return _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial)
     reach = r_out if part == PART_NEAR else rc  # the near part's list ends at r_out + skin
     if not neighbors.ensure(x, box, reach, skin, iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
+    if with_virial:  # the dispersion correction C / V: its virial -V dE/dV is E on the diagonal
+        for a in range(3):
+            w[a, a] += e_const
     if method == METHOD_EWALD:  # the erfc table follows the particle rows
         consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (alpha * (rc + skin)), r_s, rc,
                   part, r_in, r_out)
-        return e_const + pair_rows(_ewald_row, _ewald_pair, consts, x, box, params, iwork,
-                                   off0, order0, nb0, 0, n, forces)
+        return e_const + pair_rows_virial(_ewald_row, _ewald_pair, consts, x, box, params,
+                                          iwork, off0, order0, nb0, 0, n, forces, w,
+                                          with_virial)
     consts = (ke, rc * rc, method, alpha, k_rf, c_rf, r_s, rc, part, r_in, r_out)
-    return e_const + pair_rows(_row, _pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
-                               n, forces)
+    return e_const + pair_rows_virial(_row, _pair, consts, x, box, params, iwork, off0, order0,
+                                      nb0, 0, n, forces, w, with_virial)
+
+
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
+    """LJ + Coulomb (OpenMM's direct forms) over a Verlet list, or over all pairs for the
+    method without cutoff. params row 0: [cutoff, skin, alpha, k_e, k_rf, c_rf, switch,
+    constant energy (the dispersion correction), r_in, r_out], rows 1..n: [q, sqrt(eps),
+    sigma / 2], then for method "ewald" the erfc table (:func:`erfc_table`); idx row 0:
+    [method, part]."""
+    return _direct(x, box, idx, params, iwork, fwork, forces, forces, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_coulomb_kernel`, adding its virial into ``w`` (potentials.virial)."""
+    return _direct(x, box, idx, params, iwork, fwork, forces, w, True)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")

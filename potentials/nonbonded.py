@@ -41,10 +41,10 @@ from numba import njit
 from . import neighbors
 from .base import check_charge_count, index_array, number, per_atom_values, to_local
 from .errors import InputError
-from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, minimum_image,
-                     row_pair_force, taper)
+from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_pair_virial,
+                     minimum_image, row_pair_force, taper)
 from .pair import PairPotential
-from .pair_loop import pair_rows
+from .pair_loop import pair_rows_virial
 
 #: Coulomb constant k_e [eV Å / e^2].
 COULOMB = units.Hartree * units.Bohr
@@ -139,7 +139,7 @@ def _dsf_constants(alpha, rc, ke, params, n):
 
 @njit(cache=True, inline="always")
 def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in, r_out,
-             r_in2, r_out2, forces):
+             r_in2, r_out2, forces, w, with_virial):
     """The scaled 1-4 pairs of ``idx`` in this part of the split: weighted on their distance,
     or by groups at R = 0 (both atoms in one group); returns their energy."""
     g = params[0]
@@ -157,13 +157,15 @@ def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, 
                              s_lj * params[1 + i, 1] * params[1 + j, 1],
                              params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
             if by_groups:
-                w, _ = _weight(part, 0.0, r_in, r_out, r_in2, r_out2)
-                e *= w
-                fr *= w
+                s14, _ = _weight(part, 0.0, r_in, r_out, r_in2, r_out2)
+                e *= s14
+                fr *= s14
             else:
                 e, fr = _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2)
             energy += e
             add_pair_force(forces, i, j, fr, dx, dy, dz)
+            if with_virial:
+                add_pair_virial(w, fr, dx, dy, dz)
     return energy
 
 
@@ -227,8 +229,8 @@ def _group_major(x, idx, params, u, derive, m):
 REACH_MARGIN = 0.25
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
-def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
+@njit(cache=True, inline="always")
+def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
     """One part of a split by groups: every atom pair (closer than the cutoff) of every two
     groups, weighted by the part's switch of the distance R of their centres, over a Verlet
     list of the m group centres. The list is valid while the centres move less than half the
@@ -311,18 +313,35 @@ def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
                         e_groups += e
                         fxi, fyi, fzi = row_pair_force(gf[gj], b, s * fr, dx, dy, dz, fxi,
                                                        fyi, fzi)
+                        if with_virial:
+                            add_pair_virial(w, s * fr, dx, dy, dz)
                 add_force(gf[gi], a, fxi, fyi, fzi)
             energy += s * e_groups
-            w = -e_groups * ds_over_r  # the switch's force, on the two centres (member 0)
-            wxi, wyi, wzi = row_pair_force(gf[gj], 0, w, gx, gy, gz, wxi, wyi, wzi)
+            w_s = -e_groups * ds_over_r  # the switch's force, on the two centres (member 0)
+            wxi, wyi, wzi = row_pair_force(gf[gj], 0, w_s, gx, gy, gz, wxi, wyi, wzi)
+            if with_virial:
+                add_pair_virial(w, w_s, gx, gy, gz)
         add_force(gf[gi], 0, wxi, wyi, wzi)
     for c in range(m):
         for a in range(size[c]):
             add_force(forces, member[c, a], gf[c, a, 0], gf[c, a, 1], gf[c, a, 2])
     # 1-4 pairs lie inside groups: R = 0, all in the near part
     energy += _pairs14(part, True, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in, r_out,
-                       r_in2, r_out2, forces)
+                       r_in2, r_out2, forces, w, with_virial)
     return energy
+
+
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
+    """One part of a split by groups (:func:`_groups_part`)."""
+    return _groups_part(x, box, idx, params, iwork, fwork, forces, forces, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonbonded_groups_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`nonbonded_groups_kernel`, adding its virial into ``w`` (potentials.virial): each
+    atom pair's s fr d d^T and the switch's force on the centres times their separation."""
+    return _groups_part(x, box, idx, params, iwork, fwork, forces, w, True)
 
 
 @njit(cache=True, inline="always")
@@ -344,11 +363,8 @@ def _atom_pair(ctx, params, j, r2):
     return 0.0, 0.0
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
-def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
-    """LJ + DSF Coulomb over the Verlet list, plus the scaled 1-4 pairs of ``idx`` (params and
-    idx as described above). The near part's and the middle band's lists reach r_out + skin
-    only."""
+@njit(cache=True, inline="always")
+def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
@@ -367,11 +383,25 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     energy = self_energy if part == PART_ALL or part == PART_FAR else 0.0
     consts = (ke, r_pair * r_pair, skip2, rc, alpha, e_shift, f_shift, part, r_in, r_out, r_in2,
               r_out2)
-    energy += pair_rows(_atom_row, _atom_pair, consts, x, box, params, iwork, off0, order0, nb0,
-                        0, n, forces)
+    energy += pair_rows_virial(_atom_row, _atom_pair, consts, x, box, params, iwork, off0,
+                               order0, nb0, 0, n, forces, w, with_virial)
     energy += _pairs14(part, False, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in,
-                       r_out, r_in2, r_out2, forces)
+                       r_out, r_in2, r_out2, forces, w, with_virial)
     return energy
+
+
+@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
+    """LJ + DSF Coulomb over the Verlet list, plus the scaled 1-4 pairs of ``idx`` (params and
+    idx as described above). The near part's and the middle band's lists reach r_out + skin
+    only."""
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, forces, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonbonded_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`nonbonded_kernel`, adding its virial into ``w`` (potentials.virial)."""
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, w, True)
 
 
 class NonBonded(PairPotential):

@@ -16,7 +16,7 @@ from . import neighbors
 from .base import Potential, flag, index_array, number, to_local
 from .errors import InputError
 from .kernel import FASTMATH, KERNEL_SIGNATURE, taper
-from .pair_loop import pair_rows, same_row
+from .pair_loop import pair_rows, pair_rows_virial, same_row
 
 #: Columns of a pair potential's integer row (its ``idx``, one row): how many thread blocks
 #: (1 unless ``threads``), and which share of how many (0 of 1 unless :meth:`shares`).
@@ -94,36 +94,60 @@ def _share_rows(settings, iwork, off0, n):
 
 
 @njit(cache=True, inline="always")
-def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces):
+def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with_virial):
     p = params[0]
     n = x.shape[0]
     if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     r0, r1 = _share_rows(idx[0], iwork, off0, n)
-    return pair_rows(same_row, pair, pair_consts(p), x, box, params, iwork, off0, order0, nb0,
-                     r0, r1, forces)
+    return pair_rows_virial(same_row, pair, pair_consts(p), x, box, params, iwork, off0, order0,
+                            nb0, r0, r1, forces, w, with_virial)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift]; idx
     row: [thread blocks, share, shares]."""
-    return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces)
+    return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, forces,
+                               False)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
     """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0]; idx as
     :func:`lj_kernel`'s."""
-    return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces)
+    return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, forces,
+                               False)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def morse_kernel(x, box, idx, params, iwork, fwork, forces):
     """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift]; idx as
     :func:`lj_kernel`'s."""
-    return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces)
+    return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, forces,
+                               False)
+
+
+# The virials (potentials.virial): the kernels' walk, also summing fr d d^T into w. Compiled
+# on first use (no signature), so a run that never asks for the stress never compiles them.
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_kernel` (either variant of threads), adding its virial into ``w``."""
+    return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, w, True)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_mdf_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_mdf_kernel`, adding its virial into ``w``."""
+    return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, w, True)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def morse_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`morse_kernel`, adding its virial into ``w``."""
+    return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, w, True)
 
 
 class PairPotential(neighbors.ListWorkspace, Potential):

@@ -13,6 +13,7 @@ minimum-image separations, forces summed per row and written to the row's atom o
 
   Used by :mod:`potentials.pair` (LJ, tapered LJ, Morse: one pair function each, serial or
   threaded) and :mod:`potentials.nonbonded` (LJ + DSF Coulomb and its distance-split parts).
+  :func:`pair_rows_virial` is the same walk also summing the virial (:mod:`potentials.virial`).
 * :func:`visit_pairs` calls ``visit(ctx, i, j, dx, dy, dz, r2) -> float`` on every listed
   pair in the same order and sums what it returns: for updates that act on both atoms of a pair
   at once, in sequence, as the pairwise thermostat's (:mod:`potentials.forcing`).
@@ -25,7 +26,7 @@ argument), see :mod:`potentials.pair`'s threaded kernels.
 
 from numba import njit
 
-from .kernel import add_force, minimum_image, row_pair_force
+from .kernel import add_force, add_pair_virial, minimum_image, row_pair_force
 
 
 @njit(cache=True, inline="always")
@@ -40,6 +41,16 @@ def pair_rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_sta
     """Energy of list rows r_start..r_stop of the list in ``iwork`` (CSR row offsets at off0,
     row order at order0, neighbours at nb0: :func:`potentials.neighbors.layout`), adding their
     forces into ``forces``."""
+    return pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
+                            r_start, r_stop, forces, forces, False)
+
+
+@njit(cache=True, inline="always")
+def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start,
+                     r_stop, forces, w, with_virial):
+    """:func:`pair_rows`, also adding each pair's virial fr d d^T into the 3x3 ``w`` when
+    ``with_virial`` (a constant at every call site: the force kernels pass False and
+    ``forces`` for ``w``, and the branch is compiled away)."""
     bx, by, bz = box[0], box[1], box[2]
     energy = 0.0
     for r in range(r_start, r_stop):
@@ -57,6 +68,8 @@ def pair_rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_sta
             e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
             energy += e
             fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+            if with_virial:
+                add_pair_virial(w, fr, dx, dy, dz)
         add_force(forces, i, fxi, fyi, fzi)
     return energy
 

@@ -26,6 +26,9 @@ class Spec(NamedTuple):
     integers: tuple = ()  #: the columns of an integer row (idx), in order
     integer_rows: str = "per term"  #: "per term", "one" (settings) or a layout
     direct: bool = False  #: the event loop calls the default kernel directly
+    #: the compiled virial beside each kernel, in the order of ``kernels`` (list potentials;
+    #: term potentials share one generic loop: :mod:`potentials.virial`)
+    virials: tuple = ()
 
 
 _PAIR = ("cutoff", "skin", "p1", "p2", "p3", "energy at the cutoff")
@@ -54,17 +57,21 @@ SPECS = {
                         "per patch", ("a1", "a2", "a3", "a4", "b1", "b2", "b3", "b4",
                                       "map size", "first patch row")),
     "LJCoulomb": Spec("lj_coulomb", ("lj_coulomb_kernel",), _LJ_COULOMB,
-                      "header + per particle", ("method", "part"), "one"),
+                      "header + per particle", ("method", "part"), "one",
+                      virials=("lj_coulomb_virial",)),
     "LJCoulombPairs": Spec("lj_coulomb", ("lj_coulomb_pairs_kernel",),
                            ("k_e qq", "sigma", "epsilon"), "per term", ("i", "j")),
     "LennardJones": Spec("pair", ("lj_kernel", "lj_kernel_threads", "lj_mdf_kernel",
-                                  "lj_mdf_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS, "one"),
+                                  "lj_mdf_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS, "one",
+                         virials=("lj_virial", "lj_virial", "lj_mdf_virial", "lj_mdf_virial")),
     "Morse": Spec("pair", ("morse_kernel", "morse_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS,
-                  "one"),
+                  "one", virials=("morse_virial", "morse_virial")),
     "NonBonded": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
-                      "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT),
+                      "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT,
+                      virials=("nonbonded_virial", "nonbonded_groups_virial")),
     "DSFCoulomb": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
-                       "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT),
+                       "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT,
+                       virials=("nonbonded_virial", "nonbonded_groups_virial")),
     "UniformField": Spec("field", ("uniform_field_kernel",), ("fx", "fy", "fz"),
                          "one or per particle"),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),

@@ -518,3 +518,129 @@ def test_pme_is_an_ase_calculator_and_a_blown_up_state_stops_with_a_message():
     with pytest.raises(SimulationError, match="NonbondedForce.reciprocal"):
         sim.run(2 * 0.5 * units.fs)
     assert np.isfinite(before).all()
+
+
+def _tip3p(rigid):
+    """OpenMM's tip3p.pdb box under PME (tolerance 1e-6) with the LJ switch from 0.7 nm: no
+    energy jumps at the cutoff, so finite differences of the energy in the box size are
+    smooth; positions on the constraints when rigid."""
+    pdb = app.PDBFile(os.path.join(DATA, "tip3p.pdb"))
+    system = app.ForceField("amber14/tip3pfb.xml").createSystem(
+        pdb.topology, nonbondedMethod=app.PME, nonbondedCutoff=0.8 * u.nanometer,
+        rigidWater=rigid, ewaldErrorTolerance=1e-6)
+    nb = [f for f in system.getForces() if isinstance(f, openmm.NonbondedForce)][0]
+    nb.setUseSwitchingFunction(True)
+    nb.setSwitchingDistance(0.7)
+    ctx = reference_context(system, pdb.positions)
+    ctx.setPeriodicBoxVectors(*pdb.topology.getPeriodicBoxVectors())
+    if rigid:
+        ctx.applyConstraints(1e-12)
+    pos = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value
+    return system, ctx, pos, pdb.topology
+
+
+def _openmm_energy(ctx, x, box):
+    """OpenMM's energy [eV] of positions x [Å] in the box of lengths box [Å]."""
+    ctx.setPeriodicBoxVectors(*(np.eye(3) * box / 10))
+    ctx.setPositions(x / 10)
+    return ctx.getState(getEnergy=True).getPotentialEnergy().value_in_unit(
+        u.kilojoule_per_mole) * KJ_PER_MOL
+
+
+def test_stress_and_pressure_of_an_openmm_system_against_openmm():
+    """Flexible water: the stress of every imported part (bonds, angles, PME direct,
+    reciprocal and exceptions, the dispersion correction) is -(1/V) dE/d eps of OpenMM's own
+    energy under each axis's strain. Rigid water: Simulation.pressure, the molecular pressure
+    (centres of mass), is -dE/dV of OpenMM's energy scaling the molecules' centres of mass, and
+    the same virial about the molecules' geometric centres is OpenMM's
+    MonteCarloBarostat.computeCurrentPressure, which scales those (a peer's own number)."""
+    from avimd.calculator import PotentialCalculator
+
+    system, ctx, pos, top = _tip3p(rigid=False)
+    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
+    atoms.calc = PotentialCalculator(subs)
+    x, box, volume = atoms.positions, np.diag(atoms.cell.array), atoms.get_volume()
+    stress = atoms.get_stress(voigt=False)
+    h = 1e-4
+    for a in range(3):
+        scale = np.ones(3)
+        scale[a] = 1 + h
+        e_plus = _openmm_energy(ctx, x * scale, box * scale)
+        scale[a] = 1 - h
+        e_minus = _openmm_energy(ctx, x * scale, box * scale)
+        ref = (e_plus - e_minus) / (2 * h * volume)
+        assert abs(stress[a, a] - ref) < 2e-4 * abs(ref), (a, stress[a, a], ref)
+
+    system, ctx, pos, top = _tip3p(rigid=True)
+    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
+    sim = Simulation(atoms, subs)
+    assert sim.molecular_pressure
+    x, box, m = sim.get_positions(), sim.box, atoms.get_masses()
+    volume = float(np.prod(box))
+    molecules = np.arange(len(x)).reshape(-1, 3)
+    offsets = x[molecules] - x[molecules[:, :1]]
+    offsets -= box * np.round(offsets / box)
+
+    def molecules_scaled(s, weights):
+        centres = x[molecules[:, 0]] + np.einsum("ma,mad->md", weights, offsets)
+        return (x[molecules[:, :1]] + offsets + (s - 1) * centres[:, None, :]).reshape(-1, 3)
+
+    mass_w = m[molecules] / m[molecules].sum(axis=1, keepdims=True)
+    d = 1e-3
+    s_plus, s_minus = (1 + d) ** (1 / 3), (1 - d) ** (1 / 3)
+    ref = -(_openmm_energy(ctx, molecules_scaled(s_plus, mass_w), box * s_plus) -
+            _openmm_energy(ctx, molecules_scaled(s_minus, mass_w), box * s_minus)) / (
+                2 * d * volume)
+    assert abs(sim.pressure() - ref) < 2e-3 * abs(ref), (sim.pressure() / units.bar,
+                                                           ref / units.bar)
+    # the geometric-centre virial, from the atomic one, against OpenMM's barostat
+    frame = sim.get_atoms()
+    frame.set_constraint()
+    frame.calc = PotentialCalculator(subs)
+    w = -frame.get_stress(voigt=False) * volume
+    f = frame.get_forces()
+    w_geo = w - np.einsum("mad,mae->de", offsets - offsets.mean(axis=1, keepdims=True),
+                          f[molecules])
+    barostat = openmm.MonteCarloBarostat(1.0, 300.0)
+    system.addForce(barostat)
+    ctx = reference_context(system, pos)
+    ctx.setPeriodicBoxVectors(*(np.eye(3) * box / 10))
+    omm = barostat.computeCurrentPressure(ctx).value_in_unit(u.bar) * units.bar
+    assert abs(np.trace(w_geo) / (3 * volume) - omm) < 2e-3 * abs(omm), (
+        np.trace(w_geo) / (3 * volume) / units.bar, omm / units.bar)
+    assert abs(sim.pressure() - omm) > 0.02 * abs(omm)  # the two centres differ here
+
+
+def test_ewald_and_pme_virials():
+    """A charged system (net +1 e) with an exclusion and a scaled exception: each part's
+    virial diagonal is -dV/d eps by finite differences of its energy, and the whole tensor
+    of PME equals the plain Ewald sum's to PME's accuracy, off the diagonal too."""
+    rng = np.random.default_rng(5)
+    n = 40
+    q = rng.normal(size=n)
+    q += (1.0 - q.sum()) / n
+    pos = rng.uniform(0, 2.0, size=(n, 3))
+    pos[1] = pos[0] + 0.1
+    totals = {}
+    for method in (openmm.NonbondedForce.PME, openmm.NonbondedForce.Ewald):
+        atoms, subs = from_openmm(_charges_system(n, 2.0, q, method, 1e-6), pos, 1.0)
+        x, box = atoms.get_positions(), np.diag(atoms.cell.array).copy()
+        total = np.zeros((3, 3))
+        for sub in subs:
+            pot = sub.potential
+            _, _, w = pot.evaluate_virial(x, box)
+            total += w
+            h = 1e-5
+            for a in range(3):
+                scale = np.ones(3)
+                scale[a] = 1 + h
+                e_plus = pot.evaluate(x * scale, box * scale)[0]
+                scale[a] = 1 - h
+                e_minus = pot.evaluate(x * scale, box * scale)[0]
+                ref = -(e_plus - e_minus) / (2 * h)
+                assert abs(w[a, a] - ref) < 1e-7 * abs(ref) + 1e-9, (sub.name, a, w[a, a], ref)
+        totals[method] = total
+    pme, ewald = totals[openmm.NonbondedForce.PME], totals[openmm.NonbondedForce.Ewald]
+    assert np.abs(pme - pme.T).max() < 1e-12 * np.abs(pme).max()
+    assert np.abs(ewald - np.diag(np.diag(ewald))).max() > 1e-3 * np.abs(ewald).max()
+    assert np.allclose(pme, ewald, rtol=0, atol=1e-5 * np.abs(ewald).max())

@@ -515,3 +515,66 @@ def test_the_registry_is_the_one_place_a_potential_is_registered():
 
     assert Stiffer([(0, 1)], k=1.0, r0=1.0).kernel is harmonic_bond_kernel
     assert _loop.direct_code(Stiffer.kernel) == 1
+
+
+def virial_cases():
+    """The registry's cases (without the external field) and the kernels' variants the
+    virial has its own code for: the tapered LJ, the split by groups, the dispersion
+    correction with the reaction field."""
+    out = {k: v for k, v in cases().items() if k != "UniformField"}
+    out["LennardJones switch"] = LennardJones(0.0104, 3.4, cutoff=5.4, switch=4.4)
+    groups = 3 * (np.arange(14) // 3)
+    groups[12:] = 12
+    intra = [(a, b) for a in range(14) for b in range(a + 1, 14) if groups[a] == groups[b]]
+    out["NonBonded groups far"] = NonBonded(CHARGES, EPS, SIG, cutoff=5.4, alpha=0.25,
+                                            exclusions=intra, groups=groups, split=(3.0, 4.5),
+                                            part="far")
+    out["LJCoulomb cutoff dispersion"] = LJCoulomb(CHARGES, SIG, EPS, method="cutoff",
+                                                   cutoff=5.4, exclusions=EXCL,
+                                                   dispersion_correction=True)
+    return out
+
+
+def strain_derivative(pot, x, box, h=1e-4):
+    """-dV/d eps_aa for the homogeneous strain of positions and box along each axis, by
+    Richardson's fourth-order central difference."""
+    out = np.zeros(3)
+    for a in range(3):
+        def energy(s):
+            scale = np.ones(3)
+            scale[a] += s
+            return pot.evaluate(x * scale, box * scale)[0]
+        out[a] = -(8 * (energy(h) - energy(-h)) - (energy(2 * h) - energy(-2 * h))) / (12 * h)
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(virial_cases()))
+def test_virial_is_minus_the_strain_derivative_in_a_periodic_box(name):
+    """W_aa = -dV/d eps_aa under x -> (1 + eps) x, L -> (1 + eps) L (terms straddle the box,
+    pairs cross it); the energy and forces are the kernel's."""
+    pot = virial_cases()[name]
+    x = random_positions()
+    e, f, w = pot.evaluate_virial(x, BOX)
+    e0, f0 = evaluate(pot, x, BOX)
+    assert e == e0 and np.allclose(f, f0, rtol=0, atol=1e-13 * np.abs(f0).max())
+    ref = strain_derivative(pot, x, BOX)
+    assert np.abs(ref).max() > 1e-3, "the configuration must exercise the potential"
+    assert np.allclose(np.diag(w), ref, rtol=1e-8, atol=1e-9 * np.abs(ref).max())
+    assert np.allclose(w, w.T, rtol=0, atol=1e-13 * np.abs(w).max())  # central forces
+
+
+@pytest.mark.parametrize("name", sorted(set(virial_cases()) - {"LJCoulomb cutoff dispersion"}))
+def test_virial_of_an_open_system_is_the_sum_of_x_outer_f(name):
+    """Without a box, W = sum_i x_i (x) F_i for a translation invariant potential: the whole
+    tensor, off the diagonal too."""
+    pot = virial_cases()[name]
+    x = random_positions() + np.array([3.0, -2.0, 5.0])  # off the origin
+    _, f, w = pot.evaluate_virial(x, np.zeros(3))
+    ref = x.T @ f
+    assert np.abs(ref).max() > 1e-3
+    assert np.allclose(w, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_potentials_without_a_virial_say_why():
+    with pytest.raises(InputError, match="UniformField has no virial.*origin"):
+        UniformField([0.1, 0.0, 0.0]).evaluate_virial(random_positions(), BOX)

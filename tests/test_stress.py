@@ -1,0 +1,180 @@
+"""The stress and the pressure: PotentialCalculator's stress against ASE's own LJ calculator
+and in ASE's cell relaxation, Simulation.pressure against ASE's stress with the ideal gas,
+the molecular pressure of rigid water against numpy, and the pressure in ``avimd run``."""
+
+import numpy as np
+import pytest
+from ase import Atoms, units
+from ase.build import bulk
+from ase.calculators.lj import LennardJones as ASELennardJones
+from ase.filters import FrechetCellFilter
+from ase.optimize import BFGS
+from scipy.optimize import minimize_scalar
+
+from avimd import InputError, Simulation, Subsystem
+from avimd.build import water_box, water_molecules, water_subsystems
+from avimd.calculator import PotentialCalculator
+from potentials import LennardJones, UniformField
+
+EPS, SIG, CUT = 0.0104, 3.4, 7.5
+
+
+def argon(a=5.4, repeat=3, jitter=0.0, seed=0):
+    atoms = bulk("Ar", "fcc", a=a, cubic=True).repeat(repeat)
+    atoms.positions += np.random.default_rng(seed).normal(0, jitter, atoms.positions.shape)
+    return atoms
+
+
+def test_calculator_stress_equals_ases_lennard_jones():
+    """The whole Voigt stress of a disordered LJ solid, in a box that is not cubic, against
+    ase.calculators.lj (smooth=False: the same shifted, truncated LJ)."""
+    atoms = argon(jitter=0.15)
+    atoms.set_cell(atoms.cell.array * [1.0, 1.05, 0.97], scale_atoms=True)
+    ours = atoms.copy()
+    ours.calc = PotentialCalculator(LennardJones(EPS, SIG, cutoff=CUT))
+    peer = atoms.copy()
+    peer.calc = ASELennardJones(epsilon=EPS, sigma=SIG, rc=CUT, smooth=False)
+    s, ref = ours.get_stress(), peer.get_stress()
+    assert np.abs(ref[3:]).max() > 1e-3 * np.abs(ref[:3]).max()  # shear stress present
+    assert np.allclose(s, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    assert np.isclose(ours.get_potential_energy(), peer.get_potential_energy(), rtol=1e-12)
+
+
+def test_ase_cell_filter_relaxes_an_lj_crystal_to_its_energy_minimum():
+    """BFGS on FrechetCellFilter (box lengths free, no shear) reaches the lattice constant
+    that minimises the energy per atom, found from energies alone by scipy."""
+    pot = LennardJones(EPS, SIG, cutoff=CUT)
+
+    def energy(a):
+        atoms = argon(a)
+        atoms.calc = PotentialCalculator(pot)
+        return atoms.get_potential_energy()
+
+    a_ref = minimize_scalar(energy, bracket=(5.0, 5.3, 5.6), tol=1e-12).x
+    atoms = argon(5.55)
+    atoms.calc = PotentialCalculator(pot)
+    BFGS(FrechetCellFilter(atoms, mask=[1, 1, 1, 0, 0, 0]), logfile=None).run(fmax=1e-7,
+                                                                             steps=200)
+    lengths = np.diag(atoms.cell.array) / 3
+    assert np.allclose(lengths, a_ref, rtol=1e-6)
+    assert np.abs(atoms.get_stress()).max() < 1e-7
+
+
+def test_simulation_pressure_is_ases_stress_with_the_ideal_gas():
+    """At t = 0 and after a run (two subsystems on different steps, at a common time):
+    (sum m v v^T + W) / V equals -ASE's stress with include_ideal_gas of the reported atoms."""
+    atoms = argon(jitter=0.1)
+    atoms.set_velocities(np.random.default_rng(1).normal(0, 0.004, atoms.positions.shape))
+    a, b = LennardJones(EPS, SIG, cutoff=CUT).shares(2)
+    sim = Simulation(atoms, [Subsystem(a, 4 * units.fs, name="a"),
+                             Subsystem(b, 4 * units.fs, name="b")])
+    for t in (0.0, 40 * units.fs):
+        sim.run(t - sim.time)
+        frame = sim.get_atoms()
+        frame.calc = PotentialCalculator(LennardJones(EPS, SIG, cutoff=CUT))
+        ref = -frame.get_stress(voigt=False, include_ideal_gas=True)
+        p = sim.pressure(tensor=True)
+        assert np.allclose(p, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+        assert np.isclose(sim.pressure(), np.trace(ref) / 3, rtol=1e-12)
+        assert np.allclose(sim.virial(), -frame.get_stress(voigt=False) * frame.get_volume(),
+                           rtol=0, atol=1e-12 * np.abs(ref).max() * frame.get_volume())
+
+
+def test_an_ase_calculator_subsystem_gives_its_stress_to_the_pressure():
+    """A subsystem driven by ASE's LJ calculator: its virial is -stress V from the calculator,
+    the same pressure as the compiled LJ on the same atoms."""
+    from potentials import ASECalculator
+
+    atoms = argon(jitter=0.1)
+    atoms.set_velocities(np.random.default_rng(2).normal(0, 0.004, atoms.positions.shape))
+    peer = ASECalculator(ASELennardJones(epsilon=EPS, sigma=SIG, rc=CUT, smooth=False))
+    ours = Simulation(atoms, [Subsystem(LennardJones(EPS, SIG, cutoff=CUT), 4 * units.fs)])
+    theirs = Simulation(atoms, [Subsystem(peer, 4 * units.fs)])
+    assert np.allclose(theirs.pressure(tensor=True), ours.pressure(tensor=True), rtol=0,
+                       atol=1e-12 * abs(ours.pressure()))
+
+
+def test_molecular_pressure_of_rigid_water_against_numpy():
+    """SETTLE water: each molecule counts at its centre of mass. The reference, in numpy from
+    the reported frame: W_mol = W - sum (x_i - R) F_i, K_mol = sum M V V^T."""
+    atoms = water_box(27, model="spc/e", seed=2)
+    atoms.set_velocities(np.random.default_rng(4).normal(0, 0.005, atoms.positions.shape))
+    subs, constraints = water_subsystems(atoms, {"nonbonded": 1.0 * units.fs}, cutoff=4.0)
+    sim = Simulation(atoms, subs, constraints=constraints)
+    sim.run(10 * units.fs)
+    assert sim.molecular_pressure
+    frame = sim.get_atoms()
+    frame.calc = PotentialCalculator(subs)
+    w = -frame.get_stress(voigt=False) * frame.get_volume()
+    f, x, v, m = frame.get_forces(), frame.positions, frame.get_velocities(), frame.get_masses()
+    box = np.diag(frame.cell.array)
+    kin = np.zeros((3, 3))
+    for mol in np.unique(water_molecules(frame)):
+        idx = np.flatnonzero(water_molecules(frame) == mol)
+        u = x[idx] - x[idx[0]]
+        u -= box * np.round(u / box)
+        mm = m[idx]
+        r = mm @ u / mm.sum()
+        vc = mm @ v[idx] / mm.sum()
+        kin += mm.sum() * np.outer(vc, vc)
+        w -= (u - r).T @ f[idx]
+    ref = (kin + w) / frame.get_volume()
+    p = sim.pressure(tensor=True)
+    assert np.allclose(p, ref, rtol=0, atol=1e-11 * np.abs(ref).max())
+    # and not the atomic formula, which would need the constraint forces
+    atomic = -frame.get_stress(voigt=False, include_ideal_gas=True)
+    assert np.abs(atomic - ref).max() > 1e-3 * np.abs(ref).max()
+
+
+def test_pressure_unavailable_says_why():
+    open_atoms = Atoms("Ar2", positions=[[0, 0, 0], [3.8, 0, 0]])
+    sim = Simulation(open_atoms, [Subsystem(LennardJones(EPS, SIG, cutoff=CUT), units.fs)])
+    assert "not periodic" in sim.pressure_unavailable()
+    with pytest.raises(InputError, match="not periodic"):
+        sim.pressure()
+    atoms = argon()
+    field = Subsystem(UniformField([0.0, 0.0, -0.01]), units.fs, name="gravity")
+    sim = Simulation(atoms, [Subsystem(LennardJones(EPS, SIG, cutoff=CUT), units.fs), field])
+    with pytest.raises(InputError, match="gravity.*UniformField.*no virial.*origin"):
+        sim.virial()
+    atoms.calc = PotentialCalculator(UniformField([0.0, 0.0, -0.01]))
+    with pytest.raises(InputError, match="UniformField has no virial"):
+        atoms.get_stress()
+    with pytest.raises(InputError, match="periodic on all three axes"):
+        open_atoms.calc = PotentialCalculator(LennardJones(EPS, SIG, cutoff=CUT))
+        open_atoms.get_stress()
+
+
+RUN = """
+[system]
+builder = "water_box"
+options = { n_molecules = 27, seed = 2, model = "spc/e" }
+
+[velocities]
+temperature_K = 300.0
+seed = 4
+
+[water]
+dt_fs = { nonbonded = 2.0 }
+cutoff = 4.0
+
+[run]
+duration_ps = 0.02
+sync_fs = 4.0
+"""
+
+
+def test_avimd_run_reports_the_pressure_in_bar(tmp_path, monkeypatch, capsys):
+    from avimd.cli import main
+    from avimd.config import Config
+
+    (tmp_path / "run.toml").write_text(RUN)
+    monkeypatch.chdir(tmp_path)
+    # a random start heats in 20 fs: the energy tolerance is not what is tested here
+    assert main(["run", "run.toml", "--quiet", "--tol-energy", "1"]) == 0
+    report = capsys.readouterr().out
+    line = next(s for s in report.splitlines() if s.startswith("pressure:"))
+    assert "bar" in line and "molecular" in line and "at the 6 sampled times" in line
+    sim, _, series = Config.from_file(tmp_path / "run.toml").run(quiet=True)
+    assert np.isclose(series["pressure"][-1], sim.pressure() / units.bar, rtol=1e-12)
+    assert f"last {series['pressure'][-1]:.4g} bar" in line
