@@ -52,10 +52,19 @@ class PotentialCalculator(Calculator):
 
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
         super().calculate(atoms, properties, system_changes)
-        box = box_lengths(self.atoms.cell.array, self.atoms.pbc)
-        x = self.atoms.get_positions()
+        cell, x = self.atoms.cell.array, self.atoms.get_positions()
+        rotation = _to_lower_triangular(cell, self.atoms.pbc)
+        if rotation is not None:  # evaluated in the frame where the cell is lower triangular
+            fixed = [type(p).__name__ for p, _ in self.terms if not p.frame_independent]
+            if fixed:
+                raise InputError(f"PotentialCalculator: the triclinic cell {cell.tolist()} is "
+                                 f"not lower triangular and {fixed[0]} depends on the frame "
+                                 "(it cannot be evaluated in a rotated one): give the cell in "
+                                 "ASE's standard form (a along x, b in the xy plane)")
+            cell, x = cell @ rotation, x @ rotation
+        box = box_lengths(cell, self.atoms.pbc)
         want_stress = "stress" in properties
-        if want_stress and not (box > 0).all():
+        if want_stress and not (box[:3] > 0).all():
             raise InputError("PotentialCalculator: the stress needs a cell periodic on all "
                              f"three axes (pbc = {np.asarray(self.atoms.pbc).tolist()})")
         energy, forces, parts, virial = 0.0, np.zeros_like(x), [], np.zeros((3, 3))
@@ -71,9 +80,31 @@ class PotentialCalculator(Calculator):
             energy += e
             forces += f
             parts.append(e)
+        if rotation is not None:  # back to the atoms' frame
+            forces = forces @ rotation.T
+            virial = rotation @ virial @ rotation.T
         self.results = {"energy": energy, "free_energy": energy, "forces": forces,
                         "energies_by_potential": np.array(parts)}
         if want_stress:
-            sigma = -virial / float(np.prod(box))
+            sigma = -virial / float(np.prod(box[:3]))  # a_x b_y c_z
             self.results["stress"] = np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2],
                                                sigma[1, 2], sigma[0, 2], sigma[0, 1]])
+
+
+def _to_lower_triangular(cell, pbc):
+    """The rotation R that makes a periodic triclinic ``cell`` (rows a, b, c) lower triangular,
+    ``cell @ R`` (a along x, b in the xy plane: what the kernels take), or None when the cell
+    already is (or is not fully periodic: :func:`avimd.system.box_lengths` judges it)."""
+    cell = np.asarray(cell, dtype=np.float64)
+    if not np.asarray(pbc).all():
+        return None
+    scale = max(float(np.abs(cell).max()), 1.0)
+    if np.abs(cell[np.triu_indices(3, 1)]).max() <= 1e-12 * scale:
+        return None
+    q, r = np.linalg.qr(cell.T)  # cell^T = Q R, so cell Q = R^T, lower triangular
+    signs = np.where(np.diag(r) < 0, -1.0, 1.0)  # a positive diagonal
+    rotation = q * signs[None, :]
+    if np.linalg.det(rotation) < 0:
+        raise InputError(f"PotentialCalculator: the cell {cell.tolist()} is left-handed "
+                         "(negative volume)")
+    return rotation

@@ -58,7 +58,7 @@ def _cmd_run(args):
             if sim.molecular_pressure else ""
         print(f"pressure: mean {p.mean():.4g} bar, last {p[-1]:.4g} bar{molecular}, at the "
               f"{len(p)} sampled times")
-    rows = conservation_table(t, series, periodic=bool(sim.box.any()),
+    rows = conservation_table(t, series, periodic=bool(sim.box[:3].any()),
                               broken=sim.not_conserved)
     print(_TABLE_HEADER)
     print(format_table(rows))

@@ -181,7 +181,7 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
             "momentum_error": float(np.linalg.norm(sim.linear_momentum() - p0)),
             "angular_momentum_error": float(np.linalg.norm(sim.angular_momentum() - l0)),
             "not_conserved": mark_periodic(sim.not_conserved,
-                                           bool(sim.box.any()))}
+                                           bool(sim.box[:3].any()))}
 
 
 def _divides(step_fs, interval_fs, rel=TIME_TOLERANCE):

@@ -18,14 +18,13 @@ Separations use the minimum image on periodic axes (box > 0).
 import numpy as np
 from numba import njit
 
-from potentials.kernel import minimum_image
+from potentials.kernel import image
 
 
 @njit(cache=True, inline="always")
 def bond_vector(x, box, i, j):
     """x_i - x_j as three numbers, minimum image on periodic axes."""
-    return (minimum_image(x[i, 0] - x[j, 0], box[0]), minimum_image(x[i, 1] - x[j, 1], box[1]),
-            minimum_image(x[i, 2] - x[j, 2], box[2]))
+    return image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
 
 
 @njit(cache=True)
@@ -128,8 +127,7 @@ def _unit(a):
 
 @njit(cache=True, inline="always")
 def _image(d, box):
-    return (minimum_image(d[0], box[0]), minimum_image(d[1], box[1]),
-            minimum_image(d[2], box[2]))
+    return image(d[0], d[1], d[2], box)
 
 
 @njit(cache=True, inline="always")

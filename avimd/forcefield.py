@@ -22,7 +22,7 @@ CMMotionRemover             none: dropped with a note (the AVI conserves momentu
 Bonded terms and exceptions use the minimum image in a periodic box; OpenMM's bonded forces
 use raw separations unless they say otherwise. The two agree whenever each term's atoms lie
 within half a box of each other (molecules whole or wrapped). A second force of one class gets
-the suffix ``#2`` (``HarmonicBondForce#2``). Any other force, a virtual site, a triclinic box or
+the suffix ``#2`` (``HarmonicBondForce#2``). Any other force, a virtual site or
 a NonbondedForce feature avimd does not compute (LJPME, parameter offsets) is refused by name,
 never skipped.
 
@@ -114,7 +114,8 @@ def _value(quantity, unit_name):
 
 
 def _box(system, box_vectors):
-    """(3, 3) box [Å] or None for an open system; refuses triclinic boxes."""
+    """(3, 3) box [Å] or None for an open system; a triclinic box must be in OpenMM's form (a
+    along x, b in the xy plane: lower triangular, as OpenMM requires of box vectors)."""
     if box_vectors is None:
         if not system.usesPeriodicBoundaryConditions():
             return None
@@ -123,10 +124,9 @@ def _box(system, box_vectors):
     if box.shape != (3, 3):
         raise InputError(f"from_openmm: box_vectors must be three vectors (3, 3) in nm, got "
                          f"shape {box.shape}")
-    off = box - np.diag(np.diag(box))
-    if np.abs(off).max() > 0.0:
-        raise InputError(f"from_openmm: the box is triclinic ({box.round(6).tolist()} Å); "
-                         "avimd runs orthorhombic boxes only so far")
+    if np.abs(box[np.triu_indices(3, 1)]).max() > 0.0:
+        raise InputError(f"from_openmm: the box vectors {box.round(6).tolist()} Å are not "
+                         "lower triangular (OpenMM's form: a along x, b in the xy plane)")
     return box
 
 

@@ -789,7 +789,7 @@ class Simulation:
     def pressure_unavailable(self):
         """Why :meth:`pressure` cannot be computed here (a sentence), or None when it can: it
         needs a box periodic on all three axes and a virial from every potential."""
-        if not (self.box > 0).all():
+        if not (self.box[:3] > 0).all():
             return "the box is not periodic on all three axes"
         for k, sub in enumerate(self.subsystems):
             pot = sub.potential
@@ -808,9 +808,12 @@ class Simulation:
         why = self.pressure_unavailable()
         if why is not None:
             raise InputError(f"virial: {why}")
+        from potentials.virial import virial_on_arrays
+
         xr = self._state()[0]
         pk = self._packed
         w, forces = np.zeros((3, 3)), np.zeros_like(xr)
+        iws, fws = split_work(self._work)  # copies: the run's lists stay as they are
         for k, sub in enumerate(self.subsystems):
             pot = sub.potential
             if pot.action != "kick":
@@ -819,10 +822,18 @@ class Simulation:
             try:
                 if hasattr(pot, "python_virial"):
                     f, wk = pot.python_virial(np.array(xr[part]), part, self)
-                    forces[part] += f
-                else:
+                elif pot.kernel is None:  # PME: evaluated in Python
                     _, f, wk = pot.evaluate_virial(xr, self.box, part)
-                    forces += f
+                    f = f[part]
+                else:  # the run's own kernel arrays and (copied) list: no fresh build
+                    i0, p0 = pk.idx_ptr[k], pk.par_ptr[k]
+                    idx = pk.idx[i0:i0 + pk.idx_rows[k] * pk.idx_cols[k]].reshape(
+                        pk.idx_rows[k], pk.idx_cols[k])
+                    params = pk.par[p0:p0 + pk.par_rows[k] * pk.par_cols[k]].reshape(
+                        pk.par_rows[k], pk.par_cols[k])
+                    _, f, wk = virial_on_arrays(pot, np.ascontiguousarray(xr[part]),
+                                                self.box, idx, params, iws[k], fws[k])
+                forces[part] += f
             except InputError:
                 raise
             except Exception as err:
@@ -864,7 +875,7 @@ class Simulation:
             kin -= np.einsum("a,ap,aq->pq", mc, vr[atoms], vr[atoms])
             kin += mc.sum() * np.outer(vc, vc)
             w -= (u - r).T @ forces[atoms]
-        p = (kin + w) / float(np.prod(self.box))
+        p = (kin + w) / float(np.prod(self.box[:3]))  # a_x b_y c_z
         return p if tensor else float(np.trace(p)) / 3.0
 
     def total_energy(self):

@@ -116,7 +116,7 @@ class Packed(NamedTuple):
     par_rows: np.ndarray
     par_cols: np.ndarray
     par: np.ndarray  # flattened float64 parameter rows
-    box: np.ndarray  # (3,) periodic lengths, 0 = open axis
+    box: np.ndarray  # (3,) periodic lengths, 0 = open axis, or (6,) triclinic (potentials.kernel)
 
 
 class Work(NamedTuple):

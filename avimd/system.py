@@ -20,31 +20,69 @@ def maxwell_boltzmann(masses, temperature_K, rng, zero_momentum=False):
 
 
 def box_lengths(cell, pbc):
-    """(3,) periodic box lengths [Å] with 0.0 on open axes.
+    """The kernels' box (:mod:`potentials.kernel`) of an ASE cell: (3,) periodic lengths [Å]
+    with 0.0 on open axes for a rectangular cell, or (6,) ``[a_x, b_y, c_z, b_x, c_x, c_y]``
+    for a triclinic cell periodic on all three axes.
 
-    Periodic axes need an orthorhombic cell (the kernels use the orthorhombic minimum image).
+    A triclinic cell must be lower triangular (a along x, b in the xy plane: OpenMM's and
+    LAMMPS's orientation, ``atoms.cell.standard_form()``); it is brought to OpenMM's reduced
+    form (|b_x|, |c_x| <= a_x / 2, |c_y| <= b_y / 2) by adding lattice vectors, which leaves
+    the lattice, and so the periodic system, unchanged.
     """
     cell = np.asarray(cell, dtype=np.float64).reshape(3, 3)
     pbc = np.broadcast_to(np.asarray(pbc, dtype=bool), (3,))
+    if not np.isfinite(cell).all():
+        raise InputError(f"the cell holds non-finite values (cell = {cell.tolist()})")
+    scale = max(float(np.abs(cell).max()), 1.0)
+    tilted = np.abs(cell - np.diag(np.diag(cell))) > 1e-12 * scale
     box = np.zeros(3)
+    if pbc.all() and tilted.any():
+        if tilted[np.triu_indices(3, 1)].any():
+            raise InputError(f"the triclinic cell {cell.tolist()} is not lower triangular: "
+                             "rotate the system so that a lies along x and b in the xy plane "
+                             "(ase.cell.Cell.standard_form gives the cell and the rotation)")
+        a, b, c = cell[0].copy(), cell[1].copy(), cell[2].copy()
+        for d, v in ((0, a[0]), (1, b[1]), (2, c[2])):
+            if v <= 0.0:
+                raise InputError(f"periodic axis {d}: the cell's diagonal entry {v} must be "
+                                 f"> 0 (cell = {cell.tolist()})")
+        c -= b * np.round(c[1] / b[1])
+        c -= a * np.round(c[0] / a[0])
+        b -= a * np.round(b[0] / a[0])
+        return np.array([a[0], b[1], c[2], b[0], c[0], c[1]])
     for d in range(3):
         if not pbc[d]:
             continue
-        off = np.delete(cell[d], d)
-        if np.any(np.abs(off) > 1e-12 * max(abs(cell[d, d]), 1.0)) or \
-                np.any(np.abs(np.delete(cell[:, d], d)) > 1e-12 * max(abs(cell[d, d]), 1.0)):
+        if tilted[d].any() or tilted[:, d].any():
             raise InputError(f"periodic axis {d}: the cell is not orthorhombic (cell = "
-                             f"{cell.tolist()}); only rectangular periodic boxes are supported")
-        if not np.isfinite(cell[d, d]) or cell[d, d] <= 0.0:
+                             f"{cell.tolist()}); a triclinic cell must be periodic on all "
+                             "three axes")
+        if cell[d, d] <= 0.0:
             raise InputError(f"periodic axis {d}: box length {cell[d, d]} must be > 0")
         box[d] = cell[d, d]
     return box
 
 
+def box_matrix(box):
+    """The cell [Å] (rows a, b, c) of a kernel box (3,) or (6,); zero rows on open axes."""
+    box = np.asarray(box, dtype=np.float64)
+    cell = np.diag(box[:3])
+    if len(box) == 6:
+        cell[1, 0], cell[2, 0], cell[2, 1] = box[3], box[4], box[5]
+    return cell
+
+
 def minimum_images(d, box):
-    """Displacements ``d`` (..., 3) [Å] wrapped to their minimum images on the periodic axes
-    (box length > 0), in place; returns ``d``."""
-    per = np.asarray(box) > 0
+    """Displacements ``d`` (..., 3) [Å] wrapped to their minimum images in the kernel box
+    ``box`` ((3,) lengths, 0 = open axis, or (6,) triclinic as
+    :func:`potentials.kernel.image`), in place; returns ``d``."""
+    box = np.asarray(box, dtype=np.float64)
+    if len(box) == 6:
+        cell = box_matrix(box)
+        for axis in (2, 1, 0):
+            d -= np.rint(d[..., axis] / cell[axis, axis])[..., None] * cell[axis]
+        return d
+    per = box > 0
     d[..., per] -= box[per] * np.rint(d[..., per] / box[per])
     return d
 

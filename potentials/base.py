@@ -55,6 +55,10 @@ class Potential:
     #: :mod:`potentials.virial`
     virial_kind = "kernel"
     no_virial_reason = ""
+    #: V(R x, R box) = V(x, box) for a rotation R of the whole system, box included (every
+    #: built-in interaction; not an external field): PotentialCalculator may then evaluate
+    #: it in the frame where a triclinic cell is lower triangular
+    frame_independent = True
 
     def default_particles(self, n_atoms):
         """Global particle indices used when the subsystem names none (all atoms)."""
@@ -361,6 +365,10 @@ class CustomPotential(Potential):
         Sizes of the integer and float workspaces (``iwork[0]`` is the status word).
     translation_invariant, rotation_invariant : bool
         Declare the symmetries, used by diagnostics to decide what is conserved.
+    triclinic : bool
+        The kernel handles a triclinic box (the (6,) ``box`` of :mod:`potentials.kernel`,
+        separations by :func:`potentials.kernel.image`); without it a triclinic system is
+        refused at ``Simulation(...)``.
     check : bool, optional
         Run the kernel with Numba's bounds checking (an index past an array raises IndexError,
         reported as a SimulationError naming the subsystem) and validate its output once when
@@ -389,7 +397,8 @@ class CustomPotential(Potential):
                         "virial in the kernel's own terms or leave the stress out")
 
     def __init__(self, kernel, params=None, terms=None, iwork_size=1, fwork_size=0,
-                 translation_invariant=True, rotation_invariant=True, name=None, check=None):
+                 translation_invariant=True, rotation_invariant=True, name=None, check=None,
+                 triclinic=False):
         if not hasattr(kernel, "py_func"):
             raise InputError(f"CustomPotential: kernel {kernel!r} is not a Numba @njit function; "
                              f"write it as\n{SIGNATURE_TEXT}")
@@ -399,6 +408,7 @@ class CustomPotential(Potential):
         if check is None:
             check = os.environ.get(CHECK_ENV, "").strip().lower() in ("1", "true", "yes", "on")
         self.check = flag(check, "check", owner)
+        self.triclinic = flag(triclinic, "triclinic", owner)
         self.user_kernel = kernel
         self.kernel = _bounds_checked(kernel) if self.check else kernel
         try:
@@ -423,6 +433,7 @@ class CustomPotential(Potential):
         self.fwork_size = int(fwork_size)
         self.translation_invariant = bool(translation_invariant)
         self.rotation_invariant = bool(rotation_invariant)
+        self.frame_independent = self.rotation_invariant
 
     def self_check(self, particles, positions, box, where):
         """With ``check=True``: run the kernel once, bounds-checked, on the subsystem's own
@@ -483,6 +494,11 @@ class CustomPotential(Potential):
         return super().default_particles(n_atoms)
 
     def validate(self, particles, n_atoms, box, where):
+        if len(box) == 6 and not self.triclinic:
+            raise InputError(f"{where}: custom potential {self.name!r} in a triclinic box: "
+                             "its kernel gets the box as six numbers (potentials.kernel); "
+                             "take separations with potentials.kernel.image and pass "
+                             "triclinic=True")
         if self.terms is not None and self.terms.size:
             if self.terms.min() < 0 or self.terms.max() >= n_atoms:
                 raise InputError(f"{where}: custom potential {self.name!r} has term indices "

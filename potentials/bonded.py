@@ -12,7 +12,7 @@ from numba import njit
 
 from .base import Potential, TermPotential, index_array, numeric_array, to_local
 from .errors import InputError
-from .kernel import KERNEL_SIGNATURE, add_pair_force, minimum_image
+from .kernel import KERNEL_SIGNATURE, add_pair_force, image
 
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
@@ -24,9 +24,7 @@ def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
         j = idx[m, 1]
         k = params[m, 0]
         r0 = params[m, 1]
-        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+        dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
         r = math.sqrt(dx * dx + dy * dy + dz * dz)
         dr = r - r0
         energy += 0.5 * k * dr * dr
@@ -46,12 +44,8 @@ def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
         l = idx[m, 2]  # noqa: E741
         kth = params[m, 0]
         th0 = params[m, 1]
-        ux = minimum_image(x[i, 0] - x[j, 0], box[0])
-        uy = minimum_image(x[i, 1] - x[j, 1], box[1])
-        uz = minimum_image(x[i, 2] - x[j, 2], box[2])
-        wx = minimum_image(x[l, 0] - x[j, 0], box[0])
-        wy = minimum_image(x[l, 1] - x[j, 1], box[1])
-        wz = minimum_image(x[l, 2] - x[j, 2], box[2])
+        ux, uy, uz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+        wx, wy, wz = image(x[l, 0] - x[j, 0], x[l, 1] - x[j, 1], x[l, 2] - x[j, 2], box)
         ru2 = ux * ux + uy * uy + uz * uz
         rw2 = wx * wx + wy * wy + wz * wz
         ruw = math.sqrt(ru2 * rw2)
@@ -106,10 +100,9 @@ def _dihedral(x, box, i, j, k, l):  # noqa: E741
     rij = np.empty(3)
     rkj = np.empty(3)
     rkl = np.empty(3)
-    for d in range(3):
-        rij[d] = minimum_image(x[i, d] - x[j, d], box[d])
-        rkj[d] = minimum_image(x[k, d] - x[j, d], box[d])
-        rkl[d] = minimum_image(x[k, d] - x[l, d], box[d])
+    rij[0], rij[1], rij[2] = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+    rkj[0], rkj[1], rkj[2] = image(x[k, 0] - x[j, 0], x[k, 1] - x[j, 1], x[k, 2] - x[j, 2], box)
+    rkl[0], rkl[1], rkl[2] = image(x[k, 0] - x[l, 0], x[k, 1] - x[l, 1], x[k, 2] - x[l, 2], box)
     mv = np.cross(rij, rkj)
     nv = np.cross(rkj, rkl)
     m2 = mv @ mv

@@ -1,4 +1,5 @@
-"""The long-range part of an Ewald sum in an orthorhombic periodic box: smooth particle-mesh
+"""The long-range part of an Ewald sum in a periodic box (orthorhombic or triclinic in OpenMM's
+reduced form, :mod:`potentials.kernel`): smooth particle-mesh
 Ewald (Essmann et al., J. Chem. Phys. 103, 8577, 1995) or the plain Ewald k-space sum, with the
 terms that go with it, as OpenMM defines them for its NonbondedForce:
 
@@ -31,8 +32,20 @@ from numba import njit
 from .base import (Potential, check_charge_count, index_array, number, per_atom_values,
                    to_local)
 from .errors import InputError
+from .kernel import image
 
 _SQRT_PI = math.sqrt(math.pi)
+
+
+def reciprocal(box):
+    """(R, V): the inverse of the cell matrix (rows a, b, c) of a kernel box (3,) or (6,), so
+    that the fractional coordinates are s = x R and the reciprocal vectors R's columns, and
+    the volume V = a_x b_y c_z [Å³]."""
+    box = np.asarray(box, dtype=np.float64)
+    cell = np.diag(box[:3])
+    if len(box) == 6:
+        cell[1, 0], cell[2, 0], cell[2, 1] = box[3], box[4], box[5]
+    return np.ascontiguousarray(np.linalg.inv(cell)), float(np.prod(box[:3]))
 
 
 @njit(cache=True)
@@ -56,7 +69,7 @@ def _splines(frac, order, theta, dtheta):
 
 
 @njit(cache=True)
-def _grid_points(x, box, ngrid, order, base, theta, dtheta):
+def _grid_points(x, recip, ngrid, order, base, theta, dtheta):
     """Per atom and axis: the order grid points it spreads to, wrapped (base[i, d, a] =
     (floor(u) + a) mod n_d: no modulo in the spreading and gathering loops), and their weights
     and derivatives (theta, dtheta), from the fractional coordinate wrapped into [0, 1).
@@ -64,7 +77,7 @@ def _grid_points(x, box, ngrid, order, base, theta, dtheta):
     n = x.shape[0]
     for i in range(n):
         for d in range(3):
-            s = x[i, d] / box[d]
+            s = x[i, 0] * recip[0, d] + x[i, 1] * recip[1, d] + x[i, 2] * recip[2, d]
             if not math.isfinite(s):
                 return i  # a blown-up position: no grid point (int(nan) would index anywhere)
             t = (s - math.floor(s)) * ngrid[d]
@@ -93,7 +106,7 @@ def _spread(q, ngrid, order, base, theta, grid):
 
 
 @njit(cache=True)
-def _gather(q, box, ngrid, order, base, theta, dtheta, phi, forces):
+def _gather(q, recip, ngrid, order, base, theta, dtheta, phi, forces):
     for i in range(len(q)):
         if q[i] == 0.0:
             continue
@@ -118,9 +131,11 @@ def _gather(q, box, ngrid, order, base, theta, dtheta, phi, forces):
                 fx += da * tb * sx
                 fy += ta * db * sx
                 fz += ta * tb * sz
-        forces[i, 0] -= q[i] * fx * ngrid[0] / box[0]
-        forces[i, 1] -= q[i] * fy * ngrid[1] / box[1]
-        forces[i, 2] -= q[i] * fz * ngrid[2] / box[2]
+        g0 = q[i] * fx * ngrid[0]  # dE/ds_d, to Cartesian through the reciprocal vectors
+        g1 = q[i] * fy * ngrid[1]
+        g2 = q[i] * fz * ngrid[2]
+        for k in range(3):
+            forces[i, k] -= g0 * recip[k, 0] + g1 * recip[k, 1] + g2 * recip[k, 2]
 
 
 @njit(cache=True)
@@ -133,9 +148,7 @@ def _excluded_pairs(x, box, pairs, qq, alpha, forces, w):
         i = pairs[m, 0]
         j = pairs[m, 1]
         d = np.empty(3)
-        for a in range(3):
-            v = x[i, a] - x[j, a]
-            d[a] = v - box[a] * np.rint(v / box[a])
+        d[0], d[1], d[2] = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
         r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         if r2 == 0.0:
             energy -= qq[m] * c
@@ -153,7 +166,7 @@ def _excluded_pairs(x, box, pairs, qq, alpha, forces, w):
 
 
 @njit(cache=True)
-def _ewald_kspace(x, box, q, alpha, kmax, forces, w):
+def _ewald_kspace(x, recip, volume, q, alpha, kmax, forces, w):
     """E_recip / k_e of the Ewald sum over the k = 2 pi (n_x / L_x, ...) with |n_d| < kmax_d,
     n != 0 (half the space, doubled), adding its forces and its virial into ``w`` (over k_e):
     each k's energy E_k times delta_ab - 2 (1 / k^2 + 1 / (4 alpha^2)) k_a k_b."""
@@ -162,14 +175,14 @@ def _ewald_kspace(x, box, q, alpha, kmax, forces, w):
     ex = np.empty((n, kx_n), np.complex128)
     ey = np.empty((n, 2 * ky_n - 1), np.complex128)
     ez = np.empty((n, 2 * kz_n - 1), np.complex128)
+    s = x @ recip  # fractional coordinates
     for i in range(n):
         for a in range(kx_n):
-            ex[i, a] = np.exp(1j * 2.0 * math.pi * a * x[i, 0] / box[0])
+            ex[i, a] = np.exp(1j * 2.0 * math.pi * a * s[i, 0])
         for b in range(-ky_n + 1, ky_n):
-            ey[i, b + ky_n - 1] = np.exp(1j * 2.0 * math.pi * b * x[i, 1] / box[1])
+            ey[i, b + ky_n - 1] = np.exp(1j * 2.0 * math.pi * b * s[i, 1])
         for c in range(-kz_n + 1, kz_n):
-            ez[i, c + kz_n - 1] = np.exp(1j * 2.0 * math.pi * c * x[i, 2] / box[2])
-    volume = box[0] * box[1] * box[2]
+            ez[i, c + kz_n - 1] = np.exp(1j * 2.0 * math.pi * c * s[i, 2])
     energy = 0.0
     phase = np.empty(n, np.complex128)
     for a in range(kx_n):
@@ -177,9 +190,9 @@ def _ewald_kspace(x, box, q, alpha, kmax, forces, w):
             for c in range(-kz_n + 1, kz_n):
                 if a == 0 and b == 0 and c == 0:
                     continue
-                kx = 2.0 * math.pi * a / box[0]
-                ky = 2.0 * math.pi * b / box[1]
-                kz = 2.0 * math.pi * c / box[2]
+                kx = 2.0 * math.pi * (a * recip[0, 0] + b * recip[0, 1] + c * recip[0, 2])
+                ky = 2.0 * math.pi * (a * recip[1, 0] + b * recip[1, 1] + c * recip[1, 2])
+                kz = 2.0 * math.pi * (a * recip[2, 0] + b * recip[2, 1] + c * recip[2, 2])
                 k2 = kx * kx + ky * ky + kz * kz
                 weight = 2.0 if a > 0 else 1.0
                 ak = weight * 4.0 * math.pi / k2 * math.exp(-k2 / (4.0 * alpha * alpha)) / volume
@@ -320,7 +333,7 @@ class EwaldSum(Potential):
     def validate(self, particles, n_atoms, box, where):
         name = type(self).__name__
         check_charge_count(self, n_atoms, where)
-        if not (np.asarray(box) > 0).all():
+        if not (np.asarray(box)[:3] > 0).all():
             raise InputError(f"{where}: {name} needs a box periodic on all three axes, got "
                              f"{np.asarray(box).tolist()} Å")
         if self.exclusions.size and self.exclusions.max() >= n_atoms:
@@ -349,25 +362,34 @@ class EwaldSum(Potential):
         self._cache = (key, tables)
         return tables
 
+    def _m_vectors(self, box):
+        """The Cartesian components [1/Å] of m = sum_d m_d (reciprocal vector d) on the
+        real-FFT half grid, broadcastable (m_d = 0, 1, ..., -1 on the first two axes,
+        0..n_z/2 on the last), and the volume."""
+        recip, volume = reciprocal(box)
+        nz = self.grid[2]
+        m = [np.fft.fftfreq(self.grid[0], 1.0 / self.grid[0])[:, None, None],
+             np.fft.fftfreq(self.grid[1], 1.0 / self.grid[1])[None, :, None],
+             np.arange(nz // 2 + 1)[None, None, :].astype(np.float64)]
+        # the cell is lower triangular, and so is its inverse: component k takes m_0..m_k
+        mv = [sum(m[d] * recip[k, d] for d in range(k + 1)) for k in range(3)]
+        return mv, volume
+
     def _influence(self, box, t):
         """exp(-pi^2 m^2 / alpha^2) / (pi V m^2 B(m)) on the real-FFT half grid (0 at m = 0),
         cached per box."""
-        box = tuple(float(b) for b in box)
-        if t.get("box") == box:
+        key = tuple(float(b) for b in box)
+        if t.get("box") == key:
             return t["influence"]
         nz = self.grid[2]
-        m = [np.fft.fftfreq(g, 1.0 / g) for g in self.grid]  # 0, 1, ..., -1
-        mx = m[0][:, None, None] / box[0]
-        my = m[1][None, :, None] / box[1]
-        mz = np.arange(nz // 2 + 1)[None, None, :] / box[2]
-        m2 = mx * mx + my * my + mz * mz
+        mv, volume = self._m_vectors(box)
+        m2 = mv[0] * mv[0] + mv[1] * mv[1] + mv[2] * mv[2]
         mod = t["moduli"][0][:, None, None] * t["moduli"][1][None, :, None] * \
             t["moduli"][2][None, None, :nz // 2 + 1]
         m2[0, 0, 0] = 1.0
-        g = np.exp(-np.pi ** 2 * m2 / self.alpha ** 2) / (np.pi * box[0] * box[1] * box[2] *
-                                                           m2 * mod)
+        g = np.exp(-np.pi ** 2 * m2 / self.alpha ** 2) / (np.pi * volume * m2 * mod)
         g[0, 0, 0] = 0.0
-        t["box"], t["influence"] = box, g
+        t["box"], t["influence"] = key, g
         return g
 
     def _pme_virial(self, box, spectrum):
@@ -383,9 +405,7 @@ class EwaldSum(Potential):
         if nz % 2 == 0:
             weight[-1] = 1.0
         e_m = 0.5 * g * weight[None, None, :] * (spectrum.real ** 2 + spectrum.imag ** 2)
-        m = [np.fft.fftfreq(n, 1.0 / n) for n in self.grid]
-        mv = [m[0][:, None, None] / box[0], m[1][None, :, None] / box[1],
-              np.arange(nz // 2 + 1)[None, None, :] / box[2]]
+        mv, _ = self._m_vectors(box)
         m2 = mv[0] ** 2 + mv[1] ** 2 + mv[2] ** 2
         m2[0, 0, 0] = 1.0  # E_m = 0 there
         c = 2.0 * (1.0 / m2 + np.pi ** 2 / self.alpha ** 2) * e_m
@@ -398,7 +418,7 @@ class EwaldSum(Potential):
 
     def energy_forces(self, x, box, particles, virial=None):
         """Energy [eV] and (n, 3) forces [eV/Å] on the positions ``x`` [Å] of ``particles``
-        in the orthorhombic box of lengths ``box`` [Å]; with ``virial`` (a 3x3 array), its
+        in the kernel box ``box`` (:mod:`potentials.kernel`); with ``virial`` (a 3x3 array), its
         virial [eV] is added there (:mod:`potentials.virial`)."""
         import scipy.fft
 
@@ -407,12 +427,13 @@ class EwaldSum(Potential):
         box = np.ascontiguousarray(box, dtype=np.float64)
         forces = np.zeros_like(x)
         w = np.zeros((3, 3))
+        recip, volume = reciprocal(box)
         bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
         if bad.size:
             raise FloatingPointError(f"{type(self).__name__}: particle {int(bad[0])} (local) has "
                                      f"a non-finite position {x[bad[0]].tolist()}")
         if self.method == "pme":
-            _grid_points(x, box, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"])
+            _grid_points(x, recip, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"])
             _spread(t["q"], t["ngrid"], self.order, t["base"], t["theta"], t["grid"])
             g = self._influence(box, t)
             spectrum = scipy.fft.rfftn(t["grid"])
@@ -421,14 +442,14 @@ class EwaldSum(Potential):
             phi = scipy.fft.irfftn(g * spectrum, s=t["grid"].shape)
             phi *= phi.size
             energy = 0.5 * float(np.sum(t["grid"] * phi))
-            _gather(t["q"], box, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"],
+            _gather(t["q"], recip, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"],
                     phi, forces)
         else:
-            energy = _ewald_kspace(x, box, t["q"], self.alpha, np.array(self.kmax, np.int64),
-                                   forces, w)
+            energy = _ewald_kspace(x, recip, volume, t["q"], self.alpha,
+                                   np.array(self.kmax, np.int64), forces, w)
         energy += _excluded_pairs(x, box, t["pairs"], t["qq"], self.alpha, forces, w)
         energy -= self.alpha / _SQRT_PI * t["q2"]
-        background = -math.pi * t["total"] ** 2 / (2.0 * float(np.prod(box)) * self.alpha ** 2)
+        background = -math.pi * t["total"] ** 2 / (2.0 * volume * self.alpha ** 2)
         energy += background
         forces *= self.coulomb
         if virial is not None:  # the background ~ 1 / V: its virial is itself on the diagonal

@@ -39,6 +39,7 @@ class UniformField(Potential):
     translation_invariant = False
     rotation_invariant = False
     virial_kind = None
+    frame_independent = False
     no_virial_reason = "an external field's virial depends on the origin of coordinates"
 
     def __init__(self, force):

@@ -351,10 +351,10 @@ class PairwiseOrnsteinUhlenbeck(neighbors.ListWorkspace, Forcing):
         self.seed = _seed(seed, owner)
 
     def validate(self, particles, n_atoms, box, where):
-        per = box > 0
-        if per.any() and (self.cutoff + self.skin) * 2 > box[per].min():
+        per = box[:3] > 0
+        if per.any() and (self.cutoff + self.skin) * 2 > box[:3][per].min():
             raise InputError(f"{where}: cutoff + skin = {self.cutoff + self.skin:g} Å exceeds "
-                             f"half the smallest periodic length {box[per].min():g} Å")
+                             f"half the smallest periodic length {box[:3][per].min():g} Å")
 
     def arrays(self, particles, positions, box):
         iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin)

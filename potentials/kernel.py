@@ -9,7 +9,12 @@ argument   type                  meaning
 =========  ====================  ==========================================================
 x          float64[:, ::1]       (n, 3) positions [Å] of the subsystem's own particles, in
                                  the order of ``Subsystem.particles`` (local indices 0..n-1)
-box        float64[::1]          (3,) periodic box lengths [Å]; 0.0 marks a non-periodic axis
+box        float64[::1]          (3,) periodic box lengths [Å], 0.0 marking a non-periodic
+                                 axis; or (6,) a triclinic box, periodic on all axes, in
+                                 OpenMM's reduced form: a = (a_x, 0, 0), b = (b_x, b_y, 0),
+                                 c = (c_x, c_y, c_z) stored as [a_x, b_y, c_z, b_x, c_x, c_y]
+                                 with |b_x|, |c_x| <= a_x / 2 and |c_y| <= b_y / 2. Take
+                                 separations with :func:`image`, which handles both
 idx        int64[:, ::1]         the potential's integer data: (m, arity) terms in *local*
                                  indices (bonds, angles...) with any whole-number parameters
                                  after the atoms, a row of settings (a pair potential's
@@ -120,6 +125,25 @@ def minimum_image(d, length):
     if length > 0.0:
         d -= length * np.rint(d / length)
     return d
+
+
+@njit(cache=True, inline="always")
+def image(dx, dy, dz, box):
+    """The minimum image of the separation (dx, dy, dz) [Å] in ``box`` (the kernel
+    convention's (3,) lengths or (6,) triclinic box). Triclinic: c, then b, then a are taken
+    off by rounding, as OpenMM does; the nearest image for separations shorter than half the
+    smallest of a_x, b_y, c_z (what cutoffs are checked against)."""
+    if box.shape[0] == 6:
+        s = np.rint(dz / box[2])
+        dx -= s * box[4]
+        dy -= s * box[5]
+        dz -= s * box[2]
+        s = np.rint(dy / box[1])
+        dx -= s * box[3]
+        dy -= s * box[1]
+        dx -= box[0] * np.rint(dx / box[0])
+        return dx, dy, dz
+    return minimum_image(dx, box[0]), minimum_image(dy, box[1]), minimum_image(dz, box[2])
 
 
 def as_kernel_arrays(idx, params, iwork, fwork):

@@ -36,7 +36,7 @@ from . import neighbors
 from .base import TermPotential, check_charge_count, flag, number, per_atom_values
 from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_pair_virial,
-                     minimum_image, row_pair_force)
+                     image, row_pair_force)
 from .nonbonded import COULOMB, PART_ALL, PART_FAR, PART_NEAR, _switched
 from .pair import PairPotential
 from .pair_loop import pair_rows_virial
@@ -281,9 +281,7 @@ def lj_coulomb_pairs_kernel(x, box, idx, params, iwork, fwork, forces):
     for m in range(idx.shape[0]):
         i = idx[m, 0]
         j = idx[m, 1]
-        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+        dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
         e, fr = _lj_coulomb(dx * dx + dy * dy + dz * dz, params[m, 0], params[m, 2],
                             params[m, 1], METHOD_NOCUTOFF, 0.0, 0.0, 0.0, 0.0, 0.0)
         energy += e
@@ -415,11 +413,11 @@ class LJCoulomb(PairPotential):
     def validate(self, particles, n_atoms, box, where):
         name = type(self).__name__
         check_charge_count(self, n_atoms, where)
-        if self.method == "nocutoff" and (np.asarray(box) > 0).any():
+        if self.method == "nocutoff" and (np.asarray(box)[:3] > 0).any():
             raise InputError(f"{where}: {name} method 'nocutoff' is for open boundaries; the "
                              f"box is periodic ({np.asarray(box).tolist()} Å): use 'cutoff' "
                              "or 'ewald'")
-        if self.dispersion_correction and not (np.asarray(box) > 0).all():
+        if self.dispersion_correction and not (np.asarray(box)[:3] > 0).all():
             raise InputError(f"{where}: {name}: the dispersion correction needs a box periodic "
                              f"on all three axes, got {np.asarray(box).tolist()} Å")
         if self.method != "nocutoff":
@@ -437,7 +435,7 @@ class LJCoulomb(PairPotential):
         if not self.dispersion_correction or self.part == "near":
             return 0.0
         return dispersion_coefficient(self.sigma, self.epsilon, self.cutoff,
-                                      self.switch) / float(np.prod(box))
+                                      self.switch) / float(np.prod(box[:3]))
 
     def arrays(self, particles, positions, box):
         n = len(particles)

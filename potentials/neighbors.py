@@ -27,7 +27,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from .kernel import STATUS_OVERFLOW, minimum_image
+from .kernel import STATUS_OVERFLOW, image, minimum_image
 
 HEADER = 6
 
@@ -306,12 +306,108 @@ def _finish(x, iwork, fwork, off0, count):
     return True
 
 
+def triclinic_widths(box):
+    """The distances between opposite faces [Å] of the triclinic box (6,) (kernel
+    convention): a cell list needs cells at least the list radius wide across them."""
+    ax, by, cz, bx, cx, cy = box[0], box[1], box[2], box[3], box[4], box[5]
+    volume = ax * by * cz
+    # |b x c| and |c x a| for a = (ax, 0, 0), b = (bx, by, 0), c = (cx, cy, cz)
+    bc = math.sqrt((by * cz) ** 2 + (bx * cz) ** 2 + (bx * cy - by * cx) ** 2)
+    ca = ax * math.sqrt(cz * cz + cy * cy)
+    return volume / bc, volume / ca, cz
+
+
+_triclinic_widths = njit(cache=True)(triclinic_widths)
+
+
+@njit(cache=True)
+def _build_triclinic(x, box, r_list, iwork, fwork):
+    """The list in a triclinic box: cells in fractional coordinates at least r_list wide
+    across their faces (a periodic axis with fewer than 3 such cells has one), each row's
+    particle paired with the later members (in cell order) of its own and its 26 neighbouring
+    cells (each distinct cell once), separations by :func:`potentials.kernel.image`."""
+    n = x.shape[0]
+    _, _, off0, order0, nb0 = layout(iwork, n)
+    ex_off0, ex0, _, _, _ = layout(iwork, n)
+    any_excluded = iwork[5] > 0
+    cap = iwork[1]
+    ax, by, cz, bx, cx, cy = box[0], box[1], box[2], box[3], box[4], box[5]
+    widths = _triclinic_widths(box)
+    nc = np.ones(3, np.int64)
+    max_cells = 4.0 * n + 125.0
+    for d in range(3):
+        c = max(math.floor(min(widths[d] / r_list, max_cells)), 1.0) if r_list > 0.0 else 1.0
+        nc[d] = np.int64(c) if c >= 3.0 else 1
+    while float(nc[0]) * float(nc[1]) * float(nc[2]) > max_cells:
+        for d in range(3):
+            nc[d] = nc[d] // 2 if nc[d] // 2 >= 3 else 1
+    ncells = nc[0] * nc[1] * nc[2]
+    cell = np.empty(n, np.int64)
+    for i in range(n):
+        s2 = x[i, 2] / cz
+        s1 = (x[i, 1] - s2 * cy) / by
+        s0 = (x[i, 0] - s1 * bx - s2 * cx) / ax
+        c = 0
+        for d, s in ((0, s0), (1, s1), (2, s2)):
+            k = int(math.floor((s - math.floor(s)) * nc[d]))
+            c = c * nc[d] + min(max(k, 0), nc[d] - 1)
+        cell[i] = c
+    start = np.zeros(ncells + 1, np.int64)
+    for i in range(n):
+        start[cell[i] + 1] += 1
+    for c in range(ncells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):
+        members[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    rl2 = r_list * r_list
+    near = np.empty(27, np.int64)
+    cc = np.empty(3, np.int64)
+    count = 0
+    for c in range(ncells):
+        cc[2] = c % nc[2]
+        cc[1] = (c // nc[2]) % nc[1]
+        cc[0] = c // (nc[1] * nc[2])
+        m = 0
+        for a in range(-1, 2):
+            for b in range(-1, 2):
+                for g in range(-1, 2):
+                    if (nc[0] == 1 and a != 0) or (nc[1] == 1 and b != 0) or \
+                            (nc[2] == 1 and g != 0):
+                        continue
+                    k = (((cc[0] + a) % nc[0]) * nc[1] + (cc[1] + b) % nc[1]) * nc[2] + \
+                        (cc[2] + g) % nc[2]
+                    near[m] = k
+                    m += 1
+        for p in range(start[c], start[c + 1]):
+            i = members[p]
+            iwork[off0 + p] = min(count, cap)
+            iwork[order0 + p] = i
+            for t in range(m):
+                k = near[t]
+                for q in range(max(start[k], p + 1), start[k + 1]):
+                    j = members[q]
+                    d0, d1, d2 = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1],
+                                       x[i, 2] - x[j, 2], box)
+                    keep = d0 * d0 + d1 * d1 + d2 * d2 < rl2
+                    if any_excluded and keep:
+                        keep = not _excluded(iwork, ex_off0, ex0, i, j)
+                    iwork[nb0 + min(count, cap)] = j
+                    count += 1 if keep else 0
+    return _finish(x, iwork, fwork, off0, count)
+
+
 @njit(cache=True)
 def build_verlet_list(x, box, r_list, iwork, fwork):
     """Rebuild the half list of pairs closer than ``r_list`` (minimum image); False on overflow.
 
     Particles are counting-sorted by cell; each cell is paired with itself (later members
-    only) and with the forward half of its stencil, so every pair is examined once."""
+    only) and with the forward half of its stencil, so every pair is examined once. A
+    triclinic box has its own, simpler search (:func:`_build_triclinic`)."""
+    if box.shape[0] == 6:
+        return _build_triclinic(x, box, r_list, iwork, fwork)
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
     nc, start, members, xs, strips, mi = _bin(x, box, r_list)
@@ -328,6 +424,8 @@ def build_verlet_list_threads(x, box, r_list, iwork, fwork, n_threads):
     Each thread searches a block of cells (blocks of equal particle counts) into a private
     buffer; the buffers are then copied in block order, so the list is identical to the serial
     build's. A thread that overflows its buffer makes the whole build run serially."""
+    if box.shape[0] == 6:
+        return _build_triclinic(x, box, r_list, iwork, fwork)
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
     cap = iwork[1]

@@ -42,7 +42,7 @@ from . import neighbors
 from .base import check_charge_count, index_array, number, per_atom_values, to_local
 from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_pair_virial,
-                     minimum_image, row_pair_force, taper)
+                     image, row_pair_force, taper)
 from .pair import PairPotential
 from .pair_loop import pair_rows_virial
 
@@ -148,9 +148,7 @@ def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, 
     for t in range(first_pair14(idx, x.shape[0]), idx.shape[0]):
         i = idx[t, 0]
         j = idx[t, 1]
-        dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-        dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-        dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+        dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
         r2 = dx * dx + dy * dy + dz * dz
         if r2 < rc * rc:
             e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
@@ -178,9 +176,7 @@ def _group_offsets(x, box, idx, u, rc):
     reach2 = 0.0
     for i in range(x.shape[0]):
         c = idx[1 + i, 0]
-        u0 = minimum_image(x[i, 0] - x[c, 0], box[0])
-        u1 = minimum_image(x[i, 1] - x[c, 1], box[1])
-        u2 = minimum_image(x[i, 2] - x[c, 2], box[2])
+        u0, u1, u2 = image(x[i, 0] - x[c, 0], x[i, 1] - x[c, 1], x[i, 2] - x[c, 2], box)
         u[i, 0] = u0
         u[i, 1] = u1
         u[i, 2] = u2
@@ -282,9 +278,8 @@ def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
         wzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             gj = iwork[nb0 + q]
-            gx = minimum_image(xc[gi, 0] - xc[gj, 0], box[0])
-            gy = minimum_image(xc[gi, 1] - xc[gj, 1], box[1])
-            gz = minimum_image(xc[gi, 2] - xc[gj, 2], box[2])
+            gx, gy, gz = image(xc[gi, 0] - xc[gj, 0], xc[gi, 1] - xc[gj, 1],
+                               xc[gi, 2] - xc[gj, 2], box)
             big_r2 = gx * gx + gy * gy + gz * gz
             if big_r2 >= hi2 or big_r2 <= lo2:
                 continue
@@ -303,9 +298,8 @@ def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
                         dy = gy + gu[gi, a, 1] - gu[gj, b, 1]
                         dz = gz + gu[gi, a, 2] - gu[gj, b, 2]
                     else:
-                        dx = minimum_image(gu[gi, a, 0] - gu[gj, b, 0], box[0])
-                        dy = minimum_image(gu[gi, a, 1] - gu[gj, b, 1], box[1])
-                        dz = minimum_image(gu[gi, a, 2] - gu[gj, b, 2], box[2])
+                        dx, dy, dz = image(gu[gi, a, 0] - gu[gj, b, 0], gu[gi, a, 1] - gu[gj, b, 1],
+                                           gu[gi, a, 2] - gu[gj, b, 2], box)
                     r2 = dx * dx + dy * dy + dz * dz
                     if r2 < rc2:
                         e, fr = _nb_pair(r2, qi * gq[gj, b, 0], ei * gq[gj, b, 1],

@@ -237,7 +237,7 @@ class PairPotential(neighbors.ListWorkspace, Potential):
             raise InputError(f"{where}: {type(self).__name__} exclusion {m} "
                              f"{tuple(self.exclusions[m].tolist())} names an atom beyond the "
                              f"{n_atoms} of the system")
-        periodic = box[box > 0]
+        periodic = box[:3][box[:3] > 0]  # a triclinic box: a_x, b_y, c_z, as OpenMM
         if periodic.size and self.cutoff > 0.5 * periodic.min():
             raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff} Å is longer "
                              f"than half the shortest periodic box length "

@@ -26,7 +26,7 @@ argument), see :mod:`potentials.pair`'s threaded kernels.
 
 from numba import njit
 
-from .kernel import add_force, add_pair_virial, minimum_image, row_pair_force
+from .kernel import add_force, add_pair_virial, image, row_pair_force
 
 
 @njit(cache=True, inline="always")
@@ -51,7 +51,6 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
     """:func:`pair_rows`, also adding each pair's virial fr d d^T into the 3x3 ``w`` when
     ``with_virial`` (a constant at every call site: the force kernels pass False and
     ``forces`` for ``w``, and the branch is compiled away)."""
-    bx, by, bz = box[0], box[1], box[2]
     energy = 0.0
     for r in range(r_start, r_stop):
         i = iwork[order0 + r]
@@ -62,9 +61,7 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
         fzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
-            dx = minimum_image(xi - x[j, 0], bx)
-            dy = minimum_image(yi - x[j, 1], by)
-            dz = minimum_image(zi - x[j, 2], bz)
+            dx, dy, dz = image(xi - x[j, 0], yi - x[j, 1], zi - x[j, 2], box)
             e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
             energy += e
             fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
@@ -83,8 +80,6 @@ def visit_pairs(visit, ctx, x, box, iwork, off0, order0, nb0, n):
         i = iwork[order0 + r]
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
-            dx = minimum_image(x[i, 0] - x[j, 0], box[0])
-            dy = minimum_image(x[i, 1] - x[j, 1], box[1])
-            dz = minimum_image(x[i, 2] - x[j, 2], box[2])
+            dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
             total += visit(ctx, i, j, dx, dy, dz, dx * dx + dy * dy + dz * dz)
     return total

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from .errors import InputError
-from .kernel import minimum_image
+from .kernel import image
 
 
 @njit(cache=True)
@@ -61,9 +61,11 @@ def term_virial(kernels, x, box, idx, params, iwork, fwork, arity, per_term, w):
             xl[0, d] = x[first, d]
         for a in range(1, arity):
             i = idx[t, a]
-            before = idx[t, a - 1]
-            for d in range(3):
-                xl[a, d] = xl[a - 1, d] + minimum_image(x[i, d] - x[before, d], box[d])
+            b = idx[t, a - 1]
+            dx, dy, dz = image(x[i, 0] - x[b, 0], x[i, 1] - x[b, 1], x[i, 2] - x[b, 2], box)
+            xl[a, 0] = xl[a - 1, 0] + dx
+            xl[a, 1] = xl[a - 1, 1] + dy
+            xl[a, 2] = xl[a - 1, 2] + dz
         for c in range(arity, columns):
             il[0, c] = idx[t, c]
         fl[:, :] = 0.0
@@ -98,41 +100,53 @@ def virial_function(potential):
 
 def evaluate_virial(potential, positions, box, particles=None):
     """Energy [eV], (n, 3) forces [eV/Å] on all ``positions`` and the 3x3 virial [eV] of a
-    compiled potential, outside any simulation (fresh workspaces: a simulation's lists are
-    left alone). ``box`` holds the periodic lengths (0 = open axis)."""
-    name = type(potential).__name__
-    mode = potential.virial_kind
-    if mode is None:
-        raise InputError(f"{name} has no virial (stress): {potential.no_virial_reason}")
+    compiled potential, outside any simulation (fresh workspaces). ``box`` is the kernel box
+    (:mod:`potentials.kernel`)."""
+    if potential.virial_kind is None:
+        raise InputError(f"{type(potential).__name__} has no virial (stress): "
+                         f"{potential.no_virial_reason}")
     x = np.ascontiguousarray(positions, dtype=np.float64)
     box = np.ascontiguousarray(box, dtype=np.float64)
     p = potential.default_particles(len(x)) if particles is None else \
         np.ascontiguousarray(particles, dtype=np.int64)
     idx, params, iw, fw = potential.kernel_arrays(p, x, box)
-    xl = np.ascontiguousarray(x[p])
+    energy, fl, w = virial_on_arrays(potential, np.ascontiguousarray(x[p]), box, idx, params,
+                                     iw, fw)
+    forces = np.zeros_like(x)
+    forces[p] = fl
+    return energy, forces, w
+
+
+def virial_on_arrays(potential, x, box, idx, params, iwork, fwork):
+    """``(energy, forces, virial)`` of a compiled potential on its own particles' positions
+    ``x`` with the kernel arrays given (a simulation's, whose workspaces the caller copies:
+    they are updated here as by an event)."""
+    name = type(potential).__name__
+    mode = potential.virial_kind
+    if mode is None:
+        raise InputError(f"{name} has no virial (stress): {potential.no_virial_reason}")
     w = np.zeros((3, 3))
     if mode == "terms":
-        energy, forces = potential.evaluate(x, box, p)
+        fl = np.zeros((len(x), 3))
+        energy = potential.kernel(x, box, idx, params, iwork, fwork, fl)
         from numba.typed import List
 
         from .kernel import KERNEL_TYPE
 
         kernels = List.empty_list(KERNEL_TYPE)
         kernels.append(potential.kernel)
-        term_virial(kernels, xl, box, idx, params, iw, fw, potential.arity,
+        term_virial(kernels, x, box, idx, params, iwork, fwork, potential.arity,
                     potential.per_term_params, w)
-        return energy, forces, w
+        return float(energy), fl, w
     function = virial_function(potential)
     if function is None:
         raise InputError(f"{name}: its kernel {getattr(potential.kernel, '__name__', '?')} has "
                          "no virial function in the registry")
     while True:
-        fl = np.zeros((len(p), 3))
+        fl = np.zeros((len(x), 3))
         w[:] = 0.0
-        energy = function(xl, box, idx, params, iw, fw, fl, w)
-        if iw[0] == 0:
+        energy = function(x, box, idx, params, iwork, fwork, fl, w)
+        if iwork[0] == 0:
             break
-        iw, fw = potential.grow(iw, fw)
-    forces = np.zeros_like(x)
-    forces[p] = fl
-    return float(energy), forces, w
+        iwork, fwork = potential.grow(iwork, fwork)
+    return float(energy), fl, w

@@ -266,14 +266,19 @@ case(_periodic_short_box, r"LennardJones cutoff 8.0 Å is longer than half the s
                           r"box length \(10.0 Å\)")
 
 
-def _skewed():
-    atoms = lj_cluster(n_side=2)
-    atoms.set_cell([[20.0, 0, 0], [5.0, 20.0, 0], [0, 0, 20.0]])
-    atoms.pbc = True
-    return _sim(atoms=atoms)
+def _skewed(cell, pbc):
+    def build():
+        atoms = lj_cluster(n_side=2)
+        atoms.set_cell(cell)
+        atoms.pbc = pbc
+        return _sim(atoms=atoms)
+    return build
 
 
-case(_skewed, r"periodic axis 0: the cell is not orthorhombic")
+case(_skewed([[20.0, 0, 0], [5.0, 20.0, 0], [0, 0, 20.0]], [True, True, False]),
+     r"periodic axis 0: the cell is not orthorhombic.*triclinic cell must be periodic on all")
+case(_skewed([[20.0, 5.0, 0], [0, 20.0, 0], [0, 0, 20.0]], True),
+     r"triclinic cell .* is not lower triangular.*standard_form")
 
 
 # ------------------------------------------------------------------------------- runs, state

@@ -85,11 +85,13 @@ def test_cutoff_longer_than_half_box():
     Simulation(atoms, [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0)])
 
 
-def test_non_orthorhombic_periodic_cell():
+def test_a_skewed_cell_is_triclinic_only_when_periodic_on_every_axis():
     atoms = lj_cluster(n_side=2)
     atoms.set_cell([[20.0, 0, 0], [5.0, 20.0, 0], [0, 0, 20.0]])
     atoms.pbc = True
-    with pytest.raises(InputError, match="not orthorhombic"):
+    assert Simulation(atoms, [lj()]).box.tolist() == [20.0, 20.0, 20.0, 5.0, 0.0, 0.0]
+    atoms.pbc = [True, True, False]
+    with pytest.raises(InputError, match="not orthorhombic.*periodic on all three axes"):
         Simulation(atoms, [lj()])
 
 

@@ -10,6 +10,7 @@ from ase import units
 
 from avimd import InputError, Simulation
 from avimd.forcefield import DA, KJ_PER_MOL, from_openmm, from_openmm_files
+from avimd.system import box_lengths
 
 openmm = pytest.importorskip("openmm", reason="openmm is not installed (pip install .[test])")
 from openmm import app  # noqa: E402
@@ -62,7 +63,7 @@ def openmm_parts(system, positions):
 def avimd_parts(atoms, subsystems):
     """{force class name: (energy, forces)}: the parts of each OpenMM force summed."""
     x = atoms.get_positions()
-    box = np.diag(atoms.cell.array).copy() if atoms.pbc.all() else np.zeros(3)
+    box = box_lengths(atoms.cell.array, atoms.pbc)  # (6,) for a triclinic box
     out = {}
     for s in subsystems:
         e, f = s.potential.evaluate(x, box)
@@ -355,8 +356,9 @@ def test_what_cannot_be_represented_is_refused_by_name():
     nb.addParticle(0.0, 0.3, 0.0)
     nb.setNonbondedMethod(openmm.NonbondedForce.PME)
     system.addForce(nb)
-    with pytest.raises(InputError, match="triclinic"):
-        from_openmm(system, np.zeros((1, 3)), 1.0)
+    with pytest.raises(InputError, match="not lower triangular"):
+        from_openmm(system, np.zeros((1, 3)), 1.0,
+                    box_vectors=np.array([[2, 0.5, 0], [0, 2, 0], [0, 0, 2]]))
     nb.setNonbondedMethod(openmm.NonbondedForce.LJPME)
     system.setDefaultPeriodicBoxVectors([2, 0, 0], [0, 2, 0], [0, 0, 2])
     with pytest.raises(InputError, match="LJPME"):
@@ -609,6 +611,75 @@ def test_stress_and_pressure_of_an_openmm_system_against_openmm():
     assert abs(np.trace(w_geo) / (3 * volume) - omm) < 2e-3 * abs(omm), (
         np.trace(w_geo) / (3 * volume) / units.bar, omm / units.bar)
     assert abs(sim.pressure() - omm) > 0.02 * abs(omm)  # the two centres differ here
+
+
+def test_triclinic_water_equals_openmm_reference_per_force():
+    """tip3p.pdb's molecules in the triclinic box a = (3, 0, 0), b = (1, 3, 0),
+    c = (-0.75, 0.6, 3) nm (OpenMM's reduced form), flexible water: PME and the reaction field
+    per force against OpenMM's Reference platform (OpenMM has no Ewald sum in a triclinic box;
+    ours is checked against our PME there). The box's images overlap some molecules, so no
+    dynamics here: tests/test_triclinic.py runs triclinic trajectories against supercells."""
+    pdb = app.PDBFile(os.path.join(DATA, "tip3p.pdb"))
+    top = pdb.topology
+    top.setPeriodicBoxVectors(np.array([[3.0, 0, 0], [1.0, 3.0, 0], [-0.75, 0.6, 3.0]]) *
+                              u.nanometer)
+    ff = app.ForceField("amber14/tip3pfb.xml")
+    for method in (app.PME, app.CutoffPeriodic):
+        system = ff.createSystem(top, nonbondedMethod=method,
+                                 nonbondedCutoff=0.8 * u.nanometer, rigidWater=False)
+        atoms, subs, report = compare(system, top, pdb.positions, energy_rel=1e-11,
+                                      force_rel=1e-10)
+        assert len(box_lengths(atoms.cell.array, True)) == 6
+    # our Ewald sum in the same box against our PME (tolerance 1e-6)
+    from potentials import EwaldSum
+    from potentials.ewald import ewald_parameters, pme_parameters
+
+    system = ff.createSystem(top, nonbondedMethod=app.PME, nonbondedCutoff=0.8 * u.nanometer,
+                             rigidWater=False)
+    atoms, subs = from_openmm(system, pdb.positions, 1.0 * units.fs, topology=top)
+    x, box = atoms.get_positions(), box_lengths(atoms.cell.array, True)
+    pme = [s.potential for s in subs if s.name == "NonbondedForce.reciprocal"][0]
+    alpha, grid = pme_parameters(8.0, 1e-6, box[:3])
+    _, kmax = ewald_parameters(8.0, 1e-6, box[:3])
+    kw = dict(exclusions=pme.exclusions, coulomb=pme.coulomb)
+    e_pme, f_pme, w_pme = EwaldSum(pme.charges, alpha, grid=grid, **kw).evaluate_virial(x, box)
+    e_ew, f_ew, w_ew = EwaldSum(pme.charges, alpha, method="ewald", kmax=kmax,
+                                **kw).evaluate_virial(x, box)
+    assert abs(e_pme - e_ew) < 1e-6 * abs(e_ew)
+    assert np.abs(f_pme - f_ew).max() < 1e-5 * np.abs(f_ew).max()
+    assert np.abs(w_pme - w_ew).max() < 5e-5 * np.abs(w_ew).max()  # measured 1.6e-5
+
+
+def test_virials_are_minus_the_strain_derivatives_in_a_triclinic_box():
+    """Every imported part's virial, shear components included, against finite differences of
+    its energy under the strains that keep the cell lower triangular (x_a += e x_b, a < b)
+    and the diagonal ones: -dV/de = W_ba. Triclinic tip3p with PME (tolerance 1e-6) and the LJ
+    switch from 0.7 nm (no jumps at the cutoff)."""
+    pdb = app.PDBFile(os.path.join(DATA, "tip3p.pdb"))
+    top = pdb.topology
+    top.setPeriodicBoxVectors(np.array([[3.0, 0, 0], [1.0, 3.0, 0], [-0.75, 0.6, 3.0]]) *
+                              u.nanometer)
+    system = app.ForceField("amber14/tip3pfb.xml").createSystem(
+        top, nonbondedMethod=app.PME, nonbondedCutoff=0.8 * u.nanometer, rigidWater=False,
+        ewaldErrorTolerance=1e-6)
+    nb = [f for f in system.getForces() if isinstance(f, openmm.NonbondedForce)][0]
+    nb.setUseSwitchingFunction(True)
+    nb.setSwitchingDistance(0.7)
+    atoms, subs = from_openmm(system, pdb.positions, 1.0 * units.fs, topology=top)
+    x, cell = atoms.positions, atoms.cell.array
+    box = box_lengths(cell, True)
+    h = 1e-5
+    for sub in subs:
+        _, _, w = sub.potential.evaluate_virial(x, box)
+        for a, b in ((0, 1), (0, 2), (1, 2), (0, 0), (1, 1), (2, 2)):
+            energies = []
+            for sign in (1, -1):
+                strain = np.eye(3)
+                strain[a, b] += sign * h
+                energies.append(sub.potential.evaluate(
+                    x @ strain.T, box_lengths(cell @ strain.T, True))[0])
+            ref = -(energies[0] - energies[1]) / (2 * h)
+            assert abs(w[b, a] - ref) < 1e-7 * np.abs(w).max(), (sub.name, a, b, w[b, a], ref)
 
 
 def test_ewald_and_pme_virials():

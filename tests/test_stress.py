@@ -60,6 +60,38 @@ def test_ase_cell_filter_relaxes_an_lj_crystal_to_its_energy_minimum():
     assert np.abs(atoms.get_stress()).max() < 1e-7
 
 
+def test_a_general_cell_relaxes_its_shape_to_the_cubic_minimum():
+    """The primitive fcc cell (not lower triangular: PotentialCalculator evaluates in the
+    frame where it is, and rotates forces and stress back): the stress equals ASE's LJ, and
+    UnitCellFilter with shear free relaxes the rattled cell to fcc at scipy's lattice
+    constant, 60-degree angles."""
+    from ase.filters import UnitCellFilter
+
+    cut = 6.0
+    pot = LennardJones(EPS, SIG, cutoff=cut)
+
+    def energy(a):
+        atoms = argon(a)
+        atoms.calc = PotentialCalculator(pot)
+        return atoms.get_potential_energy()
+
+    a_ref = minimize_scalar(energy, bracket=(5.0, 5.3, 5.6), tol=1e-12).x
+    atoms = bulk("Ar", "fcc", a=5.45).repeat(4)
+    atoms.rattle(0.05, seed=1)
+    atoms.set_cell(atoms.cell.array @ (np.eye(3) + [[0, 0.02, 0], [0, 0, 0.01], [0, 0, 0]]),
+                   scale_atoms=True)
+    peer = atoms.copy()
+    peer.calc = ASELennardJones(epsilon=EPS, sigma=SIG, rc=cut, smooth=False)
+    atoms.calc = PotentialCalculator(pot)
+    ref = peer.get_stress()
+    assert np.abs(atoms.get_stress() - ref).max() < 1e-12 * np.abs(ref).max()
+    assert np.abs(atoms.get_forces() - peer.get_forces()).max() < 1e-12
+    BFGS(UnitCellFilter(atoms), logfile=None).run(fmax=1e-7, steps=400)
+    lengths_angles = atoms.cell.cellpar()
+    assert np.allclose(lengths_angles[:3], 4 * a_ref / np.sqrt(2), rtol=1e-6)
+    assert np.allclose(lengths_angles[3:], 60.0, atol=1e-4)
+
+
 def test_simulation_pressure_is_ases_stress_with_the_ideal_gas():
     """At t = 0 and after a run (two subsystems on different steps, at a common time):
     (sum m v v^T + W) / V equals -ASE's stress with include_ideal_gas of the reported atoms."""

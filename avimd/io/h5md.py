@@ -6,7 +6,7 @@ Layout (what MDAnalysis 2.x's H5MDReader accepts, see its module docs):
 * ``particles/trajectory/{position,velocity,force}`` with ``value`` (frames, n, 3), ``step`` and
   ``time``: one sampling, hard-linked ``step``/``time`` datasets;
 * ``particles/trajectory/box`` with ``dimension = 3`` and ``boundary``; on periodic systems a
-  time-dependent ``edges`` (frames, 3);
+  time-dependent ``edges`` (frames, 3), or (frames, 3, 3) the cell's rows for a triclinic box;
 * ``observables/<name>`` (kinetic, potential and total energy, one potential energy per subsystem,
   linear and angular momentum, simulated time) sampled with the particles;
 * ``particles/trajectory/{species,mass,charge}``: time-independent per-particle data (atomic
@@ -89,6 +89,7 @@ class H5MDWriter:
         self.append = bool(append) and self.path.exists()
         self.dyn = source if hasattr(source, "sim") else None
         self.sim = source.sim if self.dyn is not None else source
+        self._triclinic = len(self.sim.box) == 6
         self.fields = fields
         self.compression = compression
         self.dtype = np.float64 if precision == "double" else np.float32
@@ -143,8 +144,9 @@ class H5MDWriter:
                 g["time"] = first["time"]
         if self.sim.pbc.any():
             e = box.create_group("edges")
-            e.create_dataset("value", (0, 3), maxshape=(None, 3), dtype=np.float64,
-                             chunks=(1024, 3))
+            shape = (3, 3) if self._triclinic else (3,)  # H5MD: a matrix for a triclinic box
+            e.create_dataset("value", (0, *shape), maxshape=(None, *shape), dtype=np.float64,
+                             chunks=(1024, *shape))
             e["value"].attrs["unit"] = "Angstrom"
             e["step"] = first["step"]
             e["time"] = first["time"]
@@ -303,7 +305,7 @@ class H5MDWriter:
         if "edges" in traj["box"]:
             d = traj["box/edges/value"]
             d.resize(i + 1, axis=0)
-            d[i] = np.diag(sim.cell)
+            d[i] = sim.cell if self._triclinic else np.diag(sim.cell)
         ke, energies = sim.kinetic_energy(), sim.potential_energy(per_subsystem=True)
         pe = sum(energies.values())
         values = {"kinetic_energy": ke, "potential_energy": pe, "total_energy": ke + pe,

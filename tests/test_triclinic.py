@@ -1,0 +1,177 @@
+"""Triclinic boxes (OpenMM's reduced form): a triclinic system is the same periodic system as an
+orthorhombic supercell of its lattice, so energies, forces, virials, trajectories and pressures
+must equal the supercell's (which runs the orthorhombic code); the neighbour list against brute
+force over lattice images; H5MD and .traj keep the cell; what cannot be done is refused."""
+
+import numpy as np
+import pytest
+from ase import Atoms, units
+from ase.io import read
+
+from avimd import InputError, Simulation, Subsystem
+from avimd.build import water_box, water_molecules, water_subsystems
+from avimd.system import box_lengths, box_matrix, minimum_images
+from potentials import CustomPotential, KERNEL_SIGNATURE, LennardJones, neighbors
+
+L = 14.0
+
+
+def lj_system(tilt=0.5, seed=0):
+    """Argon-like atoms on a jittered grid of the cell a = (L, 0, 0), b = (tilt L, L, 0),
+    c = (0, 0, L), and the orthorhombic supercell (L, 2 L, L) holding it twice (tilt = 1/2)."""
+    rng = np.random.default_rng(seed)
+    cell = np.array([[L, 0, 0], [tilt * L, L, 0], [0, 0, L]])
+    g = (np.arange(4) + 0.5) / 4
+    frac = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    x = frac @ cell + rng.normal(0, 0.2, frac.shape)
+    v = rng.normal(0, 0.003, x.shape)
+    tri = Atoms(f"Ar{len(x)}", positions=x, cell=cell, pbc=True, velocities=v)
+    sup = Atoms(f"Ar{2 * len(x)}", positions=np.concatenate([x, x + cell[1]]),
+                cell=np.diag([L, 2 * L, L]), pbc=True, velocities=np.concatenate([v, v]))
+    return tri, sup
+
+
+def test_lj_in_a_triclinic_box_is_its_orthorhombic_supercell():
+    tri, sup = lj_system()
+    n = len(tri)
+    bt, bs = box_lengths(tri.cell.array, True), box_lengths(sup.cell.array, True)
+    assert bt.tolist() == [L, L, L, 0.5 * L, 0.0, 0.0] and len(bs) == 3
+    lj = LennardJones(0.0104, 3.4, cutoff=6.5, skin=0.5)
+    e1, f1, w1 = lj.evaluate_virial(tri.positions, bt)
+    e2, f2, w2 = lj.evaluate_virial(sup.positions, bs)
+    assert np.isclose(e1, e2 / 2, rtol=1e-13)
+    assert np.abs(f1 - f2[:n]).max() < 1e-13 * np.abs(f1).max()
+    assert np.abs(w1 - w2 / 2).max() < 1e-13 * np.abs(w1).max()
+    runs = []
+    for atoms in (tri, sup):
+        sim = Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, cutoff=6.5, skin=0.5),
+                                           5 * units.fs, name="lj")])
+        sim.run(1000 * units.fs)
+        runs.append(sim)
+    a, b = runs
+    assert a.neighbor_list_builds()["lj"] > 5
+    assert np.abs(minimum_images(a.get_positions() - b.get_positions()[:n], bs)).max() < 1e-10
+    assert np.isclose(a.pressure(), b.pressure(), rtol=1e-10)
+    assert np.isclose(a.total_energy(), b.total_energy() / 2, rtol=1e-12)
+
+
+def test_a_cell_not_in_reduced_form_is_reduced_without_changing_the_lattice():
+    """b = (0.9 L, L, 0) and b - a = (-0.1 L, L, 0) span one lattice: one box, one energy."""
+    tri, _ = lj_system(tilt=-0.1)
+    skewed = tri.copy()
+    skewed.set_cell([[L, 0, 0], [0.9 * L, L, 0], [0, 0, L]], scale_atoms=False)
+    box = box_lengths(skewed.cell.array, True)
+    assert np.allclose(box, [L, L, L, -0.1 * L, 0, 0], rtol=0, atol=1e-12)
+    lj = LennardJones(0.0104, 3.4, cutoff=6.5)
+    assert np.isclose(lj.evaluate(skewed.positions, box)[0],
+                      lj.evaluate(tri.positions, box_lengths(tri.cell.array, True))[0],
+                      rtol=1e-13)
+
+
+@pytest.mark.parametrize("box", [
+    [15.0, 16.0, 17.0, 5.0, -6.0, 4.0],  # several cells on every axis
+    [6.5, 16.0, 17.0, 3.0, -3.0, 7.5],  # a single cell across a
+    [15.0, 16.0, 6.2, -7.0, 2.0, -3.0],  # a single cell across c
+])
+def test_triclinic_neighbor_list_holds_exactly_the_pairs_within_range(box):
+    """Against brute force over the 125 nearest lattice images of every pair."""
+    box = np.array(box)
+    rng = np.random.default_rng(4)
+    cell = box_matrix(box)
+    x = rng.uniform(-0.2, 1.2, (150, 3)) @ cell  # some outside the cell
+    r_list = 3.0
+    iwork, fwork = neighbors.allocate(x, box, r_list)
+    assert neighbors.build_verlet_list(x, box, r_list, iwork, fwork)
+    pairs = {tuple(sorted(p)) for p in neighbors.neighbor_pairs(iwork, len(x)).tolist()}
+    shifts = np.array([(a, b, c) for a in range(-2, 3) for b in range(-2, 3)
+                       for c in range(-2, 3)]) @ cell
+    d = x[:, None, None, :] - x[None, :, None, :] + shifts[None, None, :, :]
+    nearest = np.linalg.norm(d, axis=3).min(axis=2)
+    i, j = np.nonzero(np.triu(nearest < r_list, 1))
+    assert pairs == set(zip(i.tolist(), j.tolist())) and len(pairs) > 50
+
+
+def sheared_water(tilt_over_l=0.2, copies=5):
+    """Rigid water in the cell a, b = (tilt, L, 0) (molecules moved rigidly to follow the
+    shear of their centres), and the orthorhombic supercell (L, copies L, L) of that lattice,
+    copies = 1 / (tilt / L)."""
+    atoms = water_box(27, model="spc/e", seed=2)
+    side = atoms.cell.array[0, 0]
+    cell = np.array([[side, 0, 0], [tilt_over_l * side, side, 0], [0, 0, side]])
+    mol = water_molecules(atoms)
+    x = atoms.positions.copy()
+    for m in np.unique(mol):
+        idx = np.flatnonzero(mol == m)
+        x[idx, 0] += tilt_over_l * x[idx[0], 1]
+    atoms.positions = x
+    atoms.set_cell(cell, scale_atoms=False)
+    atoms.set_velocities(np.random.default_rng(3).normal(0, 0.004, x.shape))
+    big = atoms.repeat((1, copies, 1))  # rows: the images along b, b = (tilt, L, 0)
+    big.set_cell(np.diag([side, copies * side, side]), scale_atoms=False)
+    big.set_tags(np.arange(len(big)) // 3)  # one molecule per O H H (repeat copies tags)
+    del big.info["bonds"], big.info["angles"]
+    return atoms, big
+
+
+def test_rigid_water_in_a_triclinic_box_is_its_orthorhombic_supercell():
+    """SETTLE, the DSF non-bonded split by molecules, the molecular pressure."""
+    tri, sup = sheared_water()
+    n = len(tri)
+    runs = []
+    for atoms in (tri, sup):
+        subs, constraints = water_subsystems(atoms, {"near": 1.0 * units.fs,
+                                                     "far": 2.0 * units.fs}, cutoff=4.0,
+                                             split=(2.5, 3.5), split_by="molecule")
+        sim = Simulation(atoms, subs, constraints=constraints)
+        sim.run(20 * units.fs)
+        runs.append(sim)
+    a, b = runs
+    box = box_lengths(sup.cell.array, True)
+    assert np.abs(minimum_images(a.get_positions() - b.get_positions()[:n], box)).max() < 1e-10
+    assert np.isclose(a.pressure(), b.pressure(), rtol=1e-9)
+    x = a.get_positions()
+    r = np.linalg.norm(minimum_images(x[1::3] - x[0::3], box_lengths(tri.cell.array, True)),
+                       axis=1)
+    assert np.abs(r - 1.0).max() < 1e-12
+
+
+def test_triclinic_cell_survives_h5md_and_traj(tmp_path):
+    import MDAnalysis as mda
+
+    from avimd.io.h5md import H5MDWriter
+    from avimd.io.traj import TrajWriter
+
+    tri, _ = lj_system()
+    sim = Simulation(tri, [Subsystem(LennardJones(0.0104, 3.4, cutoff=6.5), 5 * units.fs)])
+    h5 = H5MDWriter(tmp_path / "t.h5md", sim)
+    tj = TrajWriter(tmp_path / "t.traj", sim)
+    sim.run(20 * units.fs, writers=[h5, tj], interval=10 * units.fs)
+    h5.close()
+    tj.close()
+    import h5py
+
+    with h5py.File(tmp_path / "t.h5md") as f:
+        edges = f["particles/trajectory/box/edges/value"][()]
+    assert edges.shape == (2, 3, 3) and (edges == tri.cell.array).all()  # t = 10, 20 fs
+    u = mda.Universe(str(tmp_path / "t.h5md"))  # MDAnalysis keeps boxes in float32
+    for ts in u.trajectory:
+        assert np.allclose(ts.triclinic_dimensions, tri.cell.array, rtol=0, atol=1e-5)
+    assert np.allclose(read(tmp_path / "t.traj", index=-1).cell.array, tri.cell.array)
+
+
+def test_what_a_triclinic_box_cannot_take_is_refused():
+    tri, _ = lj_system()
+    with pytest.raises(InputError, match="not lower triangular"):
+        box_lengths(tri.cell.array.T, True)
+    with pytest.raises(InputError, match="triclinic cell must be periodic on all three axes"):
+        box_lengths(tri.cell.array, [True, True, False])
+
+    from numba import njit
+
+    @njit(KERNEL_SIGNATURE, cache=True)
+    def nothing(x, box, idx, params, iwork, fwork, forces):
+        return 0.0
+
+    with pytest.raises(InputError, match="triclinic box.*triclinic=True"):
+        Simulation(tri, [Subsystem(CustomPotential(nothing), units.fs)])
+    Simulation(tri, [Subsystem(CustomPotential(nothing, triclinic=True), units.fs)])
