@@ -12,19 +12,18 @@ from numba import njit
 
 from .base import Potential, TermPotential, index_array, numeric_array, to_local
 from .errors import InputError
-from .kernel import KERNEL_SIGNATURE, add_pair_force, image
+from .kernel import KERNEL_SIGNATURE, add_pair_force, image_of
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V = sum 1/2 k (r - r0)^2; idx rows (i, j), params rows (k, r0)."""
+@njit(cache=True, inline="always")
+def _bonds(x, box, idx, params, forces, tri):
     energy = 0.0
     for m in range(idx.shape[0]):
         i = idx[m, 0]
         j = idx[m, 1]
         k = params[m, 0]
         r0 = params[m, 1]
-        dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+        dx, dy, dz = image_of(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box, tri)
         r = math.sqrt(dx * dx + dy * dy + dz * dz)
         dr = r - r0
         energy += 0.5 * k * dr * dr
@@ -35,8 +34,15 @@ def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
 
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V = sum 1/2 k (theta - theta0)^2; idx rows (i, j, k) with j the vertex, params (k, theta0)."""
+def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum 1/2 k (r - r0)^2; idx rows (i, j), params rows (k, r0)."""
+    if box.shape[0] == 6:  # the box's kind tested once a call (potentials.kernel.image_of)
+        return _bonds(x, box, idx, params, forces, True)
+    return _bonds(x, box, idx, params, forces, False)
+
+
+@njit(cache=True, inline="always")
+def _angles(x, box, idx, params, forces, tri):
     energy = 0.0
     for m in range(idx.shape[0]):
         i = idx[m, 0]
@@ -44,8 +50,8 @@ def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
         l = idx[m, 2]  # noqa: E741
         kth = params[m, 0]
         th0 = params[m, 1]
-        ux, uy, uz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-        wx, wy, wz = image(x[l, 0] - x[j, 0], x[l, 1] - x[j, 1], x[l, 2] - x[j, 2], box)
+        ux, uy, uz = image_of(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box, tri)
+        wx, wy, wz = image_of(x[l, 0] - x[j, 0], x[l, 1] - x[j, 1], x[l, 2] - x[j, 2], box, tri)
         ru2 = ux * ux + uy * uy + uz * uz
         rw2 = wx * wx + wy * wy + wz * wz
         ruw = math.sqrt(ru2 * rw2)
@@ -75,6 +81,14 @@ def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum 1/2 k (theta - theta0)^2; idx rows (i, j, k) with j the vertex, params (k, theta0)."""
+    if box.shape[0] == 6:
+        return _angles(x, box, idx, params, forces, True)
+    return _angles(x, box, idx, params, forces, False)
+
+
 @njit(cache=True, inline="always")
 def _torsion_forces(ddphi, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k, l, forces):  # noqa: E741
     """Add the forces of a torsion energy with dV/dphi = ``ddphi`` (GROMACS's do_dih_fup)."""
@@ -94,15 +108,18 @@ def _torsion_forces(ddphi, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k, l, forc
 
 
 @njit(cache=True, inline="always")
-def _dihedral(x, box, i, j, k, l):  # noqa: E741
+def _dihedral(x, box, i, j, k, l, tri):  # noqa: E741
     """(phi, rij, rkj, rkl, m, n, |m|^2, |n|^2, |rkj|^2) of the dihedral (i, j, k, l), phi as
     in :func:`periodic_torsion_kernel` (phi = 0 and |m|^2 = 0 when it is undefined)."""
     rij = np.empty(3)
     rkj = np.empty(3)
     rkl = np.empty(3)
-    rij[0], rij[1], rij[2] = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-    rkj[0], rkj[1], rkj[2] = image(x[k, 0] - x[j, 0], x[k, 1] - x[j, 1], x[k, 2] - x[j, 2], box)
-    rkl[0], rkl[1], rkl[2] = image(x[k, 0] - x[l, 0], x[k, 1] - x[l, 1], x[k, 2] - x[l, 2], box)
+    rij[0], rij[1], rij[2] = image_of(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2],
+                                      box, tri)
+    rkj[0], rkj[1], rkj[2] = image_of(x[k, 0] - x[j, 0], x[k, 1] - x[j, 1], x[k, 2] - x[j, 2],
+                                      box, tri)
+    rkl[0], rkl[1], rkl[2] = image_of(x[k, 0] - x[l, 0], x[k, 1] - x[l, 1], x[k, 2] - x[l, 2],
+                                      box, tri)
     mv = np.cross(rij, rkj)
     nv = np.cross(rkj, rkl)
     m2 = mv @ mv
@@ -114,16 +131,13 @@ def _dihedral(x, box, i, j, k, l):  # noqa: E741
         rkj2
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
-def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l, n), params (k, phi0).
-
-    phi is the IUPAC dihedral (trans = pi), forces as in GROMACS's ``do_dih_fup``."""
+@njit(cache=True, inline="always")
+def _torsions(x, box, idx, params, forces, tri):
     energy = 0.0
     for m in range(idx.shape[0]):
         i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
         kd, mult, phi0 = params[m, 0], float(idx[m, 4]), params[m, 1]
-        phi, rij, rkj, rkl, mv, nv, m2, n2, rkj2 = _dihedral(x, box, i, j, k, l)
+        phi, rij, rkj, rkl, mv, nv, m2, n2, rkj2 = _dihedral(x, box, i, j, k, l, tri)
         if m2 == 0.0:
             continue  # collinear atoms: phi undefined, no torque
         energy += kd * (1.0 + math.cos(mult * phi - phi0))
@@ -133,14 +147,25 @@ def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
 
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l, n), params (k, phi0).
+
+    phi is the IUPAC dihedral (trans = pi), forces as in GROMACS's ``do_dih_fup``."""
+    if box.shape[0] == 6:
+        return _torsions(x, box, idx, params, forces, True)
+    return _torsions(x, box, idx, params, forces, False)
+
+
+@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum_n C_n cos^n(psi), psi = phi - pi, n = 0..5 (Ryckaert-Bellemans, OpenMM's
     RBTorsionForce; phi as in :func:`periodic_torsion_kernel`); idx rows (i, j, k, l), params
     rows (C_0..C_5)."""
+    tri = box.shape[0] == 6
     energy = 0.0
     for m in range(idx.shape[0]):
         i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
-        phi, rij, rkj, rkl, mv, nv, m2, n2, rkj2 = _dihedral(x, box, i, j, k, l)
+        phi, rij, rkj, rkl, mv, nv, m2, n2, rkj2 = _dihedral(x, box, i, j, k, l, tri)
         if m2 == 0.0:
             continue
         c = math.cos(phi - math.pi)
@@ -162,13 +187,14 @@ def cmap_kernel(x, box, idx, params, iwork, fwork, forces):
     CMAPTorsionForce); idx rows (a1..a4, b1..b4, map size, first patch row), params rows: the
     16 coefficients c[4 p + q] of u^p v^q of every patch (maps one after another, patch (s, t)
     at row first + s size + t), u, v the local coordinates in the patch."""
+    tri = box.shape[0] == 6
     energy = 0.0
     two_pi = 2.0 * math.pi
     for m in range(idx.shape[0]):
         phi, aij, akj, akl, am, an, am2, an2, akj2 = _dihedral(x, box, idx[m, 0], idx[m, 1],
-                                                              idx[m, 2], idx[m, 3])
+                                                              idx[m, 2], idx[m, 3], tri)
         psi, bij, bkj, bkl, bm, bn, bm2, bn2, bkj2 = _dihedral(x, box, idx[m, 4], idx[m, 5],
-                                                              idx[m, 6], idx[m, 7])
+                                                              idx[m, 6], idx[m, 7], tri)
         size = idx[m, 8]
         delta = two_pi / size
         phi = phi % two_pi

@@ -133,7 +133,15 @@ def image(dx, dy, dz, box):
     convention's (3,) lengths or (6,) triclinic box). Triclinic: c, then b, then a are taken
     off by rounding, as OpenMM does; the nearest image for separations shorter than half the
     smallest of a_x, b_y, c_z (what cutoffs are checked against)."""
-    if box.shape[0] == 6:
+    return image_of(dx, dy, dz, box, box.shape[0] == 6)
+
+
+@njit(cache=True, inline="always")
+def image_of(dx, dy, dz, box, triclinic):
+    """:func:`image` with the kind of box given: hot loops test it once per call and pass the
+    constant (``triclinic = box.shape[0] == 6`` per pair cost a bond kernel 10 ns a call and
+    in.lj 13%)."""
+    if triclinic:
         s = np.rint(dz / box[2])
         dx -= s * box[4]
         dy -= s * box[5]

@@ -26,7 +26,7 @@ argument), see :mod:`potentials.pair`'s threaded kernels.
 
 from numba import njit
 
-from .kernel import add_force, add_pair_virial, image, row_pair_force
+from .kernel import add_force, add_pair_virial, image, image_of, row_pair_force
 
 
 @njit(cache=True, inline="always")
@@ -50,7 +50,19 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
                      r_stop, forces, w, with_virial):
     """:func:`pair_rows`, also adding each pair's virial fr d d^T into the 3x3 ``w`` when
     ``with_virial`` (a constant at every call site: the force kernels pass False and
-    ``forces`` for ``w``, and the branch is compiled away)."""
+    ``forces`` for ``w``, and the branch is compiled away). The walk is written for the two
+    kinds of box apart, so the orthorhombic one tests nothing per pair (a test of the box's
+    kind per pair cost in.lj 13%)."""
+    if box.shape[0] == 6:
+        return _rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start,
+                     r_stop, forces, w, with_virial, True)
+    return _rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop,
+                 forces, w, with_virial, False)
+
+
+@njit(cache=True, inline="always")
+def _rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop, forces,
+          w, with_virial, triclinic):
     energy = 0.0
     for r in range(r_start, r_stop):
         i = iwork[order0 + r]
@@ -61,7 +73,7 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
         fzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
-            dx, dy, dz = image(xi - x[j, 0], yi - x[j, 1], zi - x[j, 2], box)
+            dx, dy, dz = image_of(xi - x[j, 0], yi - x[j, 1], zi - x[j, 2], box, triclinic)
             e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
             energy += e
             fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
