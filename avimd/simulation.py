@@ -200,8 +200,9 @@ class Simulation:
         self._forcings = List.empty_list(FORCING_TYPE)
         slots, kinds, keys = {}, [], []
         for k, s in enumerate(self.subsystems):
-            kern = s.potential.kernel
             forcing = s.potential.action == "velocity"
+            kern = s.potential.kernel if forcing or s.potential.kernel is None else \
+                s.potential.kernel_for(self.box)  # a triclinic box: the kernel's twin
             keys.append(subsystem_key(getattr(s.potential, "seed", 0), k))
             if kern is None:
                 kinds.append(_loop.PYTHON)

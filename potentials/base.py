@@ -72,6 +72,15 @@ class Potential:
         """Return ``(idx, params, iwork, fwork)`` for the kernel (local term indices)."""
         raise NotImplementedError
 
+    def kernel_for(self, box):
+        """The kernel to run in ``box``: :attr:`kernel`, or in a triclinic box (6,) its twin
+        (:func:`potentials.registry.triclinic_kernel`)."""
+        if len(box) == 6:
+            from .registry import triclinic_kernel
+
+            return triclinic_kernel(self)
+        return self.kernel
+
     def kernel_arrays(self, particles, positions, box):
         """:meth:`arrays`, coerced to the kernel signature's dtypes and layouts."""
         return as_kernel_arrays(*self.arrays(particles, positions, box))
@@ -88,9 +97,10 @@ class Potential:
             np.ascontiguousarray(particles, dtype=np.int64)
         idx, params, iw, fw = self.kernel_arrays(p, x, box)
         xl = np.ascontiguousarray(x[p])
+        kernel = self.kernel_for(box)
         while True:
             fl = np.zeros((len(p), 3))
-            energy = self.kernel(xl, box, idx, params, iw, fw, fl)
+            energy = kernel(xl, box, idx, params, iw, fw, fl)
             if iw[0] == 0:
                 break
             iw, fw = self.grow(iw, fw)

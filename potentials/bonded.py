@@ -36,9 +36,13 @@ def _bonds(x, box, idx, params, forces, tri):
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum 1/2 k (r - r0)^2; idx rows (i, j), params rows (k, r0)."""
-    if box.shape[0] == 6:  # the box's kind tested once a call (potentials.kernel.image_of)
-        return _bonds(x, box, idx, params, forces, True)
     return _bonds(x, box, idx, params, forces, False)
+
+
+@njit(cache=True, error_model="numpy")
+def harmonic_bond_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`harmonic_bond_kernel` in a triclinic box (compiled on first use)."""
+    return _bonds(x, box, idx, params, forces, True)
 
 
 @njit(cache=True, inline="always")
@@ -84,9 +88,13 @@ def _angles(x, box, idx, params, forces, tri):
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
 def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum 1/2 k (theta - theta0)^2; idx rows (i, j, k) with j the vertex, params (k, theta0)."""
-    if box.shape[0] == 6:
-        return _angles(x, box, idx, params, forces, True)
     return _angles(x, box, idx, params, forces, False)
+
+
+@njit(cache=True, error_model="numpy")
+def harmonic_angle_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`harmonic_angle_kernel` in a triclinic box (compiled on first use)."""
+    return _angles(x, box, idx, params, forces, True)
 
 
 @njit(cache=True, inline="always")
@@ -151,9 +159,13 @@ def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l, n), params (k, phi0).
 
     phi is the IUPAC dihedral (trans = pi), forces as in GROMACS's ``do_dih_fup``."""
-    if box.shape[0] == 6:
-        return _torsions(x, box, idx, params, forces, True)
     return _torsions(x, box, idx, params, forces, False)
+
+
+@njit(cache=True, error_model="numpy")
+def periodic_torsion_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`periodic_torsion_kernel` in a triclinic box (compiled on first use)."""
+    return _torsions(x, box, idx, params, forces, True)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")

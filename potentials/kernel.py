@@ -132,26 +132,37 @@ def image(dx, dy, dz, box):
     """The minimum image of the separation (dx, dy, dz) [Å] in ``box`` (the kernel
     convention's (3,) lengths or (6,) triclinic box). Triclinic: c, then b, then a are taken
     off by rounding, as OpenMM does; the nearest image for separations shorter than half the
-    smallest of a_x, b_y, c_z (what cutoffs are checked against)."""
-    return image_of(dx, dy, dz, box, box.shape[0] == 6)
+    smallest of a_x, b_y, c_z (what cutoffs are checked against). For code outside the hot
+    loops; those take :func:`image_of` with the kind of box as a constant."""
+    if box.shape[0] == 6:
+        return triclinic_image(dx, dy, dz, box)
+    return minimum_image(dx, box[0]), minimum_image(dy, box[1]), minimum_image(dz, box[2])
 
 
 @njit(cache=True, inline="always")
 def image_of(dx, dy, dz, box, triclinic):
-    """:func:`image` with the kind of box given: hot loops test it once per call and pass the
-    constant (``triclinic = box.shape[0] == 6`` per pair cost a bond kernel 10 ns a call and
-    in.lj 13%)."""
+    """:func:`image` with the kind of box a compile-time constant (``True`` / ``False`` at the
+    call site, through inlined helpers): every built-in kernel is compiled for rectangular
+    boxes and has a triclinic twin compiled on first use
+    (:func:`potentials.registry.triclinic_kernel`), so two copies of each loop are never
+    compiled together (they doubled the kernels' compile time)."""
     if triclinic:
-        s = np.rint(dz / box[2])
-        dx -= s * box[4]
-        dy -= s * box[5]
-        dz -= s * box[2]
-        s = np.rint(dy / box[1])
-        dx -= s * box[3]
-        dy -= s * box[1]
-        dx -= box[0] * np.rint(dx / box[0])
-        return dx, dy, dz
+        return triclinic_image(dx, dy, dz, box)
     return minimum_image(dx, box[0]), minimum_image(dy, box[1]), minimum_image(dz, box[2])
+
+
+@njit(cache=True)
+def triclinic_image(dx, dy, dz, box):
+    """The minimum image in the triclinic box (6,) (see :func:`image`)."""
+    s = np.rint(dz / box[2])
+    dx -= s * box[4]
+    dy -= s * box[5]
+    dz -= s * box[2]
+    s = np.rint(dy / box[1])
+    dx -= s * box[3]
+    dy -= s * box[1]
+    dx -= box[0] * np.rint(dx / box[0])
+    return dx, dy, dz
 
 
 def as_kernel_arrays(idx, params, iwork, fwork):

@@ -227,7 +227,7 @@ def _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial):
 
 
 @njit(cache=True, inline="always")
-def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial):
+def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     """The body of :func:`lj_coulomb_kernel` and :func:`lj_coulomb_virial`."""
     g = params[0]
     rc, skin, alpha, ke, k_rf, c_rf, r_s, e_const = g[0], g[1], g[2], g[3], g[4], g[5], g[6], \
@@ -251,10 +251,10 @@ def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial):
                   part, r_in, r_out)
         return e_const + pair_rows_virial(_ewald_row, _ewald_pair, consts, x, box, params,
                                           iwork, off0, order0, nb0, 0, n, forces, w,
-                                          with_virial)
+                                          with_virial, tri)
     consts = (ke, rc * rc, method, alpha, k_rf, c_rf, r_s, rc, part, r_in, r_out)
     return e_const + pair_rows_virial(_row, _pair, consts, x, box, params, iwork, off0, order0,
-                                      nb0, 0, n, forces, w, with_virial)
+                                      nb0, 0, n, forces, w, with_virial, tri)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -264,13 +264,19 @@ def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
     constant energy (the dispersion correction), r_in, r_out], rows 1..n: [q, sqrt(eps),
     sigma / 2], then for method "ewald" the erfc table (:func:`erfc_table`); idx row 0:
     [method, part]."""
-    return _direct(x, box, idx, params, iwork, fwork, forces, forces, False)
+    return _direct(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`lj_coulomb_kernel` in a triclinic box (compiled on first use)."""
+    return _direct(x, box, idx, params, iwork, fwork, forces, forces, False, True)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_coulomb_kernel`, adding its virial into ``w`` (potentials.virial)."""
-    return _direct(x, box, idx, params, iwork, fwork, forces, w, True)
+    return _direct(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")

@@ -111,6 +111,24 @@ def _grid(x, box, r_list):
     return lo, width, nc
 
 
+@njit(cache=True, inline="always")
+def _counting_sort(cell, ncells):
+    """(start, members): the particles by cell, in index order within a cell; cell c holds
+    members[start[c]:start[c + 1]]."""
+    n = cell.shape[0]
+    start = np.zeros(ncells + 1, np.int64)
+    for i in range(n):
+        start[cell[i] + 1] += 1
+    for c in range(ncells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):
+        members[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    return start, members
+
+
 @njit(cache=True)
 def _bin(x, box, r_list):
     """Cell grid, particles counting-sorted by cell (start, members, sorted wrapped positions),
@@ -131,21 +149,13 @@ def _bin(x, box, r_list):
             k = min(max(int(s / width[d]), 0), nc[d] - 1)
             c = c * nc[d] + k
         cell[i] = c
-    start = np.zeros(ncells + 1, np.int64)
-    for i in range(n):
-        start[cell[i] + 1] += 1
-    for c in range(ncells):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    members = np.empty(n, np.int64)
+    start, members = _counting_sort(cell, ncells)
     xs = np.empty((n, 3))
-    for i in range(n):
-        q = fill[cell[i]]
-        members[q] = i
+    for q in range(n):
+        i = members[q]
         xs[q, 0] = xw[i, 0]
         xs[q, 1] = xw[i, 1]
         xs[q, 2] = xw[i, 2]
-        fill[cell[i]] += 1
     # the forward half stencil as strips along the last axis, whose cells are adjacent in
     # memory: strip (a, b, g0, g1) is the cells at offsets (a, b, g0..g1). Offsets reach
     # CELL_DIVISIONS cells out; a cell whose nearest point is r_list or more away is left out
@@ -352,16 +362,7 @@ def _build_triclinic(x, box, r_list, iwork, fwork):
             k = int(math.floor((s - math.floor(s)) * nc[d]))
             c = c * nc[d] + min(max(k, 0), nc[d] - 1)
         cell[i] = c
-    start = np.zeros(ncells + 1, np.int64)
-    for i in range(n):
-        start[cell[i] + 1] += 1
-    for c in range(ncells):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    members = np.empty(n, np.int64)
-    for i in range(n):
-        members[fill[cell[i]]] = i
-        fill[cell[i]] += 1
+    start, members = _counting_sort(cell, ncells)
     rl2 = r_list * r_list
     near = np.empty(27, np.int64)
     cc = np.empty(3, np.int64)

@@ -42,7 +42,7 @@ from . import neighbors
 from .base import check_charge_count, index_array, number, per_atom_values, to_local
 from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_pair_virial,
-                     image, row_pair_force, taper)
+                     image_of, row_pair_force, taper)
 from .pair import PairPotential
 from .pair_loop import pair_rows_virial
 
@@ -139,7 +139,7 @@ def _dsf_constants(alpha, rc, ke, params, n):
 
 @njit(cache=True, inline="always")
 def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in, r_out,
-             r_in2, r_out2, forces, w, with_virial):
+             r_in2, r_out2, forces, w, with_virial, tri):
     """The scaled 1-4 pairs of ``idx`` in this part of the split: weighted on their distance,
     or by groups at R = 0 (both atoms in one group); returns their energy."""
     g = params[0]
@@ -148,7 +148,7 @@ def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, 
     for t in range(first_pair14(idx, x.shape[0]), idx.shape[0]):
         i = idx[t, 0]
         j = idx[t, 1]
-        dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+        dx, dy, dz = image_of(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box, tri)
         r2 = dx * dx + dy * dy + dz * dz
         if r2 < rc * rc:
             e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
@@ -168,7 +168,7 @@ def _pairs14(part, by_groups, x, box, idx, params, rc, alpha, e_shift, f_shift, 
 
 
 @njit(cache=True, inline="always")
-def _group_offsets(x, box, idx, u, rc):
+def _group_offsets(x, box, idx, u, rc, tri):
     """u[i] = x_i - x_c under the minimum image (c: atom i's group centre, idx row 1 + i).
     Returns (derive, reach): reach = max |u|, and derive = rc + 2 reach < L/2 on every periodic
     axis, where an atom pair closer than rc has the separation D + u_i - u_j of its centres'
@@ -176,7 +176,8 @@ def _group_offsets(x, box, idx, u, rc):
     reach2 = 0.0
     for i in range(x.shape[0]):
         c = idx[1 + i, 0]
-        u0, u1, u2 = image(x[i, 0] - x[c, 0], x[i, 1] - x[c, 1], x[i, 2] - x[c, 2], box)
+        u0, u1, u2 = image_of(x[i, 0] - x[c, 0], x[i, 1] - x[c, 1], x[i, 2] - x[c, 2], box,
+                              tri)
         u[i, 0] = u0
         u[i, 1] = u1
         u[i, 2] = u2
@@ -226,7 +227,7 @@ REACH_MARGIN = 0.25
 
 
 @njit(cache=True, inline="always")
-def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
+def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     """One part of a split by groups: every atom pair (closer than the cutoff) of every two
     groups, weighted by the part's switch of the distance R of their centres, over a Verlet
     list of the m group centres. The list is valid while the centres move less than half the
@@ -250,7 +251,7 @@ def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
         xc[c, 0] = x[a, 0]
         xc[c, 1] = x[a, 1]
         xc[c, 2] = x[a, 2]
-    derive, reach = _group_offsets(x, box, idx, u, rc)
+    derive, reach = _group_offsets(x, box, idx, u, rc, tri)
     r_list = r_out
     if part == PART_FAR:
         if reach > fwork[k_reach] + REACH_MARGIN:
@@ -278,8 +279,8 @@ def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
         wzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             gj = iwork[nb0 + q]
-            gx, gy, gz = image(xc[gi, 0] - xc[gj, 0], xc[gi, 1] - xc[gj, 1],
-                               xc[gi, 2] - xc[gj, 2], box)
+            gx, gy, gz = image_of(xc[gi, 0] - xc[gj, 0], xc[gi, 1] - xc[gj, 1],
+                                  xc[gi, 2] - xc[gj, 2], box, tri)
             big_r2 = gx * gx + gy * gy + gz * gz
             if big_r2 >= hi2 or big_r2 <= lo2:
                 continue
@@ -298,8 +299,9 @@ def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
                         dy = gy + gu[gi, a, 1] - gu[gj, b, 1]
                         dz = gz + gu[gi, a, 2] - gu[gj, b, 2]
                     else:
-                        dx, dy, dz = image(gu[gi, a, 0] - gu[gj, b, 0], gu[gi, a, 1] - gu[gj, b, 1],
-                                           gu[gi, a, 2] - gu[gj, b, 2], box)
+                        dx, dy, dz = image_of(gu[gi, a, 0] - gu[gj, b, 0],
+                                              gu[gi, a, 1] - gu[gj, b, 1],
+                                              gu[gi, a, 2] - gu[gj, b, 2], box, tri)
                     r2 = dx * dx + dy * dy + dz * dz
                     if r2 < rc2:
                         e, fr = _nb_pair(r2, qi * gq[gj, b, 0], ei * gq[gj, b, 1],
@@ -321,21 +323,27 @@ def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
             add_force(forces, member[c, a], gf[c, a, 0], gf[c, a, 1], gf[c, a, 2])
     # 1-4 pairs lie inside groups: R = 0, all in the near part
     energy += _pairs14(part, True, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in, r_out,
-                       r_in2, r_out2, forces, w, with_virial)
+                       r_in2, r_out2, forces, w, with_virial, tri)
     return energy
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     """One part of a split by groups (:func:`_groups_part`)."""
-    return _groups_part(x, box, idx, params, iwork, fwork, forces, forces, False)
+    return _groups_part(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonbonded_groups_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`nonbonded_groups_kernel` in a triclinic box (compiled on first use)."""
+    return _groups_part(x, box, idx, params, iwork, fwork, forces, forces, False, True)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_groups_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`nonbonded_groups_kernel`, adding its virial into ``w`` (potentials.virial): each
     atom pair's s fr d d^T and the switch's force on the centres times their separation."""
-    return _groups_part(x, box, idx, params, iwork, fwork, forces, w, True)
+    return _groups_part(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
 
 
 @njit(cache=True, inline="always")
@@ -358,7 +366,7 @@ def _atom_pair(ctx, params, j, r2):
 
 
 @njit(cache=True, inline="always")
-def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
+def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
@@ -378,9 +386,9 @@ def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial):
     consts = (ke, r_pair * r_pair, skip2, rc, alpha, e_shift, f_shift, part, r_in, r_out, r_in2,
               r_out2)
     energy += pair_rows_virial(_atom_row, _atom_pair, consts, x, box, params, iwork, off0,
-                               order0, nb0, 0, n, forces, w, with_virial)
+                               order0, nb0, 0, n, forces, w, with_virial, tri)
     energy += _pairs14(part, False, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in,
-                       r_out, r_in2, r_out2, forces, w, with_virial)
+                       r_out, r_in2, r_out2, forces, w, with_virial, tri)
     return energy
 
 
@@ -389,13 +397,19 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + DSF Coulomb over the Verlet list, plus the scaled 1-4 pairs of ``idx`` (params and
     idx as described above). The near part's and the middle band's lists reach r_out + skin
     only."""
-    return _atoms_part(x, box, idx, params, iwork, fwork, forces, forces, False)
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonbonded_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`nonbonded_kernel` in a triclinic box (compiled on first use)."""
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, forces, False, True)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`nonbonded_kernel`, adding its virial into ``w`` (potentials.virial)."""
-    return _atoms_part(x, box, idx, params, iwork, fwork, forces, w, True)
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
 
 
 class NonBonded(PairPotential):
@@ -604,7 +618,7 @@ class NonBonded(PairPotential):
         idx = np.ascontiguousarray(idx, dtype=np.int64)
         _, reach = _group_offsets(np.ascontiguousarray(x, dtype=np.float64),
                                   np.asarray(box, dtype=np.float64), idx, np.empty((n, 3)),
-                                  self.cutoff)
+                                  self.cutoff, len(box) == 6)
         r_list = r_out if self.part != "far" else self.cutoff + 2.0 * (reach + REACH_MARGIN)
         iwork, fwork = neighbors.allocate(x[heads], box, r_list + self.skin)
         return idx, params, iwork, np.concatenate([fwork, np.zeros(3 * m + 3 * n), [reach]])

@@ -94,7 +94,8 @@ def _share_rows(settings, iwork, off0, n):
 
 
 @njit(cache=True, inline="always")
-def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with_virial):
+def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with_virial,
+                        triclinic):
     p = params[0]
     n = x.shape[0]
     if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork):
@@ -102,7 +103,7 @@ def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     r0, r1 = _share_rows(idx[0], iwork, off0, n)
     return pair_rows_virial(same_row, pair, pair_consts(p), x, box, params, iwork, off0, order0,
-                            nb0, r0, r1, forces, w, with_virial)
+                            nb0, r0, r1, forces, w, with_virial, triclinic)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -110,7 +111,7 @@ def lj_kernel(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift]; idx
     row: [thread blocks, share, shares]."""
     return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False)
+                               False, False)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -118,7 +119,7 @@ def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
     """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0]; idx as
     :func:`lj_kernel`'s."""
     return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False)
+                               False, False)
 
 
 @njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -126,28 +127,55 @@ def morse_kernel(x, box, idx, params, iwork, fwork, forces):
     """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift]; idx as
     :func:`lj_kernel`'s."""
     return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False)
+                               False, False)
 
 
-# The virials (potentials.virial): the kernels' walk, also summing fr d d^T into w. Compiled
-# on first use (no signature), so a run that never asks for the stress never compiles them.
+# The triclinic twins (potentials.registry.triclinic_kernel), compiled on first use.
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`lj_kernel` in a triclinic box (either variant of threads: this one is serial)."""
+    return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, forces,
+                               False, True)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_mdf_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`lj_mdf_kernel` in a triclinic box."""
+    return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, forces,
+                               False, True)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def morse_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`morse_kernel` in a triclinic box."""
+    return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, forces,
+                               False, True)
+
+
+# The virials (potentials.virial): the kernels' walk, also summing fr d d^T into w, for
+# either kind of box (a test per pair: they run at reports, not per event). Compiled on
+# first use (no signature), so a run that never asks for the stress never compiles them.
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_kernel` (either variant of threads), adding its virial into ``w``."""
-    return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, w, True)
+    return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, w, True,
+                               box.shape[0] == 6)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_mdf_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_mdf_kernel`, adding its virial into ``w``."""
-    return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, w, True)
+    return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, w, True,
+                               box.shape[0] == 6)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def morse_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`morse_kernel`, adding its virial into ``w``."""
-    return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, w, True)
+    return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, w, True,
+                               box.shape[0] == 6)
 
 
 class PairPotential(neighbors.ListWorkspace, Potential):

@@ -40,29 +40,18 @@ def pair_rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_sta
               forces):
     """Energy of list rows r_start..r_stop of the list in ``iwork`` (CSR row offsets at off0,
     row order at order0, neighbours at nb0: :func:`potentials.neighbors.layout`), adding their
-    forces into ``forces``."""
+    forces into ``forces``; a rectangular box."""
     return pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
-                            r_start, r_stop, forces, forces, False)
+                            r_start, r_stop, forces, forces, False, False)
 
 
 @njit(cache=True, inline="always")
 def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start,
-                     r_stop, forces, w, with_virial):
+                     r_stop, forces, w, with_virial, triclinic):
     """:func:`pair_rows`, also adding each pair's virial fr d d^T into the 3x3 ``w`` when
     ``with_virial`` (a constant at every call site: the force kernels pass False and
-    ``forces`` for ``w``, and the branch is compiled away). The walk is written for the two
-    kinds of box apart, so the orthorhombic one tests nothing per pair (a test of the box's
-    kind per pair cost in.lj 13%)."""
-    if box.shape[0] == 6:
-        return _rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start,
-                     r_stop, forces, w, with_virial, True)
-    return _rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop,
-                 forces, w, with_virial, False)
-
-
-@njit(cache=True, inline="always")
-def _rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop, forces,
-          w, with_virial, triclinic):
+    ``forces`` for ``w``, and the branch is compiled away); ``triclinic``: the kind of box,
+    a constant in the force kernels too (:func:`potentials.kernel.image_of`)."""
     energy = 0.0
     for r in range(r_start, r_stop):
         i = iwork[order0 + r]

@@ -29,6 +29,9 @@ class Spec(NamedTuple):
     #: the compiled virial beside each kernel, in the order of ``kernels`` (list potentials;
     #: term potentials share one generic loop: :mod:`potentials.virial`)
     virials: tuple = ()
+    #: the triclinic twin of each kernel, in the order of ``kernels`` (compiled on first use;
+    #: empty: the kernels take either kind of box themselves)
+    triclinic: tuple = ()
 
 
 _PAIR = ("cutoff", "skin", "p1", "p2", "p3", "energy at the cutoff")
@@ -42,14 +45,18 @@ _LJ_COULOMB = ("header: cutoff, skin, alpha, k_e, k_rf, c_rf, switch, constant e
                "per particle: q, sqrt(eps), sigma / 2",
                "method ewald: the erfc and exp(-x^2) tables, a piece a row")
 _NONBONDED_LAYOUT = "header, (per particle, per group,) per 1-4 pair"
+_NONBONDED_TRICLINIC = ("nonbonded_kernel_triclinic", "nonbonded_groups_kernel_triclinic")
 
 SPECS = {
     "HarmonicBond": Spec("bonded", ("harmonic_bond_kernel",), ("k", "r0"), "per term",
-                         ("i", "j"), direct=True),
+                         ("i", "j"), direct=True,
+                         triclinic=("harmonic_bond_kernel_triclinic",)),
     "HarmonicAngle": Spec("bonded", ("harmonic_angle_kernel",), ("k", "theta0"), "per term",
-                          ("i", "j", "k"), direct=True),
+                          ("i", "j", "k"), direct=True,
+                          triclinic=("harmonic_angle_kernel_triclinic",)),
     "Dihedral": Spec("bonded", ("periodic_torsion_kernel",), ("k", "phi0"), "per term",
-                     ("i", "j", "k", "l", "n"), direct=True),
+                     ("i", "j", "k", "l", "n"), direct=True,
+                     triclinic=("periodic_torsion_kernel_triclinic",)),
     "RBTorsion": Spec("bonded", ("rb_torsion_kernel",), ("c0", "c1", "c2", "c3", "c4", "c5"),
                       "per term", ("i", "j", "k", "l")),
     "CMAPTorsion": Spec("bonded", ("cmap_kernel",), tuple(f"c{p}{q} (u^{p} v^{q})" for p in
@@ -58,20 +65,26 @@ SPECS = {
                                       "map size", "first patch row")),
     "LJCoulomb": Spec("lj_coulomb", ("lj_coulomb_kernel",), _LJ_COULOMB,
                       "header + per particle", ("method", "part"), "one",
-                      virials=("lj_coulomb_virial",)),
+                      virials=("lj_coulomb_virial",),
+                      triclinic=("lj_coulomb_kernel_triclinic",)),
     "LJCoulombPairs": Spec("lj_coulomb", ("lj_coulomb_pairs_kernel",),
                            ("k_e qq", "sigma", "epsilon"), "per term", ("i", "j")),
     "LennardJones": Spec("pair", ("lj_kernel", "lj_kernel_threads", "lj_mdf_kernel",
                                   "lj_mdf_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS, "one",
-                         virials=("lj_virial", "lj_virial", "lj_mdf_virial", "lj_mdf_virial")),
+                         virials=("lj_virial", "lj_virial", "lj_mdf_virial", "lj_mdf_virial"),
+                         triclinic=("lj_kernel_triclinic", "lj_kernel_triclinic",
+                                    "lj_mdf_kernel_triclinic", "lj_mdf_kernel_triclinic")),
     "Morse": Spec("pair", ("morse_kernel", "morse_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS,
-                  "one", virials=("morse_virial", "morse_virial")),
+                  "one", virials=("morse_virial", "morse_virial"),
+                  triclinic=("morse_kernel_triclinic", "morse_kernel_triclinic")),
     "NonBonded": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
                       "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT,
-                      virials=("nonbonded_virial", "nonbonded_groups_virial")),
+                      virials=("nonbonded_virial", "nonbonded_groups_virial"),
+                      triclinic=_NONBONDED_TRICLINIC),
     "DSFCoulomb": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
                        "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT,
-                       virials=("nonbonded_virial", "nonbonded_groups_virial")),
+                       virials=("nonbonded_virial", "nonbonded_groups_virial"),
+                       triclinic=_NONBONDED_TRICLINIC),
     "UniformField": Spec("field", ("uniform_field_kernel",), ("fx", "fy", "fz"),
                          "one or per particle"),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),
@@ -114,6 +127,27 @@ def direct_kernels():
         raise RuntimeError(f"{len(chosen)} kernels are marked direct; the loop has "
                            f"{DIRECT_SLOTS} direct slots")
     return tuple(chosen + [null_kernel] * (DIRECT_SLOTS - len(chosen)))
+
+
+def triclinic_kernel(potential):
+    """The kernel ``potential`` runs in a triclinic box: its registered kernel's triclinic
+    twin (compiled for the kernel signature on first use, then cached), or its own kernel
+    where it has no twin (kernels that take either kind of box, a user's kernel)."""
+    from .kernel import KERNEL_SIGNATURE
+
+    for base in type(potential).__mro__:
+        spec = SPECS.get(base.__name__)
+        if spec is None or base.__module__ != f"potentials.{spec.module}" or not spec.triclinic:
+            continue
+        module = importlib.import_module(base.__module__)
+        for name, twin in zip(spec.kernels, spec.triclinic):
+            if getattr(module, name) is potential.kernel:
+                fn = getattr(module, twin)
+                if not any(tuple(s.args) == tuple(KERNEL_SIGNATURE.args)
+                           for s in fn.nopython_signatures):
+                    fn.compile(KERNEL_SIGNATURE)
+                return fn
+    return potential.kernel
 
 
 class SpecKernel:

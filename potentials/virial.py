@@ -128,7 +128,7 @@ def virial_on_arrays(potential, x, box, idx, params, iwork, fwork):
     w = np.zeros((3, 3))
     if mode == "terms":
         fl = np.zeros((len(x), 3))
-        energy = potential.kernel(x, box, idx, params, iwork, fwork, fl)
+        energy = potential.kernel_for(box)(x, box, idx, params, iwork, fwork, fl)
         from numba.typed import List
 
         from .kernel import KERNEL_TYPE

@@ -188,16 +188,23 @@ def _charges_system(n, box_nm, charges, method, tol):
     return system
 
 
-def test_net_charge_and_exceptions_under_pme_equal_openmm():
-    """A charged system (net +1 e): the neutralising background term, an exclusion's
-    reciprocal correction and a scaled exception, PME and Ewald."""
+def _charged(n=40):
+    """n random charges summing to +1 e in a 2 nm box [nm], the pairs (0, 1) and (2, 3) of
+    _charges_system's exceptions close."""
     rng = np.random.default_rng(5)
-    n = 40
     q = rng.normal(size=n)
     q += (1.0 - q.sum()) / n
     pos = rng.uniform(0, 2.0, size=(n, 3))
     pos[1] = pos[0] + 0.1
     pos[3] = pos[2] + [0.0, 0.12, 0.0]
+    return q, pos
+
+
+def test_net_charge_and_exceptions_under_pme_equal_openmm():
+    """A charged system (net +1 e): the neutralising background term, an exclusion's
+    reciprocal correction and a scaled exception, PME and Ewald."""
+    n = 40
+    q, pos = _charged(n)
     for method in (openmm.NonbondedForce.PME, openmm.NonbondedForce.Ewald):
         system = _charges_system(n, 2.0, q, method, 1e-5)
         atoms, subs = from_openmm(system, pos, 1.0)
@@ -686,12 +693,8 @@ def test_ewald_and_pme_virials():
     """A charged system (net +1 e) with an exclusion and a scaled exception: each part's
     virial diagonal is -dV/d eps by finite differences of its energy, and the whole tensor
     of PME equals the plain Ewald sum's to PME's accuracy, off the diagonal too."""
-    rng = np.random.default_rng(5)
     n = 40
-    q = rng.normal(size=n)
-    q += (1.0 - q.sum()) / n
-    pos = rng.uniform(0, 2.0, size=(n, 3))
-    pos[1] = pos[0] + 0.1
+    q, pos = _charged(n)
     totals = {}
     for method in (openmm.NonbondedForce.PME, openmm.NonbondedForce.Ewald):
         atoms, subs = from_openmm(_charges_system(n, 2.0, q, method, 1e-6), pos, 1.0)

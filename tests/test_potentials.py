@@ -556,7 +556,9 @@ def test_virial_is_minus_the_strain_derivative_in_a_periodic_box(name):
     x = random_positions()
     e, f, w = pot.evaluate_virial(x, BOX)
     e0, f0 = evaluate(pot, x, BOX)
-    assert e == e0 and np.allclose(f, f0, rtol=0, atol=1e-13 * np.abs(f0).max())
+    # the virial function is compiled apart (fused multiply-adds may differ): to round-off
+    assert np.isclose(e, e0, rtol=1e-14, atol=1e-14)
+    assert np.allclose(f, f0, rtol=0, atol=1e-13 * np.abs(f0).max())
     ref = strain_derivative(pot, x, BOX)
     assert np.abs(ref).max() > 1e-3, "the configuration must exercise the potential"
     assert np.allclose(np.diag(w), ref, rtol=1e-8, atol=1e-9 * np.abs(ref).max())

@@ -25,6 +25,16 @@ def argon(a=5.4, repeat=3, jitter=0.0, seed=0):
     return atoms
 
 
+def cubic_lattice_constant(pot):
+    """The fcc lattice constant [Å] minimising the energy, from energies alone (scipy)."""
+    def energy(a):
+        atoms = argon(a)
+        atoms.calc = PotentialCalculator(pot)
+        return atoms.get_potential_energy()
+
+    return minimize_scalar(energy, bracket=(5.0, 5.3, 5.6), tol=1e-12).x
+
+
 def test_calculator_stress_equals_ases_lennard_jones():
     """The whole Voigt stress of a disordered LJ solid, in a box that is not cubic, against
     ase.calculators.lj (smooth=False: the same shifted, truncated LJ)."""
@@ -44,13 +54,7 @@ def test_ase_cell_filter_relaxes_an_lj_crystal_to_its_energy_minimum():
     """BFGS on FrechetCellFilter (box lengths free, no shear) reaches the lattice constant
     that minimises the energy per atom, found from energies alone by scipy."""
     pot = LennardJones(EPS, SIG, cutoff=CUT)
-
-    def energy(a):
-        atoms = argon(a)
-        atoms.calc = PotentialCalculator(pot)
-        return atoms.get_potential_energy()
-
-    a_ref = minimize_scalar(energy, bracket=(5.0, 5.3, 5.6), tol=1e-12).x
+    a_ref = cubic_lattice_constant(pot)
     atoms = argon(5.55)
     atoms.calc = PotentialCalculator(pot)
     BFGS(FrechetCellFilter(atoms, mask=[1, 1, 1, 0, 0, 0]), logfile=None).run(fmax=1e-7,
@@ -69,13 +73,7 @@ def test_a_general_cell_relaxes_its_shape_to_the_cubic_minimum():
 
     cut = 6.0
     pot = LennardJones(EPS, SIG, cutoff=cut)
-
-    def energy(a):
-        atoms = argon(a)
-        atoms.calc = PotentialCalculator(pot)
-        return atoms.get_potential_energy()
-
-    a_ref = minimize_scalar(energy, bracket=(5.0, 5.3, 5.6), tol=1e-12).x
+    a_ref = cubic_lattice_constant(pot)
     atoms = bulk("Ar", "fcc", a=5.45).repeat(4)
     atoms.rattle(0.05, seed=1)
     atoms.set_cell(atoms.cell.array @ (np.eye(3) + [[0, 0.02, 0], [0, 0, 0.01], [0, 0, 0]]),
