@@ -39,7 +39,7 @@ from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_
                      image, row_pair_force)
 from .nonbonded import COULOMB, PART_ALL, PART_FAR, PART_NEAR, _switched
 from .pair import PairPotential
-from .pair_loop import pair_rows_virial
+from .pair_loop import walk
 
 METHOD_NOCUTOFF = 0
 METHOD_CUTOFF = 1
@@ -249,11 +249,11 @@ def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     if method == METHOD_EWALD:  # the erfc table follows the particle rows
         consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (alpha * (rc + skin)), r_s, rc,
                   part, r_in, r_out)
-        return e_const + pair_rows_virial(_ewald_row, _ewald_pair, consts, x, box, params,
+        return e_const + walk(_ewald_row, _ewald_pair, consts, x, box, params,
                                           iwork, off0, order0, nb0, 0, n, forces, w,
                                           with_virial, tri)
     consts = (ke, rc * rc, method, alpha, k_rf, c_rf, r_s, rc, part, r_in, r_out)
-    return e_const + pair_rows_virial(_row, _pair, consts, x, box, params, iwork, off0, order0,
+    return e_const + walk(_row, _pair, consts, x, box, params, iwork, off0, order0,
                                       nb0, 0, n, forces, w, with_virial, tri)
 
 

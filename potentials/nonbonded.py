@@ -44,7 +44,7 @@ from .errors import InputError
 from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_pair_virial,
                      image_of, row_pair_force, taper)
 from .pair import PairPotential
-from .pair_loop import pair_rows_virial
+from .pair_loop import walk
 
 #: Coulomb constant k_e [eV Å / e^2].
 COULOMB = units.Hartree * units.Bohr
@@ -385,7 +385,7 @@ def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     energy = self_energy if part == PART_ALL or part == PART_FAR else 0.0
     consts = (ke, r_pair * r_pair, skip2, rc, alpha, e_shift, f_shift, part, r_in, r_out, r_in2,
               r_out2)
-    energy += pair_rows_virial(_atom_row, _atom_pair, consts, x, box, params, iwork, off0,
+    energy += walk(_atom_row, _atom_pair, consts, x, box, params, iwork, off0,
                                order0, nb0, 0, n, forces, w, with_virial, tri)
     energy += _pairs14(part, False, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in,
                        r_out, r_in2, r_out2, forces, w, with_virial, tri)

@@ -16,7 +16,7 @@ from . import neighbors
 from .base import Potential, flag, index_array, number, to_local
 from .errors import InputError
 from .kernel import FASTMATH, KERNEL_SIGNATURE, taper
-from .pair_loop import pair_rows, pair_rows_virial, same_row
+from .pair_loop import pair_rows, same_row, walk
 
 #: Columns of a pair potential's integer row (its ``idx``, one row): how many thread blocks
 #: (1 unless ``threads``), and which share of how many (0 of 1 unless :meth:`shares`).
@@ -102,7 +102,7 @@ def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     r0, r1 = _share_rows(idx[0], iwork, off0, n)
-    return pair_rows_virial(same_row, pair, pair_consts(p), x, box, params, iwork, off0, order0,
+    return walk(same_row, pair, pair_consts(p), x, box, params, iwork, off0, order0,
                             nb0, r0, r1, forces, w, with_virial, triclinic)
 
 

@@ -26,7 +26,7 @@ argument), see :mod:`potentials.pair`'s threaded kernels.
 
 from numba import njit
 
-from .kernel import add_force, add_pair_virial, image, image_of, row_pair_force
+from .kernel import add_force, add_pair_virial, image, minimum_image, row_pair_force
 
 
 @njit(cache=True, inline="always")
@@ -42,16 +42,16 @@ def pair_rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_sta
     row order at order0, neighbours at nb0: :func:`potentials.neighbors.layout`), adding their
     forces into ``forces``; a rectangular box."""
     return pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
-                            r_start, r_stop, forces, forces, False, False)
+                            r_start, r_stop, forces, forces, False)
 
 
 @njit(cache=True, inline="always")
 def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start,
-                     r_stop, forces, w, with_virial, triclinic):
+                     r_stop, forces, w, with_virial):
     """:func:`pair_rows`, also adding each pair's virial fr d d^T into the 3x3 ``w`` when
     ``with_virial`` (a constant at every call site: the force kernels pass False and
-    ``forces`` for ``w``, and the branch is compiled away); ``triclinic``: the kind of box,
-    a constant in the force kernels too (:func:`potentials.kernel.image_of`)."""
+    ``forces`` for ``w``, and the branch is compiled away); a rectangular box."""
+    bx, by, bz = box[0], box[1], box[2]
     energy = 0.0
     for r in range(r_start, r_stop):
         i = iwork[order0 + r]
@@ -62,7 +62,9 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
         fzi = 0.0
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
-            dx, dy, dz = image_of(xi - x[j, 0], yi - x[j, 1], zi - x[j, 2], box, triclinic)
+            dx = minimum_image(xi - x[j, 0], bx)
+            dy = minimum_image(yi - x[j, 1], by)
+            dz = minimum_image(zi - x[j, 2], bz)
             e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
             energy += e
             fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
@@ -70,6 +72,43 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
                 add_pair_virial(w, fr, dx, dy, dz)
         add_force(forces, i, fxi, fyi, fzi)
     return energy
+
+
+@njit(cache=True, inline="always")
+def pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start,
+                        r_stop, forces, w, with_virial):
+    """:func:`pair_rows_virial` in a triclinic box (separations by
+    :func:`potentials.kernel.image`): the triclinic twins' walk. Written apart from the
+    rectangular one, which must hold no trace of it: with the kind of box a parameter of one
+    walk, in.lj's pair kernel read 12% slower (benchmarks/README.md)."""
+    energy = 0.0
+    for r in range(r_start, r_stop):
+        i = iwork[order0 + r]
+        ctx = row(consts, params, i)
+        fxi = 0.0
+        fyi = 0.0
+        fzi = 0.0
+        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
+            j = iwork[nb0 + q]
+            dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+            e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+            energy += e
+            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+            if with_virial:
+                add_pair_virial(w, fr, dx, dy, dz)
+        add_force(forces, i, fxi, fyi, fzi)
+    return energy
+
+
+@njit(cache=True, inline="always")
+def walk(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop, forces,
+         w, with_virial, triclinic):
+    """:func:`pair_rows_virial` or, with ``triclinic`` (a constant), :func:`pair_rows_triclinic`."""
+    if triclinic:
+        return pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
+                                   r_start, r_stop, forces, w, with_virial)
+    return pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
+                            r_start, r_stop, forces, w, with_virial)
 
 
 @njit(cache=True, inline="always")
