@@ -2,6 +2,8 @@
 
 import numpy as np
 
+from potentials.kernel import box_matrix
+
 from .errors import InputError
 
 
@@ -61,15 +63,6 @@ def box_lengths(cell, pbc):
             raise InputError(f"periodic axis {d}: box length {cell[d, d]} must be > 0")
         box[d] = cell[d, d]
     return box
-
-
-def box_matrix(box):
-    """The cell [Å] (rows a, b, c) of a kernel box (3,) or (6,); zero rows on open axes."""
-    box = np.asarray(box, dtype=np.float64)
-    cell = np.diag(box[:3])
-    if len(box) == 6:
-        cell[1, 0], cell[2, 0], cell[2, 1] = box[3], box[4], box[5]
-    return cell
 
 
 def minimum_images(d, box):

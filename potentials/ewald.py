@@ -32,7 +32,7 @@ from numba import njit
 from .base import (Potential, check_charge_count, index_array, number, per_atom_values,
                    to_local)
 from .errors import InputError
-from .kernel import image
+from .kernel import box_matrix, image
 
 _SQRT_PI = math.sqrt(math.pi)
 
@@ -42,10 +42,7 @@ def reciprocal(box):
     that the fractional coordinates are s = x R and the reciprocal vectors R's columns, and
     the volume V = a_x b_y c_z [Å³]."""
     box = np.asarray(box, dtype=np.float64)
-    cell = np.diag(box[:3])
-    if len(box) == 6:
-        cell[1, 0], cell[2, 0], cell[2, 1] = box[3], box[4], box[5]
-    return np.ascontiguousarray(np.linalg.inv(cell)), float(np.prod(box[:3]))
+    return np.ascontiguousarray(np.linalg.inv(box_matrix(box))), float(np.prod(box[:3]))
 
 
 @njit(cache=True)

@@ -165,6 +165,15 @@ def triclinic_image(dx, dy, dz, box):
     return dx, dy, dz
 
 
+def box_matrix(box):
+    """The cell [Å] (rows a, b, c) of a kernel box (3,) or (6,); zero rows on open axes."""
+    box = np.asarray(box, dtype=np.float64)
+    cell = np.diag(box[:3])
+    if len(box) == 6:
+        cell[1, 0], cell[2, 0], cell[2, 1] = box[3], box[4], box[5]
+    return cell
+
+
 def as_kernel_arrays(idx, params, iwork, fwork):
     """Coerce a potential's arrays to the exact dtypes and layouts of :data:`KERNEL_SIGNATURE`."""
     idx = np.ascontiguousarray(idx, dtype=np.int64)
