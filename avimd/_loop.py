@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit, vectorize
 
 from ._borrowed import borrow, matrix, prefetch
+from potentials.function_table import forcing_at, kernel_at
 from potentials.registry import direct_kernels
 
 from . import clusters, schedule
@@ -236,13 +237,13 @@ def _prefetch_event(pk, wk, x_flat, v_flat, t_last, inv_m, j, k):
 @njit(cache=True, inline="always")
 def first_kernels(kernels):
     """The table's first four kernels (the first repeated where there are fewer), taken once
-    per call into locals: a fetch from the typed List per event costs more than a direct
-    kernel call, and a List handed to an inlined function costs a reference count per event
-    (benchmarks/README.md, "Design measurements")."""
-    n = len(kernels)  # >= 1 (Simulation adds potentials.kernel.null_kernel if needed)
-    k0 = kernels[0]
-    return (k0, kernels[1] if n > 1 else k0, kernels[2] if n > 2 else k0,
-            kernels[3] if n > 3 else k0)
+    per call into locals (``kernels``: the rows of a
+    :class:`potentials.function_table.FunctionTable`): reading a kernel from its table per event
+    costs more than a direct kernel call (benchmarks/README.md, "Design measurements")."""
+    n = kernels.shape[0]  # >= 1 (Simulation adds potentials.kernel.null_kernel if needed)
+    k0 = kernel_at(kernels, 0)
+    return (k0, kernel_at(kernels, 1) if n > 1 else k0, kernel_at(kernels, 2) if n > 2 else k0,
+            kernel_at(kernels, 3) if n > 3 else k0)
 
 
 @njit(cache=True, inline="always")
@@ -326,7 +327,6 @@ def project_clusters(cl, pk, k, x, v, inv_m):
         clusters.project_clusters(cl, k, x, v, inv_m, pk.box)
 
 
-@njit(cache=True)
 def run_events(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t, queue, cl, xl, fl,
                ml, last_e, last_f, work_done, t_keep, t_stop, max_events, max_dx2):
     """Process events with t <= t_stop in (t, id) order.
@@ -345,6 +345,8 @@ def run_events(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, next_t,
     the offending particle for NONFINITE and RUNAWAY (or -1) and the number of events
     processed. With LOOKAHEAD_SUBSYSTEMS subsystems or more the variant that prefetches the next
     events runs (:func:`run_events_lookahead`); both process the same events in the same order.
+    The choice is made here, in Python, so that a run compiles only the variant it uses (each
+    is a whole event loop: about 15 s of compilation on a cold cache).
     """
     if pk.kinds.size >= LOOKAHEAD_SUBSYSTEMS:
         return run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j,
@@ -390,11 +392,11 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
             if far >= 0:
                 status, bad = RUNAWAY, far
             elif kind >= 0:
-                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernels[kind]
+                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernel_at(kernels, kind)
                 status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl,
                                              n, last_e, last_f, k, t, t_keep)
             else:
-                status, bad = velocity_update(forcings[FORCING - kind], pk, wk, v, inv_m, j, xl,
+                status, bad = velocity_update(forcing_at(forcings, FORCING - kind), pk, wk, v, inv_m, j, xl,
                                               fl, ml, n, work_done, k, t)
             if cl is not None:
                 if status == DONE:
@@ -466,11 +468,11 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
             if far >= 0:
                 status, bad = RUNAWAY, far
             elif kind >= 0:
-                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernels[kind]
+                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernel_at(kernels, kind)
                 status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl,
                                              n, last_e, last_f, k, t, t_keep)
             else:
-                status, bad = velocity_update(forcings[FORCING - kind], pk, wk, v, inv_m, j, xl,
+                status, bad = velocity_update(forcing_at(forcings, FORCING - kind), pk, wk, v, inv_m, j, xl,
                                               fl, ml, n, work_done, k, t)
             if cl is not None:
                 if status == DONE:
@@ -530,7 +532,7 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, en
                     fl[i, d] = 0.0
             iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
             fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
-            energies[k] = kernels[kind](xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw,
+            energies[k] = kernel_at(kernels, kind)(xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw,
                                         fl[:n])
             if iw[0] != 0:
                 return k

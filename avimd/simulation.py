@@ -6,9 +6,9 @@ import time as wallclock
 import numpy as np
 from ase import Atoms, units
 from ase.calculators.singlepoint import SinglePointCalculator
-from numba.typed import List
 
 from potentials.forcing import FORCING_TYPE, OrnsteinUhlenbeck, null_forcing
+from potentials.function_table import FunctionTable
 from potentials.kernel import KERNEL_TYPE, null_kernel
 from potentials.noise import subsystem_key
 
@@ -196,8 +196,7 @@ class Simulation:
             if check is not None:
                 check(p, x, self.box, where(self.names[k], k))
         # two kernel tables: force kernels (kicks) and forcing kernels (velocity updates)
-        self._kernels = List.empty_list(KERNEL_TYPE)
-        self._forcings = List.empty_list(FORCING_TYPE)
+        kernels, forcings = [], []
         slots, kinds, keys = {}, [], []
         for k, s in enumerate(self.subsystems):
             forcing = s.potential.action == "velocity"
@@ -207,17 +206,17 @@ class Simulation:
             if kern is None:
                 kinds.append(_loop.PYTHON)
                 continue
-            table = self._forcings if forcing else self._kernels
+            table = forcings if forcing else kernels
             if (forcing, id(kern)) not in slots:
                 slots[(forcing, id(kern))] = len(table)
                 table.append(kern)
             slot = slots[(forcing, id(kern))]
             kinds.append(_loop.forcing_kind(slot) if forcing else slot)
-        if not self._kernels:  # only Python potentials: the loop still needs a kernel to type
-            self._kernels.append(null_kernel)
-        if not self._forcings:
-            self._forcings.append(null_forcing)
-        self._codes = np.array([_loop.direct_code(k) for k in self._kernels], np.int64)
+        # only Python potentials (or no forcings): the loop still needs a kernel to call
+        self._kernel_table = FunctionTable(kernels or [null_kernel], KERNEL_TYPE)
+        self._forcing_table = FunctionTable(forcings or [null_forcing], FORCING_TYPE)
+        self._kernels, self._forcings = self._kernel_table.rows, self._forcing_table.rows
+        self._codes = np.array([_loop.direct_code(k) for k in self._kernel_table], np.int64)
         self._packed, self._work = pack(self.subsystems, self.names, particles, kinds, keys, x,
                                         self.box)
         self._python = [k for k, kind in enumerate(kinds) if kind == _loop.PYTHON]

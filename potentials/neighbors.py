@@ -25,8 +25,9 @@ import math
 
 import numba
 import numpy as np
-from numba import njit
+from numba import njit, types
 
+from . import linkage
 from .kernel import STATUS_OVERFLOW, image, minimum_image
 
 HEADER = 6
@@ -486,16 +487,35 @@ def fresh(n, capacity, exclusions=None, builds=0):
     return iwork
 
 
+#: The list builders as the kernels call them: by symbol (:mod:`potentials.linkage`), so that no
+#: kernel carries a copy of their code (the serial builder with its triclinic search and the
+#: threaded one: about 12 s of compilation on a cold cache, once per kernel before).
+BUILD_SIGNATURE = types.boolean(types.float64[:, ::1], types.float64[::1], types.float64,
+                                types.int64[::1], types.float64[::1])
+BUILD_THREADS_SIGNATURE = types.boolean(*BUILD_SIGNATURE.args, types.int64)
+linkage.export(build_verlet_list, BUILD_SIGNATURE, "avimd_build_verlet_list")
+linkage.export(build_verlet_list_threads, BUILD_THREADS_SIGNATURE,
+               "avimd_build_verlet_list_threads")
+_build = linkage.extern("avimd_build_verlet_list", BUILD_SIGNATURE)
+_build_threads = linkage.extern("avimd_build_verlet_list_threads", BUILD_THREADS_SIGNATURE)
+
+
 @njit(cache=True, inline="always")
-def ensure(x, box, cutoff, skin, iwork, fwork, n_threads=1):
-    """Rebuild the list when it is invalid or a particle moved more than half the skin (on
-    ``n_threads`` threads when > 1); False (with STATUS_OVERFLOW set) when it did not fit."""
+def ensure(x, box, cutoff, skin, iwork, fwork):
+    """Rebuild the list when it is invalid or a particle moved more than half the skin; False
+    (with STATUS_OVERFLOW set) when it did not fit."""
     if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
-        if n_threads > 1:
-            ok = build_verlet_list_threads(x, box, cutoff + skin, iwork, fwork, n_threads)
-        else:
-            ok = build_verlet_list(x, box, cutoff + skin, iwork, fwork)
-        if not ok:
+        if not _build(x, box, float(cutoff + skin), iwork, fwork):
+            iwork[0] = STATUS_OVERFLOW
+            return False
+    return True
+
+
+@njit(cache=True, inline="always")
+def ensure_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
+    """:func:`ensure`, building the list on ``n_threads`` threads (the threaded kernels')."""
+    if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
+        if not _build_threads(x, box, float(cutoff + skin), iwork, fwork, n_threads):
             iwork[0] = STATUS_OVERFLOW
             return False
     return True

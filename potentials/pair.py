@@ -414,7 +414,7 @@ def threaded_blocks(x, box, idx, params, iwork, fwork):
     starts = np.zeros(n_blocks + 1, np.int64)
     buffers = np.zeros((n_blocks, n, 3))
     energies = np.zeros(n_blocks)
-    if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork, n_blocks):
+    if not neighbors.ensure_threads(x, box, p[0], p[1], iwork, fwork, n_blocks):
         return False, 0, 0, 0, starts, buffers, energies
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     r0, r1 = _share_rows(idx[0], iwork, off0, n)

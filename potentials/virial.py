@@ -34,6 +34,7 @@ import numpy as np
 from numba import njit
 
 from .errors import InputError
+from .function_table import kernel_at
 from .kernel import image
 
 
@@ -41,11 +42,12 @@ from .kernel import image
 def term_virial(kernels, x, box, idx, params, iwork, fwork, arity, per_term, w):
     """Sum of the terms' energies; adds each term's virial into ``w``.
 
-    ``kernels[0]`` is the term kernel (a typed list of one, so this loop is compiled once for
-    every kernel); ``idx`` its (m, columns) terms with the atoms in the first ``arity``
+    ``kernels`` holds the term kernel (the rows of a one-kernel
+    :class:`potentials.function_table.FunctionTable`, so this loop is compiled once for every
+    kernel); ``idx`` its (m, columns) terms with the atoms in the first ``arity``
     columns; ``per_term``: params row t belongs to term t (else the kernel indexes params
     through the term's other columns, as CMAP's patches)."""
-    kernel = kernels[0]
+    kernel = kernel_at(kernels, 0)
     m, columns = idx.shape[0], idx.shape[1]
     xl = np.zeros((arity, 3))
     fl = np.zeros((arity, 3))
@@ -129,13 +131,11 @@ def virial_on_arrays(potential, x, box, idx, params, iwork, fwork):
     if mode == "terms":
         fl = np.zeros((len(x), 3))
         energy = potential.kernel_for(box)(x, box, idx, params, iwork, fwork, fl)
-        from numba.typed import List
-
+        from .function_table import FunctionTable
         from .kernel import KERNEL_TYPE
 
-        kernels = List.empty_list(KERNEL_TYPE)
-        kernels.append(potential.kernel)
-        term_virial(kernels, x, box, idx, params, iwork, fwork, potential.arity,
+        table = FunctionTable([potential.kernel], KERNEL_TYPE)
+        term_virial(table.rows, x, box, idx, params, iwork, fwork, potential.arity,
                     potential.per_term_params, w)
         return float(energy), fl, w
     function = virial_function(potential)

@@ -73,7 +73,7 @@ def test_the_loop_compiles_once_for_any_kernels():
     # table instead of None, which prunes the clusters' code), whatever their kernels
     from numba import types
 
-    cluster_arg = [sig[12] for sig in _loop.run_events.signatures]
+    cluster_arg = [sig[12] for sig in _loop.run_events_plain.signatures]
     assert cluster_arg.count(types.none) == 1 and len(cluster_arg) <= 2
     assert len(_loop.evaluate.signatures) == 1
 
