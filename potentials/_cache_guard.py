@@ -95,7 +95,7 @@ def cold(root=None):
     kernels: about a minute of silence without a word from the caller)."""
     root = Path(root if root is not None else Path(__file__).resolve().parent.parent)
     try:
-        return not any(any(folder.glob("_loop.run_events-*.nbi"))
+        return not any(any(folder.glob("_loop.run_events_plain-*.nbi"))
                        for folder in _cache_dirs(root))
     except OSError:
         return False
