@@ -37,7 +37,7 @@ def _cmd_run(args):
     if not args.quiet:
         print(f"avimd {_version()}: {config.source}", file=sys.stderr)
         if _cache_guard.cold():
-            print("compiling kernels (first run only, about a minute)...", file=sys.stderr,
+            print("compiling kernels (first run only, about half a minute)...", file=sys.stderr,
                   flush=True)
     sim, t, series = config.run(quiet=args.quiet, stream=sys.stderr, restart=args.restart)
     steps = ", ".join(f"{n} {s.dt / units.fs:g} fs" for n, s in zip(sim.names, sim.subsystems))

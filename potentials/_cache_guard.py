@@ -92,7 +92,7 @@ def check(root=None):
 
 def cold(root=None):
     """True when the event loop has no compiled copy on disk yet (a first run compiles the
-    kernels: about a minute of silence without a word from the caller)."""
+    kernels it uses: about half a minute of silence without a word from the caller)."""
     root = Path(root if root is not None else Path(__file__).resolve().parent.parent)
     try:
         return not any(any(folder.glob("_loop.run_events_plain-*.nbi"))

@@ -12,7 +12,7 @@ from numba import njit
 
 from .base import Potential, TermPotential, index_array, numeric_array, to_local
 from .errors import InputError
-from .kernel import KERNEL_SIGNATURE, add_pair_force, image_of
+from .kernel import add_pair_force, image_of
 
 
 @njit(cache=True, inline="always")
@@ -33,7 +33,7 @@ def _bonds(x, box, idx, params, forces, tri):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def harmonic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum 1/2 k (r - r0)^2; idx rows (i, j), params rows (k, r0)."""
     return _bonds(x, box, idx, params, forces, False)
@@ -85,7 +85,7 @@ def _angles(x, box, idx, params, forces, tri):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum 1/2 k (theta - theta0)^2; idx rows (i, j, k) with j the vertex, params (k, theta0)."""
     return _angles(x, box, idx, params, forces, False)
@@ -154,7 +154,7 @@ def _torsions(x, box, idx, params, forces, tri):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def periodic_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum k (1 + cos(n phi - phi0)); idx rows (i, j, k, l, n), params (k, phi0).
 
@@ -168,7 +168,7 @@ def periodic_torsion_kernel_triclinic(x, box, idx, params, iwork, fwork, forces)
     return _torsions(x, box, idx, params, forces, True)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum_n C_n cos^n(psi), psi = phi - pi, n = 0..5 (Ryckaert-Bellemans, OpenMM's
     RBTorsionForce; phi as in :func:`periodic_torsion_kernel`); idx rows (i, j, k, l), params
@@ -193,7 +193,7 @@ def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def cmap_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum E_map(phi, psi), the bicubic patch of the term's map (OpenMM's
     CMAPTorsionForce); idx rows (a1..a4, b1..b4, map size, first patch row), params rows: the

@@ -5,10 +5,9 @@ from numba import njit
 
 from .base import Potential
 from .errors import InputError
-from .kernel import KERNEL_SIGNATURE
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def uniform_field_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = -sum_a F_a . x_a with one force row for all particles or one row per particle."""
     per_particle = params.shape[0] > 1

@@ -70,13 +70,13 @@ FORCING_SIGNATURE = types.float64(
 FORCING_TYPE = types.FunctionType(FORCING_SIGNATURE)
 
 
-@njit(FORCING_SIGNATURE, cache=True)
+@njit(cache=True)
 def null_forcing(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
     """Changes nothing. Fills the loop's forcing table when no subsystem has a forcing."""
     return 0.0
 
 
-@njit(FORCING_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def damping_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
     """v_a -= friction (q_a - q_a^prev) at each event but the first; stores q in fwork.
 
@@ -104,7 +104,7 @@ def damping_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key)
     return work
 
 
-@njit(FORCING_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def ornstein_uhlenbeck_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
     """v <- a v + sqrt((1 - a^2) kT / m) xi, a = exp(-friction h); params row [friction, kT];
     fwork[0] is set to 2 KE [eV] of the particles after the update (sum m v^2)."""
@@ -151,7 +151,7 @@ def _pair_ou(ctx, i, j, dx, dy, dz, r2):
     return dp * u + 0.5 * dp * dp * mu_inv
 
 
-@njit(FORCING_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def pairwise_ou_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
     """For each pair closer than the cutoff, in list order: the exact OU update of its relative
     velocity u = e . (v_i - v_j) along e = (x_i - x_j) / r with rate friction w(r)^2,

@@ -35,7 +35,7 @@ from numba import njit
 from . import neighbors
 from .base import TermPotential, check_charge_count, flag, number, per_atom_values
 from .errors import InputError
-from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_pair_virial,
+from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
                      image, row_pair_force)
 from .nonbonded import COULOMB, PART_ALL, PART_FAR, PART_NEAR, _switched
 from .pair import PairPotential
@@ -257,7 +257,7 @@ def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
                                       nb0, 0, n, forces, w, with_virial, tri)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + Coulomb (OpenMM's direct forms) over a Verlet list, or over all pairs for the
     method without cutoff. params row 0: [cutoff, skin, alpha, k_e, k_rf, c_rf, switch,
@@ -279,7 +279,7 @@ def lj_coulomb_virial(x, box, idx, params, iwork, fwork, forces, w):
     return _direct(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def lj_coulomb_pairs_kernel(x, box, idx, params, iwork, fwork, forces):
     """Listed pairs: V = k_e qq / r + 4 eps [(sigma/r)^12 - (sigma/r)^6], no cutoff; idx rows
     (i, j), params rows (k_e qq, sigma, eps)."""

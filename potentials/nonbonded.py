@@ -41,7 +41,7 @@ from numba import njit
 from . import neighbors
 from .base import check_charge_count, index_array, number, per_atom_values, to_local
 from .errors import InputError
-from .kernel import (FASTMATH, KERNEL_SIGNATURE, add_force, add_pair_force, add_pair_virial,
+from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
                      image_of, row_pair_force, taper)
 from .pair import PairPotential
 from .pair_loop import walk
@@ -327,7 +327,7 @@ def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri)
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_groups_kernel(x, box, idx, params, iwork, fwork, forces):
     """One part of a split by groups (:func:`_groups_part`)."""
     return _groups_part(x, box, idx, params, iwork, fwork, forces, forces, False, False)
@@ -392,7 +392,7 @@ def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     return energy
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + DSF Coulomb over the Verlet list, plus the scaled 1-4 pairs of ``idx`` (params and
     idx as described above). The near part's and the middle band's lists reach r_out + skin

@@ -15,7 +15,7 @@ from numba import njit
 from . import neighbors
 from .base import Potential, flag, index_array, number, to_local
 from .errors import InputError
-from .kernel import FASTMATH, KERNEL_SIGNATURE, taper
+from .kernel import FASTMATH, taper
 from .pair_loop import pair_rows, same_row, walk
 
 #: Columns of a pair potential's integer row (its ``idx``, one row): how many thread blocks
@@ -106,7 +106,7 @@ def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with
                             nb0, r0, r1, forces, w, with_virial, triclinic)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift]; idx
     row: [thread blocks, share, shares]."""
@@ -114,7 +114,7 @@ def lj_kernel(x, box, idx, params, iwork, fwork, forces):
                                False, False)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
     """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0]; idx as
     :func:`lj_kernel`'s."""
@@ -122,7 +122,7 @@ def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
                                False, False)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, fastmath=FASTMATH, error_model="numpy")
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def morse_kernel(x, box, idx, params, iwork, fwork, forces):
     """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift]; idx as
     :func:`lj_kernel`'s."""
@@ -478,19 +478,19 @@ def _threaded(blocks, x, box, idx, params, iwork, fwork, forces):
     return _sum_blocks(forces, buffers, energies)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def lj_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones on all Numba threads (``LennardJones(..., threads=True)``)."""
     return _threaded(_lj_blocks, x, box, idx, params, iwork, fwork, forces)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def lj_mdf_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Tapered Lennard-Jones on all Numba threads."""
     return _threaded(_lj_mdf_blocks, x, box, idx, params, iwork, fwork, forces)
 
 
-@njit(KERNEL_SIGNATURE, cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def morse_kernel_threads(x, box, idx, params, iwork, fwork, forces):
     """Morse on all Numba threads (``Morse(..., threads=True)``)."""
     return _threaded(_morse_blocks, x, box, idx, params, iwork, fwork, forces)

@@ -9,6 +9,7 @@ from avimd import InputError, Simulation, Subsystem
 from potentials import (COULOMB, REGISTRY, CMAPTorsion, Dihedral, DSFCoulomb, HarmonicAngle,
                         HarmonicBond, LennardJones, LJCoulomb, LJCoulombPairs, Morse, NonBonded,
                         RBTorsion, UniformField, neighbors)
+from potentials.kernel import KERNEL_SIGNATURE
 from potentials.pair import I_THREADS
 
 from reference import (angle_energy, bond_energy_forces, dihedral_angles, dihedral_energy,
@@ -285,11 +286,19 @@ def test_neighbor_list_rebuilds_on_displacement_and_grows_on_overflow():
     assert cap0 > 5
 
 
-def test_kernels_compile_once():
-    # every built-in kernel has exactly one signature: the convention's
+def test_kernels_compile_once_for_the_convention_on_first_use():
+    # built-in kernels compile when a table (the loop's) first takes them, not at import, and
+    # only for the convention's signature, whatever called them before
+    from potentials.forcing import FORCING_SIGNATURE, FORCING_TYPE, Forcing
+    from potentials.function_table import FunctionTable
+    from potentials.kernel import KERNEL_TYPE
+
     for cls in REGISTRY.values():
+        forcing = issubclass(cls, Forcing)
         kernel = cls.kernel
-        assert len(kernel.signatures) == 1, cls
+        FunctionTable([kernel], FORCING_TYPE if forcing else KERNEL_TYPE)
+        expected = (FORCING_SIGNATURE if forcing else KERNEL_SIGNATURE).args
+        assert [tuple(s) for s in kernel.signatures] == [tuple(expected)], cls
 
 
 @pytest.mark.parametrize("cls, args", [(LennardJones, (0.0104, 3.4, 5.4)),
