@@ -124,10 +124,10 @@ def reschedule(q, next_t, k, t):
 
 
 @njit(cache=True)
-def _fill(q, next_t):
+def _fill(q, next_t, order):
+    """Insert every subsystem, in ``order`` (by (t, k): appends stay O(1))."""
     q.head[:] = -1
     q.tail[:] = -1
-    order = np.argsort(next_t, kind="mergesort")  # (t, k) order: appends stay O(1)
     for k in order:
         insert(q.head, q.tail, q.nxt, next_t, q.inv_width[0], k, next_t[k])
     q.cursor[0] = bucket(q.inv_width[0], next_t.min())
@@ -142,5 +142,7 @@ def build(steps, next_t):
     q = Queue(head=np.full(n_slots, -1, np.int64), tail=np.full(n_slots, -1, np.int64),
               nxt=np.full(len(steps), -1, np.int64), cursor=np.zeros(1, np.int64),
               inv_width=np.array([inv_width]))
-    _fill(q, np.ascontiguousarray(next_t, dtype=np.float64))
+    next_t = np.ascontiguousarray(next_t, dtype=np.float64)
+    # the stable sort in numpy: Numba's mergesort costs 2 s of compilation on a cold cache
+    _fill(q, next_t, np.argsort(next_t, kind="mergesort"))
     return q

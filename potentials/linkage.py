@@ -11,8 +11,11 @@ loaded, fresh or from the cache. The call is an ordinary call of Numba's calling
 exceptions propagate as from a direct call; what is lost is only inlining, which a function
 called once per list rebuild does not need.
 
-The callee must be exported before any caller's code is loaded: its module exports it at
-import, and the callers' modules import that module first.
+The callee is exported on demand: ``extern`` takes the module-level function that exports it
+(``provide``, idempotent), calls it when a caller is compiled and records it among the
+caller's reload hooks (Numba runs a compiled function's ``reload_init`` before loading it
+from the cache, as it does for parallel functions), so a process exports the symbol exactly
+when the first caller needing it is compiled or loaded, never at import.
 """
 
 import llvmlite.binding as ll
@@ -29,8 +32,10 @@ def export(dispatcher, signature, symbol):
     ll.add_symbol(symbol, cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
 
 
-def _codegen(symbol, signature):
+def _codegen(symbol, signature, provide):
     def codegen(context, builder, sig, args):
+        provide()
+        context.active_code_library._reload_init.add(provide)
         fnty = context.call_conv.get_function_type(signature.return_type, signature.args)
         fn = cgutils.get_or_insert_function(builder.module, fnty, symbol)
         status, result = context.call_conv.call_function(builder, fn, signature.return_type,
@@ -41,19 +46,21 @@ def _codegen(symbol, signature):
     return codegen
 
 
-def _typed(symbol, signature, args):
+def _typed(symbol, signature, provide, args):
     if tuple(args) != tuple(signature.args):
         raise TypeError(f"{symbol} takes {tuple(signature.args)}, got {tuple(args)}")
-    return signature, _codegen(symbol, signature)
+    return signature, _codegen(symbol, signature, provide)
 
 
-def extern(symbol, signature):
+def extern(symbol, signature, provide):
     """A function callable from jitted code that calls ``symbol`` (exported with
-    ``signature`` by :func:`export`); its arguments must have exactly the signature's types."""
+    ``signature`` by :func:`export`, which the module-level ``provide()`` does once); its
+    arguments must have exactly the signature's types."""
     names = ", ".join(f"a{i}" for i in range(len(signature.args)))
-    namespace = {"_typed": _typed, "symbol": symbol, "signature": signature}
+    namespace = {"_typed": _typed, "symbol": symbol, "signature": signature,
+                 "provide": provide}
     exec(f"def call(typingctx, {names}):\n"
-         f"    return _typed(symbol, signature, ({names},))\n", namespace)
+         f"    return _typed(symbol, signature, provide, ({names},))\n", namespace)
     call = namespace["call"]
     call.__name__ = call.__qualname__ = symbol
     return intrinsic(call)

@@ -493,11 +493,27 @@ def fresh(n, capacity, exclusions=None, builds=0):
 BUILD_SIGNATURE = types.boolean(types.float64[:, ::1], types.float64[::1], types.float64,
                                 types.int64[::1], types.float64[::1])
 BUILD_THREADS_SIGNATURE = types.boolean(*BUILD_SIGNATURE.args, types.int64)
-linkage.export(build_verlet_list, BUILD_SIGNATURE, "avimd_build_verlet_list")
-linkage.export(build_verlet_list_threads, BUILD_THREADS_SIGNATURE,
-               "avimd_build_verlet_list_threads")
-_build = linkage.extern("avimd_build_verlet_list", BUILD_SIGNATURE)
-_build_threads = linkage.extern("avimd_build_verlet_list_threads", BUILD_THREADS_SIGNATURE)
+_exported = set()
+
+
+def provide_builder():
+    """Export the serial builder (compiled or loaded on the first kernel that needs it)."""
+    if "serial" not in _exported:
+        linkage.export(build_verlet_list, BUILD_SIGNATURE, "avimd_build_verlet_list")
+        _exported.add("serial")
+
+
+def provide_threaded_builder():
+    """Export the threaded builder (only runs with ``threads=True`` potentials compile it)."""
+    if "threads" not in _exported:
+        linkage.export(build_verlet_list_threads, BUILD_THREADS_SIGNATURE,
+                       "avimd_build_verlet_list_threads")
+        _exported.add("threads")
+
+
+_build = linkage.extern("avimd_build_verlet_list", BUILD_SIGNATURE, provide_builder)
+_build_threads = linkage.extern("avimd_build_verlet_list_threads", BUILD_THREADS_SIGNATURE,
+                                provide_threaded_builder)
 
 
 @njit(cache=True, inline="always")
