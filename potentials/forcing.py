@@ -160,7 +160,7 @@ def pairwise_ou_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, 
     p = params[0]
     rc, skin, friction, kt = p[0], p[1], p[2], p[3]
     n = x.shape[0]
-    if not neighbors.ensure(x, box, rc, skin, iwork, fwork):
+    if not neighbors.ensure(x, box, rc, skin, iwork, fwork, box.shape[0] == 6):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     ctx = (v, inv_m, rc * rc, rc, friction, kt, h, key, tick, n)

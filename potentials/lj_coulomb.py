@@ -240,7 +240,7 @@ def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
         consts = (ke, 0.0, method, alpha, k_rf, c_rf, r_s, rc)
         return _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial)
     reach = r_out if part == PART_NEAR else rc  # the near part's list ends at r_out + skin
-    if not neighbors.ensure(x, box, reach, skin, iwork, fwork):
+    if not neighbors.ensure(x, box, reach, skin, iwork, fwork, tri):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     if with_virial:  # the dispersion correction C / V: its virial -V dE/dV is E on the diagonal

@@ -410,6 +410,12 @@ def build_verlet_list(x, box, r_list, iwork, fwork):
     triclinic box has its own, simpler search (:func:`_build_triclinic`)."""
     if box.shape[0] == 6:
         return _build_triclinic(x, box, r_list, iwork, fwork)
+    return _build_rectangular(x, box, r_list, iwork, fwork)
+
+
+@njit(cache=True)
+def _build_rectangular(x, box, r_list, iwork, fwork):
+    """:func:`build_verlet_list` in a rectangular box."""
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
     nc, start, members, xs, strips, mi = _bin(x, box, r_list)
@@ -488,40 +494,53 @@ def fresh(n, capacity, exclusions=None, builds=0):
 
 
 #: The list builders as the kernels call them: by symbol (:mod:`potentials.linkage`), so that no
-#: kernel carries a copy of their code (the serial builder with its triclinic search and the
-#: threaded one: about 12 s of compilation on a cold cache, once per kernel before).
+#: kernel carries a copy of their code (the rectangular, triclinic and threaded builders: about
+#: 12 s of compilation on a cold cache, once per kernel before), each exported (compiled or
+#: loaded) when the first kernel calling it is: a rectangular run never compiles the triclinic
+#: search, a serial run never the threaded one.
 BUILD_SIGNATURE = types.boolean(types.float64[:, ::1], types.float64[::1], types.float64,
                                 types.int64[::1], types.float64[::1])
 BUILD_THREADS_SIGNATURE = types.boolean(*BUILD_SIGNATURE.args, types.int64)
 _exported = set()
 
 
-def provide_builder():
-    """Export the serial builder (compiled or loaded on the first kernel that needs it)."""
-    if "serial" not in _exported:
-        linkage.export(build_verlet_list, BUILD_SIGNATURE, "avimd_build_verlet_list")
-        _exported.add("serial")
+def _provide(name, function, signature):
+    if name not in _exported:
+        linkage.export(function, signature, f"avimd_build_{name}")
+        _exported.add(name)
+
+
+def provide_rectangular_builder():
+    _provide("rectangular", _build_rectangular, BUILD_SIGNATURE)
+
+
+def provide_triclinic_builder():
+    _provide("triclinic", _build_triclinic, BUILD_SIGNATURE)
 
 
 def provide_threaded_builder():
-    """Export the threaded builder (only runs with ``threads=True`` potentials compile it)."""
-    if "threads" not in _exported:
-        linkage.export(build_verlet_list_threads, BUILD_THREADS_SIGNATURE,
-                       "avimd_build_verlet_list_threads")
-        _exported.add("threads")
+    _provide("threads", build_verlet_list_threads, BUILD_THREADS_SIGNATURE)
 
 
-_build = linkage.extern("avimd_build_verlet_list", BUILD_SIGNATURE, provide_builder)
-_build_threads = linkage.extern("avimd_build_verlet_list_threads", BUILD_THREADS_SIGNATURE,
+_build_rect = linkage.extern("avimd_build_rectangular", BUILD_SIGNATURE,
+                             provide_rectangular_builder)
+_build_tri = linkage.extern("avimd_build_triclinic", BUILD_SIGNATURE, provide_triclinic_builder)
+_build_threads = linkage.extern("avimd_build_threads", BUILD_THREADS_SIGNATURE,
                                 provide_threaded_builder)
 
 
 @njit(cache=True, inline="always")
-def ensure(x, box, cutoff, skin, iwork, fwork):
+def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
     """Rebuild the list when it is invalid or a particle moved more than half the skin; False
-    (with STATUS_OVERFLOW set) when it did not fit."""
+    (with STATUS_OVERFLOW set) when it did not fit. ``triclinic``: the box is (6,); a literal
+    True or False at a kernel's call site (through inlined helpers) leaves the other builder
+    out of the kernel, a runtime value keeps both."""
     if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
-        if not _build(x, box, float(cutoff + skin), iwork, fwork):
+        if triclinic:
+            ok = _build_tri(x, box, float(cutoff + skin), iwork, fwork)
+        else:
+            ok = _build_rect(x, box, float(cutoff + skin), iwork, fwork)
+        if not ok:
             iwork[0] = STATUS_OVERFLOW
             return False
     return True
@@ -542,7 +561,9 @@ def allocate(x, box, r_list, exclusions=None, slack=1.25):
     n = len(x)
     probe = fresh(n, 0, exclusions)
     fwork = np.zeros(3 * n)
-    build_verlet_list(np.ascontiguousarray(x, dtype=np.float64), box, float(r_list), probe, fwork)
+    box = np.ascontiguousarray(box, dtype=np.float64)
+    build = _build_triclinic if box.shape[0] == 6 else _build_rectangular  # not both compiled
+    build(np.ascontiguousarray(x, dtype=np.float64), box, float(r_list), probe, fwork)
     return fresh(n, int(probe[4] * slack) + 16, exclusions), fwork
 
 

@@ -259,7 +259,7 @@ def _groups_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri)
         if iwork[3] == 0:
             fwork[k_reach] = reach
         r_list = rc + 2.0 * (fwork[k_reach] + REACH_MARGIN)
-    if not neighbors.ensure(xc, box, r_list, skin, iwork, fwork):
+    if not neighbors.ensure(xc, box, r_list, skin, iwork, fwork, tri):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, m)
     e_shift, f_shift, self_energy = _dsf_constants(alpha, rc, ke, params, n)
@@ -373,7 +373,7 @@ def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     part = idx[0, 0]
     n = x.shape[0]
     r_pair = r_out if part == PART_NEAR or part == PART_MID else rc  # none contribute beyond
-    if not neighbors.ensure(x, box, r_pair, skin, iwork, fwork):
+    if not neighbors.ensure(x, box, r_pair, skin, iwork, fwork, tri):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     e_shift, f_shift, self_energy = _dsf_constants(alpha, rc, ke, params, n)

@@ -98,7 +98,7 @@ def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with
                         triclinic):
     p = params[0]
     n = x.shape[0]
-    if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork):
+    if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork, triclinic):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     r0, r1 = _share_rows(idx[0], iwork, off0, n)
