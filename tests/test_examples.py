@@ -99,3 +99,41 @@ def test_openmm_forcefield_example_equals_openmm_and_runs():
     assert value(r"relative difference (\S+)\)", out) < 1e-10
     assert "NonbondedForce.reciprocal       4 fs" in out
     assert "'NonbondedForce.direct': 3, 'NonbondedForce.reciprocal': 2" in out
+
+
+def _pendulum_rows(out):
+    rows = {}
+    for line in out.splitlines():
+        m = re.match(r"(explicit Euler|implicit Euler|variational \(avimd RATTLE\))\s+(\S+)"
+                     r"\s+(\S+)\s+(\S+)$", line)
+        if m:
+            rows[(m.group(1).split()[0], float(m.group(2)))] = (float(m.group(3)),
+                                                                 float(m.group(4)))
+    periods = [float(p) for p in re.findall(r"\(relative (\S+)\)", out)]
+    rods = [float(r) for r in re.findall(r"rod length error (\S+) Å", out)]
+    return rows, periods, rods
+
+
+def test_pendulum_euler_spirals_and_the_variational_orbit_closes(tmp_path):
+    out = run("pendulum.py", "--step", "0.1", "--time", "20", "--out", str(tmp_path / "p.png"))
+    rows, periods, rods = _pendulum_rows(out)
+    assert len(rows) == 9 and len(periods) == len(rods) == 3
+    for (scheme, _), (end, worst) in rows.items():
+        if scheme == "explicit":
+            assert end > 0.3  # energy grows
+        elif scheme == "implicit":
+            assert end < -0.3  # and decays
+        else:
+            assert worst < 0.01  # bounded: O(h^2), no drift
+    assert all(abs(p) < 5e-3 for p in periods)  # against 4 sqrt(l/g) K(sin^2(theta0/2))
+    assert all(r < 1e-11 for r in rods)  # RATTLE holds the rod
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+    # second order: half the step, a quarter of the period and energy errors
+    finer, fine_periods, _ = _pendulum_rows(run("pendulum.py", "--step", "0.05", "--time", "20",
+                                                "--out", str(tmp_path / "q.png")))
+    for coarse, fine in zip(periods, fine_periods):
+        assert 3.0 < coarse / fine < 5.0, (coarse, fine)
+    for key, (_, worst) in rows.items():
+        if key[0] == "variational":
+            assert 3.0 < worst / finer[key][1] < 5.0, (key, worst, finer[key])
+
