@@ -137,3 +137,19 @@ def test_pendulum_euler_spirals_and_the_variational_orbit_closes(tmp_path):
         if key[0] == "variational":
             assert 3.0 < worst / finer[key][1] < 5.0, (key, worst, finer[key])
 
+
+def test_momentum_maps_avi_and_verlet_exact_undrifted_scheme_loses_l(tmp_path):
+    out = run("momentum_maps.py", "--time-fs", "600", "--out", str(tmp_path / "m.png"))
+    found = {m.group(1): (float(m.group(2)), float(m.group(3)), int(m.group(4))) for m in
+             re.finditer(r"^(.+): max \|P - P0\| / sum\|m v\| = (\S+), max \|L - L0\| / "
+                         r"sum\|x × m v\| = (\S+), avimd check exit (\d)$", out, re.M)}
+    assert set(found) == {"AVI (avimd)", "asynchronous, undrifted forces",
+                          "velocity Verlet (avimd, h)"}
+    for name in ("AVI (avimd)", "velocity Verlet (avimd, h)"):
+        dp, dl, status = found[name]
+        assert dp < 1e-13 and dl < 1e-13 and status == 0, (name, found[name])
+    dp, dl, status = found["asynchronous, undrifted forces"]
+    assert dp < 1e-13  # equal and opposite impulses still
+    assert dl > 1e-5 and status == 1  # but not along the separation at the kick: L drifts
+    assert (tmp_path / "m.png").read_bytes()[:4] == b"\x89PNG"
+
