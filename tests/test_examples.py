@@ -153,3 +153,18 @@ def test_momentum_maps_avi_and_verlet_exact_undrifted_scheme_loses_l(tmp_path):
     assert dl > 1e-5 and status == 1  # but not along the separation at the kick: L drifts
     assert (tmp_path / "m.png").read_bytes()[:4] == b"\x89PNG"
 
+
+def test_thin_shell_steps_per_element_and_what_the_avi_saves(tmp_path):
+    out = run("thin_shell.py", "--time-fs", "600", "--out", str(tmp_path / "s.png"))
+    m = re.search(r"(\d+) elements \((\d+) subsystems\), element steps (\S+)\.\.(\S+) fs "
+                  r"\((\d+) on the smallest\)", out)
+    n_el, n_sub, h_min, h_max, n_small = (int(m.group(1)), int(m.group(2)), float(m.group(3)),
+                                          float(m.group(4)), int(m.group(5)))
+    assert n_el == 230 and n_sub == 2 * n_el + 1  # stretching + bending per element, gravity
+    assert h_max / h_min > 4.0 and n_small < 0.25 * n_el  # a few small among many large
+    avi = re.search(r"^AVI, per-element steps\s+(.+)$", out, re.M).group(1).split()
+    one = re.search(r"^every element on the smallest\s+(.+)$", out, re.M).group(1).split()
+    assert int(one[0]) / int(avi[0]) > 2.5  # force evaluations saved
+    assert float(avi[2]) < 2e-2 and float(one[2]) < float(avi[2])  # bounded; smaller steps
+    assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
+
