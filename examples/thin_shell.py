@@ -16,8 +16,13 @@ first stretching mode and a little of a bending one, and vibrates.
 Prints the per-element steps, the exterior, elastic, kinetic and total energy, and what the AVI
 saves against every element on the smallest step: force evaluations and wall time, each with
 its energy error. The errors are not equal: the single step is set by the narrow elements'
-stability, far below what the large ones need, so it is a thousand times more accurate; the
-saving is at the accuracy the per-element limits give. Writes the energies against time.
+stability and is about a thousand times more accurate, and the saving is at the accuracy the
+per-element limits give. Measured over 1 ps with every step scaled (safety 0.7, 0.35, 0.175):
+both errors fall as h^2 (AVI 4.8e-3, 1.2e-3, 3.0e-4; single step 5.2e-6, 1.1e-6, 1.9e-7), so at
+equal energy error the single smallest step is the cheaper plan on this mesh: the AVI's error
+is not that of its large elements' steps (which would be about 40x the single step's, not
+900x) but comes from elements on different steps meeting (gravity on the smallest step or
+none changes nothing). Writes the energies against time.
 
     python examples/thin_shell.py [--time-fs 3000] [--out thin_shell.png]
 """
