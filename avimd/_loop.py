@@ -392,12 +392,13 @@ def run_events_plain(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, j, n
             if far >= 0:
                 status, bad = RUNAWAY, far
             elif kind >= 0:
-                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernel_at(kernels, kind)
+                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else \
+                    kernel_at(kernels, kind)
                 status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl,
                                              n, last_e, last_f, k, t, t_keep)
             else:
-                status, bad = velocity_update(forcing_at(forcings, FORCING - kind), pk, wk, v, inv_m, j, xl,
-                                              fl, ml, n, work_done, k, t)
+                status, bad = velocity_update(forcing_at(forcings, FORCING - kind), pk, wk, v,
+                                              inv_m, j, xl, fl, ml, n, work_done, k, t)
             if cl is not None:
                 if status == DONE:
                     project_clusters(cl, pk, k, x, v, inv_m)
@@ -468,12 +469,13 @@ def run_events_lookahead(kernels, forcings, codes, pk, wk, x, v, t_last, inv_m, 
             if far >= 0:
                 status, bad = RUNAWAY, far
             elif kind >= 0:
-                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else kernel_at(kernels, kind)
+                kernel = first_kernel(kind, k0, k1, k2, k3) if kind < 4 else \
+                    kernel_at(kernels, kind)
                 status, bad = force_and_kick(kernel, codes[kind], pk, wk, v, inv_m, j, xl, fl,
                                              n, last_e, last_f, k, t, t_keep)
             else:
-                status, bad = velocity_update(forcing_at(forcings, FORCING - kind), pk, wk, v, inv_m, j, xl,
-                                              fl, ml, n, work_done, k, t)
+                status, bad = velocity_update(forcing_at(forcings, FORCING - kind), pk, wk, v,
+                                              inv_m, j, xl, fl, ml, n, work_done, k, t)
             if cl is not None:
                 if status == DONE:
                     project_clusters(cl, pk, k, x, v, inv_m)
@@ -532,8 +534,8 @@ def evaluate(kernels, pk, wk, xr, inv_m, j, time, tol, stale, last_e, last_f, en
                     fl[i, d] = 0.0
             iw = wk.iw[wk.span[k, 0]:wk.span[k, 1]]
             fw = wk.fw[wk.span[k, 2]:wk.span[k, 3]]
-            energies[k] = kernel_at(kernels, kind)(xl[:n], pk.box, _terms(pk, k), _params(pk, k), iw, fw,
-                                        fl[:n])
+            energies[k] = kernel_at(kernels, kind)(xl[:n], pk.box, _terms(pk, k),
+                                                   _params(pk, k), iw, fw, fl[:n])
             if iw[0] != 0:
                 return k
         else:
