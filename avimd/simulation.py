@@ -216,7 +216,8 @@ class Simulation:
         self._kernel_table = FunctionTable(kernels or [null_kernel], KERNEL_TYPE)
         self._forcing_table = FunctionTable(forcings or [null_forcing], FORCING_TYPE)
         self._kernels, self._forcings = self._kernel_table.rows, self._forcing_table.rows
-        self._codes = np.array([_loop.direct_code(k) for k in self._kernel_table], np.int64)
+        self._codes = np.array([_loop.direct_code(k) for k in self._kernel_table.functions],
+                               np.int64)
         self._packed, self._work = pack(self.subsystems, self.names, particles, kinds, keys, x,
                                         self.box)
         self._python = [k for k, kind in enumerate(kinds) if kind == _loop.PYTHON]

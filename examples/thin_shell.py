@@ -85,44 +85,43 @@ def build(uniform=False):
         for p in range(3):
             e = tuple(sorted((tri[p], tri[(p + 1) % 3])))
             edges.setdefault(e, []).append((t, tri[(p + 2) % 3]))
-    k_edge = {e: STRETCH * sum(area(x, tris[t]) for t, _ in owners) / np.sum(
-        (x[e[0]] - x[e[1]]) ** 2) for e, owners in edges.items()}
+    length = {e: np.linalg.norm(x[e[0]] - x[e[1]]) for e in edges}
+    k_edge = {e: STRETCH * sum(area(x, tris[t]) for t, _ in owners) / length[e] ** 2
+              for e, owners in edges.items()}
+    # a hinge on each interior edge: (wing 1, edge, wing 2, k, the wings' heights over the edge)
+    hinge_list = []
+    for e, owners in edges.items():
+        if len(owners) == 2:
+            (t1, w1), (t2, w2) = owners
+            h1, h2 = (2.0 * area(x, tris[t]) / length[e] for t in (t1, t2))
+            hinge_list.append(((t1, w1), e, (t2, w2), hinge_stiffness(length[e], h1, h2), h1, h2))
     # each node's bound on the mesh's frequencies (Gershgorin: omega^2 <= row sum / m_i, the
     # springs' and the hinges'); an element steps at SAFETY x 2 / omega of its fastest node
     rows = np.zeros(n)  # Gershgorin row sums of the stiffness matrix [eV/Å²]
     for e, k in k_edge.items():
         rows[list(e)] += 2.0 * k
-    for e, owners in edges.items():  # a hinge k (d phi)^2 / 2: d phi / d x_a ~ 1 / h_a
-        if len(owners) == 2:
-            length = np.sqrt(np.sum((x[e[0]] - x[e[1]]) ** 2))
-            h1, h2 = (2.0 * area(x, tris[t]) / length for t, _ in owners)
-            g = 1.0 / h1 + 1.0 / h2
-            k = hinge_stiffness(length, h1, h2)
-            rows[owners[0][1]] += k * 2.0 * g / h1
-            rows[owners[1][1]] += k * 2.0 * g / h2
-            rows[list(e)] += k * 2.0 * g * g
+    for (_, w1), e, (_, w2), k, h1, h2 in hinge_list:  # k (d phi)^2 / 2, d phi / d x_a ~ 1 / h_a
+        g = 1.0 / h1 + 1.0 / h2
+        rows[w1] += k * 2.0 * g / h1
+        rows[w2] += k * 2.0 * g / h2
+        rows[list(e)] += k * 2.0 * g * g
     omega = np.sqrt(rows / masses)
     steps = SAFETY * 2.0 / omega[tris].max(axis=1)
     if uniform:
         steps[:] = steps.min()
     bonds = {t: [] for t in range(len(tris))}
-    hinges = {t: [] for t in range(len(tris))}
     for e, owners in edges.items():
         for t, _ in owners:  # the spring shared by its triangles
             bonds[t].append((e, k_edge[e] / len(owners)))
-        if len(owners) == 2:  # a hinge on an interior edge, shared likewise
-            (t1, w1), (t2, w2) = owners
-            length = np.sqrt(np.sum((x[e[0]] - x[e[1]]) ** 2))
-            k_hinge = hinge_stiffness(length, *(2.0 * area(x, tris[t]) / length
-                                                for t in (t1, t2)))
-            for t in (t1, t2):
-                hinges[t].append(((w1, e[0], e[1], w2), 0.5 * k_hinge))
+    hinges = {t: [] for t in range(len(tris))}
+    for (t1, w1), e, (t2, w2), k, _, _ in hinge_list:  # shared likewise
+        for t in (t1, t2):
+            hinges[t].append(((w1, e[0], e[1], w2), 0.5 * k))
     subsystems = []
     for t in range(len(tris)):
         pairs = [e for e, _ in bonds[t]]
         subsystems.append(Subsystem(HarmonicBond(pairs, [k for _, k in bonds[t]],
-                                                 [np.sqrt(np.sum((x[a] - x[b]) ** 2))
-                                                  for a, b in pairs]),
+                                                 [length[e] for e in pairs]),
                                     steps[t], name=f"stretch {t}"))
         if hinges[t]:
             subsystems.append(Subsystem(Dihedral([q for q, _ in hinges[t]],
@@ -168,6 +167,7 @@ def main():
     parser.add_argument("--out", default="thin_shell.png", help="figure file")
     args = parser.parse_args()
     duration, sample = args.time_fs * units.fs, 10.0 * units.fs
+    run(False, sample, sample)  # compiles what both runs use (a first run's), outside the timing
     avi = run(False, duration, sample)
     one = run(True, duration, sample)
     steps = avi["steps"] / units.fs

@@ -33,15 +33,6 @@ class FunctionTable:
         self.rows = np.array([(_get_wrapper_address(f, sig), id(f), _get_jit_address(f, sig))
                               for f in self.functions], np.int64).reshape(-1, 3)
 
-    def __len__(self):
-        return len(self.functions)
-
-    def __getitem__(self, i):
-        return self.functions[i]
-
-    def __iter__(self):
-        return iter(self.functions)
-
 
 def _from_words(function_type):
     @intrinsic
