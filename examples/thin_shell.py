@@ -19,10 +19,11 @@ its energy error. The errors are not equal: the single step is set by the narrow
 stability and is about a thousand times more accurate, and the saving is at the accuracy the
 per-element limits give. Measured over 1 ps with every step scaled (safety 0.7, 0.35, 0.175):
 both errors fall as h^2 (AVI 4.8e-3, 1.2e-3, 3.0e-4; single step 5.2e-6, 1.1e-6, 1.9e-7), so at
-equal energy error the single smallest step is the cheaper plan on this mesh: the AVI's error
-is not that of its large elements' steps (which would be about 40x the single step's, not
-900x) but comes from elements on different steps meeting (gravity on the smallest step or
-none changes nothing). Writes the energies against time.
+equal energy error the single smallest step is the cheaper plan on this mesh. The AVI's error
+is not that of its large elements' steps alone (about 40x the single step's, not 900x), and
+not the field's (gravity on the smallest step or none changes nothing); most likely it comes
+from elements on different steps meeting, which is not measured further here. Writes the
+energies against time.
 
     python examples/thin_shell.py [--time-fs 3000] [--out thin_shell.png]
 """
