@@ -164,6 +164,7 @@ SIGINT_SCRIPT = textwrap.dedent("""
     def make():
         return Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, cutoff=8.0),
                                             5 * units.fs)])
+    make().run(10 * units.fs)  # the loop compiled (or loaded) before the clock starts
     sim = make()
     e0 = sim.total_energy()
     print("ready", flush=True)
