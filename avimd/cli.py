@@ -43,7 +43,10 @@ def _cmd_run(args):
     steps = ", ".join(f"{n} {s.dt / units.fs:g} fs" for n, s in zip(sim.names, sim.subsystems))
     evals = ", ".join(f"{k} {v}" for k, v in sim.force_evaluations.items())
     wall, events = config.integration_seconds, config.integration_events
-    print(f"{sim.n_atoms} atoms, {len(sim.subsystems)} subsystems ({steps})")
+    from .device import describe
+
+    print(f"{sim.n_atoms} atoms, {len(sim.subsystems)} subsystems ({steps}), on "
+          f"{describe(sim._device)}")
     print(f"ran {sim.time / units.fs / FS_PER_PS:g} ps: {events} events in {wall:.2f} s of "
           f"integration ({events / max(wall, 1e-9):.3g} events/s, set-up and compilation "
           f"excluded); force evaluations: {evals}")

@@ -51,6 +51,8 @@ Example (every key is listed in :data:`SCHEMA`)::
     # max_displacement = 5.0              # [Å] a drift longer than this in one event stops
     # runaway_factor = 1e4                # the run; so does kinetic energy growing this much
     #                                     # (false switches either off)
+    # device = "cpu"                      # or "cuda": the state and events on a GPU
+    #                                     #   (avimd.device; not every potential has a kernel)
 
     [output]
     traj = "run.traj"
@@ -93,7 +95,7 @@ SCHEMA = {
     "constraints": {"bonds", "pairs", "lengths", "tol", "rigid", "groups", "rotation"},
     "thermostat": {"kind", "temperature_K", "friction_per_ps", "dt_fs", "seed", "phase",
                    "cutoff", "skin", "select", "name"},
-    "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor"},
+    "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor", "device"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
                "overwrite"},
     "compare": {"duration_ps", "sample_fs", "plans", "scan"},
@@ -627,6 +629,15 @@ class Config:
             raise self.error(key, value, "true or false (a TOML boolean, unquoted)")
         return value
 
+    def device(self):
+        """``[run] device``: "cpu" (default) or "cuda" (:mod:`avimd.device`)."""
+        from .device import DEVICES
+
+        value = self.data.get("run", {}).get("device", "cpu")
+        if value not in DEVICES:
+            raise self.error("run.device", value, " or ".join(f'"{d}"' for d in DEVICES))
+        return value
+
     def run_settings(self):
         """``(duration, sync, outputs)``, every key and every combination checked."""
         r = self.data.get("run", {})
@@ -695,7 +706,8 @@ class Config:
         if restart is not None:
             if not Path(restart).is_file():  # a command-line path: from the current folder
                 raise ConfigError(f"--restart {str(restart)!r}: no such checkpoint file")
-            sim = Simulation.from_checkpoint(restart, subsystems=subs, atoms=atoms)
+            sim = Simulation.from_checkpoint(restart, subsystems=subs, atoms=atoms,
+                                             device=self.device())
             done = sim.time / sync
             if abs(done - round(done)) > 1e-6 or sim.time > duration * (1 + 1e-12):
                 raise ConfigError(f"config {self.source}: checkpoint {str(restart)!r} is at "
@@ -703,7 +715,7 @@ class Config:
                                   f"(run.sync_fs = {sync / FS:g}) within its "
                                   f"{duration / FS:g} fs")
         else:
-            sim = Simulation(atoms, subs, constraints=self.constraints)
+            sim = Simulation(atoms, subs, constraints=self.constraints, device=self.device())
         run = self.data.get("run", {})
         limits = {}
         for key in ("max_displacement", "runaway_factor"):

@@ -13,6 +13,7 @@ from potentials.kernel import KERNEL_TYPE, null_kernel
 from potentials.noise import subsystem_key
 
 from . import _loop, clusters, holonomic, schedule
+from .device import check_device
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
 from .subsystems import Work, grown, pack, resolve, split_work, work_from
@@ -120,6 +121,13 @@ class Simulation:
         Constrained molecules and rigid bodies (:mod:`avimd.clusters`: each drifts as a whole,
         on its own clock). ASE's ``FixBondLengths`` on the atoms is added to them, and
         ``FixAtoms`` freezes atoms; any other ASE constraint is refused.
+    device : {"cpu", "cuda"}, optional
+        Where the events run. ``"cuda"`` keeps the state on a GPU and launches each event's
+        kernels there (:mod:`avimd.device`; numba-cuda, or Numba's CUDA simulator with
+        ``NUMBA_ENABLE_CUDASIM=1``): HarmonicBond, HarmonicAngle, Dihedral, LennardJones, Morse
+        and NonBonded (split by distance) in orthorhombic or open boxes, without constraints;
+        anything else is refused by name. Reports, writers and checkpoints read the state
+        copied back when ``run`` returns.
 
     Examples
     --------
@@ -135,9 +143,23 @@ class Simulation:
     """
 
     def __init__(self, atoms, subsystems, *, constraints=(), max_displacement=MAX_DISPLACEMENT,
-                 runaway_factor=RUNAWAY_FACTOR):
+                 runaway_factor=RUNAWAY_FACTOR, device="cpu"):
+        device = check_device(device)
         self._setup(atoms, subsystems, constraints)
         self.set_runaway_limits(max_displacement, runaway_factor)
+        self._attach(device)
+
+    def _attach(self, device):
+        """Move the state to ``device`` ("cuda": a :class:`avimd.device.DeviceEngine`)."""
+        if check_device(device) == "cuda":
+            from .device import DeviceEngine
+
+            self._device = DeviceEngine(self)
+
+    @property
+    def device(self):
+        """Where the events run: "cpu", or "cuda" (:mod:`avimd.device`)."""
+        return "cpu" if self._device is None else "cuda"
         self._advance(0.0)  # the half kicks at t = 0
 
     def set_runaway_limits(self, max_displacement=MAX_DISPLACEMENT,
@@ -161,6 +183,8 @@ class Simulation:
                                  f"got {value!r}")
         self._max_dx2 = math.inf if max_displacement is None else float(max_displacement) ** 2
         self._runaway_factor = math.inf if runaway_factor is None else float(runaway_factor)
+        if self._device is not None:
+            self._device.max_dx2 = self._max_dx2
 
     def _setup(self, atoms, subsystems, constraints=()):
         """Validate and compile; the state is at t = 0 before any event."""
@@ -253,6 +277,7 @@ class Simulation:
         self._events_per_call = 4096  # resized to CALL_SECONDS of wall time per call
         self._max_dx2 = MAX_DISPLACEMENT ** 2
         self._runaway_factor = RUNAWAY_FACTOR
+        self._device = None  # the DeviceEngine of a device="cuda" simulation
 
     # ------------------------------------------------------------------ running
     @property
@@ -338,44 +363,10 @@ class Simulation:
                                               units.kB * RUNAWAY_FLOOR_K) if t_end > 0 else \
             math.inf
         try:
-            while True:
-                n_call = self._events_per_call
-                start = wallclock.perf_counter()
-                try:
-                    # a Ctrl-C while Numba unboxes the arguments would surface as a TypeError
-                    # from inside the call: it is held until the call returns (<= ~0.1 s)
-                    with uninterrupted():
-                        status, k, a, done = _loop.run_events(
-                            self._kernels, self._forcings, self._codes, self._packed,
-                            self._work, self._x, self._v, self._t_last, self._inv_m, self._j,
-                            self._next_t, self._queue,
-                            self._clusters if self._clusters.kind.size else None, self._xl,
-                            self._fl, self._ml,
-                            self._last_e, self._last_f, self._work_done, t_end - self._tol,
-                            t_stop, n_call, self._max_dx2)
-                except Exception as err:  # raised in a kernel: the queue lost that subsystem
-                    raise self._fail(self._kernel_exception(err)) from err
-                if status == _loop.PAUSED:
-                    wall = wallclock.perf_counter() - start
-                    rate = done / max(wall, 1e-6)
-                    self._events_per_call = int(min(max(rate * CALL_SECONDS, MIN_EVENTS_PER_CALL),
-                                                    MAX_EVENTS_PER_CALL))
-                if math.isfinite(ke_limit) and done and self._kinetic_avi() > ke_limit:
-                    raise self._fail(self._runaway_energy(ke_limit))
-                if status == _loop.DONE:
-                    break
-                if status == _loop.PAUSED:
-                    continue
-                if status == _loop.OVERFLOW:  # the event is retried with a larger workspace
-                    self._grow(k)
-                elif status == _loop.PYTHON_EVENT:
-                    self._python_event(k)
-                elif status == _loop.RUNAWAY:
-                    raise self._fail(self._runaway_drift(k, a))
-                elif status == _loop.CONSTRAINT:
-                    raise self._fail(self._constraint_failure(k, a))
-                else:
-                    raise self._fail(self._nonfinite(k, a, self._next_t[k]))
+            if self._device is not None:  # the device's rounds
+                self._device.advance(self, t_stop, ke_limit)
+            else:
+                self._advance_compiled(t_end, t_stop, ke_limit)
         except SimulationError as err:  # a Python potential's, or one of the above
             if self._failed is None:
                 self._fail(err)
@@ -389,7 +380,48 @@ class Simulation:
             raise
         self._time = t_end
         self._report = None
-        self._unkept = False
+        self._unkept = self._device is not None  # the device keeps no event's forces
+
+    def _advance_compiled(self, t_end, t_stop, ke_limit):
+        """The compiled event loop's calls up to t_stop (see :meth:`_advance`)."""
+        while True:
+            n_call = self._events_per_call
+            start = wallclock.perf_counter()
+            try:
+                # a Ctrl-C while Numba unboxes the arguments would surface as a TypeError
+                # from inside the call: it is held until the call returns (<= ~0.1 s)
+                with uninterrupted():
+                    status, k, a, done = _loop.run_events(
+                        self._kernels, self._forcings, self._codes, self._packed,
+                        self._work, self._x, self._v, self._t_last, self._inv_m, self._j,
+                        self._next_t, self._queue,
+                        self._clusters if self._clusters.kind.size else None, self._xl,
+                        self._fl, self._ml,
+                        self._last_e, self._last_f, self._work_done, t_end - self._tol,
+                        t_stop, n_call, self._max_dx2)
+            except Exception as err:  # raised in a kernel: the queue lost that subsystem
+                raise self._fail(self._kernel_exception(err)) from err
+            if status == _loop.PAUSED:
+                wall = wallclock.perf_counter() - start
+                rate = done / max(wall, 1e-6)
+                self._events_per_call = int(min(max(rate * CALL_SECONDS, MIN_EVENTS_PER_CALL),
+                                                MAX_EVENTS_PER_CALL))
+            if math.isfinite(ke_limit) and done and self._kinetic_avi() > ke_limit:
+                raise self._fail(self._runaway_energy(ke_limit))
+            if status == _loop.DONE:
+                break
+            if status == _loop.PAUSED:
+                continue
+            if status == _loop.OVERFLOW:  # the event is retried with a larger workspace
+                self._grow(k)
+            elif status == _loop.PYTHON_EVENT:
+                self._python_event(k)
+            elif status == _loop.RUNAWAY:
+                raise self._fail(self._runaway_drift(k, a))
+            elif status == _loop.CONSTRAINT:
+                raise self._fail(self._constraint_failure(k, a))
+            else:
+                raise self._fail(self._nonfinite(k, a, self._next_t[k]))
 
     def _last_event_time(self):
         ticked = self._j > 0
@@ -602,6 +634,8 @@ class Simulation:
             clusters.project_all(self._clusters, self._x, self._v, self._inv_m, self.box)
         self._report = None
         self._restart_forcings()
+        if self._device is not None:
+            self._device.upload_state(self)
 
     def _restart_forcings(self):
         """Forcings whose workspace remembers the old state (Damping's previous positions)
@@ -657,8 +691,10 @@ class Simulation:
         # subsystems that ticked at this time reuse their event's energy and forces
         stale = ~_loop.ticked_at(pk.h, pk.phase, self._j, self._time, self._tol) | self._unkept
         compiled_stale = bool((stale & (pk.kinds >= 0)).any())
-        # a fresh evaluation must not touch the run's neighbor lists: it gets copies
-        work = Work(*(a.copy() for a in self._work)) if compiled_stale else self._work
+        # a fresh evaluation must not touch the run's neighbor lists: it gets copies (a device
+        # run's lists are on the device: the host ones serve reports only)
+        work = Work(*(a.copy() for a in self._work)) if compiled_stale and \
+            self._device is None else self._work
         while True:
             energies = np.zeros(nk)
             forces = np.zeros_like(xr)
@@ -938,6 +974,8 @@ class Simulation:
 
     def neighbor_list_builds(self):
         """``{name: builds}`` for subsystems with a neighbor list."""
+        if self._device is not None:
+            return {self.names[k]: b for k, b in self._device.neighbor_builds().items()}
         iws, _ = split_work(self._work)
         return {name: s.potential.neighbor_builds(iw) for name, s, iw in
                 zip(self.names, self.subsystems, iws) if hasattr(s.potential, "neighbor_builds")}
@@ -950,14 +988,18 @@ class Simulation:
         save(self, path, overwrite=overwrite, extra=extra)
 
     @classmethod
-    def from_checkpoint(cls, path, subsystems=None, atoms=None):
+    def from_checkpoint(cls, path, subsystems=None, atoms=None, device="cpu"):
         """Rebuild a simulation from :meth:`save_checkpoint` output.
 
         Built-in potentials are rebuilt from their stored parameters; subsystems with other
         potentials (custom kernels, ASE calculators) must be handed back in ``subsystems`` (the
         whole list, checked against the stored one). ``atoms``, if given, must have the stored
-        atom count. Continuing is bit-identical to the uninterrupted run.
+        atom count. Continuing is bit-identical to the uninterrupted run (on the same device;
+        a checkpoint of a ``device="cuda"`` run continues on the CPU and back, ``device``).
         """
         from .io.checkpoint import load
 
-        return load(cls, path, subsystems=subsystems, atoms=atoms)[0]
+        device = check_device(device)
+        sim = load(cls, path, subsystems=subsystems, atoms=atoms)[0]
+        sim._attach(device)
+        return sim

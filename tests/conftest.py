@@ -1,11 +1,18 @@
 """Shared small systems (compile time is paid once per session; kernels are cached on disk)."""
 
-import numpy as np
-import pytest
-from ase import Atoms
-from numba import njit
+import os
 
-from potentials.kernel import KERNEL_SIGNATURE
+# The device path (avimd.device) is tested on Numba's CUDA simulator where there is no GPU (read
+# when numba.cuda is first imported: avimd.device.cuda_module).
+if not os.path.exists("/dev/nvidia0"):
+    os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from ase import Atoms  # noqa: E402
+from numba import njit  # noqa: E402
+
+from potentials.kernel import KERNEL_SIGNATURE  # noqa: E402
 
 ARGON = dict(epsilon=0.0104, sigma=3.40)
 #: The bead-spring chains' parameters: LJ cutoff [Å], bond and angle constants.

@@ -189,7 +189,7 @@ def test_cli_run_config_and_errors(tmp_path, capsys):
 def test_default_run_is_the_embedded_config(capsys):
     assert main(["run", "--quiet", "--duration", "3"]) == 0
     out = capsys.readouterr().out
-    assert "96 atoms, 3 subsystems (bonds 4 fs, angles 6 fs, lj 10 fs)" in out
+    assert "96 atoms, 3 subsystems (bonds 4 fs, angles 6 fs, lj 10 fs), on cpu" in out
     row = next(line for line in out.splitlines() if line.startswith("linear_momentum"))
     assert row.split()[1:3] == ["amu", "Å/ps"]
     assert float(row.split()[5]) < 1e-12  # max deviation relative to sum |m v|

@@ -1,0 +1,619 @@
+"""Device kernels (numba-cuda) of the built-in potentials the GPU path runs, and of its events.
+
+Imported only by a simulation on ``device="cuda"`` (:mod:`avimd.device`), never by the CPU path,
+so a CPU run neither needs numba-cuda nor compiles any of this. The maths is the CPU kernels'
+(:mod:`potentials.bonded`, :mod:`potentials.pair`, :mod:`potentials.nonbonded`), written for one
+thread per term or per particle, in double precision:
+
+* term potentials (bonds, angles, torsions, 1-4 pairs): a thread per term, its forces added into
+  the subsystem's force rows with atomic adds;
+* list potentials (LJ, Morse, DSF non-bonded): a *full* Verlet list (every pair in both rows) and
+  a thread per particle summing its own row, so forces need no atomics; the list is built on the
+  device from a cell list whenever a particle has moved more than half the skin since the last
+  build (the CPU's never-miss rule) and each row is sorted, so a run is reproducible.
+
+Summation order differs from the CPU's (full rows, atomic term sums): results agree with the CPU
+to round-off per evaluation, not bit for bit.
+
+Every kernel starts by reading the error word ``err`` (int64[4]: code, event number in the
+round, subsystem, particle or size needed) and does nothing once it is set, so the first failing
+event freezes the device state right there (its drift applied, nothing after it), and the host
+can rewind its schedule to that event (:class:`avimd.device.DeviceEngine`).
+"""
+
+import math
+
+from numba import cuda, float64
+
+#: Threads per block of every launch (the kinetic-energy reduction's shared array has this size).
+BLOCK = 64
+
+#: ``err[0]`` codes.
+ERR_NONE = 0
+ERR_CELLS = 1  #: a cell of the list build holds more particles than its row (err[3]: needed)
+ERR_LIST = 2  #: a particle has more list partners than the list's width (err[3]: needed)
+ERR_NONFINITE = 3  #: a non-finite force (err[3]: the particle, global index)
+ERR_RUNAWAY = 4  #: a drift longer than the run's limit (err[3]: the particle, global index)
+
+#: Pair forms of :func:`pair_kernel`.
+FORM_LJ, FORM_LJ_MDF, FORM_MORSE = 0, 1, 2
+
+#: NonBonded parts (potentials.nonbonded.PART_*).
+PART_ALL, PART_NEAR, PART_FAR, PART_MID = 0, 1, 2, 3
+
+_TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
+
+
+@cuda.jit(device=True, inline=True)
+def _fail(err, code, seq, k, value):
+    """Set the error word once (the first failure of a round wins)."""
+    if cuda.atomic.cas(err, 0, 0, code) == 0:
+        err[1] = seq
+        err[2] = k
+        err[3] = value
+
+
+@cuda.jit(device=True, inline=True)
+def _image(d, length):
+    """Minimum image of one component on an axis of period ``length`` (0: open)."""
+    if length > 0.0:
+        d -= length * math.floor(d / length + 0.5)
+    return d
+
+
+@cuda.jit(device=True, inline=True)
+def _sep(x, i, j, box):
+    return (_image(x[i, 0] - x[j, 0], box[0]), _image(x[i, 1] - x[j, 1], box[1]),
+            _image(x[i, 2] - x[j, 2], box[2]))
+
+
+@cuda.jit(device=True, inline=True)
+def _taper(r, r_lo, inv_width):
+    """potentials.kernel.taper: (S, dS/dr / r)."""
+    x = max((r - r_lo) * inv_width, 0.0)
+    omx = 1.0 - x
+    omx2 = omx * omx
+    return omx2 * omx * (1.0 + 3.0 * x + 6.0 * x * x), -30.0 * x * x * omx2 * inv_width / r
+
+
+@cuda.jit(device=True, inline=True)
+def _add3(f, i, fx, fy, fz):
+    cuda.atomic.add(f, (i, 0), fx)
+    cuda.atomic.add(f, (i, 1), fy)
+    cuda.atomic.add(f, (i, 2), fz)
+
+
+# Every launch is grid-stride (``for i in range(cuda.grid(1), n, cuda.gridsize(1))``): a GPU
+# launches a thread per item, the simulator (one Python thread per CUDA thread) a single block.
+
+# ----------------------------------------------------------------------------- events
+
+@cuda.jit(device=True, inline=True)
+def _drift_one(i, part, t, x, v, t_last, xl, fl, max_dx2, xb, half_skin2, flag, err, seq, k):
+    a = part[i]
+    dt = t - t_last[a]
+    d2 = 0.0
+    for d in range(3):
+        dx = v[a, d] * dt
+        d2 += dx * dx
+        x[a, d] += dx
+        xl[i, d] = x[a, d]
+        fl[i, d] = 0.0
+    t_last[a] = t
+    if d2 > max_dx2:
+        _fail(err, ERR_RUNAWAY, seq, k, a)
+    if half_skin2 >= 0.0 and flag[0] == 0:
+        m2 = 0.0
+        for d in range(3):
+            u = xl[i, d] - xb[i, d]
+            m2 += u * u
+        if m2 > half_skin2:
+            flag[0] = 1
+
+
+@cuda.jit
+def drift_kernel(part, t, x, v, t_last, xl, fl, max_dx2, xb, half_skin2, flag, err, seq, k):
+    """Step 1 of an event on the subsystem's particles ``part`` (global indices): drift them to
+    t, gather them into xl, zero fl. With a list (``half_skin2`` >= 0) also raise its rebuild
+    flag when a particle is more than half the skin from where the list was built."""
+    if err[0] != 0:
+        return
+    for i in range(cuda.grid(1), part.shape[0], cuda.gridsize(1)):
+        _drift_one(i, part, t, x, v, t_last, xl, fl, max_dx2, xb, half_skin2, flag, err, seq, k)
+
+
+@cuda.jit
+def finite_kernel(part, fl, err, seq, k):
+    """Set ERR_NONFINITE (with the particle) if a force row is not finite; before the kick, so
+    a failing event changes no velocity."""
+    if err[0] != 0:
+        return
+    for i in range(cuda.grid(1), part.shape[0], cuda.gridsize(1)):
+        if not (math.isfinite(fl[i, 0]) and math.isfinite(fl[i, 1]) and
+                math.isfinite(fl[i, 2])):
+            _fail(err, ERR_NONFINITE, seq, k, part[i])
+
+
+@cuda.jit
+def kick_kernel(part, w, v, inv_m, fl, err):
+    """Step 3: v_a += w F_a / m_a."""
+    if err[0] != 0:
+        return
+    for i in range(cuda.grid(1), part.shape[0], cuda.gridsize(1)):
+        a = part[i]
+        c = w * inv_m[a]
+        for d in range(3):
+            v[a, d] += c * fl[i, d]
+
+
+@cuda.jit
+def kinetic_kernel(m, v, out):
+    """out[0] += sum 1/2 m v^2: each thread's strided sum, a block reduction, one atomic add
+    per block (blocks of BLOCK threads)."""
+    s = cuda.shared.array(BLOCK, float64)
+    tid = cuda.threadIdx.x
+    e = 0.0
+    for i in range(cuda.grid(1), m.shape[0], cuda.gridsize(1)):
+        e += 0.5 * m[i] * (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+    s[tid] = e
+    cuda.syncthreads()
+    step = BLOCK // 2
+    while step > 0:
+        if tid < step:
+            s[tid] += s[tid + step]
+        cuda.syncthreads()
+        step //= 2
+    if tid == 0:
+        cuda.atomic.add(out, 0, s[0])
+
+
+# ----------------------------------------------------------------------------- terms
+
+@cuda.jit(device=True, inline=True)
+def _bond(m, x, box, idx, params, f, energy, with_energy):
+    i, j = idx[m, 0], idx[m, 1]
+    k, r0 = params[m, 0], params[m, 1]
+    dx, dy, dz = _sep(x, i, j, box)
+    r = math.sqrt(dx * dx + dy * dy + dz * dz)
+    dr = r - r0
+    if with_energy:
+        cuda.atomic.add(energy, 0, 0.5 * k * dr * dr)
+    if r > 0.0:
+        fr = -k * dr / r
+        _add3(f, i, fr * dx, fr * dy, fr * dz)
+        _add3(f, j, -fr * dx, -fr * dy, -fr * dz)
+
+
+@cuda.jit
+def bond_kernel(x, box, idx, params, f, energy, with_energy, err):
+    """HarmonicBond: V = 1/2 k (r - r0)^2, a thread per bond."""
+    if err[0] != 0:
+        return
+    for m in range(cuda.grid(1), idx.shape[0], cuda.gridsize(1)):
+        _bond(m, x, box, idx, params, f, energy, with_energy)
+
+
+@cuda.jit(device=True, inline=True)
+def _angle(m, x, box, idx, params, f, energy, with_energy):
+    i, j, l = idx[m, 0], idx[m, 1], idx[m, 2]  # noqa: E741
+    kth, th0 = params[m, 0], params[m, 1]
+    ux, uy, uz = _sep(x, i, j, box)
+    wx, wy, wz = _sep(x, l, j, box)
+    ru2 = ux * ux + uy * uy + uz * uz
+    rw2 = wx * wx + wy * wy + wz * wz
+    ruw = math.sqrt(ru2 * rw2)
+    c = (ux * wx + uy * wy + uz * wz) / ruw
+    c = min(1.0, max(-1.0, c))
+    dth = math.acos(c) - th0
+    if with_energy:
+        cuda.atomic.add(energy, 0, 0.5 * kth * dth * dth)
+    s = math.sqrt(max(1.0 - c * c, 1e-24))
+    g = kth * dth / s
+    fix = g * (wx / ruw - c * ux / ru2)
+    fiy = g * (wy / ruw - c * uy / ru2)
+    fiz = g * (wz / ruw - c * uz / ru2)
+    flx = g * (ux / ruw - c * wx / rw2)
+    fly = g * (uy / ruw - c * wy / rw2)
+    flz = g * (uz / ruw - c * wz / rw2)
+    _add3(f, i, fix, fiy, fiz)
+    _add3(f, l, flx, fly, flz)
+    _add3(f, j, -(fix + flx), -(fiy + fly), -(fiz + flz))
+
+
+@cuda.jit
+def angle_kernel(x, box, idx, params, f, energy, with_energy, err):
+    """HarmonicAngle: V = 1/2 k (theta - theta0)^2 (vertex j), a thread per angle."""
+    if err[0] != 0:
+        return
+    for m in range(cuda.grid(1), idx.shape[0], cuda.gridsize(1)):
+        _angle(m, x, box, idx, params, f, energy, with_energy)
+
+
+@cuda.jit(device=True, inline=True)
+def _torsion(m, x, box, idx, params, f, energy, with_energy):
+    i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
+    kd, mult, phi0 = params[m, 0], float(idx[m, 4]), params[m, 1]
+    ax, ay, az = _sep(x, i, j, box)  # rij
+    bx, by, bz = _sep(x, k, j, box)  # rkj
+    cx, cy, cz = _sep(x, k, l, box)  # rkl
+    mx, my, mz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx  # rij x rkj
+    nx, ny, nz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx  # rkj x rkl
+    m2 = mx * mx + my * my + mz * mz
+    n2 = nx * nx + ny * ny + nz * nz
+    rkj2 = bx * bx + by * by + bz * bz
+    if m2 == 0.0 or n2 == 0.0 or rkj2 == 0.0:
+        return  # collinear atoms: phi undefined, no torque
+    nrkj = math.sqrt(rkj2)
+    phi = math.atan2(nrkj * (ax * nx + ay * ny + az * nz), mx * nx + my * ny + mz * nz)
+    if with_energy:
+        cuda.atomic.add(energy, 0, kd * (1.0 + math.cos(mult * phi - phi0)))
+    ddphi = -kd * mult * math.sin(mult * phi - phi0)
+    gi = -ddphi * nrkj / m2
+    gl = ddphi * nrkj / n2
+    fix, fiy, fiz = gi * mx, gi * my, gi * mz
+    flx, fly, flz = gl * nx, gl * ny, gl * nz
+    p = (ax * bx + ay * by + az * bz) / rkj2
+    q = (cx * bx + cy * by + cz * bz) / rkj2
+    sx, sy, sz = p * fix - q * flx, p * fiy - q * fly, p * fiz - q * flz
+    _add3(f, i, fix, fiy, fiz)
+    _add3(f, j, -(fix - sx), -(fiy - sy), -(fiz - sz))
+    _add3(f, k, -(flx + sx), -(fly + sy), -(flz + sz))
+    _add3(f, l, flx, fly, flz)
+
+
+@cuda.jit
+def torsion_kernel(x, box, idx, params, f, energy, with_energy, err):
+    """Dihedral: V = k (1 + cos(n phi - phi0)), IUPAC phi, GROMACS's do_dih_fup forces."""
+    if err[0] != 0:
+        return
+    for m in range(cuda.grid(1), idx.shape[0], cuda.gridsize(1)):
+        _torsion(m, x, box, idx, params, f, energy, with_energy)
+
+
+# ----------------------------------------------------------------------------- neighbour list
+
+@cuda.jit
+def grid_kernel(x, box, r_list, max_cells, grid, count, flag, err):
+    """The cell grid of a list build, when the flag asks for one: thread 0 sets it (periodic
+    axes span the box with cells at least r_list wide, 3 or more, else 1: fewer would visit a
+    cell twice; open axes the particles' extent; grid: [lo(3), width(3), nc(3)]), and every
+    thread zeroes its share of the cell counts."""
+    if err[0] != 0 or flag[0] == 0:
+        return
+    for c in range(cuda.grid(1), count.shape[0], cuda.gridsize(1)):
+        count[c] = 0
+    if cuda.grid(1) != 0:
+        return
+    n = x.shape[0]
+    for d in range(3):
+        lo = 0.0
+        extent = box[d]
+        if box[d] <= 0.0:
+            lo = x[0, d] if n > 0 else 0.0
+            hi = lo
+            for i in range(n):
+                lo = min(lo, x[i, d])
+                hi = max(hi, x[i, d])
+            extent = hi - lo
+        c = math.floor(extent / r_list) if r_list > 0.0 else 1.0
+        c = max(min(c, float(max_cells)), 1.0)
+        if box[d] > 0.0 and c < 3.0:
+            c = 1.0
+        grid[d] = lo
+        grid[3 + d] = extent
+        grid[6 + d] = c
+    while grid[6] * grid[7] * grid[8] > max_cells:
+        for d in range(3):
+            if grid[6 + d] > 1.0:
+                grid[6 + d] = max(math.floor(grid[6 + d] / 2.0), 1.0)
+                if box[d] > 0.0 and grid[6 + d] < 3.0:
+                    grid[6 + d] = 1.0
+    for d in range(3):
+        extent = grid[3 + d]
+        grid[3 + d] = extent / grid[6 + d] if extent > 0.0 else 1.0
+
+
+@cuda.jit(device=True, inline=True)
+def _cell_coord(xd, lo, width, nc, length):
+    c = int(math.floor((xd - lo) / width))
+    if length > 0.0:
+        c = c % nc
+    return min(max(c, 0), nc - 1)
+
+
+@cuda.jit
+def bin_kernel(x, box, grid, count, members, cell_of, flag, err, seq, k):
+    """A thread per particle: its cell, and a slot in that cell's row of ``members``."""
+    if err[0] != 0 or flag[0] == 0:
+        return
+    n1, n2 = int(grid[7]), int(grid[8])
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        c0 = _cell_coord(x[i, 0], grid[0], grid[3], int(grid[6]), box[0])
+        c1 = _cell_coord(x[i, 1], grid[1], grid[4], n1, box[1])
+        c2 = _cell_coord(x[i, 2], grid[2], grid[5], n2, box[2])
+        c = (c0 * n1 + c1) * n2 + c2
+        cell_of[i] = c
+        slot = cuda.atomic.add(count, c, 1)
+        if slot < members.shape[1]:
+            members[c, slot] = i
+        else:
+            _fail(err, ERR_CELLS, seq, k, slot + 1)
+
+
+@cuda.jit(device=True, inline=True)
+def _excluded(ex_off, ex, i, j):
+    for q in range(ex_off[i], ex_off[i + 1]):
+        if ex[q] == j:
+            return True
+    return False
+
+
+@cuda.jit(device=True, inline=True)
+def _wrap_cell(a, nc, length):
+    """Cell coordinate a on an axis of nc cells: wrapped when periodic, -1 outside when open."""
+    if length > 0.0:
+        return a % nc
+    return a if 0 <= a < nc else -1
+
+
+@cuda.jit(device=True, inline=True)
+def _build_row(i, x, box, grid, count, members, cell_of, r_list2, ex_off, ex, nb, cnt, xb,
+               err, seq, k):
+    n0, n1, n2 = int(grid[6]), int(grid[7]), int(grid[8])
+    c = cell_of[i]
+    ci0 = c // (n1 * n2)
+    ci1 = (c // n2) % n1
+    ci2 = c % n2
+    width = nb.shape[1]
+    any_ex = ex_off[x.shape[0]] > 0
+    found = 0
+    r0 = 1 if n0 > 1 else 0  # one cell on an axis: no neighbouring cells there
+    r1 = 1 if n1 > 1 else 0
+    r2 = 1 if n2 > 1 else 0
+    for o0 in range(-r0, r0 + 1):
+        a0 = _wrap_cell(ci0 + o0, n0, box[0])
+        for o1 in range(-r1, r1 + 1):
+            a1 = _wrap_cell(ci1 + o1, n1, box[1])
+            for o2 in range(-r2, r2 + 1):
+                a2 = _wrap_cell(ci2 + o2, n2, box[2])
+                if a0 < 0 or a1 < 0 or a2 < 0:
+                    continue
+                cc = (a0 * n1 + a1) * n2 + a2
+                for s in range(min(count[cc], members.shape[1])):
+                    j = members[cc, s]
+                    if j == i:
+                        continue
+                    dx, dy, dz = _sep(x, i, j, box)
+                    if dx * dx + dy * dy + dz * dz < r_list2 and not (
+                            any_ex and _excluded(ex_off, ex, i, j)):
+                        if found < width:
+                            nb[i, found] = j
+                        found += 1
+    cnt[i] = min(found, width)
+    if found > width:
+        _fail(err, ERR_LIST, seq, k, found)
+        return
+    for p in range(1, found):  # insertion sort: a reproducible summation order
+        v = nb[i, p]
+        q = p - 1
+        while q >= 0 and nb[i, q] > v:
+            nb[i, q + 1] = nb[i, q]
+            q -= 1
+        nb[i, q + 1] = v
+    for d in range(3):
+        xb[i, d] = x[i, d]
+
+
+@cuda.jit
+def build_kernel(x, box, grid, count, members, cell_of, r_list2, ex_off, ex, nb, cnt, xb,
+                 flag, err, seq, k):
+    """A thread per particle i: its full list row (every j != i closer than the list radius,
+    exclusions left out) from the 27 cells around its own, sorted; xb[i] = x[i]."""
+    if err[0] != 0 or flag[0] == 0:
+        return
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        _build_row(i, x, box, grid, count, members, cell_of, r_list2, ex_off, ex, nb, cnt, xb,
+                   err, seq, k)
+
+
+@cuda.jit
+def list_done_kernel(flag, err):
+    """One thread: a finished build clears the flag and counts itself (flag[1])."""
+    if err[0] != 0 or cuda.grid(1) != 0:
+        return
+    if flag[0] != 0:
+        flag[0] = 0
+        flag[1] += 1
+
+
+# ----------------------------------------------------------------------------- pair potentials
+
+@cuda.jit(device=True, inline=True)
+def _pair(form, r2, p):
+    """(V - shift, -dV/dr / r) of one pair inside the cutoff; p: [cutoff, skin, p1, p2, p3,
+    energy at the cutoff] (potentials.pair)."""
+    if form == FORM_MORSE:
+        r = math.sqrt(r2)
+        ex = math.exp(-p[3] * (r - p[4]))
+        return p[2] * (ex * ex - 2.0 * ex) - p[5], 2.0 * p[3] * p[2] * (ex * ex - ex) / r
+    sr2 = p[3] * p[3] / r2
+    sr6 = sr2 * sr2 * sr2
+    e = 4.0 * p[2] * (sr6 * sr6 - sr6)
+    fr = 24.0 * p[2] * (2.0 * sr6 * sr6 - sr6) / r2
+    if form == FORM_LJ_MDF:
+        s, ds_over_r = _taper(math.sqrt(r2), p[4], 1.0 / (p[0] - p[4]))
+        return e * s, fr * s - e * ds_over_r
+    return e - p[5], fr
+
+
+@cuda.jit(device=True, inline=True)
+def _pair_row(i, form, x, box, params, nb, cnt, f, energy, with_energy):
+    p = params[0]
+    rc2 = p[0] * p[0]
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    e = 0.0
+    for s in range(cnt[i]):
+        j = nb[i, s]
+        dx, dy, dz = _sep(x, i, j, box)
+        r2 = dx * dx + dy * dy + dz * dz
+        if r2 < rc2:
+            ep, fr = _pair(form, r2, p)
+            e += ep
+            fx += fr * dx
+            fy += fr * dy
+            fz += fr * dz
+    f[i, 0] += fx
+    f[i, 1] += fy
+    f[i, 2] += fz
+    if with_energy:
+        cuda.atomic.add(energy, 0, 0.5 * e)
+
+
+@cuda.jit
+def pair_kernel(form, x, box, params, nb, cnt, f, energy, with_energy, err):
+    """LennardJones (shifted or lj/mdf-tapered) and Morse over the full list: a thread per
+    particle, its own row, pairs beyond the cutoff skipped."""
+    if err[0] != 0:
+        return
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        _pair_row(i, form, x, box, params, nb, cnt, f, energy, with_energy)
+
+
+# ----------------------------------------------------------------------------- DSF non-bonded
+
+@cuda.jit(device=True, inline=True)
+def _nb_pair(r2, qq, eps, sig, rc, alpha, e_shift, f_shift):
+    """potentials.nonbonded._nb_pair: LJ + DSF of one pair."""
+    energy = 0.0
+    fr = 0.0
+    if eps != 0.0:
+        sr2 = sig * sig / r2
+        sr6 = sr2 * sr2 * sr2
+        sc2 = sig * sig / (rc * rc)
+        sc6 = sc2 * sc2 * sc2
+        energy += 4.0 * eps * (sr6 * sr6 - sr6 - sc6 * sc6 + sc6)
+        fr += 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
+    if qq != 0.0:
+        r = math.sqrt(r2)
+        erfc_r = math.erfc(alpha * r)
+        energy += qq * (erfc_r / r - e_shift + f_shift * (r - rc))
+        fr += qq * (erfc_r / r2 + _TWO_OVER_SQRT_PI * alpha * math.exp(-alpha * alpha * r2) / r
+                    - f_shift) / r
+    return energy, fr
+
+
+@cuda.jit(device=True, inline=True)
+def _weight(part, r, r_in, r_out, r_in2, r_out2):
+    s, ds_over_r = _taper(min(max(r, r_in), r_out), r_in, 1.0 / (r_out - r_in))
+    if part == PART_FAR:
+        return 1.0 - s, -ds_over_r
+    if part == PART_MID:
+        s2, ds2_over_r = _taper(min(max(r, r_in2), r_out2), r_in2, 1.0 / (r_out2 - r_in2))
+        return s - s2, ds_over_r - ds2_over_r
+    return s, ds_over_r
+
+
+@cuda.jit(device=True, inline=True)
+def _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2):
+    """potentials.nonbonded._switched: the pair in its part of the distance split."""
+    if part == PART_ALL:
+        return e, fr
+    if part == PART_MID:
+        if r2 <= r_in2 * r_in2 or r2 >= r_out * r_out:
+            return 0.0, 0.0
+    else:
+        if r2 <= r_in * r_in:
+            return (e, fr) if part == PART_NEAR else (0.0, 0.0)
+        if r2 >= r_out * r_out:
+            return (0.0, 0.0) if part == PART_NEAR else (e, fr)
+    w, dw_over_r = _weight(part, math.sqrt(r2), r_in, r_out, r_in2, r_out2)
+    return w * e, w * fr - e * dw_over_r
+
+
+@cuda.jit(device=True, inline=True)
+def dsf_shifts(alpha, rc):
+    """(e_shift, f_shift) of DSF at the cutoff (potentials.nonbonded._dsf_constants)."""
+    erfc_rc = math.erfc(alpha * rc)
+    return erfc_rc / rc, erfc_rc / (rc * rc) + _TWO_OVER_SQRT_PI * alpha * math.exp(
+        -alpha * alpha * rc * rc) / rc
+
+
+@cuda.jit(device=True, inline=True)
+def _nonbonded_row(i, part, x, box, params, nb, cnt, f, energy, with_energy):
+    g = params[0]
+    rc, alpha, ke = g[0], g[2], g[3]
+    r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
+    r_pair = r_out if part == PART_NEAR or part == PART_MID else rc
+    r_pair2 = r_pair * r_pair
+    skip2 = -1.0
+    if part == PART_FAR:
+        skip2 = r_in * r_in
+    elif part == PART_MID:
+        skip2 = r_in2 * r_in2
+    e_shift, f_shift = dsf_shifts(alpha, rc)
+    qi = ke * params[1 + i, 0]
+    ei = params[1 + i, 1]
+    si = params[1 + i, 2]
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    e = 0.0
+    for s in range(cnt[i]):
+        j = nb[i, s]
+        dx, dy, dz = _sep(x, i, j, box)
+        r2 = dx * dx + dy * dy + dz * dz
+        if r2 < r_pair2 and r2 > skip2:
+            ep, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
+                              si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+            ep, fr = _switched(part, r2, ep, fr, r_in, r_out, r_in2, r_out2)
+            e += ep
+            fx += fr * dx
+            fy += fr * dy
+            fz += fr * dz
+    f[i, 0] += fx
+    f[i, 1] += fy
+    f[i, 2] += fz
+    if with_energy:
+        cuda.atomic.add(energy, 0, 0.5 * e)
+
+
+@cuda.jit
+def nonbonded_kernel(part, x, box, params, nb, cnt, f, energy, with_energy, err):
+    """NonBonded (DSF Coulomb + LJ, Lorentz-Berthelot) in part ``part`` of its distance split,
+    over the full list: a thread per particle. params as potentials.nonbonded (header row,
+    then q, sqrt(eps), sigma / 2 per particle); the self term is the host's constant."""
+    if err[0] != 0:
+        return
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        _nonbonded_row(i, part, x, box, params, nb, cnt, f, energy, with_energy)
+
+
+@cuda.jit(device=True, inline=True)
+def _pair14(t, part, x, box, params, pairs, f, energy, with_energy):
+    g = params[0]
+    rc, alpha, ke, s_lj, s_c = g[0], g[2], g[3], g[4], g[5]
+    i, j = pairs[t, 0], pairs[t, 1]
+    dx, dy, dz = _sep(x, i, j, box)
+    r2 = dx * dx + dy * dy + dz * dz
+    if r2 >= rc * rc:
+        return
+    e_shift, f_shift = dsf_shifts(alpha, rc)
+    e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
+                     s_lj * params[1 + i, 1] * params[1 + j, 1],
+                     params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
+    e, fr = _switched(part, r2, e, fr, g[6], g[7], g[8], g[9])
+    if with_energy:
+        cuda.atomic.add(energy, 0, e)
+    _add3(f, i, fr * dx, fr * dy, fr * dz)
+    _add3(f, j, -fr * dx, -fr * dy, -fr * dz)
+
+
+@cuda.jit
+def pairs14_kernel(part, x, box, params, pairs, f, energy, with_energy, err):
+    """The scaled 1-4 pairs of a NonBonded part, a thread per pair (atomic adds)."""
+    if err[0] != 0:
+        return
+    for t in range(cuda.grid(1), pairs.shape[0], cuda.gridsize(1)):
+        _pair14(t, part, x, box, params, pairs, f, energy, with_energy)
