@@ -90,8 +90,6 @@ def _unsupported(sim):
                     f"{', '.join(SUPPORTED)})")
         if getattr(pot, "share", None) is not None:
             return f"{here}: a share of a pair potential (split by distance instead)"
-        if name == "NonBonded" and getattr(pot, "groups", None) is not None:
-            return f"{here}: NonBonded split by groups (split by atom distance on the device)"
     return None
 
 
@@ -119,27 +117,37 @@ class _Events:
         self.self_energy = 0.0
         self.pairs14 = None
         self.list = None
+        self.groups = None
         if self.name in ("LennardJones", "Morse", "NonBonded"):
             from potentials import cuda_kernels as ck
 
+            part = pk.part[p0:p1]
+            iw = _split(sim)[0][k]  # the CPU's list at the same positions: the first width
             if self.name == "NonBonded":
                 head = params[0]
                 self.part_code = int(idx[0, 0])
+                m = int(idx[0, 1])  # groups (0: split by atom distance)
                 r_pair = head[7] if self.part_code in (ck.PART_NEAR, ck.PART_MID) else head[0]
-                skin = head[1]
+                skin = float(head[1])
                 rc, alpha, ke = head[0], head[2], head[3]
                 if self.part_code in (ck.PART_ALL, ck.PART_FAR):
                     erfc_rc = math.erfc(alpha * rc)
                     coef = -(0.5 * erfc_rc / rc + alpha / math.sqrt(math.pi)) * ke
                     self.self_energy = coef * float(np.sum(params[1:, 0] ** 2))
-                pairs = idx[1:, :2]
+                pairs = idx[1 + (self.n + m if m else 0):, :2]
                 if len(pairs):
                     self.pairs14 = cuda.to_device(np.ascontiguousarray(pairs))
+                if m:
+                    self.groups = _Groups(engine, idx, self.n, m, skin)
+                    self.list = _List(engine, sim.box, m, float(r_pair), skin, None, iw)
+                    return
+                csr = pot.exclusion_csr(part)
             else:
-                r_pair, skin = params[0, 0], params[0, 1]
+                r_pair, skin = params[0, 0], float(params[0, 1])
                 self.form = ck.FORM_MORSE if self.name == "Morse" else (
                     ck.FORM_LJ_MDF if getattr(pot, "switch", None) is not None else ck.FORM_LJ)
-            self.list = _List(engine, sim, k, pot, float(r_pair), float(skin))
+                csr = pot.exclusion_csr(part)
+            self.list = _List(engine, sim.box, self.n, float(r_pair), skin, csr, iw)
 
     def launch(self, engine, t, w, seq, with_energy=False):
         """Drift to t, build the list if due, force, check, kick with weight w (w = 0: no
@@ -147,12 +155,15 @@ class _Events:
         from potentials import cuda_kernels as ck
 
         g, lst = engine.shape(self.n), self.list
-        xb, half_skin2, flag = (engine.dummy_xb, -1.0, engine.dummy_flag) if lst is None \
-            else (lst.xb, lst.half_skin2, lst.flag)
+        own_list = lst is not None and self.groups is None  # a list over these particles
+        xb, half_skin2, flag = (lst.xb, lst.half_skin2, lst.flag) if own_list else \
+            (engine.dummy_xb, -1.0, engine.dummy_flag)
         ck.drift_kernel[g](self.part, t, engine.x, engine.v, engine.t_last, self.xl, self.fl,
                            engine.max_dx2, xb, half_skin2, flag, engine.err, seq, self.k)
-        if lst is not None:
+        if own_list:
             lst.build(engine, self.xl, seq, self.k)
+        elif self.groups is not None:
+            self.groups.prepare(engine, self, seq)
         self.force(engine, with_energy)
         if w != 0.0:
             ck.finite_kernel[g](self.part, self.fl, engine.err, seq, self.k)
@@ -170,50 +181,53 @@ class _Events:
             terms[engine.shape(self.rows)](self.xl, box, self.idx, self.params, self.fl, e,
                                            with_energy, err)
         elif self.name == "NonBonded":
-            ck.nonbonded_kernel[engine.shape(self.n)](self.part_code, self.xl, box, self.params,
-                                                      lst.nb, lst.cnt, self.fl, e, with_energy,
-                                                      err)
+            gr = self.groups
+            if gr is None:
+                ck.nonbonded_kernel[engine.shape(self.n)](self.part_code, self.xl, box,
+                                                          self.params, lst.nb, lst.cnt, self.fl,
+                                                          e, with_energy, err)
+            else:
+                ck.groups_kernel[engine.shape(gr.m)](self.part_code, self.xl, box, self.params,
+                                                     gr.xc, gr.u, gr.state, gr.members, gr.size,
+                                                     lst.nb, lst.cnt, self.fl, e, with_energy,
+                                                     err)
             if self.pairs14 is not None:
                 ck.pairs14_kernel[engine.shape(len(self.pairs14))](
-                    self.part_code, self.xl, box, self.params, self.pairs14, self.fl, e,
-                    with_energy, err)
+                    self.part_code, gr is not None, self.xl, box, self.params, self.pairs14,
+                    self.fl, e, with_energy, err)
         else:
             ck.pair_kernel[engine.shape(self.n)](self.form, self.xl, box, self.params, lst.nb,
                                                  lst.cnt, self.fl, e, with_energy, err)
 
 
 class _List:
-    """A subsystem's full Verlet list on the device and the arrays of its cell-list build."""
+    """A full Verlet list of n points on the device and the arrays of its cell-list build.
 
-    def __init__(self, engine, sim, k, pot, r_pair, skin):
+    ``csr``: the exclusions (local offsets, partners) or None; ``iw``: the CPU's list workspace
+    at the same positions, whose longest row sets the first width."""
+
+    def __init__(self, engine, box, n, r_pair, skin, csr, iw):
         from potentials import neighbors
 
         cuda = engine.cuda
-        pk = sim._packed
-        part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
-        n = len(part)
         self.n = n
-        self.r_list = r_pair + skin
+        r_list = r_pair + skin
+        self.radius = cuda.to_device(np.array([r_list, r_list * r_list]))
         self.half_skin2 = (0.5 * skin) ** 2
-        box = sim.box
-        periodic = box > 0.0
-        if periodic.all():  # the grid is the box's: its exact size
-            nc = np.floor(box / self.r_list)
+        if (box > 0.0).all():  # the grid is the box's: its exact size
+            nc = np.floor(box / r_list)
             nc[nc < 3] = 1
             self.max_cells = int(min(np.prod(nc), 4 * n + 125))
         else:
             self.max_cells = 4 * n + 125
         ex_off, ex = np.zeros(n + 1, np.int64), np.zeros(1, np.int64)
-        csr = pot.exclusion_csr(part)
         if csr is not None:
             ex_off, ex = csr[0], (csr[1] if len(csr[1]) else ex)
         self.ex_off, self.ex = cuda.to_device(ex_off), cuda.to_device(ex)
-        # the first width from the CPU's list at the same positions (built with the workspace)
-        iws, _ = _split(sim)
-        pairs = neighbors.neighbor_pairs(iws[k], n)
+        pairs = neighbors.neighbor_pairs(iw, n)
         rows = np.bincount(pairs.ravel(), minlength=n) if len(pairs) else np.zeros(n, np.int64)
         self.width = int(1.25 * (rows.max() if n else 0)) + 8
-        self.nb = cuda.to_device(np.zeros((max(n, 1), self.width), np.int64))
+        self.nb = cuda.to_device(np.zeros((self.width, max(n, 1)), np.int64))  # nb[s, i]
         self.cnt = cuda.to_device(np.zeros(max(n, 1), np.int64))
         self.xb = cuda.to_device(np.zeros((max(n, 1), 3)))
         self.cell_of = cuda.to_device(np.zeros(max(n, 1), np.int64))
@@ -224,38 +238,84 @@ class _List:
         self.flag = cuda.to_device(np.array([1, 0], np.int64))  # [rebuild, builds]
 
     def build(self, engine, xl, seq, k):
-        """The build's launches; each does nothing unless the flag asks for a rebuild."""
+        """The build's launches over the points xl; each does nothing unless the flag asks
+        for a rebuild."""
         from potentials import cuda_kernels as ck
 
-        err, g = engine.err, engine.shape(self.n)
-        ck.grid_kernel[engine.shape(self.max_cells)](xl, engine.box, self.r_list,
-                                                     self.max_cells, self.grid, self.count,
-                                                     self.flag, err)
-        ck.bin_kernel[g](xl, engine.box, self.grid, self.count, self.members,
-                                self.cell_of, self.flag, err, seq, k)
-        ck.build_kernel[g](xl, engine.box, self.grid, self.count, self.members,
-                                  self.cell_of, self.r_list ** 2, self.ex_off, self.ex, self.nb,
-                                  self.cnt, self.xb, self.flag, err, seq, k)
+        err, g, box = engine.err, engine.shape(self.n), engine.box
+        ck.grid_kernel[engine.shape(self.max_cells)](xl, box, self.radius, self.max_cells,
+                                                     self.grid, self.count, self.flag, err)
+        ck.bin_kernel[g](xl, box, self.grid, self.count, self.members, self.cell_of,
+                         self.flag, err, seq, k)
+        ck.build_kernel[g](xl, box, self.grid, self.count, self.members, self.cell_of,
+                           self.radius, self.ex_off, self.ex, self.nb, self.cnt, self.xb,
+                           self.flag, err, seq, k)
         ck.list_done_kernel[1, 1](self.flag, err)
 
     def grow_cells(self, engine, need):
         self.cell_width = int(max(need, self.cell_width) * 1.5) + 1
         self.members = engine.cuda.to_device(np.zeros((self.max_cells, self.cell_width),
                                                       np.int64))
-        self.rebuild(engine)
+        self.rebuild()
 
     def grow_width(self, engine, need):
         self.width = int(max(need, self.width) * 1.25) + 4
-        self.nb = engine.cuda.to_device(np.zeros((max(self.n, 1), self.width), np.int64))
-        self.rebuild(engine)
+        self.nb = engine.cuda.to_device(np.zeros((self.width, max(self.n, 1)), np.int64))
+        self.rebuild()
 
-    def rebuild(self, engine):
+    def rebuild(self):
+        """Ask for a build at the next event."""
         flag = self.flag.copy_to_host()
         flag[0] = 1
         self.flag.copy_to_device(flag)
 
     def builds(self):
         return int(self.flag.copy_to_host()[1])
+
+
+class _Groups:
+    """NonBonded split by groups: the m groups' members (group-major, centre first), each
+    atom's centre, the centres' positions and the atoms' offsets from them; the list is over
+    the centres (potentials.nonbonded._groups_part)."""
+
+    def __init__(self, engine, idx, n, m, skin):
+        cuda = engine.cuda
+        self.m, self.skin = m, skin
+        centre_of = idx[1:1 + n, 0].copy()
+        nxt = idx[1:1 + n, 1]
+        centre = idx[1 + n:1 + n + m, 0].copy()
+        chains = []
+        for c in centre:
+            chain, i = [], int(c)
+            while i >= 0:
+                chain.append(i)
+                i = int(nxt[i])
+            chains.append(chain)
+        width = max(len(ch) for ch in chains)
+        members = np.zeros((m, width), np.int64)
+        for c, chain in enumerate(chains):
+            members[c, :len(chain)] = chain
+        self.centre_of = cuda.to_device(centre_of)
+        self.centre = cuda.to_device(centre)
+        self.members = cuda.to_device(members)
+        self.size = cuda.to_device(np.array([len(ch) for ch in chains], np.int64))
+        self.xc = cuda.to_device(np.zeros((m, 3)))
+        self.u = cuda.to_device(np.zeros((n, 3)))
+        self.reach2 = cuda.to_device(np.zeros(1))
+        self.state = cuda.to_device(np.zeros(4))  # [build reach, derive, -, reach now]
+
+    def prepare(self, engine, ev, seq):
+        """Offsets, centres, the reach rule, then the centres' list build (when due)."""
+        from potentials import cuda_kernels as ck
+
+        lst, err = ev.list, engine.err
+        ck.group_offsets_kernel[engine.shape(ev.n)](ev.xl, engine.box, self.centre_of, self.u,
+                                                    self.reach2, err)
+        ck.group_centres_kernel[engine.shape(self.m)](ev.xl, self.centre, self.xc, lst.xb,
+                                                      lst.half_skin2, lst.flag, err)
+        ck.group_list_kernel[1, 1](ev.part_code, engine.box, ev.params, self.skin,
+                                   self.reach2, self.state, lst.radius, lst.flag, err)
+        lst.build(engine, self.xc, seq, ev.k)
 
 
 def _split(sim):
@@ -320,7 +380,7 @@ class DeviceEngine:
         self.inv_m.copy_to_device(sim._inv_m)
         for ev in self.events:
             if ev.list is not None:
-                ev.list.rebuild(self)
+                ev.list.rebuild()
 
     def download_state(self, sim):
         """Device state -> the host arrays of ``sim`` (what reports and checkpoints read)."""
@@ -353,7 +413,7 @@ class DeviceEngine:
         try:
             for ev in self.events:
                 if ev.list is not None:
-                    ev.list.rebuild(self)
+                    ev.list.rebuild()
                 while True:
                     ev.launch(self, 0.0, 0.0, 0, with_energy=True)
                     code, _, _, need = self.err.copy_to_host()
@@ -369,7 +429,7 @@ class DeviceEngine:
                 a.copy_to_device(host)
             for ev in self.events:
                 if ev.list is not None:
-                    ev.list.rebuild(self)
+                    ev.list.rebuild()
         return energies, forces
 
     def _recover(self, ev, code, need):

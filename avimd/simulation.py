@@ -125,8 +125,8 @@ class Simulation:
         Where the events run. ``"cuda"`` keeps the state on a GPU and launches each event's
         kernels there (:mod:`avimd.device`; numba-cuda, or Numba's CUDA simulator with
         ``NUMBA_ENABLE_CUDASIM=1``): HarmonicBond, HarmonicAngle, Dihedral, LennardJones, Morse
-        and NonBonded (split by distance) in orthorhombic or open boxes, without constraints;
-        anything else is refused by name. Reports, writers and checkpoints read the state
+        and NonBonded (DSF, split by distance or by groups) in orthorhombic or open boxes,
+        without constraints; anything else is refused by name. Reports, writers and checkpoints read the state
         copied back when ``run`` returns.
 
     Examples

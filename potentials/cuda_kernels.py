@@ -3,17 +3,26 @@
 Imported only by a simulation on ``device="cuda"`` (:mod:`avimd.device`), never by the CPU path,
 so a CPU run neither needs numba-cuda nor compiles any of this. The maths is the CPU kernels'
 (:mod:`potentials.bonded`, :mod:`potentials.pair`, :mod:`potentials.nonbonded`), written for one
-thread per term or per particle, in double precision:
+thread per term, particle or group, in double precision:
 
 * term potentials (bonds, angles, torsions, 1-4 pairs): a thread per term, its forces added into
   the subsystem's force rows with atomic adds;
-* list potentials (LJ, Morse, DSF non-bonded): a *full* Verlet list (every pair in both rows) and
-  a thread per particle summing its own row, so forces need no atomics; the list is built on the
-  device from a cell list whenever a particle has moved more than half the skin since the last
-  build (the CPU's never-miss rule) and each row is sorted, so a run is reproducible.
+* list potentials (LJ, Morse, DSF non-bonded): a *full* Verlet list (every pair in both rows,
+  stored column-major, ``nb[s, i]``, so that a warp's threads read one slot of their rows
+  together) and a thread per particle summing its own row, so forces need no atomics; the list
+  is built on the device from a cell list whenever a particle has moved more than half the
+  skin since the last build (the CPU's never-miss rule), each row sorted;
+* DSF non-bonded split by groups (water molecules on their oxygens): the list is over the group
+  centres and a thread per group sums every atom pair of it and each group in range.
 
-Summation order differs from the CPU's (full rows, atomic term sums): results agree with the CPU
-to round-off per evaluation, not bit for bit.
+Summation order differs from the CPU's (full rows, atomic term sums in arrival order): results
+agree with the CPU to round-off per evaluation, not bit for bit, and two GPU runs agree to
+round-off. Double precision throughout; single precision would roughly double the pair loops'
+speed on data-centre GPUs that are not FP64-heavy (an H100 runs FP64 at half its FP32 rate), but
+would put round-off of about 1e-7 relative into every force, so momentum would be conserved to
+that level rather than to 1e-15, and the list's skin test and the drift (x += v dt, with dt of a
+fraction of a femtosecond against positions of tens of Å) would lose digits: positions would
+then need double precision or a fixed-point representation, as in OpenMM's mixed mode.
 
 Every kernel starts by reading the error word ``err`` (int64[4]: code, event number in the
 round, subsystem, particle or size needed) and does nothing once it is set, so the first failing
@@ -273,11 +282,11 @@ def torsion_kernel(x, box, idx, params, f, energy, with_energy, err):
 # ----------------------------------------------------------------------------- neighbour list
 
 @cuda.jit
-def grid_kernel(x, box, r_list, max_cells, grid, count, flag, err):
+def grid_kernel(x, box, radius, max_cells, grid, count, flag, err):
     """The cell grid of a list build, when the flag asks for one: thread 0 sets it (periodic
     axes span the box with cells at least r_list wide, 3 or more, else 1: fewer would visit a
     cell twice; open axes the particles' extent; grid: [lo(3), width(3), nc(3)]), and every
-    thread zeroes its share of the cell counts."""
+    thread zeroes its share of the cell counts. radius: [list radius r_list, r_list^2]."""
     if err[0] != 0 or flag[0] == 0:
         return
     for c in range(cuda.grid(1), count.shape[0], cuda.gridsize(1)):
@@ -285,6 +294,7 @@ def grid_kernel(x, box, r_list, max_cells, grid, count, flag, err):
     if cuda.grid(1) != 0:
         return
     n = x.shape[0]
+    r_list = radius[0]
     for d in range(3):
         lo = 0.0
         extent = box[d]
@@ -364,7 +374,7 @@ def _build_row(i, x, box, grid, count, members, cell_of, r_list2, ex_off, ex, nb
     ci0 = c // (n1 * n2)
     ci1 = (c // n2) % n1
     ci2 = c % n2
-    width = nb.shape[1]
+    width = nb.shape[0]
     any_ex = ex_off[x.shape[0]] > 0
     found = 0
     r0 = 1 if n0 > 1 else 0  # one cell on an axis: no neighbouring cells there
@@ -387,33 +397,33 @@ def _build_row(i, x, box, grid, count, members, cell_of, r_list2, ex_off, ex, nb
                     if dx * dx + dy * dy + dz * dz < r_list2 and not (
                             any_ex and _excluded(ex_off, ex, i, j)):
                         if found < width:
-                            nb[i, found] = j
+                            nb[found, i] = j
                         found += 1
     cnt[i] = min(found, width)
     if found > width:
         _fail(err, ERR_LIST, seq, k, found)
         return
     for p in range(1, found):  # insertion sort: a reproducible summation order
-        v = nb[i, p]
+        v = nb[p, i]
         q = p - 1
-        while q >= 0 and nb[i, q] > v:
-            nb[i, q + 1] = nb[i, q]
+        while q >= 0 and nb[q, i] > v:
+            nb[q + 1, i] = nb[q, i]
             q -= 1
-        nb[i, q + 1] = v
+        nb[q + 1, i] = v
     for d in range(3):
         xb[i, d] = x[i, d]
 
 
 @cuda.jit
-def build_kernel(x, box, grid, count, members, cell_of, r_list2, ex_off, ex, nb, cnt, xb,
+def build_kernel(x, box, grid, count, members, cell_of, radius, ex_off, ex, nb, cnt, xb,
                  flag, err, seq, k):
     """A thread per particle i: its full list row (every j != i closer than the list radius,
     exclusions left out) from the 27 cells around its own, sorted; xb[i] = x[i]."""
     if err[0] != 0 or flag[0] == 0:
         return
     for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
-        _build_row(i, x, box, grid, count, members, cell_of, r_list2, ex_off, ex, nb, cnt, xb,
-                   err, seq, k)
+        _build_row(i, x, box, grid, count, members, cell_of, radius[1], ex_off, ex, nb, cnt,
+                   xb, err, seq, k)
 
 
 @cuda.jit
@@ -455,7 +465,7 @@ def _pair_row(i, form, x, box, params, nb, cnt, f, energy, with_energy):
     fz = 0.0
     e = 0.0
     for s in range(cnt[i]):
-        j = nb[i, s]
+        j = nb[s, i]
         dx, dy, dz = _sep(x, i, j, box)
         r2 = dx * dx + dy * dy + dz * dz
         if r2 < rc2:
@@ -561,7 +571,7 @@ def _nonbonded_row(i, part, x, box, params, nb, cnt, f, energy, with_energy):
     fz = 0.0
     e = 0.0
     for s in range(cnt[i]):
-        j = nb[i, s]
+        j = nb[s, i]
         dx, dy, dz = _sep(x, i, j, box)
         r2 = dx * dx + dy * dy + dz * dz
         if r2 < r_pair2 and r2 > skip2:
@@ -591,7 +601,7 @@ def nonbonded_kernel(part, x, box, params, nb, cnt, f, energy, with_energy, err)
 
 
 @cuda.jit(device=True, inline=True)
-def _pair14(t, part, x, box, params, pairs, f, energy, with_energy):
+def _pair14(t, part, by_groups, x, box, params, pairs, f, energy, with_energy):
     g = params[0]
     rc, alpha, ke, s_lj, s_c = g[0], g[2], g[3], g[4], g[5]
     i, j = pairs[t, 0], pairs[t, 1]
@@ -603,7 +613,12 @@ def _pair14(t, part, x, box, params, pairs, f, energy, with_energy):
     e, fr = _nb_pair(r2, s_c * ke * params[1 + i, 0] * params[1 + j, 0],
                      s_lj * params[1 + i, 1] * params[1 + j, 1],
                      params[1 + i, 2] + params[1 + j, 2], rc, alpha, e_shift, f_shift)
-    e, fr = _switched(part, r2, e, fr, g[6], g[7], g[8], g[9])
+    if by_groups:  # both atoms in one group: R = 0
+        s14, _ = _weight(part, 0.0, g[6], g[7], g[8], g[9])
+        e *= s14
+        fr *= s14
+    else:
+        e, fr = _switched(part, r2, e, fr, g[6], g[7], g[8], g[9])
     if with_energy:
         cuda.atomic.add(energy, 0, e)
     _add3(f, i, fr * dx, fr * dy, fr * dz)
@@ -611,9 +626,155 @@ def _pair14(t, part, x, box, params, pairs, f, energy, with_energy):
 
 
 @cuda.jit
-def pairs14_kernel(part, x, box, params, pairs, f, energy, with_energy, err):
-    """The scaled 1-4 pairs of a NonBonded part, a thread per pair (atomic adds)."""
+def pairs14_kernel(part, by_groups, x, box, params, pairs, f, energy, with_energy, err):
+    """The scaled 1-4 pairs of a NonBonded part, a thread per pair (atomic adds); split by
+    groups, at R = 0 (all in the near part)."""
     if err[0] != 0:
         return
     for t in range(cuda.grid(1), pairs.shape[0], cuda.gridsize(1)):
-        _pair14(t, part, x, box, params, pairs, f, energy, with_energy)
+        _pair14(t, part, by_groups, x, box, params, pairs, f, energy, with_energy)
+
+
+# ----------------------------------------------------------------------------- DSF by groups
+
+#: potentials.nonbonded.REACH_MARGIN [Å]: head-room on the far part's group reach.
+REACH_MARGIN = 0.25
+
+
+@cuda.jit
+def group_offsets_kernel(x, box, centre_of, u, reach2, err):
+    """u[i] = x_i - x_c (minimum image; c: atom i's group centre) and reach2[0] = max |u|^2
+    (reach2 starts at 0: group_list_kernel resets it)."""
+    if err[0] != 0:
+        return
+    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
+        u0, u1, u2 = _sep(x, i, centre_of[i], box)
+        u[i, 0] = u0
+        u[i, 1] = u1
+        u[i, 2] = u2
+        cuda.atomic.max(reach2, 0, u0 * u0 + u1 * u1 + u2 * u2)
+
+
+@cuda.jit
+def group_centres_kernel(x, centre, xc, xb, half_skin2, flag, err):
+    """xc[c] = the position of group c's centre atom; raise the rebuild flag of the centres'
+    list when one is more than half the skin from where the list was built."""
+    if err[0] != 0:
+        return
+    for c in range(cuda.grid(1), xc.shape[0], cuda.gridsize(1)):
+        a = centre[c]
+        m2 = 0.0
+        for d in range(3):
+            xc[c, d] = x[a, d]
+            u = x[a, d] - xb[c, d]
+            m2 += u * u
+        if m2 > half_skin2:
+            flag[0] = 1
+
+
+@cuda.jit
+def group_list_kernel(part, box, params, skin, reach2, state, radius, flag, err):
+    """One thread: the group reach of this event (state[3]); for the far part a list rebuild
+    when it exceeds the reach at the last build by REACH_MARGIN; at a rebuild the new build
+    reach (state[0]) and list radius (radius = [r_list + skin, its square]); whether pair
+    separations derive from the centres' (state[1], potentials.nonbonded._group_offsets).
+    Resets reach2 for the next event."""
+    if err[0] != 0 or cuda.grid(1) != 0:
+        return
+    g = params[0]
+    rc, r_out = g[0], g[7]
+    reach = math.sqrt(reach2[0])
+    reach2[0] = 0.0
+    state[3] = reach
+    if part == PART_FAR and reach > state[0] + REACH_MARGIN:
+        flag[0] = 1
+    if flag[0] != 0:
+        state[0] = reach
+        r_list = rc + 2.0 * (reach + REACH_MARGIN) if part == PART_FAR else r_out
+        radius[0] = r_list + skin
+        radius[1] = radius[0] * radius[0]
+    derive = 1.0
+    for d in range(3):
+        if box[d] > 0.0 and rc + 2.0 * reach >= 0.5 * box[d]:
+            derive = 0.0
+    state[1] = derive
+
+
+@cuda.jit(device=True, inline=True)
+def _group_row(gi, part, x, box, params, xc, u, state, members, size, nb, cnt, f, energy,
+               with_energy):
+    g = params[0]
+    rc, alpha, ke = g[0], g[2], g[3]
+    r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
+    derive = state[1] != 0.0
+    reach = state[3]
+    e_shift, f_shift = dsf_shifts(alpha, rc)
+    rc2 = rc * rc
+    r_lo = r_in if part == PART_FAR else (r_in2 if part == PART_MID else 0.0)
+    r_hi = rc + 2.0 * reach if part == PART_FAR else r_out
+    lo2 = r_lo * r_lo if r_lo > 0.0 else -1.0
+    hi2 = r_hi * r_hi
+    e_row = 0.0
+    wx = 0.0
+    wy = 0.0
+    wz = 0.0
+    for q in range(cnt[gi]):
+        gj = nb[q, gi]
+        gx, gy, gz = _sep(xc, gi, gj, box)
+        big_r2 = gx * gx + gy * gy + gz * gz
+        if big_r2 >= hi2 or big_r2 <= lo2:
+            continue
+        s, ds_over_r = _weight(part, math.sqrt(big_r2), r_in, r_out, r_in2, r_out2)
+        e_groups = 0.0
+        for ia in range(size[gi]):
+            a = members[gi, ia]
+            qa = ke * params[1 + a, 0]
+            ea = params[1 + a, 1]
+            sa = params[1 + a, 2]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for ib in range(size[gj]):
+                b = members[gj, ib]
+                if derive:
+                    dx = gx + u[a, 0] - u[b, 0]
+                    dy = gy + u[a, 1] - u[b, 1]
+                    dz = gz + u[a, 2] - u[b, 2]
+                else:
+                    dx, dy, dz = _sep(x, a, b, box)
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 < rc2:
+                    e, fr = _nb_pair(r2, qa * params[1 + b, 0], ea * params[1 + b, 1],
+                                     sa + params[1 + b, 2], rc, alpha, e_shift, f_shift)
+                    e_groups += e
+                    fx += s * fr * dx
+                    fy += s * fr * dy
+                    fz += s * fr * dz
+            f[a, 0] += fx
+            f[a, 1] += fy
+            f[a, 2] += fz
+        e_row += s * e_groups
+        w_s = -e_groups * ds_over_r  # the switch's force, on the two centres
+        wx += w_s * gx
+        wy += w_s * gy
+        wz += w_s * gz
+    c = members[gi, 0]
+    f[c, 0] += wx
+    f[c, 1] += wy
+    f[c, 2] += wz
+    if with_energy:
+        cuda.atomic.add(energy, 0, 0.5 * e_row)
+
+
+@cuda.jit
+def groups_kernel(part, x, box, params, xc, u, state, members, size, nb, cnt, f, energy,
+                  with_energy, err):
+    """One part of NonBonded split by groups (potentials.nonbonded._groups_part) over the full
+    list of group centres: a thread per group, every atom pair of it and each group in range
+    weighted by the switch of the centres' distance R; its atoms' forces (each atom in one
+    group: no atomics) and the switch's force on its centre."""
+    if err[0] != 0:
+        return
+    for gi in range(cuda.grid(1), xc.shape[0], cuda.gridsize(1)):
+        _group_row(gi, part, x, box, params, xc, u, state, members, size, nb, cnt, f, energy,
+                   with_energy)

@@ -17,7 +17,7 @@ import pytest
 from ase import Atoms, units
 
 from avimd import InputError, Simulation, SimulationError, Subsystem
-from avimd.build import polymer_cluster, water_box, water_molecules
+from avimd.build import polymer_cluster, water_box
 from potentials import (CustomPotential, Dihedral, HarmonicAngle, HarmonicBond, LennardJones,
                         Morse, NonBonded)
 
@@ -105,6 +105,31 @@ def test_device_nonbonded_parts_equal_the_cpu_in_a_periodic_box():
     assert e_dev[1:4].sum() == pytest.approx(e_dev[0], rel=1e-12)
 
 
+def test_device_nonbonded_split_by_molecules_equals_the_cpu():
+    """The water box's molecule split (near, middle band, far on the oxygens' distance, as the
+    best AVI plan of examples/water_compare.toml): energies and forces, then a short AVI run."""
+    from avimd.build import water_subsystems
+
+    atoms = water_box(27, seed=3)
+    steps = {"bonds": 0.15 * units.fs, "angles": 0.3 * units.fs, "near": 0.3 * units.fs,
+             "mid": 6 / 7 * units.fs, "far": 2.4 * units.fs}
+
+    def subs():
+        return water_subsystems(atoms, steps, cutoff=4.6, alpha=0.25, skin=0.5,
+                                split=(1.5, 2.5, 3.0, 3.8), split_by="molecule")
+    e_cpu, f_cpu = cpu_energies_forces(atoms, subs())
+    e_dev, f_dev = device_energies_forces(atoms, subs())
+    assert np.allclose(e_dev, e_cpu, rtol=1e-11, atol=1e-12), (e_dev, e_cpu)
+    assert np.abs(f_dev - f_cpu).max() <= 1e-11 * np.abs(f_cpu).max()
+    cpu = Simulation(atoms, subs())
+    dev = Simulation(atoms, subs(), device="cuda")
+    cpu.run(2.4 * units.fs)
+    dev.run(2.4 * units.fs)
+    assert np.array_equal(cpu._j, dev._j)
+    assert np.abs(dev.get_positions() - cpu.get_positions()).max() < 1e-11
+    assert np.abs(dev.linear_momentum() - cpu.linear_momentum()).max() < 1e-12
+
+
 def test_device_avi_trajectory_follows_the_cpu_and_conserves_momentum():
     atoms, subsystems = polymer()
     cpu = Simulation(atoms, subsystems())
@@ -141,7 +166,7 @@ def test_device_periodic_lists_rebuild_and_grow_and_match_the_cpu():
     dev = Simulation(liquid, subs(), device="cuda")
     lst = dev._device.events[0].list
     lst.width = 2
-    lst.nb = dev._device.cuda.to_device(np.zeros((lst.n, 2), np.int64))
+    lst.nb = dev._device.cuda.to_device(np.zeros((2, lst.n), np.int64))
     lst.cell_width = 1
     lst.members = dev._device.cuda.to_device(np.zeros((lst.max_cells, 1), np.int64))
     cpu.run(6 * units.fs)
@@ -215,13 +240,12 @@ def test_device_refuses_what_it_cannot_run_by_name():
     with pytest.raises(InputError, match="'trap'.*CustomPotential has no device kernel"):
         Simulation(atoms, subsystems() + [Subsystem(trap, units.fs, name="trap")],
                    device="cuda")
-    water, bonds, angles, nb = small_water(n=8)
-    groups = 3 * water_molecules(water)  # each atom's oxygen (O H H order)
-    grouped = NonBonded(water.get_initial_charges(), 0.0, 0.0, cutoff=3.0,
-                        exclusions=np.concatenate([bonds, angles[:, [0, 2]]]),
-                        split=(1.5, 2.5), part="near", groups=groups)
-    with pytest.raises(InputError, match="'near'.*split by groups"):
-        Simulation(water, [Subsystem(grouped, units.fs, name="near")], device="cuda")
+    water = water_box(8)
+    tri = Atoms(water.numbers, positions=water.positions, pbc=True,
+                cell=[[6.3, 0, 0], [1.0, 6.3, 0], [0, 0, 6.3]])
+    with pytest.raises(InputError, match="triclinic box"):
+        Simulation(tri, [Subsystem(HarmonicBond(water.info["bonds"], 45.0, 1.0), units.fs)],
+                   device="cuda")
     with pytest.raises(InputError, match="device must be one of 'cpu', 'cuda', got 'gpu'"):
         Simulation(atoms, subsystems(), device="gpu")
     a, b = LennardJones(0.01, 3.4, 8.5).shares(2)
