@@ -70,6 +70,24 @@ def cuda_module():
     return cuda
 
 
+def simulator_enabled():
+    """True when numba.cuda is Numba's CUDA simulator."""
+    try:  # numba-cuda's own configuration, else Numba's (its built-in CUDA target)
+        from numba.cuda.core import config
+    except ImportError:  # pragma: no cover
+        from numba.core import config
+    return bool(config.ENABLE_CUDASIM)
+
+
+def device_name():
+    """The GPU's name, or that of the simulator."""
+    cuda = cuda_module()
+    if simulator_enabled():
+        return "Numba's CUDA simulator"
+    name = cuda.get_current_device().name
+    return name.decode() if isinstance(name, bytes) else str(name)
+
+
 #: Threads of a launch on Numba's CUDA simulator, which runs each in a Python thread (the
 #: kernels are grid-stride: any count gives the same result).
 SIMULATOR_THREADS = 4
@@ -333,13 +351,9 @@ class DeviceEngine:
         why = _unsupported(sim)
         if why is not None:
             raise InputError(f"device='cuda' cannot run this simulation: {why}")
-        cuda = cuda_module()
-        try:  # numba-cuda's own configuration, else Numba's (its built-in CUDA target)
-            from numba.cuda.core import config
-        except ImportError:  # pragma: no cover
-            from numba.core import config
-        self.cuda = cuda
-        self.simulated = bool(config.ENABLE_CUDASIM)
+        self.cuda = cuda_module()
+        self.simulated = simulator_enabled()
+        cuda = self.cuda
         pk = sim._packed
         n = sim.n_atoms
         self.x = cuda.to_device(sim._x)

@@ -46,6 +46,8 @@ class AVI(MolecularDynamics):
         carry), as for :class:`avimd.Simulation`.
     simulation : avimd.Simulation, optional
         Continue an existing simulation (used by :meth:`from_checkpoint`).
+    device : {"cpu", "cuda"}
+        Where the events run (:class:`avimd.Simulation`'s ``device``).
 
     Examples
     --------
@@ -59,7 +61,7 @@ class AVI(MolecularDynamics):
 
     def __init__(self, atoms, timestep, subsystems=None, trajectory=None, logfile=None,
                  loginterval=1, h5md=None, h5md_options=None, simulation=None, overwrite=False,
-                 constraints=(), **kwargs):
+                 constraints=(), device="cpu", **kwargs):
         flag(overwrite, "overwrite", "AVI")
         options = dict(h5md_options or {})
         if "overwrite" in options:
@@ -78,7 +80,7 @@ class AVI(MolecularDynamics):
                 from potentials import ASECalculator
 
                 subsystems = [Subsystem(ASECalculator(atoms.calc), timestep, name="calculator")]
-            simulation = Simulation(atoms, subsystems, constraints=constraints)
+            simulation = Simulation(atoms, subsystems, constraints=constraints, device=device)
         self.sim = simulation
         self._publish(atoms)
         super().__init__(atoms, timestep, trajectory=trajectory, logfile=logfile,

@@ -778,3 +778,34 @@ def groups_kernel(part, x, box, params, xc, u, state, members, size, nb, cnt, f,
     for gi in range(cuda.grid(1), xc.shape[0], cuda.gridsize(1)):
         _group_row(gi, part, x, box, params, xc, u, state, members, size, nb, cnt, f, energy,
                    with_energy)
+
+
+# ----------------------------------------------------------------------------- signatures
+
+_I1, _F1, _F2, _I2 = "int64[::1]", "float64[::1]", "float64[:, ::1]", "int64[:, ::1]"
+_F8, _I8, _B1 = "float64", "int64", "boolean"
+_TERMS = [_F2, _F1, _I2, _F2, _F2, _F1, _B1, _I1]
+
+#: The argument types avimd.device launches each kernel with (checked by compiling every kernel
+#: to PTX for sm_90 where a CUDA toolchain is installed, GPU or not: tests/test_device.py).
+SIGNATURES = {
+    "drift_kernel": [_I1, _F8, _F2, _F2, _F1, _F2, _F2, _F8, _F2, _F8, _I1, _I1, _I8, _I8],
+    "finite_kernel": [_I1, _F2, _I1, _I8, _I8],
+    "kick_kernel": [_I1, _F8, _F2, _F1, _F2, _I1],
+    "kinetic_kernel": [_F1, _F2, _F1],
+    "bond_kernel": _TERMS,
+    "angle_kernel": _TERMS,
+    "torsion_kernel": _TERMS,
+    "grid_kernel": [_F2, _F1, _F1, _I8, _F1, _I1, _I1, _I1],
+    "bin_kernel": [_F2, _F1, _F1, _I1, _I2, _I1, _I1, _I1, _I8, _I8],
+    "build_kernel": [_F2, _F1, _F1, _I1, _I2, _I1, _F1, _I1, _I1, _I2, _I1, _F2, _I1, _I1, _I8,
+                     _I8],
+    "list_done_kernel": [_I1, _I1],
+    "pair_kernel": [_I8, _F2, _F1, _F2, _I2, _I1, _F2, _F1, _B1, _I1],
+    "nonbonded_kernel": [_I8, _F2, _F1, _F2, _I2, _I1, _F2, _F1, _B1, _I1],
+    "pairs14_kernel": [_I8, _B1, _F2, _F1, _F2, _I2, _F2, _F1, _B1, _I1],
+    "group_offsets_kernel": [_F2, _F1, _I1, _F2, _F1, _I1],
+    "group_centres_kernel": [_F2, _I1, _F2, _F2, _F8, _I1, _I1],
+    "group_list_kernel": [_I8, _F1, _F2, _F8, _F1, _F1, _F1, _I1, _I1],
+    "groups_kernel": [_I8, _F2, _F1, _F2, _F2, _F2, _F1, _I2, _I1, _I2, _I1, _F2, _F1, _B1, _I1],
+}

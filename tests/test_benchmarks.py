@@ -54,3 +54,13 @@ def test_force_field_benchmark_prints_its_ratio_and_split():
     out = run("openmm_villin.py", "--steps", "2", "--repeats", "1")
     assert re.search(r"ratio avimd / OpenMM CPU over 1 runs: \d", out), out
     assert re.search(r"bonded \S+, direct \S+, reciprocal \S+", out), out
+
+
+def test_gpu_benchmark_runs_both_parts_on_the_device():
+    """benchmarks/gpu.py at its tiny size: on Numba's CUDA simulator where there is no GPU (the
+    environment of tests/conftest.py), the same energies as the CPU."""
+    out = run("gpu.py", "--quick")
+    assert re.search(r"in\.lj 108 atoms, 5 steps on the device: .* atom-steps/s", out), out
+    diff = float(re.search(r"relative difference (\S+)", out).group(1))
+    assert diff < 1e-12, out
+    assert "VV 0.25:" in out and "AVI mol .15/.3/.3/(6/7)/2.4:" in out, out

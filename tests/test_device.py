@@ -195,6 +195,22 @@ def test_device_checkpoints_continue_on_the_cpu_and_back(tmp_path):
     assert np.abs(back.get_positions() - ref.get_positions()).max() < 1e-10
 
 
+def test_ase_integrator_runs_on_the_device(tmp_path):
+    from ase.io import read
+
+    from avimd import AVI
+
+    atoms, subsystems = polymer(n_chains=1, n_beads=6)
+    ref = atoms.copy()
+    for system, device in ((atoms, "cuda"), (ref, "cpu")):
+        dyn = AVI(system, 4 * units.fs, subsystems(), device=device,
+                  trajectory=str(tmp_path / f"{device}.traj"))
+        dyn.run(5)
+        assert dyn.sim.device == device
+    assert np.abs(atoms.positions - ref.positions).max() < 1e-10
+    assert len(read(tmp_path / "cuda.traj", ":")) == 6
+
+
 def test_device_set_state_restarts_as_on_the_cpu():
     atoms, subsystems = polymer(n_chains=1, n_beads=8)
     sims = [Simulation(atoms, subsystems()), Simulation(atoms, subsystems(), device="cuda")]
@@ -284,3 +300,32 @@ def test_config_runs_on_the_device(tmp_path):
     assert sim.device == "cuda" and sim.time == pytest.approx(20 * units.fs)
     with pytest.raises(ConfigError, match='run.device = \'gpu\': expected "cpu" or "cuda"'):
         Config.from_string(text.replace('"cuda"', '"gpu"')).run(quiet=True)
+
+
+PTX_CHECK = """
+from numba import cuda
+from potentials import cuda_kernels as ck
+names = sorted(n for n in dir(ck) if n.endswith("_kernel"))
+assert names == sorted(ck.SIGNATURES), (names, sorted(ck.SIGNATURES))
+for name, args in ck.SIGNATURES.items():
+    cuda.compile_ptx(getattr(ck, name).py_func, "void(" + ", ".join(args) + ")", cc=(9, 0))
+    print(name, "ok")
+"""
+
+
+def test_every_device_kernel_compiles_to_ptx_for_sm90():
+    """The simulator runs the kernels as Python; NVVM types and compiles them as a GPU would
+    (no GPU needed: a CUDA toolkit's NVVM and NVRTC)."""
+    cuda_home = os.environ.get("CUDA_HOME", "/usr/local/cuda")
+    if not (Path(cuda_home) / "nvvm").is_dir():
+        pytest.skip(f"no CUDA toolkit (NVVM) at {cuda_home}: cannot compile to PTX here")
+    env = dict(os.environ, NUMBA_ENABLE_CUDASIM="0", CUDA_HOME=cuda_home)
+    out = subprocess.run([sys.executable, "-c", PTX_CHECK], env=env, capture_output=True,
+                         text=True, cwd=ROOT, timeout=600)
+    if "libnvrtc" in out.stderr and "Failure finding" in out.stderr:
+        pytest.skip("NVRTC is not installed (pip install nvidia-cuda-nvrtc): cannot compile "
+                    "to PTX here")
+    from potentials import cuda_kernels
+
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert out.stdout.count(" ok") == len(cuda_kernels.SIGNATURES)
