@@ -8,8 +8,11 @@ list build and its overflow recovery, failures, checkpoints across devices and r
 """
 
 import os
+import signal
 import subprocess
 import sys
+import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -329,3 +332,47 @@ def test_every_device_kernel_compiles_to_ptx_for_sm90():
 
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.count(" ok") == len(cuda_kernels.SIGNATURES)
+
+
+SIGINT_SCRIPT = textwrap.dedent("""
+    import numpy as np
+    from ase import units
+    from avimd import Simulation
+    from test_device import polymer
+
+    atoms, subsystems = polymer(n_chains=1, n_beads=6)
+    sim = Simulation(atoms, subsystems(), device="cuda")
+    sim.run(8 * units.fs)
+    print("ready", flush=True)
+    try:
+        sim.run(1e6 * units.fs)
+    except KeyboardInterrupt:
+        print("interrupted", sim.time / units.fs, flush=True)
+    end = sim.time + 10 * units.fs
+    sim.run(end - sim.time)
+    ref = Simulation(atoms, subsystems())
+    ref.run(end)
+    print("resumed", np.array_equal(sim._j, ref._j),
+          float(np.abs(sim.get_positions() - ref.get_positions()).max()), flush=True)
+""")
+
+
+def test_device_sigint_stops_at_a_round_and_the_run_continues():
+    """A Ctrl-C lands between rounds of launches (held during one, which lasts about
+    ROUND_SECONDS): the tick counts, the device state and its host copy agree, and the run
+    continues to the CPU's trajectory."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
+    proc = subprocess.Popen([sys.executable, "-c", SIGINT_SCRIPT], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    try:
+        assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        line = proc.stdout.readline().split()
+        out, err = proc.communicate(timeout=300)
+    finally:
+        proc.kill()
+    assert line and line[0] == "interrupted", err
+    assert float(line[1]) > 8.0
+    resumed = out.split()
+    assert resumed[:2] == ["resumed", "True"] and float(resumed[2]) < 1e-10, out + err
