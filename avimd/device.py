@@ -15,7 +15,7 @@ that event: the state is the CPU loop's at the same failure (drift applied, noth
 List overflows grow the arrays and retry the event; the others stop the run as on the CPU.
 
 With no GPU, Numba's CUDA simulator runs the same kernels (``NUMBA_ENABLE_CUDASIM=1`` set before
-Numba is imported; slow, for tests on small systems).
+numba.cuda is first imported; slow, for tests on small systems).
 """
 
 import math
@@ -24,7 +24,7 @@ import time as wallclock
 
 import numpy as np
 
-from .errors import InputError, SimulationError, where
+from .errors import InputError, where
 from .io.atomic import uninterrupted
 
 #: Device kinds a Simulation accepts.
@@ -34,7 +34,7 @@ DEVICES = ("cpu", "cuda")
 #: kinetic energy (and Ctrl-C is honoured); the event count per round follows the rate.
 ROUND_SECONDS = 0.1
 
-#: What runs on the device: potential class -> the kernels its events launch.
+#: The potentials with device kernels (potentials.cuda_kernels).
 SUPPORTED = ("HarmonicBond", "HarmonicAngle", "Dihedral", "LennardJones", "Morse", "NonBonded")
 
 
@@ -433,7 +433,8 @@ class DeviceEngine:
                     code, _, _, need = self.err.copy_to_host()
                     if code == 0:
                         break
-                    self._recover(ev, code, need)
+                    if not self._recover(ev, code, need):  # pragma: no cover (no drift here)
+                        raise RuntimeError(f"device evaluation failed with code {code}")
                 part = pk.part[pk.part_ptr[ev.k]:pk.part_ptr[ev.k + 1]]
                 np.add.at(forces, part, ev.fl.copy_to_host())
             energies = self.energy.copy_to_host() + np.array([ev.self_energy
@@ -530,7 +531,7 @@ def describe(engine):
     """One line on the device a simulation runs on (for run summaries)."""
     if engine is None:
         return "cpu"
-    return "cuda (Numba's CUDA simulator)" if engine.simulated else "cuda"
+    return f"cuda ({device_name()})"
 
 
-__all__ = ["DeviceEngine", "SimulationError", "check_device", "describe"]
+__all__ = ["DeviceEngine", "check_device", "describe", "device_name", "simulator_enabled"]

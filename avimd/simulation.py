@@ -126,8 +126,8 @@ class Simulation:
         kernels there (:mod:`avimd.device`; numba-cuda, or Numba's CUDA simulator with
         ``NUMBA_ENABLE_CUDASIM=1``): HarmonicBond, HarmonicAngle, Dihedral, LennardJones, Morse
         and NonBonded (DSF, split by distance or by groups) in orthorhombic or open boxes,
-        without constraints; anything else is refused by name. Reports, writers and checkpoints read the state
-        copied back when ``run`` returns.
+        without constraints; anything else is refused by name. Reports, writers and
+        checkpoints read the state copied back when ``run`` returns.
 
     Examples
     --------
@@ -148,6 +148,7 @@ class Simulation:
         self._setup(atoms, subsystems, constraints)
         self.set_runaway_limits(max_displacement, runaway_factor)
         self._attach(device)
+        self._advance(0.0)  # the half kicks at t = 0
 
     def _attach(self, device):
         """Move the state to ``device`` ("cuda": a :class:`avimd.device.DeviceEngine`)."""
@@ -160,7 +161,6 @@ class Simulation:
     def device(self):
         """Where the events run: "cpu", or "cuda" (:mod:`avimd.device`)."""
         return "cpu" if self._device is None else "cuda"
-        self._advance(0.0)  # the half kicks at t = 0
 
     def set_runaway_limits(self, max_displacement=MAX_DISPLACEMENT,
                            runaway_factor=RUNAWAY_FACTOR):

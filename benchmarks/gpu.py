@@ -42,7 +42,6 @@ def lj_run(atoms, steps, device):
     dt = 0.005
     sim = Simulation(atoms, [Subsystem(LennardJones(1.0, 1.0, cutoff=2.5, skin=0.3), dt,
                                        name="lj")], device=device)
-    sim.run(0.0)  # the t = 0 half kick, outside the timing
     start = time.perf_counter()
     sim.run(steps * dt)
     wall = time.perf_counter() - start

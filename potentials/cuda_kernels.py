@@ -92,7 +92,8 @@ def _add3(f, i, fx, fy, fz):
     cuda.atomic.add(f, (i, 2), fz)
 
 
-# Every launch is grid-stride (``for i in range(cuda.grid(1), n, cuda.gridsize(1))``): a GPU
+# Kernels are compiled on their first launch and cached on disk (``cache=True``). Every launch
+# is grid-stride (``for i in range(cuda.grid(1), n, cuda.gridsize(1))``): a GPU
 # launches a thread per item, the simulator (one Python thread per CUDA thread) a single block.
 
 # ----------------------------------------------------------------------------- events
@@ -120,7 +121,7 @@ def _drift_one(i, part, t, x, v, t_last, xl, fl, max_dx2, xb, half_skin2, flag, 
             flag[0] = 1
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def drift_kernel(part, t, x, v, t_last, xl, fl, max_dx2, xb, half_skin2, flag, err, seq, k):
     """Step 1 of an event on the subsystem's particles ``part`` (global indices): drift them to
     t, gather them into xl, zero fl. With a list (``half_skin2`` >= 0) also raise its rebuild
@@ -131,7 +132,7 @@ def drift_kernel(part, t, x, v, t_last, xl, fl, max_dx2, xb, half_skin2, flag, e
         _drift_one(i, part, t, x, v, t_last, xl, fl, max_dx2, xb, half_skin2, flag, err, seq, k)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def finite_kernel(part, fl, err, seq, k):
     """Set ERR_NONFINITE (with the particle) if a force row is not finite; before the kick, so
     a failing event changes no velocity."""
@@ -143,7 +144,7 @@ def finite_kernel(part, fl, err, seq, k):
             _fail(err, ERR_NONFINITE, seq, k, part[i])
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def kick_kernel(part, w, v, inv_m, fl, err):
     """Step 3: v_a += w F_a / m_a."""
     if err[0] != 0:
@@ -155,7 +156,7 @@ def kick_kernel(part, w, v, inv_m, fl, err):
             v[a, d] += c * fl[i, d]
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def kinetic_kernel(m, v, out):
     """out[0] += sum 1/2 m v^2: each thread's strided sum, a block reduction, one atomic add
     per block (blocks of BLOCK threads)."""
@@ -193,7 +194,7 @@ def _bond(m, x, box, idx, params, f, energy, with_energy):
         _add3(f, j, -fr * dx, -fr * dy, -fr * dz)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def bond_kernel(x, box, idx, params, f, energy, with_energy, err):
     """HarmonicBond: V = 1/2 k (r - r0)^2, a thread per bond."""
     if err[0] != 0:
@@ -229,7 +230,7 @@ def _angle(m, x, box, idx, params, f, energy, with_energy):
     _add3(f, j, -(fix + flx), -(fiy + fly), -(fiz + flz))
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def angle_kernel(x, box, idx, params, f, energy, with_energy, err):
     """HarmonicAngle: V = 1/2 k (theta - theta0)^2 (vertex j), a thread per angle."""
     if err[0] != 0:
@@ -270,7 +271,7 @@ def _torsion(m, x, box, idx, params, f, energy, with_energy):
     _add3(f, l, flx, fly, flz)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def torsion_kernel(x, box, idx, params, f, energy, with_energy, err):
     """Dihedral: V = k (1 + cos(n phi - phi0)), IUPAC phi, GROMACS's do_dih_fup forces."""
     if err[0] != 0:
@@ -281,7 +282,7 @@ def torsion_kernel(x, box, idx, params, f, energy, with_energy, err):
 
 # ----------------------------------------------------------------------------- neighbour list
 
-@cuda.jit
+@cuda.jit(cache=True)
 def grid_kernel(x, box, radius, max_cells, grid, count, flag, err):
     """The cell grid of a list build, when the flag asks for one: thread 0 sets it (periodic
     axes span the box with cells at least r_list wide, 3 or more, else 1: fewer would visit a
@@ -331,7 +332,7 @@ def _cell_coord(xd, lo, width, nc, length):
     return min(max(c, 0), nc - 1)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def bin_kernel(x, box, grid, count, members, cell_of, flag, err, seq, k):
     """A thread per particle: its cell, and a slot in that cell's row of ``members``."""
     if err[0] != 0 or flag[0] == 0:
@@ -414,7 +415,7 @@ def _build_row(i, x, box, grid, count, members, cell_of, r_list2, ex_off, ex, nb
         xb[i, d] = x[i, d]
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def build_kernel(x, box, grid, count, members, cell_of, radius, ex_off, ex, nb, cnt, xb,
                  flag, err, seq, k):
     """A thread per particle i: its full list row (every j != i closer than the list radius,
@@ -426,7 +427,7 @@ def build_kernel(x, box, grid, count, members, cell_of, radius, ex_off, ex, nb, 
                    xb, err, seq, k)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def list_done_kernel(flag, err):
     """One thread: a finished build clears the flag and counts itself (flag[1])."""
     if err[0] != 0 or cuda.grid(1) != 0:
@@ -481,7 +482,7 @@ def _pair_row(i, form, x, box, params, nb, cnt, f, energy, with_energy):
         cuda.atomic.add(energy, 0, 0.5 * e)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def pair_kernel(form, x, box, params, nb, cnt, f, energy, with_energy, err):
     """LennardJones (shifted or lj/mdf-tapered) and Morse over the full list: a thread per
     particle, its own row, pairs beyond the cutoff skipped."""
@@ -589,7 +590,7 @@ def _nonbonded_row(i, part, x, box, params, nb, cnt, f, energy, with_energy):
         cuda.atomic.add(energy, 0, 0.5 * e)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def nonbonded_kernel(part, x, box, params, nb, cnt, f, energy, with_energy, err):
     """NonBonded (DSF Coulomb + LJ, Lorentz-Berthelot) in part ``part`` of its distance split,
     over the full list: a thread per particle. params as potentials.nonbonded (header row,
@@ -625,7 +626,7 @@ def _pair14(t, part, by_groups, x, box, params, pairs, f, energy, with_energy):
     _add3(f, j, -fr * dx, -fr * dy, -fr * dz)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def pairs14_kernel(part, by_groups, x, box, params, pairs, f, energy, with_energy, err):
     """The scaled 1-4 pairs of a NonBonded part, a thread per pair (atomic adds); split by
     groups, at R = 0 (all in the near part)."""
@@ -641,7 +642,7 @@ def pairs14_kernel(part, by_groups, x, box, params, pairs, f, energy, with_energ
 REACH_MARGIN = 0.25
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def group_offsets_kernel(x, box, centre_of, u, reach2, err):
     """u[i] = x_i - x_c (minimum image; c: atom i's group centre) and reach2[0] = max |u|^2
     (reach2 starts at 0: group_list_kernel resets it)."""
@@ -655,7 +656,7 @@ def group_offsets_kernel(x, box, centre_of, u, reach2, err):
         cuda.atomic.max(reach2, 0, u0 * u0 + u1 * u1 + u2 * u2)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def group_centres_kernel(x, centre, xc, xb, half_skin2, flag, err):
     """xc[c] = the position of group c's centre atom; raise the rebuild flag of the centres'
     list when one is more than half the skin from where the list was built."""
@@ -672,7 +673,7 @@ def group_centres_kernel(x, centre, xc, xb, half_skin2, flag, err):
             flag[0] = 1
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def group_list_kernel(part, box, params, skin, reach2, state, radius, flag, err):
     """One thread: the group reach of this event (state[3]); for the far part a list rebuild
     when it exceeds the reach at the last build by REACH_MARGIN; at a rebuild the new build
@@ -766,7 +767,7 @@ def _group_row(gi, part, x, box, params, xc, u, state, members, size, nb, cnt, f
         cuda.atomic.add(energy, 0, 0.5 * e_row)
 
 
-@cuda.jit
+@cuda.jit(cache=True)
 def groups_kernel(part, x, box, params, xc, u, state, members, size, nb, cnt, f, energy,
                   with_energy, err):
     """One part of NonBonded split by groups (potentials.nonbonded._groups_part) over the full

@@ -172,6 +172,7 @@ def test_device_periodic_lists_rebuild_and_grow_and_match_the_cpu():
     lst.nb = dev._device.cuda.to_device(np.zeros((2, lst.n), np.int64))
     lst.cell_width = 1
     lst.members = dev._device.cuda.to_device(np.zeros((lst.max_cells, 1), np.int64))
+    lst.rebuild()  # (its rows were built at t = 0 for the wide list)
     cpu.run(6 * units.fs)
     dev.run(6 * units.fs)
     assert lst.width > 2 and lst.cell_width > 1
@@ -241,15 +242,15 @@ def test_device_runaway_and_nonfinite_stop_like_the_cpu():
         with pytest.raises(SimulationError, match="cannot run on"):
             sim.run(units.fs)
     assert errors[0][:3] == errors[1][:3] and np.array_equal(errors[0][3], errors[1][3])
-    # two beads on top of each other: a non-finite LJ force at the first event
+    # two beads on top of each other: a non-finite LJ force at the first event, the half kick
+    # of t = 0 that the constructor applies
     overlap = atoms.copy()
     overlap.positions[3] = overlap.positions[6]
     for device in ("cpu", "cuda"):
-        sim = Simulation(overlap, subsystems()[3:], device=device)
         with pytest.raises(SimulationError, match="non-finite force on particles") as err:
-            sim.run(10 * units.fs)
+            Simulation(overlap, subsystems()[3:], device=device)
         assert err.value.subsystem == "lj" and err.value.particle in (3, 6)
-        assert sim._j[0] == 0 and np.isfinite(sim._v).all()
+        assert "(event 0 of that subsystem)" in str(err.value)
 
 
 def test_device_refuses_what_it_cannot_run_by_name():
