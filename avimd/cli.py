@@ -47,6 +47,9 @@ def _cmd_run(args):
 
     print(f"{sim.n_atoms} atoms, {len(sim.subsystems)} subsystems ({steps}), on "
           f"{describe(sim._device)}")
+    for name, s in zip(sim.names, sim.subsystems):
+        if s.auto:
+            print(f"step of {name}: {s.step_note}")
     print(f"ran {sim.time / units.fs / FS_PER_PS:g} ps: {events} events in {wall:.2f} s of "
           f"integration ({events / max(wall, 1e-9):.3g} events/s, set-up and compilation "
           f"excluded); force evaluations: {evals}")
@@ -117,8 +120,15 @@ def _cmd_compare(args):
         plans, scan = cmp.scan_plans(config)
         rows = cmp.compare(config, plans, **options)
     else:
-        rows = cmp.compare(config, **options)
+        plans = None
+        if args.auto is not None:
+            plans = list(config.data.get("compare", {}).get("plans", [])) + \
+                cmp.auto_plans(config, args.auto or (20, 40, 80))
+        rows = cmp.compare(config, plans, **options)
     print(cmp.format_rows(rows))
+    for row in rows:
+        for name, note in row.get("step_notes", {}).items():
+            print(f"{row['plan']}: {name} {note}")
     if args.plot:
         (cmp.plot_scan(rows, scan, args.plot) if args.scan else cmp.plot_rows(rows, args.plot))
         print(f"plot written to {args.plot}")
@@ -188,6 +198,10 @@ def build_parser():
                       help="run only the plans of these names")
     comp.add_argument("--repeat", type=int, default=1, metavar="N",
                       help="time each plan N times: median wall time and its spread")
+    comp.add_argument("--auto", nargs="*", type=_positive_float, metavar="N", default=None,
+                      help='add plans with every step "auto" at T/N of each subsystem\'s '
+                           "fastest own mode (default N = 20 40 80), one per split of the "
+                           "plans, and print why each automatic step was chosen")
     comp.add_argument("--quiet", action="store_true", help="no per-plan progress lines")
     comp.add_argument("--dask", action="store_true", help="run the plans on a dask LocalCluster")
     comp.add_argument("--scheduler", metavar="ADDRESS",

@@ -39,7 +39,8 @@ from .subsystems import Subsystem, default_name
 from .units import FS, NS, TIME_TOLERANCE
 
 #: The keys a plan may have (anything else is refused, naming the plan).
-PLAN_KEYS = {"name", "dt_fs", "split", "near_skin", "split_by", "sample_fs"}
+PLAN_KEYS = {"name", "dt_fs", "split", "near_skin", "split_by", "sample_fs",
+             "steps_per_period"}
 
 
 def check_plans(plans, source="<compare>"):
@@ -65,14 +66,18 @@ def check_plans(plans, source="<compare>"):
                               "plan names must be unique")
         seen.add(name)
         steps = plan.get("dt_fs")
+        if steps == "auto":  # every subsystem's step automatic (avimd.auto_steps)
+            continue
         if not isinstance(steps, dict) or not steps:
             raise ConfigError(f"config {source}: {label} needs dt_fs, a table of steps [fs] "
-                              "by subsystem")
+                              'by subsystem, or "auto"')
         for sub, h in steps.items():
+            if h == "auto":
+                continue
             if isinstance(h, bool) or not isinstance(h, (int, float)) or not h > 0 or \
                     h == float("inf"):
                 raise ConfigError(f"config {source}: {label}: dt_fs.{sub} = {h!r} must be a "
-                                  "number > 0 [fs]")
+                                  'number > 0 [fs] or "auto"')
     return plans
 
 
@@ -135,6 +140,8 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
 
     names = [default_name(s, k) for k, s in enumerate(base)]
     steps = plan["dt_fs"]
+    if steps == "auto":
+        steps = {n: "auto" for n in names}
     unknown = set(steps) - set(names)
     if unknown:
         raise ConfigError(f"config {source}: plan {plan['name']!r} names unknown subsystems "
@@ -144,14 +151,17 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
         raise ConfigError(f"config {source}: plan {plan['name']!r} gives no step for "
                           f"{', '.join(left_out)}; a plan must give every subsystem's step "
                           f"(the subsystems are {names})")
-    subs = [Subsystem(s.potential, steps.get(n, s.dt / FS) * FS, particles=s.particles, name=n,
-                      phase=s.phase) for s, n in zip(base, names)]
+    per = plan.get("steps_per_period")
+    subs = [Subsystem(s.potential, "auto" if steps[n] == "auto" else steps[n] * FS,
+                      particles=s.particles, name=n, phase=s.phase,
+                      steps_per_period=per if steps[n] == "auto" else None)
+            for s, n in zip(base, names)]
     sample_fs = plan.get("sample_fs", sample_fs)
     if not (isinstance(sample_fs, (int, float)) and sample_fs > 0):
         raise ConfigError(f"config {source}: plan {plan['name']!r}: sample_fs = {sample_fs!r} "
                           "must be a positive number [fs]")
+    sim = Simulation(atoms, subs, constraints=cfg.constraints)  # (chooses the "auto" steps)
     sync = all(_divides(s.dt / FS, sample_fs) for s in subs)
-    sim = Simulation(atoms, subs, constraints=cfg.constraints)
     p0, l0 = sim.linear_momentum(), sim.angular_momentum()
     n_samples = max(2, int(round(duration_ps * 1000 / sample_fs)))
     t, e = np.zeros(n_samples + 1), np.zeros(n_samples + 1)
@@ -174,6 +184,7 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
             "potential_energy_mean": float(pe[1:].mean()),
             "potential_energy_std": float(pe[1:].std()),
             "plan": plan["name"], "dt_fs": {n: s.dt / FS for n, s in zip(names, subs)},
+            "step_notes": {n: s.step_note for n, s in zip(names, subs) if s.auto},
             "force_evaluations": sim.force_evaluations, "wall_s": wall, "report_s": report,
             "sample_fs": float(sample_fs), "sync_samples": sync, "n_samples": int(n_samples + 1),
             "energy_std": float(e.std()), "energy_std_per_atom": float(e.std() / n_mol),
@@ -188,6 +199,25 @@ def _divides(step_fs, interval_fs, rel=TIME_TOLERANCE):
     """True if ``interval_fs`` is a whole multiple of ``step_fs`` (to ``rel``)."""
     k = round(interval_fs / step_fs)
     return k >= 1 and abs(k * step_fs - interval_fs) <= rel * interval_fs
+
+
+def auto_plans(config, steps_per_period=(20, 40, 80), sample_fs=None):
+    """Plans with every step "auto" (:mod:`avimd.auto_steps`; ``avimd compare --auto``): for
+    each of ``steps_per_period``, one unsplit and one per distinct split of the [compare] plans
+    (split, split_by, near_skin), sampled every ``sample_fs`` (automatic steps rarely sync:
+    their energies then follow the reported-state rule and are marked *)."""
+    cfg = _as_config(config)
+    section = cfg.data.get("compare", {})
+    sample = sample_fs if sample_fs is not None else section.get("sample_fs", 10.0)
+    shapes = [()]
+    for plan in section.get("plans", []):
+        shape = tuple((key, plan[key]) for key in ("split", "split_by", "near_skin")
+                      if key in plan)
+        if shape not in shapes:
+            shapes.append(shape)
+    return [{"name": f"auto T/{per:g}" + "".join(f" {v}" for k, v in shape if k != "near_skin"),
+             "dt_fs": "auto", "sample_fs": sample, "steps_per_period": per, **dict(shape)}
+            for per in steps_per_period for shape in shapes]
 
 
 def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None, only=None,

@@ -27,7 +27,7 @@ Example (every key is listed in :data:`SCHEMA`)::
 
     [[subsystems]]                        # any other potential, on its own step
     potential = "UniformField"
-    dt_fs = 2.0
+    dt_fs = 2.0                           # or "auto" (avimd.auto_steps), here and in [water]
     select = { element = "O" }            # or "all", { range = [0, 30] }, { mdanalysis = "..." }
     parameters = { force = [0.0, 0.0, -0.001] }
 
@@ -422,7 +422,7 @@ class Config:
                                  + ("" if split is None else " (water.split is set)")
                                  + (f" (the rigid model {model!r} has no bonds or angles: "
                                     "constraints hold them)" if rigid else ""))
-            steps = {k: self.number(f"water.dt_fs.{k}", v) * FS for k, v in dt.items()}
+            steps = {k: self.step(f"water.dt_fs.{k}", v) for k, v in dt.items()}
             kwargs = {k: self.number(f"water.{k}", w[k], allow_zero=(k == "alpha"))
                       for k in ("cutoff", "alpha", "skin", "near_skin") if k in w}
             if split is not None:
@@ -457,7 +457,7 @@ class Config:
                                  f"one of {sorted(REGISTRY) + sorted(FORCINGS)}")
             if "dt_fs" not in entry:
                 raise ConfigError(f"config {self.source}: missing key {key}.dt_fs")
-            dt = self.number(f"{key}.dt_fs", entry["dt_fs"]) * FS
+            dt = self.step(f"{key}.dt_fs", entry["dt_fs"], auto=name not in FORCINGS)
             phase = entry.get("phase", 0.5 if name in FORCINGS and name != "damping" else 0.0)
             if name in FORCINGS:
                 particles = self.select(f"{key}.select", entry.get("select"), atoms, universe)
@@ -628,6 +628,12 @@ class Config:
         if not is_flag(value):
             raise self.error(key, value, "true or false (a TOML boolean, unquoted)")
         return value
+
+    def step(self, key, value, auto=True):
+        """A step [ASE time] from ``value`` fs, or "auto" (avimd.auto_steps) where allowed."""
+        if auto and value == "auto":
+            return "auto"
+        return self.number(key, value) * FS
 
     def device(self):
         """``[run] device``: "cpu" (default) or "cuda" (:mod:`avimd.device`)."""

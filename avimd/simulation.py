@@ -12,7 +12,7 @@ from potentials.function_table import FunctionTable
 from potentials.kernel import KERNEL_TYPE, null_kernel
 from potentials.noise import subsystem_key
 
-from . import _loop, clusters, holonomic, schedule
+from . import _loop, auto_steps, clusters, holonomic, schedule
 from .device import check_device
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
@@ -215,6 +215,8 @@ class Simulation:
         self._pbc = atoms.get_pbc().copy()
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
+        inv_m = np.where(fixed, 0.0, 1.0 / m)
+        auto_steps.resolve(self.subsystems, self.names, particles, inv_m, x, self.box)
         for k, (s, p) in enumerate(zip(self.subsystems, particles)):
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
             if check is not None:

@@ -19,9 +19,14 @@ class Subsystem:
     ----------
     potential : potentials.Potential
         What acts: its energy V_K and forces -dV_K/dx.
-    dt : float
+    dt : float or "auto"
         The subsystem's time step h_K [ASE time units; use ``ase.units.fs``]. Steps of different
-        subsystems need not be commensurate.
+        subsystems need not be commensurate. ``"auto"``: chosen by the Simulation from the
+        subsystem's own fastest mode and moved off resonances with faster modes it touches
+        (:mod:`avimd.auto_steps`; the reason in ``step_note`` and the ``repr``).
+    steps_per_period : float, optional
+        With ``dt="auto"``: h = T / steps_per_period for the fastest own mode T (default
+        :data:`avimd.auto_steps.STEPS_PER_PERIOD`, 20), before the resonance rule.
     particles : array_like of int, optional
         Global indices of the particles V_K depends on. ``None`` means all particles, except for
         potentials over explicit terms (bonds, angles...), whose default is the atoms the terms
@@ -41,13 +46,31 @@ class Subsystem:
     >>> bonds = Subsystem(HarmonicBond([(0, 1)], k=30.0, r0=1.0), dt=0.25 * units.fs)
     """
 
-    def __init__(self, potential, dt, particles=None, name=None, phase=0.0):
+    def __init__(self, potential, dt, particles=None, name=None, phase=0.0,
+                 steps_per_period=None):
         from potentials import Potential
 
         label = repr(name) if name is not None else "(unnamed)"
         if not isinstance(potential, Potential):
             raise InputError(f"subsystem {label}: potential must be a potentials.Potential, "
                              f"got {type(potential).__name__}")
+        #: True for dt="auto": the step is chosen when a Simulation is built
+        #: (:mod:`avimd.auto_steps`), with the reason in ``step_note``
+        self.auto = isinstance(dt, str) and dt == "auto"
+        self.step_note = None
+        if steps_per_period is not None:
+            if not self.auto:
+                raise InputError(f"subsystem {label}: steps_per_period goes with dt='auto'")
+            if isinstance(steps_per_period, bool) or not isinstance(
+                    steps_per_period, (int, float, np.integer, np.floating)) or \
+                    not math.isfinite(steps_per_period) or not steps_per_period >= 1.0:
+                raise InputError(f"subsystem {label}: steps_per_period must be a number >= 1 "
+                                 f"(steps per period of the fastest own mode), got "
+                                 f"{steps_per_period!r}")
+        #: steps per period of the fastest own mode (dt="auto"; None: the module default)
+        self.steps_per_period = None if steps_per_period is None else float(steps_per_period)
+        if self.auto:
+            dt = math.inf  # (validated below; the real step comes with the Simulation)
         if isinstance(dt, (str, bytes, bool, np.bool_)) or not np.isscalar(dt) and \
                 np.ndim(dt) != 0:
             raise InputError(f"subsystem {label}: dt must be a number [ASE time units, e.g. "
@@ -56,7 +79,7 @@ class Subsystem:
             h = float(dt)
         except (TypeError, ValueError):
             raise InputError(f"subsystem {label}: dt must be a number, got {dt!r}") from None
-        if not math.isfinite(h) or h <= 0.0:
+        if (not math.isfinite(h) and not self.auto) or h <= 0.0:
             raise InputError(f"subsystem {label}: dt = {dt!r} must be finite and > 0 "
                              "(ASE time units: e.g. 0.5 * ase.units.fs)")
         if name is not None and (not isinstance(name, str) or not name.strip()):
@@ -68,10 +91,10 @@ class Subsystem:
             raise InputError(f"subsystem {label}: phase must be a number in [0, 1) (events at "
                              f"(j + phase) dt), got {phase!r}")
         check_step = getattr(potential, "check_step", None)
-        if check_step is not None:
+        if check_step is not None and not self.auto:
             check_step(h, f"subsystem {label}")
         self.potential = potential
-        self.dt = h
+        self.dt = None if self.auto else h
         self.phase = float(phase)
         self.name = name
         if particles is not None:
@@ -95,7 +118,10 @@ class Subsystem:
     def __repr__(self):
         n = "all" if self.particles is None else len(self.particles)
         phase = f", phase={self.phase!r}" if self.phase else ""
-        return (f"{type(self).__name__}({self.potential!r}, dt={self.dt!r}, particles={n}, "
+        dt = repr(self.dt)
+        if self.auto:  # 'auto' until a Simulation chose it, then the step and why
+            dt = "'auto'" if self.dt is None else f"{self.dt!r} [{self.step_note}]"
+        return (f"{type(self).__name__}({self.potential!r}, dt={dt}, particles={n}, "
                 f"name={self.name!r}{phase})")
 
 

@@ -1,0 +1,151 @@
+"""Automatic steps (Subsystem(dt="auto"), avimd.auto_steps) against independent references:
+the analytic period of a bond and of a trap, the largest eigenvalue of a mass-weighted Hessian
+built column by column in numpy, and the resonance rule by hand."""
+
+import math
+
+import numpy as np
+import pytest
+from ase import Atoms, units
+
+from avimd import InputError, Langevin, Simulation, Subsystem, auto_steps
+from avimd.build import water_box, water_subsystems
+from potentials import CustomPotential, HarmonicBond, NonBonded, UniformField
+
+from conftest import trap_kernel
+
+
+def test_bond_step_is_its_period_over_steps_per_period():
+    atoms = Atoms("OH", positions=[(0, 0, 0), (1.05, 0.1, 0)])
+    k = 45.0
+    sub = Subsystem(HarmonicBond([(0, 1)], k=k, r0=1.0), "auto", name="oh")
+    assert sub.dt is None and "'auto'" in repr(sub)
+    Simulation(atoms, [sub])
+    m = atoms.get_masses()
+    period = 2 * math.pi * math.sqrt(m[0] * m[1] / (m[0] + m[1]) / k)  # exact: harmonic
+    assert sub.dt == pytest.approx(period / auto_steps.STEPS_PER_PERIOD, rel=1e-6)
+    assert f"own mode T = {period / units.fs:.3g} fs: T/20" in sub.step_note
+    assert "auto" in repr(sub) and "own mode" in repr(sub)
+    fine = Subsystem(HarmonicBond([(0, 1)], k=k, r0=1.0), "auto", steps_per_period=50)
+    Simulation(atoms, [fine])
+    assert fine.dt == pytest.approx(period / 50, rel=1e-6)
+
+
+def numpy_hessian_top(potential, atoms, particles, eps=1e-5):
+    """The largest eigenvalue of M^-1/2 H M^-1/2, H by central differences of the forces,
+    one coordinate at a time, and numpy's eigvalsh."""
+    x0 = atoms.positions.copy()
+    box = np.where(atoms.pbc, np.diag(atoms.cell), 0.0)
+    n = len(particles)
+    h = np.zeros((3 * n, 3 * n))
+    for c in range(3 * n):
+        a, d = particles[c // 3], c % 3
+        plus, minus = x0.copy(), x0.copy()
+        plus[a, d] += eps
+        minus[a, d] -= eps
+        fp = potential.evaluate(plus, box, particles)[1][particles]
+        fm = potential.evaluate(minus, box, particles)[1][particles]
+        h[:, c] = -(fp - fm).ravel() / (2 * eps)
+    w = 1.0 / np.sqrt(np.repeat(atoms.get_masses()[particles], 3))
+    return np.linalg.eigvalsh(0.5 * (h + h.T) * np.outer(w, w)).max()
+
+
+@pytest.mark.parametrize("which", ["bonds", "angles", "nonbonded"])
+def test_fastest_mode_is_the_top_eigenvalue_of_the_hessian(which):
+    atoms = water_box(8, seed=2)
+    subs = {s.name: s for s in water_subsystems(atoms, units.fs, cutoff=3.0)}
+    pot = subs[which].potential
+    p = np.unique(np.asarray(pot.default_particles(len(atoms))))
+    box = np.where(atoms.pbc, np.diag(atoms.cell), 0.0)
+    omega2, its = auto_steps.fastest_mode(pot, p, 1.0 / atoms.get_masses(), atoms.positions,
+                                          box)
+    assert omega2 == pytest.approx(numpy_hessian_top(pot, atoms, p), rel=1e-4)
+    assert its < auto_steps.MAX_ITERATIONS
+
+
+def test_custom_kernel_trap_period_and_frozen_atoms():
+    atoms = Atoms("Ar2", positions=[(0.3, 0, 0), (2.0, 0.1, 0)])
+    k = 0.2
+    trap = CustomPotential(trap_kernel, params=[[k, 0.0, 0.0, 0.0]],
+                           translation_invariant=False)
+    sub = Subsystem(trap, "auto")
+    Simulation(atoms, [sub])
+    period = 2 * math.pi * math.sqrt(atoms.get_masses()[0] / k)
+    assert sub.dt == pytest.approx(period / 20, rel=1e-6)
+
+
+def test_resonance_rule_moves_a_step_off_the_faster_mode():
+    """Two bonds on the same atoms: a stiff one (T_f) on a fixed step and a soft one whose own
+    step would land on T_f / 3, then one whose step would pass T_f / 2."""
+    atoms = Atoms("OH", positions=[(0, 0, 0), (1.0, 0.0, 0)])
+    m = atoms.get_masses()
+    mu = m[0] * m[1] / (m[0] + m[1])
+    k_fast = 45.0
+    t_fast = 2 * math.pi * math.sqrt(mu / k_fast)
+    for target, edge, words in ((t_fast / 3 * 1.05, 0.85 * t_fast / 3, "moved below T/3"),
+                                (t_fast / 2 * 1.6, 0.85 * t_fast / 2, "cut to 0.85 T/2")):
+        t_slow = 20 * target  # its own step, T_slow / 20, lands on the resonance
+        k_slow = mu * (2 * math.pi / t_slow) ** 2
+        fast = Subsystem(HarmonicBond([(0, 1)], k=k_fast, r0=1.0), 0.1 * units.fs, name="fast")
+        slow = Subsystem(HarmonicBond([(0, 1)], k=k_slow, r0=0.9), "auto", name="slow")
+        Simulation(atoms, [fast, slow])
+        assert slow.dt == pytest.approx(edge, rel=1e-6), slow.step_note
+        assert words in slow.step_note and "'fast'" in slow.step_note
+
+
+def test_auto_refusals_name_the_subsystem():
+    atoms = Atoms("Ar2", positions=[(0, 0, 0), (3.8, 0, 0)])
+    with pytest.raises(InputError, match="'field'.*no curvature"):
+        Simulation(atoms, [Subsystem(UniformField([0.0, 0.0, -0.01]), "auto", name="field")])
+    with pytest.raises(InputError, match="'heat'.*a forcing: give its step"):
+        Simulation(atoms, [Subsystem(HarmonicBond([(0, 1)], 1.0, 3.8), units.fs),
+                           Langevin(300.0, 1.0 / (1000 * units.fs), "auto", name="heat")])
+    with pytest.raises(InputError, match="steps_per_period goes with dt='auto'"):
+        Subsystem(HarmonicBond([(0, 1)], 1.0, 3.8), units.fs, steps_per_period=10)
+    with pytest.raises(InputError, match="steps_per_period must be a number >= 1"):
+        Subsystem(HarmonicBond([(0, 1)], 1.0, 3.8), "auto", steps_per_period=0.5)
+    with pytest.raises(InputError, match="dt must be a number"):
+        Subsystem(HarmonicBond([(0, 1)], 1.0, 3.8), "automatic")
+
+
+def test_water_plan_steps_follow_the_modes_and_conserve_momentum():
+    atoms = water_box(27, seed=3)
+    subs = water_subsystems(atoms, {k: "auto" for k in ("bonds", "angles", "near", "far")},
+                            cutoff=4.5, split=(2.5, 3.5))
+    sim = Simulation(atoms, subs)
+    steps = {s.name: s.dt / units.fs for s in sim.subsystems}
+    t_oh = float(sim.subsystems[0].step_note.split("T = ")[1].split(" fs")[0])
+    assert 8.5 < t_oh < 9.7  # SPC/Fw's coupled O-H stretches, about 3600 cm^-1
+    assert steps["bonds"] < steps["angles"] < steps["far"]
+    assert steps["far"] <= 0.85 * t_oh / 2 + 1e-9
+    p0 = sim.linear_momentum()
+    sim.run(20 * units.fs)
+    assert np.abs(sim.linear_momentum() - p0).max() < 1e-12
+
+
+def test_config_and_compare_take_auto(tmp_path, capsys):
+    from avimd import compare as cmp
+    from avimd.config import Config
+
+    text = ('[system]\nbuilder = "polymer_cluster"\noptions = { n_chains = 2, n_beads = 6 }\n'
+            '[[subsystems]]\nname = "bonds"\npotential = "HarmonicBond"\ndt_fs = "auto"\n'
+            'parameters = { pairs = "bonds", k = 2.0, r0 = 3.8 }\n'
+            '[[subsystems]]\nname = "lj"\npotential = "LennardJones"\ndt_fs = 10.0\n'
+            'parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }\n'
+            '[run]\nduration_ps = 0.06\nsync_fs = 30.0\n'
+            '[compare]\nduration_ps = 0.06\nsample_fs = 6.0\n'
+            'plans = [ { name = "fixed", dt_fs = { bonds = 4.0, lj = 10.0 } } ]\n')
+    sim, _, _ = Config.from_string(text).run(quiet=True)
+    assert sim.subsystems[0].auto and "own mode" in sim.subsystems[0].step_note
+    from avimd.cli import main
+
+    path = tmp_path / "auto.toml"
+    path.write_text(text)
+    assert main(["run", str(path), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "step of bonds: auto" in out and "own mode T =" in out, out
+    plans = cmp.auto_plans(Config.from_string(text), (20, 40))
+    assert [p["name"] for p in plans] == ["auto T/20", "auto T/40"]
+    rows = cmp.compare(Config.from_string(text), plans)
+    assert rows[1]["dt_fs"]["bonds"] == pytest.approx(rows[0]["dt_fs"]["bonds"] / 2)
+    assert set(rows[0]["step_notes"]) == {"bonds", "lj"}
