@@ -10,7 +10,7 @@ from ase import Atoms, units
 
 from avimd import InputError, Langevin, Simulation, Subsystem, auto_steps
 from avimd.build import water_box, water_subsystems
-from potentials import CustomPotential, HarmonicBond, NonBonded, UniformField
+from potentials import CustomPotential, HarmonicBond, UniformField
 
 from conftest import trap_kernel
 

@@ -215,6 +215,17 @@ def test_ase_integrator_runs_on_the_device(tmp_path):
     assert len(read(tmp_path / "cuda.traj", ":")) == 6
 
 
+def test_device_run_writes_h5md_that_avimd_check_passes(tmp_path):
+    from avimd import H5MDWriter
+    from avimd.cli import main
+
+    atoms, subsystems = polymer(n_chains=1, n_beads=8)
+    sim = Simulation(atoms, subsystems(), device="cuda")
+    with H5MDWriter(tmp_path / "dev.h5md", sim) as writer:
+        sim.run(60 * units.fs, writers=[writer], interval=20 * units.fs)
+    assert main(["check", str(tmp_path / "dev.h5md"), "--tol-momentum", "1e-12"]) == 0
+
+
 def test_device_set_state_restarts_as_on_the_cpu():
     atoms, subsystems = polymer(n_chains=1, n_beads=8)
     sims = [Simulation(atoms, subsystems()), Simulation(atoms, subsystems(), device="cuda")]
@@ -292,16 +303,23 @@ def test_device_without_a_gpu_or_simulator_says_so():
         out.stdout + out.stderr
 
 
-def test_config_runs_on_the_device(tmp_path):
+def test_config_runs_on_the_device(tmp_path, capsys):
     from avimd.config import Config, ConfigError
 
     text = ('[system]\nbuilder = "polymer_cluster"\noptions = { n_chains = 1, n_beads = 6 }\n'
-            '[[subsystems]]\nname = "bonds"\npotential = "HarmonicBond"\ndt_fs = 4.0\n'
+            '[[subsystems]]\nname = "bonds"\npotential = "HarmonicBond"\ndt_fs = 1.0\n'
             'parameters = { pairs = "bonds", k = 2.0, r0 = 3.8 }\n'
             '[run]\nduration_ps = 0.02\nsync_fs = 10.0\ndevice = "cuda"\n')
     config = Config.from_string(text)
     sim, _, _ = config.run(quiet=True)
     assert sim.device == "cuda" and sim.time == pytest.approx(20 * units.fs)
+    from avimd.cli import main
+
+    path = tmp_path / "device.toml"
+    path.write_text(text)
+    assert main(["run", str(path), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "on cuda (" in out and "ran 0.02 ps" in out, out
     with pytest.raises(ConfigError, match='run.device = \'gpu\': expected "cpu" or "cuda"'):
         Config.from_string(text.replace('"cuda"', '"gpu"')).run(quiet=True)
 
