@@ -138,6 +138,7 @@ class _Events:
         self.groups = None
         if self.name in ("LennardJones", "Morse", "NonBonded"):
             from potentials import cuda_kernels as ck
+            from potentials import nonbonded as nb_parts
 
             part = pk.part[p0:p1]
             iw = _split(sim)[0][k]  # the CPU's list at the same positions: the first width
@@ -145,10 +146,10 @@ class _Events:
                 head = params[0]
                 self.part_code = int(idx[0, 0])
                 m = int(idx[0, 1])  # groups (0: split by atom distance)
-                r_pair = head[7] if self.part_code in (ck.PART_NEAR, ck.PART_MID) else head[0]
+                r_pair = head[7] if self.part_code in (nb_parts.PART_NEAR, nb_parts.PART_MID) else head[0]
                 skin = float(head[1])
                 rc, alpha, ke = head[0], head[2], head[3]
-                if self.part_code in (ck.PART_ALL, ck.PART_FAR):
+                if self.part_code in (nb_parts.PART_ALL, nb_parts.PART_FAR):
                     erfc_rc = math.erfc(alpha * rc)
                     coef = -(0.5 * erfc_rc / rc + alpha / math.sqrt(math.pi)) * ke
                     self.self_energy = coef * float(np.sum(params[1:, 0] ** 2))
@@ -201,9 +202,9 @@ class _Events:
         elif self.name == "NonBonded":
             gr = self.groups
             if gr is None:
-                ck.nonbonded_kernel[engine.shape(self.n)](self.part_code, self.xl, box,
-                                                          self.params, lst.nb, lst.cnt, self.fl,
-                                                          e, with_energy, err)
+                ck.list_kernel[engine.shape(self.n)](ck.FORM_NONBONDED, self.part_code, self.xl,
+                                                     box, self.params, lst.nb, lst.cnt, self.fl,
+                                                     e, with_energy, err)
             else:
                 ck.groups_kernel[engine.shape(gr.m)](self.part_code, self.xl, box, self.params,
                                                      gr.xc, gr.u, gr.state, gr.members, gr.size,
@@ -214,7 +215,7 @@ class _Events:
                     self.part_code, gr is not None, self.xl, box, self.params, self.pairs14,
                     self.fl, e, with_energy, err)
         else:
-            ck.pair_kernel[engine.shape(self.n)](self.form, self.xl, box, self.params, lst.nb,
+            ck.list_kernel[engine.shape(self.n)](self.form, 0, self.xl, box, self.params, lst.nb,
                                                  lst.cnt, self.fl, e, with_energy, err)
 
 

@@ -34,6 +34,36 @@ import math
 
 from numba import cuda, float64
 
+from . import kernel, nonbonded, pair
+from .nonbonded import PART_FAR, PART_MID, PART_NEAR
+
+
+def _simulated():
+    try:
+        from numba.cuda.core import config
+    except ImportError:  # pragma: no cover (Numba's own CUDA target)
+        from numba.core import config
+    return bool(config.ENABLE_CUDASIM)
+
+
+def _device(function):
+    """One of the CPU kernels' scalar @njit functions as a device function: its Python source
+    compiled by numba-cuda (and what it calls), so both paths evaluate one formula. On the
+    simulator, the Python function itself (the simulator's device-function wrapper swaps the
+    module's globals on every call: 10x slower), run on numpy scalars: a division by zero
+    gives inf, as in the CPU kernels' numpy error model."""
+    if _simulated():
+        return function.py_func
+    return cuda.jit(device=True, inline=True)(function.py_func)
+
+
+taper = _device(kernel.taper)
+lj_pair_energy = _device(pair.lj_pair_energy)
+morse_pair_energy = _device(pair.morse_pair_energy)
+_nb_pair = _device(nonbonded._nb_pair)
+_weight = _device(nonbonded._weight)
+_switched = _device(nonbonded._switched)
+
 #: Threads per block of every launch (the kinetic-energy reduction's shared array has this size).
 BLOCK = 64
 
@@ -44,11 +74,8 @@ ERR_LIST = 2  #: a particle has more list partners than the list's width (err[3]
 ERR_NONFINITE = 3  #: a non-finite force (err[3]: the particle, global index)
 ERR_RUNAWAY = 4  #: a drift longer than the run's limit (err[3]: the particle, global index)
 
-#: Pair forms of :func:`pair_kernel`.
-FORM_LJ, FORM_LJ_MDF, FORM_MORSE = 0, 1, 2
-
-#: NonBonded parts (potentials.nonbonded.PART_*).
-PART_ALL, PART_NEAR, PART_FAR, PART_MID = 0, 1, 2, 3
+#: Pair forms of :func:`list_kernel`.
+FORM_LJ, FORM_LJ_MDF, FORM_MORSE, FORM_NONBONDED = 0, 1, 2, 3
 
 _TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
 
@@ -74,15 +101,6 @@ def _image(d, length):
 def _sep(x, i, j, box):
     return (_image(x[i, 0] - x[j, 0], box[0]), _image(x[i, 1] - x[j, 1], box[1]),
             _image(x[i, 2] - x[j, 2], box[2]))
-
-
-@cuda.jit(device=True, inline=True)
-def _taper(r, r_lo, inv_width):
-    """potentials.kernel.taper: (S, dS/dr / r)."""
-    x = max((r - r_lo) * inv_width, 0.0)
-    omx = 1.0 - x
-    omx2 = omx * omx
-    return omx2 * omx * (1.0 + 3.0 * x + 6.0 * x * x), -30.0 * x * x * omx2 * inv_width / r
 
 
 @cuda.jit(device=True, inline=True)
@@ -437,111 +455,7 @@ def list_done_kernel(flag, err):
         flag[1] += 1
 
 
-# ----------------------------------------------------------------------------- pair potentials
-
-@cuda.jit(device=True, inline=True)
-def _pair(form, r2, p):
-    """(V - shift, -dV/dr / r) of one pair inside the cutoff; p: [cutoff, skin, p1, p2, p3,
-    energy at the cutoff] (potentials.pair)."""
-    if form == FORM_MORSE:
-        r = math.sqrt(r2)
-        ex = math.exp(-p[3] * (r - p[4]))
-        return p[2] * (ex * ex - 2.0 * ex) - p[5], 2.0 * p[3] * p[2] * (ex * ex - ex) / r
-    sr2 = p[3] * p[3] / r2
-    sr6 = sr2 * sr2 * sr2
-    e = 4.0 * p[2] * (sr6 * sr6 - sr6)
-    fr = 24.0 * p[2] * (2.0 * sr6 * sr6 - sr6) / r2
-    if form == FORM_LJ_MDF:
-        s, ds_over_r = _taper(math.sqrt(r2), p[4], 1.0 / (p[0] - p[4]))
-        return e * s, fr * s - e * ds_over_r
-    return e - p[5], fr
-
-
-@cuda.jit(device=True, inline=True)
-def _pair_row(i, form, x, box, params, nb, cnt, f, energy, with_energy):
-    p = params[0]
-    rc2 = p[0] * p[0]
-    fx = 0.0
-    fy = 0.0
-    fz = 0.0
-    e = 0.0
-    for s in range(cnt[i]):
-        j = nb[s, i]
-        dx, dy, dz = _sep(x, i, j, box)
-        r2 = dx * dx + dy * dy + dz * dz
-        if r2 < rc2:
-            ep, fr = _pair(form, r2, p)
-            e += ep
-            fx += fr * dx
-            fy += fr * dy
-            fz += fr * dz
-    f[i, 0] += fx
-    f[i, 1] += fy
-    f[i, 2] += fz
-    if with_energy:
-        cuda.atomic.add(energy, 0, 0.5 * e)
-
-
-@cuda.jit(cache=True)
-def pair_kernel(form, x, box, params, nb, cnt, f, energy, with_energy, err):
-    """LennardJones (shifted or lj/mdf-tapered) and Morse over the full list: a thread per
-    particle, its own row, pairs beyond the cutoff skipped."""
-    if err[0] != 0:
-        return
-    for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
-        _pair_row(i, form, x, box, params, nb, cnt, f, energy, with_energy)
-
-
-# ----------------------------------------------------------------------------- DSF non-bonded
-
-@cuda.jit(device=True, inline=True)
-def _nb_pair(r2, qq, eps, sig, rc, alpha, e_shift, f_shift):
-    """potentials.nonbonded._nb_pair: LJ + DSF of one pair."""
-    energy = 0.0
-    fr = 0.0
-    if eps != 0.0:
-        sr2 = sig * sig / r2
-        sr6 = sr2 * sr2 * sr2
-        sc2 = sig * sig / (rc * rc)
-        sc6 = sc2 * sc2 * sc2
-        energy += 4.0 * eps * (sr6 * sr6 - sr6 - sc6 * sc6 + sc6)
-        fr += 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
-    if qq != 0.0:
-        r = math.sqrt(r2)
-        erfc_r = math.erfc(alpha * r)
-        energy += qq * (erfc_r / r - e_shift + f_shift * (r - rc))
-        fr += qq * (erfc_r / r2 + _TWO_OVER_SQRT_PI * alpha * math.exp(-alpha * alpha * r2) / r
-                    - f_shift) / r
-    return energy, fr
-
-
-@cuda.jit(device=True, inline=True)
-def _weight(part, r, r_in, r_out, r_in2, r_out2):
-    s, ds_over_r = _taper(min(max(r, r_in), r_out), r_in, 1.0 / (r_out - r_in))
-    if part == PART_FAR:
-        return 1.0 - s, -ds_over_r
-    if part == PART_MID:
-        s2, ds2_over_r = _taper(min(max(r, r_in2), r_out2), r_in2, 1.0 / (r_out2 - r_in2))
-        return s - s2, ds_over_r - ds2_over_r
-    return s, ds_over_r
-
-
-@cuda.jit(device=True, inline=True)
-def _switched(part, r2, e, fr, r_in, r_out, r_in2, r_out2):
-    """potentials.nonbonded._switched: the pair in its part of the distance split."""
-    if part == PART_ALL:
-        return e, fr
-    if part == PART_MID:
-        if r2 <= r_in2 * r_in2 or r2 >= r_out * r_out:
-            return 0.0, 0.0
-    else:
-        if r2 <= r_in * r_in:
-            return (e, fr) if part == PART_NEAR else (0.0, 0.0)
-        if r2 >= r_out * r_out:
-            return (0.0, 0.0) if part == PART_NEAR else (e, fr)
-    w, dw_over_r = _weight(part, math.sqrt(r2), r_in, r_out, r_in2, r_out2)
-    return w * e, w * fr - e * dw_over_r
-
+# ----------------------------------------------------------------------------- list potentials
 
 @cuda.jit(device=True, inline=True)
 def dsf_shifts(alpha, rc):
@@ -552,21 +466,29 @@ def dsf_shifts(alpha, rc):
 
 
 @cuda.jit(device=True, inline=True)
-def _nonbonded_row(i, part, x, box, params, nb, cnt, f, energy, with_energy):
+def _list_row(i, form, part, x, box, params, nb, cnt, f, energy, with_energy):
+    """Particle i's row of a list potential: LJ (shifted or tapered) and Morse with params
+    [cutoff, skin, p1, p2, p3, energy at the cutoff] (potentials.pair), or NonBonded in part
+    ``part`` of its distance split (params: the header row, then q, sqrt(eps), sigma / 2 per
+    particle; the self term is the host's constant)."""
     g = params[0]
+    nonbonded = form == FORM_NONBONDED
     rc, alpha, ke = g[0], g[2], g[3]
-    r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
-    r_pair = r_out if part == PART_NEAR or part == PART_MID else rc
+    if nonbonded:
+        r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
+    else:
+        r_in, r_out, r_in2, r_out2 = 0.0, 0.0, 0.0, 0.0
+    r_pair = r_out if nonbonded and (part == PART_NEAR or part == PART_MID) else rc
     r_pair2 = r_pair * r_pair
-    skip2 = -1.0
-    if part == PART_FAR:
+    skip2 = -1.0  # nonbonded pairs closer than this are in another part
+    if nonbonded and part == PART_FAR:
         skip2 = r_in * r_in
-    elif part == PART_MID:
+    elif nonbonded and part == PART_MID:
         skip2 = r_in2 * r_in2
-    e_shift, f_shift = dsf_shifts(alpha, rc)
-    qi = ke * params[1 + i, 0]
-    ei = params[1 + i, 1]
-    si = params[1 + i, 2]
+    e_shift, f_shift = dsf_shifts(alpha, rc) if nonbonded else (0.0, 0.0)
+    qi = ke * params[1 + i, 0] if nonbonded else 0.0
+    ei = params[1 + i, 1] if nonbonded else 0.0
+    si = params[1 + i, 2] if nonbonded else 0.0
     fx = 0.0
     fy = 0.0
     fz = 0.0
@@ -575,14 +497,26 @@ def _nonbonded_row(i, part, x, box, params, nb, cnt, f, energy, with_energy):
         j = nb[s, i]
         dx, dy, dz = _sep(x, i, j, box)
         r2 = dx * dx + dy * dy + dz * dz
-        if r2 < r_pair2 and r2 > skip2:
+        if r2 >= r_pair2 or r2 <= skip2:
+            continue
+        if nonbonded:
             ep, fr = _nb_pair(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
                               si + params[1 + j, 2], rc, alpha, e_shift, f_shift)
             ep, fr = _switched(part, r2, ep, fr, r_in, r_out, r_in2, r_out2)
-            e += ep
-            fx += fr * dx
-            fy += fr * dy
-            fz += fr * dz
+        elif form == FORM_MORSE:
+            ep, fr = morse_pair_energy(r2, g[2], g[3], g[4])
+            ep -= g[5]
+        else:
+            ep, fr = lj_pair_energy(r2, g[2], g[3])
+            if form == FORM_LJ_MDF:
+                sw, ds_over_r = taper(math.sqrt(r2), g[4], 1.0 / (g[0] - g[4]))
+                ep, fr = ep * sw, fr * sw - ep * ds_over_r
+            else:
+                ep -= g[5]
+        e += ep
+        fx += fr * dx
+        fy += fr * dy
+        fz += fr * dz
     f[i, 0] += fx
     f[i, 1] += fy
     f[i, 2] += fz
@@ -591,14 +525,14 @@ def _nonbonded_row(i, part, x, box, params, nb, cnt, f, energy, with_energy):
 
 
 @cuda.jit(cache=True)
-def nonbonded_kernel(part, x, box, params, nb, cnt, f, energy, with_energy, err):
-    """NonBonded (DSF Coulomb + LJ, Lorentz-Berthelot) in part ``part`` of its distance split,
-    over the full list: a thread per particle. params as potentials.nonbonded (header row,
-    then q, sqrt(eps), sigma / 2 per particle); the self term is the host's constant."""
+def list_kernel(form, part, x, box, params, nb, cnt, f, energy, with_energy, err):
+    """LennardJones (shifted or lj/mdf-tapered), Morse and NonBonded (DSF + LJ) over the full
+    list: a thread per particle, its own row (pairs beyond the cutoff, or in another part of
+    a split, skipped)."""
     if err[0] != 0:
         return
     for i in range(cuda.grid(1), x.shape[0], cuda.gridsize(1)):
-        _nonbonded_row(i, part, x, box, params, nb, cnt, f, energy, with_energy)
+        _list_row(i, form, part, x, box, params, nb, cnt, f, energy, with_energy)
 
 
 @cuda.jit(device=True, inline=True)
@@ -802,8 +736,7 @@ SIGNATURES = {
     "build_kernel": [_F2, _F1, _F1, _I1, _I2, _I1, _F1, _I1, _I1, _I2, _I1, _F2, _I1, _I1, _I8,
                      _I8],
     "list_done_kernel": [_I1, _I1],
-    "pair_kernel": [_I8, _F2, _F1, _F2, _I2, _I1, _F2, _F1, _B1, _I1],
-    "nonbonded_kernel": [_I8, _F2, _F1, _F2, _I2, _I1, _F2, _F1, _B1, _I1],
+    "list_kernel": [_I8, _I8, _F2, _F1, _F2, _I2, _I1, _F2, _F1, _B1, _I1],
     "pairs14_kernel": [_I8, _B1, _F2, _F1, _F2, _I2, _F2, _F1, _B1, _I1],
     "group_offsets_kernel": [_F2, _F1, _I1, _F2, _F1, _I1],
     "group_centres_kernel": [_F2, _I1, _F2, _F2, _F8, _I1, _I1],
