@@ -146,7 +146,8 @@ class _Events:
                 head = params[0]
                 self.part_code = int(idx[0, 0])
                 m = int(idx[0, 1])  # groups (0: split by atom distance)
-                r_pair = head[7] if self.part_code in (nb_parts.PART_NEAR, nb_parts.PART_MID) else head[0]
+                near = self.part_code in (nb_parts.PART_NEAR, nb_parts.PART_MID)
+                r_pair = head[7] if near else head[0]  # no pair counts beyond
                 skin = float(head[1])
                 rc, alpha, ke = head[0], head[2], head[3]
                 if self.part_code in (nb_parts.PART_ALL, nb_parts.PART_FAR):
@@ -193,12 +194,12 @@ class _Events:
 
         e = engine.energy[self.k:self.k + 1]
         box, err = engine.box, engine.err
-        terms = {"HarmonicBond": ck.bond_kernel, "HarmonicAngle": ck.angle_kernel,
-                 "Dihedral": ck.torsion_kernel}.get(self.name)
+        term = {"HarmonicBond": ck.TERM_BOND, "HarmonicAngle": ck.TERM_ANGLE,
+                "Dihedral": ck.TERM_TORSION}.get(self.name)
         lst = self.list
-        if terms is not None:
-            terms[engine.shape(self.rows)](self.xl, box, self.idx, self.params, self.fl, e,
-                                           with_energy, err)
+        if term is not None:
+            ck.term_kernel[engine.shape(self.rows)](term, self.xl, box, self.idx, self.params,
+                                                    self.fl, e, with_energy, err)
         elif self.name == "NonBonded":
             gr = self.groups
             if gr is None:

@@ -74,6 +74,9 @@ ERR_LIST = 2  #: a particle has more list partners than the list's width (err[3]
 ERR_NONFINITE = 3  #: a non-finite force (err[3]: the particle, global index)
 ERR_RUNAWAY = 4  #: a drift longer than the run's limit (err[3]: the particle, global index)
 
+#: Forms of :func:`term_kernel`.
+TERM_BOND, TERM_ANGLE, TERM_TORSION = 0, 1, 2
+
 #: Pair forms of :func:`list_kernel`.
 FORM_LJ, FORM_LJ_MDF, FORM_MORSE, FORM_NONBONDED = 0, 1, 2, 3
 
@@ -212,15 +215,6 @@ def _bond(m, x, box, idx, params, f, energy, with_energy):
         _add3(f, j, -fr * dx, -fr * dy, -fr * dz)
 
 
-@cuda.jit(cache=True)
-def bond_kernel(x, box, idx, params, f, energy, with_energy, err):
-    """HarmonicBond: V = 1/2 k (r - r0)^2, a thread per bond."""
-    if err[0] != 0:
-        return
-    for m in range(cuda.grid(1), idx.shape[0], cuda.gridsize(1)):
-        _bond(m, x, box, idx, params, f, energy, with_energy)
-
-
 @cuda.jit(device=True, inline=True)
 def _angle(m, x, box, idx, params, f, energy, with_energy):
     i, j, l = idx[m, 0], idx[m, 1], idx[m, 2]  # noqa: E741
@@ -246,15 +240,6 @@ def _angle(m, x, box, idx, params, f, energy, with_energy):
     _add3(f, i, fix, fiy, fiz)
     _add3(f, l, flx, fly, flz)
     _add3(f, j, -(fix + flx), -(fiy + fly), -(fiz + flz))
-
-
-@cuda.jit(cache=True)
-def angle_kernel(x, box, idx, params, f, energy, with_energy, err):
-    """HarmonicAngle: V = 1/2 k (theta - theta0)^2 (vertex j), a thread per angle."""
-    if err[0] != 0:
-        return
-    for m in range(cuda.grid(1), idx.shape[0], cuda.gridsize(1)):
-        _angle(m, x, box, idx, params, f, energy, with_energy)
 
 
 @cuda.jit(device=True, inline=True)
@@ -290,12 +275,19 @@ def _torsion(m, x, box, idx, params, f, energy, with_energy):
 
 
 @cuda.jit(cache=True)
-def torsion_kernel(x, box, idx, params, f, energy, with_energy, err):
-    """Dihedral: V = k (1 + cos(n phi - phi0)), IUPAC phi, GROMACS's do_dih_fup forces."""
+def term_kernel(form, x, box, idx, params, f, energy, with_energy, err):
+    """A term potential, a thread per term: HarmonicBond (``form`` TERM_BOND, V = 1/2 k (r -
+    r0)^2), HarmonicAngle (TERM_ANGLE, 1/2 k (theta - theta0)^2, vertex j) or Dihedral
+    (TERM_TORSION, k (1 + cos(n phi - phi0)), IUPAC phi, GROMACS's do_dih_fup forces)."""
     if err[0] != 0:
         return
     for m in range(cuda.grid(1), idx.shape[0], cuda.gridsize(1)):
-        _torsion(m, x, box, idx, params, f, energy, with_energy)
+        if form == TERM_BOND:
+            _bond(m, x, box, idx, params, f, energy, with_energy)
+        elif form == TERM_ANGLE:
+            _angle(m, x, box, idx, params, f, energy, with_energy)
+        else:
+            _torsion(m, x, box, idx, params, f, energy, with_energy)
 
 
 # ----------------------------------------------------------------------------- neighbour list
@@ -719,7 +711,6 @@ def groups_kernel(part, x, box, params, xc, u, state, members, size, nb, cnt, f,
 
 _I1, _F1, _F2, _I2 = "int64[::1]", "float64[::1]", "float64[:, ::1]", "int64[:, ::1]"
 _F8, _I8, _B1 = "float64", "int64", "boolean"
-_TERMS = [_F2, _F1, _I2, _F2, _F2, _F1, _B1, _I1]
 
 #: The argument types avimd.device launches each kernel with (checked by compiling every kernel
 #: to PTX for sm_90 where a CUDA toolchain is installed, GPU or not: tests/test_device.py).
@@ -728,9 +719,7 @@ SIGNATURES = {
     "finite_kernel": [_I1, _F2, _I1, _I8, _I8],
     "kick_kernel": [_I1, _F8, _F2, _F1, _F2, _I1],
     "kinetic_kernel": [_F1, _F2, _F1],
-    "bond_kernel": _TERMS,
-    "angle_kernel": _TERMS,
-    "torsion_kernel": _TERMS,
+    "term_kernel": [_I8, _F2, _F1, _I2, _F2, _F2, _F1, _B1, _I1],
     "grid_kernel": [_F2, _F1, _F1, _I8, _F1, _I1, _I1, _I1],
     "bin_kernel": [_F2, _F1, _F1, _I1, _I2, _I1, _I1, _I1, _I8, _I8],
     "build_kernel": [_F2, _F1, _F1, _I1, _I2, _I1, _F1, _I1, _I1, _I2, _I1, _F2, _I1, _I1, _I8,
