@@ -15,7 +15,8 @@ with the faster modes it touches (Fong, Darve and Lew 2008: an impulse that repe
 a third of a fast period pumps that mode): for every other subsystem sharing a particle with
 it whose own period T_f is shorter than this subsystem's, a step within RESONANCE_BAND of
 T_f / 2 or T_f / 3 goes to the band's lower edge, and a step beyond the band under T_f / 2 is
-cut to that edge (past half the fastest period impulse splitting is unstable for any plan).
+cut to that edge (impulses are resonant at T_f / 2 and at each of its multiples, so no longer
+step is safe).
 Fixed steps of other subsystems are taken as given; their modes count as the faster ones an
 automatic step must stay off.
 

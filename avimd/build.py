@@ -230,8 +230,8 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
     ----------
     atoms : ase.Atoms
         From :func:`water_box` (charges and ``info["bonds"]``/``info["angles"]``).
-    dt : dict
-        Steps [ASE time units] for ``"bonds"``, ``"angles"`` and ``"nonbonded"`` (with
+    dt : dict, float or "auto"
+        Steps [ASE time units] (or "auto") for ``"bonds"``, ``"angles"`` and ``"nonbonded"`` (with
         ``split``: ``"near"`` and ``"far"`` instead of ``"nonbonded"``, and ``"mid"`` for a
         split in three).
     cutoff, alpha : float
@@ -273,6 +273,8 @@ def water_subsystems(atoms, dt, cutoff=9.0, alpha=0.2, model=None, skin=1.0, spl
     keys = (() if rigid else ("bonds", "angles")) + (parts or ("nonbonded",))
     if isinstance(dt, (int, float, np.integer, np.floating)) and not isinstance(dt, bool):
         dt = {k: float(dt) for k in keys}  # one step for every part: velocity Verlet
+    elif isinstance(dt, str) and dt == "auto":
+        dt = {k: "auto" for k in keys}  # every step automatic (avimd.auto_steps)
     if not isinstance(dt, dict):
         raise InputError(f"water_subsystems: dt must be one step or a dict of steps [ASE time "
                          f"units] with the keys {', '.join(keys)}; got {dt!r}")

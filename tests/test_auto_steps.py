@@ -110,8 +110,7 @@ def test_auto_refusals_name_the_subsystem():
 
 def test_water_plan_steps_follow_the_modes_and_conserve_momentum():
     atoms = water_box(27, seed=3)
-    subs = water_subsystems(atoms, {k: "auto" for k in ("bonds", "angles", "near", "far")},
-                            cutoff=4.5, split=(2.5, 3.5))
+    subs = water_subsystems(atoms, "auto", cutoff=4.5, split=(2.5, 3.5))
     sim = Simulation(atoms, subs)
     steps = {s.name: s.dt / units.fs for s in sim.subsystems}
     t_oh = float(sim.subsystems[0].step_note.split("T = ")[1].split(" fs")[0])
