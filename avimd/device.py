@@ -71,12 +71,11 @@ def cuda_module():
 
 
 def simulator_enabled():
-    """True when numba.cuda is Numba's CUDA simulator."""
-    try:  # numba-cuda's own configuration, else Numba's (its built-in CUDA target)
-        from numba.cuda.core import config
-    except ImportError:  # pragma: no cover
-        from numba.core import config
-    return bool(config.ENABLE_CUDASIM)
+    """True when numba.cuda is Numba's CUDA simulator (after :func:`cuda_module`)."""
+    cuda_module()
+    from potentials.cuda_kernels import simulated
+
+    return simulated()
 
 
 def device_name():
@@ -377,7 +376,6 @@ class DeviceEngine:
         self.n = n
         self.events = [_Events(self, sim, k) for k in range(len(sim.subsystems))]
         self.events_per_round = 16
-        self.n_rounds = 0
 
     def shape(self, n):
         """(blocks, threads) of a launch over n items (grid-stride kernels)."""
@@ -504,7 +502,6 @@ class DeviceEngine:
                     done = len(ks) if code == 0 else int(seq)
                     np.add.at(sim._j, ks[:done], 1)
                     sim._next_t[...] = (sim._j + pk.phase) * pk.h
-                    self.n_rounds += 1
                 wall = wallclock.perf_counter() - start
                 if code == 0:
                     self.events_per_round = int(min(max(len(ks) / max(wall, 1e-6) *

@@ -215,7 +215,7 @@ class Simulation:
         self._pbc = atoms.get_pbc().copy()
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
-        inv_m = np.where(fixed, 0.0, 1.0 / m)
+        inv_m = np.where(fixed, 0.0, 1.0 / m)  # FixAtoms: never kicked, so never drifted
         auto_steps.resolve(self.subsystems, self.names, particles, inv_m, x, self.box)
         for k, (s, p) in enumerate(zip(self.subsystems, particles)):
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
@@ -255,8 +255,7 @@ class Simulation:
             self._clusters, self._removed_dof, self._cluster_labels, self.constraints = \
                 clusters.no_clusters(nk), 0, [], []
         self.masses = m
-        self._inv_m = 1.0 / m
-        self._inv_m[fixed] = 0.0  # FixAtoms: never kicked, so never drifted
+        self._inv_m = inv_m
         self.fixed = fixed
         self._x, self._v = x, v
         self._t_last = np.zeros(n)

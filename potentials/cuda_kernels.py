@@ -38,8 +38,9 @@ from . import kernel, nonbonded, pair
 from .nonbonded import PART_FAR, PART_MID, PART_NEAR
 
 
-def _simulated():
-    try:
+def simulated():
+    """True when numba.cuda is Numba's CUDA simulator."""
+    try:  # numba-cuda's own configuration, else Numba's (its built-in CUDA target)
         from numba.cuda.core import config
     except ImportError:  # pragma: no cover (Numba's own CUDA target)
         from numba.core import config
@@ -52,7 +53,7 @@ def _device(function):
     simulator, the Python function itself (the simulator's device-function wrapper swaps the
     module's globals on every call: 10x slower), run on numpy scalars: a division by zero
     gives inf, as in the CPU kernels' numpy error model."""
-    if _simulated():
+    if simulated():
         return function.py_func
     return cuda.jit(device=True, inline=True)(function.py_func)
 
