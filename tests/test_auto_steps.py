@@ -148,3 +148,34 @@ def test_config_and_compare_take_auto(tmp_path, capsys):
     rows = cmp.compare(Config.from_string(text), plans)
     assert rows[1]["dt_fs"]["bonds"] == pytest.approx(rows[0]["dt_fs"]["bonds"] / 2)
     assert set(rows[0]["step_notes"]) == {"bonds", "lj"}
+
+
+def test_the_resonance_cut_keeps_a_run_that_the_resonant_step_blows_up():
+    """Impulse splitting is unstable at half the fast period: a soft bond kicked at T/2 of the
+    stiff bond's mode (on the same atoms) blows the run up, the automatic step (own T/20 would
+    land there; cut to 0.85 T_f/2) stays bounded over a thousand fast periods."""
+    from avimd import SimulationError
+
+    atoms = Atoms("OH", positions=[(0, 0, 0), (1.05, 0, 0)])
+    atoms.set_velocities([[0, 0, 0], [0.0, 0.01, 0]])
+    m = atoms.get_masses()
+    mu = m[0] * m[1] / (m[0] + m[1])
+    k_fast = 45.0
+    t_fast = 2 * math.pi * math.sqrt(mu / k_fast)
+    k_slow = mu * (2 * math.pi / (20 * 0.497 * t_fast)) ** 2  # its own T/20: 0.497 T_f
+    t_mode = 2 * math.pi * math.sqrt(mu / (k_fast + k_slow))  # the pair's one mode
+
+    def run(dt_slow):
+        sim = Simulation(atoms, [Subsystem(HarmonicBond([(0, 1)], k_fast, 1.0), t_fast / 40,
+                                           name="fast"),
+                                 Subsystem(HarmonicBond([(0, 1)], k_slow, 0.8), dt_slow,
+                                           name="slow")])
+        e0 = sim.total_energy()
+        sim.run(1000 * t_fast)
+        return sim, abs(sim.total_energy() - e0) / abs(e0)
+
+    sim, error = run("auto")
+    assert sim.subsystems[1].dt == pytest.approx(0.85 * t_fast / 2, rel=1e-6)
+    assert error < 0.5
+    with pytest.raises(SimulationError, match="run blown up"):
+        run(t_mode / 2)
