@@ -104,9 +104,10 @@ def fastest_mode(potential, particles, inv_masses, positions, box, seed=0):
 
 
 def resolve(subsystems, names, particles, inv_masses, positions, box):
-    """Give every ``dt="auto"`` subsystem its step (``dt``) and ``step_note`` (module notes);
-    ``inv_masses`` 0 for frozen atoms."""
-    auto = [k for k, s in enumerate(subsystems) if s.auto]
+    """Give every ``dt="auto"`` subsystem that has none yet its step (``dt``) and
+    ``step_note`` (module notes); ``inv_masses`` 0 for frozen atoms. A subsystem keeps the
+    step it was given (by its first Simulation, or by a checkpoint)."""
+    auto = [k for k, s in enumerate(subsystems) if s.auto and s.dt is None]
     if not auto:
         return
     sets = [set(p.tolist()) for p in particles]

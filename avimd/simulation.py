@@ -215,12 +215,13 @@ class Simulation:
         self._pbc = atoms.get_pbc().copy()
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
-        inv_m = np.where(fixed, 0.0, 1.0 / m)  # FixAtoms: never kicked, so never drifted
-        auto_steps.resolve(self.subsystems, self.names, particles, inv_m, x, self.box)
         for k, (s, p) in enumerate(zip(self.subsystems, particles)):
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
             if check is not None:
                 check(p, x, self.box, where(self.names[k], k))
+        inv_m = np.where(fixed, 0.0, 1.0 / m)  # FixAtoms: never kicked, so never drifted
+        # dt="auto": steps from the modes of the checked kernels (avimd.auto_steps)
+        auto_steps.resolve(self.subsystems, self.names, particles, inv_m, x, self.box)
         # two kernel tables: force kernels (kicks) and forcing kernels (velocity updates)
         kernels, forcings = [], []
         slots, kinds, keys = {}, [], []

@@ -21,9 +21,10 @@ class Subsystem:
         What acts: its energy V_K and forces -dV_K/dx.
     dt : float or "auto"
         The subsystem's time step h_K [ASE time units; use ``ase.units.fs``]. Steps of different
-        subsystems need not be commensurate. ``"auto"``: chosen by the Simulation from the
-        subsystem's own fastest mode and moved off resonances with faster modes it touches
-        (:mod:`avimd.auto_steps`; the reason in ``step_note`` and the ``repr``).
+        subsystems need not be commensurate. ``"auto"``: chosen by the first Simulation built
+        with it, from the subsystem's own fastest mode, and moved off resonances with faster
+        modes it touches (:mod:`avimd.auto_steps`; the reason in ``step_note`` and the
+        ``repr``); a checkpoint restores the step it chose.
     steps_per_period : float, optional
         With ``dt="auto"``: h = T / steps_per_period for the fastest own mode T (default
         :data:`avimd.auto_steps.STEPS_PER_PERIOD`, 20), before the resonance rule.

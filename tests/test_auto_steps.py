@@ -179,3 +179,23 @@ def test_the_resonance_cut_keeps_a_run_that_the_resonant_step_blows_up():
     assert error < 0.5
     with pytest.raises(SimulationError, match="run blown up"):
         run(t_mode / 2)
+
+
+def test_a_checkpoint_restores_the_automatic_steps(tmp_path):
+    """Handing dt="auto" subsystems back to from_checkpoint (as `avimd run --restart` does)
+    keeps the steps the run chose at its start: the run continues bit for bit."""
+    atoms = water_box(8, seed=2)
+
+    def subs():
+        return water_subsystems(atoms, "auto", cutoff=3.0)
+    ref = Simulation(atoms, subs())
+    ref.run(30 * units.fs)
+    first = Simulation(atoms, subs())
+    first.run(12 * units.fs)
+    first.save_checkpoint(tmp_path / "auto.npz")
+    again = subs()
+    rest = Simulation.from_checkpoint(tmp_path / "auto.npz", subsystems=again)
+    assert [s.dt for s in again] == [s.dt for s in first.subsystems]
+    assert "restored from the checkpoint" in again[0].step_note
+    rest.run(18 * units.fs)
+    assert np.array_equal(rest.state.positions, ref.state.positions)

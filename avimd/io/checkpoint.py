@@ -13,7 +13,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
-from ase import Atoms
+from ase import Atoms, units
 
 from .. import schedule
 from ..errors import InputError
@@ -160,6 +160,10 @@ def load(cls, path, subsystems=None, atoms=None):
             raise InputError(f"checkpoint {str(path)!r} is from a different system: it has "
                              f"{len(names)} subsystems ({', '.join(names)}), "
                              f"{len(subsystems)} were given")
+        for s, dt in zip(subsystems, data["dt"]):
+            if s.auto and s.dt is None:  # dt="auto": the step the run chose, not a new one
+                s.dt = float(dt)
+                s.step_note = f"auto {float(dt) / units.fs:.4g} fs (restored from the checkpoint)"
     system = Atoms(numbers=data["numbers"], positions=data["x"], cell=data["cell"],
                    pbc=data["pbc"], masses=data["masses"])
     from ..holonomic import from_dict
