@@ -113,7 +113,7 @@ def _unsupported(sim):
 class _Events:
     """One subsystem's device arrays and the launches of its event."""
 
-    def __init__(self, engine, sim, k):
+    def __init__(self, engine, sim, k, iws):
         cuda = engine.cuda
         pk = sim._packed
         self.k = k
@@ -140,7 +140,7 @@ class _Events:
             from potentials import nonbonded as nb_parts
 
             part = pk.part[p0:p1]
-            iw = _split(sim)[0][k]  # the CPU's list at the same positions: the first width
+            iw = iws[k]  # the CPU's list at the same positions: the first width
             if self.name == "NonBonded":
                 head = params[0]
                 self.part_code = int(idx[0, 0])
@@ -337,12 +337,6 @@ class _Groups:
         lst.build(engine, self.xc, seq, ev.k)
 
 
-def _split(sim):
-    from .subsystems import split_work
-
-    return split_work(sim._work)
-
-
 class DeviceEngine:
     """A :class:`avimd.Simulation`'s state and events on a CUDA device (see the module notes).
 
@@ -374,7 +368,10 @@ class DeviceEngine:
         self.dummy_flag = cuda.to_device(np.zeros(2, np.int64))
         self.max_dx2 = float(sim._max_dx2)
         self.n = n
-        self.events = [_Events(self, sim, k) for k in range(len(sim.subsystems))]
+        from .subsystems import split_work
+
+        iws = split_work(sim._work)[0]  # the CPU's workspaces, once for all subsystems
+        self.events = [_Events(self, sim, k, iws) for k in range(len(sim.subsystems))]
         self.events_per_round = 16
 
     def shape(self, n):
