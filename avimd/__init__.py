@@ -42,14 +42,16 @@ from .errors import InputError, SimulationError  # noqa: E402
 _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integrator",
             "H5MDWriter": "io.h5md", "Damping": "thermostats", "Langevin": "thermostats",
             "PairwiseLangevin": "thermostats", "BondConstraints": "holonomic",
-            "RigidBodies": "holonomic"}
+            "RigidBodies": "holonomic", "EnergySteppingAVI": "energy_steps"}
 #: Public submodules, importable as attributes (``avimd.build.water_box``).
 _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnostics", "io",
                "simulation", "subsystems", "integrator", "schedule", "system", "cli", "errors",
-               "thermostats", "holonomic", "clusters", "constraints", "rigid", "forcefield")
+               "thermostats", "holonomic", "clusters", "constraints", "rigid", "forcefield",
+               "energy_steps")
 
 __all__ = ["Simulation", "Subsystem", "AVI", "H5MDWriter", "Damping", "Langevin",
-           "PairwiseLangevin", "BondConstraints", "RigidBodies", "InputError", "SimulationError", "__version__"]
+           "PairwiseLangevin", "BondConstraints", "RigidBodies", "EnergySteppingAVI",
+           "InputError", "SimulationError", "__version__"]
 
 
 def __getattr__(name):

@@ -168,3 +168,20 @@ def test_thin_shell_steps_per_element_and_what_the_avi_saves(tmp_path):
     assert float(avi[2]) < 2e-2 and float(one[2]) < float(avi[2])  # bounded; smaller steps
     assert (tmp_path / "s.png").read_bytes()[:4] == b"\x89PNG"
 
+
+
+def test_energy_steps_keeps_momenta_and_prints_what_the_energy_equation_cost(tmp_path):
+    out = run("energy_steps.py", "--periods", "4", "--cluster-ps", "1", "--samples", "40",
+              "--out", str(tmp_path / "e.png"))
+    tables = re.findall(r"^  (fixed-step AVI|energy steps|fixed-step AVI at h/\S+) +(\S+) +(\S+) "
+                        r"+(\d+) +\S+$", out, re.M)
+    assert len(tables) == 6  # three rows per system
+    for system in (tables[:3], tables[3:]):
+        fixed, adaptive, equal_cost = (int(row[3]) for row in system)
+        assert adaptive > 2 * fixed  # the solver's trials cost evaluations
+        assert abs(equal_cost - adaptive) < 0.01 * adaptive  # the equal-cost run is that
+    fallbacks = [int(f) for f in re.findall(r"fallbacks (\d+) of \d+ events", out)]
+    assert len(fallbacks) == 2
+    assert value(r"\|P - P0\| = (\S+),", out) < 1e-13  # the cluster's momenta stay exact
+    assert value(r"\|L - L0\| = (\S+) amu", out) < 1e-13
+    assert (tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"
