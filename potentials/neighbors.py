@@ -15,6 +15,11 @@ allocates with head-room, the kernel updates in place and reports overflow)::
     then             neighbor indices (capacity), local: the partners j of row r are
                      nb[off[r]:off[r+1]], each pair stored once
     then             one spill slot (the search writes every candidate, see _search)
+    then             row splits (n): row r's partners nb[off[r]:split[r]] are *near* (their
+                     raw separation is its own minimum image until the next build, so a
+                     rectangular walk takes it without rounding: about 15% of an LJ pair
+                     evaluation, benchmarks/README.md), nb[split[r]:off[r+1]] may cross a periodic
+                     boundary (:func:`_search`; in a triclinic box every partner is here)
 
 ``fwork[:3n]`` holds the positions at the last build. The list is rebuilt when any particle has
 moved by more than half the skin since then (so no pair can cross the cutoff unseen). Excluded
@@ -35,7 +40,13 @@ HEADER = 6
 
 def list_size(n, capacity, n_excluded=0):
     """Length of the iwork array holding a list of ``capacity`` pairs over ``n`` particles."""
-    return HEADER + 2 * (n + 1) + n + n_excluded + capacity + 1
+    return HEADER + 2 * (n + 1) + 2 * n + n_excluded + capacity + 1
+
+
+@njit(cache=True, inline="always")
+def split_start(iwork, nb0):
+    """Start of the row splits in ``iwork``, whose neighbours start at ``nb0``."""
+    return nb0 + iwork[1] + 1
 
 
 @njit(cache=True, inline="always")
@@ -297,8 +308,48 @@ def _search(c0, c1, nc, box, start, members, xs, strips, mi, rl2, iwork, any_exc
 
 
 @njit(cache=True, inline="always")
-def _finish(x, iwork, fwork, off0, count):
-    """Record a build of ``count`` pairs; False (overflow status set) if it did not fit."""
+def _split_rows(x, near_lim, iwork, off0, order0, nb0, r_start, r_stop):
+    """Order the partners of rows r_start..r_stop near first, then those that may cross a
+    periodic boundary (each part in search order), and record where the second part starts.
+
+    A partner is near when each component of its raw separation from the row's particle is
+    below ``near_lim`` (:func:`_near_limits`: half the box less the skin). Until the next
+    build every particle moves less than half the skin (the rebuild rule), so the raw
+    separation stays under half the box: it is its own minimum image, and a rectangular walk
+    takes it without rounding (about 15% of an LJ pair evaluation, benchmarks/README.md). A
+    pass of its own after the search, with a branch (rare and in runs, so predicted): folded
+    into the search (a second position array in cache beside the wrapped one) or written
+    branch-free it cost more (in.lj's build 60-64 ms against 53-56 with this pass, 47-49
+    without a split)."""
+    l0, l1, l2 = near_lim[0], near_lim[1], near_lim[2]
+    split0 = split_start(iwork, nb0)
+    longest = 0
+    for r in range(r_start, r_stop):
+        longest = max(longest, iwork[off0 + r + 1] - iwork[off0 + r])
+    far = np.empty(longest, np.int64)
+    for r in range(r_start, r_stop):
+        i = iwork[order0 + r]
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        k = iwork[off0 + r]
+        m = 0
+        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
+            j = iwork[nb0 + q]
+            if abs(xi - x[j, 0]) < l0 and abs(yi - x[j, 1]) < l1 and abs(zi - x[j, 2]) < l2:
+                iwork[nb0 + k] = j  # k <= q: in place
+                k += 1
+            else:  # rare, and in runs (the search's strips): predictable
+                far[m] = j
+                m += 1
+        iwork[split0 + r] = k
+        for t in range(m):
+            iwork[nb0 + k + t] = far[t]
+
+
+@njit(cache=True, inline="always")
+def _finish(x, iwork, fwork, off0, count, split):
+    """Record a build of ``count`` pairs; False (overflow status set) if it did not fit.
+    Without ``split`` (a constant: the triclinic search) every partner is marked as needing
+    the image."""
     n = x.shape[0]
     cap = iwork[1]
     iwork[off0 + n] = min(count, cap)
@@ -309,6 +360,10 @@ def _finish(x, iwork, fwork, off0, count):
         iwork[3] = 0
         iwork[0] = STATUS_OVERFLOW
         return False
+    if not split:
+        split0 = split_start(iwork, nb0)
+        for r in range(n):
+            iwork[split0 + r] = iwork[off0 + r]
     for i in range(n):
         for d in range(3):
             fwork[3 * i + d] = x[i, d]
@@ -332,7 +387,7 @@ _triclinic_widths = njit(cache=True)(triclinic_widths)
 
 
 @njit(cache=True)
-def _build_triclinic(x, box, r_list, iwork, fwork):
+def _build_triclinic(x, box, r_list, iwork, fwork, skin):
     """The list in a triclinic box: cells in fractional coordinates at least r_list wide
     across their faces (a periodic axis with fewer than 3 such cells has one), each row's
     particle paired with the later members (in cell order) of its own and its 26 neighbouring
@@ -398,23 +453,35 @@ def _build_triclinic(x, box, r_list, iwork, fwork):
                         keep = not _excluded(iwork, ex_off0, ex0, i, j)
                     iwork[nb0 + min(count, cap)] = j
                     count += 1 if keep else 0
-    return _finish(x, iwork, fwork, off0, count)
+    return _finish(x, iwork, fwork, off0, count, False)
 
 
 @njit(cache=True)
-def build_verlet_list(x, box, r_list, iwork, fwork):
+def build_verlet_list(x, box, r_list, iwork, fwork, skin):
     """Rebuild the half list of pairs closer than ``r_list`` (minimum image); False on overflow.
+    ``skin`` (at most r_list) bounds how far a pair's separation moves before the next build
+    (the rebuild rule: no particle moves half of it): it decides which partners are near.
 
     Particles are counting-sorted by cell; each cell is paired with itself (later members
     only) and with the forward half of its stencil, so every pair is examined once. A
     triclinic box has its own, simpler search (:func:`_build_triclinic`)."""
     if box.shape[0] == 6:
-        return _build_triclinic(x, box, r_list, iwork, fwork)
-    return _build_rectangular(x, box, r_list, iwork, fwork)
+        return _build_triclinic(x, box, r_list, iwork, fwork, skin)
+    return _build_rectangular(x, box, r_list, iwork, fwork, skin)
+
+
+@njit(cache=True, inline="always")
+def _near_limits(box, skin):
+    """Per axis, the largest separation component of a near partner: half the box less the
+    skin (periodic), unbounded (open)."""
+    lim = np.empty(3)
+    for d in range(3):
+        lim[d] = 0.5 * box[d] - skin if box[d] > 0.0 else np.inf
+    return lim
 
 
 @njit(cache=True)
-def _build_rectangular(x, box, r_list, iwork, fwork):
+def _build_rectangular(x, box, r_list, iwork, fwork, skin):
     """:func:`build_verlet_list` in a rectangular box."""
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
@@ -422,18 +489,21 @@ def _build_rectangular(x, box, r_list, iwork, fwork):
     ncells = nc[0] * nc[1] * nc[2]
     count = _search(0, ncells, nc, box, start, members, xs, strips, mi, r_list * r_list,
                     iwork, iwork[5] > 0, iwork, nb0, iwork[1], iwork[off0:off0 + n], order0)
-    return _finish(x, iwork, fwork, off0, count)
+    if count <= iwork[1]:
+        iwork[off0 + n] = count
+        _split_rows(x, _near_limits(box, skin), iwork, off0, order0, nb0, 0, n)
+    return _finish(x, iwork, fwork, off0, count, True)
 
 
 @njit(cache=True, parallel=True)
-def build_verlet_list_threads(x, box, r_list, iwork, fwork, n_threads):
+def build_verlet_list_threads(x, box, r_list, iwork, fwork, skin, n_threads):
     """:func:`build_verlet_list` with the pair search on ``n_threads`` threads.
 
     Each thread searches a block of cells (blocks of equal particle counts) into a private
     buffer; the buffers are then copied in block order, so the list is identical to the serial
     build's. A thread that overflows its buffer makes the whole build run serially."""
     if box.shape[0] == 6:
-        return _build_triclinic(x, box, r_list, iwork, fwork)
+        return _build_triclinic(x, box, r_list, iwork, fwork, skin)
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
     cap = iwork[1]
@@ -457,7 +527,7 @@ def build_verlet_list_threads(x, box, r_list, iwork, fwork, n_threads):
         counts[t] = _search(bounds[t], bounds[t + 1], nc, box, start, members, xs, strips, mi,
                             rl2, iwork, any_excluded, buffers[t], 0, cap_t, row_off, order0)
     if (counts > cap_t).any():
-        return build_verlet_list(x, box, r_list, iwork, fwork)
+        return build_verlet_list(x, box, r_list, iwork, fwork, skin)
     total = counts.sum()
     base = 0
     for t in range(n_threads):
@@ -466,7 +536,13 @@ def build_verlet_list_threads(x, box, r_list, iwork, fwork, n_threads):
         for q in range(min(counts[t], max(cap - base, 0))):
             iwork[nb0 + base + q] = buffers[t, q]
         base += counts[t]
-    return _finish(x, iwork, fwork, off0, total)
+    if total <= cap:
+        iwork[off0 + n] = total
+        near_lim = _near_limits(box, skin)
+        for t in numba.prange(n_threads):
+            _split_rows(x, near_lim, iwork, off0, order0, nb0, start[bounds[t]],
+                        start[bounds[t + 1]])
+    return _finish(x, iwork, fwork, off0, total, True)
 
 
 def exclusion_arrays(n, pairs):
@@ -499,7 +575,7 @@ def fresh(n, capacity, exclusions=None, builds=0):
 #: loaded) when the first kernel calling it is: a rectangular run never compiles the triclinic
 #: search, a serial run never the threaded one.
 BUILD_SIGNATURE = types.boolean(types.float64[:, ::1], types.float64[::1], types.float64,
-                                types.int64[::1], types.float64[::1])
+                                types.int64[::1], types.float64[::1], types.float64)
 BUILD_THREADS_SIGNATURE = types.boolean(*BUILD_SIGNATURE.args, types.int64)
 _exported = set()
 
@@ -537,9 +613,9 @@ def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
     out of the kernel, a runtime value keeps both."""
     if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
         if triclinic:
-            ok = _build_tri(x, box, float(cutoff + skin), iwork, fwork)
+            ok = _build_tri(x, box, float(cutoff + skin), iwork, fwork, float(skin))
         else:
-            ok = _build_rect(x, box, float(cutoff + skin), iwork, fwork)
+            ok = _build_rect(x, box, float(cutoff + skin), iwork, fwork, float(skin))
         if not ok:
             iwork[0] = STATUS_OVERFLOW
             return False
@@ -550,7 +626,8 @@ def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
 def ensure_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
     """:func:`ensure`, building the list on ``n_threads`` threads (the threaded kernels')."""
     if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
-        if not _build_threads(x, box, float(cutoff + skin), iwork, fwork, n_threads):
+        if not _build_threads(x, box, float(cutoff + skin), iwork, fwork, float(skin),
+                              n_threads):
             iwork[0] = STATUS_OVERFLOW
             return False
     return True
@@ -563,14 +640,15 @@ def allocate(x, box, r_list, exclusions=None, slack=1.25):
     fwork = np.zeros(3 * n)
     box = np.ascontiguousarray(box, dtype=np.float64)
     build = _build_triclinic if box.shape[0] == 6 else _build_rectangular  # not both compiled
-    build(np.ascontiguousarray(x, dtype=np.float64), box, float(r_list), probe, fwork)
+    build(np.ascontiguousarray(x, dtype=np.float64), box, float(r_list), probe, fwork,
+          float(r_list))
     return fresh(n, int(probe[4] * slack) + 16, exclusions), fwork
 
 
 def rows_of(iwork):
     """How many particles (list rows) the list workspace ``iwork`` is laid out for, from its
     length and header (:func:`list_size`)."""
-    return (len(iwork) - list_size(0, int(iwork[1]), int(iwork[5]))) // 3
+    return (len(iwork) - list_size(0, int(iwork[1]), int(iwork[5]))) // 4
 
 
 def exclusions_of(iwork, n):
@@ -601,7 +679,7 @@ def check_list(iwork, n, reference):
     count, a row order that is a permutation of 0..n-1 and neighbours in 0..n-1. Used on
     workspaces loaded from a checkpoint before the loop reads them unchecked."""
     iwork = np.asarray(iwork)
-    if iwork.ndim != 1 or len(iwork) < HEADER + 2 * (n + 1) + n + 1:
+    if iwork.ndim != 1 or len(iwork) < list_size(n, 0):
         return f"the list workspace has {len(iwork)} entries, too few for {n} particles"
     e = int(iwork[5])
     if e != int(reference[5]) or not np.array_equal(iwork[HEADER:HEADER + n + 1 + e],
@@ -622,6 +700,9 @@ def check_list(iwork, n, reference):
     nb = iwork[nb0:nb0 + count]
     if count and (nb.min() < 0 or nb.max() >= n):
         return "it lists a neighbour index out of range"
+    split = iwork[split_start(iwork, nb0):][:n]
+    if (split < off[:-1]).any() or (split > off[1:]).any():
+        return "its row splits lie outside their rows"
     return None
 
 

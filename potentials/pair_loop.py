@@ -1,7 +1,9 @@
 """The loops over a Verlet list's pairs, written once for every kernel that walks a list.
 
 A kernel supplies what one pair does, these functions the walk (rows in the list's cell order,
-minimum-image separations, forces summed per row and written to the row's atom once):
+minimum-image separations, forces summed per row and written to the row's atom once). In a
+rectangular box each row's near partners come first (:mod:`potentials.neighbors`: their raw
+separation is the minimum image until the next build) and are taken without rounding:
 
 * :func:`pair_rows` sums a conservative pair energy and adds its central forces. The kernel
   gives two functions, inlined into the loop:
@@ -27,6 +29,7 @@ argument), see :mod:`potentials.pair`'s threaded kernels.
 from numba import njit
 
 from .kernel import add_force, add_pair_virial, image, minimum_image, row_pair_force
+from .neighbors import split_start
 
 
 @njit(cache=True, inline="always")
@@ -52,6 +55,7 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
     ``with_virial`` (a constant at every call site: the force kernels pass False and
     ``forces`` for ``w``, and the branch is compiled away); a rectangular box."""
     bx, by, bz = box[0], box[1], box[2]
+    split0 = split_start(iwork, nb0)
     energy = 0.0
     for r in range(r_start, r_stop):
         i = iwork[order0 + r]
@@ -60,7 +64,19 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
         fxi = 0.0
         fyi = 0.0
         fzi = 0.0
-        for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
+        split = iwork[split0 + r]
+        # the near partners: the raw separation is the minimum image (neighbors._split_rows)
+        for q in range(iwork[off0 + r], split):
+            j = iwork[nb0 + q]
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            dz = zi - x[j, 2]
+            e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+            energy += e
+            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+            if with_virial:
+                add_pair_virial(w, fr, dx, dy, dz)
+        for q in range(split, iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
             dx = minimum_image(xi - x[j, 0], bx)
             dy = minimum_image(yi - x[j, 1], by)

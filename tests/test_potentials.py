@@ -220,7 +220,7 @@ def test_verlet_list_holds_exactly_the_pairs_within_range(periodic):
     x = random_positions(n=200, seed=5, box=np.array([15.0, 16.0, 17.0]), min_dist=1.0)
     r_list = 4.0
     iw, fw = neighbors.allocate(x, box, r_list)
-    assert neighbors.build_verlet_list(x, box, r_list, iw, fw)
+    assert neighbors.build_verlet_list(x, box, r_list, iw, fw, 0.3)
     n = len(x)
     pairs = neighbors.neighbor_pairs(iw, n)
     found = {(min(i, j), max(i, j)) for i, j in pairs.tolist()}
@@ -249,7 +249,7 @@ def test_cell_search_finds_the_brute_force_pairs_in_every_geometry(box, r_list):
     excl = [(i, i + 1) for i in range(0, n - 1, 3)]
     for exclusions in (None, neighbors.exclusion_arrays(n, excl)):
         iw, fw = neighbors.allocate(x, box, r_list, exclusions)
-        assert neighbors.build_verlet_list(x, box, r_list, iw, fw)
+        assert neighbors.build_verlet_list(x, box, r_list, iw, fw, 0.3)
         pairs = neighbors.neighbor_pairs(iw, n)
         found = {(min(i, j), max(i, j)) for i, j in pairs.tolist()}
         assert len(found) == len(pairs)  # each pair once
@@ -260,6 +260,61 @@ def test_cell_search_finds_the_brute_force_pairs_in_every_geometry(box, r_list):
         expected = {(i, j) for i in range(n) for j in range(i + 1, n)
                     if r[i, j] < r_list and (i, j) not in skip}
         assert found == expected and len(expected) > 100
+
+
+def _row_splits(iw, n):
+    """Per list pair (neighbor_pairs' order): True where it lies before its row's split."""
+    _, _, off0, order0, nb0 = neighbors.layout(iw, n)
+    off = iw[off0:off0 + n + 1]
+    split = iw[neighbors.split_start(iw, nb0):][:n]
+    return np.concatenate([np.arange(off[r], off[r + 1]) < split[r] for r in range(n)])
+
+
+@pytest.mark.parametrize("box, r_list", [
+    ([15.0, 16.0, 17.0], 2.9), ([15.0, 0.0, 17.0], 3.7), ([6.0, 16.0, 7.0], 3.1),
+    ([0.0, 0.0, 0.0], 5.0)])
+def test_list_rows_put_the_partners_whose_raw_separation_is_the_image_first(box, r_list):
+    # the walk takes a near partner's raw separation without the minimum image: near must
+    # mean every raw component is below half the box less the skin (so it stays the image
+    # until the next build), and every other partner must come after the row's split
+    box = np.array(box)
+    span = np.where(box > 0, box, 14.0)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(0, 1, (300, 3)) * span
+    x += span * rng.integers(-3, 4, (300, 3)) * (rng.uniform(size=(300, 1)) < 0.3)
+    n, skin = len(x), 0.4
+    iw, fw = neighbors.allocate(x, box, r_list)
+    assert neighbors.build_verlet_list(x, box, r_list, iw, fw, skin)
+    pairs = neighbors.neighbor_pairs(iw, n)
+    raw = np.abs(x[pairs[:, 0]] - x[pairs[:, 1]])
+    near = np.where(box > 0, raw < 0.5 * box - skin, True).all(axis=1)
+    assert np.array_equal(_row_splits(iw, n), near)
+    if box.any():
+        assert 0 < near.sum() < len(near)  # both kinds occur
+    # the rows' pairs are the serial search's, only ordered
+    assert neighbors.check_list(iw, n, neighbors.allocate(x, box, r_list)[0]) is None
+
+
+def test_pair_kernels_on_unwrapped_positions_equal_the_wrapped_run():
+    # particles many boxes from their wrapped images, moving across faces while the list
+    # lives: the near partners' raw separations must stay the image until each rebuild
+    box = 16.0
+    wrapped = _liquid(n=90, seed=4, side=box)
+    wrapped.set_velocities(wrapped.get_velocities() * 6.0)  # fast: many rebuilds
+    unwrapped = wrapped.copy()
+    k = np.random.default_rng(2).integers(-5, 6, (len(wrapped), 3))
+    unwrapped.positions += box * k
+    runs = []
+    for atoms in (wrapped, unwrapped):
+        sim = Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, 5.4, skin=0.6),
+                                           2 * units.fs, name="lj")])
+        sim.run(400 * units.fs)
+        runs.append(sim)
+    builds = runs[0].neighbor_list_builds()["lj"]
+    assert builds > 10 and runs[1].neighbor_list_builds()["lj"] == builds
+    d = runs[1].get_positions() - runs[0].get_positions() - box * k
+    assert np.abs(d).max() < 1e-9
+    assert np.isclose(runs[1].potential_energy(), runs[0].potential_energy(), rtol=1e-10)
 
 
 def test_neighbor_list_rebuilds_on_displacement_and_grows_on_overflow():
@@ -398,12 +453,12 @@ def test_threaded_list_build_equals_the_serial_build(periodic):
     for n_threads in (2, 3, 7):
         serial = neighbors.allocate(x, box, 3.0, excl)
         threaded = (serial[0].copy(), serial[1].copy())
-        assert neighbors.build_verlet_list(x, box, 3.0, *serial)
-        assert neighbors.build_verlet_list_threads(x, box, 3.0, *threaded, n_threads)
+        assert neighbors.build_verlet_list(x, box, 3.0, *serial, 0.3)
+        assert neighbors.build_verlet_list_threads(x, box, 3.0, *threaded, 0.3, n_threads)
         assert np.array_equal(serial[0], threaded[0]) and np.array_equal(serial[1], threaded[1])
     # too small a list: both report the overflow and the number of pairs needed
     small = neighbors.fresh(400, 10, excl)
-    assert not neighbors.build_verlet_list_threads(x, box, 3.0, small, np.zeros(1200), 2)
+    assert not neighbors.build_verlet_list_threads(x, box, 3.0, small, np.zeros(1200), 0.3, 2)
     assert small[0] == neighbors.STATUS_OVERFLOW and small[4] == serial[0][4]
 
 

@@ -81,7 +81,7 @@ def test_triclinic_neighbor_list_holds_exactly_the_pairs_within_range(box):
     x = rng.uniform(-0.2, 1.2, (150, 3)) @ cell  # some outside the cell
     r_list = 3.0
     iwork, fwork = neighbors.allocate(x, box, r_list)
-    assert neighbors.build_verlet_list(x, box, r_list, iwork, fwork)
+    assert neighbors.build_verlet_list(x, box, r_list, iwork, fwork, 0.3)
     pairs = {tuple(sorted(p)) for p in neighbors.neighbor_pairs(iwork, len(x)).tolist()}
     shifts = np.array([(a, b, c) for a in range(-2, 3) for b in range(-2, 3)
                        for c in range(-2, 3)]) @ cell
