@@ -3,7 +3,9 @@
 ``compare(config, plans)`` runs one simulation per plan from the same initial state and returns
 a row per plan: force evaluations per subsystem, wall time (of the integration; the energy
 samples' time apart), energy fluctuation (standard deviation of the total energy at the sample
-times) and drift per ns (least-squares slope), and the linear and angular momentum errors.
+times) and drift per ns (least-squares slope), each with its standard error from the samples'
+autocorrelation (:func:`avimd.diagnostics.energy_statistics`), and the linear and angular
+momentum errors.
 ``avimd compare CONFIG`` prints the table and draws cost against accuracy; ``--scan`` sweeps
 one subsystem's step and plots the energy drift against it, marking the fast mode's half and
 third periods (the linear and nonlinear resonance limits of impulse MTS: Fong, Darve and Lew
@@ -34,7 +36,7 @@ import numpy as np
 
 from .build import split_parts
 from .config import Config, ConfigError
-from .diagnostics import mark_periodic
+from .diagnostics import energy_statistics, mark_periodic
 from .subsystems import Subsystem, default_name
 from .units import FS, NS, TIME_TOLERANCE
 
@@ -180,6 +182,7 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
         report += wallclock.perf_counter() - middle
         wall += middle - start
     n_mol = max(1, len(atoms))
+    stats = energy_statistics(t / NS, e)
     return {"temperature_K": float(sim.temperature(ke[1:].mean())),
             "potential_energy_mean": float(pe[1:].mean()),
             "potential_energy_std": float(pe[1:].std()),
@@ -187,8 +190,10 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
             "step_notes": {n: s.step_note for n, s in zip(names, subs) if s.auto},
             "force_evaluations": sim.force_evaluations, "wall_s": wall, "report_s": report,
             "sample_fs": float(sample_fs), "sync_samples": sync, "n_samples": int(n_samples + 1),
-            "energy_std": float(e.std()), "energy_std_per_atom": float(e.std() / n_mol),
-            "drift_per_ns": float(np.polyfit(t / NS, e, 1)[0]),
+            "energy_std": stats["std"], "energy_std_per_atom": stats["std"] / n_mol,
+            "energy_std_error": stats["std_error"], "drift_per_ns": stats["drift"],
+            "drift_error_per_ns": stats["drift_error"],
+            "energy_autocorrelation_samples": stats["tau"],
             "momentum_error": float(np.linalg.norm(sim.linear_momentum() - p0)),
             "angular_momentum_error": float(np.linalg.norm(sim.angular_momentum() - l0)),
             "not_conserved": mark_periodic(sim.not_conserved,
@@ -346,13 +351,15 @@ def format_rows(rows):
     names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
     head = (f"{'P':1} {'plan':<28} {'kind':>6} {'evaluations (' + '/'.join(names) + ')':>34} "
             f"{'wall s':>8} {'spread s':>11} {'x VV':>6} {'x nest':>6} {'report s':>8} "
-            f"{'sample fs':>9} {'n':>5} {'std E [eV]':>11} {'per atom':>9} "
-            f"{'drift eV/ns':>12} {'|dP|':>8} {'|dL|':>8}")
+            f"{'sample fs':>9} {'n':>5} {'std E [eV]':>11} {'+-':>8} {'per atom':>9} "
+            f"{'drift eV/ns':>12} {'+-':>8} {'|dP|':>8} {'|dL|':>8}")
     lines = [head]
     notes = {"P": "Pareto-optimal: no other plan is both cheaper and steadier (sync samples)",
              "x VV": "wall time relative to the velocity Verlet plan (one step for all)",
              "x nest": "wall time relative to the cheapest nested (r-RESPA) or VV plan that is "
-                       "at least as steady"}
+                       "at least as steady",
+             "+-": "standard errors of std E and of the drift, from the samples' "
+                   "autocorrelation (avimd.diagnostics.energy_statistics)"}
     for r, info in zip(rows, analyse(rows)):
         ev = "/".join(str(r["force_evaluations"].get(n, "-")) for n in names)
         broken = r.get("not_conserved", {})
@@ -375,10 +382,11 @@ def format_rows(rows):
         lines.append(f"{mark:1} {r['plan']:<28} {info['kind']:>6} {ev:>34} {r['wall_s']:8.2f} "
                      f"{spread_s:>11} {rel[0]} {rel[1]} {r['report_s']:8.2f} {sample:>9} "
                      f"{r.get('n_samples', 0):5d} {r['energy_std']:11.3e} "
+                     f"{r.get('energy_std_error', np.nan):8.1e} "
                      f"{r['energy_std_per_atom']:9.2e} {r['drift_per_ns']:12.3e} "
-                     f"{errors[0]} {errors[1]}")
+                     f"{r.get('drift_error_per_ns', np.nan):8.1e} {errors[0]} {errors[1]}")
     for label, reason in notes.items():
-        if label in ("*", "P", "x VV", "x nest"):
+        if label in ("*", "P", "x VV", "x nest", "+-"):
             lines.append(f"{label}: {reason}")
         else:
             lines.append(f"n/c: {label.replace('_', ' ')} {reason}")

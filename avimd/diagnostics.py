@@ -54,6 +54,62 @@ def deviation(t, values, scale=None):
             "scale": float(scale), "drift_rate": drift}
 
 
+def autocorrelation_time(x, c=5.0):
+    """Integrated autocorrelation time of the series ``x`` [in samples]: tau = 1 + 2 sum_k rho_k,
+    summed up to the first window M >= c tau(M) (Sokal's automatic window; 1 for white noise).
+    Also returns tau2 = 1 + 2 sum_k rho_k^2 over the same window, which sets the variance of a
+    Gaussian series' sample variance. ``(1.0, 1.0)`` for fewer than 4 samples or a constant."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    x = x - x.mean()
+    var = float(x @ x) / n if n else 0.0
+    if n < 4 or var == 0.0:
+        return 1.0, 1.0
+    f = np.fft.rfft(x, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:n] / (var * n)  # rho_k, biased (1/n) estimate
+    tau, tau2 = 1.0, 1.0
+    for m in range(1, n):
+        tau = 1.0 + 2.0 * acf[1:m + 1].sum()
+        tau2 = 1.0 + 2.0 * (acf[1:m + 1] ** 2).sum()
+        if m >= c * tau:
+            break
+    return max(tau, 1.0), max(tau2, 1.0)
+
+
+def energy_statistics(t, e):
+    """The fluctuation and drift of a sampled energy with their standard errors.
+
+    ``t`` [any unit], ``e`` [eV]. Returns ``std`` (of e about its mean), ``drift`` (the
+    least-squares slope, eV per unit of t), ``std_error`` and ``drift_error``, and ``tau``
+    (the residuals' integrated autocorrelation time, in samples). Samples are correlated, so the
+    errors are the independent-sample formulas inflated by the autocorrelation of the residuals
+    about the fitted line (:func:`autocorrelation_time`): drift_error = sqrt(tau) s_r /
+    sqrt(sum (t - mean t)^2) (the OLS slope error); std^2 = V_T + s2 + 2 C (the fitted trend's
+    variance, the residuals', their covariance), so std_error = sqrt(2 s2^2 tau2 / n +
+    4 V_T s2 tau / n) / (2 std) (a Gaussian series' sample variance and the covariance's). Both are estimates from one series, biased low by the window for
+    strongly correlated series (AR(1) with rho = 0.9 over 1000 samples: tau 14.6 for 19,
+    errors about 15% low; tests/test_diagnostics.py): a run that holds few autocorrelation
+    times has an uncertain uncertainty."""
+    t = np.asarray(t, dtype=float)
+    e = np.asarray(e, dtype=float)
+    n = len(e)
+    std = float(e.std())
+    if n < 3:
+        return {"std": std, "drift": 0.0, "std_error": np.inf, "drift_error": np.inf,
+                "tau": 1.0}
+    slope, intercept = np.polyfit(t, e, 1)
+    residual = e - (slope * t + intercept)
+    tau, tau2 = autocorrelation_time(residual)
+    s_r = np.sqrt((residual @ residual) / (n - 2))
+    spread = np.sqrt(((t - t.mean()) ** 2).sum())
+    s2 = float(residual @ residual) / n
+    v_trend = float(slope * slope * t.var())
+    var_of_var = 2.0 * s2 * s2 * tau2 / n + 4.0 * v_trend * s2 * tau / n
+    return {"std": std, "drift": float(slope),
+            "std_error": float(np.sqrt(var_of_var) / (2.0 * std)) if std > 0 else 0.0,
+            "drift_error": float(np.sqrt(tau) * s_r / spread), "tau": float(tau)}
+
+
 def conservation_table(t, series, periodic=False, broken=None):
     """Rows ``(name, stats, note)`` for the standard conserved quantities in ``series``
     (a dict with any of 'linear_momentum', 'angular_momentum', 'total_energy').

@@ -1,5 +1,6 @@
 """The MTS comparison suite: plans, table, plots, and Dask-distributed scans."""
 
+import numpy as np
 import pytest
 
 from avimd.cli import main
@@ -189,8 +190,15 @@ def test_samples_off_the_sync_points_are_flagged_and_a_plan_can_set_its_own_inte
     assert off["force_evaluations"] == own["force_evaluations"] == {
         "bonds": 85, "angles": 85, "nonbonded": 13}
     table = format_rows([off, own]).splitlines()
-    assert table[1].split()[-7] == "3*" and table[2].split()[-7] == "3.5"
+    assert table[1].split()[-9] == "3*" and table[2].split()[-9] == "3.5"
     assert table[-1].startswith("*: samples between sync points")
+    # each fluctuation and drift with its standard error, printed beside it
+    for row, line in ((off, table[1]), (own, table[2])):
+        assert 0 < row["energy_std_error"] < row["energy_std"]
+        assert 0 < row["drift_error_per_ns"] < np.inf
+        assert line.split()[-6] == f"{row['energy_std_error']:.1e}"
+        assert line.split()[-3] == f"{row['drift_error_per_ns']:.1e}"
+    assert any(line.startswith("+-: standard errors") for line in table)
     with pytest.raises(ConfigError, match="plan 'bad': sample_fs = -1.0 must be a positive"):
         compare(Config.from_string(CONFIG), [{"name": "bad", "sample_fs": -1.0, "dt_fs": steps}],
                 duration_ps=0.003)
