@@ -67,13 +67,12 @@ def autocorrelation_time(x, c=5.0):
         return 1.0, 1.0
     f = np.fft.rfft(x, 2 * n)
     acf = np.fft.irfft(f * np.conj(f))[:n] / (var * n)  # rho_k, biased (1/n) estimate
-    tau, tau2 = 1.0, 1.0
-    for m in range(1, n):
-        tau = 1.0 + 2.0 * acf[1:m + 1].sum()
-        tau2 = 1.0 + 2.0 * (acf[1:m + 1] ** 2).sum()
-        if m >= c * tau:
-            break
-    return max(tau, 1.0), max(tau2, 1.0)
+    taus = 1.0 + 2.0 * np.cumsum(acf[1:])  # tau(M) for the windows M = 1 .. n - 1
+    windows = np.arange(1, n)
+    m = int(np.argmax(windows >= c * taus)) if (windows >= c * taus).any() else n - 2
+    tau = taus[m]
+    tau2 = 1.0 + 2.0 * (acf[1:m + 2] ** 2).sum()
+    return max(float(tau), 1.0), max(float(tau2), 1.0)
 
 
 def energy_statistics(t, e):

@@ -459,8 +459,8 @@ def _build_triclinic(x, box, r_list, iwork, fwork, skin):
 @njit(cache=True)
 def build_verlet_list(x, box, r_list, iwork, fwork, skin):
     """Rebuild the half list of pairs closer than ``r_list`` (minimum image); False on overflow.
-    ``skin`` (at most r_list) bounds how far a pair's separation moves before the next build
-    (the rebuild rule: no particle moves half of it): it decides which partners are near.
+    ``skin`` bounds how far a pair's separation moves before the next build (the rebuild
+    rule: no particle moves half of it): it decides which partners are near.
 
     Particles are counting-sorted by cell; each cell is paired with itself (later members
     only) and with the forward half of its stencil, so every pair is examined once. A
