@@ -116,6 +116,18 @@ def _trial(kernels, pk, wk, k, p0, n, inv_m, v, xl, fl, h_prev, h, xt, ft, vt):
     return dke, e_next, slope, over
 
 
+@njit(cache=True, inline="always")
+def _residual(kernels, pk, wk, k, p0, n, inv_m, v, xl, fl, h_prev, h, xt, ft, vt, const,
+              stats):
+    """g(h) = E_d after K's event with step h - E_0 (``const`` holds the rest of the balance),
+    counting the trial's evaluation: (g, the kinetic energy change, V_K at the predicted next
+    positions, dg/dh, overflowed)."""
+    dke, e_next, slope, over = _trial(kernels, pk, wk, k, p0, n, inv_m, v, xl, fl, h_prev, h,
+                                      xt, ft, vt)
+    stats[k, 1] += 1
+    return dke + 0.5 * e_next + const, dke, e_next, slope, over
+
+
 @njit(cache=True)
 def run_energy_events(kernels, pk, wk, x, v, t_last, inv_m, t_next, h_prev, e_last, e_pred,
                       energy, stats, h_range, xl, fl, xt, ft, vt, lo, hi, tol, t_stop,
@@ -159,12 +171,10 @@ def run_energy_events(kernels, pk, wk, x, v, t_last, inv_m, t_next, h_prev, e_la
         g = 0.0
         e_next = 0.0
         for it in range(MAX_ITERATIONS):
-            dke, e_next, slope, over = _trial(kernels, pk, wk, k, p0, n, inv_m, v, xl, fl,
-                                              h_prev[k], h, xt, ft, vt)
-            stats[k, 1] += 1
+            g, dke, e_next, slope, over = _residual(kernels, pk, wk, k, p0, n, inv_m, v, xl,
+                                                    fl, h_prev[k], h, xt, ft, vt, const, stats)
             if over:
                 return OVERFLOW, k, -1, done
-            g = dke + 0.5 * e_next + const
             if abs(g) <= tol and math.isfinite(e_next):
                 found = True
                 break
@@ -183,12 +193,11 @@ def run_energy_events(kernels, pk, wk, x, v, t_last, inv_m, t_next, h_prev, e_la
             g_prev = 0.0
             for s in range(SCAN_POINTS if h_hi > h_lo else 1):
                 hs = h_lo * ratio ** s if s < SCAN_POINTS - 1 else h_hi
-                dke, e_next, slope, over = _trial(kernels, pk, wk, k, p0, n, inv_m, v, xl,
-                                                  fl, h_prev[k], hs, xt, ft, vt)
-                stats[k, 1] += 1
+                gs, dke, e_next, slope, over = _residual(kernels, pk, wk, k, p0, n, inv_m, v,
+                                                         xl, fl, h_prev[k], hs, xt, ft, vt,
+                                                         const, stats)
                 if over:
                     return OVERFLOW, k, -1, done
-                gs = dke + 0.5 * e_next + const
                 if s > 0 and math.isfinite(gs) and math.isfinite(g_prev) and \
                         (gs > 0.0) != (g_prev > 0.0):
                     dist = abs(math.log(math.sqrt(h_a * hs) / h_prev[k]))
@@ -199,12 +208,11 @@ def run_energy_events(kernels, pk, wk, x, v, t_last, inv_m, t_next, h_prev, e_la
                 a_, b_ = best_a, best_b
                 for it in range(MAX_ITERATIONS):
                     h = 0.5 * (a_ + b_)
-                    dke, e_next, slope, over = _trial(kernels, pk, wk, k, p0, n, inv_m, v,
-                                                      xl, fl, h_prev[k], h, xt, ft, vt)
-                    stats[k, 1] += 1
+                    g, dke, e_next, slope, over = _residual(kernels, pk, wk, k, p0, n, inv_m,
+                                                            v, xl, fl, h_prev[k], h, xt, ft,
+                                                            vt, const, stats)
                     if over:
                         return OVERFLOW, k, -1, done
-                    g = dke + 0.5 * e_next + const
                     if abs(g) <= tol:
                         found = True
                         break
@@ -216,12 +224,10 @@ def run_energy_events(kernels, pk, wk, x, v, t_last, inv_m, t_next, h_prev, e_la
                         break
         if not found:  # no root in the band: the nominal step; its residual is the defect
             h = h0
-            dke, e_next, slope, over = _trial(kernels, pk, wk, k, p0, n, inv_m, v, xl, fl,
-                                              h_prev[k], h, xt, ft, vt)
-            stats[k, 1] += 1
+            g, dke, e_next, slope, over = _residual(kernels, pk, wk, k, p0, n, inv_m, v, xl,
+                                                    fl, h_prev[k], h, xt, ft, vt, const, stats)
             if over:
                 return OVERFLOW, k, -1, done
-            g = dke + 0.5 * e_next + const
             stats[k, 2] += 1
             energy[2] += abs(g)
         if not math.isfinite(e_next):
