@@ -85,38 +85,56 @@ def _lj_coulomb(r2, qq, eps, sig, method, alpha, k_rf, c_rf, r_s, r_c):
     return energy, fr
 
 
-#: The erfc table of the Ewald real-space part: erfcx(x) = exp(x^2) erfc(x) and exp(-x^2), both
-#: entire and smooth, as ERFC_PIECES polynomials of degree ERFC_DEGREE on equal pieces of
-#: [0, x_max] (x = alpha r up to the list's reach), each fitted at Chebyshev nodes; erfc(x) =
-#: exp(-x^2) erfcx(x). Relative error 2.2e-15 against math.erfc (measured on 2e5 random x):
-#: one branch-free lookup instead of libm's piecewise erfc, whose branches on x a liquid's
-#: random distances mispredict, and of exp (benchmarks/README.md, "Force field").
+#: The table of the Ewald real-space part, in y = (alpha r)^2 so that its lookup waits for
+#: neither a square root nor a division: erfc(alpha r) / r = 1/r - alpha E(y) with
+#: E(y) = erf(sqrt y) / sqrt y, entire in y, and -d/dr / r of it = 1/r^3 + 2 alpha^3 E'(y).
+#: E and E' are ERFC_PIECES polynomials of degree ERFC_DEGREE on equal pieces of [0, y_max]
+#: (y_max = (alpha times the list's reach)^2), each fitted at Chebyshev nodes; relative error
+#: 1.3e-15 (2e4 random y). One branch-free lookup instead of libm's piecewise erfc (whose
+#: branches on x a liquid's random distances mispredict) and exp; in y rather than in alpha r,
+#: the lookup runs beside the square root and division instead of after them (villin's direct
+#: part 25% faster, benchmarks/README.md "Force field").
 ERFC_PIECES = 64
 ERFC_DEGREE = 7
 
 
-def erfc_table(x_max):
-    """(2 ERFC_PIECES, ERFC_DEGREE + 1) power-basis coefficients in t = x / h - (k + 1/2) on
-    the pieces [k h, (k + 1) h] of [0, x_max]: erfcx in rows 0..P-1, exp(-x^2) in rows P..2P-1
-    (so that erfc(x) = exp(-x^2) erfcx(x) needs no call to exp either)."""
-    from scipy.special import erfcx
+def erf_over_root(y):
+    """(E(y), E'(y)) for E(y) = erf(sqrt y) / sqrt y, y >= 0 (an array): the Taylor series
+    below y = 2 (where E' in closed form cancels), the closed form above."""
+    from scipy.special import erf
 
-    h = x_max / ERFC_PIECES
+    y = np.asarray(y, dtype=float)
+    small = np.minimum(y, 2.0)
+    series, d_series = np.zeros_like(y), np.zeros_like(y)
+    for m in range(40, 0, -1):  # Horner in y; terms 2^m / m! past m = 40: below 1e-30
+        a = (-1.0) ** m / (math.factorial(m) * (2 * m + 1))
+        series = (series + a) * small
+        d_series = d_series * small + m * a
+    series += 1.0
+    large = np.maximum(y, 2.0)
+    root = np.sqrt(large)
+    e_large = erf(root) / root
+    de_large = (_TWO_OVER_SQRT_PI * np.exp(-large) - e_large) / (2.0 * large)
+    return (np.where(y < 2.0, _TWO_OVER_SQRT_PI * series, e_large),
+            np.where(y < 2.0, _TWO_OVER_SQRT_PI * d_series, de_large))
+
+
+def erfc_table(y_max):
+    """(2 ERFC_PIECES, ERFC_DEGREE + 1) power-basis coefficients in t = y / h - (k + 1/2) on
+    the pieces [k h, (k + 1) h] of [0, y_max]: E(y) in rows 0..P-1, E'(y) in rows P..2P-1
+    (:func:`erf_over_root`)."""
+    h = y_max / ERFC_PIECES
     nodes = np.cos(np.pi * (np.arange(4 * ERFC_DEGREE) + 0.5) / (4 * ERFC_DEGREE)) / 2
     vander = np.vander(nodes, ERFC_DEGREE + 1, increasing=True)
-    table = np.zeros((2 * ERFC_PIECES, ERFC_DEGREE + 1))
-    for k in range(ERFC_PIECES):
-        x = (k + 0.5 + nodes) * h
-        table[k] = np.linalg.lstsq(vander, erfcx(x), rcond=None)[0]
-        table[ERFC_PIECES + k] = np.linalg.lstsq(vander, np.exp(-x * x), rcond=None)[0]
-    return table
+    e, de = erf_over_root((np.arange(ERFC_PIECES)[:, None] + 0.5 + nodes) * h)
+    return np.linalg.lstsq(vander, np.concatenate([e, de]).T, rcond=None)[0].T
 
 
 @njit(cache=True, inline="always")
-def _erfcx_gauss(x, params, row0, inv_h):
-    """(erfcx(x), exp(-x^2)) from the table in params rows row0.. (:func:`erfc_table`); x
-    beyond the table is clamped to its last piece (those pairs lie past the cutoff: masked)."""
-    u = x * inv_h
+def _erf_over_root(u, params, row0):
+    """(E(y), E'(y)) from the table in params rows row0.. (:func:`erfc_table`) at u = y / h;
+    y beyond the table is clamped to its last piece (those pairs lie past the cutoff:
+    masked)."""
     k = min(int(u), ERFC_PIECES - 1)
     t = u - (k + 0.5)
     c = params[row0 + k]
@@ -138,6 +156,7 @@ def _ewald_pair(ctx, params, j, r2):
     eps = ei * params[1 + j, 1]
     sig = si + params[1 + j, 2]
     inv_r2 = 1.0 / r2
+    r = math.sqrt(r2)  # beside the division, not after it
     e_lj = 0.0
     f_lj = 0.0
     if ei != 0.0:  # the same for the whole row (its atom): water's H rows skip LJ
@@ -146,18 +165,16 @@ def _ewald_pair(ctx, params, j, r2):
         e_lj = 4.0 * eps * (sr6 * sr6 - sr6)
         f_lj = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) * inv_r2
     if r_s > 0.0 and r2 > r_s * r_s:
-        r = math.sqrt(r2)
         x = (r - r_s) / (r_c - r_s)
         x2 = x * x
         s = 1.0 + x2 * x * (-10.0 + x * (15.0 - 6.0 * x))
         ds = x2 * (-30.0 + x * (60.0 - 30.0 * x)) / (r_c - r_s)
         f_lj = f_lj * s - e_lj * ds / r
         e_lj *= s
-    inv_r = math.sqrt(inv_r2)
-    erfcx_r, gauss = _erfcx_gauss(alpha * r2 * inv_r, params, row0, inv_h)
-    erfc_r = gauss * erfcx_r
-    e = e_lj + qq * erfc_r * inv_r
-    fr = f_lj + qq * (erfc_r * inv_r + _TWO_OVER_SQRT_PI * alpha * gauss) * inv_r2
+    inv_r = r * inv_r2
+    e_y, de_y = _erf_over_root(r2 * inv_h, params, row0)
+    e = e_lj + qq * (inv_r - alpha * e_y)
+    fr = f_lj + qq * (inv_r * inv_r2 + 2.0 * alpha * alpha * alpha * de_y)
     e, fr = _switched(part, r2, e, fr, r_in, r_out, 0.0, 0.0)
     inside = r2 < rc2
     return (e if inside else 0.0), (fr if inside else 0.0)
@@ -247,7 +264,7 @@ def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
         for a in range(3):
             w[a, a] += e_const
     if method == METHOD_EWALD:  # the erfc table follows the particle rows
-        consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (alpha * (rc + skin)), r_s, rc,
+        consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (rc + skin) ** 2, r_s, rc,
                   part, r_in, r_out)
         return e_const + walk(_ewald_row, _ewald_pair, consts, x, box, params,
                                           iwork, off0, order0, nb0, 0, n, forces, w,
@@ -454,8 +471,8 @@ class LJCoulomb(PairPotential):
         params[1:, 0] = self.charges[particles]
         params[1:, 1] = np.sqrt(self.epsilon[particles])
         params[1:, 2] = 0.5 * self.sigma[particles]
-        if self.method == "ewald":  # erfc(x) on [0, alpha (cutoff + skin)]: the list's reach
-            table = erfc_table(self.alpha * (self.cutoff + self.skin))
+        if self.method == "ewald":  # E(y) on [0, (alpha (cutoff + skin))^2]: the list's reach
+            table = erfc_table((self.alpha * (self.cutoff + self.skin)) ** 2)
             params = np.concatenate([params, np.pad(table, ((0, 0), (0, 2)))])
         idx = np.array([[METHODS[self.method], PARTS[self.part]]], np.int64)
         if self.method == "nocutoff":

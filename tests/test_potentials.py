@@ -155,6 +155,47 @@ def test_openmm_forms_match_numpy_references(periodic):
     assert np.isclose(evaluate(cmap, x, box)[0], e_map, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("alpha", [0.2, 0.292, 0.35])
+def test_ewald_direct_pair_equals_erfc_over_its_whole_reach(alpha):
+    """The Ewald direct part's table (in y = (alpha r)^2) against math.erfc and exp for one
+    pair at 4,000 distances from 0.5 Å to past the list's reach: energy and force to 1e-13 of
+    the pair's plain Coulomb scale (q q / r, q q / r^2), zero past the cutoff."""
+    import math
+
+    from potentials.lj_coulomb import erf_over_root
+
+    y = np.linspace(0.0, 9.0, 1001)
+    e, de = erf_over_root(y)
+    root = np.sqrt(y[1:])
+    assert np.allclose(e[1:], [math.erf(v) / v for v in root], rtol=2e-16 * 4, atol=0)
+    assert np.isclose(e[0], 2 / math.sqrt(math.pi), rtol=1e-15)
+    step = 1e-5  # central differences of the closed form, away from y = 0
+    for yv, dv in zip(y[10::100], de[10::100]):
+        up, down = math.sqrt(yv + step), math.sqrt(yv - step)
+        fd = (math.erf(up) / up - math.erf(down) / down) / (2 * step)
+        assert abs(dv - fd) < 1e-9 * abs(fd)
+    cutoff, skin, q = 9.0, 1.0, (0.8, -0.6)
+    pot = LJCoulomb(list(q), [0.0, 0.0], [0.0, 0.0], method="ewald", cutoff=cutoff,
+                    alpha=alpha, skin=skin)
+    box = np.full(3, 40.0)
+    qq = COULOMB * q[0] * q[1]
+    x = np.array([[10.0, 10.0, 10.0], [10.0, 10.0, 10.0]])
+    particles = pot.default_particles(2)
+    idx, params, iwork, fwork = pot.kernel_arrays(particles, x, box)
+    for r in np.linspace(0.5, cutoff + 0.99 * skin, 4000):
+        x[1] = 10.0 + r * 0.6, 10.0 - r * 0.8, 10.0
+        f = np.zeros_like(x)  # the kernel rebuilds its list when the pair has moved
+        e_pair = pot.kernel(x, box, idx, params, iwork, fwork, f)
+        if r >= cutoff:
+            assert e_pair == 0.0 and not f.any(), r
+            continue
+        e_ref = qq * math.erfc(alpha * r) / r
+        fr_ref = qq * (math.erfc(alpha * r) / r + 2 * alpha / math.sqrt(math.pi) *
+                       math.exp(-(alpha * r) ** 2)) / r ** 2
+        assert abs(e_pair - e_ref) < 1e-13 * abs(qq) / r, r
+        assert np.abs(f[0] - fr_ref * (x[0] - x[1])).max() < 1e-13 * abs(qq) / r ** 2, r
+
+
 @pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
 def test_energies_match_numpy_references(periodic):
     box = BOX if periodic else np.zeros(3)
