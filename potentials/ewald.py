@@ -32,7 +32,7 @@ from numba import njit
 from .base import (Potential, check_charge_count, index_array, number, per_atom_values,
                    to_local)
 from .errors import InputError
-from .kernel import box_matrix, image
+from .kernel import add_pair_force, add_pair_virial, box_matrix, image
 
 _SQRT_PI = math.sqrt(math.pi)
 
@@ -46,23 +46,46 @@ def reciprocal(box):
 
 
 @njit(cache=True)
-def _splines(frac, order, theta, dtheta):
+def _splines(frac, order, theta, dtheta, i, d):
     """Cardinal B-spline weights M_order(frac + order - 1 - a) (a = 0..order-1, the grid
     points floor(u) + a) and their derivatives, by the recursion M_n(u) = (u M_{n-1}(u) +
-    (n - u) M_{n-1}(u - 1)) / (n - 1)."""
-    theta[:] = 0.0
-    theta[0] = 1.0 - frac
-    theta[1] = frac
+    (n - u) M_{n-1}(u - 1)) / (n - 1), into theta[i, d] and dtheta[i, d] (indexed, not
+    viewed: a view per atom and axis costs reference counts)."""
+    for a in range(order):
+        theta[i, d, a] = 0.0
+    theta[i, d, 0] = 1.0 - frac
+    theta[i, d, 1] = frac
     for k in range(3, order + 1):
         if k == order:  # the derivative from order - 1
-            dtheta[0] = -theta[0]
+            dtheta[i, d, 0] = -theta[i, d, 0]
             for a in range(1, order):
-                dtheta[a] = theta[a - 1] - theta[a]
+                dtheta[i, d, a] = theta[i, d, a - 1] - theta[i, d, a]
         div = 1.0 / (k - 1.0)
-        theta[k - 1] = div * frac * theta[k - 2]
+        theta[i, d, k - 1] = div * frac * theta[i, d, k - 2]
         for a in range(k - 2, 0, -1):
-            theta[a] = div * ((frac + k - 1 - a) * theta[a - 1] + (a + 1 - frac) * theta[a])
-        theta[0] = div * (1.0 - frac) * theta[0]
+            theta[i, d, a] = div * ((frac + k - 1 - a) * theta[i, d, a - 1] +
+                                    (a + 1 - frac) * theta[i, d, a])
+        theta[i, d, 0] = div * (1.0 - frac) * theta[i, d, 0]
+
+
+@njit(cache=True, inline="always")
+def _splines5(f, theta, dtheta, i, d):
+    """:func:`_splines` for order 5 (OpenMM's), the recursion unrolled in locals."""
+    g = 1.0 - f
+    w0, w1 = g, f  # order 2
+    w0, w1, w2 = 0.5 * g * w0, 0.5 * ((f + 1.0) * w0 + (2.0 - f) * w1), 0.5 * f * w1
+    w0, w1, w2, w3 = (g * w0 / 3.0, ((f + 2.0) * w0 + (2.0 - f) * w1) / 3.0,
+                      ((f + 1.0) * w1 + (3.0 - f) * w2) / 3.0, f * w2 / 3.0)  # order 4
+    dtheta[i, d, 0] = -w0
+    dtheta[i, d, 1] = w0 - w1
+    dtheta[i, d, 2] = w1 - w2
+    dtheta[i, d, 3] = w2 - w3
+    dtheta[i, d, 4] = w3
+    theta[i, d, 0] = 0.25 * g * w0
+    theta[i, d, 1] = 0.25 * ((f + 3.0) * w0 + (2.0 - f) * w1)
+    theta[i, d, 2] = 0.25 * ((f + 2.0) * w1 + (3.0 - f) * w2)
+    theta[i, d, 3] = 0.25 * ((f + 1.0) * w2 + (4.0 - f) * w3)
+    theta[i, d, 4] = 0.25 * f * w3
 
 
 @njit(cache=True)
@@ -79,58 +102,129 @@ def _grid_points(x, recip, ngrid, order, base, theta, dtheta):
                 return i  # a blown-up position: no grid point (int(nan) would index anywhere)
             t = (s - math.floor(s)) * ngrid[d]
             ti = min(int(t), ngrid[d] - 1)  # t = n_d exactly when s - floor(s) rounds to 1
-            for a in range(order):
-                base[i, d, a] = (ti + a) % ngrid[d]
-            _splines(t - ti, order, theta[i, d], dtheta[i, d])
+            for a in range(order):  # ti + a < 2 n_d (the grid has >= order points)
+                g = ti + a
+                base[i, d, a] = g - ngrid[d] if g >= ngrid[d] else g
+            if order == 5:
+                _splines5(t - ti, theta, dtheta, i, d)
+            else:
+                _splines(t - ti, order, theta, dtheta, i, d)
     return -1
 
 
 @njit(cache=True)
-def _spread(q, ngrid, order, base, theta, grid):
-    grid[:] = 0.0
-    for i in range(len(q)):
-        if q[i] == 0.0:
-            continue
-        for a in range(order):
-            ia = base[i, 0, a]
-            wa = q[i] * theta[i, 0, a]
-            for b in range(order):
-                ib = base[i, 1, b]
-                wab = wa * theta[i, 1, b]
-                row = grid[ia, ib]
-                for c in range(order):
-                    row[base[i, 2, c]] += wab * theta[i, 2, c]
+def _grid_order(base, ngrid, perm, counts):
+    """The atoms in perm sorted by their first grid point's (x, y) column (a counting sort,
+    stable): spreading and gathering in this order walk the grid slab by slab, so a grid
+    larger than the cache is read and written from the cache (villin's 44 x 41 x 35 grid:
+    spreading 5.1 -> 1.9 ms on a 512 KB L2)."""
+    n1 = ngrid[1]
+    counts[:] = 0
+    for i in range(base.shape[0]):
+        counts[base[i, 0, 0] * n1 + base[i, 1, 0] + 1] += 1
+    for k in range(1, counts.shape[0]):
+        counts[k] += counts[k - 1]
+    for i in range(base.shape[0]):
+        key = base[i, 0, 0] * n1 + base[i, 1, 0]
+        perm[counts[key]] = i
+        counts[key] += 1
 
 
 @njit(cache=True)
-def _gather(q, recip, ngrid, order, base, theta, dtheta, phi, forces):
-    for i in range(len(q)):
-        if q[i] == 0.0:
+def _spread(q, ngrid, order, base, theta, perm, grid):
+    """The charges on the grid, atom by atom in ``perm``'s order (:func:`_grid_order`).
+    Order 5 (OpenMM's) has its own loop with the z points and weights held in locals: in the
+    general loop every add to the grid may alias them, so each is loaded again after each
+    store (villin: 5.1 ms against 1.2 ms, benchmarks/README.md "Force field")."""
+    grid[:] = 0.0
+    for i in perm:
+        qi = q[i]
+        if qi == 0.0:
+            continue
+        if order == 5:
+            c0, c1, c2, c3, c4 = base[i, 2, 0], base[i, 2, 1], base[i, 2, 2], base[i, 2, 3], \
+                base[i, 2, 4]
+            t0, t1, t2, t3, t4 = theta[i, 2, 0], theta[i, 2, 1], theta[i, 2, 2], \
+                theta[i, 2, 3], theta[i, 2, 4]
+            for a in range(5):
+                ia = base[i, 0, a]
+                wa = qi * theta[i, 0, a]
+                for b in range(5):
+                    ib = base[i, 1, b]
+                    wab = wa * theta[i, 1, b]
+                    grid[ia, ib, c0] += wab * t0
+                    grid[ia, ib, c1] += wab * t1
+                    grid[ia, ib, c2] += wab * t2
+                    grid[ia, ib, c3] += wab * t3
+                    grid[ia, ib, c4] += wab * t4
+            continue
+        for a in range(order):
+            ia = base[i, 0, a]
+            wa = qi * theta[i, 0, a]
+            for b in range(order):
+                ib = base[i, 1, b]
+                wab = wa * theta[i, 1, b]
+                for c in range(order):  # no view of the row: a view costs reference counts
+                    grid[ia, ib, base[i, 2, c]] += wab * theta[i, 2, c]
+
+
+@njit(cache=True)
+def _gather(q, recip, ngrid, order, base, theta, dtheta, perm, phi, forces):
+    """The forces from the potential grid ``phi`` (order 5 with its z points, weights and
+    derivatives in locals, as in :func:`_spread`)."""
+    for i in perm:
+        qi = q[i]
+        if qi == 0.0:
             continue
         fx = 0.0
         fy = 0.0
         fz = 0.0
-        for a in range(order):
-            ia = base[i, 0, a]
-            ta = theta[i, 0, a]
-            da = dtheta[i, 0, a]
-            for b in range(order):
-                ib = base[i, 1, b]
-                tb = theta[i, 1, b]
-                db = dtheta[i, 1, b]
-                row = phi[ia, ib]
-                sx = 0.0  # sums over c of theta_c phi and dtheta_c phi
-                sz = 0.0
-                for c in range(order):
-                    p = row[base[i, 2, c]]
-                    sx += theta[i, 2, c] * p
-                    sz += dtheta[i, 2, c] * p
-                fx += da * tb * sx
-                fy += ta * db * sx
-                fz += ta * tb * sz
-        g0 = q[i] * fx * ngrid[0]  # dE/ds_d, to Cartesian through the reciprocal vectors
-        g1 = q[i] * fy * ngrid[1]
-        g2 = q[i] * fz * ngrid[2]
+        if order == 5:
+            c0, c1, c2, c3, c4 = base[i, 2, 0], base[i, 2, 1], base[i, 2, 2], base[i, 2, 3], \
+                base[i, 2, 4]
+            t0, t1, t2, t3, t4 = theta[i, 2, 0], theta[i, 2, 1], theta[i, 2, 2], \
+                theta[i, 2, 3], theta[i, 2, 4]
+            d0, d1, d2, d3, d4 = dtheta[i, 2, 0], dtheta[i, 2, 1], dtheta[i, 2, 2], \
+                dtheta[i, 2, 3], dtheta[i, 2, 4]
+            for a in range(5):
+                ia = base[i, 0, a]
+                ta = theta[i, 0, a]
+                da = dtheta[i, 0, a]
+                for b in range(5):
+                    ib = base[i, 1, b]
+                    tb = theta[i, 1, b]
+                    db = dtheta[i, 1, b]
+                    p0 = phi[ia, ib, c0]
+                    p1 = phi[ia, ib, c1]
+                    p2 = phi[ia, ib, c2]
+                    p3 = phi[ia, ib, c3]
+                    p4 = phi[ia, ib, c4]
+                    sx = ((t0 * p0 + t1 * p1) + (t2 * p2 + t3 * p3)) + t4 * p4
+                    sz = ((d0 * p0 + d1 * p1) + (d2 * p2 + d3 * p3)) + d4 * p4
+                    fx += da * tb * sx
+                    fy += ta * db * sx
+                    fz += ta * tb * sz
+        else:
+            for a in range(order):
+                ia = base[i, 0, a]
+                ta = theta[i, 0, a]
+                da = dtheta[i, 0, a]
+                for b in range(order):
+                    ib = base[i, 1, b]
+                    tb = theta[i, 1, b]
+                    db = dtheta[i, 1, b]
+                    sx = 0.0  # sums over c of theta_c phi and dtheta_c phi
+                    sz = 0.0
+                    for c in range(order):
+                        p = phi[ia, ib, base[i, 2, c]]
+                        sx += theta[i, 2, c] * p
+                        sz += dtheta[i, 2, c] * p
+                    fx += da * tb * sx
+                    fy += ta * db * sx
+                    fz += ta * tb * sz
+        g0 = qi * fx * ngrid[0]  # dE/ds_d, to Cartesian through the reciprocal vectors
+        g1 = qi * fy * ngrid[1]
+        g2 = qi * fz * ngrid[2]
         for k in range(3):
             forces[i, k] -= g0 * recip[k, 0] + g1 * recip[k, 1] + g2 * recip[k, 2]
 
@@ -144,9 +238,8 @@ def _excluded_pairs(x, box, pairs, qq, alpha, forces, w):
     for m in range(pairs.shape[0]):
         i = pairs[m, 0]
         j = pairs[m, 1]
-        d = np.empty(3)
-        d[0], d[1], d[2] = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-        r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+        r2 = dx * dx + dy * dy + dz * dz
         if r2 == 0.0:
             energy -= qq[m] * c
             continue
@@ -154,11 +247,8 @@ def _excluded_pairs(x, box, pairs, qq, alpha, forces, w):
         erf_r = math.erf(alpha * r)
         energy -= qq[m] * erf_r / r
         fr = qq[m] * (c * math.exp(-alpha * alpha * r2) / r - erf_r / r2) / r
-        for a in range(3):
-            forces[i, a] += fr * d[a]
-            forces[j, a] -= fr * d[a]
-            for b in range(3):
-                w[a, b] += fr * d[a] * d[b]
+        add_pair_force(forces, i, j, fr, dx, dy, dz)
+        add_pair_virial(w, fr, dx, dy, dz)
     return energy
 
 
@@ -217,10 +307,10 @@ def _ewald_kspace(x, recip, volume, q, alpha, kmax, forces, w):
 def spline_moduli(n, order):
     """|sum_{k=0}^{n-1} M_order(k + 1) exp(2 pi i m k / n)|^2 for m = 0..n-1 (the B-spline
     Euler factors), moduli below 1e-7 replaced by their neighbours' mean."""
-    theta, dtheta = np.zeros(order), np.zeros(order)
-    _splines(0.0, order, theta, dtheta)  # M_order(order - 1 - a) at a = 0..order-1
+    theta, dtheta = np.zeros((1, 1, order)), np.zeros((1, 1, order))
+    _splines(0.0, order, theta, dtheta, 0, 0)  # M_order(order - 1 - a) at a = 0..order-1
     values = np.zeros(n)
-    values[1:min(order + 1, n)] = theta[:min(order, n - 1)]
+    values[1:min(order + 1, n)] = theta[0, 0, :min(order, n - 1)]
     m = np.arange(n)
     arg = 2.0 * np.pi * np.outer(m, np.arange(n)) / n
     mod = (values * np.cos(arg)).sum(axis=1) ** 2 + (values * np.sin(arg)).sum(axis=1) ** 2
@@ -354,6 +444,8 @@ class EwaldSum(Potential):
             tables.update(base=np.zeros((n, 3, self.order), np.int64),
                           theta=np.zeros((n, 3, self.order)),
                           dtheta=np.zeros((n, 3, self.order)),
+                          perm=np.zeros(n, np.int64),
+                          counts=np.zeros(self.grid[0] * self.grid[1] + 1, np.int64),
                           grid=np.zeros(self.grid), ngrid=np.array(self.grid, np.int64),
                           moduli=[spline_moduli(g, self.order) for g in self.grid])
         self._cache = (key, tables)
@@ -431,7 +523,8 @@ class EwaldSum(Potential):
                                      f"a non-finite position {x[bad[0]].tolist()}")
         if self.method == "pme":
             _grid_points(x, recip, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"])
-            _spread(t["q"], t["ngrid"], self.order, t["base"], t["theta"], t["grid"])
+            _grid_order(t["base"], t["ngrid"], t["perm"], t["counts"])
+            _spread(t["q"], t["ngrid"], self.order, t["base"], t["theta"], t["perm"], t["grid"])
             g = self._influence(box, t)
             spectrum = scipy.fft.rfftn(t["grid"])
             if virial is not None:
@@ -440,7 +533,7 @@ class EwaldSum(Potential):
             phi *= phi.size
             energy = 0.5 * float(np.sum(t["grid"] * phi))
             _gather(t["q"], recip, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"],
-                    phi, forces)
+                    t["perm"], phi, forces)
         else:
             energy = _ewald_kspace(x, recip, volume, t["q"], self.alpha,
                                    np.array(self.kmax, np.int64), forces, w)
