@@ -113,31 +113,13 @@ def _grid_points(x, recip, ngrid, order, base, theta, dtheta):
 
 
 @njit(cache=True)
-def _grid_order(base, ngrid, perm, counts):
-    """The atoms in perm sorted by their first grid point's (x, y) column (a counting sort,
-    stable): spreading and gathering in this order walk the grid slab by slab, so a grid
-    larger than the cache is read and written from the cache (villin's 44 x 41 x 35 grid:
-    spreading 5.1 -> 1.9 ms on a 512 KB L2)."""
-    n1 = ngrid[1]
-    counts[:] = 0
-    for i in range(base.shape[0]):
-        counts[base[i, 0, 0] * n1 + base[i, 1, 0] + 1] += 1
-    for k in range(1, counts.shape[0]):
-        counts[k] += counts[k - 1]
-    for i in range(base.shape[0]):
-        key = base[i, 0, 0] * n1 + base[i, 1, 0]
-        perm[counts[key]] = i
-        counts[key] += 1
-
-
-@njit(cache=True)
-def _spread(q, ngrid, order, base, theta, perm, grid):
-    """The charges on the grid, atom by atom in ``perm``'s order (:func:`_grid_order`).
+def _spread(q, ngrid, order, base, theta, grid):
+    """The charges on the grid, atom by atom.
     Order 5 (OpenMM's) has its own loop with the z points and weights held in locals: in the
     general loop every add to the grid may alias them, so each is loaded again after each
     store (villin: 5.1 ms against 1.2 ms, benchmarks/README.md "Force field")."""
     grid[:] = 0.0
-    for i in perm:
+    for i in range(len(q)):
         qi = q[i]
         if qi == 0.0:
             continue
@@ -169,10 +151,10 @@ def _spread(q, ngrid, order, base, theta, perm, grid):
 
 
 @njit(cache=True)
-def _gather(q, recip, ngrid, order, base, theta, dtheta, perm, phi, forces):
+def _gather(q, recip, ngrid, order, base, theta, dtheta, phi, forces):
     """The forces from the potential grid ``phi`` (order 5 with its z points, weights and
     derivatives in locals, as in :func:`_spread`)."""
-    for i in perm:
+    for i in range(len(q)):
         qi = q[i]
         if qi == 0.0:
             continue
@@ -444,8 +426,6 @@ class EwaldSum(Potential):
             tables.update(base=np.zeros((n, 3, self.order), np.int64),
                           theta=np.zeros((n, 3, self.order)),
                           dtheta=np.zeros((n, 3, self.order)),
-                          perm=np.zeros(n, np.int64),
-                          counts=np.zeros(self.grid[0] * self.grid[1] + 1, np.int64),
                           grid=np.zeros(self.grid), ngrid=np.array(self.grid, np.int64),
                           moduli=[spline_moduli(g, self.order) for g in self.grid])
         self._cache = (key, tables)
@@ -523,8 +503,7 @@ class EwaldSum(Potential):
                                      f"a non-finite position {x[bad[0]].tolist()}")
         if self.method == "pme":
             _grid_points(x, recip, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"])
-            _grid_order(t["base"], t["ngrid"], t["perm"], t["counts"])
-            _spread(t["q"], t["ngrid"], self.order, t["base"], t["theta"], t["perm"], t["grid"])
+            _spread(t["q"], t["ngrid"], self.order, t["base"], t["theta"], t["grid"])
             g = self._influence(box, t)
             spectrum = scipy.fft.rfftn(t["grid"])
             if virial is not None:
@@ -533,7 +512,7 @@ class EwaldSum(Potential):
             phi *= phi.size
             energy = 0.5 * float(np.sum(t["grid"] * phi))
             _gather(t["q"], recip, t["ngrid"], self.order, t["base"], t["theta"], t["dtheta"],
-                    t["perm"], phi, forces)
+                    phi, forces)
         else:
             energy = _ewald_kspace(x, recip, volume, t["q"], self.alpha,
                                    np.array(self.kmax, np.int64), forces, w)
