@@ -81,22 +81,52 @@ def needs_rebuild(x, fwork, half_skin):
     return False
 
 
-#: Cells per list radius along each axis: cells of width >= r_list / CELL_DIVISIONS, searched over
-#: a stencil reaching CELL_DIVISIONS cells out (finer cells waste fewer distance checks: the
-#: stencil covers about 2.3 list spheres instead of 6.4 with cells of width r_list).
+#: Cells per list radius along each axis: cells of width >= r_list / k, searched over a stencil
+#: reaching k cells out (finer cells waste fewer distance checks: the stencil covers about 2.3
+#: list spheres at k = 2 instead of 6.4 with cells of width r_list, and fewer at k = 3, but
+#: its runs of candidates get shorter). k = CELL_DIVISIONS, or FINE_DIVISIONS where a fine
+#: cell would still hold FINE_MIN_PER_CELL particles on average (:func:`cell_divisions`):
+#: villin in water (10 Å list, 0.1 atoms/Å³: 4.6 a fine cell) builds in 80-86 ms at k = 3
+#: against 105-109 at k = 2, in.lj (2.8 sigma, 0.84: 0.7 a fine cell) in 70 against 56-59.
 CELL_DIVISIONS = 2
+FINE_DIVISIONS = 3
+FINE_MIN_PER_CELL = 2.0
 
 
 @njit(cache=True)
-def _grid(x, box, r_list):
-    """Cell grid for a list radius: (lo, width, nc). Periodic axes span the box (at least
-    2 CELL_DIVISIONS + 1 cells, else 1: fewer would visit a cell twice), open axes the
-    particles' extent."""
+def cell_divisions(x, box, r_list):
+    """k of the cell grid (module constants above): FINE_DIVISIONS when the particles' mean
+    number per fine cell (over the box, or the particles' extent on an open axis) is at least
+    FINE_MIN_PER_CELL and every periodic axis has room for 2 FINE_DIVISIONS + 1 fine cells;
+    else CELL_DIVISIONS."""
+    n = x.shape[0]
+    if r_list <= 0.0 or n == 0:
+        return CELL_DIVISIONS
+    fine = r_list / FINE_DIVISIONS
+    volume = 1.0
+    for d in range(3):
+        if box[d] > 0.0:
+            if box[d] < (2 * FINE_DIVISIONS + 1) * fine:
+                return CELL_DIVISIONS
+            extent = box[d]
+        else:
+            extent = x[:, d].max() - x[:, d].min()
+        volume *= max(extent, fine)  # a flat open axis counts one cell thick
+    if n / volume * fine ** 3 >= FINE_MIN_PER_CELL:
+        return FINE_DIVISIONS
+    return CELL_DIVISIONS
+
+
+@njit(cache=True)
+def _grid(x, box, r_list, divisions):
+    """Cell grid for a list radius with ``divisions`` cells per list radius: (lo, width, nc).
+    Periodic axes span the box (at least 2 divisions + 1 cells, else 1: fewer would visit a
+    cell twice), open axes the particles' extent."""
     n = x.shape[0]
     lo = np.zeros(3)
     width = np.ones(3)
     nc = np.ones(3, np.int64)
-    min_cells = 2 * CELL_DIVISIONS + 1
+    min_cells = 2 * divisions + 1
     # at most a few cells per particle (sparse open systems): counted in floating point, so an
     # open system 1e7 Å wide (1e21 cells at the list radius) cannot overflow int64
     max_cells = 4.0 * n + 125.0
@@ -106,7 +136,7 @@ def _grid(x, box, r_list):
         else:
             lo[d] = x[:, d].min() if n else 0.0
             extent = (x[:, d].max() - lo[d]) if n else 0.0
-        c = min(extent * CELL_DIVISIONS / r_list, max_cells) if r_list > 0.0 else 1.0
+        c = min(extent * divisions / r_list, max_cells) if r_list > 0.0 else 1.0
         c = max(math.floor(c), 1.0)
         if box[d] > 0.0 and c < min_cells:
             c = 1.0
@@ -147,7 +177,8 @@ def _bin(x, box, r_list):
     the forward half stencil as strips and the minimum-image lengths for single-cell periodic
     axes."""
     n = x.shape[0]
-    lo, width, nc = _grid(x, box, r_list)
+    divisions = cell_divisions(x, box, r_list)
+    lo, width, nc = _grid(x, box, r_list, divisions)
     ncells = nc[0] * nc[1] * nc[2]
     xw = np.empty((n, 3))
     cell = np.empty(n, np.int64)
@@ -170,9 +201,9 @@ def _bin(x, box, r_list):
         xs[q, 2] = xw[i, 2]
     # the forward half stencil as strips along the last axis, whose cells are adjacent in
     # memory: strip (a, b, g0, g1) is the cells at offsets (a, b, g0..g1). Offsets reach
-    # CELL_DIVISIONS cells out; a cell whose nearest point is r_list or more away is left out
+    # ``divisions`` cells out; a cell whose nearest point is r_list or more away is left out
     # (restricted to 0 on single-cell axes). Strip 0, (0, 0, 0..), starts with the cell itself.
-    reach = CELL_DIVISIONS
+    reach = divisions
     side = 2 * reach + 1
     strips = np.zeros((side * side, 4), np.int64)
     ns = 0

@@ -274,19 +274,24 @@ def test_verlet_list_holds_exactly_the_pairs_within_range(periodic):
     assert found == expected and len(expected) > 300
 
 
-@pytest.mark.parametrize("box, r_list", [
-    ([15.0, 16.0, 17.0], 2.9),  # many cells on every axis, strips wrap the last one
-    ([15.0, 0.0, 17.0], 3.7),  # an open axis among periodic ones
-    ([6.0, 16.0, 7.0], 3.1),  # single-cell periodic axes: the minimum image
-    ([15.0, 16.0, 5.0], 2.3),  # a single cell on the strips' axis
-    ([0.0, 0.0, 0.0], 5.0),  # open: the grid spans the particles
+@pytest.mark.parametrize("box, r_list, n, divisions", [
+    ([15.0, 16.0, 17.0], 2.9, 300, 2),  # many cells on every axis, strips wrap the last one
+    ([15.0, 0.0, 17.0], 3.7, 300, 2),  # an open axis among periodic ones
+    ([6.0, 16.0, 7.0], 3.1, 300, 2),  # single-cell periodic axes: the minimum image
+    ([15.0, 16.0, 5.0], 2.3, 300, 2),  # a single cell on the strips' axis
+    ([0.0, 0.0, 0.0], 5.0, 300, 2),  # open: the grid spans the particles
+    # dense enough for the fine grid (neighbors.cell_divisions: >= 2 particles a fine cell)
+    ([15.0, 16.0, 17.0], 5.2, 1600, 3),
+    ([15.0, 0.0, 17.0], 5.2, 1600, 3),
+    ([15.0, 16.0, 5.0], 5.2, 1600, 2),  # no room for 7 fine cells on the last axis
+    ([0.0, 0.0, 0.0], 5.2, 1600, 3),
 ])
-def test_cell_search_finds_the_brute_force_pairs_in_every_geometry(box, r_list):
+def test_cell_search_finds_the_brute_force_pairs_in_every_geometry(box, r_list, n, divisions):
     box = np.array(box)
     span = np.where(box > 0, box, 14.0)
-    x = np.random.default_rng(11).uniform(0, 1, (300, 3)) * span
+    x = np.random.default_rng(11).uniform(0, 1, (n, 3)) * span
+    assert neighbors.cell_divisions(x, box, r_list) == divisions
     x[::7] += span * np.array([1.0, -1.0, 2.0])  # some positions outside the box
-    n = len(x)
     excl = [(i, i + 1) for i in range(0, n - 1, 3)]
     for exclusions in (None, neighbors.exclusion_arrays(n, excl)):
         iw, fw = neighbors.allocate(x, box, r_list, exclusions)
@@ -486,20 +491,23 @@ def test_split_arguments_are_checked():
 
 
 @pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
-def test_threaded_list_build_equals_the_serial_build(periodic):
+@pytest.mark.parametrize("n, r_list", [(400, 3.0), (1600, 5.0)], ids=["coarse", "fine"])
+def test_threaded_list_build_equals_the_serial_build(periodic, n, r_list):
     rng = np.random.default_rng(7)
     box = np.array([14.0, 15.0, 16.0]) if periodic else np.zeros(3)
-    x = rng.uniform(0, 14.0, size=(400, 3))
-    excl = neighbors.exclusion_arrays(400, [(i, i + 1) for i in range(0, 398, 2)])
+    x = rng.uniform(0, 14.0, size=(n, 3))
+    assert neighbors.cell_divisions(x, box, r_list) == (2 if n == 400 else 3)
+    excl = neighbors.exclusion_arrays(n, [(i, i + 1) for i in range(0, n - 2, 2)])
     for n_threads in (2, 3, 7):
-        serial = neighbors.allocate(x, box, 3.0, excl)
+        serial = neighbors.allocate(x, box, r_list, excl)
         threaded = (serial[0].copy(), serial[1].copy())
-        assert neighbors.build_verlet_list(x, box, 3.0, *serial, 0.3)
-        assert neighbors.build_verlet_list_threads(x, box, 3.0, *threaded, 0.3, n_threads)
+        assert neighbors.build_verlet_list(x, box, r_list, *serial, 0.3)
+        assert neighbors.build_verlet_list_threads(x, box, r_list, *threaded, 0.3, n_threads)
         assert np.array_equal(serial[0], threaded[0]) and np.array_equal(serial[1], threaded[1])
     # too small a list: both report the overflow and the number of pairs needed
-    small = neighbors.fresh(400, 10, excl)
-    assert not neighbors.build_verlet_list_threads(x, box, 3.0, small, np.zeros(1200), 0.3, 2)
+    small = neighbors.fresh(n, 10, excl)
+    assert not neighbors.build_verlet_list_threads(x, box, r_list, small, np.zeros(3 * n), 0.3,
+                                                   2)
     assert small[0] == neighbors.STATUS_OVERFLOW and small[4] == serial[0][4]
 
 
