@@ -256,6 +256,15 @@ def _search(c0, c1, nc, box, start, members, xs, strips, mi, rl2, iwork, any_exc
     where it crosses a periodic boundary: a particle's candidates come in a few long runs
     rather than one short loop per cell (whose exits the branch predictor misses)."""
     ex_off0, ex0, _, _, _ = layout(iwork, members.size)
+    # exclusions without a branch per candidate: before row p, its particle's excluded
+    # partners are stamped with p at their places in cell order, and a candidate q is kept
+    # only if stamp[q] != p (villin's build: the stamps cost 4-11 ms where a test on each kept
+    # candidate, behind a branch on "in range" that the predictor loses, took 9-16)
+    stamp = np.full(members.size if any_excluded else 0, -1, np.int64)
+    place = np.empty(members.size if any_excluded else 0, np.int64)
+    if any_excluded:
+        for q in range(members.size):
+            place[members[q]] = q
     ns = strips.shape[0]
     m0, m1, m2 = mi[0], mi[1], mi[2]
     use_mi = m0 > 0.0 or m1 > 0.0 or m2 > 0.0
@@ -312,6 +321,10 @@ def _search(c0, c1, nc, box, start, members, xs, strips, mi, rl2, iwork, any_exc
         for p in range(start[c], start[c + 1]):
             row_off[p] = min(count, cap)
             iwork[order0 + p] = members[p]
+            if any_excluded:
+                i = members[p]
+                for e in range(iwork[ex_off0 + i], iwork[ex_off0 + i + 1]):
+                    stamp[place[iwork[ex0 + e]]] = p
             for u in range(m):
                 x0 = xs[p, 0] - shift[u, 0]
                 x1 = xs[p, 1] - shift[u, 1]
@@ -329,11 +342,10 @@ def _search(c0, c1, nc, box, start, members, xs, strips, mi, rl2, iwork, any_exc
                     # slot (or the spill slot past cap) and kept by counting it. Whether a
                     # candidate is in range is a coin toss the branch predictor loses; without
                     # exclusions nothing else is tested (in.lj's liquid: see the README)
-                    j = members[q]
                     keep = d0 * d0 + d1 * d1 + d2 * d2 < rl2
-                    if any_excluded and keep:
-                        keep = not _excluded(iwork, ex_off0, ex0, members[p], j)
-                    dest[dest0 + min(count, cap)] = j
+                    if any_excluded:  # the same for every candidate: unswitched
+                        keep = keep & (stamp[q] != p)
+                    dest[dest0 + min(count, cap)] = members[q]
                     count += 1 if keep else 0
     return count
 
