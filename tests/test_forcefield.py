@@ -271,6 +271,30 @@ def test_pme_converges_to_a_plain_numpy_ewald_sum():
     assert errors[0] > 10 * errors[-1], errors
 
 
+def test_pme_of_every_spline_order_approaches_the_ewald_k_space_sum():
+    """PME's reciprocal energy and forces at B-spline orders 4, 5 (OpenMM's, with loops of its
+    own) and 6 (the general loops) against the plain Ewald k-space sum on the same alpha:
+    each close to it, and closer as the order rises on a fixed grid."""
+    import potentials
+    from potentials.ewald import ewald_parameters, pme_parameters
+
+    rng = np.random.default_rng(5)
+    n, box = 60, np.array([14.0, 15.0, 16.0])
+    x = rng.uniform(0, 1, size=(n, 3)) * box
+    q = rng.normal(size=n)
+    q -= q.mean()
+    alpha, grid = pme_parameters(6.0, 1e-5, box)
+    _, kmax = ewald_parameters(6.0, 1e-10, box)
+    e_ref, f_ref = potentials.EwaldSum(q, alpha, method="ewald", kmax=kmax).evaluate(x, box)
+    rms = np.sqrt((f_ref ** 2).mean())
+    errors = []
+    for order in (4, 5, 6):
+        e, f = potentials.EwaldSum(q, alpha, grid=grid, order=order).evaluate(x, box)
+        errors.append((abs(e - e_ref) / abs(e_ref), np.abs(f - f_ref).max() / rms))
+    assert all(de < 1e-4 and df < 5e-3 for de, df in errors), errors
+    assert errors[0][1] > errors[1][1] > errors[2][1], errors
+
+
 def test_velocity_verlet_matches_openmm_verlet_integrator(villin_pme):
     """10 steps of 0.5 fs, flexible water and PME, every part on one step (velocity Verlet)
     against OpenMM's VerletIntegrator (leapfrog from v(-h/2)), Reference platform, without its
