@@ -90,7 +90,7 @@ def _lj_coulomb(r2, qq, eps, sig, method, alpha, k_rf, c_rf, r_s, r_c):
 #: E(y) = erf(sqrt y) / sqrt y, entire in y, and -d/dr / r of it = 1/r^3 + 2 alpha^3 E'(y).
 #: E and E' are ERFC_PIECES polynomials of degree ERFC_DEGREE on equal pieces of [0, y_max]
 #: (y_max = (alpha times the list's reach)^2), each fitted at Chebyshev nodes; relative error
-#: 1.3e-15 (2e4 random y). One branch-free lookup instead of libm's piecewise erfc (whose
+#: 1.1e-15 (2e4 random y). One branch-free lookup instead of libm's piecewise erfc (whose
 #: branches on x a liquid's random distances mispredict) and exp; in y rather than in alpha r,
 #: the lookup runs beside the square root and division instead of after them (villin's direct
 #: part 25% faster, benchmarks/README.md "Force field").
@@ -119,7 +119,7 @@ def erf_over_root(y):
             np.where(y < 2.0, _TWO_OVER_SQRT_PI * d_series, de_large))
 
 
-def erfc_table(y_max):
+def real_space_table(y_max):
     """(2 ERFC_PIECES, ERFC_DEGREE + 1) power-basis coefficients in t = y / h - (k + 1/2) on
     the pieces [k h, (k + 1) h] of [0, y_max]: E(y) in rows 0..P-1, E'(y) in rows P..2P-1
     (:func:`erf_over_root`)."""
@@ -132,9 +132,9 @@ def erfc_table(y_max):
 
 @njit(cache=True, inline="always")
 def _erf_over_root(u, params, row0):
-    """(E(y), E'(y)) from the table in params rows row0.. (:func:`erfc_table`) at u = y / h;
-    y beyond the table is clamped to its last piece (those pairs lie past the cutoff:
-    masked)."""
+    """(E(y), E'(y)) from the table in params rows row0.. (:func:`real_space_table`) at
+    u = y / h; y beyond the table is clamped to its last piece (those pairs lie past the
+    cutoff: masked)."""
     k = min(int(u), ERFC_PIECES - 1)
     t = u - (k + 0.5)
     c = params[row0 + k]
@@ -279,7 +279,7 @@ def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + Coulomb (OpenMM's direct forms) over a Verlet list, or over all pairs for the
     method without cutoff. params row 0: [cutoff, skin, alpha, k_e, k_rf, c_rf, switch,
     constant energy (the dispersion correction), r_in, r_out], rows 1..n: [q, sqrt(eps),
-    sigma / 2], then for method "ewald" the erfc table (:func:`erfc_table`); idx row 0:
+    sigma / 2], then for method "ewald" the real-space table (:func:`real_space_table`); idx row 0:
     [method, part]."""
     return _direct(x, box, idx, params, iwork, fwork, forces, forces, False, False)
 
@@ -472,7 +472,7 @@ class LJCoulomb(PairPotential):
         params[1:, 1] = np.sqrt(self.epsilon[particles])
         params[1:, 2] = 0.5 * self.sigma[particles]
         if self.method == "ewald":  # E(y) on [0, (alpha (cutoff + skin))^2]: the list's reach
-            table = erfc_table((self.alpha * (self.cutoff + self.skin)) ** 2)
+            table = real_space_table((self.alpha * (self.cutoff + self.skin)) ** 2)
             params = np.concatenate([params, np.pad(table, ((0, 0), (0, 2)))])
         idx = np.array([[METHODS[self.method], PARTS[self.part]]], np.int64)
         if self.method == "nocutoff":

@@ -86,7 +86,7 @@ def needs_rebuild(x, fwork, half_skin):
 #: list spheres at k = 2 instead of 6.4 with cells of width r_list, and fewer at k = 3, but
 #: its runs of candidates get shorter). k = CELL_DIVISIONS, or FINE_DIVISIONS where a fine
 #: cell would still hold FINE_MIN_PER_CELL particles on average (:func:`cell_divisions`):
-#: villin in water (10 Å list, 0.1 atoms/Å³: 4.6 a fine cell) builds in 80-86 ms at k = 3
+#: villin in water (10 Å list, 0.1 atoms/Å³: 4.6 a fine cell) builds in 79-88 ms at k = 3
 #: against 105-109 at k = 2, in.lj (2.8 sigma, 0.84: 0.7 a fine cell) in 70 against 56-59.
 CELL_DIVISIONS = 2
 FINE_DIVISIONS = 3
