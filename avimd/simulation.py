@@ -221,7 +221,8 @@ class Simulation:
                 check(p, x, self.box, where(self.names[k], k))
         inv_m = np.where(fixed, 0.0, 1.0 / m)  # FixAtoms: never kicked, so never drifted
         # dt="auto": steps from the modes of the checked kernels (avimd.auto_steps)
-        auto_steps.resolve(self.subsystems, self.names, particles, inv_m, x, self.box)
+        auto_steps.resolve(self.subsystems, self.names, particles, inv_m, x, self.box,
+                           velocities=v)
         # two kernel tables: force kernels (kicks) and forcing kernels (velocity updates)
         kernels, forcings = [], []
         slots, kinds, keys = {}, [], []

@@ -446,6 +446,10 @@ class LJCoulomb(PairPotential):
         if self.method != "nocutoff":
             super().validate(particles, n_atoms, box, where)
 
+    def list_reach(self):
+        reach = self.split[1] if self.part == "near" else self.cutoff
+        return reach + self.skin
+
     def reaction_field(self):
         """(k_rf [1/Å³], c_rf [1/Å]) of the reaction field (zeros unless method "cutoff")."""
         if self.method != "cutoff":

@@ -688,6 +688,18 @@ def allocate(x, box, r_list, exclusions=None, slack=1.25):
     return fresh(n, int(probe[4] * slack) + 16, exclusions), fwork
 
 
+def count_pairs(x, box, r_list):
+    """How many pairs of positions ``x`` lie closer than ``r_list`` [Å] (minimum image in
+    ``box``): the size of their half list, without keeping it."""
+    n = len(x)
+    probe = fresh(n, 0)
+    box = np.ascontiguousarray(box, dtype=np.float64)
+    build = _build_triclinic if box.shape[0] == 6 else _build_rectangular
+    build(np.ascontiguousarray(x, dtype=np.float64), box, float(r_list), probe,
+          np.zeros(3 * n), float(r_list))
+    return int(probe[4])
+
+
 def rows_of(iwork):
     """How many particles (list rows) the list workspace ``iwork`` is laid out for, from its
     length and header (:func:`list_size`)."""

@@ -586,6 +586,13 @@ class NonBonded(PairPotential):
         a, b, c, d = self.split
         return {"near": (a, b, 0.0, 0.0), "mid": (c, d, a, b), "far": (c, d, 0.0, 0.0)}[self.part]
 
+    def list_reach(self):
+        """The radius [Å] of the atom pairs this part evaluates: the near and middle parts end
+        at their outer switch radius, the others at the cutoff (plus the skin)."""
+        if self.part in ("all", "far"):
+            return self.cutoff + self.skin
+        return self._switches()[1] + self.skin
+
     def arrays(self, particles, positions, box):
         n = len(particles)
         params = np.zeros((1 + n, 10))

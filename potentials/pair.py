@@ -271,6 +271,11 @@ class PairPotential(neighbors.ListWorkspace, Potential):
                              f"than half the shortest periodic box length "
                              f"({periodic.min()} Å); use a smaller cutoff or a larger box")
 
+    def list_reach(self):
+        """The radius [Å] of this potential's neighbour list: how far apart its pairs can be
+        (the size of its work, for :mod:`avimd.auto_steps`)."""
+        return self.cutoff + self.skin
+
     def exclusion_csr(self, particles):
         """The exclusions in local indices, as the CSR stored in the list workspace. Pairs with
         an atom outside the subsystem are dropped: they never interact here anyway (so a whole

@@ -10,7 +10,7 @@ from ase import Atoms, units
 
 from avimd import InputError, Langevin, Simulation, Subsystem, auto_steps
 from avimd.build import water_box, water_subsystems
-from potentials import CustomPotential, HarmonicBond, UniformField
+from potentials import CustomPotential, HarmonicBond, LennardJones, UniformField
 
 from conftest import trap_kernel
 
@@ -93,6 +93,87 @@ def test_resonance_rule_moves_a_step_off_the_faster_mode():
         assert words in slow.step_note and "'fast'" in slow.step_note
 
 
+def _scale(forces, masses):
+    return np.sqrt(np.mean(np.sum(forces ** 2, axis=1) / masses))
+
+
+def test_force_balance_sets_the_slow_step_from_forces_and_work():
+    """A slow LJ subsystem on the atoms of fast bonds (fixed step h_f) takes
+    h_f ((c_lj / c_b) (a_b / a_lj)^2)^(1/5): a = rms |F| / sqrt(m) from the potentials' own
+    forces, c the work counted here by brute force (pairs in reach, terms, particles)."""
+    rng = np.random.default_rng(4)
+    n = 16
+    grid = np.array([(i, j, k) for i in range(2) for j in range(2) for k in range(4)], float)
+    pos = grid * 3.9 + rng.normal(scale=0.15, size=(n, 3))
+    atoms = Atoms(f"Ar{n}", positions=pos)
+    bonds = [(2 * i, 2 * i + 1) for i in range(n // 2)]
+    h_f = 2.0 * units.fs
+    lj = LennardJones(0.0104, 3.4, cutoff=8.0, skin=0.5)
+    bond = HarmonicBond(bonds, k=5.0, r0=3.7)
+    fast = Subsystem(bond, h_f, name="bonds")
+    slow = Subsystem(lj, "auto", name="lj")
+    Simulation(atoms, [fast, slow])
+    m = atoms.get_masses()
+    box = np.zeros(3)
+    a_b = _scale(bond.evaluate(pos, box)[1], m)
+    a_lj = _scale(lj.evaluate(pos, box)[1], m)
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    pairs = np.sum(np.triu(d < 8.5, 1))
+    c_b = len(bonds) * auto_steps.TERM_WORK[2] + auto_steps.PARTICLE_WORK * n
+    c_lj = pairs * auto_steps.PAIR_WORK + auto_steps.PARTICLE_WORK * n
+    factor = ((c_lj / c_b) * (a_b / a_lj) ** 2) ** 0.2
+    omega2, _ = auto_steps.fastest_mode(lj, np.arange(n), 1.0 / m, pos, box)
+    own = 2 * math.pi / math.sqrt(omega2) / auto_steps.STEPS_PER_PERIOD
+    assert h_f * factor < auto_steps.OWN_MODE_SLACK * own  # the balance, not the cap
+    assert slow.dt == pytest.approx(h_f * factor, rel=1e-9), slow.step_note
+    assert "force balance" in slow.step_note and "'bonds'" in slow.step_note
+    assert "own mode T" in slow.step_note
+    # two shares of the list: each half the pair work
+    half = auto_steps.evaluation_work(lj.shares(2)[0], np.arange(n), pos, box)
+    assert half == pytest.approx(pairs * auto_steps.PAIR_WORK / 2 + auto_steps.PARTICLE_WORK * n)
+    # the fast bonds at rest: nothing to balance, the slow step is its own mode's
+    rest = pos.copy()
+    for i, j in bonds:
+        u = (rest[j] - rest[i]) / np.linalg.norm(rest[j] - rest[i])
+        rest[j] = rest[i] + 3.7 * u
+    atoms.positions = rest
+    slow = Subsystem(lj, "auto", name="lj")
+    Simulation(atoms, [Subsystem(bond, h_f, name="bonds"), slow])
+    omega2, _ = auto_steps.fastest_mode(lj, np.arange(n), 1.0 / m, rest, box)
+    assert slow.dt == pytest.approx(2 * math.pi / math.sqrt(omega2) / 20, rel=1e-9)
+    assert "force balance" not in slow.step_note
+
+
+def test_work_counts_the_pairs_each_part_of_a_split_evaluates():
+    """The pair work of a distance split's parts: pairs within the part's outer switch radius
+    (near, mid) or the cutoff (far), plus the skin, counted by brute force."""
+    from potentials import LJCoulomb, NonBonded
+
+    rng = np.random.default_rng(5)
+    n, side = 60, 14.0
+    pos = rng.uniform(0, side, size=(n, 3))
+    box = np.full(3, side)
+    q = rng.normal(scale=0.3, size=n)
+    sig, eps = np.full(n, 3.0), np.full(n, 0.01)
+
+    def in_reach(r):
+        d = pos[:, None] - pos[None]
+        d -= side * np.round(d / side)
+        return int(np.sum(np.triu(np.linalg.norm(d, axis=2) < r, 1)))
+
+    extra = auto_steps.PARTICLE_WORK * n
+    for part, reach in (("near", 3.5), ("mid", 5.0), ("far", 6.0)):
+        pot = NonBonded(q, sig, eps, cutoff=6.0, skin=0.4, split=(2.5, 3.5, 4.0, 5.0),
+                        part=part)
+        work = auto_steps.evaluation_work(pot, np.arange(n), pos, box)
+        assert work == auto_steps.PAIR_WORK * in_reach(reach + 0.4) + extra, part
+    for part, reach in (("near", 4.0), ("far", 6.0)):
+        pot = LJCoulomb(q, sig, eps, method="cutoff", cutoff=6.0, skin=0.3, split=(3.0, 4.0),
+                        part=part)
+        work = auto_steps.evaluation_work(pot, np.arange(n), pos, box)
+        assert work == auto_steps.PAIR_WORK * in_reach(reach + 0.3) + extra, part
+
+
 def test_auto_refusals_name_the_subsystem():
     atoms = Atoms("Ar2", positions=[(0, 0, 0), (3.8, 0, 0)])
     with pytest.raises(InputError, match="'field'.*no curvature"):
@@ -110,6 +191,9 @@ def test_auto_refusals_name_the_subsystem():
 
 def test_water_plan_steps_follow_the_modes_and_conserve_momentum():
     atoms = water_box(27, seed=3)
+    rng = np.random.default_rng(3)  # velocities at 300 K
+    atoms.set_velocities(rng.normal(size=(len(atoms), 3))
+                         * np.sqrt(units.kB * 300 / atoms.get_masses())[:, None])
     subs = water_subsystems(atoms, "auto", cutoff=4.5, split=(2.5, 3.5))
     sim = Simulation(atoms, subs)
     steps = {s.name: s.dt / units.fs for s in sim.subsystems}
@@ -117,6 +201,15 @@ def test_water_plan_steps_follow_the_modes_and_conserve_momentum():
     assert 8.5 < t_oh < 9.7  # SPC/Fw's coupled O-H stretches, about 3600 cm^-1
     assert steps["bonds"] < steps["angles"] < steps["far"]
     assert steps["far"] <= 0.85 * t_oh / 2 + 1e-9
+    # the near forces kick the hydrogens: their step is balanced against the O-H stretch's
+    # (at rest in the built box: a thermal mode's forces at the drawn velocities), shorter
+    # than their own mode's T/20 (on the 512-molecule box that rule gave 4.3x the bond step
+    # where the best hand-tuned plans take 2x; the balance gives 2.6x)
+    near = sim.subsystems[2]
+    assert near.name == "near" and "force balance" in near.step_note
+    assert "from the velocities" in near.step_note
+    t_near = float(near.step_note.split("own mode T = ")[1].split(" fs")[0])
+    assert steps["near"] < 0.95 * t_near / 20
     p0 = sim.linear_momentum()
     sim.run(20 * units.fs)
     assert np.abs(sim.linear_momentum() - p0).max() < 1e-12
@@ -152,8 +245,10 @@ def test_config_and_compare_take_auto(tmp_path, capsys):
 
 def test_the_resonance_cut_keeps_a_run_that_the_resonant_step_blows_up():
     """Impulse splitting is unstable at half the fast period: a soft bond kicked at T/2 of the
-    stiff bond's mode (on the same atoms) blows the run up, the automatic step (own T/20 would
-    land there; cut to 0.85 T_f/2) stays bounded over a thousand fast periods."""
+    stiff bond's mode (on the same atoms) blows the run up, the automatic step stays bounded
+    over a thousand fast periods. Its own T/20 would land there; the force balance with the
+    stiff bond (both stretched at the start) gives a step far below (the resonance cut on
+    its own: test_resonance_rule_moves_a_step_off_the_faster_mode)."""
     from avimd import SimulationError
 
     atoms = Atoms("OH", positions=[(0, 0, 0), (1.05, 0, 0)])
@@ -175,7 +270,8 @@ def test_the_resonance_cut_keeps_a_run_that_the_resonant_step_blows_up():
         return sim, abs(sim.total_energy() - e0) / abs(e0)
 
     sim, error = run("auto")
-    assert sim.subsystems[1].dt == pytest.approx(0.85 * t_fast / 2, rel=1e-6)
+    assert sim.subsystems[1].dt < 0.85 * t_fast / 3  # below both resonance bands
+    assert "force balance" in sim.subsystems[1].step_note
     assert error < 0.5
     with pytest.raises(SimulationError, match="run blown up"):
         run(t_mode / 2)
