@@ -11,6 +11,11 @@ same positions, sampled the same way, as one more row.
 ``--split`` runs the plans with the direct part split at 5-7 Å (``direct_split``): near (with
 the exceptions) / far steps, r-RESPA's distance split, nested and not.
 
+``--auto`` runs automatic plans (``avimd.auto_steps``: every compiled part ``dt="auto"`` at
+T/N, the slower ones by force balance with the fastest they touch; the reciprocal part, a
+Python potential, on a given step) beside the nested plans of the same direct step, all
+sampled every 4 fs, a sync point of none of them (the same estimator for every row).
+
 Accuracy is the standard deviation of the total energy at the sample times (every plan's sync
 points); cost the wall time of the integration. One thread.
 """
@@ -23,6 +28,8 @@ parser = argparse.ArgumentParser()
 parser.add_argument("--duration", type=float, default=1.0, help="ps per plan")
 parser.add_argument("--repeat", type=int, default=1)
 parser.add_argument("--only", nargs="*", default=None)
+parser.add_argument("--auto", action="store_true",
+                    help="automatic plans beside the nested plans of the same direct steps")
 parser.add_argument("--split", action="store_true",
                     help="the direct part split at 5-7 Å into near and far subsystems "
                          "(plans with near/far steps)")
@@ -83,6 +90,21 @@ SPLIT_PLANS = [
     plan("AVI 1.5/2.5/5/7.5", 1.5, 2.5, 7.5, far=5.0, sample=15.0),
 ]
 SAMPLE_FS = 4.0
+
+
+def auto_plan(per, recip):
+    """Every compiled part automatic at T/per, the reciprocal part on ``recip`` fs."""
+    steps = {**{k: "auto" for k in BONDED + DIRECT}, RECIP: recip}
+    return {"name": f"auto T/{per:g}, reciprocal {recip:g}", "dt_fs": steps,
+            "steps_per_period": per, "sample_fs": SAMPLE_FS}
+
+
+AUTO_PLANS = [  # sampled every 4 fs: between the sync points of each
+    plan("RESPA 1.25/2.5/5 (sampled 4)", 1.25, 2.5, 5.0, sample=SAMPLE_FS),
+    auto_plan(22.8, 5.0),  # its direct step 2.5 fs
+    plan("RESPA .95/2.85/5.7 (sampled 4)", 0.95, 2.85, 5.7, sample=SAMPLE_FS),
+    auto_plan(20, 5.69),  # its direct step 2.85 fs
+]
 CONFIG = f"""
 [system]
 openmm = {{ pdb = "{PDB}", forcefield = ["amber14-all.xml", "amber14/tip3pfb.xml"], \
@@ -147,20 +169,22 @@ def openmm_mts_row(duration_ps, sample_fs):
 
 
 if __name__ == "__main__":
-    chosen = SPLIT_PLANS if args.split else PLANS
+    chosen = SPLIT_PLANS if args.split else AUTO_PLANS if args.auto else PLANS
     plans = [p for p in chosen if args.only is None or p["name"] in args.only]
     split = "rigid_water = true, direct_split = [5.0, 7.0],"
     text = CONFIG.replace("rigid_water = true,", split) if args.split else CONFIG
     cfg = Config.from_string(text)
 
     def progress(i, n, row):
+        steps = "/".join(f"{v:.3g}" for v in row["dt_fs"].values())
         print(f"  plan {i}/{n} {row['plan']}: wall {row['wall_s']:.1f} s, std E "
-              f"{row['energy_std']:.3e} eV", flush=True)
+              f"{row['energy_std']:.3e} +- {row['energy_std_error']:.1e} eV, steps {steps} "
+              f"({'/'.join(row['dt_fs'])})", flush=True)
 
     rows = compare(cfg, plans=plans, duration_ps=args.duration, sample_fs=SAMPLE_FS,
                    repeat=args.repeat, progress=progress)
     print(format_rows(rows))
-    if args.split:
+    if args.split or args.auto:
         raise SystemExit(0)  # the OpenMM row is the unsplit run's
     row = openmm_mts_row(args.duration, SAMPLE_FS)
     print(f"  {row['plan']:<28} wall {row['wall_s']:8.2f} s  std E {row['energy_std']:11.3e} eV "
