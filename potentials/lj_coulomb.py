@@ -176,8 +176,8 @@ def _ewald_pair(ctx, params, j, r2):
     e = e_lj + qq * (inv_r - alpha * e_y)
     fr = f_lj + qq * (inv_r * inv_r2 + 2.0 * alpha * alpha * alpha * de_y)
     e, fr = _switched(part, r2, e, fr, r_in, r_out, 0.0, 0.0)
-    inside = r2 < rc2
-    return (e if inside else 0.0), (fr if inside else 0.0)
+    inside = 1.0 * (r2 < rc2)  # a product, not a select: LLVM made the select a branch
+    return e * inside, fr * inside
 
 
 @njit(cache=True, inline="always")

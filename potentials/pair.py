@@ -47,8 +47,12 @@ def morse_pair_energy(r2, d, alpha, r0):
 
 @njit(cache=True, inline="always")
 def _masked(c, r2, e, fr):
-    inside = r2 < c[0]
-    return ((e - c[1]) if inside else 0.0), (fr if inside else 0.0)
+    """The pair's shifted energy and fr inside the cutoff, zeros beyond it, as a product with
+    0 or 1: written as a select (``e if inside else 0.0``) LLVM compiled a branch, which a
+    liquid's random distances mispredict (in.lj's pair call 14.7-16.0 -> 9.0-9.8 ms; a perfect
+    lattice, predictable, went 9 -> 12 ms)."""
+    inside = 1.0 * (r2 < c[0])
+    return (e - c[1]) * inside, fr * inside
 
 
 @njit(cache=True, inline="always")
