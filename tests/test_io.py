@@ -168,6 +168,13 @@ def test_bad_output_paths(tmp_path):
             trajectory=str(tmp_path / "missing" / "a.traj"))
     with pytest.raises(InputError, match="fields must be"):
         H5MDWriter(tmp_path / "f.h5md", sim, fields=("position", "charge"))
+    # appending to a file that is not HDF5: refused naming it, the file left as it was and
+    # no copy left beside it (a restart rewrites the file through a fresh copy)
+    (tmp_path / "junk.h5md").write_bytes(b"not hdf5 at all")
+    with pytest.raises(InputError, match=r"junk.h5md.* cannot be opened to append"):
+        H5MDWriter(tmp_path / "junk.h5md", sim, append=True)
+    assert (tmp_path / "junk.h5md").read_bytes() == b"not hdf5 at all"
+    assert sorted(p.name for p in tmp_path.iterdir() if "junk" in p.name) == ["junk.h5md"]
 
 
 def test_check_command_reports_and_fails_on_tolerance(polymer_run, tmp_path, capsys):

@@ -21,8 +21,9 @@ it ``dt``. It has no H5MD topology parser, so masses need one: importing :mod:`a
 reads species, masses and charges from these datasets, so that ``MDAnalysis.Universe("run.h5md")``
 has elements, masses and charges without a topology file.
 
-A restarted run appends (``append=True``): frames written after the checkpoint's time are dropped
-first. Before every frame the free disk space is checked, and any error while writing raises an
+A restarted run appends (``append=True``): the file is rewritten through a fresh copy (a killed
+run's file may have stale free-space records that HDF5 would allocate over), then frames written
+after the checkpoint's time are dropped. Before every frame the free disk space is checked, and any error while writing raises an
 OSError naming the frame that failed (the frames before it stay readable); ``write()`` after
 ``close()`` is refused.
 
@@ -187,13 +188,30 @@ class H5MDWriter:
         self._file = f
 
     def _reopen(self):
-        """Continue an existing avimd H5MD file of this system at the simulation's time."""
+        """Continue an existing avimd H5MD file of this system at the simulation's time.
+
+        The file is first copied object by object into a fresh file that then replaces it
+        (``os.replace``: the old one stays if the copy fails): a run killed while writing can
+        leave a file whose frames read back but whose free-space records are stale, and
+        writing into it in place made HDF5 allocate over live data and crash the restarted
+        run (a segmentation fault; ``tests/test_fault_injection.py``). The copy is written by
+        this process alone, so its records are whole."""
+        import os
+
         import h5py
 
         where = f"H5MD file {str(self.path)!r}"
+        fresh = self.path.with_name(self.path.name + ".restart")
         try:
+            with h5py.File(self.path, "r") as old, h5py.File(fresh, "w") as new:
+                for key, value in old.attrs.items():
+                    new.attrs[key] = value
+                for key in old:
+                    old.copy(old[key], new, name=key)
+            os.replace(fresh, self.path)
             f = h5py.File(self.path, "a")
-        except OSError as err:
+        except (OSError, RuntimeError, KeyError) as err:
+            fresh.unlink(missing_ok=True)
             raise InputError(f"{where} cannot be opened to append: {err}") from err
         try:
             traj = f["particles/trajectory"]
