@@ -217,9 +217,10 @@ def resolve(subsystems, names, particles, inv_masses, positions, box, velocities
         work[k] = evaluation_work(pot, particles[k], positions, box)
 
     def shared_scales(k, f):
+        """(a_k, a_f, the shared particles)."""
         common, in_k, in_f = np.intersect1d(particles[k], particles[f], return_indices=True)
         inv = inv_masses[common]
-        return force_scale(forces[k][in_k], inv), force_scale(forces[f][in_f], inv)
+        return force_scale(forces[k][in_k], inv), force_scale(forces[f][in_f], inv), common
 
     for k in sorted(auto, key=lambda j: period[j]):  # the faster ones' steps first
         s = subsystems[k]
@@ -232,9 +233,8 @@ def resolve(subsystems, names, particles, inv_masses, positions, box, velocities
                         if j != k and period[j] < t_own and sets[j] & sets[k])
         if faster:
             f = faster[0][1]
-            a_k, a_f = shared_scales(k, f)
+            a_k, a_f, common = shared_scales(k, f)
             h_f = subsystems[f].dt
-            common = np.intersect1d(particles[k], particles[f])
             inv = inv_masses[common]
             mass = 1.0 / inv[inv > 0]
             root_m = math.sqrt(mass.mean()) if len(mass) else 0.0
