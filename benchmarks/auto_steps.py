@@ -15,15 +15,17 @@ modelled cost (evaluations x that), which the machine's drift moves less than th
 
 import argparse
 import os
-import time
+import sys
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
 
 from avimd.compare import compare  # noqa: E402
 from avimd.config import Config  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from part_times import evaluation_seconds  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / "examples" / "water_compare.toml"
 SPLIT = dict(split=[3.0, 4.0, 6.5, 7.5], split_by="molecule")
@@ -45,23 +47,8 @@ def evaluation_costs():
     atoms, topology, universe = cfg2.build_atoms()
     subs = cfg2.subsystems(atoms, topology, universe)
     sim = Simulation(atoms, subs)
-    x, box = sim.get_positions(), sim.box
-    costs = {}
-    for s, name in zip(sim.subsystems, sim.names):
-        pot = s.potential
-        p = np.asarray(pot.default_particles(len(x)) if s.particles is None else s.particles)
-        idx, params, iw, fw = pot.kernel_arrays(p, x, box)
-        kernel = pot.kernel_for(box)
-        xl = np.ascontiguousarray(x[p])
-        f = np.zeros_like(xl)
-        kernel(xl, box, idx, params, iw, fw, f)
-        best = np.inf
-        for _ in range(10):
-            t0 = time.perf_counter()
-            kernel(xl, box, idx, params, iw, fw, f)
-            best = min(best, time.perf_counter() - t0)
-        costs[name] = best
-    return costs
+    return evaluation_seconds(sim.subsystems, sim.names, sim.get_positions(), sim.box,
+                              repeats=10, best=True)
 
 
 def main():

@@ -17,6 +17,7 @@ the final state (list kept: no rebuild in them; the step's time includes the reb
 import argparse
 import os
 import platform
+import sys
 import time
 
 parser = argparse.ArgumentParser()
@@ -35,6 +36,9 @@ from openmm import unit as u  # noqa: E402
 
 from avimd import Simulation, __version__  # noqa: E402
 from avimd.forcefield import from_openmm  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from part_times import evaluation_seconds  # noqa: E402
 
 H = 0.5  # fs
 DATA = os.path.join(os.path.dirname(openmm.__file__), "app", "data")
@@ -85,26 +89,8 @@ def avimd_step_seconds():
     sim.run(args.steps * H * units.fs)
     per_step = (time.perf_counter() - t0) / args.steps
     x, box = sim.get_positions(), sim.box
-    parts = {}
-    for s in subs:  # each part's own evaluations, its workspace kept (no list build)
-        pot = s.potential
-        p = pot.default_particles(len(x))
-        xl = np.ascontiguousarray(x[p])
-        if pot.kernel is None:
-            def call():
-                pot.energy_forces(xl, box, p)
-        else:
-            idx, params, iw, fw = pot.kernel_arrays(p, x, box)
-            f = np.zeros_like(xl)
-
-            def call():
-                f[:] = 0.0
-                pot.kernel(xl, box, idx, params, iw, fw, f)
-        call()
-        t0 = time.perf_counter()
-        for _ in range(5):
-            call()
-        parts[s.name] = (time.perf_counter() - t0) / 5
+    # each part's own evaluations, its workspace kept (no list build)
+    parts = evaluation_seconds(subs, [s.name for s in subs], x, box, repeats=5)
     return per_step, parts
 
 
