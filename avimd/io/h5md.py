@@ -23,9 +23,9 @@ has elements, masses and charges without a topology file.
 
 A restarted run appends (``append=True``): the file is rewritten through a fresh copy (a killed
 run's file may have stale free-space records that HDF5 would allocate over), then frames written
-after the checkpoint's time are dropped. Before every frame the free disk space is checked, and any error while writing raises an
-OSError naming the frame that failed (the frames before it stay readable); ``write()`` after
-``close()`` is refused.
+after the checkpoint's time are dropped. Before every frame the free disk space is checked, and
+any error while writing raises an OSError naming the frame that failed (the frames before it
+stay readable); ``write()`` after ``close()`` is refused.
 
 Units: positions Å, velocities Å/ps, forces kJ/(mol Å) (MDAnalysis accepts no eV-based force unit),
 time ps, energies eV, momenta in amu Å/ps and amu Å²/ps. Every frame is flushed to disk, so a run
