@@ -125,12 +125,13 @@ def reschedule(q, next_t, k, t):
 
 @njit(cache=True)
 def _fill(q, next_t, order):
-    """Insert every subsystem, in ``order`` (by (t, k): appends stay O(1))."""
+    """Insert every subsystem, in ``order`` (by (t, k): appends stay O(1)); the cursor goes to
+    the earliest, ``order[0]`` (not ``next_t.min()``: a reduction compiles for half a second)."""
     q.head[:] = -1
     q.tail[:] = -1
     for k in order:
         insert(q.head, q.tail, q.nxt, next_t, q.inv_width[0], k, next_t[k])
-    q.cursor[0] = bucket(q.inv_width[0], next_t.min())
+    q.cursor[0] = bucket(q.inv_width[0], next_t[order[0]])
 
 
 def build(steps, next_t):

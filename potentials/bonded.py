@@ -98,45 +98,54 @@ def harmonic_angle_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
 
 
 @njit(cache=True, inline="always")
+def _cross(a, b):
+    """a x b of two 3-tuples (written out: ``np.cross`` allocates, and compiled for one
+    signature it costs seconds of compilation for its error messages)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True, inline="always")
+def _dot(a, b):
+    """a . b of two 3-tuples."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True, inline="always")
 def _torsion_forces(ddphi, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k, l, forces):  # noqa: E741
-    """Add the forces of a torsion energy with dV/dphi = ``ddphi`` (GROMACS's do_dih_fup)."""
+    """Add the forces of a torsion energy with dV/dphi = ``ddphi`` (GROMACS's do_dih_fup);
+    the vectors are 3-tuples from :func:`_dihedral`."""
     nrkj = math.sqrt(rkj2)
-    fi = -ddphi * nrkj / m2 * mv
-    fl = ddphi * nrkj / n2 * nv
-    p = (rij @ rkj) / rkj2
-    q = (rkl @ rkj) / rkj2
-    svec = p * fi - q * fl
-    fj = fi - svec
-    fk = fl + svec
+    ci = -ddphi * nrkj / m2
+    cl = ddphi * nrkj / n2
+    p = _dot(rij, rkj) / rkj2
+    q = _dot(rkl, rkj) / rkj2
     for d in range(3):
-        forces[i, d] += fi[d]
-        forces[j, d] -= fj[d]
-        forces[k, d] -= fk[d]
-        forces[l, d] += fl[d]
+        fi = ci * mv[d]
+        fl = cl * nv[d]
+        svec = p * fi - q * fl
+        forces[i, d] += fi
+        forces[j, d] -= fi - svec
+        forces[k, d] -= fl + svec
+        forces[l, d] += fl
 
 
 @njit(cache=True, inline="always")
 def _dihedral(x, box, i, j, k, l, tri):  # noqa: E741
-    """(phi, rij, rkj, rkl, m, n, |m|^2, |n|^2, |rkj|^2) of the dihedral (i, j, k, l), phi as
-    in :func:`periodic_torsion_kernel` (phi = 0 and |m|^2 = 0 when it is undefined)."""
-    rij = np.empty(3)
-    rkj = np.empty(3)
-    rkl = np.empty(3)
-    rij[0], rij[1], rij[2] = image_of(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2],
-                                      box, tri)
-    rkj[0], rkj[1], rkj[2] = image_of(x[k, 0] - x[j, 0], x[k, 1] - x[j, 1], x[k, 2] - x[j, 2],
-                                      box, tri)
-    rkl[0], rkl[1], rkl[2] = image_of(x[k, 0] - x[l, 0], x[k, 1] - x[l, 1], x[k, 2] - x[l, 2],
-                                      box, tri)
-    mv = np.cross(rij, rkj)
-    nv = np.cross(rkj, rkl)
-    m2 = mv @ mv
-    n2 = nv @ nv
-    rkj2 = rkj @ rkj
+    """(phi, rij, rkj, rkl, m, n, |m|^2, |n|^2, |rkj|^2) of the dihedral (i, j, k, l), the
+    vectors as 3-tuples, phi as in :func:`periodic_torsion_kernel` (phi = 0 and |m|^2 = 0 when
+    it is undefined)."""
+    rij = image_of(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box, tri)
+    rkj = image_of(x[k, 0] - x[j, 0], x[k, 1] - x[j, 1], x[k, 2] - x[j, 2], box, tri)
+    rkl = image_of(x[k, 0] - x[l, 0], x[k, 1] - x[l, 1], x[k, 2] - x[l, 2], box, tri)
+    mv = _cross(rij, rkj)
+    nv = _cross(rkj, rkl)
+    m2 = _dot(mv, mv)
+    n2 = _dot(nv, nv)
+    rkj2 = _dot(rkj, rkj)
     if m2 == 0.0 or n2 == 0.0 or rkj2 == 0.0:
         return 0.0, rij, rkj, rkl, mv, nv, 0.0, n2, rkj2
-    return math.atan2(math.sqrt(rkj2) * (rij @ nv), mv @ nv), rij, rkj, rkl, mv, nv, m2, n2, \
-        rkj2
+    return math.atan2(math.sqrt(rkj2) * _dot(rij, nv), _dot(mv, nv)), rij, rkj, rkl, mv, nv, \
+        m2, n2, rkj2
 
 
 @njit(cache=True, inline="always")

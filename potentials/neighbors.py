@@ -93,6 +93,20 @@ FINE_DIVISIONS = 3
 FINE_MIN_PER_CELL = 2.0
 
 
+@njit(cache=True, inline="always")
+def _axis_range(x, d):
+    """(min, max) of column d of x (0, 0 when empty), by a plain loop: numpy's reductions on a
+    strided column compile for seconds."""
+    if x.shape[0] == 0:
+        return 0.0, 0.0
+    lo = x[0, d]
+    hi = x[0, d]
+    for i in range(1, x.shape[0]):
+        lo = min(lo, x[i, d])
+        hi = max(hi, x[i, d])
+    return lo, hi
+
+
 @njit(cache=True)
 def cell_divisions(x, box, r_list):
     """k of the cell grid (module constants above): FINE_DIVISIONS when the particles' mean
@@ -110,7 +124,8 @@ def cell_divisions(x, box, r_list):
                 return CELL_DIVISIONS
             extent = box[d]
         else:
-            extent = x[:, d].max() - x[:, d].min()
+            lo, hi = _axis_range(x, d)
+            extent = hi - lo
         volume *= max(extent, fine)  # a flat open axis counts one cell thick
     if n / volume * fine ** 3 >= FINE_MIN_PER_CELL:
         return FINE_DIVISIONS
@@ -134,8 +149,8 @@ def _grid(x, box, r_list, divisions):
         if box[d] > 0.0:
             extent = box[d]
         else:
-            lo[d] = x[:, d].min() if n else 0.0
-            extent = (x[:, d].max() - lo[d]) if n else 0.0
+            lo[d], hi = _axis_range(x, d)
+            extent = hi - lo[d]
         c = min(extent * divisions / r_list, max_cells) if r_list > 0.0 else 1.0
         c = max(math.floor(c), 1.0)
         if box[d] > 0.0 and c < min_cells:
@@ -148,7 +163,7 @@ def _grid(x, box, r_list, divisions):
                 if box[d] > 0.0 and nc[d] < min_cells:
                     nc[d] = 1
     for d in range(3):
-        extent = box[d] if box[d] > 0.0 else ((x[:, d].max() - lo[d]) if n else 0.0)
+        extent = box[d] if box[d] > 0.0 else _axis_range(x, d)[1] - lo[d]
         width[d] = extent / nc[d] if extent > 0.0 else 1.0
     return lo, width, nc
 

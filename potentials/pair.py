@@ -92,9 +92,23 @@ def _share_rows(settings, iwork, off0, n):
     s = settings[I_SHARE]
     off = iwork[off0:off0 + n + 1]
     total = off[n]
-    lo = np.searchsorted(off, s * total // count) if s > 0 else 0
-    hi = np.searchsorted(off, (s + 1) * total // count) if s + 1 < count else n
+    lo = _first_at_least(off, s * total // count) if s > 0 else 0
+    hi = _first_at_least(off, (s + 1) * total // count) if s + 1 < count else n
     return min(lo, n), min(hi, n)
+
+
+@njit(cache=True, inline="always")
+def _first_at_least(a, value):
+    """The first index i of the non-decreasing ``a`` with a[i] >= value (a.size if none):
+    ``np.searchsorted(a, value)``, by bisection written out (numpy's compiles for a second)."""
+    lo, hi = 0, a.size
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < value:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
 @njit(cache=True, inline="always")
