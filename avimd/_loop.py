@@ -69,7 +69,7 @@ LOOKAHEAD_SUBSYSTEMS = 2000
 #: "Design measurements"). The registry says which (``potentials.registry.SPECS``,
 #: ``direct=True``), not this module.
 DIRECT_KERNELS = direct_kernels()
-_D1, _D2, _D3 = DIRECT_KERNELS
+_D1, _D2 = DIRECT_KERNELS
 
 
 def direct_code(kernel):
@@ -271,8 +271,6 @@ def force_and_kick(kernel, code, pk, wk, v, inv_m, j, xl, fl, n, last_e, last_f,
         energy = _D1(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     elif code == 2:
         energy = _D2(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
-    elif code == 3:
-        energy = _D3(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     else:
         energy = kernel(xl[:n], pk.box, terms, params, iw, fw, fl[:n])
     if iw[0] != 0:

@@ -55,7 +55,7 @@ SPECS = {
                           ("i", "j", "k"), direct=True,
                           triclinic=("harmonic_angle_kernel_triclinic",)),
     "Dihedral": Spec("bonded", ("periodic_torsion_kernel",), ("k", "phi0"), "per term",
-                     ("i", "j", "k", "l", "n"), direct=True,
+                     ("i", "j", "k", "l", "n"),
                      triclinic=("periodic_torsion_kernel_triclinic",)),
     "RBTorsion": Spec("bonded", ("rb_torsion_kernel",), ("c0", "c1", "c2", "c3", "c4", "c5"),
                       "per term", ("i", "j", "k", "l")),
@@ -93,8 +93,10 @@ SPECS = {
                                       ("cutoff", "skin", "friction", "kT")),
 }
 
-#: How many kernels the event loop can call directly (its code paths 1..3).
-DIRECT_SLOTS = 3
+#: How many kernels the event loop can call directly (its code paths 1..2). Each is compiled
+#: into the loop whether a run uses it or not: the torsions' (2.3 s of compilation on a cold
+#: cache, against 12-18 ns an event saved) went through a pointer from 2026-12-23 on.
+DIRECT_SLOTS = 2
 
 
 def kernel(name, which=0):

@@ -610,8 +610,8 @@ def test_the_registry_is_the_one_place_a_potential_is_registered():
                                    periodic_torsion_kernel)
 
     assert set(REGISTRY) == set(registry.SPECS)
-    assert _loop.DIRECT_KERNELS == (harmonic_bond_kernel, harmonic_angle_kernel,
-                                    periodic_torsion_kernel)
+    assert _loop.DIRECT_KERNELS == (harmonic_bond_kernel, harmonic_angle_kernel)
+    assert _loop.direct_code(periodic_torsion_kernel) == 0
     for name, pot in cases().items():
         spec = registry.SPECS[name]
         assert REGISTRY[name].kernel is registry.kernel(name)
