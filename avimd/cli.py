@@ -26,6 +26,7 @@ def _cmd_run(args):
 
     from potentials import _cache_guard
 
+    from . import compile_ahead
     from .config import DEFAULT_CONFIG, Config
     from .units import FS_PER_PS
     from .diagnostics import conservation_table, exceeded, format_table
@@ -37,9 +38,10 @@ def _cmd_run(args):
     if not args.quiet:
         print(f"avimd {_version()}: {config.source}", file=sys.stderr)
         if _cache_guard.cold():
-            print("compiling kernels (first run only, about half a minute)...", file=sys.stderr,
+            print("compiling kernels (first run only, about 15 s)...", file=sys.stderr,
                   flush=True)
-    sim, t, series = config.run(quiet=args.quiet, stream=sys.stderr, restart=args.restart)
+    with compile_ahead.enabled_here():  # a cold cache: the loop compiles in a second process
+        sim, t, series = config.run(quiet=args.quiet, stream=sys.stderr, restart=args.restart)
     steps = ", ".join(f"{n} {s.dt / units.fs:g} fs" for n, s in zip(sim.names, sim.subsystems))
     evals = ", ".join(f"{k} {v}" for k, v in sim.force_evaluations.items())
     wall, events = config.integration_seconds, config.integration_events
@@ -105,7 +107,7 @@ def _cmd_check(args):
 
 def _cmd_compare(args):
     from . import compare as cmp
-
+    from . import compile_ahead
     from .config import Config
 
     scheduler = args.scheduler or ("local" if args.dask else None)
@@ -116,15 +118,16 @@ def _cmd_compare(args):
 
     options = dict(scheduler=scheduler, duration_ps=args.duration, only=args.plans,
                    repeat=args.repeat, progress=None if args.quiet else progress)
-    if args.scan:
-        plans, scan = cmp.scan_plans(config)
-        rows = cmp.compare(config, plans, **options)
-    else:
-        plans = None
-        if args.auto is not None:
-            plans = list(config.data.get("compare", {}).get("plans", [])) + \
-                cmp.auto_plans(config, args.auto or (20, 40, 80))
-        rows = cmp.compare(config, plans, **options)
+    with compile_ahead.enabled_here():  # a cold cache: the loop compiles in a second process
+        if args.scan:
+            plans, scan = cmp.scan_plans(config)
+            rows = cmp.compare(config, plans, **options)
+        else:
+            plans = None
+            if args.auto is not None:
+                plans = list(config.data.get("compare", {}).get("plans", [])) + \
+                    cmp.auto_plans(config, args.auto or (20, 40, 80))
+            rows = cmp.compare(config, plans, **options)
     print(cmp.format_rows(rows))
     for row in rows:
         for name, note in row.get("step_notes", {}).items():

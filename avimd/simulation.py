@@ -9,10 +9,10 @@ from ase.calculators.singlepoint import SinglePointCalculator
 
 from potentials.forcing import FORCING_TYPE, OrnsteinUhlenbeck, null_forcing
 from potentials.function_table import FunctionTable
-from potentials.kernel import KERNEL_TYPE, null_kernel
+from potentials.kernel import KERNEL_SIGNATURE, KERNEL_TYPE, null_kernel
 from potentials.noise import subsystem_key
 
-from . import _loop, auto_steps, clusters, holonomic, schedule
+from . import _loop, auto_steps, clusters, compile_ahead, holonomic, schedule
 from .device import check_device
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
@@ -145,7 +145,7 @@ class Simulation:
     def __init__(self, atoms, subsystems, *, constraints=(), max_displacement=MAX_DISPLACEMENT,
                  runaway_factor=RUNAWAY_FACTOR, device="cpu"):
         device = check_device(device)
-        self._setup(atoms, subsystems, constraints)
+        self._setup(atoms, subsystems, constraints, device)
         self.set_runaway_limits(max_displacement, runaway_factor)
         self._attach(device)
         self._advance(0.0)  # the half kicks at t = 0
@@ -186,7 +186,7 @@ class Simulation:
         if self._device is not None:
             self._device.max_dx2 = self._max_dx2
 
-    def _setup(self, atoms, subsystems, constraints=()):
+    def _setup(self, atoms, subsystems, constraints=(), device="cpu"):
         """Validate and compile; the state is at t = 0 before any event."""
         if not isinstance(atoms, Atoms):
             raise InputError(f"atoms must be an ase.Atoms, got {type(atoms).__name__}")
@@ -215,6 +215,9 @@ class Simulation:
         self._pbc = atoms.get_pbc().copy()
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
+        # on a cold cache the loop compiles in another process meanwhile (avimd.compile_ahead)
+        compile_ahead.start(constrained=bool(constraints), n_subsystems=len(self.subsystems),
+                            device=None if device == "cpu" else device)
         for k, (s, p) in enumerate(zip(self.subsystems, particles)):
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
             if check is not None:
@@ -240,6 +243,11 @@ class Simulation:
                 table.append(kern)
             slot = slots[(forcing, id(kern))]
             kinds.append(_loop.forcing_kind(slot) if forcing else slot)
+        # the loop's own compilation compiles the kernels it calls directly: those last, so
+        # that a process compiling the loop ahead (avimd.compile_ahead) has cached them by then
+        for kern in sorted(kernels, key=lambda f: _loop.direct_code(f) > 0):
+            if getattr(kern, "_can_compile", False):  # (not a kernel of fixed signatures)
+                kern.compile(KERNEL_SIGNATURE.args)  # (the key the loop and FunctionTable use)
         # only Python potentials (or no forcings): the loop still needs a kernel to call
         self._kernel_table = FunctionTable(kernels or [null_kernel], KERNEL_TYPE)
         self._forcing_table = FunctionTable(forcings or [null_forcing], FORCING_TYPE)
@@ -387,6 +395,7 @@ class Simulation:
 
     def _advance_compiled(self, t_end, t_stop, ke_limit):
         """The compiled event loop's calls up to t_stop (see :meth:`_advance`)."""
+        compile_ahead.join()  # a cold first run: the loop may be compiling elsewhere
         while True:
             n_call = self._events_per_call
             start = wallclock.perf_counter()
@@ -675,6 +684,7 @@ class Simulation:
         """(positions, velocities, forces, per-subsystem energies) at ``time``, cached."""
         if self._report is not None:
             return self._report
+        compile_ahead.join()
         xr = _loop.positions_at(self._x, self._v, self._t_last, self._time, self._tol)
         cl = self._clusters
         vb = self._v  # the velocities the positions at ``time`` moved with

@@ -94,8 +94,11 @@ def cold(root=None):
     """True when the event loop has no compiled copy on disk yet (a first run compiles the
     kernels it uses: about half a minute of silence without a word from the caller)."""
     root = Path(root if root is not None else Path(__file__).resolve().parent.parent)
+    user = os.environ.get("NUMBA_CACHE_DIR")
     try:
-        return not any(any(folder.glob("_loop.run_events_plain-*.nbi"))
-                       for folder in _cache_dirs(root))
+        folders = _cache_dirs(root)
+        if user:  # Numba then keeps (and looks for) every cache there, nowhere else
+            folders = [f for f in folders if Path(user) in f.parents]
+        return not any(any(folder.glob("_loop.run_events_plain-*.nbi")) for folder in folders)
     except OSError:
         return False

@@ -1,0 +1,130 @@
+"""A cold first run's compilation split over two cores: the event loop compiled in a second
+process while this one compiles the kernels.
+
+On a cold cache a run compiles its kernels first (the simulation's set-up makes their function
+table and evaluates them) and the event loop and the report's evaluation after them, one after
+the other: in the default job of ``avimd run`` about 13 and 11 s (the 2-core VM of 2026-12-23,
+benchmarks/README.md "Cold start"). The loop's machine code does not depend on the kernels
+(it calls them through function pointers), so another process can compile it at the same time,
+from a system of two atoms, and leave it in Numba's on-disk cache, from where this process loads
+it when it first needs it. The kernels the loop calls directly (bonds, angles) come with it: the
+set-up compiles them after the others, and by then it finds them in the cache.
+
+:func:`start` spawns that process: from :class:`avimd.Simulation`'s set-up, when compiling ahead
+is on (``avimd run`` and ``avimd compare`` switch it on with :func:`enabled_here`; the environment
+variable ``AVIMD_COMPILE_AHEAD=1`` for a script, ``0`` to keep it off everywhere), the loop has
+no copy in the cache yet, the machine has a second core and the run is one that process
+compiles the same loop for (no constraints, fewer than
+:data:`avimd._loop.LOOKAHEAD_SUBSYSTEMS` subsystems, on the CPU). :func:`join`, called before the
+loop's and the report's first calls, waits for it. It never fails a run: if that process fails
+or is still running after :data:`WAIT_SECONDS`, this one compiles whatever it lacks itself, as
+without it.
+"""
+
+import atexit
+import contextlib
+import os
+import subprocess
+import sys
+
+ENV = "AVIMD_COMPILE_AHEAD"
+#: The longest a run waits for the second process before compiling the loop itself [s].
+WAIT_SECONDS = 180.0
+
+_enabled = False
+_pending = None  # the running second process
+
+
+@contextlib.contextmanager
+def enabled_here():
+    """Simulations set up inside this block may compile ahead (the command line's runs); a
+    second process still running when it ends is stopped."""
+    global _enabled
+    before, _enabled = _enabled, True
+    try:
+        yield
+    finally:
+        _enabled = before
+        _stop()
+
+
+def enabled():
+    """Whether compiling ahead is on: the environment's ``AVIMD_COMPILE_AHEAD`` (1 / 0) if
+    set, else whether this is inside :func:`enabled_here`."""
+    value = os.environ.get(ENV, "").strip()
+    if value:
+        return value not in ("0", "no", "false", "off")
+    return _enabled
+
+
+def start(constrained=False, n_subsystems=1, device=None):
+    """Spawn the process that compiles the event loop, where it helps (see the module notes);
+    returns whether it was spawned."""
+    global _pending
+    from potentials import _cache_guard
+
+    from ._loop import LOOKAHEAD_SUBSYSTEMS
+
+    if _pending is not None or not enabled() or constrained or device is not None or \
+            n_subsystems >= LOOKAHEAD_SUBSYSTEMS or (os.cpu_count() or 1) < 2 or \
+            not _cache_guard.cold():
+        return False
+    env = dict(os.environ)
+    env[ENV] = "0"  # it does not spawn one of its own
+    try:
+        _pending = subprocess.Popen([sys.executable, "-m", "avimd.compile_ahead"], env=env,
+                                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.DEVNULL)
+    except OSError:  # no process to be had: compile here, as without it
+        return False
+    return True
+
+
+def join():
+    """Wait for the second process, if one is running (at most WAIT_SECONDS, then it is
+    stopped); returns its exit status, or None when there was none (or it was stopped)."""
+    global _pending
+    process, _pending = _pending, None
+    if process is None:
+        return None
+    try:
+        return process.wait(WAIT_SECONDS)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+        return None
+    except KeyboardInterrupt:
+        process.kill()
+        raise
+
+
+@atexit.register
+def _stop():
+    """Stop a second process nobody waited for (a run that failed in its set-up)."""
+    global _pending
+    process, _pending = _pending, None
+    if process is not None and process.poll() is None:
+        process.kill()
+        process.wait()
+
+
+def compile_loop():
+    """What the second process runs: a two-atom system through the event loop, the report's
+    evaluation and the queue, so that all of them are compiled and cached for the kinds of
+    argument every unconstrained CPU run passes them."""
+    from ase import Atoms, units
+
+    from potentials import HarmonicBond
+
+    from .simulation import Simulation
+    from .subsystems import Subsystem
+
+    atoms = Atoms("H2", positions=[[0.0, 0.0, 0.0], [0.8, 0.0, 0.0]])
+    sim = Simulation(atoms, [Subsystem(HarmonicBond([[0, 1]], k=1.0, r0=0.74),
+                                       dt=0.5 * units.fs)])
+    sim.run(2.0 * units.fs)
+    sim.total_energy()
+
+
+if __name__ == "__main__":
+    compile_loop()

@@ -1,0 +1,95 @@
+"""Compiling the event loop ahead in a second process on a cold cache (avimd.compile_ahead):
+when it spawns, and that the run then loads that process's loop instead of compiling its own."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from ase import Atoms, units
+
+from avimd import Simulation, Subsystem, compile_ahead
+from avimd._loop import LOOKAHEAD_SUBSYSTEMS
+from potentials import HarmonicBond
+
+
+def _warm_simulation():
+    atoms = Atoms("H2", positions=[[0.0, 0.0, 0.0], [0.8, 0.0, 0.0]])
+    return Simulation(atoms, [Subsystem(HarmonicBond([[0, 1]], k=1.0, r0=0.74),
+                                        dt=0.5 * units.fs)])
+
+
+def test_it_is_on_only_where_asked(monkeypatch):
+    monkeypatch.delenv(compile_ahead.ENV, raising=False)
+    assert not compile_ahead.enabled()
+    with compile_ahead.enabled_here():
+        assert compile_ahead.enabled()
+        monkeypatch.setenv(compile_ahead.ENV, "0")  # the environment's word wins
+        assert not compile_ahead.enabled()
+    monkeypatch.setenv(compile_ahead.ENV, "1")
+    assert compile_ahead.enabled()
+    monkeypatch.delenv(compile_ahead.ENV)
+    assert not compile_ahead.enabled()  # the block's setting ended with it
+
+
+def test_it_never_spawns_where_it_cannot_help(monkeypatch):
+    monkeypatch.setenv(compile_ahead.ENV, "1")
+    _warm_simulation()  # the loop is in the cache now: nothing to compile ahead
+    assert not compile_ahead.start()
+    assert compile_ahead._pending is None
+    monkeypatch.setattr("potentials._cache_guard.cold", lambda root=None: True)
+    for kwargs in (dict(constrained=True), dict(device="cuda"),
+                   dict(n_subsystems=LOOKAHEAD_SUBSYSTEMS)):  # another variant of the loop
+        assert not compile_ahead.start(**kwargs), kwargs
+    monkeypatch.setenv(compile_ahead.ENV, "0")
+    assert not compile_ahead.start()
+    assert compile_ahead._pending is None and compile_ahead.join() is None
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="compiling ahead needs a second core")
+def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
+    """On an empty cache a simulation spawns the second process; its run waits for it and
+    then loads the loop and the report's evaluation from the cache (no compilation of its
+    own), and runs the same as a simulation on a warm cache. (Its bond and angle kernels it
+    compiles itself: it needs them before the other process has them.)"""
+    script = textwrap.dedent("""
+        import json
+        import numpy as np
+        from ase import Atoms, units
+        from avimd import Simulation, Subsystem, compile_ahead, _loop
+        from potentials import HarmonicAngle, HarmonicBond
+
+        atoms = Atoms("OH2", positions=[[0, 0, 0], [0.96, 0, 0], [-0.24, 0.93, 0]])
+        atoms.set_velocities(np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.01, 0.0, 0.0]]))
+        sim = Simulation(atoms, [
+            Subsystem(HarmonicBond([[0, 1], [0, 2]], k=40.0, r0=0.96), dt=0.3 * units.fs),
+            Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs)])
+        sim.run(20 * units.fs)
+        energy = sim.total_energy()
+        stats = {f.__name__: [sum(f.stats.cache_hits.values()),
+                              sum(f.stats.cache_misses.values())]
+                 for f in (_loop.run_events_plain, _loop.evaluate, _loop.positions_at)}
+        print(json.dumps(dict(stats=stats, x=sim.get_positions().tolist(), energy=energy)))
+    """)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"),
+               **{compile_ahead.ENV: "1"})
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    for name, (hits, misses) in out["stats"].items():
+        assert misses == 0 and hits >= 1, (name, hits, misses)
+    # the same run in this process (a warm cache), bit for bit
+    from potentials import HarmonicAngle
+
+    atoms = Atoms("OH2", positions=[[0, 0, 0], [0.96, 0, 0], [-0.24, 0.93, 0]])
+    atoms.set_velocities(np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.01, 0.0, 0.0]]))
+    sim = Simulation(atoms, [
+        Subsystem(HarmonicBond([[0, 1], [0, 2]], k=40.0, r0=0.96), dt=0.3 * units.fs),
+        Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs)])
+    sim.run(20 * units.fs)
+    assert np.array_equal(np.array(out["x"]), sim.get_positions())
+    assert out["energy"] == sim.total_energy()
