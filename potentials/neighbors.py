@@ -21,8 +21,9 @@ allocates with head-room, the kernel updates in place and reports overflow)::
                      evaluation, benchmarks/README.md), nb[split[r]:off[r+1]] may cross a periodic
                      boundary (:func:`_search`; in a triclinic box every partner is here)
 
-``fwork[:3n]`` holds the positions at the last build. The list is rebuilt when any particle has
-moved by more than half the skin since then (so no pair can cross the cutoff unseen). Excluded
+``fwork[:3n]`` holds the positions at the last build. The list is rebuilt when the two largest
+displacements since then add up to more than the skin (so no pair can cross the cutoff unseen:
+:func:`needs_rebuild`). Excluded
 pairs (bonded neighbours) never enter the list; without exclusions the check is skipped.
 """
 
@@ -70,15 +71,32 @@ def _excluded(iwork, ex_off0, ex0, i, j):
 
 @njit(cache=True)
 def needs_rebuild(x, fwork, half_skin):
-    """True if any particle moved more than ``half_skin`` since the last build."""
-    lim2 = half_skin * half_skin
+    """True when the two largest displacements since the last build add up to more than the
+    skin (2 ``half_skin``).
+
+    A pair missing from the list was at least cutoff + skin apart at the build, so it can have
+    come within the cutoff only if |d_i| + |d_j| > skin, and no pair's sum exceeds the two
+    largest displacements' (the rule "any particle farther than half the skin" bounds it by
+    twice the largest: in.lj builds 14 times in 100 steps against 15). The same bound keeps a
+    near partner's raw separation under half the box (:func:`_split_rows`). The device path
+    keeps the half-skin rule (:mod:`potentials.cuda_kernels`)."""
+    skin = 2.0 * half_skin
+    skin2 = skin * skin
+    first = 0.0  # the largest squared displacement, and the second
+    second = 0.0
     for i in range(x.shape[0]):
         d0 = x[i, 0] - fwork[3 * i]
         d1 = x[i, 1] - fwork[3 * i + 1]
         d2 = x[i, 2] - fwork[3 * i + 2]
-        if d0 * d0 + d1 * d1 + d2 * d2 > lim2:
-            return True
-    return False
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        if r2 > second:  # rare after the first particles: a predictable branch
+            if r2 > skin2:
+                return True
+            if r2 > first:
+                first, second = r2, first
+            else:
+                second = r2
+    return math.sqrt(first) + math.sqrt(second) > skin
 
 
 #: Cells per list radius along each axis: cells of width >= r_list / k, searched over a stencil
@@ -372,7 +390,7 @@ def _split_rows(x, near_lim, iwork, off0, order0, nb0, r_start, r_stop):
 
     A partner is near when each component of its raw separation from the row's particle is
     below ``near_lim`` (:func:`_near_limits`: half the box less the skin). Until the next
-    build every particle moves less than half the skin (the rebuild rule), so the raw
+    build no two particles move more than the skin together (the rebuild rule), so the raw
     separation stays under half the box: it is its own minimum image, and a rectangular walk
     takes it without rounding (about 15% of an LJ pair evaluation, benchmarks/README.md). A
     pass of its own after the search, with a branch (rare and in runs, so predicted): folded
@@ -665,7 +683,7 @@ _build_threads = linkage.extern("avimd_build_threads", BUILD_THREADS_SIGNATURE,
 
 @njit(cache=True, inline="always")
 def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
-    """Rebuild the list when it is invalid or a particle moved more than half the skin; False
+    """Rebuild the list when it is invalid or :func:`needs_rebuild` says so; False
     (with STATUS_OVERFLOW set) when it did not fit. ``triclinic``: the box is (6,); a literal
     True or False at a kernel's call site (through inlined helpers) leaves the other builder
     out of the kernel, a runtime value keeps both."""

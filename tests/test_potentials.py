@@ -363,6 +363,55 @@ def test_pair_kernels_on_unwrapped_positions_equal_the_wrapped_run():
     assert np.isclose(runs[1].potential_energy(), runs[0].potential_energy(), rtol=1e-10)
 
 
+def test_the_list_is_rebuilt_when_two_displacements_add_up_to_the_skin_and_never_misses_a_pair():
+    """needs_rebuild is the bound |d_i| + |d_j| <= d_1 + d_2 (the two largest displacements)
+    against the skin, checked against numpy's sort; and a list it keeps holds every pair
+    within the cutoff: pairs placed just beyond the list radius and moved straight at each
+    other, one particle by 0.9 of the skin (the half-skin rule would have rebuilt)."""
+    rng = np.random.default_rng(5)
+    skin = 0.4
+    for trial in range(200):
+        n = int(rng.integers(2, 40))
+        x0 = rng.uniform(0.0, 20.0, (n, 3))
+        d = rng.normal(size=(n, 3))
+        d *= (rng.uniform(0.0, 0.8 * skin, n) * rng.uniform(size=n) ** 3 /
+              np.linalg.norm(d, axis=1))[:, None]
+        top = np.sort(np.linalg.norm(d, axis=1))[::-1]
+        expect = top[0] + top[1] > skin
+        assert neighbors.needs_rebuild(x0 + d, x0.ravel().copy(), 0.5 * skin) == expect, trial
+    box, cutoff = np.full(3, 30.0), 5.0
+    r_list = cutoff + skin
+    seen_kept = 0
+    for trial in range(50):
+        x = random_positions(n=80, seed=trial, box=box, min_dist=1.0)
+        iw, fw = neighbors.allocate(x, box, r_list)
+        assert neighbors.build_verlet_list(x, box, r_list, iw, fw, skin)
+        # a pair just beyond the list radius, closing by 0.99 skin: 0.9 of it one atom's
+        i, j = 0, 1
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        x[j] = x[i] + (r_list + 1e-9) * u
+        iw, fw = neighbors.allocate(x, box, r_list)
+        assert neighbors.build_verlet_list(x, box, r_list, iw, fw, skin)
+        moved = x.copy()
+        moved[j] -= 0.9 * skin * u
+        moved[i] += 0.09 * skin * u
+        others = rng.normal(size=(len(x) - 2, 3))
+        moved[2:] += 0.009 * skin * others / np.linalg.norm(others, axis=1)[:, None]
+        closer = moved.copy()
+        closer[j] -= 0.02 * skin * u  # 1.01 skin together: now within the cutoff, unlisted
+        assert neighbors.needs_rebuild(closer, fw, 0.5 * skin)
+        if neighbors.needs_rebuild(moved, fw, 0.5 * skin):
+            continue
+        seen_kept += 1
+        listed = {tuple(sorted(p)) for p in neighbors.neighbor_pairs(iw, len(x)).tolist()}
+        dx = moved[:, None, :] - moved[None, :, :]
+        dx -= box * np.round(dx / box)
+        a, b = np.nonzero(np.triu((dx ** 2).sum(-1) < cutoff ** 2, 1))
+        assert {(int(p), int(q)) for p, q in zip(a, b)} <= listed, trial
+    assert seen_kept == 50  # 0.9 + 0.09 < 1 skin: the list stays, and holds every pair
+
+
 def test_neighbor_list_rebuilds_on_displacement_and_grows_on_overflow():
     # a periodic LJ liquid compressed while running: the list must rebuild and outgrow its slots
     rng = np.random.default_rng(0)
