@@ -15,6 +15,7 @@ import ctypes
 import os
 import platform
 import sys
+import tempfile
 import time
 
 parser = argparse.ArgumentParser()
@@ -40,6 +41,49 @@ x0, v0, box = atoms.positions.copy(), atoms.get_velocities().copy(), atoms.cell.
 rows = []
 
 
+breakdowns = []  # avimd's: (threads, wall, builds, build s, pair s)
+lammps_tables = []  # LAMMPS's own: (label, {section: seconds}, builds)
+
+
+def part_times(sim, repeats=5):
+    """(one list build [s], one pair call with a valid list [s]) of the simulation's LJ kernel
+    at its final positions, best of ``repeats`` each (the run's own workspace is not touched)."""
+    pot = sim.subsystems[0].potential
+    x = sim.get_positions()
+    particles = np.arange(len(x))
+    idx, params, iw, fw = pot.kernel_arrays(particles, x, sim.box)
+    forces = np.zeros_like(x)
+    pot.kernel(x, sim.box, idx, params, iw, fw, forces)
+
+    def best(rebuild):
+        out = []
+        for _ in range(repeats):
+            if rebuild:
+                iw[3] = 0
+            forces[:] = 0.0
+            t = time.perf_counter()
+            pot.kernel(x, sim.box, idx, params, iw, fw, forces)
+            out.append(time.perf_counter() - t)
+        return min(out)
+
+    pair = best(False)
+    return best(True) - pair, pair
+
+
+def lammps_table(path):
+    """LAMMPS's timing breakdown ({section: seconds}) and its neighbour list builds, read
+    from its log file."""
+    sections, builds = {}, None
+    for line in open(path):
+        cells = [c.strip() for c in line.split("|")]
+        if len(cells) == 6 and cells[0] in ("Pair", "Neigh", "Comm", "Output", "Modify",
+                                             "Other"):
+            sections[cells[0]] = float(cells[2])  # the average over tasks
+        if line.startswith("Neighbor list builds"):
+            builds = int(line.split("=")[1])
+    return sections, builds
+
+
 def report(name, seconds, energy=None):
     ns = seconds / (n * args.steps) * 1e9
     rows.append((name, ns, energy))
@@ -56,10 +100,13 @@ for threads in ((False, True) if args.threads > 1 else (False,)):
     warm = lj_liquid(4)
     Simulation(warm, [Subsystem(LennardJones(1.0, 1.0, 2.5, 0.3, threads=threads), DT)]).run(DT)
     sim = Simulation(atoms, [Subsystem(LennardJones(1.0, 1.0, 2.5, 0.3, threads=threads), DT)])
+    builds0 = sum(sim.neighbor_list_builds().values())
     t0 = time.perf_counter()
     sim.run(args.steps * DT)
     wall = time.perf_counter() - t0
     report(f"avimd LennardJones{' (threads)' if threads else ''}", wall, sim.total_energy() / n)
+    breakdowns.append((threads, wall, sum(sim.neighbor_list_builds().values()) - builds0,
+                       *part_times(sim)))
 avimd_e = rows[0][2]
 
 # ---- LAMMPS
@@ -69,9 +116,10 @@ try:
 
     for label, neigh in (("every 1 check yes", "neigh_modify every 1 delay 0 check yes"),
                          ("every 20 check no (in.lj)", "neigh_modify every 20 delay 0 check no")):
-        lmp = lammps(cmdargs=["-screen", "none", "-log", "none", "-sf", "omp", "-pk", "omp",
+        log = os.path.join(tempfile.mkdtemp(), "log.lammps")
+        lmp = lammps(cmdargs=["-screen", "none", "-log", log, "-sf", "omp", "-pk", "omp",
                               str(args.threads)] if args.threads > 1 else
-                     ["-screen", "none", "-log", "none"])
+                     ["-screen", "none", "-log", log])
         lmp.commands_string(f"""
             units lj
             atom_style atomic
@@ -95,6 +143,7 @@ try:
         wall = time.perf_counter() - t0
         report(f"LAMMPS lj/cut, {label}", wall, lmp.get_thermo("etotal"))
         lmp.close()
+        lammps_tables.append((label, *lammps_table(log)))
 except ImportError as err:
     print(f"LAMMPS not available ({err})")
 
@@ -150,3 +199,17 @@ if ref is not None:
         print(f"  {name:<44} {ns / ref[1]:5.2f}x")
     print(f"avimd vs LAMMPS final E/N: {avimd_e:.7f} vs {ref[2]:.7f} "
           f"(relative difference {abs(avimd_e - ref[2]) / abs(ref[2]):.1e})")
+
+print("\nwhere the time goes, seconds of the 100-step run (avimd: builds counted in the run, "
+      "each timed alone at the final state, best of 5; pair calls likewise, one a step; the "
+      "rest is drift, kick, the loop and the rebuild checks)")
+for threads, wall, builds, build, pair in breakdowns:
+    name = "avimd (threads)" if threads else "avimd"
+    pairs = args.steps * pair
+    print(f"  {name:<34} total {wall:6.3f}: pair {pairs:6.3f}, list builds {builds} x "
+          f"{build * 1e3:.1f} ms = {builds * build:6.3f}, drift/kick/rest "
+          f"{wall - pairs - builds * build:6.3f}")
+for label, table, builds in lammps_tables:
+    parts = ", ".join(f"{k} {v:.3f}" for k, v in table.items())
+    print(f"  LAMMPS {label:<27} total {sum(table.values()):6.3f}: {parts} "
+          f"(neighbour list builds {builds})")
