@@ -49,29 +49,36 @@ def test_it_never_spawns_where_it_cannot_help(monkeypatch):
     assert compile_ahead._pending is None and compile_ahead.join() is None
 
 
+def _water_run():
+    """An OH2 molecule, bonds and angle on steps of 0.3 and 0.7 fs, after 20 fs."""
+    from potentials import HarmonicAngle
+
+    atoms = Atoms("OH2", positions=[[0, 0, 0], [0.96, 0, 0], [-0.24, 0.93, 0]])
+    atoms.set_velocities(np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.01, 0.0, 0.0]]))
+    sim = Simulation(atoms, [
+        Subsystem(HarmonicBond([[0, 1], [0, 2]], k=40.0, r0=0.96), dt=0.3 * units.fs),
+        Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs)])
+    sim.run(20 * units.fs)
+    return sim
+
+
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="compiling ahead needs a second core")
 def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
     """On an empty cache a simulation spawns the second process; its run waits for it and
     then loads the loop and the report's evaluation from the cache (no compilation of its
     own), and runs the same as a simulation on a warm cache. (Its bond and angle kernels it
     compiles itself: it needs them before the other process has them.)"""
-    script = textwrap.dedent("""
-        import json
-        import numpy as np
-        from ase import Atoms, units
-        from avimd import Simulation, Subsystem, compile_ahead, _loop
-        from potentials import HarmonicAngle, HarmonicBond
+    script = textwrap.dedent(f"""
+        import json, sys
+        sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r})
+        from avimd import compile_ahead, _loop
+        from test_compile_ahead import _water_run
 
-        atoms = Atoms("OH2", positions=[[0, 0, 0], [0.96, 0, 0], [-0.24, 0.93, 0]])
-        atoms.set_velocities(np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.01, 0.0, 0.0]]))
-        sim = Simulation(atoms, [
-            Subsystem(HarmonicBond([[0, 1], [0, 2]], k=40.0, r0=0.96), dt=0.3 * units.fs),
-            Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs)])
-        sim.run(20 * units.fs)
+        sim = _water_run()
         energy = sim.total_energy()
-        stats = {f.__name__: [sum(f.stats.cache_hits.values()),
-                              sum(f.stats.cache_misses.values())]
-                 for f in (_loop.run_events_plain, _loop.evaluate, _loop.positions_at)}
+        stats = {{f.__name__: [sum(f.stats.cache_hits.values()),
+                               sum(f.stats.cache_misses.values())]
+                  for f in (_loop.run_events_plain, _loop.evaluate, _loop.positions_at)}}
         print(json.dumps(dict(stats=stats, x=sim.get_positions().tolist(), energy=energy)))
     """)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"),
@@ -82,14 +89,6 @@ def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
     out = json.loads(done.stdout.strip().splitlines()[-1])
     for name, (hits, misses) in out["stats"].items():
         assert misses == 0 and hits >= 1, (name, hits, misses)
-    # the same run in this process (a warm cache), bit for bit
-    from potentials import HarmonicAngle
-
-    atoms = Atoms("OH2", positions=[[0, 0, 0], [0.96, 0, 0], [-0.24, 0.93, 0]])
-    atoms.set_velocities(np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.01, 0.0, 0.0]]))
-    sim = Simulation(atoms, [
-        Subsystem(HarmonicBond([[0, 1], [0, 2]], k=40.0, r0=0.96), dt=0.3 * units.fs),
-        Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs)])
-    sim.run(20 * units.fs)
+    sim = _water_run()  # the same run in this process (a warm cache), bit for bit
     assert np.array_equal(np.array(out["x"]), sim.get_positions())
     assert out["energy"] == sim.total_energy()
