@@ -169,6 +169,7 @@ def _grid(x, box, r_list, divisions):
         else:
             lo[d], hi = _axis_range(x, d)
             extent = hi - lo[d]
+        width[d] = extent  # (divided by the cell count below)
         c = min(extent * divisions / r_list, max_cells) if r_list > 0.0 else 1.0
         c = max(math.floor(c), 1.0)
         if box[d] > 0.0 and c < min_cells:
@@ -181,8 +182,7 @@ def _grid(x, box, r_list, divisions):
                 if box[d] > 0.0 and nc[d] < min_cells:
                     nc[d] = 1
     for d in range(3):
-        extent = box[d] if box[d] > 0.0 else _axis_range(x, d)[1] - lo[d]
-        width[d] = extent / nc[d] if extent > 0.0 else 1.0
+        width[d] = width[d] / nc[d] if width[d] > 0.0 else 1.0
     return lo, width, nc
 
 
