@@ -614,12 +614,20 @@ class Config:
         from .system import maxwell_boltzmann
 
         zero = self.flag("velocities.zero_momentum", v.get("zero_momentum", True))
-        atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), temp,
-                                            np.random.default_rng(seed), zero_momentum=zero))
-        if v.get("zero_rotation", False):
-            from ase.md.velocitydistribution import ZeroRotation
+        # the drawn velocities go onto the constraints in the simulation's set-up (exactly, as
+        # its positions); ASE's FixBondLengths would project them first, in Python, bond by
+        # bond and iteration by iteration (about 30 s for villin in water), so it is detached
+        fixes, atoms.constraints = atoms.constraints, []
+        try:
+            atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), temp,
+                                                np.random.default_rng(seed),
+                                                zero_momentum=zero))
+            if v.get("zero_rotation", False):
+                from ase.md.velocitydistribution import ZeroRotation
 
-            ZeroRotation(atoms)
+                ZeroRotation(atoms)
+        finally:
+            atoms.constraints = fixes
 
     def flag(self, key, value):
         """A TOML boolean, strictly: the string "false" is an error, not True."""

@@ -47,8 +47,10 @@ system = app.ForceField(*args.forcefield).createSystem(
     constraints=app.HBonds, rigidWater=True)
 rng = np.random.default_rng(0)
 m = atoms.get_masses()
-atoms.set_velocities(rng.normal(size=(len(atoms), 3)) * np.sqrt(units.kB * 300 / m)[:, None])
-sim = Simulation(atoms, subsystems)  # puts the positions on the constraints (SETTLE)
+# (not through ASE's FixBondLengths, whose Python projection takes half a minute here)
+atoms.set_momenta(rng.normal(size=(len(atoms), 3)) * np.sqrt(units.kB * 300 * m)[:, None],
+                  apply_constraint=False)
+sim = Simulation(atoms, subsystems)  # puts positions and velocities on the constraints
 ctx = openmm.Context(system, openmm.VerletIntegrator(1e-3),
                      openmm.Platform.getPlatformByName("Reference"))
 ctx.setPositions(sim.get_positions() / 10)  # the same positions, in nm
