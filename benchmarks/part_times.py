@@ -5,11 +5,13 @@ import time
 import numpy as np
 
 
-def evaluation_seconds(subsystems, names, x, box, repeats=5, best=False):
+def evaluation_seconds(subsystems, names, x, box, repeats=5, best=False, rebuild=False):
     """``{name: seconds}`` of one evaluation of each subsystem's potential at positions ``x``
     [Å] in ``box``, its workspace kept from a first call (so no list build is timed): the mean
-    of ``repeats`` calls, or with ``best`` the fastest. A Python potential is timed through
-    its ``energy_forces``."""
+    of ``repeats`` calls, or with ``best`` the fastest. With ``rebuild`` each call of a list
+    potential first marks its list invalid (``iwork[3] = 0``, :mod:`potentials.neighbors`), so
+    a build and an evaluation are timed. A Python potential is timed through its
+    ``energy_forces``."""
     out = {}
     for s, name in zip(subsystems, names):
         pot = s.potential
@@ -24,6 +26,8 @@ def evaluation_seconds(subsystems, names, x, box, repeats=5, best=False):
             f = np.zeros_like(xl)
 
             def call():
+                if rebuild:
+                    iw[3] = 0
                 f[:] = 0.0
                 kernel(xl, box, idx, params, iw, fw, f)
         call()

@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from lj import lj_liquid  # noqa: E402
+from part_times import evaluation_seconds  # noqa: E402
 
 from avimd import Simulation, Subsystem, __version__  # noqa: E402
 from potentials import LennardJones  # noqa: E402
@@ -45,29 +46,14 @@ breakdowns = []  # avimd's: (threads, wall, builds, build s, pair s)
 lammps_tables = []  # LAMMPS's own: (label, {section: seconds}, builds)
 
 
-def part_times(sim, repeats=5):
+def part_times(sim):
     """(one list build [s], one pair call with a valid list [s]) of the simulation's LJ kernel
-    at its final positions, best of ``repeats`` each (the run's own workspace is not touched)."""
-    pot = sim.subsystems[0].potential
+    at its final positions, best of 5 each (the run's own workspace is not touched)."""
     x = sim.get_positions()
-    particles = np.arange(len(x))
-    idx, params, iw, fw = pot.kernel_arrays(particles, x, sim.box)
-    forces = np.zeros_like(x)
-    pot.kernel(x, sim.box, idx, params, iw, fw, forces)
-
-    def best(rebuild):
-        out = []
-        for _ in range(repeats):
-            if rebuild:
-                iw[3] = 0
-            forces[:] = 0.0
-            t = time.perf_counter()
-            pot.kernel(x, sim.box, idx, params, iw, fw, forces)
-            out.append(time.perf_counter() - t)
-        return min(out)
-
-    pair = best(False)
-    return best(True) - pair, pair
+    pair, = evaluation_seconds(sim.subsystems, sim.names, x, sim.box, best=True).values()
+    both, = evaluation_seconds(sim.subsystems, sim.names, x, sim.box, best=True,
+                               rebuild=True).values()
+    return both - pair, pair
 
 
 def lammps_table(path):
