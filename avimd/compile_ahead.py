@@ -71,6 +71,7 @@ def start(constrained=False, n_subsystems=1, device=None):
         return False
     env = dict(os.environ)
     env[ENV] = "0"  # it does not spawn one of its own
+    env["PYTHONPATH"] = _import_path(env.get("PYTHONPATH", ""))
     try:
         _pending = subprocess.Popen([sys.executable, "-m", "avimd.compile_ahead"], env=env,
                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
@@ -78,6 +79,20 @@ def start(constrained=False, n_subsystems=1, device=None):
     except OSError:  # no process to be had: compile here, as without it
         return False
     return True
+
+
+def _import_path(pythonpath):
+    """``pythonpath`` with the directories this process imported avimd and potentials from in
+    front: the second process must compile the same files (one Numba cache), not another copy
+    that its own sys.path would find first (an installed one beside a checkout)."""
+    import potentials
+
+    roots = []
+    for package in (sys.modules[__package__], potentials):
+        root = os.path.dirname(os.path.dirname(os.path.abspath(package.__file__)))
+        if root not in roots:
+            roots.append(root)
+    return os.pathsep.join(roots + [p for p in pythonpath.split(os.pathsep) if p])
 
 
 def join():

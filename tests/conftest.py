@@ -7,6 +7,14 @@ import os
 if not os.path.exists("/dev/nvidia0"):
     os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")
 
+# Subprocesses (examples, benchmarks, the CLI) import the code these tests import, this checkout,
+# not a copy installed beside it (CI's `pip install .`): one tree, so one Numba cache, filled by
+# whichever process compiles a kernel first (two copies compiled every kernel twice on a cold
+# cache: the suite 590 s against 273 s warm).
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+os.environ["PYTHONPATH"] = os.pathsep.join(
+    [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from ase import Atoms  # noqa: E402

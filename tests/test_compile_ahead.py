@@ -92,3 +92,18 @@ def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
     sim = _water_run()  # the same run in this process (a warm cache), bit for bit
     assert np.array_equal(np.array(out["x"]), sim.get_positions())
     assert out["energy"] == sim.total_energy()
+
+
+def test_the_second_process_imports_the_files_this_one_runs(tmp_path):
+    """A checkout run beside an installed copy (CI's `pip install .`): the second process is
+    given this process's import roots first, so it compiles into the same Numba cache."""
+    import avimd
+    import potentials
+    from avimd.compile_ahead import _import_path
+
+    env = dict(os.environ, PYTHONPATH=_import_path(""))
+    out = subprocess.run([sys.executable, "-c", "import avimd, potentials; "
+                          "print(avimd.__file__); print(potentials.__file__)"],
+                         env=env, cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    assert out.split() == [avimd.__file__, potentials.__file__]
+    assert _import_path("/x" + os.pathsep + "/y").endswith(os.pathsep.join(["/x", "/y"]))
