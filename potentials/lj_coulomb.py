@@ -32,7 +32,7 @@ import math
 import numpy as np
 from numba import njit
 
-from . import neighbors
+from . import neighbors, registry
 from .base import TermPotential, check_charge_count, flag, number, per_atom_values
 from .errors import InputError
 from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
@@ -51,7 +51,9 @@ _TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
 
 @njit(cache=True, inline="always")
 def _lj_coulomb(r2, qq, eps, sig, method, alpha, k_rf, c_rf, r_s, r_c):
-    """Energy and -dV/dr / r of one pair (qq = k_e q_i q_j, eps and sig mixed)."""
+    """Energy and -dV/dr / r of one pair (qq = k_e q_i q_j, eps and sig mixed) for the methods
+    without Ewald (``method`` METHOD_CUTOFF: the reaction field; else plain Coulomb); the
+    Ewald direct part is :func:`_ewald_pair`'s."""
     energy = 0.0
     fr = 0.0
     if eps != 0.0:
@@ -71,12 +73,7 @@ def _lj_coulomb(r2, qq, eps, sig, method, alpha, k_rf, c_rf, r_s, r_c):
         fr += f_lj
     if qq != 0.0:
         r = math.sqrt(r2)
-        if method == METHOD_EWALD:
-            erfc_r = math.erfc(alpha * r)
-            energy += qq * erfc_r / r
-            fr += qq * (erfc_r / r + _TWO_OVER_SQRT_PI * alpha * math.exp(-alpha * alpha * r2)) \
-                / r2
-        elif method == METHOD_CUTOFF:
+        if method == METHOD_CUTOFF:
             energy += qq * (1.0 / r + k_rf * r2 - c_rf)
             fr += qq * (1.0 / (r2 * r) - 2.0 * k_rf)
         else:
@@ -244,56 +241,124 @@ def _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial):
 
 
 @njit(cache=True, inline="always")
-def _direct(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
-    """The body of :func:`lj_coulomb_kernel` and :func:`lj_coulomb_virial`."""
-    g = params[0]
-    rc, skin, alpha, ke, k_rf, c_rf, r_s, e_const = g[0], g[1], g[2], g[3], g[4], g[5], g[6], \
-        g[7]
-    r_in, r_out = params[0, 8], params[0, 9]
-    method = idx[0, 0]
-    part = idx[0, 1]
+def _listed(x, box, params, iwork, fwork, w, with_virial, tri, part):
+    """What every listed method does first: the list made valid (False when the workspace
+    overflowed) and, with the virial, the dispersion correction's. Returns ``(ok, off0,
+    order0, nb0)`` (:func:`potentials.neighbors.layout`)."""
+    rc, skin = params[0, 0], params[0, 1]
+    reach = params[0, 9] if part == PART_NEAR else rc  # the near part's list ends at r_out + skin
     n = x.shape[0]
-    if method == METHOD_NOCUTOFF:
-        consts = (ke, 0.0, method, alpha, k_rf, c_rf, r_s, rc)
-        return _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial)
-    reach = r_out if part == PART_NEAR else rc  # the near part's list ends at r_out + skin
     if not neighbors.ensure(x, box, reach, skin, iwork, fwork, tri):
-        return 0.0
+        return False, 0, 0, 0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     if with_virial:  # the dispersion correction C / V: its virial -V dE/dV is E on the diagonal
         for a in range(3):
-            w[a, a] += e_const
-    if method == METHOD_EWALD:  # the erfc table follows the particle rows
-        consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (rc + skin) ** 2, r_s, rc,
-                  part, r_in, r_out)
-        return e_const + walk(_ewald_row, _ewald_pair, consts, x, box, params,
-                                          iwork, off0, order0, nb0, 0, n, forces, w,
-                                          with_virial, tri)
-    consts = (ke, rc * rc, method, alpha, k_rf, c_rf, r_s, rc, part, r_in, r_out)
-    return e_const + walk(_row, _pair, consts, x, box, params, iwork, off0, order0,
-                                      nb0, 0, n, forces, w, with_virial, tri)
+            w[a, a] += params[0, 7]
+    return True, off0, order0, nb0
 
+
+@njit(cache=True, inline="always")
+def _ewald(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
+    """The body of the Ewald (and PME) direct-part kernels: the erfc table follows the
+    particle rows."""
+    g = params[0]
+    rc, skin, alpha, ke, r_s, e_const, r_in, r_out = g[0], g[1], g[2], g[3], g[6], g[7], g[8], \
+        g[9]
+    part = idx[0, 1]
+    n = x.shape[0]
+    ok, off0, order0, nb0 = _listed(x, box, params, iwork, fwork, w, with_virial, tri, part)
+    if not ok:
+        return 0.0
+    consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (rc + skin) ** 2, r_s, rc, part, r_in,
+              r_out)
+    return e_const + walk(_ewald_row, _ewald_pair, consts, x, box, params, iwork, off0, order0,
+                          nb0, 0, n, forces, w, with_virial, tri)
+
+
+@njit(cache=True, inline="always")
+def _cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
+    """The body of the reaction-field (method "cutoff") kernels."""
+    g = params[0]
+    rc, alpha, ke, k_rf, c_rf, r_s, e_const, r_in, r_out = g[0], g[2], g[3], g[4], g[5], g[6], \
+        g[7], g[8], g[9]
+    part = idx[0, 1]
+    ok, off0, order0, nb0 = _listed(x, box, params, iwork, fwork, w, with_virial, tri, part)
+    if not ok:
+        return 0.0
+    consts = (ke, rc * rc, METHOD_CUTOFF, alpha, k_rf, c_rf, r_s, rc, part, r_in, r_out)
+    return e_const + walk(_row, _pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
+                          x.shape[0], forces, w, with_virial, tri)
+
+
+@njit(cache=True, inline="always")
+def _no_cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial):
+    """The body of the kernels of method "nocutoff" (every pair, no list)."""
+    g = params[0]
+    consts = (g[3], 0.0, METHOD_NOCUTOFF, g[2], g[4], g[5], g[6], g[0])
+    return _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial)
+
+
+# One kernel per method (the registry's variants, chosen by LJCoulomb for its method), so a run
+# compiles the method it uses: the three in one kernel compiled every pair function in every
+# variant (38 s for the kernel, 54 s for its triclinic twin on a cold cache in the test suite).
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
-    """LJ + Coulomb (OpenMM's direct forms) over a Verlet list, or over all pairs for the
-    method without cutoff. params row 0: [cutoff, skin, alpha, k_e, k_rf, c_rf, switch,
-    constant energy (the dispersion correction), r_in, r_out], rows 1..n: [q, sqrt(eps),
-    sigma / 2], then for method "ewald" the real-space table (:func:`real_space_table`); idx row 0:
-    [method, part]."""
-    return _direct(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+    """LJ + Coulomb (OpenMM's direct forms) over a Verlet list with the reaction field
+    (method "cutoff"). params row 0: [cutoff, skin, alpha, k_e, k_rf, c_rf, switch, constant
+    energy (the dispersion correction), r_in, r_out], rows 1..n: [q, sqrt(eps), sigma / 2];
+    idx row 0: [method, part]. :func:`lj_coulomb_ewald_kernel` and
+    :func:`lj_coulomb_nocutoff_kernel` are the other methods'."""
+    return _cutoff(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_ewald_kernel(x, box, idx, params, iwork, fwork, forces):
+    """:func:`lj_coulomb_kernel` with the Ewald direct part erfc(alpha r)/r (method "ewald");
+    params rows after the particles' hold the real-space table (:func:`real_space_table`)."""
+    return _ewald(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_nocutoff_kernel(x, box, idx, params, iwork, fwork, forces):
+    """:func:`lj_coulomb_kernel` over all pairs without a cutoff (method "nocutoff", open
+    boundaries); iwork holds the exclusions, fwork[3n:4n] their marks."""
+    return _no_cutoff(x, box, idx, params, iwork, fwork, forces, forces, False)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     """:func:`lj_coulomb_kernel` in a triclinic box (compiled on first use)."""
-    return _direct(x, box, idx, params, iwork, fwork, forces, forces, False, True)
+    return _cutoff(x, box, idx, params, iwork, fwork, forces, forces, False, True)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_ewald_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`lj_coulomb_ewald_kernel` in a triclinic box (compiled on first use)."""
+    return _ewald(x, box, idx, params, iwork, fwork, forces, forces, False, True)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_coulomb_kernel`, adding its virial into ``w`` (potentials.virial)."""
-    return _direct(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
+    return _cutoff(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_ewald_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_coulomb_ewald_kernel`, adding its virial into ``w``."""
+    return _ewald(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_nocutoff_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_coulomb_nocutoff_kernel`, adding its virial into ``w``."""
+    return _no_cutoff(x, box, idx, params, iwork, fwork, forces, w, True)
+
+
+#: The kernel of each method (the registry's LJCoulomb variants, in its order).
+METHOD_KERNELS = {"cutoff": "lj_coulomb_kernel", "ewald": "lj_coulomb_ewald_kernel",
+                  "nocutoff": "lj_coulomb_nocutoff_kernel"}
 
 
 @njit(cache=True, error_model="numpy")
@@ -392,6 +457,7 @@ class LJCoulomb(PairPotential):
         if method not in METHODS:
             raise InputError(f"{name}: method must be one of {sorted(METHODS)}, got {method!r}")
         self.method = method
+        self.kernel = registry.kernel("LJCoulomb", METHOD_KERNELS[method])
         super().__init__(cutoff, skin, exclusions)
         self.charges, per_atom = per_atom_values(name, charges, sigma=sigma, epsilon=epsilon)
         self.sigma, self.epsilon = per_atom["sigma"], per_atom["epsilon"]
@@ -541,5 +607,6 @@ class LJCoulombPairs(TermPotential):
         return {**super().parameters(), "coulomb": self.coulomb}
 
 
-__all__ = ["LJCoulomb", "LJCoulombPairs", "lj_coulomb_kernel", "lj_coulomb_pairs_kernel",
+__all__ = ["LJCoulomb", "LJCoulombPairs", "lj_coulomb_kernel", "lj_coulomb_ewald_kernel",
+           "lj_coulomb_nocutoff_kernel", "lj_coulomb_pairs_kernel",
            "dispersion_coefficient", "switch_integral"]

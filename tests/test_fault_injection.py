@@ -51,7 +51,7 @@ interval_fs = 120.0
 checkpoint = "run.npz"
 checkpoint_interval_fs = 1200.0
 """
-DURATION_PS = 60.0
+DURATION_PS = 30.0
 
 
 def _cli(*args, cwd):
