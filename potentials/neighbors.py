@@ -21,9 +21,11 @@ allocates with head-room, the kernel updates in place and reports overflow)::
                      evaluation, benchmarks/README.md), nb[split[r]:off[r+1]] may cross a periodic
                      boundary (:func:`_search`; in a triclinic box every partner is here)
 
-``fwork[:3n]`` holds the positions at the last build. The list is rebuilt when the two largest
-displacements since then add up to more than the skin (so no pair can cross the cutoff unseen:
-:func:`needs_rebuild`). Excluded
+``fwork[:3n]`` holds the positions at the last build. Once the two largest displacements since
+then add up to more than the skin (:func:`needs_rebuild`) a pair may have crossed the cutoff
+unseen; in a rectangular box the particles that moved enough are then searched for one
+(:func:`misses_a_pair`) and the list is rebuilt only when there is one (or when the two add up
+to twice the skin), in a triclinic box at once. Excluded
 pairs (bonded neighbours) never enter the list; without exclusions the check is skipped.
 """
 
@@ -69,18 +71,10 @@ def _excluded(iwork, ex_off0, ex0, i, j):
     return False
 
 
-@njit(cache=True)
-def needs_rebuild(x, fwork, half_skin):
-    """True when the two largest displacements since the last build add up to more than the
-    skin (2 ``half_skin``).
-
-    A pair missing from the list was at least cutoff + skin apart at the build, so it can have
-    come within the cutoff only if |d_i| + |d_j| > skin, and no pair's sum exceeds the two
-    largest displacements' (the rule "any particle farther than half the skin" bounds it by
-    twice the largest: in.lj builds 14 times in 100 steps against 15). The same bound keeps a
-    near partner's raw separation under half the box (:func:`_split_rows`). The device path
-    keeps the half-skin rule (:mod:`potentials.cuda_kernels`)."""
-    skin = 2.0 * half_skin
+@njit(cache=True, inline="always")
+def two_largest(x, fwork, skin):
+    """The two largest displacements [Å] since the last build (positions at the build in
+    ``fwork[:3n]``); once one exceeds the skin, ``(inf, inf)`` (the list is rebuilt anyway)."""
     skin2 = skin * skin
     first = 0.0  # the largest squared displacement, and the second
     second = 0.0
@@ -91,12 +85,160 @@ def needs_rebuild(x, fwork, half_skin):
         r2 = d0 * d0 + d1 * d1 + d2 * d2
         if r2 > second:  # rare after the first particles: a predictable branch
             if r2 > skin2:
-                return True
+                return np.inf, np.inf
             if r2 > first:
                 first, second = r2, first
             else:
                 second = r2
-    return math.sqrt(first) + math.sqrt(second) > skin
+    return math.sqrt(first), math.sqrt(second)
+
+
+@njit(cache=True)
+def needs_rebuild(x, fwork, half_skin):
+    """True when the two largest displacements since the last build add up to more than the
+    skin (2 ``half_skin``).
+
+    A pair missing from the list was at least cutoff + skin apart at the build, so it can have
+    come within the cutoff only if |d_i| + |d_j| > skin, and no pair's sum exceeds the two
+    largest displacements' (the rule "any particle farther than half the skin" bounds it by
+    twice the largest). Past this bound :func:`ensure` looks for such a pair
+    (:func:`misses_a_pair`) before rebuilding. The device path keeps the half-skin rule
+    (:mod:`potentials.cuda_kernels`)."""
+    first, second = two_largest(x, fwork, 2.0 * half_skin)
+    return first + second > 2.0 * half_skin
+
+
+@njit(cache=True)
+def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
+    """True when a pair closer than ``cutoff`` (minimum image, not excluded) may be missing
+    from the list: one whose separation at the build was not below cutoff + skin (within
+    1e-9 relative of it counts as missing). Rectangular boxes; ``first`` is the largest
+    displacement since the build.
+
+    Such a pair needs |d_i| + |d_j| > skin, so one of its particles moved more than half the
+    skin and more than skin - ``first``: only those particles' neighbourhoods are searched, on
+    a cell grid of the present positions (cells of half the cutoff). In in.lj the displacement bound passes the
+    skin about 7 steps after a build while the first pair would go missing 11-15 steps after
+    it (benchmarks/README.md): this check, run from then on each step, costs a few percent of
+    a build."""
+    n = x.shape[0]
+    r_list = cutoff + skin
+    tol = 1e-9 * r_list
+    lim = max(0.5 * skin, skin - first) - tol  # the pair's larger displacement exceeds both
+    lim2 = lim * lim
+    fast = np.empty(n, np.bool_)
+    m = 0
+    for i in range(n):
+        d0 = x[i, 0] - fwork[3 * i]
+        d1 = x[i, 1] - fwork[3 * i + 1]
+        d2 = x[i, 2] - fwork[3 * i + 2]
+        fast[i] = d0 * d0 + d1 * d1 + d2 * d2 > lim2
+        m += 1 if fast[i] else 0
+    if m == 0:
+        return False
+    lo, width, nc = _grid(x, box, cutoff, CELL_DIVISIONS)
+    cell = np.empty(n, np.int64)
+    place = np.empty((n, 3), np.int64)
+    xw = np.empty((n, 3))
+    for i in range(n):
+        c = 0
+        for d in range(3):
+            s = x[i, d] - lo[d]
+            if box[d] > 0.0:
+                s -= box[d] * np.floor(s / box[d])
+            xw[i, d] = s
+            k = min(max(int(s / width[d]), 0), nc[d] - 1)
+            place[i, d] = k
+            c = c * nc[d] + k
+        cell[i] = c
+    start, members = _counting_sort(cell, nc[0] * nc[1] * nc[2])
+    xs = np.empty((n, 3))  # wrapped positions in cell order, their displacements beside them
+    ds = np.empty((n, 3))
+    for q in range(n):
+        j = members[q]
+        for d in range(3):
+            xs[q, d] = xw[j, d]
+            ds[q, d] = x[j, d] - fwork[3 * j + d]
+    ex_off0, ex0, _, _, _ = layout(iwork, n)
+    any_excluded = iwork[5] > 0
+    near2 = (cutoff + tol) * (cutoff + tol)
+    listed2 = (r_list - tol) * (r_list - tol)
+    apart2 = (skin - tol) * (skin - tol)
+    reach = CELL_DIVISIONS  # cells of at least cutoff / reach: reach cells out cover the cutoff
+    span = np.empty(3, np.int64)
+    mi = np.zeros(3)  # a periodic axis of one cell (the grid: one or >= 5) takes the image
+    for d in range(3):
+        span[d] = 0 if nc[d] == 1 else reach
+        if box[d] > 0.0 and nc[d] == 1:
+            mi[d] = box[d]
+    m0, m1, m2 = mi[0], mi[1], mi[2]
+    for p in range(n):  # the fast particles in cell order: their neighbourhoods overlap in cache
+        i = members[p]
+        if not fast[i]:
+            continue
+        di0 = x[i, 0] - fwork[3 * i]
+        di1 = x[i, 1] - fwork[3 * i + 1]
+        di2 = x[i, 2] - fwork[3 * i + 2]
+        for a in range(-span[0], span[0] + 1):
+            k0 = place[i, 0] + a
+            s0 = 0.0
+            if k0 < 0 or k0 >= nc[0]:
+                if box[0] <= 0.0:
+                    continue
+                s0 = -box[0] if k0 < 0 else box[0]
+                k0 %= nc[0]
+            for b in range(-span[1], span[1] + 1):
+                k1 = place[i, 1] + b
+                s1 = 0.0
+                if k1 < 0 or k1 >= nc[1]:
+                    if box[1] <= 0.0:
+                        continue
+                    s1 = -box[1] if k1 < 0 else box[1]
+                    k1 %= nc[1]
+                row = (k0 * nc[1] + k1) * nc[2]
+                g_lo = place[i, 2] - span[2]
+                g_hi = place[i, 2] + span[2]
+                # the cells along the last axis are adjacent in cell order: one run of
+                # candidates inside the grid, one more on each side past a periodic boundary
+                for part in range(3):
+                    s2 = 0.0
+                    if part == 0:
+                        c_lo, c_hi = max(g_lo, 0), min(g_hi, nc[2] - 1)
+                    elif part == 1:  # below the first cell: the last ones, one box down
+                        if g_lo >= 0 or box[2] <= 0.0:
+                            continue
+                        c_lo, c_hi, s2 = g_lo + nc[2], nc[2] - 1, -box[2]
+                    else:  # past the last cell: the first ones, one box up
+                        if g_hi < nc[2] or box[2] <= 0.0:
+                            continue
+                        c_lo, c_hi, s2 = 0, g_hi - nc[2], box[2]
+                    if c_hi < c_lo:
+                        continue
+                    y0 = xw[i, 0] - s0
+                    y1 = xw[i, 1] - s1
+                    y2 = xw[i, 2] - s2
+                    for q in range(start[row + c_lo], start[row + c_hi + 1]):
+                        d0 = minimum_image(y0 - xs[q, 0], m0)
+                        d1 = minimum_image(y1 - xs[q, 1], m1)
+                        d2 = minimum_image(y2 - xs[q, 2], m2)
+                        if d0 * d0 + d1 * d1 + d2 * d2 >= near2:
+                            continue
+                        # within the cutoff: unlisted only if the two moved apart by a skin
+                        r0 = di0 - ds[q, 0]
+                        r1 = di1 - ds[q, 1]
+                        r2 = di2 - ds[q, 2]
+                        if r0 * r0 + r1 * r1 + r2 * r2 <= apart2:
+                            continue  # (i itself: 0)
+                        j = members[q]
+                        e0 = minimum_image(fwork[3 * i] - fwork[3 * j], box[0])
+                        e1 = minimum_image(fwork[3 * i + 1] - fwork[3 * j + 1], box[1])
+                        e2 = minimum_image(fwork[3 * i + 2] - fwork[3 * j + 2], box[2])
+                        if e0 * e0 + e1 * e1 + e2 * e2 < listed2:
+                            continue  # listed at the build
+                        if any_excluded and _excluded(iwork, ex_off0, ex0, i, j):
+                            continue
+                        return True
+    return False
 
 
 #: Cells per list radius along each axis: cells of width >= r_list / k, searched over a stencil
@@ -389,8 +531,8 @@ def _split_rows(x, near_lim, iwork, off0, order0, nb0, r_start, r_stop):
     periodic boundary (each part in search order), and record where the second part starts.
 
     A partner is near when each component of its raw separation from the row's particle is
-    below ``near_lim`` (:func:`_near_limits`: half the box less the skin). Until the next
-    build no two particles move more than the skin together (the rebuild rule), so the raw
+    below ``near_lim`` (:func:`_near_limits`: half the box less twice the skin). Until the
+    next build no two particles move more than twice the skin together (:func:`_due`), so the raw
     separation stays under half the box: it is its own minimum image, and a rectangular walk
     takes it without rounding (about 15% of an LJ pair evaluation, benchmarks/README.md). A
     pass of its own after the search, with a branch (rare and in runs, so predicted): folded
@@ -548,11 +690,13 @@ def build_verlet_list(x, box, r_list, iwork, fwork, skin):
 
 @njit(cache=True, inline="always")
 def _near_limits(box, skin):
-    """Per axis, the largest separation component of a near partner: half the box less the
-    skin (periodic), unbounded (open)."""
+    """Per axis, the largest separation component of a near partner: half the box less twice
+    the skin (periodic), unbounded (open). A list is kept only while the two largest
+    displacements add up to at most twice the skin (:func:`_due`), so no listed pair's
+    separation moves more than that before the next build."""
     lim = np.empty(3)
     for d in range(3):
-        lim[d] = 0.5 * box[d] - skin if box[d] > 0.0 else np.inf
+        lim[d] = 0.5 * box[d] - 2.0 * skin if box[d] > 0.0 else np.inf
     return lim
 
 
@@ -653,6 +797,9 @@ def fresh(n, capacity, exclusions=None, builds=0):
 BUILD_SIGNATURE = types.boolean(types.float64[:, ::1], types.float64[::1], types.float64,
                                 types.int64[::1], types.float64[::1], types.float64)
 BUILD_THREADS_SIGNATURE = types.boolean(*BUILD_SIGNATURE.args, types.int64)
+MISS_SIGNATURE = types.boolean(types.float64[:, ::1], types.float64[::1], types.float64,
+                               types.float64, types.int64[::1], types.float64[::1],
+                               types.float64)
 _exported = set()
 
 
@@ -681,13 +828,34 @@ _build_threads = linkage.extern("avimd_build_threads", BUILD_THREADS_SIGNATURE,
                                 provide_threaded_builder)
 
 
+def provide_miss_check():
+    _provide("misses", misses_a_pair, MISS_SIGNATURE)
+
+
+_misses = linkage.extern("avimd_build_misses", MISS_SIGNATURE, provide_miss_check)
+
+
+@njit(cache=True, inline="always")
+def _due(x, box, cutoff, skin, iwork, fwork, triclinic):
+    """Whether a valid list must be rebuilt: the two largest displacements add up to more
+    than the skin (:func:`needs_rebuild`) and, in a rectangular box, :func:`misses_a_pair`
+    finds a pair at risk or they add up to more than twice the skin (the bound under which
+    a near partner's raw separation stays its minimum image, :func:`_near_limits`)."""
+    first, second = two_largest(x, fwork, skin)
+    if first + second <= skin:
+        return False
+    if triclinic or first + second > 2.0 * skin:
+        return True
+    return _misses(x, box, float(cutoff), float(skin), iwork, fwork, first)
+
+
 @njit(cache=True, inline="always")
 def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
     """Rebuild the list when it is invalid or :func:`needs_rebuild` says so; False
     (with STATUS_OVERFLOW set) when it did not fit. ``triclinic``: the box is (6,); a literal
     True or False at a kernel's call site (through inlined helpers) leaves the other builder
     out of the kernel, a runtime value keeps both."""
-    if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
+    if iwork[3] == 0 or _due(x, box, cutoff, skin, iwork, fwork, triclinic):
         if triclinic:
             ok = _build_tri(x, box, float(cutoff + skin), iwork, fwork, float(skin))
         else:
@@ -701,7 +869,7 @@ def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
 @njit(cache=True, inline="always")
 def ensure_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
     """:func:`ensure`, building the list on ``n_threads`` threads (the threaded kernels')."""
-    if iwork[3] == 0 or needs_rebuild(x, fwork, 0.5 * skin):
+    if iwork[3] == 0 or _due(x, box, cutoff, skin, iwork, fwork, False):
         if not _build_threads(x, box, float(cutoff + skin), iwork, fwork, float(skin),
                               n_threads):
             iwork[0] = STATUS_OVERFLOW

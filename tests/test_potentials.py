@@ -1,6 +1,8 @@
 """Every potential: energy against an independent numpy reference, forces against finite
 differences of the energy, periodic and open, plus the neighbor-list machinery."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from ase import Atoms, units
@@ -410,6 +412,89 @@ def test_the_list_is_rebuilt_when_two_displacements_add_up_to_the_skin_and_never
         a, b = np.nonzero(np.triu((dx ** 2).sum(-1) < cutoff ** 2, 1))
         assert {(int(p), int(q)) for p, q in zip(a, b)} <= listed, trial
     assert seen_kept == 50  # 0.9 + 0.09 < 1 skin: the list stays, and holds every pair
+
+
+def test_the_miss_check_finds_the_pair_at_risk_and_nothing_else():
+    """misses_a_pair: a listed configuration where the two largest displacements pass the skin
+    far apart (nothing at risk: the list stays), a pair closing from beyond the list radius to
+    within the cutoff (found, also across the periodic boundary), the same pair excluded (not
+    a miss), and an open box."""
+    skin, cutoff = 0.4, 5.0
+    r_list = cutoff + skin
+    for box in (np.full(3, 30.0), np.zeros(3)):
+        for trial in range(20):
+            rng = np.random.default_rng(trial)
+            x = random_positions(n=80, seed=trial, box=np.full(3, 30.0), min_dist=1.0)
+            u = rng.normal(size=3)
+            u /= np.linalg.norm(u)
+            i, j = 0, 1
+            x[j] = x[i] + (r_list + 1e-6) * u
+            if box[0] > 0 and trial % 2:  # the pair straddles a face of the box
+                x[i] = [0.2, 15.0, 15.0] - 0.5 * r_list * u
+                x[j] = x[i] + (r_list + 1e-6) * u
+                x %= box
+            iw, fw = neighbors.allocate(x, box, r_list)
+            assert neighbors.build_verlet_list(x, box, r_list, iw, fw, skin)
+            # two particles far from each other move 0.6 skin each: the bound passes, no pair
+            # is at risk (their partners barely moved)
+            apart = x.copy()
+            far = int(np.argmax(np.linalg.norm(x - x[2], axis=1)))
+            apart[2] += 0.6 * skin * u
+            apart[far] -= 0.6 * skin * u
+            first = 0.6 * skin
+            assert neighbors.needs_rebuild(apart, fw, 0.5 * skin)
+            assert not neighbors.misses_a_pair(apart, box, cutoff, skin, iw, fw, first), trial
+            # i and j close by 1.01 skin, 0.51 of it each: within the cutoff, unlisted
+            closer = x.copy()
+            closer[j] -= 0.51 * skin * u
+            closer[i] += 0.51 * skin * u
+            assert neighbors.misses_a_pair(closer, box, cutoff, skin, iw, fw, 0.51 * skin)
+            # by 0.99 skin: still beyond the cutoff, nothing missing
+            short = x.copy()
+            short[j] -= 0.495 * skin * u
+            short[i] += 0.495 * skin * u
+            assert not neighbors.misses_a_pair(short, box, cutoff, skin, iw, fw, 0.495 * skin)
+            # excluded, the closing pair is no miss
+            ex = neighbors.exclusion_arrays(len(x), [(i, j)])
+            iwx, fwx = neighbors.allocate(x, box, r_list, ex)
+            assert neighbors.build_verlet_list(x, box, r_list, iwx, fwx, skin)
+            assert not neighbors.misses_a_pair(closer, box, cutoff, skin, iwx, fwx, 0.51 * skin)
+
+
+def test_a_list_kept_past_the_displacement_bound_holds_every_pair_in_the_cutoff():
+    """An LJ liquid (in.lj's density and temperature, 864 atoms) over 150 steps: after every
+    step each pair within the cutoff is in the simulation's list (brute force), the energy
+    equals a fresh evaluation's, and the list outlives the displacement bound (steps after
+    which needs_rebuild says the bound is passed, the list kept: misses_a_pair found nothing)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    from lj import lj_liquid
+
+    from avimd.subsystems import split_work
+
+    atoms = lj_liquid(6)  # 864 atoms, box 10.1 sigma
+    cutoff, skin, dt = 2.5, 0.3, 0.005
+    pot = LennardJones(1.0, 1.0, cutoff, skin=skin)
+    sim = Simulation(atoms, [Subsystem(pot, dt, name="lj")])
+    box = sim.box.copy()
+    builds0 = sim.neighbor_list_builds()["lj"]
+    kept_past_bound = 0
+    for step in range(150):
+        sim.run(dt)
+        (iw,), (fw,) = split_work(sim._work)
+        x = sim.get_positions()
+        if neighbors.needs_rebuild(x, fw, 0.5 * skin):
+            kept_past_bound += 1
+        listed = {tuple(sorted(p)) for p in neighbors.neighbor_pairs(iw, len(x)).tolist()}
+        dx = x[:, None, :] - x[None, :, :]
+        dx -= box * np.round(dx / box)
+        a, b = np.nonzero(np.triu((dx ** 2).sum(-1) < cutoff ** 2, 1))
+        assert {(int(p), int(q)) for p, q in zip(a, b)} <= listed, step
+        e_fresh, _ = pot.evaluate(x, box)
+        assert sim.potential_energy() == pytest.approx(e_fresh, rel=1e-12, abs=1e-12), step
+    builds = sim.neighbor_list_builds()["lj"] - builds0
+    assert kept_past_bound > 0 and builds >= 1, (builds, kept_past_bound)
 
 
 def test_neighbor_list_rebuilds_on_displacement_and_grows_on_overflow():
