@@ -323,8 +323,9 @@ def _row_splits(iw, n):
     ([0.0, 0.0, 0.0], 5.0)])
 def test_list_rows_put_the_partners_whose_raw_separation_is_the_image_first(box, r_list):
     # the walk takes a near partner's raw separation without the minimum image: near must
-    # mean every raw component is below half the box less the skin (so it stays the image
-    # until the next build), and every other partner must come after the row's split
+    # mean every raw component is below half the box less twice the skin (so it stays the
+    # image until the next build: a list is kept while the two largest displacements add up to
+    # at most twice the skin), and every other partner must come after the row's split
     box = np.array(box)
     span = np.where(box > 0, box, 14.0)
     rng = np.random.default_rng(3)
@@ -335,7 +336,7 @@ def test_list_rows_put_the_partners_whose_raw_separation_is_the_image_first(box,
     assert neighbors.build_verlet_list(x, box, r_list, iw, fw, skin)
     pairs = neighbors.neighbor_pairs(iw, n)
     raw = np.abs(x[pairs[:, 0]] - x[pairs[:, 1]])
-    near = np.where(box > 0, raw < 0.5 * box - skin, True).all(axis=1)
+    near = np.where(box > 0, raw < 0.5 * box - 2.0 * skin, True).all(axis=1)
     assert np.array_equal(_row_splits(iw, n), near)
     if box.any():
         assert 0 < near.sum() < len(near)  # both kinds occur
