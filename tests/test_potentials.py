@@ -1,8 +1,6 @@
 """Every potential: energy against an independent numpy reference, forces against finite
 differences of the energy, periodic and open, plus the neighbor-list machinery."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from ase import Atoms, units
@@ -467,14 +465,16 @@ def test_a_list_kept_past_the_displacement_bound_holds_every_pair_in_the_cutoff(
     step each pair within the cutoff is in the simulation's list (brute force), the energy
     equals a fresh evaluation's, and the list outlives the displacement bound (steps after
     which needs_rebuild says the bound is passed, the list kept: misses_a_pair found nothing)."""
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
-    from lj import lj_liquid
+    from ase.lattice.cubic import FaceCenteredCubic
 
     from avimd.subsystems import split_work
 
-    atoms = lj_liquid(6)  # 864 atoms, box 10.1 sigma
+    fcc = FaceCenteredCubic("Ar", size=(6, 6, 6), latticeconstant=(4.0 / 0.8442) ** (1 / 3))
+    atoms = Atoms(numbers=fcc.numbers, positions=fcc.positions, cell=fcc.cell, pbc=True)
+    atoms.set_masses(np.ones(len(atoms)))  # 864 atoms, box 10.1 sigma, T = 1.44 (in.lj's)
+    v = np.random.default_rng(87287).normal(size=(len(atoms), 3))
+    v -= v.mean(axis=0)
+    atoms.set_velocities(v * np.sqrt(3 * (len(atoms) - 1) * 1.44 / (v ** 2).sum()))
     cutoff, skin, dt = 2.5, 0.3, 0.005
     pot = LennardJones(1.0, 1.0, cutoff, skin=skin)
     sim = Simulation(atoms, [Subsystem(pot, dt, name="lj")])
@@ -696,8 +696,8 @@ def test_shares_on_one_step_run_the_unsplit_trajectory_and_checkpoint(tmp_path):
     iw = neighbors.fresh(len(atoms), 5)
     fw = two._work.fw.copy()
     two._work = Work(np.array([[0, iw.size, 0, fw.size]] * 2), iw, fw)
-    one.run(150 * units.fs)
-    two.run(150 * units.fs)
+    one.run(250 * units.fs)  # four builds (the list outlives the displacement bound)
+    two.run(250 * units.fs)
     assert np.array_equal(two._work.span[0], two._work.span[1]) and two._work.iw[1] > 5
     assert two.neighbor_list_builds() == {"a": one.neighbor_list_builds()["lj"],
                                           "b": one.neighbor_list_builds()["lj"]}
