@@ -108,6 +108,18 @@ def needs_rebuild(x, fwork, half_skin):
     return first + second > 2.0 * half_skin
 
 
+@njit(cache=True, inline="always")
+def _grid_cell(k, nc, length):
+    """Cell coordinate k of an axis of nc cells: ``(k on the grid, the shift of its particles'
+    images, False past the end of an open axis)``; a periodic axis wraps k around, its
+    particles one box length (``length``) away."""
+    if 0 <= k < nc:
+        return k, 0.0, True
+    if length <= 0.0:
+        return k, 0.0, False
+    return k % nc, (-length if k < 0 else length), True
+
+
 @njit(cache=True)
 def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
     """True when a pair closer than ``cutoff`` (minimum image, not excluded) may be missing
@@ -137,20 +149,7 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
     if m == 0:
         return False
     lo, width, nc = _grid(x, box, cutoff, CELL_DIVISIONS)
-    cell = np.empty(n, np.int64)
-    place = np.empty((n, 3), np.int64)
-    xw = np.empty((n, 3))
-    for i in range(n):
-        c = 0
-        for d in range(3):
-            s = x[i, d] - lo[d]
-            if box[d] > 0.0:
-                s -= box[d] * np.floor(s / box[d])
-            xw[i, d] = s
-            k = min(max(int(s / width[d]), 0), nc[d] - 1)
-            place[i, d] = k
-            c = c * nc[d] + k
-        cell[i] = c
+    xw, cell, place = _cells_of(x, box, lo, width, nc)
     start, members = _counting_sort(cell, nc[0] * nc[1] * nc[2])
     xs = np.empty((n, 3))  # wrapped positions in cell order, their displacements beside them
     ds = np.empty((n, 3))
@@ -180,21 +179,13 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
         di1 = x[i, 1] - fwork[3 * i + 1]
         di2 = x[i, 2] - fwork[3 * i + 2]
         for a in range(-span[0], span[0] + 1):
-            k0 = place[i, 0] + a
-            s0 = 0.0
-            if k0 < 0 or k0 >= nc[0]:
-                if box[0] <= 0.0:
-                    continue
-                s0 = -box[0] if k0 < 0 else box[0]
-                k0 %= nc[0]
+            k0, s0, inside = _grid_cell(place[i, 0] + a, nc[0], box[0])
+            if not inside:
+                continue
             for b in range(-span[1], span[1] + 1):
-                k1 = place[i, 1] + b
-                s1 = 0.0
-                if k1 < 0 or k1 >= nc[1]:
-                    if box[1] <= 0.0:
-                        continue
-                    s1 = -box[1] if k1 < 0 else box[1]
-                    k1 %= nc[1]
+                k1, s1, inside = _grid_cell(place[i, 1] + b, nc[1], box[1])
+                if not inside:
+                    continue
                 row = (k0 * nc[1] + k1) * nc[2]
                 g_lo = place[i, 2] - span[2]
                 g_hi = place[i, 2] + span[2]
@@ -329,6 +320,28 @@ def _grid(x, box, r_list, divisions):
 
 
 @njit(cache=True, inline="always")
+def _cells_of(x, box, lo, width, nc):
+    """(xw, cell, place): each particle's position wrapped into the box (periodic axes, from
+    the grid's corner ``lo``), its cell's index and its cell's coordinates on the grid."""
+    n = x.shape[0]
+    xw = np.empty((n, 3))
+    cell = np.empty(n, np.int64)
+    place = np.empty((n, 3), np.int64)
+    for i in range(n):
+        c = 0
+        for d in range(3):
+            s = x[i, d] - lo[d]
+            if box[d] > 0.0:
+                s -= box[d] * np.floor(s / box[d])
+            xw[i, d] = s
+            k = min(max(int(s / width[d]), 0), nc[d] - 1)
+            place[i, d] = k
+            c = c * nc[d] + k
+        cell[i] = c
+    return xw, cell, place
+
+
+@njit(cache=True, inline="always")
 def _counting_sort(cell, ncells):
     """(start, members): the particles by cell, in index order within a cell; cell c holds
     members[start[c]:start[c + 1]]."""
@@ -355,18 +368,7 @@ def _bin(x, box, r_list):
     divisions = cell_divisions(x, box, r_list)
     lo, width, nc = _grid(x, box, r_list, divisions)
     ncells = nc[0] * nc[1] * nc[2]
-    xw = np.empty((n, 3))
-    cell = np.empty(n, np.int64)
-    for i in range(n):
-        c = 0
-        for d in range(3):
-            s = x[i, d] - lo[d]
-            if box[d] > 0.0:
-                s -= box[d] * np.floor(s / box[d])
-            xw[i, d] = s
-            k = min(max(int(s / width[d]), 0), nc[d] - 1)
-            c = c * nc[d] + k
-        cell[i] = c
+    xw, cell, _ = _cells_of(x, box, lo, width, nc)
     start, members = _counting_sort(cell, ncells)
     xs = np.empty((n, 3))
     for q in range(n):

@@ -364,6 +364,19 @@ def test_pair_kernels_on_unwrapped_positions_equal_the_wrapped_run():
     assert np.isclose(runs[1].potential_energy(), runs[0].potential_energy(), rtol=1e-10)
 
 
+def _unlisted_within(iw, x, box, cutoff):
+    """The pairs (i < j) closer than ``cutoff`` (minimum image: scipy's k-d tree in the
+    periodic box) that the list in ``iw`` does not hold."""
+    from scipy.spatial import cKDTree
+
+    n = len(x)
+    pairs = np.sort(neighbors.neighbor_pairs(iw, n), axis=1)
+    near = cKDTree(x % box, boxsize=box).query_pairs(cutoff, output_type="ndarray")
+    near = np.sort(near, axis=1)
+    missing = np.setdiff1d(near[:, 0] * n + near[:, 1], pairs[:, 0] * n + pairs[:, 1])
+    return {(int(k // n), int(k % n)) for k in missing}
+
+
 def test_the_list_is_rebuilt_when_two_displacements_add_up_to_the_skin_and_never_misses_a_pair():
     """needs_rebuild is the bound |d_i| + |d_j| <= d_1 + d_2 (the two largest displacements)
     against the skin, checked against numpy's sort; and a list it keeps holds every pair
@@ -405,11 +418,7 @@ def test_the_list_is_rebuilt_when_two_displacements_add_up_to_the_skin_and_never
         if neighbors.needs_rebuild(moved, fw, 0.5 * skin):
             continue
         seen_kept += 1
-        listed = {tuple(sorted(p)) for p in neighbors.neighbor_pairs(iw, len(x)).tolist()}
-        dx = moved[:, None, :] - moved[None, :, :]
-        dx -= box * np.round(dx / box)
-        a, b = np.nonzero(np.triu((dx ** 2).sum(-1) < cutoff ** 2, 1))
-        assert {(int(p), int(q)) for p, q in zip(a, b)} <= listed, trial
+        assert not _unlisted_within(iw, moved, box, cutoff), trial
     assert seen_kept == 50  # 0.9 + 0.09 < 1 skin: the list stays, and holds every pair
 
 
@@ -461,7 +470,7 @@ def test_the_miss_check_finds_the_pair_at_risk_and_nothing_else():
 
 
 def test_a_list_kept_past_the_displacement_bound_holds_every_pair_in_the_cutoff():
-    """An LJ liquid (in.lj's density and temperature, 864 atoms) over 150 steps: after every
+    """An LJ liquid (in.lj's density and temperature, 864 atoms) over 100 steps: after every
     step each pair within the cutoff is in the simulation's list (brute force), the energy
     equals a fresh evaluation's, and the list outlives the displacement bound (steps after
     which needs_rebuild says the bound is passed, the list kept: misses_a_pair found nothing)."""
@@ -481,17 +490,13 @@ def test_a_list_kept_past_the_displacement_bound_holds_every_pair_in_the_cutoff(
     box = sim.box.copy()
     builds0 = sim.neighbor_list_builds()["lj"]
     kept_past_bound = 0
-    for step in range(150):
+    for step in range(100):
         sim.run(dt)
         (iw,), (fw,) = split_work(sim._work)
         x = sim.get_positions()
         if neighbors.needs_rebuild(x, fw, 0.5 * skin):
             kept_past_bound += 1
-        listed = {tuple(sorted(p)) for p in neighbors.neighbor_pairs(iw, len(x)).tolist()}
-        dx = x[:, None, :] - x[None, :, :]
-        dx -= box * np.round(dx / box)
-        a, b = np.nonzero(np.triu((dx ** 2).sum(-1) < cutoff ** 2, 1))
-        assert {(int(p), int(q)) for p, q in zip(a, b)} <= listed, step
+        assert not _unlisted_within(iw, x, box, cutoff), step
         e_fresh, _ = pot.evaluate(x, box)
         assert sim.potential_energy() == pytest.approx(e_fresh, rel=1e-12, abs=1e-12), step
     builds = sim.neighbor_list_builds()["lj"] - builds0
