@@ -129,10 +129,10 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
 
     Such a pair needs |d_i| + |d_j| > skin, so one of its particles moved more than half the
     skin and more than skin - ``first``: only those particles' neighbourhoods are searched, on
-    a cell grid of the present positions (cells of half the cutoff). In in.lj the displacement bound passes the
-    skin about 7 steps after a build while the first pair would go missing 11-15 steps after
-    it (benchmarks/README.md): this check, run from then on each step, costs a few percent of
-    a build."""
+    a cell grid of the present positions (cells of half the cutoff). In in.lj the displacement
+    bound passes the skin about 7 steps after a build while the first pair would go missing
+    11-15 steps after it (benchmarks/README.md): this check, run from then on each step, costs
+    2-13% of a build."""
     n = x.shape[0]
     r_list = cutoff + skin
     tol = 1e-9 * r_list
@@ -853,7 +853,7 @@ def _due(x, box, cutoff, skin, iwork, fwork, triclinic):
 
 @njit(cache=True, inline="always")
 def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
-    """Rebuild the list when it is invalid or :func:`needs_rebuild` says so; False
+    """Rebuild the list when it is invalid or :func:`_due` says so; False
     (with STATUS_OVERFLOW set) when it did not fit. ``triclinic``: the box is (6,); a literal
     True or False at a kernel's call site (through inlined helpers) leaves the other builder
     out of the kernel, a runtime value keeps both."""
@@ -871,7 +871,7 @@ def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
 @njit(cache=True, inline="always")
 def ensure_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
     """:func:`ensure`, building the list on ``n_threads`` threads (the threaded kernels')."""
-    if iwork[3] == 0 or _due(x, box, cutoff, skin, iwork, fwork, False):
+    if iwork[3] == 0 or _due(x, box, cutoff, skin, iwork, fwork, box.shape[0] == 6):
         if not _build_threads(x, box, float(cutoff + skin), iwork, fwork, float(skin),
                               n_threads):
             iwork[0] = STATUS_OVERFLOW
