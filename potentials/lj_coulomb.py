@@ -50,7 +50,7 @@ _TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
 
 
 @njit(cache=True, inline="always")
-def _lj_coulomb(r2, qq, eps, sig, method, alpha, k_rf, c_rf, r_s, r_c):
+def _lj_coulomb(r2, qq, eps, sig, method, k_rf, c_rf, r_s, r_c):
     """Energy and -dV/dr / r of one pair (qq = k_e q_i q_j, eps and sig mixed) for the methods
     without Ewald (``method`` METHOD_CUTOFF: the reaction field; else plain Coulomb); the
     Ewald direct part is :func:`_ewald_pair`'s."""
@@ -191,10 +191,10 @@ def _row(c, params, i):
 
 @njit(cache=True, inline="always")
 def _pair(ctx, params, j, r2):
-    qi, ei, si, rc2, method, alpha, k_rf, c_rf, r_s, r_c, part, r_in, r_out = ctx
+    qi, ei, si, rc2, method, k_rf, c_rf, r_s, r_c, part, r_in, r_out = ctx
     if r2 < rc2:
         e, fr = _lj_coulomb(r2, qi * params[1 + j, 0], ei * params[1 + j, 1],
-                            si + params[1 + j, 2], method, alpha, k_rf, c_rf, r_s, r_c)
+                            si + params[1 + j, 2], method, k_rf, c_rf, r_s, r_c)
         return _switched(part, r2, e, fr, r_in, r_out, 0.0, 0.0)
     return 0.0, 0.0
 
@@ -212,7 +212,7 @@ def _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial):
     ex_off0, ex0, _, _, _ = neighbors.layout(iwork, n)
     mark = fwork[3 * n:4 * n]
     ke = consts[0]
-    method, alpha, k_rf, c_rf, r_s, r_c = consts[2:]
+    method, k_rf, c_rf, r_s, r_c = consts[2:]
     energy = 0.0
     for i in range(n):
         for q in range(iwork[ex_off0 + i], iwork[ex_off0 + i + 1]):
@@ -230,8 +230,8 @@ def _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial):
             dy = x[i, 1] - x[j, 1]
             dz = x[i, 2] - x[j, 2]
             e, fr = _lj_coulomb(dx * dx + dy * dy + dz * dz, qi * params[1 + j, 0],
-                                ei * params[1 + j, 1], si + params[1 + j, 2], method, alpha,
-                                k_rf, c_rf, r_s, r_c)
+                                ei * params[1 + j, 1], si + params[1 + j, 2], method, k_rf,
+                                c_rf, r_s, r_c)
             energy += e
             fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
             if with_virial:
@@ -279,13 +279,13 @@ def _ewald(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
 def _cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     """The body of the reaction-field (method "cutoff") kernels."""
     g = params[0]
-    rc, alpha, ke, k_rf, c_rf, r_s, e_const, r_in, r_out = g[0], g[2], g[3], g[4], g[5], g[6], \
-        g[7], g[8], g[9]
+    rc, ke, k_rf, c_rf, r_s, e_const, r_in, r_out = g[0], g[3], g[4], g[5], g[6], g[7], g[8], \
+        g[9]
     part = idx[0, 1]
     ok, off0, order0, nb0 = _listed(x, box, params, iwork, fwork, w, with_virial, tri, part)
     if not ok:
         return 0.0
-    consts = (ke, rc * rc, METHOD_CUTOFF, alpha, k_rf, c_rf, r_s, rc, part, r_in, r_out)
+    consts = (ke, rc * rc, METHOD_CUTOFF, k_rf, c_rf, r_s, rc, part, r_in, r_out)
     return e_const + walk(_row, _pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
                           x.shape[0], forces, w, with_virial, tri)
 
@@ -294,7 +294,7 @@ def _cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
 def _no_cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial):
     """The body of the kernels of method "nocutoff" (every pair, no list)."""
     g = params[0]
-    consts = (g[3], 0.0, METHOD_NOCUTOFF, g[2], g[4], g[5], g[6], g[0])
+    consts = (g[3], 0.0, METHOD_NOCUTOFF, g[4], g[5], g[6], g[0])
     return _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial)
 
 
@@ -371,7 +371,7 @@ def lj_coulomb_pairs_kernel(x, box, idx, params, iwork, fwork, forces):
         j = idx[m, 1]
         dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
         e, fr = _lj_coulomb(dx * dx + dy * dy + dz * dz, params[m, 0], params[m, 2],
-                            params[m, 1], METHOD_NOCUTOFF, 0.0, 0.0, 0.0, 0.0, 0.0)
+                            params[m, 1], METHOD_NOCUTOFF, 0.0, 0.0, 0.0, 0.0)
         energy += e
         add_pair_force(forces, i, j, fr, dx, dy, dz)
     return energy
