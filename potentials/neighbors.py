@@ -148,7 +148,8 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
         m += 1 if fast[i] else 0
     if m == 0:
         return False
-    lo, width, nc = _grid(x, box, cutoff, CELL_DIVISIONS)
+    # (an int64, not the literal: the signature _bin compiles _grid for, not a second one)
+    lo, width, nc = _grid(x, box, cutoff, np.int64(CELL_DIVISIONS))
     xw, cell, place = _cells_of(x, box, lo, width, nc)
     start, members = _counting_sort(cell, nc[0] * nc[1] * nc[2])
     xs = np.empty((n, 3))  # wrapped positions in cell order, their displacements beside them
@@ -319,7 +320,12 @@ def _grid(x, box, r_list, divisions):
     return lo, width, nc
 
 
-@njit(cache=True, inline="always")
+#: _cells_of, _counting_sort and _split_rows are called, not inlined (``inline="always"``
+#: inlines at Numba's IR level, where each copy is typed and lowered again): once per build
+#: or check the call costs nothing, and on a cold cache the rectangular builder and the miss
+#: check compile in 9.4-11.4 s instead of 13.5-15.7 (two processes each; builds unchanged,
+#: 37-38 ms in in.lj).
+@njit(cache=True)
 def _cells_of(x, box, lo, width, nc):
     """(xw, cell, place): each particle's position wrapped into the box (periodic axes, from
     the grid's corner ``lo``), its cell's index and its cell's coordinates on the grid."""
@@ -341,7 +347,7 @@ def _cells_of(x, box, lo, width, nc):
     return xw, cell, place
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _counting_sort(cell, ncells):
     """(start, members): the particles by cell, in index order within a cell; cell c holds
     members[start[c]:start[c + 1]]."""
@@ -527,7 +533,7 @@ def _search(c0, c1, nc, box, start, members, xs, strips, mi, rl2, iwork, any_exc
     return count
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _split_rows(x, near_lim, iwork, off0, order0, nb0, r_start, r_stop):
     """Order the partners of rows r_start..r_stop near first, then those that may cross a
     periodic boundary (each part in search order), and record where the second part starts.
@@ -713,7 +719,7 @@ def _build_rectangular(x, box, r_list, iwork, fwork, skin):
                     iwork, iwork[5] > 0, iwork, nb0, iwork[1], iwork[off0:off0 + n], order0)
     if count <= iwork[1]:
         iwork[off0 + n] = count
-        _split_rows(x, _near_limits(box, skin), iwork, off0, order0, nb0, 0, n)
+        _split_rows(x, _near_limits(box, skin), iwork, off0, order0, nb0, np.int64(0), n)
     return _finish(x, iwork, fwork, off0, count, True)
 
 
