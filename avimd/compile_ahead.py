@@ -10,6 +10,13 @@ from a system of two atoms, and leave it in Numba's on-disk cache, from where th
 it when it first needs it. The kernels the loop calls directly (bonds, angles) come with it: the
 set-up compiles them after the others, and by then it finds them in the cache.
 
+For a run with neighbour lists there is one more piece that can go either way: their miss
+check, which the kernels call through a slot armed before the loop first runs
+(:func:`potentials.neighbors.arm_miss_check`, 3-5 s on a cold cache). Whichever process is
+free first takes it (:func:`claim`: a file created exclusively in a directory the two share):
+the second process after the loop, this one once its kernels are compiled; the other then
+loads it from the cache.
+
 :func:`start` spawns that process: from :class:`avimd.Simulation`'s set-up, when compiling ahead
 is on (``avimd run`` and ``avimd compare`` switch it on with :func:`enabled_here`; the environment
 variable ``AVIMD_COMPILE_AHEAD=1`` for a script, ``0`` to keep it off everywhere), the loop has
@@ -24,15 +31,25 @@ without it.
 import atexit
 import contextlib
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 
 ENV = "AVIMD_COMPILE_AHEAD"
 #: The longest a run waits for the second process before compiling the loop itself [s].
 WAIT_SECONDS = 180.0
 
+#: The directory of the two processes' claims (:func:`claim`), passed to the second one.
+CLAIMS_ENV = "AVIMD_COMPILE_AHEAD_CLAIMS"
+
 _enabled = False
 _pending = None  # the running second process
+_claims = None  # its claims directory, in this process
+
+
+#: The neighbour lists' miss check as a :func:`claim`.
+MISS_CHECK = "miss_check"
 
 
 @contextlib.contextmanager
@@ -57,10 +74,11 @@ def enabled():
     return _enabled
 
 
-def start(constrained=False, n_subsystems=1, device=None):
-    """Spawn the process that compiles the event loop, where it helps (see the module notes);
-    returns whether it was spawned."""
-    global _pending
+def start(constrained=False, n_subsystems=1, device=None, lists=False):
+    """Spawn the process that compiles the event loop (and with ``lists`` the neighbour
+    lists' miss check), where it helps (see the module notes); returns whether it was
+    spawned."""
+    global _pending, _claims
     from potentials import _cache_guard
 
     from ._loop import LOOKAHEAD_SUBSYSTEMS
@@ -73,11 +91,31 @@ def start(constrained=False, n_subsystems=1, device=None):
     env[ENV] = "0"  # it does not spawn one of its own
     env["PYTHONPATH"] = _import_path(env.get("PYTHONPATH", ""))
     try:
-        _pending = subprocess.Popen([sys.executable, "-m", "avimd.compile_ahead"], env=env,
+        claims = tempfile.mkdtemp(prefix="avimd-compile-ahead-")
+        env[CLAIMS_ENV] = claims
+        _pending = subprocess.Popen([sys.executable, "-m", "avimd.compile_ahead"] +
+                                    (["--lists"] if lists else []), env=env,
                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                     stderr=subprocess.DEVNULL)
     except OSError:  # no process to be had: compile here, as without it
         return False
+    _claims = claims
+    return True
+
+
+def claim(task):
+    """Whether this process is to compile ``task`` (a name both processes use) now: True
+    when no second process runs beside it, else for the first of the two to ask (the
+    other finds it in the cache)."""
+    directory = _claims if _claims is not None else os.environ.get(CLAIMS_ENV)
+    if not directory:
+        return True
+    try:
+        os.close(os.open(os.path.join(directory, task), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return False
+    except OSError:  # no claim to be had (the directory is gone): compile here
+        return True
     return True
 
 
@@ -103,7 +141,8 @@ def join():
     if process is None:
         return None
     try:
-        return process.wait(WAIT_SECONDS)
+        with _claims_removed():
+            return process.wait(WAIT_SECONDS)
     except subprocess.TimeoutExpired:
         process.kill()
         process.wait()
@@ -113,20 +152,33 @@ def join():
         raise
 
 
+@contextlib.contextmanager
+def _claims_removed():
+    """Remove the claims directory once the block ends."""
+    global _claims
+    try:
+        yield
+    finally:
+        if _claims is not None:
+            shutil.rmtree(_claims, ignore_errors=True)
+            _claims = None
+
+
 @atexit.register
 def _stop():
     """Stop a second process nobody waited for (a run that failed in its set-up)."""
     global _pending
     process, _pending = _pending, None
-    if process is not None and process.poll() is None:
-        process.kill()
-        process.wait()
+    with _claims_removed():
+        if process is not None and process.poll() is None:
+            process.kill()
+            process.wait()
 
 
-def compile_loop():
+def compile_loop(lists=False):
     """What the second process runs: a two-atom system through the event loop, the report's
     evaluation and the queue, so that all of them are compiled and cached for the kinds of
-    argument every unconstrained CPU run passes them."""
+    argument every unconstrained CPU run passes them; with ``lists`` also the miss check."""
     from ase import Atoms, units
 
     from potentials import HarmonicBond
@@ -139,7 +191,11 @@ def compile_loop():
                                        dt=0.5 * units.fs)])
     sim.run(2.0 * units.fs)
     sim.total_energy()
+    if lists and claim(MISS_CHECK):
+        from potentials.neighbors import arm_miss_check
+
+        arm_miss_check()
 
 
 if __name__ == "__main__":
-    compile_loop()
+    compile_loop(lists="--lists" in sys.argv[1:])

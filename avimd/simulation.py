@@ -10,6 +10,7 @@ from ase.calculators.singlepoint import SinglePointCalculator
 from potentials.forcing import FORCING_TYPE, OrnsteinUhlenbeck, null_forcing
 from potentials.function_table import FunctionTable
 from potentials.kernel import KERNEL_SIGNATURE, KERNEL_TYPE, null_kernel
+from potentials.neighbors import arm_miss_check
 from potentials.noise import subsystem_key
 
 from . import _loop, auto_steps, clusters, compile_ahead, holonomic, schedule
@@ -217,7 +218,9 @@ class Simulation:
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
         # on a cold cache the loop compiles in another process meanwhile (avimd.compile_ahead)
         compile_ahead.start(constrained=bool(constraints), n_subsystems=len(self.subsystems),
-                            device=None if device == "cpu" else device)
+                            device=None if device == "cpu" else device,
+                            lists=any(hasattr(s.potential, "neighbor_builds")
+                                      for s in self.subsystems))
         for k, (s, p) in enumerate(zip(self.subsystems, particles)):
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
             if check is not None:
@@ -289,6 +292,7 @@ class Simulation:
         self._max_dx2 = MAX_DISPLACEMENT ** 2
         self._runaway_factor = RUNAWAY_FACTOR
         self._device = None  # the DeviceEngine of a device="cuda" simulation
+        self._miss_check_settled = False
 
     # ------------------------------------------------------------------ running
     @property
@@ -393,9 +397,24 @@ class Simulation:
         self._report = None
         self._unkept = self._device is not None  # the device keeps no event's forces
 
+    def _compiled_ready(self):
+        """Before the loop or the report's evaluation calls the kernels: let the list kernels
+        of a rectangular box call the miss check (:func:`potentials.neighbors.arm_miss_check`)
+        and wait for the second process of a cold first run (the loop may be compiling there,
+        avimd.compile_ahead). The check is compiled here first unless that process has
+        claimed it, in which case it is loaded from the cache after the wait."""
+        arm = not self._miss_check_settled and self._device is None and len(self.box) == 3 and \
+            any(hasattr(s.potential, "neighbor_builds") for s in self.subsystems)
+        if arm and compile_ahead.claim(compile_ahead.MISS_CHECK):
+            arm_miss_check()
+        compile_ahead.join()
+        if arm:
+            arm_miss_check()  # (a no-op if done above)
+        self._miss_check_settled = True
+
     def _advance_compiled(self, t_end, t_stop, ke_limit):
         """The compiled event loop's calls up to t_stop (see :meth:`_advance`)."""
-        compile_ahead.join()  # a cold first run: the loop may be compiling elsewhere
+        self._compiled_ready()
         while True:
             n_call = self._events_per_call
             start = wallclock.perf_counter()
@@ -684,7 +703,7 @@ class Simulation:
         """(positions, velocities, forces, per-subsystem energies) at ``time``, cached."""
         if self._report is not None:
             return self._report
-        compile_ahead.join()
+        self._compiled_ready()
         xr = _loop.positions_at(self._x, self._v, self._t_last, self._time, self._tol)
         cl = self._clusters
         vb = self._v  # the velocities the positions at ``time`` moved with

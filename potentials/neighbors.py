@@ -836,11 +836,17 @@ _build_threads = linkage.extern("avimd_build_threads", BUILD_THREADS_SIGNATURE,
                                 provide_threaded_builder)
 
 
-def provide_miss_check():
-    _provide("misses", misses_a_pair, MISS_SIGNATURE)
+#: The miss check's slot (:func:`potentials.linkage.deferred`): the kernels load without it
+#: and, until :func:`arm_miss_check`, rebuild where they would have asked it (True: "may miss").
+MISS_SLOT = "avimd_slot_misses"
+_misses = linkage.deferred(MISS_SLOT, MISS_SIGNATURE, True)
 
 
-_misses = linkage.extern("avimd_build_misses", MISS_SIGNATURE, provide_miss_check)
+def arm_miss_check():
+    """Compile (or load) :func:`misses_a_pair` and let the kernels call it: what a
+    simulation does before its event loop first runs (on a cold cache about 5 s, which
+    avimd.compile_ahead can spend in its second process instead)."""
+    linkage.arm(misses_a_pair, MISS_SIGNATURE, MISS_SLOT)
 
 
 @njit(cache=True, inline="always")

@@ -50,14 +50,17 @@ def test_it_never_spawns_where_it_cannot_help(monkeypatch):
 
 
 def _water_run():
-    """An OH2 molecule, bonds and angle on steps of 0.3 and 0.7 fs, after 20 fs."""
-    from potentials import HarmonicAngle
+    """An OH2 molecule, bonds and angle on steps of 0.3 and 0.7 fs, and a Lennard-Jones
+    pair on 1 fs between it and an argon atom (a neighbour list), after 20 fs."""
+    from potentials import HarmonicAngle, LennardJones
 
-    atoms = Atoms("OH2", positions=[[0, 0, 0], [0.96, 0, 0], [-0.24, 0.93, 0]])
-    atoms.set_velocities(np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.01, 0.0, 0.0]]))
+    atoms = Atoms("OH2Ar", positions=[[0, 0, 0], [0.96, 0, 0], [-0.24, 0.93, 0], [3.5, 0, 0]])
+    atoms.set_velocities(np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.01, 0.0, 0.0],
+                                   [-0.001, 0.0, 0.0]]))
     sim = Simulation(atoms, [
         Subsystem(HarmonicBond([[0, 1], [0, 2]], k=40.0, r0=0.96), dt=0.3 * units.fs),
-        Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs)])
+        Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs),
+        Subsystem(LennardJones(0.0104, 3.4, 6.0), particles=[0, 3], dt=1.0 * units.fs)])
     sim.run(20 * units.fs)
     return sim
 
@@ -66,20 +69,24 @@ def _water_run():
 def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
     """On an empty cache a simulation spawns the second process; its run waits for it and
     then loads the loop and the report's evaluation from the cache (no compilation of its
-    own), and runs the same as a simulation on a warm cache. (Its bond and angle kernels it
-    compiles itself: it needs them before the other process has them.)"""
+    own), and runs the same as a simulation on a warm cache. (Its kernels it compiles itself:
+    it needs them before the other process has them.) The neighbour list's miss check is
+    compiled once, by whichever process claimed it, and the claims are cleared."""
     script = textwrap.dedent(f"""
         import json, sys
         sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r})
         from avimd import compile_ahead, _loop
+        from potentials import neighbors
         from test_compile_ahead import _water_run
 
         sim = _water_run()
         energy = sim.total_energy()
         stats = {{f.__name__: [sum(f.stats.cache_hits.values()),
                                sum(f.stats.cache_misses.values())]
-                  for f in (_loop.run_events_plain, _loop.evaluate, _loop.positions_at)}}
-        print(json.dumps(dict(stats=stats, x=sim.get_positions().tolist(), energy=energy)))
+                  for f in (_loop.run_events_plain, _loop.evaluate, _loop.positions_at,
+                            neighbors.misses_a_pair)}}
+        print(json.dumps(dict(stats=stats, x=sim.get_positions().tolist(), energy=energy,
+                              claims=compile_ahead._claims)))
     """)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"),
                **{compile_ahead.ENV: "1"})
@@ -87,8 +94,11 @@ def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
                           text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     out = json.loads(done.stdout.strip().splitlines()[-1])
+    check = out["stats"].pop("misses_a_pair")
     for name, (hits, misses) in out["stats"].items():
         assert misses == 0 and hits >= 1, (name, hits, misses)
+    assert check in ([1, 0], [0, 1]), check  # loaded (the other process's) or compiled here
+    assert out["claims"] is None
     sim = _water_run()  # the same run in this process (a warm cache), bit for bit
     assert np.array_equal(np.array(out["x"]), sim.get_positions())
     assert out["energy"] == sim.total_energy()
@@ -107,3 +117,18 @@ def test_the_second_process_imports_the_files_this_one_runs(tmp_path):
                          env=env, cwd=tmp_path, capture_output=True, text=True, check=True).stdout
     assert out.split() == [avimd.__file__, potentials.__file__]
     assert _import_path("/x" + os.pathsep + "/y").endswith(os.pathsep.join(["/x", "/y"]))
+
+
+def test_a_task_is_claimed_by_one_process(tmp_path, monkeypatch):
+    """compile_ahead.claim: with no second process every task is this one's; with one, the
+    first to ask gets it (the claims directory the two share), whichever process asks."""
+    monkeypatch.setattr(compile_ahead, "_claims", None)
+    monkeypatch.delenv(compile_ahead.CLAIMS_ENV, raising=False)
+    assert compile_ahead.claim("x") and compile_ahead.claim("x")
+    monkeypatch.setenv(compile_ahead.CLAIMS_ENV, str(tmp_path))  # as the second process
+    assert compile_ahead.claim("x") and not compile_ahead.claim("x")
+    monkeypatch.setattr(compile_ahead, "_claims", str(tmp_path))  # as this one
+    assert not compile_ahead.claim("x") and compile_ahead.claim("y")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x", "y"]
+    monkeypatch.setattr(compile_ahead, "_claims", str(tmp_path / "gone"))
+    assert compile_ahead.claim("x")  # no directory: compile here

@@ -469,6 +469,45 @@ def test_the_miss_check_finds_the_pair_at_risk_and_nothing_else():
             assert not neighbors.misses_a_pair(closer, box, cutoff, skin, iwx, fwx, 0.51 * skin)
 
 
+def test_the_kernels_rebuild_until_the_miss_check_is_armed():
+    """The kernels call the miss check through a slot (potentials.linkage.deferred), so they
+    load without its code: while the slot is empty a list past the displacement bound is
+    rebuilt (the safe answer), once armed (neighbors.arm_miss_check, as a simulation does
+    before its loop) the check is asked and the list kept where no pair is at risk; the
+    energies equal a fresh evaluation's either way."""
+    from potentials import linkage
+
+    skin, cutoff = 0.4, 5.0
+    box = np.full(3, 30.0)
+    x = random_positions(n=80, seed=3, box=box, min_dist=1.0)
+    u = np.array([1.0, 0.0, 0.0])
+    apart = x.copy()  # two particles far apart move 0.6 skin each: past the bound, no risk
+    far = int(np.argmax(np.linalg.norm(x - x[2], axis=1)))
+    apart[2] += 0.6 * skin * u
+    apart[far] -= 0.6 * skin * u
+    pot = LennardJones(0.0104, 3.4, cutoff, skin=skin)
+    e_fresh, f_fresh = pot.evaluate(apart, box)
+    idx, params, iw, fw = pot.kernel_arrays(np.arange(len(x)), x, box)
+    cell = linkage.slot(neighbors.MISS_SLOT)
+    saved = cell.value
+    try:
+        for armed in (False, True):
+            cell.value = saved if armed else None
+            if armed:
+                neighbors.arm_miss_check()
+            assert linkage.armed(neighbors.MISS_SLOT) == armed
+            iw[3] = 0
+            pot.kernel(x, box, idx, params, iw, fw, np.zeros_like(x))  # built at x
+            builds = iw[2]
+            f = np.zeros_like(x)
+            e = pot.kernel(apart, box, idx, params, iw, fw, f)
+            assert iw[2] == builds + (0 if armed else 1), armed
+            assert e == pytest.approx(e_fresh, rel=1e-12)
+            assert np.allclose(f, f_fresh, rtol=1e-10, atol=1e-14)
+    finally:
+        cell.value = saved
+
+
 def test_a_list_kept_past_the_displacement_bound_holds_every_pair_in_the_cutoff():
     """An LJ liquid (in.lj's density and temperature, 864 atoms) over 100 steps: after every
     step each pair within the cutoff is in the simulation's list (brute force), the energy
