@@ -39,7 +39,7 @@ from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
                      image, row_pair_force)
 from .nonbonded import COULOMB, PART_ALL, PART_FAR, PART_NEAR, _switched
 from .pair import PairPotential
-from .pair_loop import walk
+from .pair_loop import pair_rows_triclinic, pair_rows_virial, walk_by_box
 
 METHOD_NOCUTOFF = 0
 METHOD_CUTOFF = 1
@@ -258,7 +258,7 @@ def _listed(x, box, params, iwork, fwork, w, with_virial, tri, part):
 
 
 @njit(cache=True, inline="always")
-def _ewald(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
+def _ewald(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri, walker):
     """The body of the Ewald (and PME) direct-part kernels: the erfc table follows the
     particle rows."""
     g = params[0]
@@ -271,12 +271,12 @@ def _ewald(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
         return 0.0
     consts = (ke, rc * rc, 1 + n, alpha, ERFC_PIECES / (rc + skin) ** 2, r_s, rc, part, r_in,
               r_out)
-    return e_const + walk(_ewald_row, _ewald_pair, consts, x, box, params, iwork, off0, order0,
-                          nb0, 0, n, forces, w, with_virial, tri)
+    return e_const + walker(_ewald_row, _ewald_pair, consts, x, box, params, iwork, off0,
+                            order0, nb0, 0, n, forces, w, with_virial)
 
 
 @njit(cache=True, inline="always")
-def _cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
+def _cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri, walker):
     """The body of the reaction-field (method "cutoff") kernels."""
     g = params[0]
     rc, ke, k_rf, c_rf, r_s, e_const, r_in, r_out = g[0], g[3], g[4], g[5], g[6], g[7], g[8], \
@@ -286,8 +286,8 @@ def _cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     if not ok:
         return 0.0
     consts = (ke, rc * rc, METHOD_CUTOFF, k_rf, c_rf, r_s, rc, part, r_in, r_out)
-    return e_const + walk(_row, _pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
-                          x.shape[0], forces, w, with_virial, tri)
+    return e_const + walker(_row, _pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
+                            x.shape[0], forces, w, with_virial)
 
 
 @njit(cache=True, inline="always")
@@ -309,14 +309,16 @@ def lj_coulomb_kernel(x, box, idx, params, iwork, fwork, forces):
     energy (the dispersion correction), r_in, r_out], rows 1..n: [q, sqrt(eps), sigma / 2];
     idx row 0: [method, part]. :func:`lj_coulomb_ewald_kernel` and
     :func:`lj_coulomb_nocutoff_kernel` are the other methods'."""
-    return _cutoff(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+    return _cutoff(x, box, idx, params, iwork, fwork, forces, forces, False, False,
+                   pair_rows_virial)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_ewald_kernel(x, box, idx, params, iwork, fwork, forces):
     """:func:`lj_coulomb_kernel` with the Ewald direct part erfc(alpha r)/r (method "ewald");
     params rows after the particles' hold the real-space table (:func:`real_space_table`)."""
-    return _ewald(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+    return _ewald(x, box, idx, params, iwork, fwork, forces, forces, False, False,
+                  pair_rows_virial)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -329,25 +331,29 @@ def lj_coulomb_nocutoff_kernel(x, box, idx, params, iwork, fwork, forces):
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     """:func:`lj_coulomb_kernel` in a triclinic box (compiled on first use)."""
-    return _cutoff(x, box, idx, params, iwork, fwork, forces, forces, False, True)
+    return _cutoff(x, box, idx, params, iwork, fwork, forces, forces, False, True,
+                   pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_ewald_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     """:func:`lj_coulomb_ewald_kernel` in a triclinic box (compiled on first use)."""
-    return _ewald(x, box, idx, params, iwork, fwork, forces, forces, False, True)
+    return _ewald(x, box, idx, params, iwork, fwork, forces, forces, False, True,
+                  pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_coulomb_kernel`, adding its virial into ``w`` (potentials.virial)."""
-    return _cutoff(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
+    return _cutoff(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6,
+                   walk_by_box)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_ewald_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_coulomb_ewald_kernel`, adding its virial into ``w``."""
-    return _ewald(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
+    return _ewald(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6,
+                  walk_by_box)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")

@@ -44,7 +44,7 @@ from .errors import InputError
 from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
                      image_of, row_pair_force, taper)
 from .pair import PairPotential
-from .pair_loop import walk
+from .pair_loop import pair_rows_triclinic, pair_rows_virial, walk_by_box
 
 #: Coulomb constant k_e [eV Å / e^2].
 COULOMB = units.Hartree * units.Bohr
@@ -366,7 +366,7 @@ def _atom_pair(ctx, params, j, r2):
 
 
 @njit(cache=True, inline="always")
-def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
+def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri, walker):
     g = params[0]
     rc, skin, alpha, ke = g[0], g[1], g[2], g[3]
     r_in, r_out, r_in2, r_out2 = g[6], g[7], g[8], g[9]
@@ -385,8 +385,8 @@ def _atoms_part(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri):
     energy = self_energy if part == PART_ALL or part == PART_FAR else 0.0
     consts = (ke, r_pair * r_pair, skip2, rc, alpha, e_shift, f_shift, part, r_in, r_out, r_in2,
               r_out2)
-    energy += walk(_atom_row, _atom_pair, consts, x, box, params, iwork, off0,
-                               order0, nb0, 0, n, forces, w, with_virial, tri)
+    energy += walker(_atom_row, _atom_pair, consts, x, box, params, iwork, off0, order0, nb0,
+                     0, n, forces, w, with_virial)
     energy += _pairs14(part, False, x, box, idx, params, rc, alpha, e_shift, f_shift, r_in,
                        r_out, r_in2, r_out2, forces, w, with_virial, tri)
     return energy
@@ -397,19 +397,22 @@ def nonbonded_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ + DSF Coulomb over the Verlet list, plus the scaled 1-4 pairs of ``idx`` (params and
     idx as described above). The near part's and the middle band's lists reach r_out + skin
     only."""
-    return _atoms_part(x, box, idx, params, iwork, fwork, forces, forces, False, False)
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, forces, False, False,
+                       pair_rows_virial)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     """:func:`nonbonded_kernel` in a triclinic box (compiled on first use)."""
-    return _atoms_part(x, box, idx, params, iwork, fwork, forces, forces, False, True)
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, forces, False, True,
+                       pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`nonbonded_kernel`, adding its virial into ``w`` (potentials.virial)."""
-    return _atoms_part(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6,
+                       walk_by_box)
 
 
 class NonBonded(PairPotential):

@@ -16,7 +16,8 @@ from . import neighbors
 from .base import Potential, flag, index_array, number, to_local
 from .errors import InputError
 from .kernel import FASTMATH, taper
-from .pair_loop import pair_rows, same_row, walk
+from .pair_loop import (pair_rows, pair_rows_triclinic, pair_rows_virial, same_row,
+                        walk_by_box)
 
 #: Columns of a pair potential's integer row (its ``idx``, one row): how many thread blocks
 #: (1 unless ``threads``), and which share of how many (0 of 1 unless :meth:`shares`).
@@ -113,23 +114,24 @@ def _first_at_least(a, value):
 
 @njit(cache=True, inline="always")
 def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with_virial,
-                        triclinic):
+                        triclinic, walker):
     p = params[0]
     n = x.shape[0]
     if not neighbors.ensure(x, box, p[0], p[1], iwork, fwork, triclinic):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
     r0, r1 = _share_rows(idx[0], iwork, off0, n)
-    return walk(same_row, pair, pair_consts(p), x, box, params, iwork, off0, order0,
-                            nb0, r0, r1, forces, w, with_virial, triclinic)
+    return walker(same_row, pair, pair_consts(p), x, box, params, iwork, off0, order0, nb0, r0,
+                  r1, forces, w, with_virial)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift]; idx
-    row: [thread blocks, share, shares]."""
+    row: [thread blocks, share, shares]. (Each kernel names its box kind twice: the flag for
+    its list's builder, the walk for its pairs, :func:`potentials.pair_loop.walk_by_box`.)"""
     return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False, False)
+                               False, False, pair_rows_virial)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -137,7 +139,7 @@ def lj_mdf_kernel(x, box, idx, params, iwork, fwork, forces):
     """Tapered LJ kernel; params row: [cutoff, skin, epsilon, sigma, switch, 0]; idx as
     :func:`lj_kernel`'s."""
     return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False, False)
+                               False, False, pair_rows_virial)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -145,7 +147,7 @@ def morse_kernel(x, box, idx, params, iwork, fwork, forces):
     """Morse kernel; params row: [cutoff, skin, D, alpha, r0, shift]; idx as
     :func:`lj_kernel`'s."""
     return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False, False)
+                               False, False, pair_rows_virial)
 
 
 # The triclinic twins (potentials.registry.triclinic_kernel), compiled on first use.
@@ -154,21 +156,21 @@ def morse_kernel(x, box, idx, params, iwork, fwork, forces):
 def lj_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     """:func:`lj_kernel` in a triclinic box (either variant of threads: this one is serial)."""
     return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False, True)
+                               False, True, pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_mdf_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     """:func:`lj_mdf_kernel` in a triclinic box."""
     return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False, True)
+                               False, True, pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def morse_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     """:func:`morse_kernel` in a triclinic box."""
     return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, forces,
-                               False, True)
+                               False, True, pair_rows_triclinic)
 
 
 # The virials (potentials.virial): the kernels' walk, also summing fr d d^T into w, for
@@ -179,21 +181,21 @@ def morse_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
 def lj_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_kernel` (either variant of threads), adding its virial into ``w``."""
     return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, w, True,
-                               box.shape[0] == 6)
+                               box.shape[0] == 6, walk_by_box)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_mdf_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_mdf_kernel`, adding its virial into ``w``."""
     return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, w, True,
-                               box.shape[0] == 6)
+                               box.shape[0] == 6, walk_by_box)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def morse_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`morse_kernel`, adding its virial into ``w``."""
     return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, w, True,
-                               box.shape[0] == 6)
+                               box.shape[0] == 6, walk_by_box)
 
 
 class PairPotential(neighbors.ListWorkspace, Potential):

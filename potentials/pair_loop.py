@@ -117,10 +117,17 @@ def pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, 
 
 
 @njit(cache=True, inline="always")
-def walk(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop, forces,
-         w, with_virial, triclinic):
-    """:func:`pair_rows_virial` or, with ``triclinic`` (a constant), :func:`pair_rows_triclinic`."""
-    if triclinic:
+def walk_by_box(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop,
+                forces, w, with_virial):
+    """:func:`pair_rows_virial`, or in a triclinic box (6,) :func:`pair_rows_triclinic`: the
+    walk of a kernel that learns the kind of box at run time (the virials).
+
+    A kernel whose kind of box is fixed passes the one walk it needs instead (its ``walker``
+    argument, as the row and pair functions): a flag for the kind, even a literal one, reaches
+    the inlined helpers as a plain bool, so both walks were typed and lowered into every such
+    kernel (in.lj's ``lj_kernel``: 5.2-5.9 s of compilation against 2.8-4.4 with one walk; the
+    machine code was the same, LLVM dropped the dead one)."""
+    if box.shape[0] == 6:
         return pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
                                    r_start, r_stop, forces, w, with_virial)
     return pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
