@@ -37,6 +37,7 @@ from ._borrowed import borrow, matrix, prefetch
 from potentials.function_table import forcing_at, kernel_at
 from potentials.registry import direct_kernels
 
+from . import _threaded_steps as threaded_steps
 from . import clusters, schedule
 from .schedule import bucket, earlier, insert, peek, remove_first, successor
 from .subsystems import Packed, Work
@@ -105,19 +106,14 @@ def drift(pk, k, t, x, v, t_last, xl, fl, max_dx2):
     than sqrt(max_dx2) in this drift, or -1 (the test is a never-taken branch per particle)."""
     p0 = pk.part_ptr[k]
     n = pk.part_ptr[k + 1] - p0
+    if n >= threaded_steps.MIN_PARTICLES:  # on the threads, where armed (avimd._threaded_steps)
+        far = threaded_steps.drift_slot(pk.part, p0, n, t, x, v, t_last, xl, fl, max_dx2)
+        if far != threaded_steps.UNARMED:
+            return n, far
     far = -1
     for i in range(n):
         a = pk.part[p0 + i]
-        dt = t - t_last[a]
-        d2 = 0.0
-        for d in range(3):
-            dx = v[a, d] * dt
-            d2 += dx * dx
-            x[a, d] += dx
-            xl[i, d] = x[a, d]
-            fl[i, d] = 0.0
-        t_last[a] = t
-        if d2 > max_dx2 and far < 0:
+        if threaded_steps.drift_particle(a, i, t, x, v, t_last, xl, fl) > max_dx2 and far < 0:
             far = a
     return n, far
 
@@ -130,11 +126,7 @@ def first_nonfinite(pk, k, fl, n):
         for d in range(3):
             probe += fl[i, d] * 0.0
     if probe != 0.0:
-        p0 = pk.part_ptr[k]
-        for i in range(n):
-            for d in range(3):
-                if not math.isfinite(fl[i, d]):
-                    return pk.part[p0 + i]
+        return threaded_steps.first_nonfinite_row(pk.part, pk.part_ptr[k], fl, 0, n)
     return -1
 
 
@@ -143,16 +135,17 @@ def kick(pk, k, v, inv_m, j, fl, n):
     """Step 3: kick subsystem k's particles with the forces in fl[:n]; return the first
     non-finite particle (global index) or -1, in which case nothing was changed. The weight is
     h_K, or (phase_K + 1/2) h_K at K's first event (the impulse of [0, t_0 + h_K / 2])."""
+    p0 = pk.part_ptr[k]
+    w = pk.h[k] if j[k] > 0 else (pk.phase[k] + 0.5) * pk.h[k]
+    if n >= threaded_steps.MIN_PARTICLES:  # on the threads, where armed
+        bad = threaded_steps.kick_slot(pk.part, p0, n, w, v, inv_m, fl)
+        if bad != threaded_steps.UNARMED:
+            return bad
     bad = first_nonfinite(pk, k, fl, n)
     if bad >= 0:
         return bad
-    p0 = pk.part_ptr[k]
-    w = pk.h[k] if j[k] > 0 else (pk.phase[k] + 0.5) * pk.h[k]
     for i in range(n):
-        a = pk.part[p0 + i]
-        c = w * inv_m[a]
-        for d in range(3):
-            v[a, d] += c * fl[i, d]
+        threaded_steps.kick_particle(pk.part[p0 + i], i, w, v, inv_m, fl)
     return -1
 
 

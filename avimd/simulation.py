@@ -3,6 +3,7 @@
 import math
 import time as wallclock
 
+import numba
 import numpy as np
 from ase import Atoms, units
 from ase.calculators.singlepoint import SinglePointCalculator
@@ -14,6 +15,7 @@ from potentials.neighbors import arm_miss_check
 from potentials.noise import subsystem_key
 
 from . import _loop, auto_steps, clusters, compile_ahead, holonomic, schedule
+from . import _threaded_steps as threaded_steps
 from .device import check_device
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
@@ -292,7 +294,7 @@ class Simulation:
         self._max_dx2 = MAX_DISPLACEMENT ** 2
         self._runaway_factor = RUNAWAY_FACTOR
         self._device = None  # the DeviceEngine of a device="cuda" simulation
-        self._miss_check_settled = False
+        self._slots_settled = False  # _compiled_ready's arming done
 
     # ------------------------------------------------------------------ running
     @property
@@ -398,19 +400,28 @@ class Simulation:
         self._unkept = self._device is not None  # the device keeps no event's forces
 
     def _compiled_ready(self):
-        """Before the loop or the report's evaluation calls the kernels: let the list kernels
-        of a rectangular box call the miss check (:func:`potentials.neighbors.arm_miss_check`)
-        and wait for the second process of a cold first run (the loop may be compiling there,
-        avimd.compile_ahead). The check is compiled here first unless that process has
-        claimed it, in which case it is loaded from the cache after the wait."""
-        arm = not self._miss_check_settled and self._device is None and len(self.box) == 3 and \
+        """Before the loop or the report's evaluation calls the kernels: arm the slots the
+        compiled code calls through (:func:`potentials.linkage.deferred`) and wait for the
+        second process of a cold first run (the loop may be compiling there,
+        avimd.compile_ahead). The list kernels of a rectangular box get the miss check
+        (:func:`potentials.neighbors.arm_miss_check`: compiled here first unless that process
+        has claimed it, then loaded from the cache after the wait); a threaded kernel over at
+        least ``_threaded_steps.MIN_PARTICLES`` particles, with more than one Numba thread,
+        gets the loop's drift and kick on the threads (:mod:`avimd._threaded_steps`)."""
+        settle = not self._slots_settled and self._device is None
+        lists = settle and len(self.box) == 3 and \
             any(hasattr(s.potential, "neighbor_builds") for s in self.subsystems)
-        if arm and compile_ahead.claim(compile_ahead.MISS_CHECK):
+        if lists and compile_ahead.claim(compile_ahead.MISS_CHECK):
             arm_miss_check()
         compile_ahead.join()
-        if arm:
+        if lists:
             arm_miss_check()  # (a no-op if done above)
-        self._miss_check_settled = True
+        if settle and numba.get_num_threads() > 1:
+            counts = np.diff(self._packed.part_ptr)
+            if any(getattr(s.potential, "threads", False) is True and
+                   n >= threaded_steps.MIN_PARTICLES for s, n in zip(self.subsystems, counts)):
+                threaded_steps.arm()
+        self._slots_settled = True
 
     def _advance_compiled(self, t_end, t_stop, ke_limit):
         """The compiled event loop's calls up to t_stop (see :meth:`_advance`)."""

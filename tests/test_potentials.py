@@ -611,6 +611,70 @@ def test_threaded_lj_runs_the_same_trajectory():
     assert np.allclose(runs[0], runs[1], rtol=0, atol=1e-9)
 
 
+def test_drift_and_kick_on_the_threads_give_the_same_bits():
+    """avimd._threaded_steps: the threaded drift and kick against numpy (the first runaway
+    and the first non-finite particle in the subsystem's order, nothing kicked then), and a
+    threaded LJ run over MIN_PARTICLES atoms bit for bit the same with the loop's drift and
+    kick on the threads (the slots armed, as a simulation with such a kernel arms them when
+    Numba has more than one thread) and serial (the slots emptied)."""
+    import numba
+    from ase.lattice.cubic import FaceCenteredCubic
+
+    from avimd import _threaded_steps as steps
+    from potentials import linkage
+
+    rng = np.random.default_rng(4)
+    n_all, n = 50, 40
+    part = rng.permutation(n_all).astype(np.int64)
+    p0 = 5
+    x = rng.normal(size=(n_all, 3))
+    v = rng.normal(size=(n_all, 3))
+    t_last = rng.uniform(0.0, 1.0, n_all)
+    inv_m = rng.uniform(0.5, 2.0, n_all)
+    a = part[p0:p0 + n]
+    x_ref, d2 = x.copy(), ((v[a] * (2.0 - t_last[a])[:, None]) ** 2).sum(axis=1)
+    x_ref[a] += v[a] * (2.0 - t_last[a])[:, None]
+    max_dx2 = float(np.sort(d2)[-3])  # two particles move farther
+    xl, fl = np.full((n, 3), 7.0), np.full((n, 3), 7.0)
+    far = steps.drift_threads(part, p0, n, 2.0, x, v, t_last, xl, fl, max_dx2)
+    assert far == a[np.flatnonzero(d2 > max_dx2)[0]]
+    assert np.array_equal(x, x_ref) and np.array_equal(xl, x_ref[a]) and not fl.any()
+    assert np.all(t_last[a] == 2.0)
+    fl = rng.normal(size=(n, 3))
+    v_ref = v.copy()
+    v_ref[a] += 0.3 * inv_m[a][:, None] * fl
+    assert steps.kick_threads(part, p0, n, 0.3, v, inv_m, fl) == -1
+    assert np.array_equal(v, v_ref)
+    fl[[7, 30], 1] = np.nan
+    assert steps.kick_threads(part, p0, n, 0.3, v, inv_m, fl) == a[7]
+    assert np.array_equal(v, v_ref)  # nothing kicked
+
+    fcc = FaceCenteredCubic("Ar", size=(16, 16, 16), latticeconstant=(4.0 / 0.8442) ** (1 / 3))
+    atoms = Atoms(numbers=fcc.numbers, positions=fcc.positions, cell=fcc.cell, pbc=True)
+    assert len(atoms) >= steps.MIN_PARTICLES
+    atoms.set_masses(np.ones(len(atoms)))
+    atoms.set_velocities(np.random.default_rng(3).normal(scale=1.2, size=(len(atoms), 3)))
+    cells = [linkage.slot(steps.DRIFT_SLOT), linkage.slot(steps.KICK_SLOT)]
+    saved = [c.value for c in cells]
+    runs = []
+    try:
+        for threaded in (False, True):
+            sim = Simulation(atoms, [Subsystem(LennardJones(1.0, 1.0, 2.5, 0.3, threads=True),
+                                               0.005)])
+            assert linkage.armed(steps.DRIFT_SLOT) == (numba.get_num_threads() > 1)
+            if threaded:
+                steps.arm()
+            else:
+                for c in cells:
+                    c.value = None
+            sim.run(0.05)
+            runs.append((sim.get_positions(), sim.get_velocities()))
+    finally:
+        for c, value in zip(cells, saved):
+            c.value = value
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+
+
 def test_tapered_lj_matches_the_mdf_formula_and_finite_differences():
     x = random_positions()
     lj = LennardJones(0.0104, 3.4, cutoff=5.4, switch=4.4)
