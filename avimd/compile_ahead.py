@@ -92,12 +92,16 @@ def start(constrained=False, n_subsystems=1, device=None, lists=False):
     env["PYTHONPATH"] = _import_path(env.get("PYTHONPATH", ""))
     try:
         claims = tempfile.mkdtemp(prefix="avimd-compile-ahead-")
-        env[CLAIMS_ENV] = claims
+    except OSError:  # nowhere to share claims: compile here, as without the second process
+        return False
+    env[CLAIMS_ENV] = claims
+    try:
         _pending = subprocess.Popen([sys.executable, "-m", "avimd.compile_ahead"] +
                                     (["--lists"] if lists else []), env=env,
                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                     stderr=subprocess.DEVNULL)
     except OSError:  # no process to be had: compile here, as without it
+        shutil.rmtree(claims, ignore_errors=True)
         return False
     _claims = claims
     return True

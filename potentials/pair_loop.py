@@ -125,7 +125,7 @@ def walk_by_box(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_s
     A kernel whose kind of box is fixed passes the one walk it needs instead (its ``walker``
     argument, as the row and pair functions): a flag for the kind, even a literal one, reaches
     the inlined helpers as a plain bool, so both walks were typed and lowered into every such
-    kernel (in.lj's ``lj_kernel``: 5.2-5.9 s of compilation against 2.8-4.4 with one walk; the
+    kernel (in.lj's ``lj_kernel``: 5.2-5.9 s of compilation against 2.5-3.3 with one walk; the
     machine code was the same, LLVM dropped the dead one)."""
     if box.shape[0] == 6:
         return pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
