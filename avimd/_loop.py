@@ -121,11 +121,7 @@ def drift(pk, k, t, x, v, t_last, xl, fl, max_dx2):
 @njit(cache=True, inline="always")
 def first_nonfinite(pk, k, fl, n):
     """The first particle (global index) of k whose row in fl[:n] is not finite, or -1."""
-    probe = 0.0  # f * 0 is 0 for finite f and NaN otherwise: one branch for all components
-    for i in range(n):
-        for d in range(3):
-            probe += fl[i, d] * 0.0
-    if probe != 0.0:
+    if threaded_steps.nonfinite_probe(fl, 0, n) != 0.0:
         return threaded_steps.first_nonfinite_row(pk.part, pk.part_ptr[k], fl, 0, n)
     return -1
 

@@ -63,6 +63,17 @@ def kick_particle(a, i, w, v, inv_m, fl):
 
 
 @njit(cache=True, inline="always")
+def nonfinite_probe(fl, lo, hi):
+    """0.0 when rows lo..hi of fl are all finite, NaN otherwise (f * 0 is 0 for finite f and
+    NaN otherwise: one branch for all components, after the loop)."""
+    s = 0.0
+    for i in range(lo, hi):
+        for d in range(3):
+            s += fl[i, d] * 0.0
+    return s
+
+
+@njit(cache=True, inline="always")
 def first_nonfinite_row(part, p0, fl, lo, hi):
     """The first particle ``part[p0 + i]``, lo <= i < hi, whose row fl[i] is not finite, or
     -1."""
@@ -107,11 +118,7 @@ def kick_threads(part, p0, n, w, v, inv_m, fl):
     probe = np.zeros(blocks)
     for b in numba.prange(blocks):
         lo, hi = _block(b, blocks, n)
-        s = 0.0  # f * 0 is 0 for finite f and NaN otherwise
-        for i in range(lo, hi):
-            for d in range(3):
-                s += fl[i, d] * 0.0
-        probe[b] = s
+        probe[b] = nonfinite_probe(fl, lo, hi)
     for b in range(blocks):
         if probe[b] != 0.0:
             return first_nonfinite_row(part, p0, fl, 0, n)

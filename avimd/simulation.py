@@ -219,10 +219,12 @@ class Simulation:
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
         # on a cold cache the loop compiles in another process meanwhile (avimd.compile_ahead)
+        # list kernels in a rectangular box ask the miss check (armed in _compiled_ready)
+        self._asks_miss_check = len(self.box) == 3 and \
+            any(hasattr(s.potential, "neighbor_builds") for s in self.subsystems)
         compile_ahead.start(constrained=bool(constraints), n_subsystems=len(self.subsystems),
                             device=None if device == "cpu" else device,
-                            lists=any(hasattr(s.potential, "neighbor_builds")
-                                      for s in self.subsystems))
+                            lists=self._asks_miss_check)
         for k, (s, p) in enumerate(zip(self.subsystems, particles)):
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
             if check is not None:
@@ -409,8 +411,7 @@ class Simulation:
         least ``_threaded_steps.MIN_PARTICLES`` particles, with more than one Numba thread,
         gets the loop's drift and kick on the threads (:mod:`avimd._threaded_steps`)."""
         settle = not self._slots_settled and self._device is None
-        lists = settle and len(self.box) == 3 and \
-            any(hasattr(s.potential, "neighbor_builds") for s in self.subsystems)
+        lists = settle and self._asks_miss_check
         if lists and compile_ahead.claim(compile_ahead.MISS_CHECK):
             arm_miss_check()
         compile_ahead.join()
