@@ -83,6 +83,56 @@ def check_plans(plans, source="<compare>"):
     return plans
 
 
+def plan_system(config_data, plan, source="<compare>", base="."):
+    """``(config, atoms, names, subsystems)`` of a plan (:func:`run_plan`'s set-up, also for
+    timing a plan's parts apart from a run): the config's system with the plan's split and
+    steps, velocities drawn as the config says."""
+    import copy
+
+    cfg = Config(copy.deepcopy(config_data), source, base)
+    if "split" in plan:
+        water = cfg.data.get("water")
+        if water is None:
+            raise ConfigError(f"config {source}: plan {plan['name']!r} gives a split, which "
+                              "needs a [water] section")
+        dt = dict(water["dt_fs"])
+        slow = dt.pop("nonbonded", None)
+        water["dt_fs"] = {**dt, **{part: slow for part in split_parts(plan["split"])}}
+        water["split"] = plan["split"]
+    for key in ("near_skin", "split_by"):  # what shapes a split
+        if key in plan:
+            if "split" not in plan:
+                raise ConfigError(f"config {source}: plan {plan['name']!r} gives {key} "
+                                  "without a split")
+            cfg.data["water"][key] = plan[key]
+    water = cfg.data.get("water")
+    if water is not None and "split" not in water:
+        for key in ("near_skin", "split_by"):  # [water]'s serve the split plans only
+            water.pop(key, None)
+    atoms, topology, universe = cfg.build_atoms()
+    cfg.velocities(atoms)
+    base = cfg.subsystems(atoms, topology, universe)
+    names = [default_name(s, k) for k, s in enumerate(base)]
+    steps = plan["dt_fs"]
+    if steps == "auto":
+        steps = {n: "auto" for n in names}
+    unknown = set(steps) - set(names)
+    if unknown:
+        raise ConfigError(f"config {source}: plan {plan['name']!r} names unknown subsystems "
+                          f"{sorted(unknown)}; the subsystems are {names}")
+    left_out = [n for n in names if n not in steps]
+    if left_out:
+        raise ConfigError(f"config {source}: plan {plan['name']!r} gives no step for "
+                          f"{', '.join(left_out)}; a plan must give every subsystem's step "
+                          f"(the subsystems are {names})")
+    per = plan.get("steps_per_period")
+    subs = [Subsystem(s.potential, "auto" if steps[n] == "auto" else steps[n] * FS,
+                      particles=s.particles, name=n, phase=s.phase,
+                      steps_per_period=per if steps[n] == "auto" else None)
+            for s, n in zip(base, names)]
+    return cfg, atoms, names, subs
+
+
 def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base="."):
     """One plan: ``plan = {"name": ..., "dt_fs": {subsystem: step}}``; returns its row (a dict).
 
@@ -113,51 +163,9 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
     deviation of the potential energy over the samples (``temperature_K``,
     ``potential_energy_mean``, ``potential_energy_std``): the configurational averages that
     NVT plans compare on."""
-    import copy
-
-    cfg = Config(copy.deepcopy(config_data), source, base)
-    if "split" in plan:
-        water = cfg.data.get("water")
-        if water is None:
-            raise ConfigError(f"config {source}: plan {plan['name']!r} gives a split, which "
-                              "needs a [water] section")
-        dt = dict(water["dt_fs"])
-        slow = dt.pop("nonbonded", None)
-        water["dt_fs"] = {**dt, **{part: slow for part in split_parts(plan["split"])}}
-        water["split"] = plan["split"]
-    for key in ("near_skin", "split_by"):  # what shapes a split
-        if key in plan:
-            if "split" not in plan:
-                raise ConfigError(f"config {source}: plan {plan['name']!r} gives {key} "
-                                  "without a split")
-            cfg.data["water"][key] = plan[key]
-    water = cfg.data.get("water")
-    if water is not None and "split" not in water:
-        for key in ("near_skin", "split_by"):  # [water]'s serve the split plans only
-            water.pop(key, None)
-    atoms, topology, universe = cfg.build_atoms()
-    cfg.velocities(atoms)
-    base = cfg.subsystems(atoms, topology, universe)
     from .simulation import Simulation
 
-    names = [default_name(s, k) for k, s in enumerate(base)]
-    steps = plan["dt_fs"]
-    if steps == "auto":
-        steps = {n: "auto" for n in names}
-    unknown = set(steps) - set(names)
-    if unknown:
-        raise ConfigError(f"config {source}: plan {plan['name']!r} names unknown subsystems "
-                          f"{sorted(unknown)}; the subsystems are {names}")
-    left_out = [n for n in names if n not in steps]
-    if left_out:
-        raise ConfigError(f"config {source}: plan {plan['name']!r} gives no step for "
-                          f"{', '.join(left_out)}; a plan must give every subsystem's step "
-                          f"(the subsystems are {names})")
-    per = plan.get("steps_per_period")
-    subs = [Subsystem(s.potential, "auto" if steps[n] == "auto" else steps[n] * FS,
-                      particles=s.particles, name=n, phase=s.phase,
-                      steps_per_period=per if steps[n] == "auto" else None)
-            for s, n in zip(base, names)]
+    cfg, atoms, names, subs = plan_system(config_data, plan, source, base)
     sample_fs = plan.get("sample_fs", sample_fs)
     if not (isinstance(sample_fs, (int, float)) and sample_fs > 0):
         raise ConfigError(f"config {source}: plan {plan['name']!r}: sample_fs = {sample_fs!r} "

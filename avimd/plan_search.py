@@ -1,0 +1,153 @@
+"""A systematic search of multiple-time-step plans: candidates in two families, their frontiers.
+
+Issue 17 asks for the AVI's step freedom to be searched rather than tried by hand. The search
+here works on plans of :func:`avimd.compare.run_plan` (``dt_fs`` per subsystem) for a ladder of
+subsystems from the fastest to the slowest (e.g. water's bonds, angles, near, mid, far):
+
+* :func:`ladder_plans` lays out candidates in both families on one grid of slow steps: the
+  nested family (r-RESPA: every step divides the next) and the non-nested one (the AVI: the
+  same slow steps, reached by ratios that are not whole numbers), so that the two compare at
+  like cost;
+* it leaves out the plans with a slow step near a resonance of the fastest mode
+  (:func:`resonant`: impulse MTS becomes unstable where an outer step nears T/2 of a fast mode
+  of period T and loses accuracy near T/3 and T/4, Ma, Izaguirre and Skeel 2003, SIAM J. Sci.
+  Comput. 24, 1951);
+* :func:`frontier` and :func:`leads` read the compared rows: each family's Pareto front in
+  (cost, fluctuation), and each non-nested plan against the cheapest nested plan that is at
+  least as steady and drifts no more (within the drifts' standard errors).
+
+The figures of a search of the water box are in benchmarks/README.md
+(``benchmarks/water_plan_search.py``).
+"""
+
+import math
+from fractions import Fraction
+
+from .compare import plan_kind
+
+
+def resonant(step_fs, period_fs, orders=(2, 3, 4), tol=0.06):
+    """True when ``step_fs`` lies within ``tol`` (relative) of ``period_fs / n`` for an ``n`` in
+    ``orders``: the linear (n = 2) and the strongest nonlinear resonances of impulse MTS."""
+    return any(abs(step_fs / (period_fs / n) - 1.0) < tol for n in orders)
+
+
+def sync_interval(steps_fs, max_fs=24.0):
+    """The shortest time [fs] that every step divides (the steps read as fractions with
+    denominators up to 1000), or None when it exceeds ``max_fs``: a plan's energies compare
+    with velocity Verlet's only at such sync points (:func:`avimd.compare.run_plan`)."""
+    fr = [Fraction(h).limit_denominator(1000) for h in steps_fs]
+    num = math.lcm(*(f.numerator for f in fr))
+    den = math.gcd(*(f.denominator for f in fr))
+    t = num / den
+    return t if t <= max_fs * (1 + 1e-12) else None
+
+
+def _fmt(h):
+    return f"{h:.4g}"
+
+
+def ladder_plans(names, fast, slow_grid, period_fs, nested_ratios=(2, 3, 4),
+                 extra=None, tol=0.06, max_sync_fs=24.0, min_sample_fs=2.0):
+    """Candidate plans for the subsystems ``names`` (fastest first).
+
+    ``fast`` gives the steps [fs] of the fast subsystems, shared by every plan (a dict of
+    name: step, the last of them the base of the ladder); the remaining names take their steps
+    from ``slow_grid``, a list of allowed steps [fs] per slow subsystem, each larger than the one
+    before it in the ladder. A combination is nested when each slow step is a whole multiple (in
+    ``nested_ratios``) of the step below it, non-nested otherwise. Plans with a slow step
+    :func:`resonant` with ``period_fs`` are left out, and so are those whose steps sync less
+    often than every ``max_sync_fs`` (:func:`sync_interval`); each plan samples its energies at
+    the first multiple of its sync interval from ``min_sample_fs`` on. ``extra`` (a dict) is merged into every
+    plan (split radii...). Returns ``(plans, left_out)``: the plans, each with a ``name`` saying
+    its family and steps, and the names of those left out."""
+    slow_names = [n for n in names if n not in fast]
+    if len(slow_grid) != len(slow_names):
+        raise ValueError(f"ladder_plans: {len(slow_names)} slow subsystems {slow_names} but "
+                         f"{len(slow_grid)} lists of steps")
+    base = list(fast.values())[-1]
+    combos = [[]]
+    for grid in slow_grid:
+        combos = [c + [h] for c in combos for h in grid]
+    plans, left_out = [], []
+    for combo in combos:
+        ladder = [base] + combo
+        if any(b <= a for a, b in zip(ladder, ladder[1:])):
+            continue
+        dt = dict(fast)
+        dt.update(zip(slow_names, combo))
+        kind = plan_kind({"dt_fs": dt})
+        if kind == "nested" and not all(
+                any(math.isclose(b / a, r, rel_tol=1e-9) for r in nested_ratios)
+                for a, b in zip(ladder, ladder[1:]) if not math.isclose(a, b)):
+            continue
+        label = ("RESPA " if kind == "nested" else "AVI ") + "/".join(_fmt(h) for h in
+                                                                     dt.values())
+        sync = sync_interval(dt.values(), max_sync_fs)
+        if sync is None or any(resonant(h, period_fs, tol=tol) for h in combo):
+            left_out.append(label)
+            continue
+        sample = sync * max(1, math.ceil(min_sample_fs / sync - 1e-9))
+        plans.append({"name": label, "dt_fs": dt, "sample_fs": sample, **(extra or {})})
+    return plans, left_out
+
+
+def _as_steady(a, b):
+    """True when row ``a`` is at least as steady as row ``b``: no larger std E and no larger
+    drift in magnitude beyond their combined standard errors."""
+    excess = abs(a["drift_per_ns"]) - abs(b["drift_per_ns"])
+    return a["energy_std"] <= b["energy_std"] and \
+        excess <= math.hypot(a["drift_error_per_ns"], b["drift_error_per_ns"])
+
+
+def model_cost(row, seconds):
+    """A plan's cost from its evaluation counts: sum over subsystems of evaluations times
+    ``seconds[name]``, one evaluation's time measured apart (benchmarks/part_times.py). Free of
+    the machine's drift between plans, unlike their wall times; leaves out the loop and list
+    builds (a few percent on the water box)."""
+    return sum(n * seconds[name] for name, n in row["force_evaluations"].items())
+
+
+def frontier(rows, kind, cost="wall_s"):
+    """The rows of family ``kind`` (``"nested"``, ``"AVI"``; VV counts as nested) on the Pareto
+    front of (``row[cost]``, std E): none of the family both cheaper and steadier. Sorted by
+    cost."""
+    fam = [r for r in rows if r["sync_samples"] and
+           (plan_kind(r) == kind or (kind == "nested" and plan_kind(r) == "VV"))]
+    front = [r for r in fam if not any(
+        o is not r and o[cost] <= r[cost] and o["energy_std"] <= r["energy_std"] and
+        (o[cost] < r[cost] or o["energy_std"] < r["energy_std"]) for o in fam)]
+    return sorted(front, key=lambda r: r[cost])
+
+
+def leads(rows, cost="wall_s"):
+    """For each non-nested row sampled at sync points: ``(row, rival, ratio)``, the cheapest
+    nested (or VV) row at least as steady as it (:func:`_as_steady`: std E and drift) and the
+    rival's cost over its own (> 1: the AVI plan is cheaper), or ``(row, None, None)`` where no
+    nested row is that steady."""
+    nested = [r for r in rows if r["sync_samples"] and plan_kind(r) in ("nested", "VV")]
+    out = []
+    for r in rows:
+        if not r["sync_samples"] or plan_kind(r) != "AVI":
+            continue
+        steadier = [n for n in nested if _as_steady(n, r)]
+        if not steadier:
+            out.append((r, None, None))
+            continue
+        rival = min(steadier, key=lambda n: n[cost])
+        out.append((r, rival, rival[cost] / r[cost]))
+    return out
+
+
+def to_confirm(rows, min_lead=1.15, cost="wall_s"):
+    """The plans (names) worth a longer run after a screening run: every non-nested plan with a
+    :func:`leads` ratio of at least ``min_lead``, the nested plan it was compared with, and the
+    cheapest nested plan; in the rows' order."""
+    keep = set()
+    for r, rival, ratio in leads(rows, cost):
+        if rival is not None and ratio >= min_lead:
+            keep.update((r["plan"], rival["plan"]))
+    nested = [r for r in rows if r["sync_samples"] and plan_kind(r) in ("nested", "VV")]
+    if nested:
+        keep.add(min(nested, key=lambda r: r[cost])["plan"])
+    return [r["plan"] for r in rows if r["plan"] in keep]
