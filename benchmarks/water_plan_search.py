@@ -1,0 +1,148 @@
+"""A systematic search of step plans on the water box: the nested and the AVI family's fronts.
+
+Issue 17 (target 6): a non-nested plan at least 1.25x cheaper than the best nested plan at
+equal fluctuation and drift, found by a search rather than by hand. The candidates
+(:func:`avimd.plan_search.ladder_plans`) share the fast steps of the best nested plan so far
+(bonds 0.125, angles and near 0.25 fs; the molecule split at 3-4 and 6.5-7.5 A) and take the
+middle band's and the far part's steps from one grid, in both families, and the nested family
+also gets ladders on two other fast steps (0.15/0.3/0.3 and 0.1/0.2/0.2 fs); plans with a slow step
+near T/2, T/3 or T/4 of the O-H stretch (T = 9 fs) are left out, and so are plans that sync
+less often than every 24 fs (their energies are sampled at sync points).
+
+1. Screen: every candidate for ``--screen-ps``, one after another in this process.
+2. Cost: one evaluation of each subsystem timed apart (``part_times.evaluation_seconds``,
+   ``--cost-rounds`` alternating rounds: median and range), and each plan's model cost, its
+   evaluation counts times those (:func:`avimd.plan_search.model_cost`): wall times of plans
+   run minutes apart carry the machine's drift, the model cost does not.
+3. Confirm: the plans :func:`avimd.plan_search.to_confirm` picks from the screen (every AVI plan
+   at least ``--min-lead`` cheaper than its nested rival by model cost, the rivals, the
+   cheapest nested plan) for ``--confirm-ps``, long enough to resolve drift, on two processes.
+
+Prints each stage's table, both families' fronts and, for every AVI plan, the cheapest nested
+plan at least as steady (std E, and drift within the standard errors) with the cost ratio, by
+wall time and by model cost.
+
+    python benchmarks/water_plan_search.py [--screen-ps 2] [--confirm-ps 10] [--json rows.json]
+    python benchmarks/water_plan_search.py --from-json rows.json   (costs and fronts again)
+"""
+
+import argparse
+import json
+import os
+import sys
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from part_times import evaluation_seconds  # noqa: E402
+
+from avimd import Simulation  # noqa: E402
+from avimd.compare import compare, format_rows, plan_system  # noqa: E402
+from avimd.config import Config  # noqa: E402
+from avimd.plan_search import frontier, ladder_plans, leads, model_cost, to_confirm  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+CONFIG = os.path.join(HERE, "..", "examples", "water_compare.toml")
+NAMES = ["bonds", "angles", "near", "mid", "far"]
+FAST = {"bonds": 0.125, "angles": 0.25, "near": 0.25}
+SLOW_GRID = [[0.5, 0.6, 0.75, 0.8, 1.0], [1.5, 1.6, 2.0, 2.4]]
+SPLIT = {"split": [3.0, 4.0, 6.5, 7.5], "split_by": "molecule"}
+PERIOD_FS = 9.0  # SPC/Fw's O-H stretch
+
+
+#: nested plans on other fast steps (the nested family's freedom in the fast part; without
+#: them the nested front has gaps that any AVI plan between them would lead by)
+NESTED_BASES = [({"bonds": 0.15, "angles": 0.3, "near": 0.3}, [[0.6, 0.9, 1.2], [1.8, 2.4]]),
+                ({"bonds": 0.1, "angles": 0.2, "near": 0.2}, [[0.6, 0.8], [1.6, 2.4]])]
+
+
+def candidates():
+    plans, left_out = ladder_plans(NAMES, FAST, SLOW_GRID, PERIOD_FS, extra=SPLIT)
+    for fast, grid in NESTED_BASES:
+        more, out = ladder_plans(NAMES, fast, grid, PERIOD_FS, extra=SPLIT)
+        plans += [p for p in more if p["name"].startswith("RESPA")]
+        left_out += out
+    return plans, left_out
+
+
+def evaluation_costs(plan, rounds):
+    """``({name: median s}, {name: (min, max)})`` of one evaluation of each subsystem of
+    ``plan``'s split, over ``rounds`` rounds that each time every subsystem in turn."""
+    cfg = Config.from_file(CONFIG)
+    _, atoms, names, subs = plan_system(cfg.data, plan, cfg.source, str(cfg.base.resolve()))
+    sim = Simulation(atoms, subs)
+    x, box = sim.get_positions(), sim.box
+    evaluation_seconds(sim.subsystems, names, x, box, repeats=1)  # compile, size the lists
+    runs = [evaluation_seconds(sim.subsystems, names, x, box, repeats=5) for _ in range(rounds)]
+    med = {n: float(np.median([r[n] for r in runs])) for n in names}
+    spread = {n: (min(r[n] for r in runs), max(r[n] for r in runs)) for n in names}
+    return med, spread
+
+
+def report(rows, title):
+    print(f"\n## {title}\n")
+    if all("momentum_error" in r for r in rows):  # (rows read back from a table may lack it)
+        print(format_rows(rows))
+    for cost in ("wall_s", "model_s"):
+        if not all(cost in r for r in rows):
+            continue
+        print(f"\nby {cost}:")
+        for kind in ("nested", "AVI"):
+            print(f"  {kind} front (cost s, std E eV, drift eV/ns): " + "; ".join(
+                f"{r['plan']} {r[cost]:.1f} {r['energy_std']:.3e} "
+                f"{r['drift_per_ns']:+.2f}+-{r['drift_error_per_ns']:.2f}"
+                for r in frontier(rows, kind, cost)))
+        for r, rival, ratio in leads(rows, cost):
+            print(f"  {r['plan']}: " + (f"{ratio:.2f}x cheaper than {rival['plan']}" if rival
+                                        else "steadier than every nested plan"))
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--screen-ps", type=float, default=2.0)
+    parser.add_argument("--confirm-ps", type=float, default=10.0)
+    parser.add_argument("--min-lead", type=float, default=1.15)
+    parser.add_argument("--cost-rounds", type=int, default=5)
+    parser.add_argument("--json", help="write every row here")
+    parser.add_argument("--from-json", help="read the rows of an earlier run: costs and fronts")
+    args = parser.parse_args()
+    plans, left_out = candidates()
+    print(f"{len(plans)} candidates; left out (resonant or rarely in sync): {left_out}")
+    med, spread = evaluation_costs(plans[0], args.cost_rounds)
+    print("one evaluation [ms], median (range) of", args.cost_rounds, "rounds: " + ", ".join(
+        f"{n} {med[n] * 1e3:.3f} ({spread[n][0] * 1e3:.3f}-{spread[n][1] * 1e3:.3f})"
+        for n in med))
+    if args.from_json:
+        with open(args.from_json) as f:
+            stages = json.load(f)
+        for title, rows in stages.items():
+            for r in rows:
+                r["model_s"] = model_cost(r, med)
+            report(rows, title)
+        return 0
+
+    def progress(i, n, row):
+        print(f"  {i}/{n} {row['plan']}: {row['wall_s']:.1f} s, std E {row['energy_std']:.3e}",
+              flush=True)
+
+    rows = compare(CONFIG, plans=plans, duration_ps=args.screen_ps, progress=progress)
+    for r in rows:
+        r["model_s"] = model_cost(r, med)
+    report(rows, f"screen: {args.screen_ps} ps each")
+    chosen = to_confirm(rows, args.min_lead, cost="model_s")
+    rows2 = compare(CONFIG, plans=[p for p in plans if p["name"] in chosen],
+                    duration_ps=args.confirm_ps, scheduler="local")
+    for r in rows2:
+        r["model_s"] = model_cost(r, med)
+    report(rows2, f"confirm: {args.confirm_ps} ps each (two processes: compare by model cost)")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({f"screen {args.screen_ps} ps": rows,
+                       f"confirm {args.confirm_ps} ps": rows2}, f, indent=1, default=str)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
