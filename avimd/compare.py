@@ -314,6 +314,13 @@ def plan_kind(row):
     return "nested"
 
 
+def dominated(row, rows, cost="wall_s"):
+    """True when another of ``rows`` is both cheaper (``cost``) and steadier (std E), at least
+    as good in one and better in the other."""
+    return any(o is not row and o[cost] <= row[cost] and o["energy_std"] <= row["energy_std"] and
+               (o[cost] < row[cost] or o["energy_std"] < row["energy_std"]) for o in rows)
+
+
 def analyse(rows):
     """Per row: cost relative to the velocity Verlet baseline (the first plan with one step for
     all, or None), relative to the cheapest nested (or VV) plan at least as accurate (the
@@ -330,11 +337,7 @@ def analyse(rows):
             ok = [f for f in frontier if f["energy_std"] <= r["energy_std"] and f is not r]
             if ok:
                 info["vs_nested"] = r["wall_s"] / min(f["wall_s"] for f in ok)
-            info["pareto"] = not any(o is not r and o["sync_samples"] and
-                                     o["wall_s"] <= r["wall_s"] and
-                                     o["energy_std"] <= r["energy_std"] and
-                                     (o["wall_s"] < r["wall_s"] or
-                                      o["energy_std"] < r["energy_std"]) for o in rows)
+            info["pareto"] = not dominated(r, [o for o in rows if o["sync_samples"]])
         out.append(info)
     return out
 

@@ -9,8 +9,9 @@ subsystems from the fastest to the slowest (e.g. water's bonds, angles, near, mi
   same slow steps, reached by ratios that are not whole numbers), so that the two compare at
   like cost;
 * it leaves out the plans with a slow step near a resonance of the fastest mode
-  (:func:`resonant`: impulse MTS becomes unstable where an outer step nears T/2 of a fast mode
-  of period T and loses accuracy near T/3 and T/4, Ma, Izaguirre and Skeel 2003, SIAM J. Sci.
+  (:func:`resonant`: impulse MTS is unstable where an outer step nears T/2 of a fast mode of
+  period T, the linear resonance, and near "a third or possibly a fourth of the period", the
+  nonlinear ones, with a systematic energy drift: Ma, Izaguirre and Skeel 2003, SIAM J. Sci.
   Comput. 24, 1951);
 * :func:`frontier` and :func:`leads` read the compared rows: each family's Pareto front in
   (cost, fluctuation), and each non-nested plan against the cheapest nested plan that is at
@@ -23,7 +24,7 @@ The figures of a search of the water box are in benchmarks/README.md
 import math
 from fractions import Fraction
 
-from .compare import plan_kind
+from .compare import dominated, plan_kind
 
 
 def resonant(step_fs, period_fs, orders=(2, 3, 4), tol=0.06):
@@ -79,7 +80,7 @@ def ladder_plans(names, fast, slow_grid, period_fs, nested_ratios=(2, 3, 4),
         kind = plan_kind({"dt_fs": dt})
         if kind == "nested" and not all(
                 any(math.isclose(b / a, r, rel_tol=1e-9) for r in nested_ratios)
-                for a, b in zip(ladder, ladder[1:]) if not math.isclose(a, b)):
+                for a, b in zip(ladder, ladder[1:])):
             continue
         label = ("RESPA " if kind == "nested" else "AVI ") + "/".join(_fmt(h) for h in
                                                                      dt.values())
@@ -114,10 +115,7 @@ def frontier(rows, kind, cost="wall_s"):
     cost."""
     fam = [r for r in rows if r["sync_samples"] and
            (plan_kind(r) == kind or (kind == "nested" and plan_kind(r) == "VV"))]
-    front = [r for r in fam if not any(
-        o is not r and o[cost] <= r[cost] and o["energy_std"] <= r["energy_std"] and
-        (o[cost] < r[cost] or o["energy_std"] < r["energy_std"]) for o in fam)]
-    return sorted(front, key=lambda r: r[cost])
+    return sorted((r for r in fam if not dominated(r, fam, cost)), key=lambda r: r[cost])
 
 
 def leads(rows, cost="wall_s"):
