@@ -122,6 +122,14 @@ def _cmd_compare(args):
         if args.scan:
             plans, scan = cmp.scan_plans(config)
             rows = cmp.compare(config, plans, **options)
+        elif args.search:
+            from .plan_search import search_plans
+
+            plans, left_out = search_plans(config)
+            if left_out:
+                print(f"avimd compare --search: left out (near a resonance or rarely in sync): "
+                      f"{', '.join(left_out)}", file=sys.stderr)
+            rows = cmp.compare(config, plans, **options)
         else:
             plans = None
             if args.auto is not None:
@@ -129,6 +137,10 @@ def _cmd_compare(args):
                     cmp.auto_plans(config, args.auto or (20, 40, 80))
             rows = cmp.compare(config, plans, **options)
     print(cmp.format_rows(rows))
+    if args.search:
+        from .plan_search import format_fronts
+
+        print(format_fronts(rows))
     for row in rows:
         for name, note in row.get("step_notes", {}).items():
             print(f"{row['plan']}: {name} {note}")
@@ -192,8 +204,13 @@ def build_parser():
     comp = sub.add_parser("compare", help="the same system under several step plans "
                                           "([compare] section of CONFIG)")
     comp.add_argument("config", help="TOML config with a [compare] section")
-    comp.add_argument("--scan", action="store_true",
-                      help="sweep the step of [compare.scan] and plot the energy drift")
+    which = comp.add_mutually_exclusive_group()
+    which.add_argument("--scan", action="store_true",
+                       help="sweep the step of [compare.scan] and plot the energy drift")
+    which.add_argument("--search", action="store_true",
+                       help="run the nested and non-nested plans of [compare.search] (a grid "
+                            "of slow steps, resonant ones left out) and print both families' "
+                            "fronts and each AVI plan's lead")
     comp.add_argument("--plot", metavar="PNG", help="cost vs accuracy (or drift vs step) plot")
     comp.add_argument("--duration", type=_positive_float, default=None,
                       help="simulated time per plan [ps], overriding [compare] duration_ps")
@@ -201,10 +218,10 @@ def build_parser():
                       help="run only the plans of these names")
     comp.add_argument("--repeat", type=int, default=1, metavar="N",
                       help="time each plan N times: median wall time and its spread")
-    comp.add_argument("--auto", nargs="*", type=_positive_float, metavar="N", default=None,
-                      help='add plans with every step "auto" at T/N of each subsystem\'s '
-                           "fastest own mode (default N = 20 40 80), one per split of the "
-                           "plans, and print why each automatic step was chosen")
+    which.add_argument("--auto", nargs="*", type=_positive_float, metavar="N", default=None,
+                       help='add plans with every step "auto" at T/N of each subsystem\'s '
+                            "fastest own mode (default N = 20 40 80), one per split of the "
+                            "plans, and print why each automatic step was chosen")
     comp.add_argument("--quiet", action="store_true", help="no per-plan progress lines")
     comp.add_argument("--dask", action="store_true", help="run the plans on a dask LocalCluster")
     comp.add_argument("--scheduler", metavar="ADDRESS",

@@ -98,7 +98,7 @@ SCHEMA = {
     "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor", "device"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
                "overwrite"},
-    "compare": {"duration_ps", "sample_fs", "plans", "scan"},
+    "compare": {"duration_ps", "sample_fs", "plans", "scan", "search"},
 }
 TOPOLOGY_WORDS = ("bonds", "angles", "dihedrals", "exclusions", "pairs14")
 #: Forcing subsystems by their config name, with the parameters each takes (friction in 1/ps,

@@ -24,7 +24,13 @@ The figures of a search of the water box are in benchmarks/README.md
 import math
 from fractions import Fraction
 
-from .compare import dominated, plan_kind
+from .compare import _as_config, dominated, plan_kind
+from .config import ConfigError
+
+#: Keys of ``[compare.search]`` (:func:`search_plans`); ``split``, ``split_by`` and
+#: ``near_skin`` go into every plan as in ``[compare] plans``.
+SEARCH_KEYS = {"fast_fs", "slow_fs", "fast_period_fs", "ratios", "tolerance", "max_sync_fs",
+               "min_sample_fs", "split", "split_by", "near_skin"}
 
 
 def resonant(step_fs, period_fs, orders=(2, 3, 4), tol=0.06):
@@ -149,3 +155,81 @@ def to_confirm(rows, min_lead=1.15, cost="wall_s"):
     if nested:
         keep.add(min(nested, key=lambda r: r[cost])["plan"])
     return [r["plan"] for r in rows if r["plan"] in keep]
+
+
+def search_plans(config):
+    """``(plans, left_out)`` of a config's ``[compare.search]`` (``avimd compare --search``):
+
+    .. code-block:: toml
+
+        [compare.search]
+        fast_fs = { bonds = 0.25, angles = 0.5 }          # shared; the last is the base
+        slow_fs = { nonbonded = [1.0, 1.25, 1.5] }        # each slow subsystem's steps
+        fast_period_fs = 9.0                              # the fastest mode's period
+        # optional: ratios = [2, 3, 4], tolerance = 0.06, max_sync_fs = 24.0,
+        # min_sample_fs = 2.0, and split / split_by / near_skin as in a plan
+
+    The subsystems run from the fastest to the slowest in the order written
+    (:func:`ladder_plans`)."""
+    cfg = _as_config(config)
+    section = cfg.data.get("compare", {}).get("search")
+    where = f"config {cfg.source}: [compare.search]"
+    if not isinstance(section, dict):
+        raise ConfigError(f"{where} is missing (or not a table); it needs fast_fs, slow_fs and "
+                          "fast_period_fs")
+    bad = sorted(set(section) - SEARCH_KEYS)
+    if bad:
+        raise ConfigError(f"{where}: unknown key {bad[0]!r}; allowed: "
+                          f"{', '.join(sorted(SEARCH_KEYS))}")
+    for key in ("fast_fs", "slow_fs", "fast_period_fs"):
+        if key not in section:
+            raise ConfigError(f"{where}: missing {key}")
+
+    def step(label, value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                not 0.0 < value < math.inf:
+            raise ConfigError(f"{where}: {label} = {value!r} must be a number > 0 [fs]")
+        return float(value)
+
+    fast, slow = section["fast_fs"], section["slow_fs"]
+    if not isinstance(fast, dict) or not fast:
+        raise ConfigError(f"{where}: fast_fs = {fast!r} must be a table of steps [fs]")
+    if not isinstance(slow, dict) or not slow:
+        raise ConfigError(f"{where}: slow_fs = {slow!r} must be a table of step lists [fs]")
+    fast = {n: step(f"fast_fs.{n}", h) for n, h in fast.items()}
+    grid = []
+    for n, hs in slow.items():
+        if n in fast:
+            raise ConfigError(f"{where}: {n!r} is in both fast_fs and slow_fs")
+        if not isinstance(hs, list) or not hs:
+            raise ConfigError(f"{where}: slow_fs.{n} = {hs!r} must be a list of steps [fs]")
+        grid.append([step(f"slow_fs.{n}", h) for h in hs])
+    period = step("fast_period_fs", section["fast_period_fs"])
+    ratios = section.get("ratios", [2, 3, 4])
+    if not isinstance(ratios, list) or not ratios or any(
+            isinstance(r, bool) or not isinstance(r, int) or r < 2 for r in ratios):
+        raise ConfigError(f"{where}: ratios = {ratios!r} must be a list of whole numbers >= 2")
+    tol = section.get("tolerance", 0.06)
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0.0 <= tol < 1.0:
+        raise ConfigError(f"{where}: tolerance = {tol!r} must be a number in [0, 1)")
+    extra = {k: section[k] for k in ("split", "split_by", "near_skin") if k in section}
+    return ladder_plans(list(fast) + list(slow), fast, grid, period, tuple(ratios), extra=extra,
+                        tol=float(tol),
+                        max_sync_fs=step("max_sync_fs", section.get("max_sync_fs", 24.0)),
+                        min_sample_fs=step("min_sample_fs", section.get("min_sample_fs", 2.0)))
+
+
+def format_fronts(rows, cost="wall_s"):
+    """Both families' fronts and every AVI plan's lead (:func:`frontier`, :func:`leads`), by
+    ``cost``, as lines of text."""
+    lines = []
+    for kind in ("nested", "AVI"):
+        lines.append(f"{kind} front ({cost}, std E eV, drift eV/ns): " + ("; ".join(
+            f"{r['plan']} {r[cost]:.1f} {r['energy_std']:.3e} "
+            f"{r['drift_per_ns']:+.2f}+-{r['drift_error_per_ns']:.2f}"
+            for r in frontier(rows, kind, cost)) or "none"))
+    for r, rival, ratio in leads(rows, cost):
+        lines.append(f"  {r['plan']}: " + (
+            f"{ratio:.2f}x cheaper than {rival['plan']}, the cheapest nested plan as steady "
+            "(std E and drift)" if rival else "steadier than every nested plan"))
+    return "\n".join(lines)

@@ -41,7 +41,8 @@ from part_times import evaluation_seconds  # noqa: E402
 from avimd import Simulation  # noqa: E402
 from avimd.compare import compare, format_rows, plan_system  # noqa: E402
 from avimd.config import Config  # noqa: E402
-from avimd.plan_search import frontier, ladder_plans, leads, model_cost, to_confirm  # noqa: E402
+from avimd.plan_search import (format_fronts, ladder_plans, model_cost,  # noqa: E402
+                                to_confirm)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CONFIG = os.path.join(HERE, "..", "examples", "water_compare.toml")
@@ -89,14 +90,7 @@ def report(rows, title):
         if not all(cost in r for r in rows):
             continue
         print(f"\nby {cost}:")
-        for kind in ("nested", "AVI"):
-            print(f"  {kind} front (cost s, std E eV, drift eV/ns): " + "; ".join(
-                f"{r['plan']} {r[cost]:.1f} {r['energy_std']:.3e} "
-                f"{r['drift_per_ns']:+.2f}+-{r['drift_error_per_ns']:.2f}"
-                for r in frontier(rows, kind, cost)))
-        for r, rival, ratio in leads(rows, cost):
-            print(f"  {r['plan']}: " + (f"{ratio:.2f}x cheaper than {rival['plan']}" if rival
-                                        else "steadier than every nested plan"))
+        print(format_fronts(rows, cost))
 
 
 def main():

@@ -6,9 +6,11 @@ import math
 import numpy as np
 import pytest
 
+from avimd.cli import main
 from avimd.compare import plan_kind
+from avimd.config import Config, ConfigError
 from avimd.plan_search import (frontier, ladder_plans, leads, model_cost, resonant,
-                                sync_interval, to_confirm)
+                               search_plans, sync_interval, to_confirm)
 
 
 def test_resonant_near_half_third_and_quarter_of_the_period_only():
@@ -140,3 +142,71 @@ def test_to_confirm_keeps_the_leaders_their_rivals_and_the_cheapest_nested_plan(
     (lead, rival, ratio), _ = leads(rows, cost="model_s")
     assert lead["plan"] == "avi lead" and rival["plan"] == "rival 2"
     assert ratio == pytest.approx(13.0 / 10.0)
+
+
+SEARCH_CONFIG = """
+[system]
+builder = "water_box"
+options = { n_molecules = 8, seed = 0 }
+
+[velocities]
+temperature_K = 200.0
+seed = 1
+
+[water]
+dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 }
+cutoff = 3.0
+
+[compare]
+duration_ps = 0.03
+
+[compare.search]
+fast_fs = { bonds = 0.25, angles = 0.5 }
+slow_fs = { nonbonded = [1.0, 1.25, 1.5, 2.25] }
+fast_period_fs = 9.0
+"""
+
+
+def test_search_plans_read_compare_search():
+    plans, left_out = search_plans(Config.from_string(SEARCH_CONFIG))
+    assert [p["name"] for p in plans] == ["RESPA 0.25/0.5/1", "AVI 0.25/0.5/1.25",
+                                          "RESPA 0.25/0.5/1.5"]
+    assert left_out == ["AVI 0.25/0.5/2.25"]  # T/4 of 9 fs
+    assert [p["sample_fs"] for p in plans] == [2.0, 2.5, 3.0]
+    assert plans[1]["dt_fs"] == {"bonds": 0.25, "angles": 0.5, "nonbonded": 1.25}
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("fast_period_fs = 9.0\n", ""), r"\[compare.search\]: missing fast_period_fs"),
+    (("fast_period_fs = 9.0", "fast_period_fs = 9.0\nwidth = 3"), r"unknown key 'width'"),
+    (("angles = 0.5", "angles = -0.5"), r"fast_fs.angles = -0.5 must be a number > 0 \[fs\]"),
+    (("[1.0, 1.25, 1.5, 2.25]", "1.0"), r"slow_fs.nonbonded = 1.0 must be a list"),
+    (("slow_fs = { nonbonded", "slow_fs = { angles = [1.0], nonbonded"),
+     r"'angles' is in both fast_fs and slow_fs"),
+    (("fast_period_fs = 9.0", "fast_period_fs = 9.0\nratios = [1, 2]"),
+     r"ratios = \[1, 2\] must be a list of whole numbers >= 2"),
+])
+def test_search_plans_name_what_is_wrong(edit, message):
+    text = SEARCH_CONFIG.replace(*edit)
+    assert text != SEARCH_CONFIG
+    with pytest.raises(ConfigError, match=message):
+        search_plans(Config.from_string(text))
+
+
+def test_search_plans_need_the_section():
+    with pytest.raises(ConfigError, match=r"\[compare.search\] is missing"):
+        search_plans(Config.from_string(SEARCH_CONFIG.split("[compare.search]")[0]))
+
+
+def test_cli_compare_search_runs_both_families_and_prints_the_fronts(tmp_path, capsys):
+    path = tmp_path / "search.toml"
+    path.write_text(SEARCH_CONFIG)
+    assert main(["compare", str(path), "--search", "--quiet"]) == 0
+    out, err = capsys.readouterr()
+    assert "left out (near a resonance or rarely in sync): AVI 0.25/0.5/2.25" in err
+    for name in ("RESPA 0.25/0.5/1", "AVI 0.25/0.5/1.25", "RESPA 0.25/0.5/1.5"):
+        assert name in out
+    assert "nested front (wall_s" in out and "AVI front (wall_s" in out
+    assert "  AVI 0.25/0.5/1.25: " in out  # its lead, or that it is steadier than every one
+    with pytest.raises(SystemExit):  # one kind of plan list at a time
+        main(["compare", str(path), "--search", "--scan"])
