@@ -213,10 +213,18 @@ def search_plans(config):
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0.0 <= tol < 1.0:
         raise ConfigError(f"{where}: tolerance = {tol!r} must be a number in [0, 1)")
     extra = {k: section[k] for k in ("split", "split_by", "near_skin") if k in section}
-    return ladder_plans(list(fast) + list(slow), fast, grid, period, tuple(ratios), extra=extra,
-                        tol=float(tol),
-                        max_sync_fs=step("max_sync_fs", section.get("max_sync_fs", 24.0)),
-                        min_sample_fs=step("min_sample_fs", section.get("min_sample_fs", 2.0)))
+    max_sync = step("max_sync_fs", section.get("max_sync_fs", 24.0))
+    plans, left_out = ladder_plans(list(fast) + list(slow), fast, grid, period, tuple(ratios),
+                                   extra=extra, tol=float(tol), max_sync_fs=max_sync,
+                                   min_sample_fs=step("min_sample_fs",
+                                                      section.get("min_sample_fs", 2.0)))
+    if not plans:
+        raise ConfigError(f"{where}: no plan left: every combination has a slow step not above "
+                          f"the one before it (the base {list(fast.values())[-1]:g} fs first), "
+                          f"a whole ratio outside ratios = {ratios}, a step near T/2, T/3 or "
+                          f"T/4 of {period:g} fs, or no sync point within max_sync_fs = "
+                          f"{max_sync:g} fs (left out: {', '.join(left_out) or 'none'})")
+    return plans, left_out
 
 
 def format_fronts(rows, cost="wall_s"):

@@ -185,6 +185,8 @@ def test_search_plans_read_compare_search():
      r"'angles' is in both fast_fs and slow_fs"),
     (("fast_period_fs = 9.0", "fast_period_fs = 9.0\nratios = [1, 2]"),
      r"ratios = \[1, 2\] must be a list of whole numbers >= 2"),
+    (("[1.0, 1.25, 1.5, 2.25]", "[0.5, 2.25]"),
+     r"no plan left: .*the base 0.5 fs first.*left out: AVI 0.25/0.5/2.25\)"),
 ])
 def test_search_plans_name_what_is_wrong(edit, message):
     text = SEARCH_CONFIG.replace(*edit)
