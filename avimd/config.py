@@ -176,6 +176,17 @@ class Config:
             raise ConfigError(f"config {self.source}: no subsystems: add [[subsystems]] tables "
                               "or a [water] section")
 
+    def keys_of(self, label, table, allowed, required=()):
+        """Refuse a key of ``table`` (the config's ``label``) not in ``allowed``, and a missing
+        one of ``required``."""
+        bad = sorted(set(table) - set(allowed))
+        if bad:
+            raise ConfigError(f"config {self.source}: unknown key {label}.{bad[0]}; "
+                              f"allowed: {', '.join(sorted(allowed))}")
+        for key in required:
+            if key not in table:
+                raise ConfigError(f"config {self.source}: missing key {label}.{key}")
+
     def number(self, key, value, positive=True, allow_zero=False):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                 not math.isfinite(value):
@@ -263,13 +274,7 @@ class Config:
 
         if not isinstance(table, dict):
             raise self.error("system.openmm", table, "a table { pdb = ..., forcefield = [...] }")
-        bad = sorted(set(table) - self.OPENMM_KEYS)
-        if bad:
-            raise ConfigError(f"config {self.source}: unknown key system.openmm.{bad[0]}; "
-                              f"allowed: {', '.join(sorted(self.OPENMM_KEYS))}")
-        for key in ("pdb", "forcefield", "dt_fs"):
-            if key not in table:
-                raise ConfigError(f"config {self.source}: missing key system.openmm.{key}")
+        self.keys_of("system.openmm", table, self.OPENMM_KEYS, ("pdb", "forcefield", "dt_fs"))
         pdb = self.path("system.openmm.pdb", table["pdb"])
         xmls = table["forcefield"]
         if not isinstance(xmls, list) or not xmls or not all(isinstance(x, str) for x in xmls):

@@ -177,19 +177,10 @@ def search_plans(config):
     if not isinstance(section, dict):
         raise ConfigError(f"{where} is missing (or not a table); it needs fast_fs, slow_fs and "
                           "fast_period_fs")
-    bad = sorted(set(section) - SEARCH_KEYS)
-    if bad:
-        raise ConfigError(f"{where}: unknown key {bad[0]!r}; allowed: "
-                          f"{', '.join(sorted(SEARCH_KEYS))}")
-    for key in ("fast_fs", "slow_fs", "fast_period_fs"):
-        if key not in section:
-            raise ConfigError(f"{where}: missing {key}")
+    cfg.keys_of("compare.search", section, SEARCH_KEYS, ("fast_fs", "slow_fs", "fast_period_fs"))
 
     def step(label, value):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                not 0.0 < value < math.inf:
-            raise ConfigError(f"{where}: {label} = {value!r} must be a number > 0 [fs]")
-        return float(value)
+        return cfg.number(f"compare.search.{label}", value)
 
     fast, slow = section["fast_fs"], section["slow_fs"]
     if not isinstance(fast, dict) or not fast:

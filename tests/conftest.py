@@ -27,6 +27,20 @@ ARGON = dict(epsilon=0.0104, sigma=3.40)
 RC = 8.5
 K_BOND, R0 = 2.0, 3.8
 K_ANGLE, TH0 = 0.5, 2.8
+#: A config's system for the comparison tests: 8 flexible water molecules, 3 Å cutoff.
+WATER_8_TOML = """
+[system]
+builder = "water_box"
+options = { n_molecules = 8, seed = 0 }
+
+[velocities]
+temperature_K = 200.0
+seed = 1
+
+[water]
+dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 }
+cutoff = 3.0
+"""
 
 
 @njit(KERNEL_SIGNATURE, cache=True)

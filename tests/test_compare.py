@@ -7,19 +7,9 @@ from avimd.cli import main
 from avimd.compare import analyse, compare, format_rows, plan_kind, scan_plans
 from avimd.config import Config, ConfigError
 
-CONFIG = """
-[system]
-builder = "water_box"
-options = { n_molecules = 8, seed = 0 }
+from conftest import WATER_8_TOML
 
-[velocities]
-temperature_K = 200.0
-seed = 1
-
-[water]
-dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 }
-cutoff = 3.0
-
+CONFIG = WATER_8_TOML + """
 [compare]
 duration_ps = 0.03
 sample_fs = 3.0

@@ -12,6 +12,8 @@ from avimd.config import Config, ConfigError
 from avimd.plan_search import (frontier, ladder_plans, leads, model_cost, resonant,
                                search_plans, sync_interval, to_confirm)
 
+from conftest import WATER_8_TOML
+
 
 def test_resonant_near_half_third_and_quarter_of_the_period_only():
     period = 9.0
@@ -144,19 +146,7 @@ def test_to_confirm_keeps_the_leaders_their_rivals_and_the_cheapest_nested_plan(
     assert ratio == pytest.approx(13.0 / 10.0)
 
 
-SEARCH_CONFIG = """
-[system]
-builder = "water_box"
-options = { n_molecules = 8, seed = 0 }
-
-[velocities]
-temperature_K = 200.0
-seed = 1
-
-[water]
-dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 }
-cutoff = 3.0
-
+SEARCH_CONFIG = WATER_8_TOML + """
 [compare]
 duration_ps = 0.03
 
@@ -177,9 +167,11 @@ def test_search_plans_read_compare_search():
 
 
 @pytest.mark.parametrize("edit, message", [
-    (("fast_period_fs = 9.0\n", ""), r"\[compare.search\]: missing fast_period_fs"),
-    (("fast_period_fs = 9.0", "fast_period_fs = 9.0\nwidth = 3"), r"unknown key 'width'"),
-    (("angles = 0.5", "angles = -0.5"), r"fast_fs.angles = -0.5 must be a number > 0 \[fs\]"),
+    (("fast_period_fs = 9.0\n", ""), r"missing key compare.search.fast_period_fs"),
+    (("fast_period_fs = 9.0", "fast_period_fs = 9.0\nwidth = 3"),
+     r"unknown key compare.search.width; allowed: fast_fs, fast_period_fs"),
+    (("angles = 0.5", "angles = -0.5"),
+     r"compare.search.fast_fs.angles = -0.5: expected a number > 0"),
     (("[1.0, 1.25, 1.5, 2.25]", "1.0"), r"slow_fs.nonbonded = 1.0 must be a list"),
     (("slow_fs = { nonbonded", "slow_fs = { angles = [1.0], nonbonded"),
      r"'angles' is in both fast_fs and slow_fs"),
