@@ -24,6 +24,8 @@ wall time and by model cost.
 
     python benchmarks/water_plan_search.py [--screen-ps 2] [--confirm-ps 10] [--json rows.json]
     python benchmarks/water_plan_search.py --from-json rows.json   (costs and fronts again)
+    python benchmarks/water_plan_search.py --extended --screen-ps 0 --max-model-s 136 \
+        --known benchmarks/results/water_plan_search_2026-12-24.json   (the extension)
 """
 
 import argparse
@@ -59,13 +61,34 @@ NESTED_BASES = [({"bonds": 0.15, "angles": 0.3, "near": 0.3}, [[0.6, 0.9, 1.2], 
                 ({"bonds": 0.1, "angles": 0.2, "near": 0.2}, [[0.6, 0.8], [1.6, 2.4]])]
 
 
-def candidates():
+#: ``--extended``: both families on all three fast bases, the middle band also at 0.9 fs and
+#: the far part also at 2.7 fs (below T/3 by 10%)
+EXTENDED = [(FAST, [[0.5, 0.6, 0.75, 0.8, 0.9, 1.0], [1.5, 1.6, 2.0, 2.4, 2.7]]),
+            ({"bonds": 0.15, "angles": 0.3, "near": 0.3},
+             [[0.6, 0.75, 0.8, 0.9, 1.0, 1.2], [1.8, 2.0, 2.4, 2.7]]),
+            ({"bonds": 0.1, "angles": 0.2, "near": 0.2}, [[0.6, 0.75, 0.8, 1.0], [1.6, 2.0, 2.4]])]
+
+
+def candidates(extended=False):
+    if extended:
+        plans, left_out = [], []
+        for fast, grid in EXTENDED:
+            more, out = ladder_plans(NAMES, fast, grid, PERIOD_FS, extra=SPLIT)
+            plans += more
+            left_out += out
+        return plans, left_out
     plans, left_out = ladder_plans(NAMES, FAST, SLOW_GRID, PERIOD_FS, extra=SPLIT)
     for fast, grid in NESTED_BASES:
         more, out = ladder_plans(NAMES, fast, grid, PERIOD_FS, extra=SPLIT)
         plans += [p for p in more if p["name"].startswith("RESPA")]
         left_out += out
     return plans, left_out
+
+
+def model_cost_of_plan(plan, seconds, duration_ps):
+    """A plan's model cost before it runs: each subsystem's evaluations in ``duration_ps``
+    (one per step) times one evaluation's seconds."""
+    return sum(duration_ps * 1000.0 / plan["dt_fs"][n] * seconds[n] for n in plan["dt_fs"])
 
 
 def evaluation_costs(plan, rounds):
@@ -95,19 +118,41 @@ def report(rows, title):
 
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument("--screen-ps", type=float, default=2.0)
+    parser.add_argument("--screen-ps", type=float, default=2.0,
+                        help="0: no screen, every plan runs for --confirm-ps")
     parser.add_argument("--confirm-ps", type=float, default=10.0)
     parser.add_argument("--min-lead", type=float, default=1.15)
     parser.add_argument("--cost-rounds", type=int, default=5)
     parser.add_argument("--json", help="write every row here")
     parser.add_argument("--from-json", help="read the rows of an earlier run: costs and fronts")
+    parser.add_argument("--extended", action="store_true",
+                        help="both families on all three fast bases (EXTENDED)")
+    parser.add_argument("--known", help="an earlier run's JSON: the plans of its confirm "
+                        "stage are not run again, their rows join this run's confirm table")
+    parser.add_argument("--max-model-s", type=float,
+                        help="leave out AVI plans whose model cost over --confirm-ps is above "
+                        "this (they cannot lead by the target); nested plans always run")
     args = parser.parse_args()
-    plans, left_out = candidates()
+    plans, left_out = candidates(args.extended)
     print(f"{len(plans)} candidates; left out (resonant or rarely in sync): {left_out}")
     med, spread = evaluation_costs(plans[0], args.cost_rounds)
     print("one evaluation [ms], median (range) of", args.cost_rounds, "rounds: " + ", ".join(
         f"{n} {med[n] * 1e3:.3f} ({spread[n][0] * 1e3:.3f}-{spread[n][1] * 1e3:.3f})"
         for n in med))
+    known = []
+    if args.known:
+        with open(args.known) as f:
+            known = next(rows for title, rows in json.load(f).items()
+                         if title.startswith("confirm"))
+        names = {r["plan"] for r in known}
+        print(f"known from {args.known}: {len(names)} plans, not run again")
+        plans = [p for p in plans if p["name"] not in names]
+    if args.max_model_s:
+        dear = [p["name"] for p in plans if not p["name"].startswith("RESPA")
+                and model_cost_of_plan(p, med, args.confirm_ps) > args.max_model_s]
+        print(f"left out, model cost above {args.max_model_s:g} s: {dear}")
+        plans = [p for p in plans if p["name"] not in dear]
+    print(f"{len(plans)} plans to screen")
     if args.from_json:
         with open(args.from_json) as f:
             stages = json.load(f)
@@ -121,13 +166,18 @@ def main():
         print(f"  {i}/{n} {row['plan']}: {row['wall_s']:.1f} s, std E {row['energy_std']:.3e}",
               flush=True)
 
-    rows = compare(CONFIG, plans=plans, duration_ps=args.screen_ps, progress=progress)
-    for r in rows:
-        r["model_s"] = model_cost(r, med)
-    report(rows, f"screen: {args.screen_ps} ps each")
-    chosen = to_confirm(rows, args.min_lead, cost="model_s")
+    rows = []
+    if args.screen_ps > 0:
+        rows = compare(CONFIG, plans=plans, duration_ps=args.screen_ps, progress=progress)
+        for r in rows:
+            r["model_s"] = model_cost(r, med)
+        report(rows, f"screen: {args.screen_ps} ps each")
+        chosen = to_confirm(rows, args.min_lead, cost="model_s")
+    else:  # no screen: every plan runs for --confirm-ps
+        chosen = [p["name"] for p in plans]
     rows2 = compare(CONFIG, plans=[p for p in plans if p["name"] in chosen],
                     duration_ps=args.confirm_ps, scheduler="local")
+    rows2 += known
     for r in rows2:
         r["model_s"] = model_cost(r, med)
     report(rows2, f"confirm: {args.confirm_ps} ps each (two processes: compare by model cost)")
