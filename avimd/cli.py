@@ -38,7 +38,7 @@ def _cmd_run(args):
     if not args.quiet:
         print(f"avimd {_version()}: {config.source}", file=sys.stderr)
         if _cache_guard.cold():
-            print("compiling kernels (first run only, about 15 s)...", file=sys.stderr,
+            print("compiling kernels (first run only, about 20 s)...", file=sys.stderr,
                   flush=True)
     with compile_ahead.enabled_here():  # a cold cache: the loop compiles in a second process
         sim, t, series = config.run(quiet=args.quiet, stream=sys.stderr, restart=args.restart)

@@ -24,7 +24,8 @@ wall time and by model cost.
 
     python benchmarks/water_plan_search.py [--screen-ps 2] [--confirm-ps 10] [--json rows.json]
     python benchmarks/water_plan_search.py --from-json rows.json   (costs and fronts again)
-    python benchmarks/water_plan_search.py --extended --screen-ps 0 --max-model-s 136 \
+    python benchmarks/water_plan_search.py --extended --screen-ps 0 \
+        --max-cost-of 0.84 "RESPA 0.1/0.2/0.2/0.8/1.6" \
         --known benchmarks/results/water_plan_search_2026-12-24.json   (the extension)
 """
 
@@ -129,11 +130,20 @@ def main():
                         help="both families on all three fast bases (EXTENDED)")
     parser.add_argument("--known", help="an earlier run's JSON: the plans of its confirm "
                         "stage are not run again, their rows join this run's confirm table")
-    parser.add_argument("--max-model-s", type=float,
-                        help="leave out AVI plans whose model cost over --confirm-ps is above "
-                        "this (they cannot lead by the target); nested plans always run")
+    parser.add_argument("--max-cost-of", nargs=2, metavar=("FRACTION", "PLAN"),
+                        help="leave out AVI plans whose model cost is above FRACTION of nested "
+                        "PLAN's (named as in the tables: they cannot lead it by the target; "
+                        "the costs are this run's, so the cut does not move with the "
+                        "machine's speed); nested plans always run")
+    parser.add_argument("--only", nargs="+", metavar="PLAN",
+                        help="run only these candidates (named as in the tables)")
     args = parser.parse_args()
     plans, left_out = candidates(args.extended)
+    if args.only:
+        missing = set(args.only) - {p["name"] for p in plans}
+        if missing:
+            parser.error(f"not among the candidates: {sorted(missing)}")
+        plans = [p for p in plans if p["name"] in args.only]
     print(f"{len(plans)} candidates; left out (resonant or rarely in sync): {left_out}")
     med, spread = evaluation_costs(plans[0], args.cost_rounds)
     print("one evaluation [ms], median (range) of", args.cost_rounds, "rounds: " + ", ".join(
@@ -147,10 +157,14 @@ def main():
         names = {r["plan"] for r in known}
         print(f"known from {args.known}: {len(names)} plans, not run again")
         plans = [p for p in plans if p["name"] not in names]
-    if args.max_model_s:
+    if args.max_cost_of:
+        fraction, name = float(args.max_cost_of[0]), args.max_cost_of[1]
+        ref = next(p for p in candidates(args.extended)[0] + candidates()[0]
+                   if p["name"] == name)
+        cut = fraction * model_cost_of_plan(ref, med, args.confirm_ps)
         dear = [p["name"] for p in plans if not p["name"].startswith("RESPA")
-                and model_cost_of_plan(p, med, args.confirm_ps) > args.max_model_s]
-        print(f"left out, model cost above {args.max_model_s:g} s: {dear}")
+                and model_cost_of_plan(p, med, args.confirm_ps) > cut]
+        print(f"left out, model cost above {fraction:g} x {name}'s ({cut:.1f} s): {dear}")
         plans = [p for p in plans if p["name"] not in dear]
     print(f"{len(plans)} plans to screen")
     if args.from_json:

@@ -100,24 +100,16 @@ def _tiny_wheel(path, main):
             zf.writestr(name, text)
 
 
-def test_failed_precompile_warns_and_leaves_the_wheel(tmp_path, capsys):
-    backend = _backend()
+@pytest.mark.parametrize("main, warning", [
+    ("import sys\nprint('no such job', file=sys.stderr)\nsys.exit(3)\n",
+     "the default job failed in the build (exit 3); kernels not precompiled:\nno such job"),
+    ("print('ran')\n", "the default job wrote no cache files")])
+def test_failed_or_empty_precompile_warns_and_leaves_the_wheel(tmp_path, capsys, main, warning):
     wheel = tmp_path / "avimd-0.1.0-py3-none-any.whl"
-    _tiny_wheel(wheel, "import sys\nprint('no such job', file=sys.stderr)\nsys.exit(3)\n")
+    _tiny_wheel(wheel, main)
     before = wheel.read_bytes()
-    backend._precompile(wheel)
-    err = capsys.readouterr().err
-    assert "the default job failed in the build (exit 3)" in err and "no such job" in err
-    assert wheel.read_bytes() == before
-
-
-def test_precompile_that_writes_no_cache_leaves_the_wheel(tmp_path, capsys):
-    backend = _backend()
-    wheel = tmp_path / "avimd-0.1.0-py3-none-any.whl"
-    _tiny_wheel(wheel, "print('ran')\n")
-    before = wheel.read_bytes()
-    backend._precompile(wheel)
-    assert "wrote no cache files" in capsys.readouterr().err
+    _backend()._precompile(wheel)
+    assert warning in capsys.readouterr().err
     assert wheel.read_bytes() == before
 
 
