@@ -81,7 +81,8 @@ def build_wheel(out, precompile):
 
 
 def fresh_install(wheel, venv):
-    """Seconds to install ``wheel`` into a new environment at ``venv``; its python."""
+    """Seconds to install ``wheel`` into a new environment at ``venv`` (checked to be the avimd
+    that environment imports)."""
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", venv], check=True)
     start = time.perf_counter()
     subprocess.run([f"{venv}/bin/python", "-m", "pip", "install", "-q", "--no-deps",

@@ -144,6 +144,12 @@ def main():
         if missing:
             parser.error(f"not among the candidates: {sorted(missing)}")
         plans = [p for p in plans if p["name"] in args.only]
+    if args.max_cost_of:  # the plan whose cost sets the cut, before anything is measured
+        refs = [p for p in candidates(args.extended)[0] + candidates()[0]
+                if p["name"] == args.max_cost_of[1]]
+        if not refs:
+            parser.error(f"--max-cost-of: {args.max_cost_of[1]!r} is not among the candidates")
+        ref = refs[0]
     print(f"{len(plans)} candidates; left out (resonant or rarely in sync): {left_out}")
     med, spread = evaluation_costs(plans[0], args.cost_rounds)
     print("one evaluation [ms], median (range) of", args.cost_rounds, "rounds: " + ", ".join(
@@ -159,14 +165,12 @@ def main():
         plans = [p for p in plans if p["name"] not in names]
     if args.max_cost_of:
         fraction, name = float(args.max_cost_of[0]), args.max_cost_of[1]
-        ref = next(p for p in candidates(args.extended)[0] + candidates()[0]
-                   if p["name"] == name)
         cut = fraction * model_cost_of_plan(ref, med, args.confirm_ps)
         dear = [p["name"] for p in plans if not p["name"].startswith("RESPA")
                 and model_cost_of_plan(p, med, args.confirm_ps) > cut]
         print(f"left out, model cost above {fraction:g} x {name}'s ({cut:.1f} s): {dear}")
         plans = [p for p in plans if p["name"] not in dear]
-    print(f"{len(plans)} plans to screen")
+    print(f"{len(plans)} plans to run")
     if args.from_json:
         with open(args.from_json) as f:
             stages = json.load(f)
