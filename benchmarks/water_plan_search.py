@@ -87,9 +87,10 @@ def candidates(extended=False):
 
 
 def model_cost_of_plan(plan, seconds, duration_ps):
-    """A plan's model cost before it runs: each subsystem's evaluations in ``duration_ps``
-    (one per step) times one evaluation's seconds."""
-    return sum(duration_ps * 1000.0 / plan["dt_fs"][n] * seconds[n] for n in plan["dt_fs"])
+    """A plan's model cost before it runs (:func:`avimd.plan_search.model_cost` of the
+    evaluations it will make: one per step of each subsystem in ``duration_ps``)."""
+    counts = {n: duration_ps * 1000.0 / dt for n, dt in plan["dt_fs"].items()}
+    return model_cost({"force_evaluations": counts}, seconds)
 
 
 def evaluation_costs(plan, rounds):
