@@ -27,6 +27,8 @@ wall time and by model cost.
     python benchmarks/water_plan_search.py --extended --screen-ps 0 \
         --max-cost-of 0.84 "RESPA 0.1/0.2/0.2/0.8/1.6" \
         --known benchmarks/results/water_plan_search_2026-12-24.json   (the extension)
+    python benchmarks/water_plan_search.py --extended --screen-ps 0 --confirm-ps 30 \
+        --seed 1 --only PLAN PLAN   (another start: the same liquid, velocities drawn anew)
 """
 
 import argparse
@@ -54,6 +56,7 @@ FAST = {"bonds": 0.125, "angles": 0.25, "near": 0.25}
 SLOW_GRID = [[0.5, 0.6, 0.75, 0.8, 1.0], [1.5, 1.6, 2.0, 2.4]]
 SPLIT = {"split": [3.0, 4.0, 6.5, 7.5], "split_by": "molecule"}
 PERIOD_FS = 9.0  # SPC/Fw's O-H stretch
+START_K = 330.0  # the temperature of water_512.traj's velocities (examples/prepare_water.py)
 
 
 #: nested plans on other fast steps (the nested family's freedom in the fast part; without
@@ -91,6 +94,16 @@ def model_cost_of_plan(plan, seconds, duration_ps):
     evaluations it will make: one per step of each subsystem in ``duration_ps``)."""
     counts = {n: duration_ps * 1000.0 / dt for n, dt in plan["dt_fs"].items()}
     return model_cost({"force_evaluations": counts}, seconds)
+
+
+def search_config(seed=None):
+    """The search's config: ``CONFIG``, or with ``seed`` the same positions and velocities
+    drawn anew (Maxwell-Boltzmann at START_K, that seed, zero total momentum): an independent
+    start of the same system, for the spread of std E and drift between starts."""
+    cfg = Config.from_file(CONFIG)
+    if seed is not None:
+        cfg.data["velocities"] = {"temperature_K": START_K, "seed": seed}
+    return cfg
 
 
 def evaluation_costs(plan, rounds):
@@ -138,7 +151,11 @@ def main():
                         "machine's speed); nested plans always run")
     parser.add_argument("--only", nargs="+", metavar="PLAN",
                         help="run only these candidates (named as in the tables)")
+    parser.add_argument("--seed", type=int,
+                        help="start from the same positions with velocities drawn with this "
+                        f"seed at {START_K:g} K (search_config); default: the file's own")
     args = parser.parse_args()
+    config = search_config(args.seed)
     plans, left_out = candidates(args.extended)
     if args.only:
         missing = set(args.only) - {p["name"] for p in plans}
@@ -187,23 +204,25 @@ def main():
 
     rows = []
     if args.screen_ps > 0:
-        rows = compare(CONFIG, plans=plans, duration_ps=args.screen_ps, progress=progress)
+        rows = compare(config, plans=plans, duration_ps=args.screen_ps, progress=progress)
         for r in rows:
             r["model_s"] = model_cost(r, med)
         report(rows, f"screen: {args.screen_ps} ps each")
         chosen = to_confirm(rows, args.min_lead, cost="model_s")
     else:  # no screen: every plan runs for --confirm-ps
         chosen = [p["name"] for p in plans]
-    rows2 = compare(CONFIG, plans=[p for p in plans if p["name"] in chosen],
+    rows2 = compare(config, plans=[p for p in plans if p["name"] in chosen],
                     duration_ps=args.confirm_ps, scheduler="local")
     rows2 += known
     for r in rows2:
         r["model_s"] = model_cost(r, med)
-    report(rows2, f"confirm: {args.confirm_ps} ps each (two processes: compare by model cost)")
+    start = "" if args.seed is None else f", velocities of seed {args.seed}"
+    report(rows2, f"confirm: {args.confirm_ps} ps each (two processes: compare by model "
+           f"cost{start})")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({f"screen {args.screen_ps} ps": rows,
-                       f"confirm {args.confirm_ps} ps": rows2}, f, indent=1, default=str)
+            json.dump({f"screen {args.screen_ps} ps{start}": rows,
+                       f"confirm {args.confirm_ps} ps{start}": rows2}, f, indent=1, default=str)
     return 0
 
 
