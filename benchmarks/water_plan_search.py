@@ -29,6 +29,8 @@ wall time and by model cost.
         --known benchmarks/results/water_plan_search_2026-12-24.json   (the extension)
     python benchmarks/water_plan_search.py --extended --screen-ps 0 --confirm-ps 30 \
         --seed 1 --only PLAN PLAN   (another start: the same liquid, velocities drawn anew)
+    python benchmarks/water_plan_search.py --extended --combine A.json B.json ...
+        (the confirm rows of several starts, one row per plan: avimd.plan_search.combine_starts)
 """
 
 import argparse
@@ -46,8 +48,8 @@ from part_times import evaluation_seconds  # noqa: E402
 from avimd import Simulation  # noqa: E402
 from avimd.compare import compare, format_rows, plan_system  # noqa: E402
 from avimd.config import Config  # noqa: E402
-from avimd.plan_search import (format_fronts, ladder_plans, model_cost,  # noqa: E402
-                                to_confirm)
+from avimd.plan_search import (combine_starts, format_fronts, ladder_plans,  # noqa: E402
+                                model_cost, to_confirm)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CONFIG = os.path.join(HERE, "..", "examples", "water_compare.toml")
@@ -151,6 +153,10 @@ def main():
                         "machine's speed); nested plans always run")
     parser.add_argument("--only", nargs="+", metavar="PLAN",
                         help="run only these candidates (named as in the tables)")
+    parser.add_argument("--combine", nargs="+", metavar="JSON",
+                        help="read the confirm rows of these runs (--json, one start each) and "
+                        "report one row per plan: means over the starts, errors from their "
+                        "spread (combine_starts), model costs of this run")
     parser.add_argument("--seed", type=int,
                         help="start from the same positions with velocities drawn with this "
                         f"seed at {START_K:g} K (search_config); default: the file's own")
@@ -189,6 +195,23 @@ def main():
         print(f"left out, model cost above {fraction:g} x {name}'s ({cut:.1f} s): {dear}")
         plans = [p for p in plans if p["name"] not in dear]
     print(f"{len(plans)} plans to run")
+    if args.combine:
+        runs = []
+        for path in args.combine:
+            with open(path) as f:
+                runs += [r for title, rows in json.load(f).items() if "confirm" in title
+                         for r in rows if not args.only or r["plan"] in args.only]
+        rows = combine_starts(runs)
+        for r in rows:
+            r["model_s"] = model_cost(r, med)
+        print(f"\n## {len(runs)} runs of {len(rows)} plans combined over their starts\n")
+        for r in rows:
+            print(f"{r['plan']}: {r['n_starts']} starts, std E {r['energy_std']:.3e} +- "
+                  f"{r['energy_std_error']:.1e} eV, drift {r['drift_per_ns']:+.3f} +- "
+                  f"{r['drift_error_per_ns']:.3f} eV/ns (per start: " +
+                  ", ".join(f"{d:+.3f}" for d in r["drift_per_start"]) + ")")
+        report(rows, "combined over starts")
+        return 0
     if args.from_json:
         with open(args.from_json) as f:
             stages = json.load(f)

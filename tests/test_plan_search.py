@@ -9,8 +9,9 @@ import pytest
 from avimd.cli import main
 from avimd.compare import plan_kind
 from avimd.config import Config, ConfigError
-from avimd.plan_search import (frontier, ladder_plans, leads, model_cost, resonant,
-                               search_plans, sync_interval, to_confirm)
+from avimd.diagnostics import energy_statistics
+from avimd.plan_search import (combine_starts, frontier, ladder_plans, leads, model_cost,
+                               resonant, search_plans, sync_interval, to_confirm)
 
 from conftest import WATER_8_TOML
 
@@ -117,6 +118,44 @@ def test_leads_compare_with_the_cheapest_nested_plan_as_steady_in_fluctuation_an
     assert out["alone"] == (None, None)  # steadier than every nested plan
     assert set(out) == {"avi", "alone"}
     assert math.isclose(12.5 / 10.0, out["avi"][1])
+
+
+def test_combine_starts_takes_means_and_the_spread_between_starts():
+    rng = np.random.default_rng(5)
+    drifts, stds = rng.normal(0.1, 0.2, 4), rng.uniform(3e-3, 5e-3, 4)
+    runs = [_row("avi", AVI, 10.0 + i, s, drift=d, err=0.01) for i, (s, d) in
+            enumerate(zip(stds, drifts))]
+    for r, m in zip(runs, (100.0, 101.0, 99.0, 104.0)):
+        r.update(model_s=m, force_evaluations={"a": 40, "b": 17})
+    alone = {**_row("once", NESTED, 5.0, 2e-3, drift=0.3, err=0.05),
+             "force_evaluations": {"a": 40, "b": 20}}
+    out = combine_starts([runs[0], alone] + runs[1:])
+    assert [r["plan"] for r in out] == ["avi", "once"]
+    avi, once = out
+    assert avi["n_starts"] == 4 and avi["drift_per_start"] == list(drifts)
+    assert avi["drift_per_ns"] == pytest.approx(np.mean(drifts))
+    assert avi["drift_error_per_ns"] == pytest.approx(np.std(drifts, ddof=1) / 2.0)
+    assert avi["energy_std"] == pytest.approx(np.mean(stds))
+    assert avi["energy_std_error"] == pytest.approx(np.std(stds, ddof=1) / 2.0)
+    assert avi["wall_s"] == pytest.approx(11.5) and avi["model_s"] == pytest.approx(101.0)
+    assert once == {**alone, "n_starts": 1, "drift_per_start": [0.3]}
+    runs[2]["force_evaluations"] = {"bonds": 3}
+    with pytest.raises(ValueError, match="runs of plan 'avi' differ"):
+        combine_starts(runs)
+
+
+def test_one_run_s_drift_error_is_far_too_small_for_a_wandering_energy():
+    """Why combine_starts takes the spread between starts: on an energy that wanders (a random
+    walk, plus white noise), one run's drift error underestimates the spread of the fitted
+    drifts over independent runs several times; on a steady drift with white noise it holds."""
+    rng = np.random.default_rng(11)
+    t = np.linspace(0.0, 1.0, 600)
+    for wander, low, high in ((True, 3.0, 10.0), (False, 0.7, 1.4)):
+        fits = [energy_statistics(t, 0.5 * t + (np.cumsum(rng.normal(size=t.size)) / 25.0
+                                                if wander else 0.0)
+                                  + 0.05 * rng.normal(size=t.size)) for _ in range(200)]
+        spread = np.std([f["drift"] for f in fits], ddof=1)
+        assert low < spread / np.median([f["drift_error"] for f in fits]) < high
 
 
 def test_model_cost_weights_each_subsystem_s_evaluations():
