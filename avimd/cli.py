@@ -116,8 +116,13 @@ def _cmd_compare(args):
         print(f"avimd compare: plan {i}/{n} {row['plan']!r}: {row['wall_s']:.2f} s",
               file=sys.stderr, flush=True)
 
+    starts = None
+    if args.starts is not None:  # seeds from the config's own on (1 where it has none)
+        first = (config.data.get("velocities") or {}).get("seed", 1)
+        first = first if isinstance(first, int) and not isinstance(first, bool) else 1
+        starts = list(range(first, first + args.starts))
     options = dict(scheduler=scheduler, duration_ps=args.duration, only=args.plans,
-                   repeat=args.repeat, progress=None if args.quiet else progress)
+                   repeat=args.repeat, progress=None if args.quiet else progress, starts=starts)
     with compile_ahead.enabled_here():  # a cold cache: the loop compiles in a second process
         if args.scan:
             plans, scan = cmp.scan_plans(config)
@@ -154,6 +159,16 @@ def _version():
     from . import __version__
 
     return __version__
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    return value
 
 
 def _positive_float(text):
@@ -218,6 +233,11 @@ def build_parser():
                       help="run only the plans of these names")
     comp.add_argument("--repeat", type=int, default=1, metavar="N",
                       help="time each plan N times: median wall time and its spread")
+    comp.add_argument("--starts", type=_positive_int, default=None, metavar="N",
+                      help="run each plan from N independent starts (the same positions, "
+                           "velocities drawn with N seeds from [velocities] seed on, at its "
+                           "temperature_K or the structure's): std E and drift as means, their "
+                           "errors from the spread between the starts")
     which.add_argument("--auto", nargs="*", type=_positive_float, metavar="N", default=None,
                        help='add plans with every step "auto" at T/N of each subsystem\'s '
                             "fastest own mode (default N = 20 40 80), one per split of the "

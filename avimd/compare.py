@@ -30,6 +30,8 @@ Config section::
     sample_fs = 6.0              # optional: the scan's own sample interval
 """
 
+import copy
+import math
 import time as wallclock
 
 import numpy as np
@@ -87,8 +89,6 @@ def plan_system(config_data, plan, source="<compare>", base="."):
     """``(config, atoms, names, subsystems)`` of a plan (:func:`run_plan`'s set-up, also for
     timing a plan's parts apart from a run): the config's system with the plan's split and
     steps, velocities drawn as the config says."""
-    import copy
-
     cfg = Config(copy.deepcopy(config_data), source, base)
     if "split" in plan:
         water = cfg.data.get("water")
@@ -233,16 +233,45 @@ def auto_plans(config, steps_per_period=(20, 40, 80), sample_fs=None):
             for per in steps_per_period for shape in shapes]
 
 
+def start_configs(cfg, starts):
+    """The config data of each independent start: the config's positions with velocities
+    drawn anew (Maxwell-Boltzmann, zero total momentum) with each seed of ``starts`` (a list of
+    integers), at ``[velocities] temperature_K`` where the config has it, else at the
+    structure's own kinetic temperature. Raises ConfigError for a seed that is not an integer,
+    a seed given twice, or a structure at rest with no temperature to draw at."""
+    if not isinstance(starts, (list, tuple)) or not starts or any(
+            isinstance(s, bool) or not isinstance(s, int) for s in starts):
+        raise ConfigError(f"compare: starts must be a list of integer seeds, got {starts!r}")
+    if len(set(starts)) != len(starts):
+        raise ConfigError(f"compare: starts {list(starts)} name a seed twice (the same start)")
+    velocities = dict(cfg.data.get("velocities") or {})
+    if "temperature_K" not in velocities:
+        atoms = cfg.build_atoms()[0]
+        temp = float(atoms.get_temperature()) if len(atoms) else 0.0
+        if not temp > 0.0:
+            raise ConfigError(f"config {cfg.source}: starts draw velocities, but the structure is "
+                              "at rest; give [velocities] temperature_K")
+        velocities["temperature_K"] = temp
+    out = []
+    for seed in starts:
+        data = copy.deepcopy(cfg.data)
+        data["velocities"] = {**velocities, "seed": seed}
+        out.append(data)
+    return out
+
+
 def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None, only=None,
-            repeat=1, progress=None):
+            repeat=1, progress=None, starts=None):
     """Run every plan; return the rows in plan order.
 
     ``config`` is a :class:`~avimd.config.Config`, a path or TOML text; ``plans`` default to
     ``[compare].plans``; ``only`` keeps the plans of those names. ``repeat`` runs each plan that
-    many times: the row's ``wall_s`` is the median, ``wall_spread_s`` (min, max). ``progress``
-    is called as ``progress(i, n, row)`` after each plan. ``scheduler``: None runs here,
-    ``"local"`` starts a dask LocalCluster, anything else is a dask scheduler address (or a
-    ``distributed.Client``)."""
+    many times: the row's ``wall_s`` is the median, ``wall_spread_s`` (min, max). ``starts`` (a
+    list of seeds) runs each plan from that many independent starts (:func:`start_configs`) and
+    combines them (:func:`combine_starts`: std E and drift as means, their errors from the
+    spread between starts, the drifts per start). ``progress`` is called as ``progress(i, n,
+    row)`` after each plan (and start). ``scheduler``: None runs here, ``"local"`` starts a dask
+    LocalCluster, anything else is a dask scheduler address (or a ``distributed.Client``)."""
     cfg = _as_config(config)
     section = cfg.data.get("compare", {})
     plans = plans if plans is not None else section.get("plans")
@@ -260,16 +289,18 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
         raise ConfigError(f"compare: repeat must be an integer >= 1, got {repeat!r}")
     duration = duration_ps if duration_ps is not None else section.get("duration_ps", 1.0)
     sample = sample_fs if sample_fs is not None else section.get("sample_fs", 10.0)
-    data = cfg.data
+    datas = [cfg.data] if starts is None else start_configs(cfg, starts)
+    jobs = [(data, p) for p in plans for data in datas]  # a plan's starts side by side
+    merged = combine_starts if starts is not None else (lambda rows: rows)
     base = str(cfg.base.resolve())
     if scheduler is None:
         rows = []
-        for i, p in enumerate(plans):
+        for i, (data, p) in enumerate(jobs):
             runs = [run_plan(data, p, duration, sample, cfg.source, base) for _ in range(repeat)]
             rows.append(_merge_repeats(runs))
             if progress is not None:
-                progress(i + 1, len(plans), rows[-1])
-        return rows
+                progress(i + 1, len(jobs), rows[-1])
+        return merged(rows)
     from distributed import Client, LocalCluster
 
     own = None
@@ -283,12 +314,56 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
         client = Client(scheduler)
     try:
         futures = [[client.submit(run_plan, data, p, duration, sample, cfg.source, base,
-                                  pure=False) for _ in range(repeat)] for p in plans]
-        return [_merge_repeats(client.gather(f)) for f in futures]
+                                  pure=False) for _ in range(repeat)] for data, p in jobs]
+        return merged([_merge_repeats(client.gather(f)) for f in futures])
     finally:
         if own is not None:
             client.close()
             own.close()
+
+
+def combine_starts(rows):
+    """One row per plan from runs of several independent starts (the same plan from different
+    initial states: :func:`compare`'s ``starts``, velocities drawn with other seeds), in the
+    order the plans first appear.
+
+    std E and the drift are the means over the starts, and their errors the standard errors of
+    those means from the spread between the starts (sample variance, n - 1), which hold
+    whatever the energy does within a run: a steady drift, or a wander (a random walk), for
+    which one run's own error estimate is far too small (its residuals' autocorrelation is cut
+    off by the window: :func:`avimd.diagnostics.energy_statistics`; on a pure random walk the
+    spread of the slopes is about five times the estimate). ``wall_s`` and ``model_s`` (where
+    every run has it) are means; ``force_evaluations`` and ``sync_samples`` must agree. Adds
+    ``n_starts`` and ``drift_per_start`` (eV/ns, in the order given). A plan run from one start
+    keeps its row and its own errors (``n_starts`` 1)."""
+    groups = {}
+    for r in rows:
+        groups.setdefault(r["plan"], []).append(r)
+    out = []
+    for name, runs in groups.items():
+        first = runs[0]
+        for r in runs[1:]:
+            if r["force_evaluations"] != first["force_evaluations"] or \
+                    r["sync_samples"] != first["sync_samples"]:
+                raise ValueError(f"combine_starts: the runs of plan {name!r} differ in their "
+                                 f"evaluations or sampling ({first['force_evaluations']} against "
+                                 f"{r['force_evaluations']}): not the same plan and duration")
+        row = dict(first)
+        row["n_starts"] = len(runs)
+        row["drift_per_start"] = [r["drift_per_ns"] for r in runs]
+        if len(runs) > 1:
+            n = len(runs)
+            for key, err in (("energy_std", "energy_std_error"),
+                             ("drift_per_ns", "drift_error_per_ns")):
+                values = [r[key] for r in runs]
+                mean = sum(values) / n
+                row[key] = mean
+                row[err] = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1) / n)
+            for key in ("wall_s", "model_s"):
+                if all(key in r for r in runs):
+                    row[key] = sum(r[key] for r in runs) / n
+        out.append(row)
+    return out
 
 
 def _merge_repeats(runs):
@@ -369,8 +444,14 @@ def format_rows(rows):
              "x VV": "wall time relative to the velocity Verlet plan (one step for all)",
              "x nest": "wall time relative to the cheapest nested (r-RESPA) or VV plan that is "
                        "at least as steady",
-             "+-": "standard errors of std E and of the drift, from the samples' "
-                   "autocorrelation (avimd.diagnostics.energy_statistics)"}
+             "+-": "standard errors of std E and of the drift within this run, from the "
+                   "samples' autocorrelation (avimd.diagnostics.energy_statistics); a drift "
+                   "that wanders from start to start is not in them (--starts N)"}
+    starts = sorted({r.get("n_starts", 1) for r in rows})
+    if starts != [1]:
+        notes["+-"] = (f"standard errors of the means of std E and of the drift over each "
+                       f"plan's independent starts ({'/'.join(map(str, starts))}), from their "
+                       f"spread (avimd.compare.combine_starts)")
     for r, info in zip(rows, analyse(rows)):
         ev = "/".join(str(r["force_evaluations"].get(n, "-")) for n in names)
         broken = r.get("not_conserved", {})

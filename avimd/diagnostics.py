@@ -88,7 +88,10 @@ def energy_statistics(t, e):
     4 V_T s2 tau / n) / (2 std) (a Gaussian series' sample variance and the covariance's). Both are estimates from one series, biased low by the window for
     strongly correlated series (AR(1) with rho = 0.9 over 1000 samples: tau 14.6 for 19,
     errors about 15% low; tests/test_diagnostics.py): a run that holds few autocorrelation
-    times has an uncertain uncertainty."""
+    times has an uncertain uncertainty. An energy that wanders (a random walk) has no
+    autocorrelation time, and the drift error is then several times too small (about 6x on a
+    pure random walk with white noise: tests/test_plan_search.py); the spread of the drift
+    over independent starts is the honest error there (:func:`avimd.compare.combine_starts`)."""
     t = np.asarray(t, dtype=float)
     e = np.asarray(e, dtype=float)
     n = len(e)

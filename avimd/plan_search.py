@@ -16,8 +16,9 @@ subsystems from the fastest to the slowest (e.g. water's bonds, angles, near, mi
 * :func:`frontier` and :func:`leads` read the compared rows: each family's Pareto front in
   (cost, fluctuation), and each non-nested plan against the cheapest nested plan that is at
   least as steady and drifts no more (within the drifts' standard errors);
-* :func:`combine_starts` makes one row of a plan's runs from several independent starts, with
-  the errors from the spread between the starts.
+* :func:`avimd.compare.combine_starts` makes one row of a plan's runs from several
+  independent starts, with the errors from the spread between the starts (``compare(...,
+  starts=...)``).
 
 The figures of a search of the water box are in benchmarks/README.md
 (``benchmarks/water_plan_search.py``).
@@ -107,50 +108,6 @@ def _as_steady(a, b):
     excess = abs(a["drift_per_ns"]) - abs(b["drift_per_ns"])
     return a["energy_std"] <= b["energy_std"] and \
         excess <= math.hypot(a["drift_error_per_ns"], b["drift_error_per_ns"])
-
-
-def combine_starts(rows):
-    """One row per plan from runs of several independent starts (the same plan from different
-    initial states, e.g. velocities drawn with other seeds), in the order the plans first
-    appear.
-
-    std E and the drift are the means over the starts, and their errors the standard errors of
-    those means from the spread between the starts (sample variance, n - 1), which hold
-    whatever the energy does within a run: a steady drift, or a wander (a random walk), for
-    which one run's own error estimate is far too small (its residuals' autocorrelation is cut
-    off by the window: :func:`avimd.diagnostics.energy_statistics`; on a pure random walk the
-    spread of the slopes is about five times the estimate). ``wall_s`` and ``model_s`` (where
-    every run has it) are means; ``force_evaluations`` and ``sync_samples`` must agree. Adds
-    ``n_starts`` and ``drift_per_start`` (eV/ns, in the order given). A plan run from one start
-    keeps its row and its own errors (``n_starts`` 1)."""
-    groups = {}
-    for r in rows:
-        groups.setdefault(r["plan"], []).append(r)
-    out = []
-    for name, runs in groups.items():
-        first = runs[0]
-        for r in runs[1:]:
-            if r["force_evaluations"] != first["force_evaluations"] or \
-                    r["sync_samples"] != first["sync_samples"]:
-                raise ValueError(f"combine_starts: the runs of plan {name!r} differ in their "
-                                 f"evaluations or sampling ({first['force_evaluations']} against "
-                                 f"{r['force_evaluations']}): not the same plan and duration")
-        row = dict(first)
-        row["n_starts"] = len(runs)
-        row["drift_per_start"] = [r["drift_per_ns"] for r in runs]
-        if len(runs) > 1:
-            n = len(runs)
-            for key, err in (("energy_std", "energy_std_error"),
-                             ("drift_per_ns", "drift_error_per_ns")):
-                values = [r[key] for r in runs]
-                mean = sum(values) / n
-                row[key] = mean
-                row[err] = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1) / n)
-            for key in ("wall_s", "model_s"):
-                if all(key in r for r in runs):
-                    row[key] = sum(r[key] for r in runs) / n
-        out.append(row)
-    return out
 
 
 def model_cost(row, seconds):

@@ -30,7 +30,7 @@ wall time and by model cost.
     python benchmarks/water_plan_search.py --extended --screen-ps 0 --confirm-ps 30 \
         --seed 1 --only PLAN PLAN   (another start: the same liquid, velocities drawn anew)
     python benchmarks/water_plan_search.py --extended --combine A.json B.json ...
-        (the confirm rows of several starts, one row per plan: avimd.plan_search.combine_starts)
+        (the confirm rows of several starts, one row per plan: avimd.compare.combine_starts)
 """
 
 import argparse
@@ -46,10 +46,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from part_times import evaluation_seconds  # noqa: E402
 
 from avimd import Simulation  # noqa: E402
-from avimd.compare import compare, format_rows, plan_system  # noqa: E402
+from avimd.compare import combine_starts, compare, format_rows, plan_system  # noqa: E402
 from avimd.config import Config  # noqa: E402
-from avimd.plan_search import (combine_starts, format_fronts, ladder_plans,  # noqa: E402
-                                model_cost, to_confirm)
+from avimd.plan_search import (format_fronts, ladder_plans, model_cost,  # noqa: E402
+                                to_confirm)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CONFIG = os.path.join(HERE, "..", "examples", "water_compare.toml")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from avimd.cli import main
-from avimd.compare import analyse, compare, format_rows, plan_kind, scan_plans
+from avimd.compare import analyse, compare, format_rows, plan_kind, scan_plans, start_configs
 from avimd.config import Config, ConfigError
 
 from conftest import WATER_8_TOML
@@ -261,6 +261,68 @@ def test_cli_compare_takes_plans_duration_and_repeat(tmp_path, capsys):
     assert " 5 " in out[2]  # 0.012 ps sampled every 3 fs: 5 samples
     assert main(["compare", str(path), "--plans", "nope"]) == 2
     assert "no plan named 'nope'" in capsys.readouterr().err
+
+
+def test_starts_run_each_plan_from_independent_starts_and_combine_them():
+    seeds = [1, 2, 5]
+    rows = compare(CONFIG, only=["VV 0.5", "AVI 2:3"], duration_ps=0.03, starts=seeds)
+    assert [r["plan"] for r in rows] == ["VV 0.5", "AVI 2:3"]
+    for row in rows:
+        alone = []  # each start run by itself: the config with that velocity seed
+        for seed in seeds:
+            cfg = Config.from_string(CONFIG)
+            cfg.data["velocities"]["seed"] = seed
+            alone += compare(cfg, only=[row["plan"]], duration_ps=0.03)
+        drifts = np.array([r["drift_per_ns"] for r in alone])
+        stds = np.array([r["energy_std"] for r in alone])
+        assert row["n_starts"] == 3 and row["drift_per_start"] == list(drifts)
+        assert len(set(drifts)) == 3  # the starts differ
+        assert row["drift_per_ns"] == pytest.approx(drifts.mean(), rel=1e-12)
+        assert row["drift_error_per_ns"] == pytest.approx(drifts.std(ddof=1) / np.sqrt(3))
+        assert row["energy_std"] == pytest.approx(stds.mean(), rel=1e-12)
+        assert row["energy_std_error"] == pytest.approx(stds.std(ddof=1) / np.sqrt(3))
+        assert row["force_evaluations"] == alone[0]["force_evaluations"]
+    assert "over each plan's independent starts (3)" in format_rows(rows)
+    assert "(--starts N)" in format_rows(alone)
+
+
+def test_starts_draw_at_the_config_s_or_the_structure_s_temperature():
+    from pathlib import Path
+
+    cfg = Config.from_string(CONFIG)
+    datas = start_configs(cfg, [3, 4])
+    assert [d["velocities"] for d in datas] == [{"temperature_K": 200.0, "seed": 3},
+                                                {"temperature_K": 200.0, "seed": 4}]
+    assert cfg.data["velocities"]["seed"] == 1  # the config itself is left alone
+    traj = Path(__file__).resolve().parent.parent / "examples" / "water_512.traj"
+    from ase.io import read
+
+    own = Config.from_string(f"[system]\nstructure = '{traj}'\n[water]\ncutoff = 9.0\n")
+    datas = start_configs(own, [1])
+    assert datas[0]["velocities"]["temperature_K"] == pytest.approx(read(traj).get_temperature())
+    at_rest = Config.from_string(CONFIG.replace("[velocities]\ntemperature_K = 200.0\nseed = 1\n",
+                                                ""))
+    assert "velocities" not in at_rest.data
+    with pytest.raises(ConfigError, match="structure is at rest; give \\[velocities\\] "
+                                          "temperature_K"):
+        start_configs(at_rest, [1, 2])
+    for bad, message in (([1, 1], "a seed twice"), ([1.5], "integer seeds"),
+                         ([], "integer seeds"), ([True], "integer seeds")):
+        with pytest.raises(ConfigError, match=message):
+            start_configs(cfg, bad)
+
+
+def test_cli_compare_starts(tmp_path, capsys):
+    path = tmp_path / "c.toml"
+    path.write_text(CONFIG)
+    assert main(["compare", str(path), "--plans", "VV 0.5", "--duration", "0.012",
+                 "--starts", "2"]) == 0
+    captured = capsys.readouterr()
+    assert "plan 1/2 'VV 0.5'" in captured.err and "plan 2/2 'VV 0.5'" in captured.err
+    assert "independent starts (2)" in captured.out
+    with pytest.raises(SystemExit):
+        main(["compare", str(path), "--starts", "0"])
+    assert "must be at least 1" in capsys.readouterr().err
 
 
 def test_shipped_compare_config_says_which_command_runs_it(capsys):

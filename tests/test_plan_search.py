@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from avimd.cli import main
-from avimd.compare import plan_kind
+from avimd.compare import combine_starts, plan_kind
 from avimd.config import Config, ConfigError
 from avimd.diagnostics import energy_statistics
-from avimd.plan_search import (combine_starts, frontier, ladder_plans, leads, model_cost,
-                               resonant, search_plans, sync_interval, to_confirm)
+from avimd.plan_search import (frontier, ladder_plans, leads, model_cost, resonant,
+                               search_plans, sync_interval, to_confirm)
 
 from conftest import WATER_8_TOML
 
