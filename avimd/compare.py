@@ -332,10 +332,11 @@ def combine_starts(rows):
     whatever the energy does within a run: a steady drift, or a wander (a random walk), for
     which one run's own error estimate is far too small (its residuals' autocorrelation is cut
     off by the window: :func:`avimd.diagnostics.energy_statistics`; on a pure random walk the
-    spread of the slopes is about five times the estimate). ``wall_s`` and ``model_s`` (where
-    every run has it) are means; ``force_evaluations`` and ``sync_samples`` must agree. Adds
-    ``n_starts`` and ``drift_per_start`` (eV/ns, in the order given). A plan run from one start
-    keeps its row and its own errors (``n_starts`` 1)."""
+    spread of the slopes is about six times the estimate). ``energy_std_per_atom``, ``wall_s``
+    and ``model_s`` (where every run has it) are means, the momentum errors the largest;
+    ``force_evaluations`` and ``sync_samples`` must agree. Adds ``n_starts`` and
+    ``drift_per_start`` (eV/ns, in the order given). A plan run from one start keeps its row
+    and its own errors (``n_starts`` 1)."""
     groups = {}
     for r in rows:
         groups.setdefault(r["plan"], []).append(r)
@@ -359,9 +360,12 @@ def combine_starts(rows):
                 mean = sum(values) / n
                 row[key] = mean
                 row[err] = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1) / n)
-            for key in ("wall_s", "model_s"):
+            for key in ("energy_std_per_atom", "wall_s", "model_s"):
                 if all(key in r for r in runs):
                     row[key] = sum(r[key] for r in runs) / n
+            for key in ("momentum_error", "angular_momentum_error"):
+                if all(key in r for r in runs):
+                    row[key] = max(r[key] for r in runs)
         out.append(row)
     return out
 

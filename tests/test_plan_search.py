@@ -125,8 +125,9 @@ def test_combine_starts_takes_means_and_the_spread_between_starts():
     drifts, stds = rng.normal(0.1, 0.2, 4), rng.uniform(3e-3, 5e-3, 4)
     runs = [_row("avi", AVI, 10.0 + i, s, drift=d, err=0.01) for i, (s, d) in
             enumerate(zip(stds, drifts))]
-    for r, m in zip(runs, (100.0, 101.0, 99.0, 104.0)):
-        r.update(model_s=m, force_evaluations={"a": 40, "b": 17})
+    for r, m, dp in zip(runs, (100.0, 101.0, 99.0, 104.0), (1e-13, 4e-13, 2e-13, 3e-13)):
+        r.update(model_s=m, force_evaluations={"a": 40, "b": 17}, momentum_error=dp,
+                 energy_std_per_atom=r["energy_std"] / 24)
     alone = {**_row("once", NESTED, 5.0, 2e-3, drift=0.3, err=0.05),
              "force_evaluations": {"a": 40, "b": 20}}
     out = combine_starts([runs[0], alone] + runs[1:])
@@ -138,6 +139,8 @@ def test_combine_starts_takes_means_and_the_spread_between_starts():
     assert avi["energy_std"] == pytest.approx(np.mean(stds))
     assert avi["energy_std_error"] == pytest.approx(np.std(stds, ddof=1) / 2.0)
     assert avi["wall_s"] == pytest.approx(11.5) and avi["model_s"] == pytest.approx(101.0)
+    assert avi["energy_std_per_atom"] == pytest.approx(np.mean(stds) / 24)
+    assert avi["momentum_error"] == 4e-13  # the worst start's
     assert once == {**alone, "n_starts": 1, "drift_per_start": [0.3]}
     runs[2]["force_evaluations"] = {"bonds": 3}
     with pytest.raises(ValueError, match="runs of plan 'avi' differ"):
