@@ -98,16 +98,6 @@ def model_cost_of_plan(plan, seconds, duration_ps):
     return model_cost({"force_evaluations": counts}, seconds)
 
 
-def search_config(seed=None):
-    """The search's config: ``CONFIG``, or with ``seed`` the same positions and velocities
-    drawn anew (Maxwell-Boltzmann at START_K, that seed, zero total momentum): an independent
-    start of the same system, for the spread of std E and drift between starts."""
-    cfg = Config.from_file(CONFIG)
-    if seed is not None:
-        cfg.data["velocities"] = {"temperature_K": START_K, "seed": seed}
-    return cfg
-
-
 def evaluation_costs(plan, rounds):
     """``({name: median s}, {name: (min, max)})`` of one evaluation of each subsystem of
     ``plan``'s split, over ``rounds`` rounds that each time every subsystem in turn."""
@@ -159,9 +149,13 @@ def main():
                         "spread (combine_starts), model costs of this run")
     parser.add_argument("--seed", type=int,
                         help="start from the same positions with velocities drawn with this "
-                        f"seed at {START_K:g} K (search_config); default: the file's own")
+                        f"seed at {START_K:g} K (compare's starts); default: the file's own")
     args = parser.parse_args()
-    config = search_config(args.seed)
+    config = Config.from_file(CONFIG)
+    starts = None  # --seed: one start of compare's (the same positions, velocities drawn anew)
+    if args.seed is not None:
+        config.data["velocities"] = {"temperature_K": START_K}
+        starts = [args.seed]
     plans, left_out = candidates(args.extended)
     if args.only:
         missing = set(args.only) - {p["name"] for p in plans}
@@ -227,7 +221,8 @@ def main():
 
     rows = []
     if args.screen_ps > 0:
-        rows = compare(config, plans=plans, duration_ps=args.screen_ps, progress=progress)
+        rows = compare(config, plans=plans, duration_ps=args.screen_ps, progress=progress,
+                       starts=starts)
         for r in rows:
             r["model_s"] = model_cost(r, med)
         report(rows, f"screen: {args.screen_ps} ps each")
@@ -235,7 +230,7 @@ def main():
     else:  # no screen: every plan runs for --confirm-ps
         chosen = [p["name"] for p in plans]
     rows2 = compare(config, plans=[p for p in plans if p["name"] in chosen],
-                    duration_ps=args.confirm_ps, scheduler="local")
+                    duration_ps=args.confirm_ps, scheduler="local", starts=starts)
     rows2 += known
     for r in rows2:
         r["model_s"] = model_cost(r, med)
