@@ -119,7 +119,8 @@ def _cmd_compare(args):
     starts = None
     if args.starts is not None:  # seeds from the config's own on (1 where it has none)
         first = (config.data.get("velocities") or {}).get("seed", 1)
-        first = first if isinstance(first, int) and not isinstance(first, bool) else 1
+        if isinstance(first, bool) or not isinstance(first, int):
+            raise config.error("velocities.seed", first, "an integer (the first start's seed)")
         starts = list(range(first, first + args.starts))
     options = dict(scheduler=scheduler, duration_ps=args.duration, only=args.plans,
                    repeat=args.repeat, progress=None if args.quiet else progress, starts=starts)

@@ -323,6 +323,13 @@ def test_cli_compare_starts(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["compare", str(path), "--starts", "0"])
     assert "must be at least 1" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"  # the seeds count from the config's: a bad one is named
+    assert "temperature_K = 200.0\nseed = 1\n" in CONFIG
+    bad.write_text(CONFIG.replace("temperature_K = 200.0\nseed = 1\n",
+                                  'temperature_K = 200.0\nseed = "one"\n'))
+    assert main(["compare", str(bad), "--plans", "VV 0.5", "--duration", "0.012",
+                 "--starts", "2"]) == 2
+    assert "velocities.seed = 'one'" in capsys.readouterr().err
 
 
 def test_shipped_compare_config_says_which_command_runs_it(capsys):
