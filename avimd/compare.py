@@ -333,7 +333,8 @@ def combine_starts(rows):
     which one run's own error estimate is far too small (its residuals' autocorrelation is cut
     off by the window: :func:`avimd.diagnostics.energy_statistics`; on a pure random walk the
     spread of the slopes is about six times the estimate). ``energy_std_per_atom``, ``wall_s``
-    and ``model_s`` (where every run has it) are means, the momentum errors the largest;
+    and ``model_s`` (where every run has it) are means, ``wall_spread_s`` the (min, max) over
+    the starts' walls (and their repeats'), the momentum errors the largest;
     ``force_evaluations`` and ``sync_samples`` must agree. Adds ``n_starts`` and
     ``drift_per_start`` (eV/ns, in the order given). A plan run from one start keeps its row
     and its own errors (``n_starts`` 1)."""
@@ -363,6 +364,9 @@ def combine_starts(rows):
             for key in ("energy_std_per_atom", "wall_s", "model_s"):
                 if all(key in r for r in runs):
                     row[key] = sum(r[key] for r in runs) / n
+            lows = [r.get("wall_spread_s", (r["wall_s"],) * 2)[0] for r in runs]
+            highs = [r.get("wall_spread_s", (r["wall_s"],) * 2)[1] for r in runs]
+            row["wall_spread_s"] = (min(lows), max(highs))
             for key in ("momentum_error", "angular_momentum_error"):
                 if all(key in r for r in runs):
                     row[key] = max(r[key] for r in runs)
@@ -470,8 +474,12 @@ def format_rows(rows):
             notes["*"] = ("samples between sync points: energies by the reported-state rule, "
                           "smoother than at sync points (not comparable)")
         spread = r.get("wall_spread_s")
-        spread_s = f"{spread[0]:.2f}-{spread[1]:.2f}" if spread and r.get("repeats", 1) > 1 \
-            else "-"
+        several = r.get("repeats", 1) > 1 or r.get("n_starts", 1) > 1
+        spread_s = f"{spread[0]:.2f}-{spread[1]:.2f}" if spread and several else "-"
+        if spread and several:
+            notes["spread s"] = ("the fastest and slowest wall time over the plan's repeats "
+                                 "(--repeat) and starts (--starts); wall s is their "
+                                 "median (repeats) and mean (starts)")
         rel = [f"{v:6.2f}" if v is not None else f"{'-':>6}"
                for v in (info["vs_vv"], info["vs_nested"])]
         mark = "P" if info["pareto"] else "."
@@ -482,7 +490,7 @@ def format_rows(rows):
                      f"{r['energy_std_per_atom']:9.2e} {r['drift_per_ns']:12.3e} "
                      f"{r.get('drift_error_per_ns', np.nan):8.1e} {errors[0]} {errors[1]}")
     for label, reason in notes.items():
-        if label in ("*", "P", "x VV", "x nest", "+-"):
+        if label in ("*", "P", "x VV", "x nest", "+-", "spread s"):
             lines.append(f"{label}: {reason}")
         else:
             lines.append(f"n/c: {label.replace('_', ' ')} {reason}")

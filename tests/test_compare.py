@@ -282,8 +282,12 @@ def test_starts_run_each_plan_from_independent_starts_and_combine_them():
         assert row["energy_std"] == pytest.approx(stds.mean(), rel=1e-12)
         assert row["energy_std_error"] == pytest.approx(stds.std(ddof=1) / np.sqrt(3))
         assert row["force_evaluations"] == alone[0]["force_evaluations"]
-    assert "over each plan's independent starts (3)" in format_rows(rows)
-    assert "(--starts N)" in format_rows(alone)
+    table = format_rows(rows)
+    assert "over each plan's independent starts (3)" in table
+    lo, hi = rows[0]["wall_spread_s"]
+    assert lo <= rows[0]["wall_s"] <= hi and f"{lo:.2f}-{hi:.2f}" in table.splitlines()[1]
+    assert "spread s: the fastest and slowest wall time" in table
+    assert "(--starts N)" in format_rows(alone) and "spread s:" not in format_rows(alone)
 
 
 def test_starts_draw_at_the_config_s_or_the_structure_s_temperature():

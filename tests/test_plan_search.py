@@ -139,6 +139,10 @@ def test_combine_starts_takes_means_and_the_spread_between_starts():
     assert avi["energy_std"] == pytest.approx(np.mean(stds))
     assert avi["energy_std_error"] == pytest.approx(np.std(stds, ddof=1) / 2.0)
     assert avi["wall_s"] == pytest.approx(11.5) and avi["model_s"] == pytest.approx(101.0)
+    assert avi["wall_spread_s"] == (10.0, 13.0)  # the starts' fastest and slowest
+    runs[1]["wall_spread_s"] = (9.5, 11.5)  # a start's repeats widen it
+    assert combine_starts(runs)[0]["wall_spread_s"] == (9.5, 13.0)
+    del runs[1]["wall_spread_s"]
     assert avi["energy_std_per_atom"] == pytest.approx(np.mean(stds) / 24)
     assert avi["momentum_error"] == 4e-13  # the worst start's
     assert once == {**alone, "n_starts": 1, "drift_per_start": [0.3]}
