@@ -14,7 +14,11 @@ the exceptions) / far steps, r-RESPA's distance split, nested and not.
 ``--auto`` runs automatic plans (``avimd.auto_steps``: every compiled part ``dt="auto"`` at
 T/N, the slower ones by force balance with the fastest they touch; the reciprocal part, a
 Python potential, on a given step) beside the nested plans of the same direct step, all
-sampled every 4 fs, a sync point of none of them (the same estimator for every row).
+sampled every 4 fs, a sync point of none of them (the same estimator for every row), and
+prints each automatic plan's lead over the nested front at its fluctuation.
+
+``--starts N`` runs each plan from N independent starts (seeds 1..N) and combines them
+(``compare(..., starts=...)``): errors from the spread between the starts.
 
 Accuracy is the standard deviation of the total energy at the sample times (every plan's sync
 points); cost the wall time of the integration. One thread.
@@ -30,6 +34,9 @@ parser.add_argument("--repeat", type=int, default=1)
 parser.add_argument("--only", nargs="*", default=None)
 parser.add_argument("--auto", action="store_true",
                     help="automatic plans beside the nested plans of the same direct steps")
+parser.add_argument("--starts", type=int, default=None, metavar="N",
+                    help="each plan from N independent starts (velocities drawn anew at 300 K "
+                         "with seeds 1..N): std E and drift with errors from their spread")
 parser.add_argument("--split", action="store_true",
                     help="the direct part split at 5-7 Å into near and far subsystems "
                          "(plans with near/far steps)")
@@ -42,7 +49,7 @@ import openmm  # noqa: E402
 from openmm import app  # noqa: E402
 from openmm import unit as u  # noqa: E402
 
-from avimd.compare import compare, format_rows  # noqa: E402
+from avimd.compare import compare, dominated, format_rows, plan_kind  # noqa: E402
 from avimd.config import Config  # noqa: E402
 
 PDB = os.path.join(os.path.dirname(openmm.__file__), "app", "data", "test.pdb")
@@ -101,7 +108,14 @@ def auto_plan(per, recip):
 
 AUTO_PLANS = [  # sampled every 4 fs: between the sync points of each
     plan("RESPA 1.25/2.5/5 (sampled 4)", 1.25, 2.5, 5.0, sample=SAMPLE_FS),
+    # the nested rival that, as the automatic plans do, puts the exceptions (the 1-4 pairs)
+    # on the bonded terms' inner step rather than on the direct part's
+    {**plan("RESPA 1.25/2.5/5, exceptions 1.25", 1.25, 2.5, 5.0, sample=SAMPLE_FS),
+     "dt_fs": {**plan("", 1.25, 2.5, 5.0)["dt_fs"], "NonbondedForce.exceptions": 1.25}},
     auto_plan(22.8, 5.0),  # its direct step 2.5 fs
+    # a shorter direct step, so that the nested plans bracket the automatic plan's fluctuation
+    {**plan("RESPA 1.15/2.3/4.6, exceptions 1.15", 1.15, 2.3, 4.6, sample=SAMPLE_FS),
+     "dt_fs": {**plan("", 1.15, 2.3, 4.6)["dt_fs"], "NonbondedForce.exceptions": 1.15}},
     plan("RESPA .95/2.85/5.7 (sampled 4)", 0.95, 2.85, 5.7, sample=SAMPLE_FS),
     auto_plan(20, 5.69),  # its direct step 2.85 fs
 ]
@@ -114,6 +128,86 @@ temperature_K = 300.0
 seed = 1
 zero_momentum = true
 """
+
+
+def _scaled_cost(cost, std, to_std):
+    """A plan's cost scaled to fluctuation ``to_std`` along its own step: std E grows as h^2
+    for these second-order splittings and the cost as 1/h, so the cost goes as std E^(-1/2)."""
+    return cost * (std / to_std) ** 0.5
+
+
+def nested_front_leads(rows, cost="wall_s"):
+    """Each non-nested plan (:func:`avimd.compare.plan_kind` "AVI": here the automatic ones)
+    against the nested (and VV) plans at equal fluctuation, by ``cost`` (``"wall_s"`` or
+    ``"model_s"``): the cheapest nested plan's cost scaled to the plan's std E
+    (:func:`_scaled_cost`) over the plan's own (> 1: the non-nested plan is cheaper), and the
+    range that one standard error of either std E gives (their errors are
+    the spread between starts under ``--starts``); where two nested plans on their front
+    bracket the plan's std E, also the front interpolated there (:func:`_bracket`), which
+    needs no exponent. Also the exponent the nested plans give themselves (log cost against
+    log std E between the two most different), to set beside the -1/2 used."""
+    nested = [r for r in rows if plan_kind(r) in ("nested", "VV")]
+    lines = [f"by {cost}: nested plans (cost, std E eV): " + "; ".join(
+        f"{r['plan']} {r[cost]:.2f} {r['energy_std']:.3e}" for r in nested)]
+    if len(nested) >= 2:
+        a = min(nested, key=lambda r: r["energy_std"])
+        b = max(nested, key=lambda r: r["energy_std"])
+        lines.append(f"  their exponent d log cost / d log std E ({a['plan']} to {b['plan']}): "
+                     f"{np.log(b[cost] / a[cost]) / np.log(b['energy_std'] / a['energy_std']):.2f}"
+                     " (-0.5 used)")
+    for r in rows:
+        if plan_kind(r) != "AVI" or not nested:
+            continue
+        s, e = r["energy_std"], r["energy_std_error"]
+        rival = min(nested, key=lambda n: _scaled_cost(n[cost], n["energy_std"], s))
+        sn, en = rival["energy_std"], rival["energy_std_error"]
+        ratios = [_scaled_cost(rival[cost], sn + dn, s + da) / r[cost]
+                  for dn in (-en, 0.0, en) for da in (-e, 0.0, e)]
+        lines.append(f"  {r['plan']}: std E {s:.3e} +- {e:.1e}; the cheapest nested plan at "
+                     f"that fluctuation ({rival['plan']}, {sn:.3e} +- {en:.1e}, scaled) costs "
+                     f"{ratios[4]:.2f}x its {cost} ({min(ratios):.2f}-{max(ratios):.2f}x over "
+                     "+-1 standard error of either)")
+        between = _bracket(nested, s, cost)
+        if between is not None:
+            lo, hi, c = between
+            lines.append(f"    the nested front between {lo['plan']} and {hi['plan']}, "
+                         "interpolated (log cost against log std E) to its std E: "
+                         f"{c / r[cost]:.2f}x")
+    return "\n".join(lines)
+
+
+def _bracket(nested, std, cost):
+    """``(steadier, less steady, cost at std)`` of the nested front (no plan both cheaper and
+    steadier) where two of its plans bracket fluctuation ``std``: the nearest pair, the cost
+    interpolated linearly in log cost against log std E; None where none bracket it."""
+    front = sorted((n for n in nested if not dominated(n, nested, cost)),
+                   key=lambda n: n["energy_std"])
+    for a, b in zip(front, front[1:]):
+        if a["energy_std"] <= std <= b["energy_std"]:
+            w = np.log(std / a["energy_std"]) / np.log(b["energy_std"] / a["energy_std"])
+            return a, b, float(np.exp((1 - w) * np.log(a[cost]) + w * np.log(b[cost])))
+    return None
+
+
+def with_model_cost(rows, cfg, rounds=3):
+    """Each row with ``model_s``: its evaluations times each part's time of one evaluation
+    (``benchmarks/part_times.py``, the median of ``rounds`` rounds of five, measured here on
+    the start's positions; :func:`avimd.plan_search.model_cost`). Free of the machine's drift
+    between the plans' runs; leaves out the loop, the constraints and the list builds. Also
+    returns the per-part seconds."""
+    from part_times import evaluation_seconds
+
+    from avimd import Simulation
+    from avimd.compare import plan_system
+    from avimd.plan_search import model_cost
+
+    _, atoms, names, subs = plan_system(cfg.data, PLANS[1], cfg.source, str(cfg.base.resolve()))
+    sim = Simulation(atoms, subs)
+    x, box = sim.get_positions(), sim.box
+    evaluation_seconds(sim.subsystems, names, x, box, repeats=1)  # compile, size the lists
+    runs = [evaluation_seconds(sim.subsystems, names, x, box, repeats=5) for _ in range(rounds)]
+    seconds = {n: float(np.median([r[n] for r in runs])) for n in names}
+    return [{**r, "model_s": model_cost(r, seconds)} for r in rows], seconds
 
 
 def openmm_mts_row(duration_ps, sample_fs):
@@ -181,9 +275,16 @@ if __name__ == "__main__":
               f"{row['energy_std']:.3e} +- {row['energy_std_error']:.1e} eV, steps {steps} "
               f"({'/'.join(row['dt_fs'])})", flush=True)
 
+    starts = None if args.starts is None else list(range(1, args.starts + 1))
     rows = compare(cfg, plans=plans, duration_ps=args.duration, sample_fs=SAMPLE_FS,
-                   repeat=args.repeat, progress=progress)
+                   repeat=args.repeat, progress=progress, starts=starts)
     print(format_rows(rows))
+    if args.auto:
+        rows, seconds = with_model_cost(rows, cfg)
+        print("one evaluation [ms]: " + ", ".join(f"{n} {1e3 * t:.2f}"
+                                                  for n, t in seconds.items()))
+        print(nested_front_leads(rows, "wall_s"))
+        print(nested_front_leads(rows, "model_s"))
     if args.split or args.auto:
         raise SystemExit(0)  # the OpenMM row is the unsplit run's
     row = openmm_mts_row(args.duration, SAMPLE_FS)

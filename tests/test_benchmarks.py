@@ -64,3 +64,46 @@ def test_gpu_benchmark_runs_both_parts_on_the_device():
     diff = float(re.search(r"relative difference (\S+)", out).group(1))
     assert diff < 1e-12, out
     assert "VV 0.25:" in out and "AVI mol .15/.3/.3/(6/7)/2.4:" in out, out
+
+
+def test_villin_mts_lead_at_equal_fluctuation_against_numpy(monkeypatch):
+    """villin_mts.py --auto's lead line: the cheapest nested plan's cost scaled to the
+    automatic plan's std E (cost ~ std E^-1/2), over the automatic plan's, and its range over
+    one standard error of either std E; computed here by brute force."""
+    import itertools
+
+    import numpy as np
+    import pytest
+
+    pytest.importorskip("openmm", reason="openmm is not installed")
+    for key in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS"):  # the script sets them at import
+        monkeypatch.setenv(key, os.environ.get(key, "1"))
+    monkeypatch.setattr(sys, "argv", ["villin_mts.py"])
+    text = (BENCHMARKS / "villin_mts.py").read_text().split('if __name__ == "__main__":')[0]
+    script = {"__name__": "villin_mts"}
+    exec(compile(text, "villin_mts.py", "exec"), script)
+    rows = [{"plan": "RESPA a", "model_s": 15.0, "energy_std": 4.6e-2, "energy_std_error": 1e-3,
+             "dt_fs": {"fast": 1.25, "slow": 2.5}},  # nested and non-nested by their steps
+            {"plan": "RESPA b", "model_s": 13.5, "energy_std": 5.2e-2, "energy_std_error": 2e-3,
+             "dt_fs": {"fast": 1.0, "slow": 3.0}},
+            {"plan": "auto", "model_s": 15.2, "energy_std": 4.1e-2, "energy_std_error": 1.5e-3,
+             "dt_fs": {"fast": 0.9, "slow": 2.5}}]
+    out = script["nested_front_leads"](rows, "model_s")
+    scaled = {r["plan"]: r["model_s"] * np.sqrt(r["energy_std"] / 4.1e-2) for r in rows[:2]}
+    rival = min(scaled, key=scaled.get)
+    assert rival == "RESPA b"  # (13.5 * sqrt(52/41) = 15.20 against 15.89)
+    ratio = scaled[rival] / 15.2
+    span = [13.5 * np.sqrt((5.2e-2 + dn) / (4.1e-2 + da)) / 15.2
+            for dn, da in itertools.product((-2e-3, 0, 2e-3), (-1.5e-3, 0, 1.5e-3))]
+    line = [s for s in out.splitlines() if s.strip().startswith("auto:")][0]
+    assert f"({rival}, 5.200e-02 +- 2.0e-03, scaled) costs {ratio:.2f}x its model_s" in line, out
+    assert f"({min(span):.2f}-{max(span):.2f}x over" in line, out
+    expo = np.log(13.5 / 15.0) / np.log(5.2 / 4.6)
+    assert f"RESPA a to RESPA b): {expo:.2f} (-0.5 used)" in out, out
+    assert "interpolated" not in out  # 4.1e-2 is steadier than both: no bracket
+    rows[2].update(energy_std=4.9e-2)  # between them: the front interpolated in log-log
+    out = script["nested_front_leads"](rows, "model_s")
+    w = np.log(4.9 / 4.6) / np.log(5.2 / 4.6)
+    front = np.exp((1 - w) * np.log(15.0) + w * np.log(13.5))
+    assert (f"between RESPA a and RESPA b, interpolated (log cost against log std E) to its "
+            f"std E: {front / 15.2:.2f}x") in out, out
