@@ -58,8 +58,11 @@ atoms) and the velocities after every kick or velocity update.
 import math
 from typing import NamedTuple
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, types
+
+from potentials import linkage
 
 from ._borrowed import borrow
 from .constraints import rattle_velocities, rattle_velocities3, settle, shake, tangent_solve
@@ -167,61 +170,218 @@ def _gather(cl, c, x, v, inv_m, xs):
             cl.vs[i, d] = v[a, d]
 
 
+@njit(cache=True, inline="always")
+def _free_positions(cl, c, dt, x, v, inv_m):
+    """Cluster c's unconstrained step: its old positions into ``cl.rs``, x + dt v into
+    ``cl.xs``, its velocities into ``cl.vs`` and inverse masses into ``cl.ms``."""
+    n = cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+    _gather(cl, c, x, v, inv_m, cl.rs)
+    for i in range(n):
+        for d in range(3):
+            cl.xs[i, d] = cl.rs[i, d] + cl.vs[i, d] * dt
+    return n
+
+
 @njit(cache=True)
-def _flight(cl, c, dt, x, v, inv_m, box, com, quat):
-    """Cluster c's constrained free flight over dt from its state (x, v at its clock; a rigid
-    body's from ``com``, ``quat`` and its stored velocity and angular momentum): its new
-    positions and velocities go to ``cl.xs`` and ``cl.vs`` (rows 0..n-1), a rigid body's new
-    centre and orientation to ``com`` and ``quat`` (overwritten). Returns OK or
-    NOT_CONVERGED (SHAKE, or Moser-Veselov's Newton solve)."""
+def _bonds_flight(cl, c, dt, x, v, inv_m, box):
+    """:func:`_flight` of a bond-constraint cluster (RATTLE): SHAKE's positions."""
+    n = _free_positions(cl, c, dt, x, v, inv_m)
+    p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+    if shake(cl.xs[:n], cl.rs[:n], cl.vs[:n], dt, cl.pairs[p0:p1], cl.lengths[p0:p1],
+             cl.ms[:n], box, cl.tol[c], MAX_SWEEPS) < 0:
+        return NOT_CONVERGED
+    return OK
+
+
+@njit(cache=True)
+def _water_flight(cl, c, dt, x, v, inv_m, box):
+    """:func:`_flight` of a rigid water (SETTLE): the projection in closed form."""
+    _free_positions(cl, c, dt, x, v, inv_m)
+    p0 = cl.con_ptr[c]
+    xs, ms = cl.xs, cl.ms
+    settle(xs[:3], cl.rs[:3], cl.vs[:3], dt, _WATER, 1.0 / ms[0], 1.0 / ms[1],
+           cl.lengths[p0], cl.lengths[p0 + 2], box)
+    for i in range(3):
+        for d in range(3):
+            if not math.isfinite(xs[i, d]):
+                return NOT_CONVERGED  # the molecule turned too far for SETTLE
+    return OK
+
+
+@njit(cache=True, inline="always")
+def _place_body(cl, c, dt, com, quat):
+    """A rigid body's atoms at X + Q b with velocities V + w x (Q b) into ``cl.xs`` and
+    ``cl.vs``, after its centre ``com`` moved on for dt (its orientation ``quat`` is the
+    new one)."""
     a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
-    kind = cl.kind[c]
-    xs, vs = cl.xs, cl.vs
-    if kind == RATTLE or kind == SETTLE:
-        rs, ms = cl.rs, cl.ms
-        _gather(cl, c, x, v, inv_m, rs)
-        for i in range(n):
-            for d in range(3):
-                xs[i, d] = rs[i, d] + vs[i, d] * dt
-        p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
-        if kind == RATTLE:
-            if shake(xs[:n], rs[:n], vs[:n], dt, cl.pairs[p0:p1], cl.lengths[p0:p1], ms[:n],
-                     box, cl.tol[c], MAX_SWEEPS) < 0:
-                return NOT_CONVERGED
-        else:
-            settle(xs[:3], rs[:3], vs[:3], dt, _WATER, 1.0 / ms[0], 1.0 / ms[1],
-                   cl.lengths[p0], cl.lengths[p0 + 2], box)
-            for i in range(3):
-                for d in range(3):
-                    if not math.isfinite(xs[i, d]):
-                        return NOT_CONVERGED  # the molecule turned too far for SETTLE
-        return OK
     b = cl.body[c]
-    inertia, ang = cl.inertia[b], cl.ang[b]
     rot = quaternion_matrix(quat)
-    if kind == NO_SQUISH:
-        q = quat.copy()
-        p = conjugate_momentum(q, rot.T @ ang)
-        no_squish_free(q, p, inertia, dt)
-        q /= np.sqrt(np.dot(q, q))
-        quat[:] = q
-        rot = quaternion_matrix(quat)
-    else:
-        pi = rot.T @ ang
-        if moser_veselov_free(rot, pi, inertia, dt) < 0:
-            return NOT_CONVERGED
-        quat[:] = quaternion_of(rot)
-        rot = quaternion_matrix(quat)
-    omega = _angular_velocity(rot, inertia, ang)
+    omega = _angular_velocity(rot, cl.inertia[b], cl.ang[b])
     for d in range(3):
         com[d] += cl.vcom[b, d] * dt
     for i in range(n):
         r = rot @ cl.local[a0 + i]
         w = np.cross(omega, r)
         for d in range(3):
-            xs[i, d] = com[d] + r[d]
-            vs[i, d] = cl.vcom[b, d] + w[d]
+            cl.xs[i, d] = com[d] + r[d]
+            cl.vs[i, d] = cl.vcom[b, d] + w[d]
+
+
+@njit(cache=True)
+def _no_squish_flight(cl, c, dt, x, v, inv_m, box, com, quat):
+    """:func:`_flight` of a rigid body, its rotation by NO_SQUISH's free flow."""
+    b = cl.body[c]
+    q = quat.copy()
+    p = conjugate_momentum(q, quaternion_matrix(quat).T @ cl.ang[b])
+    no_squish_free(q, p, cl.inertia[b], dt)
+    q /= np.sqrt(np.dot(q, q))
+    quat[:] = q
+    _place_body(cl, c, dt, com, quat)
     return OK
+
+
+@njit(cache=True)
+def _moser_veselov_flight(cl, c, dt, x, v, inv_m, box, com, quat):
+    """:func:`_flight` of a rigid body, its rotation by Moser-Veselov's discrete flow."""
+    b = cl.body[c]
+    rot = quaternion_matrix(quat)
+    pi = rot.T @ cl.ang[b]
+    if moser_veselov_free(rot, pi, cl.inertia[b], dt) < 0:
+        return NOT_CONVERGED
+    quat[:] = quaternion_of(rot)
+    _place_body(cl, c, dt, com, quat)
+    return OK
+
+
+@njit(cache=True)
+def _bonds_project(cl, c, x, v, inv_m, box):
+    """:func:`_project` of a bond-constraint cluster: RATTLE's velocity multipliers (a
+    triangle in closed form; a direct solve where the sweeps are slow). Returns OK."""
+    a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+    xs, vs, ms = cl.xs, cl.vs, cl.ms
+    _gather(cl, c, x, v, inv_m, xs)
+    p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+    if p1 - p0 == 3:  # a rigid triangle: the closed form
+        rattle_velocities3(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
+    elif rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
+                           MAX_SWEEPS) < 0:
+        tangent_solve(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
+    for i in range(n):
+        a = cl.atoms[a0 + i]
+        for d in range(3):
+            v[a, d] = vs[i, d]
+    return OK
+
+
+@njit(cache=True)
+def _water_project(cl, c, x, v, inv_m, box):
+    """:func:`_project` of a rigid water: the closed form of a rigid triangle. Returns OK."""
+    a0 = cl.atom_ptr[c]
+    xs, vs, ms = cl.xs, cl.vs, cl.ms
+    _gather(cl, c, x, v, inv_m, xs)
+    p0 = cl.con_ptr[c]
+    rattle_velocities3(xs[:3], vs[:3], cl.pairs[p0:p0 + 3], ms[:3], box)
+    for i in range(3):
+        a = cl.atoms[a0 + i]
+        for d in range(3):
+            v[a, d] = vs[i, d]
+    return OK
+
+
+@njit(cache=True)
+def _body_project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
+    """:func:`_project` of a rigid body: its momenta from the kicked atoms, the atoms'
+    velocities set back to the rigid ones. Returns OK."""
+    a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+    b = cl.body[c]
+    p = np.zeros(3)
+    lr = np.zeros(3)
+    for i in range(n):
+        a = cl.atoms[a0 + i]
+        m = 1.0 / inv_m[a]
+        r = x[a] - com
+        mv = m * v[a]
+        p += mv
+        lr += np.cross(r, mv)
+    for d in range(3):
+        vcom[d] = p[d] / cl.mass[b]
+        ang[d] = lr[d]
+    omega = _angular_velocity(quaternion_matrix(quat), cl.inertia[b], ang)
+    for i in range(n):
+        a = cl.atoms[a0 + i]
+        w = np.cross(omega, x[a] - com)
+        for d in range(3):
+            v[a, d] = vcom[d] + w[d]
+    return OK
+
+
+# Each kind's flight and projection is compiled only where a simulation has clusters of that
+# kind: called through slots (potentials.linkage.deferred) that :func:`arm` fills, so the event
+# loop and the functions below load without them. A cold first run of rigid water took 0.53-0.58
+# of the time it took with every kind compiled into them (benchmarks/README.md "Cold start").
+_CLUSTERS = numba.typeof(no_clusters(1))
+_F2, _F1 = types.float64[:, ::1], types.float64[::1]
+_FLIGHT = types.int64(_CLUSTERS, types.int64, types.float64, _F2, _F2, _F1, _F1)
+_BODY_FLIGHT = types.int64(*_FLIGHT.args, _F1, _F1)
+_PROJECT = types.int64(_CLUSTERS, types.int64, _F2, _F2, _F1, _F1)
+_BODY_PROJECT = types.int64(*_PROJECT.args, _F1, _F1, _F1, _F1)
+#: What an empty slot returns: never seen where :func:`arm` ran for the clusters at hand.
+UNARMED = -1
+#: kind: its (function, signature, slot) entries.
+_SLOTS = {
+    RATTLE: ((_bonds_flight, _FLIGHT, "avimd_slot_bonds_flight"),
+             (_bonds_project, _PROJECT, "avimd_slot_bonds_project")),
+    SETTLE: ((_water_flight, _FLIGHT, "avimd_slot_water_flight"),
+             (_water_project, _PROJECT, "avimd_slot_water_project")),
+    NO_SQUISH: ((_no_squish_flight, _BODY_FLIGHT, "avimd_slot_no_squish_flight"),
+                (_body_project, _BODY_PROJECT, "avimd_slot_body_project")),
+    MOSER_VESELOV: ((_moser_veselov_flight, _BODY_FLIGHT, "avimd_slot_moser_veselov_flight"),
+                    (_body_project, _BODY_PROJECT, "avimd_slot_body_project")),
+}
+_bonds_flight_slot = linkage.deferred("avimd_slot_bonds_flight", _FLIGHT, UNARMED)
+_water_flight_slot = linkage.deferred("avimd_slot_water_flight", _FLIGHT, UNARMED)
+_no_squish_flight_slot = linkage.deferred("avimd_slot_no_squish_flight", _BODY_FLIGHT, UNARMED)
+_moser_veselov_flight_slot = linkage.deferred("avimd_slot_moser_veselov_flight", _BODY_FLIGHT,
+                                              UNARMED)
+_bonds_project_slot = linkage.deferred("avimd_slot_bonds_project", _PROJECT, UNARMED)
+_water_project_slot = linkage.deferred("avimd_slot_water_project", _PROJECT, UNARMED)
+_body_project_slot = linkage.deferred("avimd_slot_body_project", _BODY_PROJECT, UNARMED)
+
+
+def arm(kinds):
+    """Compile (or load from the cache) the flight and projection of each cluster kind in
+    ``kinds`` (``Clusters.kind`` values) and put them in their slots; idempotent. What
+    :func:`avimd.holonomic.build` does for the clusters it makes, before they first move."""
+    for kind in sorted(set(int(k) for k in kinds)):
+        for function, signature, symbol in _SLOTS[kind]:
+            linkage.arm(function, signature, symbol)
+
+
+def armed(kind):
+    """Whether the flight and projection of cluster kind ``kind`` are in their slots."""
+    return all(linkage.armed(symbol) for _, _, symbol in _SLOTS[kind])
+
+
+@njit(cache=True)
+def _flight(cl, c, dt, x, v, inv_m, box, com, quat):
+    """Cluster c's constrained free flight over dt from its state (x, v at its clock; a rigid
+    body's from ``com``, ``quat`` and its stored velocity and angular momentum): its new
+    positions and velocities go to ``cl.xs`` and ``cl.vs`` (rows 0..n-1), a rigid body's new
+    centre and orientation to ``com`` and ``quat`` (overwritten). Returns OK or
+    NOT_CONVERGED (SHAKE, SETTLE turned too far, or Moser-Veselov's Newton solve)."""
+    kind = cl.kind[c]
+    if kind == RATTLE:
+        status = _bonds_flight_slot(cl, c, dt, x, v, inv_m, box)
+    elif kind == SETTLE:
+        status = _water_flight_slot(cl, c, dt, x, v, inv_m, box)
+    elif kind == NO_SQUISH:
+        status = _no_squish_flight_slot(cl, c, dt, x, v, inv_m, box, com, quat)
+    else:
+        status = _moser_veselov_flight_slot(cl, c, dt, x, v, inv_m, box, com, quat)
+    if status == UNARMED:
+        raise RuntimeError("avimd: a cluster kind's flight was never compiled "
+                           "(avimd.clusters.arm was not called for these clusters)")
+    return status
 
 
 @njit(cache=True, inline="always")
@@ -281,41 +441,16 @@ def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     space; a rigid body's centre ``com`` and orientation ``quat`` are given, its new centre
     velocity and angular momentum written to ``vcom`` and ``ang``. It cannot fail: RATTLE's
     sweeps, or a direct solve where they are slow."""
-    a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
     kind = cl.kind[c]
-    xs, vs, ms = cl.xs, cl.vs, cl.ms
-    if kind == RATTLE or kind == SETTLE:
-        _gather(cl, c, x, v, inv_m, xs)
-        p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
-        if p1 - p0 == 3:  # rigid water, a rigid triangle: the closed form
-            rattle_velocities3(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
-        elif rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
-                               MAX_SWEEPS) < 0:
-            tangent_solve(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
-        for i in range(n):
-            a = cl.atoms[a0 + i]
-            for d in range(3):
-                v[a, d] = vs[i, d]
-        return
-    b = cl.body[c]
-    p = np.zeros(3)
-    lr = np.zeros(3)
-    for i in range(n):
-        a = cl.atoms[a0 + i]
-        m = 1.0 / inv_m[a]
-        r = x[a] - com
-        mv = m * v[a]
-        p += mv
-        lr += np.cross(r, mv)
-    for d in range(3):
-        vcom[d] = p[d] / cl.mass[b]
-        ang[d] = lr[d]
-    omega = _angular_velocity(quaternion_matrix(quat), cl.inertia[b], ang)
-    for i in range(n):
-        a = cl.atoms[a0 + i]
-        w = np.cross(omega, x[a] - com)
-        for d in range(3):
-            v[a, d] = vcom[d] + w[d]
+    if kind == RATTLE:
+        status = _bonds_project_slot(cl, c, x, v, inv_m, box)
+    elif kind == SETTLE:
+        status = _water_project_slot(cl, c, x, v, inv_m, box)
+    else:
+        status = _body_project_slot(cl, c, x, v, inv_m, box, com, quat, vcom, ang)
+    if status == UNARMED:
+        raise RuntimeError("avimd: a cluster kind's projection was never compiled "
+                           "(avimd.clusters.arm was not called for these clusters)")
 
 
 @njit(cache=True)

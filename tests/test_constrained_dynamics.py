@@ -4,6 +4,12 @@ numpy RATTLE, Moser-Veselov bodies against RATTLE triangles (the two are one int
 free asymmetric top in the loop against the exact flow, second order, degrees of freedom in a
 Langevin run, ASE's FixBondLengths, set_state and checkpoints."""
 
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
 from ase import Atoms, units
@@ -454,3 +460,47 @@ def test_the_map_between_sync_points_is_symplectic(kind, damped):
         assert change > 1e-2  # friction contracts phase space: the test can fail
     else:
         assert change < 1e-6, change
+
+
+def test_only_the_cluster_kinds_a_run_has_are_compiled():
+    """A fresh process running rigid water (SETTLE) arms and compiles only SETTLE's flight and
+    projection (avimd.clusters.arm): the other kinds' functions stay uncompiled, and the run
+    equals this process's, where every kind may be armed. Clusters that were never armed
+    raise a clear error instead of moving."""
+    script = textwrap.dedent(f"""
+        import json, sys
+        sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r})
+        import numpy as np
+        from ase import units
+        from avimd import Simulation, clusters
+        from test_constrained_dynamics import constraints, subsystems, waters
+
+        sim = Simulation(waters(2), subsystems(24), constraints=constraints("settle", 8))
+        sim.run(20 * units.fs)
+        compiled = {{f.__name__: len(f.signatures) for f in (
+            clusters._bonds_flight, clusters._water_flight, clusters._no_squish_flight,
+            clusters._moser_veselov_flight, clusters._bonds_project, clusters._water_project,
+            clusters._body_project)}}
+        armed = [clusters.armed(k) for k in range(4)]
+        cl = sim._clusters._replace(kind=np.full_like(sim._clusters.kind, clusters.RATTLE))
+        try:
+            clusters.project_all(cl, sim._x, sim._v, sim._inv_m, sim.box)
+            error = None
+        except RuntimeError as err:
+            error = str(err)
+        print(json.dumps(dict(compiled=compiled, armed=armed, error=error,
+                              x=sim.get_positions().tolist(), energy=sim.total_energy())))
+    """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["compiled"] == {"_bonds_flight": 0, "_water_flight": 1, "_no_squish_flight": 0,
+                               "_moser_veselov_flight": 0, "_bonds_project": 0,
+                               "_water_project": 1, "_body_project": 0}
+    assert out["armed"] == [False, True, False, False]
+    assert "avimd.clusters.arm was not called" in out["error"]
+    sim = Simulation(waters(2), subsystems(24), constraints=constraints("settle", 8))
+    sim.run(20 * units.fs)
+    assert np.array_equal(np.array(out["x"]), sim.get_positions())
+    assert out["energy"] == sim.total_energy()
