@@ -21,8 +21,10 @@ loads it from the cache.
 is on (``avimd run`` and ``avimd compare`` switch it on with :func:`enabled_here`; the environment
 variable ``AVIMD_COMPILE_AHEAD=1`` for a script, ``0`` to keep it off everywhere), the loop has
 no copy in the cache yet, the machine has a second core and the run is one that process
-compiles the same loop for (no constraints, fewer than
-:data:`avimd._loop.LOOKAHEAD_SUBSYSTEMS` subsystems, on the CPU). :func:`join`, called before the
+compiles the same loop for (fewer than :data:`avimd._loop.LOOKAHEAD_SUBSYSTEMS` subsystems, on
+the CPU). A constrained run's loop is another variant, compiled there from a rigid water
+(``--constrained``); the cluster kinds' own functions are not in it (:func:`avimd.clusters.arm`),
+so it is the same whatever kinds the run has. :func:`join`, called before the
 loop's and the report's first calls, waits for it. It never fails a run: if that process fails
 or is still running after :data:`WAIT_SECONDS`, this one compiles whatever it lacks itself, as
 without it.
@@ -83,7 +85,7 @@ def start(constrained=False, n_subsystems=1, device=None, lists=False):
 
     from ._loop import LOOKAHEAD_SUBSYSTEMS
 
-    if _pending is not None or not enabled() or constrained or device is not None or \
+    if _pending is not None or not enabled() or device is not None or \
             n_subsystems >= LOOKAHEAD_SUBSYSTEMS or (os.cpu_count() or 1) < 2 or \
             not _cache_guard.cold():
         return False
@@ -97,7 +99,8 @@ def start(constrained=False, n_subsystems=1, device=None, lists=False):
     env[CLAIMS_ENV] = claims
     try:
         _pending = subprocess.Popen([sys.executable, "-m", "avimd.compile_ahead"] +
-                                    (["--lists"] if lists else []), env=env,
+                                    (["--lists"] if lists else []) +
+                                    (["--constrained"] if constrained else []), env=env,
                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                     stderr=subprocess.DEVNULL)
     except OSError:  # no process to be had: compile here, as without it
@@ -179,20 +182,28 @@ def _stop():
             process.wait()
 
 
-def compile_loop(lists=False):
+def compile_loop(lists=False, constrained=False):
     """What the second process runs: a two-atom system through the event loop, the report's
     evaluation and the queue, so that all of them are compiled and cached for the kinds of
-    argument every unconstrained CPU run passes them; with ``lists`` also the miss check."""
+    argument every unconstrained CPU run passes them; with ``lists`` also the miss check; with
+    ``constrained`` a rigid water instead (SETTLE), for the loop every constrained run calls
+    and the clusters' drift, projection and reported paths around it."""
     from ase import Atoms, units
 
     from potentials import HarmonicBond
 
+    from .holonomic import BondConstraints
     from .simulation import Simulation
     from .subsystems import Subsystem
 
-    atoms = Atoms("H2", positions=[[0.0, 0.0, 0.0], [0.8, 0.0, 0.0]])
+    if constrained:
+        atoms = Atoms("OH2", positions=[[0.0, 0.0, 0.0], [0.96, 0.0, 0.0], [-0.24, 0.93, 0.0]])
+        water = [BondConstraints([[0, 1], [0, 2], [1, 2]])]
+    else:
+        atoms = Atoms("H2", positions=[[0.0, 0.0, 0.0], [0.8, 0.0, 0.0]])
+        water = None
     sim = Simulation(atoms, [Subsystem(HarmonicBond([[0, 1]], k=1.0, r0=0.74),
-                                       dt=0.5 * units.fs)])
+                                       dt=0.5 * units.fs)], constraints=water)
     sim.run(2.0 * units.fs)
     sim.total_energy()
     if lists and claim(MISS_CHECK):
@@ -202,4 +213,4 @@ def compile_loop(lists=False):
 
 
 if __name__ == "__main__":
-    compile_loop(lists="--lists" in sys.argv[1:])
+    compile_loop(lists="--lists" in sys.argv[1:], constrained="--constrained" in sys.argv[1:])

@@ -1,7 +1,10 @@
 """A new user's first ``avimd run``: time to its first line and to its end.
 
 Default: on a cold cache, with the event loop compiled ahead in a second process
-(avimd.compile_ahead) and without. Every run gets an empty NUMBA_CACHE_DIR (Numba then keeps
+(avimd.compile_ahead) and without. ``--job rigid-water`` runs a constrained job instead (216
+SPC/E waters held rigid by SETTLE, 0.2 ps on 2 fs: ``RIGID_WATER`` below, the config written to a
+temporary folder), whose loop is another variant and whose clusters compile their own
+functions. Every run gets an empty NUMBA_CACHE_DIR (Numba then keeps
 every cache there), so each one compiles what the default job needs: what a first run costs
 where no compiled kernels came with the install (an editable install, a wheel built on another
 machine or beside another Numba). The runs alternate between the two settings, so the machine's
@@ -15,7 +18,7 @@ buildtools/avimd_backend.py) and one with ``AVIMD_PRECOMPILE=0``. Each round ins
 wheel into a fresh virtual environment (``--system-site-packages``, so the dependencies come
 from this one) and times its first ``avimd run``, with no NUMBA_CACHE_DIR, alternating.
 
-    python benchmarks/cold_start.py [--repeats 3] [--install]
+    python benchmarks/cold_start.py [--repeats 3] [--install] [--job default|rigid-water]
 """
 
 import argparse
@@ -44,22 +47,52 @@ def timed(command, env, cwd=None):
     return first, total
 
 
-def run(ahead, cache):
+#: ``--job rigid-water``: a constrained first run (``avimd run`` on this config).
+RIGID_WATER = """
+[system]
+builder = "water_box"
+options = { n_molecules = 216, seed = 2, model = "spc/e" }
+
+[velocities]
+temperature_K = 300.0
+seed = 4
+
+[water]
+dt_fs = { nonbonded = 2.0 }
+cutoff = 8.0
+
+[run]
+duration_ps = 0.2
+"""
+
+
+def run(ahead, cache, config=None):
     env = dict(os.environ, NUMBA_CACHE_DIR=cache, AVIMD_COMPILE_AHEAD="1" if ahead else "0")
-    return timed(["avimd", "run"], env)
+    return timed(["avimd", "run"] + ([config] if config else []), env)
 
 
-def cold_cache(repeats):
-    print(f"cold first `avimd run` (the embedded default job), {os.cpu_count()} cores; seconds")
+def cold_cache(repeats, job="default"):
+    with tempfile.TemporaryDirectory() as folder:
+        config = None
+        if job == "rigid-water":
+            config = os.path.join(folder, "rigid_water.toml")
+            Path(config).write_text(RIGID_WATER)
+        _cold_cache(repeats, job, config)
+
+
+def _cold_cache(repeats, job, config):
+    what = "the embedded default job" if config is None else \
+        "216 rigid SPC/E waters, 0.2 ps (--job rigid-water)"
+    print(f"cold first `avimd run` ({what}), {os.cpu_count()} cores; seconds")
     print(f"{'round':>5} {'ahead: first line':>18} {'end':>6} {'alone: first line':>18} {'end':>6} "
           f"{'ahead / alone':>14}")
     ratios, ends = [], []
     for r in range(repeats):
         with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
-            first_a, end_a = run(True, a)
-            first_b, end_b = run(False, b)
+            first_a, end_a = run(True, a, config)
+            first_b, end_b = run(False, b, config)
             if r == repeats - 1:
-                warm = run(True, a)
+                warm = run(True, a, config)
         ratios.append(end_a / end_b)
         ends.append(end_a)
         print(f"{r + 1:>5} {first_a:>18.2f} {end_a:>6.2f} {first_b:>18.2f} {end_b:>6.2f} "
@@ -128,5 +161,7 @@ if __name__ == "__main__":
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--install", action="store_true",
                         help="fresh installs of a precompiled and a plain wheel")
+    parser.add_argument("--job", choices=("default", "rigid-water"), default="default",
+                        help="the cold run's job (not with --install)")
     args = parser.parse_args()
-    installs(args.repeats) if args.install else cold_cache(args.repeats)
+    installs(args.repeats) if args.install else cold_cache(args.repeats, args.job)

@@ -41,7 +41,7 @@ def test_it_never_spawns_where_it_cannot_help(monkeypatch):
     assert not compile_ahead.start()
     assert compile_ahead._pending is None
     monkeypatch.setattr("potentials._cache_guard.cold", lambda root=None: True)
-    for kwargs in (dict(constrained=True), dict(device="cuda"),
+    for kwargs in (dict(device="cuda"),
                    dict(n_subsystems=LOOKAHEAD_SUBSYSTEMS)):  # another variant of the loop
         assert not compile_ahead.start(**kwargs), kwargs
     monkeypatch.setenv(compile_ahead.ENV, "0")
@@ -49,29 +49,39 @@ def test_it_never_spawns_where_it_cannot_help(monkeypatch):
     assert compile_ahead._pending is None and compile_ahead.join() is None
 
 
-def _water_run():
+def _water_run(rigid=False):
     """An OH2 molecule, bonds and angle on steps of 0.3 and 0.7 fs, and a Lennard-Jones
-    pair on 1 fs between it and an argon atom (a neighbour list), after 20 fs."""
+    pair on 1 fs between it and an argon atom (a neighbour list), after 20 fs; ``rigid``: the
+    water held rigid (bond constraints on its three pairs: RATTLE, not the second process's
+    SETTLE) and only the pair."""
+    from avimd import BondConstraints
     from potentials import HarmonicAngle, LennardJones
 
     atoms = Atoms("OH2Ar", positions=[[0, 0, 0], [0.96, 0, 0], [-0.24, 0.93, 0], [3.5, 0, 0]])
     atoms.set_velocities(np.array([[0.0, 0.0, 0.0], [0.0, 0.01, 0.0], [0.01, 0.0, 0.0],
                                    [-0.001, 0.0, 0.0]]))
-    sim = Simulation(atoms, [
-        Subsystem(HarmonicBond([[0, 1], [0, 2]], k=40.0, r0=0.96), dt=0.3 * units.fs),
-        Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs),
-        Subsystem(LennardJones(0.0104, 3.4, 6.0), particles=[0, 3], dt=1.0 * units.fs)])
+    pair = Subsystem(LennardJones(0.0104, 3.4, 6.0), particles=[0, 3], dt=1.0 * units.fs)
+    if rigid:
+        sim = Simulation(atoms, [pair], constraints=[
+            BondConstraints([[0, 1], [0, 2], [1, 2]], settle=False)])
+    else:
+        sim = Simulation(atoms, [
+            Subsystem(HarmonicBond([[0, 1], [0, 2]], k=40.0, r0=0.96), dt=0.3 * units.fs),
+            Subsystem(HarmonicAngle([[1, 0, 2]], k=4.0, theta0=1.82), dt=0.7 * units.fs), pair])
     sim.run(20 * units.fs)
     return sim
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="compiling ahead needs a second core")
-def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
+@pytest.mark.parametrize("rigid", [False, True])
+def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path, rigid):
     """On an empty cache a simulation spawns the second process; its run waits for it and
     then loads the loop and the report's evaluation from the cache (no compilation of its
     own), and runs the same as a simulation on a warm cache. (Its kernels it compiles itself:
     it needs them before the other process has them.) The neighbour list's miss check is
-    compiled once, by whichever process claimed it, and the claims are cleared."""
+    compiled once, by whichever process claimed it, and the claims are cleared. A constrained
+    run loads the constrained loop, which the second process compiled for another kind of
+    cluster."""
     script = textwrap.dedent(f"""
         import json, sys
         sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r})
@@ -79,7 +89,7 @@ def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
         from potentials import neighbors
         from test_compile_ahead import _water_run
 
-        sim = _water_run()
+        sim = _water_run({rigid})
         energy = sim.total_energy()
         stats = {{f.__name__: [sum(f.stats.cache_hits.values()),
                                sum(f.stats.cache_misses.values())]
@@ -99,7 +109,7 @@ def test_a_cold_run_loads_the_loop_the_second_process_compiled(tmp_path):
         assert misses == 0 and hits >= 1, (name, hits, misses)
     assert check in ([1, 0], [0, 1]), check  # loaded (the other process's) or compiled here
     assert out["claims"] is None
-    sim = _water_run()  # the same run in this process (a warm cache), bit for bit
+    sim = _water_run(rigid)  # the same run in this process (a warm cache), bit for bit
     assert np.array_equal(np.array(out["x"]), sim.get_positions())
     assert out["energy"] == sim.total_energy()
 
