@@ -39,7 +39,7 @@ from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
                      image, row_pair_force)
 from .nonbonded import COULOMB, PART_ALL, PART_FAR, PART_NEAR, _switched
 from .pair import PairPotential
-from .pair_loop import pair_rows_triclinic, pair_rows_virial, walk_by_box
+from .pair_loop import pair_rows_triclinic, pair_rows_virial
 
 METHOD_NOCUTOFF = 0
 METHOD_CUTOFF = 1
@@ -345,15 +345,27 @@ def lj_coulomb_ewald_kernel_triclinic(x, box, idx, params, iwork, fwork, forces)
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_coulomb_kernel`, adding its virial into ``w`` (potentials.virial)."""
-    return _cutoff(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6,
-                   walk_by_box)
+    return _cutoff(x, box, idx, params, iwork, fwork, forces, w, True, False, pair_rows_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_virial_triclinic(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_coulomb_virial` in a triclinic box."""
+    return _cutoff(x, box, idx, params, iwork, fwork, forces, w, True, True,
+                   pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_coulomb_ewald_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_coulomb_ewald_kernel`, adding its virial into ``w``."""
-    return _ewald(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6,
-                  walk_by_box)
+    return _ewald(x, box, idx, params, iwork, fwork, forces, w, True, False, pair_rows_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_coulomb_ewald_virial_triclinic(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_coulomb_ewald_virial` in a triclinic box."""
+    return _ewald(x, box, idx, params, iwork, fwork, forces, w, True, True,
+                  pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")

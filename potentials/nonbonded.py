@@ -44,7 +44,7 @@ from .errors import InputError
 from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
                      image_of, row_pair_force, taper)
 from .pair import PairPotential
-from .pair_loop import pair_rows_triclinic, pair_rows_virial, walk_by_box
+from .pair_loop import pair_rows_triclinic, pair_rows_virial
 
 #: Coulomb constant k_e [eV Å / e^2].
 COULOMB = units.Hartree * units.Bohr
@@ -343,7 +343,13 @@ def nonbonded_groups_kernel_triclinic(x, box, idx, params, iwork, fwork, forces)
 def nonbonded_groups_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`nonbonded_groups_kernel`, adding its virial into ``w`` (potentials.virial): each
     atom pair's s fr d d^T and the switch's force on the centres times their separation."""
-    return _groups_part(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6)
+    return _groups_part(x, box, idx, params, iwork, fwork, forces, w, True, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonbonded_groups_virial_triclinic(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`nonbonded_groups_virial` in a triclinic box."""
+    return _groups_part(x, box, idx, params, iwork, fwork, forces, w, True, True)
 
 
 @njit(cache=True, inline="always")
@@ -411,8 +417,15 @@ def nonbonded_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def nonbonded_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`nonbonded_kernel`, adding its virial into ``w`` (potentials.virial)."""
-    return _atoms_part(x, box, idx, params, iwork, fwork, forces, w, True, box.shape[0] == 6,
-                       walk_by_box)
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, w, True, False,
+                       pair_rows_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def nonbonded_virial_triclinic(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`nonbonded_virial` in a triclinic box."""
+    return _atoms_part(x, box, idx, params, iwork, fwork, forces, w, True, True,
+                       pair_rows_triclinic)
 
 
 class NonBonded(PairPotential):

@@ -16,8 +16,7 @@ from . import neighbors
 from .base import Potential, flag, index_array, number, to_local
 from .errors import InputError
 from .kernel import FASTMATH, taper
-from .pair_loop import (pair_rows, pair_rows_triclinic, pair_rows_virial, same_row,
-                        walk_by_box)
+from .pair_loop import pair_rows, pair_rows_triclinic, pair_rows_virial, same_row
 
 #: Columns of a pair potential's integer row (its ``idx``, one row): how many thread blocks
 #: (1 unless ``threads``), and which share of how many (0 of 1 unless :meth:`shares`).
@@ -129,7 +128,9 @@ def _pair_energy_forces(pair, x, box, idx, params, iwork, fwork, forces, w, with
 def lj_kernel(x, box, idx, params, iwork, fwork, forces):
     """Lennard-Jones kernel; params row: [cutoff, skin, epsilon, sigma, unused, shift]; idx
     row: [thread blocks, share, shares]. (Each kernel names its box kind twice: the flag for
-    its list's builder, the walk for its pairs, :func:`potentials.pair_loop.walk_by_box`.)"""
+    its list's builder, the walk for its pairs. A flag for the kind, even a literal one,
+    reaches the inlined helpers as a plain bool, so a walk chosen by it typed and lowered both
+    walks into the kernel: in.lj's kernel compiled in 5.2-5.9 s against 2.5-3.3 with one.)"""
     return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, forces,
                                False, False, pair_rows_virial)
 
@@ -173,29 +174,51 @@ def morse_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
                                False, True, pair_rows_triclinic)
 
 
-# The virials (potentials.virial): the kernels' walk, also summing fr d d^T into w, for
-# either kind of box (a test per pair: they run at reports, not per event). Compiled on
-# first use (no signature), so a run that never asks for the stress never compiles them.
+# The virials (potentials.virial): the kernels' walk, also summing fr d d^T into w, one per
+# kind of box as the kernels (they run at reports, not per event). Compiled on first use (no
+# signature), so a run that never asks for the stress never compiles them, and a rectangular
+# box's never compiles the triclinic walk and list builder (``Spec.triclinic_virials``).
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_kernel` (either variant of threads), adding its virial into ``w``."""
     return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, w, True,
-                               box.shape[0] == 6, walk_by_box)
+                               False, pair_rows_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_virial_triclinic(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_virial` in a triclinic box."""
+    return _pair_energy_forces(_lj_pair, x, box, idx, params, iwork, fwork, forces, w, True,
+                               True, pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def lj_mdf_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`lj_mdf_kernel`, adding its virial into ``w``."""
     return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, w, True,
-                               box.shape[0] == 6, walk_by_box)
+                               False, pair_rows_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def lj_mdf_virial_triclinic(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`lj_mdf_virial` in a triclinic box."""
+    return _pair_energy_forces(_lj_mdf_pair, x, box, idx, params, iwork, fwork, forces, w, True,
+                               True, pair_rows_triclinic)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def morse_virial(x, box, idx, params, iwork, fwork, forces, w):
     """:func:`morse_kernel`, adding its virial into ``w``."""
     return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, w, True,
-                               box.shape[0] == 6, walk_by_box)
+                               False, pair_rows_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def morse_virial_triclinic(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`morse_virial` in a triclinic box."""
+    return _pair_energy_forces(_morse_pair, x, box, idx, params, iwork, fwork, forces, w, True,
+                               True, pair_rows_triclinic)
 
 
 class PairPotential(neighbors.ListWorkspace, Potential):

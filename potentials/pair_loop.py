@@ -117,24 +117,6 @@ def pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, 
 
 
 @njit(cache=True, inline="always")
-def walk_by_box(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop,
-                forces, w, with_virial):
-    """:func:`pair_rows_virial`, or in a triclinic box (6,) :func:`pair_rows_triclinic`: the
-    walk of a kernel that learns the kind of box at run time (the virials).
-
-    A kernel whose kind of box is fixed passes the one walk it needs instead (its ``walker``
-    argument, as the row and pair functions): a flag for the kind, even a literal one, reaches
-    the inlined helpers as a plain bool, so both walks were typed and lowered into every such
-    kernel (in.lj's ``lj_kernel``: 5.2-5.9 s of compilation against 2.5-3.3 with one walk; the
-    machine code was the same, LLVM dropped the dead one)."""
-    if box.shape[0] == 6:
-        return pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
-                                   r_start, r_stop, forces, w, with_virial)
-    return pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0,
-                            r_start, r_stop, forces, w, with_virial)
-
-
-@njit(cache=True, inline="always")
 def visit_pairs(visit, ctx, x, box, iwork, off0, order0, nb0, n):
     """Sum of ``visit(ctx, i, j, dx, dy, dz, r2)`` over every pair of the list's n rows, in
     list order, (dx, dy, dz) = x_i - x_j under the minimum image."""

@@ -32,6 +32,9 @@ class Spec(NamedTuple):
     #: the triclinic twin of each kernel, in the order of ``kernels`` (compiled on first use;
     #: empty: the kernels take either kind of box themselves)
     triclinic: tuple = ()
+    #: the triclinic twin of each virial, in the order of ``virials`` (empty: the virials take
+    #: either kind of box themselves)
+    triclinic_virials: tuple = ()
 
 
 _PAIR = ("cutoff", "skin", "p1", "p2", "p3", "energy at the cutoff")
@@ -46,6 +49,7 @@ _LJ_COULOMB = ("header: cutoff, skin, alpha, k_e, k_rf, c_rf, switch, constant e
                "method ewald: the erfc and exp(-x^2) tables, a piece a row")
 _NONBONDED_LAYOUT = "header, (per particle, per group,) per 1-4 pair"
 _NONBONDED_TRICLINIC = ("nonbonded_kernel_triclinic", "nonbonded_groups_kernel_triclinic")
+_NONBONDED_TRICLINIC_VIRIALS = ("nonbonded_virial_triclinic", "nonbonded_groups_virial_triclinic")
 
 SPECS = {
     "HarmonicBond": Spec("bonded", ("harmonic_bond_kernel",), ("k", "r0"), "per term",
@@ -69,6 +73,9 @@ SPECS = {
                       "header + per particle", ("method", "part"), "one",
                       virials=("lj_coulomb_virial", "lj_coulomb_ewald_virial",
                                "lj_coulomb_nocutoff_virial"),
+                      triclinic_virials=("lj_coulomb_virial_triclinic",
+                                         "lj_coulomb_ewald_virial_triclinic",
+                                         "lj_coulomb_nocutoff_virial"),
                       triclinic=("lj_coulomb_kernel_triclinic",
                                  "lj_coulomb_ewald_kernel_triclinic",
                                  "lj_coulomb_nocutoff_kernel")),
@@ -77,19 +84,25 @@ SPECS = {
     "LennardJones": Spec("pair", ("lj_kernel", "lj_kernel_threads", "lj_mdf_kernel",
                                   "lj_mdf_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS, "one",
                          virials=("lj_virial", "lj_virial", "lj_mdf_virial", "lj_mdf_virial"),
+                         triclinic_virials=("lj_virial_triclinic", "lj_virial_triclinic",
+                                            "lj_mdf_virial_triclinic",
+                                            "lj_mdf_virial_triclinic"),
                          triclinic=("lj_kernel_triclinic", "lj_kernel_triclinic",
                                     "lj_mdf_kernel_triclinic", "lj_mdf_kernel_triclinic")),
     "Morse": Spec("pair", ("morse_kernel", "morse_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS,
                   "one", virials=("morse_virial", "morse_virial"),
+                  triclinic_virials=("morse_virial_triclinic", "morse_virial_triclinic"),
                   triclinic=("morse_kernel_triclinic", "morse_kernel_triclinic")),
     "NonBonded": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
                       "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT,
                       virials=("nonbonded_virial", "nonbonded_groups_virial"),
-                      triclinic=_NONBONDED_TRICLINIC),
+                      triclinic=_NONBONDED_TRICLINIC,
+                      triclinic_virials=_NONBONDED_TRICLINIC_VIRIALS),
     "DSFCoulomb": Spec("nonbonded", ("nonbonded_kernel", "nonbonded_groups_kernel"), _NONBONDED,
                        "header + per particle", _NONBONDED_INTEGERS, _NONBONDED_LAYOUT,
                        virials=("nonbonded_virial", "nonbonded_groups_virial"),
-                       triclinic=_NONBONDED_TRICLINIC),
+                       triclinic=_NONBONDED_TRICLINIC,
+                       triclinic_virials=_NONBONDED_TRICLINIC_VIRIALS),
     "UniformField": Spec("field", ("uniform_field_kernel",), ("fx", "fy", "fz"),
                          "one or per particle"),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),

@@ -83,9 +83,10 @@ def term_virial(kernels, x, box, idx, params, iwork, fwork, arity, per_term, w):
     return energy
 
 
-def virial_function(potential):
+def virial_function(potential, box=None):
     """The compiled virial of ``potential``'s kernel (``virial = "kernel"``): the registry's
-    ``Spec.virials`` entry beside the kernel in use, or None."""
+    ``Spec.virials`` entry beside the kernel in use (its ``Spec.triclinic_virials`` twin
+    where ``box`` is a triclinic (6,) one), or None."""
     from .registry import SPECS
 
     for base in type(potential).__mro__:
@@ -93,7 +94,10 @@ def virial_function(potential):
         if spec is None or base.__module__ != f"potentials.{spec.module}":
             continue
         module = importlib.import_module(base.__module__)
-        for name, virial in zip(spec.kernels, spec.virials):
+        virials = spec.virials
+        if box is not None and len(box) == 6 and spec.triclinic_virials:
+            virials = spec.triclinic_virials
+        for name, virial in zip(spec.kernels, virials):
             if getattr(module, name) is potential.kernel:
                 return getattr(module, virial)
         return None
@@ -138,7 +142,7 @@ def virial_on_arrays(potential, x, box, idx, params, iwork, fwork):
         term_virial(table.rows, x, box, idx, params, iwork, fwork, potential.arity,
                     potential.per_term_params, w)
         return float(energy), fl, w
-    function = virial_function(potential)
+    function = virial_function(potential, box)
     if function is None:
         raise InputError(f"{name}: its kernel {getattr(potential.kernel, '__name__', '?')} has "
                          "no virial function in the registry")

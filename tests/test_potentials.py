@@ -921,6 +921,32 @@ def test_virial_is_minus_the_strain_derivative_in_a_periodic_box(name):
     assert np.allclose(w, w.T, rtol=0, atol=1e-13 * np.abs(w).max())  # central forces
 
 
+@pytest.mark.parametrize("name", sorted(n for n, p in virial_cases().items()
+                                         if p.virial_kind == "kernel"))
+def test_each_kind_of_box_has_its_own_virial_and_they_agree(name):
+    """A list potential's virial is compiled per kind of box (Spec.triclinic_virials, as its
+    kernels): the rectangular box's never holds the triclinic walk. The same box given as a
+    triclinic one with zero tilts takes the triclinic twin and gives the same energy, forces
+    and virial to round-off."""
+    from potentials.registry import SPECS
+    from potentials.virial import virial_function
+
+    pot = virial_cases()[name]
+    spec = SPECS[type(pot).__name__]
+    tilted = np.concatenate([BOX, np.zeros(3)])  # [a_x, b_y, c_z, b_x, c_x, c_y]
+    rect, tri = virial_function(pot, BOX), virial_function(pot, tilted)
+    assert len(spec.triclinic_virials) == len(spec.virials) == len(spec.kernels)
+    assert rect.__name__ in spec.virials and tri.__name__ in spec.triclinic_virials
+    assert (tri is rect) == (rect.__name__.endswith("nocutoff_virial"))  # (no walk)
+    x = random_positions()
+    e, f, w = pot.evaluate_virial(x, BOX)
+    e6, f6, w6 = pot.evaluate_virial(x, tilted)
+    assert np.abs(w).max() > 1e-3
+    assert np.isclose(e6, e, rtol=1e-13, atol=1e-14)
+    assert np.allclose(f6, f, rtol=0, atol=1e-12 * np.abs(f).max())
+    assert np.allclose(w6, w, rtol=0, atol=1e-12 * np.abs(w).max())
+
+
 @pytest.mark.parametrize("name", sorted(set(virial_cases()) - {"LJCoulomb cutoff dispersion"}))
 def test_virial_of_an_open_system_is_the_sum_of_x_outer_f(name):
     """Without a box, W = sum_i x_i (x) F_i for a translation invariant potential: the whole
