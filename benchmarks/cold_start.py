@@ -18,7 +18,12 @@ buildtools/avimd_backend.py) and one with ``AVIMD_PRECOMPILE=0``. Each round ins
 wheel into a fresh virtual environment (``--system-site-packages``, so the dependencies come
 from this one) and times its first ``avimd run``, with no NUMBA_CACHE_DIR, alternating.
 
+``--against DIR`` adds, in each round, the same cold run of another checkout of avimd (DIR put
+first on PYTHONPATH, compiling ahead on as for the first column): an A/B of two versions in
+one process, alternating, so the machine's drift falls on both.
+
     python benchmarks/cold_start.py [--repeats 3] [--install] [--job default|rigid-water]
+                                    [--against DIR]
 """
 
 import argparse
@@ -66,41 +71,54 @@ duration_ps = 0.2
 """
 
 
-def run(ahead, cache, config=None):
+def run(ahead, cache, config=None, against=None):
     env = dict(os.environ, NUMBA_CACHE_DIR=cache, AVIMD_COMPILE_AHEAD="1" if ahead else "0")
-    return timed(["avimd", "run"] + ([config] if config else []), env)
+    if against is not None:
+        env["PYTHONPATH"] = os.pathsep.join([against] + [p for p in env.get(
+            "PYTHONPATH", "").split(os.pathsep) if p])
+    return timed([sys.executable, "-m", "avimd", "run"] + ([config] if config else []), env)
 
 
-def cold_cache(repeats, job="default"):
+def cold_cache(repeats, job="default", against=None):
     with tempfile.TemporaryDirectory() as folder:
         config = None
         if job == "rigid-water":
             config = os.path.join(folder, "rigid_water.toml")
             Path(config).write_text(RIGID_WATER)
-        _cold_cache(repeats, job, config)
+        _cold_cache(repeats, job, config, against)
 
 
-def _cold_cache(repeats, job, config):
+def _cold_cache(repeats, job, config, against):
     what = "the embedded default job" if config is None else \
         "216 rigid SPC/E waters, 0.2 ps (--job rigid-water)"
     print(f"cold first `avimd run` ({what}), {os.cpu_count()} cores; seconds")
     print(f"{'round':>5} {'ahead: first line':>18} {'end':>6} {'alone: first line':>18} {'end':>6} "
-          f"{'ahead / alone':>14}")
-    ratios, ends = [], []
+          f"{'ahead / alone':>14}" + (f" {'--against: end':>15} {'ahead / it':>11}"
+                                       if against else ""))
+    ratios, ends, versus = [], [], []
     for r in range(repeats):
         with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
             first_a, end_a = run(True, a, config)
             first_b, end_b = run(False, b, config)
             if r == repeats - 1:
                 warm = run(True, a, config)
+        other = ""
+        if against:
+            with tempfile.TemporaryDirectory() as c:
+                end_c = run(True, c, config, against)[1]
+            versus.append(end_a / end_c)
+            other = f" {end_c:>15.2f} {end_a / end_c:>11.2f}"
         ratios.append(end_a / end_b)
         ends.append(end_a)
         print(f"{r + 1:>5} {first_a:>18.2f} {end_a:>6.2f} {first_b:>18.2f} {end_b:>6.2f} "
-              f"{end_a / end_b:>14.2f}")
+              f"{end_a / end_b:>14.2f}" + other)
     help_s = timed(["avimd", "--help"], dict(os.environ))[1]
     print(f"compiling ahead: end {min(ends):.1f}-{max(ends):.1f} s, {min(ratios):.2f}-"
           f"{max(ratios):.2f}x the time without; a warm second run {warm[1]:.2f} s; "
           f"`avimd --help` {help_s:.2f} s")
+    if against:
+        print(f"against {against}: {min(versus):.2f}-{max(versus):.2f}x its time (this "
+              f"checkout's, compiled ahead, over its)")
 
 
 def build_wheel(out, precompile):
@@ -163,5 +181,11 @@ if __name__ == "__main__":
                         help="fresh installs of a precompiled and a plain wheel")
     parser.add_argument("--job", choices=("default", "rigid-water"), default="default",
                         help="the cold run's job (not with --install)")
+    parser.add_argument("--against", metavar="DIR",
+                        help="another checkout's cold run beside, each round (not with --install)")
     args = parser.parse_args()
-    installs(args.repeats) if args.install else cold_cache(args.repeats, args.job)
+    if args.install:
+        installs(args.repeats)
+    else:
+        cold_cache(args.repeats, args.job,
+                   os.path.abspath(args.against) if args.against else None)
