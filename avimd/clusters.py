@@ -175,10 +175,11 @@ def _free_positions(cl, c, dt, x, v, inv_m):
     """Cluster c's unconstrained step: its old positions into ``cl.rs``, x + dt v into
     ``cl.xs``, its velocities into ``cl.vs`` and inverse masses into ``cl.ms``."""
     n = cl.atom_ptr[c + 1] - cl.atom_ptr[c]
-    _gather(cl, c, x, v, inv_m, cl.rs)
+    xs, rs, vs = cl.xs, cl.rs, cl.vs
+    _gather(cl, c, x, v, inv_m, rs)
     for i in range(n):
         for d in range(3):
-            cl.xs[i, d] = cl.rs[i, d] + cl.vs[i, d] * dt
+            xs[i, d] = rs[i, d] + vs[i, d] * dt
     return n
 
 
@@ -193,7 +194,7 @@ def _bonds_flight(cl, c, dt, x, v, inv_m, box):
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _water_flight(cl, c, dt, x, v, inv_m, box):
     """:func:`_flight` of a rigid water (SETTLE): the projection in closed form."""
     _free_positions(cl, c, dt, x, v, inv_m)
@@ -254,26 +255,39 @@ def _moser_veselov_flight(cl, c, dt, x, v, inv_m, box, com, quat):
 
 
 @njit(cache=True)
+def _bonds_solve(cl, c, box):
+    """RATTLE's velocity multipliers of bond cluster c by a direct solve (where the sweeps
+    are slow), on its positions and velocities gathered into ``cl.xs`` and ``cl.vs``.
+    Returns OK."""
+    n = cl.atom_ptr[c + 1] - cl.atom_ptr[c]
+    p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+    tangent_solve(cl.xs[:n], cl.vs[:n], cl.pairs[p0:p1], cl.ms[:n], box)
+    return OK
+
+
+@njit(cache=True, inline="always")
 def _bonds_project(cl, c, x, v, inv_m, box):
     """:func:`_project` of a bond-constraint cluster: RATTLE's velocity multipliers (a
-    triangle in closed form; a direct solve where the sweeps are slow). Returns OK."""
+    triangle in closed form; a direct solve where the sweeps are slow, :func:`_bonds_solve`).
+    Returns OK, or UNARMED where the direct solve was needed and not armed."""
     a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
     xs, vs, ms = cl.xs, cl.vs, cl.ms
     _gather(cl, c, x, v, inv_m, xs)
     p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+    status = OK
     if p1 - p0 == 3:  # a rigid triangle: the closed form
         rattle_velocities3(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
     elif rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
                            MAX_SWEEPS) < 0:
-        tangent_solve(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
+        status = _bonds_solve_slot(cl, c, box)
     for i in range(n):
         a = cl.atoms[a0 + i]
         for d in range(3):
             v[a, d] = vs[i, d]
-    return OK
+    return status
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _water_project(cl, c, x, v, inv_m, box):
     """:func:`_project` of a rigid water: the closed form of a rigid triangle. Returns OK."""
     a0 = cl.atom_ptr[c]
@@ -315,36 +329,37 @@ def _body_project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     return OK
 
 
-# Each kind's flight and projection is compiled only where a simulation has clusters of that
-# kind: called through slots (potentials.linkage.deferred) that :func:`arm` fills, so the event
-# loop and the functions below load without them. A cold first run of rigid water took 0.53-0.58
-# of the time it took with every kind compiled into them (benchmarks/README.md "Cold start").
+# What costs most to compile is called through slots (potentials.linkage.deferred) that
+# :func:`arm` fills for the kinds a simulation has: the bond clusters' SHAKE flight and their
+# direct solve, the rigid bodies' flights (Moser-Veselov 6 s on a cold cache) and projection,
+# so the event loop and the functions below load without them (benchmarks/README.md "Cold
+# start"). Rigid water's code (SETTLE) and RATTLE's velocity sweeps stay inlined: through a
+# slot the call per molecule made rigid water's drift and projection 3-15% slower and a
+# triangle's RATTLE projection 45% (50-140 ns a molecule); as now they run as before.
 _CLUSTERS = numba.typeof(no_clusters(1))
 _F2, _F1 = types.float64[:, ::1], types.float64[::1]
 _FLIGHT = types.int64(_CLUSTERS, types.int64, types.float64, _F2, _F2, _F1, _F1)
 _BODY_FLIGHT = types.int64(*_FLIGHT.args, _F1, _F1)
 _PROJECT = types.int64(_CLUSTERS, types.int64, _F2, _F2, _F1, _F1)
+_SOLVE = types.int64(_CLUSTERS, types.int64, _F1)
 _BODY_PROJECT = types.int64(*_PROJECT.args, _F1, _F1, _F1, _F1)
 #: What an empty slot returns: never seen where :func:`arm` ran for the clusters at hand.
 UNARMED = -1
-#: kind: its (function, signature, slot) entries.
+#: kind: its (function, signature, slot) entries (none for SETTLE: called directly).
 _SLOTS = {
     RATTLE: ((_bonds_flight, _FLIGHT, "avimd_slot_bonds_flight"),
-             (_bonds_project, _PROJECT, "avimd_slot_bonds_project")),
-    SETTLE: ((_water_flight, _FLIGHT, "avimd_slot_water_flight"),
-             (_water_project, _PROJECT, "avimd_slot_water_project")),
+             (_bonds_solve, _SOLVE, "avimd_slot_bonds_solve")),
+    SETTLE: (),
     NO_SQUISH: ((_no_squish_flight, _BODY_FLIGHT, "avimd_slot_no_squish_flight"),
                 (_body_project, _BODY_PROJECT, "avimd_slot_body_project")),
     MOSER_VESELOV: ((_moser_veselov_flight, _BODY_FLIGHT, "avimd_slot_moser_veselov_flight"),
                     (_body_project, _BODY_PROJECT, "avimd_slot_body_project")),
 }
 _bonds_flight_slot = linkage.deferred("avimd_slot_bonds_flight", _FLIGHT, UNARMED)
-_water_flight_slot = linkage.deferred("avimd_slot_water_flight", _FLIGHT, UNARMED)
 _no_squish_flight_slot = linkage.deferred("avimd_slot_no_squish_flight", _BODY_FLIGHT, UNARMED)
 _moser_veselov_flight_slot = linkage.deferred("avimd_slot_moser_veselov_flight", _BODY_FLIGHT,
                                               UNARMED)
-_bonds_project_slot = linkage.deferred("avimd_slot_bonds_project", _PROJECT, UNARMED)
-_water_project_slot = linkage.deferred("avimd_slot_water_project", _PROJECT, UNARMED)
+_bonds_solve_slot = linkage.deferred("avimd_slot_bonds_solve", _SOLVE, UNARMED)
 _body_project_slot = linkage.deferred("avimd_slot_body_project", _BODY_PROJECT, UNARMED)
 
 
@@ -370,10 +385,10 @@ def _flight(cl, c, dt, x, v, inv_m, box, com, quat):
     centre and orientation to ``com`` and ``quat`` (overwritten). Returns OK or
     NOT_CONVERGED (SHAKE, SETTLE turned too far, or Moser-Veselov's Newton solve)."""
     kind = cl.kind[c]
+    if kind == SETTLE:
+        return _water_flight(cl, c, dt, x, v, inv_m, box)
     if kind == RATTLE:
         status = _bonds_flight_slot(cl, c, dt, x, v, inv_m, box)
-    elif kind == SETTLE:
-        status = _water_flight_slot(cl, c, dt, x, v, inv_m, box)
     elif kind == NO_SQUISH:
         status = _no_squish_flight_slot(cl, c, dt, x, v, inv_m, box, com, quat)
     else:
@@ -436,18 +451,26 @@ def drift_clusters(cl, k, t, x, v, t_last, inv_m, box, max_dx2):
 
 
 @njit(cache=True)
+def _body_project_by_slot(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
+    """The rigid bodies' projection through its slot, apart from :func:`_project`: a slot
+    call there, even on a branch not taken, made rigid water's projection 7% slower."""
+    return _body_project_slot(cl, c, x, v, inv_m, box, com, quat, vcom, ang)
+
+
+@njit(cache=True)
 def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     """Project cluster c's velocities ``v`` (at positions ``x``) in place onto the tangent
     space; a rigid body's centre ``com`` and orientation ``quat`` are given, its new centre
     velocity and angular momentum written to ``vcom`` and ``ang``. It cannot fail: RATTLE's
     sweeps, or a direct solve where they are slow."""
     kind = cl.kind[c]
+    if kind == SETTLE:
+        _water_project(cl, c, x, v, inv_m, box)
+        return
     if kind == RATTLE:
-        status = _bonds_project_slot(cl, c, x, v, inv_m, box)
-    elif kind == SETTLE:
-        status = _water_project_slot(cl, c, x, v, inv_m, box)
+        status = _bonds_project(cl, c, x, v, inv_m, box)
     else:
-        status = _body_project_slot(cl, c, x, v, inv_m, box, com, quat, vcom, ang)
+        status = _body_project_by_slot(cl, c, x, v, inv_m, box, com, quat, vcom, ang)
     if status == UNARMED:
         raise RuntimeError("avimd: a cluster kind's projection was never compiled "
                            "(avimd.clusters.arm was not called for these clusters)")

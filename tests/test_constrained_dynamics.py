@@ -463,10 +463,10 @@ def test_the_map_between_sync_points_is_symplectic(kind, damped):
 
 
 def test_only_the_cluster_kinds_a_run_has_are_compiled():
-    """A fresh process running rigid water (SETTLE) arms and compiles only SETTLE's flight and
-    projection (avimd.clusters.arm): the other kinds' functions stay uncompiled, and the run
-    equals this process's, where every kind may be armed. Clusters that were never armed
-    raise a clear error instead of moving."""
+    """A fresh process running rigid water (SETTLE, whose code is inlined into the clusters'
+    drift and projection) arms and compiles none of the other kinds' functions
+    (avimd.clusters.arm, their slots), and the run equals this process's, where every kind
+    may be armed. Clusters that were never armed raise a clear error instead of moving."""
     script = textwrap.dedent(f"""
         import json, sys
         sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r})
@@ -478,13 +478,14 @@ def test_only_the_cluster_kinds_a_run_has_are_compiled():
         sim = Simulation(waters(2), subsystems(24), constraints=constraints("settle", 8))
         sim.run(20 * units.fs)
         compiled = {{f.__name__: len(f.signatures) for f in (
-            clusters._bonds_flight, clusters._water_flight, clusters._no_squish_flight,
-            clusters._moser_veselov_flight, clusters._bonds_project, clusters._water_project,
-            clusters._body_project)}}
+            clusters._bonds_flight, clusters._bonds_solve, clusters._no_squish_flight,
+            clusters._moser_veselov_flight, clusters._body_project)}}
         armed = [clusters.armed(k) for k in range(4)]
         cl = sim._clusters._replace(kind=np.full_like(sim._clusters.kind, clusters.RATTLE))
-        try:
-            clusters.project_all(cl, sim._x, sim._v, sim._inv_m, sim.box)
+        try:  # (a copy of the state: the drift would move it)
+            clusters.drift_clusters(cl, 0, sim._t_last.max() + 1.0, sim._x.copy(),
+                                    sim._v.copy(), sim._t_last.copy(), sim._inv_m, sim.box,
+                                    1e6)
             error = None
         except RuntimeError as err:
             error = str(err)
@@ -495,9 +496,8 @@ def test_only_the_cluster_kinds_a_run_has_are_compiled():
                           timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    assert out["compiled"] == {"_bonds_flight": 0, "_water_flight": 1, "_no_squish_flight": 0,
-                               "_moser_veselov_flight": 0, "_bonds_project": 0,
-                               "_water_project": 1, "_body_project": 0}
+    assert out["compiled"] == {"_bonds_flight": 0, "_bonds_solve": 0, "_no_squish_flight": 0,
+                               "_moser_veselov_flight": 0, "_body_project": 0}
     assert out["armed"] == [False, True, False, False]
     assert "avimd.clusters.arm was not called" in out["error"]
     sim = Simulation(waters(2), subsystems(24), constraints=constraints("settle", 8))
