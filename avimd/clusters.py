@@ -267,9 +267,10 @@ def _bonds_solve(cl, c, box):
 
 @njit(cache=True, inline="always")
 def _bonds_project(cl, c, x, v, inv_m, box):
-    """:func:`_project` of a bond-constraint cluster: RATTLE's velocity multipliers (a
-    triangle in closed form; a direct solve where the sweeps are slow, :func:`_bonds_solve`).
-    Returns OK, or UNARMED where the direct solve was needed and not armed."""
+    """:func:`_project` of a bond-constraint cluster or a rigid water: RATTLE's velocity
+    multipliers (a triangle, a water's included, in closed form; a direct solve where the
+    sweeps are slow, :func:`_bonds_solve`). Returns OK, or UNARMED where the direct solve was
+    needed and not armed."""
     a0, n = cl.atom_ptr[c], cl.atom_ptr[c + 1] - cl.atom_ptr[c]
     xs, vs, ms = cl.xs, cl.vs, cl.ms
     _gather(cl, c, x, v, inv_m, xs)
@@ -285,21 +286,6 @@ def _bonds_project(cl, c, x, v, inv_m, box):
         for d in range(3):
             v[a, d] = vs[i, d]
     return status
-
-
-@njit(cache=True, inline="always")
-def _water_project(cl, c, x, v, inv_m, box):
-    """:func:`_project` of a rigid water: the closed form of a rigid triangle. Returns OK."""
-    a0 = cl.atom_ptr[c]
-    xs, vs, ms = cl.xs, cl.vs, cl.ms
-    _gather(cl, c, x, v, inv_m, xs)
-    p0 = cl.con_ptr[c]
-    rattle_velocities3(xs[:3], vs[:3], cl.pairs[p0:p0 + 3], ms[:3], box)
-    for i in range(3):
-        a = cl.atoms[a0 + i]
-        for d in range(3):
-            v[a, d] = vs[i, d]
-    return OK
 
 
 @njit(cache=True)
@@ -335,7 +321,9 @@ def _body_project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
 # so the event loop and the functions below load without them (benchmarks/README.md "Cold
 # start"). Rigid water's code (SETTLE) and RATTLE's velocity sweeps stay inlined: through a
 # slot the call per molecule made rigid water's drift and projection 3-15% slower and a
-# triangle's RATTLE projection 45% (50-140 ns a molecule); as now they run as before.
+# triangle's RATTLE projection 45% (50-140 ns a molecule). Inlined, the drifts run as before
+# the slots or faster and rigid water's projection within 2-5% of before (2000 waters,
+# alternating processes).
 _CLUSTERS = numba.typeof(no_clusters(1))
 _F2, _F1 = types.float64[:, ::1], types.float64[::1]
 _FLIGHT = types.int64(_CLUSTERS, types.int64, types.float64, _F2, _F2, _F1, _F1)
@@ -345,7 +333,7 @@ _SOLVE = types.int64(_CLUSTERS, types.int64, _F1)
 _BODY_PROJECT = types.int64(*_PROJECT.args, _F1, _F1, _F1, _F1)
 #: What an empty slot returns: never seen where :func:`arm` ran for the clusters at hand.
 UNARMED = -1
-#: kind: its (function, signature, slot) entries (none for SETTLE: called directly).
+#: kind: its (function, signature, slot) entries (none for SETTLE: its code is inlined).
 _SLOTS = {
     RATTLE: ((_bonds_flight, _FLIGHT, "avimd_slot_bonds_flight"),
              (_bonds_solve, _SOLVE, "avimd_slot_bonds_solve")),
@@ -364,16 +352,17 @@ _body_project_slot = linkage.deferred("avimd_slot_body_project", _BODY_PROJECT, 
 
 
 def arm(kinds):
-    """Compile (or load from the cache) the flight and projection of each cluster kind in
-    ``kinds`` (``Clusters.kind`` values) and put them in their slots; idempotent. What
-    :func:`avimd.holonomic.build` does for the clusters it makes, before they first move."""
+    """Compile (or load from the cache) the functions each cluster kind in ``kinds``
+    (``Clusters.kind`` values) calls through slots (``_SLOTS``) and put them there;
+    idempotent. What :func:`avimd.holonomic.build` does for the clusters it makes, before they
+    first move."""
     for kind in sorted(set(int(k) for k in kinds)):
         for function, signature, symbol in _SLOTS[kind]:
             linkage.arm(function, signature, symbol)
 
 
 def armed(kind):
-    """Whether the flight and projection of cluster kind ``kind`` are in their slots."""
+    """Whether the slotted functions of cluster kind ``kind`` are in their slots."""
     return all(linkage.armed(symbol) for _, _, symbol in _SLOTS[kind])
 
 
@@ -464,10 +453,7 @@ def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     velocity and angular momentum written to ``vcom`` and ``ang``. It cannot fail: RATTLE's
     sweeps, or a direct solve where they are slow."""
     kind = cl.kind[c]
-    if kind == SETTLE:
-        _water_project(cl, c, x, v, inv_m, box)
-        return
-    if kind == RATTLE:
+    if kind == RATTLE or kind == SETTLE:
         status = _bonds_project(cl, c, x, v, inv_m, box)
     else:
         status = _body_project_by_slot(cl, c, x, v, inv_m, box, com, quat, vcom, ang)
