@@ -23,8 +23,8 @@ variable ``AVIMD_COMPILE_AHEAD=1`` for a script, ``0`` to keep it off everywhere
 no copy in the cache yet, the machine has a second core and the run is one that process
 compiles the same loop for (fewer than :data:`avimd._loop.LOOKAHEAD_SUBSYSTEMS` subsystems, on
 the CPU). A constrained run's loop is another variant, compiled there from a rigid water
-(``--constrained``); the cluster kinds' own functions are not in it (:func:`avimd.clusters.arm`),
-so it is the same whatever kinds the run has. :func:`join`, called before the
+(``--constrained``): its type does not depend on the kinds of cluster a run has, and the
+costly kinds' own functions are not in it (slots, :func:`avimd.clusters.arm`). :func:`join`, called before the
 loop's and the report's first calls, waits for it. It never fails a run: if that process fails
 or is still running after :data:`WAIT_SECONDS`, this one compiles whatever it lacks itself, as
 without it.
