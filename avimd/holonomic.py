@@ -376,7 +376,7 @@ def build(constraints, x, v, masses, fixed, box, particles):
         sub=np.concatenate(sub_lists).astype(np.int64) if sub_lists else np.zeros(0, np.int64),
         xs=np.zeros((nmax, 3)), rs=np.zeros((nmax, 3)), vs=np.zeros((nmax, 3)),
         ms=np.zeros(nmax))
-    cm.arm(cl.kind)  # only the kinds at hand are compiled (avimd.clusters)
+    cm.arm(cl.kind)  # the costly code of only the kinds at hand (avimd.clusters)
     inv_m = np.where(fixed, 0.0, 1.0 / masses)
     status = place(cl, x, v, inv_m, box)
     if status >= 0:

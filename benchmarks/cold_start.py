@@ -85,10 +85,10 @@ def cold_cache(repeats, job="default", against=None):
         if job == "rigid-water":
             config = os.path.join(folder, "rigid_water.toml")
             Path(config).write_text(RIGID_WATER)
-        _cold_cache(repeats, job, config, against)
+        _cold_cache(repeats, config, against)
 
 
-def _cold_cache(repeats, job, config, against):
+def _cold_cache(repeats, config, against):
     what = "the embedded default job" if config is None else \
         "216 rigid SPC/E waters, 0.2 ps (--job rigid-water)"
     print(f"cold first `avimd run` ({what}), {os.cpu_count()} cores; seconds")
