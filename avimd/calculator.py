@@ -5,7 +5,7 @@ from ase.calculators.calculator import Calculator, all_changes
 
 from .errors import InputError
 from .subsystems import Subsystem
-from .system import box_lengths
+from .system import box_lengths, frame_dependent, standard_frame_rotation
 
 
 class PotentialCalculator(Calculator):
@@ -53,12 +53,12 @@ class PotentialCalculator(Calculator):
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
         super().calculate(atoms, properties, system_changes)
         cell, x = self.atoms.cell.array, self.atoms.get_positions()
-        rotation = _to_lower_triangular(cell, self.atoms.pbc)
+        rotation = standard_frame_rotation(cell, self.atoms.pbc, "PotentialCalculator")
         if rotation is not None:  # evaluated in the frame where the cell is lower triangular
-            fixed = [type(p).__name__ for p, _ in self.terms if not p.frame_independent]
-            if fixed:
+            fixed = frame_dependent(p for p, _ in self.terms)
+            if fixed is not None:
                 raise InputError(f"PotentialCalculator: the triclinic cell {cell.tolist()} is "
-                                 f"not lower triangular and {fixed[0]} depends on the frame "
+                                 f"not lower triangular and {fixed} depends on the frame "
                                  "(it cannot be evaluated in a rotated one): give the cell in "
                                  "ASE's standard form (a along x, b in the xy plane)")
             cell, x = cell @ rotation, x @ rotation
@@ -90,21 +90,3 @@ class PotentialCalculator(Calculator):
             self.results["stress"] = np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2],
                                                sigma[1, 2], sigma[0, 2], sigma[0, 1]])
 
-
-def _to_lower_triangular(cell, pbc):
-    """The rotation R that makes a periodic triclinic ``cell`` (rows a, b, c) lower triangular,
-    ``cell @ R`` (a along x, b in the xy plane: what the kernels take), or None when the cell
-    already is (or is not fully periodic: :func:`avimd.system.box_lengths` judges it)."""
-    cell = np.asarray(cell, dtype=np.float64)
-    if not np.asarray(pbc).all():
-        return None
-    scale = max(float(np.abs(cell).max()), 1.0)
-    if np.abs(cell[np.triu_indices(3, 1)]).max() <= 1e-12 * scale:
-        return None
-    q, r = np.linalg.qr(cell.T)  # cell^T = Q R, so cell Q = R^T, lower triangular
-    signs = np.where(np.diag(r) < 0, -1.0, 1.0)  # a positive diagonal
-    rotation = q * signs[None, :]
-    if np.linalg.det(rotation) < 0:
-        raise InputError(f"PotentialCalculator: the cell {cell.tolist()} is left-handed "
-                         "(negative volume)")
-    return rotation

@@ -82,7 +82,7 @@ import numpy as np
 
 from .errors import InputError
 from .io.paths import check_distinct
-
+from .system import frame_dependent, standard_frame_rotation, turned
 from .units import BAR, FS, PS, whole_multiple
 
 SCHEMA = {
@@ -249,6 +249,12 @@ class Config:
                                      f"a structure ase.io.read can read ({err})") from err
         else:
             raise ConfigError(f"config {self.source}: [system] needs builder or structure")
+        # a triclinic cell in another orientation runs in its standard form (a along x, b in
+        # the xy plane: what the kernels take); the outputs are in that frame (prepare says so)
+        self._turned = standard_frame_rotation(atoms.cell.array, atoms.pbc,
+                                               f"config {self.source}: [system]")
+        if self._turned is not None:
+            atoms = turned(atoms, self._turned)
         topology = None
         if universe is not None:
             try:
@@ -715,6 +721,15 @@ class Config:
             raise ConfigError(f"config {self.source}: [system] has no atoms")
         self.velocities(atoms)
         subs = self.subsystems(atoms, topology, universe)
+        turned_cell = getattr(self, "_turned", None) is not None
+        if turned_cell:
+            fixed = frame_dependent(s.potential for s in subs)
+            if fixed is not None:
+                raise ConfigError(f"config {self.source}: the structure's triclinic cell is not "
+                                  f"lower triangular and {fixed} depends on the frame (the run "
+                                  "cannot turn the system into the cell's standard form): "
+                                  "write the structure with its cell in ASE's standard form (a "
+                                  "along x, b in the xy plane)")
         duration, sync, out = self.run_settings()
         for key in ("traj", "h5md", "checkpoint"):
             if key in out:
@@ -749,6 +764,11 @@ class Config:
                       "energies follow the reported-state rule (not velocity Verlet's)"
                       for name, s in zip(sim.names, sim.subsystems)
                       if abs(sync / s.dt - round(sync / s.dt)) > 1e-6]
+        if turned_cell:
+            self.notes.append("the structure's triclinic cell was turned into its standard "
+                              "form (a along x, b in the xy plane, ase.cell.Cell.standard_form):"
+                              " positions, velocities and forces are reported and written in "
+                              "that frame")
         limit = 2.0 ** 62 / sim._queue.inv_width[0]
         if duration >= limit:
             raise self.error("run.duration_ps", duration / (1000 * FS),

@@ -11,6 +11,7 @@ from .io.h5md import H5MDWriter
 from .io.paths import check_distinct, check_output_path
 from .simulation import Simulation
 from .subsystems import Subsystem
+from .system import frame_dependent, standard_frame_rotation, turned
 
 
 class AVI(MolecularDynamics):
@@ -48,6 +49,16 @@ class AVI(MolecularDynamics):
         Continue an existing simulation (used by :meth:`from_checkpoint`).
     device : {"cpu", "cuda"}
         Where the events run (:class:`avimd.Simulation`'s ``device``).
+    frame_rotation : (3, 3) array, optional
+        With ``simulation``: the rotation from the atoms' frame into the simulation's
+        (what :meth:`from_checkpoint` restores; see below).
+
+    A triclinic cell in any orientation is taken (a cell filter's relaxed box, say): the
+    simulation runs in the frame where the cell is lower triangular (a along x, b in the xy
+    plane, what the kernels take), ``x @ R`` for the rotation ``R`` (:attr:`frame_rotation`),
+    and the atoms, the trajectory and the H5MD file get positions, momenta and forces turned
+    back into the atoms' own frame; ``dyn.sim`` reports in its own frame. A potential that
+    depends on the frame (an external field) is refused there.
 
     Examples
     --------
@@ -61,7 +72,7 @@ class AVI(MolecularDynamics):
 
     def __init__(self, atoms, timestep, subsystems=None, trajectory=None, logfile=None,
                  loginterval=1, h5md=None, h5md_options=None, simulation=None, overwrite=False,
-                 constraints=(), device="cpu", **kwargs):
+                 constraints=(), device="cpu", frame_rotation=None, **kwargs):
         flag(overwrite, "overwrite", "AVI")
         options = dict(h5md_options or {})
         if "overwrite" in options:
@@ -73,6 +84,9 @@ class AVI(MolecularDynamics):
             if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
                 check_output_path(path, what, overwrite=overwrite)
         if simulation is None:
+            if frame_rotation is not None:
+                raise InputError("AVI: frame_rotation is the frame of a given simulation "
+                                 "(from_checkpoint's); without one it follows from the cell")
             if subsystems is None:
                 if atoms.calc is None:
                     raise InputError("AVI: the atoms have no calculator and no subsystems were "
@@ -80,7 +94,22 @@ class AVI(MolecularDynamics):
                 from potentials import ASECalculator
 
                 subsystems = [Subsystem(ASECalculator(atoms.calc), timestep, name="calculator")]
-            simulation = Simulation(atoms, subsystems, constraints=constraints, device=device)
+            frame_rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "AVI")
+            inner = atoms
+            if frame_rotation is not None:
+                fixed = frame_dependent(s.potential for s in subsystems)
+                if fixed is not None:
+                    raise InputError(f"AVI: the triclinic cell {atoms.cell.array.tolist()} is "
+                                     f"not lower triangular and {fixed} depends on the frame "
+                                     "(the run cannot turn the system into the cell's "
+                                     "standard form): give the cell in ASE's standard form (a "
+                                     "along x, b in the xy plane)")
+                inner = turned(atoms, frame_rotation)
+            simulation = Simulation(inner, subsystems, constraints=constraints, device=device)
+        elif frame_rotation is not None:
+            frame_rotation = _rotation(frame_rotation)
+        #: the rotation R from the atoms' frame into the simulation's (x_sim = x @ R), or None
+        self.frame_rotation = frame_rotation
         self.sim = simulation
         self._publish(atoms)
         super().__init__(atoms, timestep, trajectory=trajectory, logfile=logfile,
@@ -95,16 +124,24 @@ class AVI(MolecularDynamics):
         atoms = self.atoms if atoms is None else atoms
         sim = self.sim
         energy = sim.potential_energy()
-        atoms.set_positions(sim.get_positions(), apply_constraint=False)
-        atoms.set_momenta(sim.masses[:, None] * sim.get_velocities(), apply_constraint=False)
+        out = self.to_atoms_frame
+        atoms.set_positions(out(sim.get_positions()), apply_constraint=False)
+        atoms.set_momenta(out(sim.masses[:, None] * sim.get_velocities()),
+                          apply_constraint=False)
         atoms.info["avimd_time"] = sim.time
         if sim.not_conserved:  # for avimd check on the trajectory
             import json
 
             atoms.info["avimd_not_conserved"] = json.dumps(sim.not_conserved)
         atoms.calc = SinglePointCalculator(atoms, energy=energy, free_energy=energy,
-                                           forces=sim.get_forces())
+                                           forces=out(sim.get_forces()))
         self._published = (atoms.get_positions().copy(), atoms.get_momenta().copy())
+
+    def to_atoms_frame(self, vectors):
+        """Vectors (..., 3) of the simulation's frame in the atoms' (unchanged when the two
+        are one, :attr:`frame_rotation` None)."""
+        r = self.frame_rotation
+        return vectors if r is None else np.asarray(vectors) @ r.T
 
     def step(self):
         """Advance simulated time by one ``timestep``.
@@ -117,6 +154,9 @@ class AVI(MolecularDynamics):
         x0, p0 = self._published
         moved, kicked = not np.array_equal(x, x0), not np.array_equal(p, p0)
         if moved or kicked:
+            r = self.frame_rotation
+            if r is not None:  # into the simulation's frame
+                x, p = x @ r, p @ r
             self.sim.set_state(positions=x if moved else None,
                                velocities=p / self.sim.masses[:, None] if kicked else None)
         self.sim.run(self.dt)
@@ -133,8 +173,10 @@ class AVI(MolecularDynamics):
 
     def save_checkpoint(self, path, overwrite=False):
         """Write the integrator state (and ASE step count) atomically to ``path``."""
-        self.sim.save_checkpoint(path, overwrite=overwrite,
-                                 extra={"nsteps": self.nsteps, "timestep": self.dt})
+        extra = {"nsteps": self.nsteps, "timestep": self.dt}
+        if self.frame_rotation is not None:
+            extra["frame_rotation"] = self.frame_rotation.tolist()
+        self.sim.save_checkpoint(path, overwrite=overwrite, extra=extra)
 
     @classmethod
     def from_checkpoint(cls, path, atoms=None, timestep=None, subsystems=None, **kwargs):
@@ -148,7 +190,26 @@ class AVI(MolecularDynamics):
                 raise InputError(f"AVI.from_checkpoint: checkpoint {str(path)!r} was written by "
                                  "a Simulation or avimd run, which has no ASE step: pass "
                                  "timestep=... [ASE time units]")
-        atoms = sim.get_atoms() if atoms is None else atoms
-        dyn = cls(atoms, timestep, simulation=sim, **kwargs)
+        rotation = extra.get("frame_rotation")
+        if rotation is not None:
+            rotation = _rotation(rotation, f"checkpoint {str(path)!r}: ")
+        if atoms is None:
+            atoms = sim.get_atoms()
+            if rotation is not None:  # back into the frame the run was started in
+                atoms = turned(atoms, rotation.T)
+        dyn = cls(atoms, timestep, simulation=sim, frame_rotation=rotation, **kwargs)
         dyn.nsteps = int(extra.get("nsteps", 0))
         return dyn
+
+
+def _rotation(value, where=""):
+    """``value`` as a (3, 3) proper rotation matrix, or an InputError."""
+    try:
+        r = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        r = None
+    if r is None or r.shape != (3, 3) or not np.isfinite(r).all() or \
+            not np.allclose(r @ r.T, np.eye(3), rtol=0, atol=1e-12) or np.linalg.det(r) <= 0.0:
+        raise InputError(f"AVI: {where}frame_rotation must be a (3, 3) rotation matrix, got "
+                         f"{value!r}")
+    return r

@@ -42,7 +42,9 @@ def box_lengths(cell, pbc):
         if tilted[np.triu_indices(3, 1)].any():
             raise InputError(f"the triclinic cell {cell.tolist()} is not lower triangular: "
                              "rotate the system so that a lies along x and b in the xy plane "
-                             "(ase.cell.Cell.standard_form gives the cell and the rotation)")
+                             "(ase.cell.Cell.standard_form gives the cell and the rotation; "
+                             "avimd.AVI, PotentialCalculator and `avimd run` turn it "
+                             "themselves)")
         a, b, c = cell[0].copy(), cell[1].copy(), cell[2].copy()
         for d, v in ((0, a[0]), (1, b[1]), (2, c[2])):
             if v <= 0.0:
@@ -63,6 +65,49 @@ def box_lengths(cell, pbc):
             raise InputError(f"periodic axis {d}: box length {cell[d, d]} must be > 0")
         box[d] = cell[d, d]
     return box
+
+
+def standard_frame_rotation(cell, pbc, owner):
+    """The rotation R that makes a periodic triclinic ``cell`` (rows a, b, c) lower triangular,
+    ``cell @ R`` (a along x, b in the xy plane: what the kernels take; positions turn as
+    ``x @ R``, and back as ``x @ R.T``), or None when the cell already is or is not periodic
+    on all three axes (:func:`box_lengths` judges those). A left-handed cell (negative
+    volume) is an error naming ``owner``."""
+    cell = np.asarray(cell, dtype=np.float64).reshape(3, 3)
+    if not np.asarray(pbc).all() or not np.isfinite(cell).all():
+        return None
+    scale = max(float(np.abs(cell).max()), 1.0)
+    if np.abs(cell[np.triu_indices(3, 1)]).max() <= 1e-12 * scale:
+        return None
+    q, r = np.linalg.qr(cell.T)  # cell^T = Q R, so cell Q = R^T, lower triangular
+    signs = np.where(np.diag(r) < 0, -1.0, 1.0)  # a positive diagonal
+    rotation = q * signs[None, :]
+    if np.linalg.det(rotation) < 0:
+        raise InputError(f"{owner}: the cell {cell.tolist()} is left-handed (negative volume)")
+    return rotation
+
+
+def frame_dependent(potentials):
+    """The class name of the first potential in ``potentials`` whose energy changes when the
+    whole system, box included, is rotated (``frame_independent`` False: an external field),
+    or None."""
+    for pot in potentials:
+        if not getattr(pot, "frame_independent", True):
+            return type(pot).__name__
+    return None
+
+
+def turned(atoms, rotation):
+    """A copy of ``atoms`` with its cell, positions and momenta turned by ``rotation``
+    (vectors ``v @ rotation``; the rest, calculator and constraints included, as
+    ``atoms.copy()`` keeps them)."""
+    out = atoms.copy()
+    momenta = atoms.get_momenta()
+    out.set_cell(atoms.cell.array @ rotation, scale_atoms=False)
+    out.set_positions(atoms.get_positions() @ rotation, apply_constraint=False)
+    out.set_momenta(momenta @ rotation, apply_constraint=False)
+    out.calc = atoms.calc
+    return out
 
 
 def minimum_images(d, box):

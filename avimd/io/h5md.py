@@ -90,7 +90,10 @@ class H5MDWriter:
         self.append = bool(append) and self.path.exists()
         self.dyn = source if hasattr(source, "sim") else None
         self.sim = source.sim if self.dyn is not None else source
-        self._triclinic = len(self.sim.box) == 6
+        # an AVI on a cell turned into its standard form writes in the atoms' frame, the
+        # cell as its three rows
+        self._rotation = getattr(self.dyn, "frame_rotation", None)
+        self._triclinic = len(self.sim.box) == 6 or self._rotation is not None
         self.fields = fields
         self.compression = compression
         self.dtype = np.float64 if precision == "double" else np.float32
@@ -308,12 +311,19 @@ class H5MDWriter:
             except Exception:
                 pass
 
+    def _out(self, vectors):
+        """Vectors (..., 3) of the simulation's frame in the written one (the atoms' frame of
+        an AVI whose cell was turned, :attr:`avimd.AVI.frame_rotation`)."""
+        r = self._rotation
+        return vectors if r is None else np.asarray(vectors) @ r.T
+
     def _write_frame(self):
         f, sim = self._file, self.sim
         i = self.frames
         step = self.dyn.nsteps if self.dyn is not None else i
-        data = {"position": sim.get_positions(), "velocity": sim.get_velocities() * PS,
-                "force": sim.get_forces() / KJ_PER_MOL}
+        out = self._out
+        data = {"position": out(sim.get_positions()), "velocity": out(sim.get_velocities()) * PS,
+                "force": out(sim.get_forces()) / KJ_PER_MOL}
         traj = f["particles/trajectory"]
         first = traj[self.fields[0]]
         for name in self.fields:
@@ -323,16 +333,16 @@ class H5MDWriter:
         if "edges" in traj["box"]:
             d = traj["box/edges/value"]
             d.resize(i + 1, axis=0)
-            d[i] = sim.cell if self._triclinic else np.diag(sim.cell)
+            d[i] = out(sim.cell) if self._triclinic else np.diag(sim.cell)
         ke, energies = sim.kinetic_energy(), sim.potential_energy(per_subsystem=True)
         pe = sum(energies.values())
         values = {"kinetic_energy": ke, "potential_energy": pe, "total_energy": ke + pe,
-                  "linear_momentum": sim.linear_momentum() * PS,
-                  "angular_momentum": sim.angular_momentum() * PS, "time": sim.time / PS}
+                  "linear_momentum": out(sim.linear_momentum()) * PS,
+                  "angular_momentum": out(sim.angular_momentum()) * PS, "time": sim.time / PS}
         from ..diagnostics import momentum_scales
 
         p_scale, l_scale = momentum_scales(data["position"], sim.masses,
-                                          sim.state.velocities)
+                                          out(sim.state.velocities))
         values["momentum_scale"] = p_scale * PS
         values["angular_momentum_scale"] = l_scale * PS
         values.update({f"potential_energy_{k}": e for k, e in energies.items()})

@@ -1,0 +1,161 @@
+"""A periodic cell in any orientation (ASE's fcc primitive cell, a box a cell filter relaxed):
+the AVI integrator and `avimd run` turn it into its standard form (a along x, b in the xy
+plane), which the kernels take. The AVI reports in the atoms' own frame: checked against ASE's
+VelocityVerlet on the same atoms (PotentialCalculator evaluates in the turned frame itself),
+through its trajectory, H5MD file and checkpoint; a frame-dependent potential is refused."""
+
+import h5py
+import numpy as np
+import pytest
+from ase import units
+from ase.build import bulk
+from ase.io import read, write
+from ase.md.verlet import VelocityVerlet
+
+from avimd import AVI, InputError, Subsystem
+from avimd.calculator import PotentialCalculator
+from avimd.config import Config, ConfigError
+from avimd.system import standard_frame_rotation
+from potentials import LennardJones, UniformField
+
+DT = 5 * units.fs
+
+
+def primitive_argon(seed=0):
+    """Argon in ASE's fcc primitive cell (rows (0, a/2, a/2), (a/2, 0, a/2), (a/2, a/2, 0): not
+    lower triangular), repeated 4 times, jittered, with velocities."""
+    atoms = bulk("Ar", "fcc", a=5.26).repeat(4)
+    rng = np.random.default_rng(seed)
+    atoms.positions += rng.normal(0, 0.05, atoms.positions.shape)
+    atoms.set_velocities(rng.normal(0, 0.004, atoms.positions.shape))
+    return atoms
+
+
+def lj():
+    return LennardJones(0.0104, 3.4, cutoff=6.0, skin=0.5)
+
+
+def test_the_fcc_primitive_cell_is_not_in_standard_form():
+    atoms = primitive_argon()
+    r = standard_frame_rotation(atoms.cell.array, True, "test")
+    assert r is not None and np.allclose(r @ r.T, np.eye(3)) and np.linalg.det(r) > 0
+    turned = atoms.cell.array @ r
+    assert np.abs(turned[np.triu_indices(3, 1)]).max() < 1e-12
+    assert (np.diag(turned) > 0).all()
+
+
+def test_avi_on_a_turned_cell_is_ase_velocity_verlet_in_the_atoms_frame():
+    atoms = primitive_argon()
+    cell = atoms.cell.array.copy()
+    peer = atoms.copy()
+    peer.calc = PotentialCalculator(lj())
+    VelocityVerlet(peer, timestep=DT).run(40)
+    dyn = AVI(atoms, DT, subsystems=[Subsystem(lj(), DT, name="lj")])
+    assert dyn.frame_rotation is not None
+    dyn.run(40)
+    assert dyn.sim.neighbor_list_builds()["lj"] > 1
+    assert np.array_equal(atoms.cell.array, cell)  # the atoms keep their cell
+    scale = np.abs(peer.positions).max()
+    assert np.abs(atoms.positions - peer.positions).max() < 1e-11 * scale
+    p = np.abs(peer.get_momenta()).max()
+    assert np.abs(atoms.get_momenta() - peer.get_momenta()).max() < 1e-9 * p
+    f = np.abs(peer.get_forces()).max()
+    assert np.abs(atoms.get_forces() - peer.get_forces()).max() < 1e-9 * f
+    assert np.isclose(atoms.get_potential_energy(), peer.get_potential_energy(), rtol=1e-11)
+    # an observer's change in the atoms' frame is taken over in the simulation's
+    atoms.set_momenta(-atoms.get_momenta())
+    peer.set_momenta(-peer.get_momenta())
+    dyn.run(10)
+    VelocityVerlet(peer, timestep=DT).run(10)
+    assert np.abs(atoms.positions - peer.positions).max() < 1e-10 * scale
+
+
+def test_trajectory_h5md_and_checkpoint_of_a_turned_cell_are_in_the_atoms_frame(tmp_path):
+    atoms = primitive_argon(seed=1)
+    cell = atoms.cell.array.copy()
+    dyn = AVI(atoms, DT, subsystems=[Subsystem(lj(), DT, name="lj")],
+              trajectory=str(tmp_path / "t.traj"), h5md=tmp_path / "t.h5md", loginterval=5)
+    dyn.run(10)
+    dyn.save_checkpoint(tmp_path / "c.npz")
+    dyn.run(10)
+    dyn.close()
+    frames = read(tmp_path / "t.traj", index=":")
+    assert len(frames) == 5
+    with h5py.File(tmp_path / "t.h5md", "r") as f:
+        traj = f["particles/trajectory"]
+        x = traj["position/value"][:]
+        v = traj["velocity/value"][:]
+        edges = traj["box/edges/value"][:]
+        p = f["observables/linear_momentum/value"][:]
+    for k, frame in enumerate(frames):
+        assert np.abs(x[k] - frame.positions).max() < 1e-12 * np.abs(x).max()
+        assert np.abs(v[k] / 1000 / units.fs - frame.get_velocities()).max() < \
+            1e-10 * np.abs(v).max() / 1000 / units.fs
+        # the written cell spans the atoms' lattice: an integer matrix of determinant 1 apart
+        m = edges[k] @ np.linalg.inv(cell)
+        assert np.abs(m - np.rint(m)).max() < 1e-9 and np.isclose(abs(np.linalg.det(m)), 1)
+        assert np.allclose(p[k] / 1000 / units.fs, frame.get_momenta().sum(axis=0), rtol=0,
+                           atol=1e-9)
+    # the checkpoint continues in the frame the run was started in, bit for bit
+    back = AVI.from_checkpoint(tmp_path / "c.npz")
+    assert np.allclose(back.frame_rotation, dyn.frame_rotation, rtol=0, atol=1e-15)
+    assert np.allclose(back.atoms.cell.array, cell, rtol=0, atol=1e-12)
+    assert np.abs(back.atoms.positions - frames[2].positions).max() < 1e-12 * np.abs(x).max()
+    back.run(10)
+    assert np.array_equal(back.sim.get_positions(), dyn.sim.get_positions())
+    assert np.abs(back.atoms.positions - atoms.positions).max() < 1e-12 * np.abs(x).max()
+
+
+def test_a_turned_cell_with_a_frame_dependent_potential_is_refused(tmp_path):
+    atoms = primitive_argon()
+    field = UniformField([0.0, 0.0, 1e-3])
+    with pytest.raises(InputError, match="AVI: the triclinic cell .* not lower triangular and "
+                                         "UniformField depends on the frame"):
+        AVI(atoms, DT, subsystems=[Subsystem(lj(), DT), Subsystem(field, DT)])
+    sim_atoms = atoms.copy()
+    sim_atoms.set_cell(sim_atoms.cell.array @ standard_frame_rotation(atoms.cell.array, True,
+                                                                      "test"))
+    from avimd import Simulation
+
+    sim = Simulation(sim_atoms, [Subsystem(lj(), DT)])
+    with pytest.raises(InputError, match="frame_rotation must be a \\(3, 3\\) rotation"):
+        AVI(sim_atoms, DT, simulation=sim, frame_rotation=-np.eye(3))
+    with pytest.raises(InputError, match="frame_rotation is the frame of a given simulation"):
+        AVI(atoms, DT, subsystems=[Subsystem(lj(), DT)], frame_rotation=np.eye(3))
+    write(tmp_path / "argon.traj", atoms)
+    text = f"""
+[system]
+structure = "{tmp_path / 'argon.traj'}"
+
+[[subsystems]]
+name = "lj"
+potential = "LennardJones"
+dt_fs = 5.0
+parameters = {{ epsilon = 0.0104, sigma = 3.4, cutoff = 6.0 }}
+FIELD
+[run]
+duration_ps = 0.05
+sync_fs = 10.0
+"""
+    field_entry = """
+[[subsystems]]
+name = "push"
+potential = "UniformField"
+dt_fs = 5.0
+parameters = { force = [0.0, 0.0, 0.001] }
+"""
+    with pytest.raises(ConfigError, match="triclinic cell is not lower triangular and "
+                                          "UniformField depends on the frame"):
+        Config.from_string(text.replace("FIELD", field_entry)).run(quiet=True)
+    import io
+
+    stream = io.StringIO()
+    cfg = Config.from_string(text.replace("FIELD", ""))
+    sim, _, _ = cfg.run(stream=stream)
+    assert "turned into its standard form" in stream.getvalue()
+    assert len(sim.box) == 6  # the turned fcc cell stays triclinic
+    # the same lattice in the turned frame: the same energy as in the file's
+    start = Config.from_string(text.replace("FIELD", "")).prepare()[0]
+    peer = atoms.copy()
+    peer.calc = PotentialCalculator(LennardJones(0.0104, 3.4, cutoff=6.0))
+    assert np.isclose(start.potential_energy(), peer.get_potential_energy(), rtol=1e-12)
