@@ -60,7 +60,9 @@ def box_lengths(cell, pbc):
         if tilted[d].any() or tilted[:, d].any():
             raise InputError(f"periodic axis {d}: the cell is not orthorhombic (cell = "
                              f"{cell.tolist()}); a triclinic cell must be periodic on all "
-                             "three axes")
+                             "three axes (a slab: make it periodic, pbc=True, with a vacuum "
+                             "between its images wider than every potential's cutoff + "
+                             "skin; short-range forces are then the open slab's)")
         if cell[d, d] <= 0.0:
             raise InputError(f"periodic axis {d}: box length {cell[d, d]} must be > 0")
         box[d] = cell[d, d]
