@@ -1,6 +1,8 @@
 """The AVI as an ASE :class:`~ase.md.md.MolecularDynamics`."""
 
 import numpy as np
+from ase import units
+from ase.calculators.calculator import PropertyNotImplementedError
 from ase.calculators.singlepoint import SinglePointCalculator
 from ase.md.md import MolecularDynamics
 
@@ -21,7 +23,9 @@ class AVI(MolecularDynamics):
     inside it is processed by the compiled loop. After each step the atoms hold the synchronized
     positions and momenta, and ``atoms.calc`` is a SinglePointCalculator with the energy and
     forces at that time, so ``MDLogger``, ``Trajectory`` and observers need no extra force
-    evaluation.
+    evaluation; it gives the stress [eV/Å³] on request (``MDLogger(..., stress=True)``,
+    ``atoms.get_stress()``: one extra evaluation of every potential's virial,
+    :class:`PublishedState`).
 
     Parameters
     ----------
@@ -133,9 +137,29 @@ class AVI(MolecularDynamics):
             import json
 
             atoms.info["avimd_not_conserved"] = json.dumps(sim.not_conserved)
-        atoms.calc = SinglePointCalculator(atoms, energy=energy, free_energy=energy,
-                                           forces=out(sim.get_forces()))
+        atoms.calc = PublishedState(atoms, self, energy=energy, free_energy=energy,
+                                    forces=out(sim.get_forces()))
         self._published = (atoms.get_positions().copy(), atoms.get_momenta().copy())
+
+    def _stress(self, time):
+        """ASE's stress [eV/Å³, Voigt order] of the potentials at ``time``, -W / V from the
+        simulation's virial W (:meth:`avimd.Simulation.virial`), in the atoms' frame."""
+        sim = self.sim
+        if sim.time != time:
+            raise PropertyNotImplementedError(
+                f"AVI: the stress of the state at t = {time / units.fs:g} fs was asked for after "
+                f"the run went on to t = {sim.time / units.fs:g} fs; ask for it in an observer "
+                "(it is evaluated on request, not kept)")
+        why = sim.pressure_unavailable()
+        if why is not None:
+            raise PropertyNotImplementedError(f"AVI: no stress: {why}")
+        w = sim.virial()
+        r = self.frame_rotation
+        if r is not None:
+            w = r @ w @ r.T
+        sigma = -w / float(np.prod(sim.box[:3]))  # a_x b_y c_z
+        return np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2], sigma[1, 2], sigma[0, 2],
+                         sigma[0, 1]])
 
     def to_atoms_frame(self, vectors):
         """Vectors (..., 3) of the simulation's frame in the atoms' (unchanged when the two
@@ -200,6 +224,24 @@ class AVI(MolecularDynamics):
         dyn = cls(atoms, timestep, simulation=sim, frame_rotation=rotation, **kwargs)
         dyn.nsteps = int(extra.get("nsteps", 0))
         return dyn
+
+
+class PublishedState(SinglePointCalculator):
+    """The calculator :class:`AVI` puts on the atoms after each step: the energy and forces of
+    that state, and its stress when asked for while the simulation is still at that time
+    (the potentials' virial -W / V, as :class:`avimd.calculator.PotentialCalculator` gives it;
+    an extra evaluation of every potential, made only on request). The ideal-gas part is
+    ASE's to add (``atoms.get_stress(include_ideal_gas=True)``)."""
+
+    def __init__(self, atoms, dyn, **results):
+        super().__init__(atoms, **results)
+        self._dyn, self._time = dyn, dyn.sim.time
+
+    def get_property(self, name, atoms=None, allow_calculation=True):
+        if name == "stress" and name not in self.results and allow_calculation and \
+                not self.check_state(self.atoms if atoms is None else atoms):
+            self.results["stress"] = self._dyn._stress(self._time)
+        return super().get_property(name, atoms, allow_calculation)
 
 
 def _rotation(value, where=""):

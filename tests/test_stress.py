@@ -1,5 +1,6 @@
 """The stress and the pressure: PotentialCalculator's stress against ASE's own LJ calculator
-and in ASE's cell relaxation, Simulation.pressure against ASE's stress with the ideal gas,
+and in ASE's cell relaxation, the AVI integrator's stress on request against it too,
+Simulation.pressure against ASE's stress with the ideal gas,
 the molecular pressure of rigid water against numpy, and the pressure in ``avimd run``."""
 
 import numpy as np
@@ -109,6 +110,58 @@ def test_simulation_pressure_is_ases_stress_with_the_ideal_gas():
         assert np.allclose(sim.virial(), -frame.get_stress(voigt=False) * frame.get_volume(),
                            rtol=0, atol=1e-12 * np.abs(ref).max() * frame.get_volume())
 
+
+
+@pytest.mark.parametrize("primitive", [False, True], ids=["box", "turned fcc cell"])
+def test_the_avi_integrator_gives_ases_stress_on_request(tmp_path, primitive):
+    """After AVI steps, atoms.get_stress() (what MDLogger(stress=True) asks for) equals ASE's
+    own LJ calculator on the same atoms, in a sheared box and in ASE's fcc primitive cell (run
+    in its standard form, reported in the atoms' frame); with the ideal gas it is minus the
+    simulation's pressure tensor. It is evaluated on request only: a trajectory frame does not
+    carry it, and asked for after the run went on it is refused by name."""
+    import io
+
+    from ase.calculators.calculator import PropertyNotImplementedError
+    from ase.io import read
+    from ase.md import MDLogger
+
+    from avimd import AVI
+
+    if primitive:
+        atoms = bulk("Ar", "fcc", a=5.4).repeat(5)
+    else:
+        atoms = argon()
+        atoms.set_cell(atoms.cell.array * [1.0, 1.05, 0.97], scale_atoms=True)
+    rng = np.random.default_rng(3)
+    atoms.positions += rng.normal(0, 0.1, atoms.positions.shape)
+    atoms.set_velocities(rng.normal(0, 0.004, atoms.positions.shape))
+    dyn = AVI(atoms, 4 * units.fs, subsystems=[Subsystem(LennardJones(EPS, SIG, cutoff=CUT),
+                                                         4 * units.fs)],
+              trajectory=str(tmp_path / "t.traj"))
+    assert (dyn.frame_rotation is not None) == primitive
+    log = io.StringIO()
+    dyn.attach(MDLogger(dyn, atoms, log, stress=True), interval=2)
+    dyn.run(6)
+    peer = atoms.copy()
+    peer.calc = ASELennardJones(epsilon=EPS, sigma=SIG, rc=CUT, smooth=False)
+    ref = peer.get_stress()
+    assert np.abs(ref[3:]).max() > 1e-3 * np.abs(ref[:3]).max()  # shear stress present
+    assert np.allclose(atoms.get_stress(), ref, rtol=0, atol=1e-11 * np.abs(ref).max())
+    with_gas = atoms.get_stress(voigt=False, include_ideal_gas=True)
+    p = dyn.sim.pressure(tensor=True)
+    if primitive:
+        p = dyn.frame_rotation @ p @ dyn.frame_rotation.T
+    assert np.allclose(-with_gas, p, rtol=0, atol=1e-11 * np.abs(p).max())
+    assert len(log.getvalue().splitlines()) == 5  # header and 4 lines with the stress
+    assert "stress" in log.getvalue()
+    frames = read(tmp_path / "t.traj", index=":")
+    assert "stress" not in frames[-1].calc.results
+    held = atoms.calc
+    dyn.run(1)
+    held.results.pop("stress")
+    with pytest.raises(PropertyNotImplementedError, match="t = 24 fs was asked for after the "
+                                                          "run went on to t = 28 fs"):
+        held.get_property("stress", held.atoms)
 
 def test_an_ase_calculator_subsystem_gives_its_stress_to_the_pressure():
     """A subsystem driven by ASE's LJ calculator: its virial is -stress V from the calculator,
