@@ -239,9 +239,17 @@ class PublishedState(SinglePointCalculator):
 
     def get_property(self, name, atoms=None, allow_calculation=True):
         if name == "stress" and name not in self.results and allow_calculation and \
+                self._dyn is not None and \
                 not self.check_state(self.atoms if atoms is None else atoms):
             self.results["stress"] = self._dyn._stress(self._time)
         return super().get_property(name, atoms, allow_calculation)
+
+    def __getstate__(self):
+        """Pickled (atoms sent to another process) without the integrator: what it holds is
+        a SinglePointCalculator's."""
+        state = self.__dict__.copy()
+        state["_dyn"] = None
+        return state
 
 
 def _rotation(value, where=""):

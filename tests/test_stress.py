@@ -156,6 +156,11 @@ def test_the_avi_integrator_gives_ases_stress_on_request(tmp_path, primitive):
     assert "stress" in log.getvalue()
     frames = read(tmp_path / "t.traj", index=":")
     assert "stress" not in frames[-1].calc.results
+    import pickle
+
+    sent = pickle.loads(pickle.dumps(atoms))  # to another process: without the integrator
+    assert sent.calc._dyn is None and len(pickle.dumps(atoms)) < 4 * atoms.positions.nbytes + 8000
+    assert np.isclose(sent.get_potential_energy(), atoms.get_potential_energy(), rtol=0)
     held = atoms.calc
     dyn.run(1)
     held.results.pop("stress")
