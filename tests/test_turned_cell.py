@@ -96,6 +96,11 @@ def test_trajectory_h5md_and_checkpoint_of_a_turned_cell_are_in_the_atoms_frame(
         assert np.abs(m - np.rint(m)).max() < 1e-9 and np.isclose(abs(np.linalg.det(m)), 1)
         assert np.allclose(p[k] / 1000 / units.fs, frame.get_momenta().sum(axis=0), rtol=0,
                            atol=1e-9)
+    import MDAnalysis as mda
+
+    u = mda.Universe(str(tmp_path / "t.h5md"))  # MDAnalysis keeps float32
+    assert np.allclose(u.trajectory[-1].dimensions, atoms.cell.cellpar(), rtol=1e-5)
+    assert np.abs(u.trajectory[-1].positions - frames[-1].positions).max() < 1e-4
     # the checkpoint continues in the frame the run was started in, bit for bit
     back = AVI.from_checkpoint(tmp_path / "c.npz")
     assert np.allclose(back.frame_rotation, dyn.frame_rotation, rtol=0, atol=1e-15)
