@@ -45,7 +45,10 @@ class AVI(MolecularDynamics):
     overwrite : bool
         Replace existing ``trajectory``, ``h5md`` and ``logfile`` files. Default False: an
         existing output file is an error, raised before any file is opened (the rule of every
-        avimd output: ``.traj``, H5MD and checkpoints).
+        avimd output: ``.traj``, H5MD and checkpoints), unless it is appended to: ASE's
+        ``append_trajectory=True`` appends to the trajectory and the logfile, and
+        ``h5md_options={"append": True}`` to the H5MD file (dropping its frames after the
+        simulation's time first: a run continued from a checkpoint).
     constraints : list of avimd.BondConstraints and avimd.RigidBodies, optional
         Constrained molecules and rigid bodies (added to the ASE ``FixBondLengths`` the atoms
         carry), as for :class:`avimd.Simulation`.
@@ -84,9 +87,14 @@ class AVI(MolecularDynamics):
                              "not in h5md_options")
         log = logfile if isinstance(logfile, str) and logfile != "-" else None
         check_distinct({"trajectory": trajectory, "h5md": h5md, "logfile": log})
-        for path, what in ((trajectory, "trajectory"), (h5md, "H5MD file"), (log, "logfile")):
+        # ASE's append_trajectory appends to the trajectory and the log (ASE's MDLogger
+        # appends), h5md_options' append to the H5MD file: those may exist
+        append = flag(kwargs.get("append_trajectory", False), "append_trajectory", "AVI")
+        h5md_append = flag(options.get("append", False), "h5md_options append", "AVI")
+        for path, what, extend in ((trajectory, "trajectory", append),
+                                   (h5md, "H5MD file", h5md_append), (log, "logfile", append)):
             if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
-                check_output_path(path, what, overwrite=overwrite)
+                check_output_path(path, what, overwrite=overwrite or extend)
         if simulation is None:
             if frame_rotation is not None:
                 raise InputError("AVI: frame_rotation is the frame of a given simulation "

@@ -131,6 +131,36 @@ def test_h5md_append_drops_frames_after_the_restart_time(tmp_path):
     assert np.array_equal(appended["position"], full["position"])  # bit for bit
 
 
+
+def test_avi_continued_from_a_checkpoint_appends_as_ase_does(tmp_path):
+    """ASE's append_trajectory=True and h5md_options append: the continued AVI writes on
+    into the files of the first (they exist: no overwrite needed, nothing lost); the H5MD
+    file equals the uninterrupted run's, bit for bit, and the .traj holds ASE's append."""
+    atoms, subs = small_water()
+    paths = {"trajectory": str(tmp_path / "a.traj"), "h5md": tmp_path / "a.h5md",
+             "logfile": str(tmp_path / "a.log")}
+    dyn = AVI(atoms, 2 * units.fs, subsystems=subs, **paths)
+    dyn.run(2)
+    dyn.save_checkpoint(tmp_path / "c.npz")
+    dyn.run(2)  # frames a crash would leave after the checkpoint
+    dyn.close()
+    full = {k: v.copy() for k, v in _h5(paths["h5md"]).items()}
+    with pytest.raises(InputError, match="trajectory .* already exists"):
+        AVI.from_checkpoint(tmp_path / "c.npz", subsystems=small_water()[1], **paths)
+    again = AVI.from_checkpoint(tmp_path / "c.npz", subsystems=small_water()[1],
+                                append_trajectory=True, h5md_options={"append": True},
+                                **paths)
+    again.run(2)
+    again.close()
+    appended = _h5(paths["h5md"])
+    assert np.allclose(appended["time"], [0, 0.002, 0.004, 0.006, 0.008])
+    assert np.array_equal(appended["position"], full["position"])
+    frames = read(paths["trajectory"], index=":")
+    assert len(frames) == 7  # 0..4 of the first run, 3 and 4 again (ASE appends)
+    assert np.array_equal(frames[-1].positions, frames[4].positions)
+    log = open(paths["logfile"]).read().splitlines()
+    assert len(log) == 9 and log[6] == log[0]  # ASE's MDLogger heads its appended lines
+
 def _h5(path):
     with h5py.File(path, "r") as f:
         return {"time": f["particles/trajectory/position/time"][()],
