@@ -20,7 +20,10 @@ class ASECalculator(Potential):
     calc : ase.calculators.calculator.Calculator
         Must provide ``energy`` and ``forces``.
     translation_invariant, rotation_invariant : bool
-        What the calculator's energy is invariant under (used by diagnostics).
+        What the calculator's energy is invariant under (used by diagnostics). A calculator
+        that is not rotation invariant (an external field) is also taken to depend on the
+        frame: a cell in another orientation is then not turned into its standard form for it
+        (``frame_independent``, as for a CustomPotential).
 
     Examples
     --------
@@ -37,6 +40,7 @@ class ASECalculator(Potential):
         self.calc = calc
         self.translation_invariant = translation_invariant
         self.rotation_invariant = rotation_invariant
+        self.frame_independent = bool(rotation_invariant)
         self._atoms = None
         self._particles = None
 

@@ -117,6 +117,13 @@ def test_a_turned_cell_with_a_frame_dependent_potential_is_refused(tmp_path):
     with pytest.raises(InputError, match="AVI: the triclinic cell .* not lower triangular and "
                                          "UniformField depends on the frame"):
         AVI(atoms, DT, subsystems=[Subsystem(lj(), DT), Subsystem(field, DT)])
+    from ase.calculators.emt import EMT
+
+    from potentials import ASECalculator
+
+    with pytest.raises(InputError, match="ASECalculator depends on the frame"):
+        AVI(atoms, DT, subsystems=[Subsystem(ASECalculator(EMT(), rotation_invariant=False),
+                                             DT)])
     sim_atoms = atoms.copy()
     sim_atoms.set_cell(sim_atoms.cell.array @ standard_frame_rotation(atoms.cell.array, True,
                                                                       "test"))
