@@ -128,8 +128,9 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
     displacement since the build.
 
     Such a pair needs |d_i| + |d_j| > skin, so one of its particles moved more than half the
-    skin and more than skin - ``first``: only those particles' neighbourhoods are searched, on
-    a cell grid of the present positions (cells of half the cutoff). In in.lj the displacement
+    skin and more than skin - ``first``, and the other more than skin - ``first``: only the
+    first kind's neighbourhoods are searched, for the second kind, on a cell grid of their
+    present positions (cells of half the cutoff). In in.lj the displacement
     bound passes the skin about 7 steps after a build while the first pair would go missing
     11-15 steps after it (benchmarks/README.md): this check, run from then on each step, costs
     2-13% of a build."""
@@ -138,26 +139,43 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
     tol = 1e-9 * r_list
     lim = max(0.5 * skin, skin - first) - tol  # the pair's larger displacement exceeds both
     lim2 = lim * lim
-    fast = np.empty(n, np.bool_)
+    # and its smaller one exceeds skin - first: only such candidates are binned (early in a
+    # list's life a few percent of the particles, late nearly all)
+    low = skin - first - 3.0 * tol
+    low2 = low * low if low > 0.0 else -1.0
+    moved2 = np.empty(n)
     m = 0
+    mc = 0
     for i in range(n):
         d0 = x[i, 0] - fwork[3 * i]
         d1 = x[i, 1] - fwork[3 * i + 1]
         d2 = x[i, 2] - fwork[3 * i + 2]
-        fast[i] = d0 * d0 + d1 * d1 + d2 * d2 > lim2
-        m += 1 if fast[i] else 0
+        r2 = d0 * d0 + d1 * d1 + d2 * d2
+        moved2[i] = r2
+        m += 1 if r2 > lim2 else 0
+        mc += 1 if r2 > low2 else 0
     if m == 0:
         return False
-    # (an int64, not the literal: the signature _bin compiles _grid for, not a second one)
+    cand = np.empty(mc, np.int64)  # the candidates (the fast particles among them)
+    xc = np.empty((mc, 3))
+    q = 0
+    for i in range(n):
+        if moved2[i] > low2:
+            cand[q] = i
+            for d in range(3):
+                xc[q, d] = x[i, d]
+            q += 1
+    # (an int64, not the literal: the signature _bin compiles _grid for, not a second one;
+    # the grid spans every particle, so an open axis's cells are the build's)
     lo, width, nc = _grid(x, box, cutoff, np.int64(CELL_DIVISIONS))
-    xw, cell, place = _cells_of(x, box, lo, width, nc)
+    xw, cell, place = _cells_of(xc, box, lo, width, nc)
     start, members = _counting_sort(cell, nc[0] * nc[1] * nc[2])
-    xs = np.empty((n, 3))  # wrapped positions in cell order, their displacements beside them
-    ds = np.empty((n, 3))
-    for q in range(n):
-        j = members[q]
+    xs = np.empty((mc, 3))  # wrapped positions in cell order, their displacements beside them
+    ds = np.empty((mc, 3))
+    for q in range(mc):
+        j = cand[members[q]]
         for d in range(3):
-            xs[q, d] = xw[j, d]
+            xs[q, d] = xw[members[q], d]
             ds[q, d] = x[j, d] - fwork[3 * j + d]
     ex_off0, ex0, _, _, _ = layout(iwork, n)
     any_excluded = iwork[5] > 0
@@ -172,24 +190,25 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
         if box[d] > 0.0 and nc[d] == 1:
             mi[d] = box[d]
     m0, m1, m2 = mi[0], mi[1], mi[2]
-    for p in range(n):  # the fast particles in cell order: their neighbourhoods overlap in cache
-        i = members[p]
-        if not fast[i]:
+    for p in range(mc):  # the fast particles in cell order: their neighbourhoods overlap in cache
+        own = members[p]  # its row in the candidates' arrays
+        i = cand[own]
+        if moved2[i] <= lim2:
             continue
         di0 = x[i, 0] - fwork[3 * i]
         di1 = x[i, 1] - fwork[3 * i + 1]
         di2 = x[i, 2] - fwork[3 * i + 2]
         for a in range(-span[0], span[0] + 1):
-            k0, s0, inside = _grid_cell(place[i, 0] + a, nc[0], box[0])
+            k0, s0, inside = _grid_cell(place[own, 0] + a, nc[0], box[0])
             if not inside:
                 continue
             for b in range(-span[1], span[1] + 1):
-                k1, s1, inside = _grid_cell(place[i, 1] + b, nc[1], box[1])
+                k1, s1, inside = _grid_cell(place[own, 1] + b, nc[1], box[1])
                 if not inside:
                     continue
                 row = (k0 * nc[1] + k1) * nc[2]
-                g_lo = place[i, 2] - span[2]
-                g_hi = place[i, 2] + span[2]
+                g_lo = place[own, 2] - span[2]
+                g_hi = place[own, 2] + span[2]
                 # the cells along the last axis are adjacent in cell order: one run of
                 # candidates inside the grid, one more on each side past a periodic boundary
                 for part in range(3):
@@ -206,9 +225,9 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
                         c_lo, c_hi, s2 = 0, g_hi - nc[2], box[2]
                     if c_hi < c_lo:
                         continue
-                    y0 = xw[i, 0] - s0
-                    y1 = xw[i, 1] - s1
-                    y2 = xw[i, 2] - s2
+                    y0 = xw[own, 0] - s0
+                    y1 = xw[own, 1] - s1
+                    y2 = xw[own, 2] - s2
                     for q in range(start[row + c_lo], start[row + c_hi + 1]):
                         d0 = minimum_image(y0 - xs[q, 0], m0)
                         d1 = minimum_image(y1 - xs[q, 1], m1)
@@ -221,7 +240,7 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
                         r2 = di2 - ds[q, 2]
                         if r0 * r0 + r1 * r1 + r2 * r2 <= apart2:
                             continue  # (i itself: 0)
-                        j = members[q]
+                        j = cand[members[q]]
                         e0 = minimum_image(fwork[3 * i] - fwork[3 * j], box[0])
                         e1 = minimum_image(fwork[3 * i + 1] - fwork[3 * j + 1], box[1])
                         e2 = minimum_image(fwork[3 * i + 2] - fwork[3 * j + 2], box[2])
