@@ -112,6 +112,7 @@ def plan_system(config_data, plan, source="<compare>", base="."):
     atoms, topology, universe = cfg.build_atoms()
     cfg.velocities(atoms)
     base = cfg.subsystems(atoms, topology, universe)
+    cfg.check_frame(base)
     names = [default_name(s, k) for k, s in enumerate(base)]
     steps = plan["dt_fs"]
     if steps == "auto":

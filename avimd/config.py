@@ -708,6 +708,21 @@ class Config:
                 out[key] = int(round(ratio))
         return duration, sync, out
 
+    def check_frame(self, subsystems):
+        """Whether :meth:`build_atoms` turned the structure's cell into its standard form;
+        a ConfigError when one of ``subsystems`` depends on the frame, which the turn would
+        change."""
+        if getattr(self, "_turned", None) is None:
+            return False
+        fixed = frame_dependent(s.potential for s in subsystems)
+        if fixed is not None:
+            raise ConfigError(f"config {self.source}: the structure's triclinic cell is not "
+                              f"lower triangular and {fixed} depends on the frame (the run "
+                              "cannot turn the system into the cell's standard form): write "
+                              "the structure with its cell in ASE's standard form (a along x, "
+                              "b in the xy plane)")
+        return True
+
     # --------------------------------------------------------------- running
     def prepare(self, restart=None):
         """Build everything (atoms, subsystems, simulation, writers) or raise: nothing is
@@ -721,15 +736,7 @@ class Config:
             raise ConfigError(f"config {self.source}: [system] has no atoms")
         self.velocities(atoms)
         subs = self.subsystems(atoms, topology, universe)
-        turned_cell = getattr(self, "_turned", None) is not None
-        if turned_cell:
-            fixed = frame_dependent(s.potential for s in subs)
-            if fixed is not None:
-                raise ConfigError(f"config {self.source}: the structure's triclinic cell is not "
-                                  f"lower triangular and {fixed} depends on the frame (the run "
-                                  "cannot turn the system into the cell's standard form): "
-                                  "write the structure with its cell in ASE's standard form (a "
-                                  "along x, b in the xy plane)")
+        turned_cell = self.check_frame(subs)
         duration, sync, out = self.run_settings()
         for key in ("traj", "h5md", "checkpoint"):
             if key in out:

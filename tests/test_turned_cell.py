@@ -159,6 +159,11 @@ parameters = { force = [0.0, 0.0, 0.001] }
     with pytest.raises(ConfigError, match="triclinic cell is not lower triangular and "
                                           "UniformField depends on the frame"):
         Config.from_string(text.replace("FIELD", field_entry)).run(quiet=True)
+    from avimd.compare import compare
+
+    with pytest.raises(ConfigError, match="UniformField depends on the frame"):
+        compare(text.replace("FIELD", field_entry), plans=[
+            {"name": "VV", "dt_fs": {"lj": 5.0, "push": 5.0}}], duration_ps=0.01)
     import io
 
     stream = io.StringIO()
