@@ -87,10 +87,13 @@ def _cmd_check(args):
     from .diagnostics import (conservation_table, exceeded, format_table, plot_series,
                               read_not_conserved, read_series)
 
-    t, series, periodic = read_series(args.file, dt_fs=args.dt)
+    notes = []
+    t, series, periodic = read_series(args.file, dt_fs=args.dt, notes=notes)
     rows = conservation_table(t, series, periodic=periodic,
                               broken=read_not_conserved(args.file))
     print(f"{args.file}: {len(t)} frames, {t[-1] - t[0]:g} ps")
+    for note in notes:
+        print(f"note: {note}")
     print(_TABLE_HEADER)
     print(format_table(rows))
     if args.plot:

@@ -222,12 +222,15 @@ def exceeded(rows, tolerances):
     return bad
 
 
-def read_series(path, dt_fs=None):
+def read_series(path, dt_fs=None, notes=None):
     """``(time_ps, series, periodic)`` of the conserved quantities stored in a ``.traj`` or
     ``.h5md`` file (momenta from the stored momenta / observables, energy kinetic + potential),
     with their scales (:data:`SCALES`). Momenta are in amu Å/ps (and amu Å²/ps) from either
     format. The time comes from the file (avimd's ``avimd_time``, ASE MD's ``time`` in the
-    frame info); a ``.traj`` without either needs ``dt_fs``, the time between frames."""
+    frame info), else from ``dt_fs``, the time between frames, else from the ASE description
+    an MD run writes into its ``.traj`` (its ``timestep`` times the ``interval`` of its
+    frames, counted from the first frame: a trajectory appended to after a restart needs
+    ``dt_fs``); how it was found is appended to the list ``notes`` when one is given."""
     from pathlib import Path
 
     from .errors import InputError
@@ -264,19 +267,29 @@ def read_series(path, dt_fs=None):
     elif dt_fs is not None:
         t = np.arange(len(frames)) * float(dt_fs) / 1000.0
     else:
-        hint = ""
+        step, every = None, None
         try:
             from ase.io.trajectory import Trajectory
 
             with Trajectory(str(path)) as tr:
-                step = (tr.description or {}).get("timestep")
-            if step:
-                hint = (f" (its MD step is {step / units.fs:g} fs, but frames may be written "
-                        "every few steps)")
+                description = tr.description or {}
+            step, every = description.get("timestep"), description.get("interval")
         except Exception:
             pass
-        raise InputError(f"{str(path)!r} stores no time in its frames (neither avimd_time nor "
-                         f"ASE's time){hint}: give the time between frames with --dt FS")
+        ok = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0  # noqa
+        if not (ok(step) and ok(every) and float(every) == int(every)):
+            hint = (f" (its MD step is {step / units.fs:g} fs, but frames may be written every "
+                    "few steps)") if ok(step) else ""
+            raise InputError(f"{str(path)!r} stores no time in its frames (neither avimd_time "
+                             f"nor ASE's time){hint}: give the time between frames with --dt "
+                             "FS")
+        dt = int(every) * float(step)
+        t = np.arange(len(frames)) * dt / ps
+        if notes is not None:
+            notes.append(f"the time between frames, {dt / units.fs:g} fs, is the trajectory's "
+                         f"own ASE description ({int(every)} steps of {step / units.fs:g} fs), "
+                         "counted from its first frame (a trajectory appended to after a "
+                         "restart needs --dt)")
     p = np.array([f.get_momenta().sum(axis=0) for f in frames]) * ps
     ang = np.array([np.cross(f.positions, f.get_momenta()).sum(axis=0) for f in frames]) * ps
     scales = np.array([momentum_scales(f.positions, f.get_masses(), f.get_velocities())

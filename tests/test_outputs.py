@@ -227,7 +227,12 @@ def test_check_uses_momentum_and_energy_scales(tmp_path, capsys):
     assert main(["check", str(h5), "--tol-energy", "1e-9"]) == 1
 
 
-def test_check_on_plain_ase_traj_needs_its_time(tmp_path, capsys):
+def test_check_on_plain_ase_traj_finds_its_time_or_asks_for_it(tmp_path, capsys):
+    """ASE's MD writes its step and the frames' interval into the .traj's description: the
+    time between frames is their product (said in a note); frames written without one (by
+    ase.io.write) need --dt."""
+    from ase.io import write
+
     from avimd.calculator import PotentialCalculator
 
     atoms = lj_cluster(n_side=2)
@@ -236,10 +241,19 @@ def test_check_on_plain_ase_traj_needs_its_time(tmp_path, capsys):
                          loginterval=10)
     dyn.run(100)
     dyn.close()
-    assert main(["check", str(tmp_path / "vv.traj")]) == 2
-    assert "stores no time in its frames" in capsys.readouterr().err
+    assert main(["check", str(tmp_path / "vv.traj")]) == 0
+    out = capsys.readouterr().out
+    assert "11 frames, 0.2 ps" in out
+    assert "the time between frames, 20 fs, is the trajectory's own ASE description (10 steps " \
+        "of 2 fs)" in out
+    rows = [line for line in out.splitlines() if line.startswith("total_energy")]
     assert main(["check", str(tmp_path / "vv.traj"), "--dt", "20"]) == 0
-    assert "11 frames, 0.2 ps" in capsys.readouterr().out
+    out_dt = capsys.readouterr().out
+    assert "note:" not in out_dt
+    assert rows == [line for line in out_dt.splitlines() if line.startswith("total_energy")]
+    write(tmp_path / "bare.traj", read(tmp_path / "vv.traj", index=":"))
+    assert main(["check", str(tmp_path / "bare.traj")]) == 2
+    assert "stores no time in its frames" in capsys.readouterr().err
 
 
 def test_check_rejects_empty_and_uneven_files(tmp_path, capsys):
