@@ -276,7 +276,9 @@ def read_series(path, dt_fs=None, notes=None):
             step, every = description.get("timestep"), description.get("interval")
         except Exception:
             pass
-        ok = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0  # noqa
+        def ok(v):
+            return isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+
         if not (ok(step) and ok(every) and float(every) == int(every)):
             hint = (f" (its MD step is {step / units.fs:g} fs, but frames may be written every "
                     "few steps)") if ok(step) else ""
