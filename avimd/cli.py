@@ -187,7 +187,10 @@ def _positive_float(text):
 
 def build_parser():
     parser = argparse.ArgumentParser(
-        prog="avimd", description=__doc__.split("\n")[0],
+        prog="avimd",
+        description="Asynchronous variational (multiple-time-step) molecular dynamics: run a "
+                    "TOML config or the embedded example, check the conservation in a "
+                    "trajectory, compare step plans. Units: Å, eV, amu; times in fs and ps.",
         epilog="exit status: 0 ok, 1 tolerance exceeded, 2 bad input, 3 simulation failed, "
                "4 I/O error, 5 out of memory, 130 interrupted")
     parser.add_argument("--version", action="version", version=f"avimd {_version()}")
