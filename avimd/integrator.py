@@ -30,7 +30,9 @@ class AVI(MolecularDynamics):
     Parameters
     ----------
     atoms : ase.Atoms
-        The system; with ``subsystems=None`` its calculator is the single subsystem.
+        The system; with ``subsystems=None`` its calculator is the single subsystem (a
+        :class:`~avimd.calculator.PotentialCalculator`'s potentials are compiled subsystems,
+        all on ``timestep``).
     timestep : float
         ASE step = output interval [ASE time units].
     subsystems : list of avimd.Subsystem, optional
@@ -103,9 +105,18 @@ class AVI(MolecularDynamics):
                 if atoms.calc is None:
                     raise InputError("AVI: the atoms have no calculator and no subsystems were "
                                      "given")
-                from potentials import ASECalculator
+                from .calculator import PotentialCalculator
 
-                subsystems = [Subsystem(ASECalculator(atoms.calc), timestep, name="calculator")]
+                if isinstance(atoms.calc, PotentialCalculator):
+                    # its potentials run compiled, each a subsystem on the one step (velocity
+                    # Verlet still), not through Python per event
+                    subsystems = [Subsystem(pot, timestep, particles=part)
+                                  for pot, part in atoms.calc.terms]
+                else:
+                    from potentials import ASECalculator
+
+                    subsystems = [Subsystem(ASECalculator(atoms.calc), timestep,
+                                            name="calculator")]
             frame_rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "AVI")
             inner = atoms
             if frame_rotation is not None:

@@ -108,6 +108,27 @@ def test_potential_calculator_drives_ase_optimizer_and_ase_md():
     assert np.isclose(sim.potential_energy(), ref.get_potential_energy(), atol=1e-12)
 
 
+
+def test_avi_runs_a_potential_calculators_potentials_compiled():
+    """AVI(atoms, dt) on atoms whose calculator is a PotentialCalculator takes its potentials as
+    compiled subsystems on dt (no Python per event): still ASE's VelocityVerlet with that
+    calculator, and the potential's own list (rebuilt when due, not every step)."""
+    bonds = [(0, 1), (2, 3)]
+    start = lj_cluster(n_side=2)
+    terms = [LennardJones(cutoff=8.0, **ARGON), HarmonicBond(bonds, k=0.5, r0=3.8)]
+    ref = start.copy()
+    ref.calc = PotentialCalculator(terms)
+    VelocityVerlet(ref, timestep=4 * units.fs).run(50)
+    atoms = start.copy()
+    atoms.calc = PotentialCalculator(terms)
+    dyn = AVI(atoms, 4 * units.fs)
+    assert [type(s.potential) for s in dyn.sim.subsystems] == [LennardJones, HarmonicBond]
+    assert all(s.dt == 4 * units.fs for s in dyn.sim.subsystems)
+    dyn.run(50)
+    assert np.allclose(atoms.positions, ref.positions, rtol=0, atol=1e-11)
+    assert np.isclose(atoms.get_potential_energy(), ref.get_potential_energy(), atol=1e-12)
+    assert 1 <= dyn.sim.neighbor_list_builds()["lennardjones0"] < 50
+
 def test_avi_needs_a_calculator_or_subsystems():
     atoms = lj_cluster(n_side=2)
     with pytest.raises(InputError, match="no calculator and no subsystems"):
