@@ -3,6 +3,8 @@
 import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
+from potentials.neighbors import ListWorkspace
+
 from .errors import InputError
 from .subsystems import Subsystem
 from .system import box_lengths, frame_dependent, standard_frame_rotation
@@ -49,6 +51,7 @@ class PotentialCalculator(Calculator):
                 raise InputError(f"PotentialCalculator: {pot!r} has no compiled kernel (an "
                                  "ASE calculator is used directly, not through this one)")
             self.terms.append((pot, part))
+        self._kept = {}  # term index: the workspaces its last call left (list potentials)
 
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
         super().calculate(atoms, properties, system_changes)
@@ -68,13 +71,15 @@ class PotentialCalculator(Calculator):
             raise InputError("PotentialCalculator: the stress needs a cell periodic on all "
                              f"three axes (pbc = {np.asarray(self.atoms.pbc).tolist()})")
         energy, forces, parts, virial = 0.0, np.zeros_like(x), [], np.zeros((3, 3))
-        for pot, part in self.terms:
+        for k, (pot, part) in enumerate(self.terms):
             where = f"PotentialCalculator term {type(pot).__name__}"
             p = pot.default_particles(len(x)) if part is None else part
             pot.validate(np.asarray(p, dtype=np.int64), len(x), box, where)
             if want_stress:
                 e, f, w = pot.evaluate_virial(x, box, p)
                 virial += w
+            elif isinstance(pot, ListWorkspace) and pot.kernel is not None:
+                e, f = self._evaluate_kept(k, pot, x, box, p)
             else:
                 e, f = pot.evaluate(x, box, p)
             energy += e
@@ -90,3 +95,28 @@ class PotentialCalculator(Calculator):
             self.results["stress"] = np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2],
                                                sigma[1, 2], sigma[0, 2], sigma[0, 1]])
 
+
+    def _evaluate_kept(self, k, pot, x, box, p):
+        """``pot.evaluate(x, box, p)`` on the workspaces term ``k``'s last call left: its
+        neighbour list is then rebuilt only when a displacement since the build calls for it
+        (the kernels' own rule, as in a simulation), not at every call. Fresh workspaces when
+        the box or the particle set changed."""
+        p = np.ascontiguousarray(p, dtype=np.int64)
+        kept = self._kept.get(k)
+        if kept is None or kept["n"] != len(x) or not np.array_equal(kept["box"], box) or \
+                not np.array_equal(kept["particles"], p):
+            idx, params, iw, fw = pot.kernel_arrays(p, x, box)
+            kept = {"n": len(x), "box": box.copy(), "particles": p.copy(), "idx": idx,
+                    "params": params, "iw": iw, "fw": fw}
+            self._kept[k] = kept
+        kernel = pot.kernel_for(box)
+        xl = np.ascontiguousarray(x[p])
+        while True:
+            fl = np.zeros((len(p), 3))
+            energy = kernel(xl, box, kept["idx"], kept["params"], kept["iw"], kept["fw"], fl)
+            if kept["iw"][0] == 0:
+                break
+            kept["iw"], kept["fw"] = pot.grow(kept["iw"], kept["fw"])
+        forces = np.zeros_like(x)
+        forces[p] = fl
+        return float(energy), forces

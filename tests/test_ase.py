@@ -129,6 +129,46 @@ def test_avi_runs_a_potential_calculators_potentials_compiled():
     assert np.isclose(atoms.get_potential_energy(), ref.get_potential_energy(), atol=1e-12)
     assert 1 <= dyn.sim.neighbor_list_builds()["lennardjones0"] < 50
 
+
+def test_potential_calculator_keeps_its_list_between_calls():
+    """Driven by ASE's own VelocityVerlet, PotentialCalculator keeps each list potential's
+    workspace from call to call: its list is rebuilt when the displacements call for it, not
+    at every call, and every step's energy and forces equal a fresh evaluation's (and ASE's
+    LJ calculator's); a jump to another configuration and a change of the cell are taken
+    too."""
+    atoms = bulk("Ar", "fcc", a=5.4, cubic=True).repeat(3)
+    atoms.rattle(0.1, seed=2)
+    atoms.set_velocities(np.random.default_rng(2).normal(0, 0.006, atoms.positions.shape))
+    pot = LennardJones(cutoff=7.5, skin=0.4, **ARGON)
+    calc = PotentialCalculator(pot)
+    atoms.calc = calc
+    peer = AseLJ(epsilon=ARGON["epsilon"], sigma=ARGON["sigma"], rc=7.5, smooth=False)
+    box = np.diag(atoms.cell.array).copy()
+
+    def agrees(step=None):
+        e, f = pot.evaluate(atoms.positions, np.diag(atoms.cell.array).copy())
+        assert np.isclose(atoms.get_potential_energy(), e, rtol=1e-13), step
+        assert np.abs(atoms.get_forces() - f).max() < 1e-12 * np.abs(f).max(), step
+
+    steps = []
+    dyn = VelocityVerlet(atoms, timestep=10 * units.fs)
+    dyn.attach(lambda: (agrees(dyn.nsteps), steps.append(dyn.nsteps)))
+    dyn.run(60)
+    assert len(steps) == 61
+    builds = int(calc._kept[0]["iw"][2])
+    assert 1 < builds < 30  # rebuilt when due, far from every call
+    other = atoms.copy()
+    other.calc = peer
+    assert np.isclose(atoms.get_potential_energy(), other.get_potential_energy(), rtol=1e-12)
+    atoms.positions = np.random.default_rng(5).uniform(0, box, atoms.positions.shape)
+    agrees("jump")
+    atoms.set_cell(atoms.cell.array * 1.02, scale_atoms=True)
+    agrees("cell")
+    other = atoms.copy()
+    other.calc = peer
+    assert np.abs(atoms.get_forces() - other.get_forces()).max() < \
+        1e-11 * np.abs(other.get_forces()).max()
+
 def test_avi_needs_a_calculator_or_subsystems():
     atoms = lj_cluster(n_side=2)
     with pytest.raises(InputError, match="no calculator and no subsystems"):
