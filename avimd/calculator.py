@@ -4,6 +4,7 @@ import numpy as np
 from ase.calculators.calculator import Calculator, all_changes
 
 from potentials.neighbors import ListWorkspace
+from potentials.virial import virial_on_arrays
 
 from .errors import InputError
 from .subsystems import Subsystem
@@ -75,11 +76,12 @@ class PotentialCalculator(Calculator):
             where = f"PotentialCalculator term {type(pot).__name__}"
             p = pot.default_particles(len(x)) if part is None else part
             pot.validate(np.asarray(p, dtype=np.int64), len(x), box, where)
-            if want_stress:
+            if isinstance(pot, ListWorkspace) and pot.kernel is not None:
+                e, f, w = self._evaluate_kept(k, pot, x, box, p, want_stress)
+                virial += w
+            elif want_stress:
                 e, f, w = pot.evaluate_virial(x, box, p)
                 virial += w
-            elif isinstance(pot, ListWorkspace) and pot.kernel is not None:
-                e, f = self._evaluate_kept(k, pot, x, box, p)
             else:
                 e, f = pot.evaluate(x, box, p)
             energy += e
@@ -96,11 +98,12 @@ class PotentialCalculator(Calculator):
                                                sigma[1, 2], sigma[0, 2], sigma[0, 1]])
 
 
-    def _evaluate_kept(self, k, pot, x, box, p):
-        """``pot.evaluate(x, box, p)`` on the workspaces term ``k``'s last call left: its
-        neighbour list is then rebuilt only when a displacement since the build calls for it
-        (the kernels' own rule, as in a simulation), not at every call. Fresh workspaces when
-        the box or the particle set changed."""
+    def _evaluate_kept(self, k, pot, x, box, p, with_virial):
+        """``(energy, forces, virial)`` of ``pot`` at ``x`` (the virial zero unless
+        ``with_virial``) on the workspaces term ``k``'s last call left: its neighbour list is
+        then rebuilt only when a displacement since the build calls for it (the kernels' own
+        rule, as in a simulation), not at every call. Fresh workspaces when the box or the
+        particle set changed."""
         p = np.ascontiguousarray(p, dtype=np.int64)
         kept = self._kept.get(k)
         if kept is None or kept["n"] != len(x) or not np.array_equal(kept["box"], box) or \
@@ -109,14 +112,22 @@ class PotentialCalculator(Calculator):
             kept = {"n": len(x), "box": box.copy(), "particles": p.copy(), "idx": idx,
                     "params": params, "iw": iw, "fw": fw}
             self._kept[k] = kept
-        kernel = pot.kernel_for(box)
         xl = np.ascontiguousarray(x[p])
-        while True:
-            fl = np.zeros((len(p), 3))
-            energy = kernel(xl, box, kept["idx"], kept["params"], kept["iw"], kept["fw"], fl)
-            if kept["iw"][0] == 0:
-                break
-            kept["iw"], kept["fw"] = pot.grow(kept["iw"], kept["fw"])
+        w = np.zeros((3, 3))
+        if with_virial:
+            energy, fl, w = virial_on_arrays(pot, xl, box, kept["idx"], kept["params"],
+                                             kept["iw"], kept["fw"])
+            if kept["iw"][0] != 0:  # it grew a copy of the list: fresh ones next call
+                del self._kept[k]
+        else:
+            kernel = pot.kernel_for(box)
+            while True:
+                fl = np.zeros((len(p), 3))
+                energy = kernel(xl, box, kept["idx"], kept["params"], kept["iw"], kept["fw"],
+                                fl)
+                if kept["iw"][0] == 0:
+                    break
+                kept["iw"], kept["fw"] = pot.grow(kept["iw"], kept["fw"])
         forces = np.zeros_like(x)
         forces[p] = fl
-        return float(energy), forces
+        return float(energy), forces, w

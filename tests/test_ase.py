@@ -134,8 +134,8 @@ def test_potential_calculator_keeps_its_list_between_calls():
     """Driven by ASE's own VelocityVerlet, PotentialCalculator keeps each list potential's
     workspace from call to call: its list is rebuilt when the displacements call for it, not
     at every call, and every step's energy and forces equal a fresh evaluation's (and ASE's
-    LJ calculator's); a jump to another configuration and a change of the cell are taken
-    too."""
+    LJ calculator's, the stress too); a jump to another configuration and a change of the
+    cell are taken too."""
     atoms = bulk("Ar", "fcc", a=5.4, cubic=True).repeat(3)
     atoms.rattle(0.1, seed=2)
     atoms.set_velocities(np.random.default_rng(2).normal(0, 0.006, atoms.positions.shape))
@@ -160,6 +160,9 @@ def test_potential_calculator_keeps_its_list_between_calls():
     other = atoms.copy()
     other.calc = peer
     assert np.isclose(atoms.get_potential_energy(), other.get_potential_energy(), rtol=1e-12)
+    ref = other.get_stress()  # the stress on the kept list too
+    assert np.allclose(atoms.get_stress(), ref, rtol=0, atol=1e-11 * np.abs(ref).max())
+    assert int(calc._kept[0]["iw"][2]) == builds
     atoms.positions = np.random.default_rng(5).uniform(0, box, atoms.positions.shape)
     agrees("jump")
     atoms.set_cell(atoms.cell.array * 1.02, scale_atoms=True)
