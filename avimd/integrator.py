@@ -107,6 +107,11 @@ class AVI(MolecularDynamics):
                                      "given")
                 from .calculator import PotentialCalculator
 
+                if isinstance(atoms.calc, PublishedState):
+                    raise InputError("AVI: the atoms' calculator is the state an earlier AVI "
+                                     "left on them (one step's energy and forces, it cannot "
+                                     "evaluate others): attach a calculator again or give "
+                                     "subsystems")
                 if isinstance(atoms.calc, PotentialCalculator):
                     # its potentials run compiled, each a subsystem on the one step (velocity
                     # Verlet still), not through Python per event

@@ -176,6 +176,11 @@ def test_avi_needs_a_calculator_or_subsystems():
     atoms = lj_cluster(n_side=2)
     with pytest.raises(InputError, match="no calculator and no subsystems"):
         AVI(atoms, 1.0)
+    atoms.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    AVI(atoms, 1.0).run(1)  # leaves its published state on the atoms
+    with pytest.raises(InputError, match="the atoms' calculator is the state an earlier AVI "
+                                         "left on them"):
+        AVI(atoms, 1.0)
 
 
 def test_avi_with_subsystems_and_observers():
