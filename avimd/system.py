@@ -42,9 +42,9 @@ def box_lengths(cell, pbc):
         if tilted[np.triu_indices(3, 1)].any():
             raise InputError(f"the triclinic cell {cell.tolist()} is not lower triangular: "
                              "rotate the system so that a lies along x and b in the xy plane "
-                             "(ase.cell.Cell.standard_form gives the cell and the rotation; "
-                             "avimd.AVI, PotentialCalculator and `avimd run` turn it "
-                             "themselves)")
+                             "(avimd.system.in_standard_form(atoms) gives the turned atoms and "
+                             "the rotation; avimd.AVI, PotentialCalculator and `avimd run` "
+                             "turn it themselves)")
         a, b, c = cell[0].copy(), cell[1].copy(), cell[2].copy()
         for d, v in ((0, a[0]), (1, b[1]), (2, c[2])):
             if v <= 0.0:
@@ -110,6 +110,15 @@ def turned(atoms, rotation):
     out.set_momenta(momenta @ rotation, apply_constraint=False)
     out.calc = atoms.calc
     return out
+
+
+def in_standard_form(atoms):
+    """``(atoms turned, R)``: a copy of ``atoms`` whose periodic cell is in its standard form
+    (a along x, b in the xy plane, what :class:`avimd.Simulation` takes), vectors turned as
+    ``v @ R``, and the rotation R (None, and ``atoms`` itself, when the cell already is or
+    is not periodic on all three axes); ``v @ R.T`` turns results back."""
+    rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "in_standard_form")
+    return (atoms, None) if rotation is None else (turned(atoms, rotation), rotation)
 
 
 def minimum_images(d, box):

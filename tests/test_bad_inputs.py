@@ -279,7 +279,7 @@ case(_skewed([[20.0, 0, 0], [5.0, 20.0, 0], [0, 0, 20.0]], [True, True, False]),
      r"periodic axis 0: the cell is not orthorhombic.*triclinic cell must be periodic on all"
      r" three axes \(a slab: make it periodic, pbc=True, with a vacuum")
 case(_skewed([[20.0, 5.0, 0], [0, 20.0, 0], [0, 0, 20.0]], True),
-     r"triclinic cell .* is not lower triangular.*standard_form")
+     r"triclinic cell .* is not lower triangular.*in_standard_form\(atoms\)")
 
 
 # ------------------------------------------------------------------------------- runs, state

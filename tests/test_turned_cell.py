@@ -42,6 +42,20 @@ def test_the_fcc_primitive_cell_is_not_in_standard_form():
     turned = atoms.cell.array @ r
     assert np.abs(turned[np.triu_indices(3, 1)]).max() < 1e-12
     assert (np.diag(turned) > 0).all()
+    # for scripts: the turned atoms a Simulation takes (distances and speeds unchanged)
+    from avimd import Simulation
+    from avimd.system import in_standard_form
+
+    with pytest.raises(InputError, match="in_standard_form"):
+        Simulation(atoms, [Subsystem(lj(), DT)])
+    inner, rot = in_standard_form(atoms)
+    assert np.array_equal(rot, r) and np.allclose(inner.cell.array, turned)
+    assert np.allclose(inner.get_all_distances(mic=True), atoms.get_all_distances(mic=True))
+    assert np.allclose(np.linalg.norm(inner.get_velocities(), axis=1),
+                       np.linalg.norm(atoms.get_velocities(), axis=1))
+    Simulation(inner, [Subsystem(lj(), DT)]).run(DT)
+    cubic = bulk("Ar", "fcc", a=5.26, cubic=True)
+    assert in_standard_form(cubic) == (cubic, None)
 
 
 def test_avi_on_a_turned_cell_is_ase_velocity_verlet_in_the_atoms_frame():
