@@ -11,7 +11,7 @@ from ase.calculators.singlepoint import SinglePointCalculator
 from potentials.forcing import FORCING_TYPE, OrnsteinUhlenbeck, null_forcing
 from potentials.function_table import FunctionTable
 from potentials.kernel import KERNEL_SIGNATURE, KERNEL_TYPE, null_kernel
-from potentials.neighbors import arm_miss_check
+from potentials.neighbors import arm_miss_check, arm_miss_check_threads
 from potentials.noise import subsystem_key
 
 from . import _loop, auto_steps, clusters, compile_ahead, holonomic, schedule
@@ -407,7 +407,9 @@ class Simulation:
         second process of a cold first run (the loop may be compiling there,
         avimd.compile_ahead). The list kernels of a rectangular box get the miss check
         (:func:`potentials.neighbors.arm_miss_check`: compiled here first unless that process
-        has claimed it, then loaded from the cache after the wait); a threaded kernel over at
+        has claimed it, then loaded from the cache after the wait; a threaded list kernel
+        also gets its threaded twin, :func:`potentials.neighbors.arm_miss_check_threads`); a
+        threaded kernel over at
         least ``_threaded_steps.MIN_PARTICLES`` particles, with more than one Numba thread,
         gets the loop's drift and kick on the threads (:mod:`avimd._threaded_steps`)."""
         settle = not self._slots_settled and self._device is None
@@ -417,6 +419,9 @@ class Simulation:
         compile_ahead.join()
         if lists:
             arm_miss_check()  # (a no-op if done above)
+        if lists and any(getattr(s.potential, "threads", False) is True
+                         for s in self.subsystems):
+            arm_miss_check_threads()
         if settle and numba.get_num_threads() > 1:
             counts = np.diff(self._packed.part_ptr)
             if any(getattr(s.potential, "threads", False) is True and

@@ -120,20 +120,11 @@ def _grid_cell(k, nc, length):
     return k % nc, (-length if k < 0 else length), True
 
 
-@njit(cache=True)
-def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
-    """True when a pair closer than ``cutoff`` (minimum image, not excluded) may be missing
-    from the list: one whose separation at the build was not below cutoff + skin (within
-    1e-9 relative of it counts as missing). Rectangular boxes; ``first`` is the largest
-    displacement since the build.
-
-    Such a pair needs |d_i| + |d_j| > skin, so one of its particles moved more than half the
-    skin and more than skin - ``first``, and the other more than skin - ``first``: only the
-    first kind's neighbourhoods are searched, for the second kind, on a cell grid of their
-    present positions (cells of half the cutoff). In in.lj the displacement
-    bound passes the skin about 7 steps after a build while the first pair would go missing
-    11-15 steps after it (benchmarks/README.md): this check, run from then on each step, costs
-    2-13% of a build."""
+@njit(cache=True, inline="always")
+def _miss_setup(x, box, cutoff, skin, fwork, first):
+    """What :func:`misses_a_pair` searches: ``(lim2, moved2, cand, xw, place, start, members,
+    xs, ds, nc, fast)``, ``fast`` the candidates' rows (in cell order) whose particle moved
+    more than sqrt(lim2), empty when none did (nothing can be missing)."""
     n = x.shape[0]
     r_list = cutoff + skin
     tol = 1e-9 * r_list
@@ -155,12 +146,12 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
         m += 1 if r2 > lim2 else 0
         mc += 1 if r2 > low2 else 0
     if m == 0:
-        return False
+        mc = 0
     cand = np.empty(mc, np.int64)  # the candidates (the fast particles among them)
     xc = np.empty((mc, 3))
     q = 0
     for i in range(n):
-        if moved2[i] > low2:
+        if q < mc and moved2[i] > low2:
             cand[q] = i
             for d in range(3):
                 xc[q, d] = x[i, d]
@@ -172,84 +163,138 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
     start, members = _counting_sort(cell, nc[0] * nc[1] * nc[2])
     xs = np.empty((mc, 3))  # wrapped positions in cell order, their displacements beside them
     ds = np.empty((mc, 3))
+    fast = np.empty(m if mc > 0 else 0, np.int64)
+    f = 0
     for q in range(mc):
         j = cand[members[q]]
         for d in range(3):
             xs[q, d] = xw[members[q], d]
             ds[q, d] = x[j, d] - fwork[3 * j + d]
+        if moved2[j] > lim2:
+            fast[f] = q
+            f += 1
+    return lim2, moved2, cand, xw, place, start, members, xs, ds, nc, fast
+
+
+@njit(cache=True, inline="always")
+def _at_risk(own, x, box, cutoff, skin, iwork, fwork, cand, xw, place, start, members, xs, ds,
+             nc):
+    """Whether the fast candidate ``own`` (a row of :func:`_miss_setup`'s arrays) has a
+    partner within the cutoff that the list may be missing (see :func:`misses_a_pair`)."""
+    n = x.shape[0]
+    r_list = cutoff + skin
+    tol = 1e-9 * r_list
     ex_off0, ex0, _, _, _ = layout(iwork, n)
     any_excluded = iwork[5] > 0
     near2 = (cutoff + tol) * (cutoff + tol)
     listed2 = (r_list - tol) * (r_list - tol)
     apart2 = (skin - tol) * (skin - tol)
     reach = CELL_DIVISIONS  # cells of at least cutoff / reach: reach cells out cover the cutoff
-    span = np.empty(3, np.int64)
-    mi = np.zeros(3)  # a periodic axis of one cell (the grid: one or >= 5) takes the image
-    for d in range(3):
-        span[d] = 0 if nc[d] == 1 else reach
-        if box[d] > 0.0 and nc[d] == 1:
-            mi[d] = box[d]
-    m0, m1, m2 = mi[0], mi[1], mi[2]
-    for p in range(mc):  # the fast particles in cell order: their neighbourhoods overlap in cache
-        own = members[p]  # its row in the candidates' arrays
-        i = cand[own]
-        if moved2[i] <= lim2:
+    s_0 = 0 if nc[0] == 1 else reach
+    s_1 = 0 if nc[1] == 1 else reach
+    s_2 = 0 if nc[2] == 1 else reach
+    # a periodic axis of one cell (the grid: one or >= 5) takes the image
+    m0 = box[0] if box[0] > 0.0 and nc[0] == 1 else 0.0
+    m1 = box[1] if box[1] > 0.0 and nc[1] == 1 else 0.0
+    m2 = box[2] if box[2] > 0.0 and nc[2] == 1 else 0.0
+    i = cand[own]
+    di0 = x[i, 0] - fwork[3 * i]
+    di1 = x[i, 1] - fwork[3 * i + 1]
+    di2 = x[i, 2] - fwork[3 * i + 2]
+    for a in range(-s_0, s_0 + 1):
+        k0, s0, inside = _grid_cell(place[own, 0] + a, nc[0], box[0])
+        if not inside:
             continue
-        di0 = x[i, 0] - fwork[3 * i]
-        di1 = x[i, 1] - fwork[3 * i + 1]
-        di2 = x[i, 2] - fwork[3 * i + 2]
-        for a in range(-span[0], span[0] + 1):
-            k0, s0, inside = _grid_cell(place[own, 0] + a, nc[0], box[0])
+        for b in range(-s_1, s_1 + 1):
+            k1, s1, inside = _grid_cell(place[own, 1] + b, nc[1], box[1])
             if not inside:
                 continue
-            for b in range(-span[1], span[1] + 1):
-                k1, s1, inside = _grid_cell(place[own, 1] + b, nc[1], box[1])
-                if not inside:
-                    continue
-                row = (k0 * nc[1] + k1) * nc[2]
-                g_lo = place[own, 2] - span[2]
-                g_hi = place[own, 2] + span[2]
-                # the cells along the last axis are adjacent in cell order: one run of
-                # candidates inside the grid, one more on each side past a periodic boundary
-                for part in range(3):
-                    s2 = 0.0
-                    if part == 0:
-                        c_lo, c_hi = max(g_lo, 0), min(g_hi, nc[2] - 1)
-                    elif part == 1:  # below the first cell: the last ones, one box down
-                        if g_lo >= 0 or box[2] <= 0.0:
-                            continue
-                        c_lo, c_hi, s2 = g_lo + nc[2], nc[2] - 1, -box[2]
-                    else:  # past the last cell: the first ones, one box up
-                        if g_hi < nc[2] or box[2] <= 0.0:
-                            continue
-                        c_lo, c_hi, s2 = 0, g_hi - nc[2], box[2]
-                    if c_hi < c_lo:
+            row = (k0 * nc[1] + k1) * nc[2]
+            g_lo = place[own, 2] - s_2
+            g_hi = place[own, 2] + s_2
+            # the cells along the last axis are adjacent in cell order: one run of candidates
+            # inside the grid, one more on each side past a periodic boundary
+            for part in range(3):
+                s2 = 0.0
+                if part == 0:
+                    c_lo, c_hi = max(g_lo, 0), min(g_hi, nc[2] - 1)
+                elif part == 1:  # below the first cell: the last ones, one box down
+                    if g_lo >= 0 or box[2] <= 0.0:
                         continue
-                    y0 = xw[own, 0] - s0
-                    y1 = xw[own, 1] - s1
-                    y2 = xw[own, 2] - s2
-                    for q in range(start[row + c_lo], start[row + c_hi + 1]):
-                        d0 = minimum_image(y0 - xs[q, 0], m0)
-                        d1 = minimum_image(y1 - xs[q, 1], m1)
-                        d2 = minimum_image(y2 - xs[q, 2], m2)
-                        if d0 * d0 + d1 * d1 + d2 * d2 >= near2:
-                            continue
-                        # within the cutoff: unlisted only if the two moved apart by a skin
-                        r0 = di0 - ds[q, 0]
-                        r1 = di1 - ds[q, 1]
-                        r2 = di2 - ds[q, 2]
-                        if r0 * r0 + r1 * r1 + r2 * r2 <= apart2:
-                            continue  # (i itself: 0)
-                        j = cand[members[q]]
-                        e0 = minimum_image(fwork[3 * i] - fwork[3 * j], box[0])
-                        e1 = minimum_image(fwork[3 * i + 1] - fwork[3 * j + 1], box[1])
-                        e2 = minimum_image(fwork[3 * i + 2] - fwork[3 * j + 2], box[2])
-                        if e0 * e0 + e1 * e1 + e2 * e2 < listed2:
-                            continue  # listed at the build
-                        if any_excluded and _excluded(iwork, ex_off0, ex0, i, j):
-                            continue
-                        return True
+                    c_lo, c_hi, s2 = g_lo + nc[2], nc[2] - 1, -box[2]
+                else:  # past the last cell: the first ones, one box up
+                    if g_hi < nc[2] or box[2] <= 0.0:
+                        continue
+                    c_lo, c_hi, s2 = 0, g_hi - nc[2], box[2]
+                if c_hi < c_lo:
+                    continue
+                y0 = xw[own, 0] - s0
+                y1 = xw[own, 1] - s1
+                y2 = xw[own, 2] - s2
+                for q in range(start[row + c_lo], start[row + c_hi + 1]):
+                    d0 = minimum_image(y0 - xs[q, 0], m0)
+                    d1 = minimum_image(y1 - xs[q, 1], m1)
+                    d2 = minimum_image(y2 - xs[q, 2], m2)
+                    if d0 * d0 + d1 * d1 + d2 * d2 >= near2:
+                        continue
+                    # within the cutoff: unlisted only if the two moved apart by a skin
+                    r0 = di0 - ds[q, 0]
+                    r1 = di1 - ds[q, 1]
+                    r2 = di2 - ds[q, 2]
+                    if r0 * r0 + r1 * r1 + r2 * r2 <= apart2:
+                        continue  # (i itself: 0)
+                    j = cand[members[q]]
+                    e0 = minimum_image(fwork[3 * i] - fwork[3 * j], box[0])
+                    e1 = minimum_image(fwork[3 * i + 1] - fwork[3 * j + 1], box[1])
+                    e2 = minimum_image(fwork[3 * i + 2] - fwork[3 * j + 2], box[2])
+                    if e0 * e0 + e1 * e1 + e2 * e2 < listed2:
+                        continue  # listed at the build
+                    if any_excluded and _excluded(iwork, ex_off0, ex0, i, j):
+                        continue
+                    return True
     return False
+
+
+@njit(cache=True)
+def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
+    """True when a pair closer than ``cutoff`` (minimum image, not excluded) may be missing
+    from the list: one whose separation at the build was not below cutoff + skin (within
+    1e-9 relative of it counts as missing). Rectangular boxes; ``first`` is the largest
+    displacement since the build.
+
+    Such a pair needs |d_i| + |d_j| > skin, so one of its particles moved more than half the
+    skin and more than skin - ``first``, and the other more than skin - ``first``: only the
+    first kind's neighbourhoods are searched, for the second kind, on a cell grid of their
+    present positions (cells of half the cutoff). In in.lj the displacement
+    bound passes the skin about 7 steps after a build while the first pair would go missing
+    11-15 steps after it (benchmarks/README.md): this check, run from then on each step, costs
+    2-13% of a build."""
+    _, _, cand, xw, place, start, members, xs, ds, nc, fast = _miss_setup(
+        x, box, cutoff, skin, fwork, first)
+    for f in range(fast.shape[0]):  # in cell order: their neighbourhoods overlap in cache
+        if _at_risk(members[fast[f]], x, box, cutoff, skin, iwork, fwork, cand, xw, place,
+                    start, members, xs, ds, nc):
+            return True
+    return False
+
+
+@njit(cache=True, parallel=True)
+def misses_a_pair_threads(x, box, cutoff, skin, iwork, fwork, first, n_threads):
+    """:func:`misses_a_pair` with the fast particles' search on ``n_threads`` threads (the
+    threaded kernels'): 1 when a pair may be missing, else 0. The same answer: each block
+    of fast particles (in cell order) is searched as the serial check searches it."""
+    _, _, cand, xw, place, start, members, xs, ds, nc, fast = _miss_setup(
+        x, box, cutoff, skin, fwork, first)
+    n_fast = fast.shape[0]
+    blocks = max(1, min(n_threads, n_fast))
+    found = np.zeros(blocks, np.int64)
+    for t in numba.prange(blocks):
+        for f in range(t * n_fast // blocks, (t + 1) * n_fast // blocks):
+            if _at_risk(members[fast[f]], x, box, cutoff, skin, iwork, fwork, cand, xw,
+                        place, start, members, xs, ds, nc):
+                found[t] = 1
+                break
+    return 1 if found.sum() > 0 else 0
 
 
 #: Cells per list radius along each axis: cells of width >= r_list / k, searched over a stencil
@@ -827,6 +872,7 @@ BUILD_THREADS_SIGNATURE = types.boolean(*BUILD_SIGNATURE.args, types.int64)
 MISS_SIGNATURE = types.boolean(types.float64[:, ::1], types.float64[::1], types.float64,
                                types.float64, types.int64[::1], types.float64[::1],
                                types.float64)
+MISS_THREADS_SIGNATURE = types.int64(*MISS_SIGNATURE.args, types.int64)
 _exported = set()
 
 
@@ -868,6 +914,18 @@ def arm_miss_check():
     linkage.arm(misses_a_pair, MISS_SIGNATURE, MISS_SLOT)
 
 
+#: The threaded kernels' miss check (:func:`misses_a_pair_threads`): until
+#: :func:`arm_miss_check_threads` they ask the serial one (-1: "not armed").
+MISS_THREADS_SLOT = "avimd_slot_misses_threads"
+_misses_threads = linkage.deferred(MISS_THREADS_SLOT, MISS_THREADS_SIGNATURE, -1)
+
+
+def arm_miss_check_threads():
+    """Compile (or load) :func:`misses_a_pair_threads` for the threaded list kernels: what a
+    simulation with one does before its loop first runs."""
+    linkage.arm(misses_a_pair_threads, MISS_THREADS_SIGNATURE, MISS_THREADS_SLOT)
+
+
 @njit(cache=True, inline="always")
 def _due(x, box, cutoff, skin, iwork, fwork, triclinic):
     """Whether a valid list must be rebuilt: the two largest displacements add up to more
@@ -880,6 +938,22 @@ def _due(x, box, cutoff, skin, iwork, fwork, triclinic):
     if triclinic or first + second > 2.0 * skin:
         return True
     return _misses(x, box, float(cutoff), float(skin), iwork, fwork, first)
+
+
+@njit(cache=True, inline="always")
+def _due_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
+    """:func:`_due` with the miss check on ``n_threads`` threads (the serial one while
+    that slot is unarmed)."""
+    first, second = two_largest(x, fwork, skin)
+    if first + second <= skin:
+        return False
+    if box.shape[0] == 6 or first + second > 2.0 * skin:
+        return True
+    found = _misses_threads(x, box, float(cutoff), float(skin), iwork, fwork, first,
+                            n_threads)
+    if found < 0:
+        return _misses(x, box, float(cutoff), float(skin), iwork, fwork, first)
+    return found > 0
 
 
 @njit(cache=True, inline="always")
@@ -902,7 +976,7 @@ def ensure(x, box, cutoff, skin, iwork, fwork, triclinic):
 @njit(cache=True, inline="always")
 def ensure_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
     """:func:`ensure`, building the list on ``n_threads`` threads (the threaded kernels')."""
-    if iwork[3] == 0 or _due(x, box, cutoff, skin, iwork, fwork, box.shape[0] == 6):
+    if iwork[3] == 0 or _due_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
         if not _build_threads(x, box, float(cutoff + skin), iwork, fwork, float(skin),
                               n_threads):
             iwork[0] = STATUS_OVERFLOW

@@ -426,7 +426,14 @@ def test_the_miss_check_finds_the_pair_at_risk_and_nothing_else():
     """misses_a_pair: a listed configuration where the two largest displacements pass the skin
     far apart (nothing at risk: the list stays), a pair closing from beyond the list radius to
     within the cutoff (found, also across the periodic boundary), the same pair excluded (not
-    a miss), and an open box."""
+    a miss), and an open box. The threaded check (on 1 and 2 blocks) gives the same answers."""
+
+    def misses(*args):
+        answer = neighbors.misses_a_pair(*args)
+        for blocks in (1, 2):
+            assert neighbors.misses_a_pair_threads(*args, blocks) == int(answer), blocks
+        return answer
+
     skin, cutoff = 0.4, 5.0
     r_list = cutoff + skin
     for box in (np.full(3, 30.0), np.zeros(3)):
@@ -451,22 +458,22 @@ def test_the_miss_check_finds_the_pair_at_risk_and_nothing_else():
             apart[far] -= 0.6 * skin * u
             first = 0.6 * skin
             assert neighbors.needs_rebuild(apart, fw, 0.5 * skin)
-            assert not neighbors.misses_a_pair(apart, box, cutoff, skin, iw, fw, first), trial
+            assert not misses(apart, box, cutoff, skin, iw, fw, first), trial
             # i and j close by 1.01 skin, 0.51 of it each: within the cutoff, unlisted
             closer = x.copy()
             closer[j] -= 0.51 * skin * u
             closer[i] += 0.51 * skin * u
-            assert neighbors.misses_a_pair(closer, box, cutoff, skin, iw, fw, 0.51 * skin)
+            assert misses(closer, box, cutoff, skin, iw, fw, 0.51 * skin)
             # by 0.99 skin: still beyond the cutoff, nothing missing
             short = x.copy()
             short[j] -= 0.495 * skin * u
             short[i] += 0.495 * skin * u
-            assert not neighbors.misses_a_pair(short, box, cutoff, skin, iw, fw, 0.495 * skin)
+            assert not misses(short, box, cutoff, skin, iw, fw, 0.495 * skin)
             # excluded, the closing pair is no miss
             ex = neighbors.exclusion_arrays(len(x), [(i, j)])
             iwx, fwx = neighbors.allocate(x, box, r_list, ex)
             assert neighbors.build_verlet_list(x, box, r_list, iwx, fwx, skin)
-            assert not neighbors.misses_a_pair(closer, box, cutoff, skin, iwx, fwx, 0.51 * skin)
+            assert not misses(closer, box, cutoff, skin, iwx, fwx, 0.51 * skin)
 
 
 def test_the_kernels_rebuild_until_the_miss_check_is_armed():
@@ -508,11 +515,15 @@ def test_the_kernels_rebuild_until_the_miss_check_is_armed():
         cell.value = saved
 
 
-def test_a_list_kept_past_the_displacement_bound_holds_every_pair_in_the_cutoff():
+@pytest.mark.parametrize("threads", [False, True], ids=["serial", "threaded"])
+def test_a_list_kept_past_the_displacement_bound_holds_every_pair_in_the_cutoff(threads):
     """An LJ liquid (in.lj's density and temperature, 864 atoms) over 100 steps: after every
     step each pair within the cutoff is in the simulation's list (brute force), the energy
     equals a fresh evaluation's, and the list outlives the displacement bound (steps after
-    which needs_rebuild says the bound is passed, the list kept: misses_a_pair found nothing)."""
+    which needs_rebuild says the bound is passed, the list kept: misses_a_pair found nothing;
+    with the threaded kernel, misses_a_pair_threads)."""
+    from potentials import linkage
+
     from ase.lattice.cubic import FaceCenteredCubic
 
     from avimd.subsystems import split_work
@@ -524,11 +535,13 @@ def test_a_list_kept_past_the_displacement_bound_holds_every_pair_in_the_cutoff(
     v -= v.mean(axis=0)
     atoms.set_velocities(v * np.sqrt(3 * (len(atoms) - 1) * 1.44 / (v ** 2).sum()))
     cutoff, skin, dt = 2.5, 0.3, 0.005
-    pot = LennardJones(1.0, 1.0, cutoff, skin=skin)
+    pot = LennardJones(1.0, 1.0, cutoff, skin=skin, threads=threads)
     sim = Simulation(atoms, [Subsystem(pot, dt, name="lj")])
     box = sim.box.copy()
     builds0 = sim.neighbor_list_builds()["lj"]
     kept_past_bound = 0
+    sim.run(0.0)  # the slots armed
+    assert linkage.armed(neighbors.MISS_THREADS_SLOT) or not threads
     for step in range(100):
         sim.run(dt)
         (iw,), (fw,) = split_work(sim._work)
