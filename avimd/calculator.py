@@ -8,7 +8,7 @@ from potentials.virial import virial_on_arrays
 
 from .errors import InputError
 from .subsystems import Subsystem
-from .system import box_lengths, frame_dependent, standard_frame_rotation
+from .system import box_lengths, refuse_frame_dependent, standard_frame_rotation
 
 
 class PotentialCalculator(Calculator):
@@ -59,12 +59,8 @@ class PotentialCalculator(Calculator):
         cell, x = self.atoms.cell.array, self.atoms.get_positions()
         rotation = standard_frame_rotation(cell, self.atoms.pbc, "PotentialCalculator")
         if rotation is not None:  # evaluated in the frame where the cell is lower triangular
-            fixed = frame_dependent(p for p, _ in self.terms)
-            if fixed is not None:
-                raise InputError(f"PotentialCalculator: the triclinic cell {cell.tolist()} is "
-                                 f"not lower triangular and {fixed} depends on the frame "
-                                 "(it cannot be evaluated in a rotated one): give the cell in "
-                                 "ASE's standard form (a along x, b in the xy plane)")
+            refuse_frame_dependent((p for p, _ in self.terms),
+                                   f"PotentialCalculator: the triclinic cell {cell.tolist()}")
             cell, x = cell @ rotation, x @ rotation
         box = box_lengths(cell, self.atoms.pbc)
         want_stress = "stress" in properties

@@ -82,7 +82,7 @@ import numpy as np
 
 from .errors import InputError
 from .io.paths import check_distinct
-from .system import frame_dependent, standard_frame_rotation, turned
+from .system import refuse_frame_dependent, standard_frame_rotation, turned
 from .units import BAR, FS, PS, whole_multiple
 
 SCHEMA = {
@@ -714,13 +714,9 @@ class Config:
         change."""
         if getattr(self, "_turned", None) is None:
             return False
-        fixed = frame_dependent(s.potential for s in subsystems)
-        if fixed is not None:
-            raise ConfigError(f"config {self.source}: the structure's triclinic cell is not "
-                              f"lower triangular and {fixed} depends on the frame (the run "
-                              "cannot turn the system into the cell's standard form): write "
-                              "the structure with its cell in ASE's standard form (a along x, "
-                              "b in the xy plane)")
+        refuse_frame_dependent((s.potential for s in subsystems),
+                               f"config {self.source}: the structure's triclinic cell",
+                               ConfigError)
         return True
 
     # --------------------------------------------------------------- running

@@ -13,7 +13,7 @@ from .io.h5md import H5MDWriter
 from .io.paths import check_distinct, check_output_path
 from .simulation import Simulation
 from .subsystems import Subsystem
-from .system import frame_dependent, standard_frame_rotation, turned
+from .system import refuse_frame_dependent, standard_frame_rotation, turned
 
 
 class AVI(MolecularDynamics):
@@ -125,13 +125,8 @@ class AVI(MolecularDynamics):
             frame_rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "AVI")
             inner = atoms
             if frame_rotation is not None:
-                fixed = frame_dependent(s.potential for s in subsystems)
-                if fixed is not None:
-                    raise InputError(f"AVI: the triclinic cell {atoms.cell.array.tolist()} is "
-                                     f"not lower triangular and {fixed} depends on the frame "
-                                     "(the run cannot turn the system into the cell's "
-                                     "standard form): give the cell in ASE's standard form (a "
-                                     "along x, b in the xy plane)")
+                refuse_frame_dependent((s.potential for s in subsystems),
+                                       f"AVI: the triclinic cell {atoms.cell.array.tolist()}")
                 inner = turned(atoms, frame_rotation)
             simulation = Simulation(inner, subsystems, constraints=constraints, device=device)
         elif frame_rotation is not None:

@@ -99,6 +99,17 @@ def frame_dependent(potentials):
     return None
 
 
+def refuse_frame_dependent(potentials, cell, error=InputError):
+    """Raise ``error`` when one of ``potentials`` depends on the frame, so that the system
+    with the triclinic cell ``cell`` (a phrase naming it, "AVI: the triclinic cell ...")
+    cannot be turned into the cell's standard form for it."""
+    fixed = frame_dependent(potentials)
+    if fixed is not None:
+        raise error(f"{cell} is not lower triangular and {fixed} depends on the frame (it "
+                    "cannot be turned into the cell's standard form): give the cell in ASE's "
+                    "standard form (a along x, b in the xy plane)")
+
+
 def turned(atoms, rotation):
     """A copy of ``atoms`` with its cell, positions and momenta turned by ``rotation``
     (vectors ``v @ rotation``; the rest, calculator and constraints included, as
