@@ -122,9 +122,10 @@ def _grid_cell(k, nc, length):
 
 @njit(cache=True, inline="always")
 def _miss_setup(x, box, cutoff, skin, fwork, first):
-    """What :func:`misses_a_pair` searches: ``(lim2, moved2, cand, xw, place, start, members,
-    xs, ds, nc, fast)``, ``fast`` the candidates' rows (in cell order) whose particle moved
-    more than sqrt(lim2), empty when none did (nothing can be missing)."""
+    """What :func:`misses_a_pair` searches: ``(cand, xw, place, start, members, xs, ds, nc,
+    fast)``, the candidates (particles that can be in a missed pair) on a cell grid, and
+    ``fast`` the rows (in cell order) of those that can be its faster particle, empty when
+    none moved enough (nothing can be missing)."""
     n = x.shape[0]
     r_list = cutoff + skin
     tol = 1e-9 * r_list
@@ -145,7 +146,7 @@ def _miss_setup(x, box, cutoff, skin, fwork, first):
         moved2[i] = r2
         m += 1 if r2 > lim2 else 0
         mc += 1 if r2 > low2 else 0
-    if m == 0:
+    if m == 0:  # no fast particle: nothing to search
         mc = 0
     cand = np.empty(mc, np.int64)  # the candidates (the fast particles among them)
     xc = np.empty((mc, 3))
@@ -173,7 +174,7 @@ def _miss_setup(x, box, cutoff, skin, fwork, first):
         if moved2[j] > lim2:
             fast[f] = q
             f += 1
-    return lim2, moved2, cand, xw, place, start, members, xs, ds, nc, fast
+    return cand, xw, place, start, members, xs, ds, nc, fast
 
 
 @njit(cache=True, inline="always")
@@ -269,7 +270,7 @@ def misses_a_pair(x, box, cutoff, skin, iwork, fwork, first):
     bound passes the skin about 7 steps after a build while the first pair would go missing
     11-15 steps after it (benchmarks/README.md): this check, run from then on each step, costs
     2-13% of a build."""
-    _, _, cand, xw, place, start, members, xs, ds, nc, fast = _miss_setup(
+    cand, xw, place, start, members, xs, ds, nc, fast = _miss_setup(
         x, box, cutoff, skin, fwork, first)
     for f in range(fast.shape[0]):  # in cell order: their neighbourhoods overlap in cache
         if _at_risk(members[fast[f]], x, box, cutoff, skin, iwork, fwork, cand, xw, place,
@@ -283,7 +284,7 @@ def misses_a_pair_threads(x, box, cutoff, skin, iwork, fwork, first, n_threads):
     """:func:`misses_a_pair` with the fast particles' search on ``n_threads`` threads (the
     threaded kernels'): 1 when a pair may be missing, else 0. The same answer: each block
     of fast particles (in cell order) is searched as the serial check searches it."""
-    _, _, cand, xw, place, start, members, xs, ds, nc, fast = _miss_setup(
+    cand, xw, place, start, members, xs, ds, nc, fast = _miss_setup(
         x, box, cutoff, skin, fwork, first)
     n_fast = fast.shape[0]
     blocks = max(1, min(n_threads, n_fast))
