@@ -112,14 +112,12 @@ def refuse_frame_dependent(potentials, cell, error=InputError):
 
 def turned(atoms, rotation):
     """A copy of ``atoms`` with its cell, positions and momenta turned by ``rotation``
-    (vectors ``v @ rotation``; the rest, calculator and constraints included, as
-    ``atoms.copy()`` keeps them)."""
+    (vectors ``v @ rotation``; the rest, constraints included, as ``atoms.copy()`` keeps
+    it, which leaves the calculator out: its results are the other frame's)."""
     out = atoms.copy()
-    momenta = atoms.get_momenta()
     out.set_cell(atoms.cell.array @ rotation, scale_atoms=False)
     out.set_positions(atoms.get_positions() @ rotation, apply_constraint=False)
-    out.set_momenta(momenta @ rotation, apply_constraint=False)
-    out.calc = atoms.calc
+    out.set_momenta(atoms.get_momenta() @ rotation, apply_constraint=False)
     return out
 
 
