@@ -92,8 +92,9 @@ class H5MDWriter:
         self.sim = source.sim if self.dyn is not None else source
         # an AVI on a cell turned into its standard form writes in the atoms' frame, the
         # cell as its three rows
-        self._rotation = getattr(self.dyn, "frame_rotation", None)
-        self._triclinic = len(self.sim.box) == 6 or self._rotation is not None
+        turned = getattr(self.dyn, "frame_rotation", None) is not None
+        self._out = self.dyn.to_atoms_frame if turned else (lambda vectors: vectors)
+        self._triclinic = len(self.sim.box) == 6 or turned
         self.fields = fields
         self.compression = compression
         self.dtype = np.float64 if precision == "double" else np.float32
@@ -310,12 +311,6 @@ class H5MDWriter:
                 f.close()
             except Exception:
                 pass
-
-    def _out(self, vectors):
-        """Vectors (..., 3) of the simulation's frame in the written one (the atoms' frame of
-        an AVI whose cell was turned, :attr:`avimd.AVI.frame_rotation`)."""
-        r = self._rotation
-        return vectors if r is None else np.asarray(vectors) @ r.T
 
     def _write_frame(self):
         f, sim = self._file, self.sim
