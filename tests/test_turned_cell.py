@@ -190,3 +190,29 @@ parameters = { force = [0.0, 0.0, 0.001] }
     peer = atoms.copy()
     peer.calc = PotentialCalculator(LennardJones(0.0104, 3.4, cutoff=6.0))
     assert np.isclose(start.potential_energy(), peer.get_potential_energy(), rtol=1e-12)
+
+
+def test_rigid_water_in_a_turned_box_is_the_box_run_and_turned():
+    """SETTLE-held SPC/E water in a cubic box seen in another orientation (the cell turned by
+    a rotation): the AVI's run is the unturned box's run, turned, to round-off."""
+    from scipy.spatial.transform import Rotation
+
+    from avimd.build import water_box, water_subsystems
+
+    atoms = water_box(32, density=1.0, seed=0, model="spc/e")
+    atoms.set_velocities(np.random.default_rng(0).normal(0, 0.002, atoms.positions.shape))
+    r = Rotation.from_euler("xyz", [0.3, -0.7, 1.1]).as_matrix()
+    seen = atoms.copy()
+    seen.set_cell(atoms.cell.array @ r)
+    seen.positions = atoms.positions @ r
+    seen.set_velocities(atoms.get_velocities() @ r)
+    runs = []
+    for system in (atoms, seen):
+        subs, constraints = water_subsystems(atoms, dt={"nonbonded": 2 * units.fs}, cutoff=4.5)
+        dyn = AVI(system, 2 * units.fs, subsystems=subs, constraints=constraints)
+        dyn.run(10)
+        runs.append(dyn)
+    assert runs[0].frame_rotation is None and runs[1].frame_rotation is not None
+    assert np.abs(seen.positions - atoms.positions @ r).max() < 1e-11
+    assert np.abs(seen.get_velocities() - atoms.get_velocities() @ r).max() < 1e-11
+    assert np.isclose(seen.get_potential_energy(), atoms.get_potential_energy(), rtol=1e-11)
