@@ -123,6 +123,18 @@ def test_trajectory_h5md_and_checkpoint_of_a_turned_cell_are_in_the_atoms_frame(
     back.run(10)
     assert np.array_equal(back.sim.get_positions(), dyn.sim.get_positions())
     assert np.abs(back.atoms.positions - atoms.positions).max() < 1e-12 * np.abs(x).max()
+    # a checkpoint whose stored rotation is not one is refused by name, before it is used
+    import json
+
+    with np.load(tmp_path / "c.npz") as data:
+        fields = {k: data[k] for k in data.files}
+    for bad in (2 * np.eye(3), [[0, 1, 0], [1, 0, 0], [0, 0, 1]], "turn"):
+        extra = json.loads(str(fields["extra"]))
+        extra["frame_rotation"] = bad.tolist() if isinstance(bad, np.ndarray) else bad
+        np.savez(tmp_path / "bad.npz", **{**fields, "extra": np.array(json.dumps(extra))})
+        with pytest.raises(InputError, match="checkpoint .*bad.npz.*: frame_rotation must be "
+                                             "a \\(3, 3\\) rotation matrix"):
+            AVI.from_checkpoint(tmp_path / "bad.npz")
 
 
 def test_a_turned_cell_with_a_frame_dependent_potential_is_refused(tmp_path):
