@@ -8,7 +8,8 @@ from potentials.virial import virial_on_arrays
 
 from .errors import InputError
 from .subsystems import Subsystem
-from .system import box_lengths, refuse_frame_dependent, standard_frame_rotation
+from .system import (box_lengths, check_finite, refuse_frame_dependent,
+                     standard_frame_rotation)
 
 
 class PotentialCalculator(Calculator):
@@ -57,6 +58,10 @@ class PotentialCalculator(Calculator):
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
         super().calculate(atoms, properties, system_changes)
         cell, x = self.atoms.cell.array, self.atoms.get_positions()
+        try:
+            check_finite(x, "position")
+        except InputError as err:
+            raise InputError(f"PotentialCalculator: {err}") from None
         rotation = standard_frame_rotation(cell, self.atoms.pbc, "PotentialCalculator")
         if rotation is not None:  # evaluated in the frame where the cell is lower triangular
             refuse_frame_dependent((p for p, _ in self.terms),

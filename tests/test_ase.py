@@ -167,6 +167,12 @@ def test_potential_calculator_keeps_its_list_between_calls():
     agrees("jump")
     atoms.set_cell(atoms.cell.array * 1.02, scale_atoms=True)
     agrees("cell")
+    bad = atoms.copy()
+    bad.positions[5, 1] = np.nan
+    bad.calc = calc
+    with pytest.raises(InputError, match=r"PotentialCalculator: particle 5 has a non-finite "
+                                         r"position \[.*nan"):
+        bad.get_forces()
     other = atoms.copy()
     other.calc = peer
     assert np.abs(atoms.get_forces() - other.get_forces()).max() < \
