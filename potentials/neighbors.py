@@ -928,16 +928,28 @@ def arm_miss_check_threads():
 
 
 @njit(cache=True, inline="always")
+def _by_bound(x, fwork, skin, triclinic):
+    """What the displacement bound alone says of a valid list: ``(answer, first)``, answer 0
+    (keep it: the two largest displacements add up to no more than the skin), 1 (rebuild: a
+    triclinic box, or more than twice the skin, the bound under which a near partner's raw
+    separation stays its minimum image, :func:`_near_limits`) or -1 (the miss check
+    decides); ``first`` the largest displacement."""
+    first, second = two_largest(x, fwork, skin)
+    if first + second <= skin:
+        return 0, first
+    if triclinic or first + second > 2.0 * skin:
+        return 1, first
+    return -1, first
+
+
+@njit(cache=True, inline="always")
 def _due(x, box, cutoff, skin, iwork, fwork, triclinic):
     """Whether a valid list must be rebuilt: the two largest displacements add up to more
     than the skin (:func:`needs_rebuild`) and, in a rectangular box, :func:`misses_a_pair`
-    finds a pair at risk or they add up to more than twice the skin (the bound under which
-    a near partner's raw separation stays its minimum image, :func:`_near_limits`)."""
-    first, second = two_largest(x, fwork, skin)
-    if first + second <= skin:
-        return False
-    if triclinic or first + second > 2.0 * skin:
-        return True
+    finds a pair at risk or they add up to more than twice the skin (:func:`_by_bound`)."""
+    answer, first = _by_bound(x, fwork, skin, triclinic)
+    if answer >= 0:
+        return answer == 1
     return _misses(x, box, float(cutoff), float(skin), iwork, fwork, first)
 
 
@@ -945,14 +957,12 @@ def _due(x, box, cutoff, skin, iwork, fwork, triclinic):
 def _due_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
     """:func:`_due` with the miss check on ``n_threads`` threads (the serial one while
     that slot is unarmed)."""
-    first, second = two_largest(x, fwork, skin)
-    if first + second <= skin:
-        return False
-    if box.shape[0] == 6 or first + second > 2.0 * skin:
-        return True
+    answer, first = _by_bound(x, fwork, skin, box.shape[0] == 6)
+    if answer >= 0:
+        return answer == 1
     found = _misses_threads(x, box, float(cutoff), float(skin), iwork, fwork, first,
                             n_threads)
-    if found < 0:
+    if found < 0:  # unarmed
         return _misses(x, box, float(cutoff), float(skin), iwork, fwork, first)
     return found > 0
 
