@@ -121,14 +121,8 @@ class PotentialCalculator(Calculator):
             if kept["iw"][0] != 0:  # it grew a copy of the list: fresh ones next call
                 del self._kept[k]
         else:
-            kernel = pot.kernel_for(box)
-            while True:
-                fl = np.zeros((len(p), 3))
-                energy = kernel(xl, box, kept["idx"], kept["params"], kept["iw"], kept["fw"],
-                                fl)
-                if kept["iw"][0] == 0:
-                    break
-                kept["iw"], kept["fw"] = pot.grow(kept["iw"], kept["fw"])
+            energy, fl, kept["iw"], kept["fw"] = pot.run_kernel(
+                xl, box, kept["idx"], kept["params"], kept["iw"], kept["fw"])
         forces = np.zeros_like(x)
         forces[p] = fl
         return float(energy), forces, w

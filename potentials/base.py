@@ -96,17 +96,23 @@ class Potential:
         p = self.default_particles(len(x)) if particles is None else \
             np.ascontiguousarray(particles, dtype=np.int64)
         idx, params, iw, fw = self.kernel_arrays(p, x, box)
-        xl = np.ascontiguousarray(x[p])
-        kernel = self.kernel_for(box)
-        while True:
-            fl = np.zeros((len(p), 3))
-            energy = kernel(xl, box, idx, params, iw, fw, fl)
-            if iw[0] == 0:
-                break
-            iw, fw = self.grow(iw, fw)
+        energy, fl, _, _ = self.run_kernel(np.ascontiguousarray(x[p]), box, idx, params, iw,
+                                           fw)
         forces = np.zeros_like(x)
         forces[p] = fl
         return float(energy), forces
+
+    def run_kernel(self, xl, box, idx, params, iwork, fwork):
+        """``(energy, forces, iwork, fwork)``: the kernel on its particles' positions ``xl``
+        with these arrays, the workspaces grown (and the call repeated) while it reports an
+        overflow; the workspaces returned are the ones last used."""
+        kernel = self.kernel_for(box)
+        while True:
+            fl = np.zeros((len(xl), 3))
+            energy = kernel(xl, box, idx, params, iwork, fwork, fl)
+            if iwork[0] == 0:
+                return energy, fl, iwork, fwork
+            iwork, fwork = self.grow(iwork, fwork)
 
     def evaluate_virial(self, positions, box, particles=None):
         """:meth:`evaluate` with the virial: ``(energy [eV], forces [eV/Å], W [eV])``, W the
