@@ -97,6 +97,8 @@ class AVI(MolecularDynamics):
                                    (h5md, "H5MD file", h5md_append), (log, "logfile", append)):
             if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
                 check_output_path(path, what, overwrite=overwrite or extend)
+        calculator = None  # the ASECalculator running the atoms' own calculator
+        from_calculator = subsystems is None and simulation is None
         if simulation is None:
             if frame_rotation is not None:
                 raise InputError("AVI: frame_rotation is the frame of a given simulation "
@@ -120,8 +122,8 @@ class AVI(MolecularDynamics):
                 else:
                     from potentials import ASECalculator
 
-                    subsystems = [Subsystem(ASECalculator(atoms.calc), timestep,
-                                            name="calculator")]
+                    calculator = ASECalculator(atoms.calc)
+                    subsystems = [Subsystem(calculator, timestep, name="calculator")]
             frame_rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "AVI")
             inner = atoms
             if frame_rotation is not None:
@@ -129,11 +131,18 @@ class AVI(MolecularDynamics):
                                        f"AVI: the triclinic cell {atoms.cell.array.tolist()}")
                 inner = turned(atoms, frame_rotation)
             simulation = Simulation(inner, subsystems, constraints=constraints, device=device)
-        elif frame_rotation is not None:
-            frame_rotation = _rotation(frame_rotation)
+        else:
+            if frame_rotation is not None:
+                frame_rotation = _rotation(frame_rotation)
+            changed = _mismatch(atoms, simulation)
+            if changed is not None:
+                raise InputError(f"AVI: the atoms given do not match the simulation: {changed}")
         #: the rotation R from the atoms' frame into the simulation's (x_sim = x @ R), or None
         self.frame_rotation = frame_rotation
         self.sim = simulation
+        self._calculator, self._built_from_calculator = calculator, from_calculator
+        #: what the simulation was built on, which an observer must not change
+        self._built_on = (atoms.cell.array.copy(), list(atoms.constraints))
         self._publish(atoms)
         super().__init__(atoms, timestep, trajectory=trajectory, logfile=logfile,
                          loginterval=loginterval, **kwargs)
@@ -156,8 +165,8 @@ class AVI(MolecularDynamics):
             import json
 
             atoms.info["avimd_not_conserved"] = json.dumps(sim.not_conserved)
-        atoms.calc = PublishedState(atoms, self, energy=energy, free_energy=energy,
-                                    forces=out(sim.get_forces()))
+        atoms.calc = self._published_calc = PublishedState(
+            atoms, self, energy=energy, free_energy=energy, forces=out(sim.get_forces()))
         self._published = (atoms.get_positions().copy(), atoms.get_momenta().copy())
 
     def _stress(self, time):
@@ -190,20 +199,63 @@ class AVI(MolecularDynamics):
         """Advance simulated time by one ``timestep``.
 
         Changes an observer made to the atoms since the last step (moved atoms, rescaled
-        momenta) are taken over first: the integrator is re-initialised from the changed state
-        (:meth:`avimd.Simulation.set_state`; exact at a sync point), as every ASE integrator
-        honours them."""
+        momenta, a new calculator where the AVI runs the atoms' own) are taken over first: the
+        integrator is re-initialised from the changed state (:meth:`avimd.Simulation.set_state`;
+        exact at a sync point), as every ASE integrator honours them. A change to what the
+        simulation is built on (the atoms' number, elements, masses, cell, pbc or ASE
+        constraints; a calculator where it runs compiled potentials or given subsystems) is
+        refused by name, before anything moves: make a new AVI for it."""
+        recalculated = self._take_over_calculator()
         x, p = self.atoms.get_positions(), self.atoms.get_momenta()
         x0, p0 = self._published
         moved, kicked = not np.array_equal(x, x0), not np.array_equal(p, p0)
-        if moved or kicked:
+        if moved or kicked or recalculated:
             r = self.frame_rotation
             if r is not None:  # into the simulation's frame
                 x, p = x @ r, p @ r
-            self.sim.set_state(positions=x if moved else None,
+            self.sim.set_state(positions=x if moved or recalculated else None,
                                velocities=p / self.sim.masses[:, None] if kicked else None)
         self.sim.run(self.dt)
         self._publish()
+
+    def _take_over_calculator(self):
+        """Refuse changes to what the simulation is built on (the atoms' number, elements,
+        masses, cell, pbc, ASE constraints: ASE's integrators would use them, this one would
+        not); take over a new ASE calculator where the AVI runs the atoms' own (made without
+        subsystems): True then, and the pending impulses are recomputed from its forces
+        (velocity Verlet continued with the new forces, as ASE's would be)."""
+        atoms = self.atoms
+        again = "make a new AVI for the changed atoms" + (
+            " (attach their calculator again first: the one on them now is the state this "
+            "AVI left)" if isinstance(atoms.calc, PublishedState) else "")
+        cell, constraints = self._built_on
+        changed = _mismatch(atoms, self.sim)
+        if changed is None and not np.array_equal(atoms.cell.array, cell):
+            changed = (f"the cell: {np.round(atoms.cell.array, 6).tolist()} Å on the atoms, "
+                       f"{np.round(cell, 6).tolist()} when the AVI was made (the "
+                       "simulation's box is set then)")
+        if changed is None and (len(atoms.constraints) != len(constraints) or any(
+                a is not b for a, b in zip(atoms.constraints, constraints))):
+            changed = ("the atoms' ASE constraints (the simulation took them when the AVI was "
+                       "made)")
+        if changed is not None:
+            raise InputError(f"AVI: changed since the last step: {changed}; {again}")
+        calc = atoms.calc
+        if calc is self._published_calc:
+            return False
+        name = "removed" if calc is None else f"replaced by {type(calc).__name__}"
+        if self._calculator is None or calc is None or isinstance(calc, PublishedState):
+            runs = ("the compiled potentials of the calculator it was made with"
+                    if self._calculator is None and self._built_from_calculator
+                    else "its subsystems")
+            raise InputError(f"AVI: the atoms' calculator was {name} since the last step, but "
+                             f"this AVI runs {runs}, not the atoms' calculator; {again}")
+        if not hasattr(calc, "get_forces"):
+            raise InputError(f"AVI: the atoms' calculator was {name}, which is not an ASE "
+                             "calculator (no get_forces)")
+        self._calculator.calc = calc
+        self._calculator._atoms = None  # the subsystem's atoms take the new calculator
+        return True
 
     def _refresh_properties(self):
         """Nothing to do: :meth:`step` already published energies and forces."""
@@ -269,6 +321,27 @@ class PublishedState(SinglePointCalculator):
         state = self.__dict__.copy()
         state["_dyn"] = None
         return state
+
+
+def _mismatch(atoms, sim):
+    """What of the atoms' number, elements, masses and pbc differs from the simulation's
+    (a phrase), or None."""
+    if len(atoms) != sim.n_atoms:
+        return f"{len(atoms)} atoms, the simulation {sim.n_atoms}"
+    changed = np.flatnonzero(atoms.numbers != sim.numbers)
+    if changed.size:
+        i = int(changed[0])
+        return f"particle {i}: Z = {atoms.numbers[i]} on the atoms, {sim.numbers[i]} in the " \
+            "simulation"
+    masses = atoms.get_masses()
+    changed = np.flatnonzero(masses != sim.masses)
+    if changed.size:
+        i = int(changed[0])
+        return f"particle {i}'s mass: {masses[i]:g} amu on the atoms, {sim.masses[i]:g} in " \
+            "the simulation (its masses are set when it is made)"
+    if not np.array_equal(atoms.pbc, sim.pbc):
+        return f"pbc {atoms.pbc.tolist()} on the atoms, {sim.pbc.tolist()} in the simulation"
+    return None
 
 
 def _rotation(value, where=""):

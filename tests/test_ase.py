@@ -228,6 +228,90 @@ def test_observer_changes_are_honoured_as_by_ase_velocity_verlet():
     assert np.allclose(ours.get_momenta(), ref.get_momenta(), rtol=0, atol=1e-11)
 
 
+def test_a_new_calculator_is_taken_over_as_by_ase_velocity_verlet():
+    # the landed AVI went on with the calculator it was made with, silently
+    dt = 5 * units.fs
+    runs = []
+    for make in (lambda a: VelocityVerlet(a, timestep=dt), lambda a: AVI(a, timestep=dt)):
+        atoms = copper()
+        atoms.calc = EMT()
+        dyn = make(atoms)
+        dyn.run(4)
+        atoms.calc = AseLJ(sigma=2.3, epsilon=0.4, rc=5.0, smooth=True)
+        dyn.run(4)
+        runs.append((atoms.positions.copy(), atoms.get_momenta(),
+                     atoms.get_potential_energy()))
+    (x_ref, p_ref, e_ref), (x, p, e) = runs
+    assert np.allclose(x, x_ref, rtol=0, atol=1e-11)
+    assert np.allclose(p, p_ref, rtol=0, atol=1e-11)
+    assert e == pytest.approx(e_ref, abs=1e-10)
+
+
+def test_changes_the_simulation_cannot_take_over_are_refused_by_name():
+    from ase.constraints import FixAtoms
+
+    dt = 5 * units.fs
+
+    def started():
+        atoms = copper()
+        atoms.calc = EMT()
+        dyn = AVI(atoms, timestep=dt)
+        dyn.run(2)
+        return atoms, dyn
+
+    def refused(change, match):
+        atoms, dyn = started()
+        x, t = atoms.positions.copy(), dyn.sim.time
+        change(atoms)
+        with pytest.raises(InputError, match=match):
+            dyn.run(1)
+        assert dyn.sim.time == t and np.array_equal(dyn.sim.get_positions(), x)  # untouched
+
+    refused(lambda a: a.set_cell(1.01 * a.cell, scale_atoms=True),
+            r"changed since the last step: the cell: \[\[7\.2922")
+    refused(lambda a: a.set_masses(np.where(np.arange(len(a)) == 5, 65.0, a.get_masses())),
+            r"particle 5's mass: 65 amu on the atoms, 63\.546 in the simulation")
+    refused(lambda a: a.numbers.__setitem__(3, 28), r"particle 3: Z = 28 on the atoms, 29")
+    refused(lambda a: a.set_pbc((True, True, False)), r"pbc \[True, True, False\]")
+    refused(lambda a: a.set_constraint(FixAtoms(indices=[0])), r"ASE constraints")
+    refused(lambda a: setattr(a, "calc", None), r"calculator was removed")
+    # attaching a calculator for the next AVI: the message says so when it is still ours
+    atoms, dyn = started()
+    atoms.set_cell(1.01 * atoms.cell, scale_atoms=True)
+    with pytest.raises(InputError, match="attach their calculator again first"):
+        dyn.run(1)
+    atoms.calc = EMT()
+    AVI(atoms, timestep=dt).run(1)  # as the message says
+    # an AVI that runs compiled potentials or given subsystems does not run a new calculator
+    atoms = lj_cluster(n_side=2)
+    atoms.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    dyn = AVI(atoms, 1.0)
+    dyn.run(1)
+    atoms.calc = EMT()
+    with pytest.raises(InputError, match="replaced by EMT since the last step, but this AVI "
+                                         "runs the compiled potentials"):
+        dyn.run(1)
+    atoms = lj_cluster(n_side=2)
+    dyn = AVI(atoms, 1.0, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    dyn.run(1)
+    atoms.calc = EMT()
+    with pytest.raises(InputError, match="runs its subsystems, not the atoms' calculator"):
+        dyn.run(1)
+
+
+def test_atoms_given_with_a_simulation_must_match_it(tmp_path):
+    atoms = lj_cluster(n_side=2)
+    dyn = AVI(atoms, 1.0, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    dyn.run(2)
+    dyn.save_checkpoint(tmp_path / "c.npz")
+    other = lj_cluster(n_side=2)
+    other.set_masses(np.full(len(other), 40.0))
+    with pytest.raises(InputError, match=r"do not match the simulation: particle 0's mass: 40 "
+                                         r"amu on the atoms, 39\.9"):
+        AVI.from_checkpoint(tmp_path / "c.npz", atoms=other,
+                            subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+
+
 def test_set_state_at_a_sync_point_is_a_velocity_verlet_restart():
     atoms = lj_cluster(n_side=3)
     subs = lambda: [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs, name="a"),  # noqa: E731
