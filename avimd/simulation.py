@@ -298,6 +298,20 @@ class Simulation:
         self._device = None  # the DeviceEngine of a device="cuda" simulation
         self._slots_settled = False  # _compiled_ready's arming done
 
+    def __repr__(self):
+        """The system and its subsystems at a glance (steps in fs)."""
+        pk = self._packed
+        rows = [f"  {name}: {type(s.potential).__name__}, dt = {s.dt / units.fs:g} fs"
+                + (f" (phase {s.phase:g})" if s.phase else "")
+                + f", {pk.part_ptr[k + 1] - pk.part_ptr[k]} particles"
+                for k, (name, s) in enumerate(zip(self.names, self.subsystems))]
+        held = len(self.constraints)
+        extra = f", {held} constraint set{'s' if held != 1 else ''}" if held else ""
+        k = len(self.subsystems)
+        return (f"Simulation({self.n_atoms} atoms, t = {self.time / units.fs:g} fs, "
+                f"{self.device}{extra}, {k} subsystem{'s' if k != 1 else ''}:\n"
+                + "\n".join(rows) + ")")
+
     # ------------------------------------------------------------------ running
     @property
     def time(self):

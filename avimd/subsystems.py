@@ -28,8 +28,9 @@ class Subsystem:
     steps_per_period : float, optional
         With ``dt="auto"``: h = T / steps_per_period for the fastest own mode T (default
         :data:`avimd.auto_steps.STEPS_PER_PERIOD`, 20), before the resonance rule.
-    particles : array_like of int, optional
-        Global indices of the particles V_K depends on. ``None`` means all particles, except for
+    particles : array_like of int or bool, optional
+        Global indices of the particles V_K depends on, or a boolean mask over the atoms
+        (``atoms.symbols == "O"``). ``None`` means all particles, except for
         potentials over explicit terms (bonds, angles...), whose default is the atoms the terms
         reference.
     name : str, optional
@@ -98,11 +99,20 @@ class Subsystem:
         self.dt = None if self.auto else h
         self.phase = float(phase)
         self.name = name
+        #: the length of a boolean mask given as ``particles`` (it must be the atoms' number)
+        self.mask_length = None
         if particles is not None:
             p = np.asarray(particles)
+            if p.ndim == 1 and p.dtype == bool:  # a mask over the atoms, as numpy and ASE take
+                self.mask_length = p.size
+                p = np.flatnonzero(p)
+                if p.size == 0:
+                    raise InputError(f"subsystem {label}: the particles mask selects no "
+                                     "particle")
             if p.ndim != 1 or (p.size and not np.issubdtype(p.dtype, np.integer)):
                 raise InputError(f"subsystem {label}: particles must be a 1-D sequence of "
-                                 f"integer indices, got {p.dtype} array of shape {p.shape}")
+                                 f"integer indices or a boolean mask, got {p.dtype} array of "
+                                 f"shape {p.shape}")
             if p.size == 0:
                 raise InputError(f"subsystem {label}: particles is empty; give at least one "
                                  "index (or None for all)")
@@ -190,6 +200,9 @@ def resolve(subsystems, n_atoms, box):
                              f"#{seen[name]}; names must be unique")
         seen[name] = k
         names.append(name)
+        if s.mask_length is not None and s.mask_length != n_atoms:
+            raise InputError(f"{where(name, k)}: particles is a boolean mask of "
+                             f"{s.mask_length} entries for {n_atoms} atoms")
         p = s.particles if s.particles is not None else s.potential.default_particles(n_atoms)
         p = np.ascontiguousarray(p, dtype=np.int64)
         s.potential.validate(p, n_atoms, box, where(name, k))  # names bad terms first

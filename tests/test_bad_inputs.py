@@ -167,8 +167,8 @@ for dt in (True, "0.1", NAN, INF, 0.0, -1.0, [1.0, 2.0], None, np.array([0.5, 0.
     case(lambda dt=dt: Subsystem(HarmonicBond([(0, 1)], 1.0, 1.0), dt, name="b"),
          r"subsystem 'b': dt")
 for particles, msg in (([], r"particles is empty"),
-                       ([1.5, 2.0], r"particles must be a 1-D sequence of integer indices, got "
-                                    r"float64"),
+                       ([1.5, 2.0], r"particles must be a 1-D sequence of integer indices or a "
+                                    r"boolean mask, got float64"),
                        ([[0, 1]], r"particles must be a 1-D sequence .* shape \(1, 2\)"),
                        ([1, 3, 3], r"particle 3 is listed more than once"),
                        (np.array([2 ** 64 - 1], np.uint64), r"particle index 18446744073709551615 "

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from ase import Atoms
+from ase import Atoms, units
 
 from avimd import InputError, Simulation, SimulationError, Subsystem
 from potentials import HarmonicAngle, HarmonicBond, LennardJones, Morse
@@ -30,6 +30,35 @@ def test_particle_out_of_range_names_subsystem_and_index():
 def test_duplicated_particle():
     with pytest.raises(InputError, match=r"subsystem 'x'.*particle 3 is listed more than once"):
         lj(particles=[1, 3, 3], name="x")
+
+
+def test_particles_as_a_boolean_mask():
+    # a numpy/ASE mask (atoms.symbols == "O") was refused as not integer
+    atoms = lj_cluster(n_side=2)
+    mask = np.arange(len(atoms)) % 3 == 0
+    by_mask = Simulation(atoms, [lj(particles=mask, name="lj")])
+    by_index = Simulation(atoms, [lj(particles=np.flatnonzero(mask), name="lj")])
+    for sim in (by_mask, by_index):
+        sim.run(20.0)
+    assert np.array_equal(by_mask.get_positions(), by_index.get_positions())
+    with pytest.raises(InputError, match=r"subsystem 'lj' \(#0\): particles is a boolean mask "
+                                         r"of 5 entries for 8 atoms"):
+        Simulation(atoms, [lj(particles=np.ones(5, bool), name="lj")])
+    with pytest.raises(InputError, match=r"subsystem 'x': the particles mask selects no "
+                                         r"particle"):
+        lj(particles=np.zeros(8, bool), name="x")
+
+
+def test_simulation_repr_lists_its_subsystems():
+    sim = Simulation(lj_cluster(n_side=2), [lj(particles=[0, 1, 2], name="lj"),
+                                            Subsystem(HarmonicBond([(0, 1)], 1.0, 1.0), 0.5,
+                                                      phase=0.5)])
+    sim.run(2.0)
+    text = repr(sim)
+    fs = units.fs
+    assert text.startswith(f"Simulation(8 atoms, t = {2.0 / fs:g} fs, cpu, 2 subsystems:")
+    assert f"  lj: LennardJones, dt = {1.0 / fs:g} fs, 3 particles" in text
+    assert f"  harmonicbond1: HarmonicBond, dt = {0.5 / fs:g} fs (phase 0.5), 2 particles" in text
 
 
 def test_bond_index_out_of_range_and_degenerate():
