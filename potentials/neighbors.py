@@ -822,13 +822,15 @@ def build_verlet_list_threads(x, box, r_list, iwork, fwork, skin, n_threads):
     if (counts > cap_t).any():
         return build_verlet_list(x, box, r_list, iwork, fwork, skin)
     total = counts.sum()
-    base = 0
-    for t in range(n_threads):
+    bases = np.zeros(n_threads, np.int64)  # where each block's pairs go
+    for t in range(1, n_threads):
+        bases[t] = bases[t - 1] + counts[t - 1]
+    for t in numba.prange(n_threads):  # each block copied by its thread
+        base = bases[t]
         for p in range(start[bounds[t]], start[bounds[t + 1]]):
             iwork[off0 + p] = min(row_off[p] + base, cap)
-        for q in range(min(counts[t], max(cap - base, 0))):
-            iwork[nb0 + base + q] = buffers[t, q]
-        base += counts[t]
+        m = min(counts[t], max(cap - base, 0))
+        iwork[nb0 + base:nb0 + base + m] = buffers[t, :m]
     if total <= cap:
         iwork[off0 + n] = total
         near_lim = _near_limits(box, skin)
