@@ -93,6 +93,41 @@ def two_largest(x, fwork, skin):
     return math.sqrt(first), math.sqrt(second)
 
 
+@njit(cache=True, parallel=True)
+def two_largest_threads(x, fwork, skin, n_threads):
+    """:func:`two_largest` with the particles in ``n_threads`` blocks on the threads (the
+    threaded kernels' displacement pass, once a step)."""
+    n = x.shape[0]
+    blocks = max(1, min(n_threads, n))
+    tops = np.zeros((blocks, 2))
+    for t in numba.prange(blocks):
+        first = 0.0
+        second = 0.0
+        for i in range(t * n // blocks, (t + 1) * n // blocks):
+            d0 = x[i, 0] - fwork[3 * i]
+            d1 = x[i, 1] - fwork[3 * i + 1]
+            d2 = x[i, 2] - fwork[3 * i + 2]
+            r2 = d0 * d0 + d1 * d1 + d2 * d2
+            if r2 > second:
+                if r2 > first:
+                    first, second = r2, first
+                else:
+                    second = r2
+        tops[t, 0] = first
+        tops[t, 1] = second
+    first = 0.0
+    second = 0.0
+    for t in range(blocks):
+        for r2 in (tops[t, 0], tops[t, 1]):
+            if r2 > first:
+                first, second = r2, first
+            elif r2 > second:
+                second = r2
+    if first > skin * skin:
+        return np.inf, np.inf
+    return math.sqrt(first), math.sqrt(second)
+
+
 @njit(cache=True)
 def needs_rebuild(x, fwork, half_skin):
     """True when the two largest displacements since the last build add up to more than the
@@ -937,6 +972,12 @@ def _by_bound(x, fwork, skin, triclinic):
     separation stays its minimum image, :func:`_near_limits`) or -1 (the miss check
     decides); ``first`` the largest displacement."""
     first, second = two_largest(x, fwork, skin)
+    return _verdict(first, second, skin, triclinic)
+
+
+@njit(cache=True, inline="always")
+def _verdict(first, second, skin, triclinic):
+    """:func:`_by_bound`'s answer from the two largest displacements."""
     if first + second <= skin:
         return 0, first
     if triclinic or first + second > 2.0 * skin:
@@ -959,7 +1000,8 @@ def _due(x, box, cutoff, skin, iwork, fwork, triclinic):
 def _due_threads(x, box, cutoff, skin, iwork, fwork, n_threads):
     """:func:`_due` with the miss check on ``n_threads`` threads (the serial one while
     that slot is unarmed)."""
-    answer, first = _by_bound(x, fwork, skin, box.shape[0] == 6)
+    first, second = two_largest_threads(x, fwork, skin, n_threads)
+    answer, first = _verdict(first, second, skin, box.shape[0] == 6)
     if answer >= 0:
         return answer == 1
     found = _misses_threads(x, box, float(cutoff), float(skin), iwork, fwork, first,

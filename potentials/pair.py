@@ -460,7 +460,7 @@ def threaded_blocks(x, box, idx, params, iwork, fwork):
     n = x.shape[0]
     n_blocks = max(idx[0, I_THREADS], 1)
     starts = np.zeros(n_blocks + 1, np.int64)
-    buffers = np.zeros((n_blocks, n, 3))
+    buffers = np.empty((n_blocks, n, 3))  # each zeroed by its thread (_zeroed)
     energies = np.zeros(n_blocks)
     if not neighbors.ensure_threads(x, box, p[0], p[1], iwork, fwork, n_blocks):
         return False, 0, 0, 0, starts, buffers, energies
@@ -470,12 +470,27 @@ def threaded_blocks(x, box, idx, params, iwork, fwork):
     total = iwork[off0 + r1] - first
     starts[:] = r1
     starts[0] = r0
-    b = 1
-    for r in range(r0, r1):
-        if b < n_blocks and iwork[off0 + r] - first >= b * total // n_blocks:
-            starts[b] = r
-            b += 1
+    # block b starts at the first row after block b - 1's start (from r0 for block 1) whose
+    # offset reaches b / n of the pairs: a binary search each (the offsets do not decrease)
+    for b in range(1, n_blocks):
+        lo = r0 if b == 1 else starts[b - 1] + 1
+        hi = r1
+        target = first + b * total // n_blocks
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if iwork[off0 + mid] >= target:
+                hi = mid
+            else:
+                lo = mid + 1
+        starts[b] = min(lo, r1)
     return True, off0, order0, nb0, starts, buffers, energies
+
+
+@njit(cache=True, inline="always")
+def _zeroed(buffer):
+    """``buffer`` (a block's force buffer) set to zero, by the thread that fills it."""
+    buffer[:, :] = 0.0
+    return buffer
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -497,7 +512,7 @@ def _lj_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energi
     c = pair_consts(params[0])
     for t in numba.prange(len(energies)):
         energies[t] = pair_rows(same_row, _lj_pair, c, x, box, params, iwork, off0, order0, nb0,
-                                starts[t], starts[t + 1], buffers[t])
+                                starts[t], starts[t + 1], _zeroed(buffers[t]))
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
@@ -505,7 +520,7 @@ def _lj_mdf_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, en
     c = pair_consts(params[0])
     for t in numba.prange(len(energies)):
         energies[t] = pair_rows(same_row, _lj_mdf_pair, c, x, box, params, iwork, off0, order0,
-                                nb0, starts[t], starts[t + 1], buffers[t])
+                                nb0, starts[t], starts[t + 1], _zeroed(buffers[t]))
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
@@ -513,7 +528,7 @@ def _morse_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, ene
     c = pair_consts(params[0])
     for t in numba.prange(len(energies)):
         energies[t] = pair_rows(same_row, _morse_pair, c, x, box, params, iwork, off0, order0,
-                                nb0, starts[t], starts[t + 1], buffers[t])
+                                nb0, starts[t], starts[t + 1], _zeroed(buffers[t]))
 
 
 @njit(cache=True, inline="always")

@@ -611,6 +611,51 @@ def test_threaded_pair_kernels_agree_with_serial(cls, args, blocks):
     assert np.allclose(f1, f0, rtol=1e-12, atol=1e-14 * np.abs(f0).max())
 
 
+@pytest.mark.parametrize("blocks", [2, 3, 5, 40])
+def test_threaded_blocks_split_the_rows_as_a_pass_over_them(blocks):
+    # the blocks' first rows found by binary search, against the pass over the rows they
+    # replaced: block b starts at the first row after block b - 1's start whose offset has b/n
+    # of the pairs before it (a few atoms in a large box: rows without pairs, few pairs)
+    from potentials.pair import threaded_blocks
+
+    for n, side in ((120, 16.0), (12, 40.0)):
+        x = random_positions(n=n, seed=3, box=np.full(3, side), min_dist=2.0)
+        box = np.full(3, side)
+        pot = LennardJones(0.0104, 3.4, 5.4, threads=True)
+        idx, params, iw, fw = pot.kernel_arrays(np.arange(n), x, box)
+        idx[0, I_THREADS] = blocks
+        ok, off0, _, _, starts, buffers, _ = threaded_blocks(np.ascontiguousarray(x), box, idx,
+                                                             params, iw, fw)
+        assert ok and buffers.shape == (blocks, n, 3)
+        offsets = iw[off0:off0 + n + 1]
+        total = offsets[n] - offsets[0]
+        expected = np.full(blocks + 1, n)
+        expected[0] = 0
+        b = 1
+        for r in range(n):
+            if b < blocks and offsets[r] - offsets[0] >= b * total // blocks:
+                expected[b] = r
+                b += 1
+        assert np.array_equal(starts, expected), (n, blocks)
+
+
+def test_the_threaded_displacement_pass_equals_the_serial_one():
+    rng = np.random.default_rng(5)
+    n = 1001
+    ref = rng.uniform(0.0, 10.0, 3 * n)
+    for case in range(4):
+        d = rng.normal(scale=0.02, size=(n, 3))
+        if case == 1:  # ties: the two largest equal, in different blocks
+            d[7] = d[900] = (0.05, 0.0, 0.0)
+        if case == 2:  # one particle past the skin
+            d[500] = (0.31, 0.0, 0.0)
+        x = ref.reshape(n, 3) + d
+        r2 = np.sort(((x - ref.reshape(n, 3)) ** 2).sum(axis=1))[::-1]
+        expected = (np.inf, np.inf) if r2[0] > 0.3 ** 2 else tuple(np.sqrt(r2[:2]))
+        for n_threads in (1, 2, 3, 7):
+            assert neighbors.two_largest_threads(x, ref, 0.3, n_threads) == expected
+
+
 def test_threaded_lj_runs_the_same_trajectory():
     x = random_positions(n=80, seed=9, box=np.full(3, 16.0), min_dist=3.0)
     atoms = Atoms(f"Ar{len(x)}", positions=x, cell=[16.0] * 3, pbc=True)
