@@ -48,7 +48,7 @@ def _cmd_run(args):
     from .device import describe
 
     print(f"{sim.n_atoms} atoms, {len(sim.subsystems)} subsystems ({steps}), on "
-          f"{describe(sim._device)}")
+          f"{describe(sim._device)}; {_box(sim)}")
     for name, s in zip(sim.names, sim.subsystems):
         if s.auto:
             print(f"step of {name}: {s.step_note}")
@@ -157,6 +157,25 @@ def _cmd_compare(args):
         (cmp.plot_scan(rows, scan, args.plot) if args.scan else cmp.plot_rows(rows, args.plot))
         print(f"plot written to {args.plot}")
     return EXIT_OK
+
+
+def _box(sim):
+    """The simulation's box in words: open, periodic along some axes, or its cell."""
+    if not sim.pbc.any():
+        return "open boundaries (no periodic axis)"
+    from ase.cell import Cell
+
+    cell = Cell(sim.cell)
+    lengths = cell.lengths()
+    if len(sim.box) == 6:
+        angles = cell.angles()
+        return (f"triclinic periodic cell {' x '.join(f'{v:.4g}' for v in lengths)} Å, angles "
+                f"{', '.join(f'{v:.4g}' for v in angles)} deg")
+    axes = "".join(a for a, p in zip("xyz", sim.pbc) if p)
+    if sim.pbc.all():
+        return f"periodic box {' x '.join(f'{v:.4g}' for v in lengths)} Å"
+    return (f"periodic along {axes} ({', '.join(f'{v:.4g}' for v, p in zip(lengths, sim.pbc) if p)}"
+            f" Å), open along the others")
 
 
 def _version():

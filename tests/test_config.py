@@ -186,10 +186,31 @@ def test_cli_run_config_and_errors(tmp_path, capsys):
     assert main(["run", str(tmp_path / "missing.toml")]) == 2
 
 
+def test_the_report_says_what_box_the_run_had():
+    # a plain .xyz has no cell: the run was open, which the report did not say
+    from ase import Atoms
+
+    from avimd import Simulation, Subsystem
+    from avimd.cli import _box
+    from potentials import LennardJones
+
+    def box(cell, pbc):
+        atoms = Atoms("Ar2", positions=[(1, 1, 1), (4, 4, 4)], cell=cell, pbc=pbc)
+        return _box(Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, 4.0), 1.0)]))
+
+    assert box(None, False) == "open boundaries (no periodic axis)"
+    assert box([10, 11, 12.5], True) == "periodic box 10 x 11 x 12.5 Å"
+    assert box([10, 11, 0], (True, True, False)) == \
+        "periodic along xy (10, 11 Å), open along the others"
+    tilted = box([[10, 0, 0], [3, 10, 0], [0, 0, 10]], True)
+    assert tilted.startswith("triclinic periodic cell 10 x 10.44 x 10 Å, angles 90, 90, 73.3")
+
+
 def test_default_run_is_the_embedded_config(capsys):
     assert main(["run", "--quiet", "--duration", "3"]) == 0
     out = capsys.readouterr().out
-    assert "96 atoms, 3 subsystems (bonds 4 fs, angles 6 fs, lj 10 fs), on cpu" in out
+    assert "96 atoms, 3 subsystems (bonds 4 fs, angles 6 fs, lj 10 fs), on cpu; open " \
+        "boundaries (no periodic axis)" in out
     row = next(line for line in out.splitlines() if line.startswith("linear_momentum"))
     assert row.split()[1:3] == ["amu", "Å/ps"]
     assert float(row.split()[5]) < 1e-12  # max deviation relative to sum |m v|
