@@ -13,8 +13,9 @@ give that depends on its cores: two loops of the same work run on one thread and
 Then in.lj's parts (32,000 atoms after 10 steps): the pair call with a valid list and the list
 build, ``LennardJones(threads=True)`` on one thread and on two (``numba.set_num_threads``),
 and the whole 100-step run, the serial kernel against the threaded one on two threads (the
-issue's comparison). Each pair of calls is alternated so that the machine's drift falls on
-both; the speed-up is per pair, the median, quartiles and range of ``--rounds``.
+issue's comparison), with its set-up and without (the loop alone, 99 steps after a first).
+Each pair of calls is alternated so that the machine's drift falls on both; the speed-up is
+per pair, the median, quartiles and range of ``--rounds``.
 
     python benchmarks/thread_scaling.py [--rounds 15]
 """
@@ -137,6 +138,31 @@ def whole_run(threads):
     return call
 
 
+def loop_only(threads):
+    """in.lj's loop alone: 99 steps after a first one, the Simulation and its first list built
+    outside the timing (what LAMMPS's loop time counts)."""
+    def call():
+        sim = Simulation(atoms, [Subsystem(LennardJones(1.0, 1.0, 2.5, 0.3, threads=threads),
+                                           DT)])
+        sim.run(DT)
+        t0 = time.perf_counter()
+        sim.run(99 * DT)
+        return time.perf_counter() - t0
+    return call
+
+
+def loop_scaling(rounds):
+    """Per-round speed-up of the loop alone, the serial kernel on one thread against the
+    threaded one on two, alternated."""
+    ratios = []
+    for _ in range(rounds):
+        numba.set_num_threads(1)
+        one = loop_only(False)()
+        numba.set_num_threads(2)
+        ratios.append(one / loop_only(True)())
+    return ratios
+
+
 for threads in (False, True):  # compiled before timing
     Simulation(lj_liquid(4), [Subsystem(LennardJones(1.0, 1.0, 2.5, 0.3, threads=threads),
                                         DT)]).run(DT)
@@ -146,6 +172,7 @@ print(f"{os.cpu_count()} cores, threading layer {numba.threading_layer()}; speed
 results = scaling(probes, args.rounds)
 results["in.lj 100 steps (serial kernel)"] = scaling(
     {"run": (whole_run(False), whole_run(True), 1.0)}, max(3, args.rounds // 3))["run"]
+results["in.lj loop alone (99 steps)"] = loop_scaling(max(3, args.rounds // 2))
 for name, r in results.items():
     q1, med, q3 = np.percentile(r, [25, 50, 75])
     print(f"  {name:<34} {med:5.2f}x  (quartiles {q1:.2f}-{q3:.2f}, range {min(r):.2f}-"
