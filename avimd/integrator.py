@@ -205,7 +205,7 @@ class AVI(MolecularDynamics):
         simulation is built on (the atoms' number, elements, masses, cell, pbc or ASE
         constraints; a calculator where it runs compiled potentials or given subsystems) is
         refused by name, before anything moves: make a new AVI for it."""
-        recalculated = self._take_over_calculator()
+        recalculated = self._take_over_changes()
         x, p = self.atoms.get_positions(), self.atoms.get_momenta()
         x0, p0 = self._published
         moved, kicked = not np.array_equal(x, x0), not np.array_equal(p, p0)
@@ -218,7 +218,7 @@ class AVI(MolecularDynamics):
         self.sim.run(self.dt)
         self._publish()
 
-    def _take_over_calculator(self):
+    def _take_over_changes(self):
         """Refuse changes to what the simulation is built on (the atoms' number, elements,
         masses, cell, pbc, ASE constraints: ASE's integrators would use them, this one would
         not); take over a new ASE calculator where the AVI runs the atoms' own (made without

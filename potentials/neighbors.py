@@ -72,6 +72,16 @@ def _excluded(iwork, ex_off0, ex0, i, j):
 
 
 @njit(cache=True, inline="always")
+def _keep_two(r2, first, second):
+    """The two largest of ``first`` >= ``second`` and ``r2`` (repeats kept)."""
+    if r2 > first:
+        return r2, first
+    if r2 > second:
+        return first, r2
+    return first, second
+
+
+@njit(cache=True, inline="always")
 def two_largest(x, fwork, skin):
     """The two largest displacements [Å] since the last build (positions at the build in
     ``fwork[:3n]``); once one exceeds the skin, ``(inf, inf)`` (the list is rebuilt anyway)."""
@@ -86,10 +96,7 @@ def two_largest(x, fwork, skin):
         if r2 > second:  # rare after the first particles: a predictable branch
             if r2 > skin2:
                 return np.inf, np.inf
-            if r2 > first:
-                first, second = r2, first
-            else:
-                second = r2
+            first, second = _keep_two(r2, first, second)
     return math.sqrt(first), math.sqrt(second)
 
 
@@ -109,20 +116,14 @@ def two_largest_threads(x, fwork, skin, n_threads):
             d2 = x[i, 2] - fwork[3 * i + 2]
             r2 = d0 * d0 + d1 * d1 + d2 * d2
             if r2 > second:
-                if r2 > first:
-                    first, second = r2, first
-                else:
-                    second = r2
+                first, second = _keep_two(r2, first, second)
         tops[t, 0] = first
         tops[t, 1] = second
     first = 0.0
     second = 0.0
     for t in range(blocks):
-        for r2 in (tops[t, 0], tops[t, 1]):
-            if r2 > first:
-                first, second = r2, first
-            elif r2 > second:
-                second = r2
+        first, second = _keep_two(tops[t, 0], first, second)
+        first, second = _keep_two(tops[t, 1], first, second)
     if first > skin * skin:
         return np.inf, np.inf
     return math.sqrt(first), math.sqrt(second)
