@@ -9,7 +9,7 @@ from potentials.virial import virial_on_arrays
 from .errors import InputError
 from .subsystems import Subsystem
 from .system import (box_lengths, check_finite, refuse_frame_dependent,
-                     standard_frame_rotation)
+                     standard_frame_rotation, stress_from_virial)
 
 
 class PotentialCalculator(Calculator):
@@ -94,9 +94,7 @@ class PotentialCalculator(Calculator):
         self.results = {"energy": energy, "free_energy": energy, "forces": forces,
                         "energies_by_potential": np.array(parts)}
         if want_stress:
-            sigma = -virial / float(np.prod(box[:3]))  # a_x b_y c_z
-            self.results["stress"] = np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2],
-                                               sigma[1, 2], sigma[0, 2], sigma[0, 1]])
+            self.results["stress"] = stress_from_virial(virial, box)
 
 
     def _evaluate_kept(self, k, pot, x, box, p, with_virial):

@@ -13,7 +13,8 @@ from .io.h5md import H5MDWriter
 from .io.paths import check_distinct, check_output_path
 from .simulation import Simulation
 from .subsystems import Subsystem
-from .system import refuse_frame_dependent, standard_frame_rotation, turned
+from .system import (refuse_frame_dependent, standard_frame_rotation,
+                     stress_from_virial, turned)
 
 
 class AVI(MolecularDynamics):
@@ -185,9 +186,7 @@ class AVI(MolecularDynamics):
         r = self.frame_rotation
         if r is not None:
             w = r @ w @ r.T
-        sigma = -w / float(np.prod(sim.box[:3]))  # a_x b_y c_z
-        return np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2], sigma[1, 2], sigma[0, 2],
-                         sigma[0, 1]])
+        return stress_from_virial(w, sim.box)
 
     def to_atoms_frame(self, vectors):
         """Vectors (..., 3) of the simulation's frame in the atoms' (unchanged when the two

@@ -69,6 +69,14 @@ def box_lengths(cell, pbc):
     return box
 
 
+def stress_from_virial(w, box):
+    """ASE's stress [eV/Å³, Voigt order xx, yy, zz, yz, xz, xy] of the virial ``w`` (3x3
+    [eV], -dV/d(strain)) in the kernel box ``box`` (its volume a_x b_y c_z): -W / V."""
+    sigma = -w / float(np.prod(box[:3]))
+    return np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2], sigma[1, 2], sigma[0, 2],
+                     sigma[0, 1]])
+
+
 def standard_frame_rotation(cell, pbc, owner):
     """The rotation R that makes a periodic triclinic ``cell`` (rows a, b, c) lower triangular,
     ``cell @ R`` (a along x, b in the xy plane: what the kernels take; positions turn as
