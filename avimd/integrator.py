@@ -224,9 +224,12 @@ class AVI(MolecularDynamics):
         subsystems): True then, and the pending impulses are recomputed from its forces
         (velocity Verlet continued with the new forces, as ASE's would be)."""
         atoms = self.atoms
-        again = "make a new AVI for the changed atoms" + (
-            " (attach their calculator again first: the one on them now is the state this "
-            "AVI left)" if isinstance(atoms.calc, PublishedState) else "")
+
+        def again():  # the way out, in a refusal only (not built at every step)
+            return "make a new AVI for the changed atoms" + (
+                " (attach their calculator again first: the one on them now is the state "
+                "this AVI left)" if isinstance(atoms.calc, PublishedState) else "")
+
         cell, constraints = self._built_on
         changed = _mismatch(atoms, self.sim)
         if changed is None and not np.array_equal(atoms.cell.array, cell):
@@ -238,7 +241,7 @@ class AVI(MolecularDynamics):
             changed = ("the atoms' ASE constraints (the simulation took them when the AVI was "
                        "made)")
         if changed is not None:
-            raise InputError(f"AVI: changed since the last step: {changed}; {again}")
+            raise InputError(f"AVI: changed since the last step: {changed}; {again()}")
         calc = atoms.calc
         if calc is self._published_calc:
             return False
@@ -248,7 +251,7 @@ class AVI(MolecularDynamics):
                     if self._calculator is None and self._built_from_calculator
                     else "its subsystems")
             raise InputError(f"AVI: the atoms' calculator was {name} since the last step, but "
-                             f"this AVI runs {runs}, not the atoms' calculator; {again}")
+                             f"this AVI runs {runs}, not the atoms' calculator; {again()}")
         if not hasattr(calc, "get_forces"):
             raise InputError(f"AVI: the atoms' calculator was {name}, which is not an ASE "
                              "calculator (no get_forces)")
