@@ -171,11 +171,11 @@ def _box(sim):
         angles = cell.angles()
         return (f"triclinic periodic cell {' x '.join(f'{v:.4g}' for v in lengths)} Å, angles "
                 f"{', '.join(f'{v:.4g}' for v in angles)} deg")
-    axes = "".join(a for a, p in zip("xyz", sim.pbc) if p)
     if sim.pbc.all():
         return f"periodic box {' x '.join(f'{v:.4g}' for v in lengths)} Å"
-    return (f"periodic along {axes} ({', '.join(f'{v:.4g}' for v, p in zip(lengths, sim.pbc) if p)}"
-            f" Å), open along the others")
+    axes = "".join(a for a, p in zip("xyz", sim.pbc) if p)
+    periodic = ", ".join(f"{v:.4g}" for v, p in zip(lengths, sim.pbc) if p)
+    return f"periodic along {axes} ({periodic} Å), open along the others"
 
 
 def _version():
