@@ -35,7 +35,10 @@ class AVI(MolecularDynamics):
         :class:`~avimd.calculator.PotentialCalculator`'s potentials are compiled subsystems,
         all on ``timestep``).
     timestep : float
-        ASE step = output interval [ASE time units].
+        ASE step = output interval [ASE time units]. With ``subsystems=None`` it is also the
+        subsystems' step, fixed when the AVI is made: a changed ``dyn.dt`` (which ASE's
+        integrators take as their next step) is refused by name; with subsystems it is the
+        publishing interval only, and may change.
     subsystems : list of avimd.Subsystem, optional
         The subsystems. ``None``: the attached ASE calculator on all atoms with step
         ``timestep``, which is then exactly ASE's VelocityVerlet.
@@ -142,6 +145,10 @@ class AVI(MolecularDynamics):
         self.frame_rotation = frame_rotation
         self.sim = simulation
         self._calculator, self._built_from_calculator = calculator, from_calculator
+        #: the subsystems' step where it is the timestep by construction (made from the atoms'
+        #: calculator: velocity Verlet on ``timestep``), else None (the timestep only sets
+        #: how often the atoms are published)
+        self._step = float(timestep) if from_calculator else None
         #: what the simulation was built on, which an observer must not change
         self._built_on = (atoms.cell.array.copy(), list(atoms.constraints))
         self._publish(atoms)
@@ -204,6 +211,7 @@ class AVI(MolecularDynamics):
         simulation is built on (the atoms' number, elements, masses, cell, pbc or ASE
         constraints; a calculator where it runs compiled potentials or given subsystems) is
         refused by name, before anything moves: make a new AVI for it."""
+        self._refuse_step_change()
         recalculated = self._take_over_changes()
         x, p = self.atoms.get_positions(), self.atoms.get_momenta()
         x0, p0 = self._published
@@ -216,6 +224,23 @@ class AVI(MolecularDynamics):
                                velocities=p / self.sim.masses[:, None] if kicked else None)
         self.sim.run(self.dt)
         self._publish()
+
+    def _refuse_step_change(self):
+        """ASE's integrators take a changed ``dyn.dt`` as the next step's; where this AVI's
+        timestep is its subsystems' step (made from the atoms' calculator) a change would only
+        change how often the atoms are published, so it is refused by name. With subsystems of
+        their own steps the timestep is that interval, and may change."""
+        if self._step is None or self.dt == self._step:
+            return
+        calc = self.atoms.calc
+        again = " (attach the calculator to the atoms again first: the one on them now is the " \
+            "state this AVI left)" if isinstance(calc, PublishedState) else ""
+        raise InputError(
+            f"AVI: the timestep was changed from {self._step / units.fs:g} fs to "
+            f"{self.dt / units.fs:g} fs since the last step, but this AVI was made from the "
+            f"atoms' calculator, where the timestep is the step of its subsystems, fixed when "
+            f"it was made (velocity Verlet on {self._step / units.fs:g} fs); make a new AVI "
+            f"with the new timestep{again}")
 
     def _take_over_changes(self):
         """Refuse changes to what the simulation is built on (the atoms' number, elements,
@@ -271,6 +296,8 @@ class AVI(MolecularDynamics):
     def save_checkpoint(self, path, overwrite=False):
         """Write the integrator state (and ASE step count) atomically to ``path``."""
         extra = {"nsteps": self.nsteps, "timestep": self.dt}
+        if self._step is not None:
+            extra["integration_step"] = self._step
         if self.frame_rotation is not None:
             extra["frame_rotation"] = self.frame_rotation.tolist()
         self.sim.save_checkpoint(path, overwrite=overwrite, extra=extra)
@@ -294,8 +321,24 @@ class AVI(MolecularDynamics):
             atoms = sim.get_atoms()
             if rotation is not None:  # back into the frame the run was started in
                 atoms = turned(atoms, rotation.T)
+        step = extra.get("integration_step")
+        if step is not None and subsystems is None:
+            # made from the atoms' calculator: the stored timestep is the subsystems' step
+            if not isinstance(step, float) or not step > 0:
+                raise InputError(f"AVI.from_checkpoint: checkpoint {str(path)!r}: its stored "
+                                 f"integration step {step!r} is not a positive number")
+            if timestep != step:
+                raise InputError(
+                    f"AVI.from_checkpoint: checkpoint {str(path)!r} was written by an AVI made "
+                    f"from the atoms' calculator, whose timestep is the step of its subsystems "
+                    f"({_fs(step)}); timestep={_fs(timestep)} would only change how often the "
+                    "atoms are published: leave it out (or pass the subsystems to make the "
+                    "timestep a publishing interval)")
+        else:
+            step = None
         dyn = cls(atoms, timestep, simulation=sim, frame_rotation=rotation, **kwargs)
         dyn.nsteps = int(extra.get("nsteps", 0))
+        dyn._step = step
         return dyn
 
 
@@ -323,6 +366,14 @@ class PublishedState(SinglePointCalculator):
         state = self.__dict__.copy()
         state["_dyn"] = None
         return state
+
+
+def _fs(value):
+    """A time in fs for a message (what came, if it is not a number)."""
+    try:
+        return f"{float(value) / units.fs:g} fs"
+    except (TypeError, ValueError):
+        return repr(value)
 
 
 def _mismatch(atoms, sim):

@@ -299,6 +299,52 @@ def test_changes_the_simulation_cannot_take_over_are_refused_by_name():
         dyn.run(1)
 
 
+def test_a_changed_timestep_is_refused_where_it_is_the_integration_step(tmp_path):
+    # ASE's VelocityVerlet takes a changed dyn.dt as its next step; the landed AVI made from
+    # the atoms' calculator kept its step and only published more often, silently
+    atoms = copper()
+    atoms.calc = EMT()
+    dyn = AVI(atoms, timestep=5 * units.fs)
+    dyn.run(2)
+    x, t = atoms.positions.copy(), dyn.sim.time
+    dyn.dt = 2 * units.fs
+    with pytest.raises(InputError, match=r"timestep was changed from 5 fs to 2 fs since the "
+                                         r"last step.*make a new AVI with the new timestep "
+                                         r"\(attach the calculator"):
+        dyn.run(1)
+    assert dyn.sim.time == t and np.array_equal(dyn.sim.get_positions(), x)  # untouched
+    dyn.dt = 5 * units.fs  # back: it goes on
+    dyn.run(1)
+    assert dyn.sim.time == pytest.approx(15 * units.fs, abs=1e-12)
+    # the way out the message names gives ASE's velocity Verlet on the new step
+    atoms.calc = EMT()
+    ref = atoms.copy()
+    ref.calc = EMT()
+    new = AVI(atoms, timestep=2 * units.fs)
+    new.run(3)
+    VelocityVerlet(ref, timestep=2 * units.fs).run(3)
+    assert np.allclose(atoms.positions, ref.positions, rtol=0, atol=1e-11)
+    # the rule survives a checkpoint (of compiled potentials: an ASE calculator's run needs
+    # its subsystems given again, whose steps are their own)
+    atoms = lj_cluster(n_side=2)
+    atoms.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    AVI(atoms, 2 * units.fs).save_checkpoint(tmp_path / "c.npz")
+    with pytest.raises(InputError, match=r"made from the atoms' calculator, whose timestep is "
+                                         r"the step of its subsystems \(2 fs\); timestep=1 fs"):
+        AVI.from_checkpoint(tmp_path / "c.npz", timestep=1 * units.fs)
+    dyn = AVI.from_checkpoint(tmp_path / "c.npz")
+    dyn.dt = 1 * units.fs
+    with pytest.raises(InputError, match="timestep was changed from 2 fs to 1 fs"):
+        dyn.run(1)
+    # given subsystems, the timestep is the publishing interval, and may change
+    atoms = lj_cluster(n_side=2)
+    dyn = AVI(atoms, 4.0, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    dyn.run(1)
+    dyn.dt = 2.0
+    dyn.run(2)
+    assert dyn.sim.time == pytest.approx(8.0, abs=1e-12) and dyn.sim.n_events == 9
+
+
 def test_atoms_given_with_a_simulation_must_match_it(tmp_path):
     atoms = lj_cluster(n_side=2)
     dyn = AVI(atoms, 1.0, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
