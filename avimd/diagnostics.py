@@ -170,9 +170,10 @@ def read_not_conserved(path):
     path = Path(path)
     try:
         if path.suffix in (".h5md", ".h5", ".hdf5"):
-            import h5py
+            from .io.h5md import open_for_reading
 
-            with h5py.File(path, "r") as f:
+            f, _ = open_for_reading(path)
+            with f:
                 raw = f["observables"].attrs.get("avimd_not_conserved") if \
                     "observables" in f else None
         elif path.suffix == ".traj":
@@ -241,7 +242,7 @@ def read_series(path, dt_fs=None, notes=None):
     if path.suffix in (".h5md", ".h5", ".hdf5"):
         from .io.h5md import read_h5md_observables
 
-        t, obs, periodic = read_h5md_observables(path)
+        t, obs, periodic = read_h5md_observables(path, notes)
         wanted = ("linear_momentum", "angular_momentum", "total_energy") + tuple(
             key for key, _ in SCALES.values())
         series = {k: obs[k] for k in wanted if k in obs}

@@ -256,6 +256,36 @@ def test_check_on_plain_ase_traj_finds_its_time_or_asks_for_it(tmp_path, capsys)
     assert "stores no time in its frames" in capsys.readouterr().err
 
 
+def test_check_and_mdanalysis_read_a_file_a_run_is_writing(tmp_path):
+    """`avimd check run.h5md` while the run goes on (HDF5 locks a file open for writing
+    against every other process): the landed check called it "corrupt, truncated or not an
+    avimd H5MD file". Now it reads the frames the run has finished, and says so; MDAnalysis's
+    own reader does too with HDF5's lock switched off (HDF5_USE_FILE_LOCKING=FALSE)."""
+    atoms, bonds, angles = polymer_cluster(n_chains=2, n_beads=6)
+    h5 = tmp_path / "live.h5md"
+    dyn = AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles), h5md=h5)
+    dyn.run(5)  # the writer holds the file open
+    try:
+        r = _cli("check", str(h5), "--tol-momentum", "1e-10")
+        assert r.returncode == 0, r.stderr
+        assert "6 frames" in r.stdout and "open for writing in another process (a run in " \
+            "progress): these are the frames it has finished" in r.stdout
+        dyn.run(3)
+        script = ("import MDAnalysis as mda, avimd.io.h5md; u = mda.Universe(%r); "
+                  "print(len(u.trajectory), round(float(u.atoms.masses.sum()), 6))" % str(h5))
+        r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                           timeout=120, env={**os.environ, "PYTHONPATH": os.getcwd(),
+                                             "HDF5_USE_FILE_LOCKING": "FALSE"})
+        assert r.returncode == 0, r.stderr
+        frames, mass = r.stdout.split()
+        assert int(frames) == 9 and float(mass) == pytest.approx(atoms.get_masses().sum())
+    finally:
+        dyn.h5md.close()
+        dyn.close()
+    r = _cli("check", str(h5))  # closed: as any file
+    assert r.returncode == 0 and "9 frames" in r.stdout and "in progress" not in r.stdout
+
+
 def test_check_rejects_empty_and_uneven_files(tmp_path, capsys):
     with h5py.File(tmp_path / "empty.h5md", "w") as f:
         f.create_group("observables/time").create_dataset("value", data=np.zeros(0))

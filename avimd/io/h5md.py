@@ -386,12 +386,29 @@ class H5MDWriter:
         self.close()
 
 
-def read_h5md_observables(path):
-    """``(time_ps, {name: values}, periodic)`` from an avimd H5MD file's observables."""
+def open_for_reading(path):
+    """``(file, in_progress)``: an H5MD file opened read-only. A file that another process
+    holds open for writing (a run in progress, whose HDF5 lock refuses every other opener) is
+    opened without the lock, ``in_progress`` True: the writer flushes every frame and writes
+    its time last, so the frames it finished are on disk and one it is writing is left out."""
     import h5py
 
     try:
-        with h5py.File(path, "r") as f:
+        return h5py.File(path, "r"), False
+    except OSError as err:
+        if "lock" not in str(err):  # (HDF5: "unable to lock file, errno = 11")
+            raise
+    return h5py.File(path, "r", locking=False), True
+
+
+def read_h5md_observables(path, notes=None):
+    """``(time_ps, {name: values}, periodic)`` from an avimd H5MD file's observables: for a
+    file a run in progress is writing, the frames it has finished (said in the list ``notes``
+    when one is given)."""
+    in_progress = False
+    try:
+        f, in_progress = open_for_reading(path)
+        with f:
             obs = f["observables"]
             series = {name: obs[name]["value"][()] for name in obs}
             traj = f["particles/trajectory"]
@@ -400,10 +417,17 @@ def read_h5md_observables(path):
             boundary = f["particles/trajectory/box"].attrs.get("boundary", [])
             periodic = any(b in (b"periodic", "periodic") for b in boundary)
     except (OSError, KeyError, TypeError, ValueError) as err:
+        if in_progress:
+            raise InputError(f"H5MD file {str(path)!r} is open for writing in another process "
+                             f"(a run in progress) and could not be read while it writes: "
+                             f"{err}; try again, or when the run has finished") from err
         raise InputError(f"H5MD file {str(path)!r} is corrupt, truncated or not an avimd H5MD "
                          f"file: {err}") from err
     if len(t) == 0:
         raise InputError(f"H5MD file {str(path)!r} holds no frames")
+    if in_progress and notes is not None:
+        notes.append("the file is open for writing in another process (a run in progress): "
+                     "these are the frames it has finished")
     # a frame counts once its time is written (the writer's last step): a row beyond that is
     # a write cut short by a kill, and is left out; fewer rows than times is corruption
     short = {name: len(v) for name, v in series.items() if len(v) < len(t)}

@@ -20,9 +20,10 @@ class H5MDParser(TopologyReaderBase):
     format = "H5MD"
 
     def parse(self, **kwargs):
-        import h5py
+        from .h5md import open_for_reading
 
-        with h5py.File(self.filename, "r") as f:
+        f, _ = open_for_reading(self.filename)
+        with f:
             group = f["particles/trajectory"]
             n = group["position/value"].shape[1]
             species = group["species"][()] if "species" in group else None
