@@ -161,15 +161,19 @@ def from_dict(d):
 
 
 def from_ase(atoms):
-    """(fixed (n,) bool, [BondConstraints]) from the ASE constraints ``atoms`` carry:
-    ``FixAtoms`` and ``FixBondLengths`` (and ``FixBondLength``); any other is refused."""
-    from ase.constraints import FixAtoms, FixBondLengths
+    """(fixed (n,) bool, [BondConstraints], fix_com) from the ASE constraints ``atoms`` carry:
+    ``FixAtoms``, ``FixBondLengths`` (and ``FixBondLength``) and ``FixCom`` (True: the caller
+    keeps the centre of mass, :meth:`avimd.Simulation._setup`); any other is refused."""
+    from ase.constraints import FixAtoms, FixBondLengths, FixCom
 
     fixed = np.zeros(len(atoms), bool)
     out = []
+    fix_com = False
     for c in atoms.constraints:
         if isinstance(c, FixAtoms):
             fixed[c.get_indices()] = True
+        elif isinstance(c, FixCom):
+            fix_com = True
         elif isinstance(c, FixBondLengths):
             lengths = None if c.bondlengths is None else np.asarray(c.bondlengths, float)
             tol = float(getattr(c, "tolerance", 1e-13))
@@ -177,11 +181,11 @@ def from_ase(atoms):
                                        tol=min(max(tol, 1e-14), 1e-3)))
         else:
             raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
-                             "cannot honour (FixAtoms and FixBondLengths are mapped onto its "
-                             "own; for rigid molecules pass avimd.RigidBodies or "
+                             "cannot honour (FixAtoms, FixBondLengths and FixCom are mapped "
+                             "onto its own; for rigid molecules pass avimd.RigidBodies or "
                              "avimd.BondConstraints as Simulation(constraints=...)); remove it "
                              "(del atoms.constraints) or constrain otherwise")
-    return fixed, out
+    return fixed, out, fix_com
 
 
 def bond_components(pairs, n_atoms):

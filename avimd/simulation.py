@@ -56,6 +56,23 @@ def _nonnegative(value, what):
     return d
 
 
+def _keep_centre_of_mass(subsystems, names, fixed):
+    """ASE's FixCom keeps the centre of mass still: the AVI does so itself, exactly, where
+    every subsystem conserves linear momentum (and its initial momentum is removed); refused by
+    name otherwise."""
+    from .diagnostics import broken_symmetries
+
+    why = broken_symmetries(subsystems, names).get("linear_momentum")
+    if why is None and fixed.any():
+        why = f"not conserved: FixAtoms holds {int(fixed.sum())} atoms still"
+    if why is not None:
+        raise InputError(
+            f"atoms carry ASE's FixCom, which keeps the centre of mass still; the AVI keeps it "
+            f"itself where every subsystem conserves linear momentum, but here linear momentum "
+            f"is {why}; remove FixCom (del atoms.constraints) or make the run conserve it (PairwiseLangevin "
+            "thermostats conserve momentum)")
+
+
 def _write_all(writers, sim):
     """Bound writers (``writer.sim is sim``) sample the simulation themselves; ASE trajectory
     writers get ``sim.get_atoms()``; anything else is called."""
@@ -195,7 +212,7 @@ class Simulation:
             raise InputError(f"atoms must be an ase.Atoms, got {type(atoms).__name__}")
         if len(atoms) == 0:
             raise InputError("atoms: the system has no atoms")
-        fixed, from_ase = holonomic.from_ase(atoms)
+        fixed, from_ase, fix_com = holonomic.from_ase(atoms)
         if isinstance(constraints, (holonomic.BondConstraints, holonomic.RigidBodies)):
             constraints = [constraints]
         try:
@@ -218,6 +235,9 @@ class Simulation:
         self._pbc = atoms.get_pbc().copy()
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
+        if fix_com:
+            _keep_centre_of_mass(self.subsystems, self.names, fixed)
+            v -= (m[:, None] * v).sum(axis=0) / m.sum()  # as ASE's FixCom's first step does
         # on a cold cache the loop compiles in another process meanwhile (avimd.compile_ahead)
         # list kernels in a rectangular box ask the miss check (armed in _compiled_ready)
         self._asks_miss_check = len(self.box) == 3 and \
@@ -274,6 +294,10 @@ class Simulation:
         self.masses = m
         self._inv_m = inv_m
         self.fixed = fixed
+        #: ASE's FixCom on the atoms: the centre of mass stays still (its momentum is zero and
+        #: every subsystem conserves it; set_state removes it from new velocities)
+        self.fix_com = fix_com
+        self._removed_dof += 3 if fix_com else 0
         self._x, self._v = x, v
         self._t_last = np.zeros(n)
         self._j = np.zeros(nk, np.int64)
@@ -671,6 +695,8 @@ class Simulation:
         check_kinetic(self.masses, v_new)
         v_new = v_new.copy()
         v_new[self.fixed] = 0.0
+        if self.fix_com:  # as ASE's FixCom does to new momenta
+            v_new -= (self.masses[:, None] * v_new).sum(axis=0) / self.masses.sum()
         x_old, v_old, t_old = self._x.copy(), self._v.copy(), self._t_last.copy()
         unkept_old = self._unkept
         cl = self._clusters
@@ -840,8 +866,9 @@ class Simulation:
     @property
     def degrees_of_freedom(self):
         """3 N over the N atoms not frozen, less what the constraints remove: one per
-        independent bond constraint, 3 n - 6 per rigid body of n atoms (3 n - 5 if linear).
-        The centre of mass is counted (as ASE's ``Atoms.get_temperature`` does)."""
+        independent bond constraint, 3 n - 6 per rigid body of n atoms (3 n - 5 if linear),
+        3 for ASE's FixCom. The centre of mass is counted otherwise (as ASE's
+        ``Atoms.get_temperature`` does)."""
         return 3 * int((~self.fixed).sum()) - self._removed_dof
 
     def temperature(self, kinetic_energy=None):

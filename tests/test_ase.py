@@ -403,10 +403,67 @@ def test_fix_atoms_are_frozen_and_unknown_constraints_refused():
     assert np.allclose(sim.get_positions(), ref.positions, rtol=0, atol=1e-10)
     # FixBondLengths is honoured (tests/test_constrained_dynamics.py); what avimd has no
     # counterpart for is refused, naming what it does map
-    from ase.constraints import FixCom
+    from ase.constraints import FixCartesian
 
     bonded = lj_cluster(n_side=2)
-    bonded.set_constraint([FixBondLengths([(0, 1)]), FixCom()])
-    with pytest.raises(InputError, match=r"ASE constraint FixCom, which avimd cannot honour "
-                                         r"\(FixAtoms and FixBondLengths are mapped"):
+    bonded.set_constraint([FixBondLengths([(0, 1)]), FixCartesian(3, mask=(1, 0, 0))])
+    with pytest.raises(InputError, match=r"ASE constraint FixCartesian, which avimd cannot "
+                                         r"honour \(FixAtoms, FixBondLengths and FixCom are "
+                                         r"mapped"):
         Simulation(bonded, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])
+
+
+def test_fix_com_is_kept_as_by_ase_velocity_verlet(tmp_path):
+    """ASE's FixCom (which ASE 3.28 asks Langevin users to put on their atoms) was refused as
+    a constraint avimd cannot honour. The AVI keeps the centre of mass itself where every
+    subsystem conserves linear momentum: FixCom removes the initial momentum, and the run is
+    ASE's VelocityVerlet with FixCom on the same atoms."""
+    from ase.constraints import FixAtoms, FixCom
+
+    from avimd import Langevin, PairwiseLangevin
+
+    def started():
+        atoms = copper(seed=3)
+        atoms.set_velocities(atoms.get_velocities() + [0.004, -0.002, 0.001])  # a drift
+        atoms.set_constraint(FixCom())
+        atoms.calc = EMT()
+        return atoms
+
+    ref, atoms = started(), started()
+    com0 = ref.get_center_of_mass()
+    VelocityVerlet(ref, timestep=5 * units.fs).run(6)
+    dyn = AVI(atoms, timestep=5 * units.fs)
+    dyn.run(6)
+    assert np.allclose(atoms.positions, ref.positions, rtol=0, atol=1e-11)
+    assert np.allclose(atoms.get_momenta(), ref.get_momenta(), rtol=0, atol=1e-11)
+    assert np.allclose(atoms.get_center_of_mass(), com0, rtol=0, atol=1e-12)
+    # 3 N - 3 degrees of freedom, as ASE counts them
+    assert dyn.sim.degrees_of_freedom == 3 * len(atoms) - 3
+    assert dyn.sim.temperature() == pytest.approx(ref.get_temperature(), rel=1e-9)
+    # new velocities lose their centre-of-mass part, as ASE's FixCom takes new momenta
+    v = dyn.sim.get_velocities() + 0.01
+    dyn.sim.set_velocities(v)
+    assert np.allclose(dyn.sim.linear_momentum(), 0.0, rtol=0, atol=1e-12)
+    # kept through a checkpoint (of compiled potentials)
+    lj = lj_cluster(n_side=2)
+    lj.set_constraint(FixCom())
+    sim = Simulation(lj, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])
+    sim.run(10 * units.fs)
+    sim.save_checkpoint(tmp_path / "c.npz")
+    back = Simulation.from_checkpoint(tmp_path / "c.npz")
+    assert back.fix_com and back.degrees_of_freedom == 3 * len(lj) - 3
+    # refused by name where the run does not conserve the momentum FixCom keeps
+    lj = lj_cluster(n_side=2)
+    lj.set_constraint(FixCom())
+    with pytest.raises(InputError, match=r"FixCom.*here linear momentum is not conserved: "
+                                         r"Langevin \(langevin1\); remove FixCom"):
+        Simulation(lj, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs),
+                        Langevin(100.0, friction=0.01, dt=2 * units.fs)])
+    lj.set_constraint([FixCom(), FixAtoms(indices=[0])])
+    with pytest.raises(InputError, match="not conserved: FixAtoms holds 1 atoms still"):
+        Simulation(lj, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])
+    lj.set_constraint(FixCom())  # a momentum-conserving thermostat keeps it
+    sim = Simulation(lj, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs),
+                          PairwiseLangevin(100.0, friction=0.01, cutoff=6.0, dt=2 * units.fs)])
+    sim.run(20 * units.fs)
+    assert np.allclose(sim.linear_momentum(), 0.0, rtol=0, atol=1e-12)

@@ -50,7 +50,7 @@ def save(sim, path, overwrite=False, extra=None):
         dt=pk.h, phase=pk.phase, part_ptr=pk.part_ptr, part=pk.part, specs=np.array(json.dumps(specs)),
         span=sim._work.span, iw=sim._work.iw, fw=sim._work.fw,
         extra=np.array(json.dumps(extra or {})), unkept=np.array(sim._unkept),
-        fixed=sim.fixed,
+        fixed=sim.fixed, fix_com=np.array(sim.fix_com),
         constraints=np.array(json.dumps([c.to_dict() for c in sim.constraints])))
     cl = sim._clusters
     if cl.body.size and (cl.body >= 0).any():  # rigid bodies: their state and shapes
@@ -210,6 +210,16 @@ def load(cls, path, subsystems=None, atoms=None):
                              f"{fixed.dtype}")
         sim.fixed = fixed.copy()
         sim._inv_m[fixed] = 0.0
+    fix_com = data.get("fix_com", np.array(False))
+    if fix_com.shape != () or fix_com.dtype != bool:
+        raise InputError(f"{where}: its FixCom flag has shape {fix_com.shape}, dtype "
+                         f"{fix_com.dtype}")
+    if bool(fix_com) and not sim.fix_com:  # ASE's FixCom of the run that wrote it
+        from ..simulation import _keep_centre_of_mass
+
+        _keep_centre_of_mass(sim.subsystems, sim.names, sim.fixed)
+        sim.fix_com = True
+        sim._removed_dof += 3
     _restore_bodies(data, sim, where)
     sim._queue = schedule.build(sim._packed.h, sim._next_t)
     sim._work, rebuilt = _trusted_work(data, sim, specs=data["specs"], where=where)
