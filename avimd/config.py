@@ -4,6 +4,8 @@ Example (every key is listed in :data:`SCHEMA`)::
 
     [system]
     builder = "water_box"                 # or structure = "water.pdb" (ase.io or MDAnalysis)
+    # a LAMMPS data file (.data, .lmp, or format = "lammps-data"): types = { 1 = "O", 2 = "H" }
+    # names its numeric types where its Masses do not (topology = the same file: its bonds)
     options = { n_molecules = 64, seed = 0 }
     # or an OpenMM force field (avimd.forcefield): its forces become the subsystems
     # openmm = { pdb = "protein.pdb", forcefield = ["amber14-all.xml", "amber14/tip3pfb.xml"],
@@ -84,6 +86,9 @@ from .errors import InputError
 from .io.paths import check_distinct
 from .system import refuse_frame_dependent, standard_frame_rotation, turned
 from .units import BAR, FS, PS, whole_multiple
+
+#: Structure files read as LAMMPS data files (ase.io's "lammps-data") by their suffix.
+LAMMPS_DATA_SUFFIXES = (".data", ".lmp", ".lammps")
 
 SCHEMA = {
     "system": {"builder", "options", "structure", "topology", "guess_bonds", "format", "types",
@@ -242,11 +247,24 @@ class Config:
             else:
                 import ase.io
 
+                fmt = sys_.get("format")
+                lammps = fmt == "lammps-data" or (
+                    fmt is None and Path(structure).suffix.lower() in LAMMPS_DATA_SUFFIXES)
+                if "types" in sys_ and not lammps:
+                    raise self.error("system.types", sys_["types"],
+                                     "no types table: it maps the numeric atom types of a "
+                                     "LAMMPS data file (or of a file read with topology = "
+                                     "...); this structure is read by ase.io, with its elements")
                 try:
-                    atoms = ase.io.read(structure, format=sys_.get("format"))
+                    atoms = ase.io.read(structure, format="lammps-data" if lammps else fmt)
                 except Exception as err:
+                    hint = "" if fmt is not None else \
+                        "; name its format with [system] format = \"...\" (ase.io's names)"
                     raise self.error("system.structure", sys_["structure"],
-                                     f"a structure ase.io.read can read ({err})") from err
+                                     f"a structure ase.io.read can read ({type(err).__name__}"
+                                     f"{': ' + str(err) if str(err) else ''}{hint})") from err
+                if lammps:
+                    self._lammps_elements(atoms)
         else:
             raise ConfigError(f"config {self.source}: [system] needs builder or structure")
         # a triclinic cell in another orientation runs in its standard form (a along x, b in
@@ -339,19 +357,34 @@ class Config:
         """Element symbols of a universe's atoms: its elements, else each atom type through
         [system] types = { 1 = "O", ... }, else the type itself when it is an element, else
         the element whose mass the type's mass is (LAMMPS data files have numeric types)."""
-        from ase.data import atomic_masses, chemical_symbols
+        from ase.data import chemical_symbols
 
-        table = self.data["system"].get("types", {})
-        if not isinstance(table, dict) or not all(v in chemical_symbols[1:]
-                                                  for v in table.values()):
-            raise self.error("system.types", table, 'a table of atom types to element symbols, '
-                             'e.g. { 1 = "O", 2 = "H" }')
+        table = self._types_table()
         if hasattr(u.atoms, "elements") and not table:
             elements = [str(e).capitalize() for e in u.atoms.elements]
             if all(e in chemical_symbols[1:] for e in elements):
                 return elements
         types = [str(t) for t in u.atoms.types]
         masses = u.atoms.masses if hasattr(u.atoms, "masses") else None
+        return self._elements_of_types(types, table, masses)
+
+    def _types_table(self):
+        """[system] types = { 1 = "O", ... }, checked."""
+        from ase.data import chemical_symbols
+
+        table = self.data["system"].get("types", {})
+        if not isinstance(table, dict) or not all(v in chemical_symbols[1:]
+                                                  for v in table.values()):
+            raise self.error("system.types", table, 'a table of atom types to element symbols, '
+                             'e.g. { 1 = "O", 2 = "H" }')
+        return table
+
+    def _elements_of_types(self, types, table, masses):
+        """The element of each atom type (strings): the types table's, else the type itself
+        when it is an element, else the element whose mass the type's mass [amu] is (masses
+        per atom, None or 0 where the file has none); refused by name otherwise."""
+        from ase.data import atomic_masses, chemical_symbols
+
         out, cache = [], {}
         for i, t in enumerate(types):
             if t not in cache:
@@ -368,9 +401,23 @@ class Config:
                     cache[t] = chemical_symbols[z]
                 else:
                     raise self.error("system.types", table, f"an element for atom type {t!r} "
-                                     f"(give [system] types = {{ {t} = \"O\", ... }})")
+                                     f"(the file gives it no mass: give [system] types = "
+                                     f"{{ {t} = \"O\", ... }})")
             out.append(cache[t])
         return out
+
+    def _lammps_elements(self, atoms):
+        """The elements of a LAMMPS data file read by ase.io (which makes type n element Z = n
+        where the file has no Masses): from [system] types or the file's masses, which are
+        kept (:meth:`_elements_of_types`)."""
+        masses = atoms.arrays.get("masses")
+        symbols = self._elements_of_types([str(t) for t in atoms.arrays["type"]],
+                                          self._types_table(), masses)
+        atoms.set_chemical_symbols(symbols)
+        if masses is not None:
+            atoms.set_masses(masses)  # the file's own
+        else:
+            atoms.set_masses()  # the elements' (set_chemical_symbols keeps no masses array)
 
     def select(self, key, spec, atoms, universe):
         n = len(atoms)

@@ -112,3 +112,56 @@ parameters = { charges = "charges", cutoff = 5.0 }
     with pytest.raises(ConfigError, match=r"parameters.charges = 'charges': expected charges "
                                           r"carried by the atoms, but the system has none"):
         Config.from_string(text, base=tmp_path).run(quiet=True)
+
+
+LJ_RUN = """
+[system]
+{system}
+
+[[subsystems]]
+potential = "LennardJones"
+dt_fs = 5.0
+parameters = {{ epsilon = 0.0104, sigma = 3.4, cutoff = 6.5 }}
+"""
+
+
+def test_lammps_data_file_as_a_structure_alone(tmp_path):
+    """`structure = "ar.data"` (no topology) was refused as a file ase.io cannot read, with
+    an empty reason "()"; `format = "lammps-data"` read it, but made type 1 hydrogen where the
+    file has no Masses (ase.io's Z = type), and ignored [system] types, silently."""
+    from ase.build import bulk
+
+    argon = bulk("Ar", "fcc", a=5.26, cubic=True).repeat(3)
+    argon.rattle(0.02, seed=0)
+    ase.io.write(tmp_path / "bare.data", argon, format="lammps-data", atom_style="atomic")
+    ase.io.write(tmp_path / "massed.data", argon, format="lammps-data", atom_style="atomic",
+                 masses=True)
+    (tmp_path / "bare.lmpdat").write_text((tmp_path / "bare.data").read_text())
+
+    def built(system):
+        return Config.from_string(LJ_RUN.format(system=system), base=tmp_path).build_atoms()[0]
+
+    for system in ('structure = "massed.data"',  # elements from the file's Masses
+                   'structure = "bare.data"\ntypes = { 1 = "Ar" }',
+                   'structure = "bare.lmpdat"\nformat = "lammps-data"\ntypes = { 1 = "Ar" }'):
+        atoms = built(system)
+        assert set(atoms.get_chemical_symbols()) == {"Ar"}, system
+        assert np.allclose(atoms.get_masses(), argon.get_masses(), rtol=1e-9), system
+        assert np.allclose(atoms.positions, argon.positions, atol=1e-9), system
+        assert np.allclose(atoms.cell.array, argon.cell.array, atol=1e-9), system
+    # a type with neither a mass in the file nor a types entry is refused by name
+    for system in ('structure = "bare.data"',
+                   'structure = "bare.lmpdat"\nformat = "lammps-data"'):
+        with pytest.raises(ConfigError, match=r"an element for atom type '1' \(the file gives "
+                                              r"it no mass: give \[system\] types"):
+            built(system)
+    # a types table where the structure has elements of its own is refused, not ignored
+    ase.io.write(tmp_path / "ar.xyz", argon)
+    with pytest.raises(ConfigError, match=r"system.types = \{'1': 'Ar'\}: expected no types "
+                                          r"table: it maps the numeric atom types"):
+        built('structure = "ar.xyz"\ntypes = { 1 = "Ar" }')
+    # a file ase.io cannot place: the reason is named even where ase's message is empty
+    (tmp_path / "ar.weird").write_text("nothing here\n")
+    with pytest.raises(ConfigError, match=r"ase.io.read can read \(\w+.*name its format with "
+                                          r"\[system\] format"):
+        built('structure = "ar.weird"')
