@@ -310,9 +310,13 @@ class PairPotential(neighbors.ListWorkspace, Potential):
                              f"{n_atoms} of the system")
         periodic = box[:3][box[:3] > 0]  # a triclinic box: a_x, b_y, c_z, as OpenMM
         if periodic.size and self.cutoff > 0.5 * periodic.min():
+            # the copies along each periodic axis that make it at least twice the cutoff
+            reps = tuple(int(math.ceil(2.0 * self.cutoff / length - 1e-12)) if length > 0 else 1
+                         for length in box[:3])
             raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff} Å is longer "
                              f"than half the shortest periodic box length "
-                             f"({periodic.min()} Å); use a smaller cutoff or a larger box")
+                             f"({periodic.min()} Å); use a smaller cutoff or a larger box "
+                             f"(atoms.repeat({reps}) is at least twice the cutoff wide)")
 
     def list_reach(self):
         """The radius [Å] of this potential's neighbour list: how far apart its pairs can be

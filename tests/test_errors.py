@@ -109,6 +109,13 @@ def test_cutoff_longer_than_half_box():
     with pytest.raises(InputError, match=r"subsystem 'pair' \(#0\): Morse cutoff 8.0 Å is longer "
                                          r"than half the shortest periodic box length \(15.0"):
         Simulation(atoms, [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0, name="pair")])
+    # the message names the repeat that is wide enough (16 Å on each axis), and it is
+    atoms.set_cell([7.0, 15.0, 20.0])
+    with pytest.raises(InputError, match=r"atoms.repeat\(\(3, 2, 1\)\) is at least twice the "
+                                         r"cutoff wide"):
+        Simulation(atoms, [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0)])
+    Simulation(atoms.repeat((3, 2, 1)), [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0)])
+    atoms.set_cell([20.0, 15.0, 20.0])
     # open systems have no such limit, and a short enough cutoff is fine
     atoms.pbc = False
     Simulation(atoms, [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0)])
