@@ -52,6 +52,51 @@ def test_traj_and_h5md_hold_the_same_frames(polymer_run):
     assert ts.dimensions is None  # open system: no box edges
 
 
+def test_ase_reads_h5md_frames_as_the_traj_holds_them(polymer_run, tmp_path):
+    """`ase.io.read("run.h5md", ":")` (and `ase gui run.h5md`): the ase.ioformats entry point
+    of setup.cfg. Each frame equals the .traj's of the same run: positions, momenta, energy,
+    forces, species, masses, time; a periodic triclinic one its cell and pbc."""
+    from ase.build import bulk
+
+    from avimd.calculator import PotentialCalculator
+
+    dyn, traj, h5, _ = polymer_run
+    frames, back = read(traj, index=":"), read(h5, index=":")
+    assert len(back) == len(frames) == 6
+    for ref, got in zip(frames, back):
+        assert np.array_equal(got.numbers, ref.numbers)
+        assert np.allclose(got.get_masses(), ref.get_masses(), rtol=1e-12)
+        assert np.allclose(got.positions, ref.positions, rtol=0, atol=1e-12)
+        assert np.allclose(got.get_momenta(), ref.get_momenta(), rtol=1e-12, atol=1e-14)
+        assert got.get_potential_energy() == pytest.approx(ref.get_potential_energy(),
+                                                           abs=1e-12)
+        assert np.allclose(got.get_forces(), ref.get_forces(), rtol=1e-12, atol=1e-13)
+        assert got.info["avimd_time"] == pytest.approx(ref.info["avimd_time"], rel=1e-12)
+        assert not got.pbc.any()
+    assert read(h5).info["avimd_time"] == pytest.approx(frames[-1].info["avimd_time"])
+    assert [a.info["avimd_time"] for a in read(h5, index="1:4")] == \
+        pytest.approx([a.info["avimd_time"] for a in frames[1:4]])
+    # a triclinic periodic run: the cell matrix and pbc, while the writer still has it open
+    atoms = bulk("Ar", "fcc", a=5.26).repeat(4)
+    atoms.rattle(0.05, seed=1)
+    atoms.set_initial_charges(np.linspace(-0.1, 0.1, len(atoms)))
+    atoms.calc = PotentialCalculator(LennardJones(0.0104, 3.4, cutoff=5.5))
+    dyn = AVI(atoms, 2 * units.fs, h5md=tmp_path / "tri.h5md",
+              trajectory=str(tmp_path / "tri.traj"))
+    dyn.run(3)
+    got, ref = read(tmp_path / "tri.h5md"), read(tmp_path / "tri.traj")
+    assert np.allclose(got.cell.array, ref.cell.array, rtol=0, atol=1e-12) and got.pbc.all()
+    assert np.allclose(got.positions, ref.positions, rtol=0, atol=1e-12)
+    assert np.allclose(got.get_initial_charges(), atoms.get_initial_charges())
+    dyn.h5md.close()
+    dyn.close()
+    # not an H5MD trajectory: said so, by name
+    with h5py.File(tmp_path / "other.h5md", "w") as f:
+        f.create_group("something")
+    with pytest.raises(InputError, match=r"other.h5md' is not an H5MD trajectory avimd reads"):
+        read(tmp_path / "other.h5md")
+
+
 def test_h5md_opens_with_a_topology_file(polymer_run, tmp_path):
     dyn, traj, h5, atoms = polymer_run
     pdb = tmp_path / "top.pdb"
