@@ -101,6 +101,11 @@ class Subsystem:
         self.name = name
         #: the length of a boolean mask given as ``particles`` (it must be the atoms' number)
         self.mask_length = None
+        if isinstance(particles, slice):
+            raise InputError(f"subsystem {label}: particles is a slice, which needs the atoms' "
+                             f"number, not known here: give range({particles.start or 0}, "
+                             f"stop) or np.arange(len(atoms))[{particles.start}:"
+                             f"{particles.stop}:{particles.step}] (or a boolean mask)")
         if particles is not None:
             p = np.asarray(particles)
             if p.ndim == 1 and p.dtype == bool:  # a mask over the atoms, as numpy and ASE take

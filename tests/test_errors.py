@@ -47,6 +47,11 @@ def test_particles_as_a_boolean_mask():
     with pytest.raises(InputError, match=r"subsystem 'x': the particles mask selects no "
                                          r"particle"):
         lj(particles=np.zeros(8, bool), name="x")
+    # a slice needs the atoms' number: refused with the forms that work (it read "object array")
+    with pytest.raises(InputError, match=r"subsystem 'x': particles is a slice.*give "
+                                         r"range\(2, stop\) or np.arange\(len\(atoms\)\)"
+                                         r"\[2:None:None\]"):
+        lj(particles=slice(2, None), name="x")
 
 
 def test_simulation_repr_lists_its_subsystems():
