@@ -232,15 +232,19 @@ class AVI(MolecularDynamics):
         their own steps the timestep is that interval, and may change."""
         if self._step is None or self.dt == self._step:
             return
-        calc = self.atoms.calc
-        again = " (attach the calculator to the atoms again first: the one on them now is the " \
-            "state this AVI left)" if isinstance(calc, PublishedState) else ""
         raise InputError(
             f"AVI: the timestep was changed from {self._step / units.fs:g} fs to "
             f"{self.dt / units.fs:g} fs since the last step, but this AVI was made from the "
             f"atoms' calculator, where the timestep is the step of its subsystems, fixed when "
-            f"it was made (velocity Verlet on {self._step / units.fs:g} fs); make a new AVI "
-            f"with the new timestep{again}")
+            f"it was made (velocity Verlet on {self._step / units.fs:g} fs); "
+            f"{self._way_out('with the new timestep')}")
+
+    def _way_out(self, what):
+        """A refusal's way out: a new AVI ``what``, with the calculator attached again first
+        where the one on the atoms is the state this AVI left."""
+        return f"make a new AVI {what}" + (
+            " (attach their calculator again first: the one on them now is the state this AVI "
+            "left)" if isinstance(self.atoms.calc, PublishedState) else "")
 
     def _take_over_changes(self):
         """Refuse changes to what the simulation is built on (the atoms' number, elements,
@@ -251,9 +255,7 @@ class AVI(MolecularDynamics):
         atoms = self.atoms
 
         def again():  # the way out, in a refusal only (not built at every step)
-            return "make a new AVI for the changed atoms" + (
-                " (attach their calculator again first: the one on them now is the state "
-                "this AVI left)" if isinstance(atoms.calc, PublishedState) else "")
+            return self._way_out("for the changed atoms")
 
         cell, constraints = self._built_on
         changed = _mismatch(atoms, self.sim)

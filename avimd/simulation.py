@@ -69,8 +69,8 @@ def _keep_centre_of_mass(subsystems, names, fixed):
         raise InputError(
             f"atoms carry ASE's FixCom, which keeps the centre of mass still; the AVI keeps it "
             f"itself where every subsystem conserves linear momentum, but here linear momentum "
-            f"is {why}; remove FixCom (del atoms.constraints) or make the run conserve it (PairwiseLangevin "
-            "thermostats conserve momentum)")
+            f"is {why}; remove FixCom (del atoms.constraints) or make the run conserve it "
+            "(PairwiseLangevin thermostats conserve momentum)")
 
 
 def _write_all(writers, sim):

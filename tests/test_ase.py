@@ -310,7 +310,7 @@ def test_a_changed_timestep_is_refused_where_it_is_the_integration_step(tmp_path
     dyn.dt = 2 * units.fs
     with pytest.raises(InputError, match=r"timestep was changed from 5 fs to 2 fs since the "
                                          r"last step.*make a new AVI with the new timestep "
-                                         r"\(attach the calculator"):
+                                         r"\(attach their calculator again first"):
         dyn.run(1)
     assert dyn.sim.time == t and np.array_equal(dyn.sim.get_positions(), x)  # untouched
     dyn.dt = 5 * units.fs  # back: it goes on
