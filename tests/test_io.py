@@ -74,6 +74,10 @@ def test_ase_reads_h5md_frames_as_the_traj_holds_them(polymer_run, tmp_path):
         assert got.info["avimd_time"] == pytest.approx(ref.info["avimd_time"], rel=1e-12)
         assert not got.pbc.any()
     assert read(h5).info["avimd_time"] == pytest.approx(frames[-1].info["avimd_time"])
+    from ase.io import iread
+
+    first = next(iread(h5, index=":"))  # one frame at a time
+    assert np.allclose(first.positions, frames[0].positions, rtol=0, atol=1e-12)
     assert [a.info["avimd_time"] for a in read(h5, index="1:4")] == \
         pytest.approx([a.info["avimd_time"] for a in frames[1:4]])
     # a triclinic periodic run: the cell matrix and pbc, while the writer still has it open

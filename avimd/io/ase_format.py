@@ -23,7 +23,8 @@ H5MD = ExternalIOFormat(desc="H5MD trajectory (avimd)", code="+S",
 
 
 def read_h5md(filename, index=-1):
-    """The frames ``index`` (an int or a slice) of the H5MD file ``filename`` as Atoms."""
+    """The frames ``index`` (an int or a slice) of the H5MD file ``filename`` as Atoms, one at
+    a time (``ase.io.iread`` holds one frame in memory, not the file)."""
     import numpy as np
     from ase import Atoms
     from ase.calculators.singlepoint import SinglePointCalculator
@@ -38,7 +39,6 @@ def read_h5md(filename, index=-1):
             traj = f["particles/trajectory"]
             position = traj["position"]
             times = position["time"][()]
-            n_frames = len(times)  # rows beyond the times: a frame cut short
             n = position["value"].shape[1]
             numbers = traj["species"][()] if "species" in traj else np.zeros(n, int)
             masses = traj["mass"][()] if "mass" in traj else None
@@ -50,37 +50,38 @@ def read_h5md(filename, index=-1):
             force = traj["force/value"] if "force" in traj else None
             obs = f["observables"] if "observables" in f else {}
             energy = obs["potential_energy/value"] if "potential_energy" in obs else None
-            frames = range(n_frames)[index] if isinstance(index, slice) else \
-                [range(n_frames)[index]]
-            out = []
-            for i in frames:
-                cell = None
-                if edges is not None:
-                    e = np.asarray(edges[i], dtype=np.float64)
-                    cell = e if e.ndim == 2 else np.diag(e)
-                atoms = Atoms(numbers=numbers, positions=position["value"][i], cell=cell,
-                              pbc=pbc)
-                if masses is not None:
-                    atoms.set_masses(masses)
-                if charges is not None:
-                    atoms.set_initial_charges(charges)
-                if velocity is not None:
-                    atoms.set_momenta(atoms.get_masses()[:, None] * velocity[i] / PS,
-                                      apply_constraint=False)
-                atoms.info["avimd_time"] = float(times[i]) * PS
-                results = {}
-                if energy is not None and len(energy) > i:
-                    results["energy"] = results["free_energy"] = float(energy[i])
-                if force is not None:
-                    results["forces"] = np.asarray(force[i], dtype=np.float64) * KJ_PER_MOL
-                if results:
-                    atoms.calc = SinglePointCalculator(atoms, **results)
-                out.append(atoms)
-        except IndexError:
-            raise IndexError(f"H5MD file {str(filename)!r}: frame {index} is not among its "
-                             f"{n_frames} frames") from None
         except (KeyError, TypeError, ValueError) as err:
             raise InputError(f"H5MD file {str(filename)!r} is not an H5MD trajectory avimd "
                              f"reads (particles/trajectory/position with its time): "
                              f"{err}") from err
-    return out
+        frames = range(len(times))  # rows beyond the times: a frame cut short
+        if isinstance(index, slice):
+            frames = frames[index]
+        else:
+            try:
+                frames = [frames[index]]
+            except IndexError:
+                raise IndexError(f"H5MD file {str(filename)!r}: frame {index} is not among "
+                                 f"its {len(times)} frames") from None
+        for i in frames:
+            cell = None
+            if edges is not None:
+                e = np.asarray(edges[i], dtype=np.float64)
+                cell = e if e.ndim == 2 else np.diag(e)
+            atoms = Atoms(numbers=numbers, positions=position["value"][i], cell=cell, pbc=pbc)
+            if masses is not None:
+                atoms.set_masses(masses)
+            if charges is not None:
+                atoms.set_initial_charges(charges)
+            if velocity is not None:
+                atoms.set_momenta(atoms.get_masses()[:, None] * velocity[i] / PS,
+                                  apply_constraint=False)
+            atoms.info["avimd_time"] = float(times[i]) * PS
+            results = {}
+            if energy is not None and len(energy) > i:
+                results["energy"] = results["free_energy"] = float(energy[i])
+            if force is not None:
+                results["forces"] = np.asarray(force[i], dtype=np.float64) * KJ_PER_MOL
+            if results:
+                atoms.calc = SinglePointCalculator(atoms, **results)
+            yield atoms
