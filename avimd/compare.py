@@ -16,7 +16,8 @@ Config section::
 
     [compare]
     duration_ps = 1.0
-    sample_fs = 3.0              # a common multiple of the plans' rational steps
+    sample_fs = 3.0              # a common multiple of the plans' rational steps (default:
+                                 #   each plan its own sync points from 10 fs on)
     plans = [
       { name = "VV 0.25", dt_fs = { bonds = 0.25, angles = 0.25, nonbonded = 0.25 } },
       { name = "AVI 2:3", dt_fs = { bonds = 0.25, angles = 0.375, nonbonded = 1.5 } },
@@ -33,6 +34,7 @@ Config section::
 import copy
 import math
 import time as wallclock
+from fractions import Fraction
 
 import numpy as np
 
@@ -41,6 +43,34 @@ from .config import Config, ConfigError
 from .diagnostics import energy_statistics, mark_periodic
 from .subsystems import Subsystem, default_name
 from .units import FS, NS, TIME_TOLERANCE
+
+#: Without a sample interval (plan, [compare] or argument), a plan samples at the first
+#: multiple of its sync interval from this many fs on (or every this many fs, marked as
+#: samples between sync points, when its steps sync less often than MAX_SYNC_FS).
+DEFAULT_SAMPLE_FS = 10.0
+MAX_SYNC_FS = 24.0
+
+
+def sync_interval(steps_fs, max_fs=MAX_SYNC_FS):
+    """The shortest time [fs] that every step divides (the steps read as fractions with
+    denominators up to 1000), or None when it exceeds ``max_fs``: a plan's energies compare
+    with velocity Verlet's only at such sync points (:func:`run_plan`)."""
+    fr = [Fraction(h).limit_denominator(1000) for h in steps_fs]
+    num = math.lcm(*(f.numerator for f in fr))
+    den = math.gcd(*(f.denominator for f in fr))
+    t = num / den
+    return t if t <= max_fs * (1 + 1e-12) else None
+
+
+def default_sample_fs(steps_fs):
+    """A plan's sample interval [fs] when none is given: the first multiple of its sync
+    interval from DEFAULT_SAMPLE_FS on, or DEFAULT_SAMPLE_FS where its steps do not sync
+    within MAX_SYNC_FS (samples between sync points, marked so)."""
+    sync = sync_interval(steps_fs)
+    if sync is None:
+        return DEFAULT_SAMPLE_FS
+    return sync * max(1, math.ceil(DEFAULT_SAMPLE_FS / sync - 1e-9))
+
 
 #: The keys a plan may have (anything else is refused, naming the plan).
 PLAN_KEYS = {"name", "dt_fs", "split", "near_skin", "split_by", "sample_fs",
@@ -143,8 +173,9 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
     system (each at its own cost). ``"near_skin"`` and ``"split_by"`` (``"atom"`` or
     ``"molecule"``) go with a split; those of [water] apply to the split plans only.
 
-    ``"sample_fs"`` in a plan replaces the config's sample interval for that plan. The
-    fluctuation is meant at sync points (times that every step divides), where each energy is
+    ``"sample_fs"`` in a plan replaces the config's sample interval for that plan; with
+    neither (``sample_fs`` None) the plan samples at its own sync points
+    (:func:`default_sample_fs`). The fluctuation is meant at sync points (times that every step divides), where each energy is
     velocity Verlet's; ``sync_samples`` says whether every sample is one. Between sync points
     the energies follow the reported-state rule of :class:`avimd.Simulation`, which smooths the
     last impulses: on the water box its fluctuation came out a third to a half lower than at
@@ -168,10 +199,12 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
 
     cfg, atoms, names, subs = plan_system(config_data, plan, source, base)
     sample_fs = plan.get("sample_fs", sample_fs)
-    if not (isinstance(sample_fs, (int, float)) and sample_fs > 0):
+    if sample_fs is not None and not (isinstance(sample_fs, (int, float)) and sample_fs > 0):
         raise ConfigError(f"config {source}: plan {plan['name']!r}: sample_fs = {sample_fs!r} "
                           "must be a positive number [fs]")
     sim = Simulation(atoms, subs, constraints=cfg.constraints)  # (chooses the "auto" steps)
+    if sample_fs is None:
+        sample_fs = default_sample_fs([s.dt / FS for s in subs])
     sync = all(_divides(s.dt / FS, sample_fs) for s in subs)
     p0, l0 = sim.linear_momentum(), sim.angular_momentum()
     n_samples = max(2, int(round(duration_ps * 1000 / sample_fs)))
@@ -222,7 +255,8 @@ def auto_plans(config, steps_per_period=(20, 40, 80), sample_fs=None):
     their energies then follow the reported-state rule and are marked *)."""
     cfg = _as_config(config)
     section = cfg.data.get("compare", {})
-    sample = sample_fs if sample_fs is not None else section.get("sample_fs", 10.0)
+    sample = sample_fs if sample_fs is not None else section.get("sample_fs",
+                                                                  DEFAULT_SAMPLE_FS)
     shapes = [()]
     for plan in section.get("plans", []):
         shape = tuple((key, plan[key]) for key in ("split", "split_by", "near_skin")
@@ -289,7 +323,7 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
         raise ConfigError(f"compare: repeat must be an integer >= 1, got {repeat!r}")
     duration = duration_ps if duration_ps is not None else section.get("duration_ps", 1.0)
-    sample = sample_fs if sample_fs is not None else section.get("sample_fs", 10.0)
+    sample = sample_fs if sample_fs is not None else section.get("sample_fs")  # None: per plan
     datas = [cfg.data] if starts is None else start_configs(cfg, starts)
     jobs = [(data, p) for p in plans for data in datas]  # a plan's starts side by side
     merged = combine_starts if starts is not None else (lambda rows: rows)

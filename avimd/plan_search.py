@@ -25,9 +25,8 @@ The figures of a search of the water box are in benchmarks/README.md
 """
 
 import math
-from fractions import Fraction
 
-from .compare import _as_config, dominated, plan_kind
+from .compare import _as_config, dominated, plan_kind, sync_interval
 from .config import ConfigError
 
 #: Keys of ``[compare.search]`` (:func:`search_plans`); ``split``, ``split_by`` and
@@ -40,17 +39,6 @@ def resonant(step_fs, period_fs, orders=(2, 3, 4), tol=0.06):
     """True when ``step_fs`` lies within ``tol`` (relative) of ``period_fs / n`` for an ``n`` in
     ``orders``: the linear (n = 2) and the strongest nonlinear resonances of impulse MTS."""
     return any(abs(step_fs / (period_fs / n) - 1.0) < tol for n in orders)
-
-
-def sync_interval(steps_fs, max_fs=24.0):
-    """The shortest time [fs] that every step divides (the steps read as fractions with
-    denominators up to 1000), or None when it exceeds ``max_fs``: a plan's energies compare
-    with velocity Verlet's only at such sync points (:func:`avimd.compare.run_plan`)."""
-    fr = [Fraction(h).limit_denominator(1000) for h in steps_fs]
-    num = math.lcm(*(f.numerator for f in fr))
-    den = math.gcd(*(f.denominator for f in fr))
-    t = num / den
-    return t if t <= max_fs * (1 + 1e-12) else None
 
 
 def _fmt(h):

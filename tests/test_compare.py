@@ -194,6 +194,30 @@ def test_samples_off_the_sync_points_are_flagged_and_a_plan_can_set_its_own_inte
                 duration_ps=0.003)
 
 
+def test_without_a_sample_interval_each_plan_samples_at_its_own_sync_points():
+    """The landed default, every 10 fs for every plan, put VV 4 fs and an AVI 3/7 plan
+    between their sync points: every row marked, no comparison in the table at all."""
+    from avimd.compare import default_sample_fs
+
+    # the first multiple of the plan's sync interval from 10 fs on; 10 fs, marked, when the
+    # steps do not sync within 24 fs
+    assert default_sample_fs([4.0]) == 12.0 and default_sample_fs([0.25, 0.375, 1.5]) == 10.5
+    assert default_sample_fs([3.0, 7.0]) == 21.0 and default_sample_fs([0.25]) == 10.0
+    assert default_sample_fs([1.0, 2 ** 0.5]) == 10.0
+    text = CONFIG.replace("sample_fs = 3.0\n", "")
+    plans = [{"name": "VV 0.4", "dt_fs": {"bonds": 0.4, "angles": 0.4, "nonbonded": 0.4}},
+             {"name": "AVI 2:3", "dt_fs": {"bonds": 0.25, "angles": 0.375, "nonbonded": 1.5}},
+             {"name": "AVI pi", "dt_fs": {"bonds": 0.25, "angles": 0.25,
+                                          "nonbonded": 0.25 * np.pi}}]
+    vv, avi, irrational = compare(Config.from_string(text), plans, duration_ps=0.021)
+    assert (vv["sample_fs"], vv["sync_samples"]) == (10.0, True)
+    assert (avi["sample_fs"], avi["sync_samples"]) == (10.5, True)
+    assert (irrational["sample_fs"], irrational["sync_samples"]) == (10.0, False)
+    assert vv["force_evaluations"]["bonds"] == 51  # 2 samples of 10 fs: t = 0 and 50 steps
+    info = analyse([vv, avi, irrational])
+    assert info[1]["vs_vv"] is not None and info[2]["vs_vv"] is None  # compared where synced
+
+
 def test_a_scan_can_set_its_own_sample_interval():
     plans, _ = scan_plans(Config.from_string(CONFIG))
     assert all("sample_fs" not in p for p in plans)  # [compare] sample_fs serves them
