@@ -114,10 +114,13 @@ class AVI(MolecularDynamics):
                 from .calculator import PotentialCalculator
 
                 if isinstance(atoms.calc, PublishedState):
-                    raise InputError("AVI: the atoms' calculator is the state an earlier AVI "
-                                     "left on them (one step's energy and forces, it cannot "
-                                     "evaluate others): attach a calculator again or give "
-                                     "subsystems")
+                    if atoms.calc._calc is None:
+                        raise InputError("AVI: the atoms' calculator is the state an earlier "
+                                         "AVI of its own subsystems left on them (one step's "
+                                         "energy and forces, it cannot evaluate others): "
+                                         "attach a calculator or give subsystems")
+                    # an earlier AVI made from a calculator: this one runs that calculator
+                    atoms.calc = atoms.calc._calc
                 if isinstance(atoms.calc, PotentialCalculator):
                     # its potentials run compiled, each a subsystem on the one step (velocity
                     # Verlet still), not through Python per event
@@ -149,6 +152,9 @@ class AVI(MolecularDynamics):
         #: calculator: velocity Verlet on ``timestep``), else None (the timestep only sets
         #: how often the atoms are published)
         self._step = float(timestep) if from_calculator else None
+        #: the atoms' own calculator this AVI runs (made from it), which also evaluates the
+        #: atoms once they have left the published state (PublishedState)
+        self._user_calc = atoms.calc if from_calculator else None
         #: what the simulation was built on, which an observer must not change
         self._built_on = (atoms.cell.array.copy(), list(atoms.constraints))
         self._publish(atoms)
@@ -174,7 +180,8 @@ class AVI(MolecularDynamics):
 
             atoms.info["avimd_not_conserved"] = json.dumps(sim.not_conserved)
         atoms.calc = self._published_calc = PublishedState(
-            atoms, self, energy=energy, free_energy=energy, forces=out(sim.get_forces()))
+            atoms, self, calc=self._user_calc, energy=energy, free_energy=energy,
+            forces=out(sim.get_forces()))
         self._published = (atoms.get_positions().copy(), atoms.get_momenta().copy())
 
     def _stress(self, time):
@@ -240,11 +247,13 @@ class AVI(MolecularDynamics):
             f"{self._way_out('with the new timestep')}")
 
     def _way_out(self, what):
-        """A refusal's way out: a new AVI ``what``, with the calculator attached again first
-        where the one on the atoms is the state this AVI left."""
+        """A refusal's way out: a new AVI ``what`` (which runs the calculator this one was made
+        from; a calculator must be attached first where this one ran its own subsystems)."""
+        calc = self.atoms.calc
         return f"make a new AVI {what}" + (
-            " (attach their calculator again first: the one on them now is the state this AVI "
-            "left)" if isinstance(self.atoms.calc, PublishedState) else "")
+            " (attach a calculator first: the one on them now is the state this AVI left, of "
+            "its own subsystems)" if isinstance(calc, PublishedState) and calc._calc is None
+            else "")
 
     def _take_over_changes(self):
         """Refuse changes to what the simulation is built on (the atoms' number, elements,
@@ -282,7 +291,7 @@ class AVI(MolecularDynamics):
         if not hasattr(calc, "get_forces"):
             raise InputError(f"AVI: the atoms' calculator was {name}, which is not an ASE "
                              "calculator (no get_forces)")
-        self._calculator.calc = calc
+        self._calculator.calc = self._user_calc = calc
         self._calculator._atoms = None  # the subsystem's atoms take the new calculator
         return True
 
@@ -349,24 +358,38 @@ class PublishedState(SinglePointCalculator):
     that state, and its stress when asked for while the simulation is still at that time
     (the potentials' virial -W / V, as :class:`avimd.calculator.PotentialCalculator` gives it;
     an extra evaluation of every potential, made only on request). The ideal-gas part is
-    ASE's to add (``atoms.get_stress(include_ideal_gas=True)``)."""
+    ASE's to add (``atoms.get_stress(include_ideal_gas=True)``).
 
-    def __init__(self, atoms, dyn, **results):
+    Atoms moved since (an optimizer after the run, as after ASE's VelocityVerlet, which leaves
+    the atoms' calculator on them) are evaluated by the calculator the AVI was made from, where
+    it was made from one; otherwise the refusal says what to attach."""
+
+    def __init__(self, atoms, dyn, calc=None, **results):
         super().__init__(atoms, **results)
-        self._dyn, self._time = dyn, dyn.sim.time
+        self._dyn, self._time, self._calc = dyn, dyn.sim.time, calc
 
     def get_property(self, name, atoms=None, allow_calculation=True):
-        if name == "stress" and name not in self.results and allow_calculation and \
-                self._dyn is not None and \
-                not self.check_state(self.atoms if atoms is None else atoms):
-            self.results["stress"] = self._dyn._stress(self._time)
-        return super().get_property(name, atoms, allow_calculation)
+        atoms = self.atoms if atoms is None else atoms
+        if not self.check_state(atoms):  # the published state
+            if name == "stress" and name not in self.results and allow_calculation and \
+                    self._dyn is not None:
+                self.results["stress"] = self._dyn._stress(self._time)
+            return super().get_property(name, atoms, allow_calculation)
+        if not allow_calculation:
+            return None
+        if self._calc is not None:  # the calculator this AVI runs, on the changed atoms
+            return self._calc.get_property(name, atoms, allow_calculation)
+        raise PropertyNotImplementedError(
+            f"the atoms' calculator holds the state an AVI published at t = "
+            f"{self._time / units.fs:g} fs (its energy and forces); the atoms changed since "
+            f"({', '.join(self.check_state(atoms))}), and that AVI runs its own subsystems: "
+            f"attach a calculator to evaluate them ({name!r} was asked for)")
 
     def __getstate__(self):
-        """Pickled (atoms sent to another process) without the integrator: what it holds is
-        a SinglePointCalculator's."""
+        """Pickled (atoms sent to another process) without the integrator and the calculator
+        it runs: what it holds is a SinglePointCalculator's."""
         state = self.__dict__.copy()
-        state["_dyn"] = None
+        state["_dyn"] = state["_calc"] = None
         return state
 
 

@@ -182,10 +182,18 @@ def test_avi_needs_a_calculator_or_subsystems():
     atoms = lj_cluster(n_side=2)
     with pytest.raises(InputError, match="no calculator and no subsystems"):
         AVI(atoms, 1.0)
-    atoms.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    atoms.calc = calc
     AVI(atoms, 1.0).run(1)  # leaves its published state on the atoms
+    again = AVI(atoms, 0.5)  # runs the calculator the earlier one ran (it was refused)
+    assert again._user_calc is calc
+    again.run(2)
+    assert again.sim.time == pytest.approx(1.0)
+    # an earlier AVI of its own subsystems left no calculator to run
+    dyn = AVI(atoms, 1.0, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    dyn.run(1)
     with pytest.raises(InputError, match="the atoms' calculator is the state an earlier AVI "
-                                         "left on them"):
+                                         "of its own subsystems left on them"):
         AVI(atoms, 1.0)
 
 
@@ -275,12 +283,11 @@ def test_changes_the_simulation_cannot_take_over_are_refused_by_name():
     refused(lambda a: a.set_pbc((True, True, False)), r"pbc \[True, True, False\]")
     refused(lambda a: a.set_constraint(FixAtoms(indices=[0])), r"ASE constraints")
     refused(lambda a: setattr(a, "calc", None), r"calculator was removed")
-    # attaching a calculator for the next AVI: the message says so when it is still ours
+    # the way out: a new AVI for the changed atoms, which runs the same calculator
     atoms, dyn = started()
     atoms.set_cell(1.01 * atoms.cell, scale_atoms=True)
-    with pytest.raises(InputError, match="attach their calculator again first"):
+    with pytest.raises(InputError, match=r"make a new AVI for the changed atoms$"):
         dyn.run(1)
-    atoms.calc = EMT()
     AVI(atoms, timestep=dt).run(1)  # as the message says
     # an AVI that runs compiled potentials or given subsystems does not run a new calculator
     atoms = lj_cluster(n_side=2)
@@ -309,15 +316,13 @@ def test_a_changed_timestep_is_refused_where_it_is_the_integration_step(tmp_path
     x, t = atoms.positions.copy(), dyn.sim.time
     dyn.dt = 2 * units.fs
     with pytest.raises(InputError, match=r"timestep was changed from 5 fs to 2 fs since the "
-                                         r"last step.*make a new AVI with the new timestep "
-                                         r"\(attach their calculator again first"):
+                                         r"last step.*make a new AVI with the new timestep$"):
         dyn.run(1)
     assert dyn.sim.time == t and np.array_equal(dyn.sim.get_positions(), x)  # untouched
     dyn.dt = 5 * units.fs  # back: it goes on
     dyn.run(1)
     assert dyn.sim.time == pytest.approx(15 * units.fs, abs=1e-12)
     # the way out the message names gives ASE's velocity Verlet on the new step
-    atoms.calc = EMT()
     ref = atoms.copy()
     ref.calc = EMT()
     new = AVI(atoms, timestep=2 * units.fs)
@@ -467,3 +472,38 @@ def test_fix_com_is_kept_as_by_ase_velocity_verlet(tmp_path):
                           PairwiseLangevin(100.0, friction=0.01, cutoff=6.0, dt=2 * units.fs)])
     sim.run(20 * units.fs)
     assert np.allclose(sim.linear_momentum(), 0.0, rtol=0, atol=1e-12)
+
+
+def test_atoms_moved_after_a_run_are_evaluated_by_the_calculator_the_avi_runs():
+    """After ASE's VelocityVerlet the atoms keep their calculator, so an optimizer can follow
+    the run; after the landed AVI they held its published state, and BFGS failed with 'The
+    property "forces" is not available'. Now the calculator the AVI was made from evaluates
+    the moved atoms (and a following AVI step takes the relaxed positions over)."""
+    from ase.optimize import BFGS
+
+    runs = []
+    for make in (lambda a: VelocityVerlet(a, timestep=5 * units.fs),
+                 lambda a: AVI(a, timestep=5 * units.fs)):
+        atoms = copper()
+        atoms.calc = EMT()
+        dyn = make(atoms)
+        dyn.run(3)
+        BFGS(atoms, logfile=None).run(fmax=0.02, steps=30)
+        runs.append((atoms.positions.copy(), atoms.get_forces(), atoms.get_potential_energy()))
+        dyn.run(2)  # and the run goes on from the relaxed atoms
+        runs[-1] += (atoms.positions.copy(),)
+    (x_ref, f_ref, e_ref, after_ref), (x, f, e, after) = runs
+    assert np.allclose(x, x_ref, rtol=0, atol=1e-9)
+    assert np.allclose(f, f_ref, rtol=0, atol=1e-9) and e == pytest.approx(e_ref, abs=1e-9)
+    assert np.allclose(after, after_ref, rtol=0, atol=1e-9)
+    # an AVI of its own subsystems has no calculator of the atoms': the refusal says so
+    atoms = lj_cluster(n_side=2)
+    dyn = AVI(atoms, 1.0, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    dyn.run(1)
+    atoms.positions[0] += 0.1
+    from ase.calculators.calculator import PropertyNotImplementedError
+
+    with pytest.raises(PropertyNotImplementedError, match=r"the atoms changed since "
+                                                          r"\(positions\), and that AVI runs "
+                                                          r"its own subsystems: attach"):
+        atoms.get_forces()
