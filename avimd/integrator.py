@@ -165,6 +165,15 @@ class AVI(MolecularDynamics):
             self.h5md = H5MDWriter(h5md, self, overwrite=overwrite, **options)
             self.attach(self.h5md, interval=loginterval)
 
+    def close(self):
+        """Close the files this AVI opened: ASE's trajectory and log, and the H5MD file
+        (``with AVI(...) as dyn:`` closes them on leaving the block)."""
+        try:
+            if self.h5md is not None:
+                self.h5md.close()
+        finally:
+            super().close()
+
     def _publish(self, atoms=None):
         """Put the synchronized state into the atoms (no force evaluation)."""
         atoms = self.atoms if atoms is None else atoms

@@ -286,6 +286,28 @@ def test_check_and_mdanalysis_read_a_file_a_run_is_writing(tmp_path):
     assert r.returncode == 0 and "9 frames" in r.stdout and "in progress" not in r.stdout
 
 
+def test_closing_the_avi_closes_its_h5md_file(tmp_path):
+    """`dyn.close()` and `with AVI(...) as dyn:` closed ASE's trajectory and log but left the
+    H5MD file the AVI opened itself open (and locked against other processes) until the
+    process ended."""
+    atoms, bonds, angles = polymer_cluster(n_chains=2, n_beads=6)
+    h5 = tmp_path / "with.h5md"
+    with AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles), h5md=h5,
+             trajectory=str(tmp_path / "with.traj")) as dyn:
+        dyn.run(4)
+    assert dyn.h5md._closed
+    script = ("import h5py; f = h5py.File(%r, 'r'); "
+              "print(f['particles/trajectory/position/value'].shape[0])" % str(h5))
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                       timeout=120, env={**os.environ, "HDF5_USE_FILE_LOCKING": "TRUE"})
+    assert r.returncode == 0 and r.stdout.split() == ["5"], r.stderr  # no lock left on it
+    dyn = AVI(atoms, 60 * units.fs, subsystems=polymer_subsystems(bonds, angles),
+              h5md=tmp_path / "close.h5md")
+    dyn.run(1)
+    dyn.close()
+    assert dyn.h5md._closed
+
+
 def test_check_rejects_empty_and_uneven_files(tmp_path, capsys):
     with h5py.File(tmp_path / "empty.h5md", "w") as f:
         f.create_group("observables/time").create_dataset("value", data=np.zeros(0))
