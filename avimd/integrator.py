@@ -87,6 +87,11 @@ class AVI(MolecularDynamics):
                  loginterval=1, h5md=None, h5md_options=None, simulation=None, overwrite=False,
                  constraints=(), device="cpu", frame_rotation=None, **kwargs):
         flag(overwrite, "overwrite", "AVI")
+        if isinstance(timestep, (str, bytes, bool, np.bool_)) or not np.isscalar(timestep) or \
+                not isinstance(timestep, (int, float, np.integer, np.floating)) or \
+                not np.isfinite(timestep) or not timestep > 0:
+            raise InputError(f"AVI: timestep = {timestep!r} must be a finite number > 0 [ASE "
+                             "time units, e.g. 2 * ase.units.fs]")
         options = dict(h5md_options or {})
         if "overwrite" in options:
             raise InputError("AVI: give overwrite to AVI itself (one rule for every output), "
