@@ -4,9 +4,9 @@ Example (every key is listed in :data:`SCHEMA`)::
 
     [system]
     builder = "water_box"                 # or structure = "water.pdb" (ase.io or MDAnalysis)
+    options = { n_molecules = 64, seed = 0 }
     # a LAMMPS data file (.data, .lmp, or format = "lammps-data"): types = { 1 = "O", 2 = "H" }
     # names its numeric types where its Masses do not (topology = the same file: its bonds)
-    options = { n_molecules = 64, seed = 0 }
     # or an OpenMM force field (avimd.forcefield): its forces become the subsystems
     # openmm = { pdb = "protein.pdb", forcefield = ["amber14-all.xml", "amber14/tip3pfb.xml"],
     #            nonbonded = "PME", cutoff_nm = 0.9, constraints = "HBonds",
@@ -410,9 +410,10 @@ class Config:
         """The elements of a LAMMPS data file read by ase.io (which makes type n element Z = n
         where the file has no Masses): from [system] types or the file's masses, which are
         kept (:meth:`_elements_of_types`)."""
-        masses = atoms.arrays.get("masses")
-        symbols = self._elements_of_types([str(t) for t in atoms.arrays["type"]],
-                                          self._types_table(), masses)
+        types, masses = atoms.arrays.get("type"), atoms.arrays.get("masses")
+        if types is None:  # (an ase.io without the types: its elements stand)
+            return
+        symbols = self._elements_of_types([str(t) for t in types], self._types_table(), masses)
         atoms.set_chemical_symbols(symbols)
         if masses is not None:
             atoms.set_masses(masses)  # the file's own
