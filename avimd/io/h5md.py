@@ -386,6 +386,11 @@ class H5MDWriter:
         self.close()
 
 
+#: Reads of a file a run in progress is writing, 0.2 s apart, before giving up (a read that
+#: meets the writer mid-frame fails; the next one finds the frame done).
+IN_PROGRESS_TRIES = 3
+
+
 def open_for_reading(path):
     """``(file, in_progress)``: an H5MD file opened read-only. A file that another process
     holds open for writing (a run in progress, whose HDF5 lock refuses every other opener) is
@@ -405,24 +410,33 @@ def read_h5md_observables(path, notes=None):
     """``(time_ps, {name: values}, periodic)`` from an avimd H5MD file's observables: for a
     file a run in progress is writing, the frames it has finished (said in the list ``notes``
     when one is given)."""
-    in_progress = False
-    try:
-        f, in_progress = open_for_reading(path)
-        with f:
-            obs = f["observables"]
-            series = {name: obs[name]["value"][()] for name in obs}
-            traj = f["particles/trajectory"]
-            field = next((name for name in FIELDS if name in traj), None)
-            t = traj[field]["time"][()] if field is not None else obs["time"]["value"][()]
-            boundary = f["particles/trajectory/box"].attrs.get("boundary", [])
-            periodic = any(b in (b"periodic", "periodic") for b in boundary)
-    except (OSError, KeyError, TypeError, ValueError) as err:
-        if in_progress:
-            raise InputError(f"H5MD file {str(path)!r} is open for writing in another process "
-                             f"(a run in progress) and could not be read while it writes: "
-                             f"{err}; try again, or when the run has finished") from err
-        raise InputError(f"H5MD file {str(path)!r} is corrupt, truncated or not an avimd H5MD "
-                         f"file: {err}") from err
+    import time
+
+    for attempt in range(IN_PROGRESS_TRIES):
+        in_progress = False
+        try:
+            f, in_progress = open_for_reading(path)
+            with f:
+                # the times first: the writer writes them last, so every observable then has
+                # at least as many rows, even in a file a run in progress goes on writing
+                obs = f["observables"]
+                traj = f["particles/trajectory"]
+                field = next((name for name in FIELDS if name in traj), None)
+                t = traj[field]["time"][()] if field is not None else obs["time"]["value"][()]
+                series = {name: obs[name]["value"][()] for name in obs}
+                boundary = f["particles/trajectory/box"].attrs.get("boundary", [])
+                periodic = any(b in (b"periodic", "periodic") for b in boundary)
+            break
+        except (OSError, KeyError, TypeError, ValueError) as err:
+            if not in_progress:
+                raise InputError(f"H5MD file {str(path)!r} is corrupt, truncated or not an "
+                                 f"avimd H5MD file: {err}") from err
+            if attempt + 1 == IN_PROGRESS_TRIES:  # caught mid-frame each time
+                raise InputError(f"H5MD file {str(path)!r} is open for writing in another "
+                                 f"process (a run in progress) and could not be read while it "
+                                 f"writes: {err}; try again, or when the run has finished") \
+                    from err
+            time.sleep(0.2)
     if len(t) == 0:
         raise InputError(f"H5MD file {str(path)!r} holds no frames")
     if in_progress and notes is not None:
