@@ -200,6 +200,43 @@ def test_h5md_survives_sigkill_with_every_frame_written(tmp_path):
     assert np.isfinite(u.atoms.positions).all()
 
 
+def test_a_file_being_written_reads_consistently_while_frames_arrive(tmp_path):
+    """`avimd check` on a file a run is writing as fast as it can: every read gives whole
+    frames (observables at least as long as the times, read first), never an error."""
+    from avimd.io.h5md import read_h5md_observables
+
+    path = tmp_path / "live.h5md"
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {os.path.dirname(__file__)!r})
+        from conftest import lj_cluster, ARGON
+        from avimd import Simulation, Subsystem, H5MDWriter
+        from potentials import LennardJones
+        sim = Simulation(lj_cluster(), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 3.0)])
+        w = H5MDWriter({str(path)!r}, sim)
+        for i in range(100000):
+            sim.run(3.0)
+            w.write()
+            if i == 2:
+                print("ready", flush=True)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready"
+        counts = []
+        for _ in range(40):
+            notes = []
+            t, series, _ = read_h5md_observables(path, notes)
+            assert all(len(v) == len(t) for v in series.values())
+            assert np.all(np.diff(t) > 0) and notes  # said to be in progress
+            counts.append(len(t))
+            time.sleep(0.01)
+        assert counts[-1] > counts[0]  # frames arrived while it read
+    finally:
+        proc.kill()
+        proc.wait()
+
+
 def test_bad_output_paths(tmp_path):
     sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 3.0)])
     with pytest.raises(InputError, match=r"folder .*nowhere.* does not exist"):
