@@ -6,7 +6,7 @@ from ase.calculators.calculator import PropertyNotImplementedError
 from ase.calculators.singlepoint import SinglePointCalculator
 from ase.md.md import MolecularDynamics
 
-from potentials.base import flag
+from potentials.base import flag, number
 
 from .errors import InputError
 from .io.h5md import H5MDWriter
@@ -87,11 +87,7 @@ class AVI(MolecularDynamics):
                  loginterval=1, h5md=None, h5md_options=None, simulation=None, overwrite=False,
                  constraints=(), device="cpu", frame_rotation=None, **kwargs):
         flag(overwrite, "overwrite", "AVI")
-        if isinstance(timestep, (str, bytes, bool, np.bool_)) or not np.isscalar(timestep) or \
-                not isinstance(timestep, (int, float, np.integer, np.floating)) or \
-                not np.isfinite(timestep) or not timestep > 0:
-            raise InputError(f"AVI: timestep = {timestep!r} must be a finite number > 0 [ASE "
-                             "time units, e.g. 2 * ase.units.fs]")
+        timestep = number(timestep, "timestep", "AVI", positive=True, unit="ASE time units")
         options = dict(h5md_options or {})
         if "overwrite" in options:
             raise InputError("AVI: give overwrite to AVI itself (one rule for every output), "
@@ -152,7 +148,7 @@ class AVI(MolecularDynamics):
         #: the rotation R from the atoms' frame into the simulation's (x_sim = x @ R), or None
         self.frame_rotation = frame_rotation
         self.sim = simulation
-        self._calculator, self._built_from_calculator = calculator, from_calculator
+        self._calculator = calculator
         #: the subsystems' step where it is the timestep by construction (made from the atoms'
         #: calculator: velocity Verlet on ``timestep``), else None (the timestep only sets
         #: how often the atoms are published)
@@ -298,7 +294,7 @@ class AVI(MolecularDynamics):
         name = "removed" if calc is None else f"replaced by {type(calc).__name__}"
         if self._calculator is None or calc is None or isinstance(calc, PublishedState):
             runs = ("the compiled potentials of the calculator it was made with"
-                    if self._calculator is None and self._built_from_calculator
+                    if self._calculator is None and self._step is not None
                     else "its subsystems")
             raise InputError(f"AVI: the atoms' calculator was {name} since the last step, but "
                              f"this AVI runs {runs}, not the atoms' calculator; {again()}")

@@ -180,9 +180,13 @@ def test_potential_calculator_keeps_its_list_between_calls():
 
 def test_avi_needs_a_calculator_or_subsystems():
     atoms = lj_cluster(n_side=2)
-    for bad in (0.0, -1.0, float("nan"), "2", None, True):  # named as AVI's, not a subsystem's
-        with pytest.raises(InputError, match=r"AVI: timestep = .* must be a finite number > 0 "
-                                             r"\[ASE time units"):
+    for bad, match in ((0.0, r"AVI: timestep = 0 ASE time units must be > 0"),
+                       (-1.0, r"AVI: timestep = -1 ASE time units must be > 0"),
+                       (float("nan"), r"AVI: timestep = nan is not finite"),
+                       ("2", r"AVI: timestep must be a number .*got '2'"),
+                       (None, r"AVI: timestep must be a number .*got None"),
+                       (True, r"AVI: timestep must be a number .*got True")):
+        with pytest.raises(InputError, match=match):  # named as AVI's, not a subsystem's
             AVI(atoms, bad, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
     with pytest.raises(InputError, match="no calculator and no subsystems"):
         AVI(atoms, 1.0)
