@@ -20,7 +20,7 @@ from .device import check_device
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
 from .subsystems import Work, grown, pack, resolve, split_work, work_from
-from .system import arrays_from_atoms, box_lengths, minimum_images
+from .system import arrays_from_atoms, at_rest, box_lengths, minimum_images
 
 #: Wall-clock time [s] the compiled loop runs before Python gets control back (Ctrl-C, progress,
 #: the kinetic-energy watch): the event count of each call is sized from the rate of the last
@@ -237,7 +237,7 @@ class Simulation:
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
         if fix_com:
             _keep_centre_of_mass(self.subsystems, self.names, fixed)
-            v -= (m[:, None] * v).sum(axis=0) / m.sum()  # as ASE's FixCom's first step does
+            v = at_rest(m, v)  # as ASE's FixCom's first step makes them
         # on a cold cache the loop compiles in another process meanwhile (avimd.compile_ahead)
         # list kernels in a rectangular box ask the miss check (armed in _compiled_ready)
         self._asks_miss_check = len(self.box) == 3 and \
@@ -696,7 +696,7 @@ class Simulation:
         v_new = v_new.copy()
         v_new[self.fixed] = 0.0
         if self.fix_com:  # as ASE's FixCom does to new momenta
-            v_new -= (self.masses[:, None] * v_new).sum(axis=0) / self.masses.sum()
+            v_new = at_rest(self.masses, v_new)
         x_old, v_old, t_old = self._x.copy(), self._v.copy(), self._t_last.copy()
         unkept_old = self._unkept
         cl = self._clusters

@@ -21,6 +21,13 @@ def maxwell_boltzmann(masses, temperature_K, rng, zero_momentum=False):
     return p
 
 
+def at_rest(masses, velocities):
+    """``velocities`` (n, 3) less their centre of mass's: zero total momentum (what ASE's
+    FixCom makes of new momenta)."""
+    m = np.asarray(masses, dtype=np.float64)
+    return velocities - (m[:, None] * velocities).sum(axis=0) / m.sum()
+
+
 def box_lengths(cell, pbc):
     """The kernels' box (:mod:`potentials.kernel`) of an ASE cell: (3,) periodic lengths [Å]
     with 0.0 on open axes for a rectangular cell, or (6,) ``[a_x, b_y, c_z, b_x, c_x, c_y]``
