@@ -62,14 +62,17 @@ def sync_interval(steps_fs, max_fs=MAX_SYNC_FS):
     return t if t <= max_fs * (1 + 1e-12) else None
 
 
+def sync_sample_fs(sync_fs, from_fs):
+    """The first multiple [fs] of the sync interval ``sync_fs`` from ``from_fs`` on."""
+    return sync_fs * max(1, math.ceil(from_fs / sync_fs - 1e-9))
+
+
 def default_sample_fs(steps_fs):
     """A plan's sample interval [fs] when none is given: the first multiple of its sync
     interval from DEFAULT_SAMPLE_FS on, or DEFAULT_SAMPLE_FS where its steps do not sync
     within MAX_SYNC_FS (samples between sync points, marked so)."""
     sync = sync_interval(steps_fs)
-    if sync is None:
-        return DEFAULT_SAMPLE_FS
-    return sync * max(1, math.ceil(DEFAULT_SAMPLE_FS / sync - 1e-9))
+    return DEFAULT_SAMPLE_FS if sync is None else sync_sample_fs(sync, DEFAULT_SAMPLE_FS)
 
 
 #: The keys a plan may have (anything else is refused, naming the plan).
@@ -175,12 +178,12 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
 
     ``"sample_fs"`` in a plan replaces the config's sample interval for that plan; with
     neither (``sample_fs`` None) the plan samples at its own sync points
-    (:func:`default_sample_fs`). The fluctuation is meant at sync points (times that every step divides), where each energy is
-    velocity Verlet's; ``sync_samples`` says whether every sample is one. Between sync points
-    the energies follow the reported-state rule of :class:`avimd.Simulation`, which smooths the
-    last impulses: on the water box its fluctuation came out a third to a half lower than at
-    the sync points of the same run (benchmarks/water_sampling.py), so such rows do not compare
-    with the others.
+    (:func:`default_sample_fs`). The fluctuation is meant at sync points (times that every
+    step divides), where each energy is velocity Verlet's; ``sync_samples`` says whether
+    every sample is one. Between sync points the energies follow the reported-state rule of
+    :class:`avimd.Simulation`, which smooths the last impulses: on the water box its
+    fluctuation came out a third to a half lower than at the sync points of the same run
+    (benchmarks/water_sampling.py), so such rows do not compare with the others.
 
     ``wall_s`` is the time of the integration alone; ``report_s`` that of the energy samples,
     kept apart because a sample between a plan's sync points evaluates every subsystem that did

@@ -26,7 +26,7 @@ The figures of a search of the water box are in benchmarks/README.md
 
 import math
 
-from .compare import _as_config, dominated, plan_kind, sync_interval
+from .compare import _as_config, dominated, plan_kind, sync_interval, sync_sample_fs
 from .config import ConfigError
 
 #: Keys of ``[compare.search]`` (:func:`search_plans`); ``split``, ``split_by`` and
@@ -56,8 +56,9 @@ def ladder_plans(names, fast, slow_grid, period_fs, nested_ratios=(2, 3, 4),
     ``nested_ratios``) of the step below it, non-nested otherwise. Plans with a slow step
     :func:`resonant` with ``period_fs`` are left out, and so are those whose steps sync less
     often than every ``max_sync_fs`` (:func:`sync_interval`); each plan samples its energies at
-    the first multiple of its sync interval from ``min_sample_fs`` on. ``extra`` (a dict) is merged into every
-    plan (split radii...). Returns ``(plans, left_out)``: the plans, each with a ``name`` saying
+    the first multiple of its sync interval from ``min_sample_fs`` on
+    (:func:`avimd.compare.sync_sample_fs`). ``extra`` (a dict) is merged into every plan
+    (split radii...). Returns ``(plans, left_out)``: the plans, each with a ``name`` saying
     its family and steps, and the names of those left out."""
     slow_names = [n for n in names if n not in fast]
     if len(slow_grid) != len(slow_names):
@@ -85,7 +86,7 @@ def ladder_plans(names, fast, slow_grid, period_fs, nested_ratios=(2, 3, 4),
         if sync is None or any(resonant(h, period_fs, tol=tol) for h in combo):
             left_out.append(label)
             continue
-        sample = sync * max(1, math.ceil(min_sample_fs / sync - 1e-9))
+        sample = sync_sample_fs(sync, min_sample_fs)
         plans.append({"name": label, "dt_fs": dt, "sample_fs": sample, **(extra or {})})
     return plans, left_out
 
