@@ -403,7 +403,14 @@ def open_for_reading(path):
     except OSError as err:
         if "lock" not in str(err):  # (HDF5: "unable to lock file, errno = 11")
             raise
-    return h5py.File(path, "r", locking=False), True
+    try:
+        return h5py.File(path, "r", locking=False), True
+    except OSError as err:  # met the writer mid-frame
+        raise BeingWritten(str(err)) from err
+
+
+class BeingWritten(OSError):
+    """An H5MD file another process is writing could not be opened at this moment."""
 
 
 def read_h5md_observables(path, notes=None):
@@ -428,7 +435,7 @@ def read_h5md_observables(path, notes=None):
                 periodic = any(b in (b"periodic", "periodic") for b in boundary)
             break
         except (OSError, KeyError, TypeError, ValueError) as err:
-            if not in_progress:
+            if not (in_progress or isinstance(err, BeingWritten)):
                 raise InputError(f"H5MD file {str(path)!r} is corrupt, truncated or not an "
                                  f"avimd H5MD file: {err}") from err
             if attempt + 1 == IN_PROGRESS_TRIES:  # caught mid-frame each time
