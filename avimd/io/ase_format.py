@@ -31,7 +31,7 @@ def read_h5md(filename, index=-1):
 
     from ..errors import InputError
     from ..units import KJ_PER_MOL, PS
-    from .h5md import open_for_reading
+    from .h5md import open_for_reading, particle_properties, periodic_axes
 
     f, _ = open_for_reading(filename)
     with f:
@@ -40,11 +40,10 @@ def read_h5md(filename, index=-1):
             position = traj["position"]
             times = position["time"][()]
             n = position["value"].shape[1]
-            numbers = traj["species"][()] if "species" in traj else np.zeros(n, int)
-            masses = traj["mass"][()] if "mass" in traj else None
-            charges = traj["charge"][()] if "charge" in traj else None
-            boundary = traj["box"].attrs.get("boundary", [b"none"] * 3)
-            pbc = [b in (b"periodic", "periodic") for b in boundary]
+            numbers, masses, charges = particle_properties(traj)
+            if numbers is None:
+                numbers = np.zeros(n, int)
+            pbc = periodic_axes(traj)
             edges = traj["box/edges/value"] if "edges" in traj["box"] else None
             velocity = traj["velocity/value"] if "velocity" in traj else None
             force = traj["force/value"] if "force" in traj else None

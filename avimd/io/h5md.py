@@ -413,6 +413,20 @@ class BeingWritten(OSError):
     """An H5MD file another process is writing could not be opened at this moment."""
 
 
+def particle_properties(traj):
+    """``(species, masses, charges)``: the time-independent per-particle datasets of an H5MD
+    ``particles/trajectory`` group, each None where the file has none."""
+    return tuple(traj[name][()] if name in traj else None
+                 for name in ("species", "mass", "charge"))
+
+
+def periodic_axes(traj):
+    """The three periodic flags of an H5MD ``particles/trajectory`` group's box (its
+    ``boundary``: "periodic" or "none", as bytes or str; none where it has no boundary)."""
+    boundary = traj["box"].attrs.get("boundary", [b"none"] * 3)
+    return [b in (b"periodic", "periodic") for b in boundary]
+
+
 def read_h5md_observables(path, notes=None):
     """``(time_ps, {name: values}, periodic)`` from an avimd H5MD file's observables: for a
     file a run in progress is writing, the frames it has finished (said in the list ``notes``
@@ -431,8 +445,7 @@ def read_h5md_observables(path, notes=None):
                 field = next((name for name in FIELDS if name in traj), None)
                 t = traj[field]["time"][()] if field is not None else obs["time"]["value"][()]
                 series = {name: obs[name]["value"][()] for name in obs}
-                boundary = f["particles/trajectory/box"].attrs.get("boundary", [])
-                periodic = any(b in (b"periodic", "periodic") for b in boundary)
+                periodic = any(periodic_axes(traj))
             break
         except (OSError, KeyError, TypeError, ValueError) as err:
             if not (in_progress or isinstance(err, BeingWritten)):

@@ -20,15 +20,13 @@ class H5MDParser(TopologyReaderBase):
     format = "H5MD"
 
     def parse(self, **kwargs):
-        from .h5md import open_for_reading
+        from .h5md import open_for_reading, particle_properties
 
         f, _ = open_for_reading(self.filename)
         with f:
             group = f["particles/trajectory"]
             n = group["position/value"].shape[1]
-            species = group["species"][()] if "species" in group else None
-            masses = group["mass"][()] if "mass" in group else None
-            charges = group["charge"][()] if "charge" in group else None
+            species, masses, charges = particle_properties(group)
         attrs = [Atomids(np.arange(1, n + 1)), Resids(np.array([1])), Resnums(np.array([1])),
                  Segids(np.array(["SYSTEM"], dtype=object))]
         if species is not None and len(species) == n:
