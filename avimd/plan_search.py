@@ -26,7 +26,8 @@ The figures of a search of the water box are in benchmarks/README.md
 
 import math
 
-from .compare import _as_config, dominated, plan_kind, sync_interval, sync_sample_fs
+from .compare import (MAX_SYNC_FS, _as_config, dominated, plan_kind, sync_interval,
+                      sync_sample_fs)
 from .config import ConfigError
 
 #: Keys of ``[compare.search]`` (:func:`search_plans`); ``split``, ``split_by`` and
@@ -46,7 +47,7 @@ def _fmt(h):
 
 
 def ladder_plans(names, fast, slow_grid, period_fs, nested_ratios=(2, 3, 4),
-                 extra=None, tol=0.06, max_sync_fs=24.0, min_sample_fs=2.0):
+                 extra=None, tol=0.06, max_sync_fs=MAX_SYNC_FS, min_sample_fs=2.0):
     """Candidate plans for the subsystems ``names`` (fastest first).
 
     ``fast`` gives the steps [fs] of the fast subsystems, shared by every plan (a dict of
@@ -196,7 +197,7 @@ def search_plans(config):
     if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0.0 <= tol < 1.0:
         raise ConfigError(f"{where}: tolerance = {tol!r} must be a number in [0, 1)")
     extra = {k: section[k] for k in ("split", "split_by", "near_skin") if k in section}
-    max_sync = step("max_sync_fs", section.get("max_sync_fs", 24.0))
+    max_sync = step("max_sync_fs", section.get("max_sync_fs", MAX_SYNC_FS))
     plans, left_out = ladder_plans(list(fast) + list(slow), fast, grid, period, tuple(ratios),
                                    extra=extra, tol=float(tol), max_sync_fs=max_sync,
                                    min_sample_fs=step("min_sample_fs",
