@@ -154,9 +154,23 @@ def _prefixes(name):
     return [".".join(parts[:k]) for k in range(len(parts), 0, -1)]
 
 
+def _step(value, name):
+    """A step in ASE time units: an OpenMM Quantity of time converted, anything else as it is
+    (a number in ASE time units; Subsystem checks it)."""
+    if not isinstance(value, _openmm().unit.Quantity):
+        return value
+    try:
+        return value.value_in_unit(_unit("femtosecond")) * units.fs
+    except TypeError:
+        raise InputError(f"from_openmm: the step of {name!r} is {value}, not a time (give "
+                         "a Quantity in femtoseconds or picoseconds, or a number in ASE time "
+                         "units: 2 * ase.units.fs)") from None
+
+
 def _steps(dt, names):
     """{subsystem name: step} from one step or a dict keyed by name, by a part's prefix
-    ("NonbondedForce.direct" for its near and far parts) or by force class."""
+    ("NonbondedForce.direct" for its near and far parts) or by force class; a step may be an
+    OpenMM Quantity of time."""
     if isinstance(dt, dict):
         known = {p for n in names for p in _prefixes(n)}
         unknown = sorted(set(dt) - known)
@@ -168,13 +182,13 @@ def _steps(dt, names):
         for name in names:
             for key in _prefixes(name):
                 if key in dt:
-                    out[name] = dt[key]
+                    out[name] = _step(dt[key], name)
                     break
             else:
                 raise InputError(f"from_openmm: dt gives no step for {name!r} (give it, or its "
                                  f"force's class {name.split('.')[0]!r})")
         return out
-    return {name: dt for name in names}
+    return {name: _step(dt, name) for name in names}
 
 
 def _nonbonded(force, n, box, skin, notes, direct_split=None):
@@ -336,9 +350,10 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
     system : openmm.System
     positions : openmm Quantity or array_like, shape (n, 3)
         Positions; a plain array is read in nm.
-    dt : float or dict
-        The step [ASE time units] of every part, or a dict ``{name: step}`` keyed by subsystem
-        name (``"NonbondedForce.reciprocal"``) or force class (``"NonbondedForce"``, all its
+    dt : float, openmm Quantity or dict
+        The step of every part [ASE time units, or an OpenMM Quantity of time:
+        ``2 * unit.femtosecond``], or a dict ``{name: step}`` keyed by subsystem name
+        (``"NonbondedForce.reciprocal"``) or force class (``"NonbondedForce"``, all its
         parts).
     box_vectors : openmm Quantity or (3, 3) array_like, optional
         The periodic box [nm]; default the system's default box when it is periodic.
@@ -467,7 +482,7 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
     pdb : str or path
     forcefield_xmls : list of str
         e.g. ``["amber14-all.xml", "amber14/tip3pfb.xml"]``.
-    dt : float or dict
+    dt : float, openmm Quantity or dict
         As for :func:`from_openmm`.
     nonbonded : {"NoCutoff", "CutoffNonPeriodic", "CutoffPeriodic", "Ewald", "PME"}
     cutoff_nm : float

@@ -367,6 +367,27 @@ def test_from_openmm_files_and_the_step_dict():
         from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 1.0, nonbonded="pme")
 
 
+def test_steps_may_be_openmm_quantities_of_time():
+    # an OpenMM user's step (2 * unit.femtosecond), alone or in the dict, is converted to ASE
+    # time units; a Quantity that is not a time is refused by the part's name
+    pdb = os.path.join(DATA, "tip3p.pdb")
+    fs, ps = openmm.unit.femtosecond, openmm.unit.picosecond
+    _, subs = from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 0.5 * fs, nonbonded="PME",
+                                cutoff_nm=0.8)
+    assert {s.dt for s in subs} == {0.5 * units.fs}
+    _, subs = from_openmm_files(pdb, ["amber14/tip3pfb.xml"],
+                                {"NonbondedForce.reciprocal": 0.004 * ps, "NonbondedForce": 2 * fs,
+                                 "HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5 * fs},
+                                nonbonded="PME", cutoff_nm=0.8)
+    steps = {s.name: s.dt for s in subs}
+    assert steps["NonbondedForce.reciprocal"] == pytest.approx(4 * units.fs, rel=1e-15)
+    assert steps["NonbondedForce.direct"] == pytest.approx(2 * units.fs, rel=1e-15)
+    assert steps["HarmonicBondForce"] == 0.5  # a plain number is in ASE time units already
+    assert steps["HarmonicAngleForce"] == pytest.approx(0.5 * units.fs, rel=1e-15)
+    with pytest.raises(InputError, match="step of 'HarmonicBondForce' is 1.0 nm, not a time"):
+        from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 1.0 * openmm.unit.nanometer)
+
+
 def test_what_cannot_be_represented_is_refused_by_name():
     system = openmm.System()
     for _ in range(3):
