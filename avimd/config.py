@@ -83,7 +83,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .io.paths import check_distinct
+from .io.paths import check_distinct, check_format_name
 from .system import refuse_frame_dependent, standard_frame_rotation, turned
 from .units import BAR, FS, PS, whole_multiple
 
@@ -734,6 +734,10 @@ class Config:
                 out[key] = self.path(f"output.{key}", o[key], must_exist=False)
         try:
             check_distinct({f"output.{k}": out.get(k) for k in ("traj", "h5md", "checkpoint")})
+            check_format_name(out.get("traj"), "output.traj", "traj",
+                              "for an H5MD file set output.h5md = {name!r}")
+            check_format_name(out.get("h5md"), "output.h5md", "h5md",
+                              "for ASE's format set output.traj = {name!r}")
         except InputError as err:
             raise ConfigError(f"config {self.source}: {err}") from None
         if "checkpoint_interval_fs" in o and "checkpoint" not in o:

@@ -6,6 +6,8 @@ norm of the deviation from the first sample).
 
 import numpy as np
 
+from .io.paths import H5MD_SUFFIXES
+
 
 #: What each quantity's relative deviation is measured against (the series key holding it, and
 #: the name the report prints). A momentum is judged against its scale, sum |m v| or
@@ -169,7 +171,7 @@ def read_not_conserved(path):
 
     path = Path(path)
     try:
-        if path.suffix in (".h5md", ".h5", ".hdf5"):
+        if path.suffix in H5MD_SUFFIXES:
             from .io.h5md import open_for_reading
 
             f, _ = open_for_reading(path)
@@ -239,7 +241,7 @@ def read_series(path, dt_fs=None, notes=None):
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{str(path)!r} does not exist")
-    if path.suffix in (".h5md", ".h5", ".hdf5"):
+    if path.suffix in H5MD_SUFFIXES:
         from .io.h5md import read_h5md_observables
 
         t, obs, periodic = read_h5md_observables(path, notes)

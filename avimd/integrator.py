@@ -10,7 +10,7 @@ from potentials.base import flag, number
 
 from .errors import InputError
 from .io.h5md import H5MDWriter
-from .io.paths import check_distinct, check_output_path
+from .io.paths import check_distinct, check_format_name, check_output_path
 from .simulation import Simulation
 from .subsystems import Subsystem
 from .system import (refuse_frame_dependent, standard_frame_rotation,
@@ -94,6 +94,9 @@ class AVI(MolecularDynamics):
                              "not in h5md_options")
         log = logfile if isinstance(logfile, str) and logfile != "-" else None
         check_distinct({"trajectory": trajectory, "h5md": h5md, "logfile": log})
+        check_format_name(trajectory, "AVI: trajectory", "traj",
+                          "for an H5MD file pass h5md={name!r}")
+        check_format_name(h5md, "AVI: h5md", "h5md", "for ASE's format pass trajectory={name!r}")
         # ASE's append_trajectory appends to the trajectory and the log (ASE's MDLogger
         # appends), h5md_options' append to the H5MD file: those may exist
         append = flag(kwargs.get("append_trajectory", False), "append_trajectory", "AVI")

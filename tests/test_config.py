@@ -144,6 +144,12 @@ parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
      r"output.overwrite = 'false': expected true or false \(a TOML boolean"),
     (lambda s: s.replace("w.h5md", "w.traj"), r"output.traj and output.h5md are the same file"),
     (lambda s: s.replace("w.npz", "w.h5md"), r"output.h5md and output.checkpoint are the same"),
+    (lambda s: s.replace('w.traj"', 'x.h5md"'),
+     r"output.traj '.*x.h5md' would be ASE's .traj format \(ase.io.Trajectory\) under an H5MD "
+     r"name: for an H5MD file set output.h5md = '.*x.h5md', or name it '.*x.traj'"),
+    (lambda s: s.replace('w.h5md"', 'x.traj"'),
+     r"output.h5md '.*x.traj' would be an H5MD \(HDF5\) file under the name of ASE's .traj "
+     r"format: for ASE's format set output.traj"),
     (lambda s: "\n".join(l for l in s.splitlines() if not l.startswith("checkpoint =")),
      r"output.checkpoint_interval_fs needs output.checkpoint"),
     (lambda s: "\n".join(l for l in s.splitlines() if not l.startswith(("traj =", "h5md ="))),

@@ -395,6 +395,46 @@ def test_public_submodules_reachable_and_shadowing_potentials_named(tmp_path):
     assert "potentials.py shadows avimd's 'potentials' package" in r.stderr
 
 
+def test_an_output_named_for_the_other_format_is_refused_and_read_for_what_it_is(tmp_path,
+                                                                                capsys):
+    # ASE's Trajectory (and so MolecularDynamics' trajectory=) writes its own format under any
+    # name: AVI(trajectory="run.h5md") wrote a ULM file that avimd check, MDAnalysis and the
+    # H5MD readers then called corrupt. Refused before anything is written, with the way out;
+    # such a file (ASE's VelocityVerlet writes one) is named for what it is.
+    from ase.calculators.emt import EMT
+    from ase.build import bulk
+
+    from avimd.io.h5md import read_h5md_observables
+
+    atoms = bulk("Cu", cubic=True)
+    atoms.calc = EMT()
+    h5, traj = tmp_path / "run.h5md", tmp_path / "run.traj"
+    with pytest.raises(InputError, match=r"AVI: trajectory '.*run.h5md' would be ASE's .traj "
+                                         r"format .* for an H5MD file pass h5md='.*run.h5md', "
+                                         r"or name it '.*run.traj'"):
+        AVI(atoms, 2 * units.fs, trajectory=str(h5))
+    with pytest.raises(InputError, match=r"AVI: h5md '.*run.traj' would be an H5MD \(HDF5\) "
+                                         r"file .* pass trajectory='.*run.traj'"):
+        AVI(atoms, 2 * units.fs, h5md=traj)
+    sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
+    with pytest.raises(InputError, match=r"TrajWriter: .* use H5MDWriter\('.*run.h5md'"):
+        TrajWriter(h5, sim)
+    with pytest.raises(InputError, match=r"H5MDWriter: .* use TrajWriter\('.*run.traj'"):
+        H5MDWriter(traj, sim)
+    assert not list(tmp_path.iterdir())
+    with VelocityVerlet(atoms, 2 * units.fs, trajectory=str(h5)) as dyn:  # ASE does write it
+        dyn.run(2)
+    said = r"'.*run.h5md' is an ASE trajectory .* not an H5MD file: rename it '.*run.traj'"
+    with pytest.raises(InputError, match=said):
+        read_h5md_observables(h5)
+    assert main(["check", str(h5)]) == 2
+    assert re.search(said, capsys.readouterr().err)
+    with pytest.raises(ValueError, match=said):  # MDAnalysis wraps the parser's error
+        mda.Universe(str(h5))
+    shutil.copy(h5, traj)  # renamed as it says, it reads
+    assert main(["check", str(traj)]) == 0
+
+
 def test_run_refuses_bad_writers_and_durations_before_advancing():
     sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)])
     for bad in ("10", True, None, -1.0, float("nan")):

@@ -40,7 +40,7 @@ from .. import __version__
 from ..errors import InputError
 from ..units import KJ_PER_MOL, PS  # noqa: F401  (also this module's names)
 from .atomic import uninterrupted
-from .paths import check_output_path
+from .paths import check_format_name, check_output_path
 FIELDS = ("position", "velocity", "force")
 UNITS = {"position": "Angstrom", "velocity": "Angstrom ps-1", "force": "kJ mol-1 Angstrom-1"}
 
@@ -86,6 +86,8 @@ class H5MDWriter:
                              f"got {precision!r}")
         flag(overwrite, "overwrite", "H5MDWriter")
         flag(append, "append", "H5MDWriter")
+        check_format_name(path, "H5MDWriter: H5MD file", "h5md",
+                          "for ASE's format use TrajWriter({name!r}, ...)")
         self.path = check_output_path(path, "H5MD file", overwrite=overwrite or append)
         self.append = bool(append) and self.path.exists()
         self.dyn = source if hasattr(source, "sim") else None
@@ -402,11 +404,28 @@ def open_for_reading(path):
         return h5py.File(path, "r"), False
     except OSError as err:
         if "lock" not in str(err):  # (HDF5: "unable to lock file, errno = 11")
+            _refuse_ase_trajectory(path)
             raise
     try:
         return h5py.File(path, "r", locking=False), True
     except OSError as err:  # met the writer mid-frame
         raise BeingWritten(str(err)) from err
+
+
+def _refuse_ase_trajectory(path):
+    """Name an ASE trajectory under an H5MD name (ASE's Trajectory, and MolecularDynamics'
+    ``trajectory=``, write their own format whatever the name) for what it is."""
+    from pathlib import Path
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8)
+    except OSError:
+        return
+    if head == b"- of Ulm":  # ASE's ULM format (ase.io.ulm)
+        raise InputError(f"{str(path)!r} is an ASE trajectory (ase.io.Trajectory's format, "
+                         f"which ASE writes under any name), not an H5MD file: rename it "
+                         f"{str(Path(path).with_suffix('.traj'))!r} and read it there")
 
 
 class BeingWritten(OSError):
@@ -447,6 +466,8 @@ def read_h5md_observables(path, notes=None):
                 series = {name: obs[name]["value"][()] for name in obs}
                 periodic = any(periodic_axes(traj))
             break
+        except InputError:  # (a ValueError) said already what the file is
+            raise
         except (OSError, KeyError, TypeError, ValueError) as err:
             if not (in_progress or isinstance(err, BeingWritten)):
                 raise InputError(f"H5MD file {str(path)!r} is corrupt, truncated or not an "

@@ -5,6 +5,11 @@ from pathlib import Path
 
 from ..errors import InputError
 
+#: Names read as H5MD files (``avimd check``, ``ase.io``'s avimd format, MDAnalysis).
+H5MD_SUFFIXES = (".h5md", ".h5", ".hdf5")
+#: ASE's trajectory format (ase.io.Trajectory, ULM).
+TRAJ_SUFFIX = ".traj"
+
 
 def check_output_path(path, what, overwrite=True):
     """Raise naming ``path`` if it cannot be written: missing folder, a folder in the way, an
@@ -35,3 +40,23 @@ def check_distinct(paths):
                              "give each output its own path")
         seen[key] = what
 
+
+
+def check_format_name(path, what, written_as, instead):
+    """Raise if an output's name says the other of avimd's two trajectory formats than the one
+    it is written in (``written_as``: "traj" or "h5md"): ASE's Trajectory writes its own format
+    under any name, and a ``run.h5md`` holding it is then read as a corrupt H5MD file by
+    ``avimd check``, MDAnalysis and ``ase.io``. ``instead``: how to get the format the name
+    says, with ``{name}`` for the path."""
+    if path is None or not (isinstance(path, (str, bytes)) or hasattr(path, "__fspath__")):
+        return
+    name = os.fsdecode(path)
+    suffix = Path(name).suffix.lower()
+    if written_as == "traj" and suffix in H5MD_SUFFIXES:
+        raise InputError(f"{what} {name!r} would be ASE's .traj format (ase.io.Trajectory) "
+                         f"under an H5MD name: {instead.format(name=name)}, or name it "
+                         f"{str(Path(name).with_suffix(TRAJ_SUFFIX))!r}")
+    if written_as == "h5md" and suffix == TRAJ_SUFFIX:
+        raise InputError(f"{what} {name!r} would be an H5MD (HDF5) file under the name of "
+                         f"ASE's .traj format: {instead.format(name=name)}, or name it "
+                         f"{str(Path(name).with_suffix('.h5md'))!r}")

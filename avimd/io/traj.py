@@ -10,7 +10,7 @@ import os
 from ..errors import InputError
 from ..units import TIME_TOLERANCE
 from .atomic import uninterrupted
-from .paths import check_output_path
+from .paths import check_format_name, check_output_path
 
 
 def complete_frames(path):
@@ -51,6 +51,8 @@ class TrajWriter:
     """
 
     def __init__(self, path, sim, overwrite=False, append=False):
+        check_format_name(path, "TrajWriter: trajectory", "traj",
+                          "for an H5MD file use H5MDWriter({name!r}, ...)")
         self.path = check_output_path(path, "trajectory", overwrite=overwrite or append)
         self.sim = sim
         self._writer = None
