@@ -458,13 +458,14 @@ def threaded_blocks(x, box, idx, params, iwork, fwork):
     """The set-up of a threaded pair kernel: the list (built on the threads), the share's rows
     cut into blocks of equal pair counts, one per thread (``idx[0, I_THREADS]``, set from
     numba.get_num_threads() in Python, so the kernel stays cacheable), and a private force
-    buffer per block (no shared writes: Numba does not detect prange races). Returns
-    (ok, off0, order0, nb0, starts, buffers, energies); ok is False when the list overflowed."""
+    buffer for each block after the first, which adds into the kernel's own ``forces`` (no
+    shared writes: Numba does not detect prange races). Returns (ok, off0, order0, nb0,
+    starts, buffers, energies); ok is False when the list overflowed."""
     p = params[0]
     n = x.shape[0]
     n_blocks = max(idx[0, I_THREADS], 1)
     starts = np.zeros(n_blocks + 1, np.int64)
-    buffers = np.empty((n_blocks, n, 3))  # each zeroed by its thread (_zeroed)
+    buffers = np.empty((n_blocks - 1, n, 3))  # each zeroed by its thread (_block_forces)
     energies = np.zeros(n_blocks)
     if not neighbors.ensure_threads(x, box, p[0], p[1], iwork, fwork, n_blocks):
         return False, 0, 0, 0, starts, buffers, energies
@@ -491,15 +492,21 @@ def threaded_blocks(x, box, idx, params, iwork, fwork):
 
 
 @njit(cache=True, inline="always")
-def _zeroed(buffer):
-    """``buffer`` (a block's force buffer) set to zero, by the thread that fills it."""
+def _block_forces(forces, buffers, t):
+    """Where block t adds its forces: block 0 into the kernel's ``forces`` itself, block t > 0
+    into its buffer, set to zero here by the thread that fills it (one buffer fewer to zero
+    and to add than a buffer per block: 1.5 MB less memory traffic a call on in.lj)."""
+    if t == 0:
+        return forces
+    buffer = buffers[t - 1]
     buffer[:, :] = 0.0
     return buffer
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def _sum_blocks(forces, buffers, energies):
-    """Add the blocks' force buffers into ``forces``; the total of their energies."""
+    """Add the buffers of blocks 1, 2, ... into ``forces`` (which holds block 0's); the total
+    of the blocks' energies."""
     for i in numba.prange(forces.shape[0]):
         for t in range(buffers.shape[0]):
             forces[i, 0] += buffers[t, i, 0]
@@ -512,27 +519,29 @@ def _sum_blocks(forces, buffers, energies):
 # Numba cannot cache a parallel function that is given one (potentials.pair_loop).
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _lj_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energies):
+def _lj_blocks(x, box, params, iwork, off0, order0, nb0, starts, forces, buffers, energies):
     c = pair_consts(params[0])
     for t in numba.prange(len(energies)):
         energies[t] = pair_rows(same_row, _lj_pair, c, x, box, params, iwork, off0, order0, nb0,
-                                starts[t], starts[t + 1], _zeroed(buffers[t]))
+                                starts[t], starts[t + 1], _block_forces(forces, buffers, t))
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _lj_mdf_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energies):
+def _lj_mdf_blocks(x, box, params, iwork, off0, order0, nb0, starts, forces, buffers,
+                   energies):
     c = pair_consts(params[0])
     for t in numba.prange(len(energies)):
         energies[t] = pair_rows(same_row, _lj_mdf_pair, c, x, box, params, iwork, off0, order0,
-                                nb0, starts[t], starts[t + 1], _zeroed(buffers[t]))
+                                nb0, starts[t], starts[t + 1], _block_forces(forces, buffers, t))
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
-def _morse_blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energies):
+def _morse_blocks(x, box, params, iwork, off0, order0, nb0, starts, forces, buffers,
+                  energies):
     c = pair_consts(params[0])
     for t in numba.prange(len(energies)):
         energies[t] = pair_rows(same_row, _morse_pair, c, x, box, params, iwork, off0, order0,
-                                nb0, starts[t], starts[t + 1], _zeroed(buffers[t]))
+                                nb0, starts[t], starts[t + 1], _block_forces(forces, buffers, t))
 
 
 @njit(cache=True, inline="always")
@@ -541,7 +550,7 @@ def _threaded(blocks, x, box, idx, params, iwork, fwork, forces):
                                                                        iwork, fwork)
     if not ok:
         return 0.0
-    blocks(x, box, params, iwork, off0, order0, nb0, starts, buffers, energies)
+    blocks(x, box, params, iwork, off0, order0, nb0, starts, forces, buffers, energies)
     return _sum_blocks(forces, buffers, energies)
 
 

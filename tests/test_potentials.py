@@ -596,7 +596,7 @@ def test_kernels_compile_once_for_the_convention_on_first_use():
 
 @pytest.mark.parametrize("cls, args", [(LennardJones, (0.0104, 3.4, 5.4)),
                                        (Morse, (0.3, 1.2, 2.9, 5.0))])
-@pytest.mark.parametrize("blocks", [2, 3])
+@pytest.mark.parametrize("blocks", [1, 2, 3])
 def test_threaded_pair_kernels_agree_with_serial(cls, args, blocks):
     x = random_positions(n=120, seed=9, box=np.full(3, 16.0), min_dist=2.0)
     box = np.full(3, 16.0)
@@ -605,10 +605,13 @@ def test_threaded_pair_kernels_agree_with_serial(cls, args, blocks):
     p = np.arange(len(x))
     idx, params, iw, fw = threaded.kernel_arrays(p, x, box)
     idx[0, I_THREADS] = blocks  # force several blocks, whatever the machine's thread count
-    f1 = np.zeros_like(x)
+    # a kernel adds its forces to what the array holds (block 0 straight into it, the others
+    # through their buffers)
+    held = np.random.default_rng(2).normal(size=x.shape)
+    f1 = held.copy()
     e1 = threaded.kernel(np.ascontiguousarray(x), box, idx, params, iw, fw, f1)
     assert np.isclose(e1, e0, rtol=1e-13)
-    assert np.allclose(f1, f0, rtol=1e-12, atol=1e-14 * np.abs(f0).max())
+    assert np.allclose(f1 - held, f0, rtol=1e-12, atol=1e-13 * np.abs(f0).max())
 
 
 @pytest.mark.parametrize("blocks", [2, 3, 5, 40])
@@ -626,7 +629,7 @@ def test_threaded_blocks_split_the_rows_as_a_pass_over_them(blocks):
         idx[0, I_THREADS] = blocks
         ok, off0, _, _, starts, buffers, _ = threaded_blocks(np.ascontiguousarray(x), box, idx,
                                                              params, iw, fw)
-        assert ok and buffers.shape == (blocks, n, 3)
+        assert ok and buffers.shape == (blocks - 1, n, 3)  # block 0 adds into the forces
         offsets = iw[off0:off0 + n + 1]
         total = offsets[n] - offsets[0]
         expected = np.full(blocks + 1, n)
