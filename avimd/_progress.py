@@ -21,8 +21,11 @@ class Progress:
         if drift is not None:
             parts.append(f"dE/|E0| {drift:+.2e}")
         self.bar.set_postfix_str(", ".join(parts), refresh=False)
-        # the run's time is a sum of steps: it may pass the total by round-off (tqdm warns)
-        self.bar.update(min(time_ps, self.bar.total) - self.bar.n)
+        # the run's time is a sum of steps: it may pass the total by round-off (tqdm warns) or
+        # end short of it (a bar that never fills)
+        total = self.bar.total
+        done = total if abs(time_ps - total) <= 1e-9 * total else min(time_ps, total)
+        self.bar.update(done - self.bar.n)
 
     def close(self):
         self.bar.close()

@@ -232,6 +232,22 @@ def test_progress_bar_ends_at_the_run_length_without_warnings(capsys, recwarn):
     assert "-00:00" not in err
 
 
+def test_progress_bar_fills_when_the_summed_time_ends_short_by_round_off():
+    # a run of 0.02 ps whose sampled times end at 0.019999999999999997 ps (as `avimd run` of
+    # the tip3p box did): the bar is full, not 99.99%
+    import io
+
+    from avimd._progress import Progress
+
+    stream = io.StringIO()
+    bar = Progress(0.02, stream=stream)
+    bar.update(0.01, 1.0, None)
+    bar.update(0.019999999999999997, 1.0, None)
+    assert bar.bar.n == bar.bar.total == 0.02
+    bar.close()
+    assert "100%|##########| 0.02/0.02 ps" in stream.getvalue()
+
+
 def test_sync_that_no_step_divides_is_said_and_runaway_limits_configurable(tmp_path, capsys):
     import io
 
