@@ -7,6 +7,7 @@ from ase.calculators.singlepoint import SinglePointCalculator
 from ase.md.md import MolecularDynamics
 
 from potentials.base import flag, number
+from potentials.forcing import Forcing
 
 from .errors import InputError
 from .io.h5md import H5MDWriter
@@ -106,35 +107,21 @@ class AVI(MolecularDynamics):
             if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
                 check_output_path(path, what, overwrite=overwrite or extend)
         calculator = None  # the ASECalculator running the atoms' own calculator
-        from_calculator = subsystems is None and simulation is None
+        # only forcings given (a thermostat, friction) beside atoms with a calculator: the
+        # calculator is the force, as ASE's integrators take it (it was left out, silently)
+        forcings = subsystems is not None and simulation is None and \
+            atoms.calc is not None and len(subsystems) > 0 and \
+            all(isinstance(s, Subsystem) and isinstance(s.potential, Forcing)
+                for s in subsystems)
+        from_calculator = (subsystems is None or forcings) and simulation is None
         if simulation is None:
             if frame_rotation is not None:
                 raise InputError("AVI: frame_rotation is the frame of a given simulation "
                                  "(from_checkpoint's); without one it follows from the cell")
-            if subsystems is None:
-                if atoms.calc is None:
-                    raise InputError("AVI: the atoms have no calculator and no subsystems were "
-                                     "given")
-                from .calculator import PotentialCalculator
-
-                if isinstance(atoms.calc, PublishedState):
-                    if atoms.calc._calc is None:
-                        raise InputError("AVI: the atoms' calculator is the state an earlier "
-                                         "AVI of its own subsystems left on them (one step's "
-                                         "energy and forces, it cannot evaluate others): "
-                                         "attach a calculator or give subsystems")
-                    # an earlier AVI made from a calculator: this one runs that calculator
-                    atoms.calc = atoms.calc._calc
-                if isinstance(atoms.calc, PotentialCalculator):
-                    # its potentials run compiled, each a subsystem on the one step (velocity
-                    # Verlet still), not through Python per event
-                    subsystems = [Subsystem(pot, timestep, particles=part)
-                                  for pot, part in atoms.calc.terms]
-                else:
-                    from potentials import ASECalculator
-
-                    calculator = ASECalculator(atoms.calc)
-                    subsystems = [Subsystem(calculator, timestep, name="calculator")]
+            if from_calculator:
+                given = list(subsystems) if forcings else []
+                subsystems, calculator = self._calculator_subsystems(atoms, timestep)
+                subsystems += given
             frame_rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "AVI")
             inner = atoms
             if frame_rotation is not None:
@@ -168,6 +155,33 @@ class AVI(MolecularDynamics):
         if h5md is not None:
             self.h5md = H5MDWriter(h5md, self, overwrite=overwrite, **options)
             self.attach(self.h5md, interval=loginterval)
+
+    @staticmethod
+    def _calculator_subsystems(atoms, timestep):
+        """``(subsystems, calculator)`` running the atoms' own calculator on ``timestep``
+        (velocity Verlet): a PotentialCalculator's potentials compiled, any other calculator
+        as one Python subsystem (``calculator``: its ASECalculator, else None)."""
+        if atoms.calc is None:
+            raise InputError("AVI: the atoms have no calculator and no subsystems were given")
+        from .calculator import PotentialCalculator
+
+        if isinstance(atoms.calc, PublishedState):
+            if atoms.calc._calc is None:
+                raise InputError("AVI: the atoms' calculator is the state an earlier AVI of "
+                                 "its own subsystems left on them (one step's energy and "
+                                 "forces, it cannot evaluate others): attach a calculator or "
+                                 "give the subsystems of the forces")
+            # an earlier AVI made from a calculator: this one runs that calculator
+            atoms.calc = atoms.calc._calc
+        if isinstance(atoms.calc, PotentialCalculator):
+            # its potentials run compiled, each a subsystem on the one step (velocity Verlet
+            # still), not through Python per event
+            return [Subsystem(pot, timestep, particles=part)
+                    for pot, part in atoms.calc.terms], None
+        from potentials import ASECalculator
+
+        calculator = ASECalculator(atoms.calc)
+        return [Subsystem(calculator, timestep, name="calculator")], calculator
 
     def close(self):
         """Close the files this AVI opened: ASE's trajectory and log, and the H5MD file

@@ -205,6 +205,45 @@ def test_avi_needs_a_calculator_or_subsystems():
         AVI(atoms, 1.0)
 
 
+def test_a_thermostat_alone_runs_beside_the_atoms_calculator():
+    # AVI(atoms, dt, subsystems=[Langevin(...)]) on atoms with a calculator ran free particles
+    # under the thermostat, silently (energy 0, forces 0): the calculator is the force, as in
+    # ASE's Langevin(atoms, dt, ...)
+    from avimd import Damping, Langevin
+
+    def copper():
+        atoms = bulk("Cu", cubic=True).repeat(2)
+        atoms.rattle(0.05, seed=1)
+        atoms.calc = EMT()
+        return atoms
+
+    dt = 2 * units.fs
+    thermostat = [Langevin(300.0, friction=0.01 / units.fs, dt=dt, seed=3)]
+    a = copper()
+    dyn = AVI(a, dt, subsystems=thermostat)
+    dyn.run(5)
+    b = copper()  # the same, the calculator's subsystem written out
+    AVI(b, dt, subsystems=[Subsystem(ASECalculator(b.calc), dt, name="calculator"),
+                           Langevin(300.0, friction=0.01 / units.fs, dt=dt, seed=3)]).run(5)
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.get_momenta(), b.get_momenta())
+    ref = a.copy()
+    ref.calc = EMT()
+    assert a.get_potential_energy() == pytest.approx(ref.get_potential_energy(), rel=1e-12)
+    assert np.allclose(a.get_forces(), ref.get_forces(), rtol=0, atol=1e-12)
+    # friction alone (Damping, the discrete Lagrange-d'Alembert drag) on a PotentialCalculator
+    c = lj_cluster(n_side=2)
+    c.calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    dyn = AVI(c, 1.0, subsystems=[Damping(friction=0.01, dt=1.0)])
+    assert [type(s.potential).__name__ for s in dyn.sim.subsystems] == ["LennardJones",
+                                                                        "LinearDamping"]
+    # an earlier AVI of its own subsystems left nothing to run beside the thermostat
+    d = lj_cluster(n_side=2)
+    AVI(d, 1.0, subsystems=[Subsystem(LennardJones(cutoff=8.0, **ARGON), 1.0)]).run(1)
+    with pytest.raises(InputError, match="give the subsystems of the forces"):
+        AVI(d, 1.0, subsystems=[Damping(friction=0.01, dt=1.0)])
+
+
 def test_avi_with_subsystems_and_observers():
     atoms = lj_cluster(n_side=2)
     subs = [Subsystem(LennardJones(cutoff=8.0, **ARGON), 3 * units.fs)]
