@@ -116,8 +116,9 @@ def _cmd_compare(args):
     scheduler = args.scheduler or ("local" if args.dask else None)
     config = Config.from_file(args.config)
     def progress(i, n, row):
-        print(f"avimd compare: plan {i}/{n} {row['plan']!r}: {row['wall_s']:.2f} s",
-              file=sys.stderr, flush=True)
+        done = f"failed ({row['failed']})" if cmp.failed(row) else f"{row['wall_s']:.2f} s"
+        print(f"avimd compare: plan {i}/{n} {row['plan']!r}: {done}", file=sys.stderr,
+              flush=True)
 
     starts = None
     if args.starts is not None:  # seeds from the config's own on (1 where it has none)

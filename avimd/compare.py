@@ -41,6 +41,7 @@ import numpy as np
 from .build import split_parts
 from .config import Config, ConfigError
 from .diagnostics import energy_statistics, mark_periodic
+from .errors import SimulationError
 from .subsystems import Subsystem, default_name
 from .units import FS, NS, TIME_TOLERANCE
 
@@ -245,6 +246,23 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
                                            bool(sim.box[:3].any()))}
 
 
+def run_plan_or_failure(config_data, plan, duration_ps, sample_fs, source="<compare>",
+                        base="."):
+    """:func:`run_plan`, or where the plan's run fails (blows up, non-finite forces, a
+    constraint that does not converge: :class:`avimd.SimulationError`) its row as a failure,
+    ``{"plan": name, "dt_fs": ..., "failed": why}``: an unstable plan is a result of the
+    comparison (its steps are too long), not the end of it. Bad input still raises."""
+    try:
+        return run_plan(config_data, plan, duration_ps, sample_fs, source, base)
+    except SimulationError as err:
+        return {"plan": plan["name"], "dt_fs": dict(plan.get("dt_fs", {})), "failed": str(err)}
+
+
+def failed(row):
+    """Whether ``row`` is a plan whose run failed (:func:`run_plan_or_failure`)."""
+    return "failed" in row
+
+
 def _divides(step_fs, interval_fs, rel=TIME_TOLERANCE):
     """True if ``interval_fs`` is a whole multiple of ``step_fs`` (to ``rel``)."""
     k = round(interval_fs / step_fs)
@@ -308,7 +326,8 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     list of seeds) runs each plan from that many independent starts (:func:`start_configs`) and
     combines them (:func:`combine_starts`: std E and drift as means, their errors from the
     spread between starts, the drifts per start). ``progress`` is called as ``progress(i, n,
-    row)`` after each plan (and start). ``scheduler``: None runs here, ``"local"`` starts a dask
+    row)`` after each plan (and start). A plan whose run fails (a blow-up) is a row saying so
+    (:func:`run_plan_or_failure`), and the others run on. ``scheduler``: None runs here, ``"local"`` starts a dask
     LocalCluster, anything else is a dask scheduler address (or a ``distributed.Client``)."""
     cfg = _as_config(config)
     section = cfg.data.get("compare", {})
@@ -334,7 +353,8 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     if scheduler is None:
         rows = []
         for i, (data, p) in enumerate(jobs):
-            runs = [run_plan(data, p, duration, sample, cfg.source, base) for _ in range(repeat)]
+            runs = [run_plan_or_failure(data, p, duration, sample, cfg.source, base)
+                    for _ in range(repeat)]
             rows.append(_merge_repeats(runs))
             if progress is not None:
                 progress(i + 1, len(jobs), rows[-1])
@@ -351,8 +371,8 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     else:
         client = Client(scheduler)
     try:
-        futures = [[client.submit(run_plan, data, p, duration, sample, cfg.source, base,
-                                  pure=False) for _ in range(repeat)] for data, p in jobs]
+        futures = [[client.submit(run_plan_or_failure, data, p, duration, sample, cfg.source,
+                                  base, pure=False) for _ in range(repeat)] for data, p in jobs]
         return merged([_merge_repeats(client.gather(f)) for f in futures])
     finally:
         if own is not None:
@@ -375,12 +395,19 @@ def combine_starts(rows):
     the starts' walls (and their repeats'), the momentum errors the largest;
     ``force_evaluations`` and ``sync_samples`` must agree. Adds ``n_starts`` and
     ``drift_per_start`` (eV/ns, in the order given). A plan run from one start keeps its row
-    and its own errors (``n_starts`` 1)."""
+    and its own errors (``n_starts`` 1). A plan that failed from any start is a failed row
+    (:func:`run_plan_or_failure`), naming the start."""
     groups = {}
     for r in rows:
         groups.setdefault(r["plan"], []).append(r)
     out = []
     for name, runs in groups.items():
+        broken = [i for i, r in enumerate(runs) if failed(r)]
+        if broken:  # the plan failed from one start at least: it is not stable
+            row = dict(runs[broken[0]])
+            row["failed"] = f"start {broken[0] + 1} of {len(runs)}: {row['failed']}"
+            out.append(row)
+            continue
         first = runs[0]
         for r in runs[1:]:
             if r["force_evaluations"] != first["force_evaluations"] or \
@@ -414,7 +441,9 @@ def combine_starts(rows):
 
 def _merge_repeats(runs):
     """One row from repeated runs of a plan: the median wall time and its spread (the physics
-    of every repeat is the same, bit for bit)."""
+    of every repeat is the same, bit for bit; a failure is the plan's)."""
+    if any(failed(r) for r in runs):
+        return next(r for r in runs if failed(r))
     row = dict(runs[0])
     walls = sorted(r["wall_s"] for r in runs)
     row["wall_s"] = float(np.median(walls))
@@ -480,6 +509,8 @@ def format_rows(rows):
     """The comparison table: per plan its cost (force evaluations, wall time, and relative to
     velocity Verlet and to the nested frontier at equal fluctuation), its accuracy (std E per
     atom over the samples, drift, momentum errors) and a mark on the Pareto-optimal plans."""
+    failures = [r for r in rows if failed(r)]
+    rows = [r for r in rows if not failed(r)]
     names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
     head = (f"{'P':1} {'plan':<28} {'kind':>6} {'evaluations (' + '/'.join(names) + ')':>34} "
             f"{'wall s':>8} {'spread s':>11} {'x VV':>6} {'x nest':>6} {'report s':>8} "
@@ -527,8 +558,13 @@ def format_rows(rows):
                      f"{r.get('energy_std_error', np.nan):8.1e} "
                      f"{r['energy_std_per_atom']:9.2e} {r['drift_per_ns']:12.3e} "
                      f"{r.get('drift_error_per_ns', np.nan):8.1e} {errors[0]} {errors[1]}")
+    for r in failures:
+        lines.append(f"{'x':1} {r['plan']:<28} failed: {r['failed']}")
+    if failures:
+        notes["x"] = ("the plan's run failed (its steps are too long for this system): no "
+                      "figures, and it is left out of the comparison")
     for label, reason in notes.items():
-        if label in ("*", "P", "x VV", "x nest", "+-", "spread s"):
+        if label in ("*", "P", "x VV", "x nest", "+-", "spread s", "x"):
             lines.append(f"{label}: {reason}")
         else:
             lines.append(f"n/c: {label.replace('_', ' ')} {reason}")
@@ -544,7 +580,8 @@ def plot_rows(rows, path):
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     markers = "osD^vP*Xh<>"
-    for i, r in enumerate(rows):  # a legend, not labels by the points: close plans overlap
+    for i, r in enumerate(r for r in rows if not failed(r)):  # a legend, not labels by the
+        # points: close plans overlap
         ax.scatter(r["wall_s"], r["energy_std"], marker=markers[i % len(markers)], s=40,
                    label=r["plan"])
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
@@ -564,9 +601,14 @@ def plot_scan(rows, scan, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    h = [r["dt_fs"][scan["subsystem"]] for r in rows]
+    ok = [r for r in rows if not failed(r)]
+    h = [r["dt_fs"][scan["subsystem"]] for r in ok]
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    ax.semilogy(h, [abs(r["drift_per_ns"]) + 1e-30 for r in rows], "o-")
+    ax.semilogy(h, [abs(r["drift_per_ns"]) + 1e-30 for r in ok], "o-")
+    for r in rows:  # the steps whose runs failed, along the bottom
+        if failed(r):
+            ax.plot(r["dt_fs"][scan["subsystem"]], 0.0, "rx", clip_on=False,
+                    transform=ax.get_xaxis_transform())
     period = scan.get("fast_period_fs")
     if period:
         for frac, label in ((0.5, "T/2"), (1 / 3, "T/3")):

@@ -1,5 +1,7 @@
 """The MTS comparison suite: plans, table, plots, and Dask-distributed scans."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -45,6 +47,42 @@ def test_plans_count_force_evaluations_and_keep_momentum(rows):
     table = format_rows(rows)
     assert "evaluations (bonds/angles/nonbonded)" in table and len(table.splitlines()) >= 1 + 4 + 3
     assert "P: Pareto-optimal" in table and "x nest:" in table
+
+
+def test_a_plan_that_blows_up_is_a_failed_row_and_the_others_run_on(tmp_path, capsys):
+    # one unstable plan (the O-H stretch, T = 9 fs, at a 6 fs step) ended the whole
+    # comparison with "simulation failed": it is a row saying why, left out of the analysis,
+    # the table, the fronts and the plots, and the plans after it still run
+    from avimd.compare import combine_starts, failed, plot_rows, plot_scan
+    from avimd.plan_search import format_fronts, leads
+
+    unstable = {"name": "VV 6", "dt_fs": {"bonds": 6.0, "angles": 6.0, "nonbonded": 6.0}}
+    plans = [unstable] + Config.from_string(CONFIG).data["compare"]["plans"][2:]
+    rows = compare(CONFIG, plans)
+    assert [r["plan"] for r in rows] == ["VV 6", "RESPA 0.25/0.5/1", "AVI 2:3"]
+    assert failed(rows[0]) and not any(failed(r) for r in rows[1:])
+    assert rows[0]["failed"].startswith("run blown up") or "non-finite" in rows[0]["failed"]
+    assert rows[0]["dt_fs"] == unstable["dt_fs"]
+    table = format_rows(rows)
+    assert re.search(r"^x VV 6 +failed: ", table, re.M) and "x: the plan's run failed" in table
+    assert [i["kind"] for i in analyse([r for r in rows if not failed(r)])] == ["nested", "AVI"]
+    assert "VV 6" not in format_fronts(rows) and [r["plan"] for r, _, _ in leads(rows)] == \
+        ["AVI 2:3"]
+    plot_rows(rows, tmp_path / "c.png")
+    plot_scan(rows, {"subsystem": "nonbonded", "fast_period_fs": 9.0}, tmp_path / "s.png")
+    assert (tmp_path / "c.png").stat().st_size > 0 and (tmp_path / "s.png").stat().st_size > 0
+    # a plan that fails from one start fails, naming the start
+    merged = combine_starts([rows[1], dict(rows[0], plan="RESPA 0.25/0.5/1")])
+    assert failed(merged[0]) and merged[0]["failed"].startswith("start 2 of 2: ")
+    # the command prints the table and says which plan failed, and exits 0
+    path = tmp_path / "c.toml"
+    path.write_text(CONFIG.replace('  { name = "VV 0.5"', '  { name = "VV 6", dt_fs = { bonds '
+                                   '= 6.0, angles = 6.0, nonbonded = 6.0 } },\n  { name = '
+                                   '"VV 0.5"'))
+    assert main(["compare", str(path), "--plans", "VV 6", "VV 0.5"]) == 0
+    out = capsys.readouterr()
+    assert "plan 1/2 'VV 6': failed (" in out.err and re.search(r"^x VV 6 +failed", out.out,
+                                                                 re.M)
 
 
 def test_scan_on_a_two_worker_dask_cluster_matches_the_serial_run():
