@@ -94,9 +94,24 @@ def test_checkpoint_from_a_different_system(tmp_path):
     with pytest.raises(InputError, match="different system: it has 3 subsystems"):
         Simulation.from_checkpoint(tmp_path / "c.npz",
                                    subsystems=chain_subsystems(bonds, angles, 1, 1.5, 2)[:2])
-    with pytest.raises(InputError, match=r"different system: subsystem #1"):
+    # what differs, in the user's units, and the way to go on with other steps
+    said = (rf"different system: subsystem #1 'angles': step {1.6 / units.fs:.6g} fs here, "
+            rf"{1.5 / units.fs:.6g} fs in the checkpoint\. A checkpoint continues the run that "
+            r"wrote it; .*Simulation\(Simulation\.from_checkpoint\(path\)\.get_atoms\(\), "
+            r"subsystems\)")
+    with pytest.raises(InputError, match=said):
         Simulation.from_checkpoint(tmp_path / "c.npz",
                                    subsystems=chain_subsystems(bonds, angles, 1.0, 1.6, 2.0))
+    subs = chain_subsystems(bonds, angles, 1.0, 1.5, 2.0)
+    subs[2] = Subsystem(subs[2].potential, subs[2].dt, particles=np.arange(1, 8), name="lj")
+    with pytest.raises(InputError, match=r"subsystem #2 .*: particles 7 here, 8 in the "
+                                         r"checkpoint"):
+        Simulation.from_checkpoint(tmp_path / "c.npz", subsystems=subs)
+    # the way out: a new simulation from the checkpoint's state, on the new steps
+    state = Simulation.from_checkpoint(tmp_path / "c.npz").get_atoms()
+    new = Simulation(state, chain_subsystems(bonds, angles, 1.0, 1.6, 2.0))
+    assert np.array_equal(new.get_positions(), sim.get_positions())
+    assert np.allclose(new.get_velocities(), sim.get_velocities(), rtol=1e-15, atol=0)
 
 
 def test_corrupt_truncated_and_existing_checkpoints(tmp_path):

@@ -181,14 +181,24 @@ def load(cls, path, subsystems=None, atoms=None):
     for k, (name, dt, phase, p, spec) in enumerate(zip(names, data["dt"], data["phase"], parts,
                                                         data["specs"])):
         here = sim.subsystems[k]
-        got = (sim.names[k], here.dt, here.phase, type(here.potential).__name__)
-        want = (name, float(dt), float(phase), spec["potential"])
-        same_particles = np.array_equal(sim._packed.part[sim._packed.part_ptr[k]:
-                                                         sim._packed.part_ptr[k + 1]], p)
-        if got != want or not same_particles:
+        mine = sim._packed.part[sim._packed.part_ptr[k]:sim._packed.part_ptr[k + 1]]
+        differs = [f"{what} {a} here, {b} in the checkpoint" for what, a, b, same in (
+            ("name", repr(sim.names[k]), repr(name), sim.names[k] == name),
+            ("potential", type(here.potential).__name__, spec["potential"],
+             type(here.potential).__name__ == spec["potential"]),
+            ("step", f"{here.dt / units.fs:.6g} fs", f"{float(dt) / units.fs:.6g} fs",
+             here.dt == float(dt)),
+            ("phase", f"{here.phase:g}", f"{float(phase):g}", here.phase == float(phase)),
+            ("particles", f"{len(mine)}", f"{len(p)} (others)" if len(mine) == len(p) else
+             f"{len(p)}", np.array_equal(mine, p))) if not same]
+        if differs:
+            steps = here.dt != float(dt) or here.phase != float(phase)
             raise InputError(f"checkpoint {str(path)!r} is from a different system: subsystem "
-                             f"#{k} there is {want} on {len(p)} particles, here {got} on "
-                             f"{sim._packed.part_ptr[k + 1] - sim._packed.part_ptr[k]}")
+                             f"#{k} {sim.names[k]!r}: {'; '.join(differs)}. A checkpoint "
+                             "continues the run that wrote it" + (
+                                 "; to go on with other steps, start a new simulation from "
+                                 "its state: Simulation(Simulation.from_checkpoint(path)"
+                                 ".get_atoms(), subsystems)" if steps else ""))
     where = f"checkpoint {str(path)!r}"
     _check_state(data, sim, where)
     keys = data.get("keys", sim._packed.key)
