@@ -263,6 +263,12 @@ def failed(row):
     return "failed" in row
 
 
+def completed(rows):
+    """The rows of the plans whose runs did not fail: what the analysis, the fronts and the
+    plots compare."""
+    return [r for r in rows if not failed(r)]
+
+
 def _divides(step_fs, interval_fs, rel=TIME_TOLERANCE):
     """True if ``interval_fs`` is a whole multiple of ``step_fs`` (to ``rel``)."""
     k = round(interval_fs / step_fs)
@@ -327,8 +333,9 @@ def compare(config, plans=None, duration_ps=None, sample_fs=None, scheduler=None
     combines them (:func:`combine_starts`: std E and drift as means, their errors from the
     spread between starts, the drifts per start). ``progress`` is called as ``progress(i, n,
     row)`` after each plan (and start). A plan whose run fails (a blow-up) is a row saying so
-    (:func:`run_plan_or_failure`), and the others run on. ``scheduler``: None runs here, ``"local"`` starts a dask
-    LocalCluster, anything else is a dask scheduler address (or a ``distributed.Client``)."""
+    (:func:`run_plan_or_failure`), and the others run on. ``scheduler``: None runs here,
+    ``"local"`` starts a dask LocalCluster, anything else is a dask scheduler address (or a
+    ``distributed.Client``)."""
     cfg = _as_config(config)
     section = cfg.data.get("compare", {})
     plans = plans if plans is not None else section.get("plans")
@@ -510,7 +517,7 @@ def format_rows(rows):
     velocity Verlet and to the nested frontier at equal fluctuation), its accuracy (std E per
     atom over the samples, drift, momentum errors) and a mark on the Pareto-optimal plans."""
     failures = [r for r in rows if failed(r)]
-    rows = [r for r in rows if not failed(r)]
+    rows = completed(rows)
     names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
     head = (f"{'P':1} {'plan':<28} {'kind':>6} {'evaluations (' + '/'.join(names) + ')':>34} "
             f"{'wall s':>8} {'spread s':>11} {'x VV':>6} {'x nest':>6} {'report s':>8} "
@@ -580,8 +587,8 @@ def plot_rows(rows, path):
 
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     markers = "osD^vP*Xh<>"
-    for i, r in enumerate(r for r in rows if not failed(r)):  # a legend, not labels by the
-        # points: close plans overlap
+    for i, r in enumerate(completed(rows)):  # a legend, not labels by the points: close
+        # plans overlap
         ax.scatter(r["wall_s"], r["energy_std"], marker=markers[i % len(markers)], s=40,
                    label=r["plan"])
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
@@ -601,7 +608,7 @@ def plot_scan(rows, scan, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ok = [r for r in rows if not failed(r)]
+    ok = completed(rows)
     h = [r["dt_fs"][scan["subsystem"]] for r in ok]
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     ax.semilogy(h, [abs(r["drift_per_ns"]) + 1e-30 for r in ok], "o-")

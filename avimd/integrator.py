@@ -37,13 +37,14 @@ class AVI(MolecularDynamics):
         all on ``timestep``).
     timestep : float
         ASE step = output interval [ASE time units]. With ``subsystems=None`` (or forcings
-        alone) it is also the calculator's step, fixed when the AVI is made: a changed ``dyn.dt`` (which ASE's
-        integrators take as their next step) is refused by name; with subsystems it is the
-        publishing interval only, and may change.
+        alone) it is also the calculator's step, fixed when the AVI is made: a changed
+        ``dyn.dt`` (which ASE's integrators take as their next step) is refused by name; with
+        subsystems it is the publishing interval only, and may change.
     subsystems : list of avimd.Subsystem, optional
         The subsystems. ``None``: the attached ASE calculator on all atoms with step
-        ``timestep``, which is then exactly ASE's VelocityVerlet. Forcings alone (``Langevin``,
-        ``Damping``): the attached calculator as with ``None``, and the forcings beside it.
+        ``timestep``, which is then exactly ASE's VelocityVerlet. Forcings alone
+        (``Langevin``, ``Damping``): the attached calculator as with ``None``, and the
+        forcings beside it.
     trajectory, logfile, loginterval :
         As for any ASE MolecularDynamics.
     h5md : str or Path, optional

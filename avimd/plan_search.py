@@ -26,8 +26,8 @@ The figures of a search of the water box are in benchmarks/README.md
 
 import math
 
-from .compare import (MAX_SYNC_FS, _as_config, dominated, failed, plan_kind, sync_interval,
-                      sync_sample_fs)
+from .compare import (MAX_SYNC_FS, _as_config, completed, dominated, plan_kind,
+                      sync_interval, sync_sample_fs)
 from .config import ConfigError
 
 #: Keys of ``[compare.search]`` (:func:`search_plans`); ``split``, ``split_by`` and
@@ -112,7 +112,7 @@ def frontier(rows, kind, cost="wall_s"):
     """The rows of family ``kind`` (``"nested"``, ``"AVI"``; VV counts as nested) on the Pareto
     front of (``row[cost]``, std E): none of the family both cheaper and steadier. Sorted by
     cost. Failed plans (blown up) are left out."""
-    fam = [r for r in rows if not failed(r) and r["sync_samples"] and
+    fam = [r for r in completed(rows) if r["sync_samples"] and
            (plan_kind(r) == kind or (kind == "nested" and plan_kind(r) == "VV"))]
     return sorted((r for r in fam if not dominated(r, fam, cost)), key=lambda r: r[cost])
 
@@ -122,7 +122,7 @@ def leads(rows, cost="wall_s"):
     nested (or VV) row at least as steady as it (:func:`_as_steady`: std E and drift) and the
     rival's cost over its own (> 1: the AVI plan is cheaper), or ``(row, None, None)`` where no
     nested row is that steady. Failed plans (blown up) are left out."""
-    rows = [r for r in rows if not failed(r)]
+    rows = completed(rows)
     nested = [r for r in rows if r["sync_samples"] and plan_kind(r) in ("nested", "VV")]
     out = []
     for r in rows:
@@ -141,7 +141,7 @@ def to_confirm(rows, min_lead=1.15, cost="wall_s"):
     """The plans (names) worth a longer run after a screening run: every non-nested plan with a
     :func:`leads` ratio of at least ``min_lead``, the nested plan it was compared with, and the
     cheapest nested plan; in the rows' order."""
-    rows = [r for r in rows if not failed(r)]
+    rows = completed(rows)
     keep = set()
     for r, rival, ratio in leads(rows, cost):
         if rival is not None and ratio >= min_lead:
