@@ -11,7 +11,7 @@ from potentials.forcing import Forcing
 
 from .errors import InputError
 from .io.h5md import H5MDWriter
-from .io.paths import check_distinct, check_format_name, check_output_path
+from .io.paths import check_distinct, check_format_name, check_output_path, is_path
 from .simulation import Simulation
 from .subsystems import Subsystem
 from .system import (refuse_frame_dependent, standard_frame_rotation,
@@ -106,7 +106,7 @@ class AVI(MolecularDynamics):
         h5md_append = flag(options.get("append", False), "h5md_options append", "AVI")
         for path, what, extend in ((trajectory, "trajectory", append),
                                    (h5md, "H5MD file", h5md_append), (log, "logfile", append)):
-            if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
+            if is_path(path):
                 check_output_path(path, what, overwrite=overwrite or extend)
         calculator = None  # the ASECalculator running the atoms' own calculator
         # only forcings given (a thermostat, friction) beside atoms with a calculator: the

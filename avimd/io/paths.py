@@ -11,6 +11,12 @@ H5MD_SUFFIXES = (".h5md", ".h5", ".hdf5")
 TRAJ_SUFFIX = ".traj"
 
 
+def is_path(value):
+    """Whether ``value`` names a file (str, bytes or os.PathLike), as opposed to None or an open
+    file object."""
+    return isinstance(value, (str, bytes)) or hasattr(value, "__fspath__")
+
+
 def check_output_path(path, what, overwrite=True):
     """Raise naming ``path`` if it cannot be written: missing folder, a folder in the way, an
     unwritable location, or (with ``overwrite=False``) an existing file."""
@@ -32,7 +38,7 @@ def check_distinct(paths):
     would corrupt both."""
     seen = {}
     for what, path in paths.items():
-        if path is None or not (isinstance(path, (str, bytes)) or hasattr(path, "__fspath__")):
+        if not is_path(path):
             continue
         key = os.path.realpath(os.fsdecode(path))
         if key in seen:
@@ -48,7 +54,7 @@ def check_format_name(path, what, written_as, instead):
     under any name, and a ``run.h5md`` holding it is then read as a corrupt H5MD file by
     ``avimd check``, MDAnalysis and ``ase.io``. ``instead``: how to get the format the name
     says, with ``{name}`` for the path."""
-    if path is None or not (isinstance(path, (str, bytes)) or hasattr(path, "__fspath__")):
+    if not is_path(path):
         return
     name = os.fsdecode(path)
     suffix = Path(name).suffix.lower()
