@@ -179,10 +179,10 @@ def read_not_conserved(path):
                 raw = f["observables"].attrs.get("avimd_not_conserved") if \
                     "observables" in f else None
         elif path.suffix == ".traj":
-            from .io.traj import complete_frames
+            from .io.traj import CompleteFrames
 
-            frames, _ = complete_frames(path)
-            raw = frames[0].info.get("avimd_not_conserved") if frames else None
+            first = next(iter(CompleteFrames(path)), None)  # what the run stored, in frame 0
+            raw = first.info.get("avimd_not_conserved") if first is not None else None
         else:
             return {}
         if raw is None:
@@ -253,22 +253,27 @@ def read_series(path, dt_fs=None, notes=None):
     from ase import units
 
     if path.suffix == ".traj":  # up to a last frame that a kill cut short
-        from .io.traj import complete_frames
+        from .io.traj import CompleteFrames
 
-        frames, _ = complete_frames(path)
+        frames = CompleteFrames(path)
     else:
-        try:
-            frames = ase.io.read(path, index=":")
-        except Exception as err:
-            raise InputError(f"{str(path)!r} cannot be read as a trajectory: {err}") from err
-    if not frames:
+        frames = ase.io.iread(path, index=":")
+    from .io.traj import one_at_a_time
+
+    try:  # a frame at a time: memory for one frame, whatever the file's length
+        rows = [_frame_row(f) for f in one_at_a_time(frames)]
+    except InputError:
+        raise
+    except Exception as err:
+        raise InputError(f"{str(path)!r} cannot be read as a trajectory: {err}") from err
+    if not rows:
         raise InputError(f"{str(path)!r} holds no frames")
     from .units import PS as ps
-    info_time = [f.info.get("avimd_time", f.info.get("time")) for f in frames]
+    info_time = [r["time"] for r in rows]
     if all(x is not None for x in info_time):
         t = np.array(info_time, dtype=float) / ps
     elif dt_fs is not None:
-        t = np.arange(len(frames)) * float(dt_fs) / 1000.0
+        t = np.arange(len(rows)) * float(dt_fs) / 1000.0
     else:
         step, every = None, None
         try:
@@ -289,23 +294,35 @@ def read_series(path, dt_fs=None, notes=None):
                              f"nor ASE's time){hint}: give the time between frames with --dt "
                              "FS")
         dt = int(every) * float(step)
-        t = np.arange(len(frames)) * dt / ps
+        t = np.arange(len(rows)) * dt / ps
         if notes is not None:
             notes.append(f"the time between frames, {dt / units.fs:g} fs, is the trajectory's "
                          f"own ASE description ({int(every)} steps of {step / units.fs:g} fs), "
                          "counted from its first frame (a trajectory appended to after a "
                          "restart needs --dt)")
-    p = np.array([f.get_momenta().sum(axis=0) for f in frames]) * ps
-    ang = np.array([np.cross(f.positions, f.get_momenta()).sum(axis=0) for f in frames]) * ps
-    scales = np.array([momentum_scales(f.positions, f.get_masses(), f.get_velocities())
-                       for f in frames]) * ps
-    series = {"linear_momentum": p, "angular_momentum": ang,
-              "momentum_scale": scales[:, 0], "angular_momentum_scale": scales[:, 1],
-              "kinetic_energy": np.array([f.get_kinetic_energy() for f in frames])}
-    if all(f.calc is not None and "energy" in f.calc.results for f in frames):
-        series["total_energy"] = np.array([f.get_kinetic_energy() + f.calc.results["energy"]
-                                           for f in frames])
-    return t, series, bool(frames[0].pbc.any())
+    series = {key: np.array([r[key] for r in rows]) * (ps if key != "kinetic_energy" else 1.0)
+              for key in ("linear_momentum", "angular_momentum", "momentum_scale",
+                          "angular_momentum_scale", "kinetic_energy")}
+    if all(r["potential_energy"] is not None for r in rows):
+        series["total_energy"] = np.array([r["kinetic_energy"] + r["potential_energy"]
+                                           for r in rows])
+    return t, series, rows[0]["periodic"]
+
+
+def _frame_row(atoms):
+    """What :func:`read_series` keeps of one frame of an ASE trajectory (momenta in ASE units,
+    energies in eV)."""
+    p = atoms.get_momenta()
+    scales = momentum_scales(atoms.positions, atoms.get_masses(), atoms.get_velocities())
+    calc = atoms.calc
+    return {"time": atoms.info.get("avimd_time", atoms.info.get("time")),
+            "linear_momentum": p.sum(axis=0),
+            "angular_momentum": np.cross(atoms.positions, p).sum(axis=0),
+            "momentum_scale": scales[0], "angular_momentum_scale": scales[1],
+            "kinetic_energy": atoms.get_kinetic_energy(),
+            "potential_energy": calc.results["energy"]
+            if calc is not None and "energy" in calc.results else None,
+            "periodic": bool(atoms.pbc.any())}
 
 
 def plot_series(t, series, path):

@@ -287,3 +287,89 @@ def test_check_flags_angular_momentum_under_pbc(tmp_path, capsys):
     assert main(["check", str(tmp_path / "p.traj"), "--tol-momentum", "1e-12"]) == 0
     out = capsys.readouterr().out
     assert "not conserved under periodic boundaries" in out
+
+
+def _long_trajectory(path, n_frames, n_atoms=3000, fmt="traj", cut=False, every=PS):
+    """``n_frames`` frames of ``n_atoms`` random atoms with momenta, an energy and avimd's time
+    (0, 1, 2, ... times ``every``); ``cut`` leaves the last frame's write cut short, as a kill would."""
+    from ase import Atoms
+    from ase.calculators.singlepoint import SinglePointCalculator
+
+    rng = np.random.default_rng(1)
+    frames = []
+    for i in range(n_frames):
+        a = Atoms(f"Ar{n_atoms}", positions=rng.uniform(0, 40, (n_atoms, 3)))
+        a.set_velocities(rng.normal(scale=0.01, size=(n_atoms, 3)))
+        a.calc = SinglePointCalculator(a, energy=-0.5 * i, forces=np.zeros((n_atoms, 3)))
+        a.info["avimd_time"] = i * every
+        frames.append(a)
+    write(path, frames, format="traj" if fmt == "traj" else "extxyz")
+    if cut:
+        with open(path, "r+b") as f:
+            f.truncate(os.path.getsize(path) - 1000)
+    return frames
+
+
+def _peak_bytes(call):
+    """Peak of the memory numpy and Python allocate during ``call()`` (tracemalloc)."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        call()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+@pytest.mark.parametrize("fmt, n_atoms", [("traj", 3000), ("extxyz", 500)])  # (text: slow)
+def test_check_reads_a_long_trajectory_a_frame_at_a_time(tmp_path, fmt, n_atoms):
+    """`avimd check` holds one frame of an ASE trajectory at a time (its memory does not grow
+    with the file: a long run's .traj is many times the machine's memory), and its series are
+    what plain numpy gives from the frames."""
+    from avimd.diagnostics import read_series
+
+    suffix = "traj" if fmt == "traj" else "extxyz"
+    short, long_ = tmp_path / f"short.{suffix}", tmp_path / f"long.{suffix}"
+    _long_trajectory(short, 2, n_atoms, fmt=fmt)
+    _long_trajectory(long_, 30, n_atoms, fmt=fmt)
+    frames = read(long_, index=":")  # as stored (extxyz: as text)
+    frame_bytes = n_atoms * 3 * 8 * 3  # positions, momenta, forces
+    peaks = [_peak_bytes(lambda p=p: read_series(p)) for p in (short, long_)]
+    assert peaks[1] < peaks[0] + 4 * frame_bytes, (peaks, frame_bytes)  # all 30: 90 frames'
+    t, series, periodic = read_series(long_)
+    assert np.allclose(t, np.arange(30)) and not periodic
+    p = np.array([a.get_momenta().sum(axis=0) for a in frames]) * PS
+    ang = np.array([np.cross(a.positions, a.get_momenta()).sum(axis=0) for a in frames]) * PS
+    ke = np.array([0.5 * (a.get_masses()[:, None] * a.get_velocities() ** 2).sum()
+                   for a in frames])
+    assert np.allclose(series["linear_momentum"], p, rtol=1e-12, atol=1e-9)
+    assert np.allclose(series["angular_momentum"], ang, rtol=1e-12, atol=1e-7)
+    assert np.allclose(series["total_energy"], ke - 0.5 * np.arange(30), rtol=1e-12)
+    scale = [np.linalg.norm(a.get_masses()[:, None] * a.get_velocities(), axis=1).sum() * PS
+             for a in frames]
+    assert np.allclose(series["momentum_scale"], scale, rtol=1e-12)
+
+
+def test_trajectory_appended_after_a_restart_is_trimmed_a_frame_at_a_time(tmp_path):
+    """A restart's TrajWriter(append=True) drops the frames after the checkpoint's time and a
+    last frame a kill cut short, reading one frame at a time."""
+    from avimd.io.traj import CompleteFrames, TrajWriter
+
+    path = tmp_path / "run.traj"
+    frames = _long_trajectory(path, 30, cut=True, every=units.fs)
+    kept = CompleteFrames(path)
+    assert len(list(kept)) == 29 and kept.cut  # the cut frame is not read
+    sim = Simulation(lj_cluster(n_side=2), [Subsystem(LennardJones(cutoff=8.0, **ARGON),
+                                                      units.fs)])
+    sim.run(25 * units.fs)  # where the checkpoint stood, on the frames' clock
+    frame_bytes = 3000 * 3 * 8 * 3
+    peak = _peak_bytes(lambda: TrajWriter(path, sim, append=True).close())
+    assert peak < 6 * frame_bytes, peak  # all 29: 87 frames' worth
+    back = read(path, index=":")
+    assert [a.info["avimd_time"] / units.fs for a in back] == pytest.approx(range(26))
+    assert np.array_equal(back[7].positions, frames[7].positions)
+    again = CompleteFrames(path)
+    assert len(list(again)) == 26 and not again.cut
+    assert _peak_bytes(lambda: TrajWriter(path, sim, append=True).close()) < 6 * frame_bytes
+    assert len(read(path, index=":")) == 26  # nothing to drop: the file is left as it is

@@ -13,25 +13,52 @@ from .atomic import uninterrupted
 from .paths import check_format_name, check_output_path
 
 
-def complete_frames(path):
-    """``(frames, cut)``: the frames of an ASE trajectory up to the first that cannot be read
-    (a write cut short by a kill), and whether one was cut. Raises InputError when not even
-    the file's header can be read."""
-    from ase.io.trajectory import Trajectory
+class CompleteFrames:
+    """The frames of an ASE trajectory, iterated one at a time (memory for one frame, whatever
+    the file's length), up to the first that cannot be read (a write cut short by a kill);
+    after an iteration, ``cut`` says whether one was cut. Iterating raises InputError when not
+    even the file's header can be read."""
 
-    try:
-        reader = Trajectory(str(path))
-    except Exception as err:
-        raise InputError(f"trajectory {str(path)!r} cannot be read: {err}") from err
-    frames, cut = [], False
-    with reader:
-        for i in range(len(reader)):
-            try:
-                frames.append(reader[i])
-            except Exception:
-                cut = True
-                break
-    return frames, cut
+    def __init__(self, path):
+        self.path, self.cut = path, False
+
+    def __iter__(self):
+        from ase.io.trajectory import Trajectory
+
+        try:
+            reader = Trajectory(str(self.path))
+        except Exception as err:
+            raise InputError(f"trajectory {str(self.path)!r} cannot be read: {err}") from err
+        self.cut = False
+        with reader:
+            for i in range(len(reader)):
+                try:
+                    atoms = reader[i]
+                except Exception:
+                    self.cut = True
+                    return
+                yield atoms
+
+
+def one_at_a_time(frames):
+    """``frames`` (ASE Atoms read one at a time), each freed when the next is asked for. A
+    frame read with its energy or forces would be cyclic garbage once dropped (every ASE
+    calculator refers to itself through a bound method it keeps), which Python frees only at a
+    full collection: dozens of frames' arrays would pile up between two. So the frame's
+    calculator is emptied and detached when the consumer asks for the next frame: the frame
+    is the consumer's until then."""
+    for atoms in frames:
+        yield atoms
+        calc, atoms.calc = atoms.calc, None
+        if calc is not None:
+            vars(calc).clear()  # its results, its copy of the atoms and its self-reference
+
+
+def complete_frames(path):
+    """``(frames, cut)``: the frames of :class:`CompleteFrames` as a list, and whether one was
+    cut."""
+    frames = CompleteFrames(path)
+    return list(frames), frames.cut
 
 
 class TrajWriter:
@@ -63,18 +90,28 @@ class TrajWriter:
             self._mode = "a"
 
     def _trim_after(self, time):
+        """Drop the frames later than ``time`` (and one a kill cut short), reading the file a
+        frame at a time (twice where frames are dropped): a long trajectory is never held in
+        memory."""
         from ase.io.trajectory import Trajectory
 
         tol = TIME_TOLERANCE * max(abs(time), 1.0)
-        frames, cut = complete_frames(self.path)
-        keep = [a for a in frames if a.info.get("avimd_time", 0.0) <= time + tol]
-        if len(keep) == len(frames) and not cut:
+
+        def kept(atoms):
+            return atoms.info.get("avimd_time", 0.0) <= time + tol
+
+        frames, n_keep, n_read = CompleteFrames(self.path), 0, 0
+        for atoms in one_at_a_time(frames):
+            n_read += 1
+            n_keep += kept(atoms)
+        if n_keep == n_read and not frames.cut:
             return
         tmp = self.path.with_name(f".{self.path.name}.tmp-{os.getpid()}")
         try:
             with Trajectory(str(tmp), "w") as out:
-                for a in keep:
-                    out.write(a)
+                for atoms in one_at_a_time(CompleteFrames(self.path)):
+                    if kept(atoms):
+                        out.write(atoms)
             os.replace(tmp, self.path)
         finally:
             if tmp.exists():
