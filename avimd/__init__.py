@@ -40,7 +40,7 @@ from .errors import InputError, SimulationError  # noqa: E402
 
 #: Public names and the submodule that defines each.
 _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integrator",
-            "H5MDWriter": "io.h5md", "Damping": "thermostats", "Langevin": "thermostats",
+            "PotentialCalculator": "calculator", "H5MDWriter": "io.h5md", "Damping": "thermostats", "Langevin": "thermostats",
             "PairwiseLangevin": "thermostats", "BondConstraints": "holonomic",
             "RigidBodies": "holonomic", "EnergySteppingAVI": "energy_steps"}
 #: Public submodules, importable as attributes (``avimd.build.water_box``).
@@ -49,9 +49,9 @@ _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnost
                "thermostats", "holonomic", "clusters", "constraints", "rigid", "forcefield",
                "energy_steps")
 
-__all__ = ["Simulation", "Subsystem", "AVI", "H5MDWriter", "Damping", "Langevin",
-           "PairwiseLangevin", "BondConstraints", "RigidBodies", "EnergySteppingAVI",
-           "InputError", "SimulationError", "__version__"]
+__all__ = ["Simulation", "Subsystem", "AVI", "PotentialCalculator", "H5MDWriter", "Damping",
+           "Langevin", "PairwiseLangevin", "BondConstraints", "RigidBodies",
+           "EnergySteppingAVI", "InputError", "SimulationError", "__version__"]
 
 
 def __getattr__(name):

@@ -388,6 +388,11 @@ def test_public_submodules_reachable_and_shadowing_potentials_named(tmp_path):
     assert callable(avimd.build.water_box) and hasattr(avimd.topology, "Topology")
     assert hasattr(avimd.compare, "compare") and hasattr(avimd.calculator,
                                                          "PotentialCalculator")
+    # every public name loads, from the package itself (``from avimd import X``)
+    for name in avimd.__all__:
+        assert getattr(avimd, name) is not None, name
+    from avimd import PotentialCalculator  # the potentials as an ASE calculator (README)
+    assert PotentialCalculator is avimd.calculator.PotentialCalculator
     (tmp_path / "potentials.py").write_text("x = 1\n")
     r = subprocess.run([sys.executable, "-c", "import avimd"], capture_output=True, text=True,
                        cwd=tmp_path, env={**os.environ, "PYTHONPATH": f"{tmp_path}:{os.getcwd()}"})
