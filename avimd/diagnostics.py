@@ -6,7 +6,7 @@ norm of the deviation from the first sample).
 
 import numpy as np
 
-from .io.paths import H5MD_SUFFIXES
+from .io.paths import file_format
 
 
 #: What each quantity's relative deviation is measured against (the series key holding it, and
@@ -171,14 +171,14 @@ def read_not_conserved(path):
 
     path = Path(path)
     try:
-        if path.suffix in H5MD_SUFFIXES:
+        if file_format(path) == "h5md":
             from .io.h5md import open_for_reading
 
             f, _ = open_for_reading(path)
             with f:
                 raw = f["observables"].attrs.get("avimd_not_conserved") if \
                     "observables" in f else None
-        elif path.suffix == ".traj":
+        elif file_format(path) == "traj":
             from .io.traj import CompleteFrames
 
             first = next(iter(CompleteFrames(path)), None)  # what the run stored, in frame 0
@@ -241,7 +241,7 @@ def read_series(path, dt_fs=None, notes=None):
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{str(path)!r} does not exist")
-    if path.suffix in H5MD_SUFFIXES:
+    if file_format(path) == "h5md":
         from .io.h5md import read_h5md_observables
 
         t, obs, periodic = read_h5md_observables(path, notes)
@@ -252,7 +252,7 @@ def read_series(path, dt_fs=None, notes=None):
     import ase.io
     from ase import units
 
-    if path.suffix == ".traj":  # up to a last frame that a kill cut short
+    if file_format(path) == "traj":  # up to a last frame that a kill cut short
         from .io.traj import CompleteFrames
 
         frames = CompleteFrames(path)

@@ -512,6 +512,17 @@ dt_fs = 10.0
     for name, lines in tables.items():
         assert "not conserved: Langevin (thermostat)" in lines["linear_momentum"], name
         assert "not conserved: Langevin (thermostat)" in lines["total_energy"], name
+    import shutil
+
+    from avimd.cli import main
+
+    for name in ("run.h5md", "run.traj"):  # a suffix in any case is the same format
+        shutil.copy(tmp_path / name, tmp_path / name.upper())
+        assert main(["check", name.upper(), "--tol-momentum", "1e-12"]) == 0, name
+        lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()
+                 if line.strip()}
+        for quantity in ("linear_momentum", "total_energy"):
+            assert "not conserved: Langevin (thermostat)" in lines[quantity], name
 
 
 def test_pairwise_langevin_run_passes_a_round_off_momentum_check(tmp_path, monkeypatch, capsys):

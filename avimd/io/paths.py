@@ -11,6 +11,12 @@ H5MD_SUFFIXES = (".h5md", ".h5", ".hdf5")
 TRAJ_SUFFIX = ".traj"
 
 
+def file_format(path):
+    """"h5md" or "traj" by the name's suffix (any case: ``RUN.H5MD`` too), else None."""
+    suffix = Path(path).suffix.lower()
+    return "h5md" if suffix in H5MD_SUFFIXES else "traj" if suffix == TRAJ_SUFFIX else None
+
+
 def is_path(value):
     """Whether ``value`` names a file (str, bytes or os.PathLike), as opposed to None or an open
     file object."""
@@ -57,12 +63,12 @@ def check_format_name(path, what, written_as, instead):
     if not is_path(path):
         return
     name = os.fsdecode(path)
-    suffix = Path(name).suffix.lower()
-    if written_as == "traj" and suffix in H5MD_SUFFIXES:
+    named = file_format(name)
+    if written_as == "traj" and named == "h5md":
         raise InputError(f"{what} {name!r} would be ASE's .traj format (ase.io.Trajectory) "
                          f"under an H5MD name: {instead.format(name=name)}, or name it "
                          f"{str(Path(name).with_suffix(TRAJ_SUFFIX))!r}")
-    if written_as == "h5md" and suffix == TRAJ_SUFFIX:
+    if written_as == "h5md" and named == "traj":
         raise InputError(f"{what} {name!r} would be an H5MD (HDF5) file under the name of "
                          f"ASE's .traj format: {instead.format(name=name)}, or name it "
                          f"{str(Path(name).with_suffix('.h5md'))!r}")
