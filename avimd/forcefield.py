@@ -16,8 +16,18 @@ NonbondedForce              ``NonbondedForce.direct``: :class:`potentials.LJCoul
                             :class:`potentials.LJCoulombPairs` (the exceptions that interact:
                             scaled 1-4 pairs); ``NonbondedForce.reciprocal`` (Ewald and PME):
                             :class:`potentials.EwaldSum`
+CustomTorsionForce          ``CustomTorsionForce``: :class:`potentials.HarmonicImproper`
+                            (CHARMM's impropers, ``k*(theta-theta0)^2``)
+CustomBondForce             ``CustomBondForce``: :class:`potentials.LJCoulombPairs` without
+                            charge (CHARMM's 1-4 LJ, ``4*epsilon*((sigma/r)^12-(sigma/r)^6)``)
+CustomNonbondedForce        ``CustomNonbondedForce``: :class:`potentials.TabulatedLJ`
+                            (CHARMM's LJ by type pair with NBFIX, ``acoef(type1, type2)/r^12
+                            - bcoef(type1, type2)/r^6``, with a cutoff, switched as OpenMM)
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
+
+A custom force is compiled only in these forms, the ones OpenMM's CHARMM force fields
+(``charmm36.xml``) build (:data:`CUSTOM`); any other expression is refused with the one it has.
 
 Bonded terms and exceptions use the minimum image in a periodic box; OpenMM's bonded forces
 use raw separations unless they say otherwise. The two agree whenever each term's atoms lie
@@ -64,7 +74,21 @@ NM = 10.0
 DA = 1.0 / (units._amu * units._Nav * 1e3)
 
 SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
-             "RBTorsionForce", "CMAPTorsionForce", "NonbondedForce", "CMMotionRemover")
+             "RBTorsionForce", "CMAPTorsionForce", "NonbondedForce", "CMMotionRemover",
+             "CustomTorsionForce", "CustomBondForce", "CustomNonbondedForce")
+
+#: The custom forces avimd compiles, by class: the energy expression (spaces and a final ";"
+#: aside), the per-term parameters in order, and what it becomes. These are the forms OpenMM's
+#: CHARMM force fields (charmm36.xml) build: harmonic impropers, the 1-4 Lennard-Jones pairs
+#: and Lennard-Jones by type pair with NBFIX (the LennardJonesForce generator).
+CUSTOM = {
+    "CustomTorsionForce": ("k*(theta-theta0)^2", ("k", "theta0"),
+                           "potentials.HarmonicImproper"),
+    "CustomBondForce": ("4*epsilon*((sigma/r)^12-(sigma/r)^6)", ("sigma", "epsilon"),
+                        "potentials.LJCoulombPairs (no charge)"),
+    "CustomNonbondedForce": ("acoef(type1,type2)/r^12-bcoef(type1,type2)/r^6", ("type",),
+                             "potentials.TabulatedLJ"),
+}
 
 
 def _openmm():
@@ -326,6 +350,105 @@ def _bonded(force, name):
     return potentials.RBTorsion(a[:, :4].astype(np.int64), *c.T)
 
 
+def _custom_expression(force, name, f_index):
+    """Refuse a custom force whose expression, parameters or features avimd does not compile
+    (:data:`CUSTOM`), naming what it has."""
+    expression, wanted, _ = CUSTOM[name]
+    got = force.getEnergyFunction().replace(" ", "").replace("\n", "").rstrip(";")
+    if name == "CustomNonbondedForce":
+        per = [force.getPerParticleParameterName(i)
+               for i in range(force.getNumPerParticleParameters())]
+    elif name == "CustomBondForce":
+        per = [force.getPerBondParameterName(i) for i in range(force.getNumPerBondParameters())]
+    else:
+        per = [force.getPerTorsionParameterName(i)
+               for i in range(force.getNumPerTorsionParameters())]
+    problem = None
+    if got != expression:
+        problem = f"energy {force.getEnergyFunction()!r}"
+    elif tuple(per) != wanted:
+        problem = f"per-term parameters {per}"
+    elif force.getNumGlobalParameters():
+        problem = f"{force.getNumGlobalParameters()} global parameters"
+    if problem is not None:
+        forms = "; ".join(f"{k}: {v[0]!r} with parameters {list(v[1])}"
+                          for k, v in CUSTOM.items())
+        raise InputError(f"from_openmm: force #{f_index} is a {name} with {problem}, which "
+                         f"avimd cannot compile (it compiles these custom forms, CHARMM's: "
+                         f"{forms}); remove it from the system or replace it")
+
+
+def _custom_torsions(force, name, f_index):
+    import potentials
+
+    _custom_expression(force, name, f_index)
+    if force.getNumTorsions() == 0:
+        return None
+    rows = [force.getTorsionParameters(t) for t in range(force.getNumTorsions())]
+    quads = np.array([r[:4] for r in rows], np.int64)
+    p = np.array([r[4] for r in rows], float)  # k [kJ/mol/rad^2], theta0 [rad]
+    return potentials.HarmonicImproper(quads, k=p[:, 0] * KJ_PER_MOL, phi0=p[:, 1])
+
+
+def _custom_bonds(force, name, f_index):
+    import potentials
+
+    _custom_expression(force, name, f_index)
+    if force.getNumBonds() == 0:
+        return None
+    rows = [force.getBondParameters(t) for t in range(force.getNumBonds())]
+    pairs = np.array([r[:2] for r in rows], np.int64)
+    p = np.array([r[2] for r in rows], float)  # sigma [nm], epsilon [kJ/mol]
+    return potentials.LJCoulombPairs(pairs, 0.0, p[:, 0] * NM, p[:, 1] * KJ_PER_MOL)
+
+
+def _custom_nonbonded(force, name, f_index, n, box, skin):
+    """CHARMM's Lennard-Jones by type pair (OpenMM's LennardJonesForce generator) as
+    :class:`potentials.TabulatedLJ`."""
+    import potentials
+
+    openmm = _openmm()
+    _custom_expression(force, name, f_index)
+    cnb = openmm.CustomNonbondedForce
+    method = force.getNonbondedMethod()
+    where = f"from_openmm: force #{f_index} {name}"
+    if method not in (cnb.CutoffPeriodic, cnb.CutoffNonPeriodic):
+        raise InputError(f"{where} has no cutoff (method NoCutoff); avimd compiles it with a "
+                         "cutoff, periodic or not (createSystem with nonbondedMethod "
+                         "CutoffNonPeriodic, CutoffPeriodic, Ewald or PME)")
+    if method == cnb.CutoffPeriodic and box is None:
+        raise InputError(f"{where} is periodic but the system has no box")
+    if force.getNumInteractionGroups():
+        raise InputError(f"{where} has interaction groups, which avimd does not compile")
+    if force.getUseLongRangeCorrection():
+        raise InputError(f"{where} uses the long-range correction, which avimd does not "
+                         "compute for a tabulated Lennard-Jones")
+    if getattr(force, "getNumComputedValues", lambda: 0)():  # (OpenMM 8.1 on)
+        raise InputError(f"{where} has computed values, which avimd does not compile")
+    tables = {}
+    for k in range(force.getNumTabulatedFunctions()):
+        fn = force.getTabulatedFunction(k)
+        label = force.getTabulatedFunctionName(k)
+        if not isinstance(fn, openmm.Discrete2DFunction):
+            raise InputError(f"{where}: its function {label!r} is a {type(fn).__name__}, not "
+                             "the Discrete2DFunction of a type-pair table")
+        nx, ny, values = fn.getFunctionParameters()
+        tables[label] = np.array(values, float).reshape(ny, nx).T  # values[a + nx b]
+    if sorted(tables) != ["acoef", "bcoef"]:
+        raise InputError(f"{where}: its tables are {sorted(tables)}, not acoef and bcoef")
+    types = np.array([force.getParticleParameters(i)[0] for i in range(n)])
+    if not np.array_equal(types, np.round(types)):
+        raise InputError(f"{where}: the per-particle types are not whole numbers")
+    pairs = np.array([force.getExclusionParticles(k) for k in range(force.getNumExclusions())],
+                     np.int64).reshape(-1, 2)
+    cutoff = _value(force.getCutoffDistance(), "nanometer") * NM
+    switch = _value(force.getSwitchingDistance(), "nanometer") * NM \
+        if force.getUseSwitchingFunction() else None
+    return potentials.TabulatedLJ(types.astype(np.int64), tables["acoef"] * KJ_PER_MOL * NM ** 12,
+                                  tables["bcoef"] * KJ_PER_MOL * NM ** 6, cutoff,
+                                  switch=switch, exclusions=pairs, skin=skin)
+
+
 def _cmap(force):
     import potentials
 
@@ -418,7 +541,14 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
             for suffix, pot in _nonbonded(force, n, box, skin, notes, direct_split):
                 parts.append((f"{label}.{suffix}", pot))
         else:
-            pot = _bonded(force, name)
+            if name == "CustomNonbondedForce":
+                pot = _custom_nonbonded(force, name, f_index, n, box, skin)
+            elif name == "CustomTorsionForce":
+                pot = _custom_torsions(force, name, f_index)
+            elif name == "CustomBondForce":
+                pot = _custom_bonds(force, name, f_index)
+            else:
+                pot = _bonded(force, name)
             if pot is not None:
                 parts.append((label, pot))
             else:

@@ -203,6 +203,25 @@ def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
 
 
 @njit(cache=True, error_model="numpy")
+def harmonic_improper_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum k (phi - phi0)^2, the difference not wrapped (CHARMM's harmonic improper as
+    OpenMM's charmm36 writes it, a CustomTorsionForce ``k*(theta-theta0)^2``; phi in (-pi, pi]
+    as in :func:`periodic_torsion_kernel`); idx rows (i, j, k, l), params rows (k, phi0)."""
+    tri = box.shape[0] == 6
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
+        phi, rij, rkj, rkl, mv, nv, m2, n2, rkj2 = _dihedral(x, box, i, j, k, l, tri)
+        d = phi - params[m, 1]
+        energy += params[m, 0] * d * d
+        if m2 == 0.0:
+            continue  # collinear atoms: phi undefined (0), no torque
+        _torsion_forces(2.0 * params[m, 0] * d, rij, rkj, rkl, mv, nv, m2, n2, rkj2, i, j, k,
+                        l, forces)
+    return energy
+
+
+@njit(cache=True, error_model="numpy")
 def cmap_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum E_map(phi, psi), the bicubic patch of the term's map (OpenMM's
     CMAPTorsionForce); idx rows (a1..a4, b1..b4, map size, first patch row), params rows: the
@@ -349,6 +368,29 @@ class RBTorsion(TermPotential):
         super().__init__(quads, c0=c0, c1=c1, c2=c2, c3=c3, c4=c4, c5=c5)
 
 
+class HarmonicImproper(TermPotential):
+    """Harmonic impropers V = sum k (phi - phi0)^2 (CHARMM's form, no 1/2: OpenMM's charmm36
+    CustomTorsionForce ``k*(theta-theta0)^2``, evaluated as OpenMM does, phi - phi0 not wrapped;
+    phi as for :class:`Dihedral`, in (-pi, pi]).
+
+    Parameters
+    ----------
+    quads : array_like of int, shape (m, 4)
+        (i, j, k, l) global indices (CHARMM: i the central atom).
+    k : float or array_like, shape (m,)
+        Force constants [eV/rad²].
+    phi0 : float or array_like, shape (m,)
+        Rest angles [rad].
+    """
+
+    arity = 4
+    terms_name = "quads"
+    ranges = {"k": dict(minimum=0.0, unit="eV/rad²")}
+
+    def __init__(self, quads, k, phi0):
+        super().__init__(quads, k=k, phi0=phi0)
+
+
 def cmap_coefficients(energy):
     """The bicubic patches of one periodic map: ``energy[i, j]`` [eV] at phi = 2 pi i / n, psi
     = 2 pi j / n; returns (n * n, 16) coefficients c[4 p + q] of u^p v^q, patch (s, t) at row
@@ -456,6 +498,7 @@ class CMAPTorsion(TermPotential):
         return {"terms": self.terms, "maps": self.maps, "map_index": self.map_index}
 
 
-__all__ = ["HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion", "CMAPTorsion",
+__all__ = ["HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion", "HarmonicImproper",
+           "CMAPTorsion",
            "harmonic_bond_kernel", "harmonic_angle_kernel", "periodic_torsion_kernel",
            "rb_torsion_kernel", "cmap_kernel", "cmap_coefficients"]

@@ -33,7 +33,8 @@ import numpy as np
 from numba import njit
 
 from . import neighbors, registry
-from .base import TermPotential, check_charge_count, flag, number, per_atom_values
+from .base import (TermPotential, check_charge_count, flag, number, numeric_array,
+                   per_atom_values)
 from .errors import InputError
 from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
                      image, row_pair_force)
@@ -395,6 +396,78 @@ def lj_coulomb_pairs_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
+@njit(cache=True, inline="always")
+def _table_row(c, params, i):
+    """The row function of :class:`TabulatedLJ`: the first params row of atom i's type's
+    table row, then the constants (the types array first)."""
+    types = c[0]
+    return (1 + types[i] * c[1],) + c
+
+@njit(cache=True, inline="always")
+def _table_pair(ctx, params, j, r2):
+    """A_ab / r^12 - B_ab / r^6 of the pair's types (a, b), OpenMM's switch past r_s, none
+    past the cutoff."""
+    base, types, n_types, rc2, r_s, r_c = ctx
+    if r2 >= rc2:
+        return 0.0, 0.0
+    ab = params[base + types[j]]
+    inv_r2 = 1.0 / r2
+    inv_r6 = inv_r2 * inv_r2 * inv_r2
+    e = (ab[0] * inv_r6 - ab[1]) * inv_r6
+    fr = (12.0 * ab[0] * inv_r6 - 6.0 * ab[1]) * inv_r6 * inv_r2
+    if r_s > 0.0 and r2 > r_s * r_s:
+        r = math.sqrt(r2)
+        x = (r - r_s) / (r_c - r_s)
+        x2 = x * x
+        sw = 1.0 + x2 * x * (-10.0 + x * (15.0 - 6.0 * x))
+        ds = x2 * (-30.0 + x * (60.0 - 30.0 * x)) / (r_c - r_s)  # dS/dr
+        fr = fr * sw - e * ds / r
+        e *= sw
+    return e, fr
+
+
+@njit(cache=True, inline="always")
+def _tabulated(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri, walker):
+    """The body of the :class:`TabulatedLJ` kernels: params row 0 [cutoff, skin, switch],
+    row 1 + a T + b [A_ab, B_ab]; idx row 0 [T], rows 1..n the atoms' types."""
+    rc, skin, r_s = params[0, 0], params[0, 1], params[0, 2]
+    n = x.shape[0]
+    if not neighbors.ensure(x, box, rc, skin, iwork, fwork, tri):
+        return 0.0
+    _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
+    consts = (idx[1:, 0], idx[0, 0], rc * rc, r_s, rc)
+    return walker(_table_row, _table_pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
+                  n, forces, w, with_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def tabulated_lj_kernel(x, box, idx, params, iwork, fwork, forces):
+    """LJ by atom-type pair over a Verlet list (:class:`TabulatedLJ`)."""
+    return _tabulated(x, box, idx, params, iwork, fwork, forces, forces, False, False,
+                      pair_rows_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def tabulated_lj_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
+    """:func:`tabulated_lj_kernel` in a triclinic box (compiled on first use)."""
+    return _tabulated(x, box, idx, params, iwork, fwork, forces, forces, False, True,
+                      pair_rows_triclinic)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def tabulated_lj_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`tabulated_lj_kernel`, adding its virial into ``w`` (potentials.virial)."""
+    return _tabulated(x, box, idx, params, iwork, fwork, forces, w, True, False,
+                      pair_rows_virial)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def tabulated_lj_virial_triclinic(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`tabulated_lj_virial` in a triclinic box."""
+    return _tabulated(x, box, idx, params, iwork, fwork, forces, w, True, True,
+                      pair_rows_triclinic)
+
+
 def switch_integral(power, r_s, r_c):
     """J_n = int_{r_s}^{r_c} (1 - S(r)) r^(2-n) dr + r_c^(3-n) / (n - 3): the part of
     int r^(2-n) dr over [r_s, inf) that the switched, truncated potential leaves out (r_s =
@@ -625,6 +698,94 @@ class LJCoulombPairs(TermPotential):
         return {**super().parameters(), "coulomb": self.coulomb}
 
 
-__all__ = ["LJCoulomb", "LJCoulombPairs", "lj_coulomb_kernel", "lj_coulomb_ewald_kernel",
+class TabulatedLJ(PairPotential):
+    """Lennard-Jones by atom-type pair, V = sum A_ab / r^12 - B_ab / r^6 over the pairs within
+    the cutoff, a and b the two atoms' types: CHARMM's Lennard-Jones with its pair-specific
+    NBFIX values, as OpenMM builds it (a CustomNonbondedForce ``acoef(type1, type2)/r^12 -
+    bcoef(type1, type2)/r^6`` with two Discrete2DFunction tables). Truncated at the cutoff and
+    not shifted; ``switch`` = r_s multiplies V by OpenMM's switch S (module docstring).
+
+    Parameters
+    ----------
+    types : array_like of int, shape (n_atoms,)
+        The type of every atom of the system, 0 .. T - 1.
+    acoef, bcoef : array_like, shape (T, T)
+        A [eV Å¹²] and B [eV Å⁶] of each pair of types (symmetric).
+    cutoff : float
+        r_c [Å].
+    switch : float, optional
+        r_s [Å] of the switch (below the cutoff).
+    exclusions : array_like of int, shape (m, 2), optional
+        Pairs with no term (global indices).
+    skin : float
+        Verlet-list skin [Å].
+    """
+
+    can_share = False
+
+    def __init__(self, types, acoef, bcoef, cutoff, switch=None, exclusions=None, skin=1.0):
+        name = type(self).__name__
+        super().__init__(cutoff, skin, exclusions)
+        t = np.asarray(types)
+        if t.ndim != 1 or (t.size and not np.issubdtype(t.dtype, np.integer)):
+            raise InputError(f"{name}: types must be one integer per atom (1-D), got "
+                             f"{t.dtype} array of shape {t.shape}")
+        self.types = t.astype(np.int64)
+        tables = {}
+        for key, value in (("acoef", acoef), ("bcoef", bcoef)):
+            a = numeric_array(value, key, name)
+            if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] == 0:
+                raise InputError(f"{name}: {key} must be a square (T, T) table, got shape "
+                                 f"{a.shape}")
+            if not np.isfinite(a).all():
+                raise InputError(f"{name}: {key} holds non-finite values")
+            if not np.array_equal(a, a.T):
+                i, j = np.argwhere(a != a.T)[0]
+                raise InputError(f"{name}: {key} is not symmetric: [{i}, {j}] = {a[i, j]:g}, "
+                                 f"[{j}, {i}] = {a[j, i]:g}")
+            tables[key] = a
+        if tables["acoef"].shape != tables["bcoef"].shape:
+            raise InputError(f"{name}: acoef {tables['acoef'].shape} and bcoef "
+                             f"{tables['bcoef'].shape} must have the same shape")
+        self.acoef, self.bcoef = tables["acoef"], tables["bcoef"]
+        n_types = self.acoef.shape[0]
+        bad = np.flatnonzero((self.types < 0) | (self.types >= n_types))
+        if bad.size:
+            raise InputError(f"{name}: atom {bad[0]} has type {self.types[bad[0]]}, but the "
+                             f"tables have {n_types} types (0 .. {n_types - 1})")
+        self.switch = None if switch is None else number(switch, "switch", name, positive=True,
+                                                         unit="Å")
+        if self.switch is not None and self.switch >= self.cutoff:
+            raise InputError(f"{name}: switch {self.switch:g} Å must be below the cutoff "
+                             f"{self.cutoff:g} Å")
+        self.translation_invariant = True
+        self.rotation_invariant = True
+
+    def validate(self, particles, n_atoms, box, where):
+        if len(self.types) != n_atoms:
+            raise InputError(f"{where}: TabulatedLJ has {len(self.types)} types for {n_atoms} "
+                             "atoms (give one per atom of the system)")
+        super().validate(particles, n_atoms, box, where)
+
+    def arrays(self, particles, positions, box):
+        n_types = self.acoef.shape[0]
+        params = np.zeros((1 + n_types * n_types, 3))
+        params[0] = [self.cutoff, self.skin, 0.0 if self.switch is None else self.switch]
+        params[1:, 0] = self.acoef.ravel()
+        params[1:, 1] = self.bcoef.ravel()
+        idx = np.zeros((1 + len(particles), 1), np.int64)
+        idx[0, 0] = n_types
+        idx[1:, 0] = self.types[particles]
+        iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin,
+                                          self.exclusion_csr(particles))
+        return idx, params, iwork, fwork
+
+    def parameters(self):
+        return {"types": self.types, "acoef": self.acoef, "bcoef": self.bcoef,
+                "cutoff": self.cutoff, "switch": self.switch, "exclusions": self.exclusions,
+                "skin": self.skin}
+
+
+__all__ = ["LJCoulomb", "LJCoulombPairs", "TabulatedLJ", "lj_coulomb_kernel", "lj_coulomb_ewald_kernel",
            "lj_coulomb_nocutoff_kernel", "lj_coulomb_pairs_kernel",
            "dispersion_coefficient", "switch_integral"]

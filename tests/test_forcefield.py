@@ -22,7 +22,7 @@ FORCE = KJ_PER_MOL / 10  # (kJ/mol/nm) in eV/Å
 
 
 def villin(method, constraints=None, rigid_water=False, solvent=True, tol=5e-4,
-           forcefield=("amber14-all.xml", "amber14/tip3pfb.xml")):
+           forcefield=("amber14-all.xml", "amber14/tip3pfb.xml"), switch_nm=None):
     """The villin headpiece in water shipped with OpenMM (8867 atoms), amber14-all +
     amber14/tip3pfb, or the peptide alone (water and ions deleted)."""
     pdb = app.PDBFile(os.path.join(DATA, "test.pdb"))
@@ -35,6 +35,8 @@ def villin(method, constraints=None, rigid_water=False, solvent=True, tol=5e-4,
         top, pos = modeller.topology, modeller.positions
     ff = app.ForceField(*forcefield)
     kw = dict(nonbondedCutoff=0.9 * u.nanometer) if method != app.NoCutoff else {}
+    if switch_nm is not None:
+        kw["switchDistance"] = switch_nm * u.nanometer
     system = ff.createSystem(top, nonbondedMethod=method, constraints=constraints,
                              rigidWater=rigid_water, ewaldErrorTolerance=tol, **kw)
     return system, top, pos
@@ -130,6 +132,88 @@ def test_peptide_in_vacuum_no_cutoff_equals_openmm_reference():
     atoms, subs, report = compare(system, top, pos)
     assert not atoms.pbc.any() and len(atoms) < 1000
     assert "NonbondedForce.reciprocal" not in [s.name for s in subs]
+
+
+CHARMM = ("charmm36.xml", "charmm36/water.xml")
+
+
+def test_charmm36_equals_openmm_reference_per_force():
+    """CHARMM36 as OpenMM builds it: harmonic impropers (CustomTorsionForce), Lennard-Jones by
+    type pair with NBFIX (CustomNonbondedForce, switched from 0.75 nm) and the 1-4 LJ pairs
+    (CustomBondForce) beside charges-only NonbondedForce, CMAP and Urey-Bradley bonds; villin in
+    water, reaction field (PME's reciprocal part is the amber tests'). Measured: every energy
+    to 1e-13 relative, forces to 1e-12 of the RMS force."""
+    system, top, pos = villin(app.CutoffPeriodic, forcefield=CHARMM, switch_nm=0.75)
+    cnb = [f for f in system.getForces() if isinstance(f, openmm.CustomNonbondedForce)][0]
+    assert cnb.getUseSwitchingFunction()
+    atoms, subs, report = compare(system, top, pos)
+    names = {s.name: s.potential for s in subs}
+    assert {"CustomTorsionForce", "CustomBondForce", "CustomNonbondedForce",
+            "CMAPTorsionForce"} <= set(names)
+    lj = names["CustomNonbondedForce"]
+    assert lj.switch == pytest.approx(7.5) and lj.cutoff == pytest.approx(9.0)
+    assert lj.acoef.shape[0] > 10  # the LJ types of villin and water
+    # the run: momentum kept, the switched LJ a smooth part of it
+    sim = Simulation(atoms, subs)
+    p0 = sim.linear_momentum()
+    sim.run(4 * units.fs)
+    assert np.abs(sim.linear_momentum() - p0).max() < 1e-9
+
+
+def test_custom_forms_beyond_villin_and_their_refusals():
+    """Impropers away from zero (theta0 of both signs: OpenMM's dihedral sign), the tables'
+    symmetry and types, and what is refused by name: another expression, NoCutoff, interaction
+    groups, the long-range correction."""
+    rng = np.random.default_rng(3)
+    n = 12
+    system = openmm.System()
+    for _ in range(n):
+        system.addParticle(12.0)
+    pos = rng.uniform(0.0, 0.8, (n, 3))
+    imp = openmm.CustomTorsionForce("k*(theta-theta0)^2")
+    imp.addPerTorsionParameter("k")
+    imp.addPerTorsionParameter("theta0")
+    for t in range(6):
+        quad = rng.choice(n, 4, replace=False)
+        imp.addTorsion(*map(int, quad), [float(rng.uniform(10, 100)),
+                                         float(rng.uniform(-3.0, 3.0))])
+    system.addForce(imp)
+    lj = openmm.CustomNonbondedForce("acoef(type1, type2)/r^12 - bcoef(type1, type2)/r^6;")
+    lj.addPerParticleParameter("type")
+    a = rng.uniform(1e-6, 4e-6, (3, 3))
+    b = rng.uniform(1e-3, 4e-3, (3, 3))
+    a, b = a + a.T, b + b.T
+    lj.addTabulatedFunction("acoef", openmm.Discrete2DFunction(3, 3, a.T.ravel().tolist()))
+    lj.addTabulatedFunction("bcoef", openmm.Discrete2DFunction(3, 3, b.T.ravel().tolist()))
+    for i in range(n):
+        lj.addParticle([float(i % 3)])
+    lj.addExclusion(0, 1)
+    lj.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffNonPeriodic)
+    lj.setCutoffDistance(0.6)
+    lj.setUseSwitchingFunction(True)
+    lj.setSwitchingDistance(0.5)
+    system.addForce(lj)
+    atoms, subs, report = compare(system, None, pos * u.nanometer)
+    assert set(report) == {"CustomTorsionForce", "CustomNonbondedForce"}
+    lj.setNonbondedMethod(openmm.CustomNonbondedForce.NoCutoff)
+    with pytest.raises(InputError, match="force #1 CustomNonbondedForce has no cutoff"):
+        from_openmm(system, pos, 1.0)
+    lj.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffNonPeriodic)
+    lj.setUseLongRangeCorrection(True)
+    with pytest.raises(InputError, match="long-range correction"):
+        from_openmm(system, pos, 1.0)
+    lj.setUseLongRangeCorrection(False)
+    other = openmm.CustomTorsionForce("k*(1-cos(theta-theta0))")
+    other.addPerTorsionParameter("k")
+    other.addPerTorsionParameter("theta0")
+    system.addForce(other)
+    with pytest.raises(InputError, match=r"force #2 is a CustomTorsionForce with energy "
+                                         r"'k\*\(1-cos\(theta-theta0\)\)'"):
+        from_openmm(system, pos, 1.0)
+    system.removeForce(2)
+    lj.addInteractionGroup([0, 1], [2, 3])
+    with pytest.raises(InputError, match="interaction groups"):
+        from_openmm(system, pos, 1.0)
 
 
 def test_cmap_of_amber19_equals_openmm_reference():

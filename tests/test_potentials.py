@@ -7,8 +7,8 @@ from ase import Atoms, units
 
 from avimd import InputError, Simulation, Subsystem
 from potentials import (COULOMB, REGISTRY, CMAPTorsion, Dihedral, DSFCoulomb, HarmonicAngle,
-                        HarmonicBond, LennardJones, LJCoulomb, LJCoulombPairs, Morse, NonBonded,
-                        RBTorsion, UniformField, neighbors)
+                        HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb, LJCoulombPairs,
+                        Morse, NonBonded, RBTorsion, TabulatedLJ, UniformField, neighbors)
 from potentials.kernel import KERNEL_SIGNATURE
 from potentials.pair import I_THREADS
 
@@ -58,7 +58,17 @@ def cases():
                                switch=4.6, exclusions=EXCL, split=(3.0, 4.5), part="far"),
         "LJCoulombPairs": LJCoulombPairs(EXCL + P14, [0.1, -0.3, 0.2, 0.15], 3.0,
                                          [0.0, 0.01, 0.0, 0.02]),
+        "HarmonicImproper": HarmonicImproper(QUADS, k=[0.3, 0.5, 0.2], phi0=[0.0, 0.4, -2.5]),
+        "TabulatedLJ": TabulatedLJ(TYPES, *LJ_TABLES, cutoff=5.4, switch=4.2, exclusions=EXCL),
     }
+
+
+#: Three atom types and their A, B tables [eV Å^12, eV Å^6]: Lorentz-Berthelot but for one
+#: pair of types (an NBFIX), so no per-atom rule gives them.
+TYPES = np.arange(14) % 3
+_S = np.array([[3.2, 3.0, 2.9], [3.0, 2.8, 3.3], [2.9, 3.3, 2.6]])
+_E = np.array([[0.010, 0.007, 0.004], [0.007, 0.005, 0.012], [0.004, 0.012, 0.002]])
+LJ_TABLES = (4 * _E * _S ** 12, 4 * _E * _S ** 6)
 
 
 RB = np.array([[0.3, -0.2, 0.5, 0.1, -0.05, 0.02], [0.1, 0.4, -0.3, 0.2, 0.1, -0.1],
@@ -140,6 +150,22 @@ def test_openmm_forms_match_numpy_references(periodic):
                 e_ref += 4 * e * ((s / r) ** 12 - (s / r) ** 6) + COULOMB * CHARGES[i] * \
                     CHARGES[j] * c
         assert np.isclose(evaluate(direct, x, box)[0], e_ref, rtol=1e-12), method
+    # CHARMM's impropers (the difference not wrapped) and LJ by type pair, switched
+    phi = dihedral_angles(x, QUADS, box)
+    k_imp, phi0 = np.array([0.3, 0.5, 0.2]), np.array([0.0, 0.4, -2.5])
+    assert np.isclose(evaluate(pot["HarmonicImproper"], x, box)[0],
+                      np.sum(k_imp * (phi - phi0) ** 2), rtol=1e-12)
+    e_tab = 0.0
+    for i in range(len(x)):
+        for j in range(i + 1, len(x)):
+            r = np.linalg.norm(min_image(x[i] - x[j], box))
+            if (i, j) in excluded or r >= 5.4:
+                continue
+            a, b = LJ_TABLES[0][TYPES[i], TYPES[j]], LJ_TABLES[1][TYPES[i], TYPES[j]]
+            t = max(r - 4.2, 0.0) / (5.4 - 4.2)
+            e_tab += (a / r ** 12 - b / r ** 6) * (1 - 10 * t ** 3 + 15 * t ** 4 - 6 * t ** 5)
+    assert e_tab != 0.0
+    assert np.isclose(evaluate(pot["TabulatedLJ"], x, box)[0], e_tab, rtol=1e-12)
     # CMAP: the bicubic Hermite patches with spline derivatives are the tensor-product periodic
     # cubic spline of the map, written here with scipy's splines one axis after the other
     from scipy.interpolate import CubicSpline
