@@ -22,7 +22,7 @@ CustomBondForce             ``CustomBondForce``: :class:`potentials.LJCoulombPai
                             charge (CHARMM's 1-4 LJ, ``4*epsilon*((sigma/r)^12-(sigma/r)^6)``)
 CustomNonbondedForce        ``CustomNonbondedForce``: :class:`potentials.TabulatedLJ`
                             (CHARMM's LJ by type pair with NBFIX, ``acoef(type1, type2)/r^12
-                            - bcoef(type1, type2)/r^6``, with a cutoff, switched as OpenMM)
+                            - bcoef(type1, type2)/r^6``, switched as OpenMM, or no cutoff)
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
 
@@ -412,10 +412,6 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
     cnb = openmm.CustomNonbondedForce
     method = force.getNonbondedMethod()
     where = f"from_openmm: force #{f_index} {name}"
-    if method not in (cnb.CutoffPeriodic, cnb.CutoffNonPeriodic):
-        raise InputError(f"{where} has no cutoff (method NoCutoff); avimd compiles it with a "
-                         "cutoff, periodic or not (createSystem with nonbondedMethod "
-                         "CutoffNonPeriodic, CutoffPeriodic, Ewald or PME)")
     if method == cnb.CutoffPeriodic and box is None:
         raise InputError(f"{where} is periodic but the system has no box")
     if force.getNumInteractionGroups():
@@ -441,9 +437,10 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
         raise InputError(f"{where}: the per-particle types are not whole numbers")
     pairs = np.array([force.getExclusionParticles(k) for k in range(force.getNumExclusions())],
                      np.int64).reshape(-1, 2)
-    cutoff = _value(force.getCutoffDistance(), "nanometer") * NM
+    cutoff = _value(force.getCutoffDistance(), "nanometer") * NM \
+        if method != cnb.NoCutoff else None
     switch = _value(force.getSwitchingDistance(), "nanometer") * NM \
-        if force.getUseSwitchingFunction() else None
+        if force.getUseSwitchingFunction() and cutoff is not None else None
     return potentials.TabulatedLJ(types.astype(np.int64), tables["acoef"] * KJ_PER_MOL * NM ** 12,
                                   tables["bcoef"] * KJ_PER_MOL * NM ** 6, cutoff,
                                   switch=switch, exclusions=pairs, skin=skin)

@@ -440,6 +440,53 @@ def _tabulated(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri, w
                   n, forces, w, with_virial)
 
 
+@njit(cache=True, inline="always")
+def _tabulated_all_pairs(x, box, idx, params, iwork, fwork, forces, w, with_virial):
+    """Every pair i < j not excluded, no cutoff and no switch (OpenMM's NoCutoff): excluded
+    partners of row i are marked in fwork[3n:4n] (with i + 1) from the exclusion CSR."""
+    n = x.shape[0]
+    n_types = idx[0, 0]
+    ex_off0, ex0, _, _, _ = neighbors.layout(iwork, n)
+    mark = fwork[3 * n:4 * n]
+    energy = 0.0
+    for i in range(n):
+        for q in range(iwork[ex_off0 + i], iwork[ex_off0 + i + 1]):
+            mark[iwork[ex0 + q]] = i + 1.0
+        base = 1 + idx[1 + i, 0] * n_types
+        fxi = 0.0
+        fyi = 0.0
+        fzi = 0.0
+        for j in range(i + 1, n):
+            if mark[j] == i + 1.0:
+                continue
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            ab = params[base + idx[1 + j, 0]]
+            inv_r2 = 1.0 / (dx * dx + dy * dy + dz * dz)
+            inv_r6 = inv_r2 * inv_r2 * inv_r2
+            energy += (ab[0] * inv_r6 - ab[1]) * inv_r6
+            fr = (12.0 * ab[0] * inv_r6 - 6.0 * ab[1]) * inv_r6 * inv_r2
+            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+            if with_virial:
+                add_pair_virial(w, fr, dx, dy, dz)
+        add_force(forces, i, fxi, fyi, fzi)
+    return energy
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def tabulated_lj_nocutoff_kernel(x, box, idx, params, iwork, fwork, forces):
+    """:func:`tabulated_lj_kernel` over all pairs, no cutoff (open boundaries); iwork holds
+    the exclusions, fwork[3n:4n] their marks."""
+    return _tabulated_all_pairs(x, box, idx, params, iwork, fwork, forces, forces, False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def tabulated_lj_nocutoff_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`tabulated_lj_nocutoff_kernel`, adding its virial into ``w``."""
+    return _tabulated_all_pairs(x, box, idx, params, iwork, fwork, forces, w, True)
+
+
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def tabulated_lj_kernel(x, box, idx, params, iwork, fwork, forces):
     """LJ by atom-type pair over a Verlet list (:class:`TabulatedLJ`)."""
@@ -711,8 +758,8 @@ class TabulatedLJ(PairPotential):
         The type of every atom of the system, 0 .. T - 1.
     acoef, bcoef : array_like, shape (T, T)
         A [eV Å¹²] and B [eV Å⁶] of each pair of types (symmetric).
-    cutoff : float
-        r_c [Å].
+    cutoff : float or None
+        r_c [Å]; None: every pair, no cutoff (OpenMM's NoCutoff, open boundaries only).
     switch : float, optional
         r_s [Å] of the switch (below the cutoff).
     exclusions : array_like of int, shape (m, 2), optional
@@ -725,7 +772,12 @@ class TabulatedLJ(PairPotential):
 
     def __init__(self, types, acoef, bcoef, cutoff, switch=None, exclusions=None, skin=1.0):
         name = type(self).__name__
-        super().__init__(cutoff, skin, exclusions)
+        self.method = "nocutoff" if cutoff is None else "cutoff"
+        if cutoff is None:
+            if switch is not None:
+                raise InputError(f"{name}: a switch needs a cutoff")
+            self.kernel = registry.kernel("TabulatedLJ", "tabulated_lj_nocutoff_kernel")
+        super().__init__(1.0 if cutoff is None else cutoff, skin, exclusions)
         t = np.asarray(types)
         if t.ndim != 1 or (t.size and not np.issubdtype(t.dtype, np.integer)):
             raise InputError(f"{name}: types must be one integer per atom (1-D), got "
@@ -765,6 +817,12 @@ class TabulatedLJ(PairPotential):
         if len(self.types) != n_atoms:
             raise InputError(f"{where}: TabulatedLJ has {len(self.types)} types for {n_atoms} "
                              "atoms (give one per atom of the system)")
+        if self.method == "nocutoff":
+            if (np.asarray(box)[:3] > 0).any():
+                raise InputError(f"{where}: TabulatedLJ without a cutoff is for open "
+                                 f"boundaries; the box is periodic ({np.asarray(box).tolist()} "
+                                 "Å): give a cutoff")
+            return
         super().validate(particles, n_atoms, box, where)
 
     def arrays(self, particles, positions, box):
@@ -776,14 +834,25 @@ class TabulatedLJ(PairPotential):
         idx = np.zeros((1 + len(particles), 1), np.int64)
         idx[0, 0] = n_types
         idx[1:, 0] = self.types[particles]
+        n = len(particles)
+        if self.method == "nocutoff":
+            return idx, params, neighbors.fresh(n, 0, self.exclusion_csr(particles)), \
+                np.zeros(4 * n)
         iwork, fwork = neighbors.allocate(positions[particles], box, self.cutoff + self.skin,
                                           self.exclusion_csr(particles))
         return idx, params, iwork, fwork
 
+    def check_workspace(self, iwork, fwork, fresh_iwork, fresh_fwork):
+        if self.method == "nocutoff":
+            if not np.array_equal(iwork, fresh_iwork) or len(fwork) != len(fresh_fwork):
+                return "its exclusion table differs from this potential's"
+            return None
+        return super().check_workspace(iwork, fwork, fresh_iwork, fresh_fwork)
+
     def parameters(self):
         return {"types": self.types, "acoef": self.acoef, "bcoef": self.bcoef,
-                "cutoff": self.cutoff, "switch": self.switch, "exclusions": self.exclusions,
-                "skin": self.skin}
+                "cutoff": None if self.method == "nocutoff" else self.cutoff,
+                "switch": self.switch, "exclusions": self.exclusions, "skin": self.skin}
 
 
 __all__ = ["LJCoulomb", "LJCoulombPairs", "TabulatedLJ", "lj_coulomb_kernel", "lj_coulomb_ewald_kernel",

@@ -160,10 +160,18 @@ def test_charmm36_equals_openmm_reference_per_force():
     assert np.abs(sim.linear_momentum() - p0).max() < 1e-9
 
 
+def test_charmm36_peptide_in_vacuum_no_cutoff_equals_openmm_reference():
+    system, top, pos = villin(app.NoCutoff, solvent=False, forcefield=CHARMM)
+    atoms, subs, report = compare(system, top, pos)
+    assert not atoms.pbc.any()
+    assert [s.potential.method for s in subs if s.name == "CustomNonbondedForce"] == \
+        ["nocutoff"]
+
+
 def test_custom_forms_beyond_villin_and_their_refusals():
-    """Impropers away from zero (theta0 of both signs: OpenMM's dihedral sign), the tables'
-    symmetry and types, and what is refused by name: another expression, NoCutoff, interaction
-    groups, the long-range correction."""
+    """Impropers away from zero (theta0 of both signs: OpenMM's dihedral sign), LJ by type
+    pair with a cutoff and without, and what is refused by name: another expression,
+    interaction groups, the long-range correction."""
     rng = np.random.default_rng(3)
     n = 12
     system = openmm.System()
@@ -195,9 +203,9 @@ def test_custom_forms_beyond_villin_and_their_refusals():
     system.addForce(lj)
     atoms, subs, report = compare(system, None, pos * u.nanometer)
     assert set(report) == {"CustomTorsionForce", "CustomNonbondedForce"}
-    lj.setNonbondedMethod(openmm.CustomNonbondedForce.NoCutoff)
-    with pytest.raises(InputError, match="force #1 CustomNonbondedForce has no cutoff"):
-        from_openmm(system, pos, 1.0)
+    lj.setNonbondedMethod(openmm.CustomNonbondedForce.NoCutoff)  # every pair, no switch
+    atoms, subs, report = compare(system, None, pos * u.nanometer)
+    assert subs[1].potential.method == "nocutoff" and subs[1].potential.switch is None
     lj.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffNonPeriodic)
     lj.setUseLongRangeCorrection(True)
     with pytest.raises(InputError, match="long-range correction"):

@@ -166,6 +166,18 @@ def test_openmm_forms_match_numpy_references(periodic):
             e_tab += (a / r ** 12 - b / r ** 6) * (1 - 10 * t ** 3 + 15 * t ** 4 - 6 * t ** 5)
     assert e_tab != 0.0
     assert np.isclose(evaluate(pot["TabulatedLJ"], x, box)[0], e_tab, rtol=1e-12)
+    if not periodic:  # without a cutoff: every pair but the excluded, unswitched
+        every = TabulatedLJ(TYPES, *LJ_TABLES, cutoff=None, exclusions=EXCL)
+        e_all = sum(LJ_TABLES[0][TYPES[i], TYPES[j]] / np.linalg.norm(x[i] - x[j]) ** 12 -
+                    LJ_TABLES[1][TYPES[i], TYPES[j]] / np.linalg.norm(x[i] - x[j]) ** 6
+                    for i in range(len(x)) for j in range(i + 1, len(x))
+                    if (i, j) not in excluded)
+        e, f = evaluate(every, x, box)
+        assert np.isclose(e, e_all, rtol=1e-12)
+        fd = numerical_forces(lambda y: evaluate(every, y, box)[0], x, h=1e-5)
+        assert np.allclose(f, fd, rtol=1e-6, atol=1e-7 * np.abs(f).max())
+        with pytest.raises(InputError, match="a switch needs a cutoff"):
+            TabulatedLJ(TYPES, *LJ_TABLES, cutoff=None, switch=4.0)
     # CMAP: the bicubic Hermite patches with spline derivatives are the tensor-product periodic
     # cubic spline of the map, written here with scipy's splines one axis after the other
     from scipy.interpolate import CubicSpline
