@@ -9,7 +9,8 @@ Example (every key is listed in :data:`SCHEMA`)::
     # names its numeric types where its Masses do not (topology = the same file: its bonds)
     # or an OpenMM force field (avimd.forcefield): its forces become the subsystems
     # openmm = { pdb = "protein.pdb", forcefield = ["amber14-all.xml", "amber14/tip3pfb.xml"],
-    #            nonbonded = "PME", cutoff_nm = 0.9, constraints = "HBonds",
+    #            nonbonded = "PME", cutoff_nm = 0.9, switch_nm = 0.8 (optional: the LJ
+    #            switch, createSystem's switchDistance), constraints = "HBonds",
     #            rigid_water = true, direct_split = [5.0, 7.0],  # [Å]: .direct.near/.far
     #            dt_fs = { NonbondedForce = 2.0,
     #            "NonbondedForce.reciprocal" = 4.0, HarmonicAngleForce = 1.0, ... } }
@@ -286,8 +287,8 @@ class Config:
         return atoms, topology, universe
 
     #: The keys of [system] openmm = {...} (avimd.forcefield.from_openmm_files).
-    OPENMM_KEYS = {"pdb", "forcefield", "nonbonded", "cutoff_nm", "constraints", "rigid_water",
-                   "ewald_error_tolerance", "dt_fs", "skin", "direct_split"}
+    OPENMM_KEYS = {"pdb", "forcefield", "nonbonded", "cutoff_nm", "switch_nm", "constraints",
+                   "rigid_water", "ewald_error_tolerance", "dt_fs", "skin", "direct_split"}
 
     def _openmm(self, table):
         """``[system] openmm = { pdb = ..., forcefield = [...], nonbonded = "PME", cutoff_nm =
@@ -315,7 +316,7 @@ class Config:
         for key in ("nonbonded", "constraints"):
             if key in table:
                 kwargs[key] = table[key]
-        for key in ("cutoff_nm", "ewald_error_tolerance", "skin"):
+        for key in ("cutoff_nm", "switch_nm", "ewald_error_tolerance", "skin"):
             if key in table:
                 kwargs[key] = self.number(f"system.openmm.{key}", table[key])
         if "direct_split" in table:

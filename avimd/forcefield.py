@@ -600,7 +600,7 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
 
 def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
                       constraints=None, rigid_water=False, ewald_error_tolerance=5e-4,
-                      keep_constraints="keep", skin=1.0, direct_split=None):
+                      keep_constraints="keep", skin=1.0, direct_split=None, switch_nm=None):
     """``(atoms, subsystems)`` from a PDB file and OpenMM force-field XML files, through
     ``openmm.app.ForceField.createSystem``.
 
@@ -614,6 +614,9 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
     nonbonded : {"NoCutoff", "CutoffNonPeriodic", "CutoffPeriodic", "Ewald", "PME"}
     cutoff_nm : float
         The non-bonded cutoff [nm].
+    switch_nm : float, optional
+        Where the Lennard-Jones switch begins [nm] (createSystem's switchDistance, below the
+        cutoff; CHARMM force fields are usually run with one).
     constraints : {None, "HBonds", "AllBonds", "HAngles"}
         OpenMM's createSystem constraints; ``rigid_water`` its rigidWater.
     ewald_error_tolerance : float
@@ -635,6 +638,12 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
     if not (isinstance(cutoff_nm, numbers.Real) and math.isfinite(cutoff_nm) and cutoff_nm > 0):
         raise InputError(f"from_openmm_files: cutoff_nm must be a number > 0, got "
                          f"{cutoff_nm!r}")
+    switch = {}
+    if switch_nm is not None:
+        if not (isinstance(switch_nm, numbers.Real) and 0 < switch_nm < cutoff_nm):
+            raise InputError(f"from_openmm_files: switch_nm must be a number between 0 and "
+                             f"cutoff_nm ({cutoff_nm:g} nm), got {switch_nm!r}")
+        switch["switchDistance"] = switch_nm * openmm.unit.nanometer
     try:
         structure = app.PDBFile(str(pdb))
     except Exception as err:
@@ -648,7 +657,7 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
         system = ff.createSystem(structure.topology, nonbondedMethod=getattr(app, nonbonded),
                                  nonbondedCutoff=cutoff_nm * openmm.unit.nanometer,
                                  constraints=kinds[constraints], rigidWater=rigid_water,
-                                 ewaldErrorTolerance=ewald_error_tolerance)
+                                 ewaldErrorTolerance=ewald_error_tolerance, **switch)
     except Exception as err:
         raise InputError(f"from_openmm_files: OpenMM could not build the system: {err}") \
             from err

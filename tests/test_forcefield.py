@@ -457,6 +457,23 @@ def test_from_openmm_files_and_the_step_dict():
         from_openmm_files(pdb, ["amber14/tip3pfb.xml"], {"Torsions": 1.0})
     with pytest.raises(InputError, match="nonbonded must be one of"):
         from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 1.0, nonbonded="pme")
+    # createSystem's switchDistance (CHARMM's usual setting), also from a config
+    atoms, subs = from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 1.0, cutoff_nm=0.8,
+                                    switch_nm=0.7)
+    assert [s.potential.switch for s in subs if s.name == "NonbondedForce.direct"] == \
+        [pytest.approx(7.0)]
+    with pytest.raises(InputError, match="switch_nm must be a number between 0 and cutoff_nm"):
+        from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 1.0, cutoff_nm=0.8, switch_nm=0.9)
+    from avimd.config import Config
+
+    cfg = Config.from_string(f"""
+[system]
+openmm = {{ pdb = "{pdb}", forcefield = ["amber14/tip3pfb.xml"], cutoff_nm = 0.8, \
+switch_nm = 0.65, dt_fs = 1.0 }}
+""")
+    sim, _, _, _ = cfg.prepare()
+    assert sim.subsystems[sim.names.index("NonbondedForce.direct")].potential.switch == \
+        pytest.approx(6.5)
 
 
 def test_steps_may_be_openmm_quantities_of_time():
