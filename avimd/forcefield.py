@@ -26,8 +26,11 @@ CustomNonbondedForce        ``CustomNonbondedForce``: :class:`potentials.Tabulat
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
 
-A custom force is compiled only in these forms, the ones OpenMM's CHARMM force fields
-(``charmm36.xml``) build (:data:`CUSTOM`); any other expression is refused with the one it has.
+A custom force is compiled only in the forms OpenMM's CHARMM and AMBER builders write
+(:data:`CUSTOM`: ``charmm36.xml``, ``CharmmPsfFile``, ``AmberPrmtopFile``; the impropers also as
+``k*min(dtheta, 2*pi-dtheta)^2; dtheta = abs(theta-theta0)``, the LJ table also as ``(a/r6)^2 -
+b/r6; r6 = r^6; a = acoef(type1, type2); b = bcoef(type1, type2)``); any other expression is
+refused with the one it has.
 
 Bonded terms and exceptions use the minimum image in a periodic box; OpenMM's bonded forces
 use raw separations unless they say otherwise. The two agree whenever each term's atoms lie
@@ -77,17 +80,30 @@ SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
              "RBTorsionForce", "CMAPTorsionForce", "NonbondedForce", "CMMotionRemover",
              "CustomTorsionForce", "CustomBondForce", "CustomNonbondedForce")
 
-#: The custom forces avimd compiles, by class: the energy expression (spaces and a final ";"
-#: aside), the per-term parameters in order, and what it becomes. These are the forms OpenMM's
-#: CHARMM force fields (charmm36.xml) build: harmonic impropers, the 1-4 Lennard-Jones pairs
-#: and Lennard-Jones by type pair with NBFIX (the LennardJonesForce generator).
+#: The custom forces avimd compiles: per class, its forms as (name, expression as a regular
+#: expression over the text with spaces and a final ";" removed, the per-term parameters in
+#: order). These are the forms OpenMM's CHARMM and AMBER builders write: charmm36.xml's
+#: (ForceField), CharmmPsfFile's and AmberPrmtopFile's (harmonic impropers, Lennard-Jones by
+#: type pair with NBFIX) and the 1-4 Lennard-Jones pairs of charmm36.xml.
+_NUMBER = r"([0-9]+\.?[0-9]*(?:[eE][-+]?[0-9]+)?)"
 CUSTOM = {
-    "CustomTorsionForce": ("k*(theta-theta0)^2", ("k", "theta0"),
-                           "potentials.HarmonicImproper"),
-    "CustomBondForce": ("4*epsilon*((sigma/r)^12-(sigma/r)^6)", ("sigma", "epsilon"),
-                        "potentials.LJCoulombPairs (no charge)"),
-    "CustomNonbondedForce": ("acoef(type1,type2)/r^12-bcoef(type1,type2)/r^6", ("type",),
-                             "potentials.TabulatedLJ"),
+    "CustomTorsionForce": [
+        ("improper", r"k\*\(theta-theta0\)\^2", ("k", "theta0")),
+        ("improper, folded at pi",
+         r"k\*min\(dtheta,2\*(?:pi|" + _NUMBER + r")-dtheta\)\^2;dtheta=abs\(theta-theta0\)"
+         r"(?:;pi=" + _NUMBER + r")?", ("k", "theta0")),
+    ],
+    "CustomBondForce": [
+        ("1-4 Lennard-Jones", r"4\*epsilon\*\(\(sigma/r\)\^12-\(sigma/r\)\^6\)",
+         ("sigma", "epsilon")),
+    ],
+    "CustomNonbondedForce": [
+        ("A/r^12 - B/r^6 by type", r"acoef\(type1,type2\)/r\^12-bcoef\(type1,type2\)/r\^6",
+         ("type",)),
+        ("(a/r^6)^2 - b/r^6 by type",
+         r"\(a/r6\)\^2-b/r6;r6=r\^6;a=acoef\(type1,type2\);b=bcoef\(type1,type2\)",
+         ("type",)),
+    ],
 }
 
 
@@ -350,11 +366,13 @@ def _bonded(force, name):
     return potentials.RBTorsion(a[:, :4].astype(np.int64), *c.T)
 
 
-def _custom_expression(force, name, f_index):
-    """Refuse a custom force whose expression, parameters or features avimd does not compile
-    (:data:`CUSTOM`), naming what it has."""
-    expression, wanted, _ = CUSTOM[name]
-    got = force.getEnergyFunction().replace(" ", "").replace("\n", "").rstrip(";")
+def _custom_form(force, name, f_index):
+    """``(form, numbers)``: which of :data:`CUSTOM`'s forms of class ``name`` the force is, and
+    the numbers its expression writes (the pi of a folded improper); refuses, naming what it
+    has, a force avimd does not compile."""
+    import re
+
+    got = re.sub(r"\s+", "", force.getEnergyFunction()).rstrip(";")
     if name == "CustomNonbondedForce":
         per = [force.getPerParticleParameterName(i)
                for i in range(force.getNumPerParticleParameters())]
@@ -363,37 +381,42 @@ def _custom_expression(force, name, f_index):
     else:
         per = [force.getPerTorsionParameterName(i)
                for i in range(force.getNumPerTorsionParameters())]
-    problem = None
-    if got != expression:
-        problem = f"energy {force.getEnergyFunction()!r}"
-    elif tuple(per) != wanted:
-        problem = f"per-term parameters {per}"
-    elif force.getNumGlobalParameters():
-        problem = f"{force.getNumGlobalParameters()} global parameters"
-    if problem is not None:
-        forms = "; ".join(f"{k}: {v[0]!r} with parameters {list(v[1])}"
-                          for k, v in CUSTOM.items())
-        raise InputError(f"from_openmm: force #{f_index} is a {name} with {problem}, which "
-                         f"avimd cannot compile (it compiles these custom forms, CHARMM's: "
-                         f"{forms}); remove it from the system or replace it")
+    problem = f"energy {force.getEnergyFunction()!r}"
+    for form, pattern, wanted in CUSTOM[name]:
+        match = re.fullmatch(pattern, got)
+        if match is None:
+            continue
+        if tuple(per) != wanted:
+            problem = f"per-term parameters {per} (its form {form!r} takes {list(wanted)})"
+        elif force.getNumGlobalParameters():
+            problem = f"{force.getNumGlobalParameters()} global parameters"
+        else:
+            return form, [float(v) for v in match.groups() if v is not None]
+        break
+    forms = "; ".join(f"{c}: {f!r}" for c, fs in CUSTOM.items() for f, _, _ in fs)
+    raise InputError(f"from_openmm: force #{f_index} is a {name} with {problem}, which avimd "
+                     f"cannot compile (it compiles these custom forms, CHARMM's and AMBER's: "
+                     f"{forms}); remove it from the system or replace it")
 
 
 def _custom_torsions(force, name, f_index):
     import potentials
 
-    _custom_expression(force, name, f_index)
+    form, numbers = _custom_form(force, name, f_index)
     if force.getNumTorsions() == 0:
         return None
     rows = [force.getTorsionParameters(t) for t in range(force.getNumTorsions())]
     quads = np.array([r[:4] for r in rows], np.int64)
     p = np.array([r[4] for r in rows], float)  # k [kJ/mol/rad^2], theta0 [rad]
-    return potentials.HarmonicImproper(quads, k=p[:, 0] * KJ_PER_MOL, phi0=p[:, 1])
+    wrap_at = 0.0 if form == "improper" else (numbers[0] if numbers else math.pi)
+    return potentials.HarmonicImproper(quads, k=p[:, 0] * KJ_PER_MOL, phi0=p[:, 1],
+                                       wrap_at=wrap_at)
 
 
 def _custom_bonds(force, name, f_index):
     import potentials
 
-    _custom_expression(force, name, f_index)
+    _custom_form(force, name, f_index)
     if force.getNumBonds() == 0:
         return None
     rows = [force.getBondParameters(t) for t in range(force.getNumBonds())]
@@ -408,7 +431,7 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
     import potentials
 
     openmm = _openmm()
-    _custom_expression(force, name, f_index)
+    form, _ = _custom_form(force, name, f_index)
     cnb = openmm.CustomNonbondedForce
     method = force.getNonbondedMethod()
     where = f"from_openmm: force #{f_index} {name}"
@@ -441,7 +464,8 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
         if method != cnb.NoCutoff else None
     switch = _value(force.getSwitchingDistance(), "nanometer") * NM \
         if force.getUseSwitchingFunction() and cutoff is not None else None
-    return potentials.TabulatedLJ(types.astype(np.int64), tables["acoef"] * KJ_PER_MOL * NM ** 12,
+    a = tables["acoef"] if form.startswith("A/r^12") else tables["acoef"] ** 2  # (a/r^6)^2
+    return potentials.TabulatedLJ(types.astype(np.int64), a * KJ_PER_MOL * NM ** 12,
                                   tables["bcoef"] * KJ_PER_MOL * NM ** 6, cutoff,
                                   switch=switch, exclusions=pairs, skin=skin)
 

@@ -204,15 +204,21 @@ def rb_torsion_kernel(x, box, idx, params, iwork, fwork, forces):
 
 @njit(cache=True, error_model="numpy")
 def harmonic_improper_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V = sum k (phi - phi0)^2, the difference not wrapped (CHARMM's harmonic improper as
-    OpenMM's charmm36 writes it, a CustomTorsionForce ``k*(theta-theta0)^2``; phi in (-pi, pi]
-    as in :func:`periodic_torsion_kernel`); idx rows (i, j, k, l), params rows (k, phi0)."""
+    """V = sum k d^2 with d = phi - phi0 (wrap_at 0), or d = min(|phi - phi0|, 2 w -
+    |phi - phi0|) folded at w = wrap_at (CHARMM's harmonic impropers in OpenMM's
+    CustomTorsionForce forms; phi in (-pi, pi] as in :func:`periodic_torsion_kernel`); idx
+    rows (i, j, k, l), params rows (k, phi0, wrap_at)."""
     tri = box.shape[0] == 6
     energy = 0.0
     for m in range(idx.shape[0]):
         i, j, k, l = idx[m, 0], idx[m, 1], idx[m, 2], idx[m, 3]  # noqa: E741
         phi, rij, rkj, rkl, mv, nv, m2, n2, rkj2 = _dihedral(x, box, i, j, k, l, tri)
         d = phi - params[m, 1]
+        w = params[m, 2]
+        if w > 0.0:  # fold |d| at w: dd/dphi is sign(d) below it, -sign(d) above
+            a = abs(d)
+            s = 1.0 if d >= 0.0 else -1.0
+            d = a * s if a <= 2.0 * w - a else (a - 2.0 * w) * s
         energy += params[m, 0] * d * d
         if m2 == 0.0:
             continue  # collinear atoms: phi undefined (0), no torque
@@ -369,9 +375,12 @@ class RBTorsion(TermPotential):
 
 
 class HarmonicImproper(TermPotential):
-    """Harmonic impropers V = sum k (phi - phi0)^2 (CHARMM's form, no 1/2: OpenMM's charmm36
-    CustomTorsionForce ``k*(theta-theta0)^2``, evaluated as OpenMM does, phi - phi0 not wrapped;
-    phi as for :class:`Dihedral`, in (-pi, pi]).
+    """Harmonic impropers V = sum k d^2, d the distance of phi from phi0 (CHARMM's form, no
+    1/2; phi as for :class:`Dihedral`, in (-pi, pi]). OpenMM writes them as CustomTorsionForces
+    in two ways, both evaluated here as OpenMM does: ``k*(theta-theta0)^2`` (charmm36.xml: d =
+    phi - phi0, not wrapped, ``wrap_at=0``) and ``k*min(dtheta, 2*pi-dtheta)^2; dtheta =
+    abs(theta-theta0)`` (CHARMM PSF and AMBER prmtop files: |phi - phi0| folded at pi,
+    ``wrap_at`` = the pi the expression writes, 3.141593 in a PSF's).
 
     Parameters
     ----------
@@ -381,14 +390,16 @@ class HarmonicImproper(TermPotential):
         Force constants [eV/rad²].
     phi0 : float or array_like, shape (m,)
         Rest angles [rad].
+    wrap_at : float or array_like, shape (m,)
+        w [rad]: d = min(|phi - phi0|, 2 w - |phi - phi0|); 0 leaves phi - phi0 unwrapped.
     """
 
     arity = 4
     terms_name = "quads"
-    ranges = {"k": dict(minimum=0.0, unit="eV/rad²")}
+    ranges = {"k": dict(minimum=0.0, unit="eV/rad²"), "wrap_at": dict(minimum=0.0, unit="rad")}
 
-    def __init__(self, quads, k, phi0):
-        super().__init__(quads, k=k, phi0=phi0)
+    def __init__(self, quads, k, phi0, wrap_at=0.0):
+        super().__init__(quads, k=k, phi0=phi0, wrap_at=wrap_at)
 
 
 def cmap_coefficients(energy):

@@ -63,7 +63,7 @@ SPECS = {
                      triclinic=("periodic_torsion_kernel_triclinic",)),
     "RBTorsion": Spec("bonded", ("rb_torsion_kernel",), ("c0", "c1", "c2", "c3", "c4", "c5"),
                       "per term", ("i", "j", "k", "l")),
-    "HarmonicImproper": Spec("bonded", ("harmonic_improper_kernel",), ("k", "phi0"),
+    "HarmonicImproper": Spec("bonded", ("harmonic_improper_kernel",), ("k", "phi0", "wrap_at"),
                              "per term", ("i", "j", "k", "l")),
     "CMAPTorsion": Spec("bonded", ("cmap_kernel",), tuple(f"c{p}{q} (u^{p} v^{q})" for p in
                                                           range(4) for q in range(4)),

@@ -168,29 +168,48 @@ def test_charmm36_peptide_in_vacuum_no_cutoff_equals_openmm_reference():
         ["nocutoff"]
 
 
-def test_custom_forms_beyond_villin_and_their_refusals():
-    """Impropers away from zero (theta0 of both signs: OpenMM's dihedral sign), LJ by type
-    pair with a cutoff and without, and what is refused by name: another expression,
-    interaction groups, the long-range correction."""
+#: The custom forms of OpenMM's CHARMM and AMBER builders, as they write them: charmm36.xml
+#: (app/forcefield.py), CharmmPsfFile (app/charmmpsffile.py, pi printed with %f) and
+#: AmberPrmtopFile (app/internal/amber_file_parser.py): (improper, LJ table, whether the LJ
+#: table holds sqrt(A)).
+OPENMM_FORMS = [
+    ("k*(theta-theta0)^2",
+     "acoef(type1, type2)/r^12 - bcoef(type1, type2)/r^6;", False),
+    ("k*min(dtheta, 2*pi-dtheta)^2; dtheta = abs(theta-theta0);pi = %f;" % math.pi,
+     "(a/r6)^2-b/r6; r6=r^6;a=acoef(type1, type2);b=bcoef(type1, type2)", True),
+    (f"k*min(dtheta, 2*{math.pi}-dtheta)^2; dtheta = abs(theta-theta0)",
+     "(a/r6)^2-b/r6; r6=r^6;a=acoef(type1, type2);b=bcoef(type1, type2);", True),
+]
+
+
+@pytest.mark.parametrize("improper, table, root", OPENMM_FORMS, ids=["charmm36.xml", "psf",
+                                                                        "prmtop"])
+def test_custom_forms_beyond_villin_and_their_refusals(improper, table, root):
+    """Each builder's forms: impropers away from zero (theta0 of both signs: OpenMM's dihedral
+    sign; the folded form past |phi - phi0| = pi), LJ by type pair with a cutoff and without;
+    and what is refused by name: another expression, interaction groups, the long-range
+    correction."""
     rng = np.random.default_rng(3)
     n = 12
     system = openmm.System()
     for _ in range(n):
         system.addParticle(12.0)
     pos = rng.uniform(0.0, 0.8, (n, 3))
-    imp = openmm.CustomTorsionForce("k*(theta-theta0)^2")
+    imp = openmm.CustomTorsionForce(improper)
     imp.addPerTorsionParameter("k")
     imp.addPerTorsionParameter("theta0")
-    for t in range(6):
+    for t in range(8):
         quad = rng.choice(n, 4, replace=False)
         imp.addTorsion(*map(int, quad), [float(rng.uniform(10, 100)),
                                          float(rng.uniform(-3.0, 3.0))])
     system.addForce(imp)
-    lj = openmm.CustomNonbondedForce("acoef(type1, type2)/r^12 - bcoef(type1, type2)/r^6;")
+    lj = openmm.CustomNonbondedForce(table)
     lj.addPerParticleParameter("type")
     a = rng.uniform(1e-6, 4e-6, (3, 3))
     b = rng.uniform(1e-3, 4e-3, (3, 3))
     a, b = a + a.T, b + b.T
+    if root:  # the table holds sqrt(A): (a/r^6)^2
+        a = np.sqrt(a)
     lj.addTabulatedFunction("acoef", openmm.Discrete2DFunction(3, 3, a.T.ravel().tolist()))
     lj.addTabulatedFunction("bcoef", openmm.Discrete2DFunction(3, 3, b.T.ravel().tolist()))
     for i in range(n):
@@ -203,6 +222,12 @@ def test_custom_forms_beyond_villin_and_their_refusals():
     system.addForce(lj)
     atoms, subs, report = compare(system, None, pos * u.nanometer)
     assert set(report) == {"CustomTorsionForce", "CustomNonbondedForce"}
+    folded = subs[0].potential
+    if "min" in improper:  # some terms lie past the fold, where it matters
+        phi = np.array([atoms.get_dihedral(*q, mic=False) for q in folded.terms])
+        dist = np.abs((np.radians(phi) + np.pi) % (2 * np.pi) - np.pi
+                      - folded.parameters()["phi0"])
+        assert (dist > np.pi).any()
     lj.setNonbondedMethod(openmm.CustomNonbondedForce.NoCutoff)  # every pair, no switch
     atoms, subs, report = compare(system, None, pos * u.nanometer)
     assert subs[1].potential.method == "nocutoff" and subs[1].potential.switch is None

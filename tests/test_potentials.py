@@ -155,6 +155,13 @@ def test_openmm_forms_match_numpy_references(periodic):
     k_imp, phi0 = np.array([0.3, 0.5, 0.2]), np.array([0.0, 0.4, -2.5])
     assert np.isclose(evaluate(pot["HarmonicImproper"], x, box)[0],
                       np.sum(k_imp * (phi - phi0) ** 2), rtol=1e-12)
+    for w in (np.pi, 3.141593):  # folded at pi (a PSF's pi has 7 digits)
+        folded = HarmonicImproper(QUADS, k=k_imp, phi0=phi0, wrap_at=w)
+        d = np.abs(phi - phi0)
+        e, f = evaluate(folded, x, box)
+        assert np.isclose(e, np.sum(k_imp * np.minimum(d, 2 * w - d) ** 2), rtol=1e-12)
+        fd = numerical_forces(lambda y: evaluate(folded, y, box)[0], x, h=1e-6)
+        assert np.allclose(f, fd, rtol=1e-6, atol=1e-7 * np.abs(f).max())
     e_tab = 0.0
     for i in range(len(x)):
         for j in range(i + 1, len(x)):
