@@ -437,6 +437,9 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
     where = f"from_openmm: force #{f_index} {name}"
     if method == cnb.CutoffPeriodic and box is None:
         raise InputError(f"{where} is periodic but the system has no box")
+    if method != cnb.CutoffPeriodic and box is not None:
+        raise InputError(f"{where} is not periodic (method {method}) in a periodic system; "
+                         "avimd evaluates every part in the system's box")
     if force.getNumInteractionGroups():
         raise InputError(f"{where} has interaction groups, which avimd does not compile")
     if force.getUseLongRangeCorrection():

@@ -236,6 +236,8 @@ def test_custom_forms_beyond_villin_and_their_refusals(improper, table, root):
     with pytest.raises(InputError, match="long-range correction"):
         from_openmm(system, pos, 1.0)
     lj.setUseLongRangeCorrection(False)
+    with pytest.raises(InputError, match="is not periodic .* in a periodic system"):
+        from_openmm(system, pos, 1.0, box_vectors=3.0 * np.eye(3))
     other = openmm.CustomTorsionForce("k*(1-cos(theta-theta0))")
     other.addPerTorsionParameter("k")
     other.addPerTorsionParameter("theta0")
