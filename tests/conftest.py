@@ -15,6 +15,15 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 os.environ["PYTHONPATH"] = os.pathsep.join(
     [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
 
+# A test run started with SIGINT ignored (a background job of a non-interactive shell, some CI
+# runners) passes the ignoring on to every process it starts, and Python then installs no
+# KeyboardInterrupt at all: the tests of Ctrl-C (a frame write waits for its end, a device run
+# stops between rounds, a killed run restarts) need it as an interactive run has it.
+import signal  # noqa: E402
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from ase import Atoms  # noqa: E402

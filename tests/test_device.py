@@ -381,8 +381,12 @@ def test_device_sigint_stops_at_a_round_and_the_run_continues():
     ROUND_SECONDS): the tick counts, the device state and its host copy agree, and the run
     continues to the CPU's trajectory."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests")]))
+    import threading
+
     proc = subprocess.Popen([sys.executable, "-c", SIGINT_SCRIPT], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    watchdog = threading.Timer(300.0, proc.kill)  # a Ctrl-C that never lands fails, not hangs
+    watchdog.start()
     try:
         assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
         time.sleep(1.0)
@@ -390,6 +394,7 @@ def test_device_sigint_stops_at_a_round_and_the_run_continues():
         line = proc.stdout.readline().split()
         out, err = proc.communicate(timeout=300)
     finally:
+        watchdog.cancel()
         proc.kill()
     assert line and line[0] == "interrupted", err
     assert float(line[1]) > 8.0
