@@ -10,8 +10,13 @@ between bonded, direct (LJ + erfc Coulomb over the Verlet list,
 with the exceptions) and reciprocal (PME) parts, each timed by five evaluations of its own at
 the final state (list kept: no rebuild in them; the step's time includes the rebuilds).
 
+With ``--forcefield charmm36``: charmm36.xml + charmm36/water.xml, CHARMM's own cutoff 1.2 nm
+with the Lennard-Jones switch from 1.0 nm (its LJ by type pair a CustomNonbondedForce in both
+codes, :class:`potentials.TabulatedLJ` here; the direct part then counts it and the 1-4 LJ
+pairs too).
+
     pip install ".[bench]"
-    python benchmarks/openmm_villin.py [--steps 40] [--threads 1]
+    python benchmarks/openmm_villin.py [--steps 40] [--threads 1] [--forcefield charmm36]
 """
 
 import argparse
@@ -24,6 +29,7 @@ parser = argparse.ArgumentParser()
 parser.add_argument("--steps", type=int, default=40)
 parser.add_argument("--threads", type=int, default=1)
 parser.add_argument("--repeats", type=int, default=3)
+parser.add_argument("--forcefield", choices=("amber14", "charmm36"), default="amber14")
 args = parser.parse_args()
 os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
 os.environ["OMP_NUM_THREADS"] = str(args.threads)
@@ -43,14 +49,25 @@ from part_times import evaluation_seconds  # noqa: E402
 H = 0.5  # fs
 DATA = os.path.join(os.path.dirname(openmm.__file__), "app", "data")
 pdb = app.PDBFile(os.path.join(DATA, "test.pdb"))
-ff = app.ForceField("amber14-all.xml", "amber14/tip3pfb.xml")
+if args.forcefield == "amber14":
+    ff = app.ForceField("amber14-all.xml", "amber14/tip3pfb.xml")
+    CUTOFF, SWITCH = 0.9, {}
+else:
+    ff = app.ForceField("charmm36.xml", "charmm36/water.xml")
+    CUTOFF, SWITCH = 1.2, {"switchDistance": 1.0 * u.nanometer}
 system = ff.createSystem(pdb.topology, nonbondedMethod=app.PME,
-                         nonbondedCutoff=0.9 * u.nanometer, constraints=None, rigidWater=False)
+                         nonbondedCutoff=CUTOFF * u.nanometer, constraints=None,
+                         rigidWater=False, **SWITCH)
+#: the parts of the direct (pair) work: the non-bonded direct sum, its exceptions, and CHARMM's
+#: Lennard-Jones by type pair and 1-4 LJ pairs
+DIRECT = ("NonbondedForce.direct", "NonbondedForce.exceptions", "CustomNonbondedForce",
+          "CustomBondForce")
 print(f"machine: {platform.machine()}, {os.cpu_count()} cores, threads = {args.threads}; "
       f"Python {platform.python_version()}, avimd {__version__}, OpenMM "
       f"{openmm.version.version}")
-print(f"villin in water: {system.getNumParticles()} atoms, PME 0.9 nm, tolerance 5e-4, "
-      f"velocity Verlet {H} fs, {args.steps} steps")
+print(f"villin in water, {args.forcefield}: {system.getNumParticles()} atoms, PME {CUTOFF} nm"
+      f"{', LJ switch from 1.0 nm' if SWITCH else ''}, tolerance 5e-4, velocity Verlet {H} fs, "
+      f"{args.steps} steps")
 
 
 def openmm_step_seconds():
@@ -99,9 +116,9 @@ for r in range(args.repeats):
     t_omm = openmm_step_seconds()
     t_avi, parts = avimd_step_seconds()
     rows.append((t_avi, t_omm))
-    bonded = sum(v for k, v in parts.items() if not k.startswith("NonbondedForce"))
-    direct = parts["NonbondedForce.direct"] + parts.get("NonbondedForce.exceptions", 0.0)
     recip = parts["NonbondedForce.reciprocal"]
+    direct = sum(parts.get(k, 0.0) for k in DIRECT)
+    bonded = sum(v for k, v in parts.items()) - direct - recip
     print(f"run {r + 1}: avimd {t_avi * 1e3:7.1f} ms/step, OpenMM CPU {t_omm * 1e3:7.1f} "
           f"ms/step, ratio {t_avi / t_omm:.2f}; avimd parts (ms an evaluation): bonded "
           f"{bonded * 1e3:.1f}, direct {direct * 1e3:.1f}, reciprocal {recip * 1e3:.1f}",
