@@ -115,6 +115,16 @@ def test_forces_are_minus_energy_gradient(name, periodic):
     assert np.allclose(f, fd, rtol=1e-6, atol=1e-7 * np.abs(f).max())
 
 
+def pairs_within(x, box, cutoff, excluded):
+    """(i, j, r) of every pair i < j closer than ``cutoff`` under the minimum image, but the
+    ``excluded`` ones."""
+    for i in range(len(x)):
+        for j in range(i + 1, len(x)):
+            r = np.linalg.norm(min_image(x[i] - x[j], box))
+            if (i, j) not in excluded and r < cutoff:
+                yield i, j, r
+
+
 @pytest.mark.parametrize("periodic", [False, True], ids=["open", "periodic"])
 def test_openmm_forms_match_numpy_references(periodic):
     """RB torsions, exception pairs, OpenMM's reaction field and Ewald real space, and CMAP at
@@ -139,16 +149,12 @@ def test_openmm_forms_match_numpy_references(periodic):
                            exclusions=EXCL)
         k_rf, c_rf = direct.reaction_field()
         e_ref = 0.0
-        for i in range(len(x)):
-            for j in range(i + 1, len(x)):
-                r = np.linalg.norm(min_image(x[i] - x[j], box))
-                if (i, j) in excluded or r >= 5.4:
-                    continue
-                s, e = (SIG[i] + SIG[j]) / 2, np.sqrt(EPS[i] * EPS[j])
-                c = (math.erfc(0.3 * r) / r if method == "ewald" else
-                     1 / r + k_rf * r * r - c_rf)
-                e_ref += 4 * e * ((s / r) ** 12 - (s / r) ** 6) + COULOMB * CHARGES[i] * \
-                    CHARGES[j] * c
+        for i, j, r in pairs_within(x, box, 5.4, excluded):
+            s, e = (SIG[i] + SIG[j]) / 2, np.sqrt(EPS[i] * EPS[j])
+            c = (math.erfc(0.3 * r) / r if method == "ewald" else
+                 1 / r + k_rf * r * r - c_rf)
+            e_ref += 4 * e * ((s / r) ** 12 - (s / r) ** 6) + COULOMB * CHARGES[i] * \
+                CHARGES[j] * c
         assert np.isclose(evaluate(direct, x, box)[0], e_ref, rtol=1e-12), method
     # CHARMM's impropers (the difference not wrapped) and LJ by type pair, switched
     phi = dihedral_angles(x, QUADS, box)
@@ -163,22 +169,17 @@ def test_openmm_forms_match_numpy_references(periodic):
         fd = numerical_forces(lambda y: evaluate(folded, y, box)[0], x, h=1e-6)
         assert np.allclose(f, fd, rtol=1e-6, atol=1e-7 * np.abs(f).max())
     e_tab = 0.0
-    for i in range(len(x)):
-        for j in range(i + 1, len(x)):
-            r = np.linalg.norm(min_image(x[i] - x[j], box))
-            if (i, j) in excluded or r >= 5.4:
-                continue
-            a, b = LJ_TABLES[0][TYPES[i], TYPES[j]], LJ_TABLES[1][TYPES[i], TYPES[j]]
-            t = max(r - 4.2, 0.0) / (5.4 - 4.2)
-            e_tab += (a / r ** 12 - b / r ** 6) * (1 - 10 * t ** 3 + 15 * t ** 4 - 6 * t ** 5)
+    for i, j, r in pairs_within(x, box, 5.4, excluded):
+        a, b = LJ_TABLES[0][TYPES[i], TYPES[j]], LJ_TABLES[1][TYPES[i], TYPES[j]]
+        t = max(r - 4.2, 0.0) / (5.4 - 4.2)
+        e_tab += (a / r ** 12 - b / r ** 6) * (1 - 10 * t ** 3 + 15 * t ** 4 - 6 * t ** 5)
     assert e_tab != 0.0
     assert np.isclose(evaluate(pot["TabulatedLJ"], x, box)[0], e_tab, rtol=1e-12)
     if not periodic:  # without a cutoff: every pair but the excluded, unswitched
         every = TabulatedLJ(TYPES, *LJ_TABLES, cutoff=None, exclusions=EXCL)
-        e_all = sum(LJ_TABLES[0][TYPES[i], TYPES[j]] / np.linalg.norm(x[i] - x[j]) ** 12 -
-                    LJ_TABLES[1][TYPES[i], TYPES[j]] / np.linalg.norm(x[i] - x[j]) ** 6
-                    for i in range(len(x)) for j in range(i + 1, len(x))
-                    if (i, j) not in excluded)
+        e_all = sum(LJ_TABLES[0][TYPES[i], TYPES[j]] / r ** 12 -
+                    LJ_TABLES[1][TYPES[i], TYPES[j]] / r ** 6
+                    for i, j, r in pairs_within(x, box, np.inf, excluded))
         e, f = evaluate(every, x, box)
         assert np.isclose(e, e_all, rtol=1e-12)
         fd = numerical_forces(lambda y: evaluate(every, y, box)[0], x, h=1e-5)
