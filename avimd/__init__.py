@@ -40,7 +40,8 @@ from .errors import InputError, SimulationError  # noqa: E402
 
 #: Public names and the submodule that defines each.
 _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integrator",
-            "PotentialCalculator": "calculator", "H5MDWriter": "io.h5md", "Damping": "thermostats", "Langevin": "thermostats",
+            "PotentialCalculator": "calculator", "H5MDWriter": "io.h5md",
+            "Damping": "thermostats", "Langevin": "thermostats",
             "PairwiseLangevin": "thermostats", "BondConstraints": "holonomic",
             "RigidBodies": "holonomic", "EnergySteppingAVI": "energy_steps"}
 #: Public submodules, importable as attributes (``avimd.build.water_box``).

@@ -56,7 +56,8 @@ def __dir__():
 
 __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential",
            "LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion",
-           "HarmonicImproper", "CMAPTorsion", "NonBonded", "TabulatedLJ", "LJCoulomb", "LJCoulombPairs", "EwaldSum",
-           "DSFCoulomb", "COULOMB", "UniformField", "KERNEL_SIGNATURE", "KERNEL_TYPE",
-           "STATUS_OVERFLOW", "minimum_image", "REGISTRY", "Forcing", "LinearDamping",
-           "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck", "FORCING_SIGNATURE", "FORCING_TYPE"]
+           "HarmonicImproper", "CMAPTorsion", "NonBonded", "TabulatedLJ", "LJCoulomb",
+           "LJCoulombPairs", "EwaldSum", "DSFCoulomb", "COULOMB", "UniformField",
+           "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image", "REGISTRY",
+           "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
+           "FORCING_SIGNATURE", "FORCING_TYPE"]

@@ -1,6 +1,7 @@
 """Lennard-Jones plus Coulomb in the forms of OpenMM's ``NonbondedForce``: the direct part
 (:class:`LJCoulomb`) and the listed pairs that replace it (:class:`LJCoulombPairs`, OpenMM's
-exceptions).
+exceptions); and CHARMM's Lennard-Jones by type pair (:class:`TabulatedLJ`, OpenMM's
+CustomNonbondedForce of a type table).
 
 Per atom i: charge q_i [e], sigma_i [Å], epsilon_i [eV]; Lorentz-Berthelot mixing,
 sigma_ij = (sigma_i + sigma_j) / 2, eps_ij = sqrt(eps_i eps_j). Pair energy
@@ -402,6 +403,7 @@ def _table_row(c, params, i):
     table row, then the constants (the types array first)."""
     types = c[0]
     return (1 + types[i] * c[1],) + c
+
 
 @njit(cache=True, inline="always")
 def _table_pair(ctx, params, j, r2):
@@ -855,6 +857,7 @@ class TabulatedLJ(PairPotential):
                 "switch": self.switch, "exclusions": self.exclusions, "skin": self.skin}
 
 
-__all__ = ["LJCoulomb", "LJCoulombPairs", "TabulatedLJ", "lj_coulomb_kernel", "lj_coulomb_ewald_kernel",
-           "lj_coulomb_nocutoff_kernel", "lj_coulomb_pairs_kernel",
-           "dispersion_coefficient", "switch_integral"]
+__all__ = ["LJCoulomb", "LJCoulombPairs", "TabulatedLJ", "lj_coulomb_kernel",
+           "lj_coulomb_ewald_kernel", "lj_coulomb_nocutoff_kernel", "lj_coulomb_pairs_kernel",
+           "tabulated_lj_kernel", "tabulated_lj_nocutoff_kernel", "dispersion_coefficient",
+           "switch_integral"]

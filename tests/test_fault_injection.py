@@ -15,7 +15,7 @@ import pytest
 from avimd import Simulation
 from avimd.config import Config
 from avimd.diagnostics import read_series
-from avimd.io.traj import complete_frames
+from avimd.io.traj import CompleteFrames
 
 CONFIG = """
 [system]
@@ -80,7 +80,9 @@ def _check_outputs(folder):
     assert np.isfinite(pos).all() and (np.abs(pos).sum(axis=(1, 2)) > 0).all()
     t, series, _ = read_series(folder / "run.h5md")
     assert len(t) == len(times) and all(len(v) == len(t) for v in series.values())
-    frames, cut = complete_frames(folder / "run.traj")
+    readable = CompleteFrames(folder / "run.traj")
+    frames = list(readable)
+    cut = readable.cut
     assert len(frames) >= 1 and all(np.isfinite(a.positions).all() for a in frames)
     times_traj = [a.info["avimd_time"] for a in frames]
     assert np.allclose(np.diff(times_traj), times_traj[1] - times_traj[0]) if len(frames) > 2 \

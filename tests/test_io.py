@@ -291,7 +291,8 @@ def test_check_flags_angular_momentum_under_pbc(tmp_path, capsys):
 
 def _long_trajectory(path, n_frames, n_atoms=3000, fmt="traj", cut=False, every=PS):
     """``n_frames`` frames of ``n_atoms`` random atoms with momenta, an energy and avimd's time
-    (0, 1, 2, ... times ``every``); ``cut`` leaves the last frame's write cut short, as a kill would."""
+    (0, 1, 2, ... times ``every``); ``cut`` leaves the last frame's write cut short, as a kill
+    would."""
     from ase import Atoms
     from ase.calculators.singlepoint import SinglePointCalculator
 

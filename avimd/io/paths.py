@@ -53,7 +53,6 @@ def check_distinct(paths):
         seen[key] = what
 
 
-
 def check_format_name(path, what, written_as, instead):
     """Raise if an output's name says the other of avimd's two trajectory formats than the one
     it is written in (``written_as``: "traj" or "h5md"): ASE's Trajectory writes its own format

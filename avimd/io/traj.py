@@ -54,13 +54,6 @@ def one_at_a_time(frames):
             vars(calc).clear()  # its results, its copy of the atoms and its self-reference
 
 
-def complete_frames(path):
-    """``(frames, cut)``: the frames of :class:`CompleteFrames` as a list, and whether one was
-    cut."""
-    frames = CompleteFrames(path)
-    return list(frames), frames.cut
-
-
 class TrajWriter:
     """Append frames of a :class:`~avimd.Simulation` to an ASE trajectory.
 
