@@ -5,7 +5,9 @@ amber14's TIP3P-FB, PME, rigid water, the reciprocal part on twice the direct pa
                                           amber14/tip3pfb.xml]
 
 Prints the subsystems and their steps, the energies at the start against OpenMM's own (the
-Reference platform, double precision), then runs and prints the conservation.
+Reference platform, double precision), then runs and prints the conservation. CHARMM's water
+(its Lennard-Jones by type pair as a CustomNonbondedForce, a subsystem of its own):
+``--forcefield charmm36.xml charmm36/water.xml``.
 """
 
 import argparse
