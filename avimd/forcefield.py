@@ -26,11 +26,14 @@ CustomNonbondedForce        ``CustomNonbondedForce``: :class:`potentials.Tabulat
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
 
-A custom force is compiled only in the forms OpenMM's CHARMM and AMBER builders write
-(:data:`CUSTOM`: ``charmm36.xml``, ``CharmmPsfFile``, ``AmberPrmtopFile``; the impropers also as
-``k*min(dtheta, 2*pi-dtheta)^2; dtheta = abs(theta-theta0)``, the LJ table also as ``(a/r6)^2 -
-b/r6; r6 = r^6; a = acoef(type1, type2); b = bcoef(type1, type2)``); any other expression is
-refused with the one it has.
+A custom force is compiled only in the forms OpenMM's CHARMM, AMBER and GROMACS builders write
+(:data:`CUSTOM`: ``charmm36.xml``, ``CharmmPsfFile``, ``AmberPrmtopFile``, ``GromacsTopFile``;
+the impropers also as ``k*min(dtheta, 2*pi-dtheta)^2; dtheta = abs(theta-theta0)`` and
+GROMACS's harmonic torsion, the LJ table also as ``(a/r6)^2 - b/r6; r6 = r^6; a = acoef(type1,
+type2); b = bcoef(type1, type2)`` and as GROMACS's ``A1*A2/r^12-C1*C2/r^6`` with its 1-4 pairs
+``-C/r^6+A/r^12``); any other expression is refused with the one it has. The long-range
+correction of a CustomNonbondedForce is computed in closed form (OpenMM integrates it
+numerically: the two agree to 1e-6 of it).
 
 Bonded terms and exceptions use the minimum image in a periodic box; OpenMM's bonded forces
 use raw separations unless they say otherwise. The two agree whenever each term's atoms lie
@@ -82,9 +85,11 @@ SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
 
 #: The custom forces avimd compiles: per class, its forms as (name, expression as a regular
 #: expression over the text with spaces and a final ";" removed, the per-term parameters in
-#: order). These are the forms OpenMM's CHARMM and AMBER builders write: charmm36.xml's
+#: order). These are the forms OpenMM's CHARMM, AMBER and GROMACS builders write: charmm36.xml's
 #: (ForceField), CharmmPsfFile's and AmberPrmtopFile's (harmonic impropers, Lennard-Jones by
-#: type pair with NBFIX) and the 1-4 Lennard-Jones pairs of charmm36.xml.
+#: type pair with NBFIX), the 1-4 Lennard-Jones pairs of charmm36.xml, and GromacsTopFile's
+#: (combination rules 1 and 3: Lennard-Jones from per-atom C6, C12 roots and its 1-4 pairs;
+#: harmonic torsions).
 _NUMBER = r"([0-9]+\.?[0-9]*(?:[eE][-+]?[0-9]+)?)"
 CUSTOM = {
     "CustomTorsionForce": [
@@ -92,10 +97,14 @@ CUSTOM = {
         ("improper, folded at pi",
          r"k\*min\(dtheta,2\*(?:pi|" + _NUMBER + r")-dtheta\)\^2;dtheta=abs\(theta-theta0\)"
          r"(?:;pi=" + _NUMBER + r")?", ("k", "theta0")),
+        ("harmonic torsion (GROMACS type 2)",
+         r"0\.5\*k\*\(thetap-theta0\)\^2;thetap=step\(-\(theta-theta0\+pi\)\)\*2\*pi\+theta"
+         r"\+step\(theta-theta0-pi\)\*\(-2\*pi\);pi=" + _NUMBER, ("theta0", "k")),
     ],
     "CustomBondForce": [
         ("1-4 Lennard-Jones", r"4\*epsilon\*\(\(sigma/r\)\^12-\(sigma/r\)\^6\)",
          ("sigma", "epsilon")),
+        ("1-4 A/r^12 - C/r^6 (GROMACS)", r"-C/r\^6\+A/r\^12", ("C", "A")),
     ],
     "CustomNonbondedForce": [
         ("A/r^12 - B/r^6 by type", r"acoef\(type1,type2\)/r\^12-bcoef\(type1,type2\)/r\^6",
@@ -103,6 +112,8 @@ CUSTOM = {
         ("(a/r^6)^2 - b/r^6 by type",
          r"\(a/r6\)\^2-b/r6;r6=r\^6;a=acoef\(type1,type2\);b=bcoef\(type1,type2\)",
          ("type",)),
+        ("A1 A2/r^12 - C1 C2/r^6 (GROMACS rules 1 and 3)", r"A1\*A2/r\^12-C1\*C2/r\^6",
+         ("C", "A")),
     ],
 }
 
@@ -409,6 +420,9 @@ def _custom_torsions(force, name, f_index):
     quads = np.array([r[:4] for r in rows], np.int64)
     p = np.array([r[4] for r in rows], float)  # k [kJ/mol/rad^2], theta0 [rad]
     wrap_at = 0.0 if form == "improper" else (numbers[0] if numbers else math.pi)
+    if form.startswith("harmonic torsion"):  # 1/2 k (theta - theta0)^2 wrapped to (-pi, pi]
+        return potentials.HarmonicImproper(quads, k=0.5 * p[:, 1] * KJ_PER_MOL, phi0=p[:, 0],
+                                           wrap_at=wrap_at)
     return potentials.HarmonicImproper(quads, k=p[:, 0] * KJ_PER_MOL, phi0=p[:, 1],
                                        wrap_at=wrap_at)
 
@@ -416,18 +430,33 @@ def _custom_torsions(force, name, f_index):
 def _custom_bonds(force, name, f_index):
     import potentials
 
-    _custom_form(force, name, f_index)
+    form, _ = _custom_form(force, name, f_index)
     if force.getNumBonds() == 0:
         return None
     rows = [force.getBondParameters(t) for t in range(force.getNumBonds())]
     pairs = np.array([r[:2] for r in rows], np.int64)
-    p = np.array([r[2] for r in rows], float)  # sigma [nm], epsilon [kJ/mol]
-    return potentials.LJCoulombPairs(pairs, 0.0, p[:, 0] * NM, p[:, 1] * KJ_PER_MOL)
+    p = np.array([r[2] for r in rows], float)
+    if form == "1-4 Lennard-Jones":  # sigma [nm], epsilon [kJ/mol]
+        return potentials.LJCoulombPairs(pairs, 0.0, p[:, 0] * NM, p[:, 1] * KJ_PER_MOL)
+    # A/r^12 - C/r^6 [kJ/mol nm^12, nm^6] as 4 eps ((s/r)^12 - (s/r)^6): s^6 = A/C, eps =
+    # C^2/(4A) (the same pair energy to round-off); a pair with only one of them has no sigma
+    c6, c12 = p[:, 0] * KJ_PER_MOL * NM ** 6, p[:, 1] * KJ_PER_MOL * NM ** 12
+    live = (c6 != 0.0) | (c12 != 0.0)
+    bad = np.flatnonzero(live & ((c6 <= 0.0) | (c12 <= 0.0)))
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(f"from_openmm: force #{f_index} {name}: pair {k} "
+                         f"{tuple(pairs[k].tolist())} has C = {p[k, 0]:g}, A = {p[k, 1]:g}: "
+                         "avimd takes such pairs with both C6 and C12 positive (or both zero)")
+    if not live.any():
+        return None
+    sigma = (c12[live] / c6[live]) ** (1.0 / 6.0)
+    return potentials.LJCoulombPairs(pairs[live], 0.0, sigma, c6[live] ** 2 / (4.0 * c12[live]))
 
 
 def _custom_nonbonded(force, name, f_index, n, box, skin):
-    """CHARMM's Lennard-Jones by type pair (OpenMM's LennardJonesForce generator) as
-    :class:`potentials.TabulatedLJ`."""
+    """A Lennard-Jones CustomNonbondedForce (:data:`CUSTOM`: CHARMM's by type pair, GROMACS's
+    from per-atom roots of C6 and C12) as :class:`potentials.TabulatedLJ`."""
     import potentials
 
     openmm = _openmm()
@@ -442,11 +471,36 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
                          "avimd evaluates every part in the system's box")
     if force.getNumInteractionGroups():
         raise InputError(f"{where} has interaction groups, which avimd does not compile")
-    if force.getUseLongRangeCorrection():
-        raise InputError(f"{where} uses the long-range correction, which avimd does not "
-                         "compute for a tabulated Lennard-Jones")
     if getattr(force, "getNumComputedValues", lambda: 0)():  # (OpenMM 8.1 on)
         raise InputError(f"{where} has computed values, which avimd does not compile")
+    if form.startswith("A1 A2"):  # per-atom roots of C6 and C12: a type per distinct pair
+        per_atom = np.array([force.getParticleParameters(i) for i in range(n)], float)
+        roots, types = np.unique(per_atom, axis=0, return_inverse=True)
+        c, a = roots[:, 0], roots[:, 1]
+        acoef, bcoef = np.outer(a, a), np.outer(c, c)
+    else:
+        tables = _type_tables(force, where)
+        types = np.array([force.getParticleParameters(i)[0] for i in range(n)])
+        if not np.array_equal(types, np.round(types)):
+            raise InputError(f"{where}: the per-particle types are not whole numbers")
+        acoef = tables["acoef"] if form.startswith("A/r^12") else tables["acoef"] ** 2
+        bcoef = tables["bcoef"]  # (the second form's table holds sqrt(A): (a/r^6)^2)
+    pairs = np.array([force.getExclusionParticles(k) for k in range(force.getNumExclusions())],
+                     np.int64).reshape(-1, 2)
+    cutoff = _value(force.getCutoffDistance(), "nanometer") * NM \
+        if method != cnb.NoCutoff else None
+    switch = _value(force.getSwitchingDistance(), "nanometer") * NM \
+        if force.getUseSwitchingFunction() and cutoff is not None else None
+    return potentials.TabulatedLJ(types.reshape(-1).astype(np.int64),
+                                  acoef * KJ_PER_MOL * NM ** 12, bcoef * KJ_PER_MOL * NM ** 6,
+                                  cutoff, switch=switch, exclusions=pairs, skin=skin,
+                                  dispersion_correction=bool(force.getUseLongRangeCorrection()
+                                                             and cutoff is not None))
+
+
+def _type_tables(force, where):
+    """{"acoef", "bcoef"}: the two Discrete2DFunction tables of a type-pair Lennard-Jones."""
+    openmm = _openmm()
     tables = {}
     for k in range(force.getNumTabulatedFunctions()):
         fn = force.getTabulatedFunction(k)
@@ -458,19 +512,7 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
         tables[label] = np.array(values, float).reshape(ny, nx).T  # values[a + nx b]
     if sorted(tables) != ["acoef", "bcoef"]:
         raise InputError(f"{where}: its tables are {sorted(tables)}, not acoef and bcoef")
-    types = np.array([force.getParticleParameters(i)[0] for i in range(n)])
-    if not np.array_equal(types, np.round(types)):
-        raise InputError(f"{where}: the per-particle types are not whole numbers")
-    pairs = np.array([force.getExclusionParticles(k) for k in range(force.getNumExclusions())],
-                     np.int64).reshape(-1, 2)
-    cutoff = _value(force.getCutoffDistance(), "nanometer") * NM \
-        if method != cnb.NoCutoff else None
-    switch = _value(force.getSwitchingDistance(), "nanometer") * NM \
-        if force.getUseSwitchingFunction() and cutoff is not None else None
-    a = tables["acoef"] if form.startswith("A/r^12") else tables["acoef"] ** 2  # (a/r^6)^2
-    return potentials.TabulatedLJ(types.astype(np.int64), a * KJ_PER_MOL * NM ** 12,
-                                  tables["bcoef"] * KJ_PER_MOL * NM ** 6, cutoff,
-                                  switch=switch, exclusions=pairs, skin=skin)
+    return tables
 
 
 def _cmap(force):

@@ -430,16 +430,20 @@ def _table_pair(ctx, params, j, r2):
 
 @njit(cache=True, inline="always")
 def _tabulated(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri, walker):
-    """The body of the :class:`TabulatedLJ` kernels: params row 0 [cutoff, skin, switch],
-    row 1 + a T + b [A_ab, B_ab]; idx row 0 [T], rows 1..n the atoms' types."""
-    rc, skin, r_s = params[0, 0], params[0, 1], params[0, 2]
+    """The body of the :class:`TabulatedLJ` kernels: params row 0 [cutoff, skin, switch,
+    constant energy (the long-range correction)], row 1 + a T + b [A_ab, B_ab]; idx row 0 [T],
+    rows 1..n the atoms' types."""
+    rc, skin, r_s, e_const = params[0, 0], params[0, 1], params[0, 2], params[0, 3]
     n = x.shape[0]
     if not neighbors.ensure(x, box, rc, skin, iwork, fwork, tri):
         return 0.0
     _, _, off0, order0, nb0 = neighbors.layout(iwork, n)
+    if with_virial:  # the long-range correction C / V: its virial -V dE/dV is E on the diagonal
+        for a in range(3):
+            w[a, a] += e_const
     consts = (idx[1:, 0], idx[0, 0], rc * rc, r_s, rc)
-    return walker(_table_row, _table_pair, consts, x, box, params, iwork, off0, order0, nb0, 0,
-                  n, forces, w, with_virial)
+    return e_const + walker(_table_row, _table_pair, consts, x, box, params, iwork, off0,
+                            order0, nb0, 0, n, forces, w, with_virial)
 
 
 @njit(cache=True, inline="always")
@@ -534,23 +538,32 @@ def switch_integral(power, r_s, r_c):
 def dispersion_coefficient(sigma, epsilon, cutoff, switch=None):
     """OpenMM's long-range dispersion correction as a coefficient C [eV Å³] (energy C / V).
 
-    Atoms fall into classes of equal (sigma, epsilon); the average of 4 eps (sigma^12 J_12 -
-    sigma^6 J_6) over the N (N + 1) / 2 pairs of classes (a class with itself n (n + 1) / 2
-    times, two classes n_a n_b times) is multiplied by 2 pi N^2 (OpenMM's
-    ``NonbondedForceImpl::calcDispersionCorrection``; J_n from :func:`switch_integral`)."""
+    Atoms fall into classes of equal (sigma, epsilon), mixed by Lorentz-Berthelot into the
+    A = 4 eps sigma^12, B = 4 eps sigma^6 of each pair of classes
+    (:func:`class_dispersion_coefficient`; OpenMM's
+    ``NonbondedForceImpl::calcDispersionCorrection``)."""
     sigma = np.asarray(sigma, float)
     epsilon = np.asarray(epsilon, float)
-    n = len(sigma)
     classes, counts = np.unique(np.column_stack([sigma, epsilon]), axis=0, return_counts=True)
+    s6 = (0.5 * (classes[:, None, 0] + classes[None, :, 0])) ** 6
+    e4 = 4.0 * np.sqrt(classes[:, None, 1] * classes[None, :, 1])
+    return class_dispersion_coefficient(counts, e4 * s6 * s6, e4 * s6, cutoff, switch)
+
+
+def class_dispersion_coefficient(counts, acoef, bcoef, cutoff, switch=None):
+    """The long-range correction C [eV Å³] (energy C / V) of A_ab / r^12 - B_ab / r^6 between
+    classes of atoms (``counts`` atoms each; A, B [eV Å¹²], [eV Å⁶] per pair of classes): the
+    average of A J_12 - B J_6 over the N (N + 1) / 2 pairs of atoms (a class with itself
+    n (n + 1) / 2 times, two classes n_a n_b times) times 2 pi N^2 (OpenMM's rule for
+    NonbondedForce and CustomNonbondedForce; J_n from :func:`switch_integral`)."""
+    counts = np.asarray(counts, float)
+    n = counts.sum()
     r_s = cutoff if switch is None else switch
     j12, j6 = switch_integral(12, r_s, cutoff), switch_integral(6, r_s, cutoff)
-    s_mix = 0.5 * (classes[:, None, 0] + classes[None, :, 0])
-    e_mix = np.sqrt(classes[:, None, 1] * classes[None, :, 1])
-    pairs = np.outer(counts, counts).astype(float)
+    pairs = np.outer(counts, counts)
     np.fill_diagonal(pairs, counts * (counts + 1) / 2.0)
     pairs = np.triu(pairs)  # each pair of classes once
-    s6 = s_mix ** 6
-    total = np.sum(pairs * 4.0 * e_mix * (s6 * s6 * j12 - s6 * j6))
+    total = np.sum(pairs * (np.asarray(acoef) * j12 - np.asarray(bcoef) * j6))
     return 2.0 * math.pi * n * n * total / (n * (n + 1) / 2.0)
 
 
@@ -768,16 +781,24 @@ class TabulatedLJ(PairPotential):
         Pairs with no term (global indices).
     skin : float
         Verlet-list skin [Å].
+    dispersion_correction : bool
+        Add the long-range correction C / V for the box volume V (periodic box only), OpenMM's
+        for a CustomNonbondedForce (:func:`class_dispersion_coefficient`, the types as the
+        classes).
     """
 
     can_share = False
 
-    def __init__(self, types, acoef, bcoef, cutoff, switch=None, exclusions=None, skin=1.0):
+    def __init__(self, types, acoef, bcoef, cutoff, switch=None, exclusions=None, skin=1.0,
+                 dispersion_correction=False):
         name = type(self).__name__
         self.method = "nocutoff" if cutoff is None else "cutoff"
+        self.dispersion_correction = flag(dispersion_correction, "dispersion_correction", name)
         if cutoff is None:
             if switch is not None:
                 raise InputError(f"{name}: a switch needs a cutoff")
+            if self.dispersion_correction:
+                raise InputError(f"{name}: the long-range correction needs a cutoff")
             self.kernel = registry.kernel("TabulatedLJ", "tabulated_lj_nocutoff_kernel")
         super().__init__(1.0 if cutoff is None else cutoff, skin, exclusions)
         t = np.asarray(types)
@@ -825,12 +846,24 @@ class TabulatedLJ(PairPotential):
                                  f"boundaries; the box is periodic ({np.asarray(box).tolist()} "
                                  "Å): give a cutoff")
             return
+        if self.dispersion_correction and not (np.asarray(box)[:3] > 0).all():
+            raise InputError(f"{where}: TabulatedLJ: the long-range correction needs a box "
+                             f"periodic on all three axes, got {np.asarray(box).tolist()} Å")
         super().validate(particles, n_atoms, box, where)
+
+    def dispersion_energy(self, box):
+        """The long-range correction [eV] in a box of lengths ``box`` [Å] (0 without it)."""
+        if not self.dispersion_correction:
+            return 0.0
+        counts = np.bincount(self.types, minlength=self.acoef.shape[0])
+        return class_dispersion_coefficient(counts, self.acoef, self.bcoef, self.cutoff,
+                                            self.switch) / float(np.prod(box[:3]))
 
     def arrays(self, particles, positions, box):
         n_types = self.acoef.shape[0]
-        params = np.zeros((1 + n_types * n_types, 3))
-        params[0] = [self.cutoff, self.skin, 0.0 if self.switch is None else self.switch]
+        params = np.zeros((1 + n_types * n_types, 4))
+        params[0] = [self.cutoff, self.skin, 0.0 if self.switch is None else self.switch,
+                     self.dispersion_energy(box)]
         params[1:, 0] = self.acoef.ravel()
         params[1:, 1] = self.bcoef.ravel()
         idx = np.zeros((1 + len(particles), 1), np.int64)
@@ -854,10 +887,11 @@ class TabulatedLJ(PairPotential):
     def parameters(self):
         return {"types": self.types, "acoef": self.acoef, "bcoef": self.bcoef,
                 "cutoff": None if self.method == "nocutoff" else self.cutoff,
-                "switch": self.switch, "exclusions": self.exclusions, "skin": self.skin}
+                "switch": self.switch, "exclusions": self.exclusions, "skin": self.skin,
+                "dispersion_correction": self.dispersion_correction}
 
 
 __all__ = ["LJCoulomb", "LJCoulombPairs", "TabulatedLJ", "lj_coulomb_kernel",
            "lj_coulomb_ewald_kernel", "lj_coulomb_nocutoff_kernel", "lj_coulomb_pairs_kernel",
            "tabulated_lj_kernel", "tabulated_lj_nocutoff_kernel", "dispersion_coefficient",
-           "switch_integral"]
+           "class_dispersion_coefficient", "switch_integral"]

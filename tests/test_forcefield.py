@@ -187,8 +187,8 @@ OPENMM_FORMS = [
 def test_custom_forms_beyond_villin_and_their_refusals(improper, table, root):
     """Each builder's forms: impropers away from zero (theta0 of both signs: OpenMM's dihedral
     sign; the folded form past |phi - phi0| = pi), LJ by type pair with a cutoff and without;
-    and what is refused by name: another expression, interaction groups, the long-range
-    correction."""
+    and what is refused by name: another expression, interaction groups, a long-range
+    correction without a periodic box."""
     rng = np.random.default_rng(3)
     n = 12
     system = openmm.System()
@@ -232,9 +232,9 @@ def test_custom_forms_beyond_villin_and_their_refusals(improper, table, root):
     atoms, subs, report = compare(system, None, pos * u.nanometer)
     assert subs[1].potential.method == "nocutoff" and subs[1].potential.switch is None
     lj.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffNonPeriodic)
-    lj.setUseLongRangeCorrection(True)
-    with pytest.raises(InputError, match="long-range correction"):
-        from_openmm(system, pos, 1.0)
+    lj.setUseLongRangeCorrection(True)  # (a correction needs a periodic box)
+    with pytest.raises(InputError, match="long-range correction needs a box periodic"):
+        Simulation(*from_openmm(system, pos, 1.0))
     lj.setUseLongRangeCorrection(False)
     with pytest.raises(InputError, match="is not periodic .* in a periodic system"):
         from_openmm(system, pos, 1.0, box_vectors=3.0 * np.eye(3))
@@ -249,6 +249,100 @@ def test_custom_forms_beyond_villin_and_their_refusals(improper, table, root):
     lj.addInteractionGroup([0, 1], [2, 3])
     with pytest.raises(InputError, match="interaction groups"):
         from_openmm(system, pos, 1.0)
+
+
+GROMACS_TOP = """
+[ defaults ]
+; nbfunc comb-rule gen-pairs fudgeLJ fudgeQQ
+1 3 yes 0.5 0.5
+
+[ atomtypes ]
+CT  6 12.011 0.0 A 0.350 0.276144
+HC  1  1.008 0.0 A 0.250 0.125520
+OX  8 15.999 0.0 A 0.312 0.711280
+
+[ moleculetype ]
+MOL 3
+
+[ atoms ]
+1 CT 1 MOL C1 1 -0.18 12.011
+2 HC 1 MOL H1 1  0.06  1.008
+3 HC 1 MOL H2 1  0.06  1.008
+4 CT 1 MOL C2 2 -0.12 12.011
+5 OX 1 MOL O1 2 -0.30 15.999
+6 HC 1 MOL H3 2  0.48  1.008
+
+[ bonds ]
+1 2 1 0.109 284512.0
+1 3 1 0.109 284512.0
+1 4 1 0.1529 224262.4
+4 5 1 0.141 267776.0
+5 6 1 0.0945 462750.4
+
+[ angles ]
+2 1 3 1 107.8 276.144
+2 1 4 1 110.7 313.8
+3 1 4 1 110.7 313.8
+1 4 5 1 109.5 418.4
+4 5 6 1 108.5 460.24
+
+[ pairs ]
+2 5 1
+3 5 1
+1 6 1
+
+[ dihedrals ]
+1 2 3 4 2 35.0 20.0
+2 1 4 5 1 0.0 1.2 3
+3 1 4 5 1 0.0 1.2 3
+1 4 5 6 1 0.0 2.0 1
+
+[ system ]
+an OPLS-like molecule, combination rule 3
+
+[ molecules ]
+MOL 8
+"""
+
+
+def test_gromacs_topology_with_combination_rule_3_equals_openmm_reference(tmp_path):
+    """GromacsTopFile's custom forms (combination rule 3, OPLS's): Lennard-Jones from per-atom
+    roots of C6 and C12 (CustomNonbondedForce with its long-range correction), its 1-4 pairs
+    (CustomBondForce -C/r^6+A/r^12) and a harmonic improper (type 2 dihedral), beside bonds,
+    angles and periodic torsions. Every force to round-off but the long-range correction, a
+    constant that OpenMM integrates numerically: ours (analytic) is its value to 1e-6."""
+    (tmp_path / "mol.top").write_text(GROMACS_TOP)
+    box = [openmm.Vec3(3, 0, 0), openmm.Vec3(0, 3, 0), openmm.Vec3(0, 0, 3)]
+    top = app.GromacsTopFile(str(tmp_path / "mol.top"), periodicBoxVectors=box)
+    system = top.createSystem(nonbondedMethod=app.CutoffPeriodic,
+                              nonbondedCutoff=0.9 * u.nanometer)
+    rng = np.random.default_rng(0)
+    mol = np.array([[0, 0, 0], [-0.05, 0.09, 0.02], [-0.05, -0.09, 0.03], [0.15, 0, 0],
+                    [0.2, 0.13, 0.01], [0.29, 0.14, 0.05]])
+    pos = np.concatenate([mol + 1.5 * np.array(c) + 0.3 + rng.normal(scale=0.01, size=(6, 3))
+                          for c in np.ndindex(2, 2, 2)]) * u.nanometer
+    forms = {f.getName(): getattr(f, "getEnergyFunction", lambda: "")()
+             for f in system.getForces()}
+    assert forms["LennardJonesForce"] == "A1*A2/r^12-C1*C2/r^6"
+    assert forms["LennardJonesExceptions"] == "-C/r^6+A/r^12"
+    assert forms["HarmonicTorsionForce"].startswith("0.5*k*(thetap-theta0)^2")
+    cnb = [f for f in system.getForces() if isinstance(f, openmm.CustomNonbondedForce)][0]
+    assert cnb.getUseLongRangeCorrection()
+    lrc_openmm = [openmm_parts(system, pos)["CustomNonbondedForce"][0]]
+    cnb.setUseLongRangeCorrection(False)
+    atoms, subs, report = compare(system, top.topology, pos)  # everything at round-off
+    lrc_openmm.append(openmm_parts(system, pos)["CustomNonbondedForce"][0])
+    lj = [s.potential for s in subs if s.name == "CustomNonbondedForce"][0]
+    assert not lj.dispersion_correction
+    cnb.setUseLongRangeCorrection(True)
+    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top.topology)
+    lj = [s.potential for s in subs if s.name == "CustomNonbondedForce"][0]
+    assert lj.dispersion_correction and lj.acoef.shape == (3, 3)  # a type per atom type
+    ours = lj.dispersion_energy(np.array([30.0, 30.0, 30.0]))
+    theirs = lrc_openmm[0] - lrc_openmm[1]
+    assert ours < 0 and abs(ours - theirs) < 1e-6 * abs(theirs), (ours, theirs)
+    e_with, _ = lj.evaluate(atoms.get_positions(), np.array([30.0, 30.0, 30.0]))
+    assert e_with == pytest.approx(lrc_openmm[0], rel=1e-6)
 
 
 def test_cmap_of_amber19_equals_openmm_reference():

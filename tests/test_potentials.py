@@ -1069,3 +1069,28 @@ def test_virial_of_an_open_system_is_the_sum_of_x_outer_f(name):
 def test_potentials_without_a_virial_say_why():
     with pytest.raises(InputError, match="UniformField has no virial.*origin"):
         UniformField([0.1, 0.0, 0.0]).evaluate_virial(random_positions(), BOX)
+
+
+def test_tabulated_lj_long_range_correction_is_the_lorentz_berthelot_one_on_mixed_tables():
+    """TabulatedLJ's long-range correction on tables mixed by Lorentz-Berthelot equals
+    LJCoulomb's dispersion correction (OpenMM's NonbondedForce rule, tested against OpenMM) for
+    the same atoms, with and without the switch; the virial holds it as E on the diagonal."""
+    sig, eps = np.array([3.2, 2.8, 2.6]), np.array([0.010, 0.005, 0.002])
+    s = 0.5 * (sig[:, None] + sig[None, :])
+    e = np.sqrt(eps[:, None] * eps[None, :])
+    tables = (4 * e * s ** 12, 4 * e * s ** 6)
+    box = np.array([14.0, 15.0, 16.0])
+    for switch in (None, 4.2):
+        tab = TabulatedLJ(TYPES, *tables, cutoff=5.4, switch=switch, dispersion_correction=True)
+        lb = LJCoulomb(np.zeros(14), sig[TYPES], eps[TYPES], cutoff=5.4, switch=switch,
+                       dispersion_correction=True)
+        assert tab.dispersion_energy(box) < 0
+        assert tab.dispersion_energy(box) == pytest.approx(lb.dispersion_energy(box), rel=1e-12)
+        x = random_positions(box=box)
+        plain = TabulatedLJ(TYPES, *tables, cutoff=5.4, switch=switch)
+        assert evaluate(tab, x, box)[0] - evaluate(plain, x, box)[0] == pytest.approx(
+            tab.dispersion_energy(box), rel=1e-12)
+        w = tab.evaluate_virial(x, box)[-1] - plain.evaluate_virial(x, box)[-1]
+        assert np.allclose(w, tab.dispersion_energy(box) * np.eye(3), rtol=1e-10, atol=1e-14)
+    with pytest.raises(InputError, match="long-range correction needs a cutoff"):
+        TabulatedLJ(TYPES, *tables, cutoff=None, dispersion_correction=True)
