@@ -20,6 +20,9 @@ CustomTorsionForce          ``CustomTorsionForce``: :class:`potentials.HarmonicI
                             (CHARMM's impropers, ``k*(theta-theta0)^2``)
 CustomBondForce             ``CustomBondForce``: :class:`potentials.LJCoulombPairs` without
                             charge (CHARMM's 1-4 LJ, ``4*epsilon*((sigma/r)^12-(sigma/r)^6)``)
+CustomAngleForce            ``CustomAngleForce``: :class:`potentials.CosineAngle` (GROMOS's
+                            angles from GromacsTopFile, ``0.5*k*(cos(theta)-cos(theta0))^2``;
+                            its quartic bonds are a CustomBondForce: :class:`QuarticBond`)
 CustomNonbondedForce        ``CustomNonbondedForce``: :class:`potentials.TabulatedLJ`
                             (CHARMM's LJ by type pair with NBFIX, ``acoef(type1, type2)/r^12
                             - bcoef(type1, type2)/r^6``, switched as OpenMM, or no cutoff)
@@ -81,7 +84,8 @@ DA = 1.0 / (units._amu * units._Nav * 1e3)
 
 SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
              "RBTorsionForce", "CMAPTorsionForce", "NonbondedForce", "CMMotionRemover",
-             "CustomTorsionForce", "CustomBondForce", "CustomNonbondedForce")
+             "CustomTorsionForce", "CustomBondForce", "CustomAngleForce",
+             "CustomNonbondedForce")
 
 #: The custom forces avimd compiles: per class, its forms as (name, expression as a regular
 #: expression over the text with spaces and a final ";" removed, the per-term parameters in
@@ -105,6 +109,10 @@ CUSTOM = {
         ("1-4 Lennard-Jones", r"4\*epsilon\*\(\(sigma/r\)\^12-\(sigma/r\)\^6\)",
          ("sigma", "epsilon")),
         ("1-4 A/r^12 - C/r^6 (GROMACS)", r"-C/r\^6\+A/r\^12", ("C", "A")),
+        ("GROMOS bond", r"0\.25\*k\*\(r\^2-r0\^2\)\^2", ("r0", "k")),
+    ],
+    "CustomAngleForce": [
+        ("GROMOS angle", r"0\.5\*k\*\(cos\(theta\)-cos\(theta0\)\)\^2", ("theta0", "k")),
     ],
     "CustomNonbondedForce": [
         ("A/r^12 - B/r^6 by type", r"acoef\(type1,type2\)/r\^12-bcoef\(type1,type2\)/r\^6",
@@ -389,6 +397,9 @@ def _custom_form(force, name, f_index):
                for i in range(force.getNumPerParticleParameters())]
     elif name == "CustomBondForce":
         per = [force.getPerBondParameterName(i) for i in range(force.getNumPerBondParameters())]
+    elif name == "CustomAngleForce":
+        per = [force.getPerAngleParameterName(i)
+               for i in range(force.getNumPerAngleParameters())]
     else:
         per = [force.getPerTorsionParameterName(i)
                for i in range(force.getNumPerTorsionParameters())]
@@ -436,6 +447,8 @@ def _custom_bonds(force, name, f_index):
     rows = [force.getBondParameters(t) for t in range(force.getNumBonds())]
     pairs = np.array([r[:2] for r in rows], np.int64)
     p = np.array([r[2] for r in rows], float)
+    if form == "GROMOS bond":  # r0 [nm], k [kJ/mol/nm^4]
+        return potentials.QuarticBond(pairs, k=p[:, 1] * KJ_PER_MOL / NM ** 4, r0=p[:, 0] * NM)
     if form == "1-4 Lennard-Jones":  # sigma [nm], epsilon [kJ/mol]
         return potentials.LJCoulombPairs(pairs, 0.0, p[:, 0] * NM, p[:, 1] * KJ_PER_MOL)
     # A/r^12 - C/r^6 [kJ/mol nm^12, nm^6] as 4 eps ((s/r)^12 - (s/r)^6): s^6 = A/C, eps =
@@ -452,6 +465,18 @@ def _custom_bonds(force, name, f_index):
         return None
     sigma = (c12[live] / c6[live]) ** (1.0 / 6.0)
     return potentials.LJCoulombPairs(pairs[live], 0.0, sigma, c6[live] ** 2 / (4.0 * c12[live]))
+
+
+def _custom_angles(force, name, f_index):
+    import potentials
+
+    _custom_form(force, name, f_index)
+    if force.getNumAngles() == 0:
+        return None
+    rows = [force.getAngleParameters(t) for t in range(force.getNumAngles())]
+    triples = np.array([r[:3] for r in rows], np.int64)
+    p = np.array([r[3] for r in rows], float)  # theta0 [rad], k [kJ/mol]
+    return potentials.CosineAngle(triples, k=p[:, 1] * KJ_PER_MOL, theta0=p[:, 0])
 
 
 def _custom_nonbonded(force, name, f_index, n, box, skin):
@@ -613,6 +638,8 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
                 pot = _custom_torsions(force, name, f_index)
             elif name == "CustomBondForce":
                 pot = _custom_bonds(force, name, f_index)
+            elif name == "CustomAngleForce":
+                pot = _custom_angles(force, name, f_index)
             else:
                 pot = _bonded(force, name)
             if pot is not None:

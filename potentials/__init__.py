@@ -20,7 +20,7 @@ _EXPORTS = {
     "ASECalculator": "ase_calculator", "Potential": "base", "TermPotential": "base",
     "CustomPotential": "base", "Dihedral": "bonded", "HarmonicAngle": "bonded",
     "HarmonicBond": "bonded", "RBTorsion": "bonded", "CMAPTorsion": "bonded",
-    "HarmonicImproper": "bonded",
+    "HarmonicImproper": "bonded", "QuarticBond": "bonded", "CosineAngle": "bonded",
     "LJCoulomb": "lj_coulomb", "TabulatedLJ": "lj_coulomb",
     "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "UniformField": "field",
     "KERNEL_SIGNATURE": "kernel", "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel",
@@ -56,8 +56,8 @@ def __dir__():
 
 __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential",
            "LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion",
-           "HarmonicImproper", "CMAPTorsion", "NonBonded", "TabulatedLJ", "LJCoulomb",
-           "LJCoulombPairs", "EwaldSum", "DSFCoulomb", "COULOMB", "UniformField",
-           "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image", "REGISTRY",
-           "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
+           "HarmonicImproper", "QuarticBond", "CosineAngle", "CMAPTorsion", "NonBonded",
+           "TabulatedLJ", "LJCoulomb", "LJCoulombPairs", "EwaldSum", "DSFCoulomb", "COULOMB",
+           "UniformField", "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
+           "REGISTRY", "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
            "FORCING_SIGNATURE", "FORCING_TYPE"]

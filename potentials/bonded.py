@@ -16,7 +16,9 @@ from .kernel import add_pair_force, image_of
 
 
 @njit(cache=True, inline="always")
-def _bonds(x, box, idx, params, forces, tri):
+def _bonds(x, box, idx, params, forces, tri, quartic=False):
+    """Harmonic bonds, or with ``quartic`` (a constant at each call site) GROMOS's 1/4 k (r^2 -
+    r0^2)^2."""
     energy = 0.0
     for m in range(idx.shape[0]):
         i = idx[m, 0]
@@ -24,6 +26,11 @@ def _bonds(x, box, idx, params, forces, tri):
         k = params[m, 0]
         r0 = params[m, 1]
         dx, dy, dz = image_of(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box, tri)
+        if quartic:
+            d2 = dx * dx + dy * dy + dz * dz - r0 * r0
+            energy += 0.25 * k * d2 * d2
+            add_pair_force(forces, i, j, -k * d2, dx, dy, dz)
+            continue
         r = math.sqrt(dx * dx + dy * dy + dz * dz)
         dr = r - r0
         energy += 0.5 * k * dr * dr
@@ -45,8 +52,16 @@ def harmonic_bond_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     return _bonds(x, box, idx, params, forces, True)
 
 
+@njit(cache=True, error_model="numpy")
+def quartic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum 1/4 k (r^2 - r0^2)^2 (GROMOS's bonds); idx rows (i, j), params rows (k, r0)."""
+    return _bonds(x, box, idx, params, forces, box.shape[0] == 6, True)
+
+
 @njit(cache=True, inline="always")
-def _angles(x, box, idx, params, forces, tri):
+def _angles(x, box, idx, params, forces, tri, cosine=False):
+    """Harmonic angles, or with ``cosine`` (a constant at each call site) GROMOS's 1/2 k
+    (cos theta - cos theta0)^2 (params then (k, cos theta0))."""
     energy = 0.0
     for m in range(idx.shape[0]):
         i = idx[m, 0]
@@ -61,12 +76,17 @@ def _angles(x, box, idx, params, forces, tri):
         ruw = math.sqrt(ru2 * rw2)
         c = (ux * wx + uy * wy + uz * wz) / ruw
         c = min(1.0, max(-1.0, c))
-        th = math.acos(c)
-        dth = th - th0
-        energy += 0.5 * kth * dth * dth
-        s = math.sqrt(max(1.0 - c * c, 1e-24))
-        # F_i = k (th - th0) / sin(th) * d(cos th)/dx_i, and likewise for l; F_j balances them
-        g = kth * dth / s
+        if cosine:  # th0 holds cos theta0; F_i = -k (cos th - cos th0) d(cos th)/dx_i
+            dc = c - th0
+            energy += 0.5 * kth * dc * dc
+            g = -kth * dc
+        else:
+            th = math.acos(c)
+            dth = th - th0
+            energy += 0.5 * kth * dth * dth
+            s = math.sqrt(max(1.0 - c * c, 1e-24))
+            # F_i = k (th - th0) / sin(th) * d(cos th)/dx_i, and likewise for l; F_j balances
+            g = kth * dth / s
         fix = g * (wx / ruw - c * ux / ru2)
         fiy = g * (wy / ruw - c * uy / ru2)
         fiz = g * (wz / ruw - c * uz / ru2)
@@ -95,6 +115,13 @@ def harmonic_angle_kernel(x, box, idx, params, iwork, fwork, forces):
 def harmonic_angle_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
     """:func:`harmonic_angle_kernel` in a triclinic box (compiled on first use)."""
     return _angles(x, box, idx, params, forces, True)
+
+
+@njit(cache=True, error_model="numpy")
+def cosine_angle_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum 1/2 k (cos theta - cos theta0)^2 (GROMOS's angles); idx rows (i, j, k) with j the
+    vertex, params rows (k, cos theta0)."""
+    return _angles(x, box, idx, params, forces, box.shape[0] == 6, True)
 
 
 @njit(cache=True, inline="always")
@@ -293,6 +320,62 @@ class HarmonicBond(TermPotential):
 
     def __init__(self, pairs, k, r0):
         super().__init__(pairs, k=k, r0=r0)
+
+
+class QuarticBond(TermPotential):
+    """GROMOS's bonds V = sum 1/4 k (r^2 - r0^2)^2 (GROMACS bond type 2, OpenMM's
+    GromacsTopFile CustomBondForce ``0.25*k*(r^2-r0^2)^2``).
+
+    Parameters
+    ----------
+    pairs : array_like of int, shape (m, 2)
+        Bonded atoms, global indices.
+    k : float or array_like, shape (m,)
+        Force constants [eV/Å⁴].
+    r0 : float or array_like, shape (m,)
+        Rest lengths [Å].
+    """
+
+    arity = 2
+    terms_name = "pairs"
+    ranges = {"k": dict(minimum=0.0, unit="eV/Å⁴"), "r0": dict(minimum=0.0, unit="Å")}
+
+    def __init__(self, pairs, k, r0):
+        super().__init__(pairs, k=k, r0=r0)
+
+
+class CosineAngle(TermPotential):
+    """GROMOS's angles V = sum 1/2 k (cos theta - cos theta0)^2 (GROMACS angle type 2,
+    OpenMM's GromacsTopFile CustomAngleForce ``0.5*k*(cos(theta)-cos(theta0))^2``).
+
+    Parameters
+    ----------
+    triples : array_like of int, shape (m, 3)
+        (i, j, k) global indices, j the vertex.
+    k : float or array_like, shape (m,)
+        Force constants [eV].
+    theta0 : float or array_like, shape (m,)
+        Rest angles [rad] (the kernel takes their cosines).
+    """
+
+    arity = 3
+    terms_name = "triples"
+    ranges = {"k": dict(minimum=0.0, unit="eV")}
+
+    def __init__(self, triples, k, theta0):
+        theta = numeric_array(theta0, "theta0", "CosineAngle")
+        if not ((theta >= 0.0) & (theta <= np.pi)).all():
+            bad = float(theta.ravel()[np.flatnonzero(~((theta >= 0.0) &
+                                                       (theta <= np.pi)).ravel())[0]])
+            raise InputError(f"CosineAngle: theta0 = {bad:g} rad is outside [0, pi]")
+        super().__init__(triples, k=k, theta0=theta0)
+
+    def arrays(self, particles, positions, box):
+        idx, params, iwork, fwork = super().arrays(particles, positions, box)
+        params = params.copy()
+        if len(params):
+            params[:, 1] = np.cos(params[:, 1])
+        return idx, params, iwork, fwork
 
 
 class HarmonicAngle(TermPotential):
@@ -509,7 +592,7 @@ class CMAPTorsion(TermPotential):
         return {"terms": self.terms, "maps": self.maps, "map_index": self.map_index}
 
 
-__all__ = ["HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion", "HarmonicImproper",
-           "CMAPTorsion",
-           "harmonic_bond_kernel", "harmonic_angle_kernel", "periodic_torsion_kernel",
-           "rb_torsion_kernel", "cmap_kernel", "cmap_coefficients"]
+__all__ = ["HarmonicBond", "QuarticBond", "HarmonicAngle", "CosineAngle", "Dihedral", "RBTorsion",
+           "HarmonicImproper", "CMAPTorsion", "harmonic_bond_kernel", "harmonic_angle_kernel",
+           "periodic_torsion_kernel", "rb_torsion_kernel", "cmap_kernel", "cmap_coefficients",
+           "harmonic_improper_kernel", "quartic_bond_kernel", "cosine_angle_kernel"]

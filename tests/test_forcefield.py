@@ -50,15 +50,19 @@ def reference_context(system, positions, integrator=None):
 
 
 def openmm_parts(system, positions):
-    """{force class name: (energy [eV], forces [eV/Å])}, one force group each."""
+    """{force label: (energy [eV], forces [eV/Å])}, one force group each; a force is labelled
+    by its class name, a second one of a class ``Class#2``, as from_openmm names them."""
     for k, f in enumerate(system.getForces()):
         f.setForceGroup(k)
     ctx = reference_context(system, positions)
-    out = {}
+    out, seen = {}, {}
     for k, f in enumerate(system.getForces()):
         s = ctx.getState(getEnergy=True, getForces=True, groups={k})
-        out[type(f).__name__] = (s.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) *
-                                 KJ_PER_MOL, s.getForces(asNumpy=True)._value * FORCE)
+        name = type(f).__name__
+        seen[name] = seen.get(name, 0) + 1
+        label = name if seen[name] == 1 else f"{name}#{seen[name]}"
+        out[label] = (s.getPotentialEnergy().value_in_unit(u.kilojoule_per_mole) * KJ_PER_MOL,
+                      s.getForces(asNumpy=True)._value * FORCE)
     return out
 
 
@@ -276,14 +280,14 @@ MOL 3
 1 2 1 0.109 284512.0
 1 3 1 0.109 284512.0
 1 4 1 0.1529 224262.4
-4 5 1 0.141 267776.0
+4 5 2 0.143 8180000.0
 5 6 1 0.0945 462750.4
 
 [ angles ]
 2 1 3 1 107.8 276.144
 2 1 4 1 110.7 313.8
 3 1 4 1 110.7 313.8
-1 4 5 1 109.5 418.4
+1 4 5 2 109.5 520.0
 4 5 6 1 108.5 460.24
 
 [ pairs ]
@@ -308,8 +312,8 @@ MOL 8
 def test_gromacs_topology_with_combination_rule_3_equals_openmm_reference(tmp_path):
     """GromacsTopFile's custom forms (combination rule 3, OPLS's): Lennard-Jones from per-atom
     roots of C6 and C12 (CustomNonbondedForce with its long-range correction), its 1-4 pairs
-    (CustomBondForce -C/r^6+A/r^12) and a harmonic improper (type 2 dihedral), beside bonds,
-    angles and periodic torsions. Every force to round-off but the long-range correction, a
+    (CustomBondForce -C/r^6+A/r^12), a harmonic improper (type 2 dihedral) and GROMOS's quartic
+    bond and cosine angle (types 2), beside harmonic bonds, angles and periodic torsions. Every force to round-off but the long-range correction, a
     constant that OpenMM integrates numerically: ours (analytic) is its value to 1e-6."""
     (tmp_path / "mol.top").write_text(GROMACS_TOP)
     box = [openmm.Vec3(3, 0, 0), openmm.Vec3(0, 3, 0), openmm.Vec3(0, 0, 3)]
@@ -326,6 +330,8 @@ def test_gromacs_topology_with_combination_rule_3_equals_openmm_reference(tmp_pa
     assert forms["LennardJonesForce"] == "A1*A2/r^12-C1*C2/r^6"
     assert forms["LennardJonesExceptions"] == "-C/r^6+A/r^12"
     assert forms["HarmonicTorsionForce"].startswith("0.5*k*(thetap-theta0)^2")
+    assert forms["GROMOSBondForce"] == "0.25*k*(r^2-r0^2)^2"
+    assert forms["GROMOSAngleForce"] == "0.5*k*(cos(theta)-cos(theta0))^2"
     cnb = [f for f in system.getForces() if isinstance(f, openmm.CustomNonbondedForce)][0]
     assert cnb.getUseLongRangeCorrection()
     lrc_openmm = [openmm_parts(system, pos)["CustomNonbondedForce"][0]]

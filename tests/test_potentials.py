@@ -6,9 +6,10 @@ import pytest
 from ase import Atoms, units
 
 from avimd import InputError, Simulation, Subsystem
-from potentials import (COULOMB, REGISTRY, CMAPTorsion, Dihedral, DSFCoulomb, HarmonicAngle,
-                        HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb, LJCoulombPairs,
-                        Morse, NonBonded, RBTorsion, TabulatedLJ, UniformField, neighbors)
+from potentials import (COULOMB, REGISTRY, CMAPTorsion, CosineAngle, Dihedral, DSFCoulomb,
+                        HarmonicAngle, HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb,
+                        LJCoulombPairs, Morse, NonBonded, QuarticBond, RBTorsion, TabulatedLJ,
+                        UniformField, neighbors)
 from potentials.kernel import KERNEL_SIGNATURE
 from potentials.pair import I_THREADS
 
@@ -59,6 +60,8 @@ def cases():
         "LJCoulombPairs": LJCoulombPairs(EXCL + P14, [0.1, -0.3, 0.2, 0.15], 3.0,
                                          [0.0, 0.01, 0.0, 0.02]),
         "HarmonicImproper": HarmonicImproper(QUADS, k=[0.3, 0.5, 0.2], phi0=[0.0, 0.4, -2.5]),
+        "QuarticBond": QuarticBond(pairs, k=np.linspace(0.1, 0.3, len(pairs)), r0=2.5),
+        "CosineAngle": CosineAngle(triples, k=0.8, theta0=np.linspace(1.5, 2.2, 4)),
         "TabulatedLJ": TabulatedLJ(TYPES, *LJ_TABLES, cutoff=5.4, switch=4.2, exclusions=EXCL),
     }
 
@@ -156,6 +159,19 @@ def test_openmm_forms_match_numpy_references(periodic):
             e_ref += 4 * e * ((s / r) ** 12 - (s / r) ** 6) + COULOMB * CHARGES[i] * \
                 CHARGES[j] * c
         assert np.isclose(evaluate(direct, x, box)[0], e_ref, rtol=1e-12), method
+    # GROMOS's quartic bonds and cosine angles
+    bond_pairs = [(0, 1), (1, 2), (2, 3), (4, 5), (6, 7), (3, 9)]
+    r2 = np.array([np.sum(min_image(x[i] - x[j], box) ** 2) for i, j in bond_pairs])
+    kq = np.linspace(0.1, 0.3, len(bond_pairs))
+    assert np.isclose(evaluate(pot["QuarticBond"], x, box)[0],
+                      np.sum(0.25 * kq * (r2 - 2.5 ** 2) ** 2), rtol=1e-12)
+    cos_th = []
+    for i, j, k in [(0, 1, 2), (1, 2, 3), (4, 5, 6), (2, 3, 9)]:
+        u, w = min_image(x[i] - x[j], box), min_image(x[k] - x[j], box)
+        cos_th.append(u @ w / np.linalg.norm(u) / np.linalg.norm(w))
+    assert np.isclose(evaluate(pot["CosineAngle"], x, box)[0],
+                      np.sum(0.4 * (np.array(cos_th) - np.cos(np.linspace(1.5, 2.2, 4))) ** 2),
+                      rtol=1e-12)
     # CHARMM's impropers (the difference not wrapped) and LJ by type pair, switched
     phi = dihedral_angles(x, QUADS, box)
     k_imp, phi0 = np.array([0.3, 0.5, 0.2]), np.array([0.0, 0.4, -2.5])
