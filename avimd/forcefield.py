@@ -417,8 +417,9 @@ def _custom_form(force, name, f_index):
         break
     forms = "; ".join(f"{c}: {f!r}" for c, fs in CUSTOM.items() for f, _, _ in fs)
     raise InputError(f"from_openmm: force #{f_index} is a {name} with {problem}, which avimd "
-                     f"cannot compile (it compiles these custom forms, CHARMM's and AMBER's: "
-                     f"{forms}); remove it from the system or replace it")
+                     "cannot compile (it compiles the custom forms OpenMM's CHARMM, AMBER and "
+                     f"GROMACS builders write: {forms}); remove it from the system or replace "
+                     "it")
 
 
 def _custom_torsions(force, name, f_index):
