@@ -349,6 +349,17 @@ def test_gromacs_topology_with_combination_rule_3_equals_openmm_reference(tmp_pa
     assert ours < 0 and abs(ours - theirs) < 1e-6 * abs(theirs), (ours, theirs)
     e_with, _ = lj.evaluate(atoms.get_positions(), np.array([30.0, 30.0, 30.0]))
     assert e_with == pytest.approx(lrc_openmm[0], rel=1e-6)
+    # an H5MD file's connectivity holds every bond, the GROMOS ones too
+    import h5py
+
+    from avimd import H5MDWriter
+
+    writer = H5MDWriter(tmp_path / "mol.h5md", Simulation(atoms, subs))
+    writer.write()
+    writer.close()
+    with h5py.File(tmp_path / "mol.h5md", "r") as f:
+        bonds = {tuple(sorted(b)) for b in f["connectivity/bonds"][()].tolist()}
+    assert len(bonds) == 5 * 8 and (3, 4) in bonds  # the type-2 bond of the first molecule
 
 
 def test_cmap_of_amber19_equals_openmm_reference():

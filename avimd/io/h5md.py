@@ -257,10 +257,11 @@ class H5MDWriter:
         return specs
 
     def _bonds(self):
-        from potentials import HarmonicBond
+        from potentials import HarmonicBond, QuarticBond
 
         found = [s.potential.terms for s in self.sim.subsystems
-                 if isinstance(s.potential, HarmonicBond) and len(s.potential.terms)]
+                 if isinstance(s.potential, (HarmonicBond, QuarticBond))
+                 and len(s.potential.terms)]
         return np.concatenate(found) if found else None
 
     def write(self):
