@@ -296,6 +296,18 @@ def cmap_kernel(x, box, idx, params, iwork, fwork, forces):
     return energy
 
 
+def check_rest_angles(theta0, owner):
+    """Refuse a rest angle outside [0, pi] [rad], naming it (and its value in radians where it
+    reads as degrees)."""
+    theta = numeric_array(theta0, "theta0", owner)
+    outside = np.flatnonzero(~((theta >= 0.0) & (theta <= np.pi)).ravel())
+    if outside.size:
+        bad = float(theta.ravel()[outside[0]])
+        hint = (f" (degrees? {bad:g}° is {np.radians(bad):.6g} rad)"
+                if np.pi < bad <= 180.0 else "")
+        raise InputError(f"{owner}: theta0 = {bad:g} rad is outside [0, pi]{hint}")
+
+
 class HarmonicBond(TermPotential):
     """Harmonic bonds V = sum 1/2 k (r - r0)^2 (OpenMM's HarmonicBondForce convention).
 
@@ -363,11 +375,7 @@ class CosineAngle(TermPotential):
     ranges = {"k": dict(minimum=0.0, unit="eV")}
 
     def __init__(self, triples, k, theta0):
-        theta = numeric_array(theta0, "theta0", "CosineAngle")
-        if not ((theta >= 0.0) & (theta <= np.pi)).all():
-            bad = float(theta.ravel()[np.flatnonzero(~((theta >= 0.0) &
-                                                       (theta <= np.pi)).ravel())[0]])
-            raise InputError(f"CosineAngle: theta0 = {bad:g} rad is outside [0, pi]")
+        check_rest_angles(theta0, "CosineAngle")
         super().__init__(triples, k=k, theta0=theta0)
 
     def arrays(self, particles, positions, box):
@@ -396,13 +404,7 @@ class HarmonicAngle(TermPotential):
     ranges = {"k": dict(minimum=0.0, unit="eV/rad²")}
 
     def __init__(self, triples, k, theta0):
-        theta = numeric_array(theta0, "theta0", "HarmonicAngle")
-        outside = np.flatnonzero(~((theta >= 0.0) & (theta <= np.pi)).ravel())
-        if outside.size:
-            bad = float(theta.ravel()[outside[0]])
-            hint = (f" (degrees? {bad:g}° is {np.radians(bad):.6g} rad)"
-                    if np.pi < bad <= 180.0 else "")
-            raise InputError(f"HarmonicAngle: theta0 = {bad:g} rad is outside [0, pi]{hint}")
+        check_rest_angles(theta0, "HarmonicAngle")
         super().__init__(triples, k=k, theta0=theta0)
 
 

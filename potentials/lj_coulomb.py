@@ -52,6 +52,17 @@ _TWO_OVER_SQRT_PI = 2.0 / math.sqrt(math.pi)
 
 
 @njit(cache=True, inline="always")
+def lj_switched(e, fr, r, r_s, r_c):
+    """(S e, -d(S U)/dr / r) of a pair's LJ energy e and fr = -dU/dr / r at r in [r_s, r_c]:
+    OpenMM's switch S = 1 - 10 x^3 + 15 x^4 - 6 x^5, x = (r - r_s)/(r_c - r_s)."""
+    x = (r - r_s) / (r_c - r_s)
+    x2 = x * x
+    s = 1.0 + x2 * x * (-10.0 + x * (15.0 - 6.0 * x))
+    ds = x2 * (-30.0 + x * (60.0 - 30.0 * x)) / (r_c - r_s)  # dS/dr
+    return e * s, fr * s - e * ds / r
+
+
+@njit(cache=True, inline="always")
 def _lj_coulomb(r2, qq, eps, sig, method, k_rf, c_rf, r_s, r_c):
     """Energy and -dV/dr / r of one pair (qq = k_e q_i q_j, eps and sig mixed) for the methods
     without Ewald (``method`` METHOD_CUTOFF: the reaction field; else plain Coulomb); the
@@ -64,13 +75,7 @@ def _lj_coulomb(r2, qq, eps, sig, method, k_rf, c_rf, r_s, r_c):
         e_lj = 4.0 * eps * (sr6 * sr6 - sr6)
         f_lj = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) / r2
         if r_s > 0.0 and r2 > r_s * r_s:
-            r = math.sqrt(r2)
-            x = (r - r_s) / (r_c - r_s)
-            x2 = x * x
-            s = 1.0 + x2 * x * (-10.0 + x * (15.0 - 6.0 * x))
-            ds = x2 * (-30.0 + x * (60.0 - 30.0 * x)) / (r_c - r_s)  # dS/dr
-            f_lj = f_lj * s - e_lj * ds / r
-            e_lj *= s
+            e_lj, f_lj = lj_switched(e_lj, f_lj, math.sqrt(r2), r_s, r_c)
         energy += e_lj
         fr += f_lj
     if qq != 0.0:
@@ -164,12 +169,7 @@ def _ewald_pair(ctx, params, j, r2):
         e_lj = 4.0 * eps * (sr6 * sr6 - sr6)
         f_lj = 24.0 * eps * (2.0 * sr6 * sr6 - sr6) * inv_r2
     if r_s > 0.0 and r2 > r_s * r_s:
-        x = (r - r_s) / (r_c - r_s)
-        x2 = x * x
-        s = 1.0 + x2 * x * (-10.0 + x * (15.0 - 6.0 * x))
-        ds = x2 * (-30.0 + x * (60.0 - 30.0 * x)) / (r_c - r_s)
-        f_lj = f_lj * s - e_lj * ds / r
-        e_lj *= s
+        e_lj, f_lj = lj_switched(e_lj, f_lj, r, r_s, r_c)
     inv_r = r * inv_r2
     e_y, de_y = _erf_over_root(r2 * inv_h, params, row0)
     e = e_lj + qq * (inv_r - alpha * e_y)
@@ -418,13 +418,7 @@ def _table_pair(ctx, params, j, r2):
     e = (ab[0] * inv_r6 - ab[1]) * inv_r6
     fr = (12.0 * ab[0] * inv_r6 - 6.0 * ab[1]) * inv_r6 * inv_r2
     if r_s > 0.0 and r2 > r_s * r_s:
-        r = math.sqrt(r2)
-        x = (r - r_s) / (r_c - r_s)
-        x2 = x * x
-        sw = 1.0 + x2 * x * (-10.0 + x * (15.0 - 6.0 * x))
-        ds = x2 * (-30.0 + x * (60.0 - 30.0 * x)) / (r_c - r_s)  # dS/dr
-        fr = fr * sw - e * ds / r
-        e *= sw
+        e, fr = lj_switched(e, fr, math.sqrt(r2), r_s, r_c)
     return e, fr
 
 
