@@ -37,11 +37,10 @@ from . import neighbors, registry
 from .base import (TermPotential, check_charge_count, flag, number, numeric_array,
                    per_atom_values)
 from .errors import InputError
-from .kernel import (FASTMATH, add_force, add_pair_force, add_pair_virial,
-                     image, row_pair_force)
+from .kernel import FASTMATH, add_pair_force, image
 from .nonbonded import COULOMB, PART_ALL, PART_FAR, PART_NEAR, _switched
 from .pair import PairPotential
-from .pair_loop import pair_rows_triclinic, pair_rows_virial
+from .pair_loop import all_pairs, pair_rows_triclinic, pair_rows_virial
 
 METHOD_NOCUTOFF = 0
 METHOD_CUTOFF = 1
@@ -207,39 +206,11 @@ PARTS = {"all": PART_ALL, "near": PART_NEAR, "far": PART_FAR}
 
 
 @njit(cache=True, inline="always")
-def _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial):
-    """Every pair i < j not excluded (no cutoff): excluded partners of row i are marked in
-    fwork[3n:4n] (with i + 1) from the exclusion CSR in iwork."""
-    n = x.shape[0]
-    ex_off0, ex0, _, _, _ = neighbors.layout(iwork, n)
-    mark = fwork[3 * n:4 * n]
-    ke = consts[0]
-    method, k_rf, c_rf, r_s, r_c = consts[2:]
-    energy = 0.0
-    for i in range(n):
-        for q in range(iwork[ex_off0 + i], iwork[ex_off0 + i + 1]):
-            mark[iwork[ex0 + q]] = i + 1.0
-        qi = ke * params[1 + i, 0]
-        ei = params[1 + i, 1]
-        si = params[1 + i, 2]
-        fxi = 0.0
-        fyi = 0.0
-        fzi = 0.0
-        for j in range(i + 1, n):
-            if mark[j] == i + 1.0:
-                continue
-            dx = x[i, 0] - x[j, 0]
-            dy = x[i, 1] - x[j, 1]
-            dz = x[i, 2] - x[j, 2]
-            e, fr = _lj_coulomb(dx * dx + dy * dy + dz * dz, qi * params[1 + j, 0],
-                                ei * params[1 + j, 1], si + params[1 + j, 2], method, k_rf,
-                                c_rf, r_s, r_c)
-            energy += e
-            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
-            if with_virial:
-                add_pair_virial(w, fr, dx, dy, dz)
-        add_force(forces, i, fxi, fyi, fzi)
-    return energy
+def _nocutoff_pair(ctx, params, j, r2):
+    """The pair function of method "nocutoff" (every pair, plain Coulomb)."""
+    qi, ei, si, _, method, k_rf, c_rf, r_s, r_c = ctx
+    return _lj_coulomb(r2, qi * params[1 + j, 0], ei * params[1 + j, 1], si + params[1 + j, 2],
+                       method, k_rf, c_rf, r_s, r_c)
 
 
 @njit(cache=True, inline="always")
@@ -297,7 +268,8 @@ def _no_cutoff(x, box, idx, params, iwork, fwork, forces, w, with_virial):
     """The body of the kernels of method "nocutoff" (every pair, no list)."""
     g = params[0]
     consts = (g[3], 0.0, METHOD_NOCUTOFF, g[4], g[5], g[6], g[0])
-    return _all_pairs(x, box, params, iwork, fwork, consts, forces, w, with_virial)
+    return all_pairs(_row, _nocutoff_pair, consts, x, params, iwork, fwork, forces, w,
+                     with_virial)
 
 
 # One kernel per method (the registry's variants, chosen by LJCoulomb for its method), so a run
@@ -442,36 +414,10 @@ def _tabulated(x, box, idx, params, iwork, fwork, forces, w, with_virial, tri, w
 
 @njit(cache=True, inline="always")
 def _tabulated_all_pairs(x, box, idx, params, iwork, fwork, forces, w, with_virial):
-    """Every pair i < j not excluded, no cutoff and no switch (OpenMM's NoCutoff): excluded
-    partners of row i are marked in fwork[3n:4n] (with i + 1) from the exclusion CSR."""
-    n = x.shape[0]
-    n_types = idx[0, 0]
-    ex_off0, ex0, _, _, _ = neighbors.layout(iwork, n)
-    mark = fwork[3 * n:4 * n]
-    energy = 0.0
-    for i in range(n):
-        for q in range(iwork[ex_off0 + i], iwork[ex_off0 + i + 1]):
-            mark[iwork[ex0 + q]] = i + 1.0
-        base = 1 + idx[1 + i, 0] * n_types
-        fxi = 0.0
-        fyi = 0.0
-        fzi = 0.0
-        for j in range(i + 1, n):
-            if mark[j] == i + 1.0:
-                continue
-            dx = x[i, 0] - x[j, 0]
-            dy = x[i, 1] - x[j, 1]
-            dz = x[i, 2] - x[j, 2]
-            ab = params[base + idx[1 + j, 0]]
-            inv_r2 = 1.0 / (dx * dx + dy * dy + dz * dz)
-            inv_r6 = inv_r2 * inv_r2 * inv_r2
-            energy += (ab[0] * inv_r6 - ab[1]) * inv_r6
-            fr = (12.0 * ab[0] * inv_r6 - 6.0 * ab[1]) * inv_r6 * inv_r2
-            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
-            if with_virial:
-                add_pair_virial(w, fr, dx, dy, dz)
-        add_force(forces, i, fxi, fyi, fzi)
-    return energy
+    """Every pair i < j not excluded, no cutoff and no switch (OpenMM's NoCutoff)."""
+    consts = (idx[1:, 0], idx[0, 0], math.inf, 0.0, 1.0)  # no cutoff, no switch
+    return all_pairs(_table_row, _table_pair, consts, x, params, iwork, fwork, forces, w,
+                     with_virial)
 
 
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")

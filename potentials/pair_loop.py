@@ -16,6 +16,8 @@ separation is the minimum image until the next build) and are taken without roun
   Used by :mod:`potentials.pair` (LJ, tapered LJ, Morse: one pair function each, serial or
   threaded) and :mod:`potentials.nonbonded` (LJ + DSF Coulomb and its distance-split parts).
   :func:`pair_rows_virial` is the same walk also summing the virial (:mod:`potentials.virial`).
+* :func:`all_pairs` is the same sum over every pair of an open system without a list (the
+  kernels of OpenMM's NoCutoff: :mod:`potentials.lj_coulomb`).
 * :func:`visit_pairs` calls ``visit(ctx, i, j, dx, dy, dz, r2) -> float`` on every listed
   pair in the same order and sums what it returns: for updates that act on both atoms of a pair
   at once, in sequence, as the pairwise thermostat's (:mod:`potentials.forcing`).
@@ -29,7 +31,7 @@ argument), see :mod:`potentials.pair`'s threaded kernels.
 from numba import njit
 
 from .kernel import add_force, add_pair_virial, image, minimum_image, row_pair_force
-from .neighbors import split_start
+from .neighbors import layout, split_start
 
 
 @njit(cache=True, inline="always")
@@ -107,6 +109,37 @@ def pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, 
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
             dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+            e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+            energy += e
+            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+            if with_virial:
+                add_pair_virial(w, fr, dx, dy, dz)
+        add_force(forces, i, fxi, fyi, fzi)
+    return energy
+
+
+@njit(cache=True, inline="always")
+def all_pairs(row, pair, consts, x, params, iwork, fwork, forces, w, with_virial):
+    """:func:`pair_rows_virial` over every pair i < j of an open system, no list and no
+    cutoff, but the excluded ones: row i's excluded partners are marked in fwork[3n:4n] (with
+    i + 1) from the exclusion CSR in iwork (:func:`potentials.neighbors.fresh`)."""
+    n = x.shape[0]
+    ex_off0, ex0, _, _, _ = layout(iwork, n)
+    mark = fwork[3 * n:4 * n]
+    energy = 0.0
+    for i in range(n):
+        for q in range(iwork[ex_off0 + i], iwork[ex_off0 + i + 1]):
+            mark[iwork[ex0 + q]] = i + 1.0
+        ctx = row(consts, params, i)
+        fxi = 0.0
+        fyi = 0.0
+        fzi = 0.0
+        for j in range(i + 1, n):
+            if mark[j] == i + 1.0:
+                continue
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
             e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
             energy += e
             fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
