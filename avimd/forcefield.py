@@ -416,10 +416,28 @@ def _custom_form(force, name, f_index):
             return form, [float(v) for v in match.groups() if v is not None]
         break
     forms = "; ".join(f"{c}: {f!r}" for c, fs in CUSTOM.items() for f, _, _ in fs)
-    raise InputError(f"from_openmm: force #{f_index} is a {name} with {problem}, which avimd "
-                     "cannot compile (it compiles the custom forms OpenMM's CHARMM, AMBER and "
-                     f"GROMACS builders write: {forms}); remove it from the system or replace "
-                     "it")
+    raise InputError(f"from_openmm: force #{f_index} is {_article(name)} {name} with {problem}, "
+                     "which avimd cannot compile (it compiles the custom forms OpenMM's CHARMM, "
+                     f"AMBER and GROMACS builders write: {forms}); remove it from the system or "
+                     "replace it")
+
+
+def _article(word):
+    """"a" or "an" before ``word`` (a force's class name)."""
+    return "an" if word[:1].upper() in "AEIOU" else "a"
+
+
+def _instead(name):
+    """What to do about a force avimd cannot represent: thermostats and barostats (which
+    OpenMM adds as forces) have avimd's own route."""
+    if "Thermostat" in name:
+        return ("remove it from the system and add avimd's Langevin thermostat (avimd.Langevin, "
+                "a subsystem of its own) to the subsystems")
+    if "Barostat" in name:
+        return ("remove it from the system: avimd has no barostat of its own, but ASE's NPT "
+                "integrators (NPTBerendsen, MTKNPT) can drive the imported subsystems through "
+                "avimd.PotentialCalculator(subsystems), which gives the stress")
+    return "remove it from the system or replace it"
 
 
 def _custom_torsions(force, name, f_index):
@@ -620,9 +638,9 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
     for f_index, force in enumerate(system.getForces()):
         name = type(force).__name__
         if name not in SUPPORTED:
-            raise InputError(f"from_openmm: force #{f_index} is a {name}, which avimd cannot "
-                             f"represent (it imports {', '.join(SUPPORTED)}); remove it from "
-                             "the system or replace it")
+            raise InputError(f"from_openmm: force #{f_index} is {_article(name)} {name}, which "
+                             f"avimd cannot represent (it imports {', '.join(SUPPORTED)}); "
+                             f"{_instead(name)}")
         if name == "CMMotionRemover":
             notes.append(f"force #{f_index} CMMotionRemover dropped: the AVI conserves the "
                          "total momentum itself (PME to its interpolation error)")

@@ -642,6 +642,18 @@ def test_what_cannot_be_represented_is_refused_by_name():
     system.addForce(openmm.CustomBondForce("r^2"))
     with pytest.raises(InputError, match="force #0 is a CustomBondForce"):
         from_openmm(system, np.zeros((3, 3)), 1.0)
+    # what OpenMM users add as forces for NVT and NPT: each refused with avimd's route
+    for force, hint in ((openmm.AndersenThermostat(300.0, 1.0),
+                         r"force #1 is an AndersenThermostat, .*avimd's Langevin thermostat"),
+                        (openmm.MonteCarloBarostat(1.0, 300.0),
+                         r"force #1 is a MonteCarloBarostat, .*ASE's NPT integrators .*"
+                         r"PotentialCalculator")):
+        system = openmm.System()
+        system.addParticle(1.0)
+        system.addForce(openmm.CMMotionRemover())
+        system.addForce(force)
+        with pytest.raises(InputError, match=hint):
+            from_openmm(system, np.zeros((1, 3)), 1.0)
     system = openmm.System()
     for _ in range(3):
         system.addParticle(1.0)
