@@ -717,6 +717,8 @@ class Config:
         r = self.data.get("run", {})
         duration = self.number("run.duration_ps", r.get("duration_ps", 1.0)) * 1000 * FS
         sync = self.number("run.sync_fs", r.get("sync_fs", 10.0)) * FS
+        # a user who never set it is told it is a default, and what to set
+        default = "" if "sync_fs" in r else " (the default: set [run] sync_fs)"
         if sync > duration * (1 + 1e-12):
             raise self.error("run.sync_fs", sync / FS, f"at most run.duration_ps = "
                              f"{duration / (1000 * FS):g} ps (one sample interval is longer "
@@ -725,9 +727,9 @@ class Config:
         if not whole_multiple(n_sync):
             lo, hi = math.floor(n_sync) * sync, math.ceil(n_sync) * sync
             raise self.error("run.duration_ps", duration / (1000 * FS),
-                             f"a whole number of run.sync_fs = {sync / FS:g} fs intervals "
-                             f"(e.g. {lo / (1000 * FS):g} or {hi / (1000 * FS):g} ps); the run "
-                             "is sampled at its sync points")
+                             f"a whole number of run.sync_fs = {sync / FS:g} fs intervals"
+                             f"{default} (e.g. {lo / (1000 * FS):g} or {hi / (1000 * FS):g} "
+                             "ps); the run is sampled at its sync points")
         o = self.data.get("output", {})
         out = {"overwrite": self.flag("output.overwrite", o.get("overwrite", False))}
         for key in ("traj", "h5md", "checkpoint"):
@@ -754,7 +756,7 @@ class Config:
                 ratio = every / sync
                 if not whole_multiple(ratio):
                     raise self.error(f"output.{key}", value,
-                                     f"a multiple of run.sync_fs = {sync / FS:g}")
+                                     f"a multiple of run.sync_fs = {sync / FS:g} fs{default}")
                 if every > duration * (1 + 1e-12):
                     raise self.error(f"output.{key}", value,
                                      f"at most the run, {duration / FS:g} fs")

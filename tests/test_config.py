@@ -137,7 +137,11 @@ parameters = { epsilon = 0.0104, sigma = 3.4, cutoff = 8.5 }
     (lambda s: s.replace('"UniformField"', '"Gravity"'),
      r"subsystems\[0\].potential = 'Gravity': expected one of"),
     (lambda s: s.replace("interval_fs = 10.0", "interval_fs = 2.5"),
-     r"output.interval_fs = 2.5: expected a multiple of run.sync_fs = 1"),
+     r"output.interval_fs = 2.5: expected a multiple of run.sync_fs = 1 fs$"),
+    # sync_fs never set: the message says it is a default and what to set
+    (lambda s: s.replace("sync_fs = 1.0", "").replace("interval_fs = 10.0", "interval_fs = 8.0"),
+     r"output.interval_fs = 8.0: expected a multiple of run.sync_fs = 10 fs \(the default: set "
+     r"\[run\] sync_fs\)"),
     (lambda s: s + "\n[barostat]\nP = 3\n", r"unknown section \[barostat\]"),
     # combinations that were accepted, or failed only after a file was created
     (lambda s: s.replace("[output]", '[output]\noverwrite = "false"'),
