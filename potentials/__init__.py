@@ -5,15 +5,17 @@ kernel following one calling convention (:mod:`potentials.kernel`), so built-in 
 potentials run inside the same compiled event loop.
 
 This package is the layer below :mod:`avimd`: it imports nothing from it (its errors live in
-:mod:`potentials.errors`, the cache guard in :mod:`potentials._cache_guard`). The names below load
+:mod:`potentials.errors`, the cache guard in :mod:`potentials._cache_guard`, the cache's lock in
+:mod:`potentials._cache_lock`). The names below load
 on first use (PEP 562), so importing the package compiles nothing until a kernel is needed.
 """
 
 import importlib
 
-from . import _cache_guard
+from . import _cache_guard, _cache_lock
 
 _cache_guard.check()  # first: cached kernels load when their modules import
+_cache_lock.install()  # Numba's cache saves and loads under a lock (numba issue #4807)
 
 #: Public names and the submodule that defines each.
 _EXPORTS = {
