@@ -42,7 +42,7 @@ from .build import split_parts
 from .config import Config, ConfigError
 from .diagnostics import energy_statistics, mark_periodic
 from .errors import SimulationError
-from .subsystems import Subsystem, default_name
+from .subsystems import Subsystem, by_prefix, default_name
 from .units import FS, NS, TIME_TOLERANCE
 
 #: Without a sample interval (plan, [compare] or argument), a plan samples at the first
@@ -151,10 +151,13 @@ def plan_system(config_data, plan, source="<compare>", base="."):
     steps = plan["dt_fs"]
     if steps == "auto":
         steps = {n: "auto" for n in names}
-    unknown = set(steps) - set(names)
+    # a key sets the subsystem of its name and every subsystem it is a dotted prefix of (an
+    # imported force's class, "NonbondedForce", for all its parts), the most specific winning
+    steps, unknown = by_prefix(steps, names)
     if unknown:
         raise ConfigError(f"config {source}: plan {plan['name']!r} names unknown subsystems "
-                          f"{sorted(unknown)}; the subsystems are {names}")
+                          f"{unknown}; the subsystems are {names} (a key may also be a dotted "
+                          "prefix of their names, such as a force's class)")
     left_out = [n for n in names if n not in steps]
     if left_out:
         raise ConfigError(f"config {source}: plan {plan['name']!r} gives no step for "

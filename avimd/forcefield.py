@@ -68,6 +68,7 @@ import numpy as np
 from ase import Atoms, units
 
 from .errors import InputError
+from .subsystems import by_prefix
 
 log = logging.getLogger("avimd")
 
@@ -206,13 +207,6 @@ def _numbers(system, topology):
                      for m in masses], np.int64)
 
 
-def _prefixes(name):
-    """"A.b.c" -> ["A.b.c", "A.b", "A"]: the keys a step may be given under, most specific
-    first."""
-    parts = name.split(".")
-    return [".".join(parts[:k]) for k in range(len(parts), 0, -1)]
-
-
 def _step(value, name):
     """A step in ASE time units: an OpenMM Quantity of time converted, anything else as it is
     (a number in ASE time units; Subsystem checks it)."""
@@ -231,22 +225,16 @@ def _steps(dt, names):
     ("NonbondedForce.direct" for its near and far parts) or by force class; a step may be an
     OpenMM Quantity of time."""
     if isinstance(dt, dict):
-        known = {p for n in names for p in _prefixes(n)}
-        unknown = sorted(set(dt) - known)
+        found, unknown = by_prefix(dt, names)
         if unknown:
             raise InputError(f"from_openmm: dt names {unknown[0]!r}, which is not a part of this "
                              f"system; its parts are {', '.join(names)} (a force's class name "
                              "sets all its parts)")
-        out = {}
         for name in names:
-            for key in _prefixes(name):
-                if key in dt:
-                    out[name] = _step(dt[key], name)
-                    break
-            else:
+            if name not in found:
                 raise InputError(f"from_openmm: dt gives no step for {name!r} (give it, or its "
                                  f"force's class {name.split('.')[0]!r})")
-        return out
+        return {name: _step(found[name], name) for name in names}
     return {name: _step(dt, name) for name in names}
 
 

@@ -184,6 +184,27 @@ def default_name(subsystem, k):
     return f"{label.lower()}{k}"
 
 
+def name_prefixes(name):
+    """"A.b.c" -> ["A.b.c", "A.b", "A"]: the keys a subsystem's step may be given under, most
+    specific first (an imported force's class name sets all its parts)."""
+    parts = name.split(".")
+    return [".".join(parts[:k]) for k in range(len(parts), 0, -1)]
+
+
+def by_prefix(steps, names):
+    """``({name: value}, unknown keys)``: each of ``names`` with the value of the most specific
+    of its :func:`name_prefixes` that ``steps`` holds (names without one left out), and the
+    keys of ``steps`` that are no name's prefix, sorted."""
+    known = {p for n in names for p in name_prefixes(n)}
+    out = {}
+    for name in names:
+        for key in name_prefixes(name):
+            if key in steps:
+                out[name] = steps[key]
+                break
+    return out, sorted(set(steps) - known)
+
+
 def resolve(subsystems, n_atoms, box):
     """Validate ``subsystems`` against a system; return names and particle arrays."""
     if isinstance(subsystems, Subsystem):

@@ -704,7 +704,7 @@ sample_fs = 2.0
 plans = [
   {{ name = "VV 1", dt_fs = {{ "NonbondedForce.direct" = 1.0, \
 "NonbondedForce.reciprocal" = 1.0 }} }},
-  {{ name = "RESPA 1/2", dt_fs = {{ "NonbondedForce.direct" = 1.0, \
+  {{ name = "RESPA 1/2", dt_fs = {{ NonbondedForce = 1.0, \
 "NonbondedForce.reciprocal" = 2.0 }} }},
 ]
 """
@@ -721,6 +721,16 @@ plans = [
     assert rows[1]["force_evaluations"]["NonbondedForce.reciprocal"] < \
         rows[0]["force_evaluations"]["NonbondedForce.reciprocal"]
     assert all(r["energy_std"] < 0.05 for r in rows)
+    # a plan keys its steps as [system] openmm's dt_fs does: a force's class sets its parts,
+    # the most specific key winning
+    assert rows[1]["dt_fs"] == {"NonbondedForce.direct": 1.0, "NonbondedForce.reciprocal": 2.0}
+    for plans, message in (('{ name = "P", dt_fs = { Nonbonded = 1.0 } }',
+                            r"plan 'P' names unknown subsystems \['Nonbonded'\].*dotted prefix"),
+                           ('{ name = "P", dt_fs = { "NonbondedForce.direct" = 1.0 } }',
+                            r"plan 'P' gives no step for NonbondedForce.reciprocal")):
+        cut = text[:text.index("plans = [")] + f"plans = [{plans}]\n"
+        with pytest.raises(ConfigError, match=message):
+            compare(Config.from_string(cut, base=tmp_path))
     bad = text.replace('nonbonded = "PME"', 'nonbonded = "PME", cutof = 1')
     with pytest.raises(ConfigError, match="unknown key system.openmm.cutof"):
         Config.from_string(bad, base=tmp_path).prepare()
