@@ -69,6 +69,7 @@ from ase import Atoms, units
 
 from .errors import InputError
 from .subsystems import by_prefix
+from .units import is_quantity, time_from_quantity
 
 log = logging.getLogger("avimd")
 
@@ -210,14 +211,12 @@ def _numbers(system, topology):
 def _step(value, name):
     """A step in ASE time units: an OpenMM Quantity of time converted, anything else as it is
     (a number in ASE time units; Subsystem checks it)."""
-    if not isinstance(value, _openmm().unit.Quantity):
+    if not is_quantity(value):
         return value
     try:
-        return value.value_in_unit(_unit("femtosecond")) * units.fs
-    except TypeError:
-        raise InputError(f"from_openmm: the step of {name!r} is {value}, not a time (give "
-                         "a Quantity in femtoseconds or picoseconds, or a number in ASE time "
-                         "units: 2 * ase.units.fs)") from None
+        return time_from_quantity(value, f"from_openmm: the step of {name!r}")
+    except ValueError as err:
+        raise InputError(str(err)) from None
 
 
 def _steps(dt, names):

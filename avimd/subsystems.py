@@ -10,6 +10,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import InputError, where
+from .units import is_quantity, time_from_quantity
 
 
 class Subsystem:
@@ -73,6 +74,11 @@ class Subsystem:
         self.steps_per_period = None if steps_per_period is None else float(steps_per_period)
         if self.auto:
             dt = math.inf  # (validated below; the real step comes with the Simulation)
+        elif is_quantity(dt):  # OpenMM's 2 * unit.femtosecond, as from_openmm takes it
+            try:
+                dt = time_from_quantity(dt, f"subsystem {label}: dt")
+            except ValueError as err:
+                raise InputError(str(err)) from None
         if isinstance(dt, (str, bytes, bool, np.bool_)) or not np.isscalar(dt) and \
                 np.ndim(dt) != 0:
             raise InputError(f"subsystem {label}: dt must be a number [ASE time units, e.g. "
@@ -80,7 +86,8 @@ class Subsystem:
         try:
             h = float(dt)
         except (TypeError, ValueError):
-            raise InputError(f"subsystem {label}: dt must be a number, got {dt!r}") from None
+            raise InputError(f"subsystem {label}: dt must be a number [ASE time units, e.g. "
+                             f"0.5 * ase.units.fs], got {dt!r}") from None
         if (not math.isfinite(h) and not self.auto) or h <= 0.0:
             raise InputError(f"subsystem {label}: dt = {dt!r} must be finite and > 0 "
                              "(ASE time units: e.g. 0.5 * ase.units.fs)")

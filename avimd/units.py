@@ -24,3 +24,22 @@ def whole_multiple(ratio, rel=TIME_TOLERANCE):
     """True when ``ratio`` (an interval over a step) is a whole number >= 1, to ``rel``."""
     k = round(ratio)
     return k >= 1 and abs(ratio - k) <= rel * max(1.0, abs(ratio))
+
+
+def is_quantity(value):
+    """True for a unit-carrying quantity of OpenMM (``openmm.unit.Quantity``) or its
+    forerunner simtk, told by its methods so that OpenMM need not be imported to ask."""
+    return hasattr(value, "value_in_unit") and hasattr(value, "unit")
+
+
+def time_from_quantity(value, what):
+    """A Quantity of time (``2 * openmm.unit.femtosecond``) in ASE time units; ValueError,
+    naming ``what``, for a Quantity of anything else."""
+    from openmm import unit
+
+    try:
+        return float(value.value_in_unit(unit.femtosecond)) * FS
+    except TypeError:
+        raise ValueError(f"{what} is {value}, not a time (give a Quantity in femtoseconds or "
+                         "picoseconds, or a number in ASE time units: 2 * ase.units.fs)") \
+            from None

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from ase import units
 
-from avimd import InputError, Simulation
+from avimd import InputError, Simulation, Subsystem
 from avimd.forcefield import DA, KJ_PER_MOL, from_openmm, from_openmm_files
 from avimd.system import box_lengths
 
@@ -633,6 +633,13 @@ def test_steps_may_be_openmm_quantities_of_time():
     assert steps["HarmonicAngleForce"] == pytest.approx(0.5 * units.fs, rel=1e-15)
     with pytest.raises(InputError, match="step of 'HarmonicBondForce' is 1.0 nm, not a time"):
         from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 1.0 * openmm.unit.nanometer)
+    # and so does a Subsystem of one's own, as from_openmm's
+    from potentials import HarmonicBond
+
+    bond = HarmonicBond([(0, 1)], k=1.0, r0=1.0)
+    assert Subsystem(bond, 0.004 * ps).dt == pytest.approx(4 * units.fs, rel=1e-15)
+    with pytest.raises(InputError, match=r"subsystem 'b': dt is 2 nm, not a time"):
+        Subsystem(bond, 2 * openmm.unit.nanometer, name="b")
 
 
 def test_what_cannot_be_represented_is_refused_by_name():
