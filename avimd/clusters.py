@@ -188,8 +188,10 @@ def _bonds_flight(cl, c, dt, x, v, inv_m, box):
     """:func:`_flight` of a bond-constraint cluster (RATTLE): SHAKE's positions."""
     n = _free_positions(cl, c, dt, x, v, inv_m)
     p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
+    # (np.int64: the constant alone is typed Literal[int](1000), a second signature of shake
+    # beside Python's, compiled twice, once in each of a cold run's two processes)
     if shake(cl.xs[:n], cl.rs[:n], cl.vs[:n], dt, cl.pairs[p0:p1], cl.lengths[p0:p1],
-             cl.ms[:n], box, cl.tol[c], MAX_SWEEPS) < 0:
+             cl.ms[:n], box, cl.tol[c], np.int64(MAX_SWEEPS)) < 0:
         return NOT_CONVERGED
     return OK
 
@@ -279,7 +281,7 @@ def _bonds_project(cl, c, x, v, inv_m, box):
     if p1 - p0 == 3:  # a rigid triangle: the closed form
         rattle_velocities3(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box)
     elif rattle_velocities(xs[:n], vs[:n], cl.pairs[p0:p1], ms[:n], box, cl.tol[c],
-                           MAX_SWEEPS) < 0:
+                           np.int64(MAX_SWEEPS)) < 0:  # (int64: as shake's, above)
         status = _bonds_solve_slot(cl, c, box)
     for i in range(n):
         a = cl.atoms[a0 + i]
