@@ -15,7 +15,10 @@ check, which the kernels call through a slot armed before the loop first runs
 (:func:`potentials.neighbors.arm_miss_check`, 3-5 s on a cold cache). Whichever process is
 free first takes it (:func:`claim`: a file created exclusively in a directory the two share):
 the second process after the loop, this one once its kernels are compiled; the other then
-loads it from the cache.
+loads it from the cache. If the loop is still compiling when this process needs it
+(:func:`running`), this one first compiles what its first report will call, the pressure's
+virial functions (:meth:`avimd.Simulation._compile_report`): villin with PME waited 13 s there
+and compiled them in 7.5 s after the wait.
 
 :func:`start` spawns that process: from :class:`avimd.Simulation`'s set-up, when compiling ahead
 is on (``avimd run`` and ``avimd compare`` switch it on with :func:`enabled_here`; the environment
@@ -138,6 +141,12 @@ def _import_path(pythonpath):
         if root not in roots:
             roots.append(root)
     return os.pathsep.join(roots + [p for p in pythonpath.split(os.pathsep) if p])
+
+
+def running():
+    """True while the second process is still compiling (this process would wait in
+    :func:`join`: time for work of its own the run will need, such as the report's)."""
+    return _pending is not None and _pending.poll() is None
 
 
 def join():

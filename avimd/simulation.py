@@ -454,6 +454,8 @@ class Simulation:
         lists = settle and self._asks_miss_check
         if lists and compile_ahead.claim(compile_ahead.MISS_CHECK):
             arm_miss_check()
+        if settle and compile_ahead.running():
+            self._compile_report()
         compile_ahead.join()
         if lists:
             arm_miss_check()  # (a no-op if done above)
@@ -931,13 +933,31 @@ class Simulation:
         untouched). Forcings (thermostats, friction) have none."""
         return self._virial()[0]
 
+    def _compile_report(self):
+        """While a cold run waits for its second process (avimd.compile_ahead), compile what
+        its first report will call after the wait: the virial functions of the pressure (on
+        villin with PME 7.5 s, the second process's loop 13 s of waiting here). A trial
+        evaluation on copies of the workspaces, its result dropped; it never fails a run (the
+        report itself says what is wrong)."""
+        if self.pressure_unavailable() is not None:
+            return
+        try:  # (an ASE calculator's stress is not compiled: left to the report)
+            self._virial_at(np.ascontiguousarray(self._x), compiled_only=True)
+        except Exception:  # noqa: BLE001 - a warm-up: the report raises what it must
+            pass
+
     def _virial(self):
         why = self.pressure_unavailable()
         if why is not None:
             raise InputError(f"virial: {why}")
+        return self._virial_at(self._state()[0])
+
+    def _virial_at(self, xr, compiled_only=False):
+        """(virial, forces) of every force subsystem at positions ``xr``, on copies of the
+        run's workspaces; with ``compiled_only`` the Python potentials whose virial is not
+        compiled (an ASE calculator's stress) are left out."""
         from potentials.virial import virial_on_arrays
 
-        xr = self._state()[0]
         pk = self._packed
         w, forces = np.zeros((3, 3)), np.zeros_like(xr)
         iws, fws = split_work(self._work)  # copies: the run's lists stay as they are
@@ -946,6 +966,8 @@ class Simulation:
             if pot.action != "kick":
                 continue
             part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
+            if compiled_only and hasattr(pot, "python_virial"):
+                continue
             try:
                 if hasattr(pot, "python_virial"):
                     f, wk = pot.python_virial(np.array(xr[part]), part, self)

@@ -142,3 +142,65 @@ def test_a_task_is_claimed_by_one_process(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x", "y"]
     monkeypatch.setattr(compile_ahead, "_claims", str(tmp_path / "gone"))
     assert compile_ahead.claim("x")  # no directory: compile here
+
+
+def test_the_wait_compiles_the_reports_virials_and_changes_nothing(monkeypatch):
+    """While the second process still compiles, this one compiles what the first report calls
+    (the pressure's virial functions, PME's Python part among them) on copies of the state:
+    the run's positions, velocities and pressure are bit for bit those of a run without."""
+    openmm = pytest.importorskip("openmm")
+    from avimd.forcefield import from_openmm_files
+    from potentials.virial import virial_function
+
+    pdb = os.path.join(os.path.dirname(openmm.__file__), "app", "data", "tip3p.pdb")
+
+    def run(waiting):
+        atoms, subs = from_openmm_files(pdb, ["amber14/tip3pfb.xml"], 1.0 * units.fs,
+                                        nonbonded="PME", cutoff_nm=0.8, rigid_water=True)
+        monkeypatch.setattr(compile_ahead, "running", lambda: waiting)
+        calls = []  # the events run when the virials were asked for
+        real = Simulation._virial_at
+
+        def counted(self, x, **kw):
+            calls.append(int(self._j.sum()))
+            return real(self, x, **kw)
+
+        monkeypatch.setattr(Simulation, "_virial_at", counted)
+        sim = Simulation(atoms, subs)
+        sim.run(10 * units.fs)
+        monkeypatch.setattr(Simulation, "_virial_at", real)
+        return sim, calls
+
+    plain, none = run(False)
+    warmed, calls = run(True)
+    assert none == [] and calls == [0]  # once, before any event
+    assert np.array_equal(plain.get_positions(), warmed.get_positions())
+    assert np.array_equal(plain.get_velocities(), warmed.get_velocities())
+    assert plain.pressure() == warmed.pressure()
+    direct = next(s.potential for s in warmed.subsystems if s.name == "NonbondedForce.direct")
+    assert virial_function(direct, warmed.box).signatures  # compiled (or loaded) by the wait
+
+
+def test_the_wait_leaves_an_ase_calculators_stress_to_the_report(monkeypatch):
+    """An ASE calculator's stress is its own computation (a DFT code's, maybe), not a
+    compilation: the wait does not ask for it."""
+    from ase.build import bulk
+    from ase.calculators.emt import EMT
+
+    from potentials import ASECalculator
+
+    asked = []
+    real = ASECalculator.python_virial
+
+    def counted(self, *args):
+        asked.append(len(asked))
+        return real(self, *args)
+
+    monkeypatch.setattr(ASECalculator, "python_virial", counted)
+    monkeypatch.setattr(compile_ahead, "running", lambda: True)
+    atoms = bulk("Cu", "fcc", a=3.6, cubic=True).repeat(2)
+    sim = Simulation(atoms, [Subsystem(ASECalculator(EMT()), 2 * units.fs)])
+    sim.run(2 * units.fs)
+    assert asked == []
+    assert sim.pressure_unavailable() is None and np.isfinite(sim.pressure())
+    assert asked == [0]  # the report's own
