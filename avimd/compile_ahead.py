@@ -16,9 +16,10 @@ check, which the kernels call through a slot armed before the loop first runs
 free first takes it (:func:`claim`: a file created exclusively in a directory the two share):
 the second process after the loop, this one once its kernels are compiled; the other then
 loads it from the cache. If the loop is still compiling when this process needs it
-(:func:`running`), this one first compiles what its first report will call, the pressure's
-virial functions (:meth:`avimd.Simulation._compile_report`): villin with PME waited 13 s there
-and compiled them in 7.5 s after the wait.
+(:func:`running`), this one first compiles what it will call after the wait: a Python
+subsystem's event functions and the report's virial functions
+(:meth:`avimd.Simulation._compile_report`): villin with PME waited 13 s there and compiled
+11 s of them after the wait.
 
 :func:`start` spawns that process: from :class:`avimd.Simulation`'s set-up, when compiling ahead
 is on (``avimd run`` and ``avimd compare`` switch it on with :func:`enabled_here`; the environment

@@ -935,15 +935,30 @@ class Simulation:
 
     def _compile_report(self):
         """While a cold run waits for its second process (avimd.compile_ahead), compile what
-        its first report will call after the wait: the virial functions of the pressure (on
-        villin with PME 7.5 s, the second process's loop 13 s of waiting here). A trial
-        evaluation on copies of the workspaces, its result dropped; it never fails a run (the
-        report itself says what is wrong)."""
-        if self.pressure_unavailable() is not None:
-            return
-        try:  # (an ASE calculator's stress is not compiled: left to the report)
-            self._virial_at(np.ascontiguousarray(self._x), compiled_only=True)
-        except Exception:  # noqa: BLE001 - a warm-up: the report raises what it must
+        it will call after the wait: the functions of a Python subsystem's events
+        (:meth:`_python_event`: PME's reciprocal part, an ASE calculator), compiled for the
+        arguments they get there, and the virial functions of the pressure, by a trial
+        evaluation on copies of the workspaces (its result dropped; an ASE calculator's stress
+        left to the report). On villin with PME 11 s of compilation after a 13-s wait. It never
+        fails a run (what goes wrong is the run's or the report's to say)."""
+        try:
+            if (self._packed.kinds == _loop.PYTHON).any():
+                p, x, v = self._packed, self._x, self._v
+                events = [(_loop.drift, (p, 0, 0.0, x, v, self._t_last, self._xl, self._fl,
+                                         self._max_dx2)),
+                          (_loop.kick, (p, 0, v, self._inv_m, self._j, self._fl, 0)),
+                          (_loop.keep, (p, 0, 0.0, self._fl, 0, self._last_e, self._last_f)),
+                          (_loop.reschedule, (p, 0, self._j, self._next_t, self._queue))]
+                if self._clusters.kind.size:
+                    cl = self._clusters
+                    events += [(_loop.drift_clusters, (cl, p, 0, 0.0, x, v, self._t_last,
+                                                       self._inv_m, self._max_dx2)),
+                               (_loop.project_clusters, (cl, p, 0, x, v, self._inv_m))]
+                for function, args in events:
+                    function.compile(tuple(numba.typeof(a) for a in args))
+            if self.pressure_unavailable() is None:
+                self._virial_at(np.ascontiguousarray(self._x), compiled_only=True)
+        except Exception:  # noqa: BLE001 - a warm-up: the run and report raise what they must
             pass
 
     def _virial(self):
