@@ -38,8 +38,8 @@ def _cmd_run(args):
     if not args.quiet:
         print(f"avimd {_version()}: {config.source}", file=sys.stderr)
         if _cache_guard.cold():
-            print("compiling kernels (first run only: about 20 s for the default job, a "
-                  "minute or more for a force field with PME and constraints)...",
+            print("compiling kernels (first run only: about 20 s for the default job, up to "
+                  "a minute for a force field with PME and constraints)...",
                   file=sys.stderr, flush=True)
     with compile_ahead.enabled_here():  # a cold cache: the loop compiles in a second process
         sim, t, series = config.run(quiet=args.quiet, stream=sys.stderr, restart=args.restart)
