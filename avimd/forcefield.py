@@ -427,15 +427,33 @@ def _instead(name):
     return "remove it from the system or replace it"
 
 
+#: OpenMM's methods counting and reading the terms of its custom bonded forces, by arity.
+_TERM_METHODS = {2: ("getNumBonds", "getBondParameters"),
+                 3: ("getNumAngles", "getAngleParameters"),
+                 4: ("getNumTorsions", "getTorsionParameters")}
+
+
+def _custom_terms(force, name, f_index, arity):
+    """``(form, numbers, atoms, parameters)`` of a custom bonded force of ``arity`` atoms a
+    term in one of the :data:`CUSTOM` forms (:func:`_custom_form`): its terms' atoms (m,
+    arity) and per-term parameters (m, p) as OpenMM holds them; None when it has no terms."""
+    form, numbers = _custom_form(force, name, f_index)
+    count, get = _TERM_METHODS[arity]
+    m = getattr(force, count)()
+    if m == 0:
+        return None
+    rows = [getattr(force, get)(t) for t in range(m)]
+    return (form, numbers, np.array([r[:arity] for r in rows], np.int64),
+            np.array([r[arity] for r in rows], float))
+
+
 def _custom_torsions(force, name, f_index):
     import potentials
 
-    form, numbers = _custom_form(force, name, f_index)
-    if force.getNumTorsions() == 0:
+    terms = _custom_terms(force, name, f_index, 4)
+    if terms is None:
         return None
-    rows = [force.getTorsionParameters(t) for t in range(force.getNumTorsions())]
-    quads = np.array([r[:4] for r in rows], np.int64)
-    p = np.array([r[4] for r in rows], float)  # k [kJ/mol/rad^2], theta0 [rad]
+    form, numbers, quads, p = terms  # p: k [kJ/mol/rad^2], theta0 [rad]
     wrap_at = 0.0 if form == "improper" else (numbers[0] if numbers else math.pi)
     if form.startswith("harmonic torsion"):  # 1/2 k (theta - theta0)^2 wrapped to (-pi, pi]
         return potentials.HarmonicImproper(quads, k=0.5 * p[:, 1] * KJ_PER_MOL, phi0=p[:, 0],
@@ -447,12 +465,10 @@ def _custom_torsions(force, name, f_index):
 def _custom_bonds(force, name, f_index):
     import potentials
 
-    form, _ = _custom_form(force, name, f_index)
-    if force.getNumBonds() == 0:
+    terms = _custom_terms(force, name, f_index, 2)
+    if terms is None:
         return None
-    rows = [force.getBondParameters(t) for t in range(force.getNumBonds())]
-    pairs = np.array([r[:2] for r in rows], np.int64)
-    p = np.array([r[2] for r in rows], float)
+    form, _, pairs, p = terms
     if form == "GROMOS bond":  # r0 [nm], k [kJ/mol/nm^4]
         return potentials.QuarticBond(pairs, k=p[:, 1] * KJ_PER_MOL / NM ** 4, r0=p[:, 0] * NM)
     if form == "1-4 Lennard-Jones":  # sigma [nm], epsilon [kJ/mol]
@@ -476,12 +492,10 @@ def _custom_bonds(force, name, f_index):
 def _custom_angles(force, name, f_index):
     import potentials
 
-    _custom_form(force, name, f_index)
-    if force.getNumAngles() == 0:
+    terms = _custom_terms(force, name, f_index, 3)
+    if terms is None:
         return None
-    rows = [force.getAngleParameters(t) for t in range(force.getNumAngles())]
-    triples = np.array([r[:3] for r in rows], np.int64)
-    p = np.array([r[3] for r in rows], float)  # theta0 [rad], k [kJ/mol]
+    _, _, triples, p = terms  # p: theta0 [rad], k [kJ/mol]
     return potentials.CosineAngle(triples, k=p[:, 1] * KJ_PER_MOL, theta0=p[:, 0])
 
 
