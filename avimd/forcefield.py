@@ -213,10 +213,7 @@ def _step(value, name):
     (a number in ASE time units; Subsystem checks it)."""
     if not is_quantity(value):
         return value
-    try:
-        return time_from_quantity(value, f"from_openmm: the step of {name!r}")
-    except ValueError as err:
-        raise InputError(str(err)) from None
+    return time_from_quantity(value, f"from_openmm: the step of {name!r}")
 
 
 def _steps(dt, names):

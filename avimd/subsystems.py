@@ -75,19 +75,16 @@ class Subsystem:
         if self.auto:
             dt = math.inf  # (validated below; the real step comes with the Simulation)
         elif is_quantity(dt):  # OpenMM's 2 * unit.femtosecond, as from_openmm takes it
-            try:
-                dt = time_from_quantity(dt, f"subsystem {label}: dt")
-            except ValueError as err:
-                raise InputError(str(err)) from None
+            dt = time_from_quantity(dt, f"subsystem {label}: dt")
+        not_a_number = (f"subsystem {label}: dt must be a number [ASE time units, e.g. "
+                        f"0.5 * ase.units.fs], got {dt!r}")
         if isinstance(dt, (str, bytes, bool, np.bool_)) or not np.isscalar(dt) and \
                 np.ndim(dt) != 0:
-            raise InputError(f"subsystem {label}: dt must be a number [ASE time units, e.g. "
-                             f"0.5 * ase.units.fs], got {dt!r}")
+            raise InputError(not_a_number)
         try:
             h = float(dt)
         except (TypeError, ValueError):
-            raise InputError(f"subsystem {label}: dt must be a number [ASE time units, e.g. "
-                             f"0.5 * ase.units.fs], got {dt!r}") from None
+            raise InputError(not_a_number) from None
         if (not math.isfinite(h) and not self.auto) or h <= 0.0:
             raise InputError(f"subsystem {label}: dt = {dt!r} must be finite and > 0 "
                              "(ASE time units: e.g. 0.5 * ase.units.fs)")

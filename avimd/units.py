@@ -7,6 +7,8 @@ one tolerance below.
 
 from ase import units
 
+from .errors import InputError
+
 FS = units.fs  #: one femtosecond in ASE time units
 PS = 1000.0 * units.fs  #: one picosecond in ASE time units
 NS = 1e6 * units.fs  #: one nanosecond in ASE time units
@@ -33,13 +35,13 @@ def is_quantity(value):
 
 
 def time_from_quantity(value, what):
-    """A Quantity of time (``2 * openmm.unit.femtosecond``) in ASE time units; ValueError,
+    """A Quantity of time (``2 * openmm.unit.femtosecond``) in ASE time units; InputError,
     naming ``what``, for a Quantity of anything else."""
     from openmm import unit
 
     try:
         return float(value.value_in_unit(unit.femtosecond)) * FS
     except TypeError:
-        raise ValueError(f"{what} is {value}, not a time (give a Quantity in femtoseconds or "
+        raise InputError(f"{what} is {value}, not a time (give a Quantity in femtoseconds or "
                          "picoseconds, or a number in ASE time units: 2 * ase.units.fs)") \
             from None
