@@ -41,6 +41,18 @@ def same_row(consts, params, i):
 
 
 @njit(cache=True, inline="always")
+def pair_step(pair, ctx, params, j, dx, dy, dz, forces, w, with_virial, fxi, fyi, fzi):
+    """One listed pair (i, j) of a row, d = x_i - x_j: its energy, forces[j] -= f d and, when
+    ``with_virial``, w += f d d^T; returns ``(e, fxi, fyi, fzi)``, the row's running force
+    plus f d (every walk below takes its pairs through this)."""
+    e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+    fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
+    if with_virial:
+        add_pair_virial(w, fr, dx, dy, dz)
+    return e, fxi, fyi, fzi
+
+
+@njit(cache=True, inline="always")
 def pair_rows(row, pair, consts, x, box, params, iwork, off0, order0, nb0, r_start, r_stop,
               forces):
     """Energy of list rows r_start..r_stop of the list in ``iwork`` (CSR row offsets at off0,
@@ -73,21 +85,17 @@ def pair_rows_virial(row, pair, consts, x, box, params, iwork, off0, order0, nb0
             dx = xi - x[j, 0]
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
-            e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+            e, fxi, fyi, fzi = pair_step(pair, ctx, params, j, dx, dy, dz, forces, w, with_virial,
+                                         fxi, fyi, fzi)
             energy += e
-            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
-            if with_virial:
-                add_pair_virial(w, fr, dx, dy, dz)
         for q in range(split, iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
             dx = minimum_image(xi - x[j, 0], bx)
             dy = minimum_image(yi - x[j, 1], by)
             dz = minimum_image(zi - x[j, 2], bz)
-            e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+            e, fxi, fyi, fzi = pair_step(pair, ctx, params, j, dx, dy, dz, forces, w, with_virial,
+                                         fxi, fyi, fzi)
             energy += e
-            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
-            if with_virial:
-                add_pair_virial(w, fr, dx, dy, dz)
         add_force(forces, i, fxi, fyi, fzi)
     return energy
 
@@ -109,11 +117,9 @@ def pair_rows_triclinic(row, pair, consts, x, box, params, iwork, off0, order0, 
         for q in range(iwork[off0 + r], iwork[off0 + r + 1]):
             j = iwork[nb0 + q]
             dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-            e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+            e, fxi, fyi, fzi = pair_step(pair, ctx, params, j, dx, dy, dz, forces, w, with_virial,
+                                         fxi, fyi, fzi)
             energy += e
-            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
-            if with_virial:
-                add_pair_virial(w, fr, dx, dy, dz)
         add_force(forces, i, fxi, fyi, fzi)
     return energy
 
@@ -140,11 +146,9 @@ def all_pairs(row, pair, consts, x, params, iwork, fwork, forces, w, with_virial
             dx = x[i, 0] - x[j, 0]
             dy = x[i, 1] - x[j, 1]
             dz = x[i, 2] - x[j, 2]
-            e, fr = pair(ctx, params, j, dx * dx + dy * dy + dz * dz)
+            e, fxi, fyi, fzi = pair_step(pair, ctx, params, j, dx, dy, dz, forces, w, with_virial,
+                                         fxi, fyi, fzi)
             energy += e
-            fxi, fyi, fzi = row_pair_force(forces, j, fr, dx, dy, dz, fxi, fyi, fzi)
-            if with_virial:
-                add_pair_virial(w, fr, dx, dy, dz)
         add_force(forces, i, fxi, fyi, fzi)
     return energy
 
