@@ -15,19 +15,18 @@ read-choose-write, and every load a shared one for reading index and data, so a 
 interleaves with another and a load never reads an index ahead of its data. The lock is an
 ``flock`` on :data:`LOCK_NAME` in the folder; where there is no ``fcntl``, or the folder cannot
 hold the file, Numba's own behaviour stays. It is installed when :mod:`numba.core.caching` is
-first imported (a finder on ``sys.meta_path``), so ``import potentials`` does not import Numba.
+first imported (:mod:`potentials._on_import`), so ``import potentials`` does not import Numba.
 """
 
 import contextlib
-import importlib.abc
-import importlib.util
 import os
-import sys
 
 try:
     import fcntl
 except ImportError:  # not POSIX: Numba's cache as it is
     fcntl = None
+
+from ._on_import import when_imported
 
 #: The lock file in each cache folder (not a cache file: the cache guard and wheels leave it).
 LOCK_NAME = "avimd-numba-cache.lock"
@@ -97,41 +96,7 @@ def patch(caching):
     cls._avimd_locked = True
 
 
-class _Loader(importlib.abc.Loader):
-    """The module's own loader, patching the module once it has run."""
-
-    def __init__(self, loader):
-        self.loader = loader
-
-    def __getattr__(self, name):  # the rest (get_source, get_data...) is the module's loader's
-        return getattr(self.loader, name)
-
-    def create_module(self, spec):
-        return self.loader.create_module(spec)
-
-    def exec_module(self, module):
-        self.loader.exec_module(module)
-        patch(module)
-
-
-class _Finder(importlib.abc.MetaPathFinder):
-    """Finds :data:`MODULE` as the other finders do and hands it to :class:`_Loader`."""
-
-    def find_spec(self, fullname, path, target=None):
-        if fullname != MODULE:
-            return None
-        if self in sys.meta_path:  # once, and the search below must not come back here
-            sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(fullname)
-        if spec is not None and spec.loader is not None:
-            spec.loader = _Loader(spec.loader)
-        return spec
-
-
 def install():
     """Lock Numba's cache saves and loads in this process: now if Numba's caching module is
     loaded, else when it is."""
-    if MODULE in sys.modules:
-        patch(sys.modules[MODULE])
-    elif not any(isinstance(f, _Finder) for f in sys.meta_path):
-        sys.meta_path.insert(0, _Finder())
+    when_imported(MODULE, patch)
