@@ -6,16 +6,17 @@ potentials run inside the same compiled event loop.
 
 This package is the layer below :mod:`avimd`: it imports nothing from it (its errors live in
 :mod:`potentials.errors`, the cache guard in :mod:`potentials._cache_guard`, the cache's lock in
-:mod:`potentials._cache_lock`). The names below load
+:mod:`potentials._cache_lock`, the inliner's shortcut in :mod:`potentials._inline_copies`). The names below load
 on first use (PEP 562), so importing the package compiles nothing until a kernel is needed.
 """
 
 import importlib
 
-from . import _cache_guard, _cache_lock
+from . import _cache_guard, _cache_lock, _inline_copies
 
 _cache_guard.check()  # first: cached kernels load when their modules import
 _cache_lock.install()  # Numba's cache saves and loads under a lock (numba issue #4807)
+_inline_copies.install()  # Numba's inliner without its copies of fresh IR (compile time)
 
 #: Public names and the submodule that defines each.
 _EXPORTS = {
