@@ -50,6 +50,9 @@ from .units import FS, NS, TIME_TOLERANCE
 #: samples between sync points, when its steps sync less often than MAX_SYNC_FS).
 DEFAULT_SAMPLE_FS = 10.0
 MAX_SYNC_FS = 24.0
+#: The longest list of subsystem names the table's evaluations column is headed by; beyond it
+#: the column is headed by their numbers, named in a note below the table.
+EVALUATION_NAMES = 40
 
 
 def sync_interval(steps_fs, max_fs=MAX_SYNC_FS):
@@ -522,7 +525,10 @@ def format_rows(rows):
     failures = [r for r in rows if failed(r)]
     rows = completed(rows)
     names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
-    head = (f"{'P':1} {'plan':<28} {'kind':>6} {'evaluations (' + '/'.join(names) + ')':>34} "
+    parts = "/".join(names)
+    if len(parts) > EVALUATION_NAMES:  # (an imported force field's parts): numbered, named below
+        parts = "/".join(str(i + 1) for i in range(len(names)))
+    head = (f"{'P':1} {'plan':<28} {'kind':>6} {'evaluations (' + parts + ')':>34} "
             f"{'wall s':>8} {'spread s':>11} {'x VV':>6} {'x nest':>6} {'report s':>8} "
             f"{'sample fs':>9} {'n':>5} {'std E [eV]':>11} {'+-':>8} {'per atom':>9} "
             f"{'drift eV/ns':>12} {'+-':>8} {'|dP|':>8} {'|dL|':>8}")
@@ -539,6 +545,9 @@ def format_rows(rows):
         notes["+-"] = (f"standard errors of the means of std E and of the drift over each "
                        f"plan's independent starts ({'/'.join(map(str, starts))}), from their "
                        f"spread (avimd.compare.combine_starts)")
+    if parts != "/".join(names):
+        notes["evaluations"] = "subsystems " + ", ".join(f"{i + 1} {n}"
+                                                         for i, n in enumerate(names))
     for r, info in zip(rows, analyse(rows)):
         ev = "/".join(str(r["force_evaluations"].get(n, "-")) for n in names)
         broken = r.get("not_conserved", {})
@@ -574,7 +583,7 @@ def format_rows(rows):
         notes["x"] = ("the plan's run failed (its steps are too long for this system): no "
                       "figures, and it is left out of the comparison")
     for label, reason in notes.items():
-        if label in ("*", "P", "x VV", "x nest", "+-", "spread s", "x"):
+        if label in ("*", "P", "x VV", "x nest", "+-", "spread s", "x", "evaluations"):
             lines.append(f"{label}: {reason}")
         else:
             lines.append(f"n/c: {label.replace('_', ' ')} {reason}")

@@ -49,6 +49,22 @@ def test_plans_count_force_evaluations_and_keep_momentum(rows):
     assert "P: Pareto-optimal" in table and "x nest:" in table
 
 
+def test_long_subsystem_names_head_the_evaluations_column_by_number(rows):
+    # an imported force field's parts (HarmonicBondForce, NonbondedForce.direct...) made the
+    # column's head alone 150 characters wide: numbered, and named in a note
+    long = {"bonds": "HarmonicBondForce", "angles": "HarmonicAngleForce",
+            "nonbonded": "NonbondedForce.direct"}
+    renamed = [dict(r, force_evaluations={long[n]: c for n, c in r["force_evaluations"].items()})
+               for r in rows]
+    lines = format_rows(renamed).splitlines()
+    assert "evaluations (1/2/3)" in lines[0] and "HarmonicBondForce" not in lines[0]
+    assert "evaluations: subsystems 1 HarmonicBondForce, 2 HarmonicAngleForce, " \
+           "3 NonbondedForce.direct" in lines
+    row = next(line for line in lines if line.split()[1:3] == ["RESPA", "0.25/0.5/1"])
+    assert "121/61/31" in row
+    assert len(lines[0]) <= len(format_rows(rows).splitlines()[0])  # no wider than short names
+
+
 def test_a_plan_that_blows_up_is_a_failed_row_and_the_others_run_on(tmp_path, capsys):
     # one unstable plan (the O-H stretch, T = 9 fs, at a 6 fs step) ended the whole
     # comparison with "simulation failed": it is a row saying why, left out of the analysis,
