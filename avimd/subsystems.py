@@ -13,13 +13,34 @@ from .errors import InputError, where
 from .units import is_quantity, time_from_quantity
 
 
+def _as_potential(calc, label):
+    """An ASE calculator given as a subsystem's potential, as one
+    (:class:`potentials.ASECalculator`: evaluated in Python per event, on the subsystem's
+    atoms); anything else refused by name."""
+    from potentials import ASECalculator
+
+    from .calculator import PotentialCalculator
+
+    if isinstance(calc, PotentialCalculator):
+        raise InputError(f"subsystem {label}: a PotentialCalculator holds compiled potentials; "
+                         "give each of them a Subsystem of its own (Subsystem(p, dt) for p, _ "
+                         "in calc.terms) rather than the calculator, which would run them in "
+                         "Python")
+    if hasattr(calc, "get_potential_energy") and hasattr(calc, "get_forces"):
+        return ASECalculator(calc)
+    raise InputError(f"subsystem {label}: potential must be a potentials.Potential or an ASE "
+                     f"calculator, got {type(calc).__name__}")
+
+
 class Subsystem:
     """A potential acting on a set of particles with its own time step.
 
     Parameters
     ----------
-    potential : potentials.Potential
-        What acts: its energy V_K and forces -dV_K/dx.
+    potential : potentials.Potential or ASE calculator
+        What acts: its energy V_K and forces -dV_K/dx. An ASE calculator is taken as
+        ``potentials.ASECalculator(calc)`` (evaluated in Python per event on the subsystem's
+        atoms, translation and rotation invariant; use ASECalculator itself to say otherwise).
     dt : float or "auto"
         The subsystem's time step h_K [ASE time units; use ``ase.units.fs``]. Steps of different
         subsystems need not be commensurate. ``"auto"``: chosen by the first Simulation built
@@ -55,8 +76,7 @@ class Subsystem:
 
         label = repr(name) if name is not None else "(unnamed)"
         if not isinstance(potential, Potential):
-            raise InputError(f"subsystem {label}: potential must be a potentials.Potential, "
-                             f"got {type(potential).__name__}")
+            potential = _as_potential(potential, label)
         #: True for dt="auto": the step is chosen when a Simulation is built
         #: (:mod:`avimd.auto_steps`), with the reason in ``step_note``
         self.auto = isinstance(dt, str) and dt == "auto"

@@ -554,3 +554,24 @@ def test_atoms_moved_after_a_run_are_evaluated_by_the_calculator_the_avi_runs():
                                                           r"\(positions\), and that AVI runs "
                                                           r"its own subsystems: attach"):
         atoms.get_forces()
+
+
+def test_an_ase_calculator_is_a_subsystems_potential_as_it_is():
+    # Subsystem(EMT(), dt) was refused ("must be a potentials.Potential, got EMT") although
+    # ASE calculators drive subsystems: it is taken as ASECalculator(calc), bit for bit
+    dt = 2 * units.fs
+    sim_b = Simulation(copper(3), [Subsystem(ASECalculator(EMT()), dt)])
+    sim_b.run(4 * dt)
+    sim_a = Simulation(copper(3), [Subsystem(EMT(), dt)])
+    sim_a.run(4 * dt)
+    assert type(sim_a.subsystems[0].potential) is ASECalculator
+    assert np.array_equal(sim_a.get_positions(), sim_b.get_positions())
+    assert np.array_equal(sim_a.get_velocities(), sim_b.get_velocities())
+    # avimd's own calculator holds compiled potentials: each wants a subsystem, not Python
+    calc = PotentialCalculator(LennardJones(cutoff=8.0, **ARGON))
+    with pytest.raises(InputError, match="subsystem 'lj': a PotentialCalculator holds compiled "
+                                         r"potentials; give each of them a Subsystem"):
+        Subsystem(calc, dt, name="lj")
+    with pytest.raises(InputError, match="must be a potentials.Potential or an ASE calculator, "
+                                         "got str"):
+        Subsystem("lj", dt)
