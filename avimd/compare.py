@@ -43,7 +43,7 @@ from .config import Config, ConfigError
 from .diagnostics import energy_statistics, mark_periodic
 from .errors import SimulationError
 from .subsystems import Subsystem, by_prefix, default_name
-from .units import FS, NS, TIME_TOLERANCE
+from .units import FS, NS, PS, TIME_TOLERANCE
 
 #: Without a sample interval (plan, [compare] or argument), a plan samples at the first
 #: multiple of its sync interval from this many fs on (or every this many fs, marked as
@@ -192,9 +192,12 @@ def run_plan(config_data, plan, duration_ps, sample_fs, source="<compare>", base
     fluctuation came out a third to a half lower than at the sync points of the same run
     (benchmarks/water_sampling.py), so such rows do not compare with the others.
 
-    ``wall_s`` is the time of the integration alone; ``report_s`` that of the energy samples,
-    kept apart because a sample between a plan's sync points evaluates every subsystem that did
-    not tick at its time afresh: a cost of the diagnostic, not of the step plan.
+    ``momentum_error`` and ``angular_momentum_error`` are the norms of the change of the total
+    linear and angular momentum over the run [amu Å / ASE time, amu Å² / ASE time] (the table
+    prints them per ps). ``wall_s`` is the time of the integration alone; ``report_s`` that of
+    the energy samples, kept apart because a sample between a plan's sync points evaluates
+    every subsystem that did not tick at its time afresh: a cost of the diagnostic, not of the
+    step plan.
 
     Takes the config as its parsed data (a dict of plain values: Dask sends it to other
     processes as it is) and copies it before a plan edits it; file paths in it are relative to
@@ -537,6 +540,8 @@ def format_rows(rows):
              "x VV": "wall time relative to the velocity Verlet plan (one step for all)",
              "x nest": "wall time relative to the cheapest nested (r-RESPA) or VV plan that is "
                        "at least as steady",
+             "|dP| |dL|": "change of the total linear momentum [amu Å/ps] and angular "
+                          "momentum [amu Å²/ps] from the start to the end of the run",
              "+-": "standard errors of std E and of the drift within this run, from the "
                    "samples' autocorrelation (avimd.diagnostics.energy_statistics); a drift "
                    "that wanders from start to start is not in them (--starts N)"}
@@ -554,7 +559,8 @@ def format_rows(rows):
         errors = []
         for key, label in (("momentum_error", "linear_momentum"),
                            ("angular_momentum_error", "angular_momentum")):
-            errors.append(f"{r[key]:8.1e}" if label not in broken else f"{'n/c':>8}")
+            # (rows hold them in ASE units: amu Å / ASE time)
+            errors.append(f"{r[key] * PS:8.1e}" if label not in broken else f"{'n/c':>8}")
             if label in broken:
                 notes[label] = broken[label]
         sample = f"{r['sample_fs']:g}" + ("" if r["sync_samples"] else "*")
@@ -583,7 +589,8 @@ def format_rows(rows):
         notes["x"] = ("the plan's run failed (its steps are too long for this system): no "
                       "figures, and it is left out of the comparison")
     for label, reason in notes.items():
-        if label in ("*", "P", "x VV", "x nest", "+-", "spread s", "x", "evaluations"):
+        if label in ("*", "P", "x VV", "x nest", "|dP| |dL|", "+-", "spread s", "x",
+                     "evaluations"):
             lines.append(f"{label}: {reason}")
         else:
             lines.append(f"n/c: {label.replace('_', ' ')} {reason}")

@@ -126,9 +126,9 @@ def compare(label, build, h, duration, samples, e0, momenta=True):
         f"{n} {a / s.dt:.2f}-{b / s.dt:.2f}" for (n, (a, b)), s in
         zip(adaptive.step_range.items(), subs)))
     if momenta:
-        print(f"  |P - P0| = {np.abs(adaptive.linear_momentum() - p0).max():.1e}, "
-              f"|L - L0| = {np.abs(adaptive.angular_momentum() - l0).max():.1e} amu Å / ASE "
-              "time (energy steps)")
+        print(f"  |P - P0| = {np.abs(adaptive.linear_momentum() - p0).max():.1e} amu Å / ASE "
+              f"time, |L - L0| = {np.abs(adaptive.angular_momentum() - l0).max():.1e} amu Å² / "
+              "ASE time (energy steps)")
     return t_f, e_f, t_a, e_a
 
 

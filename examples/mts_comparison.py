@@ -47,7 +47,7 @@ start.calc = None
 n_mol = len(start) // 3
 print(f"{n_mol} SPC/Fw molecules, cutoff {cutoff:.2f} Å, {args.ps:g} ps per plan")
 print(f"{'plan':<30} {'evals bonds/angles/nb':>23} {'wall s':>7} {'std E/mol [eV]':>15} "
-      f"{'|dP|':>9}")
+      f"{'|dP| [amu Å/ps]':>16}")
 for name, (hb, ha, hn) in PLANS.items():
     subs = water_subsystems(start, {"bonds": hb * units.fs, "angles": ha * units.fs,
                                     "nonbonded": hn * units.fs}, cutoff=cutoff)
@@ -60,5 +60,5 @@ for name, (hb, ha, hn) in PLANS.items():
         energies.append(sim.total_energy())
     wall = time.perf_counter() - t0
     ev = "/".join(str(v) for v in sim.force_evaluations.values())
-    dp = np.abs(sim.linear_momentum() - p0).max()
-    print(f"{name:<30} {ev:>23} {wall:7.2f} {np.std(energies) / n_mol:15.3e} {dp:9.1e}")
+    dp = np.abs(sim.linear_momentum() - p0).max() * 1000.0 * units.fs  # per ASE time -> per ps
+    print(f"{name:<30} {ev:>23} {wall:7.2f} {np.std(energies) / n_mol:15.3e} {dp:16.1e}")

@@ -4,6 +4,7 @@ import re
 
 import numpy as np
 import pytest
+from ase import units
 
 from avimd.cli import main
 from avimd.compare import analyse, compare, format_rows, plan_kind, scan_plans, start_configs
@@ -47,6 +48,13 @@ def test_plans_count_force_evaluations_and_keep_momentum(rows):
     table = format_rows(rows)
     assert "evaluations (bonds/angles/nonbonded)" in table and len(table.splitlines()) >= 1 + 4 + 3
     assert "P: Pareto-optimal" in table and "x nest:" in table
+    # the momentum changes are printed per ps (the rows hold ASE units), as the note says
+    assert "|dP| |dL|: change of the total linear momentum [amu Å/ps] and angular momentum " \
+           "[amu Å²/ps]" in table
+    respa = next(line for line in table.splitlines()
+                 if line.split()[1:3] == ["RESPA", "0.25/0.5/1"]).split()
+    ps = 1000.0 * units.fs
+    assert respa[-2:] == [f"{by['RESPA 0.25/0.5/1']['momentum_error'] * ps:.1e}", "n/c"]
 
 
 def test_long_subsystem_names_head_the_evaluations_column_by_number(rows):

@@ -182,6 +182,6 @@ def test_energy_steps_keeps_momenta_and_prints_what_the_energy_equation_cost(tmp
         assert abs(equal_cost - adaptive) < 0.01 * adaptive  # the equal-cost run is that
     fallbacks = [int(f) for f in re.findall(r"fallbacks (\d+) of \d+ events", out)]
     assert len(fallbacks) == 2
-    assert value(r"\|P - P0\| = (\S+),", out) < 1e-13  # the cluster's momenta stay exact
+    assert value(r"\|P - P0\| = (\S+) amu Å / ASE time,", out) < 1e-13  # momenta exact
     assert value(r"\|L - L0\| = (\S+) amu", out) < 1e-13
     assert (tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"
