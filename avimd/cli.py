@@ -8,7 +8,8 @@ express). It ends with the conservation report of ``avimd check``.
 Exit status (every command): 0 success; 1 a conservation tolerance was exceeded; 2 bad input (a
 config, a file, an option or a value); 3 the simulation failed (non-finite forces, a blown-up run,
 a failing potential); 4 an I/O error while writing or reading; 5 out of memory; 130 interrupted
-(Ctrl-C). Each failure prints one line naming it on stderr, never a traceback.
+(Ctrl-C); 141 the output's reader closed it (a pipe into ``head``), quietly. Each failure
+prints one line naming it on stderr, never a traceback.
 
 Nothing here imports Numba code until a command needs it: ``avimd --help`` answers at once.
 """
@@ -18,6 +19,9 @@ import sys
 
 EXIT_OK, EXIT_TOLERANCE, EXIT_INPUT, EXIT_SIMULATION, EXIT_IO, EXIT_MEMORY = 0, 1, 2, 3, 4, 5
 EXIT_INTERRUPTED = 130
+#: The reader of the output went away (``avimd run --print-config | head``): the shell's status
+#: of a process ended by SIGPIPE, without a message (its stdout is gone too).
+EXIT_PIPE = 141
 
 
 
@@ -31,6 +35,17 @@ def _cmd_run(args):
     from .units import FS_PER_PS
     from .diagnostics import conservation_table, exceeded, format_table
 
+    if args.print_config:
+        from .errors import InputError
+
+        if args.config:
+            raise InputError("--print-config prints the embedded default run's config; leave "
+                             f"out CONFIG ({args.config!r})")
+        print(f"# avimd {_version()}: the embedded default run (`avimd run` with no CONFIG); "
+              "edit and run it with `avimd run FILE`.\n# Every key: the docstring of "
+              "avimd/config.py (python -c \"import avimd.config; help(avimd.config)\")."
+              f"{DEFAULT_CONFIG}", end="")
+        return 0
     config = Config.from_file(args.config) if args.config else \
         Config.from_string(DEFAULT_CONFIG)
     if args.duration is not None:
@@ -213,7 +228,7 @@ def build_parser():
                     "TOML config or the embedded example, check the conservation in a "
                     "trajectory, compare step plans. Units: Å, eV, amu; times in fs and ps.",
         epilog="exit status: 0 ok, 1 tolerance exceeded, 2 bad input, 3 simulation failed, "
-               "4 I/O error, 5 out of memory, 130 interrupted")
+               "4 I/O error, 5 out of memory, 130 interrupted, 141 output pipe closed")
     parser.add_argument("--version", action="version", version=f"avimd {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a TOML config (default: the embedded system) and "
@@ -225,6 +240,9 @@ def build_parser():
                      help="continue from a checkpoint of this config's run (bit for bit) up to "
                           "the run's duration; outputs are appended to")
     run.add_argument("--quiet", action="store_true", help="no progress bar, only the report")
+    run.add_argument("--print-config", action="store_true",
+                     help="print the embedded default run's TOML and exit (a start for a "
+                          "config of your own: avimd run --print-config > my.toml)")
     run.add_argument("--tol-momentum", type=_positive_float, default=1e-10,
                      help="max momentum deviation relative to sum |m v| (and sum |x × m v|) "
                           "before exit status 1")
@@ -298,6 +316,12 @@ def main(argv=None):
         print(f"{command}: out of memory (a system or a run too large for this machine?)",
               file=sys.stderr)
         return EXIT_MEMORY
+    except BrokenPipeError:  # stdout's reader went away: stop quietly, as a pipe's tools do
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # (Python's exit would flush into it again)
+        return EXIT_PIPE
     except OSError as err:
         print(f"{command}: I/O error: {err}", file=sys.stderr)
         return EXIT_IO

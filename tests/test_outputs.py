@@ -382,6 +382,27 @@ def test_cli_help_imports_no_numba():
     assert "exit status: 0 ok, 1 tolerance exceeded, 2 bad input" in r.stdout
 
 
+def test_cli_prints_the_default_config_to_start_from(tmp_path, capsys):
+    # a new user had no way to see the embedded default's TOML, to make a config of their own
+    from avimd.config import DEFAULT_CONFIG
+
+    r = _cli("run", "--print-config", cwd=tmp_path)
+    assert r.returncode == 0 and r.stderr == ""
+    assert Config.from_string(r.stdout).data == Config.from_string(DEFAULT_CONFIG).data
+    (tmp_path / "mine.toml").write_text(r.stdout.replace("dt_fs = 10.0", "dt_fs = 5.0"))
+    assert main(["run", str(tmp_path / "mine.toml"), "--quiet", "--duration", "0.6"]) == 0
+    assert "(bonds 4 fs, angles 6 fs, lj 5 fs)" in capsys.readouterr().out
+    r = _cli("run", "mine.toml", "--print-config", cwd=tmp_path)
+    assert r.returncode == 2 and "leave out CONFIG ('mine.toml')" in r.stderr
+    # its reader gone before it wrote (a pipe into head): no message, the status of SIGPIPE
+    p = subprocess.Popen([sys.executable, "-m", "avimd", "run", "--print-config"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path,
+                         env={**os.environ, "PYTHONPATH": os.getcwd()})
+    p.stdout.close()
+    err = p.stderr.read()
+    assert p.wait(timeout=60) == 141 and err == b"", err
+
+
 def test_public_submodules_reachable_and_shadowing_potentials_named(tmp_path):
     import avimd
 
