@@ -103,6 +103,10 @@ def _cmd_check(args):
     from .diagnostics import (conservation_table, exceeded, format_table, plot_series,
                               read_not_conserved, read_series)
 
+    from .io.paths import check_plot_path
+
+    if args.plot:  # before the file is read (a long trajectory takes a while)
+        check_plot_path(args.plot)
     notes = []
     t, series, periodic = read_series(args.file, dt_fs=args.dt, notes=notes)
     rows = conservation_table(t, series, periodic=periodic,
@@ -129,7 +133,11 @@ def _cmd_compare(args):
     from . import compile_ahead
     from .config import Config
 
+    from .io.paths import check_plot_path
+
     scheduler = args.scheduler or ("local" if args.dask else None)
+    if args.plot:  # before the plans run
+        check_plot_path(args.plot)
     config = Config.from_file(args.config)
     def progress(i, n, row):
         done = f"failed ({row['failed']})" if cmp.failed(row) else f"{row['wall_s']:.2f} s"

@@ -225,6 +225,13 @@ def exceeded(rows, tolerances):
     return bad
 
 
+def _unused_dt(dt_fs, notes):
+    """Say in ``notes`` that a time between frames was given for a file that stores its times."""
+    if dt_fs is not None and notes is not None:
+        notes.append(f"the time between frames given ({float(dt_fs):g} fs) is not used: the "
+                     "file stores its frames' times")
+
+
 def read_series(path, dt_fs=None, notes=None):
     """``(time_ps, series, periodic)`` of the conserved quantities stored in a ``.traj`` or
     ``.h5md`` file (momenta from the stored momenta / observables, energy kinetic + potential),
@@ -245,6 +252,7 @@ def read_series(path, dt_fs=None, notes=None):
         from .io.h5md import read_h5md_observables
 
         t, obs, periodic = read_h5md_observables(path, notes)
+        _unused_dt(dt_fs, notes)
         wanted = ("linear_momentum", "angular_momentum", "total_energy") + tuple(
             key for key, _ in SCALES.values())
         series = {k: obs[k] for k in wanted if k in obs}
@@ -260,10 +268,16 @@ def read_series(path, dt_fs=None, notes=None):
         frames = ase.io.iread(path, index=":")
     from .io.traj import one_at_a_time
 
+    from ase.io.formats import UnknownFileTypeError
+
     try:  # a frame at a time: memory for one frame, whatever the file's length
         rows = [_frame_row(f) for f in one_at_a_time(frames)]
     except InputError:
         raise
+    except UnknownFileTypeError as err:  # (its message is the bare suffix: 'toml')
+        raise InputError(f"{str(path)!r} is not a trajectory: ase.io knows no format {str(err)!r} "
+                         "(avimd check reads .traj, .h5md and the formats of ase.io.read, "
+                         ".extxyz...)") from err
     except Exception as err:
         raise InputError(f"{str(path)!r} cannot be read as a trajectory: {err}") from err
     if not rows:
@@ -272,6 +286,7 @@ def read_series(path, dt_fs=None, notes=None):
     info_time = [r["time"] for r in rows]
     if all(x is not None for x in info_time):
         t = np.array(info_time, dtype=float) / ps
+        _unused_dt(dt_fs, notes)
     elif dt_fs is not None:
         t = np.arange(len(rows)) * float(dt_fs) / 1000.0
     else:

@@ -136,6 +136,10 @@ def test_compare_cli_table_plot_and_errors(tmp_path, capsys):
     bad.write_text(CONFIG.replace("angles = 0.375", "torsions = 0.375"))
     assert main(["compare", str(bad)]) == 2
     assert "names unknown subsystems ['torsions']" in capsys.readouterr().err
+    # a plot that cannot be written is refused before any plan runs (not after all of them)
+    assert main(["compare", str(path), "--plot", str(tmp_path / "c.txt")]) == 2
+    out = capsys.readouterr()
+    assert "name the image with a suffix matplotlib writes" in out.err and "plan" not in out.out
     with pytest.raises(ConfigError, match="no plans"):
         compare(CONFIG.split("[compare]")[0])
 

@@ -277,6 +277,30 @@ def test_check_command_reports_and_fails_on_tolerance(polymer_run, tmp_path, cap
     assert "corrupt, truncated" in capsys.readouterr().err
 
 
+def test_check_refuses_a_plot_path_before_reading_and_says_what_it_ignores(polymer_run,
+                                                                           tmp_path, capsys):
+    _, traj, h5, _ = polymer_run
+    # a plot into a missing folder, or without an image suffix (matplotlib would add .png to
+    # the name, and the report named the file it did not write), came after the whole read:
+    # now before it, so even a file that is not there is not reached
+    assert main(["check", str(tmp_path / "nothere.traj"), "--plot",
+                 str(tmp_path / "nodir" / "c.png")]) == 2
+    err = capsys.readouterr().err
+    assert "--plot" in err and "nodir' does not exist" in err and "nothere" not in err
+    assert main(["check", str(h5), "--plot", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "name the image with a suffix matplotlib writes" in err and ".png" in err
+    assert not (tmp_path / "c.png").exists()
+    # --dt for a file that stores its frames' times: said, not silently dropped
+    for path in (traj, h5):
+        assert main(["check", str(path), "--dt", "5"]) == 0
+        assert "the time between frames given (5 fs) is not used" in capsys.readouterr().out
+    # a file of no trajectory format: ase.io's bare 'toml' said in words
+    (tmp_path / "run.toml").write_text("[run]\nduration_ps = 1.0\n")
+    assert main(["check", str(tmp_path / "run.toml")]) == 2
+    assert "is not a trajectory: ase.io knows no format 'toml'" in capsys.readouterr().err
+
+
 def test_check_flags_angular_momentum_under_pbc(tmp_path, capsys):
     atoms = lj_cluster(n_side=3)
     atoms.set_cell([24.0, 25.0, 26.0])

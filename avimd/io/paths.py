@@ -71,3 +71,18 @@ def check_format_name(path, what, written_as, instead):
         raise InputError(f"{what} {name!r} would be an H5MD (HDF5) file under the name of "
                          f"ASE's .traj format: {instead.format(name=name)}, or name it "
                          f"{str(Path(name).with_suffix('.h5md'))!r}")
+
+
+def check_plot_path(path, what="--plot"):
+    """Raise naming ``path`` if a plot cannot be written there: :func:`check_output_path`'s
+    reasons, or a name whose suffix is not an image format matplotlib writes (without one it
+    would add ".png" to the name). Made before the work whose figures it draws."""
+    check_output_path(path, what)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    formats = FigureCanvasAgg.get_supported_filetypes()
+    suffix = Path(path).suffix.lstrip(".").lower()
+    if suffix not in formats:
+        raise InputError(f"{what} {os.fsdecode(path)!r}: name the image with a suffix matplotlib "
+                         f"writes ({', '.join('.' + f for f in sorted(formats))})")
+    return Path(path)
