@@ -505,6 +505,7 @@ class Config:
                     raise self.error("water.split_by", w["split_by"],
                                      " or ".join(f'"{v}"' for v in SPLIT_BY))
                 kwargs["split_by"] = w["split_by"]
+            _water_cutoff_fits(self, atoms, kwargs.get("cutoff"))
             made = water_subsystems(atoms, steps, **kwargs)
             if rigid:  # the non-bonded subsystems and the constraints (SETTLE)
                 made, self.constraints = made
@@ -924,6 +925,24 @@ class Config:
         if "checkpoint" in out and not ckpt_every:
             sim.save_checkpoint(out["checkpoint"], overwrite=True)
         return sim, np.array(times), {k: np.array(v) for k, v in series.items()}
+
+
+def _water_cutoff_fits(config, atoms, cutoff):
+    """Refuse a [water] cutoff (given, or water_subsystems' default) longer than half the box,
+    naming the config's keys (the potential's own refusal names Python's remedies)."""
+    import inspect
+
+    from .build import water_subsystems
+
+    given = cutoff is not None
+    if not given:
+        cutoff = inspect.signature(water_subsystems).parameters["cutoff"].default
+    lengths = np.asarray(atoms.cell.lengths())[np.asarray(atoms.pbc)]
+    if lengths.size and cutoff > 0.5 * lengths.min():
+        raise ConfigError(f"config {config.source}: water.cutoff = {cutoff:g} Å"
+                          f"{'' if given else ' (the default)'} is longer than half the box "
+                          f"({lengths.min():.4g} Å for {len(atoms) // 3} molecules): set [water] "
+                          f"cutoff to at most {0.5 * lengths.min():.4g}, or more molecules")
 
 
 #: The embedded default run (``avimd run`` with no CONFIG): bead-spring chains whose bonds, angles

@@ -313,10 +313,11 @@ class PairPotential(neighbors.ListWorkspace, Potential):
             # the copies along each periodic axis that make it at least twice the cutoff
             reps = tuple(int(math.ceil(2.0 * self.cutoff / length - 1e-12)) if length > 0 else 1
                          for length in box[:3])
-            raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff} Å is longer "
-                             f"than half the shortest periodic box length "
-                             f"({periodic.min()} Å); use a smaller cutoff or a larger box "
-                             f"(atoms.repeat({reps}) is at least twice the cutoff wide)")
+            raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff:g} Å is longer "
+                             f"than half the shortest periodic box length ({periodic.min():.6g} "
+                             f"Å, half {0.5 * periodic.min():.6g} Å); use a smaller cutoff or a "
+                             f"larger box (atoms.repeat({reps}) is at least twice the cutoff "
+                             "wide)")
 
     def list_reach(self):
         """The radius [Å] of this potential's neighbour list: how far apart its pairs can be

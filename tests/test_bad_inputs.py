@@ -176,7 +176,8 @@ for particles, msg in (([], r"particles is empty"),
     case(lambda p=particles: Subsystem(lj(), 1.0, particles=p, name="s"),
          r"subsystem 's': " + msg)
 case(lambda: Subsystem(object(), 1.0, name="o"), r"subsystem 'o': potential must be a "
-                                                 r"potentials.Potential, got object")
+                                                 r"potentials.Potential or an ASE calculator, "
+                                                 r"got object")
 case(lambda: Subsystem(lj(), 1.0, name=""), r"name must be a non-empty string, got ''")
 case(lambda: Subsystem(lj(), 1.0, name=5), r"name must be a non-empty string, got 5")
 
@@ -262,8 +263,8 @@ def _periodic_short_box():
     return _sim(atoms=atoms)
 
 
-case(_periodic_short_box, r"LennardJones cutoff 8.0 Å is longer than half the shortest periodic "
-                          r"box length \(10.0 Å\)")
+case(_periodic_short_box, r"LennardJones cutoff 8 Å is longer than half the shortest periodic "
+                          r"box length \(10 Å, half 5 Å\)")
 
 
 def _skewed(cell, pbc):

@@ -307,6 +307,22 @@ checkpoint = "{d}/w.npz"
 """
 
 
+def test_a_water_cutoff_longer_than_half_the_box_names_the_config_key(tmp_path):
+    # 27 molecules and no cutoff: the default 9 Å was refused by the potential, naming
+    # atoms.repeat (Python's remedy) and a box length that looked longer than the cutoff
+    from avimd.build import water_box
+
+    half = 0.5 * water_box(8, seed=2).cell.lengths().min()
+    text = WATER.format(d=tmp_path).replace("cutoff = 3.0\n", "")
+    with pytest.raises(ConfigError, match=r"water.cutoff = 9 Å \(the default\) is longer than "
+                                          r"half the box \(.* Å for 8 molecules\): set \[water\] "
+                                          rf"cutoff to at most {half:.4g}, or more molecules"):
+        Config.from_string(text).prepare()
+    with pytest.raises(ConfigError, match=r"water.cutoff = 3.5 Å is longer"):
+        Config.from_string(text.replace("[water]\n", "[water]\ncutoff = 3.5\n")).prepare()
+    assert half < 3.5 and half > 3.0
+
+
 def test_rigid_water_config_runs_under_its_constraints_and_compares(tmp_path):
     from avimd import clusters
     from avimd.compare import run_plan

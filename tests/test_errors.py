@@ -111,8 +111,9 @@ def test_cutoff_longer_than_half_box():
     atoms = lj_cluster(n_side=2)
     atoms.set_cell([20.0, 15.0, 20.0])
     atoms.pbc = True
-    with pytest.raises(InputError, match=r"subsystem 'pair' \(#0\): Morse cutoff 8.0 Å is longer "
-                                         r"than half the shortest periodic box length \(15.0"):
+    with pytest.raises(InputError, match=r"subsystem 'pair' \(#0\): Morse cutoff 8 Å is longer "
+                                         r"than half the shortest periodic box length \(15 Å, "
+                                         r"half 7.5 Å\)"):
         Simulation(atoms, [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0, name="pair")])
     # the message names the repeat that is wide enough (16 Å on each axis), and it is
     atoms.set_cell([7.0, 15.0, 20.0])
