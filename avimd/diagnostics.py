@@ -163,9 +163,34 @@ def broken_symmetries(subsystems, names):
     return out
 
 
+#: ASE's MolecularDynamics whose runs conserve the energy (``md-type`` in a .traj's
+#: description); the others thermostat or barostat (Langevin, NVTBerendsen, Andersen, Bussi,
+#: NPT, ...).
+ENERGY_CONSERVING_MD = ("VelocityVerlet", "AVI")
+
+
+def _ase_md_not_conserved(path):
+    """``{"total_energy": reason}`` for a .traj that an ASE MolecularDynamics other than
+    :data:`ENERGY_CONSERVING_MD` wrote (its description names it), else {}."""
+    from ase.io.trajectory import Trajectory
+
+    try:
+        with Trajectory(str(path)) as tr:
+            description = tr.description or {}
+    except Exception:  # (no description: nothing to say)
+        return {}
+    kind = description.get("md-type")
+    if description.get("type") != "molecular-dynamics" or not isinstance(kind, str) or \
+            kind in ENERGY_CONSERVING_MD:
+        return {}
+    return {"total_energy": f"not conserved: written by ASE's {kind} (a thermostat or "
+                            "barostat, says the trajectory's description)"}
+
+
 def read_not_conserved(path):
     """The ``{quantity: reason}`` that avimd stored in a trajectory (.traj frames' info, H5MD
-    observables' attribute) for what its run did not conserve; {} if none."""
+    observables' attribute) for what its run did not conserve; for a .traj of ASE's own
+    thermostats and barostats the energy (:func:`_ase_md_not_conserved`); {} if none."""
     import json
     from pathlib import Path
 
@@ -183,6 +208,8 @@ def read_not_conserved(path):
 
             first = next(iter(CompleteFrames(path)), None)  # what the run stored, in frame 0
             raw = first.info.get("avimd_not_conserved") if first is not None else None
+            if raw is None:  # another program's run: what ASE's description says of it
+                return _ase_md_not_conserved(path)
         else:
             return {}
         if raw is None:

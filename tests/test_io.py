@@ -301,6 +301,35 @@ def test_check_refuses_a_plot_path_before_reading_and_says_what_it_ignores(polym
     assert "is not a trajectory: ase.io knows no format 'toml'" in capsys.readouterr().err
 
 
+def test_check_marks_the_energy_of_ases_thermostats_as_not_conserved(tmp_path, capsys):
+    # a .traj of ASE's Langevin read as a run whose energy drifted (and failed --tol-energy);
+    # its description names the integrator: marked, as avimd marks its own thermostats
+    from ase.calculators.emt import EMT
+    from ase.md.langevin import Langevin
+    from ase.md.verlet import VelocityVerlet
+
+    def copper():
+        atoms = lj_cluster(n_side=2)
+        atoms.set_chemical_symbols(["Cu"] * len(atoms))
+        atoms.positions *= 2.55 / 3.8
+        atoms.calc = EMT()
+        return atoms
+
+    Langevin(copper(), 2 * units.fs, temperature_K=300, friction=0.02, fixcm=False,
+             trajectory=str(tmp_path / "nvt.traj"), loginterval=2,
+             rng=np.random.default_rng(0)).run(20)
+    VelocityVerlet(copper(), 2 * units.fs, trajectory=str(tmp_path / "nve.traj"),
+                   loginterval=2).run(20)
+    assert main(["check", str(tmp_path / "nvt.traj"), "--tol-energy", "1e-12"]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if line.startswith("total_energy"))
+    assert "not conserved: written by ASE's Langevin (a thermostat or barostat" in row
+    assert main(["check", str(tmp_path / "nve.traj"), "--tol-energy", "1e-12"]) == 1
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if line.startswith("total_energy"))
+    assert "not conserved" not in row
+
+
 def test_check_flags_angular_momentum_under_pbc(tmp_path, capsys):
     atoms = lj_cluster(n_side=3)
     atoms.set_cell([24.0, 25.0, 26.0])
