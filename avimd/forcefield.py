@@ -572,6 +572,91 @@ def _cmap(force):
     return potentials.CMAPTorsion(a[:, 1:9], maps, a[:, 0])
 
 
+def _labelled(system):
+    """``(index, force, class name, label)`` of each force of an OpenMM system: the label its
+    subsystems' names start with (the class name, a second force of a class ``Class#2``), None
+    for the CMMotionRemover avimd drops."""
+    seen = {}
+    for f_index, force in enumerate(system.getForces()):
+        name = type(force).__name__
+        if name == "CMMotionRemover":
+            yield f_index, force, name, None
+            continue
+        seen[name] = seen.get(name, 0) + 1
+        yield f_index, force, name, name if seen[name] == 1 else f"{name}#{seen[name]}"
+
+
+def mts_steps(system, dt, groups):
+    """The steps of OpenMM's ``MTSIntegrator(dt, groups)`` for :func:`from_openmm`'s ``dt``:
+    ``{name: step}`` for the forces of ``system`` by their force groups (a NonbondedForce's
+    reciprocal part by its reciprocal-space group), each group on ``dt`` divided by its
+    substeps, so that an OpenMM script's nested plan runs here with its steps (the same
+    impulse r-RESPA: equal to round-off on a system without exceptions,
+    ``tests/test_forcefield.py``).
+
+    One difference in what the parts hold: OpenMM computes each exception's share of the
+    reciprocal sum, -k_e q_i q_j erf(alpha r) / r, with the direct space (the NonbondedForce's
+    own group), avimd with ``NonbondedForce.reciprocal``, which is smooth only with it
+    (:mod:`potentials.ewald`). With exceptions (every force field's 1-2, 1-3 and 1-4 pairs) a
+    plan with the reciprocal part on a longer step is therefore not OpenMM's plan to
+    round-off, though the total forces are.
+
+    Parameters
+    ----------
+    system : openmm.System
+    dt : float or openmm Quantity
+        The outer step [ASE time units, or a Quantity of time: ``4 * unit.femtosecond``].
+    groups : list of (int, int)
+        ``(force group, substeps)`` as MTSIntegrator takes them: ``[(1, 1), (0, 2)]`` puts
+        group 1 on dt and group 0 on dt / 2. Every group a force is in must be listed (OpenMM
+        would not evaluate the others; avimd runs every force).
+    """
+    openmm = _openmm()
+    if not isinstance(system, openmm.System):
+        raise InputError(f"mts_steps: system must be an openmm.System, got "
+                         f"{type(system).__name__}")
+    outer = time_from_quantity(dt, "mts_steps: dt") if is_quantity(dt) else dt
+    if isinstance(outer, bool) or not isinstance(outer, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(outer) or outer <= 0:
+        raise InputError(f"mts_steps: dt (the outer step) must be a number > 0 [ASE time "
+                         f"units] or an OpenMM Quantity of time, got {dt!r}")
+    try:
+        pairs = [(g, k) for g, k in groups]
+    except (TypeError, ValueError):
+        raise InputError(f"mts_steps: groups must be (force group, substeps) pairs, as "
+                         f"MTSIntegrator takes them, got {groups!r}") from None
+    substeps = {}
+    for g, k in pairs:
+        for value, what in ((g, "force group"), (k, "substeps")):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise InputError(f"mts_steps: {what} {value!r} in {groups!r} is not an integer")
+        if not 0 <= g <= 31 or k < 1:
+            raise InputError(f"mts_steps: ({g}, {k}): force groups are 0-31 and substeps >= 1")
+        if g in substeps:
+            raise InputError(f"mts_steps: force group {g} is listed twice in {groups!r}")
+        substeps[int(g)] = int(k)
+
+    def step(f_index, name, group, what=""):
+        if group not in substeps:
+            raise InputError(f"mts_steps: force #{f_index} {name}{what} is in force group "
+                             f"{group}, which groups {pairs} does not list (MTSIntegrator would "
+                             "not evaluate it; avimd runs every force)")
+        return outer / substeps[group]
+
+    steps = {}
+    for f_index, force, name, label in _labelled(system):
+        if label is None:
+            continue
+        group = force.getForceGroup()
+        steps[label] = step(f_index, name, group)
+        if name == "NonbondedForce" and force.getNonbondedMethod() in (
+                openmm.NonbondedForce.Ewald, openmm.NonbondedForce.PME):
+            reciprocal = force.getReciprocalSpaceForceGroup()
+            steps[f"{label}.reciprocal"] = step(f_index, name, group if reciprocal < 0 else
+                                                reciprocal, "'s reciprocal space")
+    return steps
+
+
 def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", topology=None,
                 skin=1.0, direct_split=None):
     """``(atoms, subsystems)`` of an OpenMM ``System`` (module docstring).
@@ -632,19 +717,15 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
     masses = np.array([_value(system.getParticleMass(i), "dalton") for i in range(n)])
     notes = []
     parts = []
-    seen = {}
-    for f_index, force in enumerate(system.getForces()):
-        name = type(force).__name__
+    for f_index, force, name, label in _labelled(system):
         if name not in SUPPORTED:
             raise InputError(f"from_openmm: force #{f_index} is {_article(name)} {name}, which "
                              f"avimd cannot represent (it imports {', '.join(SUPPORTED)}); "
                              f"{_instead(name)}")
-        if name == "CMMotionRemover":
+        if label is None:
             notes.append(f"force #{f_index} CMMotionRemover dropped: the AVI conserves the "
                          "total momentum itself (PME to its interpolation error)")
             continue
-        seen[name] = seen.get(name, 0) + 1
-        label = name if seen[name] == 1 else f"{name}#{seen[name]}"
         if name == "NonbondedForce":
             for suffix, pot in _nonbonded(force, n, box, skin, notes, direct_split):
                 parts.append((f"{label}.{suffix}", pot))

@@ -555,6 +555,105 @@ def test_velocity_verlet_matches_openmm_verlet_integrator(villin_pme):
     assert diff < 1e-11, (diff, moved)  # measured 1.8e-13 Å
 
 
+def test_an_openmm_mts_integrators_groups_run_as_its_nested_plan():
+    """OpenMM's MTSIntegrator(2 fs, [(1, 1), (0, 4)]) with the reciprocal space in group 1 and
+    the rest of a NonbondedForce (PME, LJ, 40 charges, net +1 e) and a bond in group 0,
+    Reference platform, against from_openmm(..., dt=mts_steps(system, 2 fs, groups)): the
+    same impulse r-RESPA, equal to round-off (the forces are). Without exceptions the two
+    codes split the NonbondedForce alike (see the next test)."""
+    from avimd.forcefield import mts_steps
+
+    n = 40
+    rng = np.random.default_rng(3)
+    grid = np.array([[i, j, k] for i in range(4) for j in range(4) for k in range(3)])[:n]
+    pos = (grid + 0.5) * [0.5, 0.5, 2.0 / 3] + rng.uniform(-0.05, 0.05, size=(n, 3))  # nm
+    q = 0.4 * rng.normal(size=n)
+    q += (1.0 - q.sum()) / n
+    system = openmm.System()
+    system.setDefaultPeriodicBoxVectors(*(np.eye(3) * 2.0))
+    nb = openmm.NonbondedForce()
+    for qi in q:
+        system.addParticle(20.0)
+        nb.addParticle(float(qi), 0.3, 0.4)
+    nb.setNonbondedMethod(openmm.NonbondedForce.PME)
+    nb.setCutoffDistance(0.9)
+    nb.setEwaldErrorTolerance(1e-5)
+    nb.setReciprocalSpaceForceGroup(1)
+    bond = openmm.HarmonicBondForce()
+    bond.addBond(4, 5, 0.45, 5000.0)
+    system.addForce(nb)
+    system.addForce(bond)
+    groups, outer, steps = [(1, 1), (0, 4)], 2.0 * units.fs, 20
+    plan = mts_steps(system, 2.0 * u.femtosecond, groups)
+    assert set(plan) == {"NonbondedForce", "NonbondedForce.reciprocal", "HarmonicBondForce"}
+    assert plan["NonbondedForce.reciprocal"] == pytest.approx(outer, rel=1e-15)
+    assert plan["NonbondedForce"] == plan["HarmonicBondForce"] == pytest.approx(outer / 4,
+                                                                                rel=1e-15)
+    atoms, subs = from_openmm(system, pos, plan)
+    assert {s.name: s.dt for s in subs}["NonbondedForce.direct"] == plan["NonbondedForce"]
+    atoms.set_velocities(rng.normal(scale=0.005, size=(n, 3)))
+    sim = Simulation(atoms, subs)
+    x0, v0 = sim.get_positions(), sim.get_velocities()
+    sim.run(steps * outer)
+    integrator = openmm.MTSIntegrator(outer / PS, groups)
+    ctx = reference_context(system, x0 / 10, integrator)
+    ctx.setVelocities(v0 / 10 * PS)  # (velocity Verlet's: v at t = 0)
+    integrator.step(steps)
+    x = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value * 10
+    moved = np.abs(x - x0).max()
+    diff = np.abs(sim.get_positions() - x).max()
+    assert moved > 0.05
+    assert diff < 1e-10, (diff, moved)  # measured 2.1e-14 Å, having moved 0.41 Å
+    # a force in a group the plan does not list is refused by name, and so are bad plans
+    bond.setForceGroup(3)
+    with pytest.raises(InputError, match=r"force #1 HarmonicBondForce is in force group 3, "
+                                         r"which groups \[\(1, 1\), \(0, 4\)\] does not list"):
+        mts_steps(system, outer, groups)
+    for bad, message in (([(0, 0)], "substeps >= 1"), ([(0, 1), (0, 2)], "listed twice"),
+                         ([(0, 1.5)], "not an integer"), ([0, 1], "pairs")):
+        with pytest.raises(InputError, match=message):
+            mts_steps(system, outer, bad)
+    with pytest.raises(InputError, match="not a time"):
+        mts_steps(system, 1.0 * u.nanometer, groups)
+    with pytest.raises(InputError, match="must be a number > 0"):
+        mts_steps(system, -1.0, groups)
+
+
+def test_the_excluded_pairs_correction_is_reciprocal_here_and_direct_in_openmm():
+    """What splits differently: OpenMM computes an exception's -k_e q_i q_j erf(alpha r) / r
+    (the reciprocal sum's share of the pair, taken out) with the direct space, in the
+    NonbondedForce's force group; avimd with the reciprocal part, which is smooth only with it
+    (potentials/ewald.py). The totals agree; the parts differ by exactly that term, here
+    written in numpy over _charges_system's two exceptions."""
+    from math import erf
+
+    n = 40
+    q, pos = _charged(n)
+    system = _charges_system(n, 2.0, q, openmm.NonbondedForce.PME, 1e-5)
+    nb = system.getForce(0)
+    nb.setForceGroup(0)
+    nb.setReciprocalSpaceForceGroup(1)
+    ctx = reference_context(system, pos)
+    kj = u.kilojoule_per_mole
+    direct, recip = (ctx.getState(getEnergy=True, groups={g}).getPotentialEnergy()
+                     .value_in_unit(kj) * KJ_PER_MOL for g in (0, 1))
+    atoms, subs = from_openmm(system, pos, 1.0)
+    x, box = atoms.get_positions(), np.diag(atoms.cell.array).copy()
+    part = {s.name: s.potential.evaluate(x, box)[0] for s in subs}
+    ewald = subs[[s.name for s in subs].index("NonbondedForce.reciprocal")].potential
+    alpha, ke = ewald.alpha, ewald.coulomb  # (OpenMM's Coulomb constant in eV Å / e²)
+    e_excl = 0.0
+    for k in range(nb.getNumExceptions()):
+        i, j, _, _, _ = nb.getExceptionParameters(k)
+        d = x[i] - x[j]
+        r = np.linalg.norm(d - 20.0 * np.rint(d / 20.0))
+        e_excl -= ke * q[i] * q[j] * erf(alpha * r) / r
+    assert abs(e_excl) > 1e-3  # the term is there to be told apart
+    assert part["NonbondedForce.reciprocal"] == pytest.approx(recip + e_excl, rel=1e-9)
+    assert part["NonbondedForce.direct"] + part["NonbondedForce.exceptions"] == pytest.approx(
+        direct - e_excl, rel=1e-9)
+
+
 def test_constraints_are_kept_as_rattle_and_settle():
     """HBonds and rigid water become FixBondLengths on the atoms, which the simulation runs as
     RATTLE and SETTLE: after 10 steps of 2 fs the 582-atom peptide's H bonds and the waters of
