@@ -234,7 +234,8 @@ def _steps(dt, names):
     return {name: _step(dt, name) for name in names}
 
 
-def _nonbonded(force, n, box, skin, notes, direct_split=None):
+def _nonbonded(force, n, box, skin, notes, direct_split=None, exclusion_correction="reciprocal",
+               x=None):
     """The parts of a NonbondedForce: [(suffix, potential)]."""
     import potentials
     from potentials.ewald import ewald_parameters, pme_parameters
@@ -314,14 +315,39 @@ def _nonbonded(force, n, box, skin, notes, direct_split=None):
         parts = [(f"direct.{p}", potentials.LJCoulomb(q, sigma, eps, split=direct_split,
                                                        part=p, **common))
                  for p in ("near", "far")]
+    if periodic and m and x is not None and not force.getExceptionsUsePeriodicBoundaryConditions():
+        _exceptions_across_the_box(x, box, pairs, notes)
     live = np.flatnonzero((qq != 0.0) | (ex_eps != 0.0))
     if live.size:
         parts.append(("exceptions", potentials.LJCoulombPairs(
             pairs[live], qq[live], ex_sigma[live], ex_eps[live], coulomb=ke)))
     if recip is not None:
-        parts.append(("reciprocal", potentials.EwaldSum(q, alpha, exclusions=pairs,
-                                                         coulomb=ke, order=5, **recip)))
+        apart = exclusion_correction == "separate" and len(pairs) > 0
+        parts.append(("reciprocal", potentials.EwaldSum(q, alpha, exclusions=None if apart
+                                                         else pairs, coulomb=ke, order=5,
+                                                         **recip)))
+        if apart:  # the excluded pairs' erf share, a subsystem of its own (OpenMM's split)
+            parts.append(("exclusions", potentials.EwaldExclusions(
+                pairs, q[pairs[:, 0]] * q[pairs[:, 1]], alpha, coulomb=ke)))
     return parts
+
+
+def _exceptions_across_the_box(x, box, pairs, notes):
+    """Note the first exception whose atoms lie farther apart than half the box: OpenMM takes
+    exceptions without periodic images unless told otherwise
+    (``setExceptionsUsePeriodicBoundaryConditions``), avimd at the minimum image; the two agree
+    for whole molecules, not for one wrapped into the box atom by atom."""
+    d = x[pairs[:, 0]] - x[pairs[:, 1]]
+    raw = np.linalg.norm(d, axis=1)
+    half = 0.5 * np.min(np.linalg.norm(box, axis=1))
+    far = np.flatnonzero(raw > half)
+    if far.size:
+        i, j = (int(v) for v in pairs[far[0]])
+        notes.append(f"{far.size} exceptions span more than half the box as positioned (first "
+                     f"({i}, {j}), {raw[far[0]]:.3g} Å apart): avimd takes them at the minimum "
+                     "image, OpenMM without periodic images unless "
+                     "setExceptionsUsePeriodicBoundaryConditions(True); make the molecules "
+                     "whole to compare the two")
 
 
 def _bonded(force, name):
@@ -590,16 +616,16 @@ def mts_steps(system, dt, groups):
     """The steps of OpenMM's ``MTSIntegrator(dt, groups)`` for :func:`from_openmm`'s ``dt``:
     ``{name: step}`` for the forces of ``system`` by their force groups (a NonbondedForce's
     reciprocal part by its reciprocal-space group), each group on ``dt`` divided by its
-    substeps, so that an OpenMM script's nested plan runs here with its steps (the same
-    impulse r-RESPA: equal to round-off on a system without exceptions,
-    ``tests/test_forcefield.py``).
+    substeps, so that an OpenMM script's nested plan runs here with its steps.
 
     One difference in what the parts hold: OpenMM computes each exception's share of the
     reciprocal sum, -k_e q_i q_j erf(alpha r) / r, with the direct space (the NonbondedForce's
-    own group), avimd with ``NonbondedForce.reciprocal``, which is smooth only with it
-    (:mod:`potentials.ewald`). With exceptions (every force field's 1-2, 1-3 and 1-4 pairs) a
-    plan with the reciprocal part on a longer step is therefore not OpenMM's plan to
-    round-off, though the total forces are.
+    own group), avimd by default with ``NonbondedForce.reciprocal``, which is smooth only with
+    it (:mod:`potentials.ewald`). With exceptions (every force field's 1-2, 1-3 and 1-4 pairs)
+    OpenMM's plan to round-off is therefore ``from_openmm(...,
+    exclusion_correction="separate")``, whose ``NonbondedForce.exclusions`` this puts on the
+    NonbondedForce's step (``tests/test_forcefield.py``: 2.1e-14 Å after 20 outer steps,
+    against 4.1e-7 Å with the default split of the same forces).
 
     Parameters
     ----------
@@ -658,7 +684,7 @@ def mts_steps(system, dt, groups):
 
 
 def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", topology=None,
-                skin=1.0, direct_split=None):
+                skin=1.0, direct_split=None, exclusion_correction="reciprocal"):
     """``(atoms, subsystems)`` of an OpenMM ``System`` (module docstring).
 
     Parameters
@@ -685,6 +711,12 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
         ``NonbondedForce.direct.far`` (the smooth remainder), for r-RESPA's distance split
         (:class:`potentials.LJCoulomb`'s ``split``). ``dt`` may give both as
         ``"NonbondedForce.direct"``.
+    exclusion_correction : {"reciprocal", "separate"}
+        Where the Ewald and PME excluded pairs' share of the reciprocal sum, -k_e q_i q_j
+        erf(alpha r) / r, is taken out: in ``NonbondedForce.reciprocal`` (default, which keeps
+        that part smooth), or in a subsystem of its own, ``NonbondedForce.exclusions``
+        (:class:`potentials.EwaldExclusions`), which OpenMM computes with the direct space,
+        in the NonbondedForce's own force group (:func:`mts_steps` then puts it there).
 
     Returns
     -------
@@ -699,6 +731,9 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
     if not isinstance(system, openmm.System):
         raise InputError(f"from_openmm: system must be an openmm.System, got "
                          f"{type(system).__name__}")
+    if exclusion_correction not in ("reciprocal", "separate"):
+        raise InputError(f"from_openmm: exclusion_correction must be 'reciprocal' or "
+                         f"'separate', got {exclusion_correction!r}")
     if constraints not in ("keep", "drop"):
         raise InputError(f"from_openmm: constraints must be 'keep' or 'drop', got "
                          f"{constraints!r}")
@@ -727,7 +762,8 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
                          "total momentum itself (PME to its interpolation error)")
             continue
         if name == "NonbondedForce":
-            for suffix, pot in _nonbonded(force, n, box, skin, notes, direct_split):
+            for suffix, pot in _nonbonded(force, n, box, skin, notes, direct_split,
+                                          exclusion_correction, x):
                 parts.append((f"{label}.{suffix}", pot))
         else:
             if name == "CustomNonbondedForce":

@@ -6,8 +6,9 @@ potentials run inside the same compiled event loop.
 
 This package is the layer below :mod:`avimd`: it imports nothing from it (its errors live in
 :mod:`potentials.errors`, the cache guard in :mod:`potentials._cache_guard`, the cache's lock in
-:mod:`potentials._cache_lock`, the inliner's shortcut in :mod:`potentials._inline_copies`). The names below load
-on first use (PEP 562), so importing the package compiles nothing until a kernel is needed.
+:mod:`potentials._cache_lock`, the inliner's shortcut in :mod:`potentials._inline_copies`). The
+names below load on first use (PEP 562), so importing the package compiles nothing until a
+kernel is needed.
 """
 
 import importlib
@@ -25,7 +26,8 @@ _EXPORTS = {
     "HarmonicBond": "bonded", "RBTorsion": "bonded", "CMAPTorsion": "bonded",
     "HarmonicImproper": "bonded", "QuarticBond": "bonded", "CosineAngle": "bonded",
     "LJCoulomb": "lj_coulomb", "TabulatedLJ": "lj_coulomb",
-    "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "UniformField": "field",
+    "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "EwaldExclusions": "ewald",
+    "UniformField": "field",
     "KERNEL_SIGNATURE": "kernel", "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel",
     "minimum_image": "kernel", "COULOMB": "nonbonded", "DSFCoulomb": "nonbonded",
     "NonBonded": "nonbonded", "LennardJones": "pair", "Morse": "pair", "PairPotential": "pair",
@@ -60,7 +62,8 @@ def __dir__():
 __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential",
            "LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion",
            "HarmonicImproper", "QuarticBond", "CosineAngle", "CMAPTorsion", "NonBonded",
-           "TabulatedLJ", "LJCoulomb", "LJCoulombPairs", "EwaldSum", "DSFCoulomb", "COULOMB",
+           "TabulatedLJ", "LJCoulomb", "LJCoulombPairs", "EwaldSum", "EwaldExclusions",
+           "DSFCoulomb", "COULOMB",
            "UniformField", "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
            "REGISTRY", "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
            "FORCING_SIGNATURE", "FORCING_TYPE"]

@@ -29,8 +29,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .base import (Potential, check_charge_count, index_array, number, per_atom_values,
-                   to_local)
+from .base import (Potential, TermPotential, check_charge_count, index_array, number,
+                   per_atom_values, to_local)
 from .errors import InputError
 from .kernel import add_pair_force, add_pair_virial, box_matrix, image
 
@@ -231,6 +231,29 @@ def _excluded_pairs(x, box, pairs, qq, alpha, forces, w):
         fr = qq[m] * (c * math.exp(-alpha * alpha * r2) / r - erf_r / r2) / r
         add_pair_force(forces, i, j, fr, dx, dy, dz)
         add_pair_virial(w, fr, dx, dy, dz)
+    return energy
+
+
+@njit(cache=True, error_model="numpy")
+def ewald_exclusions_kernel(x, box, idx, params, iwork, fwork, forces):
+    """:class:`EwaldExclusions`: V = -k_e qq erf(alpha r) / r over the listed pairs; idx rows
+    (i, j), params rows (k_e qq, alpha)."""
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i = idx[m, 0]
+        j = idx[m, 1]
+        kqq, alpha = params[m, 0], params[m, 1]
+        dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+        r2 = dx * dx + dy * dy + dz * dz
+        c = 2.0 * alpha / _SQRT_PI
+        if r2 == 0.0:
+            energy -= kqq * c
+            continue
+        r = math.sqrt(r2)
+        erf_r = math.erf(alpha * r)
+        energy -= kqq * erf_r / r
+        add_pair_force(forces, i, j, kqq * (c * math.exp(-alpha * alpha * r2) / r - erf_r / r2)
+                       / r, dx, dy, dz)
     return energy
 
 
@@ -552,4 +575,49 @@ class EwaldSum(Potential):
                 "exclusions": self.exclusions, "coulomb": self.coulomb}
 
 
-__all__ = ["EwaldSum", "pme_parameters", "ewald_parameters", "spline_moduli"]
+class EwaldExclusions(TermPotential):
+    """The excluded pairs' correction of an Ewald sum on its own: V = -k_e q_i q_j erf(alpha
+    r) / r over the pairs, the share of each pair that the reciprocal sum holds, taken out
+    (E_excl of the module docstring). :class:`EwaldSum` includes it by default, which keeps
+    the reciprocal part smooth; given ``exclusions=None`` there, this makes it a subsystem of
+    its own, which a multiple-time-step plan can put on any step (OpenMM's MTSIntegrator
+    evaluates it with the direct space: ``avimd.forcefield.from_openmm(...,
+    exclusion_correction="separate")``).
+
+    Parameters
+    ----------
+    pairs : array_like of int, shape (m, 2)
+        Global atom indices.
+    charge_products : float or array_like, shape (m,)
+        q_i q_j [e²] (the unscaled charges' product: OpenMM's exceptions take out the whole
+        reciprocal share, whatever their own chargeProd).
+    alpha : float or array_like, shape (m,)
+        The Ewald splitting parameter [1/Å] of the sum the pairs belong to.
+    coulomb : float
+        k_e [eV Å / e²] (default :data:`potentials.nonbonded.COULOMB`).
+    """
+
+    arity = 2
+    terms_name = "pairs"
+    ranges = {"alpha": dict(minimum=0.0, unit="1/Å")}
+
+    def __init__(self, pairs, charge_products, alpha, coulomb=None):
+        from .nonbonded import COULOMB
+
+        self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb",
+                                                              "EwaldExclusions", positive=True)
+        super().__init__(pairs, charge_products=charge_products, alpha=alpha)
+
+    def arrays(self, particles, positions, box):
+        idx, params, iwork, fwork = super().arrays(particles, positions, box)
+        params = params.copy()
+        if len(params):
+            params[:, 0] *= self.coulomb
+        return idx, params, iwork, fwork
+
+    def parameters(self):
+        return {**super().parameters(), "coulomb": self.coulomb}
+
+
+__all__ = ["EwaldSum", "EwaldExclusions", "pme_parameters", "ewald_parameters",
+           "spline_moduli"]

@@ -96,6 +96,8 @@ SPECS = {
                                            "tabulated_lj_nocutoff_virial")),
     "LJCoulombPairs": Spec("lj_coulomb", ("lj_coulomb_pairs_kernel",),
                            ("k_e qq", "sigma", "epsilon"), "per term", ("i", "j")),
+    "EwaldExclusions": Spec("ewald", ("ewald_exclusions_kernel",), ("k_e qq", "alpha"),
+                            "per term", ("i", "j")),
     "LennardJones": Spec("pair", ("lj_kernel", "lj_kernel_threads", "lj_mdf_kernel",
                                   "lj_mdf_kernel_threads"), _PAIR, "one", _PAIR_INTEGERS, "one",
                          virials=("lj_virial", "lj_virial", "lj_mdf_virial", "lj_mdf_virial"),

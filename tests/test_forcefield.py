@@ -557,10 +557,12 @@ def test_velocity_verlet_matches_openmm_verlet_integrator(villin_pme):
 
 def test_an_openmm_mts_integrators_groups_run_as_its_nested_plan():
     """OpenMM's MTSIntegrator(2 fs, [(1, 1), (0, 4)]) with the reciprocal space in group 1 and
-    the rest of a NonbondedForce (PME, LJ, 40 charges, net +1 e) and a bond in group 0,
-    Reference platform, against from_openmm(..., dt=mts_steps(system, 2 fs, groups)): the
-    same impulse r-RESPA, equal to round-off (the forces are). Without exceptions the two
-    codes split the NonbondedForce alike (see the next test)."""
+    the rest of a NonbondedForce (PME, LJ, 40 charges, net +1 e, an exclusion and a scaled
+    pair) and a bond in group 0, Reference platform, against from_openmm(...,
+    dt=mts_steps(system, 2 fs, groups)): with the exclusions' correction a subsystem of its
+    own (on the NonbondedForce's step, where OpenMM computes it) the same impulse r-RESPA,
+    equal to round-off (the forces are); inside the reciprocal part (avimd's default) another
+    split of the same forces, another trajectory."""
     from avimd.forcefield import mts_steps
 
     n = 40
@@ -579,6 +581,10 @@ def test_an_openmm_mts_integrators_groups_run_as_its_nested_plan():
     nb.setCutoffDistance(0.9)
     nb.setEwaldErrorTolerance(1e-5)
     nb.setReciprocalSpaceForceGroup(1)
+    # an exclusion and a scaled pair, each within a molecule's reach (OpenMM takes exceptions
+    # without the periodic images by default, avimd with them: the same for these)
+    nb.addException(0, 1, 0.0, 0.3, 0.0)
+    nb.addException(6, 7, 0.5 * q[6] * q[7], 0.3, 0.2)
     bond = openmm.HarmonicBondForce()
     bond.addBond(4, 5, 0.45, 5000.0)
     system.addForce(nb)
@@ -589,21 +595,37 @@ def test_an_openmm_mts_integrators_groups_run_as_its_nested_plan():
     assert plan["NonbondedForce.reciprocal"] == pytest.approx(outer, rel=1e-15)
     assert plan["NonbondedForce"] == plan["HarmonicBondForce"] == pytest.approx(outer / 4,
                                                                                 rel=1e-15)
-    atoms, subs = from_openmm(system, pos, plan)
-    assert {s.name: s.dt for s in subs}["NonbondedForce.direct"] == plan["NonbondedForce"]
-    atoms.set_velocities(rng.normal(scale=0.005, size=(n, 3)))
-    sim = Simulation(atoms, subs)
-    x0, v0 = sim.get_positions(), sim.get_velocities()
-    sim.run(steps * outer)
+    v = rng.normal(scale=0.005, size=(n, 3))
     integrator = openmm.MTSIntegrator(outer / PS, groups)
-    ctx = reference_context(system, x0 / 10, integrator)
-    ctx.setVelocities(v0 / 10 * PS)  # (velocity Verlet's: v at t = 0)
+    ctx = reference_context(system, pos, integrator)
+    ctx.setVelocities(v / 10 * PS)  # (velocity Verlet's: v at t = 0)
     integrator.step(steps)
     x = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value * 10
-    moved = np.abs(x - x0).max()
-    diff = np.abs(sim.get_positions() - x).max()
+    diff = {}
+    for where in ("separate", "reciprocal"):
+        atoms, subs = from_openmm(system, pos, plan, exclusion_correction=where)
+        steps_of = {s.name: s.dt for s in subs}
+        assert steps_of["NonbondedForce.direct"] == plan["NonbondedForce"]
+        assert ("NonbondedForce.exclusions" in steps_of) == (where == "separate")
+        atoms.set_velocities(v)
+        sim = Simulation(atoms, subs)
+        sim.run(steps * outer)
+        diff[where] = np.abs(sim.get_positions() - x).max()
+    moved = np.abs(x - pos * 10).max()
     assert moved > 0.05
-    assert diff < 1e-10, (diff, moved)  # measured 2.1e-14 Å, having moved 0.41 Å
+    # measured 2.1e-14 Å and 4.1e-7 Å, having moved 0.41 Å
+    assert diff["separate"] < 1e-10, (diff, moved)
+    assert diff["reciprocal"] > 1e3 * diff["separate"], diff
+    # an exception across the box as positioned (atoms 2 and 3 of the lattice, 15 Å apart in
+    # a 20 Å box): OpenMM takes it without images by default, avimd at the minimum image, so
+    # the import says so, and not once OpenMM is told to use the images too
+    nb.addException(2, 3, 0.5 * q[2] * q[3], 0.3, 0.2)
+    notes = from_openmm(system, pos, plan)[0].info["openmm_notes"]
+    assert any("1 exceptions span more than half the box as positioned (first (2, 3)" in note
+               for note in notes), notes
+    nb.setExceptionsUsePeriodicBoundaryConditions(True)
+    notes = from_openmm(system, pos, plan)[0].info["openmm_notes"]
+    assert not any("span more than half" in note for note in notes)
     # a force in a group the plan does not list is refused by name, and so are bad plans
     bond.setForceGroup(3)
     with pytest.raises(InputError, match=r"force #1 HarmonicBondForce is in force group 3, "

@@ -7,7 +7,7 @@ from ase import Atoms, units
 
 from avimd import InputError, Simulation, Subsystem
 from potentials import (COULOMB, REGISTRY, CMAPTorsion, CosineAngle, Dihedral, DSFCoulomb,
-                        HarmonicAngle, HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb,
+                        EwaldExclusions, HarmonicAngle, HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb,
                         LJCoulombPairs, Morse, NonBonded, QuarticBond, RBTorsion, TabulatedLJ,
                         UniformField, neighbors)
 from potentials.kernel import KERNEL_SIGNATURE
@@ -59,6 +59,8 @@ def cases():
                                switch=4.6, exclusions=EXCL, split=(3.0, 4.5), part="far"),
         "LJCoulombPairs": LJCoulombPairs(EXCL + P14, [0.1, -0.3, 0.2, 0.15], 3.0,
                                          [0.0, 0.01, 0.0, 0.02]),
+        "EwaldExclusions": EwaldExclusions(EXCL + P14, [0.1, -0.3, 0.2, 0.15], [0.3, 0.3, 0.3,
+                                                                                 0.25]),
         "HarmonicImproper": HarmonicImproper(QUADS, k=[0.3, 0.5, 0.2], phi0=[0.0, 0.4, -2.5]),
         "QuarticBond": QuarticBond(pairs, k=np.linspace(0.1, 0.3, len(pairs)), r0=2.5),
         "CosineAngle": CosineAngle(triples, k=0.8, theta0=np.linspace(1.5, 2.2, 4)),
@@ -146,6 +148,11 @@ def test_openmm_forms_match_numpy_references(periodic):
         r = np.linalg.norm(min_image(x[i] - x[j], box))
         e_ex += COULOMB * c / r + 4 * e * ((3.0 / r) ** 12 - (3.0 / r) ** 6)
     assert np.isclose(evaluate(pot["LJCoulombPairs"], x, box)[0], e_ex, rtol=1e-12)
+    e_erf = 0.0  # the excluded pairs' share of a reciprocal sum, taken out
+    for (i, j), c, a in zip(pairs, qq, [0.3, 0.3, 0.3, 0.25]):
+        r = np.linalg.norm(min_image(x[i] - x[j], box))
+        e_erf -= COULOMB * c * math.erf(a * r) / r
+    assert np.isclose(evaluate(pot["EwaldExclusions"], x, box)[0], e_erf, rtol=1e-12)
     excluded = {tuple(sorted(p)) for p in EXCL}
     for method in ("cutoff", "ewald"):
         direct = LJCoulomb(CHARGES, SIG, EPS, method=method, cutoff=5.4, alpha=0.3,
