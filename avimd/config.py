@@ -12,6 +12,7 @@ Example (every key is listed in :data:`SCHEMA`)::
     #            nonbonded = "PME", cutoff_nm = 0.9, switch_nm = 0.8 (optional: the LJ
     #            switch, createSystem's switchDistance), constraints = "HBonds",
     #            rigid_water = true, direct_split = [5.0, 7.0],  # [Å]: .direct.near/.far
+    #            exclusion_correction = "separate",  # PME's erf share: .exclusions apart
     #            dt_fs = { NonbondedForce = 2.0,
     #            "NonbondedForce.reciprocal" = 4.0, HarmonicAngleForce = 1.0, ... } }
 
@@ -288,7 +289,8 @@ class Config:
 
     #: The keys of [system] openmm = {...} (avimd.forcefield.from_openmm_files).
     OPENMM_KEYS = {"pdb", "forcefield", "nonbonded", "cutoff_nm", "switch_nm", "constraints",
-                   "rigid_water", "ewald_error_tolerance", "dt_fs", "skin", "direct_split"}
+                   "rigid_water", "ewald_error_tolerance", "dt_fs", "skin", "direct_split",
+                   "exclusion_correction"}
 
     def _openmm(self, table):
         """``[system] openmm = { pdb = ..., forcefield = [...], nonbonded = "PME", cutoff_nm =
@@ -327,6 +329,12 @@ class Config:
                                            for i, v in enumerate(split))
         if "rigid_water" in table:
             kwargs["rigid_water"] = self.flag("system.openmm.rigid_water", table["rigid_water"])
+        if "exclusion_correction" in table:
+            where = table["exclusion_correction"]
+            if where not in ("reciprocal", "separate"):
+                raise self.error("system.openmm.exclusion_correction", where,
+                                 '"reciprocal" or "separate" (NonbondedForce.exclusions)')
+            kwargs["exclusion_correction"] = where
         try:
             return from_openmm_files(pdb, xmls, steps, **kwargs)
         except ConfigError:

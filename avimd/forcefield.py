@@ -830,7 +830,8 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
 
 def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
                       constraints=None, rigid_water=False, ewald_error_tolerance=5e-4,
-                      keep_constraints="keep", skin=1.0, direct_split=None, switch_nm=None):
+                      keep_constraints="keep", skin=1.0, direct_split=None, switch_nm=None,
+                      exclusion_correction="reciprocal"):
     """``(atoms, subsystems)`` from a PDB file and OpenMM force-field XML files, through
     ``openmm.app.ForceField.createSystem``.
 
@@ -850,8 +851,9 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
     constraints : {None, "HBonds", "AllBonds", "HAngles"}
         OpenMM's createSystem constraints; ``rigid_water`` its rigidWater.
     ewald_error_tolerance : float
-    keep_constraints, skin, direct_split
-        :func:`from_openmm`'s ``constraints``, ``skin`` and ``direct_split``.
+    keep_constraints, skin, direct_split, exclusion_correction
+        :func:`from_openmm`'s ``constraints``, ``skin``, ``direct_split`` and
+        ``exclusion_correction``.
     """
     openmm = _openmm()
     from openmm import app
@@ -892,7 +894,8 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
         raise InputError(f"from_openmm_files: OpenMM could not build the system: {err}") \
             from err
     return from_openmm(system, structure.positions, dt, constraints=keep_constraints,
-                       topology=structure.topology, skin=skin, direct_split=direct_split)
+                       topology=structure.topology, skin=skin, direct_split=direct_split,
+                       exclusion_correction=exclusion_correction)
 
 
-__all__ = ["from_openmm", "from_openmm_files", "OPENMM_COULOMB", "KJ_PER_MOL"]
+__all__ = ["from_openmm", "from_openmm_files", "mts_steps", "OPENMM_COULOMB", "KJ_PER_MOL"]

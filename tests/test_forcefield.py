@@ -862,6 +862,15 @@ plans = [
     bad = text.replace('nonbonded = "PME"', 'nonbonded = "PME", cutof = 1')
     with pytest.raises(ConfigError, match="unknown key system.openmm.cutof"):
         Config.from_string(bad, base=tmp_path).prepare()
+    # the excluded pairs' erf share apart (OpenMM's split), on the NonbondedForce's step
+    apart = text.replace('nonbonded = "PME"', 'nonbonded = "PME", exclusion_correction = '
+                                              '"separate"')
+    sim = Config.from_string(apart, base=tmp_path).prepare()[0]
+    assert sim.names == ["NonbondedForce.direct", "NonbondedForce.reciprocal",
+                         "NonbondedForce.exclusions"]
+    assert [s.dt / units.fs for s in sim.subsystems] == pytest.approx([1.0, 2.0, 1.0])
+    with pytest.raises(ConfigError, match="system.openmm.exclusion_correction = 'apart'"):
+        Config.from_string(apart.replace('"separate"', '"apart"'), base=tmp_path).prepare()
 
 
 def test_direct_split_parts_sum_to_the_whole(villin_pme):
