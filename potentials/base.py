@@ -364,6 +364,33 @@ class TermPotential(Potential):
         return {self.terms_name: self.terms, **self._params}
 
 
+class CoulombPairs(TermPotential):
+    """Listed pairs (i, j) whose first per-term parameter is a charge product qq [e²], handed
+    to the kernel as k_e qq (:class:`potentials.LJCoulombPairs`,
+    :class:`potentials.EwaldExclusions`); ``coulomb`` is k_e [eV Å / e²], by default
+    :data:`potentials.nonbonded.COULOMB`."""
+
+    arity = 2
+    terms_name = "pairs"
+
+    def __init__(self, pairs, coulomb=None, **params):
+        from .nonbonded import COULOMB
+
+        self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb",
+                                                              type(self).__name__, positive=True)
+        super().__init__(pairs, **params)
+
+    def arrays(self, particles, positions, box):
+        idx, params, iwork, fwork = super().arrays(particles, positions, box)
+        params = params.copy()
+        if len(params):
+            params[:, 0] *= self.coulomb
+        return idx, params, iwork, fwork
+
+    def parameters(self):
+        return {**super().parameters(), "coulomb": self.coulomb}
+
+
 class CustomPotential(Potential):
     """A potential whose kernel is the user's own Numba function.
 

@@ -29,7 +29,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .base import (Potential, TermPotential, check_charge_count, index_array, number,
+from .base import (CoulombPairs, Potential, check_charge_count, index_array, number,
                    per_atom_values, to_local)
 from .errors import InputError
 from .kernel import add_pair_force, add_pair_virial, box_matrix, image
@@ -575,7 +575,7 @@ class EwaldSum(Potential):
                 "exclusions": self.exclusions, "coulomb": self.coulomb}
 
 
-class EwaldExclusions(TermPotential):
+class EwaldExclusions(CoulombPairs):
     """The excluded pairs' correction of an Ewald sum on its own: V = -k_e q_i q_j erf(alpha
     r) / r over the pairs, the share of each pair that the reciprocal sum holds, taken out
     (E_excl of the module docstring). :class:`EwaldSum` includes it by default, which keeps
@@ -597,26 +597,10 @@ class EwaldExclusions(TermPotential):
         k_e [eV Å / e²] (default :data:`potentials.nonbonded.COULOMB`).
     """
 
-    arity = 2
-    terms_name = "pairs"
     ranges = {"alpha": dict(minimum=0.0, unit="1/Å")}
 
     def __init__(self, pairs, charge_products, alpha, coulomb=None):
-        from .nonbonded import COULOMB
-
-        self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb",
-                                                              "EwaldExclusions", positive=True)
-        super().__init__(pairs, charge_products=charge_products, alpha=alpha)
-
-    def arrays(self, particles, positions, box):
-        idx, params, iwork, fwork = super().arrays(particles, positions, box)
-        params = params.copy()
-        if len(params):
-            params[:, 0] *= self.coulomb
-        return idx, params, iwork, fwork
-
-    def parameters(self):
-        return {**super().parameters(), "coulomb": self.coulomb}
+        super().__init__(pairs, coulomb, charge_products=charge_products, alpha=alpha)
 
 
 __all__ = ["EwaldSum", "EwaldExclusions", "pme_parameters", "ewald_parameters",

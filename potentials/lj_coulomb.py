@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from . import neighbors, registry
-from .base import (TermPotential, check_charge_count, flag, number, numeric_array,
+from .base import (CoulombPairs, check_charge_count, flag, number, numeric_array,
                    per_atom_values)
 from .errors import InputError
 from .kernel import FASTMATH, add_pair_force, image
@@ -662,7 +662,7 @@ class LJCoulomb(PairPotential):
                 "part": self.part}
 
 
-class LJCoulombPairs(TermPotential):
+class LJCoulombPairs(CoulombPairs):
     """Listed pairs with their own parameters, V = k_e qq / r + 4 eps [(sigma/r)^12 -
     (sigma/r)^6], no cutoff (OpenMM's NonbondedForce exceptions: scaled 1-4 pairs).
 
@@ -680,24 +680,11 @@ class LJCoulombPairs(TermPotential):
         k_e [eV Å / e²] (default :data:`potentials.nonbonded.COULOMB`).
     """
 
-    arity = 2
-    terms_name = "pairs"
     ranges = {"sigma": dict(minimum=0.0, unit="Å"), "epsilon": dict(minimum=0.0, unit="eV")}
 
     def __init__(self, pairs, charge_products, sigma, epsilon, coulomb=None):
-        self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb",
-                                                              "LJCoulombPairs", positive=True)
-        super().__init__(pairs, charge_products=charge_products, sigma=sigma, epsilon=epsilon)
-
-    def arrays(self, particles, positions, box):
-        idx, params, iwork, fwork = super().arrays(particles, positions, box)
-        params = params.copy()
-        if len(params):
-            params[:, 0] *= self.coulomb
-        return idx, params, iwork, fwork
-
-    def parameters(self):
-        return {**super().parameters(), "coulomb": self.coulomb}
+        super().__init__(pairs, coulomb, charge_products=charge_products, sigma=sigma,
+                         epsilon=epsilon)
 
 
 class TabulatedLJ(PairPotential):
