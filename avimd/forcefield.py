@@ -612,6 +612,15 @@ def _labelled(system):
         yield f_index, force, name, name if seen[name] == 1 else f"{name}#{seen[name]}"
 
 
+def _without_terms(force):
+    """Whether a bonded or custom bonded force has no terms (no subsystem: from_openmm notes
+    it and goes on)."""
+    for count in ("getNumBonds", "getNumAngles", "getNumTorsions"):
+        if hasattr(force, count):
+            return getattr(force, count)() == 0
+    return False
+
+
 def mts_steps(system, dt, groups):
     """The steps of OpenMM's ``MTSIntegrator(dt, groups)`` for :func:`from_openmm`'s ``dt``:
     ``{name: step}`` for the forces of ``system`` by their force groups (a NonbondedForce's
@@ -671,7 +680,7 @@ def mts_steps(system, dt, groups):
 
     steps = {}
     for f_index, force, name, label in _labelled(system):
-        if label is None:
+        if label is None or _without_terms(force):  # (from_openmm makes no subsystem of it)
             continue
         group = force.getForceGroup()
         steps[label] = step(f_index, name, group)

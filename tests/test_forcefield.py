@@ -589,6 +589,7 @@ def test_an_openmm_mts_integrators_groups_run_as_its_nested_plan():
     bond.addBond(4, 5, 0.45, 5000.0)
     system.addForce(nb)
     system.addForce(bond)
+    system.addForce(openmm.HarmonicAngleForce())  # no terms, so no subsystem and no step
     groups, outer, steps = [(1, 1), (0, 4)], 2.0 * units.fs, 20
     plan = mts_steps(system, 2.0 * u.femtosecond, groups)
     assert set(plan) == {"NonbondedForce", "NonbondedForce.reciprocal", "HarmonicBondForce"}
