@@ -304,6 +304,17 @@ def build_parser():
     return parser
 
 
+def _stdout_is_a_pipe():
+    """Whether standard output is a pipe (a closed one ends a command quietly)."""
+    import os
+    import stat
+
+    try:
+        return stat.S_ISFIFO(os.fstat(sys.stdout.fileno()).st_mode)
+    except (OSError, ValueError, AttributeError):  # (no descriptor: pytest's capture...)
+        return False
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
     command = f"avimd {args.command}"
@@ -324,7 +335,10 @@ def main(argv=None):
         print(f"{command}: out of memory (a system or a run too large for this machine?)",
               file=sys.stderr)
         return EXIT_MEMORY
-    except BrokenPipeError:  # stdout's reader went away: stop quietly, as a pipe's tools do
+    except BrokenPipeError as err:  # stdout's reader went away: stop quietly, as a pipe's
+        if not _stdout_is_a_pipe():  # tools do (another pipe: an I/O error like any)
+            print(f"{command}: I/O error: {err}", file=sys.stderr)
+            return EXIT_IO
         import os
 
         devnull = os.open(os.devnull, os.O_WRONLY)
