@@ -528,9 +528,8 @@ def format_rows(rows):
     failures = [r for r in rows if failed(r)]
     rows = completed(rows)
     names = list(dict.fromkeys(n for r in rows for n in r["force_evaluations"]))
-    parts = "/".join(names)
-    if len(parts) > EVALUATION_NAMES:  # (an imported force field's parts): numbered, named below
-        parts = "/".join(str(i + 1) for i in range(len(names)))
+    numbered = len("/".join(names)) > EVALUATION_NAMES  # (an imported force field's parts)
+    parts = "/".join(str(i + 1) for i in range(len(names))) if numbered else "/".join(names)
     head = (f"{'P':1} {'plan':<28} {'kind':>6} {'evaluations (' + parts + ')':>34} "
             f"{'wall s':>8} {'spread s':>11} {'x VV':>6} {'x nest':>6} {'report s':>8} "
             f"{'sample fs':>9} {'n':>5} {'std E [eV]':>11} {'+-':>8} {'per atom':>9} "
@@ -550,7 +549,7 @@ def format_rows(rows):
         notes["+-"] = (f"standard errors of the means of std E and of the drift over each "
                        f"plan's independent starts ({'/'.join(map(str, starts))}), from their "
                        f"spread (avimd.compare.combine_starts)")
-    if parts != "/".join(names):
+    if numbered:
         notes["evaluations"] = "subsystems " + ", ".join(f"{i + 1} {n}"
                                                          for i, n in enumerate(names))
     for r, info in zip(rows, analyse(rows)):

@@ -26,10 +26,11 @@ def _as_potential(calc, label):
                          "give each of them a Subsystem of its own (Subsystem(p, dt) for p, _ "
                          "in calc.terms) rather than the calculator, which would run them in "
                          "Python")
-    if hasattr(calc, "get_potential_energy") and hasattr(calc, "get_forces"):
-        return ASECalculator(calc)
-    raise InputError(f"subsystem {label}: potential must be a potentials.Potential or an ASE "
-                     f"calculator, got {type(calc).__name__}")
+    try:
+        return ASECalculator(calc)  # (which refuses what is not an ASE calculator)
+    except InputError:
+        raise InputError(f"subsystem {label}: potential must be a potentials.Potential or an "
+                         f"ASE calculator, got {type(calc).__name__}") from None
 
 
 class Subsystem:

@@ -211,24 +211,29 @@ def _gather(q, recip, ngrid, order, base, theta, dtheta, phi, forces):
             forces[i, k] -= g0 * recip[k, 0] + g1 * recip[k, 1] + g2 * recip[k, 2]
 
 
+@njit(cache=True, inline="always")
+def _erf_pair(qq, alpha, r2):
+    """``(e, fr)`` of one excluded pair: e = -qq erf(alpha r) / r (its limit -qq 2 alpha /
+    sqrt(pi) at r = 0, where fr = 0) and fr = -de/dr / r."""
+    c = 2.0 * alpha / _SQRT_PI
+    if r2 == 0.0:
+        return -qq * c, 0.0
+    r = math.sqrt(r2)
+    erf_r = math.erf(alpha * r)
+    return -qq * erf_r / r, qq * (c * math.exp(-alpha * alpha * r2) / r - erf_r / r2) / r
+
+
 @njit(cache=True)
 def _excluded_pairs(x, box, pairs, qq, alpha, forces, w):
     """E_excl / k_e over the excluded pairs (qq = q_i q_j), adding its forces and its virial
     into ``w`` (both over k_e)."""
     energy = 0.0
-    c = 2.0 * alpha / _SQRT_PI
     for m in range(pairs.shape[0]):
         i = pairs[m, 0]
         j = pairs[m, 1]
         dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-        r2 = dx * dx + dy * dy + dz * dz
-        if r2 == 0.0:
-            energy -= qq[m] * c
-            continue
-        r = math.sqrt(r2)
-        erf_r = math.erf(alpha * r)
-        energy -= qq[m] * erf_r / r
-        fr = qq[m] * (c * math.exp(-alpha * alpha * r2) / r - erf_r / r2) / r
+        e, fr = _erf_pair(qq[m], alpha, dx * dx + dy * dy + dz * dz)
+        energy += e
         add_pair_force(forces, i, j, fr, dx, dy, dz)
         add_pair_virial(w, fr, dx, dy, dz)
     return energy
@@ -242,18 +247,10 @@ def ewald_exclusions_kernel(x, box, idx, params, iwork, fwork, forces):
     for m in range(idx.shape[0]):
         i = idx[m, 0]
         j = idx[m, 1]
-        kqq, alpha = params[m, 0], params[m, 1]
         dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-        r2 = dx * dx + dy * dy + dz * dz
-        c = 2.0 * alpha / _SQRT_PI
-        if r2 == 0.0:
-            energy -= kqq * c
-            continue
-        r = math.sqrt(r2)
-        erf_r = math.erf(alpha * r)
-        energy -= kqq * erf_r / r
-        add_pair_force(forces, i, j, kqq * (c * math.exp(-alpha * alpha * r2) / r - erf_r / r2)
-                       / r, dx, dy, dz)
+        e, fr = _erf_pair(params[m, 0], params[m, 1], dx * dx + dy * dy + dz * dz)
+        energy += e
+        add_pair_force(forces, i, j, fr, dx, dy, dz)
     return energy
 
 
