@@ -234,6 +234,12 @@ def _steps(dt, names):
     return {name: _step(dt, name) for name in names}
 
 
+def _has_reciprocal(force):
+    """Whether a NonbondedForce has a reciprocal part (methods Ewald and PME)."""
+    nbf = _openmm().NonbondedForce
+    return force.getNonbondedMethod() in (nbf.Ewald, nbf.PME)
+
+
 def _nonbonded(force, n, box, skin, notes, direct_split=None, exclusion_correction="reciprocal",
                x=None):
     """The parts of a NonbondedForce: [(suffix, potential)]."""
@@ -284,7 +290,7 @@ def _nonbonded(force, n, box, skin, notes, direct_split=None, exclusion_correcti
             nbf.CutoffPeriodic: "cutoff", nbf.Ewald: "ewald", nbf.PME: "ewald"}[method]
     alpha = 0.0
     recip = None
-    if method in (nbf.Ewald, nbf.PME):
+    if _has_reciprocal(force):
         lengths = np.diag(box) / NM  # OpenMM's rule reads nm
         tol = force.getEwaldErrorTolerance()
         if method == nbf.PME:
@@ -684,8 +690,7 @@ def mts_steps(system, dt, groups):
             continue
         group = force.getForceGroup()
         steps[label] = step(f_index, name, group)
-        if name == "NonbondedForce" and force.getNonbondedMethod() in (
-                openmm.NonbondedForce.Ewald, openmm.NonbondedForce.PME):
+        if name == "NonbondedForce" and _has_reciprocal(force):
             reciprocal = force.getReciprocalSpaceForceGroup()
             steps[f"{label}.reciprocal"] = step(f_index, name, group if reciprocal < 0 else
                                                 reciprocal, "'s reciprocal space")
