@@ -7,6 +7,7 @@ from .errors import InputError
 
 from .subsystems import Subsystem
 from .system import maxwell_boltzmann
+from .topology import INFO_N_ATOMS, INFO_ROWS, check_info, record_in_info
 
 #: Argon-like bead parameters: LJ epsilon [eV], sigma [Å]; bond k [eV/Å²], r0 [Å]; angle k
 #: [eV/rad²], theta0 [rad].
@@ -36,8 +37,7 @@ def polymer_cluster(n_chains=8, n_beads=12, temperature_K=30.0, seed=0):
                 angles.append((first + i - 2, first + i - 1, first + i))
     pos = np.array(pos) + rng.normal(scale=0.05, size=(len(pos), 3))
     atoms = Atoms(f"Ar{len(pos)}", positions=pos)
-    atoms.info["bonds"] = np.array(bonds)
-    atoms.info["angles"] = np.array(angles)
+    record_in_info(atoms, bonds=bonds, angles=angles)
     atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), temperature_K, rng))
     return atoms, np.array(bonds), np.array(angles)
 
@@ -154,9 +154,9 @@ def water_box(n_molecules, density=1.0, model="spc/fw", seed=0, min_distance=1.7
     atoms.set_initial_charges(np.tile([p["q_o"], p["q_h"], p["q_h"]], n))
     atoms.set_tags(np.repeat(np.arange(n), 3))
     o = 3 * np.arange(n)
-    atoms.info["bonds"] = np.concatenate([np.column_stack([o, o + 1]),
-                                          np.column_stack([o, o + 2])])
-    atoms.info["angles"] = np.column_stack([o + 1, o, o + 2])
+    record_in_info(atoms, bonds=np.concatenate([np.column_stack([o, o + 1]),
+                                                np.column_stack([o, o + 2])]),
+                   angles=np.column_stack([o + 1, o, o + 2]))
     atoms.info["water_model"] = str(model).lower()
     return atoms
 
@@ -167,6 +167,7 @@ def water_molecules(atoms):
     or LAMMPS data file of water). Raises naming the first atom out of that order."""
     z = atoms.numbers
     if "bonds" in atoms.info and atoms.get_tags().any():
+        check_info(atoms, "water_subsystems")
         return atoms.get_tags()
     if len(z) == 0 or len(z) % 3:
         raise InputError(f"water_subsystems: {len(z)} atoms are not whole O H H molecules")
@@ -178,6 +179,63 @@ def water_molecules(atoms):
                          f"{'O' if want[a] == 8 else 'H'}: a water system without a topology "
                          "must list its atoms as O H H per molecule")
     return np.repeat(np.arange(len(z) // 3), 3)
+
+
+def repeated(atoms, rep):
+    """``atoms.repeat(rep)`` with the topology in ``atoms.info`` repeated too.
+
+    ASE's repeat copies positions, per-atom arrays and ASE constraints into each copy but
+    keeps ``atoms.info`` as it is, so the bonds, angles and dihedrals avimd's builders leave
+    there would describe the first copy only. Here copy c (ASE's order: the blocks of
+    ``len(atoms)`` atoms) gets the rows shifted by ``c * len(atoms)``, and the molecule
+    indices in the tags (:func:`water_box`'s) are shifted past the previous copy's.
+
+    Parameters
+    ----------
+    atoms : ase.Atoms
+    rep : int or (int, int, int)
+        Copies along each cell vector (LAMMPS's ``replicate nx ny nz``); each >= 1, and 1
+        along a cell vector of zero length.
+
+    Examples
+    --------
+    >>> box = repeated(water_box(8, seed=0), (2, 1, 1))
+    >>> len(box), len(box.info["bonds"]), int(box.get_tags().max())
+    (48, 32, 15)
+    """
+    counts = repeat_counts(rep, "repeated: rep")
+    for axis, (m, vec) in enumerate(zip(counts, atoms.cell.array)):
+        if m > 1 and not np.any(vec):
+            raise InputError(f"repeated: rep {counts} copies along cell vector {axis}, which "
+                             "has zero length (a cell is needed to repeat along)")
+    check_info(atoms, "repeated")
+    n, copies = len(atoms), int(np.prod(counts))
+    out = atoms.repeat(counts)
+    shift = n * np.arange(copies)
+    rows = {key: (np.asarray(atoms.info[key], np.int64)[None, :, :]
+                  + shift[:, None, None]).reshape(-1, np.shape(atoms.info[key])[1])
+            for key in INFO_ROWS if key in atoms.info and len(atoms.info[key])}
+    if rows or INFO_N_ATOMS in atoms.info:
+        record_in_info(out, **rows)
+    tags = atoms.get_tags()
+    if "bonds" in atoms.info and tags.any():  # molecule indices (water_molecules' rule)
+        out.set_tags((tags[None, :] + (int(tags.max()) + 1) * np.arange(copies)[:, None])
+                     .ravel())
+    return out
+
+
+def repeat_counts(rep, where):
+    """``rep`` (an int or three) as three ints >= 1, refused by name otherwise."""
+    def whole(v):
+        return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1
+
+    if whole(rep):
+        return (int(rep),) * 3
+    if (isinstance(rep, (list, tuple, np.ndarray)) and len(rep) == 3
+            and all(whole(v) for v in rep)):
+        return tuple(int(v) for v in rep)
+    raise InputError(f"{where} must be a whole number >= 1 or three of them (copies along "
+                     f"each cell vector), got {rep!r}")
 
 
 def _lattice_sites(n, length):
@@ -396,7 +454,7 @@ def bead_spring_melt(n_chains=96, n_beads=32, density=0.85, temperature=1.0, see
     first = np.arange(n_chains) * n_beads
     bonds = np.concatenate([np.column_stack([first + b, first + b + 1])
                             for b in range(n_beads - 1)])
-    atoms.info["bonds"] = bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))]
+    record_in_info(atoms, bonds=bonds[np.lexsort((bonds[:, 1], bonds[:, 0]))])
     rng = np.random.default_rng(seed)
     v = rng.normal(size=(n, 3)) * np.sqrt(temperature)
     atoms.set_velocities(v - v.mean(axis=0))

@@ -5,6 +5,7 @@ Example (every key is listed in :data:`SCHEMA`)::
     [system]
     builder = "water_box"                 # or structure = "water.pdb" (ase.io or MDAnalysis)
     options = { n_molecules = 64, seed = 0 }
+    # repeat = [2, 2, 2]                  # copies along the cell vectors (LAMMPS replicate)
     # a LAMMPS data file (.data, .lmp, or format = "lammps-data"): types = { 1 = "O", 2 = "H" }
     # names its numeric types where its Masses do not (topology = the same file: its bonds)
     # or an OpenMM force field (avimd.forcefield): its forces become the subsystems
@@ -94,7 +95,7 @@ LAMMPS_DATA_SUFFIXES = (".data", ".lmp", ".lammps")
 
 SCHEMA = {
     "system": {"builder", "options", "structure", "topology", "guess_bonds", "format", "types",
-               "openmm"},
+               "openmm", "repeat"},
     "velocities": {"temperature_K", "seed", "zero_momentum", "zero_rotation"},
     "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin",
               "split_by"},
@@ -221,11 +222,16 @@ class Config:
         sys_ = self.data["system"]
         universe = None
         self._openmm_subsystems = []
+        self._build_notes = []  # what building did that a run reports (prepare's notes)
         given = [k for k in ("builder", "structure", "openmm") if k in sys_]
         if len(given) > 1:
             raise ConfigError(f"config {self.source}: [system] takes one of builder, structure "
                               f"and openmm, not {' and '.join(given)}")
         if "openmm" in sys_:
+            if "repeat" in sys_:
+                raise self.error("system.repeat", sys_["repeat"], "no repeat with openmm (the "
+                                 "system is built from its pdb: OpenMM's Modeller can add "
+                                 "solvent or copies to it)")
             atoms, self._openmm_subsystems = self._openmm(sys_["openmm"])
             return atoms, None, None
         if "builder" in sys_:
@@ -269,6 +275,8 @@ class Config:
                     self._lammps_elements(atoms)
         else:
             raise ConfigError(f"config {self.source}: [system] needs builder or structure")
+        if "repeat" in sys_:
+            atoms, universe = self._repeated(sys_["repeat"], atoms, universe)
         # a triclinic cell in another orientation runs in its standard form (a along x, b in
         # the xy plane: what the kernels take); the outputs are in that frame (prepare says so)
         self._turned = standard_frame_rotation(atoms.cell.array, atoms.pbc,
@@ -341,6 +349,42 @@ class Config:
             raise
         except InputError as err:
             raise ConfigError(f"config {self.source}: system.openmm: {err}") from err
+
+    def _repeated(self, rep, atoms, universe):
+        """[system] repeat = [nx, ny, nz] (or n): the system copied along its cell vectors, as
+        LAMMPS's ``replicate`` (:func:`avimd.build.repeated`: bonds, angles and molecule tags
+        with it); a structure read by MDAnalysis gets its universe copied the same way, each
+        copy's residues numbered after the previous copy's (``resid`` selections name one
+        copy)."""
+        from .build import repeat_counts, repeated
+
+        try:
+            counts = repeat_counts(rep, "system.repeat")
+        except InputError:
+            raise self.error("system.repeat", rep, "a whole number >= 1 or three of them, e.g. "
+                             "[2, 2, 2] (copies along each cell vector)") from None
+        for axis, (m, vec) in enumerate(zip(counts, atoms.cell.array)):
+            if m > 1 and not np.any(vec):
+                raise self.error("system.repeat", rep, f"copies only along the cell's vectors "
+                                 f"(the system has no cell vector {axis} to repeat along)")
+        out = repeated(atoms, counts)
+        if universe is not None:
+            import MDAnalysis as mda
+
+            copies = int(np.prod(counts))
+            merged = mda.Merge(*(universe.atoms for _ in range(copies)))
+            merged.atoms.positions = out.positions
+            merged.dimensions = out.cell.cellpar()
+            if hasattr(universe.residues, "resids") and len(universe.residues):
+                resids = universe.residues.resids
+                merged.residues.resids = (resids[None, :] + int(resids.max()) *
+                                          np.arange(copies)[:, None]).ravel()
+            universe = merged
+        lengths = ", ".join(f"{v:.6g}" for v in out.cell.lengths())
+        self._build_notes.append(f"[system] repeat {list(counts)}: {len(out)} atoms, "
+                                 f"{len(atoms)} in each of {int(np.prod(counts))} copies; cell "
+                                 f"lengths {lengths} Å")
+        return out, universe
 
     def _read_mdanalysis(self, structure, topology_file):
         import MDAnalysis as mda
@@ -826,11 +870,12 @@ class Config:
         if limits:
             sim.set_runaway_limits(limits.get("max_displacement", sim._max_dx2 ** 0.5),
                                    limits.get("runaway_factor", sim._runaway_factor))
-        self.notes = [f"run.sync_fs = {sync / FS:g} fs is not a multiple of the step of "
-                      f"{name} ({s.dt / FS:g} fs): the samples fall between its ticks, where "
-                      "energies follow the reported-state rule (not velocity Verlet's)"
-                      for name, s in zip(sim.names, sim.subsystems)
-                      if abs(sync / s.dt - round(sync / s.dt)) > 1e-6]
+        self.notes = self._build_notes + [
+            f"run.sync_fs = {sync / FS:g} fs is not a multiple of the step of {name} "
+            f"({s.dt / FS:g} fs): the samples fall between its ticks, where energies follow "
+            "the reported-state rule (not velocity Verlet's)"
+            for name, s in zip(sim.names, sim.subsystems)
+            if abs(sync / s.dt - round(sync / s.dt)) > 1e-6]
         if turned_cell:
             self.notes.append("the structure's triclinic cell was turned into its standard "
                               "form (a along x, b in the xy plane, ase.cell.Cell.standard_form):"

@@ -13,6 +13,35 @@ import numpy as np
 from .errors import InputError
 
 
+#: The ``atoms.info`` keys that carry a topology as index rows (avimd's builders set them).
+INFO_ROWS = ("bonds", "angles", "dihedrals")
+#: The ``atoms.info`` key saying how many atoms those rows were made for. ASE's ``repeat``
+#: (``atoms * n``), ``+`` and slicing copy ``info`` unchanged, so rows that no longer describe
+#: the atoms (a repeated water box bonded in its first copy only) are caught by the count.
+INFO_N_ATOMS = "topology_n_atoms"
+
+
+def record_in_info(atoms, **rows):
+    """Store topology rows in ``atoms.info`` (keys of :data:`INFO_ROWS`) with the number of
+    atoms they describe."""
+    for key, value in rows.items():
+        if key not in INFO_ROWS:
+            raise ValueError(f"record_in_info: {key!r} is not one of {INFO_ROWS}")
+        atoms.info[key] = np.asarray(value, dtype=np.int64)
+    atoms.info[INFO_N_ATOMS] = len(atoms)
+
+
+def check_info(atoms, where):
+    """Refuse ``atoms.info``'s topology when it was made for another number of atoms."""
+    made_for = atoms.info.get(INFO_N_ATOMS)
+    if made_for is not None and int(made_for) != len(atoms):
+        keys = "/".join(f"info[{k!r}]" for k in INFO_ROWS if k in atoms.info) or "info"
+        raise InputError(f"{where}: the atoms' topology ({keys}) was made for {int(made_for)} "
+                         f"atoms, but there are {len(atoms)}: ASE's repeat, + and slicing copy "
+                         "atoms.info unchanged. avimd.build.repeated(atoms, (nx, ny, nz)) "
+                         "repeats the bonds, angles and molecule tags with the atoms")
+
+
 def _rows(a, width, what):
     a = np.asarray(a if a is not None else np.zeros((0, width)), dtype=np.int64)
     if a.size == 0:
@@ -66,8 +95,11 @@ class Topology:
     @classmethod
     def from_atoms(cls, atoms, bonds=None, angles=None, dihedrals=None):
         """From explicit index lists, or those carried in ``atoms.info`` (``bonds``, ``angles``,
-        ``dihedrals``, as :func:`avimd.build.water_box` leaves them)."""
+        ``dihedrals``, as :func:`avimd.build.water_box` leaves them: refused when they were made
+        for another number of atoms, :func:`check_info`)."""
         info = atoms.info
+        if bonds is None or angles is None or dihedrals is None:
+            check_info(atoms, "topology")
         bonds = info.get("bonds") if bonds is None else bonds
         if bonds is None:
             raise InputError("topology: no bonds given and none in atoms.info['bonds']")

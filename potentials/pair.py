@@ -316,8 +316,10 @@ class PairPotential(neighbors.ListWorkspace, Potential):
             raise InputError(f"{where}: {type(self).__name__} cutoff {self.cutoff:g} Å is longer "
                              f"than half the shortest periodic box length ({periodic.min():.6g} "
                              f"Å, half {0.5 * periodic.min():.6g} Å); use a smaller cutoff or a "
-                             f"larger box (atoms.repeat({reps}) is at least twice the cutoff "
-                             "wide)")
+                             f"larger box ({reps} copies along the cell vectors are at least "
+                             f"twice the cutoff wide: atoms.repeat({reps}); "
+                             f"avimd.build.repeated(atoms, {reps}) copies a topology in "
+                             f"atoms.info too, [system] repeat = {list(reps)} in a config)")
 
     def list_reach(self):
         """The radius [Å] of this potential's neighbour list: how far apart its pairs can be

@@ -307,6 +307,88 @@ checkpoint = "{d}/w.npz"
 """
 
 
+def test_system_repeat_copies_builders_and_structures_with_their_topology(tmp_path):
+    # LAMMPS's replicate: each copy of a periodic box sees what the box saw (the cutoff below
+    # half of it), so every part's energy doubles; the water parts need the copies' bonds
+    from avimd.build import water_box
+
+    text = WATER.format(d=tmp_path).replace("[output]", "[unused]").split("[unused]")[0]
+    one = Config.from_string(text)
+    two = Config.from_string(text.replace("seed = 2 }", "seed = 2 }\nrepeat = [2, 1, 1]"))
+    sim1, sim2 = one.prepare()[0], two.prepare()[0]
+    assert sim2.n_atoms == 2 * sim1.n_atoms == 48
+    assert two.notes[0] == ("[system] repeat [2, 1, 1]: 48 atoms, 24 in each of 2 copies; cell "
+                            "lengths " + ", ".join(f"{v:.6g}" for v in
+                                                   np.linalg.norm(sim1.cell, axis=1) * [2, 1, 1]) + " Å")
+    e1, e2 = sim1.potential_energy(True), sim2.potential_energy(True)
+    assert set(e1) == {"bonds", "angles", "nonbonded", "push"}
+    for name in e1:
+        assert np.isclose(e2[name], 2 * e1[name], rtol=1e-12, atol=1e-12), name
+    # a structure read by MDAnalysis: its universe (bonds, residues) is copied too, each
+    # copy's residues numbered after the last copy's, so a resid names one copy
+    box = water_box(8, seed=2)
+    u = mda.Universe.empty(24, n_residues=8, atom_resindex=np.repeat(np.arange(8), 3),
+                           trajectory=True)
+    u.add_TopologyAttr("names", list("OHH") * 8)
+    u.add_TopologyAttr("elements", list("OHH") * 8)
+    u.add_TopologyAttr("resids", np.arange(1, 9))
+    u.add_TopologyAttr("resnames", ["HOH"] * 8)
+    u.add_TopologyAttr("bonds", [tuple(b) for b in box.info["bonds"]])
+    u.atoms.positions = box.positions
+    u.dimensions = list(box.cell.lengths()) + [90.0, 90.0, 90.0]
+    u.atoms.write(str(tmp_path / "w.pdb"), bonds="conect")
+    structure = text.replace('builder = "water_box"\noptions = { n_molecules = 8, seed = 2 }',
+                             'structure = "w.pdb"\ntopology = "w.pdb"\nrepeat = [1, 2, 1]')
+    structure = structure.replace('select = { element = "O" }',
+                                  'select = { mdanalysis = "resid 9 and name O" }')
+    cfg = Config.from_file(write_config(tmp_path, structure))
+    sim = cfg.prepare()[0]
+    assert sim.n_atoms == 48
+    assert sim.subsystems[3].particles.tolist() == [24]  # the first O of the second copy
+    bonds = {tuple(sorted(b)) for b in sim.subsystems[0].potential.terms.tolist()}
+    assert bonds == {tuple(sorted(b)) for b in np.concatenate([box.info["bonds"],
+                                                               box.info["bonds"] + 24]).tolist()}
+    assert np.allclose(sim.get_positions()[24:], np.round(box.positions, 3) +
+                       [0.0, box.cell[1, 1], 0.0], atol=2e-3)  # (a PDB's 3 decimals)
+
+
+@pytest.mark.parametrize("value, message", [
+    ("0", r"system.repeat = 0: expected a whole number >= 1 or three of them"),
+    ("[2, 2]", r"system.repeat = \[2, 2\]: expected a whole number >= 1 or three"),
+    ("[1, 1.5, 1]", r"system.repeat = \[1, 1.5, 1\]: expected a whole number"),
+    ("true", r"system.repeat = True: expected a whole number"),
+])
+def test_system_repeat_is_checked(tmp_path, value, message):
+    text = WATER.format(d=tmp_path).replace("seed = 2 }", f"seed = 2 }}\nrepeat = {value}")
+    with pytest.raises(ConfigError, match=message):
+        Config.from_string(text).prepare()
+
+
+def test_system_repeat_needs_a_cell_and_no_openmm(tmp_path):
+    text = """
+[system]
+builder = "polymer_cluster"
+options = { n_chains = 2, n_beads = 5 }
+repeat = [1, 1, 2]
+
+[[subsystems]]
+potential = "HarmonicBond"
+dt_fs = 2.0
+parameters = { pairs = "bonds", k = 2.0, r0 = 3.8 }
+"""
+    with pytest.raises(ConfigError, match=r"system.repeat = \[1, 1, 2\]: expected copies only "
+                                          r"along the cell's vectors \(the system has no cell "
+                                          r"vector 2"):
+        Config.from_string(text).prepare()
+    openmm_text = """
+[system]
+openmm = { pdb = "x.pdb", forcefield = ["amber14-all.xml"], dt_fs = 1.0 }
+repeat = 2
+"""
+    with pytest.raises(ConfigError, match=r"system.repeat = 2: expected no repeat with openmm"):
+        Config.from_string(openmm_text).prepare()
+
+
 def test_a_water_cutoff_longer_than_half_the_box_names_the_config_key(tmp_path):
     # 27 molecules and no cutoff: the default 9 Å was refused by the potential, naming
     # atoms.repeat (Python's remedy) and a box length that looked longer than the cutoff

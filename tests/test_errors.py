@@ -117,8 +117,11 @@ def test_cutoff_longer_than_half_box():
         Simulation(atoms, [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0, name="pair")])
     # the message names the repeat that is wide enough (16 Å on each axis), and it is
     atoms.set_cell([7.0, 15.0, 20.0])
-    with pytest.raises(InputError, match=r"atoms.repeat\(\(3, 2, 1\)\) is at least twice the "
-                                         r"cutoff wide"):
+    with pytest.raises(InputError, match=r"\(3, 2, 1\) copies along the cell vectors are at "
+                                         r"least twice the cutoff wide: atoms.repeat\(\(3, 2, "
+                                         r"1\)\); avimd.build.repeated\(atoms, \(3, 2, 1\)\) "
+                                         r"copies a topology in atoms.info too, \[system\] "
+                                         r"repeat = \[3, 2, 1\] in a config\)"):
         Simulation(atoms, [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0)])
     Simulation(atoms.repeat((3, 2, 1)), [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0)])
     atoms.set_cell([20.0, 15.0, 20.0])

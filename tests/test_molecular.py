@@ -7,7 +7,7 @@ from ase import units
 from ase.io import write
 
 from avimd import InputError, Simulation
-from avimd.build import WATER_MODELS, water_box, water_subsystems
+from avimd.build import WATER_MODELS, repeated, water_box, water_subsystems
 from avimd.system import maxwell_boltzmann
 from avimd.topology import Topology
 from potentials import COULOMB
@@ -79,6 +79,66 @@ def test_topology_from_mdanalysis_conect_and_guessed_bonds(water, tmp_path):
     assert {tuple(sorted(b)) for b in guessed.bonds.tolist()} == expected
     with pytest.raises(InputError, match="has no bonds"):
         Topology.from_universe(mda.Universe(str(pdb)))
+
+
+def test_a_repeated_water_box_is_its_copies_with_their_bonds(water):
+    # every copy of a periodic box sees the same surroundings as the box itself (the cutoff
+    # below half the small box): twice the energy of each part, the forces tiled
+    big = repeated(water, (2, 1, 1))
+    n = len(water)
+    assert len(big) == 2 * n and np.allclose(big.cell.lengths(), water.cell.lengths() * [2, 1, 1])
+    assert np.array_equal(big.positions[n:], water.positions + water.cell[0])
+    for key in ("bonds", "angles"):
+        assert np.array_equal(big.info[key], np.concatenate([water.info[key],
+                                                             water.info[key] + n]))
+    assert np.array_equal(big.get_tags(), np.concatenate([water.get_tags(),
+                                                          water.get_tags() + 27]))
+    dt = {"bonds": 0.25 * units.fs, "angles": 0.5 * units.fs, "nonbonded": 1.0 * units.fs}
+    small_sim = Simulation(water.copy(), water_subsystems(water, dt, cutoff=4.5))
+    big_sim = Simulation(big, water_subsystems(big, dt, cutoff=4.5))
+    e_small = small_sim.potential_energy(per_subsystem=True)
+    e_big = big_sim.potential_energy(per_subsystem=True)
+    for name in dt:
+        assert np.isclose(e_big[name], 2 * e_small[name], rtol=1e-12, atol=1e-12), name
+    f = small_sim.get_forces()
+    assert np.allclose(big_sim.get_forces(), np.concatenate([f, f]), rtol=0, atol=1e-11)
+    assert len(big_sim.subsystems[2].potential.exclusions) == 2 * 3 * 27
+    # and so is split_by="molecule", which groups atoms by those tags
+    split = {"bonds": dt["bonds"], "angles": dt["angles"], "near": dt["nonbonded"],
+             "far": dt["nonbonded"]}
+    e_split = Simulation(big.copy(), water_subsystems(big, split, cutoff=4.5, split=(3.0, 4.0),
+                                                      split_by="molecule")).potential_energy()
+    e_split_small = Simulation(water.copy(), water_subsystems(
+        water, split, cutoff=4.5, split=(3.0, 4.0), split_by="molecule")).potential_energy()
+    assert np.isclose(e_split, 2 * e_split_small, rtol=1e-12)
+    # a molecule-free system: positions and per-atom arrays as ASE's repeat, no topology added
+    from ase.build import bulk
+
+    argon = bulk("Ar", "fcc", a=5.26, cubic=True)
+    assert np.array_equal(repeated(argon, 2).positions, argon.repeat(2).positions)
+    assert "bonds" not in repeated(argon, 2).info
+    for bad in (0, (2, 2), (1, 1.5, 1), True, "2"):
+        with pytest.raises(InputError, match="repeated: rep must be a whole number >= 1"):
+            repeated(water, bad)
+
+
+def test_a_topology_copied_unchanged_by_ase_is_refused_by_name(water):
+    # ASE's repeat, + and slicing keep atoms.info as it is: the bonds of the first copy only
+    for stale, n in ((water.repeat((2, 1, 1)), 162), (water + water, 162), (water[:30], 30)):
+        with pytest.raises(InputError, match=rf"water_subsystems: the atoms' topology "
+                                             rf"\(info\['bonds'\]/info\['angles'\]\) was made for "
+                                             rf"81 atoms, but there are {n}: .*"
+                                             r"avimd.build.repeated\(atoms, \(nx, ny, nz\)\)"):
+            water_subsystems(stale, 1.0, cutoff=3.0)
+        with pytest.raises(InputError, match="topology: the atoms' topology"):
+            Topology.from_atoms(stale)
+    # explicit bonds for all of them are taken (the stale rows are not read)
+    big = water.repeat((2, 1, 1))
+    bonds = np.concatenate([water.info["bonds"], water.info["bonds"] + 81])
+    angles = np.concatenate([water.info["angles"], water.info["angles"] + 81])
+    assert len(Topology.from_atoms(big, bonds=bonds, angles=angles, dihedrals=[]).bonds) == 108
+    with pytest.raises(InputError, match="was made for 81 atoms"):
+        Topology.from_atoms(big, bonds=bonds)  # its angles would come from the stale info
 
 
 def test_flexible_water_on_three_steps_conserves_momentum(water):
