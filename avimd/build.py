@@ -203,11 +203,10 @@ def repeated(atoms, rep):
     >>> len(box), len(box.info["bonds"]), int(box.get_tags().max())
     (48, 32, 15)
     """
-    counts = repeat_counts(rep, "repeated: rep")
-    for axis, (m, vec) in enumerate(zip(counts, atoms.cell.array)):
-        if m > 1 and not np.any(vec):
-            raise InputError(f"repeated: rep {counts} copies along cell vector {axis}, which "
-                             "has zero length (a cell is needed to repeat along)")
+    try:
+        counts = repeat_counts(rep, atoms.cell.array)
+    except ValueError as err:
+        raise InputError(f"repeated: rep = {rep!r}: expected {err}") from None
     check_info(atoms, "repeated")
     n, copies = len(atoms), int(np.prod(counts))
     out = atoms.repeat(counts)
@@ -224,18 +223,25 @@ def repeated(atoms, rep):
     return out
 
 
-def repeat_counts(rep, where):
-    """``rep`` (an int or three) as three ints >= 1, refused by name otherwise."""
+def repeat_counts(rep, cell):
+    """``rep`` (an int or three) as three ints >= 1, 1 along a zero cell vector; otherwise a
+    ValueError saying what was expected."""
     def whole(v):
         return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1
 
     if whole(rep):
-        return (int(rep),) * 3
-    if (isinstance(rep, (list, tuple, np.ndarray)) and len(rep) == 3
-            and all(whole(v) for v in rep)):
-        return tuple(int(v) for v in rep)
-    raise InputError(f"{where} must be a whole number >= 1 or three of them (copies along "
-                     f"each cell vector), got {rep!r}")
+        counts = (int(rep),) * 3
+    elif (isinstance(rep, (list, tuple, np.ndarray)) and len(rep) == 3
+          and all(whole(v) for v in rep)):
+        counts = tuple(int(v) for v in rep)
+    else:
+        raise ValueError("a whole number >= 1 or three of them, e.g. [2, 2, 2] (copies along "
+                         "each cell vector)")
+    for axis, (m, vec) in enumerate(zip(counts, np.asarray(cell))):
+        if m > 1 and not np.any(vec):
+            raise ValueError(f"copies only along the cell's vectors (the system has no cell "
+                             f"vector {axis} to repeat along)")
+    return counts
 
 
 def _lattice_sites(n, length):

@@ -359,14 +359,9 @@ class Config:
         from .build import repeat_counts, repeated
 
         try:
-            counts = repeat_counts(rep, "system.repeat")
-        except InputError:
-            raise self.error("system.repeat", rep, "a whole number >= 1 or three of them, e.g. "
-                             "[2, 2, 2] (copies along each cell vector)") from None
-        for axis, (m, vec) in enumerate(zip(counts, atoms.cell.array)):
-            if m > 1 and not np.any(vec):
-                raise self.error("system.repeat", rep, f"copies only along the cell's vectors "
-                                 f"(the system has no cell vector {axis} to repeat along)")
+            counts = repeat_counts(rep, atoms.cell.array)
+        except ValueError as err:
+            raise self.error("system.repeat", rep, str(err)) from None
         out = repeated(atoms, counts)
         if universe is not None:
             import MDAnalysis as mda

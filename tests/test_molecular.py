@@ -3,7 +3,7 @@
 import MDAnalysis as mda
 import numpy as np
 import pytest
-from ase import units
+from ase import Atoms, units
 from ase.io import write
 
 from avimd import InputError, Simulation
@@ -118,8 +118,12 @@ def test_a_repeated_water_box_is_its_copies_with_their_bonds(water):
     assert np.array_equal(repeated(argon, 2).positions, argon.repeat(2).positions)
     assert "bonds" not in repeated(argon, 2).info
     for bad in (0, (2, 2), (1, 1.5, 1), True, "2"):
-        with pytest.raises(InputError, match="repeated: rep must be a whole number >= 1"):
+        with pytest.raises(InputError, match=r"repeated: rep = .*: expected a whole number >= 1"):
             repeated(water, bad)
+    with pytest.raises(InputError, match=r"repeated: rep = \(1, 2, 1\): expected copies only "
+                                         r"along the cell's vectors \(the system has no cell "
+                                         r"vector 1"):
+        repeated(Atoms("OHH", cell=[5.0, 0.0, 5.0]), (1, 2, 1))
 
 
 def test_a_topology_copied_unchanged_by_ase_is_refused_by_name(water):
