@@ -13,7 +13,7 @@ Example (every key is listed in :data:`SCHEMA`)::
     #            nonbonded = "PME", cutoff_nm = 0.9, switch_nm = 0.8 (optional: the LJ
     #            switch, createSystem's switchDistance), constraints = "HBonds",
     #            rigid_water = true, direct_split = [5.0, 7.0],  # [Å]: .direct.near/.far
-    #            exclusion_correction = "separate",  # PME's erf share: .exclusions apart
+    #            exclusion_correction = "reciprocal",  # PME's erf share (default "direct")
     #            dt_fs = { NonbondedForce = 2.0,
     #            "NonbondedForce.reciprocal" = 4.0, HarmonicAngleForce = 1.0, ... } }
 
@@ -305,7 +305,7 @@ class Config:
         0.9, dt_fs = 1.0 or { part = step } }``: the system and its subsystems through
         :func:`avimd.forcefield.from_openmm_files` (force-field files are OpenMM's own names
         or paths from the config's folder)."""
-        from .forcefield import from_openmm_files
+        from .forcefield import EXCLUSION_CORRECTIONS, from_openmm_files
 
         if not isinstance(table, dict):
             raise self.error("system.openmm", table, "a table { pdb = ..., forcefield = [...] }")
@@ -339,9 +339,10 @@ class Config:
             kwargs["rigid_water"] = self.flag("system.openmm.rigid_water", table["rigid_water"])
         if "exclusion_correction" in table:
             where = table["exclusion_correction"]
-            if where not in ("reciprocal", "separate"):
+            if where not in EXCLUSION_CORRECTIONS:
                 raise self.error("system.openmm.exclusion_correction", where,
-                                 '"reciprocal" or "separate" (NonbondedForce.exclusions)')
+                                 '"direct" (NonbondedForce.direct.exclusions, OpenMM\'s split) '
+                                 'or "reciprocal"')
             kwargs["exclusion_correction"] = where
         try:
             return from_openmm_files(pdb, xmls, steps, **kwargs)

@@ -15,7 +15,10 @@ NonbondedForce              ``NonbondedForce.direct``: :class:`potentials.LJCoul
                             ``direct_split``); ``NonbondedForce.exceptions``:
                             :class:`potentials.LJCoulombPairs` (the exceptions that interact:
                             scaled 1-4 pairs); ``NonbondedForce.reciprocal`` (Ewald and PME):
-                            :class:`potentials.EwaldSum`
+                            :class:`potentials.EwaldSum`, and ``NonbondedForce.direct.exclusions``
+                            :class:`potentials.EwaldExclusions` (the excluded pairs' share of
+                            it taken out, with the direct space as OpenMM computes it; or in
+                            the reciprocal part with ``exclusion_correction="reciprocal"``)
 CustomTorsionForce          ``CustomTorsionForce``: :class:`potentials.HarmonicImproper`
                             (CHARMM's impropers, ``k*(theta-theta0)^2``)
 CustomBondForce             ``CustomBondForce``: :class:`potentials.LJCoulombPairs` without
@@ -72,6 +75,10 @@ from .subsystems import by_prefix
 from .units import is_quantity, time_from_quantity
 
 log = logging.getLogger("avimd")
+
+#: Where :func:`from_openmm` takes the Ewald excluded pairs' correction out: with the direct
+#: space (``NonbondedForce.direct.exclusions``, OpenMM's split) or in the reciprocal part.
+EXCLUSION_CORRECTIONS = ("direct", "reciprocal")
 
 #: OpenMM's Coulomb constant ONE_4PI_EPS0 [kJ/mol nm / e^2] (openmm SimTKOpenMMRealType.h).
 OPENMM_COULOMB = 138.93545764438198
@@ -240,7 +247,7 @@ def _has_reciprocal(force):
     return force.getNonbondedMethod() in (nbf.Ewald, nbf.PME)
 
 
-def _nonbonded(force, n, box, skin, notes, direct_split=None, exclusion_correction="reciprocal",
+def _nonbonded(force, n, box, skin, notes, direct_split=None, exclusion_correction="direct",
                x=None):
     """The parts of a NonbondedForce: [(suffix, potential)]."""
     import potentials
@@ -328,12 +335,12 @@ def _nonbonded(force, n, box, skin, notes, direct_split=None, exclusion_correcti
         parts.append(("exceptions", potentials.LJCoulombPairs(
             pairs[live], qq[live], ex_sigma[live], ex_eps[live], coulomb=ke)))
     if recip is not None:
-        apart = exclusion_correction == "separate" and len(pairs) > 0
+        apart = exclusion_correction == "direct" and len(pairs) > 0
         parts.append(("reciprocal", potentials.EwaldSum(q, alpha, exclusions=None if apart
                                                          else pairs, coulomb=ke, order=5,
                                                          **recip)))
-        if apart:  # the excluded pairs' erf share, a subsystem of its own (OpenMM's split)
-            parts.append(("exclusions", potentials.EwaldExclusions(
+        if apart:  # the excluded pairs' erf share with the direct space (OpenMM's split)
+            parts.append(("direct.exclusions", potentials.EwaldExclusions(
                 pairs, q[pairs[:, 0]] * q[pairs[:, 1]], alpha, coulomb=ke)))
     return parts
 
@@ -633,14 +640,12 @@ def mts_steps(system, dt, groups):
     reciprocal part by its reciprocal-space group), each group on ``dt`` divided by its
     substeps, so that an OpenMM script's nested plan runs here with its steps.
 
-    One difference in what the parts hold: OpenMM computes each exception's share of the
-    reciprocal sum, -k_e q_i q_j erf(alpha r) / r, with the direct space (the NonbondedForce's
-    own group), avimd by default with ``NonbondedForce.reciprocal``, which is smooth only with
-    it (:mod:`potentials.ewald`). With exceptions (every force field's 1-2, 1-3 and 1-4 pairs)
-    OpenMM's plan to round-off is therefore ``from_openmm(...,
-    exclusion_correction="separate")``, whose ``NonbondedForce.exclusions`` this puts on the
-    NonbondedForce's step (``tests/test_forcefield.py``: 2.1e-14 Å after 20 outer steps,
-    against 4.1e-7 Å with the default split of the same forces).
+    OpenMM computes each exception's share of the reciprocal sum, -k_e q_i q_j erf(alpha r)
+    / r, with the direct space (the NonbondedForce's own group), as :func:`from_openmm` does
+    by default (``NonbondedForce.direct.exclusions``, which the NonbondedForce's step here
+    covers): OpenMM's plan to round-off (``tests/test_forcefield.py``: 2.1e-14 Å after 20
+    outer steps, against 4.1e-7 Å with ``exclusion_correction="reciprocal"``, whose
+    reciprocal part holds it).
 
     Parameters
     ----------
@@ -698,7 +703,7 @@ def mts_steps(system, dt, groups):
 
 
 def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", topology=None,
-                skin=1.0, direct_split=None, exclusion_correction="reciprocal"):
+                skin=1.0, direct_split=None, exclusion_correction="direct"):
     """``(atoms, subsystems)`` of an OpenMM ``System`` (module docstring).
 
     Parameters
@@ -725,12 +730,19 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
         ``NonbondedForce.direct.far`` (the smooth remainder), for r-RESPA's distance split
         (:class:`potentials.LJCoulomb`'s ``split``). ``dt`` may give both as
         ``"NonbondedForce.direct"``.
-    exclusion_correction : {"reciprocal", "separate"}
+    exclusion_correction : {"direct", "reciprocal"}
         Where the Ewald and PME excluded pairs' share of the reciprocal sum, -k_e q_i q_j
-        erf(alpha r) / r, is taken out: in ``NonbondedForce.reciprocal`` (default, which keeps
-        that part smooth), or in a subsystem of its own, ``NonbondedForce.exclusions``
-        (:class:`potentials.EwaldExclusions`), which OpenMM computes with the direct space,
-        in the NonbondedForce's own force group (:func:`mts_steps` then puts it there).
+        erf(alpha r) / r, is taken out: with the direct space, as OpenMM computes it (in the
+        NonbondedForce's own force group), in ``NonbondedForce.direct.exclusions``
+        (:class:`potentials.EwaldExclusions`; default: a ``dt`` key
+        ``"NonbondedForce.direct"`` steps it with the direct part), or in
+        ``NonbondedForce.reciprocal``. The totals are the same; a multiple-time-step plan
+        with the reciprocal part on a long step is not: the correction is a pair force along
+        the bonds of each molecule, and a slow step's impulses excite the stiff modes they
+        push along (on villin with flexible water, everything else at 0.5 fs, PME at 4 or 6
+        fs: std E 0.41 and 1.09 eV with the correction on the direct step, 1.48 and 4.17 eV
+        with it in the reciprocal part; benchmarks/README.md, "Where the excluded pairs'
+        correction goes").
 
     Returns
     -------
@@ -745,9 +757,9 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
     if not isinstance(system, openmm.System):
         raise InputError(f"from_openmm: system must be an openmm.System, got "
                          f"{type(system).__name__}")
-    if exclusion_correction not in ("reciprocal", "separate"):
-        raise InputError(f"from_openmm: exclusion_correction must be 'reciprocal' or "
-                         f"'separate', got {exclusion_correction!r}")
+    if exclusion_correction not in EXCLUSION_CORRECTIONS:
+        raise InputError(f"from_openmm: exclusion_correction must be 'direct' or "
+                         f"'reciprocal', got {exclusion_correction!r}")
     if constraints not in ("keep", "drop"):
         raise InputError(f"from_openmm: constraints must be 'keep' or 'drop', got "
                          f"{constraints!r}")
@@ -845,7 +857,7 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
 def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
                       constraints=None, rigid_water=False, ewald_error_tolerance=5e-4,
                       keep_constraints="keep", skin=1.0, direct_split=None, switch_nm=None,
-                      exclusion_correction="reciprocal"):
+                      exclusion_correction="direct"):
     """``(atoms, subsystems)`` from a PDB file and OpenMM force-field XML files, through
     ``openmm.app.ForceField.createSystem``.
 

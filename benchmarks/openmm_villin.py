@@ -60,7 +60,8 @@ system = ff.createSystem(pdb.topology, nonbondedMethod=app.PME,
                          rigidWater=False, **SWITCH)
 #: the parts of the direct (pair) work: the non-bonded direct sum, its exceptions, and CHARMM's
 #: Lennard-Jones by type pair and 1-4 LJ pairs
-DIRECT = ("NonbondedForce.direct", "NonbondedForce.exceptions", "CustomNonbondedForce",
+DIRECT = ("NonbondedForce.direct", "NonbondedForce.exceptions",
+          "NonbondedForce.direct.exclusions", "CustomNonbondedForce",
           "CustomBondForce")
 print(f"machine: {platform.machine()}, {os.cpu_count()} cores, threads = {args.threads}; "
       f"Python {platform.python_version()}, avimd {__version__}, OpenMM "

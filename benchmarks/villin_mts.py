@@ -66,7 +66,7 @@ def plan(name, bonded, direct, recip, sample=None, far=None):
     else:
         steps = {**{k: bonded for k in BONDED}, "NonbondedForce.direct.near": direct,
                  "NonbondedForce.exceptions": direct, "NonbondedForce.direct.far": far,
-                 RECIP: recip}
+                 "NonbondedForce.direct.exclusions": direct, RECIP: recip}
     out = {"name": name, "dt_fs": steps}
     if sample is not None:
         out["sample_fs"] = sample

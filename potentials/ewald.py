@@ -11,9 +11,14 @@ terms that go with it, as OpenMM defines them for its NonbondedForce:
 
 With the real-space part erfc(alpha r)/r (:class:`potentials.lj_coulomb.LJCoulomb`, method
 "ewald") this is the Coulomb energy of the periodic system with the excluded pairs taken out.
-E_excl belongs here, not with the exclusions: the reciprocal sum contains the excluded pairs'
-erf(alpha r)/r, which is stiff in r only in the sum, and so the whole of this potential is
-smooth and can take the slowest step of a multiple-time-step plan.
+E_excl can be a potential of its own (:class:`EwaldExclusions`, ``exclusions=None`` here), as
+OpenMM computes it, with the direct space. For a multiple-time-step plan that puts this
+potential on a long step, that is the better place: E_excl is a pair force along each
+molecule's bonds (its own share of the reciprocal sum), larger there than what the reciprocal
+sum leaves once the molecule's own share cancels part of its surroundings', and an impulse on
+a slow step excites the stiff modes it pushes along. On villin with flexible water (PME at 4
+fs, the rest at 0.5 fs) the energy fluctuates 3.6 times less with E_excl on the fast step
+(benchmarks/README.md, "Where the excluded pairs' correction goes"); both are smooth in time.
 
 PME: charges spread on an (n_x, n_y, n_z) grid with cardinal B-splines of ``order`` (OpenMM: 5),
 a forward real FFT (scipy.fft), the influence function exp(-pi^2 m^2 / alpha^2) / (pi V m^2
@@ -575,11 +580,11 @@ class EwaldSum(Potential):
 class EwaldExclusions(CoulombPairs):
     """The excluded pairs' correction of an Ewald sum on its own: V = -k_e q_i q_j erf(alpha
     r) / r over the pairs, the share of each pair that the reciprocal sum holds, taken out
-    (E_excl of the module docstring). :class:`EwaldSum` includes it by default, which keeps
-    the reciprocal part smooth; given ``exclusions=None`` there, this makes it a subsystem of
-    its own, which a multiple-time-step plan can put on any step (OpenMM's MTSIntegrator
-    evaluates it with the direct space: ``avimd.forcefield.from_openmm(...,
-    exclusion_correction="separate")``).
+    (E_excl of the module docstring). :class:`EwaldSum` includes it when given the exclusions;
+    given ``exclusions=None`` there, this makes it a subsystem of its own, which a
+    multiple-time-step plan can put on any step: OpenMM's MTSIntegrator evaluates it with the
+    direct space, as ``avimd.forcefield.from_openmm`` does by default
+    (``NonbondedForce.direct.exclusions``).
 
     Parameters
     ----------

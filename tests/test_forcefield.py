@@ -109,7 +109,8 @@ def test_villin_pme_equals_openmm_reference_per_force(villin_pme):
     atoms, subs, report = compare(system, top, pos)
     names = [s.name for s in subs]
     assert names == ["HarmonicBondForce", "NonbondedForce.direct", "NonbondedForce.exceptions",
-                     "NonbondedForce.reciprocal", "PeriodicTorsionForce", "HarmonicAngleForce"]
+                     "NonbondedForce.reciprocal", "NonbondedForce.direct.exclusions",
+                     "PeriodicTorsionForce", "HarmonicAngleForce"]
     assert any("CMMotionRemover dropped" in n for n in atoms.info["openmm_notes"])
     ctx = reference_context(system, pos)
     nb = [f for f in system.getForces() if isinstance(f, openmm.NonbondedForce)][0]
@@ -603,11 +604,13 @@ def test_an_openmm_mts_integrators_groups_run_as_its_nested_plan():
     integrator.step(steps)
     x = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value * 10
     diff = {}
-    for where in ("separate", "reciprocal"):
+    for where in ("direct", "reciprocal"):
         atoms, subs = from_openmm(system, pos, plan, exclusion_correction=where)
         steps_of = {s.name: s.dt for s in subs}
         assert steps_of["NonbondedForce.direct"] == plan["NonbondedForce"]
-        assert ("NonbondedForce.exclusions" in steps_of) == (where == "separate")
+        assert steps_of.get("NonbondedForce.direct.exclusions", plan["NonbondedForce"]) == \
+            plan["NonbondedForce"]
+        assert ("NonbondedForce.direct.exclusions" in steps_of) == (where == "direct")
         atoms.set_velocities(v)
         sim = Simulation(atoms, subs)
         sim.run(steps * outer)
@@ -615,8 +618,8 @@ def test_an_openmm_mts_integrators_groups_run_as_its_nested_plan():
     moved = np.abs(x - pos * 10).max()
     assert moved > 0.05
     # measured 2.1e-14 Å and 4.1e-7 Å, having moved 0.41 Å
-    assert diff["separate"] < 1e-10, (diff, moved)
-    assert diff["reciprocal"] > 1e3 * diff["separate"], diff
+    assert diff["direct"] < 1e-10, (diff, moved)
+    assert diff["reciprocal"] > 1e3 * diff["direct"], diff
     # an exception across the box as positioned (atoms 2 and 3 of the lattice, 15 Å apart in
     # a 20 Å box): OpenMM takes it without images by default, avimd at the minimum image, so
     # the import says so, and not once OpenMM is told to use the images too
@@ -642,12 +645,13 @@ def test_an_openmm_mts_integrators_groups_run_as_its_nested_plan():
         mts_steps(system, -1.0, groups)
 
 
-def test_the_excluded_pairs_correction_is_reciprocal_here_and_direct_in_openmm():
-    """What splits differently: OpenMM computes an exception's -k_e q_i q_j erf(alpha r) / r
-    (the reciprocal sum's share of the pair, taken out) with the direct space, in the
-    NonbondedForce's force group; avimd with the reciprocal part, which is smooth only with it
-    (potentials/ewald.py). The totals agree; the parts differ by exactly that term, here
-    written in numpy over _charges_system's two exceptions."""
+def test_the_excluded_pairs_correction_goes_with_the_direct_part_or_the_reciprocal():
+    """OpenMM computes an exception's -k_e q_i q_j erf(alpha r) / r (the reciprocal sum's
+    share of the pair, taken out) with the direct space, in the NonbondedForce's force group:
+    so does from_openmm by default (NonbondedForce.direct.exclusions), and
+    exclusion_correction="reciprocal" puts it in the reciprocal part. The totals agree; the
+    parts differ by exactly that term, here written in numpy over _charges_system's two
+    exceptions."""
     from math import erf
 
     n = 40
@@ -660,9 +664,12 @@ def test_the_excluded_pairs_correction_is_reciprocal_here_and_direct_in_openmm()
     kj = u.kilojoule_per_mole
     direct, recip = (ctx.getState(getEnergy=True, groups={g}).getPotentialEnergy()
                      .value_in_unit(kj) * KJ_PER_MOL for g in (0, 1))
-    atoms, subs = from_openmm(system, pos, 1.0)
+    atoms, subs = from_openmm(system, pos, 1.0, exclusion_correction="reciprocal")
     x, box = atoms.get_positions(), np.diag(atoms.cell.array).copy()
     part = {s.name: s.potential.evaluate(x, box)[0] for s in subs}
+    openmm_split = {s.name: s.potential.evaluate(x, box)[0]
+                    for s in from_openmm(system, pos, 1.0)[1]}
+    assert set(openmm_split) == set(part) | {"NonbondedForce.direct.exclusions"}
     ewald = subs[[s.name for s in subs].index("NonbondedForce.reciprocal")].potential
     alpha, ke = ewald.alpha, ewald.coulomb  # (OpenMM's Coulomb constant in eV Å / e²)
     e_excl = 0.0
@@ -675,6 +682,11 @@ def test_the_excluded_pairs_correction_is_reciprocal_here_and_direct_in_openmm()
     assert part["NonbondedForce.reciprocal"] == pytest.approx(recip + e_excl, rel=1e-9)
     assert part["NonbondedForce.direct"] + part["NonbondedForce.exceptions"] == pytest.approx(
         direct - e_excl, rel=1e-9)
+    # the default split is OpenMM's groups
+    assert openmm_split["NonbondedForce.reciprocal"] == pytest.approx(recip, rel=1e-9)
+    assert openmm_split["NonbondedForce.direct.exclusions"] == pytest.approx(e_excl, rel=1e-12)
+    assert sum(v for k, v in openmm_split.items() if k != "NonbondedForce.reciprocal") == \
+        pytest.approx(direct, rel=1e-9)
 
 
 def test_constraints_are_kept_as_rattle_and_settle():
@@ -707,9 +719,11 @@ def test_from_openmm_files_and_the_step_dict():
                                      "HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5},
                                     nonbonded="PME", cutoff_nm=0.8)
     steps = {s.name: s.dt for s in subs}
-    # water's exceptions are pure exclusions (no 1-4 pairs): no exceptions subsystem
+    # water's exceptions are pure exclusions (no 1-4 pairs): no exceptions subsystem, but
+    # their share of the reciprocal sum taken out with the direct part, on its step
     assert steps == {"HarmonicBondForce": 0.5, "HarmonicAngleForce": 0.5,
-                     "NonbondedForce.direct": 1.0, "NonbondedForce.reciprocal": 2.0}
+                     "NonbondedForce.direct": 1.0, "NonbondedForce.reciprocal": 2.0,
+                     "NonbondedForce.direct.exclusions": 1.0}
     with pytest.raises(InputError, match="gives no step for 'HarmonicAngleForce'"):
         from_openmm_files(pdb, ["amber14/tip3pfb.xml"], {"HarmonicBondForce": 0.5,
                                                           "NonbondedForce": 1.0})
@@ -839,12 +853,15 @@ plans = [
 """
     cfg = Config.from_string(text, base=tmp_path)
     sim, duration, _, _ = cfg.prepare()
-    assert sim.names == ["NonbondedForce.direct", "NonbondedForce.reciprocal"]
-    assert [s.dt / units.fs for s in sim.subsystems] == pytest.approx([1.0, 2.0])
+    # the excluded pairs' erf share with the direct part (OpenMM's split), on its step
+    assert sim.names == ["NonbondedForce.direct", "NonbondedForce.reciprocal",
+                         "NonbondedForce.direct.exclusions"]
+    assert [s.dt / units.fs for s in sim.subsystems] == pytest.approx([1.0, 2.0, 1.0])
     assert sim.constraints and sim.degrees_of_freedom == 3 * len(sim.masses) - 3 * 895
     sim.run(duration)
     assert sim.force_evaluations == {"NonbondedForce.direct": 11,
-                                     "NonbondedForce.reciprocal": 6}
+                                     "NonbondedForce.reciprocal": 6,
+                                     "NonbondedForce.direct.exclusions": 11}
     rows = compare(cfg)
     assert [r["plan"] for r in rows] == ["VV 1", "RESPA 1/2"]
     assert rows[1]["force_evaluations"]["NonbondedForce.reciprocal"] < \
@@ -852,7 +869,8 @@ plans = [
     assert all(r["energy_std"] < 0.05 for r in rows)
     # a plan keys its steps as [system] openmm's dt_fs does: a force's class sets its parts,
     # the most specific key winning
-    assert rows[1]["dt_fs"] == {"NonbondedForce.direct": 1.0, "NonbondedForce.reciprocal": 2.0}
+    assert rows[1]["dt_fs"] == {"NonbondedForce.direct": 1.0, "NonbondedForce.reciprocal": 2.0,
+                                "NonbondedForce.direct.exclusions": 1.0}
     for plans, message in (('{ name = "P", dt_fs = { Nonbonded = 1.0 } }',
                             r"plan 'P' names unknown subsystems \['Nonbonded'\].*dotted prefix"),
                            ('{ name = "P", dt_fs = { "NonbondedForce.direct" = 1.0 } }',
@@ -863,15 +881,17 @@ plans = [
     bad = text.replace('nonbonded = "PME"', 'nonbonded = "PME", cutof = 1')
     with pytest.raises(ConfigError, match="unknown key system.openmm.cutof"):
         Config.from_string(bad, base=tmp_path).prepare()
-    # the excluded pairs' erf share apart (OpenMM's split), on the NonbondedForce's step
-    apart = text.replace('nonbonded = "PME"', 'nonbonded = "PME", exclusion_correction = '
-                                              '"separate"')
-    sim = Config.from_string(apart, base=tmp_path).prepare()[0]
-    assert sim.names == ["NonbondedForce.direct", "NonbondedForce.reciprocal",
-                         "NonbondedForce.exclusions"]
-    assert [s.dt / units.fs for s in sim.subsystems] == pytest.approx([1.0, 2.0, 1.0])
-    with pytest.raises(ConfigError, match="system.openmm.exclusion_correction = 'apart'"):
-        Config.from_string(apart.replace('"separate"', '"apart"'), base=tmp_path).prepare()
+    # the excluded pairs' erf share in the reciprocal part instead
+    inside = text.replace('nonbonded = "PME"', 'nonbonded = "PME", exclusion_correction = '
+                                               '"reciprocal"')
+    sim = Config.from_string(inside, base=tmp_path).prepare()[0]
+    assert sim.names == ["NonbondedForce.direct", "NonbondedForce.reciprocal"]
+    assert [s.dt / units.fs for s in sim.subsystems] == pytest.approx([1.0, 2.0])
+    for bad in ("apart", "separate"):
+        with pytest.raises(ConfigError, match=rf"system.openmm.exclusion_correction = '{bad}': "
+                                              r"expected \"direct\""):
+            Config.from_string(inside.replace('"reciprocal"', f'"{bad}"'),
+                               base=tmp_path).prepare()
 
 
 def test_direct_split_parts_sum_to_the_whole(villin_pme):
@@ -887,10 +907,12 @@ def test_direct_split_parts_sum_to_the_whole(villin_pme):
                                topology=top, direct_split=(5.0, 7.0))
     steps = {s.name: s.dt for s in split}
     assert steps["NonbondedForce.direct.near"] == steps["NonbondedForce.direct.far"] == 0.5
+    assert steps["NonbondedForce.direct.exclusions"] == 0.5  # (the direct space's, as OpenMM)
     assert steps["NonbondedForce.reciprocal"] == 2.0
     x, box = atoms.get_positions(), np.diag(atoms.cell.array).copy()
     e0, f0 = [s for s in whole if s.name == "NonbondedForce.direct"][0].potential.evaluate(x, box)
-    near, far = (s.potential for s in split if s.name.startswith("NonbondedForce.direct."))
+    near, far = (s.potential for s in split if s.name in ("NonbondedForce.direct.near",
+                                                          "NonbondedForce.direct.far"))
     (e1, f1), (e2, f2) = near.evaluate(x, box), far.evaluate(x, box)
     assert abs(e1 + e2 - e0) < 1e-11 * abs(e0)
     assert np.abs(f1 + f2 - f0).max() < 1e-11 * np.abs(f0).max()
