@@ -21,6 +21,7 @@ its second difference in time.
 """
 
 import argparse
+import json
 import os
 import tempfile
 
@@ -70,13 +71,13 @@ def equilibrated(path):
 def config(pdb, where):
     return Config.from_string(f"""
 [system]
-openmm = {{ pdb = "{pdb}", forcefield = {FORCEFIELD!r}, nonbonded = "PME", cutoff_nm = 0.9, \
-dt_fs = 0.5, exclusion_correction = "{where}" }}
+openmm = {{ pdb = "{pdb}", forcefield = {json.dumps(FORCEFIELD)}, nonbonded = "PME", \
+cutoff_nm = 0.9, dt_fs = 0.5, exclusion_correction = "{where}" }}
 [velocities]
 temperature_K = 300.0
 seed = {args.seed}
 zero_momentum = true
-""".replace("'", '"'))
+""")
 
 
 def along_bonds(pdb):
