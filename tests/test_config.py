@@ -317,9 +317,9 @@ def test_system_repeat_copies_builders_and_structures_with_their_topology(tmp_pa
     two = Config.from_string(text.replace("seed = 2 }", "seed = 2 }\nrepeat = [2, 1, 1]"))
     sim1, sim2 = one.prepare()[0], two.prepare()[0]
     assert sim2.n_atoms == 2 * sim1.n_atoms == 48
+    lengths = np.linalg.norm(sim1.cell, axis=1) * [2, 1, 1]
     assert two.notes[0] == ("[system] repeat [2, 1, 1]: 48 atoms, 24 in each of 2 copies; cell "
-                            "lengths " + ", ".join(f"{v:.6g}" for v in
-                                                   np.linalg.norm(sim1.cell, axis=1) * [2, 1, 1]) + " Å")
+                            "lengths " + ", ".join(f"{v:.6g}" for v in lengths) + " Å")
     e1, e2 = sim1.potential_energy(True), sim2.potential_energy(True)
     assert set(e1) == {"bonds", "angles", "nonbonded", "push"}
     for name in e1:
