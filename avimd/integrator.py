@@ -33,7 +33,8 @@ class AVI(MolecularDynamics):
     ----------
     atoms : ase.Atoms
         The system; with ``subsystems=None`` its calculator is the single subsystem (a
-        :class:`~avimd.calculator.PotentialCalculator`'s potentials are compiled subsystems,
+        potential as the calculator, or a
+        :class:`~avimd.calculator.PotentialCalculator`'s potentials, are compiled subsystems,
         all on ``timestep``).
     timestep : float
         ASE step = output interval [ASE time units]. With ``subsystems=None`` (or forcings
@@ -161,8 +162,9 @@ class AVI(MolecularDynamics):
     @staticmethod
     def _calculator_subsystems(atoms, timestep):
         """``(subsystems, calculator)`` running the atoms' own calculator on ``timestep``
-        (velocity Verlet): a PotentialCalculator's potentials compiled, any other calculator
-        as one Python subsystem (``calculator``: its ASECalculator, else None)."""
+        (velocity Verlet): a potential or a PotentialCalculator's potentials compiled, any
+        other calculator as one Python subsystem (``calculator``: its ASECalculator, else
+        None)."""
         if atoms.calc is None:
             raise InputError("AVI: the atoms have no calculator and no subsystems were given")
         from .calculator import PotentialCalculator
@@ -180,7 +182,10 @@ class AVI(MolecularDynamics):
             # still), not through Python per event
             return [Subsystem(pot, timestep, particles=part)
                     for pot, part in atoms.calc.terms], None
-        from potentials import ASECalculator
+        from potentials import ASECalculator, Potential
+
+        if isinstance(atoms.calc, Potential):  # a potential as the atoms' calculator: compiled
+            return [Subsystem(atoms.calc, timestep)], None
 
         calculator = ASECalculator(atoms.calc)
         return [Subsystem(calculator, timestep, name="calculator")], calculator

@@ -1,10 +1,23 @@
-"""Particle data taken from an :class:`ase.Atoms`: positions, velocities, masses and the box."""
+"""Particle data taken from an :class:`ase.Atoms`: positions, velocities, masses and the box.
+
+The box's helpers (:func:`box_lengths`, the standard frame's rotation, the stress of a virial)
+are :mod:`potentials.cell`'s, named here too; so is :func:`check_finite`
+(:mod:`potentials.base`).
+"""
 
 import numpy as np
 
+from potentials.base import check_finite
 from potentials.kernel import box_matrix
+from potentials.cell import (box_lengths, frame_dependent, refuse_frame_dependent,
+                             standard_frame_rotation, stress_from_virial)
 
 from .errors import InputError
+
+__all__ = ["maxwell_boltzmann", "at_rest", "box_lengths", "stress_from_virial",
+           "standard_frame_rotation", "frame_dependent", "refuse_frame_dependent", "turned",
+           "in_standard_form", "minimum_images", "arrays_from_atoms", "check_kinetic",
+           "check_finite"]
 
 
 def maxwell_boltzmann(masses, temperature_K, rng, zero_momentum=False):
@@ -26,103 +39,6 @@ def at_rest(masses, velocities):
     FixCom makes of new momenta)."""
     m = np.asarray(masses, dtype=np.float64)
     return velocities - (m[:, None] * velocities).sum(axis=0) / m.sum()
-
-
-def box_lengths(cell, pbc):
-    """The kernels' box (:mod:`potentials.kernel`) of an ASE cell: (3,) periodic lengths [Å]
-    with 0.0 on open axes for a rectangular cell, or (6,) ``[a_x, b_y, c_z, b_x, c_x, c_y]``
-    for a triclinic cell periodic on all three axes.
-
-    A triclinic cell must be lower triangular (a along x, b in the xy plane: OpenMM's and
-    LAMMPS's orientation, ``atoms.cell.standard_form()``); it is brought to OpenMM's reduced
-    form (|b_x|, |c_x| <= a_x / 2, |c_y| <= b_y / 2) by adding lattice vectors, which leaves
-    the lattice, and so the periodic system, unchanged.
-    """
-    cell = np.asarray(cell, dtype=np.float64).reshape(3, 3)
-    pbc = np.broadcast_to(np.asarray(pbc, dtype=bool), (3,))
-    if not np.isfinite(cell).all():
-        raise InputError(f"the cell holds non-finite values (cell = {cell.tolist()})")
-    scale = max(float(np.abs(cell).max()), 1.0)
-    tilted = np.abs(cell - np.diag(np.diag(cell))) > 1e-12 * scale
-    box = np.zeros(3)
-    if pbc.all() and tilted.any():
-        if tilted[np.triu_indices(3, 1)].any():
-            raise InputError(f"the triclinic cell {cell.tolist()} is not lower triangular: "
-                             "rotate the system so that a lies along x and b in the xy plane "
-                             "(avimd.system.in_standard_form(atoms) gives the turned atoms and "
-                             "the rotation; avimd.AVI, PotentialCalculator and `avimd run` "
-                             "turn it themselves)")
-        a, b, c = cell[0].copy(), cell[1].copy(), cell[2].copy()
-        for d, v in ((0, a[0]), (1, b[1]), (2, c[2])):
-            if v <= 0.0:
-                raise InputError(f"periodic axis {d}: the cell's diagonal entry {v} must be "
-                                 f"> 0 (cell = {cell.tolist()})")
-        c -= b * np.round(c[1] / b[1])
-        c -= a * np.round(c[0] / a[0])
-        b -= a * np.round(b[0] / a[0])
-        return np.array([a[0], b[1], c[2], b[0], c[0], c[1]])
-    for d in range(3):
-        if not pbc[d]:
-            continue
-        if tilted[d].any() or tilted[:, d].any():
-            raise InputError(f"periodic axis {d}: the cell is not orthorhombic (cell = "
-                             f"{cell.tolist()}); a triclinic cell must be periodic on all "
-                             "three axes (a slab: make it periodic, pbc=True, with a vacuum "
-                             "between its images wider than every potential's cutoff + "
-                             "skin; short-range forces are then the open slab's)")
-        if cell[d, d] <= 0.0:
-            raise InputError(f"periodic axis {d}: box length {cell[d, d]} must be > 0")
-        box[d] = cell[d, d]
-    return box
-
-
-def stress_from_virial(w, box):
-    """ASE's stress [eV/Å³, Voigt order xx, yy, zz, yz, xz, xy] of the virial ``w`` (3x3
-    [eV], -dV/d(strain)) in the kernel box ``box`` (its volume a_x b_y c_z): -W / V."""
-    sigma = -w / float(np.prod(box[:3]))
-    return np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2], sigma[1, 2], sigma[0, 2],
-                     sigma[0, 1]])
-
-
-def standard_frame_rotation(cell, pbc, owner):
-    """The rotation R that makes a periodic triclinic ``cell`` (rows a, b, c) lower triangular,
-    ``cell @ R`` (a along x, b in the xy plane: what the kernels take; positions turn as
-    ``x @ R``, and back as ``x @ R.T``), or None when the cell already is or is not periodic
-    on all three axes (:func:`box_lengths` judges those). A left-handed cell (negative
-    volume) is an error naming ``owner``."""
-    cell = np.asarray(cell, dtype=np.float64).reshape(3, 3)
-    if not np.asarray(pbc).all() or not np.isfinite(cell).all():
-        return None
-    scale = max(float(np.abs(cell).max()), 1.0)
-    if np.abs(cell[np.triu_indices(3, 1)]).max() <= 1e-12 * scale:
-        return None
-    q, r = np.linalg.qr(cell.T)  # cell^T = Q R, so cell Q = R^T, lower triangular
-    signs = np.where(np.diag(r) < 0, -1.0, 1.0)  # a positive diagonal
-    rotation = q * signs[None, :]
-    if np.linalg.det(rotation) < 0:
-        raise InputError(f"{owner}: the cell {cell.tolist()} is left-handed (negative volume)")
-    return rotation
-
-
-def frame_dependent(potentials):
-    """The class name of the first potential in ``potentials`` whose energy changes when the
-    whole system, box included, is rotated (``frame_independent`` False: an external field),
-    or None."""
-    for pot in potentials:
-        if not getattr(pot, "frame_independent", True):
-            return type(pot).__name__
-    return None
-
-
-def refuse_frame_dependent(potentials, cell, error=InputError):
-    """Raise ``error`` when one of ``potentials`` depends on the frame, so that the system
-    with the triclinic cell ``cell`` (a phrase naming it, "AVI: the triclinic cell ...")
-    cannot be turned into the cell's standard form for it."""
-    fixed = frame_dependent(potentials)
-    if fixed is not None:
-        raise error(f"{cell} is not lower triangular and {fixed} depends on the frame (it "
-                    "cannot be turned into the cell's standard form): give the cell in ASE's "
-                    "standard form (a along x, b in the xy plane)")
 
 
 def turned(atoms, rotation):
@@ -186,11 +102,3 @@ def check_kinetic(m, v):
         a = bad[0]
         raise InputError(f"particle {a} has a velocity {v[a].tolist()} [Å / ASE time] whose "
                          "kinetic energy is not finite")
-
-
-def check_finite(arr, what):
-    """Raise naming the first particle whose row of ``arr`` is not finite."""
-    bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
-    if bad.size:
-        a = bad[0]
-        raise InputError(f"particle {a} has a non-finite {what} {arr[a].tolist()}")

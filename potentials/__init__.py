@@ -27,7 +27,7 @@ _EXPORTS = {
     "HarmonicImproper": "bonded", "QuarticBond": "bonded", "CosineAngle": "bonded",
     "LJCoulomb": "lj_coulomb", "TabulatedLJ": "lj_coulomb",
     "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "EwaldExclusions": "ewald",
-    "UniformField": "field",
+    "UniformField": "field", "PotentialCalculator": "calculator",
     "KERNEL_SIGNATURE": "kernel", "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel",
     "minimum_image": "kernel", "COULOMB": "nonbonded", "DSFCoulomb": "nonbonded",
     "NonBonded": "nonbonded", "LennardJones": "pair", "Morse": "pair", "PairPotential": "pair",

@@ -33,8 +33,12 @@ class ASECalculator(Potential):
     """
 
     kernel = None
+    not_a_calculator = "it runs an ASE calculator inside a simulation: attach that calculator itself"
 
     def __init__(self, calc, translation_invariant=True, rotation_invariant=True):
+        if isinstance(calc, Potential):  # (which is an ASE calculator too)
+            raise InputError(f"ASECalculator: {calc!r} is a compiled potential: give it to "
+                             "the subsystem itself, which runs it compiled, not in Python")
         if not hasattr(calc, "get_potential_energy") or not hasattr(calc, "get_forces"):
             raise InputError(f"ASECalculator: {calc!r} is not an ASE calculator")
         self.calc = calc

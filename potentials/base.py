@@ -27,12 +27,29 @@ SIGNATURE_TEXT = ("@njit(potentials.KERNEL_SIGNATURE, cache=True)\n"
 #: Environment switch: AVIMD_CHECK_KERNELS=1 makes every CustomPotential checked (check=True).
 CHECK_ENV = "AVIMD_CHECK_KERNELS"
 
+#: What ASE asks of a calculator (the names of ``ase.calculators.calculator.BaseCalculator``
+#: and ``Calculator``'s ``results``, ``atoms`` and ``reset``): a potential answers them through
+#: its own :class:`potentials.calculator.PotentialCalculator` (:attr:`Potential.calculator`),
+#: so that ``atoms.calc = LennardJones(...)`` works as with any ASE calculator.
+CALCULATOR_NAMES = frozenset({
+    "calculate", "calculate_properties", "calculation_required", "check_state",
+    "export_properties", "get_charges", "get_dipole_moment", "get_forces",
+    "get_magnetic_moment", "get_magnetic_moments", "get_potential_energies",
+    "get_potential_energy", "get_property", "get_stress", "get_stresses",
+    "implemented_properties", "name", "todict", "results", "atoms", "reset"})
+
 
 class Potential:
     """Base class of every potential.
 
     Subclasses set :attr:`kernel` (a Numba function compiled for
     :data:`potentials.kernel.KERNEL_SIGNATURE`) and implement :meth:`arrays`.
+
+    A potential is also an ASE calculator of its own energy, forces and stress on all the
+    atoms it is given (``atoms.calc = LennardJones(0.0104, 3.4, cutoff=8.5)``; ASE's
+    optimizers, cell filters, integrators and ``avimd.AVI`` take it): ASE's calculator
+    methods (:data:`CALCULATOR_NAMES`) are those of :attr:`calculator`. A forcing (friction, a
+    thermostat) and :class:`potentials.ASECalculator` are not (:attr:`not_a_calculator`).
 
     Attributes
     ----------
@@ -59,6 +76,36 @@ class Potential:
     #: built-in interaction; not an external field): PotentialCalculator may then evaluate
     #: it in the frame where a triclinic cell is lower triangular
     frame_independent = True
+    #: why this kind of potential is no ASE calculator ("" where it is one)
+    not_a_calculator = ""
+
+    @property
+    def calculator(self):
+        """This potential alone as an ASE calculator: its own
+        :class:`potentials.calculator.PotentialCalculator`, made on first use (a copy or a
+        pickle of the potential leaves it behind). ``atoms.calc = potential`` asks it."""
+        calc = self.__dict__.get("_calculator")
+        if calc is None:
+            from .calculator import PotentialCalculator
+
+            calc = self.__dict__["_calculator"] = PotentialCalculator(self)
+        return calc
+
+    def __getattr__(self, name):
+        # (only for names found nowhere else) ASE's calculator interface, answered by the
+        # potential's own calculator
+        if name in CALCULATOR_NAMES:
+            why = type(self).not_a_calculator
+            if why:
+                raise AttributeError(f"{type(self).__name__} is not an ASE calculator (it has "
+                                     f"no {name}): {why}")
+            return getattr(self.calculator, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state.pop("_calculator", None)  # (its atoms and workspaces: made again on use)
+        return state
 
     def default_particles(self, n_atoms):
         """Global particle indices used when the subsystem names none (all atoms)."""
@@ -89,7 +136,7 @@ class Potential:
         """Energy [eV] and (n, 3) forces [eV/Å] on all ``positions``, outside any simulation.
 
         ``box`` holds the periodic lengths (0 = open axis); ``particles`` defaults to
-        :meth:`default_particles`. Used by :class:`avimd.calculator.PotentialCalculator`.
+        :meth:`default_particles`. Used by :class:`potentials.calculator.PotentialCalculator`.
         """
         x = np.ascontiguousarray(positions, dtype=np.float64)
         box = np.ascontiguousarray(box, dtype=np.float64)
@@ -158,6 +205,14 @@ def _short(value):
     if a.ndim == 0:
         return repr(value)
     return f"<{a.dtype} array {a.shape}>"
+
+
+def check_finite(arr, what):
+    """Raise naming the first particle whose row of ``arr`` is not finite."""
+    bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+    if bad.size:
+        a = bad[0]
+        raise InputError(f"particle {a} has a non-finite {what} {arr[a].tolist()}")
 
 
 def numeric_array(value, name, owner):

@@ -188,6 +188,9 @@ class Forcing(Potential):
     rotation_invariant = False
     virial_kind = None
     no_virial_reason = "a forcing (a velocity update) has no energy"
+    not_a_calculator = ("a forcing (a velocity update) has no energy or forces; run it as a "
+                        "subsystem beside the forces (AVI(atoms, dt, subsystems=[...]) with "
+                        "the atoms' calculator)")
     seed = 0
     label = "forcing"
 

@@ -575,3 +575,97 @@ def test_an_ase_calculator_is_a_subsystems_potential_as_it_is():
     with pytest.raises(InputError, match="must be a potentials.Potential or an ASE calculator, "
                                          "got str"):
         Subsystem("lj", dt)
+
+
+def test_every_potential_is_an_ase_calculator(tmp_path):
+    """``atoms.calc = LennardJones(...)`` (the mission's "our potentials are ASE calculators";
+    ASE's own error, "'LennardJones' object has no attribute 'get_potential_energy'", before):
+    energy, forces and stress equal ASE's LJ (smooth=False: the same shifted, truncated LJ);
+    ASE's cell filter, trajectories and extxyz take it; a bond's energy is 1/2 k (r - r0)^2."""
+    import pickle
+
+    from ase.calculators.lj import LennardJones as ASELennardJones
+    from ase.filters import FrechetCellFilter
+    from ase.io import Trajectory, write
+
+    atoms = bulk("Ar", "fcc", a=5.3, cubic=True).repeat(3)
+    atoms.rattle(0.05, seed=2)
+    pot = LennardJones(cutoff=6.5, **ARGON)
+    atoms.calc = pot
+    peer = atoms.copy()
+    peer.calc = ASELennardJones(rc=6.5, smooth=False, **ARGON)
+    assert np.isclose(atoms.get_potential_energy(), peer.get_potential_energy(), rtol=1e-12)
+    assert np.abs(atoms.get_forces() - peer.get_forces()).max() < 1e-12
+    ref = peer.get_stress()
+    assert np.abs(atoms.get_stress() - ref).max() < 1e-12 * np.abs(ref).max()
+    assert isinstance(pot.calculator, PotentialCalculator) and pot.calculator is pot.calculator
+    # ASE's writers ask the calculator for its results
+    with Trajectory(tmp_path / "a.traj", "w") as traj:
+        traj.write(atoms)
+    write(tmp_path / "a.xyz", atoms)
+    for name, digits in (("a.traj", 1e-12), ("a.xyz", 1e-7)):  # (extxyz: 8 digits)
+        back = read(tmp_path / name)
+        assert np.isclose(back.get_potential_energy(), peer.get_potential_energy(),
+                          rtol=digits)
+        assert np.abs(back.get_forces() - peer.get_forces()).max() < digits * 0.1
+    # a copy or a pickle leaves the calculator (its atoms and lists) behind, and still is one
+    again = pickle.loads(pickle.dumps(pot))
+    assert "_calculator" not in again.__dict__
+    assert np.isclose(again.get_potential_energy(peer), peer.get_potential_energy(), rtol=1e-12)
+    # a cell relaxation with the potential as the calculator
+    BFGS(FrechetCellFilter(atoms), logfile=None).run(fmax=1e-6, steps=300)
+    assert np.abs(atoms.get_stress()).max() < 1e-6
+    # a bonded potential: its terms index the atoms it is given
+    from ase import Atoms
+
+    dimer = Atoms("H2", positions=[(0, 0, 0), (0, 0, 1.2)])
+    dimer.calc = HarmonicBond([(0, 1)], k=30.0, r0=1.0)
+    assert np.isclose(dimer.get_potential_energy(), 0.5 * 30.0 * 0.2 ** 2, rtol=1e-14)
+    assert np.allclose(dimer.get_forces(), [[0, 0, 6.0], [0, 0, -6.0]], rtol=1e-14)
+
+
+def test_avi_runs_a_potential_attached_as_the_calculator_compiled():
+    """AVI(atoms, dt) with ``atoms.calc = LennardJones(...)`` runs it as a compiled subsystem
+    on dt (it was refused: "ASECalculator: LennardJones(...) is not an ASE calculator"):
+    ASE's VelocityVerlet with ASE's own LJ on the same atoms, to round-off."""
+    from ase.calculators.lj import LennardJones as ASELennardJones
+
+    start = lj_cluster(n_side=2)
+    ref = start.copy()
+    ref.calc = ASELennardJones(rc=8.0, smooth=False, **ARGON)
+    VelocityVerlet(ref, timestep=4 * units.fs).run(50)
+    atoms = start.copy()
+    pot = LennardJones(cutoff=8.0, **ARGON)
+    atoms.calc = pot
+    dyn = AVI(atoms, 4 * units.fs)
+    assert [s.potential for s in dyn.sim.subsystems] == [pot]  # compiled, no Python subsystem
+    dyn.run(50)
+    assert np.allclose(atoms.positions, ref.positions, rtol=0, atol=1e-10)
+    assert np.isclose(atoms.get_potential_energy(), ref.get_potential_energy(), rtol=1e-11)
+    atoms.positions[0, 0] += 0.1  # moved after the run: evaluated by the potential itself
+    peer = atoms.copy()
+    peer.calc = ASELennardJones(rc=8.0, smooth=False, **ARGON)
+    assert np.isclose(atoms.get_potential_energy(), peer.get_potential_energy(), rtol=1e-12)
+
+
+def test_forcings_and_the_calculator_wrapper_are_no_calculators():
+    """A thermostat's potential or an ASECalculator attached as ``atoms.calc`` says why it
+    cannot be one (an AttributeError, so ``hasattr`` stays False), and ASECalculator refuses a
+    compiled potential, which a subsystem runs compiled."""
+    from ase import Atoms
+
+    from avimd import Langevin
+
+    atoms = Atoms("Ar2", positions=[(0, 0, 0), (0, 0, 3.8)])
+    atoms.calc = Langevin(300.0, 0.01 / units.fs, dt=units.fs).potential
+    assert not hasattr(atoms.calc, "get_forces")
+    with pytest.raises(AttributeError, match="OrnsteinUhlenbeck is not an ASE calculator .* a "
+                                             "forcing .* has no energy or forces"):
+        atoms.get_potential_energy()
+    atoms.calc = ASECalculator(EMT())
+    with pytest.raises(AttributeError, match="attach that calculator itself"):
+        atoms.get_forces()
+    with pytest.raises(InputError, match="is a compiled potential: give it to the subsystem"):
+        ASECalculator(LennardJones(cutoff=8.0, **ARGON))
+    with pytest.raises(AttributeError, match="'LennardJones' object has no attribute 'nothing'"):
+        LennardJones(cutoff=8.0, **ARGON).nothing

@@ -1117,3 +1117,26 @@ def test_tabulated_lj_long_range_correction_is_the_lorentz_berthelot_one_on_mixe
         assert np.allclose(w, tab.dispersion_energy(box) * np.eye(3), rtol=1e-10, atol=1e-14)
     with pytest.raises(InputError, match="long-range correction needs a cutoff"):
         TabulatedLJ(TYPES, *tables, cutoff=None, dispersion_correction=True)
+
+
+def test_the_potentials_package_imports_nothing_from_avimd():
+    """The layering rule (potentials is the layer below avimd): every module of the package,
+    PotentialCalculator included, imports in a fresh process without loading avimd."""
+    import pkgutil
+    import subprocess
+    import sys
+
+    import potentials
+
+    names = sorted(m.name for m in pkgutil.iter_modules(potentials.__path__)
+                   if m.name != "cuda_kernels")  # (numba-cuda's, imported by avimd.device)
+    assert {"calculator", "cell", "base"} <= set(names)
+    code = ("import importlib, sys\n"
+            f"for name in {names!r}:\n"
+            "    importlib.import_module('potentials.' + name)\n"
+            "from potentials import LennardJones, PotentialCalculator\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'avimd'))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

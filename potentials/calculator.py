@@ -1,0 +1,131 @@
+"""Potentials as an ASE calculator (for ASE's optimizers, cell filters and integrators, its
+trajectories and ``avimd.AVI``).
+
+Every :class:`potentials.Potential` is one itself (``atoms.calc = LennardJones(...)``: it
+answers through a :class:`PotentialCalculator` of its own); a sum of several is
+``PotentialCalculator([...])``. Also ``avimd.PotentialCalculator`` (the same class).
+"""
+
+import numpy as np
+from ase.calculators.calculator import Calculator, all_changes
+
+from .base import Potential, check_finite
+from .cell import box_lengths, refuse_frame_dependent, standard_frame_rotation, stress_from_virial
+from .errors import InputError
+from .neighbors import ListWorkspace
+from .virial import virial_on_arrays
+
+
+class PotentialCalculator(Calculator):
+    """Sum of avimd potentials as an ASE calculator (energy, forces, stress, per-potential
+    energies).
+
+    The stress [eV/Å³, ASE's Voigt order xx, yy, zz, yz, xz, xy] is -W / V from each
+    potential's virial W (:mod:`potentials.virial`) in a cell periodic on all three axes, so
+    ASE's cell filters relax boxes with it; the ideal-gas part is ASE's to add
+    (``atoms.get_stress(include_ideal_gas=True)``). Asking for it raises an error naming a
+    potential that has no virial (an external field, a user's kernel).
+
+    Parameters
+    ----------
+    potentials : potentials.Potential or avimd.Subsystem, or a list of them
+        Compiled potentials, or PME (:class:`potentials.EwaldSum`, evaluated in Python); for
+        subsystems (anything with ``potential`` and ``particles``), their particles are used
+        and steps ignored.
+
+    Examples
+    --------
+    >>> from ase.build import bulk
+    >>> from potentials.calculator import PotentialCalculator
+    >>> from potentials import LennardJones
+    >>> atoms = bulk("Ar", "fcc", a=5.26, cubic=True).repeat(2)
+    >>> atoms.calc = PotentialCalculator(LennardJones(0.0104, 3.4, cutoff=5.0))
+    >>> round(atoms.get_potential_energy(), 6) < 0
+    True
+    """
+
+    implemented_properties = ["energy", "free_energy", "forces", "stress",
+                              "energies_by_potential"]
+
+    def __init__(self, potentials, **kwargs):
+        super().__init__(**kwargs)
+        items = potentials if isinstance(potentials, (list, tuple)) else [potentials]
+        self.terms = []
+        for item in items:
+            pot, part = (item, None) if isinstance(item, Potential) or \
+                not hasattr(item, "potential") else (item.potential, item.particles)
+            if getattr(pot, "kernel", None) is None and not hasattr(pot, "energy_forces"):
+                raise InputError(f"PotentialCalculator: {pot!r} has no compiled kernel (an "
+                                 "ASE calculator is used directly, not through this one)")
+            self.terms.append((pot, part))
+        self._kept = {}  # term index: the workspaces its last call left (list potentials)
+
+    def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
+        super().calculate(atoms, properties, system_changes)
+        cell, x = self.atoms.cell.array, self.atoms.get_positions()
+        try:
+            check_finite(x, "position")
+        except InputError as err:
+            raise InputError(f"PotentialCalculator: {err}") from None
+        rotation = standard_frame_rotation(cell, self.atoms.pbc, "PotentialCalculator")
+        if rotation is not None:  # evaluated in the frame where the cell is lower triangular
+            refuse_frame_dependent((p for p, _ in self.terms),
+                                   f"PotentialCalculator: the triclinic cell {cell.tolist()}")
+            cell, x = cell @ rotation, x @ rotation
+        box = box_lengths(cell, self.atoms.pbc)
+        want_stress = "stress" in properties
+        if want_stress and not (box[:3] > 0).all():
+            raise InputError("PotentialCalculator: the stress needs a cell periodic on all "
+                             f"three axes (pbc = {np.asarray(self.atoms.pbc).tolist()})")
+        energy, forces, parts, virial = 0.0, np.zeros_like(x), [], np.zeros((3, 3))
+        for k, (pot, part) in enumerate(self.terms):
+            where = f"PotentialCalculator term {type(pot).__name__}"
+            p = pot.default_particles(len(x)) if part is None else part
+            pot.validate(np.asarray(p, dtype=np.int64), len(x), box, where)
+            if isinstance(pot, ListWorkspace) and pot.kernel is not None:
+                e, f, w = self._evaluate_kept(k, pot, x, box, p, want_stress)
+                virial += w
+            elif want_stress:
+                e, f, w = pot.evaluate_virial(x, box, p)
+                virial += w
+            else:
+                e, f = pot.evaluate(x, box, p)
+            energy += e
+            forces += f
+            parts.append(e)
+        if rotation is not None:  # back to the atoms' frame
+            forces = forces @ rotation.T
+            virial = rotation @ virial @ rotation.T
+        self.results = {"energy": energy, "free_energy": energy, "forces": forces,
+                        "energies_by_potential": np.array(parts)}
+        if want_stress:
+            self.results["stress"] = stress_from_virial(virial, box)
+
+
+    def _evaluate_kept(self, k, pot, x, box, p, with_virial):
+        """``(energy, forces, virial)`` of ``pot`` at ``x`` (the virial zero unless
+        ``with_virial``) on the workspaces term ``k``'s last call left: its neighbour list is
+        then rebuilt only when a displacement since the build calls for it (the kernels' own
+        rule, as in a simulation), not at every call. Fresh workspaces when the box or the
+        particle set changed."""
+        p = np.ascontiguousarray(p, dtype=np.int64)
+        kept = self._kept.get(k)
+        if kept is None or kept["n"] != len(x) or not np.array_equal(kept["box"], box) or \
+                not np.array_equal(kept["particles"], p):
+            idx, params, iw, fw = pot.kernel_arrays(p, x, box)
+            kept = {"n": len(x), "box": box.copy(), "particles": p.copy(), "idx": idx,
+                    "params": params, "iw": iw, "fw": fw}
+            self._kept[k] = kept
+        xl = np.ascontiguousarray(x[p])
+        w = np.zeros((3, 3))
+        if with_virial:
+            energy, fl, w = virial_on_arrays(pot, xl, box, kept["idx"], kept["params"],
+                                             kept["iw"], kept["fw"])
+            if kept["iw"][0] != 0:  # it grew a copy of the list: fresh ones next call
+                del self._kept[k]
+        else:
+            energy, fl, kept["iw"], kept["fw"] = pot.run_kernel(
+                xl, box, kept["idx"], kept["params"], kept["iw"], kept["fw"])
+        forces = np.zeros_like(x)
+        forces[p] = fl
+        return float(energy), forces, w
