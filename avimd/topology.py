@@ -39,7 +39,10 @@ def check_info(atoms, where):
         raise InputError(f"{where}: the atoms' topology ({keys}) was made for {int(made_for)} "
                          f"atoms, but there are {len(atoms)}: ASE's repeat, + and slicing copy "
                          "atoms.info unchanged. avimd.build.repeated(atoms, (nx, ny, nz)) "
-                         "repeats the bonds, angles and molecule tags with the atoms")
+                         "repeats the bonds, angles and molecule tags with the atoms; for a "
+                         "slice or a sum, store the rows that describe it with "
+                         "avimd.topology.record_in_info(atoms, bonds=..., angles=..., "
+                         "dihedrals=...)")
 
 
 def _rows(a, width, what):

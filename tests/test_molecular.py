@@ -9,7 +9,7 @@ from ase.io import write
 from avimd import InputError, Simulation
 from avimd.build import WATER_MODELS, repeated, water_box, water_subsystems
 from avimd.system import maxwell_boltzmann
-from avimd.topology import Topology
+from avimd.topology import Topology, record_in_info
 from potentials import COULOMB
 from reference import nonbonded_energy, numerical_forces
 
@@ -132,10 +132,18 @@ def test_a_topology_copied_unchanged_by_ase_is_refused_by_name(water):
         with pytest.raises(InputError, match=rf"water_subsystems: the atoms' topology "
                                              rf"\(info\['bonds'\]/info\['angles'\]\) was made for "
                                              rf"81 atoms, but there are {n}: .*"
-                                             r"avimd.build.repeated\(atoms, \(nx, ny, nz\)\)"):
+                                             r"avimd.build.repeated\(atoms, \(nx, ny, nz\)\)"
+                                             r".*; for a slice or a sum, store the rows that "
+                                             r"describe it with avimd.topology.record_in_info"):
             water_subsystems(stale, 1.0, cutoff=3.0)
         with pytest.raises(InputError, match="topology: the atoms' topology"):
             Topology.from_atoms(stale)
+    # the slice's remedy: the rows of its own molecules (the first ten waters)
+    part = water[:30]
+    keep = lambda rows: rows[(rows < 30).all(axis=1)]  # noqa: E731
+    record_in_info(part, bonds=keep(water.info["bonds"]), angles=keep(water.info["angles"]))
+    assert len(Topology.from_atoms(part).bonds) == 20
+    assert [s.name for s in water_subsystems(part, 1.0, cutoff=3.0)][:2] == ["bonds", "angles"]
     # explicit bonds for all of them are taken (the stale rows are not read)
     big = water.repeat((2, 1, 1))
     bonds = np.concatenate([water.info["bonds"], water.info["bonds"] + 81])
