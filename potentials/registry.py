@@ -154,6 +154,21 @@ def registry():
     return {name: potential_class(name) for name in SPECS}
 
 
+#: Built-in potentials evaluated in Python (no kernel, so no spec above and not in REGISTRY),
+#: which a checkpoint rebuilds from their ``parameters()`` all the same: {class name: submodule}
+PYTHON_POTENTIALS = {"EwaldSum": "ewald"}
+
+
+def rebuildable(name):
+    """The class a checkpoint rebuilds a potential called ``name`` with (registered or in
+    :data:`PYTHON_POTENTIALS`), or None."""
+    if name in SPECS:
+        return potential_class(name)
+    if name in PYTHON_POTENTIALS:
+        return getattr(importlib.import_module(f"potentials.{PYTHON_POTENTIALS[name]}"), name)
+    return None
+
+
 def direct_kernels():
     """The kernels the event loop calls directly, in its code order (code i + 1 is entry i);
     unused slots hold ``potentials.kernel.null_kernel``."""

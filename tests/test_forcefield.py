@@ -936,9 +936,10 @@ def test_direct_split_parts_sum_to_the_whole(villin_pme):
 
 
 def test_checkpoints_continue_imported_systems_bit_for_bit(tmp_path):
-    """The compiled parts (bonds, angles, torsions, CMAP, LJCoulomb, exceptions) are rebuilt
-    from a checkpoint's data; the PME part (Python, scipy's FFT) is passed back with the
-    subsystems. Both continue exactly as the uninterrupted run."""
+    """Every part (bonds, angles, torsions, CMAP, LJCoulomb, exceptions, and PME's reciprocal
+    part, which runs in Python: it needed the subsystems passed back before) is rebuilt from a
+    checkpoint's data; rebuilt or passed back, the run continues exactly as the uninterrupted
+    one."""
     system, top, pos = villin(app.NoCutoff, solvent=False, forcefield=("amber19-all.xml",))
     h = 0.5 * units.fs
     atoms, subs = from_openmm(system, pos, h, topology=top)
@@ -960,12 +961,15 @@ def test_checkpoints_continue_imported_systems_bit_for_bit(tmp_path):
     a.run(2 * h)
     path = tmp_path / "villin.npz"
     a.save_checkpoint(path)
-    with pytest.raises(InputError, match="EwaldSum, which cannot be rebuilt from data"):
-        Simulation.from_checkpoint(path)
     a.run(2 * h)
-    b = Simulation.from_checkpoint(path, subsystems=subs)
-    b.run(2 * h)
-    assert np.array_equal(a.get_positions(), b.get_positions())
+    rebuilt = Simulation.from_checkpoint(path)
+    assert [type(s.potential).__name__ for s in rebuilt.subsystems] == \
+        [type(s.potential).__name__ for s in subs]
+    assert "EwaldSum" in [type(s.potential).__name__ for s in subs]
+    for b in (rebuilt, Simulation.from_checkpoint(path, subsystems=subs)):
+        b.run(2 * h)
+        assert np.array_equal(a.get_positions(), b.get_positions())
+        assert np.array_equal(a.get_velocities(), b.get_velocities())
 
 
 def test_pme_is_an_ase_calculator_and_a_blown_up_state_stops_with_a_message():

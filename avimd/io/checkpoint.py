@@ -107,7 +107,7 @@ def _read(path):
 
 def load(cls, path, subsystems=None, atoms=None):
     """Return ``(simulation, extra)`` from the checkpoint at ``path``."""
-    from potentials import REGISTRY
+    from potentials.registry import rebuildable
 
     data = _read(path)
     missing = [k for k in ("numbers", "x", "v", "t_last", "j", "next_t", "last_e", "last_f",
@@ -142,7 +142,7 @@ def load(cls, path, subsystems=None, atoms=None):
         subsystems = []
         for name, dt, phase, p, spec in zip(names, data["dt"], data["phase"], parts,
                                             data["specs"]):
-            pot_cls = REGISTRY.get(spec["potential"])
+            pot_cls = rebuildable(spec["potential"])
             if pot_cls is None:
                 raise InputError(f"checkpoint {str(path)!r}: subsystem {name!r} uses "
                                  f"{spec['potential']}, which cannot be rebuilt from data; pass "
