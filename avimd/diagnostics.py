@@ -170,8 +170,10 @@ ENERGY_CONSERVING_MD = ("VelocityVerlet", "AVI")
 
 
 def _ase_md_not_conserved(path):
-    """``{"total_energy": reason}`` for a .traj that an ASE MolecularDynamics other than
-    :data:`ENERGY_CONSERVING_MD` wrote (its description names it), else {}."""
+    """``{quantity: reason}`` for a .traj that an ASE MolecularDynamics other than
+    :data:`ENERGY_CONSERVING_MD` wrote (its description names it), else {}: the energy, and
+    the momenta, which friction, noise and velocity scaling change (``fixcm`` keeps only a
+    zero total momentum at zero), as avimd marks its own thermostats'."""
     from ase.io.trajectory import Trajectory
 
     try:
@@ -183,14 +185,16 @@ def _ase_md_not_conserved(path):
     if description.get("type") != "molecular-dynamics" or not isinstance(kind, str) or \
             kind in ENERGY_CONSERVING_MD:
         return {}
-    return {"total_energy": f"not conserved: written by ASE's {kind} (a thermostat or "
-                            "barostat, says the trajectory's description)"}
+    reason = (f"not conserved: written by ASE's {kind} (a thermostat or barostat, says the "
+              "trajectory's description)")
+    return {q: reason for q in ("linear_momentum", "angular_momentum", "total_energy")}
 
 
 def read_not_conserved(path):
     """The ``{quantity: reason}`` that avimd stored in a trajectory (.traj frames' info, H5MD
     observables' attribute) for what its run did not conserve; for a .traj of ASE's own
-    thermostats and barostats the energy (:func:`_ase_md_not_conserved`); {} if none."""
+    thermostats and barostats the energy and the momenta (:func:`_ase_md_not_conserved`); {}
+    if none."""
     import json
     from pathlib import Path
 

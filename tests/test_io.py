@@ -302,8 +302,9 @@ def test_check_refuses_a_plot_path_before_reading_and_says_what_it_ignores(polym
 
 
 def test_check_marks_the_energy_of_ases_thermostats_as_not_conserved(tmp_path, capsys):
-    # a .traj of ASE's Langevin read as a run whose energy drifted (and failed --tol-energy);
-    # its description names the integrator: marked, as avimd marks its own thermostats
+    # a .traj of ASE's Langevin read as a run whose energy drifted (and failed --tol-energy),
+    # and later whose momentum did (--tol-momentum: friction and noise change it); its
+    # description names the integrator: marked, as avimd marks its own thermostats
     from ase.calculators.emt import EMT
     from ase.md.langevin import Langevin
     from ase.md.verlet import VelocityVerlet
@@ -320,14 +321,19 @@ def test_check_marks_the_energy_of_ases_thermostats_as_not_conserved(tmp_path, c
              rng=np.random.default_rng(0)).run(20)
     VelocityVerlet(copper(), 2 * units.fs, trajectory=str(tmp_path / "nve.traj"),
                    loginterval=2).run(20)
-    assert main(["check", str(tmp_path / "nvt.traj"), "--tol-energy", "1e-12"]) == 0
-    row = next(line for line in capsys.readouterr().out.splitlines()
-               if line.startswith("total_energy"))
-    assert "not conserved: written by ASE's Langevin (a thermostat or barostat" in row
+    frames = read(tmp_path / "nvt.traj", ":")
+    p = np.array([f.get_momenta().sum(axis=0) for f in frames])
+    assert np.abs(p - p[0]).max() > 1e-3 * np.abs(frames[0].get_momenta()).sum()  # it moved
+    assert main(["check", str(tmp_path / "nvt.traj"), "--tol-energy", "1e-12",
+                 "--tol-momentum", "1e-12"]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    for quantity in ("linear_momentum", "angular_momentum", "total_energy"):
+        row = next(line for line in rows if line.startswith(quantity))
+        assert "not conserved: written by ASE's Langevin (a thermostat or barostat" in row
     assert main(["check", str(tmp_path / "nve.traj"), "--tol-energy", "1e-12"]) == 1
-    row = next(line for line in capsys.readouterr().out.splitlines()
-               if line.startswith("total_energy"))
-    assert "not conserved" not in row
+    rows = capsys.readouterr().out.splitlines()
+    assert not any("not conserved" in line for line in rows)
+    assert main(["check", str(tmp_path / "nve.traj"), "--tol-momentum", "1e-12"]) == 0
 
 
 def test_check_flags_angular_momentum_under_pbc(tmp_path, capsys):
