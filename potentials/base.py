@@ -102,6 +102,10 @@ class Potential:
             return getattr(self.calculator, name)
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
+    def __dir__(self):
+        names = set(super().__dir__())
+        return sorted(names if self.not_a_calculator else names | CALCULATOR_NAMES)
+
     def __getstate__(self):
         state = self.__dict__.copy()
         state.pop("_calculator", None)  # (its atoms and workspaces: made again on use)

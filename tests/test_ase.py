@@ -599,6 +599,7 @@ def test_every_potential_is_an_ase_calculator(tmp_path):
     ref = peer.get_stress()
     assert np.abs(atoms.get_stress() - ref).max() < 1e-12 * np.abs(ref).max()
     assert isinstance(pot.calculator, PotentialCalculator) and pot.calculator is pot.calculator
+    assert {"get_forces", "get_stress", "results"} <= set(dir(pot))  # (tab completion)
     # ASE's writers ask the calculator for its results
     with Trajectory(tmp_path / "a.traj", "w") as traj:
         traj.write(atoms)
@@ -658,7 +659,7 @@ def test_forcings_and_the_calculator_wrapper_are_no_calculators():
 
     atoms = Atoms("Ar2", positions=[(0, 0, 0), (0, 0, 3.8)])
     atoms.calc = Langevin(300.0, 0.01 / units.fs, dt=units.fs).potential
-    assert not hasattr(atoms.calc, "get_forces")
+    assert not hasattr(atoms.calc, "get_forces") and "get_forces" not in dir(atoms.calc)
     with pytest.raises(AttributeError, match="OrnsteinUhlenbeck is not an ASE calculator .* a "
                                              "forcing .* has no energy or forces"):
         atoms.get_potential_energy()
