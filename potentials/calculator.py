@@ -60,6 +60,14 @@ class PotentialCalculator(Calculator):
             self.terms.append((pot, part))
         self._kept = {}  # term index: the workspaces its last call left (list potentials)
 
+    @property
+    def name(self):
+        """The one potential's class name in lower case (what ASE's trajectories record as the
+        calculator: "lennardjones"), or "potentialcalculator" for a sum of several."""
+        if len(self.terms) == 1:
+            return type(self.terms[0][0]).__name__.lower()
+        return "potentialcalculator"
+
     def calculate(self, atoms=None, properties=("energy",), system_changes=all_changes):
         super().calculate(atoms, properties, system_changes)
         cell, x = self.atoms.cell.array, self.atoms.get_positions()

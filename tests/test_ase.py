@@ -604,6 +604,7 @@ def test_every_potential_is_an_ase_calculator(tmp_path):
     with Trajectory(tmp_path / "a.traj", "w") as traj:
         traj.write(atoms)
     write(tmp_path / "a.xyz", atoms)
+    assert read(tmp_path / "a.traj").calc.name == "lennardjones"
     for name, digits in (("a.traj", 1e-12), ("a.xyz", 1e-7)):  # (extxyz: 8 digits)
         back = read(tmp_path / name)
         assert np.isclose(back.get_potential_energy(), peer.get_potential_energy(),
