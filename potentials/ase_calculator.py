@@ -33,7 +33,8 @@ class ASECalculator(Potential):
     """
 
     kernel = None
-    not_a_calculator = "it runs an ASE calculator inside a simulation: attach that calculator itself"
+    not_a_calculator = ("it runs an ASE calculator inside a simulation: attach that calculator "
+                        "itself")
 
     def __init__(self, calc, translation_invariant=True, rotation_invariant=True):
         if isinstance(calc, Potential):  # (which is an ASE calculator too)
