@@ -114,16 +114,22 @@ class PotentialCalculator(Calculator):
         """``(energy, forces, virial)`` of ``pot`` at ``x`` (the virial zero unless
         ``with_virial``) on the workspaces term ``k``'s last call left: its neighbour list is
         then rebuilt only when a displacement since the build calls for it (the kernels' own
-        rule, as in a simulation), not at every call. Fresh workspaces when the box or the
-        particle set changed."""
+        rule, as in a simulation), not at every call. In another box of the same kind (a cell
+        filter's or a barostat's step) the list is built again in the workspace it had, the
+        box's parameter rows renewed (``params_in_box``); fresh workspaces when the particle
+        set or the kind of box changed."""
         p = np.ascontiguousarray(p, dtype=np.int64)
         kept = self._kept.get(k)
-        if kept is None or kept["n"] != len(x) or not np.array_equal(kept["box"], box) or \
+        if kept is None or kept["n"] != len(x) or len(kept["box"]) != len(box) or \
                 not np.array_equal(kept["particles"], p):
             idx, params, iw, fw = pot.kernel_arrays(p, x, box)
             kept = {"n": len(x), "box": box.copy(), "particles": p.copy(), "idx": idx,
                     "params": params, "iw": iw, "fw": fw}
             self._kept[k] = kept
+        elif not np.array_equal(kept["box"], box):
+            kept["params"] = pot.params_in_box(kept["params"], box)
+            kept["iw"][3] = 0  # (the list's valid flag, potentials.neighbors: built at the call)
+            kept["box"] = box.copy()
         xl = np.ascontiguousarray(x[p])
         w = np.zeros((3, 3))
         if with_virial:

@@ -623,6 +623,11 @@ class LJCoulomb(PairPotential):
         return dispersion_coefficient(self.sigma, self.epsilon, self.cutoff,
                                       self.switch) / float(np.prod(box[:3]))
 
+    def params_in_box(self, params, box):
+        out = params.copy()
+        out[0, 7] = self.dispersion_energy(box)  # (1/V)
+        return out
+
     def arrays(self, particles, positions, box):
         n = len(particles)
         params = np.zeros((1 + n, 10))
@@ -785,6 +790,11 @@ class TabulatedLJ(PairPotential):
         counts = np.bincount(self.types, minlength=self.acoef.shape[0])
         return class_dispersion_coefficient(counts, self.acoef, self.bcoef, self.cutoff,
                                             self.switch) / float(np.prod(box[:3]))
+
+    def params_in_box(self, params, box):
+        out = params.copy()
+        out[0, 3] = self.dispersion_energy(box)  # (1/V)
+        return out
 
     def arrays(self, particles, positions, box):
         n_types = self.acoef.shape[0]

@@ -1141,3 +1141,10 @@ class ListWorkspace:
     def neighbor_builds(self, iwork):
         """How many times the list in ``iwork`` has been built."""
         return int(iwork[2])
+
+    def params_in_box(self, params, box):
+        """The kernel's float parameter rows ``params`` (:meth:`arrays`'s) for the same
+        particles in another box ``box`` [Å] of the same kind, their list to be built again
+        there (:class:`potentials.calculator.PotentialCalculator` after a cell filter's or a
+        barostat's step): ``params`` itself, where no row depends on the box."""
+        return params

@@ -135,7 +135,8 @@ def test_potential_calculator_keeps_its_list_between_calls():
     workspace from call to call: its list is rebuilt when the displacements call for it, not
     at every call, and every step's energy and forces equal a fresh evaluation's (and ASE's
     LJ calculator's, the stress too); a jump to another configuration and a change of the
-    cell are taken too."""
+    cell (a cell filter's or a barostat's step: the workspace kept, its list built again)
+    are taken too."""
     atoms = bulk("Ar", "fcc", a=5.4, cubic=True).repeat(3)
     atoms.rattle(0.1, seed=2)
     atoms.set_velocities(np.random.default_rng(2).normal(0, 0.006, atoms.positions.shape))
@@ -165,8 +166,14 @@ def test_potential_calculator_keeps_its_list_between_calls():
     assert int(calc._kept[0]["iw"][2]) == builds
     atoms.positions = np.random.default_rng(5).uniform(0, box, atoms.positions.shape)
     agrees("jump")
+    kept = calc._kept[0]["iw"]
+    builds = int(kept[2])
     atoms.set_cell(atoms.cell.array * 1.02, scale_atoms=True)
     agrees("cell")
+    # (the workspace kept, its list built again in the new cell: one build, no fresh arrays)
+    assert calc._kept[0]["iw"] is kept and int(kept[2]) == builds + 1
+    atoms.set_cell(atoms.cell.array * 0.93, scale_atoms=True)  # more pairs than it holds
+    agrees("smaller cell")
     bad = atoms.copy()
     bad.positions[5, 1] = np.nan
     bad.calc = calc

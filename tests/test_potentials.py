@@ -1140,3 +1140,39 @@ def test_the_potentials_package_imports_nothing_from_avimd():
                          timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_a_list_potentials_parameters_in_another_box_are_a_fresh_evaluations():
+    """``params_in_box`` (what PotentialCalculator renews after a cell change, keeping the
+    workspace) gives every list potential's parameter rows exactly as a fresh ``arrays`` in
+    the new box does (the dispersion correction's 1/V included), so no box-dependent row is
+    left behind."""
+    from potentials.neighbors import ListWorkspace
+
+    x = random_positions()
+    listed = {name: pot for name, pot in cases().items() if isinstance(pot, ListWorkspace)}
+    listed["LJCoulomb dispersion"] = LJCoulomb(CHARGES, SIG, EPS, method="ewald", cutoff=5.4,
+                                               alpha=0.3, dispersion_correction=True)
+    listed["TabulatedLJ dispersion"] = TabulatedLJ(TYPES, *LJ_TABLES, cutoff=5.4,
+                                                   dispersion_correction=True)
+    assert {"LennardJones", "Morse", "NonBonded", "DSFCoulomb", "LJCoulomb",
+            "TabulatedLJ"} <= set(listed)
+    other = BOX * np.array([1.03, 0.99, 1.01])
+    p = np.arange(len(x))
+    for name, pot in listed.items():
+        before = pot.kernel_arrays(p, x, BOX)[1]
+        after = pot.kernel_arrays(p, x * other / BOX, other)[1]
+        assert np.array_equal(pot.params_in_box(before, other), after), name
+    changed = listed["LJCoulomb dispersion"]
+    assert not np.array_equal(changed.kernel_arrays(p, x, BOX)[1],
+                              changed.kernel_arrays(p, x, other)[1])  # (the guard can fail)
+    # through the calculator, whose workspace is kept across the cell change
+    from potentials.calculator import PotentialCalculator
+
+    atoms = Atoms("H14", positions=x, cell=BOX, pbc=True)
+    atoms.calc = PotentialCalculator(changed)
+    atoms.get_potential_energy()
+    atoms.set_cell(other, scale_atoms=True)
+    e, f = changed.evaluate(atoms.positions, other)
+    assert np.isclose(atoms.get_potential_energy(), e, rtol=1e-14)
+    assert np.abs(atoms.get_forces() - f).max() <= 1e-14 * np.abs(f).max()
