@@ -29,6 +29,9 @@ CustomAngleForce            ``CustomAngleForce``: :class:`potentials.CosineAngle
 CustomNonbondedForce        ``CustomNonbondedForce``: :class:`potentials.TabulatedLJ`
                             (CHARMM's LJ by type pair with NBFIX, ``acoef(type1, type2)/r^12
                             - bcoef(type1, type2)/r^6``, switched as OpenMM, or no cutoff)
+CustomExternalForce         ``CustomExternalForce``: :class:`potentials.PositionRestraint`
+                            (position restraints, ``k*periodicdistance(x,y,z,x0,y0,z0)^2``
+                            with or without ``0.5*``, k global or per particle)
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
 
@@ -94,7 +97,12 @@ DA = 1.0 / (units._amu * units._Nav * 1e3)
 SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
              "RBTorsionForce", "CMAPTorsionForce", "NonbondedForce", "CMMotionRemover",
              "CustomTorsionForce", "CustomBondForce", "CustomAngleForce",
-             "CustomNonbondedForce")
+             "CustomNonbondedForce", "CustomExternalForce")
+
+#: A CustomExternalForce avimd compiles: position restraints as OpenMM's documentation and
+#: OpenMM-Setup's scripts write them (over the text with spaces and a final ";" removed; the
+#: group: the factor 1/2, or none).
+RESTRAINT = r"(0\.5\*)?k\*periodicdistance\(x,y,z,x0,y0,z0\)\^2"
 
 #: The custom forces avimd compiles: per class, its forms as (name, expression as a regular
 #: expression over the text with spaces and a final ";" removed, the per-term parameters in
@@ -535,6 +543,46 @@ def _custom_angles(force, name, f_index):
     return potentials.CosineAngle(triples, k=p[:, 1] * KJ_PER_MOL, theta0=p[:, 0])
 
 
+def _position_restraints(force, name, f_index):
+    """A CustomExternalForce of :data:`RESTRAINT`'s form as :class:`potentials.PositionRestraint`
+    (k [kJ/mol/nm²] global or per particle, x0, y0, z0 [nm] per particle); refuses, naming
+    what it has, any other."""
+    import re
+
+    import potentials
+
+    got = re.sub(r"\s+", "", force.getEnergyFunction()).rstrip(";")
+    match = re.fullmatch(RESTRAINT, got)
+    per = [force.getPerParticleParameterName(i)
+           for i in range(force.getNumPerParticleParameters())]
+    named = {force.getGlobalParameterName(i): force.getGlobalParameterDefaultValue(i)
+             for i in range(force.getNumGlobalParameters())}
+    problem = None
+    if match is None:
+        problem = f"energy {force.getEnergyFunction()!r}"
+    elif sorted(per) not in (["x0", "y0", "z0"], ["k", "x0", "y0", "z0"]) or \
+            sorted(named) != ([] if "k" in per else ["k"]):
+        problem = (f"per-particle parameters {per} and global parameters {sorted(named)} "
+                   "(it takes x0, y0, z0 per particle and k per particle or global)")
+    if problem is not None:
+        raise InputError(f"from_openmm: force #{f_index} is {_article(name)} {name} with "
+                         f"{problem}, which avimd cannot compile (it compiles position "
+                         "restraints, 'k*periodicdistance(x, y, z, x0, y0, z0)^2' with or "
+                         "without '0.5*'); remove it from the system or replace it")
+    m = force.getNumParticles()
+    if m == 0:
+        return None
+    rows = [force.getParticleParameters(t) for t in range(m)]
+    atoms = np.array([r[0] for r in rows], np.int64)
+    values = np.array([list(r[1]) for r in rows], float).reshape(m, len(per))
+    column = {p: values[:, c] for c, p in enumerate(per)}
+    k = column["k"] if "k" in column else np.full(m, float(named["k"]))
+    # avimd's 1/2 k |d|^2: OpenMM's k |d|^2 is twice its k
+    k = k * KJ_PER_MOL / NM ** 2 * (1.0 if match.group(1) else 2.0)
+    return potentials.PositionRestraint(atoms, k=k, x0=column["x0"] * NM,
+                                        y0=column["y0"] * NM, z0=column["z0"] * NM)
+
+
 def _custom_nonbonded(force, name, f_index, n, box, skin):
     """A Lennard-Jones CustomNonbondedForce (:data:`CUSTOM`: CHARMM's by type pair, GROMACS's
     from per-atom roots of C6 and C12) as :class:`potentials.TabulatedLJ`."""
@@ -800,6 +848,8 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
                 pot = _custom_bonds(force, name, f_index)
             elif name == "CustomAngleForce":
                 pot = _custom_angles(force, name, f_index)
+            elif name == "CustomExternalForce":
+                pot = _position_restraints(force, name, f_index)
             else:
                 pot = _bonded(force, name)
             if pot is not None:

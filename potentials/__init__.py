@@ -27,7 +27,7 @@ _EXPORTS = {
     "HarmonicImproper": "bonded", "QuarticBond": "bonded", "CosineAngle": "bonded",
     "LJCoulomb": "lj_coulomb", "TabulatedLJ": "lj_coulomb",
     "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "EwaldExclusions": "ewald",
-    "UniformField": "field", "PotentialCalculator": "calculator",
+    "UniformField": "field", "PositionRestraint": "field", "PotentialCalculator": "calculator",
     "KERNEL_SIGNATURE": "kernel", "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel",
     "minimum_image": "kernel", "COULOMB": "nonbonded", "DSFCoulomb": "nonbonded",
     "NonBonded": "nonbonded", "LennardJones": "pair", "Morse": "pair", "PairPotential": "pair",
@@ -64,6 +64,7 @@ __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "Cust
            "HarmonicImproper", "QuarticBond", "CosineAngle", "CMAPTorsion", "NonBonded",
            "TabulatedLJ", "LJCoulomb", "LJCoulombPairs", "EwaldSum", "EwaldExclusions",
            "DSFCoulomb", "COULOMB",
-           "UniformField", "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
+           "UniformField", "PositionRestraint", "PotentialCalculator",
+           "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
            "REGISTRY", "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
            "FORCING_SIGNATURE", "FORCING_TYPE"]

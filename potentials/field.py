@@ -1,10 +1,12 @@
-"""External fields: potentials that are not translation invariant."""
+"""External fields: potentials that are not translation invariant (a uniform force, atoms
+restrained to fixed points)."""
 
 import numpy as np
 from numba import njit
 
-from .base import Potential
+from .base import Potential, TermPotential
 from .errors import InputError
+from .kernel import image
 
 
 @njit(cache=True, error_model="numpy")
@@ -61,3 +63,56 @@ class UniformField(Potential):
 
     def parameters(self):
         return {"force": self.force}
+
+
+@njit(cache=True, error_model="numpy")
+def position_restraint_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum_t 1/2 k_t |d_t|^2, d_t the minimum image of x[i_t] - (x0, y0, z0)_t (rows of
+    params: k, x0, y0, z0); either kind of box."""
+    energy = 0.0
+    for t in range(idx.shape[0]):
+        i = idx[t, 0]
+        k = params[t, 0]
+        dx, dy, dz = image(x[i, 0] - params[t, 1], x[i, 1] - params[t, 2],
+                           x[i, 2] - params[t, 3], box)
+        energy += 0.5 * k * (dx * dx + dy * dy + dz * dz)
+        forces[i, 0] -= k * dx
+        forces[i, 1] -= k * dy
+        forces[i, 2] -= k * dz
+    return energy
+
+
+class PositionRestraint(TermPotential):
+    """Atoms held near fixed points by springs, V = sum 1/2 k |d|^2, d the minimum image of x -
+    x0 (OpenMM's ``CustomExternalForce("k*periodicdistance(x, y, z, x0, y0, z0)^2")`` is this
+    with 2 k).
+
+    Parameters
+    ----------
+    indices : array_like of int, shape (m,) or (m, 1)
+        The restrained atoms, global indices.
+    k : float or array_like, shape (m,)
+        Spring constants [eV/Å²].
+    x0, y0, z0 : float or array_like, shape (m,)
+        The points [Å] they are held near.
+
+    Examples
+    --------
+    >>> from potentials import PositionRestraint
+    >>> hold = PositionRestraint([0, 5], k=1.0, x0=[0.0, 3.0], y0=0.0, z0=0.0)
+    """
+
+    arity = 1
+    terms_name = "indices"
+    ranges = {"k": dict(minimum=0.0, unit="eV/Å²"), "x0": dict(unit="Å"),
+              "y0": dict(unit="Å"), "z0": dict(unit="Å")}
+    translation_invariant = False
+    rotation_invariant = False
+    frame_independent = False
+    virial_kind = None
+    no_virial_reason = ("a position restraint holds atoms near fixed points, which do not move "
+                        "with the box")
+
+    def __init__(self, indices, k, x0, y0, z0):
+        a = np.asarray(indices)
+        super().__init__(a.reshape(-1, 1) if a.ndim == 1 else a, k=k, x0=x0, y0=y0, z0=z0)

@@ -122,6 +122,8 @@ SPECS = {
                        triclinic_virials=_NONBONDED_TRICLINIC_VIRIALS),
     "UniformField": Spec("field", ("uniform_field_kernel",), ("fx", "fy", "fz"),
                          "one or per particle"),
+    "PositionRestraint": Spec("field", ("position_restraint_kernel",), ("k", "x0", "y0", "z0"),
+                              "per term", ("i",)),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),
     "OrnsteinUhlenbeck": Spec("forcing", ("ornstein_uhlenbeck_kernel",), ("friction", "kT")),
     "PairwiseOrnsteinUhlenbeck": Spec("forcing", ("pairwise_ou_kernel",),

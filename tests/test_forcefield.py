@@ -1196,3 +1196,51 @@ def test_ewald_and_pme_virials():
     assert np.abs(pme - pme.T).max() < 1e-12 * np.abs(pme).max()
     assert np.abs(ewald - np.diag(np.diag(ewald))).max() > 1e-3 * np.abs(ewald).max()
     assert np.allclose(pme, ewald, rtol=0, atol=1e-5 * np.abs(ewald).max())
+
+
+def test_position_restraints_equal_openmm_reference():
+    """OpenMM's position restraint (CustomExternalForce "k*periodicdistance(x, y, z, x0, y0,
+    z0)^2", k global, and with "0.5*" and k per particle) imports as PositionRestraint:
+    energies and forces equal OpenMM's Reference platform per force, with points a box
+    vector away from their atoms (the periodic image counts); other forms refused by name."""
+    system, _, pos, top = _tip3p(rigid=False)
+    box_nm = np.diag(np.array(top.getPeriodicBoxVectors().value_in_unit(u.nanometer)))
+    rng = np.random.default_rng(3)
+    held = [0, 4, 17, 30, 301]
+    shift = np.array([[0, 0, 0], [1, 0, 0], [0, -1, 0], [0, 0, 1], [-1, 1, 0]]) * box_nm
+    points = pos[held] + rng.normal(scale=0.02, size=(5, 3)) + shift
+    plain = openmm.CustomExternalForce("k*periodicdistance(x, y, z, x0, y0, z0)^2")
+    plain.addGlobalParameter("k", 800.0)  # kJ/mol/nm^2
+    half = openmm.CustomExternalForce("0.5 * k * periodicdistance(x,y,z,x0,y0,z0)^2;")
+    half.addPerParticleParameter("k")
+    for force in (plain, half):
+        for name in ("x0", "y0", "z0"):
+            force.addPerParticleParameter(name)
+    for t, (a, p) in enumerate(zip(held, points)):
+        plain.addParticle(a, list(p))
+        half.addParticle(a, [500.0 * (t + 1)] + list(p))
+    system.addForce(plain)
+    system.addForce(half)
+    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
+    assert [type(s.potential).__name__ for s in subs if "External" in s.name] == \
+        ["PositionRestraint", "PositionRestraint"]
+    ref = openmm_parts(system, pos)
+    ours = avimd_parts(atoms, subs)
+    for name in ("CustomExternalForce", "CustomExternalForce#2"):
+        (e, f), (e0, f0) = ours[name], ref[name]
+        assert e0 > 1e-3 and np.isclose(e, e0, rtol=1e-12), name
+        assert np.abs(f - f0).max() < 1e-10 * np.abs(f0).max(), name
+    for expression, why in (("k*((x-x0)^2+(y-y0)^2+(z-z0)^2)", "energy 'k\\*\\(\\(x-x0\\)"),
+                            ("k*periodicdistance(x, y, z, x0, y0, z0)^2", "global parameters")):
+        other = openmm.System()
+        other.addParticle(1.0)
+        force = openmm.CustomExternalForce(expression)
+        for name in ("x0", "y0", "z0"):
+            force.addPerParticleParameter(name)
+        if why == "global parameters":  # k given twice: per particle and global
+            force.addPerParticleParameter("k")
+            force.addGlobalParameter("k", 1.0)
+        other.addForce(force)
+        with pytest.raises(InputError, match=f"force #0 is a CustomExternalForce with .*{why}"
+                                             ".*it compiles position restraints"):
+            from_openmm(other, np.zeros((1, 3)), 1.0)

@@ -9,7 +9,7 @@ from avimd import InputError, Simulation, Subsystem
 from potentials import (COULOMB, REGISTRY, CMAPTorsion, CosineAngle, Dihedral, DSFCoulomb,
                         EwaldExclusions, HarmonicAngle, HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb,
                         LJCoulombPairs, Morse, NonBonded, QuarticBond, RBTorsion, TabulatedLJ,
-                        UniformField, neighbors)
+                        PositionRestraint, UniformField, neighbors)
 from potentials.kernel import KERNEL_SIGNATURE
 from potentials.pair import I_THREADS
 
@@ -65,6 +65,10 @@ def cases():
         "QuarticBond": QuarticBond(pairs, k=np.linspace(0.1, 0.3, len(pairs)), r0=2.5),
         "CosineAngle": CosineAngle(triples, k=0.8, theta0=np.linspace(1.5, 2.2, 4)),
         "TabulatedLJ": TabulatedLJ(TYPES, *LJ_TABLES, cutoff=5.4, switch=4.2, exclusions=EXCL),
+        # the points far from the atoms held (across the box: the minimum image counts)
+        "PositionRestraint": PositionRestraint([0, 3, 7, 12], k=[0.5, 1.0, 0.2, 2.0],
+                                               x0=[1.0, 11.5, 6.0, 0.2], y0=[10.5, 2.0, 5.0, 3.0],
+                                               z0=[0.5, 6.5, 12.8, 7.0]),
     }
 
 
@@ -1004,10 +1008,11 @@ def test_the_registry_is_the_one_place_a_potential_is_registered():
 
 
 def virial_cases():
-    """The registry's cases (without the external field) and the kernels' variants the
-    virial has its own code for: the tapered LJ, the split by groups, the dispersion
-    correction with the reaction field."""
-    out = {k: v for k, v in cases().items() if k != "UniformField"}
+    """The registry's cases (without the external potentials, which have no virial) and the
+    kernels' variants the virial has its own code for: the tapered LJ, the split by groups,
+    the dispersion correction with the reaction field."""
+    out = {k: v for k, v in cases().items() if v.virial_kind is not None}
+    assert set(cases()) - set(out) == {"UniformField", "PositionRestraint"}
     out["LennardJones switch"] = LennardJones(0.0104, 3.4, cutoff=5.4, switch=4.4)
     groups = 3 * (np.arange(14) // 3)
     groups[12:] = 12
@@ -1176,3 +1181,44 @@ def test_a_list_potentials_parameters_in_another_box_are_a_fresh_evaluations():
     e, f = changed.evaluate(atoms.positions, other)
     assert np.isclose(atoms.get_potential_energy(), e, rtol=1e-14)
     assert np.abs(atoms.get_forces() - f).max() <= 1e-14 * np.abs(f).max()
+
+
+def test_position_restraints_against_numpy_in_both_kinds_of_box():
+    """V = sum 1/2 k |d|^2, d the minimum image of x - x0, against plain numpy (the image
+    by brute force over the neighbouring cells) in a rectangular, a triclinic and an open
+    box; forces by finite differences; no virial, said by name; not invariant."""
+    from avimd.system import box_lengths
+
+    rng = np.random.default_rng(7)
+    x = rng.uniform(0, 10, (6, 3))
+    held = np.array([0, 2, 5])
+    k = np.array([0.7, 1.3, 2.0])
+    cells = {"rectangular": (np.diag([10.0, 11.0, 12.0]), True),
+             "triclinic": (np.array([[10.0, 0, 0], [2.5, 11.0, 0], [-1.5, 3.0, 12.0]]), True),
+             "open": (np.zeros((3, 3)), False)}
+    # each point within 4 Å of its atom (less than half the box: the nearest image is then
+    # the one every convention takes), moved by whole cell vectors on the periodic boxes
+    near = rng.uniform(-2.3, 2.3, (3, 3))
+    lattice = np.array([(1, 0, -1), (0, -1, 0), (-1, 1, 1)])
+    shifts = np.array([(a, b, c) for a in range(-2, 3) for b in range(-2, 3)
+                       for c in range(-2, 3)])
+    for name, (cell, periodic) in cells.items():
+        box = box_lengths(cell, periodic)
+        x0 = x[held] + near + (lattice @ cell if periodic else 0.0)
+        pot = PositionRestraint(held, k=k, x0=x0[:, 0], y0=x0[:, 1], z0=x0[:, 2])
+        d = x[held] - x0
+        if periodic:  # the shortest of the images over the neighbouring cells
+            images = d[:, None, :] + shifts @ cell
+            d = images[np.arange(3), np.argmin((images ** 2).sum(axis=2), axis=1)]
+        e, f = pot.evaluate(x, box, np.arange(6))
+        assert np.isclose(e, 0.5 * (k * (d ** 2).sum(axis=1)).sum(), rtol=1e-13), name
+        expected = np.zeros_like(x)
+        expected[held] = -k[:, None] * d
+        assert np.allclose(f, expected, rtol=0, atol=1e-13), name
+        fd = numerical_forces(lambda y: pot.evaluate(y, box, np.arange(6))[0], x)
+        assert np.allclose(f, fd, rtol=0, atol=1e-6), name
+    assert not (pot.translation_invariant or pot.rotation_invariant or pot.frame_independent)
+    with pytest.raises(InputError, match="PositionRestraint has no virial .* fixed points"):
+        pot.evaluate_virial(x, np.array([10.0, 11.0, 12.0]))
+    with pytest.raises(InputError, match=r"PositionRestraint: k\[0\] = -1 eV/Å² must be >= 0"):
+        PositionRestraint([0], k=-1.0, x0=0.0, y0=0.0, z0=0.0)
