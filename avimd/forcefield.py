@@ -422,7 +422,7 @@ def _custom_form(force, name, f_index):
     has, a force avimd does not compile."""
     import re
 
-    got = re.sub(r"\s+", "", force.getEnergyFunction()).rstrip(";")
+    got = _expression(force)
     if name == "CustomNonbondedForce":
         per = [force.getPerParticleParameterName(i)
                for i in range(force.getNumPerParticleParameters())]
@@ -447,10 +447,24 @@ def _custom_form(force, name, f_index):
             return form, [float(v) for v in match.groups() if v is not None]
         break
     forms = "; ".join(f"{c}: {f!r}" for c, fs in CUSTOM.items() for f, _, _ in fs)
+    _cannot_compile(f_index, name, problem, "the custom forms OpenMM's CHARMM, AMBER and "
+                                            f"GROMACS builders write: {forms}")
+
+
+def _expression(force):
+    """A custom force's energy expression as :data:`CUSTOM` and :data:`RESTRAINT` match it:
+    spaces and a final ";" removed."""
+    import re
+
+    return re.sub(r"\s+", "", force.getEnergyFunction()).rstrip(";")
+
+
+def _cannot_compile(f_index, name, problem, compiled):
+    """Refuse custom force #f_index (class ``name``) for ``problem`` (what it has), naming what
+    avimd ``compiled`` of its kind."""
     raise InputError(f"from_openmm: force #{f_index} is {_article(name)} {name} with {problem}, "
-                     "which avimd cannot compile (it compiles the custom forms OpenMM's CHARMM, "
-                     f"AMBER and GROMACS builders write: {forms}); remove it from the system or "
-                     "replace it")
+                     f"which avimd cannot compile (it compiles {compiled}); remove it from the "
+                     "system or replace it")
 
 
 def _article(word):
@@ -551,8 +565,7 @@ def _position_restraints(force, name, f_index):
 
     import potentials
 
-    got = re.sub(r"\s+", "", force.getEnergyFunction()).rstrip(";")
-    match = re.fullmatch(RESTRAINT, got)
+    match = re.fullmatch(RESTRAINT, _expression(force))
     per = [force.getPerParticleParameterName(i)
            for i in range(force.getNumPerParticleParameters())]
     named = {force.getGlobalParameterName(i): force.getGlobalParameterDefaultValue(i)
@@ -565,10 +578,8 @@ def _position_restraints(force, name, f_index):
         problem = (f"per-particle parameters {per} and global parameters {sorted(named)} "
                    "(it takes x0, y0, z0 per particle and k per particle or global)")
     if problem is not None:
-        raise InputError(f"from_openmm: force #{f_index} is {_article(name)} {name} with "
-                         f"{problem}, which avimd cannot compile (it compiles position "
-                         "restraints, 'k*periodicdistance(x, y, z, x0, y0, z0)^2' with or "
-                         "without '0.5*'); remove it from the system or replace it")
+        _cannot_compile(f_index, name, problem, "position restraints, 'k*periodicdistance(x, y, "
+                                                "z, x0, y0, z0)^2' with or without '0.5*'")
     m = force.getNumParticles()
     if m == 0:
         return None
