@@ -22,7 +22,10 @@ NonbondedForce              ``NonbondedForce.direct``: :class:`potentials.LJCoul
 CustomTorsionForce          ``CustomTorsionForce``: :class:`potentials.HarmonicImproper`
                             (CHARMM's impropers, ``k*(theta-theta0)^2``)
 CustomBondForce             ``CustomBondForce``: :class:`potentials.LJCoulombPairs` without
-                            charge (CHARMM's 1-4 LJ, ``4*epsilon*((sigma/r)^12-(sigma/r)^6)``)
+                            charge (CHARMM's 1-4 LJ, ``4*epsilon*((sigma/r)^12-(sigma/r)^6)``);
+                            :class:`potentials.HarmonicBond` (distance restraints,
+                            ``k*(r-r0)^2`` with or without ``0.5*``, k and r0 per bond or
+                            global)
 CustomAngleForce            ``CustomAngleForce``: :class:`potentials.CosineAngle` (GROMOS's
                             angles from GromacsTopFile, ``0.5*k*(cos(theta)-cos(theta0))^2``;
                             its quartic bonds are a CustomBondForce: :class:`QuarticBond`)
@@ -31,7 +34,7 @@ CustomNonbondedForce        ``CustomNonbondedForce``: :class:`potentials.Tabulat
                             - bcoef(type1, type2)/r^6``, switched as OpenMM, or no cutoff)
 CustomExternalForce         ``CustomExternalForce``: :class:`potentials.PositionRestraint`
                             (position restraints, ``k*periodicdistance(x,y,z,x0,y0,z0)^2``
-                            with or without ``0.5*``, k global or per particle)
+                            with or without ``0.5*``, each parameter per particle or global)
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
 
@@ -99,10 +102,17 @@ SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
              "CustomTorsionForce", "CustomBondForce", "CustomAngleForce",
              "CustomNonbondedForce", "CustomExternalForce")
 
-#: A CustomExternalForce avimd compiles: position restraints as OpenMM's documentation and
-#: OpenMM-Setup's scripts write them (over the text with spaces and a final ";" removed; the
-#: group: the factor 1/2, or none).
-RESTRAINT = r"(0\.5\*)?k\*periodicdistance\(x,y,z,x0,y0,z0\)\^2"
+#: The harmonic restraints avimd compiles, per class: (what it is, its expression over the
+#: text with spaces and a final ";" removed, the group the factor 1/2 or none, its parameters,
+#: each per term or global in any order): position restraints as OpenMM's documentation and
+#: OpenMM-Setup's scripts write them, and distance restraints.
+RESTRAINTS = {
+    "CustomExternalForce": ("position restraints, 'k*periodicdistance(x, y, z, x0, y0, z0)^2'",
+                            r"(0\.5\*)?k\*periodicdistance\(x,y,z,x0,y0,z0\)\^2",
+                            ("k", "x0", "y0", "z0")),
+    "CustomBondForce": ("distance restraints, 'k*(r-r0)^2'", r"(0\.5\*)?k\*\(r-r0\)\^2",
+                        ("k", "r0")),
+}
 
 #: The custom forces avimd compiles: per class, its forms as (name, expression as a regular
 #: expression over the text with spaces and a final ";" removed, the per-term parameters in
@@ -423,17 +433,7 @@ def _custom_form(force, name, f_index):
     import re
 
     got = _expression(force)
-    if name == "CustomNonbondedForce":
-        per = [force.getPerParticleParameterName(i)
-               for i in range(force.getNumPerParticleParameters())]
-    elif name == "CustomBondForce":
-        per = [force.getPerBondParameterName(i) for i in range(force.getNumPerBondParameters())]
-    elif name == "CustomAngleForce":
-        per = [force.getPerAngleParameterName(i)
-               for i in range(force.getNumPerAngleParameters())]
-    else:
-        per = [force.getPerTorsionParameterName(i)
-               for i in range(force.getNumPerTorsionParameters())]
+    per = _per_term_names(force, name)
     problem = f"energy {force.getEnergyFunction()!r}"
     for form, pattern, wanted in CUSTOM[name]:
         match = re.fullmatch(pattern, got)
@@ -446,13 +446,29 @@ def _custom_form(force, name, f_index):
         else:
             return form, [float(v) for v in match.groups() if v is not None]
         break
-    forms = "; ".join(f"{c}: {f!r}" for c, fs in CUSTOM.items() for f, _, _ in fs)
+    forms = "; ".join([f"{c}: {f!r}" for c, fs in CUSTOM.items() for f, _, _ in fs] +
+                      [f"{c}: {w}" for c, (w, _, _) in RESTRAINTS.items()])
     _cannot_compile(f_index, name, problem, "the custom forms OpenMM's CHARMM, AMBER and "
                                             f"GROMACS builders write: {forms}")
 
 
+#: OpenMM's methods counting and naming a custom force's per-term parameters, by class.
+_PER_TERM_NAMES = {
+    "CustomNonbondedForce": ("getNumPerParticleParameters", "getPerParticleParameterName"),
+    "CustomExternalForce": ("getNumPerParticleParameters", "getPerParticleParameterName"),
+    "CustomBondForce": ("getNumPerBondParameters", "getPerBondParameterName"),
+    "CustomAngleForce": ("getNumPerAngleParameters", "getPerAngleParameterName"),
+    "CustomTorsionForce": ("getNumPerTorsionParameters", "getPerTorsionParameterName")}
+
+
+def _per_term_names(force, name):
+    """The names of a custom force's (class ``name``) per-term parameters, in order."""
+    count, get = _PER_TERM_NAMES[name]
+    return [getattr(force, get)(i) for i in range(getattr(force, count)())]
+
+
 def _expression(force):
-    """A custom force's energy expression as :data:`CUSTOM` and :data:`RESTRAINT` match it:
+    """A custom force's energy expression as :data:`CUSTOM` and :data:`RESTRAINTS` match it:
     spaces and a final ";" removed."""
     import re
 
@@ -521,8 +537,16 @@ def _custom_torsions(force, name, f_index):
 
 
 def _custom_bonds(force, name, f_index):
+    import re
+
     import potentials
 
+    if re.fullmatch(RESTRAINTS[name][1], _expression(force)):  # a distance restraint
+        restraint = _restraint(force, name, f_index, 2, "getNumBonds", "getBondParameters")
+        if restraint is None:
+            return None
+        k, p, pairs = restraint  # r0 [nm]
+        return potentials.HarmonicBond(pairs, k=k, r0=p["r0"] * NM)
     terms = _custom_terms(force, name, f_index, 2)
     if terms is None:
         return None
@@ -557,41 +581,51 @@ def _custom_angles(force, name, f_index):
     return potentials.CosineAngle(triples, k=p[:, 1] * KJ_PER_MOL, theta0=p[:, 0])
 
 
-def _position_restraints(force, name, f_index):
-    """A CustomExternalForce of :data:`RESTRAINT`'s form as :class:`potentials.PositionRestraint`
-    (k [kJ/mol/nm²] global or per particle, x0, y0, z0 [nm] per particle); refuses, naming
-    what it has, any other."""
+def _restraint(force, name, f_index, terms, count, get):
+    """``(k, values, atoms)`` of a harmonic restraint in :data:`RESTRAINTS`' form for class
+    ``name`` (k [eV/Å²] for avimd's 1/2 k d^2; the other parameters by name, per term, in
+    OpenMM's units; the terms' atoms (m, terms)), or None when it has no terms; refuses,
+    naming what it has, any other expression or parameters. ``count`` and ``get`` name the
+    force's methods counting and reading its terms."""
     import re
 
-    import potentials
-
-    match = re.fullmatch(RESTRAINT, _expression(force))
-    per = [force.getPerParticleParameterName(i)
-           for i in range(force.getNumPerParticleParameters())]
+    what, pattern, wanted = RESTRAINTS[name]
+    match = re.fullmatch(pattern, _expression(force))
+    per = _per_term_names(force, name)
     named = {force.getGlobalParameterName(i): force.getGlobalParameterDefaultValue(i)
              for i in range(force.getNumGlobalParameters())}
     problem = None
     if match is None:
         problem = f"energy {force.getEnergyFunction()!r}"
-    elif sorted(per) not in (["x0", "y0", "z0"], ["k", "x0", "y0", "z0"]) or \
-            sorted(named) != ([] if "k" in per else ["k"]):
-        problem = (f"per-particle parameters {per} and global parameters {sorted(named)} "
-                   "(it takes x0, y0, z0 per particle and k per particle or global)")
+    elif sorted(per + list(named)) != sorted(wanted):
+        problem = (f"per-term parameters {per} and global parameters {sorted(named)} (it takes "
+                   f"{', '.join(wanted)}, each per term or global)")
     if problem is not None:
-        _cannot_compile(f_index, name, problem, "position restraints, 'k*periodicdistance(x, y, "
-                                                "z, x0, y0, z0)^2' with or without '0.5*'")
-    m = force.getNumParticles()
+        _cannot_compile(f_index, name, problem, f"{what} with or without '0.5*'")
+    m = getattr(force, count)()
     if m == 0:
         return None
-    rows = [force.getParticleParameters(t) for t in range(m)]
-    atoms = np.array([r[0] for r in rows], np.int64)
-    values = np.array([list(r[1]) for r in rows], float).reshape(m, len(per))
-    column = {p: values[:, c] for c, p in enumerate(per)}
-    k = column["k"] if "k" in column else np.full(m, float(named["k"]))
-    # avimd's 1/2 k |d|^2: OpenMM's k |d|^2 is twice its k
-    k = k * KJ_PER_MOL / NM ** 2 * (1.0 if match.group(1) else 2.0)
-    return potentials.PositionRestraint(atoms, k=k, x0=column["x0"] * NM,
-                                        y0=column["y0"] * NM, z0=column["z0"] * NM)
+    rows = [getattr(force, get)(t) for t in range(m)]
+    atoms = np.array([r[:terms] for r in rows], np.int64)
+    given = np.array([list(r[terms]) for r in rows], float).reshape(m, len(per))
+    values = {p: given[:, per.index(p)] if p in per else np.full(m, float(named[p]))
+              for p in wanted}
+    # avimd's 1/2 k d^2: OpenMM's k d^2 is twice its k
+    k = values.pop("k") * KJ_PER_MOL / NM ** 2 * (1.0 if match.group(1) else 2.0)
+    return k, values, atoms
+
+
+def _position_restraints(force, name, f_index):
+    """A CustomExternalForce position restraint (:data:`RESTRAINTS`) as
+    :class:`potentials.PositionRestraint`."""
+    import potentials
+
+    restraint = _restraint(force, name, f_index, 1, "getNumParticles", "getParticleParameters")
+    if restraint is None:
+        return None
+    k, p, atoms = restraint  # x0, y0, z0 [nm]
+    return potentials.PositionRestraint(atoms[:, 0], k=k, x0=p["x0"] * NM, y0=p["y0"] * NM,
+                                        z0=p["z0"] * NM)
 
 
 def _custom_nonbonded(force, name, f_index, n, box, skin):

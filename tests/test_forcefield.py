@@ -1198,11 +1198,12 @@ def test_ewald_and_pme_virials():
     assert np.allclose(pme, ewald, rtol=0, atol=1e-5 * np.abs(ewald).max())
 
 
-def test_position_restraints_equal_openmm_reference():
+def test_position_and_distance_restraints_equal_openmm_reference():
     """OpenMM's position restraint (CustomExternalForce "k*periodicdistance(x, y, z, x0, y0,
-    z0)^2", k global, and with "0.5*" and k per particle) imports as PositionRestraint:
-    energies and forces equal OpenMM's Reference platform per force, with points a box
-    vector away from their atoms (the periodic image counts); other forms refused by name."""
+    z0)^2", k global, and with "0.5*" and k per particle) imports as PositionRestraint, a
+    distance restraint (CustomBondForce "k*(r-r0)^2", likewise) as HarmonicBond: energies
+    and forces equal OpenMM's Reference platform per force, with points a box vector away
+    from their atoms (the periodic image counts); other forms refused by name."""
     system, _, pos, top = _tip3p(rigid=False)
     box_nm = np.diag(np.array(top.getPeriodicBoxVectors().value_in_unit(u.nanometer)))
     rng = np.random.default_rng(3)
@@ -1230,6 +1231,34 @@ def test_position_restraints_equal_openmm_reference():
         (e, f), (e0, f0) = ours[name], ref[name]
         assert e0 > 1e-3 and np.isclose(e, e0, rtol=1e-12), name
         assert np.abs(f - f0).max() < 1e-10 * np.abs(f0).max(), name
+    # distance restraints (CustomBondForce "k*(r-r0)^2"): k global and r0 per bond, and both
+    # per bond in the other order, with 0.5
+    system, _, pos, top = _tip3p(rigid=False)
+    oxygens = np.arange(0, len(pos), 3)
+    d = np.linalg.norm(pos[oxygens][:, None] - pos[oxygens][None], axis=2)
+    pairs = [(int(oxygens[i]), int(oxygens[j])) for i, j in zip(*np.nonzero(
+        (d > 0.25) & (d < 0.45))) if i < j][:6]  # (raw separations: OpenMM's, unwrapped)
+    assert len(pairs) == 6
+    global_k = openmm.CustomBondForce("k*(r-r0)^2")
+    global_k.addGlobalParameter("k", 300.0)
+    global_k.addPerBondParameter("r0")
+    per_bond = openmm.CustomBondForce("0.5*k*(r - r0)^2")
+    per_bond.addPerBondParameter("r0")
+    per_bond.addPerBondParameter("k")
+    for t, (i, j) in enumerate(pairs):
+        global_k.addBond(i, j, [0.3 + 0.01 * t])
+        per_bond.addBond(i, j, [0.35, 200.0 * (t + 1)])
+    system.addForce(global_k)
+    system.addForce(per_bond)
+    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
+    assert [type(s.potential).__name__ for s in subs if "CustomBond" in s.name] == \
+        ["HarmonicBond", "HarmonicBond"]
+    ref = openmm_parts(system, pos)
+    ours = avimd_parts(atoms, subs)
+    for name in ("CustomBondForce", "CustomBondForce#2"):
+        (e, f), (e0, f0) = ours[name], ref[name]
+        assert e0 > 1e-3 and np.isclose(e, e0, rtol=1e-12), name
+        assert np.abs(f - f0).max() < 1e-10 * np.abs(f0).max(), name
     for expression, why in (("k*((x-x0)^2+(y-y0)^2+(z-z0)^2)", "energy 'k\\*\\(\\(x-x0\\)"),
                             ("k*periodicdistance(x, y, z, x0, y0, z0)^2", "global parameters")):
         other = openmm.System()
@@ -1244,3 +1273,14 @@ def test_position_restraints_equal_openmm_reference():
         with pytest.raises(InputError, match=f"force #0 is a CustomExternalForce with .*{why}"
                                              ".*it compiles position restraints"):
             from_openmm(other, np.zeros((1, 3)), 1.0)
+    other = openmm.System()
+    for _ in range(2):
+        other.addParticle(1.0)
+    lone = openmm.CustomBondForce("k*(r-r0)^2")
+    lone.addPerBondParameter("k")  # no r0
+    lone.addBond(0, 1, [1.0])
+    other.addForce(lone)
+    with pytest.raises(InputError, match=r"CustomBondForce with per-term parameters \['k'\] and "
+                                         r"global parameters \[\] \(it takes k, r0, each per "
+                                         r"term or global\)"):
+        from_openmm(other, np.zeros((2, 3)), 1.0)
