@@ -1198,6 +1198,19 @@ def test_ewald_and_pme_virials():
     assert np.allclose(pme, ewald, rtol=0, atol=1e-5 * np.abs(ewald).max())
 
 
+def imported_as_openmm(system, pos, top, kind, potential):
+    """The system's two forces of class ``kind`` import as ``potential`` each, with energies
+    (1e-12 relative) and forces (1e-10 of the largest) equal to OpenMM Reference's."""
+    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
+    assert [type(s.potential).__name__ for s in subs if s.name.startswith(kind)] == \
+        [potential, potential]
+    ref, ours = openmm_parts(system, pos), avimd_parts(atoms, subs)
+    for name in (kind, f"{kind}#2"):
+        (e, f), (e0, f0) = ours[name], ref[name]
+        assert e0 > 1e-3 and np.isclose(e, e0, rtol=1e-12), name
+        assert np.abs(f - f0).max() < 1e-10 * np.abs(f0).max(), name
+
+
 def test_position_and_distance_restraints_equal_openmm_reference():
     """OpenMM's position restraint (CustomExternalForce "k*periodicdistance(x, y, z, x0, y0,
     z0)^2", k global, and with "0.5*" and k per particle) imports as PositionRestraint, a
@@ -1222,15 +1235,7 @@ def test_position_and_distance_restraints_equal_openmm_reference():
         half.addParticle(a, [500.0 * (t + 1)] + list(p))
     system.addForce(plain)
     system.addForce(half)
-    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
-    assert [type(s.potential).__name__ for s in subs if "External" in s.name] == \
-        ["PositionRestraint", "PositionRestraint"]
-    ref = openmm_parts(system, pos)
-    ours = avimd_parts(atoms, subs)
-    for name in ("CustomExternalForce", "CustomExternalForce#2"):
-        (e, f), (e0, f0) = ours[name], ref[name]
-        assert e0 > 1e-3 and np.isclose(e, e0, rtol=1e-12), name
-        assert np.abs(f - f0).max() < 1e-10 * np.abs(f0).max(), name
+    imported_as_openmm(system, pos, top, "CustomExternalForce", "PositionRestraint")
     # distance restraints (CustomBondForce "k*(r-r0)^2"): k global and r0 per bond, and both
     # per bond in the other order, with 0.5
     system, _, pos, top = _tip3p(rigid=False)
@@ -1250,15 +1255,7 @@ def test_position_and_distance_restraints_equal_openmm_reference():
         per_bond.addBond(i, j, [0.35, 200.0 * (t + 1)])
     system.addForce(global_k)
     system.addForce(per_bond)
-    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
-    assert [type(s.potential).__name__ for s in subs if "CustomBond" in s.name] == \
-        ["HarmonicBond", "HarmonicBond"]
-    ref = openmm_parts(system, pos)
-    ours = avimd_parts(atoms, subs)
-    for name in ("CustomBondForce", "CustomBondForce#2"):
-        (e, f), (e0, f0) = ours[name], ref[name]
-        assert e0 > 1e-3 and np.isclose(e, e0, rtol=1e-12), name
-        assert np.abs(f - f0).max() < 1e-10 * np.abs(f0).max(), name
+    imported_as_openmm(system, pos, top, "CustomBondForce", "HarmonicBond")
     for expression, why in (("k*((x-x0)^2+(y-y0)^2+(z-z0)^2)", "energy 'k\\*\\(\\(x-x0\\)"),
                             ("k*periodicdistance(x, y, z, x0, y0, z0)^2", "global parameters")):
         other = openmm.System()
