@@ -177,16 +177,18 @@ class AVI(MolecularDynamics):
                                  "give the subsystems of the forces")
             # an earlier AVI made from a calculator: this one runs that calculator
             atoms.calc = atoms.calc._calc
-        if isinstance(atoms.calc, PotentialCalculator):
-            # its potentials run compiled, each a subsystem on the one step (velocity Verlet
-            # still), not through Python per event
-            return [Subsystem(pot, timestep, particles=part)
-                    for pot, part in atoms.calc.terms], None
         from potentials import ASECalculator, Potential
 
-        if isinstance(atoms.calc, Potential):  # a potential as the atoms' calculator: compiled
-            return [Subsystem(atoms.calc, timestep)], None
-
+        calc = atoms.calc
+        if isinstance(calc, Potential):  # attached itself: as its own PotentialCalculator
+            if calc.not_a_calculator:
+                raise InputError(f"AVI: the atoms' calculator, {type(calc).__name__}, is not "
+                                 f"an ASE calculator: {calc.not_a_calculator}")
+            calc = calc.calculator
+        if isinstance(calc, PotentialCalculator):
+            # its potentials run compiled, each a subsystem on the one step (velocity Verlet
+            # still), not through Python per event
+            return [Subsystem(pot, timestep, particles=part) for pot, part in calc.terms], None
         calculator = ASECalculator(atoms.calc)
         return [Subsystem(calculator, timestep, name="calculator")], calculator
 

@@ -676,5 +676,10 @@ def test_forcings_and_the_calculator_wrapper_are_no_calculators():
         atoms.get_forces()
     with pytest.raises(InputError, match="is a compiled potential: give it to the subsystem"):
         ASECalculator(LennardJones(cutoff=8.0, **ARGON))
+    # nor does an AVI take one as the atoms' calculator (a thermostat alone ran, no force)
+    atoms.calc = Langevin(300.0, 0.01 / units.fs, dt=units.fs).potential
+    with pytest.raises(InputError, match="AVI: the atoms' calculator, OrnsteinUhlenbeck, is not "
+                                         "an ASE calculator: a forcing"):
+        AVI(atoms, units.fs)
     with pytest.raises(AttributeError, match="'LennardJones' object has no attribute 'nothing'"):
         LennardJones(cutoff=8.0, **ARGON).nothing
