@@ -192,6 +192,9 @@ def _box(sim):
 
     cell = Cell(sim.cell)
     lengths = cell.lengths()
+    if len(sim.box) == 6 and not sim.pbc.all():  # a slab, periodic along a and b
+        return (f"slab periodic along a and b ({lengths[0]:.4g} x {lengths[1]:.4g} Å, angle "
+                f"{cell.angles()[2]:.4g} deg), open along z")
     if len(sim.box) == 6:
         angles = cell.angles()
         return (f"triclinic periodic cell {' x '.join(f'{v:.4g}' for v in lengths)} Å, angles "

@@ -134,7 +134,9 @@ class Simulation:
     ----------
     atoms : ase.Atoms
         Positions [Å], velocities (from momenta) [Å / ASE time], masses [amu], cell and pbc.
-        Periodic axes need an orthorhombic cell. Positions are never wrapped.
+        A periodic cell may be triclinic (lower triangular); with open axes each periodic
+        vector lies along its axis, or a slab (pbc=(True, True, False)) has a along x and b
+        in the xy plane (:func:`potentials.cell.box_lengths`). Positions are never wrapped.
     subsystems : list of avimd.Subsystem
         The potentials with their particles and steps.
     constraints : list of avimd.BondConstraints and avimd.RigidBodies, optional

@@ -69,7 +69,8 @@ def minimum_images(d, box):
     if len(box) == 6:
         cell = box_matrix(box)
         for axis in (2, 1, 0):
-            d -= np.rint(d[..., axis] / cell[axis, axis])[..., None] * cell[axis]
+            if cell[axis, axis] > 0.0:  # c_z = 0: a slab's open axis
+                d -= np.rint(d[..., axis] / cell[axis, axis])[..., None] * cell[axis]
         return d
     per = box > 0
     d[..., per] -= box[per] * np.rint(d[..., per] / box[per])

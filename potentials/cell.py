@@ -14,12 +14,15 @@ from .errors import InputError
 def box_lengths(cell, pbc):
     """The kernels' box (:mod:`potentials.kernel`) of an ASE cell: (3,) periodic lengths [Å]
     with 0.0 on open axes for a rectangular cell, or (6,) ``[a_x, b_y, c_z, b_x, c_x, c_y]``
-    for a triclinic cell periodic on all three axes.
+    for a triclinic cell periodic on all three axes, or for a slab periodic along a and b
+    only (``pbc=(True, True, False)``, a hexagonal surface cell, LAMMPS's ``boundary p p f``
+    with an xy tilt): then ``c_z = c_x = c_y = 0``, the open axis.
 
     A triclinic cell must be lower triangular (a along x, b in the xy plane: OpenMM's and
     LAMMPS's orientation, ``atoms.cell.standard_form()``); it is brought to OpenMM's reduced
     form (|b_x|, |c_x| <= a_x / 2, |c_y| <= b_y / 2) by adding lattice vectors, which leaves
-    the lattice, and so the periodic system, unchanged.
+    the lattice, and so the periodic system, unchanged. The vector of an open axis plays no
+    part (nothing repeats along it), so its direction is free.
     """
     cell = np.asarray(cell, dtype=np.float64).reshape(3, 3)
     pbc = np.broadcast_to(np.asarray(pbc, dtype=bool), (3,))
@@ -44,18 +47,29 @@ def box_lengths(cell, pbc):
         c -= a * np.round(c[0] / a[0])
         b -= a * np.round(b[0] / a[0])
         return np.array([a[0], b[1], c[2], b[0], c[0], c[1]])
+    # only the periodic vectors matter: each must lie along its own axis, except a slab's b,
+    # which may lean in the xy plane
+    slab = bool(pbc[0] and pbc[1] and not pbc[2])
     for d in range(3):
         if not pbc[d]:
             continue
-        if tilted[d].any() or tilted[:, d].any():
-            raise InputError(f"periodic axis {d}: the cell is not orthorhombic (cell = "
-                             f"{cell.tolist()}); a triclinic cell must be periodic on all "
-                             "three axes (a slab: make it periodic, pbc=True, with a vacuum "
-                             "between its images wider than every potential's cutoff + "
-                             "skin; short-range forces are then the open slab's)")
+        leaning = tilted[d] & pbc  # components along the other periodic axes
+        if slab and d == 1:
+            leaning[0] = False  # b_x: the slab's tilt
+        if leaning.any() or (tilted[d] & ~pbc).any():
+            raise InputError(
+                f"periodic axis {d}: the cell vector {cell[d].tolist()} does not lie along "
+                f"axis {d} (cell = {cell.tolist()}, pbc = {pbc.tolist()}); with open axes "
+                "each periodic vector must lie along its own axis, or, for a slab periodic "
+                "along a and b (pbc=(True, True, False)), a along x and b in the xy plane "
+                "(ASE's surface builders give that form). Otherwise rotate the system "
+                "(atoms.cell.standard_form()) or make every axis periodic")
         if cell[d, d] <= 0.0:
             raise InputError(f"periodic axis {d}: box length {cell[d, d]} must be > 0")
         box[d] = cell[d, d]
+    if slab and tilted[1, 0]:
+        b_x = cell[1, 0] - box[0] * np.round(cell[1, 0] / box[0])  # reduced: |b_x| <= a_x / 2
+        return np.array([box[0], box[1], 0.0, b_x, 0.0, 0.0])
     return box
 
 

@@ -13,8 +13,9 @@ box        float64[::1]          (3,) periodic box lengths [Å], 0.0 marking a n
                                  axis; or (6,) a triclinic box, periodic on all axes, in
                                  OpenMM's reduced form: a = (a_x, 0, 0), b = (b_x, b_y, 0),
                                  c = (c_x, c_y, c_z) stored as [a_x, b_y, c_z, b_x, c_x, c_y]
-                                 with |b_x|, |c_x| <= a_x / 2 and |c_y| <= b_y / 2. Take
-                                 separations with :func:`image`, which handles both
+                                 with |b_x|, |c_x| <= a_x / 2 and |c_y| <= b_y / 2, or a slab
+                                 periodic along a and b only (c_z = c_x = c_y = 0: z open).
+                                 Take separations with :func:`image`, which handles all
 idx        int64[:, ::1]         the potential's integer data: (m, arity) terms in *local*
                                  indices (bonds, angles...) with any whole-number parameters
                                  after the atoms, a row of settings (a pair potential's
@@ -153,11 +154,13 @@ def image_of(dx, dy, dz, box, triclinic):
 
 @njit(cache=True)
 def triclinic_image(dx, dy, dz, box):
-    """The minimum image in the triclinic box (6,) (see :func:`image`)."""
-    s = np.rint(dz / box[2])
-    dx -= s * box[4]
-    dy -= s * box[5]
-    dz -= s * box[2]
+    """The minimum image in the triclinic box (6,) (see :func:`image`); c_z = 0 is a slab's
+    open axis (:func:`potentials.cell.box_lengths`), where nothing is taken off."""
+    if box[2] > 0.0:
+        s = np.rint(dz / box[2])
+        dx -= s * box[4]
+        dy -= s * box[5]
+        dz -= s * box[2]
     s = np.rint(dy / box[1])
     dx -= s * box[3]
     dy -= s * box[1]

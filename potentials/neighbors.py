@@ -701,8 +701,11 @@ def _finish(x, iwork, fwork, off0, count, split):
 
 def triclinic_widths(box):
     """The distances between opposite faces [Å] of the triclinic box (6,) (kernel
-    convention): a cell list needs cells at least the list radius wide across them."""
+    convention): a cell list needs cells at least the list radius wide across them. A slab's
+    open axis (c_z = 0) has no faces: infinity there."""
     ax, by, cz, bx, cx, cy = box[0], box[1], box[2], box[3], box[4], box[5]
+    if cz <= 0.0:  # a = (ax, 0, 0), b = (bx, by, 0): the lines of a and b in the plane
+        return ax * by / math.sqrt(bx * bx + by * by), by, math.inf
     volume = ax * by * cz
     # |b x c| and |c x a| for a = (ax, 0, 0), b = (bx, by, 0), c = (cx, cy, cz)
     bc = math.sqrt((by * cz) ** 2 + (bx * cz) ** 2 + (bx * cy - by * cx) ** 2)
@@ -731,13 +734,15 @@ def _build_triclinic(x, box, r_list, iwork, fwork, skin):
     for d in range(3):
         c = max(math.floor(min(widths[d] / r_list, max_cells)), 1.0) if r_list > 0.0 else 1.0
         nc[d] = np.int64(c) if c >= 3.0 else 1
+    if cz <= 0.0:  # a slab's open axis: one layer of cells along it (a slab is thin)
+        nc[2] = 1
     while float(nc[0]) * float(nc[1]) * float(nc[2]) > max_cells:
         for d in range(3):
             nc[d] = nc[d] // 2 if nc[d] // 2 >= 3 else 1
     ncells = nc[0] * nc[1] * nc[2]
     cell = np.empty(n, np.int64)
     for i in range(n):
-        s2 = x[i, 2] / cz
+        s2 = x[i, 2] / cz if cz > 0.0 else 0.0
         s1 = (x[i, 1] - s2 * cy) / by
         s0 = (x[i, 0] - s1 * bx - s2 * cx) / ax
         c = 0

@@ -276,9 +276,9 @@ def _skewed(cell, pbc):
     return build
 
 
-case(_skewed([[20.0, 0, 0], [5.0, 20.0, 0], [0, 0, 20.0]], [True, True, False]),
-     r"periodic axis 0: the cell is not orthorhombic.*triclinic cell must be periodic on all"
-     r" three axes \(a slab: make it periodic, pbc=True, with a vacuum")
+case(_skewed([[20.0, 0, 0], [0, 20.0, 0], [5.0, 0, 20.0]], [True, False, True]),
+     r"periodic axis 2: the cell vector \[5.0, 0.0, 20.0\] does not lie along axis 2.*a slab "
+     r"periodic along a and b \(pbc=\(True, True, False\)\), a along x and b in the xy plane")
 case(_skewed([[20.0, 5.0, 0], [0, 20.0, 0], [0, 0, 20.0]], True),
      r"triclinic cell .* is not lower triangular.*in_standard_form\(atoms\)")
 

@@ -130,14 +130,19 @@ def test_cutoff_longer_than_half_box():
     Simulation(atoms, [Subsystem(Morse(0.1, 1.0, 3.0, cutoff=8.0), 1.0)])
 
 
-def test_a_skewed_cell_is_triclinic_only_when_periodic_on_every_axis():
+def test_a_skewed_cell_is_triclinic_when_periodic_on_every_axis_or_a_slab():
     atoms = lj_cluster(n_side=2)
     atoms.set_cell([[20.0, 0, 0], [5.0, 20.0, 0], [0, 0, 20.0]])
     atoms.pbc = True
     assert Simulation(atoms, [lj()]).box.tolist() == [20.0, 20.0, 20.0, 5.0, 0.0, 0.0]
-    atoms.pbc = [True, True, False]
-    with pytest.raises(InputError, match="not orthorhombic.*periodic on all three axes"):
+    atoms.pbc = [True, True, False]  # a slab: z open
+    assert Simulation(atoms, [lj()]).box.tolist() == [20.0, 20.0, 0.0, 5.0, 0.0, 0.0]
+    atoms.pbc = [True, False, True]  # periodic along a tilted c: not a slab
+    atoms.set_cell([[20.0, 0, 0], [0, 20.0, 0], [5.0, 0, 20.0]])
+    with pytest.raises(InputError, match="periodic axis 2: the cell vector.*does not lie along"):
         Simulation(atoms, [lj()])
+    atoms.pbc = [True, True, False]  # the open c's tilt plays no part: rectangular
+    assert Simulation(atoms, [lj()]).box.tolist() == [20.0, 20.0, 0.0]
 
 
 def test_empty_subsystem_list_and_wrong_types():

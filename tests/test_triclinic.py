@@ -72,13 +72,18 @@ def test_a_cell_not_in_reduced_form_is_reduced_without_changing_the_lattice():
     [15.0, 16.0, 17.0, 5.0, -6.0, 4.0],  # several cells on every axis
     [6.5, 16.0, 17.0, 3.0, -3.0, 7.5],  # a single cell across a
     [15.0, 16.0, 6.2, -7.0, 2.0, -3.0],  # a single cell across c
+    [15.0, 13.0, 0.0, 7.5, 0.0, 0.0],  # a hexagonal slab, z open
+    [15.0, 6.2, 0.0, -4.0, 0.0, 0.0],  # a slab of a single cell across b
 ])
 def test_triclinic_neighbor_list_holds_exactly_the_pairs_within_range(box):
-    """Against brute force over the 125 nearest lattice images of every pair."""
+    """Against brute force over the 125 nearest lattice images of every pair (a slab's c is
+    zero: its images are those along a and b alone)."""
     box = np.array(box)
     rng = np.random.default_rng(4)
     cell = box_matrix(box)
     x = rng.uniform(-0.2, 1.2, (150, 3)) @ cell  # some outside the cell
+    if box[2] == 0.0:
+        x[:, 2] = rng.uniform(-1.0, 7.0, len(x))  # the slab's thickness, no period
     r_list = 3.0
     iwork, fwork = neighbors.allocate(x, box, r_list)
     assert neighbors.build_verlet_list(x, box, r_list, iwork, fwork, 0.3)
@@ -163,8 +168,11 @@ def test_what_a_triclinic_box_cannot_take_is_refused():
     tri, _ = lj_system()
     with pytest.raises(InputError, match="not lower triangular"):
         box_lengths(tri.cell.array.T, True)
-    with pytest.raises(InputError, match="triclinic cell must be periodic on all three axes"):
-        box_lengths(tri.cell.array, [True, True, False])
+    with pytest.raises(InputError, match="periodic axis 1: the cell vector.*does not lie"):
+        box_lengths(tri.cell.array, [False, True, True])  # b leans along an open axis
+    with pytest.raises(InputError, match="periodic axis 1: the cell vector.*does not lie"):
+        box_lengths(tri.cell.array @ [[1, 0, 0], [0, 0.8, 0.6], [0, -0.6, 0.8]],
+                    [True, True, False])  # a slab turned about x: b out of the xy plane
 
     from numba import njit
 
@@ -175,3 +183,116 @@ def test_what_a_triclinic_box_cannot_take_is_refused():
     with pytest.raises(InputError, match="triclinic box.*triclinic=True"):
         Simulation(tri, [Subsystem(CustomPotential(nothing), units.fs)])
     Simulation(tri, [Subsystem(CustomPotential(nothing, triclinic=True), units.fs)])
+
+
+# ------------------------------------------------------------------ slabs: pbc (True, True, False)
+def argon_slab(size=(8, 8, 4), seed=2):
+    """An fcc(111) argon slab (ASE's builder: a hexagonal cell, z open), rattled."""
+    from ase.build import fcc111
+
+    atoms = fcc111("Ar", size, a=5.26, vacuum=6.0)
+    atoms.rattle(0.1, seed=seed)
+    return atoms
+
+
+def test_a_hexagonal_slab_is_periodic_along_a_and_b_and_open_along_z():
+    """Energy and forces against ASE's own Lennard-Jones (its neighbour list takes any cell),
+    the box's numbers, and minimum images against brute force over the in-plane images."""
+    from ase.calculators.lj import LennardJones as ASELJ
+
+    atoms = argon_slab()
+    a_x, b_x, b_y = atoms.cell[0, 0], atoms.cell[1, 0], atoms.cell[1, 1]
+    box = box_lengths(atoms.cell.array, atoms.pbc)
+    assert b_x != 0.0 and box.tolist() == [a_x, b_y, 0.0, b_x - a_x * round(b_x / a_x), 0.0, 0.0]
+    peer = atoms.copy()
+    peer.calc = ASELJ(epsilon=0.0104, sigma=3.4, rc=8.5, smooth=False)
+    atoms.calc = LennardJones(0.0104, 3.4, cutoff=8.5)
+    for _ in range(3):
+        e, f = atoms.get_potential_energy(), atoms.get_forces()
+        assert np.isclose(e, peer.get_potential_energy(), rtol=1e-13, atol=0)
+        assert np.abs(f - peer.get_forces()).max() < 1e-12 * np.abs(f).max()
+        atoms.positions[:, 2] += np.linspace(0, 40.0, len(atoms))  # the open axis: no image
+        peer.positions = atoms.positions
+    d = np.random.default_rng(5).uniform(-40, 40, (200, 3))
+    shifts = np.array([(i, j, 0) for i in range(-3, 4) for j in range(-3, 4)]) @ atoms.cell.array
+    images = d[:, None, :] + shifts[None, :, :]
+    nearest = images[np.arange(len(d)), np.linalg.norm(images, axis=2).argmin(axis=1)]
+    got = minimum_images(d.copy(), box)
+    short = np.linalg.norm(nearest[:, :2], axis=1) < 0.5 * min(a_x, b_y)  # where it is exact
+    assert short.sum() > 20 and np.abs(got - nearest)[short].max() < 1e-12
+    assert (got[:, 2] == d[:, 2]).all()
+
+
+def test_a_bond_across_a_slabs_slanted_edge_takes_the_image_in_the_plane():
+    from potentials import HarmonicBond
+
+    cell = [[10.0, 0, 0], [5.0, 8.66, 0], [0, 0, 30.0]]
+    x = np.array([[0.5, 0.5, 1.0], [14.4, 8.5, 2.0]])  # 0 near the origin, 1 near a + b
+    atoms = Atoms("Ar2", positions=x, cell=cell, pbc=[True, True, False])
+    atoms.calc = HarmonicBond([[0, 1]], k=2.0, r0=1.0)
+    d = x[1] - x[0] - np.array(cell[0]) - np.array(cell[1])  # the image at -(a + b)
+    r = np.linalg.norm(d)
+    assert r < 2.0 and np.isclose(atoms.get_potential_energy(), 0.5 * 2.0 * (r - 1.0) ** 2,
+                                  rtol=1e-13)
+    assert np.allclose(atoms.get_forces()[1], -2.0 * (r - 1.0) * d / r, rtol=1e-12, atol=0)
+
+
+def test_avi_on_a_slab_is_ases_velocity_verlet():
+    """ASE's surface set-up (EMT copper, fcc111, its bottom layer held by FixAtoms), and argon
+    with the compiled LJ, whose list is rebuilt in the run, against ASE's VelocityVerlet."""
+    from ase.build import fcc111
+    from ase.calculators.emt import EMT
+    from ase.calculators.lj import LennardJones as ASELJ
+    from ase.constraints import FixAtoms
+    from ase.md.verlet import VelocityVerlet
+
+    from avimd import AVI
+
+    cu = fcc111("Cu", (3, 3, 3), vacuum=6.0)
+    cu.set_constraint(FixAtoms(mask=cu.positions[:, 2] < cu.positions[:, 2].min() + 0.1))
+    ar = argon_slab(seed=3)
+    for atoms, calc, dt, steps in ((cu, EMT, 2.0, 15), (ar, lambda: None, 10.0, 100)):
+        kt = (300 if atoms is cu else 60) * units.kB  # Maxwell-Boltzmann velocities
+        atoms.set_velocities(np.random.default_rng(1).normal(size=(len(atoms), 3)) *
+                             np.sqrt(kt / atoms.get_masses())[:, None])
+        peer = atoms.copy()
+        if atoms is ar:
+            atoms.calc = LennardJones(0.0104, 3.4, cutoff=8.5, skin=0.5)
+            peer.calc = ASELJ(epsilon=0.0104, sigma=3.4, rc=8.5, smooth=False)
+        else:
+            atoms.calc, peer.calc = calc(), calc()
+        fixed = atoms.positions[atoms.constraints[0].index].copy() if atoms.constraints else None
+        dyn = AVI(atoms, dt * units.fs)
+        dyn.run(steps)
+        VelocityVerlet(peer, dt * units.fs).run(steps)
+        assert np.abs(atoms.positions - peer.positions).max() < 1e-9
+        assert np.abs(atoms.get_velocities() - peer.get_velocities()).max() < 1e-10
+        if fixed is not None:
+            assert (atoms.positions[atoms.constraints[0].index] == fixed).all()
+        else:
+            assert dyn.sim.neighbor_list_builds()["lennardjones0"] >= 2
+
+
+def test_a_slab_survives_h5md_and_traj(tmp_path):
+    import h5py
+    import MDAnalysis as mda
+
+    from avimd.io.h5md import H5MDWriter
+    from avimd.io.traj import TrajWriter
+
+    atoms = argon_slab()
+    sim = Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, cutoff=8.5), 5 * units.fs)])
+    h5 = H5MDWriter(tmp_path / "s.h5md", sim)
+    tj = TrajWriter(tmp_path / "s.traj", sim)
+    sim.run(20 * units.fs, writers=[h5, tj], interval=10 * units.fs)
+    h5.close()
+    tj.close()
+    with h5py.File(tmp_path / "s.h5md") as f:
+        box = f["particles/trajectory/box"]
+        assert [b.decode() for b in box.attrs["boundary"]] == ["periodic", "periodic", "none"]
+        assert (box["edges/value"][()] == atoms.cell.array).all()
+    u = mda.Universe(str(tmp_path / "s.h5md"))
+    assert np.allclose(u.trajectory[-1].triclinic_dimensions, atoms.cell.array, atol=1e-5)
+    back = read(tmp_path / "s.traj", index=-1)
+    assert back.pbc.tolist() == [True, True, False]
+    assert np.allclose(back.cell.array, atoms.cell.array)
