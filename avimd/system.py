@@ -56,7 +56,8 @@ def in_standard_form(atoms):
     """``(atoms turned, R)``: a copy of ``atoms`` whose periodic cell is in its standard form
     (a along x, b in the xy plane, what :class:`avimd.Simulation` takes), vectors turned as
     ``v @ R``, and the rotation R (None, and ``atoms`` itself, when the cell already is or
-    is not periodic on all three axes); ``v @ R.T`` turns results back."""
+    has open axes, except a slab's, :func:`potentials.cell.standard_frame_rotation`);
+    ``v @ R.T`` turns results back."""
     rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "in_standard_form")
     return (atoms, None) if rotation is None else (turned(atoms, rotation), rotation)
 

@@ -57,13 +57,16 @@ def box_lengths(cell, pbc):
         if slab and d == 1:
             leaning[0] = False  # b_x: the slab's tilt
         if leaning.any() or (tilted[d] & ~pbc).any():
+            remedy = ("rotate the slab: avimd.system.in_standard_form(atoms) gives the "
+                      "turned atoms and the rotation; avimd.AVI, PotentialCalculator and "
+                      "`avimd run` turn it themselves") if slab else \
+                "rotate the system or make every axis periodic"
             raise InputError(
                 f"periodic axis {d}: the cell vector {cell[d].tolist()} does not lie along "
                 f"axis {d} (cell = {cell.tolist()}, pbc = {pbc.tolist()}); with open axes "
                 "each periodic vector must lie along its own axis, or, for a slab periodic "
                 "along a and b (pbc=(True, True, False)), a along x and b in the xy plane "
-                "(ASE's surface builders give that form). Otherwise rotate the system "
-                "(atoms.cell.standard_form()) or make every axis periodic")
+                f"(ASE's surface builders give that form): {remedy}")
         if cell[d, d] <= 0.0:
             raise InputError(f"periodic axis {d}: box length {cell[d, d]} must be > 0")
         box[d] = cell[d, d]
@@ -84,16 +87,28 @@ def stress_from_virial(w, box):
 def standard_frame_rotation(cell, pbc, owner):
     """The rotation R that makes a periodic triclinic ``cell`` (rows a, b, c) lower triangular,
     ``cell @ R`` (a along x, b in the xy plane: what the kernels take; positions turn as
-    ``x @ R``, and back as ``x @ R.T``), or None when the cell already is or is not periodic
-    on all three axes (:func:`box_lengths` judges those). A left-handed cell (negative
-    volume) is an error naming ``owner``."""
+    ``x @ R``, and back as ``x @ R.T``), or None when the cell already is or has open axes
+    (:func:`box_lengths` judges those). A slab (``pbc=(True, True, False)``) is turned so
+    that its a lies along x and b in the xy plane (its open c turns with it and plays no
+    part). A left-handed cell (negative volume) is an error naming ``owner``."""
     cell = np.asarray(cell, dtype=np.float64).reshape(3, 3)
-    if not np.asarray(pbc).all() or not np.isfinite(cell).all():
+    pbc = np.broadcast_to(np.asarray(pbc, dtype=bool), (3,))
+    if not np.isfinite(cell).all():
         return None
     scale = max(float(np.abs(cell).max()), 1.0)
-    if np.abs(cell[np.triu_indices(3, 1)]).max() <= 1e-12 * scale:
+    if pbc.tolist() == [True, True, False]:  # a slab: a along x, b in the xy plane
+        if max(abs(cell[0, 1]), abs(cell[0, 2]), abs(cell[1, 2])) <= 1e-12 * scale:
+            return None
+        frame = np.array([cell[0], cell[1], np.cross(cell[0], cell[1])])  # c plays no part
+        if np.abs(frame[2]).max() <= 0.0:
+            return None  # a and b parallel: box_lengths says so
+    elif not pbc.all():
         return None
-    q, r = np.linalg.qr(cell.T)  # cell^T = Q R, so cell Q = R^T, lower triangular
+    elif np.abs(cell[np.triu_indices(3, 1)]).max() <= 1e-12 * scale:
+        return None
+    else:
+        frame = cell
+    q, r = np.linalg.qr(frame.T)  # frame^T = Q R, so frame Q = R^T, lower triangular
     signs = np.where(np.diag(r) < 0, -1.0, 1.0)  # a positive diagonal
     rotation = q * signs[None, :]
     if np.linalg.det(rotation) < 0:

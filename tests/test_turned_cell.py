@@ -228,3 +228,36 @@ def test_rigid_water_in_a_turned_box_is_the_box_run_and_turned():
     assert np.abs(seen.positions - atoms.positions @ r).max() < 1e-11
     assert np.abs(seen.get_velocities() - atoms.get_velocities() @ r).max() < 1e-11
     assert np.isclose(seen.get_potential_energy(), atoms.get_potential_energy(), rtol=1e-11)
+
+
+def test_a_turned_slab_runs_in_its_standard_form():
+    """A slab (pbc (True, True, False)) whose a and b leave the xy plane: AVI and
+    PotentialCalculator turn it (a along x, b in the xy plane) and give results in the atoms'
+    frame, equal to ASE's own LJ and VelocityVerlet on the same atoms; Simulation is told
+    how."""
+    from ase.build import fcc111
+    from ase.calculators.lj import LennardJones as ASELJ
+
+    from avimd import Simulation
+    from avimd.system import in_standard_form
+
+    atoms = fcc111("Ar", (8, 8, 4), a=5.26, vacuum=6.0)
+    atoms.rattle(0.1, seed=1)
+    atoms.set_velocities(np.random.default_rng(0).normal(0, 0.003, (len(atoms), 3)))
+    atoms.rotate(25, "z", rotate_cell=True)
+    atoms.rotate(10, "x", rotate_cell=True)
+    with pytest.raises(InputError, match="periodic axis 0.*in_standard_form"):
+        Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, cutoff=8.5), DT)])
+    inner, rotation = in_standard_form(atoms)
+    assert np.abs(inner.cell.array[:2][np.triu_indices(2, 1, 3)]).max() < 1e-12  # a_y, a_z, b_z
+    peer = atoms.copy()
+    peer.calc = ASELJ(epsilon=0.0104, sigma=3.4, rc=8.5, smooth=False)
+    atoms.calc = LennardJones(0.0104, 3.4, cutoff=8.5)
+    assert np.isclose(atoms.get_potential_energy(), peer.get_potential_energy(), rtol=1e-13)
+    assert np.abs(atoms.get_forces() - peer.get_forces()).max() < 1e-12
+    dyn = AVI(atoms, DT)
+    assert np.array_equal(dyn.frame_rotation, rotation)
+    dyn.run(40)
+    VelocityVerlet(peer, DT).run(40)
+    assert np.abs(atoms.positions - peer.positions).max() < 1e-10
+    assert np.abs(atoms.get_velocities() - peer.get_velocities()).max() < 1e-11
