@@ -141,10 +141,12 @@ def mark_periodic(broken, periodic):
     return broken
 
 
-def broken_symmetries(subsystems, names):
+def broken_symmetries(subsystems, names, fixed=0):
     """``{quantity: reason}`` for the momenta (and energy) that the subsystems do not conserve:
     potentials that are not translation or rotation invariant, and forcings (friction,
-    thermostats), named by kind and subsystem (``"not conserved: Langevin (bath)"``)."""
+    thermostats), named by kind and subsystem (``"not conserved: Langevin (bath)"``), and
+    ``fixed`` atoms held still (ASE's FixAtoms: a wall, whose reaction the momenta do not
+    see; the energy stays conserved)."""
     out = {}
     forcings = [(n, s.potential) for n, s in zip(names, subsystems)
                 if s.potential.action == "velocity"]
@@ -154,7 +156,8 @@ def broken_symmetries(subsystems, names):
         odd = [n for n, s in zip(names, subsystems) if not getattr(s.potential, attr, True)
                and s.potential.action != "velocity"]
         reasons = ([", ".join(forced)] if forced else []) + \
-            ([f"{', '.join(odd)} not {what} invariant"] if odd else [])
+            ([f"{', '.join(odd)} not {what} invariant"] if odd else []) + \
+            ([f"FixAtoms holds {fixed} atoms still"] if fixed else [])
         if reasons:
             out[quantity] = "not conserved: " + "; ".join(reasons)
     if forcings:
@@ -190,11 +193,31 @@ def _ase_md_not_conserved(path):
     return {q: reason for q in ("linear_momentum", "angular_momentum", "total_energy")}
 
 
+#: ASE constraints that hold atoms, or some of their coordinates, against the outside (a
+#: wall, a spring to a point): the momenta do not see the reaction. FixBondLengths, FixCom and
+#: the internal-coordinate constraints keep them.
+ASE_EXTERNAL_CONSTRAINTS = ("FixAtoms", "FixCartesian", "FixScaled", "FixedPlane", "FixedLine",
+                            "FixedMode", "Hookean", "ExternalForce")
+
+
+def _ase_constraints_not_conserved(atoms):
+    """``{momentum: reason}`` for the ASE constraints on ``atoms`` (a .traj frame) that hold
+    atoms against the outside (:data:`ASE_EXTERNAL_CONSTRAINTS`), else {}."""
+    held = [type(c).__name__ for c in getattr(atoms, "constraints", ())
+            if type(c).__name__ in ASE_EXTERNAL_CONSTRAINTS and
+            not (type(c).__name__ == "FixAtoms" and len(c.index) == 0)]
+    if not held:
+        return {}
+    reason = f"not conserved: the atoms carry ASE's {', '.join(dict.fromkeys(held))}"
+    return {"linear_momentum": reason, "angular_momentum": reason}
+
+
 def read_not_conserved(path):
     """The ``{quantity: reason}`` that avimd stored in a trajectory (.traj frames' info, H5MD
     observables' attribute) for what its run did not conserve; for a .traj of ASE's own
-    thermostats and barostats the energy and the momenta (:func:`_ase_md_not_conserved`); {}
-    if none."""
+    thermostats and barostats the energy and the momenta (:func:`_ase_md_not_conserved`), and
+    the momenta where its frames carry ASE constraints that hold atoms still
+    (:func:`_ase_constraints_not_conserved`); {} if none."""
     import json
     from pathlib import Path
 
@@ -212,8 +235,10 @@ def read_not_conserved(path):
 
             first = next(iter(CompleteFrames(path)), None)  # what the run stored, in frame 0
             raw = first.info.get("avimd_not_conserved") if first is not None else None
-            if raw is None:  # another program's run: what ASE's description says of it
-                return _ase_md_not_conserved(path)
+            if raw is None:  # another program's run: what ASE's description says of it,
+                # and what the constraints its frames carry hold
+                held = _ase_constraints_not_conserved(first) if first is not None else {}
+                return {**held, **_ase_md_not_conserved(path)}
         else:
             return {}
         if raw is None:

@@ -62,9 +62,7 @@ def _keep_centre_of_mass(subsystems, names, fixed):
     name otherwise."""
     from .diagnostics import broken_symmetries
 
-    why = broken_symmetries(subsystems, names).get("linear_momentum")
-    if why is None and fixed.any():
-        why = f"not conserved: FixAtoms holds {int(fixed.sum())} atoms still"
+    why = broken_symmetries(subsystems, names, int(fixed.sum())).get("linear_momentum")
     if why is not None:
         raise InputError(
             f"atoms carry ASE's FixCom, which keeps the centre of mass still; the AVI keeps it "
@@ -1068,12 +1066,14 @@ class Simulation:
 
     @property
     def not_conserved(self):
-        """``{quantity: reason}`` for the momenta and energy this simulation's subsystems do not
-        conserve (an external field, a thermostat), as ``avimd check`` reports them."""
+        """``{quantity: reason}`` for the momenta and energy this simulation does not conserve
+        (an external field, a thermostat, atoms held by FixAtoms), as ``avimd check`` reports
+        them."""
         from .diagnostics import broken_symmetries
 
         if self._not_conserved is None:
-            self._not_conserved = broken_symmetries(self.subsystems, self.names)
+            self._not_conserved = broken_symmetries(self.subsystems, self.names,
+                                                    int(self.fixed.sum()))
         return self._not_conserved
 
     @property

@@ -336,6 +336,65 @@ def test_check_marks_the_energy_of_ases_thermostats_as_not_conserved(tmp_path, c
     assert main(["check", str(tmp_path / "nve.traj"), "--tol-momentum", "1e-12"]) == 0
 
 
+def test_atoms_held_by_fixatoms_mark_the_momenta_not_conserved(tmp_path, capsys,
+                                                               monkeypatch):
+    """A slab with its bottom layer held (ASE's FixAtoms: a wall) does not conserve momentum,
+    run by ASE's VelocityVerlet or by avimd: both .traj are marked by avimd check (and
+    --tol-momentum passes), the energy is not marked (and still checked); `avimd run` on the
+    structure reports the momenta as not conserved instead of failing its tolerance."""
+    from ase.build import fcc111
+    from ase.calculators.emt import EMT
+    from ase.constraints import FixAtoms
+    from ase.md.verlet import VelocityVerlet
+
+    from avimd import AVI
+
+    def slab():
+        atoms = fcc111("Cu", (3, 3, 3), vacuum=6.0)
+        atoms.set_constraint(FixAtoms(mask=atoms.get_tags() == 3))
+        atoms.set_velocities(np.random.default_rng(1).normal(0, 0.02, (len(atoms), 3)))
+        atoms.calc = EMT()
+        return atoms
+
+    VelocityVerlet(slab(), 2 * units.fs, trajectory=str(tmp_path / "vv.traj")).run(20)
+    dyn = AVI(slab(), 2 * units.fs, trajectory=str(tmp_path / "avi.traj"))
+    dyn.run(20)
+    assert dyn.sim.not_conserved == {
+        q: "not conserved: FixAtoms holds 9 atoms still"
+        for q in ("linear_momentum", "angular_momentum")}
+    frames = read(tmp_path / "vv.traj", ":")
+    p = np.array([f.get_momenta().sum(axis=0) for f in frames])
+    assert np.abs(p - p[0]).max() > 1e-2 * np.abs(frames[0].get_momenta()).sum()  # it moved
+    for name, why in (("vv.traj", "not conserved: the atoms carry ASE's FixAtoms"),
+                      ("avi.traj", "not conserved: FixAtoms holds 9 atoms still")):
+        assert main(["check", str(tmp_path / name), "--tol-momentum", "1e-12"]) == 0, name
+        rows = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()
+                if line.strip()}
+        assert why in rows["linear_momentum"] and why in rows["angular_momentum"], name
+        assert "not conserved" not in rows["total_energy"], name
+        assert main(["check", str(tmp_path / name), "--tol-energy", "1e-12"]) == 1, name
+        capsys.readouterr()
+    monkeypatch.chdir(tmp_path)
+    frames[0].write("slab.traj")
+    (tmp_path / "run.toml").write_text("""
+[system]
+structure = "slab.traj"
+repeat = [2, 2, 1]
+
+[[subsystems]]
+potential = "LennardJones"
+dt_fs = 2.0
+parameters = { epsilon = 0.1, sigma = 2.27, cutoff = 5.0 }
+
+[run]
+duration_ps = 0.05
+sync_fs = 10.0
+""")
+    assert main(["run", "run.toml"]) == 0
+    out = capsys.readouterr().out
+    assert "linear_momentum" in out and "not conserved: FixAtoms holds 36 atoms still" in out
+
+
 def test_check_flags_angular_momentum_under_pbc(tmp_path, capsys):
     atoms = lj_cluster(n_side=3)
     atoms.set_cell([24.0, 25.0, 26.0])
