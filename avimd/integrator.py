@@ -229,14 +229,21 @@ class AVI(MolecularDynamics):
                 f"AVI: the stress of the state at t = {time / units.fs:g} fs was asked for after "
                 f"the run went on to t = {sim.time / units.fs:g} fs; ask for it in an observer "
                 "(it is evaluated on request, not kept)")
-        why = sim.pressure_unavailable()
+        why = sim.virial_unavailable()
         if why is not None:
             raise PropertyNotImplementedError(f"AVI: no stress: {why}")
+        volume = None  # the box's
+        if not (sim.box[:3] > 0).all():  # open axes: ASE's convention, V the cell's volume
+            volume = abs(float(np.linalg.det(sim.cell)))
+            if not volume > 0.0:
+                raise PropertyNotImplementedError(
+                    "AVI: no stress: with open axes it is -W / V with V the cell's volume, as "
+                    f"ASE's calculators take it, and the cell {sim.cell.tolist()} has none")
         w = sim.virial()
         r = self.frame_rotation
         if r is not None:
             w = r @ w @ r.T
-        return stress_from_virial(w, sim.box)
+        return stress_from_virial(w, sim.box, volume)
 
     def to_atoms_frame(self, vectors):
         """Vectors (..., 3) of the simulation's frame in the atoms' (unchanged when the two

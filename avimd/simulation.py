@@ -920,6 +920,12 @@ class Simulation:
         needs a box periodic on all three axes and a virial from every potential."""
         if not (self.box[:3] > 0).all():
             return "the box is not periodic on all three axes"
+        return self.virial_unavailable()
+
+    def virial_unavailable(self):
+        """Why :meth:`virial` cannot be computed here (a sentence naming the subsystem), or
+        None when every force subsystem has a virial (in any box: with open axes, the
+        stress ASE's convention makes of it divides by the cell's volume)."""
         for k, sub in enumerate(self.subsystems):
             pot = sub.potential
             if pot.action == "kick" and not _has_virial(pot):
@@ -962,7 +968,7 @@ class Simulation:
             pass
 
     def _virial(self):
-        why = self.pressure_unavailable()
+        why = self.virial_unavailable()
         if why is not None:
             raise InputError(f"virial: {why}")
         return self._virial_at(self._state()[0])
@@ -1024,6 +1030,9 @@ class Simulation:
         centre, its virial less sum (x_i - R) F_i over its atoms), so the constraint forces,
         internal to the clusters, drop out. Its average equals the atomic pressure's (Ciccotti
         and Ryckaert 1986); instantaneous values differ."""
+        why = self.pressure_unavailable()
+        if why is not None:
+            raise InputError(f"pressure: {why}")
         w, forces = self._virial()
         xr, vr = self._state()[:2]
         m = self.masses

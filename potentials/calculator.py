@@ -21,8 +21,10 @@ class PotentialCalculator(Calculator):
     energies).
 
     The stress [eV/Å³, ASE's Voigt order xx, yy, zz, yz, xz, xy] is -W / V from each
-    potential's virial W (:mod:`potentials.virial`) in a cell periodic on all three axes, so
-    ASE's cell filters relax boxes with it; the ideal-gas part is ASE's to add
+    potential's virial W (:mod:`potentials.virial`), so ASE's cell filters relax boxes with it;
+    with open axes (a slab, a cluster in a cell) V is the cell's volume, as ASE's own
+    calculators take it (a slab's in-plane relaxation: a filter's mask); the ideal-gas part
+    is ASE's to add
     (``atoms.get_stress(include_ideal_gas=True)``). Asking for it raises an error naming a
     potential that has no virial (an external field, a user's kernel).
 
@@ -82,9 +84,15 @@ class PotentialCalculator(Calculator):
             cell, x = cell @ rotation, x @ rotation
         box = box_lengths(cell, self.atoms.pbc)
         want_stress = "stress" in properties
-        if want_stress and not (box[:3] > 0).all():
-            raise InputError("PotentialCalculator: the stress needs a cell periodic on all "
-                             f"three axes (pbc = {np.asarray(self.atoms.pbc).tolist()})")
+        volume = None  # a_x b_y c_z of the box
+        if want_stress and not (box[:3] > 0).all():  # open axes: ASE's own convention, -W / V
+            volume = abs(float(np.linalg.det(cell)))  # with V the cell's (a slab's vacuum in)
+            if not volume > 0.0:
+                raise InputError("PotentialCalculator: the stress of atoms with open axes is "
+                                 "-W / V with V the cell's volume, as ASE's calculators take "
+                                 f"it, and this cell has none (cell = {cell.tolist()}, pbc = "
+                                 f"{np.asarray(self.atoms.pbc).tolist()}): give the cell "
+                                 "its vectors")
         energy, forces, parts, virial = 0.0, np.zeros_like(x), [], np.zeros((3, 3))
         for k, (pot, part) in enumerate(self.terms):
             where = f"PotentialCalculator term {type(pot).__name__}"
@@ -107,7 +115,7 @@ class PotentialCalculator(Calculator):
         self.results = {"energy": energy, "free_energy": energy, "forces": forces,
                         "energies_by_potential": np.array(parts)}
         if want_stress:
-            self.results["stress"] = stress_from_virial(virial, box)
+            self.results["stress"] = stress_from_virial(virial, box, volume)
 
 
     def _evaluate_kept(self, k, pot, x, box, p, with_virial):

@@ -76,10 +76,12 @@ def box_lengths(cell, pbc):
     return box
 
 
-def stress_from_virial(w, box):
+def stress_from_virial(w, box, volume=None):
     """ASE's stress [eV/Å³, Voigt order xx, yy, zz, yz, xz, xy] of the virial ``w`` (3x3
-    [eV], -dV/d(strain)) in the kernel box ``box`` (its volume a_x b_y c_z): -W / V."""
-    sigma = -w / float(np.prod(box[:3]))
+    [eV], -dV/d(strain)) in the kernel box ``box`` (its volume a_x b_y c_z): -W / V; or in
+    ``volume`` [Å³] where given (a cell with open axes: ASE's calculators divide by the
+    cell's volume, vacuum included)."""
+    sigma = -w / float(np.prod(box[:3]) if volume is None else volume)
     return np.array([sigma[0, 0], sigma[1, 1], sigma[2, 2], sigma[1, 2], sigma[0, 2],
                      sigma[0, 1]])
 

@@ -228,9 +228,47 @@ def test_pressure_unavailable_says_why():
     atoms.calc = PotentialCalculator(UniformField([0.0, 0.0, -0.01]))
     with pytest.raises(InputError, match="UniformField has no virial"):
         atoms.get_stress()
-    with pytest.raises(InputError, match="periodic on all three axes"):
+    with pytest.raises(InputError, match="V the cell's volume.*this cell has none"):
         open_atoms.calc = PotentialCalculator(LennardJones(EPS, SIG, cutoff=CUT))
-        open_atoms.get_stress()
+        open_atoms.get_stress()  # no cell at all
+
+
+def test_stress_with_open_axes_is_ases_with_the_cells_volume():
+    """A slab (hexagonal and rectangular) and a cluster in a cell: -W / V with V the cell's
+    volume, vacuum included, as ASE's LJ gives it; from the calculator and from the AVI's
+    published state (an MD logger's stress); a slab's in-plane lattice relaxes with a
+    filter's mask to where ASE's LJ relaxes it."""
+    from ase.build import fcc100, fcc111
+
+    from avimd import AVI
+
+    hexagonal, square = fcc111("Ar", (8, 8, 4), a=5.26, vacuum=6.0), \
+        fcc100("Ar", (6, 6, 4), a=5.26, vacuum=6.0)
+    cluster = fcc111("Ar", (3, 3, 3), a=5.26)
+    cluster.pbc = False
+    cluster.center(vacuum=5.0)
+    for atoms in (hexagonal, square, cluster):
+        atoms.rattle(0.1, seed=1)
+        peer = atoms.copy()
+        peer.calc = ASELennardJones(epsilon=EPS, sigma=SIG, rc=CUT, smooth=False)
+        atoms.calc = LennardJones(EPS, SIG, cutoff=CUT)
+        ref = peer.get_stress()
+        assert np.abs(ref).max() > 1e-5
+        assert np.abs(atoms.get_stress() - ref).max() < 1e-12 * np.abs(ref).max()
+        dyn = AVI(atoms, 2 * units.fs)  # t = 0: the state given
+        assert np.abs(atoms.get_stress() - ref).max() < 1e-12 * np.abs(ref).max()
+        dyn.run(2)
+        peer.positions = atoms.positions
+        assert np.abs(atoms.get_stress() - peer.get_stress()).max() < 1e-12 * np.abs(ref).max()
+    cells = []
+    for calc in (LennardJones(EPS, SIG, cutoff=CUT),
+                 ASELennardJones(epsilon=EPS, sigma=SIG, rc=CUT, smooth=False)):
+        atoms = fcc111("Ar", (8, 8, 2), a=5.6, vacuum=6.0)  # stretched in the plane
+        atoms.calc = calc
+        BFGS(FrechetCellFilter(atoms, mask=[1, 1, 0, 0, 0, 1]), logfile=None).run(fmax=1e-5)
+        cells.append(atoms.cell.array.copy())
+    assert abs(cells[0][0, 0] - 8 * 5.6 / np.sqrt(2)) > 0.1  # it moved
+    assert np.abs(cells[0] - cells[1]).max() < 1e-4
 
 
 RUN = """
