@@ -43,7 +43,8 @@ _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integ
             "PotentialCalculator": "calculator", "H5MDWriter": "io.h5md",
             "Damping": "thermostats", "Langevin": "thermostats",
             "PairwiseLangevin": "thermostats", "BondConstraints": "holonomic",
-            "RigidBodies": "holonomic", "EnergySteppingAVI": "energy_steps"}
+            "RigidBodies": "holonomic", "LinearConstraints": "holonomic",
+            "EnergySteppingAVI": "energy_steps"}
 #: Public submodules, importable as attributes (``avimd.build.water_box``).
 _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnostics", "io",
                "simulation", "subsystems", "integrator", "schedule", "system", "cli", "errors",
@@ -52,7 +53,8 @@ _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnost
 
 __all__ = ["Simulation", "Subsystem", "AVI", "PotentialCalculator", "H5MDWriter", "Damping",
            "Langevin", "PairwiseLangevin", "BondConstraints", "RigidBodies",
-           "EnergySteppingAVI", "InputError", "SimulationError", "__version__"]
+           "LinearConstraints", "EnergySteppingAVI", "InputError", "SimulationError",
+           "__version__"]
 
 
 def __getattr__(name):

@@ -13,13 +13,18 @@ three-site water, a rigid body) moves only as a whole. An event of subsystem K t
    * a rigid body: its centre of mass on its straight line and its orientation by the free
      rigid-body flow (NO_SQUISH or Moser-Veselov, :mod:`avimd.rigid`), the atoms at
      X + Q b_a with velocities V + w x (x_a - X);
+   * an atom confined to a plane or a line, or with Cartesian components held (ASE's
+     FixedPlane, FixedLine, FixCartesian: :class:`avimd.holonomic.LinearConstraints`): its
+     straight line, less the displacement along its forbidden directions n (ASE's own
+     adjust_positions);
 
 2. applies K's kick (or velocity update) to its particles as usual;
 3. projects the velocities of every cluster it touched onto the constraint manifold's tangent
    space, the M-orthogonal projection: RATTLE's second multiplier for bonds
    (:func:`avimd.constraints.rattle_velocities`); for a rigid body its linear and angular
    momentum taken from the kicked atoms (P = sum m v, L = sum m (x - X) x v: the force and
-   torque kick) and the atoms' velocities set back to the rigid ones.
+   torque kick) and the atoms' velocities set back to the rigid ones; for a confined atom
+   v - sum (v . n) n over its orthonormal forbidden directions.
 
 **As a constrained variational integrator** (Lew's thesis, chapter 7; Marsden and West 2001,
 section 3.5). Take the AVI's discrete action: kinetic terms m |x_a^{i+1} - x_a^i|^2 / (2 dt)
@@ -41,9 +46,10 @@ checks that at sync points). For a rigid body the constraints are the body's dis
 free flight between nodes is then the discrete rigid body: exactly, for Moser-Veselov (equal
 to RATTLE on the distance constraints), or its NO_SQUISH splitting.
 
-Each correction is an internal force (a central pair impulse, or a rigid body's own
-reaction), so the linear and angular momenta of invariant potentials are conserved to
-round-off for any steps. Since the projection is linear at fixed positions, two events at
+Each correction of a molecule is an internal force (a central pair impulse, or a rigid body's
+own reaction), so the linear and angular momenta of invariant potentials are conserved to
+round-off for any steps. A confined atom's is not (a wall's reaction: the simulation marks the
+momenta not conserved). Since the projection is linear at fixed positions, two events at
 one time project as one: with a single step this is velocity Verlet with RATTLE (SHAKE
 positions, RATTLE velocities) and, for rigid bodies, LAMMPS's ``fix rigid/nve`` splitting
 (half kicks of P and L around a NO_SQUISH flight).
@@ -73,6 +79,7 @@ RATTLE = 0  # bond constraints
 SETTLE = 1  # rigid three-site water (O, H, H): pairs O-H, O-H, H-H
 NO_SQUISH = 2  # rigid body, NO_SQUISH free flight
 MOSER_VESELOV = 3  # rigid body, Moser-Veselov free flight
+LINEAR = 4  # one atom confined to a plane or a line (forbidden directions in ``normals``)
 
 #: Sweeps SHAKE and RATTLE may take before a cluster counts as failed.
 MAX_SWEEPS = 1000
@@ -88,9 +95,11 @@ _WATER = np.array([[0, 1, 2]], np.int64)
 class Clusters(NamedTuple):
     """Every cluster of a simulation, flattened (``atom_ptr``, ``con_ptr`` and ``sub_ptr`` are
     CSR offsets). ``com``, ``vcom``, ``quat`` and ``ang`` are the rigid bodies' state at their
-    clock (the clock of their atoms); the last four arrays are scratch."""
+    clock (the clock of their atoms); ``xs``, ``rs``, ``vs``, ``ms`` are scratch. A
+    constraint row (``con_ptr``) is a constrained pair with its length (RATTLE, SETTLE) or a
+    confined atom's forbidden unit direction in ``normals`` (LINEAR, orthonormal)."""
 
-    kind: np.ndarray  # (nc,) int64, RATTLE, SETTLE, NO_SQUISH or MOSER_VESELOV
+    kind: np.ndarray  # (nc,) int64, RATTLE, SETTLE, NO_SQUISH, MOSER_VESELOV or LINEAR
     atom_ptr: np.ndarray  # (nc+1,) int64
     atoms: np.ndarray  # global indices of each cluster's atoms
     con_ptr: np.ndarray  # (nc+1,) int64
@@ -111,6 +120,7 @@ class Clusters(NamedTuple):
     rs: np.ndarray
     vs: np.ndarray
     ms: np.ndarray  # (nmax,)
+    normals: np.ndarray  # (ncon, 3) forbidden directions of LINEAR clusters (else zeros)
 
 
 def no_clusters(n_subsystems):
@@ -121,7 +131,8 @@ def no_clusters(n_subsystems):
                     np.zeros(0), np.zeros(0, np.int64), z3.copy(), z3.copy(), np.zeros((0, 4)),
                     z3.copy(), z3.copy(), np.zeros(0), z3.copy(),
                     np.zeros(n_subsystems + 1, np.int64), np.zeros(0, np.int64),
-                    np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1))
+                    np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1),
+                    z3.copy())
 
 
 @njit(cache=True)
@@ -181,6 +192,33 @@ def _free_positions(cl, c, dt, x, v, inv_m):
         for d in range(3):
             xs[i, d] = rs[i, d] + vs[i, d] * dt
     return n
+
+
+@njit(cache=True, inline="always")
+def _linear_flight(cl, c, dt, x, v, inv_m, box):
+    """:func:`_flight` of a confined atom: x + dt v less its displacement along each forbidden
+    direction n (v is already tangent: this removes the round-off, as ASE's FixedPlane does)."""
+    _free_positions(cl, c, dt, x, v, inv_m)
+    for r in range(cl.con_ptr[c], cl.con_ptr[c + 1]):
+        s = 0.0
+        for d in range(3):
+            s += (cl.xs[0, d] - cl.rs[0, d]) * cl.normals[r, d]
+        for d in range(3):
+            cl.xs[0, d] -= s * cl.normals[r, d]
+    return OK
+
+
+@njit(cache=True, inline="always")
+def _linear_project(cl, c, v):
+    """:func:`_project` of a confined atom: v - sum (v . n) n (orthonormal n). Returns OK."""
+    a = cl.atoms[cl.atom_ptr[c]]
+    for r in range(cl.con_ptr[c], cl.con_ptr[c + 1]):
+        s = 0.0
+        for d in range(3):
+            s += v[a, d] * cl.normals[r, d]
+        for d in range(3):
+            v[a, d] -= s * cl.normals[r, d]
+    return OK
 
 
 @njit(cache=True)
@@ -340,6 +378,7 @@ _SLOTS = {
     RATTLE: ((_bonds_flight, _FLIGHT, "avimd_slot_bonds_flight"),
              (_bonds_solve, _SOLVE, "avimd_slot_bonds_solve")),
     SETTLE: (),
+    LINEAR: (),
     NO_SQUISH: ((_no_squish_flight, _BODY_FLIGHT, "avimd_slot_no_squish_flight"),
                 (_body_project, _BODY_PROJECT, "avimd_slot_body_project")),
     MOSER_VESELOV: ((_moser_veselov_flight, _BODY_FLIGHT, "avimd_slot_moser_veselov_flight"),
@@ -378,6 +417,8 @@ def _flight(cl, c, dt, x, v, inv_m, box, com, quat):
     kind = cl.kind[c]
     if kind == SETTLE:
         return _water_flight(cl, c, dt, x, v, inv_m, box)
+    if kind == LINEAR:
+        return _linear_flight(cl, c, dt, x, v, inv_m, box)
     if kind == RATTLE:
         status = _bonds_flight_slot(cl, c, dt, x, v, inv_m, box)
     elif kind == NO_SQUISH:
@@ -398,7 +439,8 @@ def _borrowed(cl):
                     borrow(cl.pairs), borrow(cl.lengths), borrow(cl.tol), borrow(cl.body),
                     borrow(cl.com), borrow(cl.vcom), borrow(cl.quat), borrow(cl.ang),
                     borrow(cl.inertia), borrow(cl.mass), borrow(cl.local), borrow(cl.sub_ptr),
-                    borrow(cl.sub), borrow(cl.xs), borrow(cl.rs), borrow(cl.vs), borrow(cl.ms))
+                    borrow(cl.sub), borrow(cl.xs), borrow(cl.rs), borrow(cl.vs), borrow(cl.ms),
+                    borrow(cl.normals))
 
 
 @njit(cache=True)
@@ -457,6 +499,8 @@ def _project(cl, c, x, v, inv_m, box, com, quat, vcom, ang):
     kind = cl.kind[c]
     if kind == RATTLE or kind == SETTLE:
         status = _bonds_project(cl, c, x, v, inv_m, box)
+    elif kind == LINEAR:
+        status = _linear_project(cl, c, v)
     else:
         status = _body_project_by_slot(cl, c, x, v, inv_m, box, com, quat, vcom, ang)
     if status == UNARMED:

@@ -141,12 +141,13 @@ def mark_periodic(broken, periodic):
     return broken
 
 
-def broken_symmetries(subsystems, names, fixed=0):
+def broken_symmetries(subsystems, names, fixed=0, confined=0):
     """``{quantity: reason}`` for the momenta (and energy) that the subsystems do not conserve:
     potentials that are not translation or rotation invariant, and forcings (friction,
     thermostats), named by kind and subsystem (``"not conserved: Langevin (bath)"``), and
     ``fixed`` atoms held still (ASE's FixAtoms: a wall, whose reaction the momenta do not
-    see; the energy stays conserved)."""
+    see; the energy stays conserved) and ``confined`` atoms (to a plane, a line: avimd's
+    LinearConstraints, ASE's FixedPlane, FixedLine, FixCartesian), likewise."""
     out = {}
     forcings = [(n, s.potential) for n, s in zip(names, subsystems)
                 if s.potential.action == "velocity"]
@@ -157,7 +158,9 @@ def broken_symmetries(subsystems, names, fixed=0):
                and s.potential.action != "velocity"]
         reasons = ([", ".join(forced)] if forced else []) + \
             ([f"{', '.join(odd)} not {what} invariant"] if odd else []) + \
-            ([f"FixAtoms holds {fixed} atoms still"] if fixed else [])
+            ([f"FixAtoms holds {fixed} atoms still"] if fixed else []) + \
+            ([f"{confined} atoms confined to planes or lines (LinearConstraints)"]
+             if confined else [])
         if reasons:
             out[quantity] = "not conserved: " + "; ".join(reasons)
     if forcings:

@@ -1,7 +1,8 @@
-"""Holonomic constraints as users give them: :class:`BondConstraints` and :class:`RigidBodies`
-(``Simulation(atoms, subsystems, constraints=[...])``), ASE's ``FixBondLengths`` mapped onto
-them, and their compiled form (:class:`avimd.clusters.Clusters`) with the degrees of freedom
-they remove.
+"""Holonomic constraints as users give them: :class:`BondConstraints`, :class:`RigidBodies`
+and :class:`LinearConstraints` (``Simulation(atoms, subsystems, constraints=[...])``), ASE's
+``FixBondLengths``, ``FixedPlane``, ``FixedLine`` and ``FixCartesian`` mapped onto them, and
+their compiled form (:class:`avimd.clusters.Clusters`) with the degrees of freedom they
+remove.
 """
 
 import numpy as np
@@ -146,25 +147,120 @@ class RigidBodies:
                 "rotation": self.rotation, "name": self.name}
 
 
+class LinearConstraints:
+    """Atoms confined to a plane or a line through where they are, or with some Cartesian
+    components held: each may not move along its forbidden directions (ASE's ``FixedPlane``,
+    ``FixedLine`` and ``FixCartesian`` are mapped onto this). Between events a confined atom
+    drifts on its straight line less any displacement along them; after every kick or
+    velocity update its velocity loses its components along them (the exact multiplier of a
+    linear constraint, as ASE's integrators apply it). A wall's reaction: the momenta are not
+    conserved.
+
+    Parameters
+    ----------
+    atoms : (m,) array_like of int
+        The confined atoms; an atom may be listed more than once (two directions: a line).
+    directions : (m, 3) array_like of float
+        For each entry its forbidden direction (any length > 0); an atom's directions are made
+        orthonormal, and must leave it a line or a plane to move in (three: use FixAtoms).
+    name : str, optional
+        A label for messages ("FixedPlane" when mapped from ASE).
+    """
+
+    def __init__(self, atoms, directions, name=None):
+        self.atoms = _index_array(atoms, None, "LinearConstraints: atoms").ravel()
+        try:
+            d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        except (TypeError, ValueError):
+            raise InputError("LinearConstraints: directions must be an (m, 3) array of "
+                             "numbers") from None
+        if len(d) != len(self.atoms) or len(d) == 0:
+            raise InputError(f"LinearConstraints: {len(d)} directions for {len(self.atoms)} "
+                             "atoms (one each, at least one)")
+        norm = np.linalg.norm(d, axis=1)
+        bad = np.flatnonzero(~np.isfinite(norm) | ~(norm > 0.0))
+        if bad.size:
+            raise InputError(f"LinearConstraints: direction {d[bad[0]].tolist()} of atom "
+                             f"{int(self.atoms[bad[0]])} must be finite and nonzero")
+        self.directions = d
+        self.name = name
+        self.normals = {}  # atom: (k, 3) orthonormal forbidden directions
+        for a in np.unique(self.atoms):
+            rows = d[self.atoms == a]
+            q, r = np.linalg.qr(rows.T)
+            rank = int((np.abs(np.diag(r)) > 1e-12 * np.abs(r).max()).sum())
+            if rank >= 3:
+                raise InputError(f"{self.label}: atom {int(a)} may not move along three "
+                                 "independent directions; hold it with FixAtoms")
+            self.normals[int(a)] = np.ascontiguousarray(q[:, :rank].T)
+
+    @property
+    def label(self):
+        return self.name or "LinearConstraints"
+
+    def __repr__(self):
+        return f"LinearConstraints({len(self.normals)} atoms, name={self.name!r})"
+
+    @classmethod
+    def from_ase(cls, constraint):
+        """The confinement of ASE's ``FixCartesian`` (its mask's axes held; atoms with all
+        three held are left out, FixAtoms holds them: :func:`from_ase`), ``FixedPlane`` (its
+        normal) or ``FixedLine`` (the two directions across its line); None when it confines
+        no atom."""
+        name = type(constraint).__name__
+        index = np.asarray(constraint.index, dtype=np.int64).ravel()
+        if name == "FixCartesian":
+            mask = np.broadcast_to(np.asarray(constraint.mask, dtype=bool), (len(index), 3))
+            atoms, dirs = [], []
+            for a, m in zip(index, mask):
+                if m.all():
+                    continue  # held whole: FixAtoms (from_ase)
+                for axis in np.flatnonzero(m):
+                    atoms.append(a)
+                    dirs.append(np.eye(3)[axis])
+            if not atoms:
+                return None
+            return cls(atoms, dirs, name=name)
+        direction = np.asarray(constraint.dir, dtype=np.float64).ravel()
+        if direction.shape != (3,) or not np.isfinite(direction).all() or \
+                not np.abs(direction).max() > 0.0:
+            raise InputError(f"{name}: direction {direction.tolist()} of atom {int(index[0])} "
+                             "must be finite and nonzero (three numbers)")
+        if name == "FixedPlane":
+            return cls(index, np.tile(direction, (len(index), 1)), name=name)
+        across = np.linalg.svd(direction.reshape(1, 3))[2][1:]  # the two normal to the line
+        return cls(np.repeat(index, 2), np.tile(across, (len(index), 1)), name=name)
+
+    def to_dict(self):
+        """The constraints as JSON-able data (checkpoints)."""
+        return {"type": "LinearConstraints", "atoms": self.atoms.tolist(),
+                "directions": self.directions.tolist(), "name": self.name}
+
+
 def from_dict(d):
-    """:class:`BondConstraints` or :class:`RigidBodies` from ``to_dict`` data (validated as a
-    user's input is)."""
-    if not isinstance(d, dict) or d.get("type") not in ("BondConstraints", "RigidBodies"):
+    """:class:`BondConstraints`, :class:`RigidBodies` or :class:`LinearConstraints` from
+    ``to_dict`` data (validated as a user's input is)."""
+    if not isinstance(d, dict) or d.get("type") not in ("BondConstraints", "RigidBodies",
+                                                        "LinearConstraints"):
         raise InputError(f"not a stored constraint: {str(d)[:80]!r}")
     try:
         if d["type"] == "BondConstraints":
             return BondConstraints(d["pairs"], lengths=d["lengths"], tol=d["tol"],
                                    settle=d["settle"])
+        if d["type"] == "LinearConstraints":
+            return LinearConstraints(d["atoms"], d["directions"], name=d["name"])
         return RigidBodies(d["groups"], rotation=d["rotation"], name=d["name"])
     except KeyError as err:
         raise InputError(f"stored {d['type']} has no {err.args[0]!r}") from None
 
 
 def from_ase(atoms):
-    """(fixed (n,) bool, [BondConstraints], fix_com) from the ASE constraints ``atoms`` carry:
-    ``FixAtoms``, ``FixBondLengths`` (and ``FixBondLength``) and ``FixCom`` (True: the caller
-    keeps the centre of mass, :meth:`avimd.Simulation._setup`); any other is refused."""
-    from ase.constraints import FixAtoms, FixBondLengths, FixCom
+    """(fixed (n,) bool, [BondConstraints, LinearConstraints], fix_com) from the ASE
+    constraints ``atoms`` carry: ``FixAtoms``, ``FixBondLengths`` (and ``FixBondLength``),
+    ``FixCartesian``, ``FixedPlane``, ``FixedLine`` and ``FixCom`` (True: the caller keeps the
+    centre of mass, :meth:`avimd.Simulation._setup`); any other is refused."""
+    from ase.constraints import FixAtoms, FixBondLengths, FixCartesian, FixCom, FixedLine, \
+        FixedPlane
 
     fixed = np.zeros(len(atoms), bool)
     out = []
@@ -174,6 +270,13 @@ def from_ase(atoms):
             fixed[c.get_indices()] = True
         elif isinstance(c, FixCom):
             fix_com = True
+        elif isinstance(c, (FixCartesian, FixedPlane, FixedLine)):
+            if isinstance(c, FixCartesian):  # all three components held: FixAtoms
+                mask = np.broadcast_to(np.asarray(c.mask, dtype=bool), (len(c.index), 3))
+                fixed[np.asarray(c.index)[mask.all(axis=1)]] = True
+            confined = LinearConstraints.from_ase(c)
+            if confined is not None:  # (a FixCartesian of no partial mask confines nothing)
+                out.append(confined)
         elif isinstance(c, FixBondLengths):
             lengths = None if c.bondlengths is None else np.asarray(c.bondlengths, float)
             tol = float(getattr(c, "tolerance", 1e-13))
@@ -181,8 +284,9 @@ def from_ase(atoms):
                                        tol=min(max(tol, 1e-14), 1e-3)))
         else:
             raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
-                             "cannot honour (FixAtoms, FixBondLengths and FixCom are mapped "
-                             "onto its own; for rigid molecules pass avimd.RigidBodies or "
+                             "cannot honour (FixAtoms, FixBondLengths, FixCartesian, "
+                             "FixedPlane, FixedLine and FixCom are mapped onto its own; for "
+                             "rigid molecules pass avimd.RigidBodies or "
                              "avimd.BondConstraints as Simulation(constraints=...)); remove it "
                              "(del atoms.constraints) or constrain otherwise")
     return fixed, out, fix_com
@@ -256,6 +360,7 @@ def build(constraints, x, v, masses, fixed, box, particles):
     n = len(x)
     owner = np.full(n, -1, np.int64)  # cluster of each atom
     kinds, atom_lists, pair_lists, length_lists, tols, bodies = [], [], [], [], [], []
+    normal_lists = []  # per cluster: (its constraint rows, 3) forbidden directions (LINEAR)
     labels, removed, resolved = [], 0, []
     body_rows = []  # (com, vcom, quat, ang, inertia, mass)
     local_rows = []
@@ -306,6 +411,7 @@ def build(constraints, x, v, masses, fixed, box, particles):
                 atom_lists.append(atoms)
                 pair_lists.append(local)
                 length_lists.append(d)
+                normal_lists.append(np.zeros((len(local), 3)))
                 tols.append(spec.tol)
                 bodies.append(-1)
                 labels.append(label)
@@ -343,6 +449,7 @@ def build(constraints, x, v, masses, fixed, box, particles):
                 atom_lists.append(atoms)
                 pair_lists.append(np.zeros((0, 2), np.int64))
                 length_lists.append(np.zeros(0))
+                normal_lists.append(np.zeros((0, 3)))
                 tols.append(0.0)
                 bodies.append(len(body_rows))
                 body_rows.append((com, np.zeros(3), quat, np.zeros(3), moments,
@@ -350,10 +457,33 @@ def build(constraints, x, v, masses, fixed, box, particles):
                 local_rows.append(body)
                 labels.append(label)
                 removed += 3 * len(atoms) - (5 if linear else 6)
+        elif isinstance(spec, LinearConstraints):
+            resolved.append(spec)
+            for a, normals in sorted(spec.normals.items()):
+                if not 0 <= a < n:
+                    raise InputError(f"{spec.label}: atom index {a} is out of range for {n} "
+                                     "atoms")
+                if fixed[a]:
+                    continue  # FixAtoms holds it already
+                label = f"{spec.label} on atom {a}"
+                claim(np.array([a]), label)
+                kinds.append(cm.LINEAR)
+                atom_lists.append(np.array([a], np.int64))
+                pair_lists.append(np.zeros((len(normals), 2), np.int64))
+                length_lists.append(np.zeros(len(normals)))
+                normal_lists.append(normals)
+                tols.append(0.0)
+                bodies.append(-1)
+                labels.append(label)
+                local_rows.append(np.zeros((1, 3)))
+                removed += len(normals)
         else:
-            raise InputError(f"constraints: expected avimd.BondConstraints or "
-                             f"avimd.RigidBodies, got {type(spec).__name__}")
+            raise InputError(f"constraints: expected avimd.BondConstraints, "
+                             f"avimd.RigidBodies or avimd.LinearConstraints, got "
+                             f"{type(spec).__name__}")
     nc = len(kinds)
+    if nc == 0:  # (every confined atom also held by FixAtoms)
+        return cm.no_clusters(len(particles)), removed, labels, resolved
     sub_lists = [np.unique(owner[p][owner[p] >= 0]) for p in particles]
     atom_ptr = np.zeros(nc + 1, np.int64)
     np.cumsum([len(a) for a in atom_lists], out=atom_ptr[1:])
@@ -379,7 +509,8 @@ def build(constraints, x, v, masses, fixed, box, particles):
         sub_ptr=sub_ptr,
         sub=np.concatenate(sub_lists).astype(np.int64) if sub_lists else np.zeros(0, np.int64),
         xs=np.zeros((nmax, 3)), rs=np.zeros((nmax, 3)), vs=np.zeros((nmax, 3)),
-        ms=np.zeros(nmax))
+        ms=np.zeros(nmax), normals=np.ascontiguousarray(
+            np.concatenate(normal_lists) if normal_lists else np.zeros((0, 3))))
     cm.arm(cl.kind)  # the costly code of only the kinds at hand (avimd.clusters)
     inv_m = np.where(fixed, 0.0, 1.0 / masses)
     status = place(cl, x, v, inv_m, box)
@@ -400,6 +531,8 @@ def place(cl, x, v, inv_m, box):
             b = cl.body[c]
             x[atoms] = cl.com[b] + cl.local[cl.atom_ptr[c]:cl.atom_ptr[c + 1]] @ \
                 quaternion_matrix(cl.quat[b]).T
+            continue
+        if cl.kind[c] == cm.LINEAR:  # a confinement through where the atom is
             continue
         p0, p1 = cl.con_ptr[c], cl.con_ptr[c + 1]
         xs = x[atoms].copy()
@@ -424,6 +557,8 @@ def refit(cl, x, masses, inv_m, box, labels):
     for c in range(cl.kind.size):
         a0, a1 = cl.atom_ptr[c], cl.atom_ptr[c + 1]
         atoms = cl.atoms[a0:a1]
+        if cl.kind[c] == cm.LINEAR:  # confined from where it is now on
+            continue
         whole = _images(x[atoms], box)
         if cl.body[c] >= 0:
             b = cl.body[c]

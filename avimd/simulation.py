@@ -56,13 +56,16 @@ def _nonnegative(value, what):
     return d
 
 
-def _keep_centre_of_mass(subsystems, names, fixed):
+def _keep_centre_of_mass(subsystems, names, fixed, constraints):
     """ASE's FixCom keeps the centre of mass still: the AVI does so itself, exactly, where
     every subsystem conserves linear momentum (and its initial momentum is removed); refused by
     name otherwise."""
     from .diagnostics import broken_symmetries
 
-    why = broken_symmetries(subsystems, names, int(fixed.sum())).get("linear_momentum")
+    confined = sum(len(c.normals) for c in constraints
+                   if isinstance(c, holonomic.LinearConstraints))
+    why = broken_symmetries(subsystems, names, int(fixed.sum()), confined).get(
+        "linear_momentum")
     if why is not None:
         raise InputError(
             f"atoms carry ASE's FixCom, which keeps the centre of mass still; the AVI keeps it "
@@ -137,10 +140,12 @@ class Simulation:
         in the xy plane (:func:`potentials.cell.box_lengths`). Positions are never wrapped.
     subsystems : list of avimd.Subsystem
         The potentials with their particles and steps.
-    constraints : list of avimd.BondConstraints and avimd.RigidBodies, optional
-        Constrained molecules and rigid bodies (:mod:`avimd.clusters`: each drifts as a whole,
-        on its own clock). ASE's ``FixBondLengths`` on the atoms is added to them, and
-        ``FixAtoms`` freezes atoms; any other ASE constraint is refused.
+    constraints : list of avimd.BondConstraints, avimd.RigidBodies, avimd.LinearConstraints
+        Constrained molecules, rigid bodies and atoms confined to planes or lines
+        (:mod:`avimd.clusters`: each drifts as a whole, on its own clock). ASE's
+        ``FixBondLengths``, ``FixedPlane``, ``FixedLine`` and ``FixCartesian`` on the atoms are
+        added to them, ``FixAtoms`` freezes atoms and ``FixCom`` keeps the centre of mass;
+        any other ASE constraint is refused.
     device : {"cpu", "cuda"}, optional
         Where the events run. ``"cuda"`` keeps the state on a GPU and launches each event's
         kernels there (:mod:`avimd.device`; numba-cuda, or Numba's CUDA simulator with
@@ -213,13 +218,15 @@ class Simulation:
         if len(atoms) == 0:
             raise InputError("atoms: the system has no atoms")
         fixed, from_ase, fix_com = holonomic.from_ase(atoms)
-        if isinstance(constraints, (holonomic.BondConstraints, holonomic.RigidBodies)):
+        if isinstance(constraints, (holonomic.BondConstraints, holonomic.RigidBodies,
+                                    holonomic.LinearConstraints)):
             constraints = [constraints]
         try:
             constraints = from_ase + list(constraints if constraints is not None else ())
         except TypeError:
-            raise InputError("constraints must be a list of avimd.BondConstraints and "
-                             f"avimd.RigidBodies, got {type(constraints).__name__}") from None
+            raise InputError("constraints must be a list of avimd.BondConstraints, "
+                             "avimd.RigidBodies and avimd.LinearConstraints, got "
+                             f"{type(constraints).__name__}") from None
         x, v, m = arrays_from_atoms(atoms)
         v[fixed] = 0.0
         self._numbers = atoms.get_atomic_numbers().copy()
@@ -236,7 +243,7 @@ class Simulation:
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
         if fix_com:
-            _keep_centre_of_mass(self.subsystems, self.names, fixed)
+            _keep_centre_of_mass(self.subsystems, self.names, fixed, constraints)
             v = at_rest(m, v)  # as ASE's FixCom's first step makes them
         # on a cold cache the loop compiles in another process meanwhile (avimd.compile_ahead)
         # list kernels in a rectangular box ask the miss check (armed in _compiled_ready)
@@ -1081,8 +1088,9 @@ class Simulation:
         from .diagnostics import broken_symmetries
 
         if self._not_conserved is None:
-            self._not_conserved = broken_symmetries(self.subsystems, self.names,
-                                                    int(self.fixed.sum()))
+            self._not_conserved = broken_symmetries(
+                self.subsystems, self.names, int(self.fixed.sum()),
+                int((self._clusters.kind == clusters.LINEAR).sum()))
         return self._not_conserved
 
     @property

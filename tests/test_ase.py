@@ -462,13 +462,13 @@ def test_fix_atoms_are_frozen_and_unknown_constraints_refused():
     assert np.allclose(sim.get_positions(), ref.positions, rtol=0, atol=1e-10)
     # FixBondLengths is honoured (tests/test_constrained_dynamics.py); what avimd has no
     # counterpart for is refused, naming what it does map
-    from ase.constraints import FixCartesian
+    from ase.constraints import Hookean
 
     bonded = lj_cluster(n_side=2)
-    bonded.set_constraint([FixBondLengths([(0, 1)]), FixCartesian(3, mask=(1, 0, 0))])
-    with pytest.raises(InputError, match=r"ASE constraint FixCartesian, which avimd cannot "
-                                         r"honour \(FixAtoms, FixBondLengths and FixCom are "
-                                         r"mapped"):
+    bonded.set_constraint([FixBondLengths([(0, 1)]), Hookean(2, 3, k=1.0, rt=4.0)])
+    with pytest.raises(InputError, match=r"ASE constraint Hookean, which avimd cannot "
+                                         r"honour \(FixAtoms, FixBondLengths, FixCartesian, "
+                                         r"FixedPlane, FixedLine and FixCom are mapped"):
         Simulation(bonded, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from ase import Atoms
-from ase.constraints import FixBondLengths, FixCartesian
+from ase.constraints import FixBondLengths, FixCartesian, FixedLine, FixedPlane
 from numba import njit
 
 from avimd import H5MDWriter, InputError, Simulation, Subsystem
@@ -253,7 +253,10 @@ def _constrained(constraint):
 
 case(lambda: _constrained(FixBondLengths([(0, 1)], bondlengths=[-2.0])),
      r"BondConstraints: length -2.0 of pair \(0, 1\) must be finite and > 0")
-case(lambda: _constrained(FixCartesian(0)), r"ASE constraint FixCartesian")
+case(lambda: _constrained(FixedLine(0, [0.0, 0.0, 0.0])),
+     r"FixedLine: direction \[.*\] of atom 0 must be finite and nonzero")
+case(lambda: _constrained([FixCartesian(0, mask=(1, 0, 0)), FixedPlane(0, [0, 0, 1])]),
+     r"FixedPlane on atom 0: atom 0 is already in FixCartesian on atom 0")
 
 
 def _periodic_short_box():

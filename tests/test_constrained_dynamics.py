@@ -297,10 +297,111 @@ def test_fix_bond_lengths_maps_onto_bond_constraints():
 
 
 def test_other_ase_constraints_are_refused():
+    from ase.constraints import FixInternals
+
     atoms = waters()
-    atoms.set_constraint(FixCartesian(0, mask=(1, 0, 0)))
-    with pytest.raises(InputError, match="ASE constraint FixCartesian"):
+    atoms.set_constraint(FixInternals(bonds=[(1.0, [0, 1])]))
+    with pytest.raises(InputError, match="ASE constraint FixInternals"):
         Simulation(atoms, subsystems(len(atoms)))
+
+
+def _copper(constraints, seed=1):
+    """32 copper atoms (EMT), jittered and moving, carrying ASE ``constraints``."""
+    from ase.build import bulk
+    from ase.calculators.emt import EMT
+
+    atoms = bulk("Cu", cubic=True).repeat(2)
+    atoms.rattle(0.05, seed=seed)
+    atoms.set_velocities(np.random.default_rng(seed).normal(0, 0.02, (len(atoms), 3)))
+    atoms.set_constraint(constraints)
+    atoms.calc = EMT()
+    return atoms
+
+
+def test_planes_lines_and_held_components_are_ases_velocity_verlet():
+    """ASE's FixCartesian, FixedPlane and FixedLine (avimd.LinearConstraints): the AVI equals
+    ASE's VelocityVerlet on the same atoms; each confined atom's displacement stays off its
+    forbidden directions; the degrees of freedom and the momenta's note say so; a FixCartesian
+    holding all three components is FixAtoms."""
+    from ase.constraints import FixedLine, FixedPlane
+    from ase.md.verlet import VelocityVerlet
+
+    plane, line = np.array([1.0, 1.0, 1.0]) / np.sqrt(3), np.array([1.0, 2.0, 0.0]) / np.sqrt(5)
+
+    def constraints():
+        return [FixCartesian([0, 1], mask=(False, False, True)), FixedPlane([2, 3], plane),
+                FixedLine([4, 5], line), FixCartesian(6), FixAtoms([7])]
+
+    atoms, ref = _copper(constraints()), _copper(constraints())
+    x0 = atoms.positions.copy()
+    dyn = AVI(atoms, 2 * units.fs)
+    dyn.run(40)
+    VelocityVerlet(ref, 2 * units.fs).run(40)
+    assert np.abs(atoms.positions - ref.positions).max() < 1e-10
+    assert np.abs(atoms.get_velocities() - ref.get_velocities()).max() < 1e-11
+    moved = atoms.positions - x0
+    assert (moved[[0, 1], 2] == 0.0).all() and np.abs(moved[[0, 1], :2]).min() > 1e-3
+    assert np.abs(moved[[2, 3]] @ plane).max() < 1e-13 and np.abs(moved[[2, 3]]).min() > 1e-4
+    assert np.abs(np.cross(moved[[4, 5]], line)).max() < 1e-13
+    assert np.abs(moved[[4, 5]] @ line).min() > 1e-3
+    assert (moved[[6, 7]] == 0.0).all()
+    # 3 N less 2 x 1 (z), 2 x 1 (planes), 2 x 2 (lines), 2 x 3 (held)
+    assert dyn.sim.degrees_of_freedom == 3 * len(atoms) - 2 - 2 - 4 - 6
+    note = dyn.sim.not_conserved["linear_momentum"]
+    assert "FixAtoms holds 2 atoms still" in note and "6 atoms confined" in note
+    assert "total_energy" not in dyn.sim.not_conserved
+
+
+def test_confined_atoms_under_several_steps_restart_exactly(tmp_path):
+    """avimd.LinearConstraints given directly, two subsystems on incommensurate steps (the
+    AVI proper): the confinement holds to round-off, the energy stays near its start, and a
+    checkpoint continues bit for bit (the constraints stored and rebuilt)."""
+    from avimd import LinearConstraints
+
+    grid = np.array([[i, j, k] for i in range(3) for j in range(3) for k in range(3)])
+    atoms = Atoms("Ar27", positions=3.9 * grid)
+    atoms.set_velocities(np.random.default_rng(2).normal(0, 0.004, (27, 3)))
+    n = len(atoms)
+    normal = np.array([0.0, 0.6, 0.8])
+    confined = LinearConstraints(np.arange(0, n, 3), np.tile(normal, (n // 3, 1)),
+                                 name="every third")
+    sim = Simulation(atoms, [Subsystem(LennardJones(0.0104 / 2, 3.4, cutoff=8.0), dt=h)
+                             for h in STEPS[:2] * 2], constraints=[confined])
+    x0, e0 = sim.get_positions().copy(), sim.total_energy()
+    sim.run(200 * units.fs)
+    moved = sim.get_positions() - x0
+    assert np.abs(moved[::3] @ normal).max() < 1e-12 and np.abs(moved[::3]).max() > 1e-2
+    assert abs(sim.total_energy() - e0) < 1e-2 * sim.kinetic_energy()
+    assert sim.degrees_of_freedom == 3 * n - n // 3
+    sim.save_checkpoint(tmp_path / "c.npz")
+    sim.run(100 * units.fs)
+    back = Simulation.from_checkpoint(tmp_path / "c.npz")
+    back.run(100 * units.fs)
+    assert np.array_equal(back.get_positions(), sim.get_positions())
+    assert repr(back.constraints[0]) == repr(confined)
+
+
+def test_confinements_that_cannot_be_are_refused():
+    from ase.constraints import FixCom, FixedPlane
+
+    from avimd import LinearConstraints
+
+    atoms = waters()
+    n = len(atoms)
+    for make, message in (
+            (lambda: LinearConstraints([0, 0, 0], np.eye(3)),
+             "atom 0 may not move along three independent directions; hold it with FixAtoms"),
+            (lambda: LinearConstraints([0, 1], [[0, 0, 1]]), "1 directions for 2 atoms"),
+            (lambda: Simulation(atoms, subsystems(n), constraints=[
+                BondConstraints(bonds_of(n // 3)), LinearConstraints([1], [[0, 0, 1]])]),
+             "LinearConstraints on atom 1: atom 1 is already in the bond constraints"),
+            (lambda: Simulation(atoms, subsystems(n), constraints=[
+                LinearConstraints([n], [[0, 0, 1]])]), f"atom index {n} is out of range")):
+        with pytest.raises(InputError, match=message):
+            make()
+    atoms.set_constraint([FixCom(), FixedPlane(0, [0, 0, 1])])
+    with pytest.raises(InputError, match="FixCom.*1 atoms confined to planes or lines"):
+        Simulation(atoms, subsystems(n))
 
 
 BAD = [

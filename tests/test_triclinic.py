@@ -140,19 +140,25 @@ def test_rigid_water_in_a_triclinic_box_is_its_orthorhombic_supercell():
     assert np.abs(r - 1.0).max() < 1e-12
 
 
-def test_triclinic_cell_survives_h5md_and_traj(tmp_path):
-    import MDAnalysis as mda
-
+def written(stem, atoms, cutoff):
+    """Run ``atoms`` under LJ argon for 20 fs, writing ``stem``.h5md and ``stem``.traj frames
+    at 10 and 20 fs."""
     from avimd.io.h5md import H5MDWriter
     from avimd.io.traj import TrajWriter
 
-    tri, _ = lj_system()
-    sim = Simulation(tri, [Subsystem(LennardJones(0.0104, 3.4, cutoff=6.5), 5 * units.fs)])
-    h5 = H5MDWriter(tmp_path / "t.h5md", sim)
-    tj = TrajWriter(tmp_path / "t.traj", sim)
+    sim = Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, cutoff=cutoff), 5 * units.fs)])
+    h5 = H5MDWriter(f"{stem}.h5md", sim)
+    tj = TrajWriter(f"{stem}.traj", sim)
     sim.run(20 * units.fs, writers=[h5, tj], interval=10 * units.fs)
     h5.close()
     tj.close()
+
+
+def test_triclinic_cell_survives_h5md_and_traj(tmp_path):
+    import MDAnalysis as mda
+
+    tri, _ = lj_system()
+    written(tmp_path / "t", tri, cutoff=6.5)
     import h5py
 
     with h5py.File(tmp_path / "t.h5md") as f:
@@ -277,16 +283,8 @@ def test_a_slab_survives_h5md_and_traj(tmp_path):
     import h5py
     import MDAnalysis as mda
 
-    from avimd.io.h5md import H5MDWriter
-    from avimd.io.traj import TrajWriter
-
     atoms = argon_slab()
-    sim = Simulation(atoms, [Subsystem(LennardJones(0.0104, 3.4, cutoff=8.5), 5 * units.fs)])
-    h5 = H5MDWriter(tmp_path / "s.h5md", sim)
-    tj = TrajWriter(tmp_path / "s.traj", sim)
-    sim.run(20 * units.fs, writers=[h5, tj], interval=10 * units.fs)
-    h5.close()
-    tj.close()
+    written(tmp_path / "s", atoms, cutoff=8.5)
     with h5py.File(tmp_path / "s.h5md") as f:
         box = f["particles/trajectory/box"]
         assert [b.decode() for b in box.attrs["boundary"]] == ["periodic", "periodic", "none"]

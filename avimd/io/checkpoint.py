@@ -227,7 +227,7 @@ def load(cls, path, subsystems=None, atoms=None):
     if bool(fix_com) and not sim.fix_com:  # ASE's FixCom of the run that wrote it
         from ..simulation import _keep_centre_of_mass
 
-        _keep_centre_of_mass(sim.subsystems, sim.names, sim.fixed)
+        _keep_centre_of_mass(sim.subsystems, sim.names, sim.fixed, sim.constraints)
         sim.fix_com = True
         sim._removed_dof += 3
     _restore_bodies(data, sim, where)
