@@ -41,6 +41,10 @@ Example (every key is listed in :data:`SCHEMA`)::
     tol = 1e-10                           #   lengths = [...]); or rigid = "molecules" (or
                                           #   groups = [[...]]) with rotation = "no_squish"
                                           # ([water] model = "spc/e" / "tip3p" brings its own)
+                                          # or freeze = { mdanalysis = "prop z < 4" } (any
+                                          # selection: ASE's FixAtoms), or confine = {...}
+                                          # with plane_normal = [0, 0, 1] or line = [1, 0, 0]
+                                          # (avimd.LinearConstraints: FixedPlane, FixedLine)
 
     [thermostat]                          # optional: Langevin on its own step and phase
     kind = "langevin"                     # or "pairwise_langevin" (conserves momentum;
@@ -100,7 +104,8 @@ SCHEMA = {
     "water": {"dt_fs", "cutoff", "alpha", "model", "skin", "split", "near_skin",
               "split_by"},
     "subsystems": {"name", "potential", "dt_fs", "select", "parameters", "phase"},
-    "constraints": {"bonds", "pairs", "lengths", "tol", "rigid", "groups", "rotation"},
+    "constraints": {"bonds", "pairs", "lengths", "tol", "rigid", "groups", "rotation",
+                    "freeze", "confine", "plane_normal", "line"},
     "thermostat": {"kind", "temperature_K", "friction_per_ps", "dt_fs", "seed", "phase",
                    "cutoff", "skin", "select", "name"},
     "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor", "device"},
@@ -601,23 +606,61 @@ class Config:
             name, phase = t.pop("name", "thermostat"), t.pop("phase", 0.5)
             subs.append(self.forcing("thermostat", kind, t, dt, particles, name, phase))
         for i, entry in enumerate(self.data.get("constraints", [])):
-            self.constraints.append(self.constraint(f"constraints[{i}]", entry, atoms,
-                                                    topology))
+            made = self.constraint(f"constraints[{i}]", entry, atoms, topology, universe)
+            if made is not None:  # (freeze: ASE's FixAtoms, put on the atoms)
+                self.constraints.append(made)
         return subs
 
-    def constraint(self, key, entry, atoms, topology):
+    def constraint(self, key, entry, atoms, topology, universe=None):
         """One [[constraints]] table: bond constraints (``bonds = "hydrogen"``: every bond of
-        the topology to a hydrogen, or ``pairs`` with optional ``lengths``; ``tol``) or rigid
+        the topology to a hydrogen, or ``pairs`` with optional ``lengths``; ``tol``), rigid
         bodies (``rigid = "molecules"``: each molecule of the topology, or ``groups``;
-        ``rotation``)."""
-        from .holonomic import BondConstraints, RigidBodies
+        ``rotation``), frozen atoms (``freeze = <selection>``: ASE's FixAtoms added to the
+        atoms; returns None) or confined ones (``confine = <selection>`` with ``plane_normal``
+        or ``line``: :class:`avimd.holonomic.LinearConstraints`)."""
+        from .holonomic import BondConstraints, LinearConstraints, RigidBodies
 
-        bonded = {"bonds", "pairs", "lengths", "tol"} & set(entry)
-        rigid = {"rigid", "groups", "rotation"} & set(entry)
-        if bool(bonded) == bool(rigid):
-            raise ConfigError(f"config {self.source}: {key} must give bond constraints (bonds "
-                              "or pairs) or rigid bodies (rigid or groups), not "
-                              f"{'both' if bonded else 'neither'}")
+        families = {"bond constraints (bonds or pairs)": {"bonds", "pairs", "lengths", "tol"},
+                    "rigid bodies (rigid or groups)": {"rigid", "groups", "rotation"},
+                    "frozen atoms (freeze)": {"freeze"},
+                    "confined atoms (confine)": {"confine", "plane_normal", "line"}}
+        given = [name for name, keys in families.items() if keys & set(entry)]
+        if len(given) != 1:
+            raise ConfigError(f"config {self.source}: {key} must give one of "
+                              f"{', '.join(families)}, not "
+                              f"{' and '.join(given) if given else 'none'}")
+        bonded = "bonds" in given[0]
+        if given[0].startswith("frozen"):
+            from ase.constraints import FixAtoms
+
+            idx = self.select(f"{key}.freeze", entry["freeze"], atoms, universe)
+            idx = np.arange(len(atoms)) if idx is None else idx
+            atoms.set_constraint(list(atoms.constraints) + [FixAtoms(indices=idx)])
+            return None
+        if given[0].startswith("confined"):
+            if "confine" not in entry or ("plane_normal" in entry) == ("line" in entry):
+                raise ConfigError(f"config {self.source}: {key} needs confine = <selection> "
+                                  "and one of plane_normal = [x, y, z] (a plane) and line = "
+                                  "[x, y, z] (a line)")
+            idx = self.select(f"{key}.confine", entry["confine"], atoms, universe)
+            idx = np.arange(len(atoms)) if idx is None else idx
+            which = "plane_normal" if "plane_normal" in entry else "line"
+            d = entry[which]
+            if not (isinstance(d, list) and len(d) == 3 and all(
+                    isinstance(c, (int, float)) and not isinstance(c, bool) for c in d)):
+                raise self.error(f"{key}.{which}", d, "three numbers [x, y, z]")
+            d = np.asarray(d, dtype=np.float64)
+            if which == "line":  # the two directions across it
+                if not np.abs(d).max() > 0.0:
+                    raise self.error(f"{key}.line", entry["line"], "a nonzero direction")
+                across = np.linalg.svd(d.reshape(1, 3))[2][1:]
+                atoms_, dirs = np.repeat(idx, 2), np.tile(across, (len(idx), 1))
+            else:
+                atoms_, dirs = idx, np.tile(d, (len(idx), 1))
+            try:
+                return LinearConstraints(atoms_, dirs, name=f"{key} ({which})")
+            except InputError as err:
+                raise ConfigError(f"config {self.source}: {key}: {err}") from err
         try:
             if bonded:
                 if ("bonds" in entry) == ("pairs" in entry):

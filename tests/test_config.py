@@ -434,9 +434,45 @@ def test_constraints_tables_of_a_config(tmp_path, table, dof_per_molecule):
     assert np.abs(np.linalg.norm(x[1::3] - x[0::3], axis=1) - r0).max() < 1e-8
 
 
+def test_a_config_freezes_and_confines_atoms(tmp_path):
+    """[[constraints]] freeze = <selection> (ASE's FixAtoms) and confine = <selection> with
+    plane_normal or line (avimd.LinearConstraints): the frozen atoms stay, the confined ones
+    move in their plane or along their line, the degrees of freedom count them, and the
+    momenta are marked as not conserved."""
+    text = WATER.format(d=tmp_path) + """
+[[constraints]]
+freeze = { range = [0, 3] }
+
+[[constraints]]
+confine = { range = [3, 6] }
+plane_normal = [0.0, 0.0, 2.0]
+
+[[constraints]]
+confine = { mdanalysis = "index 6:8" }
+line = [1.0, 1.0, 0.0]
+"""
+    config = Config.from_file(write_config(tmp_path, text))
+    start = config.build_atoms()[0].positions.copy()
+    sim, _, _ = config.run(quiet=True)
+    moved = sim.get_positions() - start
+    assert (moved[:3] == 0.0).all() and np.abs(moved[3:6, 2]).max() < 1e-13
+    assert np.abs(moved[3:6, :2]).max() > 1e-3
+    assert np.abs(moved[6:9, 0] - moved[6:9, 1]).max() < 1e-13
+    assert np.abs(moved[6:9, 2]).max() < 1e-13 and np.abs(moved[6:9]).max() > 1e-3
+    assert sim.degrees_of_freedom == 3 * 24 - 9 - 3 - 6
+    assert "FixAtoms holds 3 atoms still; 6 atoms confined" in \
+        sim.not_conserved["linear_momentum"]
+
+
 @pytest.mark.parametrize("table, message", [
     ('bonds = "all"', r'constraints\[0\].bonds = .all.: expected "hydrogen"'),
-    ('rigid = "molecules"\npairs = [[0, 1]]', r"not both"),
+    ('rigid = "molecules"\npairs = [[0, 1]]', r"not bond constraints \(bonds or pairs\) "
+                                            r"and rigid bodies"),
+    ('freeze = "all"\nline = [1, 0, 0]', r"not frozen atoms \(freeze\) and confined atoms"),
+    ('confine = "all"', r"needs confine = <selection> and one of plane_normal"),
+    ('confine = "all"\nline = [0, 0]', r"constraints\[0\].line = \[0, 0\]: expected three "
+                                       r"numbers"),
+    ('confine = { element = "Xe" }\nline = [0, 0, 1]', r"a selection matching at least one"),
     ('pairs = [[0, 0]]', r"constraints\[0\]: BondConstraints: pair 0 constrains atom 0 to "
                          r"itself"),
     ('rotation = "euler"\ngroups = [[0, 1, 2]]', r"rotation must be one of"),
