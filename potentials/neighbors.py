@@ -719,9 +719,10 @@ _triclinic_widths = njit(cache=True)(triclinic_widths)
 @njit(cache=True)
 def _build_triclinic(x, box, r_list, iwork, fwork, skin):
     """The list in a triclinic box: cells in fractional coordinates at least r_list wide
-    across their faces (a periodic axis with fewer than 3 such cells has one), each row's
-    particle paired with the later members (in cell order) of its own and its 26 neighbouring
-    cells (each distinct cell once), separations by :func:`potentials.kernel.image`."""
+    across their faces (a periodic axis with fewer than 3 such cells has one; a slab's open c
+    axis is cut over the particles' extent along z, not wrapped), each row's particle paired
+    with the later members (in cell order) of its own and its 26 neighbouring cells (each
+    distinct cell once), separations by :func:`potentials.kernel.image`."""
     n = x.shape[0]
     _, _, off0, order0, nb0 = layout(iwork, n)
     ex_off0, ex0, _, _, _ = layout(iwork, n)
@@ -734,17 +735,27 @@ def _build_triclinic(x, box, r_list, iwork, fwork, skin):
     for d in range(3):
         c = max(math.floor(min(widths[d] / r_list, max_cells)), 1.0) if r_list > 0.0 else 1.0
         nc[d] = np.int64(c) if c >= 3.0 else 1
-    if cz <= 0.0:  # a slab's open axis: one layer of cells along it (a slab is thin)
-        nc[2] = 1
+    open_c = cz <= 0.0  # a slab's open axis: cells over the particles' extent along z
+    z_lo, z_span = 0.0, 1.0
+    if open_c:
+        z_lo, z_hi = np.inf, -np.inf
+        for i in range(n):
+            z_lo = min(z_lo, x[i, 2])
+            z_hi = max(z_hi, x[i, 2])
+        z_span = max(z_hi - z_lo, 0.0) * (1.0 + 1e-12) + 1e-300  # every z below z_lo + span
+        c = max(math.floor(min(z_span / r_list, max_cells)), 1.0) if r_list > 0.0 else 1.0
+        nc[2] = np.int64(c) if c >= 3.0 else 1
     while float(nc[0]) * float(nc[1]) * float(nc[2]) > max_cells:
         for d in range(3):
             nc[d] = nc[d] // 2 if nc[d] // 2 >= 3 else 1
     ncells = nc[0] * nc[1] * nc[2]
     cell = np.empty(n, np.int64)
     for i in range(n):
-        s2 = x[i, 2] / cz if cz > 0.0 else 0.0
+        s2 = x[i, 2] / cz if not open_c else 0.0
         s1 = (x[i, 1] - s2 * cy) / by
         s0 = (x[i, 0] - s1 * bx - s2 * cx) / ax
+        if open_c:  # the fraction of the extent, in [0, 1)
+            s2 = (x[i, 2] - z_lo) / z_span
         c = 0
         for d, s in ((0, s0), (1, s1), (2, s2)):
             k = int(math.floor((s - math.floor(s)) * nc[d]))
@@ -765,6 +776,8 @@ def _build_triclinic(x, box, r_list, iwork, fwork, skin):
                 for g in range(-1, 2):
                     if (nc[0] == 1 and a != 0) or (nc[1] == 1 and b != 0) or \
                             (nc[2] == 1 and g != 0):
+                        continue
+                    if open_c and not 0 <= cc[2] + g < nc[2]:  # no image along an open c
                         continue
                     k = (((cc[0] + a) % nc[0]) * nc[1] + (cc[1] + b) % nc[1]) * nc[2] + \
                         (cc[2] + g) % nc[2]

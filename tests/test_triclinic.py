@@ -83,7 +83,7 @@ def test_triclinic_neighbor_list_holds_exactly_the_pairs_within_range(box):
     cell = box_matrix(box)
     x = rng.uniform(-0.2, 1.2, (150, 3)) @ cell  # some outside the cell
     if box[2] == 0.0:
-        x[:, 2] = rng.uniform(-1.0, 7.0, len(x))  # the slab's thickness, no period
+        x[:, 2] = rng.uniform(-1.0, 11.0, len(x))  # the slab's thickness (4 cells), no period
     r_list = 3.0
     iwork, fwork = neighbors.allocate(x, box, r_list)
     assert neighbors.build_verlet_list(x, box, r_list, iwork, fwork, 0.3)
