@@ -282,6 +282,12 @@ def from_ase(atoms):
             tol = float(getattr(c, "tolerance", 1e-13))
             out.append(BondConstraints(np.asarray(c.pairs), lengths=lengths,
                                        tol=min(max(tol, 1e-14), 1e-3)))
+        elif type(c).__name__ == "Hookean":
+            raise InputError(
+                f"atoms carry ASE's Hookean ({hookean_potential(c)[0]}): a Simulation takes "
+                "it as a subsystem of its own, Subsystem(FlatBottomBond(...) or "
+                "PositionRestraint(..., r0=rt), dt) (potentials; avimd.AVI maps it itself), or "
+                "remove it (del atoms.constraints)")
         else:
             raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
                              "cannot honour (FixAtoms, FixBondLengths, FixCartesian, "
@@ -290,6 +296,28 @@ def from_ase(atoms):
                              "avimd.BondConstraints as Simulation(constraints=...)); remove it "
                              "(del atoms.constraints) or constrain otherwise")
     return fixed, out, fix_com
+
+
+def hookean_potential(c):
+    """``(description, potential)`` of ASE's ``Hookean`` restraint ``c``: between two atoms a
+    :class:`potentials.FlatBottomBond`, to a point a flat-bottomed
+    :class:`potentials.PositionRestraint` (both slack up to its threshold rt, 1/2 k (r -
+    rt)^2 beyond, ASE's energy and forces); to a plane it is refused by name."""
+    from potentials import FlatBottomBond, PositionRestraint
+
+    kind = getattr(c, "_type", None)
+    k, rt = float(c.spring), c.threshold
+    if kind == "two atoms":
+        i, j = (int(a) for a in c.indices)
+        return (f"atoms {i} and {j}, k = {k:g} eV/Å², rt = {rt:g} Å",
+                FlatBottomBond([(i, j)], k=k, r0=float(rt)))
+    if kind == "point":
+        a, (x0, y0, z0) = int(c.index), (float(v) for v in c.origin)
+        return (f"atom {a} to the point ({x0:g}, {y0:g}, {z0:g}) Å, k = {k:g} eV/Å², rt = "
+                f"{rt:g} Å", PositionRestraint([a], k=k, x0=x0, y0=y0, z0=z0, r0=float(rt)))
+    raise InputError(f"atoms carry ASE's Hookean of atom {getattr(c, 'index', '?')} to the "
+                     f"plane {list(getattr(c, 'plane', []))}, which avimd does not map (only "
+                     "two atoms and an atom to a point); remove it (del atoms.constraints)")
 
 
 def bond_components(pairs, n_atoms):

@@ -117,6 +117,7 @@ class AVI(MolecularDynamics):
             all(isinstance(s, Subsystem) and isinstance(s.potential, Forcing)
                 for s in subsystems)
         from_calculator = (subsystems is None or forcings) and simulation is None
+        hookean = []  # the subsystems of ASE Hookean restraints on the atoms (their names)
         if simulation is None:
             if frame_rotation is not None:
                 raise InputError("AVI: frame_rotation is the frame of a given simulation "
@@ -127,10 +128,26 @@ class AVI(MolecularDynamics):
                 subsystems += given
             frame_rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "AVI")
             inner = atoms
+            # ASE's Hookean restraints: subsystems of their own on the shortest step (the
+            # timestep itself where the AVI runs the atoms' calculator: ASE's dynamics)
+            hookeans = [c for c in atoms.constraints if type(c).__name__ == "Hookean"]
+            if hookeans:
+                from .holonomic import hookean_potential
+
+                steps = [s.dt for s in subsystems if s.dt is not None and
+                         getattr(s.potential, "action", "kick") == "kick"]
+                step = float(timestep) if from_calculator or not steps else min(steps)
+                subsystems = list(subsystems)
+                for i, c in enumerate(hookeans):
+                    hookean.append(f"hookean{i}")
+                    subsystems.append(Subsystem(hookean_potential(c)[1], step,
+                                                name=hookean[-1]))
+                inner = atoms.copy()  # the simulation's atoms: the restraints are subsystems
+                inner.set_constraint([c for c in atoms.constraints if c not in hookeans])
             if frame_rotation is not None:
                 refuse_frame_dependent((s.potential for s in subsystems),
                                        f"AVI: the triclinic cell {atoms.cell.array.tolist()}")
-                inner = turned(atoms, frame_rotation)
+                inner = turned(inner, frame_rotation)
             simulation = Simulation(inner, subsystems, constraints=constraints, device=device)
         else:
             if frame_rotation is not None:
@@ -138,9 +155,13 @@ class AVI(MolecularDynamics):
             changed = _mismatch(atoms, simulation)
             if changed is not None:
                 raise InputError(f"AVI: the atoms given do not match the simulation: {changed}")
+            if any(type(c).__name__ == "Hookean" for c in atoms.constraints):
+                # (a checkpoint of an AVI that mapped them: their subsystems by name)
+                hookean = [n for n in simulation.names if n.startswith("hookean")]
         #: the rotation R from the atoms' frame into the simulation's (x_sim = x @ R), or None
         self.frame_rotation = frame_rotation
         self.sim = simulation
+        self._hookean = hookean
         self._calculator = calculator
         #: the subsystems' step where it is the timestep by construction (made from the atoms'
         #: calculator: velocity Verlet on ``timestep``), else None (the timestep only sets
@@ -202,10 +223,20 @@ class AVI(MolecularDynamics):
             super().close()
 
     def _publish(self, atoms=None):
-        """Put the synchronized state into the atoms (no force evaluation)."""
+        """Put the synchronized state into the atoms (no force evaluation, but the ASE
+        Hookean restraints' few terms: ASE adds those itself to what the atoms read, so the
+        published energy and forces leave them out)."""
         atoms = self.atoms if atoms is None else atoms
         sim = self.sim
         energy = sim.potential_energy()
+        forces = sim.get_forces()
+        hookean = getattr(self, "_hookean", ())
+        if hookean:
+            per, x = sim.potential_energy(per_subsystem=True), sim.get_positions()
+            for name in hookean:
+                energy -= per[name]
+                forces = forces - sim.subsystems[sim.names.index(name)].potential.evaluate(
+                    x, sim.box)[1]
         out = self.to_atoms_frame
         atoms.set_positions(out(sim.get_positions()), apply_constraint=False)
         atoms.set_momenta(out(sim.masses[:, None] * sim.get_velocities()),
@@ -217,7 +248,7 @@ class AVI(MolecularDynamics):
             atoms.info["avimd_not_conserved"] = json.dumps(sim.not_conserved)
         atoms.calc = self._published_calc = PublishedState(
             atoms, self, calc=self._user_calc, energy=energy, free_energy=energy,
-            forces=out(sim.get_forces()))
+            forces=out(forces))
         self._published = (atoms.get_positions().copy(), atoms.get_momenta().copy())
 
     def _stress(self, time):

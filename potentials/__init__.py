@@ -25,6 +25,7 @@ _EXPORTS = {
     "CustomPotential": "base", "Dihedral": "bonded", "HarmonicAngle": "bonded",
     "HarmonicBond": "bonded", "RBTorsion": "bonded", "CMAPTorsion": "bonded",
     "HarmonicImproper": "bonded", "QuarticBond": "bonded", "CosineAngle": "bonded",
+    "FlatBottomBond": "bonded",
     "LJCoulomb": "lj_coulomb", "TabulatedLJ": "lj_coulomb",
     "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "EwaldExclusions": "ewald",
     "UniformField": "field", "PositionRestraint": "field", "PotentialCalculator": "calculator",
@@ -61,7 +62,8 @@ def __dir__():
 
 __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "CustomPotential",
            "LennardJones", "Morse", "HarmonicBond", "HarmonicAngle", "Dihedral", "RBTorsion",
-           "HarmonicImproper", "QuarticBond", "CosineAngle", "CMAPTorsion", "NonBonded",
+           "HarmonicImproper", "QuarticBond", "FlatBottomBond", "CosineAngle", "CMAPTorsion",
+           "NonBonded",
            "TabulatedLJ", "LJCoulomb", "LJCoulombPairs", "EwaldSum", "EwaldExclusions",
            "DSFCoulomb", "COULOMB",
            "UniformField", "PositionRestraint", "PotentialCalculator",

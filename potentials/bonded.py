@@ -1,5 +1,5 @@
-"""Bonded potentials over explicit terms: harmonic bonds, harmonic angles, periodic and
-Ryckaert-Bellemans torsions (OpenMM's forms).
+"""Bonded potentials over explicit terms: harmonic and flat-bottomed bonds, harmonic angles,
+periodic and Ryckaert-Bellemans torsions (OpenMM's forms).
 
 Terms are given in global atom indices; the kernels see local indices (:mod:`potentials.kernel`).
 Displacements use the minimum image on periodic axes, so molecules may straddle the box.
@@ -56,6 +56,25 @@ def harmonic_bond_kernel_triclinic(x, box, idx, params, iwork, fwork, forces):
 def quartic_bond_kernel(x, box, idx, params, iwork, fwork, forces):
     """V = sum 1/4 k (r^2 - r0^2)^2 (GROMOS's bonds); idx rows (i, j), params rows (k, r0)."""
     return _bonds(x, box, idx, params, forces, box.shape[0] == 6, True)
+
+
+@njit(cache=True, error_model="numpy")
+def flat_bottom_bond_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum 1/2 k (r - r0)^2 over the pairs farther apart than r0, 0 closer; idx rows
+    (i, j), params rows (k, r0); either kind of box."""
+    tri = box.shape[0] == 6
+    energy = 0.0
+    for m in range(idx.shape[0]):
+        i = idx[m, 0]
+        j = idx[m, 1]
+        k = params[m, 0]
+        dx, dy, dz = image_of(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box, tri)
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        dr = r - params[m, 1]
+        if dr > 0.0:
+            energy += 0.5 * k * dr * dr
+            add_pair_force(forces, i, j, -k * dr / r, dx, dy, dz)
+    return energy
 
 
 @njit(cache=True, inline="always")
@@ -324,6 +343,34 @@ class HarmonicBond(TermPotential):
     --------
     >>> from potentials import HarmonicBond
     >>> bonds = HarmonicBond([(0, 1), (0, 2)], k=45.93, r0=1.012)
+    """
+
+    arity = 2
+    terms_name = "pairs"
+    ranges = {"k": dict(minimum=0.0, unit="eV/Å²"), "r0": dict(minimum=0.0, unit="Å")}
+
+    def __init__(self, pairs, k, r0):
+        super().__init__(pairs, k=k, r0=r0)
+
+
+class FlatBottomBond(TermPotential):
+    """Flat-bottomed springs V = sum 1/2 k (r - r0)^2 between atoms farther apart than r0, no
+    force closer (ASE's ``Hookean(a1, a2, k, rt)``, with r0 = rt; openmmtools' flat-bottom
+    restraint ``step(r-r0)*(K/2)*(r-r0)^2``).
+
+    Parameters
+    ----------
+    pairs : array_like of int, shape (m, 2)
+        The tethered atoms, global indices.
+    k : float or array_like, shape (m,)
+        Spring constants [eV/Å²].
+    r0 : float or array_like, shape (m,)
+        Distances [Å] up to which the springs are slack.
+
+    Examples
+    --------
+    >>> from potentials import FlatBottomBond
+    >>> tether = FlatBottomBond([(0, 1)], k=5.0, r0=1.4)
     """
 
     arity = 2

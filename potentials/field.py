@@ -1,6 +1,8 @@
 """External fields: potentials that are not translation invariant (a uniform force, atoms
 restrained to fixed points)."""
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -67,25 +69,36 @@ class UniformField(Potential):
 
 @njit(cache=True, error_model="numpy")
 def position_restraint_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V = sum_t 1/2 k_t |d_t|^2, d_t the minimum image of x[i_t] - (x0, y0, z0)_t (rows of
-    params: k, x0, y0, z0); either kind of box."""
+    """V = sum_t 1/2 k_t |d_t|^2, d_t the minimum image of x[i_t] - (x0, y0, z0)_t, or with a
+    flat bottom r0_t > 0, 1/2 k_t (|d_t| - r0_t)^2 beyond r0_t and 0 within (rows of params:
+    k, x0, y0, z0, r0); either kind of box."""
     energy = 0.0
     for t in range(idx.shape[0]):
         i = idx[t, 0]
         k = params[t, 0]
         dx, dy, dz = image(x[i, 0] - params[t, 1], x[i, 1] - params[t, 2],
                            x[i, 2] - params[t, 3], box)
-        energy += 0.5 * k * (dx * dx + dy * dy + dz * dz)
-        forces[i, 0] -= k * dx
-        forces[i, 1] -= k * dy
-        forces[i, 2] -= k * dz
+        r0 = params[t, 4]
+        if r0 > 0.0:  # flat bottomed: the spring acts beyond r0 only
+            r = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if r <= r0:
+                continue
+            energy += 0.5 * k * (r - r0) * (r - r0)
+            g = k * (r - r0) / r
+        else:
+            energy += 0.5 * k * (dx * dx + dy * dy + dz * dz)
+            g = k
+        forces[i, 0] -= g * dx
+        forces[i, 1] -= g * dy
+        forces[i, 2] -= g * dz
     return energy
 
 
 class PositionRestraint(TermPotential):
     """Atoms held near fixed points by springs, V = sum 1/2 k |d|^2, d the minimum image of x -
     x0 (OpenMM's ``CustomExternalForce("k*periodicdistance(x, y, z, x0, y0, z0)^2")`` is this
-    with 2 k).
+    with 2 k); with a flat bottom r0 > 0, 1/2 k (|d| - r0)^2 beyond r0 and no force within
+    (ASE's ``Hookean(a, point, k, rt)``, with r0 = rt).
 
     Parameters
     ----------
@@ -95,6 +108,8 @@ class PositionRestraint(TermPotential):
         Spring constants [eV/Å²].
     x0, y0, z0 : float or array_like, shape (m,)
         The points [Å] they are held near.
+    r0 : float or array_like, shape (m,)
+        The radius [Å] of each spring's flat bottom (default 0: harmonic everywhere).
 
     Examples
     --------
@@ -105,7 +120,7 @@ class PositionRestraint(TermPotential):
     arity = 1
     terms_name = "indices"
     ranges = {"k": dict(minimum=0.0, unit="eV/Å²"), "x0": dict(unit="Å"),
-              "y0": dict(unit="Å"), "z0": dict(unit="Å")}
+              "y0": dict(unit="Å"), "z0": dict(unit="Å"), "r0": dict(minimum=0.0, unit="Å")}
     translation_invariant = False
     rotation_invariant = False
     frame_independent = False
@@ -113,6 +128,7 @@ class PositionRestraint(TermPotential):
     no_virial_reason = ("a position restraint holds atoms near fixed points, which do not move "
                         "with the box")
 
-    def __init__(self, indices, k, x0, y0, z0):
+    def __init__(self, indices, k, x0, y0, z0, r0=0.0):
         a = np.asarray(indices)
-        super().__init__(a.reshape(-1, 1) if a.ndim == 1 else a, k=k, x0=x0, y0=y0, z0=z0)
+        super().__init__(a.reshape(-1, 1) if a.ndim == 1 else a, k=k, x0=x0, y0=y0, z0=z0,
+                         r0=r0)

@@ -472,6 +472,69 @@ def test_fix_atoms_are_frozen_and_unknown_constraints_refused():
         Simulation(bonded, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])
 
 
+def test_ase_hookean_restraints_run_as_flat_bottomed_springs(tmp_path):
+    """ASE's Hookean between two atoms and of an atom to a point: FlatBottomBond and a
+    flat-bottomed PositionRestraint give its energy and forces (adjust_potential_energy,
+    adjust_forces), the AVI runs them as subsystems of their own and equals ASE's
+    VelocityVerlet on the same atoms, energy and forces as the atoms read them (ASE adds the
+    restraints: the AVI publishes without them) included, also after a checkpoint; a
+    Simulation names what to give, and a plane is refused by name."""
+    from ase.constraints import FixAtoms, Hookean
+
+    from potentials import FlatBottomBond, PositionRestraint
+    from potentials.cell import box_lengths
+
+    def restrained():
+        atoms = copper(seed=2)
+        atoms.set_velocities(atoms.get_velocities() * 3)
+        atoms.set_constraint([Hookean(0, 1, k=5.0, rt=1.5),
+                              Hookean(2, atoms.positions[2] + [0.05, 0, 0], k=3.0, rt=0.02),
+                              FixAtoms([5])])
+        atoms.calc = EMT()
+        return atoms
+
+    atoms = restrained()
+    pair, point = atoms.constraints[:2]
+    f_ase = np.zeros((len(atoms), 3))
+    pair.adjust_forces(atoms, f_ase)
+    point.adjust_forces(atoms, f_ase)
+    box = box_lengths(atoms.cell.array, atoms.pbc)
+    e1, f1 = FlatBottomBond([(0, 1)], k=5.0, r0=1.5).evaluate(atoms.positions, box)
+    e2, f2 = PositionRestraint([2], k=3.0, x0=point.origin[0],
+                               y0=point.origin[1], z0=point.origin[2],
+                               r0=0.02).evaluate(atoms.positions, box)
+    e_ase = pair.adjust_potential_energy(atoms) + point.adjust_potential_energy(atoms)
+    assert e1 > 0.1 and e2 > 1e-4 and np.isclose(e1 + e2, e_ase, rtol=1e-13)
+    assert np.abs(f1 + f2 - f_ase).max() < 1e-13
+    ref = restrained()
+    dyn = AVI(atoms, 2 * units.fs)
+    assert dyn.sim.names == ["calculator", "hookean0", "hookean1"]
+    dyn.run(20)
+    dyn.save_checkpoint(tmp_path / "h.npz")
+    dyn.run(20)
+    VelocityVerlet(ref, 2 * units.fs).run(40)
+    assert np.abs(atoms.positions - ref.positions).max() < 1e-10
+    assert np.isclose(atoms.get_potential_energy(), ref.get_potential_energy(), rtol=1e-11)
+    assert np.abs(atoms.get_forces() - ref.get_forces()).max() < 1e-10
+    assert pair.adjust_potential_energy(atoms) > 0.1  # still pulling
+    back = restrained()
+    back.calc = EMT()
+    again = AVI.from_checkpoint(tmp_path / "h.npz", back,
+                                subsystems=[Subsystem(ASECalculator(EMT()), 2 * units.fs,
+                                                      name="calculator")] +
+                                dyn.sim.subsystems[1:])
+    again.run(20)
+    assert np.abs(back.positions - ref.positions).max() < 1e-10
+    assert np.isclose(back.get_potential_energy(), ref.get_potential_energy(), rtol=1e-11)
+    with pytest.raises(InputError, match=r"Hookean \(atoms 0 and 1, k = 5 eV/Å², rt = 1.5 Å\): "
+                                         r"a Simulation takes it as a subsystem"):
+        Simulation(restrained(), [Subsystem(ASECalculator(EMT()), units.fs)])
+    plane = restrained()
+    plane.set_constraint(Hookean(3, (0.0, 0.0, 1.0, -7.0), k=1.0))
+    with pytest.raises(InputError, match=r"Hookean of atom 3 to the plane.*does not map"):
+        AVI(plane, units.fs)
+
+
 def test_fix_com_is_kept_as_by_ase_velocity_verlet(tmp_path):
     """ASE's FixCom (which ASE 3.28 asks Langevin users to put on their atoms) was refused as
     a constraint avimd cannot honour. The AVI keeps the centre of mass itself where every

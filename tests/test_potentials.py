@@ -9,6 +9,7 @@ from avimd import InputError, Simulation, Subsystem
 from potentials import (COULOMB, REGISTRY, CMAPTorsion, CosineAngle, Dihedral, DSFCoulomb,
                         EwaldExclusions, HarmonicAngle, HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb,
                         LJCoulombPairs, Morse, NonBonded, QuarticBond, RBTorsion, TabulatedLJ,
+                        FlatBottomBond,
                         PositionRestraint, UniformField, neighbors)
 from potentials.kernel import KERNEL_SIGNATURE
 from potentials.pair import I_THREADS
@@ -63,12 +64,16 @@ def cases():
                                                                                  0.25]),
         "HarmonicImproper": HarmonicImproper(QUADS, k=[0.3, 0.5, 0.2], phi0=[0.0, 0.4, -2.5]),
         "QuarticBond": QuarticBond(pairs, k=np.linspace(0.1, 0.3, len(pairs)), r0=2.5),
+        # slack below r0: the last pair's never pulls
+        "FlatBottomBond": FlatBottomBond(pairs, k=np.linspace(1, 3, len(pairs)),
+                                         r0=[1.0, 2.0, 0.5, 1.5, 0.0, 100.0]),
         "CosineAngle": CosineAngle(triples, k=0.8, theta0=np.linspace(1.5, 2.2, 4)),
         "TabulatedLJ": TabulatedLJ(TYPES, *LJ_TABLES, cutoff=5.4, switch=4.2, exclusions=EXCL),
         # the points far from the atoms held (across the box: the minimum image counts)
         "PositionRestraint": PositionRestraint([0, 3, 7, 12], k=[0.5, 1.0, 0.2, 2.0],
                                                x0=[1.0, 11.5, 6.0, 0.2], y0=[10.5, 2.0, 5.0, 3.0],
-                                               z0=[0.5, 6.5, 12.8, 7.0]),
+                                               z0=[0.5, 6.5, 12.8, 7.0],
+                                               r0=[0.0, 1.5, 0.0, 0.3]),  # two flat bottoms
     }
 
 
