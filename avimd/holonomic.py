@@ -291,7 +291,8 @@ def from_ase(atoms):
         else:
             raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
                              "cannot honour (FixAtoms, FixBondLengths, FixCartesian, "
-                             "FixedPlane, FixedLine and FixCom are mapped onto its own; for "
+                             "FixedPlane, FixedLine and FixCom are mapped onto its own, "
+                             "Hookean runs as a subsystem in avimd.AVI; for "
                              "rigid molecules pass avimd.RigidBodies or "
                              "avimd.BondConstraints as Simulation(constraints=...)); remove it "
                              "(del atoms.constraints) or constrain otherwise")

@@ -462,13 +462,14 @@ def test_fix_atoms_are_frozen_and_unknown_constraints_refused():
     assert np.allclose(sim.get_positions(), ref.positions, rtol=0, atol=1e-10)
     # FixBondLengths is honoured (tests/test_constrained_dynamics.py); what avimd has no
     # counterpart for is refused, naming what it does map
-    from ase.constraints import Hookean
+    from ase.constraints import FixInternals
 
     bonded = lj_cluster(n_side=2)
-    bonded.set_constraint([FixBondLengths([(0, 1)]), Hookean(2, 3, k=1.0, rt=4.0)])
-    with pytest.raises(InputError, match=r"ASE constraint Hookean, which avimd cannot "
+    bonded.set_constraint([FixBondLengths([(0, 1)]), FixInternals(bonds=[(4.0, [2, 3])])])
+    with pytest.raises(InputError, match=r"ASE constraint FixInternals, which avimd cannot "
                                          r"honour \(FixAtoms, FixBondLengths, FixCartesian, "
-                                         r"FixedPlane, FixedLine and FixCom are mapped"):
+                                         r"FixedPlane, FixedLine and FixCom are mapped onto its "
+                                         r"own, Hookean runs as a subsystem in avimd.AVI"):
         Simulation(bonded, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])
 
 
