@@ -197,18 +197,28 @@ def _ase_md_not_conserved(path):
 
 
 #: ASE constraints that hold atoms, or some of their coordinates, against the outside (a
-#: wall, a spring to a point): the momenta do not see the reaction. FixBondLengths, FixCom and
-#: the internal-coordinate constraints keep them.
+#: wall, a spring to a point or a plane): the momenta do not see the reaction. FixBondLengths,
+#: FixCom, a Hookean between two atoms and the internal-coordinate constraints keep them.
 ASE_EXTERNAL_CONSTRAINTS = ("FixAtoms", "FixCartesian", "FixScaled", "FixedPlane", "FixedLine",
                             "FixedMode", "Hookean", "ExternalForce")
 
 
+def _holds_against_outside(c):
+    """Whether the ASE constraint ``c`` is one of :data:`ASE_EXTERNAL_CONSTRAINTS` that acts
+    (not an empty FixAtoms, not a Hookean between two atoms)."""
+    name = type(c).__name__
+    if name == "FixAtoms":
+        return len(c.index) > 0
+    if name == "Hookean":
+        return getattr(c, "_type", None) != "two atoms"
+    return name in ASE_EXTERNAL_CONSTRAINTS
+
+
 def _ase_constraints_not_conserved(atoms):
     """``{momentum: reason}`` for the ASE constraints on ``atoms`` (a .traj frame) that hold
-    atoms against the outside (:data:`ASE_EXTERNAL_CONSTRAINTS`), else {}."""
+    atoms against the outside (:func:`_holds_against_outside`), else {}."""
     held = [type(c).__name__ for c in getattr(atoms, "constraints", ())
-            if type(c).__name__ in ASE_EXTERNAL_CONSTRAINTS and
-            not (type(c).__name__ == "FixAtoms" and len(c.index) == 0)]
+            if _holds_against_outside(c)]
     if not held:
         return {}
     reason = f"not conserved: the atoms carry ASE's {', '.join(dict.fromkeys(held))}"

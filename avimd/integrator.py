@@ -230,10 +230,9 @@ class AVI(MolecularDynamics):
         sim = self.sim
         energy = sim.potential_energy()
         forces = sim.get_forces()
-        hookean = getattr(self, "_hookean", ())
-        if hookean:
+        if self._hookean:
             per, x = sim.potential_energy(per_subsystem=True), sim.get_positions()
-            for name in hookean:
+            for name in self._hookean:
                 energy -= per[name]
                 forces = forces - sim.subsystems[sim.names.index(name)].potential.evaluate(
                     x, sim.box)[1]

@@ -61,6 +61,7 @@ class PotentialCalculator(Calculator):
                                  "ASE calculator is used directly, not through this one)")
             self.terms.append((pot, part))
         self._kept = {}  # term index: the workspaces its last call left (list potentials)
+        self._frame_key = self._frame_value = None  # the last cell's frame (_frame)
 
     @property
     def name(self):
@@ -114,13 +115,12 @@ class PotentialCalculator(Calculator):
         if want_stress:
             self.results["stress"] = stress_from_virial(virial, box, volume)
 
-
     def _frame(self, cell, pbc):
         """``(rotation or None, cell in the kernels' frame, kernel box)`` of an ASE cell and
         pbc, kept from the last call while they stay the same (every step of an MD run or an
         optimizer: 0.05-0.1 ms a call saved on a few hundred atoms)."""
         key = (np.asarray(cell, dtype=np.float64).tobytes(), tuple(bool(p) for p in pbc))
-        if getattr(self, "_frame_key", None) == key:
+        if self._frame_key == key:
             return self._frame_value
         cell = np.array(cell, dtype=np.float64)  # (kept: a copy of the atoms' own)
         rotation = standard_frame_rotation(cell, pbc, "PotentialCalculator")

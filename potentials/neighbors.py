@@ -751,11 +751,10 @@ def _build_triclinic(x, box, r_list, iwork, fwork, skin):
     ncells = nc[0] * nc[1] * nc[2]
     cell = np.empty(n, np.int64)
     for i in range(n):
-        s2 = x[i, 2] / cz if not open_c else 0.0
+        # (open c: the fraction of the extent, in [0, 1); c_x = c_y = 0 leave s1, s0 as they are)
+        s2 = (x[i, 2] - z_lo) / z_span if open_c else x[i, 2] / cz
         s1 = (x[i, 1] - s2 * cy) / by
         s0 = (x[i, 0] - s1 * bx - s2 * cx) / ax
-        if open_c:  # the fraction of the extent, in [0, 1)
-            s2 = (x[i, 2] - z_lo) / z_span
         c = 0
         for d, s in ((0, s0), (1, s1), (2, s2)):
             k = int(math.floor((s - math.floor(s)) * nc[d]))

@@ -395,6 +395,25 @@ sync_fs = 10.0
     assert "linear_momentum" in out and "not conserved: FixAtoms holds 36 atoms still" in out
 
 
+def test_a_hookean_between_two_atoms_keeps_the_momenta_one_to_a_point_does_not(tmp_path):
+    """avimd check's reading of a .traj's ASE constraints: a spring between two atoms is
+    internal (equal and opposite forces along their line), a spring to a point is not."""
+    from ase.constraints import Hookean
+    from ase.io import write
+
+    from avimd.diagnostics import read_not_conserved
+
+    atoms = lj_cluster(n_side=2)
+    atoms.set_constraint(Hookean(0, 1, k=1.0, rt=3.0))
+    write(tmp_path / "pair.traj", atoms)
+    assert read_not_conserved(tmp_path / "pair.traj") == {}
+    atoms.set_constraint(Hookean(0, [0.0, 0.0, 0.0], k=1.0, rt=3.0))
+    write(tmp_path / "point.traj", atoms)
+    assert read_not_conserved(tmp_path / "point.traj") == {
+        q: "not conserved: the atoms carry ASE's Hookean"
+        for q in ("linear_momentum", "angular_momentum")}
+
+
 def test_check_flags_angular_momentum_under_pbc(tmp_path, capsys):
     atoms = lj_cluster(n_side=3)
     atoms.set_cell([24.0, 25.0, 26.0])
