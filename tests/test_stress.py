@@ -263,11 +263,11 @@ def test_stress_with_open_axes_is_ases_with_the_cells_volume():
     cells = []
     for calc in (LennardJones(EPS, SIG, cutoff=CUT),
                  ASELennardJones(epsilon=EPS, sigma=SIG, rc=CUT, smooth=False)):
-        atoms = fcc111("Ar", (8, 8, 2), a=5.6, vacuum=6.0)  # stretched in the plane
+        atoms = fcc111("Ar", (6, 6, 2), a=5.6, vacuum=6.0)  # stretched in the plane
         atoms.calc = calc
         BFGS(FrechetCellFilter(atoms, mask=[1, 1, 0, 0, 0, 1]), logfile=None).run(fmax=1e-5)
         cells.append(atoms.cell.array.copy())
-    assert abs(cells[0][0, 0] - 8 * 5.6 / np.sqrt(2)) > 0.1  # it moved
+    assert abs(cells[0][0, 0] - 6 * 5.6 / np.sqrt(2)) > 0.1  # it moved
     assert np.abs(cells[0] - cells[1]).max() < 1e-4
 
 
