@@ -259,7 +259,7 @@ class AVI(MolecularDynamics):
                 f"AVI: the stress of the state at t = {time / units.fs:g} fs was asked for after "
                 f"the run went on to t = {sim.time / units.fs:g} fs; ask for it in an observer "
                 "(it is evaluated on request, not kept)")
-        why = sim.virial_unavailable()
+        why = sim.virial_unavailable(self._hookean)  # (ASE leaves a Hookean out of it)
         if why is not None:
             raise PropertyNotImplementedError(f"AVI: no stress: {why}")
         volume = None  # the box's
@@ -269,7 +269,7 @@ class AVI(MolecularDynamics):
                 raise PropertyNotImplementedError(
                     "AVI: no stress: with open axes it is -W / V with V the cell's volume, as "
                     f"ASE's calculators take it, and the cell {sim.cell.tolist()} has none")
-        w = sim.virial()
+        w = sim.virial(self._hookean)
         r = self.frame_rotation
         if r is not None:
             w = r @ w @ r.T

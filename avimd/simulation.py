@@ -929,22 +929,24 @@ class Simulation:
             return "the box is not periodic on all three axes"
         return self.virial_unavailable()
 
-    def virial_unavailable(self):
+    def virial_unavailable(self, exclude=()):
         """Why :meth:`virial` cannot be computed here (a sentence naming the subsystem), or
-        None when every force subsystem has a virial (in any box: with open axes, the
-        stress ASE's convention makes of it divides by the cell's volume)."""
+        None when every force subsystem (but those named in ``exclude``) has a virial (in any
+        box: with open axes, the stress ASE's convention makes of it divides by the cell's
+        volume)."""
         for k, sub in enumerate(self.subsystems):
             pot = sub.potential
-            if pot.action == "kick" and not _has_virial(pot):
+            if pot.action == "kick" and not _has_virial(pot) and self.names[k] not in exclude:
                 reason = pot.no_virial_reason or "it has no virial"
                 return f"{where(self.names[k], k)} ({type(pot).__name__}) has no virial: {reason}"
         return None
 
-    def virial(self):
+    def virial(self, exclude=()):
         """(3, 3) virial W [eV] of all the potentials at ``time``, the sum over subsystems of
         -dV/d(strain) (:mod:`potentials.virial`), on fresh workspaces (the run is left
-        untouched). Forcings (thermostats, friction) have none."""
-        return self._virial()[0]
+        untouched); the subsystems named in ``exclude`` left out. Forcings (thermostats,
+        friction) have none."""
+        return self._virial(exclude)[0]
 
     def _compile_report(self):
         """While a cold run waits for its second process (avimd.compile_ahead), compile what
@@ -974,16 +976,16 @@ class Simulation:
         except Exception:  # noqa: BLE001 - a warm-up: the run and report raise what they must
             pass
 
-    def _virial(self):
-        why = self.virial_unavailable()
+    def _virial(self, exclude=()):
+        why = self.virial_unavailable(exclude)
         if why is not None:
             raise InputError(f"virial: {why}")
-        return self._virial_at(self._state()[0])
+        return self._virial_at(self._state()[0], exclude=exclude)
 
-    def _virial_at(self, xr, compiled_only=False):
-        """(virial, forces) of every force subsystem at positions ``xr``, on copies of the
-        run's workspaces; with ``compiled_only`` the Python potentials whose virial is not
-        compiled (an ASE calculator's stress) are left out."""
+    def _virial_at(self, xr, compiled_only=False, exclude=()):
+        """(virial, forces) of every force subsystem at positions ``xr`` (but those named in
+        ``exclude``), on copies of the run's workspaces; with ``compiled_only`` the Python
+        potentials whose virial is not compiled (an ASE calculator's stress) are left out."""
         from potentials.virial import virial_on_arrays
 
         pk = self._packed
@@ -991,7 +993,7 @@ class Simulation:
         iws, fws = split_work(self._work)  # copies: the run's lists stay as they are
         for k, sub in enumerate(self.subsystems):
             pot = sub.potential
-            if pot.action != "kick":
+            if pot.action != "kick" or self.names[k] in exclude:
                 continue
             part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
             if compiled_only and hasattr(pot, "python_virial"):

@@ -517,6 +517,9 @@ def test_ase_hookean_restraints_run_as_flat_bottomed_springs(tmp_path):
     assert np.abs(atoms.positions - ref.positions).max() < 1e-10
     assert np.isclose(atoms.get_potential_energy(), ref.get_potential_energy(), rtol=1e-11)
     assert np.abs(atoms.get_forces() - ref.get_forces()).max() < 1e-10
+    # the stress: ASE leaves a Hookean out of it (the calculator's alone)
+    assert np.abs(atoms.get_stress() - ref.get_stress()).max() < 1e-10 * np.abs(
+        ref.get_stress()).max()
     assert pair.adjust_potential_energy(atoms) > 0.1  # still pulling
     back = restrained()
     back.calc = EMT()
