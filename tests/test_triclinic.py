@@ -253,30 +253,29 @@ def test_avi_on_a_slab_is_ases_velocity_verlet():
     from ase.md.verlet import VelocityVerlet
 
     from avimd import AVI
+    from avimd.system import maxwell_boltzmann
 
     cu = fcc111("Cu", (3, 3, 3), vacuum=6.0)
-    cu.set_constraint(FixAtoms(mask=cu.positions[:, 2] < cu.positions[:, 2].min() + 0.1))
+    bottom = np.flatnonzero(cu.positions[:, 2] < cu.positions[:, 2].min() + 0.1)
+    cu.set_constraint(FixAtoms(indices=bottom))
+    held = cu.positions[bottom].copy()
     ar = argon_slab(seed=3)
-    for atoms, calc, dt, steps in ((cu, EMT, 2.0, 15), (ar, lambda: None, 10.0, 100)):
-        kt = (300 if atoms is cu else 60) * units.kB  # Maxwell-Boltzmann velocities
-        atoms.set_velocities(np.random.default_rng(1).normal(size=(len(atoms), 3)) *
-                             np.sqrt(kt / atoms.get_masses())[:, None])
+    dyns = []
+    for atoms, ours, theirs, kelvin, dt, steps in (
+            (cu, EMT(), EMT(), 300, 2.0, 15),
+            (ar, LennardJones(0.0104, 3.4, cutoff=8.5, skin=0.5),
+             ASELJ(epsilon=0.0104, sigma=3.4, rc=8.5, smooth=False), 60, 10.0, 100)):
+        atoms.set_momenta(maxwell_boltzmann(atoms.get_masses(), kelvin,
+                                            np.random.default_rng(1)))
         peer = atoms.copy()
-        if atoms is ar:
-            atoms.calc = LennardJones(0.0104, 3.4, cutoff=8.5, skin=0.5)
-            peer.calc = ASELJ(epsilon=0.0104, sigma=3.4, rc=8.5, smooth=False)
-        else:
-            atoms.calc, peer.calc = calc(), calc()
-        fixed = atoms.positions[atoms.constraints[0].index].copy() if atoms.constraints else None
-        dyn = AVI(atoms, dt * units.fs)
-        dyn.run(steps)
+        atoms.calc, peer.calc = ours, theirs
+        dyns.append(AVI(atoms, dt * units.fs))
+        dyns[-1].run(steps)
         VelocityVerlet(peer, dt * units.fs).run(steps)
         assert np.abs(atoms.positions - peer.positions).max() < 1e-9
         assert np.abs(atoms.get_velocities() - peer.get_velocities()).max() < 1e-10
-        if fixed is not None:
-            assert (atoms.positions[atoms.constraints[0].index] == fixed).all()
-        else:
-            assert dyn.sim.neighbor_list_builds()["lennardjones0"] >= 2
+    assert (cu.positions[bottom] == held).all()
+    assert dyns[1].sim.neighbor_list_builds()["lennardjones0"] >= 2
 
 
 def test_a_slab_survives_h5md_and_traj(tmp_path):
