@@ -128,9 +128,14 @@ class AVI(MolecularDynamics):
                 subsystems += given
             frame_rotation = standard_frame_rotation(atoms.cell.array, atoms.pbc, "AVI")
             inner = atoms
+            if frame_rotation is not None:  # (the constraints' directions and points too)
+                refuse_frame_dependent((s.potential for s in subsystems),
+                                       f"AVI: the triclinic cell {atoms.cell.array.tolist()}")
+                inner = turned(atoms, frame_rotation)
             # ASE's Hookean restraints: subsystems of their own on the shortest step (the
-            # timestep itself where the AVI runs the atoms' calculator: ASE's dynamics)
-            hookeans = [c for c in atoms.constraints if type(c).__name__ == "Hookean"]
+            # timestep itself where the AVI runs the atoms' calculator: ASE's dynamics), made
+            # in the simulation's frame
+            hookeans = [c for c in inner.constraints if type(c).__name__ == "Hookean"]
             if hookeans:
                 from .holonomic import hookean_potential
 
@@ -142,12 +147,9 @@ class AVI(MolecularDynamics):
                     hookean.append(f"hookean{i}")
                     subsystems.append(Subsystem(hookean_potential(c)[1], step,
                                                 name=hookean[-1]))
-                inner = atoms.copy()  # the simulation's atoms: the restraints are subsystems
-                inner.set_constraint([c for c in atoms.constraints if c not in hookeans])
-            if frame_rotation is not None:
-                refuse_frame_dependent((s.potential for s in subsystems),
-                                       f"AVI: the triclinic cell {atoms.cell.array.tolist()}")
-                inner = turned(inner, frame_rotation)
+                # the simulation's atoms: the restraints are subsystems
+                inner = atoms.copy() if inner is atoms else inner
+                inner.set_constraint([c for c in inner.constraints if c not in hookeans])
             simulation = Simulation(inner, subsystems, constraints=constraints, device=device)
         else:
             if frame_rotation is not None:

@@ -16,6 +16,7 @@ from .errors import InputError
 
 __all__ = ["maxwell_boltzmann", "at_rest", "box_lengths", "stress_from_virial",
            "standard_frame_rotation", "frame_dependent", "refuse_frame_dependent", "turned",
+           "turned_constraints",
            "in_standard_form", "minimum_images", "arrays_from_atoms", "check_kinetic",
            "check_finite"]
 
@@ -43,12 +44,53 @@ def at_rest(masses, velocities):
 
 def turned(atoms, rotation):
     """A copy of ``atoms`` with its cell, positions and momenta turned by ``rotation``
-    (vectors ``v @ rotation``; the rest, constraints included, as ``atoms.copy()`` keeps
-    it, which leaves the calculator out: its results are the other frame's)."""
+    (vectors ``v @ rotation``), and the ASE constraints that name directions or points in
+    space turned with them (:func:`turned_constraints`); the rest as ``atoms.copy()`` keeps
+    it, which leaves the calculator out: its results are the other frame's."""
     out = atoms.copy()
     out.set_cell(atoms.cell.array @ rotation, scale_atoms=False)
     out.set_positions(atoms.get_positions() @ rotation, apply_constraint=False)
     out.set_momenta(atoms.get_momenta() @ rotation, apply_constraint=False)
+    out.set_constraint(turned_constraints(out.constraints, rotation))
+    return out
+
+
+def turned_constraints(constraints, rotation):
+    """ASE ``constraints`` as they read in the frame turned by ``rotation`` (vectors ``v @
+    rotation``): a FixedPlane's normal and a FixedLine's direction turned; a FixCartesian's
+    held axes, which are the old frame's axes, as FixedPlane (one held), FixedLine (two) or
+    FixAtoms (three); a Hookean's point or plane turned. Those that name no direction
+    (FixAtoms, FixBondLengths, FixCom, a Hookean between two atoms, FixScaled, whose
+    directions are the cell's) stay as they are; the list is new, the constraints in it
+    copies where turned."""
+    from ase.constraints import FixAtoms, FixCartesian, FixedLine, FixedPlane, Hookean
+
+    r = np.asarray(rotation, dtype=np.float64)
+    out = []
+    for c in constraints:
+        if isinstance(c, FixedPlane):
+            out.append(FixedPlane(c.index, np.asarray(c.dir, dtype=np.float64) @ r))
+        elif isinstance(c, FixedLine):
+            out.append(FixedLine(c.index, np.asarray(c.dir, dtype=np.float64) @ r))
+        elif isinstance(c, FixCartesian):
+            index = np.asarray(c.index, dtype=np.int64).ravel()
+            mask = np.broadcast_to(np.asarray(c.mask, dtype=bool), (len(index), 3))
+            for a, m in zip(index, mask):
+                held = np.flatnonzero(m)
+                if len(held) == 3:
+                    out.append(FixAtoms([a]))
+                elif len(held) == 2:  # free along the one axis left
+                    out.append(FixedLine([a], np.eye(3)[np.flatnonzero(~m)[0]] @ r))
+                elif len(held) == 1:  # held along one axis: free in the plane across it
+                    out.append(FixedPlane([a], np.eye(3)[held[0]] @ r))
+        elif isinstance(c, Hookean) and c._type == "point":
+            out.append(Hookean(int(c.index), np.asarray(c.origin, dtype=np.float64) @ r,
+                               c.spring, c.threshold))
+        elif isinstance(c, Hookean) and c._type == "plane":
+            normal = np.asarray(c.plane[:3], dtype=np.float64) @ r
+            out.append(Hookean(int(c.index), (*normal.tolist(), float(c.plane[3])), c.spring))
+        else:
+            out.append(c)
     return out
 
 

@@ -261,3 +261,67 @@ def test_a_turned_slab_runs_in_its_standard_form():
     VelocityVerlet(peer, DT).run(40)
     assert np.abs(atoms.positions - peer.positions).max() < 1e-10
     assert np.abs(atoms.get_velocities() - peer.get_velocities()).max() < 1e-11
+
+
+def _directional_constraints(atoms):
+    """ASE constraints naming directions or points in the atoms' frame, on distinct atoms (the
+    Hookean's point 0.5 Å from its atom, beyond its slack)."""
+    from ase.constraints import FixCartesian, FixedLine, FixedPlane, Hookean
+
+    return [FixedPlane([0, 1], [1.0, 2.0, 3.0]), FixedLine([2], [0.0, 1.0, 1.0]),
+            FixCartesian([3], [True, False, False]), FixCartesian([4], [False, True, True]),
+            FixCartesian([5], [True, True, True]),
+            Hookean(6, atoms.positions[6] + (0.3, -0.4, 0.0), 0.5, 0.2)]
+
+
+def test_turned_constraints_act_in_the_turned_frame_as_the_originals_in_theirs():
+    # ASE itself is the reference: adjusting turned positions with the turned constraints
+    # equals adjusting the originals and turning the result
+    from avimd.system import turned, turned_constraints
+
+    atoms = primitive_argon()
+    atoms.set_constraint(_directional_constraints(atoms))
+    r = standard_frame_rotation(atoms.cell.array, True, "test")
+    inner = turned(atoms, r)
+    assert len(inner.constraints) == len(atoms.constraints)
+    rng = np.random.default_rng(3)
+    new = atoms.positions + rng.normal(0, 0.3, atoms.positions.shape)
+    forces = rng.normal(0, 1.0, atoms.positions.shape)
+    mine, inner_new, inner_f = new.copy(), new @ r, forces @ r
+    for c, c_in in zip(atoms.constraints, inner.constraints):
+        c.adjust_positions(atoms, mine)
+        c_in.adjust_positions(inner, inner_new)
+        f = forces.copy()
+        c.adjust_forces(atoms, f)
+        c_in.adjust_forces(inner, inner_f)
+        forces = f
+        if hasattr(c, "adjust_potential_energy"):
+            assert np.isclose(c_in.adjust_potential_energy(inner),
+                              c.adjust_potential_energy(atoms), rtol=1e-12, atol=0)
+    assert np.abs(inner_new - mine @ r).max() < 1e-12
+    assert np.abs(inner_f - forces @ r).max() < 1e-12
+    # the originals are left as they were; constraints naming no direction pass through
+    assert atoms.constraints[0].dir.tolist() != inner.constraints[0].dir.tolist()
+    from ase.constraints import FixAtoms
+
+    kept = FixAtoms([7])
+    assert turned_constraints([kept], r)[0] is kept
+
+
+def test_avi_with_directional_constraints_on_a_turned_cell_is_ase_velocity_verlet():
+    # FixedPlane, FixedLine, FixCartesian and a Hookean to a point were applied in the
+    # simulation's frame unturned: millimetres off ASE after ten steps
+    atoms = primitive_argon(seed=2)
+    atoms.set_constraint(_directional_constraints(atoms))
+    peer = atoms.copy()
+    peer.calc = PotentialCalculator(lj())
+    atoms.calc = PotentialCalculator(lj())
+    VelocityVerlet(peer, timestep=DT).run(20)
+    dyn = AVI(atoms, DT)
+    assert dyn.frame_rotation is not None
+    dyn.run(20)
+    scale = np.abs(peer.positions).max()
+    assert np.abs(atoms.positions - peer.positions).max() < 1e-10 * scale
+    p = np.abs(peer.get_momenta()).max()
+    assert np.abs(atoms.get_momenta() - peer.get_momenta()).max() < 1e-9 * p
+    assert np.isclose(atoms.get_potential_energy(), peer.get_potential_energy(), rtol=1e-10)
