@@ -202,22 +202,24 @@ class LinearConstraints:
         return f"LinearConstraints({len(self.normals)} atoms, name={self.name!r})"
 
     @classmethod
-    def from_ase(cls, constraint):
+    def from_ase(cls, constraint, cell=None):
         """The confinement of ASE's ``FixCartesian`` (its mask's axes held; atoms with all
-        three held are left out, FixAtoms holds them: :func:`from_ase`), ``FixedPlane`` (its
-        normal) or ``FixedLine`` (the two directions across its line); None when it confines
-        no atom."""
+        three held are left out, FixAtoms holds them: :func:`from_ase`), ``FixScaled`` (its
+        mask's scaled coordinates held in ``cell``, :func:`fix_scaled_directions`; likewise),
+        ``FixedPlane`` (its normal) or ``FixedLine`` (the two directions across its line);
+        None when it confines no atom."""
         name = type(constraint).__name__
         index = np.asarray(constraint.index, dtype=np.int64).ravel()
-        if name == "FixCartesian":
+        if name in ("FixCartesian", "FixScaled"):
             mask = np.broadcast_to(np.asarray(constraint.mask, dtype=bool), (len(index), 3))
             atoms, dirs = [], []
             for a, m in zip(index, mask):
-                if m.all():
-                    continue  # held whole: FixAtoms (from_ase)
-                for axis in np.flatnonzero(m):
-                    atoms.append(a)
-                    dirs.append(np.eye(3)[axis])
+                if m.all() or not m.any():
+                    continue  # held whole: FixAtoms (from_ase); or not held at all
+                held = np.eye(3)[m] if name == "FixCartesian" else \
+                    fix_scaled_directions(cell, m, a)
+                atoms += [a] * len(held)
+                dirs += list(held)
             if not atoms:
                 return None
             return cls(atoms, dirs, name=name)
@@ -235,6 +237,35 @@ class LinearConstraints:
         """The constraints as JSON-able data (checkpoints)."""
         return {"type": "LinearConstraints", "atoms": self.atoms.tolist(),
                 "directions": self.directions.tolist(), "name": self.name}
+
+
+def fix_scaled_directions(cell, mask, atom):
+    """The directions ASE's ``FixScaled`` forbids atom ``atom`` to move along: the reciprocal
+    vectors of the cell axes its ``mask`` holds (a held scaled coordinate s_i = x . b_i with
+    b_i the i-th column of the inverse cell). ASE moves such an atom along the cell vectors
+    (it keeps s_i of the new positions and rebuilds them from the cell), which is a
+    constraint's orthogonal projection only when the held cell vectors are perpendicular to
+    the free ones; a cell where they are not is refused by name, as is one of no volume."""
+    c = np.asarray(cell, dtype=np.float64).reshape(3, 3)
+    lengths = np.linalg.norm(c, axis=1)
+    where = f"FixScaled of atom {int(atom)} (mask {np.asarray(mask, bool).tolist()})"
+    volume = abs(np.linalg.det(c))
+    if not (lengths > 0.0).all() or not volume > 1e-9 * np.prod(lengths):
+        raise InputError(f"{where}: holds scaled coordinates, which need a cell of three "
+                         f"independent vectors; the cell {c.tolist()} has none")
+    m = np.asarray(mask, dtype=bool)
+    for i in np.flatnonzero(m):
+        for j in np.flatnonzero(~m):
+            cos = abs(c[i] @ c[j]) / (lengths[i] * lengths[j])
+            if cos > 1e-10:
+                angle = np.degrees(np.arccos(min(cos, 1.0)))
+                raise InputError(
+                    f"{where}: the held cell vector {'abc'[i]} is not perpendicular to the "
+                    f"free one {'abc'[j]} ({90.0 - angle:.6g} degrees off), so ASE moves "
+                    "the atom along the cell vectors, which no constraint force does; hold "
+                    "Cartesian components instead (FixCartesian, FixedPlane, FixedLine) or "
+                    "all three (FixAtoms)")
+    return np.linalg.inv(c)[:, m].T
 
 
 def from_dict(d):
@@ -257,10 +288,11 @@ def from_dict(d):
 def from_ase(atoms):
     """(fixed (n,) bool, [BondConstraints, LinearConstraints], fix_com) from the ASE
     constraints ``atoms`` carry: ``FixAtoms``, ``FixBondLengths`` (and ``FixBondLength``),
-    ``FixCartesian``, ``FixedPlane``, ``FixedLine`` and ``FixCom`` (True: the caller keeps the
+    ``FixCartesian``, ``FixScaled`` (VASP's selective dynamics, as ``ase.io.read`` gives it),
+    ``FixedPlane``, ``FixedLine`` and ``FixCom`` (True: the caller keeps the
     centre of mass, :meth:`avimd.Simulation._setup`); any other is refused."""
     from ase.constraints import FixAtoms, FixBondLengths, FixCartesian, FixCom, FixedLine, \
-        FixedPlane
+        FixedPlane, FixScaled
 
     fixed = np.zeros(len(atoms), bool)
     out = []
@@ -270,11 +302,11 @@ def from_ase(atoms):
             fixed[c.get_indices()] = True
         elif isinstance(c, FixCom):
             fix_com = True
-        elif isinstance(c, (FixCartesian, FixedPlane, FixedLine)):
-            if isinstance(c, FixCartesian):  # all three components held: FixAtoms
+        elif isinstance(c, (FixCartesian, FixScaled, FixedPlane, FixedLine)):
+            if isinstance(c, (FixCartesian, FixScaled)):  # all three held: FixAtoms
                 mask = np.broadcast_to(np.asarray(c.mask, dtype=bool), (len(c.index), 3))
                 fixed[np.asarray(c.index)[mask.all(axis=1)]] = True
-            confined = LinearConstraints.from_ase(c)
+            confined = LinearConstraints.from_ase(c, atoms.cell.array)
             if confined is not None:  # (a FixCartesian of no partial mask confines nothing)
                 out.append(confined)
         elif isinstance(c, FixBondLengths):
@@ -291,7 +323,7 @@ def from_ase(atoms):
         else:
             raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
                              "cannot honour (FixAtoms, FixBondLengths, FixCartesian, "
-                             "FixedPlane, FixedLine and FixCom are mapped onto its own, "
+                             "FixScaled, FixedPlane, FixedLine and FixCom are mapped onto its own, "
                              "Hookean runs as a subsystem in avimd.AVI; for "
                              "rigid molecules pass avimd.RigidBodies or "
                              "avimd.BondConstraints as Simulation(constraints=...)); remove it "

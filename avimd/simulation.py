@@ -143,7 +143,8 @@ class Simulation:
     constraints : list of avimd.BondConstraints, avimd.RigidBodies, avimd.LinearConstraints
         Constrained molecules, rigid bodies and atoms confined to planes or lines
         (:mod:`avimd.clusters`: each drifts as a whole, on its own clock). ASE's
-        ``FixBondLengths``, ``FixedPlane``, ``FixedLine`` and ``FixCartesian`` on the atoms are
+        ``FixBondLengths``, ``FixedPlane``, ``FixedLine``, ``FixCartesian`` and ``FixScaled``
+        (VASP's selective dynamics) on the atoms are
         added to them, ``FixAtoms`` freezes atoms and ``FixCom`` keeps the centre of mass;
         any other ASE constraint is refused.
     device : {"cpu", "cuda"}, optional

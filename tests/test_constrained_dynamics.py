@@ -352,6 +352,49 @@ def test_planes_lines_and_held_components_are_ases_velocity_verlet():
     assert "total_energy" not in dyn.sim.not_conserved
 
 
+def test_vasp_selective_dynamics_is_ases_velocity_verlet(tmp_path):
+    """A POSCAR with selective dynamics (``ase.io.read`` gives FixScaled for the partly held
+    atoms and FixAtoms for the held ones) on a hexagonal (111) slab: the AVI equals ASE's
+    VelocityVerlet; the atoms free along c only keep their scaled a and b; the degrees of
+    freedom are ASE's. A FixScaled whose held cell vector leans on a free one (ASE moves the
+    atom along the cell vectors then) and one in a cell of no volume are refused by name."""
+    from ase.build import fcc111
+    from ase.calculators.emt import EMT
+    from ase.constraints import FixScaled
+    from ase.io import read, write
+    from ase.md.verlet import VelocityVerlet
+
+    slab = fcc111("Cu", (2, 2, 3), vacuum=5.0)
+    slab.set_constraint([FixAtoms([0, 1, 2, 3])] +
+                        [FixScaled(a, (True, True, False)) for a in range(4, 8)])
+    write(tmp_path / "POSCAR", slab, format="vasp", direct=True)
+    assert "Selective dynamics" in (tmp_path / "POSCAR").read_text()
+    start = read(tmp_path / "POSCAR")
+    assert {type(c).__name__ for c in start.constraints} == {"FixAtoms", "FixScaled"}
+    start.set_momenta(np.random.default_rng(4).normal(0, 0.4, (len(start), 3)))
+    atoms, ref = start.copy(), start.copy()
+    atoms.calc, ref.calc = EMT(), EMT()
+    dyn = AVI(atoms, 2 * units.fs)
+    dyn.run(25)
+    VelocityVerlet(ref, 2 * units.fs).run(25)
+    assert np.abs(atoms.positions - ref.positions).max() < 1e-10
+    assert np.abs(atoms.get_velocities() - ref.get_velocities()).max() < 1e-11
+    scaled = atoms.get_scaled_positions(wrap=False) - start.get_scaled_positions(wrap=False)
+    assert np.abs(scaled[4:8, :2]).max() < 1e-13 and np.abs(scaled[4:8, 2]).min() > 1e-5
+    assert (atoms.positions[:4] == start.positions[:4]).all()
+    assert dyn.sim.degrees_of_freedom == start.get_number_of_degrees_of_freedom()
+    leaning = start.copy()
+    leaning.set_constraint(FixScaled([5], (True, False, False)))
+    leaning.calc = EMT()
+    with pytest.raises(InputError, match="FixScaled of atom 5 .*: the held cell vector a is "
+                                         "not perpendicular to the free one b .30 degrees"):
+        AVI(leaning, units.fs)
+    cluster = _copper([FixScaled([2], (False, False, True))])
+    cluster.pbc, cluster.cell = False, np.zeros((3, 3))
+    with pytest.raises(InputError, match="FixScaled of atom 2 .*cell of three independent"):
+        AVI(cluster, units.fs)
+
+
 def test_confined_atoms_under_several_steps_restart_exactly(tmp_path):
     """avimd.LinearConstraints given directly, two subsystems on incommensurate steps (the
     AVI proper): the confinement holds to round-off, the energy stays near its start, and a
