@@ -317,8 +317,9 @@ def from_ase(atoms):
         elif type(c).__name__ == "Hookean":
             raise InputError(
                 f"atoms carry ASE's Hookean ({hookean_potential(c)[0]}): a Simulation takes "
-                "it as a subsystem of its own, Subsystem(FlatBottomBond(...) or "
-                "PositionRestraint(..., r0=rt), dt) (potentials; avimd.AVI maps it itself), or "
+                "it as a subsystem of its own, Subsystem(FlatBottomBond(...), "
+                "PositionRestraint(..., r0=rt) or PlaneWall(...), dt) (potentials; avimd.AVI "
+                "maps it itself), or "
                 "remove it (del atoms.constraints)")
         else:
             raise InputError(f"atoms carry the ASE constraint {type(c).__name__}, which avimd "
@@ -335,8 +336,9 @@ def hookean_potential(c):
     """``(description, potential)`` of ASE's ``Hookean`` restraint ``c``: between two atoms a
     :class:`potentials.FlatBottomBond`, to a point a flat-bottomed
     :class:`potentials.PositionRestraint` (both slack up to its threshold rt, 1/2 k (r -
-    rt)^2 beyond, ASE's energy and forces); to a plane it is refused by name."""
-    from potentials import FlatBottomBond, PositionRestraint
+    rt)^2 beyond, ASE's energy and forces), to a plane a :class:`potentials.PlaneWall`
+    (1/2 k d^2 on the side the plane's normal points to)."""
+    from potentials import FlatBottomBond, PlaneWall, PositionRestraint
 
     kind = getattr(c, "_type", None)
     k, rt = float(c.spring), c.threshold
@@ -348,9 +350,12 @@ def hookean_potential(c):
         a, (x0, y0, z0) = int(c.index), (float(v) for v in c.origin)
         return (f"atom {a} to the point ({x0:g}, {y0:g}, {z0:g}) Å, k = {k:g} eV/Å², rt = "
                 f"{rt:g} Å", PositionRestraint([a], k=k, x0=x0, y0=y0, z0=z0, r0=float(rt)))
-    raise InputError(f"atoms carry ASE's Hookean of atom {getattr(c, 'index', '?')} to the "
-                     f"plane {list(getattr(c, 'plane', []))}, which avimd does not map (only "
-                     "two atoms and an atom to a point); remove it (del atoms.constraints)")
+    if kind == "plane":
+        a, (nx, ny, nz, d) = int(c.index), (float(v) for v in c.plane)
+        return (f"atom {a} below the plane {nx:g} x + {ny:g} y + {nz:g} z + {d:g} = 0, k = "
+                f"{k:g} eV/Å²", PlaneWall([a], k=k, nx=nx, ny=ny, nz=nz, c=d))
+    raise InputError(f"atoms carry an ASE Hookean of unknown kind {kind!r}; remove it (del "
+                     "atoms.constraints)")
 
 
 def bond_components(pairs, n_atoms):

@@ -149,7 +149,8 @@ class AVI(MolecularDynamics):
                                                 name=hookean[-1]))
                 # the simulation's atoms: the restraints are subsystems
                 inner = atoms.copy() if inner is atoms else inner
-                inner.set_constraint([c for c in inner.constraints if c not in hookeans])
+                inner.set_constraint([c for c in inner.constraints
+                                      if type(c).__name__ != "Hookean"])
             simulation = Simulation(inner, subsystems, constraints=constraints, device=device)
         else:
             if frame_rotation is not None:

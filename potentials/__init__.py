@@ -28,7 +28,8 @@ _EXPORTS = {
     "FlatBottomBond": "bonded",
     "LJCoulomb": "lj_coulomb", "TabulatedLJ": "lj_coulomb",
     "LJCoulombPairs": "lj_coulomb", "EwaldSum": "ewald", "EwaldExclusions": "ewald",
-    "UniformField": "field", "PositionRestraint": "field", "PotentialCalculator": "calculator",
+    "UniformField": "field", "PositionRestraint": "field", "PlaneWall": "field",
+    "PotentialCalculator": "calculator",
     "KERNEL_SIGNATURE": "kernel", "KERNEL_TYPE": "kernel", "STATUS_OVERFLOW": "kernel",
     "minimum_image": "kernel", "COULOMB": "nonbonded", "DSFCoulomb": "nonbonded",
     "NonBonded": "nonbonded", "LennardJones": "pair", "Morse": "pair", "PairPotential": "pair",
@@ -66,7 +67,7 @@ __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "Cust
            "NonBonded",
            "TabulatedLJ", "LJCoulomb", "LJCoulombPairs", "EwaldSum", "EwaldExclusions",
            "DSFCoulomb", "COULOMB",
-           "UniformField", "PositionRestraint", "PotentialCalculator",
+           "UniformField", "PositionRestraint", "PlaneWall", "PotentialCalculator",
            "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
            "REGISTRY", "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
            "FORCING_SIGNATURE", "FORCING_TYPE"]

@@ -1,5 +1,5 @@
 """External fields: potentials that are not translation invariant (a uniform force, atoms
-restrained to fixed points)."""
+restrained to fixed points, walls)."""
 
 import math
 
@@ -132,3 +132,78 @@ class PositionRestraint(TermPotential):
         a = np.asarray(indices)
         super().__init__(a.reshape(-1, 1) if a.ndim == 1 else a, k=k, x0=x0, y0=y0, z0=z0,
                          r0=r0)
+
+
+@njit(cache=True, error_model="numpy")
+def plane_wall_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V = sum_t 1/2 k_t d_t^2 where d_t = n_t . x[i_t] + c_t > 0 is the signed distance to the
+    plane on the side its unit normal n_t points to, and 0 on the other (rows of params: k,
+    nx, ny, nz, c); positions as they are, no periodic image (ASE's Hookean to a plane)."""
+    energy = 0.0
+    for t in range(idx.shape[0]):
+        i = idx[t, 0]
+        nx, ny, nz = params[t, 1], params[t, 2], params[t, 3]
+        d = nx * x[i, 0] + ny * x[i, 1] + nz * x[i, 2] + params[t, 4]
+        if d > 0.0:
+            k = params[t, 0]
+            energy += 0.5 * k * d * d
+            forces[i, 0] -= k * d * nx
+            forces[i, 1] -= k * d * ny
+            forces[i, 2] -= k * d * nz
+    return energy
+
+
+class PlaneWall(TermPotential):
+    """Atoms pushed back across planes by springs: V = sum 1/2 k d^2 for an atom on the side
+    of its plane n . x + c = 0 that the normal n points to, d = (n . x + c) / |n| its distance
+    there, and no force on the other side (ASE's ``Hookean(a, (A, B, C, D), k)``; a harmonic
+    wall, LAMMPS's ``fix wall/harmonic`` with the wall at the plane). Positions are taken as
+    they are (no periodic image), as ASE does.
+
+    Parameters
+    ----------
+    indices : array_like of int, shape (m,) or (m, 1)
+        The atoms, global indices.
+    k : float or array_like, shape (m,)
+        Spring constants [eV/Å²].
+    nx, ny, nz : float or array_like, shape (m,)
+        Each plane's normal (any length > 0; it is made a unit vector, c with it), pointing to
+        the side where the spring acts.
+    c : float or array_like, shape (m,)
+        Each plane's offset [Å times the normal's length]: the plane is n . x + c = 0.
+
+    Examples
+    --------
+    >>> from potentials import PlaneWall
+    >>> ceiling = PlaneWall([3, 4], k=5.0, nx=0.0, ny=0.0, nz=1.0, c=-20.0)  # z <= 20 Å
+    """
+
+    arity = 1
+    terms_name = "indices"
+    ranges = {"k": dict(minimum=0.0, unit="eV/Å²"), "c": dict(unit="Å")}
+    translation_invariant = False
+    rotation_invariant = False
+    frame_independent = False
+    virial_kind = None
+    no_virial_reason = "a wall is fixed in space; it does not move with the box"
+
+    def __init__(self, indices, k, nx, ny, nz, c):
+        a = np.asarray(indices)
+        super().__init__(a.reshape(-1, 1) if a.ndim == 1 else a, k=k, nx=nx, ny=ny, nz=nz, c=c)
+        n = self._normals()
+        bad = np.flatnonzero(~(np.linalg.norm(n, axis=1) > 0.0))
+        if bad.size:
+            raise InputError(f"PlaneWall: the normal of term {bad[0]} ({n[bad[0]].tolist()}) "
+                             "must be nonzero")
+
+    def _normals(self):
+        return np.column_stack([self._params[k] for k in ("nx", "ny", "nz")]).reshape(-1, 3)
+
+    def arrays(self, particles, positions, box):
+        # the kernel takes unit normals, c with them (the parameters stay as given, so that a
+        # checkpoint rebuilds the same numbers)
+        idx, params, iwork, fwork = super().arrays(particles, positions, box)
+        length = np.linalg.norm(self._normals(), axis=1)
+        params = params.copy()
+        params[:, 1:5] /= length[:, None]
+        return idx, params, iwork, fwork

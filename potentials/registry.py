@@ -126,6 +126,8 @@ SPECS = {
                          "one or per particle"),
     "PositionRestraint": Spec("field", ("position_restraint_kernel",),
                               ("k", "x0", "y0", "z0", "r0"), "per term", ("i",)),
+    "PlaneWall": Spec("field", ("plane_wall_kernel",), ("k", "nx", "ny", "nz", "c"), "per term",
+                      ("i",)),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),
     "OrnsteinUhlenbeck": Spec("forcing", ("ornstein_uhlenbeck_kernel",), ("friction", "kT")),
     "PairwiseOrnsteinUhlenbeck": Spec("forcing", ("pairwise_ou_kernel",),

@@ -468,48 +468,63 @@ def test_fix_atoms_are_frozen_and_unknown_constraints_refused():
     bonded.set_constraint([FixBondLengths([(0, 1)]), FixInternals(bonds=[(4.0, [2, 3])])])
     with pytest.raises(InputError, match=r"ASE constraint FixInternals, which avimd cannot "
                                          r"honour \(FixAtoms, FixBondLengths, FixCartesian, "
-                                         r"FixedPlane, FixedLine and FixCom are mapped onto its "
+                                         r"FixScaled, FixedPlane, FixedLine and FixCom are "
+                                         r"mapped onto its "
                                          r"own, Hookean runs as a subsystem in avimd.AVI"):
         Simulation(bonded, [Subsystem(LennardJones(cutoff=8.0, **ARGON), 2 * units.fs)])
 
 
 def test_ase_hookean_restraints_run_as_flat_bottomed_springs(tmp_path):
-    """ASE's Hookean between two atoms and of an atom to a point: FlatBottomBond and a
-    flat-bottomed PositionRestraint give its energy and forces (adjust_potential_energy,
-    adjust_forces), the AVI runs them as subsystems of their own and equals ASE's
-    VelocityVerlet on the same atoms, energy and forces as the atoms read them (ASE adds the
-    restraints: the AVI publishes without them) included, also after a checkpoint; a
-    Simulation names what to give, and a plane is refused by name."""
+    """ASE's Hookean between two atoms, of an atom to a point and of an atom to a plane:
+    FlatBottomBond, a flat-bottomed PositionRestraint and PlaneWall give its energy and forces
+    (adjust_potential_energy, adjust_forces), the AVI runs them as subsystems of their own
+    and equals ASE's VelocityVerlet on the same atoms, energy and forces as the atoms read
+    them (ASE adds the restraints: the AVI publishes without them) included, also after a
+    checkpoint; a Simulation names what to give."""
     from ase.constraints import FixAtoms, Hookean
 
-    from potentials import FlatBottomBond, PositionRestraint
+    from potentials import FlatBottomBond, PlaneWall, PositionRestraint
     from potentials.cell import box_lengths
+
+    normal = np.array([0.3, -0.2, 1.0])
 
     def restrained():
         atoms = copper(seed=2)
         atoms.set_velocities(atoms.get_velocities() * 3)
+        # the plane 0.05 Å below atom 3 (its normal not a unit vector), pushing it down
+        d = 0.05 * np.linalg.norm(normal) - normal @ atoms.positions[3]
         atoms.set_constraint([Hookean(0, 1, k=5.0, rt=1.5),
                               Hookean(2, atoms.positions[2] + [0.05, 0, 0], k=3.0, rt=0.02),
+                              Hookean(3, (*normal, d), k=4.0),
                               FixAtoms([5])])
         atoms.calc = EMT()
         return atoms
 
     atoms = restrained()
-    pair, point = atoms.constraints[:2]
+    pair, point, plane = atoms.constraints[:3]
     f_ase = np.zeros((len(atoms), 3))
-    pair.adjust_forces(atoms, f_ase)
-    point.adjust_forces(atoms, f_ase)
+    for c in (pair, point, plane):
+        c.adjust_forces(atoms, f_ase)
     box = box_lengths(atoms.cell.array, atoms.pbc)
     e1, f1 = FlatBottomBond([(0, 1)], k=5.0, r0=1.5).evaluate(atoms.positions, box)
     e2, f2 = PositionRestraint([2], k=3.0, x0=point.origin[0],
                                y0=point.origin[1], z0=point.origin[2],
                                r0=0.02).evaluate(atoms.positions, box)
-    e_ase = pair.adjust_potential_energy(atoms) + point.adjust_potential_energy(atoms)
-    assert e1 > 0.1 and e2 > 1e-4 and np.isclose(e1 + e2, e_ase, rtol=1e-13)
-    assert np.abs(f1 + f2 - f_ase).max() < 1e-13
+    e3, f3 = PlaneWall([3], k=4.0, nx=normal[0], ny=normal[1], nz=normal[2],
+                       c=plane.plane[3]).evaluate(atoms.positions, box)
+    e_ase = sum(c.adjust_potential_energy(atoms) for c in (pair, point, plane))
+    assert e1 > 0.1 and e2 > 1e-4 and e3 > 1e-3
+    assert np.isclose(e1 + e2 + e3, e_ase, rtol=1e-13)
+    assert np.abs(f1 + f2 + f3 - f_ase).max() < 1e-13
+    # across the plane, on the side its normal points away from, no force
+    below = atoms.positions.copy()
+    below[3] -= 0.1 * normal / np.linalg.norm(normal)
+    e0, f0 = PlaneWall([3], k=4.0, nx=normal[0], ny=normal[1], nz=normal[2],
+                       c=plane.plane[3]).evaluate(below, box)
+    assert e0 == 0.0 and not f0.any()
     ref = restrained()
     dyn = AVI(atoms, 2 * units.fs)
-    assert dyn.sim.names == ["calculator", "hookean0", "hookean1"]
+    assert dyn.sim.names == ["calculator", "hookean0", "hookean1", "hookean2"]
     dyn.run(20)
     dyn.save_checkpoint(tmp_path / "h.npz")
     dyn.run(20)
@@ -533,10 +548,6 @@ def test_ase_hookean_restraints_run_as_flat_bottomed_springs(tmp_path):
     with pytest.raises(InputError, match=r"Hookean \(atoms 0 and 1, k = 5 eV/Å², rt = 1.5 Å\): "
                                          r"a Simulation takes it as a subsystem"):
         Simulation(restrained(), [Subsystem(ASECalculator(EMT()), units.fs)])
-    plane = restrained()
-    plane.set_constraint(Hookean(3, (0.0, 0.0, 1.0, -7.0), k=1.0))
-    with pytest.raises(InputError, match=r"Hookean of atom 3 to the plane.*does not map"):
-        AVI(plane, units.fs)
 
 
 def test_fix_com_is_kept_as_by_ase_velocity_verlet(tmp_path):

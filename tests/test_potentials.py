@@ -10,7 +10,7 @@ from potentials import (COULOMB, REGISTRY, CMAPTorsion, CosineAngle, Dihedral, D
                         EwaldExclusions, HarmonicAngle, HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb,
                         LJCoulombPairs, Morse, NonBonded, QuarticBond, RBTorsion, TabulatedLJ,
                         FlatBottomBond,
-                        PositionRestraint, UniformField, neighbors)
+                        PlaneWall, PositionRestraint, UniformField, neighbors)
 from potentials.kernel import KERNEL_SIGNATURE
 from potentials.pair import I_THREADS
 
@@ -74,6 +74,9 @@ def cases():
                                                x0=[1.0, 11.5, 6.0, 0.2], y0=[10.5, 2.0, 5.0, 3.0],
                                                z0=[0.5, 6.5, 12.8, 7.0],
                                                r0=[0.0, 1.5, 0.0, 0.3]),  # two flat bottoms
+        # two atoms pushed (the planes' normals of any length), one on the slack side
+        "PlaneWall": PlaneWall([1, 5, 9], k=[0.5, 2.0, 1.0], nx=[0.0, 1.0, 0.3],
+                               ny=[0.0, -2.0, 0.1], nz=[1.0, 0.5, -1.0], c=[-1.0, 0.5, -50.0]),
     }
 
 
@@ -1017,7 +1020,7 @@ def virial_cases():
     kernels' variants the virial has its own code for: the tapered LJ, the split by groups,
     the dispersion correction with the reaction field."""
     out = {k: v for k, v in cases().items() if v.virial_kind is not None}
-    assert set(cases()) - set(out) == {"UniformField", "PositionRestraint"}
+    assert set(cases()) - set(out) == {"UniformField", "PositionRestraint", "PlaneWall"}
     out["LennardJones switch"] = LennardJones(0.0104, 3.4, cutoff=5.4, switch=4.4)
     groups = 3 * (np.arange(14) // 3)
     groups[12:] = 12
@@ -1227,3 +1230,33 @@ def test_position_restraints_against_numpy_in_both_kinds_of_box():
         pot.evaluate_virial(x, np.array([10.0, 11.0, 12.0]))
     with pytest.raises(InputError, match=r"PositionRestraint: k\[0\] = -1 eV/Å² must be >= 0"):
         PositionRestraint([0], k=-1.0, x0=0.0, y0=0.0, z0=0.0)
+
+
+def test_plane_wall_against_numpy():
+    """PlaneWall (ASE's Hookean to a plane): 1/2 k d^2 with d the distance on the normal's
+    side, nothing on the other, from raw positions (no periodic image, as ASE); a zero normal
+    and a negative k are named; no virial."""
+    rng = np.random.default_rng(8)
+    x = rng.uniform(-5.0, 5.0, (6, 3))
+    normal = np.array([[0.0, 0.0, 2.0], [1.0, 1.0, 0.0], [0.2, -0.3, 0.9]])
+    c = np.array([-1.0, 0.5, 0.0])
+    k = np.array([0.5, 2.0, 1.0])
+    held = np.array([0, 2, 5])
+    pot = PlaneWall(held, k=k, nx=normal[:, 0], ny=normal[:, 1], nz=normal[:, 2], c=c)
+    for box in (np.zeros(3), np.array([4.0, 4.0, 4.0])):  # the box plays no part
+        e, f = pot.evaluate(x, box, np.arange(6))
+        unit = normal / np.linalg.norm(normal, axis=1)[:, None]
+        d = (x[held] * unit).sum(axis=1) + c / np.linalg.norm(normal, axis=1)
+        on = d > 0
+        assert 0 < on.sum() < 3  # both sides met
+        assert np.isclose(e, 0.5 * (k * np.where(on, d, 0.0) ** 2).sum(), rtol=1e-13)
+        expected = np.zeros_like(x)
+        expected[held] = -(k * np.where(on, d, 0.0))[:, None] * unit
+        assert np.allclose(f, expected, rtol=0, atol=1e-13)
+    assert not (pot.translation_invariant or pot.rotation_invariant or pot.frame_independent)
+    with pytest.raises(InputError, match="PlaneWall has no virial .* fixed in space"):
+        pot.evaluate_virial(x, np.array([10.0, 11.0, 12.0]))
+    with pytest.raises(InputError, match=r"PlaneWall: the normal of term 1 .* must be nonzero"):
+        PlaneWall([0, 1], k=1.0, nx=[1.0, 0.0], ny=0.0, nz=0.0, c=0.0)
+    with pytest.raises(InputError, match=r"PlaneWall: k\[0\] = -1 eV/Å² must be >= 0"):
+        PlaneWall([0], k=-1.0, nx=0.0, ny=0.0, nz=1.0, c=0.0)

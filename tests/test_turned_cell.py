@@ -265,13 +265,15 @@ def test_a_turned_slab_runs_in_its_standard_form():
 
 def _directional_constraints(atoms):
     """ASE constraints naming directions or points in the atoms' frame, on distinct atoms (the
-    Hookean's point 0.5 Å from its atom, beyond its slack)."""
+    Hookean's point 0.5 Å from its atom, beyond its slack; its plane 0.05 Å below its atom)."""
     from ase.constraints import FixCartesian, FixedLine, FixedPlane, Hookean
 
     return [FixedPlane([0, 1], [1.0, 2.0, 3.0]), FixedLine([2], [0.0, 1.0, 1.0]),
             FixCartesian([3], [True, False, False]), FixCartesian([4], [False, True, True]),
             FixCartesian([5], [True, True, True]),
-            Hookean(6, atoms.positions[6] + (0.3, -0.4, 0.0), 0.5, 0.2)]
+            Hookean(6, atoms.positions[6] + (0.3, -0.4, 0.0), 0.5, 0.2),
+            Hookean(8, (0.0, 1.0, 1.0, 0.05 * np.sqrt(2) - atoms.positions[8] @ (0, 1, 1)),
+                    0.5)]
 
 
 def test_turned_constraints_act_in_the_turned_frame_as_the_originals_in_theirs():
@@ -309,8 +311,8 @@ def test_turned_constraints_act_in_the_turned_frame_as_the_originals_in_theirs()
 
 
 def test_avi_with_directional_constraints_on_a_turned_cell_is_ase_velocity_verlet():
-    # FixedPlane, FixedLine, FixCartesian and a Hookean to a point were applied in the
-    # simulation's frame unturned: millimetres off ASE after ten steps
+    # FixedPlane, FixedLine and FixCartesian were applied in the simulation's frame unturned
+    # (millimetres off ASE after ten steps); a Hookean to a point or a plane was refused
     atoms = primitive_argon(seed=2)
     atoms.set_constraint(_directional_constraints(atoms))
     peer = atoms.copy()
