@@ -41,7 +41,7 @@ from .errors import InputError, SimulationError  # noqa: E402
 #: Public names and the submodule that defines each.
 _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integrator",
             "PotentialCalculator": "calculator", "H5MDWriter": "io.h5md",
-            "Damping": "thermostats", "Langevin": "thermostats",
+            "Damping": "thermostats", "Langevin": "thermostats", "Bussi": "thermostats",
             "PairwiseLangevin": "thermostats", "BondConstraints": "holonomic",
             "RigidBodies": "holonomic", "LinearConstraints": "holonomic",
             "EnergySteppingAVI": "energy_steps"}
@@ -52,7 +52,7 @@ _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnost
                "energy_steps")
 
 __all__ = ["Simulation", "Subsystem", "AVI", "PotentialCalculator", "H5MDWriter", "Damping",
-           "Langevin", "PairwiseLangevin", "BondConstraints", "RigidBodies",
+           "Langevin", "Bussi", "PairwiseLangevin", "BondConstraints", "RigidBodies",
            "LinearConstraints", "EnergySteppingAVI", "InputError", "SimulationError",
            "__version__"]
 

@@ -48,8 +48,8 @@ Example (every key is listed in :data:`SCHEMA`)::
 
     [thermostat]                          # optional: Langevin on its own step and phase
     kind = "langevin"                     # or "pairwise_langevin" (conserves momentum;
-    temperature_K = 300.0                 #   needs cutoff = ... [Å])
-    friction_per_ps = 1.0
+    temperature_K = 300.0                 #   needs cutoff = ... [Å]) or "bussi" (velocity
+    friction_per_ps = 1.0                 #   rescaling: tau_ps = 0.1 instead of friction)
     dt_fs = 2.0
     # phase = 0.5                         # events at (j + phase) dt (0.5: BAOAB with a
     # seed = 0                            #   force on the same step)
@@ -72,9 +72,9 @@ Example (every key is listed in :data:`SCHEMA`)::
     overwrite = true
 
 A ``[[subsystems]]`` entry may also be a forcing: ``potential = "langevin"`` (parameters
-``temperature_K``, ``friction_per_ps``, ``seed``), ``"damping"`` (``friction_per_ps``) or
-``"pairwise_langevin"`` (also ``cutoff``, ``skin``); any entry takes ``phase`` (default 0, 0.5
-for the thermostats).
+``temperature_K``, ``friction_per_ps``, ``seed``), ``"damping"`` (``friction_per_ps``),
+``"pairwise_langevin"`` (also ``cutoff``, ``skin``) or ``"bussi"`` (``temperature_K``,
+``tau_ps``, ``seed``); any entry takes ``phase`` (default 0, 0.5 for the thermostats).
 
 Parameters may name topology data instead of giving arrays: ``"bonds"``, ``"angles"``,
 ``"dihedrals"``, ``"exclusions"`` (1-2 and 1-3 pairs), ``"pairs14"``, and ``"charges"`` (the
@@ -106,8 +106,8 @@ SCHEMA = {
     "subsystems": {"name", "potential", "dt_fs", "select", "parameters", "phase"},
     "constraints": {"bonds", "pairs", "lengths", "tol", "rigid", "groups", "rotation",
                     "freeze", "confine", "plane_normal", "line"},
-    "thermostat": {"kind", "temperature_K", "friction_per_ps", "dt_fs", "seed", "phase",
-                   "cutoff", "skin", "select", "name"},
+    "thermostat": {"kind", "temperature_K", "friction_per_ps", "tau_ps", "dt_fs", "seed",
+                   "phase", "cutoff", "skin", "select", "name"},
     "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor", "device"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
                "overwrite"},
@@ -119,7 +119,8 @@ TOPOLOGY_WORDS = ("bonds", "angles", "dihedrals", "exclusions", "pairs14")
 FORCINGS = {"langevin": ("Langevin", {"temperature_K", "friction_per_ps", "seed"}),
             "damping": ("Damping", {"friction_per_ps"}),
             "pairwise_langevin": ("PairwiseLangevin", {"temperature_K", "friction_per_ps",
-                                                       "cutoff", "skin", "seed"})}
+                                                       "cutoff", "skin", "seed"}),
+            "bussi": ("Bussi", {"temperature_K", "tau_ps", "seed"})}
 
 
 class ConfigError(InputError):
@@ -597,8 +598,9 @@ class Config:
         if "thermostat" in self.data:
             t = dict(self.data["thermostat"])
             kind = t.pop("kind", "langevin")
-            if kind not in ("langevin", "pairwise_langevin"):
-                raise self.error("thermostat.kind", kind, '"langevin" or "pairwise_langevin"')
+            if kind not in ("langevin", "pairwise_langevin", "bussi"):
+                raise self.error("thermostat.kind", kind,
+                                 '"langevin", "pairwise_langevin" or "bussi"')
             if "dt_fs" not in t:
                 raise ConfigError(f"config {self.source}: missing key thermostat.dt_fs")
             dt = self.number("thermostat.dt_fs", t.pop("dt_fs")) * FS
@@ -707,7 +709,7 @@ class Config:
         return [list(a) for a, _ in bond_components(pairs, len(atoms)) if len(a) > 1]
 
     def forcing(self, key, kind, params, dt, particles, name, phase):
-        """A Damping, Langevin or PairwiseLangevin subsystem from config parameters."""
+        """A Damping, Langevin, PairwiseLangevin or Bussi subsystem from config parameters."""
         from . import thermostats
 
         cls_name, allowed = FORCINGS[kind]
@@ -729,6 +731,8 @@ class Config:
             elif k == "friction_per_ps":
                 kwargs["friction"] = self.number(f"{key}.friction_per_ps", v,
                                                  allow_zero=True) / PS
+            elif k == "tau_ps":
+                kwargs["tau"] = self.number(f"{key}.tau_ps", v) * PS
             else:
                 kwargs[k] = self.number(f"{key}.{k}", v, allow_zero=(k == "temperature_K"))
         try:

@@ -56,16 +56,20 @@ def _nonnegative(value, what):
     return d
 
 
-def _keep_centre_of_mass(subsystems, names, fixed, constraints):
+def _keep_centre_of_mass(subsystems, names, fixed, constraints, particles):
     """ASE's FixCom keeps the centre of mass still: the AVI does so itself, exactly, where
-    every subsystem conserves linear momentum (and its initial momentum is removed); refused by
-    name otherwise."""
+    every subsystem conserves linear momentum (and its initial momentum is removed), or
+    scales every atom's velocity by one factor (Bussi's rescaling of all atoms keeps a zero
+    momentum zero); refused by name otherwise."""
     from .diagnostics import broken_symmetries
 
     confined = sum(len(c.normals) for c in constraints
                    if isinstance(c, holonomic.LinearConstraints))
-    why = broken_symmetries(subsystems, names, int(fixed.sum()), confined).get(
-        "linear_momentum")
+    keep = [k for k, (s, p) in enumerate(zip(subsystems, particles))
+            if not (getattr(s.potential, "scales_velocities", False) and
+                    np.unique(p).size == len(fixed))]
+    why = broken_symmetries([subsystems[k] for k in keep], [names[k] for k in keep],
+                            int(fixed.sum()), confined).get("linear_momentum")
     if why is not None:
         raise InputError(
             f"atoms carry ASE's FixCom, which keeps the centre of mass still; the AVI keeps it "
@@ -244,7 +248,7 @@ class Simulation:
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
         if fix_com:
-            _keep_centre_of_mass(self.subsystems, self.names, fixed, constraints)
+            _keep_centre_of_mass(self.subsystems, self.names, fixed, constraints, particles)
             v = at_rest(m, v)  # as ASE's FixCom's first step makes them
         # on a cold cache the loop compiles in another process meanwhile (avimd.compile_ahead)
         # list kernels in a rectangular box ask the miss check (armed in _compiled_ready)
@@ -306,6 +310,7 @@ class Simulation:
         #: every subsystem conserves it; set_state removes it from new velocities)
         self.fix_com = fix_com
         self._removed_dof += 3 if fix_com else 0
+        self._count_thermostat_dof()
         self._x, self._v = x, v
         self._t_last = np.zeros(n)
         self._j = np.zeros(nk, np.int64)
@@ -329,6 +334,33 @@ class Simulation:
         self._runaway_factor = RUNAWAY_FACTOR
         self._device = None  # the DeviceEngine of a device="cuda" simulation
         self._slots_settled = False  # _compiled_ready's arming done
+
+    def _count_thermostat_dof(self):
+        """Put the degrees of freedom of each forcing that needs them (Bussi's rescaling,
+        ``dof_column``) into its parameter row: the simulation's own where it acts on every
+        atom (constraints and FixCom counted), else 3 per atom not frozen, which constrained
+        atoms would make wrong (refused by name; FixCom takes such a bath on every atom
+        only, :func:`_keep_centre_of_mass`). Counted again when a checkpoint restores the
+        frozen atoms and FixCom (:mod:`avimd.io.checkpoint`)."""
+        pk = self._packed
+        for k, s in enumerate(self.subsystems):
+            column = getattr(s.potential, "dof_column", None)
+            if column is None:
+                continue
+            part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
+            label = f"{where(self.names[k], k)}: {type(s.potential).__name__}"
+            if np.unique(part).size == len(self.masses):
+                dof = self.degrees_of_freedom
+            elif self._clusters.sub_ptr[k + 1] > self._clusters.sub_ptr[k]:
+                raise InputError(f"{label} acts on {len(part)} of the {len(self.masses)} "
+                                 "atoms, some of them constrained: its degrees of freedom "
+                                 "are counted for all atoms only (give it every atom)")
+            else:
+                dof = 3 * int((~self.fixed[part]).sum())
+            if dof <= 0:
+                raise InputError(f"{label} has no degree of freedom to rescale (its atoms "
+                                 "are all frozen)")
+            pk.par[pk.par_ptr[k] + column] = float(dof)
 
     def __repr__(self):
         """The system and its subsystems at a glance (steps in fs)."""

@@ -78,6 +78,49 @@ class Langevin(Subsystem):
                          particles=particles, name=name, phase=phase)
 
 
+class Bussi(Subsystem):
+    """Bussi, Donadio and Parrinello's stochastic velocity rescaling (J. Chem. Phys. 126,
+    014101, 2007; GROMACS's ``v-rescale``, ASE's ``Bussi``, LAMMPS's ``fix temp/csvr``): at
+    each event the kinetic energy of its particles (drifted to the event's time first) is
+    drawn anew from the exact solution over ``dt`` of its stochastic equation, relaxing with
+    time ``tau`` towards the canonical law, and their velocities are all scaled by one factor
+    (:class:`potentials.StochasticRescaling`). Canonical sampling that disturbs the dynamics
+    far less than Langevin's per-atom noise; a total momentum of zero stays zero. Its work on
+    the atoms (:meth:`avimd.Simulation.forcing_work`) gives the conserved effective energy
+    (total energy less that work, GROMACS's "Conserved En.").
+
+    Parameters
+    ----------
+    temperature_K : float
+        Target temperature [K].
+    tau : float
+        Relaxation time [ASE time] (e.g. ``100 * ase.units.fs``; ASE's ``taut``).
+    dt : float
+        The thermostat's step [ASE time].
+    particles : array_like of int, optional
+        The thermostatted particles (default all; the degrees of freedom are then the
+        simulation's, constraints and FixCom counted; a part of the atoms may hold no
+        constrained atom).
+    seed : int, optional
+        Random seed (as :class:`Langevin`'s: reproducible, restarts continue exactly).
+    phase : float, optional
+        Events at (j + phase) dt (default 1/2, between the kicks of a force on the same step).
+    name : str, optional
+
+    Examples
+    --------
+    >>> from ase import units
+    >>> from avimd import Bussi
+    >>> bath = Bussi(300.0, tau=100 * units.fs, dt=2.0 * units.fs)
+    """
+
+    def __init__(self, temperature_K, tau, dt, particles=None, seed=0, phase=0.5, name=None):
+        from potentials.forcing import StochasticRescaling
+
+        super().__init__(StochasticRescaling(temperature_K, tau, seed=seed), dt,
+                         particles=particles, name=name, phase=phase)
+
+
 class PairwiseLangevin(Subsystem):
     """A momentum-conserving (DPD-type) thermostat: at each event, for every pair closer than
     ``cutoff``, the exact Ornstein-Uhlenbeck update of the pair's relative velocity along its

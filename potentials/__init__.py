@@ -35,7 +35,8 @@ _EXPORTS = {
     "NonBonded": "nonbonded", "LennardJones": "pair", "Morse": "pair", "PairPotential": "pair",
     "InputError": "errors", "SimulationError": "errors", "Forcing": "forcing",
     "LinearDamping": "forcing", "OrnsteinUhlenbeck": "forcing",
-    "PairwiseOrnsteinUhlenbeck": "forcing", "FORCING_SIGNATURE": "forcing",
+    "PairwiseOrnsteinUhlenbeck": "forcing", "StochasticRescaling": "forcing",
+    "FORCING_SIGNATURE": "forcing",
     "FORCING_TYPE": "forcing",
 }
 
@@ -70,4 +71,5 @@ __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "Cust
            "UniformField", "PositionRestraint", "PlaneWall", "PotentialCalculator",
            "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
            "REGISTRY", "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
+           "StochasticRescaling",
            "FORCING_SIGNATURE", "FORCING_TYPE"]

@@ -35,7 +35,9 @@ The built-in forcings (each is a subsystem: :class:`avimd.Damping`, :class:`avim
 * :class:`LinearDamping`: the discrete Lagrange-d'Alembert force of linear friction;
 * :class:`OrnsteinUhlenbeck`: the exact Ornstein-Uhlenbeck velocity update (the "O" of BAOAB);
 * :class:`PairwiseOrnsteinUhlenbeck`: the exact Ornstein-Uhlenbeck update of each close pair's
-  relative velocity along its separation (a DPD-type thermostat that conserves momentum).
+  relative velocity along its separation (a DPD-type thermostat that conserves momentum);
+* :class:`StochasticRescaling`: Bussi, Donadio and Parrinello's canonical velocity rescaling
+  (GROMACS's v-rescale, ASE's ``Bussi``, LAMMPS's ``temp/csvr``).
 """
 
 import math
@@ -47,7 +49,7 @@ from . import neighbors
 from .base import Potential, number
 from .errors import InputError
 from .kernel import add_force
-from .noise import normal1, normal3
+from .noise import normal1, normal3, normal_pair, stream, uniform
 from .pair_loop import visit_pairs
 
 #: ase.units.kB [eV/K] (ASE's CODATA 2014 value; written out so that this layer needs no ase).
@@ -367,3 +369,121 @@ class PairwiseOrnsteinUhlenbeck(neighbors.ListWorkspace, Forcing):
     def parameters(self):
         return {"temperature_K": self.temperature_K, "friction": self.friction,
                 "cutoff": self.cutoff, "skin": self.skin, "seed": self.seed}
+
+
+@njit(cache=True, inline="always")
+def _gamma(shape, root, n):
+    """A Gamma(shape, 1) deviate, shape >= 1, from a noise stream by Marsaglia and Tsang's
+    squeeze method (ACM TOMS 26, 363, 2000); returns ``(deviate, next n)``."""
+    d = shape - 1.0 / 3.0
+    c = 1.0 / math.sqrt(9.0 * d)
+    while True:
+        z, _, n = normal_pair(root, n)
+        t = 1.0 + c * z
+        if t <= 0.0:
+            continue
+        t = t * t * t
+        u = uniform(root, n)
+        n += 1
+        if math.log(u) < 0.5 * z * z + d - d * t + d * math.log(t):
+            return d * t, n
+
+
+@njit(cache=True, inline="always")
+def _chi2(k, root, n):
+    """A chi-squared deviate of k >= 0 degrees of freedom (a sum of k squared standard
+    normals, 2 Gamma(k / 2, 1) for k >= 2); returns ``(deviate, next n)``."""
+    if k <= 0:
+        return 0.0, n
+    if k == 1:
+        z, _, n = normal_pair(root, n)
+        return z * z, n
+    g, n = _gamma(0.5 * k, root, n)
+    return 2.0 * g, n
+
+
+@njit(cache=True, error_model="numpy")
+def stochastic_rescaling_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
+    """Bussi, Donadio and Parrinello's canonical rescaling (J. Chem. Phys. 126, 014101, 2007):
+    the kinetic energy K of the particles is drawn anew from the exact solution over h of its
+    stochastic equation, K' = K + (1 - c)(K_t (s + r^2) / N_f - K) + 2 r sqrt(c (1 - c) K K_t /
+    N_f), c = exp(-h / tau), K_t = N_f kT / 2, r standard normal and s chi-squared of N_f - 1
+    degrees of freedom, and every velocity is scaled by sqrt(K' / K). params row [tau, kT,
+    N_f]; fwork[0] is set to 2 K' [eV] (sum m v^2 after the update)."""
+    tau, kt, n_f = params[0, 0], params[0, 1], params[0, 2]
+    two_ke = 0.0
+    for i in range(x.shape[0]):
+        im = inv_m[i]
+        if im != 0.0:
+            two_ke += (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]) / im
+    ke = 0.5 * two_ke
+    nf = int(n_f)
+    if nf <= 0 or not ke > 0.0:  # nothing moves: no direction to scale along
+        fwork[0] = two_ke
+        return 0.0
+    c = math.exp(-h / tau)
+    target = 0.5 * n_f * kt
+    root = stream(key, tick, 0)
+    r, _, n = normal_pair(root, 0)
+    s, n = _chi2(nf - 1, root, n)
+    new = ke + (1.0 - c) * (target * (s + r * r) / n_f - ke) + \
+        2.0 * r * math.sqrt(ke * target / n_f * (1.0 - c) * c)
+    alpha = math.sqrt(new / ke)
+    for i in range(x.shape[0]):
+        if inv_m[i] != 0.0:
+            for d in range(3):
+                v[i, d] *= alpha
+    fwork[0] = 2.0 * new
+    return new - ke
+
+
+class StochasticRescaling(Forcing):
+    """Bussi, Donadio and Parrinello's canonical velocity rescaling (GROMACS's ``v-rescale``,
+    ASE's ``Bussi``, LAMMPS's ``fix temp/csvr``): at each event the kinetic energy of the
+    particles is drawn from the exact solution, over the step, of a stochastic equation whose
+    stationary law is canonical, and all their velocities are scaled by one factor (a global
+    thermostat: the trajectories are disturbed far less than by Langevin's per-atom noise, and
+    a total momentum of zero stays zero). Its degrees of freedom N_f are the simulation's
+    (constraints and ASE's FixCom counted): :class:`avimd.Simulation` puts them in the
+    parameter row, column :attr:`dof_column`.
+
+    Parameters
+    ----------
+    temperature_K : float
+        Target temperature [K].
+    tau : float
+        Relaxation time of the kinetic energy [ASE time] (e.g. ``100 * ase.units.fs``, ASE's
+        ``taut``; GROMACS's ``tau-t`` in ps is ``tau * 1000 * ase.units.fs``).
+    seed : int
+        Random seed.
+    """
+
+    label = "Bussi"
+    #: the parameter row's column that :class:`avimd.Simulation` fills with N_f
+    dof_column = 2
+    #: every velocity scaled by one factor: on all atoms a zero total momentum stays zero
+    #: (ASE's FixCom may stay beside it)
+    scales_velocities = True
+
+    def __init__(self, temperature_K, tau, seed=0):
+        self.temperature_K = number(temperature_K, "temperature_K", "Bussi", minimum=0.0,
+                                    unit="K")
+        self.tau = number(tau, "tau", "Bussi", positive=True, unit="ASE time")
+        self.seed = _seed(seed, "Bussi")
+
+    def arrays(self, particles, positions, box):
+        # fwork[0]: 2 KE after the last update (NO_UPDATE before the first); N_f -1 until the
+        # simulation counts it
+        return np.zeros((0, 0), np.int64), \
+            np.array([[self.tau, KB_EV_PER_K * self.temperature_K, -1.0]]), \
+            np.zeros(1, np.int64), np.full(1, NO_UPDATE)
+
+    def restarted(self, iwork, fwork):
+        fwork = fwork.copy()
+        fwork[0] = NO_UPDATE  # the velocities it left were replaced
+        return iwork, fwork
+
+    kinetic_energy_after_update = staticmethod(OrnsteinUhlenbeck.kinetic_energy_after_update)
+
+    def parameters(self):
+        return {"temperature_K": self.temperature_K, "tau": self.tau, "seed": self.seed}

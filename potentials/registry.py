@@ -130,6 +130,8 @@ SPECS = {
                       ("i",)),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),
     "OrnsteinUhlenbeck": Spec("forcing", ("ornstein_uhlenbeck_kernel",), ("friction", "kT")),
+    "StochasticRescaling": Spec("forcing", ("stochastic_rescaling_kernel",),
+                                ("tau", "kT", "degrees of freedom")),
     "PairwiseOrnsteinUhlenbeck": Spec("forcing", ("pairwise_ou_kernel",),
                                       ("cutoff", "skin", "friction", "kT")),
 }

@@ -117,7 +117,8 @@ FORCE_POTENTIALS = sorted(n for n, c in REGISTRY.items() if c.action == "kick")
 def test_every_registered_potential_has_a_case():
     assert set(cases()) == set(FORCE_POTENTIALS)
     assert set(REGISTRY) - set(FORCE_POTENTIALS) == {"LinearDamping", "OrnsteinUhlenbeck",
-                                                      "PairwiseOrnsteinUhlenbeck"}
+                                                      "PairwiseOrnsteinUhlenbeck",
+                                                      "StochasticRescaling"}
 
 
 @pytest.mark.parametrize("name", FORCE_POTENTIALS)
