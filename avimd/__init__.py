@@ -42,6 +42,7 @@ from .errors import InputError, SimulationError  # noqa: E402
 _EXPORTS = {"Simulation": "simulation", "Subsystem": "subsystems", "AVI": "integrator",
             "PotentialCalculator": "calculator", "H5MDWriter": "io.h5md",
             "Damping": "thermostats", "Langevin": "thermostats", "Bussi": "thermostats",
+            "NoseHoover": "thermostats",
             "PairwiseLangevin": "thermostats", "BondConstraints": "holonomic",
             "RigidBodies": "holonomic", "LinearConstraints": "holonomic",
             "EnergySteppingAVI": "energy_steps"}
@@ -52,7 +53,7 @@ _SUBMODULES = ("build", "topology", "calculator", "compare", "config", "diagnost
                "energy_steps")
 
 __all__ = ["Simulation", "Subsystem", "AVI", "PotentialCalculator", "H5MDWriter", "Damping",
-           "Langevin", "Bussi", "PairwiseLangevin", "BondConstraints", "RigidBodies",
+           "Langevin", "Bussi", "NoseHoover", "PairwiseLangevin", "BondConstraints", "RigidBodies",
            "LinearConstraints", "EnergySteppingAVI", "InputError", "SimulationError",
            "__version__"]
 

@@ -48,8 +48,9 @@ Example (every key is listed in :data:`SCHEMA`)::
 
     [thermostat]                          # optional: Langevin on its own step and phase
     kind = "langevin"                     # or "pairwise_langevin" (conserves momentum;
-    temperature_K = 300.0                 #   needs cutoff = ... [Å]) or "bussi" (velocity
+    temperature_K = 300.0                 #   needs cutoff = ... [Å]), "bussi" (velocity
     friction_per_ps = 1.0                 #   rescaling: tau_ps = 0.1 instead of friction)
+                                          #   or "nose_hoover" (tau_ps; chain = 3, loops = 1)
     dt_fs = 2.0
     # phase = 0.5                         # events at (j + phase) dt (0.5: BAOAB with a
     # seed = 0                            #   force on the same step)
@@ -73,8 +74,9 @@ Example (every key is listed in :data:`SCHEMA`)::
 
 A ``[[subsystems]]`` entry may also be a forcing: ``potential = "langevin"`` (parameters
 ``temperature_K``, ``friction_per_ps``, ``seed``), ``"damping"`` (``friction_per_ps``),
-``"pairwise_langevin"`` (also ``cutoff``, ``skin``) or ``"bussi"`` (``temperature_K``,
-``tau_ps``, ``seed``); any entry takes ``phase`` (default 0, 0.5 for the thermostats).
+``"pairwise_langevin"`` (also ``cutoff``, ``skin``), ``"bussi"`` (``temperature_K``,
+``tau_ps``, ``seed``) or ``"nose_hoover"`` (``temperature_K``, ``tau_ps``, ``chain``,
+``loops``); any entry takes ``phase`` (default 0, 0.5 for the thermostats).
 
 Parameters may name topology data instead of giving arrays: ``"bonds"``, ``"angles"``,
 ``"dihedrals"``, ``"exclusions"`` (1-2 and 1-3 pairs), ``"pairs14"``, and ``"charges"`` (the
@@ -107,7 +109,7 @@ SCHEMA = {
     "constraints": {"bonds", "pairs", "lengths", "tol", "rigid", "groups", "rotation",
                     "freeze", "confine", "plane_normal", "line"},
     "thermostat": {"kind", "temperature_K", "friction_per_ps", "tau_ps", "dt_fs", "seed",
-                   "phase", "cutoff", "skin", "select", "name"},
+                   "phase", "cutoff", "skin", "select", "name", "chain", "loops"},
     "run": {"duration_ps", "sync_fs", "max_displacement", "runaway_factor", "device"},
     "output": {"traj", "h5md", "interval_fs", "checkpoint", "checkpoint_interval_fs",
                "overwrite"},
@@ -120,7 +122,8 @@ FORCINGS = {"langevin": ("Langevin", {"temperature_K", "friction_per_ps", "seed"
             "damping": ("Damping", {"friction_per_ps"}),
             "pairwise_langevin": ("PairwiseLangevin", {"temperature_K", "friction_per_ps",
                                                        "cutoff", "skin", "seed"}),
-            "bussi": ("Bussi", {"temperature_K", "tau_ps", "seed"})}
+            "bussi": ("Bussi", {"temperature_K", "tau_ps", "seed"}),
+            "nose_hoover": ("NoseHoover", {"temperature_K", "tau_ps", "chain", "loops"})}
 
 
 class ConfigError(InputError):
@@ -598,9 +601,9 @@ class Config:
         if "thermostat" in self.data:
             t = dict(self.data["thermostat"])
             kind = t.pop("kind", "langevin")
-            if kind not in ("langevin", "pairwise_langevin", "bussi"):
+            if kind not in ("langevin", "pairwise_langevin", "bussi", "nose_hoover"):
                 raise self.error("thermostat.kind", kind,
-                                 '"langevin", "pairwise_langevin" or "bussi"')
+                                 '"langevin", "pairwise_langevin", "bussi" or "nose_hoover"')
             if "dt_fs" not in t:
                 raise ConfigError(f"config {self.source}: missing key thermostat.dt_fs")
             dt = self.number("thermostat.dt_fs", t.pop("dt_fs")) * FS
@@ -709,7 +712,8 @@ class Config:
         return [list(a) for a, _ in bond_components(pairs, len(atoms)) if len(a) > 1]
 
     def forcing(self, key, kind, params, dt, particles, name, phase):
-        """A Damping, Langevin, PairwiseLangevin or Bussi subsystem from config parameters."""
+        """A Damping, Langevin, PairwiseLangevin, Bussi or NoseHoover subsystem from config
+        parameters."""
         from . import thermostats
 
         cls_name, allowed = FORCINGS[kind]
@@ -719,15 +723,15 @@ class Config:
         if unknown:
             raise self.error(f"{key}.{unknown[0]}", params[unknown[0]],
                              f"one of {sorted(allowed)} for {kind}")
-        missing = sorted(allowed - set(params) - {"seed", "skin"})
+        missing = sorted(allowed - set(params) - {"seed", "skin", "chain", "loops"})
         if missing:
             raise ConfigError(f"config {self.source}: {key} ({kind}) needs {missing[0]}")
         kwargs = {}
         for k, v in params.items():
-            if k == "seed":
+            if k in ("seed", "chain", "loops"):
                 if isinstance(v, bool) or not isinstance(v, int):
-                    raise self.error(f"{key}.seed", v, "an integer")
-                kwargs["seed"] = v
+                    raise self.error(f"{key}.{k}", v, "an integer")
+                kwargs[k] = v
             elif k == "friction_per_ps":
                 kwargs["friction"] = self.number(f"{key}.friction_per_ps", v,
                                                  allow_zero=True) / PS

@@ -121,6 +121,48 @@ class Bussi(Subsystem):
                          particles=particles, name=name, phase=phase)
 
 
+class NoseHoover(Subsystem):
+    """A Nose-Hoover chain thermostat (Martyna, Klein and Tuckerman 1992; ASE's
+    ``NoseHooverChainNVT``, LAMMPS's ``fix nvt``): deterministic and time reversible; at each
+    event the chain's flow over ``dt`` scales the velocities of its particles by one factor
+    (:class:`potentials.NoseHooverChain`, integrated as ASE integrates it). At phase 1/2 on
+    the step of a force a step is kick, half drift, chain, half drift. Total energy less
+    :meth:`avimd.Simulation.forcing_work` (or plus the chain's energy) is conserved to the
+    integration error. Degrees of freedom as :class:`Bussi`'s.
+
+    Parameters
+    ----------
+    temperature_K : float
+        Target temperature [K] (above 0).
+    tau : float
+        The chain's characteristic time [ASE time] (ASE's ``tdamp``; about 100 steps).
+    dt : float
+        The thermostat's step [ASE time].
+    chain : int, optional
+        Chain length (default 3, ASE's ``tchain``).
+    loops : int, optional
+        Sub-steps of the chain's integration per event (default 1, ASE's ``tloop``).
+    particles : array_like of int, optional
+        The thermostatted particles (default all).
+    phase : float, optional
+        Events at (j + phase) dt (default 1/2).
+    name : str, optional
+
+    Examples
+    --------
+    >>> from ase import units
+    >>> from avimd import NoseHoover
+    >>> bath = NoseHoover(300.0, tau=100 * units.fs, dt=1.0 * units.fs)
+    """
+
+    def __init__(self, temperature_K, tau, dt, chain=3, loops=1, particles=None, phase=0.5,
+                 name=None):
+        from potentials.forcing import NoseHooverChain
+
+        super().__init__(NoseHooverChain(temperature_K, tau, chain=chain, loops=loops), dt,
+                         particles=particles, name=name, phase=phase)
+
+
 class PairwiseLangevin(Subsystem):
     """A momentum-conserving (DPD-type) thermostat: at each event, for every pair closer than
     ``cutoff``, the exact Ornstein-Uhlenbeck update of the pair's relative velocity along its

@@ -36,6 +36,7 @@ _EXPORTS = {
     "InputError": "errors", "SimulationError": "errors", "Forcing": "forcing",
     "LinearDamping": "forcing", "OrnsteinUhlenbeck": "forcing",
     "PairwiseOrnsteinUhlenbeck": "forcing", "StochasticRescaling": "forcing",
+    "NoseHooverChain": "forcing",
     "FORCING_SIGNATURE": "forcing",
     "FORCING_TYPE": "forcing",
 }
@@ -71,5 +72,5 @@ __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "Cust
            "UniformField", "PositionRestraint", "PlaneWall", "PotentialCalculator",
            "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
            "REGISTRY", "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
-           "StochasticRescaling",
+           "StochasticRescaling", "NoseHooverChain",
            "FORCING_SIGNATURE", "FORCING_TYPE"]

@@ -37,7 +37,9 @@ The built-in forcings (each is a subsystem: :class:`avimd.Damping`, :class:`avim
 * :class:`PairwiseOrnsteinUhlenbeck`: the exact Ornstein-Uhlenbeck update of each close pair's
   relative velocity along its separation (a DPD-type thermostat that conserves momentum);
 * :class:`StochasticRescaling`: Bussi, Donadio and Parrinello's canonical velocity rescaling
-  (GROMACS's v-rescale, ASE's ``Bussi``, LAMMPS's ``temp/csvr``).
+  (GROMACS's v-rescale, ASE's ``Bussi``, LAMMPS's ``temp/csvr``);
+* :class:`NoseHooverChain`: the deterministic Nose-Hoover chain's flow over the step (ASE's
+  ``NoseHooverChainNVT`` operator, LAMMPS's ``fix nvt``).
 """
 
 import math
@@ -487,3 +489,135 @@ class StochasticRescaling(Forcing):
 
     def parameters(self):
         return {"temperature_K": self.temperature_K, "tau": self.tau, "seed": self.seed}
+
+
+#: Suzuki-Yoshida's fourth-order weights, as ASE's NoseHooverChainThermostat applies them.
+_W1 = 1.0 / (2.0 - 2.0 ** (1.0 / 3.0))
+_W2 = -(2.0 ** (1.0 / 3.0)) / (2.0 - 2.0 ** (1.0 / 3.0))
+
+
+@njit(cache=True, inline="always")
+def _chain_momentum(p_eta, q0, qj, j, m, two_ke, n_f, kt, d2, d4):
+    """One chain momentum's half update (Martyna, Tuckerman and Klein's operator, in ASE's
+    order): scaled by the next one's quarter step around its force's half step."""
+    if j < m - 1:
+        p_eta[j] *= math.exp(-d4 * p_eta[j + 1] / qj)
+    if j == 0:
+        g = two_ke - n_f * kt
+    else:
+        g = p_eta[j - 1] * p_eta[j - 1] / (q0 if j == 1 else qj) - kt
+    p_eta[j] += d2 * g
+    if j < m - 1:
+        p_eta[j] *= math.exp(-d4 * p_eta[j + 1] / qj)
+
+
+@njit(cache=True, error_model="numpy")
+def nose_hoover_chain_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, tick, key):
+    """The Nose-Hoover chain's flow exp(i L_NHC h) on the particles' velocities (Martyna, Klein
+    and Tuckerman 1992; Tuckerman et al. 2006): ``loops`` sub-steps of Suzuki-Yoshida's
+    fourth-order weights, each a sweep of the chain momenta down and up around the thermostat
+    positions and the velocities' scaling, as ASE's ``NoseHooverChainThermostat.integrate_nhc``.
+    params row [tau, kT, N_f] (Q_0 = N_f kT tau^2, Q_j = kT tau^2); idx row [chain, loops];
+    fwork: [2 KE after the update, eta_0..eta_{M-1}, p_eta_0..p_eta_{M-1}]."""
+    tau, kt, n_f = params[0, 0], params[0, 1], params[0, 2]
+    m, loops = idx[0, 0], idx[0, 1]
+    q0 = n_f * kt * tau * tau
+    qj = kt * tau * tau
+    two_ke = 0.0
+    for i in range(x.shape[0]):
+        im = inv_m[i]
+        if im != 0.0:
+            two_ke += (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]) / im
+    start = two_ke
+    eta = fwork[1:1 + m]
+    p_eta = fwork[1 + m:1 + 2 * m]
+    scale = 1.0
+    for _ in range(loops):
+        for c in range(3):
+            delta = (_W2 if c == 1 else _W1) * h / loops
+            d2, d4 = 0.5 * delta, 0.25 * delta
+            for jj in range(m):
+                _chain_momentum(p_eta, q0, qj, m - 1 - jj, m, two_ke, n_f, kt, d2, d4)
+            for j in range(m):
+                eta[j] += delta * p_eta[j] / (q0 if j == 0 else qj)
+            f = math.exp(-delta * p_eta[0] / q0)
+            scale *= f
+            two_ke *= f * f
+            for j in range(m):
+                _chain_momentum(p_eta, q0, qj, j, m, two_ke, n_f, kt, d2, d4)
+    for i in range(x.shape[0]):
+        if inv_m[i] != 0.0:
+            for d in range(3):
+                v[i, d] *= scale
+    fwork[0] = two_ke
+    return 0.5 * (two_ke - start)
+
+
+class NoseHooverChain(Forcing):
+    """The deterministic Nose-Hoover chain thermostat (Martyna, Klein and Tuckerman 1992): at
+    each event the chain's own flow over the step, exp(i L_NHC h), integrated as ASE's
+    ``NoseHooverChainNVT`` integrates it (Suzuki-Yoshida's fourth order, ``loops`` sub-steps),
+    scales all the particles' velocities by one factor. With a force on the same step and the
+    thermostat at phase 1/2 a step is kick, half drift, thermostat, half drift: the
+    time-reversible splitting of velocity Verlet with the chain in its middle. Its degrees of
+    freedom N_f are the simulation's, as for :class:`StochasticRescaling`.
+
+    Parameters
+    ----------
+    temperature_K : float
+        Target temperature [K].
+    tau : float
+        The chain's characteristic time [ASE time] (ASE's ``tdamp``, e.g. 100 steps): masses
+        Q_0 = N_f k_B T tau^2 and Q_j = k_B T tau^2.
+    chain : int
+        The chain's length M (ASE's ``tchain``, default 3).
+    loops : int
+        Sub-steps of the chain's integration per event (ASE's ``tloop``, default 1).
+    """
+
+    label = "NoseHoover"
+    dof_column = 2
+    scales_velocities = True
+
+    def __init__(self, temperature_K, tau, chain=3, loops=1):
+        owner = "NoseHoover"
+        self.temperature_K = number(temperature_K, "temperature_K", owner, minimum=0.0,
+                                    unit="K")
+        self.tau = number(tau, "tau", owner, positive=True, unit="ASE time")
+        for name, value in (("chain", chain), ("loops", loops)):
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+                    or not 1 <= value <= 64:
+                raise InputError(f"{owner}: {name} must be a whole number from 1 to 64, got "
+                                 f"{value!r}")
+        self.chain, self.loops = int(chain), int(loops)
+
+    def validate(self, particles, n_atoms, box, where):
+        if self.temperature_K == 0.0:
+            raise InputError(f"{where}: NoseHoover at 0 K has chain masses of zero; give a "
+                             "temperature above 0 K (or use Damping to cool)")
+
+    def arrays(self, particles, positions, box):
+        # fwork: 2 KE after the last update (NO_UPDATE before the first), the chain's
+        # positions and momenta (zero: the chain at rest); N_f -1 until the simulation counts
+        # it
+        fwork = np.zeros(1 + 2 * self.chain)
+        fwork[0] = NO_UPDATE
+        return np.array([[self.chain, self.loops]], np.int64), \
+            np.array([[self.tau, KB_EV_PER_K * self.temperature_K, -1.0]]), \
+            np.zeros(1, np.int64), fwork
+
+    kinetic_energy_after_update = staticmethod(OrnsteinUhlenbeck.kinetic_energy_after_update)
+
+    def chain_energy(self, fwork, n_f):
+        """The chain's own energy [eV], N_f kT eta_0 + kT sum eta_j + sum p_eta^2 / 2 Q (ASE's
+        ``get_thermostat_energy``): the total energy plus it is the conserved quantity."""
+        kt = KB_EV_PER_K * self.temperature_K
+        m = self.chain
+        eta, p_eta = np.asarray(fwork[1:1 + m]), np.asarray(fwork[1 + m:1 + 2 * m])
+        q = np.full(m, kt * self.tau ** 2)
+        q[0] *= n_f
+        return float(n_f * kt * eta[0] + kt * eta[1:].sum() + (0.5 * p_eta ** 2 / q).sum())
+
+    def parameters(self):
+        return {"temperature_K": self.temperature_K, "tau": self.tau, "chain": self.chain,
+                "loops": self.loops}

@@ -132,6 +132,9 @@ SPECS = {
     "OrnsteinUhlenbeck": Spec("forcing", ("ornstein_uhlenbeck_kernel",), ("friction", "kT")),
     "StochasticRescaling": Spec("forcing", ("stochastic_rescaling_kernel",),
                                 ("tau", "kT", "degrees of freedom")),
+    "NoseHooverChain": Spec("forcing", ("nose_hoover_chain_kernel",),
+                            ("tau", "kT", "degrees of freedom"), integers=("chain", "loops"),
+                            integer_rows="one"),
     "PairwiseOrnsteinUhlenbeck": Spec("forcing", ("pairwise_ou_kernel",),
                                       ("cutoff", "skin", "friction", "kT")),
 }

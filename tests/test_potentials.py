@@ -118,7 +118,8 @@ def test_every_registered_potential_has_a_case():
     assert set(cases()) == set(FORCE_POTENTIALS)
     assert set(REGISTRY) - set(FORCE_POTENTIALS) == {"LinearDamping", "OrnsteinUhlenbeck",
                                                       "PairwiseOrnsteinUhlenbeck",
-                                                      "StochasticRescaling"}
+                                                      "StochasticRescaling",
+                                                      "NoseHooverChain"}
 
 
 @pytest.mark.parametrize("name", FORCE_POTENTIALS)
