@@ -492,8 +492,8 @@ def _instead(name):
     """What to do about a force avimd cannot represent: thermostats and barostats (which
     OpenMM adds as forces) have avimd's own route."""
     if "Thermostat" in name:
-        return ("remove it from the system and add avimd's Langevin thermostat (avimd.Langevin, "
-                "a subsystem of its own) to the subsystems")
+        return ("remove it from the system and add one of avimd's thermostats (avimd.Langevin, "
+                "avimd.Bussi or avimd.NoseHoover, a subsystem of its own) to the subsystems")
     if "Barostat" in name:
         return ("remove it from the system: avimd has no barostat of its own, but ASE's NPT "
                 "integrators (NPTBerendsen, MTKNPT) can drive the imported subsystems through "

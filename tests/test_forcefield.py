@@ -787,7 +787,8 @@ def test_what_cannot_be_represented_is_refused_by_name():
         from_openmm(system, np.zeros((3, 3)), 1.0)
     # what OpenMM users add as forces for NVT and NPT: each refused with avimd's route
     for force, hint in ((openmm.AndersenThermostat(300.0, 1.0),
-                         r"force #1 is an AndersenThermostat, .*avimd's Langevin thermostat"),
+                         r"force #1 is an AndersenThermostat, .*avimd's thermostats "
+                         r"\(avimd.Langevin, avimd.Bussi or avimd.NoseHoover"),
                         (openmm.MonteCarloBarostat(1.0, 300.0),
                          r"force #1 is a MonteCarloBarostat, .*ASE's NPT integrators .*"
                          r"PotentialCalculator")):
