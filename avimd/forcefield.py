@@ -50,7 +50,10 @@ numerically: the two agree to 1e-6 of it).
 Bonded terms and exceptions use the minimum image in a periodic box; OpenMM's bonded forces
 use raw separations unless they say otherwise. The two agree whenever each term's atoms lie
 within half a box of each other (molecules whole or wrapped). A second force of one class gets
-the suffix ``#2`` (``HarmonicBondForce#2``). Any other force, a virtual site or
+the suffix ``#2`` (``HarmonicBondForce#2``). Virtual sites of OpenMM's
+``TwoParticleAverageSite`` and ``ThreeParticleAverageSite`` kinds (TIP4P's and OPC's M) are
+massless particles of the atoms (Z = 0, mass 0), placed from their parents by every subsystem
+acting on them (:class:`potentials.VirtualSites`). Any other force, another kind of site or
 a NonbondedForce feature avimd does not compute (LJPME, parameter offsets) is refused by name,
 never skipped.
 
@@ -704,6 +707,43 @@ def _cmap(force):
     return potentials.CMAPTorsion(a[:, 1:9], maps, a[:, 0])
 
 
+def _virtual_sites(system, openmm):
+    """``(sites, parents, weights)`` of the system's virtual sites (OpenMM's
+    TwoParticleAverageSite and ThreeParticleAverageSite, TIP4P's and OPC's M), or None; other
+    kinds are refused by name."""
+    rows = []
+    for i in range(system.getNumParticles()):
+        if not system.isVirtualSite(i):
+            continue
+        site = system.getVirtualSite(i)
+        kind = type(site).__name__
+        if kind not in ("TwoParticleAverageSite", "ThreeParticleAverageSite"):
+            raise InputError(f"from_openmm: particle {i} is a virtual site of kind {kind}, "
+                             "which avimd does not place (it places TwoParticleAverageSite "
+                             "and ThreeParticleAverageSite sites, TIP4P's and OPC's M)")
+        k = site.getNumParticles()
+        parents = [site.getParticle(j) for j in range(k)] + [-1] * (3 - k)
+        weights = [site.getWeight(j) for j in range(k)] + [0.0] * (3 - k)
+        if abs(sum(weights) - 1.0) > 1e-12:
+            raise InputError(f"from_openmm: virtual site {i}'s weights {weights} do not sum "
+                             "to 1: the site would not move with its molecule")
+        rows.append((i, parents, weights))
+    if not rows:
+        return None
+    return (np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], np.int64),
+            np.array([r[2] for r in rows], np.float64))
+
+
+def _on_sites(pot, sites, n):
+    """``pot`` wrapped in potentials.VirtualSites where its particles hold sites."""
+    import potentials
+
+    if not np.isin(sites[0], pot.default_particles(n)).any():
+        return pot
+    inside = np.isin(sites[0], pot.default_particles(n))
+    return potentials.VirtualSites(pot, sites[0][inside], sites[1][inside], sites[2][inside])
+
+
 def _labelled(system):
     """``(index, force, class name, label)`` of each force of an OpenMM system: the label its
     subsystems' names start with (the class name, a second force of a class ``Class#2``), None
@@ -863,10 +903,7 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
                          "particles: give (n, 3) positions in nm")
     if not np.isfinite(x).all():
         raise InputError("from_openmm: positions are not all finite")
-    for i in range(n):
-        if system.isVirtualSite(i):
-            raise InputError(f"from_openmm: particle {i} is a virtual site (e.g. TIP4P's M "
-                             "site); avimd does not support virtual sites")
+    sites = _virtual_sites(system, openmm)
     box = _box(system, box_vectors)
     masses = np.array([_value(system.getParticleMass(i), "dalton") for i in range(n)])
     notes = []
@@ -903,14 +940,24 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
                 notes.append(f"force #{f_index} {name} has no terms: no subsystem")
     if not parts:
         raise InputError("from_openmm: the system has no forces avimd can run")
+    if sites is not None:  # the potentials acting on sites place them and fold their forces
+        parts = [(name, _on_sites(pot, sites, n)) for name, pot in parts]
+        notes.append(f"{len(sites[0])} virtual sites, placed from their parent atoms in each "
+                     "subsystem acting on them (potentials.VirtualSites)")
     steps = _steps(dt, [p[0] for p in parts])
     subsystems = [Subsystem(pot, steps[name], name=name) for name, pot in parts]
     frozen = np.flatnonzero(masses == 0.0)
+    if sites is not None:
+        frozen = np.setdiff1d(frozen, sites[0])  # a site's mass stays 0: it is no FixAtoms'
+    site_mask = np.zeros(n, bool)
+    if sites is not None:
+        site_mask[sites[0]] = True
     atoms = Atoms(numbers=_numbers(system, topology), positions=x,
                   cell=box if box is not None else np.zeros((3, 3)),
                   pbc=box is not None)
     safe = masses * DA
     safe[frozen] = 1.0  # massless particles are immobile in OpenMM: FixAtoms here
+    safe[site_mask] = 0.0
     atoms.set_masses(safe)
     fixes = []
     if frozen.size:
@@ -1007,6 +1054,10 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
         raise InputError(f"from_openmm_files: cannot load force field {forcefield_xmls!r}: "
                          f"{err}") from err
     try:
+        # the force field's extra particles (TIP4P's and OPC's M sites) where the PDB has none:
+        # OpenMM's Modeller adds them (a no-op for force fields without them)
+        structure = app.Modeller(structure.topology, structure.positions)
+        structure.addExtraParticles(ff)
         system = ff.createSystem(structure.topology, nonbondedMethod=getattr(app, nonbonded),
                                  nonbondedCutoff=cutoff_nm * openmm.unit.nanometer,
                                  constraints=kinds[constraints], rigidWater=rigid_water,

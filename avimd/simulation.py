@@ -13,6 +13,7 @@ from potentials.function_table import FunctionTable
 from potentials.kernel import KERNEL_SIGNATURE, KERNEL_TYPE, null_kernel
 from potentials.neighbors import arm_miss_check, arm_miss_check_threads
 from potentials.noise import subsystem_key
+from potentials.virtual_sites import merged_sites, place_all
 
 from . import _loop, auto_steps, clusters, compile_ahead, holonomic, schedule
 from . import _threaded_steps as threaded_steps
@@ -232,7 +233,15 @@ class Simulation:
             raise InputError("constraints must be a list of avimd.BondConstraints, "
                              "avimd.RigidBodies and avimd.LinearConstraints, got "
                              f"{type(constraints).__name__}") from None
-        x, v, m = arrays_from_atoms(atoms)
+        # virtual sites (potentials.VirtualSites): massless, at rest, placed from their
+        # parents; frozen as FixAtoms' atoms are (no drift, no kick, no degree of freedom)
+        self._site_table = merged_sites(subsystems, len(atoms))
+        sites = np.zeros(len(atoms), bool)
+        sites[self._site_table[0]] = True
+        self._sites = sites
+        x, v, m = arrays_from_atoms(atoms, massless=sites)
+        fixed_atoms = fixed.copy()  # ASE's FixAtoms alone (a wall: the momenta's notes)
+        fixed |= sites
         v[fixed] = 0.0
         self._numbers = atoms.get_atomic_numbers().copy()
         # what the atoms carried besides the state (charges, tags, bonds in info...): reported
@@ -248,7 +257,8 @@ class Simulation:
         self.box = box_lengths(self._cell, self._pbc)
         self.subsystems, self.names, particles = resolve(subsystems, len(atoms), self.box)
         if fix_com:
-            _keep_centre_of_mass(self.subsystems, self.names, fixed, constraints, particles)
+            _keep_centre_of_mass(self.subsystems, self.names, fixed_atoms, constraints,
+                                 particles)
             v = at_rest(m, v)  # as ASE's FixCom's first step makes them
         # on a cold cache the loop compiles in another process meanwhile (avimd.compile_ahead)
         # list kernels in a rectangular box ask the miss check (armed in _compiled_ready)
@@ -261,7 +271,8 @@ class Simulation:
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
             if check is not None:
                 check(p, x, self.box, where(self.names[k], k))
-        inv_m = np.where(fixed, 0.0, 1.0 / m)  # FixAtoms: never kicked, so never drifted
+        # FixAtoms and sites: never kicked, so never drifted
+        inv_m = np.where(fixed, 0.0, 1.0 / np.where(fixed, 1.0, m))
         # dt="auto": steps from the modes of the checked kernels (avimd.auto_steps)
         auto_steps.resolve(self.subsystems, self.names, particles, inv_m, x, self.box,
                            velocities=v)
@@ -311,7 +322,7 @@ class Simulation:
         self.fix_com = fix_com
         self._removed_dof += 3 if fix_com else 0
         self._count_thermostat_dof()
-        self._x, self._v = x, v
+        self._x, self._v = place_all(x, self.box, self._site_table), v
         self._t_last = np.zeros(n)
         self._j = np.zeros(nk, np.int64)
         self._next_t = self._packed.phase * self._packed.h  # event 0 of each subsystem
@@ -817,6 +828,7 @@ class Simulation:
                                       f"t = {self._time / units.fs:.6g} fs for a report: the "
                                       "projection onto its constraints did not converge",
                                       time=self._time)
+        place_all(xr, self.box, self._site_table)  # the sites where their parents are now
         pk = self._packed
         nk = len(self.subsystems)
         # subsystems that ticked at this time reuse their event's energy and forces
@@ -1124,7 +1136,7 @@ class Simulation:
 
         if self._not_conserved is None:
             self._not_conserved = broken_symmetries(
-                self.subsystems, self.names, int(self.fixed.sum()),
+                self.subsystems, self.names, int((self.fixed & ~self._sites).sum()),
                 int((self._clusters.kind == clusters.LINEAR).sum()))
         return self._not_conserved
 

@@ -120,16 +120,21 @@ def minimum_images(d, box):
     return d
 
 
-def arrays_from_atoms(atoms):
-    """Validated ``(x, v, masses)`` copies from ``atoms`` [Å, Å/ASE time, amu]."""
+def arrays_from_atoms(atoms, massless=None):
+    """Validated ``(x, v, masses)`` copies from ``atoms`` [Å, Å/ASE time, amu]; the particles
+    of the mask ``massless`` (virtual sites) may have mass 0, and are at rest."""
     m = np.array(atoms.get_masses(), dtype=np.float64)
-    bad = np.flatnonzero(~(m > 0.0) | ~np.isfinite(m))
+    sites = np.zeros(len(m), bool) if massless is None else massless
+    bad = np.flatnonzero((~(m > 0.0) & ~(sites & (m == 0.0))) | ~np.isfinite(m))
     if bad.size:
         a = bad[0]
         raise InputError(f"particle {a} ({atoms[a].symbol}) has mass {m[a]}; masses must be "
-                         "finite and > 0 (set them with atoms.set_masses)")
+                         "finite and > 0 (set them with atoms.set_masses; 0 only for a virtual "
+                         "site)")
     x = np.array(atoms.get_positions(), dtype=np.float64, order="C")
-    v = np.array(atoms.get_momenta(), dtype=np.float64, order="C") / m[:, None]
+    v = np.array(atoms.get_momenta(), dtype=np.float64, order="C") / np.where(sites, 1.0,
+                                                                               m)[:, None]
+    v[sites] = 0.0
     check_finite(x, "position")
     check_finite(v, "velocity")
     check_kinetic(m, v)

@@ -36,7 +36,7 @@ _EXPORTS = {
     "InputError": "errors", "SimulationError": "errors", "Forcing": "forcing",
     "LinearDamping": "forcing", "OrnsteinUhlenbeck": "forcing",
     "PairwiseOrnsteinUhlenbeck": "forcing", "StochasticRescaling": "forcing",
-    "NoseHooverChain": "forcing",
+    "NoseHooverChain": "forcing", "VirtualSites": "virtual_sites",
     "FORCING_SIGNATURE": "forcing",
     "FORCING_TYPE": "forcing",
 }
@@ -72,5 +72,5 @@ __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "Cust
            "UniformField", "PositionRestraint", "PlaneWall", "PotentialCalculator",
            "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
            "REGISTRY", "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
-           "StochasticRescaling", "NoseHooverChain",
+           "StochasticRescaling", "NoseHooverChain", "VirtualSites",
            "FORCING_SIGNATURE", "FORCING_TYPE"]

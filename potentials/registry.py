@@ -169,14 +169,19 @@ def registry():
 #: which a checkpoint rebuilds from their ``parameters()`` all the same: {class name: submodule}
 PYTHON_POTENTIALS = {"EwaldSum": "ewald"}
 
+#: Built-in wrappers of another potential (its class and parameters ride in theirs), which a
+#: checkpoint rebuilds as well: {class name: submodule}
+WRAPPERS = {"VirtualSites": "virtual_sites"}
+
 
 def rebuildable(name):
-    """The class a checkpoint rebuilds a potential called ``name`` with (registered or in
-    :data:`PYTHON_POTENTIALS`), or None."""
+    """The class a checkpoint rebuilds a potential called ``name`` with (registered, in
+    :data:`PYTHON_POTENTIALS` or in :data:`WRAPPERS`), or None."""
     if name in SPECS:
         return potential_class(name)
-    if name in PYTHON_POTENTIALS:
-        return getattr(importlib.import_module(f"potentials.{PYTHON_POTENTIALS[name]}"), name)
+    for table in (PYTHON_POTENTIALS, WRAPPERS):
+        if name in table:
+            return getattr(importlib.import_module(f"potentials.{table[name]}"), name)
     return None
 
 

@@ -798,12 +798,12 @@ def test_what_cannot_be_represented_is_refused_by_name():
         system.addForce(force)
         with pytest.raises(InputError, match=hint):
             from_openmm(system, np.zeros((1, 3)), 1.0)
-    system = openmm.System()
-    for _ in range(3):
+    system = openmm.System()  # (TIP4P's kinds of site are placed: tests/test_virtual_sites.py)
+    for _ in range(4):
         system.addParticle(1.0)
-    system.setVirtualSite(2, openmm.TwoParticleAverageSite(0, 1, 0.5, 0.5))
-    with pytest.raises(InputError, match="particle 2 is a virtual site"):
-        from_openmm(system, np.zeros((3, 3)), 1.0)
+    system.setVirtualSite(3, openmm.OutOfPlaneSite(0, 1, 2, 0.3, 0.3, 0.1))
+    with pytest.raises(InputError, match="particle 3 is a virtual site of kind OutOfPlaneSite"):
+        from_openmm(system, np.zeros((4, 3)), 1.0)
     system = openmm.System()
     system.addParticle(1.0)
     system.setDefaultPeriodicBoxVectors([2, 0, 0], [0.5, 2, 0], [0, 0, 2])

@@ -228,7 +228,8 @@ def load(cls, path, subsystems=None, atoms=None):
         from ..simulation import _keep_centre_of_mass
 
         pk = sim._packed
-        _keep_centre_of_mass(sim.subsystems, sim.names, sim.fixed, sim.constraints,
+        _keep_centre_of_mass(sim.subsystems, sim.names, sim.fixed & ~sim._sites,
+                             sim.constraints,
                              [pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
                               for k in range(len(sim.subsystems))])
         sim.fix_com = True
