@@ -397,13 +397,16 @@ def _frame_row(atoms):
     """What :func:`read_series` keeps of one frame of an ASE trajectory (momenta in ASE units,
     energies in eV)."""
     p = atoms.get_momenta()
-    scales = momentum_scales(atoms.positions, atoms.get_masses(), atoms.get_velocities())
+    m = atoms.get_masses()
+    # (a massless virtual site is at rest: ASE's p / m would read 0 / 0 there)
+    v = np.divide(p, m[:, None], out=np.zeros_like(p), where=m[:, None] > 0)
+    scales = momentum_scales(atoms.positions, m, v)
     calc = atoms.calc
     return {"time": atoms.info.get("avimd_time", atoms.info.get("time")),
             "linear_momentum": p.sum(axis=0),
             "angular_momentum": np.cross(atoms.positions, p).sum(axis=0),
             "momentum_scale": scales[0], "angular_momentum_scale": scales[1],
-            "kinetic_energy": atoms.get_kinetic_energy(),
+            "kinetic_energy": 0.5 * float(np.vdot(p, v)),
             "potential_energy": calc.results["energy"]
             if calc is not None and "energy" in calc.results else None,
             "periodic": bool(atoms.pbc.any())}

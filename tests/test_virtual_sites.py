@@ -143,6 +143,13 @@ def test_rigid_tip4pew_runs_on_settle_with_its_sites_placed(tmp_path):
     write(tmp_path / "w.traj", frames)
     last = read(tmp_path / "w.traj")
     assert np.abs(last.positions[wrapper.sites] - placed(last.positions)).max() < 1e-12
+    # avimd check counts the massless sites as at rest (ASE's p / m reads 0 / 0 there)
+    from avimd.diagnostics import read_series
+
+    for path in (tmp_path / "w.traj", tmp_path / "w.h5md"):
+        energy = read_series(str(path))[1]["total_energy"]
+        assert np.isfinite(energy).all() and np.isclose(energy[-1], sim.total_energy(),
+                                                         rtol=1e-9), path
     sim.save_checkpoint(tmp_path / "c.npz")
     sim.run(20 * units.fs)
     back = Simulation.from_checkpoint(tmp_path / "c.npz")  # the wrapper rebuilt from data
