@@ -7,14 +7,13 @@ restarts bit for bit; configs; bad inputs named."""
 import numpy as np
 import pytest
 from ase import units
-from ase.build import bulk
 from ase.md.nose_hoover_chain import NoseHooverChainThermostat
 
 from avimd import InputError, NoseHoover, Simulation, Subsystem
-from potentials import LennardJones
 from potentials.forcing import KB_EV_PER_K, NO_UPDATE, NoseHooverChain, \
     nose_hoover_chain_kernel
 
+from test_bussi import argon, lj
 from test_forcing import CHAIN_CONFIG
 
 
@@ -49,18 +48,6 @@ def test_an_event_is_ases_chain_operator(chain, loops):
                       rtol=1e-11, atol=1e-15)
     assert np.isclose(fwork[0], (m[:, None] * v ** 2).sum(), rtol=1e-12)
     assert abs(ase_chain._p_eta[0]) > 1e-3  # the chain moved
-
-
-def argon(seed=0):
-    atoms = bulk("Ar", "fcc", a=5.26, cubic=True).repeat(3)
-    atoms.rattle(0.05, seed=seed)
-    v = np.random.default_rng(seed).normal(0, 0.002, atoms.positions.shape)
-    atoms.set_velocities(v - v.mean(axis=0))
-    return atoms
-
-
-def lj():
-    return LennardJones(0.0104, 3.4, cutoff=7.0)
 
 
 def run(h, duration, sample):
