@@ -176,8 +176,15 @@ class AVI(MolecularDynamics):
         #: what the simulation was built on, which an observer must not change
         self._built_on = (atoms.cell.array.copy(), list(atoms.constraints))
         self._publish(atoms)
-        super().__init__(atoms, timestep, trajectory=trajectory, logfile=logfile,
-                         loginterval=loginterval, **kwargs)
+        sites = int(simulation._sites.sum())
+        super().__init__(atoms, timestep, trajectory=trajectory,
+                         logfile=None if sites else logfile, loginterval=loginterval, **kwargs)
+        if sites and logfile:  # ASE's MDLogger on atoms that count the sites right
+            from ase.md import MDLogger
+
+            logger = self.closelater(MDLogger(dyn=self, atoms=_WithSites(atoms, sites),
+                                              logfile=logfile, comm=self.comm))
+            self.attach(logger, loginterval)
         self.h5md = None
         if h5md is not None:
             self.h5md = H5MDWriter(h5md, self, overwrite=overwrite, **options)
@@ -475,6 +482,32 @@ def _fs(value):
         return f"{float(value) / units.fs:g} fs"
     except (TypeError, ValueError):
         return repr(value)
+
+
+class _WithSites:
+    """The published atoms as ASE's MDLogger reads them where massless virtual sites are
+    among them: ASE's kinetic energy divides momenta by masses (0 / 0 at a site) and its
+    temperature counts 3 degrees of freedom a site; here a site is at rest with none."""
+
+    def __init__(self, atoms, n_sites):
+        self._atoms, self._n_sites = atoms, n_sites
+
+    def __getattr__(self, name):
+        return getattr(self._atoms, name)
+
+    def __len__(self):
+        return len(self._atoms)
+
+    def get_kinetic_energy(self):
+        p, m = self._atoms.get_momenta(), self._atoms.get_masses()
+        moving = m > 0
+        return 0.5 * float((p[moving] ** 2 / m[moving, None]).sum())
+
+    def get_temperature(self):
+        from ase import units
+
+        dof = self._atoms.get_number_of_degrees_of_freedom() - 3 * self._n_sites
+        return 2.0 * self.get_kinetic_energy() / (dof * units.kB) if dof > 0 else 0.0
 
 
 def _mismatch(atoms, sim):

@@ -240,3 +240,31 @@ def test_what_avimd_does_not_place_is_refused_by_name():
     wrapped = VirtualSites(lj, [2], [[0, 1, -1]], [[0.5, 0.5, 0.0]])
     sim = Simulation(atoms, [Subsystem(wrapped, units.fs)])
     assert np.allclose(sim.get_positions()[2], [1.75, 0, 0])
+
+
+def test_an_avi_logfile_counts_the_sites_as_at_rest(tmp_path):
+    """ASE's MDLogger reads the kinetic energy as sum p^2 / m (0 / 0 at a massless site) and
+    counts 3 degrees of freedom a site: the AVI's logfile gives it the atoms as avimd counts
+    them, so the logged temperature is the simulation's."""
+    from ase import Atoms
+
+    from avimd import AVI
+
+    charged = LJCoulomb([0.3, -0.3, 0.0, 0.5, -0.5], np.full(5, 3.0),
+                        [0.01, 0.01, 0.0, 0.01, 0.01], method="nocutoff")
+    atoms = Atoms("ArArXArAr", positions=[[0, 0, 0], [3.6, 0, 0], [0, 0, 0], [0, 4.0, 0],
+                                          [3.6, 4.2, 0.5]], masses=[40.0, 40.0, 0.0, 40.0, 40.0])
+    atoms.set_velocities(np.random.default_rng(5).normal(0, 0.002, (5, 3)) *
+                         [[1], [1], [0], [1], [1]])
+    wrapped = VirtualSites(charged, [2], [[0, 1, -1]], [[0.5, 0.5, 0.0]])
+    with pytest.warns(UserWarning, match="Zero mass"):  # (ASE's own, for any massless atom)
+        dyn = AVI(atoms, units.fs, subsystems=[Subsystem(wrapped, units.fs)],
+                  logfile=str(tmp_path / "md.log"), loginterval=5)
+    dyn.run(10)
+    dyn.close()
+    rows = np.loadtxt(tmp_path / "md.log", skiprows=1)
+    assert np.isfinite(rows).all() and len(rows) == 3
+    # (the log's precision: 4 decimals of eV, 1 of K)
+    assert abs(rows[-1, 3] - dyn.sim.kinetic_energy()) <= 5.1e-5
+    assert dyn.sim.temperature() > 1.0 and abs(rows[-1, 4] - dyn.sim.temperature()) <= 0.051
+    assert np.isclose(dyn.atoms.positions[2], atoms.positions[:2].mean(axis=0)).all()
