@@ -53,7 +53,8 @@ within half a box of each other (molecules whole or wrapped). A second force of 
 the suffix ``#2`` (``HarmonicBondForce#2``). Virtual sites of OpenMM's
 ``TwoParticleAverageSite`` and ``ThreeParticleAverageSite`` kinds (TIP4P's and OPC's M) are
 massless particles of the atoms (Z = 0, mass 0), placed from their parents by every subsystem
-acting on them (:class:`potentials.VirtualSites`). Any other force, another kind of site or
+acting on them (:class:`potentials.VirtualSites`); so are ``OutOfPlaneSite`` sites (TIP5P's
+lone pairs). Any other force, another kind of site (``LocalCoordinatesSite``) or
 a NonbondedForce feature avimd does not compute (LJPME, parameter offsets) is refused by name,
 never skipped.
 
@@ -708,8 +709,9 @@ def _cmap(force):
 
 
 def _virtual_sites(system, openmm):
-    """``(sites, parents, weights)`` of the system's virtual sites (OpenMM's
-    TwoParticleAverageSite and ThreeParticleAverageSite, TIP4P's and OPC's M), or None; other
+    """``(sites, parents, weights, cross)`` of the system's virtual sites (OpenMM's
+    TwoParticleAverageSite and ThreeParticleAverageSite, TIP4P's and OPC's M, and
+    OutOfPlaneSite, TIP5P's lone pairs: its cross weight from 1/nm to 1/Å), or None; other
     kinds are refused by name."""
     rows = []
     for i in range(system.getNumParticles()):
@@ -717,21 +719,26 @@ def _virtual_sites(system, openmm):
             continue
         site = system.getVirtualSite(i)
         kind = type(site).__name__
-        if kind not in ("TwoParticleAverageSite", "ThreeParticleAverageSite"):
+        parents = [site.getParticle(j) for j in range(site.getNumParticles())]
+        if kind == "OutOfPlaneSite":
+            w12, w13 = site.getWeight12(), site.getWeight13()
+            weights, cross = [1.0 - w12 - w13, w12, w13], site.getWeightCross() / NM
+        elif kind in ("TwoParticleAverageSite", "ThreeParticleAverageSite"):
+            weights = [site.getWeight(j) for j in range(len(parents))]
+            weights += [0.0] * (3 - len(weights))
+            cross = 0.0
+            if abs(sum(weights) - 1.0) > 1e-12:
+                raise InputError(f"from_openmm: virtual site {i}'s weights {weights} do not "
+                                 "sum to 1: the site would not move with its molecule")
+        else:
             raise InputError(f"from_openmm: particle {i} is a virtual site of kind {kind}, "
-                             "which avimd does not place (it places TwoParticleAverageSite "
-                             "and ThreeParticleAverageSite sites, TIP4P's and OPC's M)")
-        k = site.getNumParticles()
-        parents = [site.getParticle(j) for j in range(k)] + [-1] * (3 - k)
-        weights = [site.getWeight(j) for j in range(k)] + [0.0] * (3 - k)
-        if abs(sum(weights) - 1.0) > 1e-12:
-            raise InputError(f"from_openmm: virtual site {i}'s weights {weights} do not sum "
-                             "to 1: the site would not move with its molecule")
-        rows.append((i, parents, weights))
+                             "which avimd does not place (it places TwoParticleAverageSite, "
+                             "ThreeParticleAverageSite and OutOfPlaneSite sites: TIP4P's, "
+                             "OPC's and TIP5P's)")
+        rows.append((i, parents + [-1] * (3 - len(parents)), weights, cross))
     if not rows:
         return None
-    return (np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], np.int64),
-            np.array([r[2] for r in rows], np.float64))
+    return tuple(np.array([r[k] for r in rows]) for k in range(4))
 
 
 def _on_sites(pot, sites, n):
@@ -741,7 +748,8 @@ def _on_sites(pot, sites, n):
     if not np.isin(sites[0], pot.default_particles(n)).any():
         return pot
     inside = np.isin(sites[0], pot.default_particles(n))
-    return potentials.VirtualSites(pot, sites[0][inside], sites[1][inside], sites[2][inside])
+    return potentials.VirtualSites(pot, sites[0][inside], sites[1][inside], sites[2][inside],
+                                   sites[3][inside])
 
 
 def _labelled(system):

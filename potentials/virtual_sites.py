@@ -1,15 +1,17 @@
 """Virtual sites: massless interaction sites placed from their parent atoms (TIP4P's and OPC's
-M site, OpenMM's ``TwoParticleAverageSite`` and ``ThreeParticleAverageSite``).
+M site, OpenMM's ``TwoParticleAverageSite`` and ``ThreeParticleAverageSite``; TIP5P's lone
+pairs, ``OutOfPlaneSite``).
 
-A site s sits at x_s = x_a + w_b d(x_b - x_a) + w_c d(x_c - x_a), d the minimum image, which
-is w_a x_a + w_b x_b + w_c x_c with w_a = 1 - w_b - w_c for a molecule whole in the box. A
-potential V(x, x_s(x)) acting on sites is a potential of the real atoms alone; its force on a
-site is folded onto the parents, F_p += w_p F_s (the chain rule of that linear map), and the
-site itself never moves by itself (avimd keeps it at rest with no degree of freedom and puts
-it where its parents say whenever the state is reported). Since the weights sum to 1 the map
-commutes with translations and rotations: linear and angular momentum stay conserved for an
-invariant potential, and the asynchronous integrator is unchanged, each subsystem's event
-seeing its own sites placed from its own drifted atoms.
+A site s sits at x_s = x_a + w_b d_b + w_c d_c + w_x d_b x d_c, with d_b, d_c the minimum
+images of x_b - x_a and x_c - x_a; without the cross term (w_x = 0) that is w_a x_a + w_b x_b
++ w_c x_c, w_a = 1 - w_b - w_c, for a molecule whole in the box. A potential V(x, x_s(x))
+acting on sites is a potential of the real atoms alone; its force on a site is folded onto
+the parents by the chain rule of that map (F_p += w_p F_s for an average site), and the site
+itself never moves by itself (avimd keeps it at rest with no degree of freedom and puts it
+where its parents say whenever the state is reported). The map commutes with translations
+and rotations: linear and angular momentum stay conserved for an invariant potential, and
+the asynchronous integrator is unchanged, each subsystem's event seeing its own sites placed
+from its own drifted atoms.
 
 :class:`VirtualSites` wraps any potential whose particles include sites: its kernel places
 the sites into the positions it is handed (the loop's scratch copy), calls the wrapped
@@ -27,37 +29,65 @@ from .kernel import KERNEL_SIGNATURE, KERNEL_TYPE, image
 
 #: the wrapper's integer row: sites, the wrapped kernel's idx shape and params shape, its
 #: three entry words, then 4 integers per site (site, a, b, c; c = -1 for two parents) and the
-#: wrapped idx flattened; its float row: 3 weights per site, then the wrapped params flattened
+#: wrapped idx flattened; its float row: 4 weights per site (w_a, w_b, w_c, w_x), then the
+#: wrapped params flattened
 HEADER = 8
 
 
 @njit(cache=True, inline="always")
-def place_sites(x, box, table, weights, n_sites):
-    """Put each site of ``table`` (rows site, a, b, c; local) at x_a + w_b d(x_b - x_a) +
-    w_c d(x_c - x_a) in ``x``."""
-    for s in range(n_sites):
-        site, a, b, c = table[4 * s], table[4 * s + 1], table[4 * s + 2], table[4 * s + 3]
-        wb, wc = weights[3 * s + 1], weights[3 * s + 2]
-        bx, by, bz = image(x[b, 0] - x[a, 0], x[b, 1] - x[a, 1], x[b, 2] - x[a, 2], box)
-        px, py, pz = x[a, 0] + wb * bx, x[a, 1] + wb * by, x[a, 2] + wb * bz
-        if c >= 0:
-            cx, cy, cz = image(x[c, 0] - x[a, 0], x[c, 1] - x[a, 1], x[c, 2] - x[a, 2], box)
-            px, py, pz = px + wc * cx, py + wc * cy, pz + wc * cz
-        x[site, 0], x[site, 1], x[site, 2] = px, py, pz
+def _arms(x, box, a, b, c):
+    """d(x_b - x_a) and d(x_c - x_a) (zero without a third parent), minimum images."""
+    bx, by, bz = image(x[b, 0] - x[a, 0], x[b, 1] - x[a, 1], x[b, 2] - x[a, 2], box)
+    cx, cy, cz = 0.0, 0.0, 0.0
+    if c >= 0:
+        cx, cy, cz = image(x[c, 0] - x[a, 0], x[c, 1] - x[a, 1], x[c, 2] - x[a, 2], box)
+    return bx, by, bz, cx, cy, cz
 
 
 @njit(cache=True, inline="always")
-def fold_forces(forces, table, weights, n_sites):
-    """Move each site's force onto its parents, F_p += w_p F_s, and clear it."""
+def place_sites(x, box, table, weights, n_sites):
+    """Put each site of ``table`` (rows site, a, b, c; local) at x_a + w_b d_b + w_c d_c +
+    w_x d_b x d_c in ``x`` (weights rows w_a, w_b, w_c, w_x; d_b, d_c the minimum images of
+    x_b - x_a and x_c - x_a)."""
     for s in range(n_sites):
         site, a, b, c = table[4 * s], table[4 * s + 1], table[4 * s + 2], table[4 * s + 3]
-        for d in range(3):
-            f = forces[site, d]
-            forces[a, d] += weights[3 * s] * f
-            forces[b, d] += weights[3 * s + 1] * f
-            if c >= 0:
-                forces[c, d] += weights[3 * s + 2] * f
-            forces[site, d] = 0.0
+        wb, wc, wx = weights[4 * s + 1], weights[4 * s + 2], weights[4 * s + 3]
+        bx, by, bz, cx, cy, cz = _arms(x, box, a, b, c)
+        x[site, 0] = x[a, 0] + wb * bx + wc * cx + wx * (by * cz - bz * cy)
+        x[site, 1] = x[a, 1] + wb * by + wc * cy + wx * (bz * cx - bx * cz)
+        x[site, 2] = x[a, 2] + wb * bz + wc * cz + wx * (bx * cy - by * cx)
+
+
+@njit(cache=True, inline="always")
+def fold_forces(x, box, forces, table, weights, n_sites):
+    """Move each site's force F onto its parents by the chain rule of its placement, F_b = w_b
+    F + w_x d_c x F, F_c = w_c F + w_x F x d_b, F_a = F - F_b - F_c, and clear it."""
+    for s in range(n_sites):
+        site, a, b, c = table[4 * s], table[4 * s + 1], table[4 * s + 2], table[4 * s + 3]
+        wb, wc, wx = weights[4 * s + 1], weights[4 * s + 2], weights[4 * s + 3]
+        fx, fy, fz = forces[site, 0], forces[site, 1], forces[site, 2]
+        bx, by, bz, cx, cy, cz = _arms(x, box, a, b, c)
+        gx = wb * fx + wx * (cy * fz - cz * fy)
+        gy = wb * fy + wx * (cz * fx - cx * fz)
+        gz = wb * fz + wx * (cx * fy - cy * fx)
+        hx = wc * fx + wx * (fy * bz - fz * by)
+        hy = wc * fy + wx * (fz * bx - fx * bz)
+        hz = wc * fz + wx * (fx * by - fy * bx)
+        forces[b, 0] += gx
+        forces[b, 1] += gy
+        forces[b, 2] += gz
+        if c >= 0:
+            forces[c, 0] += hx
+            forces[c, 1] += hy
+            forces[c, 2] += hz
+        else:
+            hx, hy, hz = 0.0, 0.0, 0.0
+        forces[a, 0] += fx - gx - hx
+        forces[a, 1] += fy - gy - hy
+        forces[a, 2] += fz - gz - hz
+        forces[site, 0] = 0.0
+        forces[site, 1] = 0.0
+        forces[site, 2] = 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -70,25 +100,29 @@ def virtual_sites_kernel(x, box, idx, params, iwork, fwork, forces):
     inner = _kernel_from_words(h[5], h[6], h[7])
     table = h[HEADER:HEADER + 4 * n_sites]
     w = params[0]
-    weights = w[:3 * n_sites]
+    weights = w[:4 * n_sites]
     place_sites(x, box, table, weights, n_sites)
     start = HEADER + 4 * n_sites
     inner_idx = h[start:start + ir * ic].reshape((ir, ic))
-    inner_params = w[3 * n_sites:3 * n_sites + pr * pc].reshape((pr, pc))
+    inner_params = w[4 * n_sites:4 * n_sites + pr * pc].reshape((pr, pc))
     energy = inner(x, box, inner_idx, inner_params, iwork, fwork, forces)
-    fold_forces(forces, table, weights, n_sites)
+    fold_forces(x, box, forces, table, weights, n_sites)
     return energy
 
 
-def site_table(sites, parents, weights):
-    """Validated ``(sites (s,), parents (s, 3), weights (s, 3))``: global indices, the third
-    parent -1 for a two-parent site, weights summing to 1 (w_c = 0 without a third)."""
+def site_table(sites, parents, weights, cross=None):
+    """Validated ``(sites (s,), parents (s, 3), weights (s, 4))``: global indices, the third
+    parent -1 for a two-parent site, weights w_a, w_b, w_c summing to 1 (w_c = 0 without a
+    third) and the cross weight w_x [1/Å] of an out-of-plane site (``cross``, default 0; it
+    needs three parents)."""
     s = np.asarray(sites, dtype=np.int64).ravel()
     p = np.asarray(parents, dtype=np.int64).reshape(-1, 3)
-    w = np.asarray(weights, dtype=np.float64).reshape(-1, 3)
-    if not (len(s) == len(p) == len(w)) or len(s) == 0:
-        raise InputError(f"VirtualSites: {len(s)} sites, {len(p)} parent rows and {len(w)} "
-                         "weight rows (one row each, at least one site)")
+    w3 = np.asarray(weights, dtype=np.float64).reshape(-1, 3)
+    wx = np.zeros(len(s)) if cross is None else np.asarray(cross, dtype=np.float64).ravel()
+    if not (len(s) == len(p) == len(w3) == len(wx)) or len(s) == 0:
+        raise InputError(f"VirtualSites: {len(s)} sites, {len(p)} parent rows, {len(w3)} "
+                         f"weight rows and {len(wx)} cross weights (one each, at least one "
+                         "site)")
     if np.unique(s).size != s.size:
         raise InputError("VirtualSites: a site is listed twice")
     for i in range(len(s)):
@@ -99,12 +133,15 @@ def site_table(sites, parents, weights):
         if np.isin(real, s).any() or np.unique(real).size != real.size or s[i] in real:
             raise InputError(f"VirtualSites: site {int(s[i])}'s parents {p[i].tolist()} must be "
                              "distinct real atoms (not sites)")
-        if not np.isfinite(w[i]).all() or abs(w[i].sum() - 1.0) > 1e-12 or \
-                (p[i, 2] < 0 and w[i, 2] != 0.0):
-            raise InputError(f"VirtualSites: site {int(s[i])}'s weights {w[i].tolist()} must be "
+        if not np.isfinite(w3[i]).all() or abs(w3[i].sum() - 1.0) > 1e-12 or \
+                (p[i, 2] < 0 and w3[i, 2] != 0.0):
+            raise InputError(f"VirtualSites: site {int(s[i])}'s weights {w3[i].tolist()} must be "
                              "finite and sum to 1 (the third 0 with two parents): only then "
                              "does the site move with its molecule")
-    return s, p, w
+        if not np.isfinite(wx[i]) or (p[i, 2] < 0 and wx[i] != 0.0):
+            raise InputError(f"VirtualSites: site {int(s[i])}'s cross weight {wx[i]} must be "
+                             "finite, and 0 with two parents")
+    return s, p, np.column_stack([w3, wx])
 
 
 #: names the wrapper never answers with the wrapped potential's: its own state, and what
@@ -115,8 +152,9 @@ _NOT_DELEGATED = frozenset({"potential", "sites", "parents", "weights", "_tables
 
 class VirtualSites(Potential):
     """``potential`` acting on particles some of which are virtual sites, each placed from its
-    parents at x_s = sum_p w_p x_p (minimum images from the first parent), its force folded
-    onto them (:mod:`potentials.virtual_sites`).
+    parents at x_s = sum_p w_p x_p (minimum images from the first parent), with an
+    out-of-plane term w_x d_b x d_c where given, its force folded onto them
+    (:mod:`potentials.virtual_sites`).
 
     Parameters
     ----------
@@ -129,16 +167,19 @@ class VirtualSites(Potential):
         Each site's parents (global indices; the third -1 for a two-parent site).
     weights : (s, 3) array_like of float
         Each site's weights w_a, w_b, w_c, summing to 1.
+    cross : (s,) array_like of float, optional
+        Out-of-plane weights w_x [1/Å] (OpenMM's ``OutOfPlaneSite``: the site at x_a + w_b
+        d_b + w_c d_c + w_x d_b x d_c, TIP5P's lone pairs); default 0.
     """
 
-    def __init__(self, potential, sites, parents, weights):
+    def __init__(self, potential, sites, parents, weights, cross=None):
         if isinstance(potential, dict):  # as parameters() gives it (checkpoints)
             potential = _rebuilt(potential)
         if not isinstance(potential, Potential) or potential.action != "kick" or \
                 isinstance(potential, VirtualSites):
             raise InputError(f"VirtualSites: wraps a potential, got {type(potential).__name__}")
         self.potential = potential
-        self.sites, self.parents, self.weights = site_table(sites, parents, weights)
+        self.sites, self.parents, self.weights = site_table(sites, parents, weights, cross)
         self.kernel = None if potential.kernel is None else virtual_sites_kernel
         self.translation_invariant = potential.translation_invariant
         self.rotation_invariant = potential.rotation_invariant
@@ -236,7 +277,8 @@ class VirtualSites(Potential):
         x, table, weights = self._placed(positions, particles, sim.box)
         energy, forces = self.potential.python_energy_forces(x, particles, sim)
         forces = np.array(forces, dtype=np.float64)
-        fold_forces(forces, table.ravel(), weights.ravel(), len(table))
+        fold_forces(x, np.ascontiguousarray(sim.box, dtype=np.float64), forces, table.ravel(),
+                    weights.ravel(), len(table))
         return energy, forces
 
     def evaluate(self, positions, box, particles=None):
@@ -250,7 +292,8 @@ class VirtualSites(Potential):
         placed[p] = xl
         energy, forces = self.potential.evaluate(placed, box, p)
         fl = np.ascontiguousarray(forces[p])
-        fold_forces(fl, table.ravel(), weights.ravel(), len(table))
+        fold_forces(xl, np.ascontiguousarray(box, dtype=np.float64), fl, table.ravel(),
+                    weights.ravel(), len(table))
         forces = np.zeros_like(x)
         forces[p] = fl
         return energy, forces
@@ -268,7 +311,8 @@ class VirtualSites(Potential):
         inner = {k: (np.asarray(v).tolist() if np.ndim(v) else np.asarray(v).item())
                  for k, v in self.potential.parameters().items()}
         return {"potential": {"class": type(self.potential).__name__, "parameters": inner},
-                "sites": self.sites, "parents": self.parents, "weights": self.weights}
+                "sites": self.sites, "parents": self.parents, "weights": self.weights[:, :3],
+                "cross": self.weights[:, 3]}
 
 
 def _rebuilt(spec):
@@ -302,7 +346,7 @@ def merged_sites(subsystems, n_atoms):
     if bad.size:
         raise InputError(f"virtual site {int(bad[0])} is out of range for {n_atoms} atoms")
     table = np.zeros((len(sites), 4), np.int64)
-    weights = np.zeros((len(sites), 3))
+    weights = np.zeros((len(sites), 4))
     for i, s in enumerate(sites):
         table[i, 0] = s
         table[i, 1:] = rows[int(s)][0]

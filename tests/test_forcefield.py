@@ -801,8 +801,11 @@ def test_what_cannot_be_represented_is_refused_by_name():
     system = openmm.System()  # (TIP4P's kinds of site are placed: tests/test_virtual_sites.py)
     for _ in range(4):
         system.addParticle(1.0)
-    system.setVirtualSite(3, openmm.OutOfPlaneSite(0, 1, 2, 0.3, 0.3, 0.1))
-    with pytest.raises(InputError, match="particle 3 is a virtual site of kind OutOfPlaneSite"):
+    system.setVirtualSite(3, openmm.LocalCoordinatesSite(
+        0, 1, 2, openmm.Vec3(1, 0, 0), openmm.Vec3(-1, 1, 0), openmm.Vec3(-1, 0, 1),
+        openmm.Vec3(0.1, 0.0, 0.0)))
+    with pytest.raises(InputError, match="particle 3 is a virtual site of kind "
+                                         "LocalCoordinatesSite"):
         from_openmm(system, np.zeros((4, 3)), 1.0)
     system = openmm.System()
     system.addParticle(1.0)

@@ -21,13 +21,13 @@ from test_forcefield import openmm_parts, reference_context  # noqa: E402
 NM_PER_PS = 10.0 / (1000 * units.fs)  # Å / ASE time in one nm/ps
 
 
-def tip4pew_box(rigid, tol=5e-4):
-    """178 TIP4P-Ew waters in a 1.8 nm box (OpenMM's Modeller), PME with a 0.7 nm cutoff,
-    relaxed by OpenMM's minimizer (the Modeller's box clashes across its edges), the sites
-    placed by OpenMM (rigid: on the constraints)."""
-    ff = app.ForceField("amber14/tip4pew.xml")
+def tip4pew_box(rigid, tol=5e-4, model="tip4pew", xml="amber14/tip4pew.xml"):
+    """About 180 TIP4P-Ew (or ``model``) waters in a 1.8 nm box (OpenMM's Modeller), PME with
+    a 0.7 nm cutoff, relaxed by OpenMM's minimizer (the Modeller's box clashes across its
+    edges), the sites placed by OpenMM (rigid: on the constraints)."""
+    ff = app.ForceField(xml)
     modeller = app.Modeller(app.Topology(), [])
-    modeller.addSolvent(ff, model="tip4pew", boxSize=openmm.Vec3(1.8, 1.8, 1.8) * u.nanometer)
+    modeller.addSolvent(ff, model=model, boxSize=openmm.Vec3(1.8, 1.8, 1.8) * u.nanometer)
     system = ff.createSystem(modeller.topology, nonbondedMethod=app.PME,
                              nonbondedCutoff=0.7 * u.nanometer, rigidWater=rigid,
                              ewaldErrorTolerance=tol)
@@ -95,6 +95,49 @@ def test_velocity_verlet_with_sites_matches_openmm_verlet_integrator():
     assert np.abs(sim.get_positions() - x).max() < 1e-10  # the sites too: OpenMM places them
 
 
+def test_tip5p_out_of_plane_sites_equal_openmm_reference_and_its_verlet_integrator():
+    """TIP5P's two lone pairs (OpenMM's OutOfPlaneSite, x_a + w_b d_b + w_c d_c + w_x d_b x
+    d_c): energies and forces on the atoms against OpenMM's Reference platform, and rigid
+    TIP5P on SETTLE under velocity Verlet against OpenMM's VerletIntegrator with its
+    constraints (SETTLE both; their tolerances bound the agreement)."""
+    system, top, pos = tip4pew_box(rigid=True, tol=1e-6, model="tip5p", xml="tip5p.xml")
+    atoms, subs = from_openmm(system, pos, 1.0 * units.fs, topology=top)
+    sites = atoms.get_masses() == 0
+    wrapper = next(s.potential for s in subs if isinstance(s.potential, VirtualSites))
+    assert sites.sum() == 2 * (len(atoms) // 5) and np.abs(wrapper.weights[:, 3]).min() > 0
+    ref = openmm_parts(system, pos)
+    x = atoms.get_positions()
+    box = np.diag(atoms.cell.array).copy()
+    e = sum(s.potential.evaluate(x, box)[0] for s in subs)
+    f = sum(s.potential.evaluate(x, box)[1] for s in subs)
+    e0, f0 = ref["NonbondedForce"]
+    rms = np.sqrt((f0[~sites] ** 2).sum(axis=1).mean())
+    assert abs(e - e0) < 1e-9 * abs(e0)
+    assert np.abs(f[~sites] - f0[~sites]).max() < 1e-7 * rms
+    # dynamics: 10 steps of 1 fs with both codes' SETTLE
+    h = 1.0 * units.fs
+    v = np.random.default_rng(4).normal(scale=0.004, size=(len(atoms), 3))
+    v[sites] = 0.0
+    atoms.set_velocities(v)
+    sim = Simulation(atoms, subs)
+    for k in reversed(range(system.getNumForces())):
+        if isinstance(system.getForce(k), openmm.CMMotionRemover):
+            system.removeForce(k)
+    x0, v0 = sim.get_positions(), sim.get_velocities()
+    a0 = np.zeros_like(x0)
+    a0[~sites] = sim.get_forces()[~sites] / sim.masses[~sites, None]
+    sim.run(10 * h)
+    integrator = openmm.VerletIntegrator(h / (1000 * units.fs))
+    integrator.setConstraintTolerance(1e-10)
+    ctx = reference_context(system, x0 / 10, integrator)
+    ctx.setVelocities((v0 - 0.5 * h * a0) / NM_PER_PS)
+    ctx.applyVelocityConstraints(1e-10)
+    integrator.step(10)
+    xo = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value * 10
+    assert np.abs(xo - x0)[~sites].max() > 0.01
+    assert np.abs(sim.get_positions() - xo).max() < 1e-6
+
+
 def test_rigid_tip4pew_runs_on_settle_with_its_sites_placed(tmp_path):
     """Rigid TIP4P-Ew (SETTLE on O-H-H, M massless): 6 degrees of freedom a water, the energy
     held over 100 fs of 1 fs, each M where its weights put it in the reports, the trajectory
@@ -128,7 +171,7 @@ def test_rigid_tip4pew_runs_on_settle_with_its_sites_placed(tmp_path):
 
     def placed(x):
         w, p = wrapper.weights, wrapper.parents
-        return (w[:, :1] * x[p[:, 0]] + w[:, 1:2] * x[p[:, 1]] + w[:, 2:] * x[p[:, 2]])
+        return (w[:, :1] * x[p[:, 0]] + w[:, 1:2] * x[p[:, 1]] + w[:, 2:3] * x[p[:, 2]])
 
     x = sim.get_positions()
     moved = np.abs(x[sites] - pos[sites] * 10).max()
@@ -221,8 +264,11 @@ def test_what_avimd_does_not_place_is_refused_by_name():
     system.setVirtualSite(2, openmm.TwoParticleAverageSite(0, 1, 0.3, 0.8))
     with pytest.raises(InputError, match=r"virtual site 2's weights \[0.3, 0.8"):
         from_openmm(system, pos, 1.0)
-    system.setVirtualSite(2, openmm.OutOfPlaneSite(0, 1, 6, 0.3, 0.3, 0.1))
-    with pytest.raises(InputError, match="particle 2 is a virtual site of kind OutOfPlaneSite"):
+    system.setVirtualSite(2, openmm.LocalCoordinatesSite(
+        0, 1, 6, openmm.Vec3(1, 0, 0), openmm.Vec3(-1, 1, 0), openmm.Vec3(-1, 0, 1),
+        openmm.Vec3(0.1, 0.0, 0.0)))
+    with pytest.raises(InputError, match="particle 2 is a virtual site of kind "
+                                         "LocalCoordinatesSite"):
         from_openmm(system, pos, 1.0)
     lj = LJCoulomb(np.zeros(3), np.full(3, 3.0), np.full(3, 0.01), method="nocutoff")
     bad = [(([2], [[0, 1, -1]], [[0.5, 0.6, 0.0]]), "must be finite and sum to 1"),
