@@ -7,6 +7,7 @@ norm of the deviation from the first sample).
 import numpy as np
 
 from .io.paths import file_format
+from .system import kinetic_energy_of
 
 
 #: What each quantity's relative deviation is measured against (the series key holding it, and
@@ -396,17 +397,15 @@ def read_series(path, dt_fs=None, notes=None):
 def _frame_row(atoms):
     """What :func:`read_series` keeps of one frame of an ASE trajectory (momenta in ASE units,
     energies in eV)."""
-    p = atoms.get_momenta()
-    m = atoms.get_masses()
-    # (a massless virtual site is at rest: ASE's p / m would read 0 / 0 there)
-    v = np.divide(p, m[:, None], out=np.zeros_like(p), where=m[:, None] > 0)
+    p, m = atoms.get_momenta(), atoms.get_masses()
+    kinetic, v = kinetic_energy_of(p, m)  # (a massless site at rest: ASE's p / m reads 0 / 0)
     scales = momentum_scales(atoms.positions, m, v)
     calc = atoms.calc
     return {"time": atoms.info.get("avimd_time", atoms.info.get("time")),
             "linear_momentum": p.sum(axis=0),
             "angular_momentum": np.cross(atoms.positions, p).sum(axis=0),
             "momentum_scale": scales[0], "angular_momentum_scale": scales[1],
-            "kinetic_energy": 0.5 * float(np.vdot(p, v)),
+            "kinetic_energy": kinetic,
             "potential_energy": calc.results["energy"]
             if calc is not None and "energy" in calc.results else None,
             "periodic": bool(atoms.pbc.any())}

@@ -11,7 +11,7 @@ from . import clusters as cm
 from .constraints import shake
 from .errors import InputError
 from .rigid import matrix_quaternion, principal_frame, quaternion_matrix
-from .system import minimum_images
+from .system import inverse_masses, minimum_images
 
 #: Relative size of a principal moment under which a rigid body counts as linear (that axis
 #: carries no rotation, and the body has 5 degrees of freedom).
@@ -578,7 +578,7 @@ def build(constraints, x, v, masses, fixed, box, particles):
         ms=np.zeros(nmax), normals=np.ascontiguousarray(
             np.concatenate(normal_lists) if normal_lists else np.zeros((0, 3))))
     cm.arm(cl.kind)  # the costly code of only the kinds at hand (avimd.clusters)
-    inv_m = np.where(fixed, 0.0, 1.0 / np.where(fixed, 1.0, masses))
+    inv_m = inverse_masses(masses, fixed)
     status = place(cl, x, v, inv_m, box)
     if status >= 0:
         raise InputError(f"{labels[status]}: the starting positions cannot be put on the "

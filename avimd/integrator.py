@@ -14,7 +14,7 @@ from .io.h5md import H5MDWriter
 from .io.paths import check_distinct, check_format_name, check_output_path, is_path
 from .simulation import Simulation
 from .subsystems import Subsystem
-from .system import (refuse_frame_dependent, standard_frame_rotation,
+from .system import (kinetic_energy_of, refuse_frame_dependent, standard_frame_rotation,
                      stress_from_virial, turned)
 
 
@@ -499,9 +499,7 @@ class _WithSites:
         return len(self._atoms)
 
     def get_kinetic_energy(self):
-        p, m = self._atoms.get_momenta(), self._atoms.get_masses()
-        moving = m > 0
-        return 0.5 * float((p[moving] ** 2 / m[moving, None]).sum())
+        return kinetic_energy_of(self._atoms.get_momenta(), self._atoms.get_masses())[0]
 
     def get_temperature(self):
         from ase import units

@@ -21,7 +21,7 @@ from .device import check_device
 from .errors import InputError, SimulationError, where
 from .io.atomic import uninterrupted
 from .subsystems import Work, grown, pack, resolve, split_work, work_from
-from .system import arrays_from_atoms, at_rest, box_lengths, minimum_images
+from .system import arrays_from_atoms, at_rest, box_lengths, inverse_masses, minimum_images
 
 #: Wall-clock time [s] the compiled loop runs before Python gets control back (Ctrl-C, progress,
 #: the kinetic-energy watch): the event count of each call is sized from the rate of the last
@@ -271,8 +271,7 @@ class Simulation:
             check = getattr(s.potential, "self_check", None)  # CustomPotential(check=True)
             if check is not None:
                 check(p, x, self.box, where(self.names[k], k))
-        # FixAtoms and sites: never kicked, so never drifted
-        inv_m = np.where(fixed, 0.0, 1.0 / np.where(fixed, 1.0, m))
+        inv_m = inverse_masses(m, fixed)  # FixAtoms and sites: never kicked, never drifted
         # dt="auto": steps from the modes of the checked kernels (avimd.auto_steps)
         auto_steps.resolve(self.subsystems, self.names, particles, inv_m, x, self.box,
                            velocities=v)
@@ -358,7 +357,7 @@ class Simulation:
             column = getattr(s.potential, "dof_column", None)
             if column is None:
                 continue
-            part = pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
+            part = self._particles_of(k)
             label = f"{where(self.names[k], k)}: {type(s.potential).__name__}"
             if np.unique(part).size == len(self.masses):
                 dof = self.degrees_of_freedom

@@ -16,9 +16,8 @@ from .errors import InputError
 
 __all__ = ["maxwell_boltzmann", "at_rest", "box_lengths", "stress_from_virial",
            "standard_frame_rotation", "frame_dependent", "refuse_frame_dependent", "turned",
-           "turned_constraints",
-           "in_standard_form", "minimum_images", "arrays_from_atoms", "check_kinetic",
-           "check_finite"]
+           "turned_constraints", "in_standard_form", "minimum_images", "inverse_masses",
+           "kinetic_energy_of", "arrays_from_atoms", "check_kinetic", "check_finite"]
 
 
 def maxwell_boltzmann(masses, temperature_K, rng, zero_momentum=False):
@@ -118,6 +117,22 @@ def minimum_images(d, box):
     per = box > 0
     d[..., per] -= box[per] * np.rint(d[..., per] / box[per])
     return d
+
+
+def inverse_masses(masses, held):
+    """1 / m, 0 where ``held`` (FixAtoms' atoms and massless virtual sites, whose mass may be
+    0: never kicked, so never drifted)."""
+    m = np.asarray(masses, dtype=np.float64)
+    return np.where(held, 0.0, 1.0 / np.where(held, 1.0, m))
+
+
+def kinetic_energy_of(momenta, masses):
+    """sum p^2 / 2 m [eV] over the particles with mass (a massless virtual site is at rest,
+    where ASE's p / m reads 0 / 0), and the velocities p / m (0 there)."""
+    p = np.asarray(momenta, dtype=np.float64)
+    m = np.asarray(masses, dtype=np.float64)[:, None]
+    v = np.divide(p, m, out=np.zeros_like(p), where=m > 0)
+    return 0.5 * float(np.vdot(p, v)), v
 
 
 def arrays_from_atoms(atoms, massless=None):

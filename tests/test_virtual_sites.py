@@ -66,19 +66,16 @@ def test_tip4pew_equals_openmm_reference_per_force():
         assert not f[sites].any()
 
 
-def test_velocity_verlet_with_sites_matches_openmm_verlet_integrator():
-    """Flexible TIP4P-Ew, 10 steps of 0.5 fs, every part on one step, against OpenMM's
-    VerletIntegrator (Reference, its CMMotionRemover removed as avimd drops it)."""
-    system, top, pos = tip4pew_box(rigid=False)
-    h, steps = 0.5 * units.fs, 10
-    atoms, subs = from_openmm(system, pos, h, topology=top)
+def verlet_against_openmm(system, atoms, subs, h, steps, seed, speed, rigid):
+    """``(moved, difference)`` [Å]: ``steps`` of velocity Verlet on ``h`` from random
+    velocities (the sites at rest), avimd against OpenMM's VerletIntegrator (Reference, from
+    v(-h/2) as leapfrog takes it, its CMMotionRemover removed as avimd drops it; with
+    ``rigid`` both SETTLE to 1e-10)."""
     sites = atoms.get_masses() == 0
-    rng = np.random.default_rng(1)
-    v = rng.normal(scale=0.005, size=(len(atoms), 3))
+    v = np.random.default_rng(seed).normal(scale=speed, size=(len(atoms), 3))
     v[sites] = 0.0
     atoms.set_velocities(v)
     sim = Simulation(atoms, subs)
-    assert sim.degrees_of_freedom == 3 * int((~sites).sum())
     for k in reversed(range(system.getNumForces())):
         if isinstance(system.getForce(k), openmm.CMMotionRemover):
             system.removeForce(k)
@@ -87,12 +84,27 @@ def test_velocity_verlet_with_sites_matches_openmm_verlet_integrator():
     a0[~sites] = sim.get_forces()[~sites] / sim.masses[~sites, None]
     sim.run(steps * h)
     integrator = openmm.VerletIntegrator(h / (1000 * units.fs))
+    integrator.setConstraintTolerance(1e-10)
     ctx = reference_context(system, x0 / 10, integrator)
     ctx.setVelocities((v0 - 0.5 * h * a0) / NM_PER_PS)
+    if rigid:
+        ctx.applyVelocityConstraints(1e-10)
     integrator.step(steps)
     x = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value * 10
-    assert np.abs(x - x0)[~sites].max() > 0.01
-    assert np.abs(sim.get_positions() - x).max() < 1e-10  # the sites too: OpenMM places them
+    return np.abs(x - x0)[~sites].max(), np.abs(sim.get_positions() - x).max()
+
+
+def test_velocity_verlet_with_sites_matches_openmm_verlet_integrator():
+    """Flexible TIP4P-Ew, 10 steps of 0.5 fs, every part on one step, against OpenMM's
+    VerletIntegrator: equal to round-off, the sites too (OpenMM places them)."""
+    system, top, pos = tip4pew_box(rigid=False)
+    h = 0.5 * units.fs
+    atoms, subs = from_openmm(system, pos, h, topology=top)
+    sites = atoms.get_masses() == 0
+    assert Simulation(atoms, subs).degrees_of_freedom == 3 * int((~sites).sum())
+    moved, difference = verlet_against_openmm(system, atoms, subs, h, 10, seed=1, speed=0.005,
+                                              rigid=False)
+    assert moved > 0.01 and difference < 1e-10  # measured 2e-14 Å
 
 
 def test_tip5p_out_of_plane_sites_equal_openmm_reference_and_its_verlet_integrator():
@@ -115,27 +127,9 @@ def test_tip5p_out_of_plane_sites_equal_openmm_reference_and_its_verlet_integrat
     assert abs(e - e0) < 1e-9 * abs(e0)
     assert np.abs(f[~sites] - f0[~sites]).max() < 1e-7 * rms
     # dynamics: 10 steps of 1 fs with both codes' SETTLE
-    h = 1.0 * units.fs
-    v = np.random.default_rng(4).normal(scale=0.004, size=(len(atoms), 3))
-    v[sites] = 0.0
-    atoms.set_velocities(v)
-    sim = Simulation(atoms, subs)
-    for k in reversed(range(system.getNumForces())):
-        if isinstance(system.getForce(k), openmm.CMMotionRemover):
-            system.removeForce(k)
-    x0, v0 = sim.get_positions(), sim.get_velocities()
-    a0 = np.zeros_like(x0)
-    a0[~sites] = sim.get_forces()[~sites] / sim.masses[~sites, None]
-    sim.run(10 * h)
-    integrator = openmm.VerletIntegrator(h / (1000 * units.fs))
-    integrator.setConstraintTolerance(1e-10)
-    ctx = reference_context(system, x0 / 10, integrator)
-    ctx.setVelocities((v0 - 0.5 * h * a0) / NM_PER_PS)
-    ctx.applyVelocityConstraints(1e-10)
-    integrator.step(10)
-    xo = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value * 10
-    assert np.abs(xo - x0)[~sites].max() > 0.01
-    assert np.abs(sim.get_positions() - xo).max() < 1e-6
+    moved, difference = verlet_against_openmm(system, atoms, subs, 1.0 * units.fs, 10, seed=4,
+                                              speed=0.004, rigid=True)
+    assert moved > 0.01 and difference < 1e-6  # measured 5e-8 Å
 
 
 def test_rigid_tip4pew_runs_on_settle_with_its_sites_placed(tmp_path):

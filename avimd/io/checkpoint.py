@@ -227,11 +227,9 @@ def load(cls, path, subsystems=None, atoms=None):
     if bool(fix_com) and not sim.fix_com:  # ASE's FixCom of the run that wrote it
         from ..simulation import _keep_centre_of_mass
 
-        pk = sim._packed
         _keep_centre_of_mass(sim.subsystems, sim.names, sim.fixed & ~sim._sites,
                              sim.constraints,
-                             [pk.part[pk.part_ptr[k]:pk.part_ptr[k + 1]]
-                              for k in range(len(sim.subsystems))])
+                             [sim._particles_of(k) for k in range(len(sim.subsystems))])
         sim.fix_com = True
         sim._removed_dof += 3
     sim._count_thermostat_dof()  # (with the frozen atoms and FixCom restored)
