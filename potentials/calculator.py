@@ -56,7 +56,8 @@ class PotentialCalculator(Calculator):
         for item in items:
             pot, part = (item, None) if isinstance(item, Potential) or \
                 not hasattr(item, "potential") else (item.potential, item.particles)
-            if getattr(pot, "kernel", None) is None and not hasattr(pot, "energy_forces"):
+            inner = getattr(pot, "potential", pot)  # (a wrapper's, VirtualSites': its own)
+            if getattr(inner, "kernel", None) is None and not hasattr(inner, "energy_forces"):
                 raise InputError(f"PotentialCalculator: {pot!r} has no compiled kernel (an "
                                  "ASE calculator is used directly, not through this one)")
             self.terms.append((pot, part))

@@ -64,6 +64,15 @@ def test_tip4pew_equals_openmm_reference_per_force():
         assert abs(e - e0) < 1e-9 * abs(e0), (label, e, e0)
         assert np.abs(f[real] - f0[real]).max() < 1e-7 * rms, label
         assert not f[sites].any()
+    # the imported parts as one ASE calculator (EwaldSum's wrapper was refused as having no
+    # kernel); no stress with sites, said by name
+    from avimd import PotentialCalculator
+
+    atoms.calc = PotentialCalculator(subs)
+    total = sum(ref[k][0] for k in ref if k != "CMMotionRemover")
+    assert abs(atoms.get_potential_energy() - total) < 1e-9 * abs(total)
+    with pytest.raises(InputError, match="VirtualSites has no virial .*virtual sites"):
+        atoms.get_stress()
 
 
 def verlet_against_openmm(system, atoms, subs, h, steps, seed, speed, rigid):
