@@ -745,9 +745,9 @@ def _on_sites(pot, sites, n):
     """``pot`` wrapped in potentials.VirtualSites where its particles hold sites."""
     import potentials
 
-    if not np.isin(sites[0], pot.default_particles(n)).any():
-        return pot
     inside = np.isin(sites[0], pot.default_particles(n))
+    if not inside.any():
+        return pot
     return potentials.VirtualSites(pot, sites[0][inside], sites[1][inside], sites[2][inside],
                                    sites[3][inside])
 
@@ -954,12 +954,11 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
                      "subsystem acting on them (potentials.VirtualSites)")
     steps = _steps(dt, [p[0] for p in parts])
     subsystems = [Subsystem(pot, steps[name], name=name) for name, pot in parts]
-    frozen = np.flatnonzero(masses == 0.0)
-    if sites is not None:
-        frozen = np.setdiff1d(frozen, sites[0])  # a site's mass stays 0: it is no FixAtoms'
     site_mask = np.zeros(n, bool)
     if sites is not None:
         site_mask[sites[0]] = True
+    # massless particles that are not sites: FixAtoms (a site's mass stays 0)
+    frozen = np.flatnonzero((masses == 0.0) & ~site_mask)
     atoms = Atoms(numbers=_numbers(system, topology), positions=x,
                   cell=box if box is not None else np.zeros((3, 3)),
                   pbc=box is not None)

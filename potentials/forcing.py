@@ -374,6 +374,26 @@ class PairwiseOrnsteinUhlenbeck(neighbors.ListWorkspace, Forcing):
 
 
 @njit(cache=True, inline="always")
+def _two_kinetic(v, inv_m):
+    """sum m v^2 [eV] over the particles that move (inverse mass not 0)."""
+    two_ke = 0.0
+    for i in range(v.shape[0]):
+        im = inv_m[i]
+        if im != 0.0:
+            two_ke += (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]) / im
+    return two_ke
+
+
+@njit(cache=True, inline="always")
+def _scale(v, inv_m, factor):
+    """Every moving particle's velocity times ``factor`` (a global thermostat's update)."""
+    for i in range(v.shape[0]):
+        if inv_m[i] != 0.0:
+            for d in range(3):
+                v[i, d] *= factor
+
+
+@njit(cache=True, inline="always")
 def _gamma(shape, root, n):
     """A Gamma(shape, 1) deviate, shape >= 1, from a noise stream by Marsaglia and Tsang's
     squeeze method (ACM TOMS 26, 363, 2000); returns ``(deviate, next n)``."""
@@ -413,11 +433,7 @@ def stochastic_rescaling_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, 
     degrees of freedom, and every velocity is scaled by sqrt(K' / K). params row [tau, kT,
     N_f]; fwork[0] is set to 2 K' [eV] (sum m v^2 after the update)."""
     tau, kt, n_f = params[0, 0], params[0, 1], params[0, 2]
-    two_ke = 0.0
-    for i in range(x.shape[0]):
-        im = inv_m[i]
-        if im != 0.0:
-            two_ke += (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]) / im
+    two_ke = _two_kinetic(v, inv_m)
     ke = 0.5 * two_ke
     nf = int(n_f)
     if nf <= 0 or not ke > 0.0:  # nothing moves: no direction to scale along
@@ -430,11 +446,7 @@ def stochastic_rescaling_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, 
     s, n = _chi2(nf - 1, root, n)
     new = ke + (1.0 - c) * (target * (s + r * r) / n_f - ke) + \
         2.0 * r * math.sqrt(ke * target / n_f * (1.0 - c) * c)
-    alpha = math.sqrt(new / ke)
-    for i in range(x.shape[0]):
-        if inv_m[i] != 0.0:
-            for d in range(3):
-                v[i, d] *= alpha
+    _scale(v, inv_m, math.sqrt(new / ke))
     fwork[0] = 2.0 * new
     return new - ke
 
@@ -485,8 +497,6 @@ class StochasticRescaling(Forcing):
         fwork[0] = NO_UPDATE  # the velocities it left were replaced
         return iwork, fwork
 
-    kinetic_energy_after_update = staticmethod(OrnsteinUhlenbeck.kinetic_energy_after_update)
-
     def parameters(self):
         return {"temperature_K": self.temperature_K, "tau": self.tau, "seed": self.seed}
 
@@ -523,11 +533,7 @@ def nose_hoover_chain_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, 
     m, loops = idx[0, 0], idx[0, 1]
     q0 = n_f * kt * tau * tau
     qj = kt * tau * tau
-    two_ke = 0.0
-    for i in range(x.shape[0]):
-        im = inv_m[i]
-        if im != 0.0:
-            two_ke += (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]) / im
+    two_ke = _two_kinetic(v, inv_m)
     start = two_ke
     eta = fwork[1:1 + m]
     p_eta = fwork[1 + m:1 + 2 * m]
@@ -545,10 +551,7 @@ def nose_hoover_chain_kernel(x, v, inv_m, box, idx, params, iwork, fwork, t, h, 
             two_ke *= f * f
             for j in range(m):
                 _chain_momentum(p_eta, q0, qj, j, m, two_ke, n_f, kt, d2, d4)
-    for i in range(x.shape[0]):
-        if inv_m[i] != 0.0:
-            for d in range(3):
-                v[i, d] *= scale
+    _scale(v, inv_m, scale)
     fwork[0] = two_ke
     return 0.5 * (two_ke - start)
 
@@ -605,8 +608,6 @@ class NoseHooverChain(Forcing):
         return np.array([[self.chain, self.loops]], np.int64), \
             np.array([[self.tau, KB_EV_PER_K * self.temperature_K, -1.0]]), \
             np.zeros(1, np.int64), fwork
-
-    kinetic_energy_after_update = staticmethod(OrnsteinUhlenbeck.kinetic_energy_after_update)
 
     def chain_energy(self, fwork, n_f):
         """The chain's own energy [eV], N_f kT eta_0 + kT sum eta_j + sum p_eta^2 / 2 Q (ASE's

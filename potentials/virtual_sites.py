@@ -298,15 +298,6 @@ class VirtualSites(Potential):
         forces[p] = fl
         return energy, forces
 
-    def placed(self, positions, box):
-        """``positions`` (all atoms, global) with every site put where its parents say."""
-        x = np.array(positions, dtype=np.float64)
-        everyone = np.arange(len(x))
-        table, weights = self._local(everyone)
-        place_sites(x, np.ascontiguousarray(box, dtype=np.float64), table.ravel(),
-                    weights.ravel(), len(table))
-        return x
-
     def parameters(self):
         inner = {k: (np.asarray(v).tolist() if np.ndim(v) else np.asarray(v).item())
                  for k, v in self.potential.parameters().items()}
