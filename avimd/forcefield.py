@@ -35,6 +35,12 @@ CustomNonbondedForce        ``CustomNonbondedForce``: :class:`potentials.Tabulat
 CustomExternalForce         ``CustomExternalForce``: :class:`potentials.PositionRestraint`
                             (position restraints, ``k*periodicdistance(x,y,z,x0,y0,z0)^2``
                             with or without ``0.5*``, each parameter per particle or global)
+GBSAOBCForce                ``GBSAOBCForce``: :class:`potentials.GeneralizedBorn` (OBC2 Born
+                            radii, the ACE surface term)
+CustomGBForce               ``CustomGBForce``: :class:`potentials.GeneralizedBorn`, in the forms
+                            of OpenMM's ``implicit/hct.xml``, ``obc1.xml`` and ``obc2.xml``:
+                            salt screening (kappa) and the cutoff included, not GBn or GBn2
+                            (their neck tables)
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
 
@@ -104,7 +110,7 @@ DA = 1.0 / (units._amu * units._Nav * 1e3)
 SUPPORTED = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce",
              "RBTorsionForce", "CMAPTorsionForce", "NonbondedForce", "CMMotionRemover",
              "CustomTorsionForce", "CustomBondForce", "CustomAngleForce",
-             "CustomNonbondedForce", "CustomExternalForce")
+             "CustomNonbondedForce", "CustomExternalForce", "GBSAOBCForce", "CustomGBForce")
 
 #: The harmonic restraints avimd compiles, per class: (what it is, its expression over the
 #: text with spaces and a final ";" removed, the group the factor 1/2 or none, its parameters,
@@ -676,6 +682,179 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
                                                              and cutoff is not None))
 
 
+def _gbsa_obc(force, f_index, n, box):
+    """OpenMM's GBSAOBCForce (OBC2 radii, the ACE surface term, its Coulomb constant) as
+    :class:`potentials.GeneralizedBorn`."""
+    import potentials
+
+    rows = [force.getParticleParameters(i) for i in range(n)]
+    q = np.array([_value(r[0], "elementary_charge") for r in rows])
+    radii = np.array([_value(r[1], "nanometer") for r in rows]) * NM
+    scales = np.array([float(r[2]) for r in rows])
+    cutoff = _gb_cutoff(force, f_index, "GBSAOBCForce", box, _openmm().GBSAOBCForce)
+    return potentials.GeneralizedBorn(
+        q, radii, scales, model="OBC2", solute_dielectric=force.getSoluteDielectric(),
+        solvent_dielectric=force.getSolventDielectric(),
+        surface_energy=_value(force.getSurfaceAreaEnergy(), "kilojoule_per_mole/nanometer**2")
+        * KJ_PER_MOL / NM ** 2, probe_radius=0.14 * NM, offset=GB_OFFSET_NM * NM,
+        cutoff=cutoff, coulomb=OPENMM_COULOMB * KJ_PER_MOL * NM, inside=True)
+
+
+def _gb_cutoff(force, f_index, name, box, cls):
+    """A GB force's cutoff [Å] (None without one), its periodicity checked against the
+    system's."""
+    method = force.getNonbondedMethod()
+    where = f"from_openmm: force #{f_index} {name}"
+    if method == cls.CutoffPeriodic and box is None:
+        raise InputError(f"{where} is periodic but the system has no box")
+    if method != cls.CutoffPeriodic and box is not None:
+        raise InputError(f"{where} is not periodic (method {method}) in a periodic system; "
+                         "avimd evaluates every part in the system's box")
+    if method == cls.NoCutoff:
+        return None
+    return _value(force.getCutoffDistance(), "nanometer") * NM
+
+
+#: OpenMM's dielectric offset of the Born radii [nm] (GBSAOBCForce's; the implicit/*.xml
+#: forms write theirs, which is checked)
+GB_OFFSET_NM = 0.009
+
+#: The pieces of OpenMM's implicit-solvent CustomGBForce forms (openmm.app's
+#: ``internal/customgbforces.py``: implicit/hct.xml, obc1.xml, obc2.xml), spaces removed: the
+#: descreening sum I, the Born radius B (HCT, or OBC's tanh of a cubic in psi = I or), and the
+#: energy terms: self, ACE surface (optional), pair; each with its definitions after ";".
+_GB_I = ("select(step(r+sr2-or1),0.5*(1/L-1/U+0.25*(r-sr2^2/r)*(1/(U^2)-1/(L^2))+"
+         "0.5*log(L/U)/r),0);U=r+sr2;L=max(or1,D);D=abs(r-sr2)")
+_GB_OBC = (r"1/\(1/or-tanh\((?:" + _NUMBER + r"\*)?psi(?:-" + _NUMBER + r"\*psi\^2)?\+"
+           + _NUMBER + r"\*psi\^3\)/radius\)")
+_GB_SCREEN = r"\(1/soluteDielectric-(1|exp\(-kappa\*(?:B|f)\))/solventDielectric\)"
+_GB_SELF = r"-0\.5\*" + _NUMBER + r"\*" + _GB_SCREEN + r"\*charge\^2/B"
+_GB_SURFACE = _NUMBER + r"\*\(radius\+" + _NUMBER + r"\)\^2\*\(radius/B\)\^6"
+_GB_PAIR = (r"-" + _NUMBER + r"\*" + _GB_SCREEN + r"\*charge1\*charge2(?:/f|\*\(1/f-"
+            + _NUMBER + r"\))")
+_GB_F = "sqrt(r^2+B1*B2*exp(-r^2/(4*B1*B2)))"
+
+
+def _gb_pieces(expression):
+    """``(main, {name: definition})`` of one CustomGBForce expression, spaces removed."""
+    import re
+
+    main, *defs = re.sub(r"\s+", "", expression).rstrip(";").split(";")
+    table = {}
+    for d in defs:
+        key, _, value = d.partition("=")
+        table[key] = value
+    return main, table
+
+
+def _custom_gb(force, f_index, n, box):
+    """An implicit-solvent CustomGBForce in the forms of OpenMM's implicit/hct.xml, obc1.xml
+    and obc2.xml (:data:`_GB_I` ...) as :class:`potentials.GeneralizedBorn`; refuses any other
+    (GBn, GBn2, a form of the user's) naming what it has."""
+    import re
+
+    import potentials
+
+    openmm = _openmm()
+    cgb = openmm.CustomGBForce
+    name = "CustomGBForce"
+    compiled = ("the generalized Born forms of OpenMM's implicit/hct.xml, obc1.xml and "
+                "obc2.xml (HCT, OBC1, OBC2)")
+
+    def refuse(problem):
+        _cannot_compile(f_index, name, problem, compiled)
+
+    per = [force.getPerParticleParameterName(i)
+           for i in range(force.getNumPerParticleParameters())]
+    if sorted(per) != ["charge", "or", "sr"]:
+        refuse(f"per-particle parameters {per}")
+    for what, count in (("global parameters", force.getNumGlobalParameters()),
+                        ("tabulated functions", force.getNumTabulatedFunctions()),
+                        ("exclusions", force.getNumExclusions())):
+        if count:
+            refuse(f"{count} {what}")
+    values = [force.getComputedValueParameters(i) for i in range(force.getNumComputedValues())]
+    if len(values) != 2 or values[0][0] != "I" or values[1][0] != "B":
+        refuse(f"computed values {[v[0] for v in values]} (the forms compute I, then B)")
+    if re.sub(r"\s+", "", values[0][1]).rstrip(";") != _GB_I or \
+            values[0][2] != cgb.ParticlePairNoExclusions:
+        refuse(f"the descreening sum I = {values[0][1]!r}")
+    b_main, b_defs = _gb_pieces(values[1][1])
+    if values[1][2] != cgb.SingleParticle:
+        refuse("a Born radius B that is not a single-particle value")
+    offset = None
+    if b_main == "1/(1/or-I)" and not b_defs:
+        model = "HCT"
+    else:
+        match = re.fullmatch(_GB_OBC, b_main)
+        if match is None or b_defs.get("psi") != "I*or" or \
+                b_defs.get("radius") != "or+offset" or set(b_defs) != {"psi", "radius",
+                                                                        "offset"}:
+            refuse(f"the Born radius B = {values[1][1]!r}")
+        a, b, c = match.groups()
+        model = (1.0 if a is None else float(a), 0.0 if b is None else float(b), float(c))
+        offset = float(b_defs["offset"])
+    terms = [force.getEnergyTermParameters(i) for i in range(force.getNumEnergyTerms())]
+    kinds = [t[1] for t in terms]
+    if kinds not in ([cgb.SingleParticle, cgb.SingleParticle, cgb.ParticlePairNoExclusions],
+                     [cgb.SingleParticle, cgb.ParticlePairNoExclusions]):
+        refuse(f"energy terms of kinds {kinds} (the forms: self, surface (optional), pair)")
+    pieces = [_gb_pieces(t[0]) for t in terms]
+    settings = {}
+    for main, defs in pieces:
+        for key in ("solventDielectric", "soluteDielectric", "kappa", "offset", "cutoff"):
+            if key in defs:
+                if settings.setdefault(key, defs[key]) != defs[key]:
+                    refuse(f"energy terms disagreeing on {key}")
+    self_match = re.fullmatch(_GB_SELF, pieces[0][0])
+    pair_main, pair_defs = pieces[-1]
+    pair_match = re.fullmatch(_GB_PAIR, pair_main)
+    if self_match is None:
+        refuse(f"the energy term {terms[0][0]!r}")
+    if pair_match is None or pair_defs.get("f") != _GB_F:
+        refuse(f"the energy term {terms[-1][0]!r}")
+    surface = 0.0
+    probe = 0.14
+    if len(pieces) == 3:
+        main, defs = pieces[1]
+        match = re.fullmatch(_GB_SURFACE, main)
+        if match is None or defs.get("radius") != "or+offset":
+            refuse(f"the energy term {terms[1][0]!r}")
+        surface = float(match.group(1)) / (4.0 * math.pi)
+        probe = float(match.group(2))
+    k_self, screen_self = float(self_match.group(1)), self_match.group(2)
+    k_pair, screen_pair, shift = (float(pair_match.group(1)), pair_match.group(2),
+                                  pair_match.group(3))
+    try:
+        solvent = float(settings["solventDielectric"])
+        solute = float(settings["soluteDielectric"])
+        kappa = float(settings.get("kappa", 0.0))
+        offset_e = float(settings.get("offset", GB_OFFSET_NM if offset is None else offset))
+    except (KeyError, ValueError):
+        refuse(f"energy terms without numeric dielectrics ({settings})")
+    if k_self != k_pair or (screen_self == "1") != (screen_pair == "1") or \
+            (screen_self != "1") != (kappa > 0.0):
+        refuse("self and pair terms of different constants or screening")
+    if offset is not None and abs(offset - offset_e) > 1e-12:
+        refuse(f"offsets {offset} and {offset_e} in B and the energy")
+    cutoff = _gb_cutoff(force, f_index, name, box, cgb)
+    if (shift is None) != (cutoff is None) or (
+            cutoff is not None and abs(float(shift) - NM / cutoff) > 1e-9 * NM / cutoff):
+        refuse(f"a pair term shifted by {shift} with the cutoff "
+               f"{None if cutoff is None else cutoff / NM} nm (the forms shift by 1/cutoff)")
+    if cutoff is not None and kappa > 0.0:
+        refuse("salt screening with a cutoff")
+    rows = np.array([force.getParticleParameters(i) for i in range(n)], float)
+    q, rho, s = (rows[:, per.index(key)] for key in ("charge", "or", "sr"))
+    if (rho <= 0.0).any():
+        refuse(f"offset radius {rho[rho <= 0.0][0]} nm at atom {int(np.argmax(rho <= 0.0))}")
+    return potentials.GeneralizedBorn(
+        q, (rho + offset_e) * NM, s / rho, model=model, solute_dielectric=solute,
+        solvent_dielectric=solvent, surface_energy=surface * KJ_PER_MOL / NM ** 2,
+        probe_radius=probe * NM, offset=offset_e * NM, kappa=kappa / NM, cutoff=cutoff,
+        coulomb=k_self * KJ_PER_MOL * NM, inside=False)
+
+
 def _type_tables(force, where):
     """{"acoef", "bcoef"}: the two Discrete2DFunction tables of a type-pair Lennard-Jones."""
     openmm = _openmm()
@@ -940,6 +1119,10 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
                 pot = _custom_angles(force, name, f_index)
             elif name == "CustomExternalForce":
                 pot = _position_restraints(force, name, f_index)
+            elif name == "GBSAOBCForce":
+                pot = _gbsa_obc(force, f_index, n, box)
+            elif name == "CustomGBForce":
+                pot = _custom_gb(force, f_index, n, box)
             else:
                 pot = _bonded(force, name)
             if pot is not None:

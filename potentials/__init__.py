@@ -37,6 +37,7 @@ _EXPORTS = {
     "LinearDamping": "forcing", "OrnsteinUhlenbeck": "forcing",
     "PairwiseOrnsteinUhlenbeck": "forcing", "StochasticRescaling": "forcing",
     "NoseHooverChain": "forcing", "VirtualSites": "virtual_sites",
+    "GeneralizedBorn": "implicit_solvent",
     "FORCING_SIGNATURE": "forcing",
     "FORCING_TYPE": "forcing",
 }
@@ -72,5 +73,5 @@ __all__ = ["ASECalculator", "Potential", "TermPotential", "PairPotential", "Cust
            "UniformField", "PositionRestraint", "PlaneWall", "PotentialCalculator",
            "KERNEL_SIGNATURE", "KERNEL_TYPE", "STATUS_OVERFLOW", "minimum_image",
            "REGISTRY", "Forcing", "LinearDamping", "OrnsteinUhlenbeck", "PairwiseOrnsteinUhlenbeck",
-           "StochasticRescaling", "NoseHooverChain", "VirtualSites",
+           "StochasticRescaling", "NoseHooverChain", "VirtualSites", "GeneralizedBorn",
            "FORCING_SIGNATURE", "FORCING_TYPE"]

@@ -128,6 +128,12 @@ SPECS = {
                               ("k", "x0", "y0", "z0", "r0"), "per term", ("i",)),
     "PlaneWall": Spec("field", ("plane_wall_kernel",), ("k", "nx", "ny", "nz", "c"), "per term",
                       ("i",)),
+    "GeneralizedBorn": Spec("implicit_solvent", ("generalized_born_kernel",),
+                            ("header: cutoff, k_e, 1/eps_solute, 1/eps_solvent, kappa, offset, "
+                             "alpha, beta, gamma, 4 pi surface energy, probe radius",
+                             "per particle: q, offset radius, scaled offset radius"),
+                            "header + per particle", ("model", "inside"), "one",
+                            virials=("generalized_born_virial",)),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),
     "OrnsteinUhlenbeck": Spec("forcing", ("ornstein_uhlenbeck_kernel",), ("friction", "kT")),
     "StochasticRescaling": Spec("forcing", ("stochastic_rescaling_kernel",),

@@ -56,6 +56,15 @@ def test_force_field_benchmark_prints_its_ratio_and_split():
     assert re.search(r"bonded \S+, direct \S+, reciprocal \S+", out), out
 
 
+def test_implicit_solvent_benchmark_prints_both_forms_and_their_ratios():
+    import pytest
+
+    pytest.importorskip("openmm", reason="openmm is not installed")
+    out = run("implicit_solvent.py", "--rounds", "2")
+    for name in ("GBSAOBCForce", "CustomGBForce"):
+        assert re.search(rf"{name} .*582 atoms, 2 rounds: avimd \S+ ms best.*ratio \d", out), out
+
+
 def test_gpu_benchmark_runs_both_parts_on_the_device():
     """benchmarks/gpu.py at its tiny size: on Numba's CUDA simulator where there is no GPU (the
     environment of tests/conftest.py), the same energies as the CPU."""

@@ -7,6 +7,7 @@ from ase import Atoms, units
 
 from avimd import InputError, Simulation, Subsystem
 from potentials import (COULOMB, REGISTRY, CMAPTorsion, CosineAngle, Dihedral, DSFCoulomb,
+                        GeneralizedBorn,
                         EwaldExclusions, HarmonicAngle, HarmonicBond, HarmonicImproper, LennardJones, LJCoulomb,
                         LJCoulombPairs, Morse, NonBonded, QuarticBond, RBTorsion, TabulatedLJ,
                         FlatBottomBond,
@@ -77,6 +78,9 @@ def cases():
         # two atoms pushed (the planes' normals of any length), one on the slack side
         "PlaneWall": PlaneWall([1, 5, 9], k=[0.5, 2.0, 1.0], nx=[0.0, 1.0, 0.3],
                                ny=[0.0, -2.0, 0.1], nz=[1.0, 0.5, -1.0], c=[-1.0, 0.5, -50.0]),
+        # implicit solvent with a cutoff (periodic boxes take one)
+        "GeneralizedBorn": GeneralizedBorn(CHARGES, np.linspace(1.2, 1.9, 14), 0.8,
+                                           cutoff=5.4),
     }
 
 
@@ -1070,7 +1074,8 @@ def test_virial_is_minus_the_strain_derivative_in_a_periodic_box(name):
                                          if p.virial_kind == "kernel"))
 def test_each_kind_of_box_has_its_own_virial_and_they_agree(name):
     """A list potential's virial is compiled per kind of box (Spec.triclinic_virials, as its
-    kernels): the rectangular box's never holds the triclinic walk. The same box given as a
+    kernels): the rectangular box's never holds the triclinic walk (but for a potential without
+    a list, whose one kernel takes either box). The same box given as a
     triclinic one with zero tilts takes the triclinic twin and gives the same energy, forces
     and virial to round-off."""
     from potentials.registry import SPECS
@@ -1080,9 +1085,12 @@ def test_each_kind_of_box_has_its_own_virial_and_they_agree(name):
     spec = SPECS[type(pot).__name__]
     tilted = np.concatenate([BOX, np.zeros(3)])  # [a_x, b_y, c_z, b_x, c_x, c_y]
     rect, tri = virial_function(pot, BOX), virial_function(pot, tilted)
-    assert len(spec.triclinic_virials) == len(spec.virials) == len(spec.kernels)
-    assert rect.__name__ in spec.virials and tri.__name__ in spec.triclinic_virials
-    assert (tri is rect) == (rect.__name__.endswith("nocutoff_virial"))  # (no walk)
+    if spec.triclinic:
+        assert len(spec.triclinic_virials) == len(spec.virials) == len(spec.kernels)
+        assert rect.__name__ in spec.virials and tri.__name__ in spec.triclinic_virials
+        assert (tri is rect) == (rect.__name__.endswith("nocutoff_virial"))  # (no walk)
+    else:  # a kernel and virial that take either kind of box themselves (GeneralizedBorn)
+        assert not spec.triclinic_virials and tri is rect and rect.__name__ in spec.virials
     x = random_positions()
     e, f, w = pot.evaluate_virial(x, BOX)
     e6, f6, w6 = pot.evaluate_virial(x, tilted)

@@ -1,0 +1,389 @@
+"""Implicit solvent: the generalized Born model with the HCT and OBC Born radii and the ACE
+surface term, as OpenMM's ``GBSAOBCForce`` and its ``implicit/*.xml`` force fields compute them
+(:class:`GeneralizedBorn`).
+
+Per atom i: charge q_i [e], offset radius rho_i = R_i - offset and scaled offset radius
+s_i = S_i rho_i [Å] (R_i the intrinsic radius, S_i the HCT scale factor). The pairwise
+descreening integral (Hawkins, Cramer and Truhlar 1996)
+
+    I_i = sum_{j != i} g(r_ij; rho_i, s_j),
+    g = 1/2 [1/L - 1/U + (r - s^2/r)(1/U^2 - 1/L^2)/4 + ln(L/U)/(2r)]   where r + s >= rho,
+    U = r + s, L = max(rho, |r - s|), and 0 otherwise
+
+(``inside=True`` adds 1/rho - 1/L where atom i lies wholly inside j's scaled sphere, rho < s -
+r, as OpenMM's GBSAOBCForce does; its ``implicit/*.xml`` CustomGBForce forms do not) gives the
+Born radius
+
+    HCT:  B_i = 1 / (1/rho_i - I_i)
+    OBC:  B_i = 1 / (1/rho_i - tanh(alpha psi - beta psi^2 + gamma psi^3) / R_i),
+          psi = I_i rho_i  (Onufriev, Bashford and Case 2004: OBC1 0.8, 0, 2.909125;
+          OBC2 1, 0.8, 4.85)
+
+and the energy
+
+    V = sum_i 1/2 q_i^2 c(B_i) / B_i + sum_{i<j} q_i q_j c(f_ij) (1/f_ij - 1/r_c)
+        + sum_i A (R_i + r_probe)^2 (R_i / B_i)^6,
+    f_ij = sqrt(r_ij^2 + B_i B_j exp(-r_ij^2 / (4 B_i B_j))),
+    c(x) = -k_e (1/eps_solute - exp(-kappa x) / eps_solvent)
+
+(Still's pair term over every pair, bonded ones too; kappa the Debye screening of salt; the last
+sum the ACE non-polar term, A = 4 pi times the surface energy). With a cutoff r_c every sum runs
+over the pairs within it (minimum image in a periodic box) and the pair term is shifted by
+1/r_c; without one that shift is 0. The forces follow by the chain rule through the Born radii:
+a pair's force is central, -dV/dr_ij along r_ij, with the share dV/dB_i dB_i/dI_i dg/dr of
+each end's radius. Three passes over the pairs (radii; energies and dV/dB; forces), all pairs
+(O(n^2)): the model is used on solutes alone, hundreds to a few thousand atoms. Every force
+is central, so the virial is the pairs' sum of f d d^T.
+"""
+
+import math
+
+import numpy as np
+from ase import units
+from numba import njit
+
+from .base import Potential, number, per_atom_values, check_charge_count, flag
+from .errors import InputError
+from .kernel import FASTMATH, add_pair_virial, image
+from .nonbonded import COULOMB
+
+MODEL_OBC = 0
+MODEL_HCT = 1
+#: (alpha, beta, gamma) of the OBC models (Onufriev, Bashford and Case 2004, eqs. 6-8)
+OBC1 = (0.8, 0.0, 2.909125)
+OBC2 = (1.0, 0.8, 4.85)
+MODELS = ("OBC1", "OBC2", "HCT")
+#: OpenMM's default surface energy of the ACE term, 2.25936 kJ/mol/nm², in eV/Å²
+SURFACE_ENERGY = 2.25936 * units.kJ / units.mol / 100.0
+
+#: Up to this many pairs (about 2,800 atoms: 64 MB) the kernel keeps each pair's radius
+#: derivatives from its first pass for its last (which then computes no logarithm)
+PAIR_CACHE = 4_000_000
+
+#: header row of the parameters: cutoff (0: none), k_e, 1/eps_solute, 1/eps_solvent, kappa,
+#: offset, alpha, beta, gamma, A (4 pi surface energy), probe radius
+_HEADER = 11
+
+
+@njit(cache=True, inline="always")
+def _descreening(r, rho, s, inside):
+    """g(r; rho, s) of the module docstring and dg/dr."""
+    if r + s < rho:
+        return 0.0, 0.0
+    u = r + s
+    d = r - s
+    if abs(d) > rho:
+        big_l = abs(d)
+        dl = 1.0 if d > 0.0 else -1.0
+    else:
+        big_l = rho
+        dl = 0.0
+    inv_l, inv_u = 1.0 / big_l, 1.0 / u
+    inv_r = 1.0 / r
+    q = r - s * s * inv_r
+    diff = inv_u * inv_u - inv_l * inv_l
+    log_lu = math.log(big_l * inv_u)
+    g = 0.5 * (inv_l - inv_u + 0.25 * q * diff + 0.5 * log_lu * inv_r)
+    dg = 0.5 * (-dl * inv_l * inv_l + inv_u * inv_u
+                + 0.25 * (1.0 + s * s * inv_r * inv_r) * diff
+                + 0.5 * q * (dl * inv_l * inv_l * inv_l - inv_u * inv_u * inv_u)
+                + 0.5 * (dl * inv_l - inv_u) * inv_r - 0.5 * log_lu * inv_r * inv_r)
+    if inside and rho < s - r:  # atom i wholly inside j's scaled sphere (L = s - r here)
+        g += 1.0 / rho - inv_l
+        dg += dl * inv_l * inv_l
+    return g, dg
+
+
+@njit(cache=True, inline="always")
+def _screened(x, k_e, inv_in, inv_out, kappa):
+    """c(x) of the module docstring and dc/dx."""
+    e = math.exp(-kappa * x) if kappa > 0.0 else 1.0
+    return -k_e * (inv_in - e * inv_out), -k_e * kappa * e * inv_out
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def generalized_born_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V and forces of :class:`GeneralizedBorn` (:func:`_generalized_born`)."""
+    return _generalized_born(x, box, idx, params, fwork, forces, np.zeros((3, 3)), False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def generalized_born_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`generalized_born_kernel` adding the virial into ``w``: every force of the model
+    is a central pair force, so W = sum over pairs of f d d^T (:mod:`potentials.virial`)."""
+    return _generalized_born(x, box, idx, params, fwork, forces, w, True)
+
+
+@njit(cache=True, inline="always")
+def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
+    """V and forces of :class:`GeneralizedBorn` (module docstring). ``params[0]`` the header
+    (:data:`_HEADER` columns), ``params[1 + i]`` = (q, rho, s) of particle i; ``idx[0]`` =
+    (model, inside); ``fwork``: B, dB/dI, then dV/dB times dB/dI (3 n), and, when it has
+    room, (dg_ij/dr / r, dg_ji/dr / r) of each pair i < j (:data:`PAIR_CACHE`)."""
+    n = x.shape[0]
+    h = params[0]
+    cutoff, k_e, inv_in, inv_out, kappa = h[0], h[1], h[2], h[3], h[4]
+    offset, alpha, beta, gamma, area, probe = h[5], h[6], h[7], h[8], h[9], h[10]
+    model, inside = idx[0, 0], idx[0, 1] != 0
+    cut2 = cutoff * cutoff if cutoff > 0.0 else np.inf
+    shift = 1.0 / cutoff if cutoff > 0.0 else 0.0
+    born = fwork[0:n]
+    chain = fwork[n:2 * n]
+    dvdb = fwork[2 * n:3 * n]
+    cached = fwork.size >= 3 * n + n * (n - 1)  # dg/dr / r of each pair, both ways
+    # 1. the descreening sums and the Born radii
+    for i in range(n):
+        born[i] = 0.0
+    p = 3 * n
+    for i in range(n):
+        rho_i, s_i = params[1 + i, 1], params[1 + i, 2]
+        for j in range(i + 1, n):
+            dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 > cut2:
+                p += 2
+                continue
+            r = math.sqrt(r2)
+            rho_j, s_j = params[1 + j, 1], params[1 + j, 2]
+            g_ij, dg_ij = _descreening(r, rho_i, s_j, inside)
+            g_ji, dg_ji = _descreening(r, rho_j, s_i, inside)
+            born[i] += g_ij
+            born[j] += g_ji
+            if cached:
+                fwork[p] = dg_ij / r
+                fwork[p + 1] = dg_ji / r
+            p += 2
+    for i in range(n):
+        rho = params[1 + i, 1]
+        sum_i = born[i]
+        if model == MODEL_HCT:
+            b = 1.0 / (1.0 / rho - sum_i)
+            chain[i] = b * b
+        else:
+            radius = rho + offset
+            psi = sum_i * rho
+            t = math.tanh(alpha * psi - beta * psi * psi + gamma * psi * psi * psi)
+            b = 1.0 / (1.0 / rho - t / radius)
+            chain[i] = b * b * (1.0 - t * t) * (alpha - 2.0 * beta * psi +
+                                                3.0 * gamma * psi * psi) * rho / radius
+        born[i] = b
+    # 2. the energy, the pair forces at fixed radii and dV/dB
+    energy = 0.0
+    for i in range(n):
+        q, b = params[1 + i, 0], born[i]
+        c, dc = _screened(b, k_e, inv_in, inv_out, kappa)
+        energy += 0.5 * q * q * c / b
+        dvdb[i] = 0.5 * q * q * (dc / b - c / (b * b))
+        if area > 0.0 and b > 0.0:
+            radius = params[1 + i, 1] + offset
+            ratio = radius / b
+            ratio3 = ratio * ratio * ratio
+            sa = area * (radius + probe) * (radius + probe) * ratio3 * ratio3
+            energy += sa
+            dvdb[i] -= 6.0 * sa / b
+    for i in range(n):
+        q_i, b_i = params[1 + i, 0], born[i]
+        fxi, fyi, fzi = 0.0, 0.0, 0.0
+        for j in range(i + 1, n):
+            dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 > cut2:
+                continue
+            qq = q_i * params[1 + j, 0]
+            bb = b_i * born[j]
+            dd = r2 / (4.0 * bb)
+            ex = math.exp(-dd)
+            f2 = r2 + bb * ex
+            f = math.sqrt(f2)
+            c, dc = _screened(f, k_e, inv_in, inv_out, kappa)
+            energy += qq * c * (1.0 / f - shift)
+            dv_df = qq * (dc * (1.0 / f - shift) - c / f2)
+            # df/dr / r and df/dB_i, df/dB_j
+            fr = dv_df * (1.0 - 0.25 * ex) / f
+            dfdbb = dv_df * ex * (1.0 + dd) / (2.0 * f)
+            dvdb[i] += dfdbb * born[j]
+            dvdb[j] += dfdbb * b_i
+            if with_virial:
+                add_pair_virial(w, -fr, dx, dy, dz)
+            fxi -= fr * dx
+            fyi -= fr * dy
+            fzi -= fr * dz
+            forces[j, 0] += fr * dx
+            forces[j, 1] += fr * dy
+            forces[j, 2] += fr * dz
+        forces[i, 0] += fxi
+        forces[i, 1] += fyi
+        forces[i, 2] += fzi
+    # 3. the forces through the radii: dV/dB_i dB_i/dI_i dg/dr along each pair
+    for i in range(n):
+        dvdb[i] *= chain[i]
+    p = 3 * n
+    for i in range(n):
+        rho_i, s_i = params[1 + i, 1], params[1 + i, 2]
+        fxi, fyi, fzi = 0.0, 0.0, 0.0
+        for j in range(i + 1, n):
+            dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+            r2 = dx * dx + dy * dy + dz * dz
+            p += 2
+            if r2 > cut2:
+                continue
+            if cached:
+                fr = dvdb[i] * fwork[p - 2] + dvdb[j] * fwork[p - 1]
+            else:
+                r = math.sqrt(r2)
+                rho_j, s_j = params[1 + j, 1], params[1 + j, 2]
+                fr = (dvdb[i] * _descreening(r, rho_i, s_j, inside)[1] +
+                      dvdb[j] * _descreening(r, rho_j, s_i, inside)[1]) / r
+            if with_virial:
+                add_pair_virial(w, -fr, dx, dy, dz)
+            fxi -= fr * dx
+            fyi -= fr * dy
+            fzi -= fr * dz
+            forces[j, 0] += fr * dx
+            forces[j, 1] += fr * dy
+            forces[j, 2] += fr * dz
+        forces[i, 0] += fxi
+        forces[i, 1] += fyi
+        forces[i, 2] += fzi
+    return energy
+
+
+class GeneralizedBorn(Potential):
+    """Generalized Born implicit solvent with the HCT or OBC Born radii and the ACE surface
+    term (module docstring): OpenMM's ``GBSAOBCForce`` and the CustomGBForce forms of its
+    ``implicit/hct.xml``, ``obc1.xml`` and ``obc2.xml``.
+
+    Parameters
+    ----------
+    charges : array_like, shape (n_atoms,)
+        Charge of every atom of the system [e].
+    radii : array_like, shape (n_atoms,)
+        Intrinsic radii R_i [Å] (OpenMM's GBSAOBCForce radius; the offset radius plus the
+        offset).
+    scales : array_like, shape (n_atoms,)
+        HCT scale factors S_i (s_i = S_i (R_i - offset)).
+    model : {"OBC2", "OBC1", "HCT"} or (alpha, beta, gamma)
+        How the descreening sum becomes a Born radius.
+    solute_dielectric, solvent_dielectric : float
+        eps_solute and eps_solvent (OpenMM's GBSAOBCForce defaults 1 and 78.3).
+    surface_energy : float
+        The ACE term's surface energy [eV/Å²] (A = 4 pi times it); 0 leaves the term out.
+    probe_radius : float
+        r_probe [Å].
+    offset : float
+        The dielectric offset [Å] (OpenMM: 0.09 Å).
+    kappa : float
+        The Debye screening parameter [1/Å] (salt; 0: none).
+    cutoff : float, optional
+        r_c [Å]; None sums over every pair.
+    coulomb : float
+        k_e [eV Å / e²]; :data:`potentials.nonbonded.COULOMB` by default (OpenMM imports pass
+        the constant of the force, converted).
+    inside : bool
+        Count the part of atom j's scaled sphere beyond atom i's when i lies wholly inside it
+        (module docstring; True for GBSAOBCForce, False for the CustomGBForce forms).
+
+    Examples
+    --------
+    >>> from potentials import GeneralizedBorn
+    >>> gb = GeneralizedBorn([0.4, -0.4], radii=[1.5, 1.7], scales=[0.8, 0.85])
+    """
+
+    def __init__(self, charges, radii, scales, model="OBC2", solute_dielectric=1.0,
+                 solvent_dielectric=78.3, surface_energy=SURFACE_ENERGY,
+                 probe_radius=1.4, offset=0.09, kappa=0.0, cutoff=None, coulomb=None,
+                 inside=True):
+        name = type(self).__name__
+        self.charges, per_atom = per_atom_values(name, charges, radii=radii, scales=scales)
+        self.radii, self.scales = per_atom["radii"], per_atom["scales"]
+        if isinstance(model, str):
+            if model not in MODELS:
+                raise InputError(f"{name}: model must be one of {MODELS} or (alpha, beta, "
+                                 f"gamma), got {model!r}")
+            self.model = model
+        else:
+            try:
+                abc = tuple(float(v) for v in model)
+            except (TypeError, ValueError):
+                abc = ()
+            if len(abc) != 3 or not all(math.isfinite(v) for v in abc):
+                raise InputError(f"{name}: model must be one of {MODELS} or three numbers "
+                                 f"(alpha, beta, gamma), got {model!r}")
+            self.model = abc
+        self.solute_dielectric = number(solute_dielectric, "solute_dielectric", name,
+                                        positive=True)
+        self.solvent_dielectric = number(solvent_dielectric, "solvent_dielectric", name,
+                                         positive=True)
+        self.surface_energy = number(surface_energy, "surface_energy", name, minimum=0.0,
+                                     unit="eV/Å²")
+        self.probe_radius = number(probe_radius, "probe_radius", name, minimum=0.0, unit="Å")
+        self.offset = number(offset, "offset", name, minimum=0.0, unit="Å")
+        self.kappa = number(kappa, "kappa", name, minimum=0.0, unit="1/Å")
+        self.cutoff = None if cutoff is None else number(cutoff, "cutoff", name,
+                                                         positive=True, unit="Å")
+        self.coulomb = COULOMB if coulomb is None else number(coulomb, "coulomb", name,
+                                                              positive=True)
+        self.inside = flag(inside, "inside", name)
+        rho = self.radii - self.offset
+        bad = np.flatnonzero(~(rho > 0.0))
+        if bad.size:
+            i = bad[0]
+            raise InputError(f"{name}: atom {i}: radius {self.radii[i]:g} Å must exceed the "
+                             f"offset {self.offset:g} Å")
+        bad = np.flatnonzero(self.scales < 0.0)
+        if bad.size:
+            raise InputError(f"{name}: atom {bad[0]}: scale {self.scales[bad[0]]:g} must be "
+                             ">= 0")
+
+    def validate(self, particles, n_atoms, box, where):
+        check_charge_count(self, n_atoms, where)
+        box = np.asarray(box, dtype=np.float64)
+        periodic = box[:3] > 0.0
+        if periodic.any() and self.cutoff is None:
+            raise InputError(f"{where}: GeneralizedBorn without a cutoff is for open "
+                             f"boundaries; the box is periodic ({box.tolist()} Å): give a "
+                             "cutoff")
+        if periodic.any():
+            shortest = float(box[:3][periodic].min())  # (a_x, b_y, c_z of a triclinic box)
+            if 2.0 * self.cutoff > shortest:
+                raise InputError(f"{where}: GeneralizedBorn cutoff {self.cutoff:g} Å exceeds "
+                                 f"half the shortest box length ({shortest:g} Å)")
+
+    def _abc(self):
+        if self.model == "HCT":
+            return MODEL_HCT, (0.0, 0.0, 0.0)
+        return MODEL_OBC, {"OBC1": OBC1, "OBC2": OBC2}.get(self.model, self.model)
+
+    def arrays(self, particles, positions, box):
+        n = len(particles)
+        code, (alpha, beta, gamma) = self._abc()
+        params = np.zeros((1 + n, _HEADER))
+        params[0] = [0.0 if self.cutoff is None else self.cutoff, self.coulomb,
+                     1.0 / self.solute_dielectric, 1.0 / self.solvent_dielectric, self.kappa,
+                     self.offset, alpha, beta, gamma, 4.0 * math.pi * self.surface_energy,
+                     self.probe_radius]
+        rho = self.radii[particles] - self.offset
+        params[1:, 0] = self.charges[particles]
+        params[1:, 1] = rho
+        params[1:, 2] = self.scales[particles] * rho
+        idx = np.array([[code, int(self.inside)]], np.int64)
+        pairs = n * (n - 1) // 2
+        cache = 2 * pairs if pairs <= PAIR_CACHE else 0
+        return idx, params, np.zeros(1, np.int64), np.zeros(3 * n + cache)
+
+    def born_radii(self, positions, box=None):
+        """The Born radii B_i [Å] of all atoms at ``positions`` (open space unless ``box``)."""
+        x = np.ascontiguousarray(positions, dtype=np.float64)
+        box = np.zeros(3) if box is None else np.ascontiguousarray(box, dtype=np.float64)
+        idx, params, iw, fw = self.kernel_arrays(np.arange(len(x)), x, box)
+        generalized_born_kernel(x, box, idx, params, iw, fw, np.zeros_like(x))
+        return fw[:len(x)].copy()
+
+    def parameters(self):
+        return {"charges": self.charges, "radii": self.radii, "scales": self.scales,
+                "model": self.model if isinstance(self.model, str) else list(self.model),
+                "solute_dielectric": self.solute_dielectric,
+                "solvent_dielectric": self.solvent_dielectric,
+                "surface_energy": self.surface_energy, "probe_radius": self.probe_radius,
+                "offset": self.offset, "kappa": self.kappa, "cutoff": self.cutoff,
+                "coulomb": self.coulomb, "inside": self.inside}
