@@ -38,9 +38,9 @@ CustomExternalForce         ``CustomExternalForce``: :class:`potentials.Position
 GBSAOBCForce                ``GBSAOBCForce``: :class:`potentials.GeneralizedBorn` (OBC2 Born
                             radii, the ACE surface term)
 CustomGBForce               ``CustomGBForce``: :class:`potentials.GeneralizedBorn`, in the forms
-                            of OpenMM's ``implicit/hct.xml``, ``obc1.xml`` and ``obc2.xml``:
-                            salt screening (kappa) and the cutoff included, not GBn or GBn2
-                            (their neck tables)
+                            of OpenMM's ``implicit/hct.xml``, ``obc1.xml``, ``obc2.xml``,
+                            ``gbn.xml`` and ``gbn2.xml`` (the neck tables, GBn2's coefficients
+                            per atom): salt screening (kappa) and the cutoff included
 CMMotionRemover             none: dropped with a note (the AVI conserves momentum itself)
 ==========================  ==============================================================
 
@@ -720,13 +720,21 @@ def _gb_cutoff(force, f_index, name, box, cls):
 GB_OFFSET_NM = 0.009
 
 #: The pieces of OpenMM's implicit-solvent CustomGBForce forms (openmm.app's
-#: ``internal/customgbforces.py``: implicit/hct.xml, obc1.xml, obc2.xml), spaces removed: the
-#: descreening sum I, the Born radius B (HCT, or OBC's tanh of a cubic in psi = I or), and the
-#: energy terms: self, ACE surface (optional), pair; each with its definitions after ";".
-_GB_I = ("select(step(r+sr2-or1),0.5*(1/L-1/U+0.25*(r-sr2^2/r)*(1/(U^2)-1/(L^2))+"
-         "0.5*log(L/U)/r),0);U=r+sr2;L=max(or1,D);D=abs(r-sr2)")
+#: ``internal/customgbforces.py``: implicit/hct.xml, obc1.xml, obc2.xml, gbn.xml, gbn2.xml),
+#: spaces removed: the descreening sum I (the HCT integral and its definitions, GBn's neck
+#: integral added by neck type), the Born radius B (HCT, or OBC's tanh of a cubic in psi =
+#: I or, the coefficients per atom in GBn2), and the energy terms: self, ACE surface
+#: (optional), pair; each with its definitions after ";".
+_GB_VDW = ("select(step(r+sr2-or1),0.5*(1/L-1/U+0.25*(r-sr2^2/r)*(1/(U^2)-1/(L^2))+"
+           "0.5*log(L/U)/r),0)")
+_GB_VDW_DEFS = {"U": "r+sr2", "L": "max(or1,D)", "D": "abs(r-sr2)"}
+_GB_NECK = ("step(radius1+radius2+neckCut-r)*getm0(radindex1,radindex2)/(1+100*(r-getd0("
+            "radindex1,radindex2))^2+0.3*1000000*(r-getd0(radindex1,radindex2))^6)")
+_GB_NECK_DEFS = dict(_GB_VDW_DEFS, Ivdw=_GB_VDW, Ineck=_GB_NECK, radius1="or1+offset",
+                     radius2="or2+offset")
 _GB_OBC = (r"1/\(1/or-tanh\((?:" + _NUMBER + r"\*)?psi(?:-" + _NUMBER + r"\*psi\^2)?\+"
            + _NUMBER + r"\*psi\^3\)/radius\)")
+_GB_OBC_PER_ATOM = "1/(1/or-tanh(alpha*psi-beta*psi^2+gamma*psi^3)/radius)"
 _GB_SCREEN = r"\(1/soluteDielectric-(1|exp\(-kappa\*(?:B|f)\))/solventDielectric\)"
 _GB_SELF = r"-0\.5\*" + _NUMBER + r"\*" + _GB_SCREEN + r"\*charge\^2/B"
 _GB_SURFACE = _NUMBER + r"\*\(radius\+" + _NUMBER + r"\)\^2\*\(radius/B\)\^6"
@@ -748,9 +756,9 @@ def _gb_pieces(expression):
 
 
 def _custom_gb(force, f_index, n, box):
-    """An implicit-solvent CustomGBForce in the forms of OpenMM's implicit/hct.xml, obc1.xml
-    and obc2.xml (:data:`_GB_I` ...) as :class:`potentials.GeneralizedBorn`; refuses any other
-    (GBn, GBn2, a form of the user's) naming what it has."""
+    """An implicit-solvent CustomGBForce in the forms of OpenMM's implicit/hct.xml, obc1.xml,
+    obc2.xml, gbn.xml and gbn2.xml (:data:`_GB_VDW` ...) as
+    :class:`potentials.GeneralizedBorn`; refuses any other form naming what it has."""
     import re
 
     import potentials
@@ -758,41 +766,59 @@ def _custom_gb(force, f_index, n, box):
     openmm = _openmm()
     cgb = openmm.CustomGBForce
     name = "CustomGBForce"
-    compiled = ("the generalized Born forms of OpenMM's implicit/hct.xml, obc1.xml and "
-                "obc2.xml (HCT, OBC1, OBC2)")
+    compiled = ("the generalized Born forms of OpenMM's implicit/hct.xml, obc1.xml, obc2.xml, "
+                "gbn.xml and gbn2.xml (HCT, OBC1, OBC2, GBn, GBn2)")
 
     def refuse(problem):
         _cannot_compile(f_index, name, problem, compiled)
 
     per = [force.getPerParticleParameterName(i)
            for i in range(force.getNumPerParticleParameters())]
-    if sorted(per) != ["charge", "or", "sr"]:
+    if sorted(per) not in (["charge", "or", "sr"], ["charge", "or", "radindex", "sr"],
+                           ["alpha", "beta", "charge", "gamma", "or", "radindex", "sr"]):
         refuse(f"per-particle parameters {per}")
     for what, count in (("global parameters", force.getNumGlobalParameters()),
-                        ("tabulated functions", force.getNumTabulatedFunctions()),
                         ("exclusions", force.getNumExclusions())):
         if count:
             refuse(f"{count} {what}")
     values = [force.getComputedValueParameters(i) for i in range(force.getNumComputedValues())]
     if len(values) != 2 or values[0][0] != "I" or values[1][0] != "B":
         refuse(f"computed values {[v[0] for v in values]} (the forms compute I, then B)")
-    if re.sub(r"\s+", "", values[0][1]).rstrip(";") != _GB_I or \
-            values[0][2] != cgb.ParticlePairNoExclusions:
+    if values[0][2] != cgb.ParticlePairNoExclusions or values[1][2] != cgb.SingleParticle:
+        refuse("computed values of other kinds (the forms: I over pairs, B per particle)")
+    i_main, i_defs = _gb_pieces(values[0][1])
+    neck = None
+    if i_main == _GB_VDW and i_defs == _GB_VDW_DEFS:
+        offset_i = None
+    elif i_main == "Ivdw+neckScale*Ineck" and \
+            {k: i_defs.get(k) for k in _GB_NECK_DEFS} == _GB_NECK_DEFS and \
+            set(i_defs) == set(_GB_NECK_DEFS) | {"neckScale", "neckCut", "offset"} and \
+            "radindex" in per:
+        try:
+            neck = (float(i_defs["neckScale"]), float(i_defs["neckCut"]))
+            offset_i = float(i_defs["offset"])
+        except ValueError:
+            refuse(f"the descreening sum I = {values[0][1]!r}")
+    else:
         refuse(f"the descreening sum I = {values[0][1]!r}")
+    if ("radindex" in per) != (neck is not None):
+        refuse("neck types (radindex) without the neck integral in I, or the reverse")
     b_main, b_defs = _gb_pieces(values[1][1])
-    if values[1][2] != cgb.SingleParticle:
-        refuse("a Born radius B that is not a single-particle value")
     offset = None
-    if b_main == "1/(1/or-I)" and not b_defs:
+    per_atom_abc = "alpha" in per
+    if b_main == "1/(1/or-I)" and not b_defs and not per_atom_abc:
         model = "HCT"
     else:
-        match = re.fullmatch(_GB_OBC, b_main)
-        if match is None or b_defs.get("psi") != "I*or" or \
-                b_defs.get("radius") != "or+offset" or set(b_defs) != {"psi", "radius",
-                                                                        "offset"}:
+        match = None if per_atom_abc else re.fullmatch(_GB_OBC, b_main)
+        if (match is None and not (per_atom_abc and b_main == _GB_OBC_PER_ATOM)) or \
+                b_defs.get("psi") != "I*or" or b_defs.get("radius") != "or+offset" or \
+                set(b_defs) != {"psi", "radius", "offset"}:
             refuse(f"the Born radius B = {values[1][1]!r}")
-        a, b, c = match.groups()
-        model = (1.0 if a is None else float(a), 0.0 if b is None else float(b), float(c))
+        if per_atom_abc:
+            model = None  # (read per atom below)
+        else:
+            a, b, c = match.groups()
+            model = (1.0 if a is None else float(a), 0.0 if b is None else float(b), float(c))
         offset = float(b_defs["offset"])
     terms = [force.getEnergyTermParameters(i) for i in range(force.getNumEnergyTerms())]
     kinds = [t[1] for t in terms]
@@ -835,8 +861,9 @@ def _custom_gb(force, f_index, n, box):
     if k_self != k_pair or (screen_self == "1") != (screen_pair == "1") or \
             (screen_self != "1") != (kappa > 0.0):
         refuse("self and pair terms of different constants or screening")
-    if offset is not None and abs(offset - offset_e) > 1e-12:
-        refuse(f"offsets {offset} and {offset_e} in B and the energy")
+    for other in (offset, offset_i):
+        if other is not None and abs(other - offset_e) > 1e-12:
+            refuse(f"offsets {other} and {offset_e} in I or B and the energy")
     cutoff = _gb_cutoff(force, f_index, name, box, cgb)
     if (shift is None) != (cutoff is None) or (
             cutoff is not None and abs(float(shift) - NM / cutoff) > 1e-9 * NM / cutoff):
@@ -844,15 +871,49 @@ def _custom_gb(force, f_index, n, box):
                f"{None if cutoff is None else cutoff / NM} nm (the forms shift by 1/cutoff)")
     if cutoff is not None and kappa > 0.0:
         refuse("salt screening with a cutoff")
+    if force.getNumTabulatedFunctions() and neck is None:
+        refuse(f"{force.getNumTabulatedFunctions()} tabulated functions")
     rows = np.array([force.getParticleParameters(i) for i in range(n)], float)
-    q, rho, s = (rows[:, per.index(key)] for key in ("charge", "or", "sr"))
+    column = {key: rows[:, per.index(key)] for key in per}
+    q, rho, s = column["charge"], column["or"], column["sr"]
     if (rho <= 0.0).any():
         refuse(f"offset radius {rho[rho <= 0.0][0]} nm at atom {int(np.argmax(rho <= 0.0))}")
+    if model is None:
+        model = (column["alpha"], column["beta"], column["gamma"])
+    extra = {}
+    if neck is not None:
+        tables = _neck_tables(force, f"from_openmm: force #{f_index} {name}")
+        types = column["radindex"]
+        if not np.array_equal(types, np.round(types)) or (types < 0).any() or \
+                types.max() >= len(tables["getm0"]):
+            refuse(f"neck types (radindex) that are not whole numbers below the tables' "
+                   f"{len(tables['getm0'])}")
+        extra = dict(neck_types=types.astype(np.int64), neck_m0=tables["getm0"] / NM,
+                     neck_d0=tables["getd0"] * NM, neck_scale=neck[0], neck_cutoff=neck[1] * NM)
     return potentials.GeneralizedBorn(
         q, (rho + offset_e) * NM, s / rho, model=model, solute_dielectric=solute,
         solvent_dielectric=solvent, surface_energy=surface * KJ_PER_MOL / NM ** 2,
         probe_radius=probe * NM, offset=offset_e * NM, kappa=kappa / NM, cutoff=cutoff,
-        coulomb=k_self * KJ_PER_MOL * NM, inside=False)
+        coulomb=k_self * KJ_PER_MOL * NM, inside=False, **extra)
+
+
+def _neck_tables(force, where):
+    """{"getm0", "getd0"}: GBn's neck tables by (type of i, type of j) [nm^-1, nm]."""
+    openmm = _openmm()
+    tables = {}
+    for k in range(force.getNumTabulatedFunctions()):
+        fn = force.getTabulatedFunction(k)
+        label = force.getTabulatedFunctionName(k)
+        if not isinstance(fn, openmm.Discrete2DFunction):
+            raise InputError(f"{where}: its function {label!r} is a {type(fn).__name__}, not "
+                             "the Discrete2DFunction of a neck table")
+        nx, ny, values = fn.getFunctionParameters()
+        if nx != ny:
+            raise InputError(f"{where}: its table {label!r} is {nx} x {ny}, not square")
+        tables[label] = np.array(values, float).reshape(ny, nx).T  # f(a, b) = values[a + nx b]
+    if sorted(tables) != ["getd0", "getm0"]:
+        raise InputError(f"{where}: its tables are {sorted(tables)}, not getm0 and getd0")
+    return tables
 
 
 def _type_tables(force, where):

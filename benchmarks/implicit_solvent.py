@@ -1,8 +1,9 @@
 """Generalized Born implicit solvent: avimd's kernel against OpenMM's CPU platform, one thread.
 
-The villin peptide of OpenMM's test.pdb without water and ions (582 atoms), no cutoff, in two
+The villin peptide of OpenMM's test.pdb without water and ions (582 atoms), no cutoff, in three
 forms: amber99sb + amber99_obc.xml (OpenMM's GBSAOBCForce, its hand-optimised single-precision
-kernel) and amber14-all + implicit/obc2.xml (a CustomGBForce, OpenMM's generic path). Each
+kernel), amber14-all + implicit/obc2.xml and + implicit/gbn2.xml (CustomGBForce, OpenMM's
+generic path; GBn2 adds the neck integrals). Each
 round times one force evaluation of the GB part alone, avimd's and OpenMM's alternating (the
 machine's speed drifts); the best and median of the rounds and the ratio per round.
 
@@ -21,8 +22,9 @@ from openmm import app  # noqa: E402
 
 from avimd.forcefield import from_openmm  # noqa: E402
 
-FORMS = {"GBSAOBCForce": ("amber99sb.xml", "amber99_obc.xml"),
-         "CustomGBForce": ("amber14-all.xml", "implicit/obc2.xml")}
+FORMS = [("GBSAOBCForce", ("amber99sb.xml", "amber99_obc.xml")),
+         ("CustomGBForce", ("amber14-all.xml", "implicit/obc2.xml")),
+         ("CustomGBForce", ("amber14-all.xml", "implicit/gbn2.xml"))]
 
 
 def peptide():
@@ -39,7 +41,7 @@ def main():
     parser.add_argument("--rounds", type=int, default=15)
     args = parser.parse_args()
     top, pos = peptide()
-    for name, xmls in FORMS.items():
+    for name, xmls in FORMS:
         system = app.ForceField(*xmls).createSystem(top)
         atoms, subs = from_openmm(system, pos, 1.0, topology=top)
         gb = next(s.potential for s in subs if s.name == name)

@@ -17,7 +17,13 @@ Born radius
     HCT:  B_i = 1 / (1/rho_i - I_i)
     OBC:  B_i = 1 / (1/rho_i - tanh(alpha psi - beta psi^2 + gamma psi^3) / R_i),
           psi = I_i rho_i  (Onufriev, Bashford and Case 2004: OBC1 0.8, 0, 2.909125;
-          OBC2 1, 0.8, 4.85)
+          OBC2 1, 0.8, 4.85; GBn2 per atom)
+
+GBn and GBn2 (Mongan, Simmerling, McCammon, Case and Onufriev 2007; Nguyen, Roe and Simmerling
+2013) add to I_i the neck integral of each pair closer than R_i + R_j + r_neck, with its
+tabulated height m0 and position d0 by the two atoms' neck types a, b:
+
+    I_i += s_neck m0_ab / (1 + (r - d0_ab)^2 / Å^2 + 0.3 (r - d0_ab)^6 / Å^6)
 
 and the energy
 
@@ -60,9 +66,11 @@ SURFACE_ENERGY = 2.25936 * units.kJ / units.mol / 100.0
 #: derivatives from its first pass for its last (which then computes no logarithm)
 PAIR_CACHE = 4_000_000
 
-#: header row of the parameters: cutoff (0: none), k_e, 1/eps_solute, 1/eps_solvent, kappa,
-#: offset, alpha, beta, gamma, A (4 pi surface energy), probe radius
-_HEADER = 11
+#: the columns of the parameters' header row (cutoff 0: none; A = 4 pi surface energy)
+HEADER = ("cutoff", "k_e", "1/eps_solute", "1/eps_solvent", "kappa", "offset", "A",
+          "probe radius", "neck scale", "neck cutoff")
+#: the columns of a particle's row (R = rho + offset, the intrinsic radius)
+PER_PARTICLE = ("q", "rho", "s", "alpha", "beta", "gamma", "R")
 
 
 @njit(cache=True, inline="always")
@@ -115,16 +123,51 @@ def generalized_born_virial(x, box, idx, params, iwork, fwork, forces, w):
 
 
 @njit(cache=True, inline="always")
+def _neck(r, m0, d0):
+    """The neck integral m0 / (1 + (r - d0)^2 + 0.3 (r - d0)^6) [Å] and its r-derivative."""
+    u = r - d0
+    u2 = u * u
+    u5 = u2 * u2 * u
+    den = 1.0 + u2 + 0.3 * u5 * u
+    return m0 / den, -m0 * (2.0 * u + 1.8 * u5) / (den * den)
+
+
+@njit(cache=True, inline="always")
+def _integrals(r, i, j, params, idx, inside, neck, neck_cut, neck_scale, table, n_types):
+    """(g_ij, dg_ij/dr, g_ji, dg_ji/dr): both ends' descreening (and neck) integrals of a
+    pair at distance r."""
+    rho_i, s_i = params[1 + i, 1], params[1 + i, 2]
+    rho_j, s_j = params[1 + j, 1], params[1 + j, 2]
+    g_ij, dg_ij = _descreening(r, rho_i, s_j, inside)
+    g_ji, dg_ji = _descreening(r, rho_j, s_i, inside)
+    if neck and r < params[1 + i, 6] + params[1 + j, 6] + neck_cut:
+        a, b = idx[1 + i, 0], idx[1 + j, 0]
+        row_ab = table + a * n_types + b
+        row_ba = table + b * n_types + a
+        e_ij, de_ij = _neck(r, params[row_ab, 0], params[row_ab, 1])
+        e_ji, de_ji = _neck(r, params[row_ba, 0], params[row_ba, 1])
+        g_ij += neck_scale * e_ij
+        dg_ij += neck_scale * de_ij
+        g_ji += neck_scale * e_ji
+        dg_ji += neck_scale * de_ji
+    return g_ij, dg_ij, g_ji, dg_ji
+
+
+@njit(cache=True, inline="always")
 def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
     """V and forces of :class:`GeneralizedBorn` (module docstring). ``params[0]`` the header
-    (:data:`_HEADER` columns), ``params[1 + i]`` = (q, rho, s) of particle i; ``idx[0]`` =
-    (model, inside); ``fwork``: B, dB/dI, then dV/dB times dB/dI (3 n), and, when it has
-    room, (dg_ij/dr / r, dg_ji/dr / r) of each pair i < j (:data:`PAIR_CACHE`)."""
+    (:data:`HEADER`), ``params[1 + i]`` particle i's row (:data:`PER_PARTICLE`), then with a
+    neck the T x T rows (m0, d0) of type pair (a, b) at ``1 + n + a T + b``; ``idx[0]`` =
+    (model, inside, T), ``idx[1 + i, 0]`` particle i's neck type; ``fwork``: B, dB/dI, then
+    dV/dB times dB/dI (3 n), and, when it has room, (dg_ij/dr / r, dg_ji/dr / r) of each
+    pair i < j (:data:`PAIR_CACHE`)."""
     n = x.shape[0]
     h = params[0]
     cutoff, k_e, inv_in, inv_out, kappa = h[0], h[1], h[2], h[3], h[4]
-    offset, alpha, beta, gamma, area, probe = h[5], h[6], h[7], h[8], h[9], h[10]
-    model, inside = idx[0, 0], idx[0, 1] != 0
+    offset, area, probe, neck_scale, neck_cut = h[5], h[6], h[7], h[8], h[9]
+    model, inside, n_types = idx[0, 0], idx[0, 1] != 0, idx[0, 2]
+    neck = n_types > 0
+    table = 1 + n
     cut2 = cutoff * cutoff if cutoff > 0.0 else np.inf
     shift = 1.0 / cutoff if cutoff > 0.0 else 0.0
     born = fwork[0:n]
@@ -136,7 +179,6 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
         born[i] = 0.0
     p = 3 * n
     for i in range(n):
-        rho_i, s_i = params[1 + i, 1], params[1 + i, 2]
         for j in range(i + 1, n):
             dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
             r2 = dx * dx + dy * dy + dz * dz
@@ -144,9 +186,8 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
                 p += 2
                 continue
             r = math.sqrt(r2)
-            rho_j, s_j = params[1 + j, 1], params[1 + j, 2]
-            g_ij, dg_ij = _descreening(r, rho_i, s_j, inside)
-            g_ji, dg_ji = _descreening(r, rho_j, s_i, inside)
+            g_ij, dg_ij, g_ji, dg_ji = _integrals(r, i, j, params, idx, inside, neck,
+                                                  neck_cut, neck_scale, table, n_types)
             born[i] += g_ij
             born[j] += g_ji
             if cached:
@@ -160,6 +201,7 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
             b = 1.0 / (1.0 / rho - sum_i)
             chain[i] = b * b
         else:
+            alpha, beta, gamma = params[1 + i, 3], params[1 + i, 4], params[1 + i, 5]
             radius = rho + offset
             psi = sum_i * rho
             t = math.tanh(alpha * psi - beta * psi * psi + gamma * psi * psi * psi)
@@ -175,7 +217,7 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
         energy += 0.5 * q * q * c / b
         dvdb[i] = 0.5 * q * q * (dc / b - c / (b * b))
         if area > 0.0 and b > 0.0:
-            radius = params[1 + i, 1] + offset
+            radius = params[1 + i, 6]
             ratio = radius / b
             ratio3 = ratio * ratio * ratio
             sa = area * (radius + probe) * (radius + probe) * ratio3 * ratio3
@@ -219,7 +261,6 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
         dvdb[i] *= chain[i]
     p = 3 * n
     for i in range(n):
-        rho_i, s_i = params[1 + i, 1], params[1 + i, 2]
         fxi, fyi, fzi = 0.0, 0.0, 0.0
         for j in range(i + 1, n):
             dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
@@ -231,9 +272,9 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
                 fr = dvdb[i] * fwork[p - 2] + dvdb[j] * fwork[p - 1]
             else:
                 r = math.sqrt(r2)
-                rho_j, s_j = params[1 + j, 1], params[1 + j, 2]
-                fr = (dvdb[i] * _descreening(r, rho_i, s_j, inside)[1] +
-                      dvdb[j] * _descreening(r, rho_j, s_i, inside)[1]) / r
+                _, dg_ij, _, dg_ji = _integrals(r, i, j, params, idx, inside, neck, neck_cut,
+                                                neck_scale, table, n_types)
+                fr = (dvdb[i] * dg_ij + dvdb[j] * dg_ji) / r
             if with_virial:
                 add_pair_virial(w, -fr, dx, dy, dz)
             fxi -= fr * dx
@@ -249,9 +290,10 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
 
 
 class GeneralizedBorn(Potential):
-    """Generalized Born implicit solvent with the HCT or OBC Born radii and the ACE surface
-    term (module docstring): OpenMM's ``GBSAOBCForce`` and the CustomGBForce forms of its
-    ``implicit/hct.xml``, ``obc1.xml`` and ``obc2.xml``.
+    """Generalized Born implicit solvent with the HCT or OBC Born radii, optionally GBn's neck
+    integrals, and the ACE surface term (module docstring): OpenMM's ``GBSAOBCForce`` and the
+    CustomGBForce forms of its ``implicit/hct.xml``, ``obc1.xml``, ``obc2.xml``, ``gbn.xml``
+    and ``gbn2.xml``.
 
     Parameters
     ----------
@@ -261,9 +303,10 @@ class GeneralizedBorn(Potential):
         Intrinsic radii R_i [Å] (OpenMM's GBSAOBCForce radius; the offset radius plus the
         offset).
     scales : array_like, shape (n_atoms,)
-        HCT scale factors S_i (s_i = S_i (R_i - offset)).
+        HCT scale factors S_i (s_i = S_i (R_i - offset)); GBn2 gives sulfur a negative one.
     model : {"OBC2", "OBC1", "HCT"} or (alpha, beta, gamma)
-        How the descreening sum becomes a Born radius.
+        How the descreening sum becomes a Born radius; alpha, beta and gamma each one number
+        or one per atom (GBn2).
     solute_dielectric, solvent_dielectric : float
         eps_solute and eps_solvent (OpenMM's GBSAOBCForce defaults 1 and 78.3).
     surface_energy : float
@@ -271,7 +314,7 @@ class GeneralizedBorn(Potential):
     probe_radius : float
         r_probe [Å].
     offset : float
-        The dielectric offset [Å] (OpenMM: 0.09 Å).
+        The dielectric offset [Å] (OpenMM: 0.09 Å; GBn2 0.195141 Å).
     kappa : float
         The Debye screening parameter [1/Å] (salt; 0: none).
     cutoff : float, optional
@@ -282,6 +325,15 @@ class GeneralizedBorn(Potential):
     inside : bool
         Count the part of atom j's scaled sphere beyond atom i's when i lies wholly inside it
         (module docstring; True for GBSAOBCForce, False for the CustomGBForce forms).
+    neck_types : array_like of int, shape (n_atoms,), optional
+        Each atom's neck type (0 .. T-1); with ``neck_m0`` and ``neck_d0`` the neck integrals
+        of GBn and GBn2 are added to the descreening sums.
+    neck_m0, neck_d0 : array_like, shape (T, T)
+        The neck integral's height [1/Å] and position [Å] by (type of i, type of j).
+    neck_scale : float
+        s_neck (GBn 0.361825, GBn2 0.826836).
+    neck_cutoff : float
+        r_neck [Å] (6.8 Å in both).
 
     Examples
     --------
@@ -292,10 +344,12 @@ class GeneralizedBorn(Potential):
     def __init__(self, charges, radii, scales, model="OBC2", solute_dielectric=1.0,
                  solvent_dielectric=78.3, surface_energy=SURFACE_ENERGY,
                  probe_radius=1.4, offset=0.09, kappa=0.0, cutoff=None, coulomb=None,
-                 inside=True):
+                 inside=True, neck_types=None, neck_m0=None, neck_d0=None, neck_scale=0.0,
+                 neck_cutoff=0.0):
         name = type(self).__name__
         self.charges, per_atom = per_atom_values(name, charges, radii=radii, scales=scales)
         self.radii, self.scales = per_atom["radii"], per_atom["scales"]
+        n = len(self.charges)
         if isinstance(model, str):
             if model not in MODELS:
                 raise InputError(f"{name}: model must be one of {MODELS} or (alpha, beta, "
@@ -303,13 +357,15 @@ class GeneralizedBorn(Potential):
             self.model = model
         else:
             try:
-                abc = tuple(float(v) for v in model)
-            except (TypeError, ValueError):
-                abc = ()
-            if len(abc) != 3 or not all(math.isfinite(v) for v in abc):
-                raise InputError(f"{name}: model must be one of {MODELS} or three numbers "
-                                 f"(alpha, beta, gamma), got {model!r}")
-            self.model = abc
+                ok = len(model) == 3
+            except TypeError:
+                ok = False
+            if not ok:
+                raise InputError(f"{name}: model must be one of {MODELS} or (alpha, beta, "
+                                 f"gamma), each a number or one per atom, got {model!r}")
+            _, coefficients = per_atom_values(name, self.charges, alpha=model[0],
+                                              beta=model[1], gamma=model[2])
+            self.model = tuple(coefficients[k] for k in ("alpha", "beta", "gamma"))
         self.solute_dielectric = number(solute_dielectric, "solute_dielectric", name,
                                         positive=True)
         self.solvent_dielectric = number(solvent_dielectric, "solvent_dielectric", name,
@@ -330,10 +386,31 @@ class GeneralizedBorn(Potential):
             i = bad[0]
             raise InputError(f"{name}: atom {i}: radius {self.radii[i]:g} Å must exceed the "
                              f"offset {self.offset:g} Å")
-        bad = np.flatnonzero(self.scales < 0.0)
-        if bad.size:
-            raise InputError(f"{name}: atom {bad[0]}: scale {self.scales[bad[0]]:g} must be "
-                             ">= 0")
+        self.neck_scale = number(neck_scale, "neck_scale", name, minimum=0.0)
+        self.neck_cutoff = number(neck_cutoff, "neck_cutoff", name, minimum=0.0, unit="Å")
+        self.neck_types = self.neck_m0 = self.neck_d0 = None
+        given = [v is not None for v in (neck_types, neck_m0, neck_d0)]
+        if any(given) and not all(given):
+            raise InputError(f"{name}: a neck needs neck_types, neck_m0 and neck_d0 together")
+        if all(given):
+            types = np.asarray(neck_types)
+            if types.shape != (n,) or types.dtype.kind not in "iu" or (types < 0).any():
+                raise InputError(f"{name}: neck_types must be one integer >= 0 per atom ({n}),"
+                                 f" got {np.asarray(neck_types)!r:.80}")
+            tables = {}
+            for key, table in (("neck_m0", neck_m0), ("neck_d0", neck_d0)):
+                t = np.asarray(table, dtype=np.float64)
+                if t.ndim != 2 or t.shape[0] != t.shape[1] or not np.isfinite(t).all():
+                    raise InputError(f"{name}: {key} must be a finite square (T, T) table, "
+                                     f"got shape {t.shape}")
+                tables[key] = t
+            n_types = len(tables["neck_m0"])
+            if tables["neck_d0"].shape != (n_types, n_types) or types.max() >= n_types:
+                raise InputError(f"{name}: neck_m0 and neck_d0 must be (T, T) tables for the "
+                                 f"neck types 0..{types.max()}, got shapes "
+                                 f"{tables['neck_m0'].shape} and {tables['neck_d0'].shape}")
+            self.neck_types = types.astype(np.int64)
+            self.neck_m0, self.neck_d0 = tables["neck_m0"], tables["neck_d0"]
 
     def validate(self, particles, n_atoms, box, where):
         check_charge_count(self, n_atoms, where)
@@ -349,24 +426,37 @@ class GeneralizedBorn(Potential):
                 raise InputError(f"{where}: GeneralizedBorn cutoff {self.cutoff:g} Å exceeds "
                                  f"half the shortest box length ({shortest:g} Å)")
 
-    def _abc(self):
+    def _coefficients(self):
+        """(model code, (alpha, beta, gamma) per atom)."""
+        n = len(self.charges)
         if self.model == "HCT":
-            return MODEL_HCT, (0.0, 0.0, 0.0)
-        return MODEL_OBC, {"OBC1": OBC1, "OBC2": OBC2}.get(self.model, self.model)
+            return MODEL_HCT, (np.zeros(n),) * 3
+        abc = {"OBC1": OBC1, "OBC2": OBC2}[self.model] if isinstance(self.model, str) else \
+            self.model
+        return MODEL_OBC, tuple(np.broadcast_to(np.asarray(v, float), (n,)) for v in abc)
 
     def arrays(self, particles, positions, box):
         n = len(particles)
-        code, (alpha, beta, gamma) = self._abc()
-        params = np.zeros((1 + n, _HEADER))
+        code, (alpha, beta, gamma) = self._coefficients()
+        n_types = 0 if self.neck_types is None else len(self.neck_m0)
+        params = np.zeros((1 + n + n_types ** 2, len(HEADER)))
         params[0] = [0.0 if self.cutoff is None else self.cutoff, self.coulomb,
                      1.0 / self.solute_dielectric, 1.0 / self.solvent_dielectric, self.kappa,
-                     self.offset, alpha, beta, gamma, 4.0 * math.pi * self.surface_energy,
-                     self.probe_radius]
+                     self.offset, 4.0 * math.pi * self.surface_energy, self.probe_radius,
+                     self.neck_scale, self.neck_cutoff]
         rho = self.radii[particles] - self.offset
-        params[1:, 0] = self.charges[particles]
-        params[1:, 1] = rho
-        params[1:, 2] = self.scales[particles] * rho
-        idx = np.array([[code, int(self.inside)]], np.int64)
+        rows = params[1:1 + n]
+        rows[:, 0] = self.charges[particles]
+        rows[:, 1] = rho
+        rows[:, 2] = self.scales[particles] * rho
+        rows[:, 3], rows[:, 4], rows[:, 5] = alpha[particles], beta[particles], gamma[particles]
+        rows[:, 6] = self.radii[particles]
+        idx = np.zeros((1 + n, 3), np.int64)
+        idx[0] = code, int(self.inside), n_types
+        if n_types:
+            params[1 + n:, 0] = self.neck_m0.ravel()
+            params[1 + n:, 1] = self.neck_d0.ravel()
+            idx[1:, 0] = self.neck_types[particles]
         pairs = n * (n - 1) // 2
         cache = 2 * pairs if pairs <= PAIR_CACHE else 0
         return idx, params, np.zeros(1, np.int64), np.zeros(3 * n + cache)
@@ -380,10 +470,13 @@ class GeneralizedBorn(Potential):
         return fw[:len(x)].copy()
 
     def parameters(self):
+        model = self.model if isinstance(self.model, str) else [np.asarray(v) for v in
+                                                                 self.model]
         return {"charges": self.charges, "radii": self.radii, "scales": self.scales,
-                "model": self.model if isinstance(self.model, str) else list(self.model),
-                "solute_dielectric": self.solute_dielectric,
+                "model": model, "solute_dielectric": self.solute_dielectric,
                 "solvent_dielectric": self.solvent_dielectric,
                 "surface_energy": self.surface_energy, "probe_radius": self.probe_radius,
                 "offset": self.offset, "kappa": self.kappa, "cutoff": self.cutoff,
-                "coulomb": self.coulomb, "inside": self.inside}
+                "coulomb": self.coulomb, "inside": self.inside, "neck_types": self.neck_types,
+                "neck_m0": self.neck_m0, "neck_d0": self.neck_d0,
+                "neck_scale": self.neck_scale, "neck_cutoff": self.neck_cutoff}

@@ -130,10 +130,12 @@ SPECS = {
                       ("i",)),
     "GeneralizedBorn": Spec("implicit_solvent", ("generalized_born_kernel",),
                             ("header: cutoff, k_e, 1/eps_solute, 1/eps_solvent, kappa, offset, "
-                             "alpha, beta, gamma, 4 pi surface energy, probe radius",
-                             "per particle: q, offset radius, scaled offset radius"),
-                            "header + per particle", ("model", "inside"), "one",
-                            virials=("generalized_born_virial",)),
+                             "4 pi surface energy, probe radius, neck scale, neck cutoff",
+                             "per particle: q, offset radius, scaled offset radius, alpha, "
+                             "beta, gamma, radius", "per neck type pair: m0, d0"),
+                            "header + per particle + per type pair",
+                            ("header: model, inside, neck types T", "per particle: neck type"),
+                            "header + per particle", virials=("generalized_born_virial",)),
     "LinearDamping": Spec("forcing", ("damping_kernel",), ("friction",)),
     "OrnsteinUhlenbeck": Spec("forcing", ("ornstein_uhlenbeck_kernel",), ("friction", "kT")),
     "StochasticRescaling": Spec("forcing", ("stochastic_rescaling_kernel",),

@@ -61,8 +61,9 @@ def test_implicit_solvent_benchmark_prints_both_forms_and_their_ratios():
 
     pytest.importorskip("openmm", reason="openmm is not installed")
     out = run("implicit_solvent.py", "--rounds", "2")
-    for name in ("GBSAOBCForce", "CustomGBForce"):
-        assert re.search(rf"{name} .*582 atoms, 2 rounds: avimd \S+ ms best.*ratio \d", out), out
+    for form in (r"GBSAOBCForce \(amber99_obc", r"CustomGBForce \(implicit/obc2",
+                 r"CustomGBForce \(implicit/gbn2"):
+        assert re.search(rf"{form}.*582 atoms, 2 rounds: avimd \S+ ms best.*ratio \d", out), out
 
 
 def test_gpu_benchmark_runs_both_parts_on_the_device():

@@ -18,9 +18,11 @@ SURFACE = 0.005  # [eV/Å²]
 
 
 def numpy_gb(x, q, radii, scales, model, eps_in=1.0, eps_out=78.5, offset=0.09, kappa=0.0,
-             cutoff=None, inside=True, box=None, surface=SURFACE, probe=1.4):
+             cutoff=None, inside=True, box=None, surface=SURFACE, probe=1.4, neck=None):
     """The model's energy [eV] written out with whole matrices (no loops shared with the
-    kernel): the descreening integral of every ordered pair, the Born radii, the three sums."""
+    kernel): the descreening integral of every ordered pair (and GBn's neck integral: ``neck``
+    = (types, m0, d0, scale, cutoff)), the Born radii, the three sums; ``model`` a name or
+    per-atom (alpha, beta, gamma)."""
     d = x[:, None, :] - x[None, :, :]
     if box is not None:
         d -= box * np.rint(d / box)
@@ -40,11 +42,19 @@ def numpy_gb(x, q, radii, scales, model, eps_in=1.0, eps_out=78.5, offset=0.09, 
     if inside:
         g += np.where(rho_i < s_j - rr, 1 / rho_i - 1 / lower, 0.0)
     g = np.where(within & (rr + s_j >= rho_i), g, 0.0)
+    if neck is not None:
+        types, m0, d0, neck_scale, neck_cut = neck
+        ab = np.ix_(types, types)
+        u = rr - d0[ab]
+        bump = m0[ab] / (1 + u ** 2 + 0.3 * u ** 6)
+        g += np.where(within & (rr < radii[:, None] + radii[None, :] + neck_cut),
+                      neck_scale * bump, 0.0)
     big_i = g.sum(axis=1)
-    if model == "HCT":
+    if isinstance(model, str) and model == "HCT":
         born = 1 / (1 / rho - big_i)
     else:
-        a, b, c = {"OBC1": (0.8, 0.0, 2.909125), "OBC2": (1.0, 0.8, 4.85)}[model]
+        a, b, c = {"OBC1": (0.8, 0.0, 2.909125), "OBC2": (1.0, 0.8, 4.85)}[model] if \
+            isinstance(model, str) else model
         psi = big_i * rho
         born = 1 / (1 / rho - np.tanh(a * psi - b * psi ** 2 + c * psi ** 3) / radii)
 
@@ -83,15 +93,44 @@ def cluster():
     return x, q, radii, scales
 
 
-@pytest.mark.parametrize("model,kappa,cutoff,inside", [
-    ("OBC2", 0.0, None, True), ("OBC1", 0.05, None, False), ("HCT", 0.0, 5.5, True)])
-def test_energy_and_forces_equal_numpy_and_its_finite_differences(model, kappa, cutoff, inside):
+def neck_tables(n_types=3, seed=8):
+    """GBn-like neck tables: heights [1/Å] and positions [Å] by type pair (not symmetric)."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(0.01, 0.03, (n_types, n_types)), rng.uniform(2.5, 3.5, (n_types, n_types))
+
+
+@pytest.mark.parametrize("model,kappa,cutoff,inside,neck", [
+    ("OBC2", 0.0, None, True, False), ("OBC1", 0.05, None, False, False),
+    ("HCT", 0.0, 5.5, True, False), ("per atom", 0.0, None, False, True)])
+def test_energy_and_forces_equal_numpy_and_its_finite_differences(model, kappa, cutoff, inside,
+                                                                  neck):
+    """Each model, salt, the cutoff, both kinds of descreening integral; GBn2's form (the
+    neck integrals by type, alpha, beta and gamma per atom)."""
     x, q, radii, scales = cluster()
+    if model == "per atom":
+        rng = np.random.default_rng(9)
+        model = tuple(rng.uniform(lo, hi, len(x)) for lo, hi in ((0.5, 1.1), (0.3, 0.8),
+                                                                 (0.2, 4.0)))
+    extra, neck_args = {}, None
+    if neck:
+        m0, d0 = neck_tables()
+        types = np.arange(len(x)) % 3
+        extra = dict(neck_types=types, neck_m0=m0, neck_d0=d0, neck_scale=0.83, neck_cutoff=3.2)
+        neck_args = (types, m0, d0, 0.83, 3.2)
     kw = dict(model=model, kappa=kappa, cutoff=cutoff, inside=inside)
     gb = GeneralizedBorn(q, radii, scales, solvent_dielectric=78.5, surface_energy=SURFACE,
-                         coulomb=KE, **kw)
+                         coulomb=KE, **kw, **extra)
     e, forces = gb.evaluate(x, np.zeros(3))
-    e_ref, born = numpy_gb(x, q, radii, scales, **kw)
+    e_ref, born = numpy_gb(x, q, radii, scales, **kw, neck=neck_args)
+    if neck:  # the neck's reach (R_i + R_j + r_neck) cuts some pairs and not others
+        r = np.linalg.norm(x[:, None] - x[None], axis=2)
+        reach = radii[:, None] + radii[None, :] + 3.2 - r
+        assert (reach[np.triu_indices(len(x), 1)] > 0).any() and \
+            (reach[np.triu_indices(len(x), 1)] < 0).any()
+        assert np.abs(reach[np.triu_indices(len(x), 1)]).min() > 1e-3
+        plain = GeneralizedBorn(q, radii, scales, solvent_dielectric=78.5, coulomb=KE,
+                                surface_energy=SURFACE, **kw).evaluate(x, np.zeros(3))[0]
+        assert abs(plain - e) > 1e-4 * abs(e)  # the neck counts
     rho = radii - 0.09
     r = np.linalg.norm(x[:, None] - x[None], axis=2) + np.diag(np.full(len(x), np.inf))
     assert (rho[:, None] < (scales * rho)[None, :] - r).any()  # the branches are exercised
@@ -115,8 +154,8 @@ def test_energy_and_forces_equal_numpy_and_its_finite_differences(model, kappa, 
             xp, xm = x.copy(), x.copy()
             xp[a, d] += h
             xm[a, d] -= h
-            fd[a, d] = -(numpy_gb(xp, q, radii, scales, **kw)[0] -
-                         numpy_gb(xm, q, radii, scales, **kw)[0]) / (2 * h)
+            fd[a, d] = -(numpy_gb(xp, q, radii, scales, **kw, neck=neck_args)[0] -
+                         numpy_gb(xm, q, radii, scales, **kw, neck=neck_args)[0]) / (2 * h)
     scale = np.abs(fd).max()
     assert np.abs(forces - fd).max() < 1e-8 * scale, np.abs(forces - fd).max() / scale
     assert np.abs(forces.sum(axis=0)).max() < 1e-12 * scale  # central pair forces
@@ -148,8 +187,14 @@ def test_bad_parameters_are_refused_by_name():
         GeneralizedBorn([0.1, 0.2], [1.5, 0.05], [0.8, 0.8])
     with pytest.raises(InputError, match="model must be one of"):
         GeneralizedBorn([0.1], [1.5], [0.8], model="GBn")
-    with pytest.raises(InputError, match="atom 0: scale -0.1 must be >= 0"):
-        GeneralizedBorn([0.1], [1.5], [-0.1])
+    with pytest.raises(InputError, match=r"scales\[0\] = nan is not finite"):
+        GeneralizedBorn([0.1], [1.5], [np.nan])
+    with pytest.raises(InputError, match="a neck needs neck_types, neck_m0 and neck_d0"):
+        GeneralizedBorn([0.1], [1.5], [0.8], neck_types=[0])
+    with pytest.raises(InputError, match=r"neck_m0 and neck_d0 must be \(T, T\) tables for "
+                                         r"the neck types 0..3"):
+        GeneralizedBorn([0.1, 0.1], [1.5, 1.5], [0.8, 0.8], neck_types=[0, 3],
+                        neck_m0=np.ones((2, 2)), neck_d0=np.ones((2, 2)))
     with pytest.raises(InputError, match="has 2 charges for 3 atoms"):
         Simulation(Atoms("H3", positions=np.eye(3) * 3),
                    [Subsystem(GeneralizedBorn([0.1, 0.2], [1.5, 1.5], [0.8, 0.8]), 1.0)])
@@ -216,7 +261,9 @@ def _reference(system, positions, integrator=None):
     (("amber99sb.xml", "amber99_obc.xml"), {"cutoff": 1.5}),
     (("amber14-all.xml", "implicit/obc2.xml"), {}),
     (("amber14-all.xml", "implicit/obc1.xml"), {"kappa": 0.8}),
-    (("amber14-all.xml", "implicit/hct.xml"), {"cutoff": 1.5})])
+    (("amber14-all.xml", "implicit/hct.xml"), {"cutoff": 1.5}),
+    (("amber14-all.xml", "implicit/gbn.xml"), {}),
+    (("amber14-all.xml", "implicit/gbn2.xml"), {"cutoff": 1.5})])
 def test_gb_forces_equal_openmm_reference(xml, options):
     """The GB force alone, each form: energy and forces equal OpenMM Reference's to 1e-12."""
     _openmm()
@@ -330,17 +377,30 @@ plans = [
 
 
 def test_gb_forms_avimd_does_not_compile_are_refused_by_name():
-    """GBn's neck tables and a CustomGBForce of the user's: refused, naming what they have;
-    a periodic GB force whose cutoff exceeds half its box likewise (when the run is built)."""
+    """GBn2 with its neck scale changed, GBn with a per-particle parameter more and a
+    CustomGBForce of the user's: refused, naming what they have; a periodic GB force whose
+    cutoff exceeds half its box likewise (when the run is built)."""
     openmm = _openmm()
     from openmm import app, unit
 
     from avimd.forcefield import from_openmm
 
     top, pos = peptide()
+    system = app.ForceField("amber14-all.xml", "implicit/gbn2.xml").createSystem(top)
+    gb = next(f for f in system.getForces() if isinstance(f, openmm.CustomGBForce))
+    name, expression, kind = gb.getComputedValueParameters(0)
+    gb.setComputedValueParameters(0, name, expression.replace("Ivdw+neckScale*Ineck",
+                                                              "Ivdw+2*neckScale*Ineck"), kind)
+    with pytest.raises(InputError, match=r"CustomGBForce with the descreening sum I = "
+                                         r"'Ivdw\+2\*neckScale.*implicit/hct.xml.*gbn2.xml"):
+        from_openmm(system, pos, 1.0)
     system = app.ForceField("amber14-all.xml", "implicit/gbn.xml").createSystem(top)
-    with pytest.raises(InputError, match=r"CustomGBForce with per-particle parameters "
-                                         r"\['charge', 'or', 'sr', 'radindex'\].*implicit/hct"):
+    gb = next(f for f in system.getForces() if isinstance(f, openmm.CustomGBForce))
+    gb.addPerParticleParameter("extra")
+    for i in range(gb.getNumParticles()):
+        gb.setParticleParameters(i, list(gb.getParticleParameters(i)) + [0.0])
+    with pytest.raises(InputError, match=r"per-particle parameters \['charge', 'or', 'sr', "
+                                         r"'radindex', 'extra'\]"):
         from_openmm(system, pos, 1.0)
     system = openmm.System()
     for _ in range(2):
