@@ -8,6 +8,14 @@ round times one force evaluation of the GB part alone, avimd's and OpenMM's alte
 machine's speed drifts); the best and median of the rounds and the ratio per round.
 
     python benchmarks/implicit_solvent.py [--rounds 15]
+
+``--mts`` runs MTS plans on the peptide instead (amber14 + implicit/obc2.xml, H bonds
+constrained, 300 K) through ``avimd compare``: velocity Verlet at 1 fs against the GB part
+alone on a longer step, nested (2, 3, 4 fs: r-RESPA) and not (2.4, 24/9, 24/7, 4.8 fs: the
+AVI), the bonded and Coulomb/LJ parts on 1 fs; every plan sampled every 24 fs, a sync point
+of all of them (the same estimator for every row).
+
+    python benchmarks/implicit_solvent.py --mts [--duration 4.0] [--starts N]
 """
 
 import argparse
@@ -36,10 +44,60 @@ def peptide():
     return modeller.topology, modeller.positions
 
 
+#: the GB part's step [fs] in each plan of --mts (the others on 1 fs)
+MTS_PLANS = [("VV 1", 1.0), ("RESPA 1/2", 2.0), ("RESPA 1/3", 3.0), ("RESPA 1/4", 4.0),
+             ("AVI 1/2.4", 2.4), ("AVI 1/2.667", 24 / 9), ("AVI 1/3.429", 24 / 7),
+             ("AVI 1/4.8", 4.8)]
+FAST = ("HarmonicBondForce", "HarmonicAngleForce", "PeriodicTorsionForce", "NonbondedForce")
+
+
+def mts(duration, starts, only):
+    import tempfile
+
+    from avimd.compare import compare, format_rows
+    from avimd.config import Config
+
+    top, pos = peptide()
+    with tempfile.TemporaryDirectory() as tmp:
+        pdb = os.path.join(tmp, "villin_peptide.pdb")
+        with open(pdb, "w") as out:
+            app.PDBFile.writeFile(top, pos, out)
+        plans = "".join(
+            f'  {{ name = "{name}", dt_fs = {{ {", ".join(f"{k} = 1.0" for k in FAST)}, '
+            f'CustomGBForce = {step!r} }} }},\n' for name, step in MTS_PLANS)
+        text = f"""
+[system]
+openmm = {{ pdb = "{pdb}", forcefield = ["amber14-all.xml", "implicit/obc2.xml"], \
+nonbonded = "NoCutoff", constraints = "HBonds", dt_fs = 1.0 }}
+[velocities]
+temperature_K = 300.0
+seed = 1
+[compare]
+duration_ps = {duration!r}
+sample_fs = 24.0
+plans = [
+{plans}]
+"""
+        rows = compare(Config.from_string(text, base=tmp), only=only,
+                       starts=list(range(1, starts + 1)) if starts else None,
+                       progress=lambda i, n, row: print(f"plan {i}/{n} {row['plan']!r}: "
+                                                        f"{row.get('wall_s', 0):.1f} s",
+                                                        flush=True))
+    print(format_rows(rows))
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--rounds", type=int, default=15)
+    parser.add_argument("--mts", action="store_true", help="MTS plans through avimd compare")
+    parser.add_argument("--duration", type=float, default=4.0, help="ps per plan (--mts)")
+    parser.add_argument("--starts", type=int, default=None,
+                        help="independent starts per plan (--mts)")
+    parser.add_argument("--only", nargs="*", default=None, help="plans by name (--mts)")
     args = parser.parse_args()
+    if args.mts:
+        mts(args.duration, args.starts, args.only)
+        return
     top, pos = peptide()
     for name, xmls in FORMS:
         system = app.ForceField(*xmls).createSystem(top)

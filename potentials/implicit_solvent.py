@@ -38,8 +38,8 @@ over the pairs within it (minimum image in a periodic box) and the pair term is 
 1/r_c; without one that shift is 0. The forces follow by the chain rule through the Born radii:
 a pair's force is central, -dV/dr_ij along r_ij, with the share dV/dB_i dB_i/dI_i dg/dr of
 each end's radius. Three passes over the pairs (radii; energies and dV/dB; forces), all pairs
-(O(n^2)): the model is used on solutes alone, hundreds to a few thousand atoms. Every force
-is central, so the virial is the pairs' sum of f d d^T.
+(O(n^2)): the model is used on solutes alone, hundreds to a few thousand atoms. The virial is
+therefore the pairs' sum of f d d^T.
 """
 
 import math
@@ -240,11 +240,11 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
             c, dc = _screened(f, k_e, inv_in, inv_out, kappa)
             energy += qq * c * (1.0 / f - shift)
             dv_df = qq * (dc * (1.0 / f - shift) - c / f2)
-            # df/dr / r and df/dB_i, df/dB_j
+            # dV/dr / r at fixed radii, and dV/d(B_i B_j)
             fr = dv_df * (1.0 - 0.25 * ex) / f
-            dfdbb = dv_df * ex * (1.0 + dd) / (2.0 * f)
-            dvdb[i] += dfdbb * born[j]
-            dvdb[j] += dfdbb * b_i
+            dv_dbb = dv_df * ex * (1.0 + dd) / (2.0 * f)
+            dvdb[i] += dv_dbb * born[j]
+            dvdb[j] += dv_dbb * b_i
             if with_virial:
                 add_pair_virial(w, -fr, dx, dy, dz)
             fxi -= fr * dx

@@ -64,6 +64,11 @@ def test_implicit_solvent_benchmark_prints_both_forms_and_their_ratios():
     for form in (r"GBSAOBCForce \(amber99_obc", r"CustomGBForce \(implicit/obc2",
                  r"CustomGBForce \(implicit/gbn2"):
         assert re.search(rf"{form}.*582 atoms, 2 rounds: avimd \S+ ms best.*ratio \d", out), out
+    out = run("implicit_solvent.py", "--mts", "--duration", "0.048", "--only", "VV 1",
+              "AVI 1/2.4")
+    rows = {m.group(1): m.group(2) for m in re.finditer(r"^. (VV 1|AVI 1/2\.4) +\w+ +(\S+)",
+                                                        out, re.M)}
+    assert rows == {"VV 1": "49/49/49/49/49/49", "AVI 1/2.4": "49/49/49/49/49/21"}, out
 
 
 def test_gpu_benchmark_runs_both_parts_on_the_device():
