@@ -185,3 +185,16 @@ def test_energy_steps_keeps_momenta_and_prints_what_the_energy_equation_cost(tmp
     assert value(r"\|P - P0\| = (\S+) amu Å / ASE time,", out) < 1e-13  # momenta exact
     assert value(r"\|L - L0\| = (\S+) amu", out) < 1e-13
     assert (tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_implicit_solvent_runs_gbn2_on_its_own_step():
+    import pytest
+
+    pytest.importorskip("openmm", reason="openmm is not installed")
+    out = run("implicit_solvent.py", "--fs", "48")
+    assert "CustomGBForce                GeneralizedBorn  dt = 2.667 fs" in out
+    assert value(r"relative difference (\S+)", out) < 1e-12
+    assert "'CustomGBForce': 19" in out and "'HarmonicBondForce': 49" in out
+    assert value(r"\|dP\| = ([^,]+),", out) < 1e-11
+    assert value(r"\|dL\| = (\S+) ", out) < 1e-9
+    assert value(r"std (\S+) eV", out) < 0.05
