@@ -7,7 +7,10 @@ generic path; GBn2 adds the neck integrals). Each
 round times one force evaluation of the GB part alone, avimd's and OpenMM's alternating (the
 machine's speed drifts); the best and median of the rounds and the ratio per round.
 
-    python benchmarks/implicit_solvent.py [--rounds 15]
+    python benchmarks/implicit_solvent.py [--rounds 15] [--threads N]
+
+``--threads N`` runs avimd's threaded kernel (``GeneralizedBorn(..., threads=True)``) on N
+Numba threads against OpenMM's CPU platform on N threads.
 
 ``--mts`` runs MTS plans on the peptide instead (amber14 + implicit/obc2.xml, H bonds
 constrained, 300 K) through ``avimd compare``: velocity Verlet at 1 fs against the GB part
@@ -20,9 +23,11 @@ of all of them (the same estimator for every row).
 
 import argparse
 import os
+import sys
 import time
 
-os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+THREADS = int(sys.argv[sys.argv.index("--threads") + 1]) if "--threads" in sys.argv else 1
+os.environ["NUMBA_NUM_THREADS"] = str(THREADS)
 
 import numpy as np  # noqa: E402
 import openmm  # noqa: E402
@@ -94,6 +99,8 @@ def main():
     parser.add_argument("--starts", type=int, default=None,
                         help="independent starts per plan (--mts)")
     parser.add_argument("--only", nargs="*", default=None, help="plans by name (--mts)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="threads of both codes (avimd: threads=True above 1)")
     args = parser.parse_args()
     if args.mts:
         mts(args.duration, args.starts, args.only)
@@ -103,6 +110,8 @@ def main():
         system = app.ForceField(*xmls).createSystem(top)
         atoms, subs = from_openmm(system, pos, 1.0, topology=top)
         gb = next(s.potential for s in subs if s.name == name)
+        if THREADS > 1:
+            gb = type(gb)(**dict(gb.parameters(), threads=True))
         x = np.ascontiguousarray(atoms.positions)
         box = np.zeros(3)
         idx, params, iw, fw = gb.kernel_arrays(np.arange(len(x)), x, box)
@@ -112,7 +121,7 @@ def main():
         for k, f in enumerate(system.getForces()):
             f.setForceGroup(k)
         ctx = openmm.Context(system, openmm.VerletIntegrator(1e-3),
-                             openmm.Platform.getPlatformByName("CPU"), {"Threads": "1"})
+                             openmm.Platform.getPlatformByName("CPU"), {"Threads": str(THREADS)})
         ctx.setPositions(pos)
         ctx.getState(getForces=True, groups={group})
         ours, theirs = [], []
@@ -126,7 +135,8 @@ def main():
             ours.append(1e3 * (t1 - t0))
             theirs.append(1e3 * (t2 - t1))
         ratio = np.array(ours) / np.array(theirs)
-        print(f"{name} ({xmls[1]}), {len(x)} atoms, {args.rounds} rounds: avimd "
+        print(f"{name} ({xmls[1]}), {len(x)} atoms, {THREADS} thread{'s' * (THREADS > 1)}, "
+              f"{args.rounds} rounds: avimd "
               f"{min(ours):.2f} ms best, {np.median(ours):.2f} median; OpenMM CPU "
               f"{min(theirs):.2f} best, {np.median(theirs):.2f} median; ratio "
               f"{np.median(ratio):.2f} median ({ratio.min():.2f}-{ratio.max():.2f})")

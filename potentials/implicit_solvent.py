@@ -44,9 +44,10 @@ therefore the pairs' sum of f d d^T.
 
 import math
 
+import numba
 import numpy as np
 from ase import units
-from numba import njit
+from numba import njit, prange
 
 from .base import Potential, number, per_atom_values, check_charge_count, flag
 from .errors import InputError
@@ -109,19 +110,6 @@ def _screened(x, k_e, inv_in, inv_out, kappa):
     return -k_e * (inv_in - e * inv_out), -k_e * kappa * e * inv_out
 
 
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def generalized_born_kernel(x, box, idx, params, iwork, fwork, forces):
-    """V and forces of :class:`GeneralizedBorn` (:func:`_generalized_born`)."""
-    return _generalized_born(x, box, idx, params, fwork, forces, np.zeros((3, 3)), False)
-
-
-@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def generalized_born_virial(x, box, idx, params, iwork, fwork, forces, w):
-    """:func:`generalized_born_kernel` adding the virial into ``w``: every force of the model
-    is a central pair force, so W = sum over pairs of f d d^T (:mod:`potentials.virial`)."""
-    return _generalized_born(x, box, idx, params, fwork, forces, w, True)
-
-
 @njit(cache=True, inline="always")
 def _neck(r, m0, d0):
     """The neck integral m0 / (1 + (r - d0)^2 + 0.3 (r - d0)^6) [Å] and its r-derivative."""
@@ -135,7 +123,8 @@ def _neck(r, m0, d0):
 @njit(cache=True, inline="always")
 def _integrals(r, i, j, params, idx, inside, neck, neck_cut, neck_scale, table, n_types):
     """(g_ij, dg_ij/dr, g_ji, dg_ji/dr): both ends' descreening (and neck) integrals of a
-    pair at distance r."""
+    pair at distance r (one direction's helper called twice cost a third more, 13.8 against
+    10.2 ms on the 582-atom peptide: the radii and the neck's test are read once here)."""
     rho_i, s_i = params[1 + i, 1], params[1 + i, 2]
     rho_j, s_j = params[1 + j, 1], params[1 + j, 2]
     g_ij, dg_ij = _descreening(r, rho_i, s_j, inside)
@@ -154,18 +143,86 @@ def _integrals(r, i, j, params, idx, inside, neck, neck_cut, neck_scale, table, 
 
 
 @njit(cache=True, inline="always")
+def _born_radius(sum_i, params, i, model, offset):
+    """(B_i, dB_i/dI_i) from the descreening sum I_i."""
+    rho = params[1 + i, 1]
+    if model == MODEL_HCT:
+        b = 1.0 / (1.0 / rho - sum_i)
+        return b, b * b
+    alpha, beta, gamma = params[1 + i, 3], params[1 + i, 4], params[1 + i, 5]
+    radius = rho + offset
+    psi = sum_i * rho
+    t = math.tanh(alpha * psi - beta * psi * psi + gamma * psi * psi * psi)
+    b = 1.0 / (1.0 / rho - t / radius)
+    return b, b * b * (1.0 - t * t) * (alpha - 2.0 * beta * psi + 3.0 * gamma * psi * psi) * \
+        rho / radius
+
+
+@njit(cache=True, inline="always")
+def _self_terms(params, i, b, k_e, inv_in, inv_out, kappa, area, probe):
+    """(V, dV/dB): particle i's self and surface terms at Born radius b."""
+    q = params[1 + i, 0]
+    c, dc = _screened(b, k_e, inv_in, inv_out, kappa)
+    energy = 0.5 * q * q * c / b
+    dvdb = 0.5 * q * q * (dc / b - c / (b * b))
+    if area > 0.0 and b > 0.0:
+        radius = params[1 + i, 6]
+        ratio = radius / b
+        ratio3 = ratio * ratio * ratio
+        sa = area * (radius + probe) * (radius + probe) * ratio3 * ratio3
+        energy += sa
+        dvdb -= 6.0 * sa / b
+    return energy, dvdb
+
+
+@njit(cache=True, inline="always")
+def _pair_term(qq, r2, b_i, b_j, k_e, inv_in, inv_out, kappa, shift):
+    """(V, dV/dr / r at fixed radii, dV/d(B_i B_j)): Still's pair term."""
+    bb = b_i * b_j
+    dd = r2 / (4.0 * bb)
+    ex = math.exp(-dd)
+    f2 = r2 + bb * ex
+    f = math.sqrt(f2)
+    c, dc = _screened(f, k_e, inv_in, inv_out, kappa)
+    dv_df = qq * (dc * (1.0 / f - shift) - c / f2)
+    return qq * c * (1.0 / f - shift), dv_df * (1.0 - 0.25 * ex) / f, \
+        dv_df * ex * (1.0 + dd) / (2.0 * f)
+
+
+@njit(cache=True, inline="always")
+def _row_start(n, pairs):
+    """The first row i whose pairs (i, j > i) begin at or after pair number ``pairs``."""
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if mid * (n - 1) - mid * (mid - 1) // 2 < pairs:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, inline="always")
 def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
-    """V and forces of :class:`GeneralizedBorn` (module docstring). ``params[0]`` the header
-    (:data:`HEADER`), ``params[1 + i]`` particle i's row (:data:`PER_PARTICLE`), then with a
-    neck the T x T rows (m0, d0) of type pair (a, b) at ``1 + n + a T + b``; ``idx[0]`` =
-    (model, inside, T), ``idx[1 + i, 0]`` particle i's neck type; ``fwork``: B, dB/dI, then
-    dV/dB times dB/dI (3 n), and, when it has room, (dg_ij/dr / r, dg_ji/dr / r) of each
-    pair i < j (:data:`PAIR_CACHE`)."""
+    """V and forces of :class:`GeneralizedBorn` (module docstring), the virial into ``w``
+    ``with_virial``. ``params[0]`` the header (:data:`HEADER`), ``params[1 + i]`` particle
+    i's row (:data:`PER_PARTICLE`), then with a neck the T x T rows (m0, d0) of type pair
+    (a, b) at ``1 + n + a T + b``; ``idx[0]`` = (model, inside, T, blocks), ``idx[1 + i, 0]``
+    particle i's neck type; ``fwork``: B, dB/dI, then dV/dB times dB/dI (3 n), and, when it
+    has room, (dg_ij/dr / r, dg_ji/dr / r) of each pair i < j in order (:data:`PAIR_CACHE`).
+
+    The rows i of the pairs (i, j > i) are cut into ``blocks`` of equal pair counts (1 for
+    the serial kernel, the thread count for the threaded one: read in Python when the arrays
+    were made), each summing into buffers of its own that are added in block order: a given
+    block count gives the same bits however the threads run (in a parallel caller the
+    blocks' loops are ``prange``). The buffers, fresh arrays, also make the serial kernel
+    faster than one summing into the workspace (8.9 against 11.5 ms on the 582-atom
+    peptide: benchmarks/README.md)."""
     n = x.shape[0]
     h = params[0]
     cutoff, k_e, inv_in, inv_out, kappa = h[0], h[1], h[2], h[3], h[4]
     offset, area, probe, neck_scale, neck_cut = h[5], h[6], h[7], h[8], h[9]
-    model, inside, n_types = idx[0, 0], idx[0, 1] != 0, idx[0, 2]
+    model, inside, n_types, blocks = idx[0, 0], idx[0, 1] != 0, idx[0, 2], max(idx[0, 3], 1)
     neck = n_types > 0
     table = 1 + n
     cut2 = cutoff * cutoff if cutoff > 0.0 else np.inf
@@ -173,120 +230,131 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
     born = fwork[0:n]
     chain = fwork[n:2 * n]
     dvdb = fwork[2 * n:3 * n]
-    cached = fwork.size >= 3 * n + n * (n - 1)  # dg/dr / r of each pair, both ways
-    # 1. the descreening sums and the Born radii
-    for i in range(n):
-        born[i] = 0.0
-    p = 3 * n
-    for i in range(n):
-        for j in range(i + 1, n):
-            dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 > cut2:
-                p += 2
-                continue
-            r = math.sqrt(r2)
-            g_ij, dg_ij, g_ji, dg_ji = _integrals(r, i, j, params, idx, inside, neck,
-                                                  neck_cut, neck_scale, table, n_types)
-            born[i] += g_ij
-            born[j] += g_ji
-            if cached:
-                fwork[p] = dg_ij / r
-                fwork[p + 1] = dg_ji / r
-            p += 2
-    for i in range(n):
-        rho = params[1 + i, 1]
-        sum_i = born[i]
-        if model == MODEL_HCT:
-            b = 1.0 / (1.0 / rho - sum_i)
-            chain[i] = b * b
-        else:
-            alpha, beta, gamma = params[1 + i, 3], params[1 + i, 4], params[1 + i, 5]
-            radius = rho + offset
-            psi = sum_i * rho
-            t = math.tanh(alpha * psi - beta * psi * psi + gamma * psi * psi * psi)
-            b = 1.0 / (1.0 / rho - t / radius)
-            chain[i] = b * b * (1.0 - t * t) * (alpha - 2.0 * beta * psi +
-                                                3.0 * gamma * psi * psi) * rho / radius
-        born[i] = b
-    # 2. the energy, the pair forces at fixed radii and dV/dB
-    energy = 0.0
-    for i in range(n):
-        q, b = params[1 + i, 0], born[i]
-        c, dc = _screened(b, k_e, inv_in, inv_out, kappa)
-        energy += 0.5 * q * q * c / b
-        dvdb[i] = 0.5 * q * q * (dc / b - c / (b * b))
-        if area > 0.0 and b > 0.0:
-            radius = params[1 + i, 6]
-            ratio = radius / b
-            ratio3 = ratio * ratio * ratio
-            sa = area * (radius + probe) * (radius + probe) * ratio3 * ratio3
-            energy += sa
-            dvdb[i] -= 6.0 * sa / b
-    for i in range(n):
-        q_i, b_i = params[1 + i, 0], born[i]
-        fxi, fyi, fzi = 0.0, 0.0, 0.0
-        for j in range(i + 1, n):
-            dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 > cut2:
-                continue
-            qq = q_i * params[1 + j, 0]
-            bb = b_i * born[j]
-            dd = r2 / (4.0 * bb)
-            ex = math.exp(-dd)
-            f2 = r2 + bb * ex
-            f = math.sqrt(f2)
-            c, dc = _screened(f, k_e, inv_in, inv_out, kappa)
-            energy += qq * c * (1.0 / f - shift)
-            dv_df = qq * (dc * (1.0 / f - shift) - c / f2)
-            # dV/dr / r at fixed radii, and dV/d(B_i B_j)
-            fr = dv_df * (1.0 - 0.25 * ex) / f
-            dv_dbb = dv_df * ex * (1.0 + dd) / (2.0 * f)
-            dvdb[i] += dv_dbb * born[j]
-            dvdb[j] += dv_dbb * b_i
-            if with_virial:
-                add_pair_virial(w, -fr, dx, dy, dz)
-            fxi -= fr * dx
-            fyi -= fr * dy
-            fzi -= fr * dz
-            forces[j, 0] += fr * dx
-            forces[j, 1] += fr * dy
-            forces[j, 2] += fr * dz
-        forces[i, 0] += fxi
-        forces[i, 1] += fyi
-        forces[i, 2] += fzi
-    # 3. the forces through the radii: dV/dB_i dB_i/dI_i dg/dr along each pair
-    for i in range(n):
-        dvdb[i] *= chain[i]
-    p = 3 * n
-    for i in range(n):
-        fxi, fyi, fzi = 0.0, 0.0, 0.0
-        for j in range(i + 1, n):
-            dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
-            r2 = dx * dx + dy * dy + dz * dz
-            p += 2
-            if r2 > cut2:
-                continue
-            if cached:
-                fr = dvdb[i] * fwork[p - 2] + dvdb[j] * fwork[p - 1]
-            else:
+    cached = fwork.size >= 3 * n + n * (n - 1)
+    total = n * (n - 1) // 2
+    starts = np.empty(blocks + 1, np.int64)
+    for b in range(blocks + 1):
+        starts[b] = _row_start(n, (total * b) // blocks)
+    starts[blocks] = n
+    sums = np.zeros((blocks, n))
+    energies = np.zeros(blocks)
+    pushes = np.zeros((blocks, n, 3))
+    # 1. the descreening sums (per block), then the Born radii
+    for b in prange(blocks):
+        r0 = starts[b]
+        p = 3 * n + 2 * (r0 * (n - 1) - r0 * (r0 - 1) // 2)
+        for i in range(r0, starts[b + 1]):
+            for j in range(i + 1, n):
+                dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2],
+                                   box)
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 > cut2:
+                    p += 2
+                    continue
                 r = math.sqrt(r2)
-                _, dg_ij, _, dg_ji = _integrals(r, i, j, params, idx, inside, neck, neck_cut,
-                                                neck_scale, table, n_types)
-                fr = (dvdb[i] * dg_ij + dvdb[j] * dg_ji) / r
-            if with_virial:
-                add_pair_virial(w, -fr, dx, dy, dz)
-            fxi -= fr * dx
-            fyi -= fr * dy
-            fzi -= fr * dz
-            forces[j, 0] += fr * dx
-            forces[j, 1] += fr * dy
-            forces[j, 2] += fr * dz
-        forces[i, 0] += fxi
-        forces[i, 1] += fyi
-        forces[i, 2] += fzi
+                g_ij, dg_ij, g_ji, dg_ji = _integrals(r, i, j, params, idx, inside, neck,
+                                                      neck_cut, neck_scale, table, n_types)
+                sums[b, i] += g_ij
+                sums[b, j] += g_ji
+                if cached:
+                    fwork[p] = dg_ij / r
+                    fwork[p + 1] = dg_ji / r
+                p += 2
+    for i in range(n):
+        sum_i = 0.0
+        for b in range(blocks):
+            sum_i += sums[b, i]
+        born[i], chain[i] = _born_radius(sum_i, params, i, model, offset)
+    # 2. the energy, the pair forces at fixed radii and dV/dB (per block)
+    sums[:, :] = 0.0
+    for b in prange(blocks):
+        e_b = 0.0
+        for i in range(starts[b], starts[b + 1]):
+            e, dv = _self_terms(params, i, born[i], k_e, inv_in, inv_out, kappa, area, probe)
+            e_b += e
+            sums[b, i] += dv
+            q_i, b_i = params[1 + i, 0], born[i]
+            for j in range(i + 1, n):
+                dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2],
+                                   box)
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 > cut2:
+                    continue
+                e, fr, dv_dbb = _pair_term(q_i * params[1 + j, 0], r2, b_i, born[j], k_e,
+                                           inv_in, inv_out, kappa, shift)
+                e_b += e
+                sums[b, i] += dv_dbb * born[j]
+                sums[b, j] += dv_dbb * b_i
+                if with_virial:
+                    add_pair_virial(w, -fr, dx, dy, dz)
+                pushes[b, i, 0] -= fr * dx
+                pushes[b, i, 1] -= fr * dy
+                pushes[b, i, 2] -= fr * dz
+                pushes[b, j, 0] += fr * dx
+                pushes[b, j, 1] += fr * dy
+                pushes[b, j, 2] += fr * dz
+        energies[b] = e_b
+    for i in range(n):
+        dv = 0.0
+        for b in range(blocks):
+            dv += sums[b, i]
+        dvdb[i] = dv * chain[i]
+    # 3. the forces through the radii (per block)
+    for b in prange(blocks):
+        r0 = starts[b]
+        p = 3 * n + 2 * (r0 * (n - 1) - r0 * (r0 - 1) // 2)
+        for i in range(r0, starts[b + 1]):
+            for j in range(i + 1, n):
+                dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2],
+                                   box)
+                r2 = dx * dx + dy * dy + dz * dz
+                p += 2
+                if r2 > cut2:
+                    continue
+                if cached:
+                    fr = dvdb[i] * fwork[p - 2] + dvdb[j] * fwork[p - 1]
+                else:
+                    r = math.sqrt(r2)
+                    _, dg_ij, _, dg_ji = _integrals(r, i, j, params, idx, inside, neck,
+                                                    neck_cut, neck_scale, table, n_types)
+                    fr = (dvdb[i] * dg_ij + dvdb[j] * dg_ji) / r
+                if with_virial:
+                    add_pair_virial(w, -fr, dx, dy, dz)
+                pushes[b, i, 0] -= fr * dx
+                pushes[b, i, 1] -= fr * dy
+                pushes[b, i, 2] -= fr * dz
+                pushes[b, j, 0] += fr * dx
+                pushes[b, j, 1] += fr * dy
+                pushes[b, j, 2] += fr * dz
+    energy = 0.0
+    for b in range(blocks):
+        energy += energies[b]
+        for i in range(n):
+            for d in range(3):
+                forces[i, d] += pushes[b, i, d]
     return energy
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def generalized_born_kernel(x, box, idx, params, iwork, fwork, forces):
+    """V and forces of :class:`GeneralizedBorn` (:func:`_generalized_born`, its blocks in
+    turn)."""
+    return _generalized_born(x, box, idx, params, fwork, forces, np.zeros((3, 3)), False)
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def generalized_born_virial(x, box, idx, params, iwork, fwork, forces, w):
+    """:func:`generalized_born_kernel` adding the virial into ``w`` (the blocks in turn):
+    every force of the model is a central pair force, so W = sum over pairs of f d d^T
+    (:mod:`potentials.virial`)."""
+    return _generalized_born(x, box, idx, params, fwork, forces, w, True)
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH, error_model="numpy")
+def generalized_born_kernel_threads(x, box, idx, params, iwork, fwork, forces):
+    """:func:`generalized_born_kernel` on all Numba threads (``GeneralizedBorn(...,
+    threads=True)``): the blocks of :func:`_generalized_born` run in parallel."""
+    return _generalized_born(x, box, idx, params, fwork, forces, np.zeros((3, 3)), False)
 
 
 class GeneralizedBorn(Potential):
@@ -334,6 +402,10 @@ class GeneralizedBorn(Potential):
         s_neck (GBn 0.361825, GBn2 0.826836).
     neck_cutoff : float
         r_neck [Å] (6.8 Å in both).
+    threads : bool
+        Compute on all Numba threads (``NUMBA_NUM_THREADS``, blocks of pairs with buffers of
+        their own: :func:`generalized_born_kernel_threads`): the serial kernel's forces to
+        round-off, not bit for bit.
 
     Examples
     --------
@@ -345,8 +417,11 @@ class GeneralizedBorn(Potential):
                  solvent_dielectric=78.3, surface_energy=SURFACE_ENERGY,
                  probe_radius=1.4, offset=0.09, kappa=0.0, cutoff=None, coulomb=None,
                  inside=True, neck_types=None, neck_m0=None, neck_d0=None, neck_scale=0.0,
-                 neck_cutoff=0.0):
+                 neck_cutoff=0.0, threads=False):
         name = type(self).__name__
+        self.threads = flag(threads, "threads", name)
+        if self.threads:
+            self.kernel = generalized_born_kernel_threads
         self.charges, per_atom = per_atom_values(name, charges, radii=radii, scales=scales)
         self.radii, self.scales = per_atom["radii"], per_atom["scales"]
         n = len(self.charges)
@@ -451,8 +526,9 @@ class GeneralizedBorn(Potential):
         rows[:, 2] = self.scales[particles] * rho
         rows[:, 3], rows[:, 4], rows[:, 5] = alpha[particles], beta[particles], gamma[particles]
         rows[:, 6] = self.radii[particles]
-        idx = np.zeros((1 + n, 3), np.int64)
-        idx[0] = code, int(self.inside), n_types
+        idx = np.zeros((1 + n, 4), np.int64)
+        # (the threads' blocks: read here, in Python, so that the kernel stays cacheable)
+        idx[0] = code, int(self.inside), n_types, numba.get_num_threads() if self.threads else 1
         if n_types:
             params[1 + n:, 0] = self.neck_m0.ravel()
             params[1 + n:, 1] = self.neck_d0.ravel()
@@ -466,7 +542,7 @@ class GeneralizedBorn(Potential):
         x = np.ascontiguousarray(positions, dtype=np.float64)
         box = np.zeros(3) if box is None else np.ascontiguousarray(box, dtype=np.float64)
         idx, params, iw, fw = self.kernel_arrays(np.arange(len(x)), x, box)
-        generalized_born_kernel(x, box, idx, params, iw, fw, np.zeros_like(x))
+        self.kernel(x, box, idx, params, iw, fw, np.zeros_like(x))
         return fw[:len(x)].copy()
 
     def parameters(self):
@@ -479,4 +555,5 @@ class GeneralizedBorn(Potential):
                 "offset": self.offset, "kappa": self.kappa, "cutoff": self.cutoff,
                 "coulomb": self.coulomb, "inside": self.inside, "neck_types": self.neck_types,
                 "neck_m0": self.neck_m0, "neck_d0": self.neck_d0,
-                "neck_scale": self.neck_scale, "neck_cutoff": self.neck_cutoff}
+                "neck_scale": self.neck_scale, "neck_cutoff": self.neck_cutoff,
+                "threads": self.threads}

@@ -63,7 +63,10 @@ def test_implicit_solvent_benchmark_prints_both_forms_and_their_ratios():
     out = run("implicit_solvent.py", "--rounds", "2")
     for form in (r"GBSAOBCForce \(amber99_obc", r"CustomGBForce \(implicit/obc2",
                  r"CustomGBForce \(implicit/gbn2"):
-        assert re.search(rf"{form}.*582 atoms, 2 rounds: avimd \S+ ms best.*ratio \d", out), out
+        assert re.search(rf"{form}.*582 atoms, 1 thread, 2 rounds: avimd \S+ ms best.*ratio \d",
+                         out), out
+    out = run("implicit_solvent.py", "--rounds", "1", "--threads", "2")
+    assert re.search(r"GBSAOBCForce.*582 atoms, 2 threads, 1 rounds: avimd \S+ ms best", out), out
     out = run("implicit_solvent.py", "--mts", "--duration", "0.048", "--only", "VV 1",
               "AVI 1/2.4")
     rows = {m.group(1): m.group(2) for m in re.finditer(r"^. (VV 1|AVI 1/2\.4) +\w+ +(\S+)",

@@ -161,6 +161,53 @@ def test_energy_and_forces_equal_numpy_and_its_finite_differences(model, kappa, 
     assert np.abs(forces.sum(axis=0)).max() < 1e-12 * scale  # central pair forces
 
 
+@pytest.mark.parametrize("blocks", [1, 2, 3, 7])
+def test_threaded_kernel_agrees_with_serial_in_any_block_count(blocks):
+    """threads=True cuts the pairs' rows into blocks of equal pair counts, each with buffers
+    of its own: the serial kernel's energy and forces to round-off for every block count
+    (forced, whatever the machine's threads), the same bits from a second call; the blocks'
+    first rows (a binary search) against a pass over the rows; a run with it against the
+    serial run."""
+    from potentials.implicit_solvent import _row_start
+
+    x, q, radii, scales = cluster()
+    m0, d0 = neck_tables()
+    kw = dict(coulomb=KE, surface_energy=SURFACE, cutoff=5.5, neck_types=np.arange(14) % 3,
+              neck_m0=m0, neck_d0=d0, neck_scale=0.8, neck_cutoff=3.2)
+    serial = GeneralizedBorn(q, radii, scales, **kw)
+    threaded = GeneralizedBorn(q, radii, scales, threads=True, **kw)
+    e0, f0 = serial.evaluate(x, np.zeros(3))
+    idx, params, iw, fw = threaded.kernel_arrays(np.arange(len(x)), x, np.zeros(3))
+    idx[0, 3] = blocks
+    held = np.random.default_rng(4).normal(size=x.shape)  # a kernel adds to the forces
+    out = []
+    for _ in range(2):
+        f = held.copy()
+        out.append((threaded.kernel(x, np.zeros(3), idx, params, iw, fw.copy(), f), f))
+    (e1, f1), (e2, f2) = out
+    assert e1 == e2 and np.array_equal(f1, f2)
+    assert e1 == pytest.approx(e0, rel=1e-13)
+    assert np.abs(f1 - held - f0).max() < 1e-13 * np.abs(f0).max()
+    for n in (14, 100, 581):
+        counts = np.arange(n - 1, -1, -1)  # row i's pairs (i, j > i)
+        before = np.concatenate([[0], np.cumsum(counts)])
+        total = before[-1]
+        for b in range(blocks + 1):
+            want = int(np.argmax(before >= total * b // blocks))
+            assert _row_start(n, total * b // blocks) == want, (n, b)
+    atoms = Atoms("C14", positions=x)
+    atoms.set_velocities(np.random.default_rng(5).normal(scale=0.01, size=x.shape))
+    bonds = HarmonicBond([(i, i + 1) for i in range(13)], k=5.0,
+                         r0=np.linalg.norm(np.diff(x, axis=0), axis=1))
+    runs = []
+    for gb in (serial, threaded):
+        sim = Simulation(atoms.copy(), [Subsystem(bonds, 0.7 * units.fs),
+                                        Subsystem(gb, 1.9 * units.fs)])
+        sim.run(50 * units.fs)
+        runs.append(sim.get_positions())
+    assert np.abs(runs[1] - runs[0]).max() < 1e-10
+
+
 def test_periodic_box_takes_the_minimum_image():
     x, q, radii, scales = cluster()
     box = np.array([9.0, 9.5, 10.0])
