@@ -735,11 +735,11 @@ _GB_NECK_DEFS = dict(_GB_VDW_DEFS, Ivdw=_GB_VDW, Ineck=_GB_NECK, radius1="or1+of
 _GB_OBC = (r"1/\(1/or-tanh\((?:" + _NUMBER + r"\*)?psi(?:-" + _NUMBER + r"\*psi\^2)?\+"
            + _NUMBER + r"\*psi\^3\)/radius\)")
 _GB_OBC_PER_ATOM = "1/(1/or-tanh(alpha*psi-beta*psi^2+gamma*psi^3)/radius)"
-_GB_SCREEN = r"\(1/soluteDielectric-(1|exp\(-kappa\*(?:B|f)\))/solventDielectric\)"
-_GB_SELF = r"-0\.5\*" + _NUMBER + r"\*" + _GB_SCREEN + r"\*charge\^2/B"
+_GB_SCREEN = r"\(1/soluteDielectric-(1|exp\(-kappa\*{}\))/solventDielectric\)"
+_GB_SELF = r"-0\.5\*" + _NUMBER + r"\*" + _GB_SCREEN.format("B") + r"\*charge\^2/B"
 _GB_SURFACE = _NUMBER + r"\*\(radius\+" + _NUMBER + r"\)\^2\*\(radius/B\)\^6"
-_GB_PAIR = (r"-" + _NUMBER + r"\*" + _GB_SCREEN + r"\*charge1\*charge2(?:/f|\*\(1/f-"
-            + _NUMBER + r"\))")
+_GB_PAIR = (r"-" + _NUMBER + r"\*" + _GB_SCREEN.format("f") + r"\*charge1\*charge2(?:/f|"
+            r"\*\(1/f-" + _NUMBER + r"\))")
 _GB_F = "sqrt(r^2+B1*B2*exp(-r^2/(4*B1*B2)))"
 
 
