@@ -645,14 +645,8 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
 
     openmm = _openmm()
     form, _ = _custom_form(force, name, f_index)
-    cnb = openmm.CustomNonbondedForce
-    method = force.getNonbondedMethod()
+    cutoff = _cutoff_of(force, f_index, name, box, openmm.CustomNonbondedForce)
     where = f"from_openmm: force #{f_index} {name}"
-    if method == cnb.CutoffPeriodic and box is None:
-        raise InputError(f"{where} is periodic but the system has no box")
-    if method != cnb.CutoffPeriodic and box is not None:
-        raise InputError(f"{where} is not periodic (method {method}) in a periodic system; "
-                         "avimd evaluates every part in the system's box")
     if force.getNumInteractionGroups():
         raise InputError(f"{where} has interaction groups, which avimd does not compile")
     if getattr(force, "getNumComputedValues", lambda: 0)():  # (OpenMM 8.1 on)
@@ -671,8 +665,6 @@ def _custom_nonbonded(force, name, f_index, n, box, skin):
         bcoef = tables["bcoef"]  # (the second form's table holds sqrt(A): (a/r^6)^2)
     pairs = np.array([force.getExclusionParticles(k) for k in range(force.getNumExclusions())],
                      np.int64).reshape(-1, 2)
-    cutoff = _value(force.getCutoffDistance(), "nanometer") * NM \
-        if method != cnb.NoCutoff else None
     switch = _value(force.getSwitchingDistance(), "nanometer") * NM \
         if force.getUseSwitchingFunction() and cutoff is not None else None
     return potentials.TabulatedLJ(types.reshape(-1).astype(np.int64),
@@ -691,7 +683,7 @@ def _gbsa_obc(force, f_index, n, box):
     q = np.array([_value(r[0], "elementary_charge") for r in rows])
     radii = np.array([_value(r[1], "nanometer") for r in rows]) * NM
     scales = np.array([float(r[2]) for r in rows])
-    cutoff = _gb_cutoff(force, f_index, "GBSAOBCForce", box, _openmm().GBSAOBCForce)
+    cutoff = _cutoff_of(force, f_index, "GBSAOBCForce", box, _openmm().GBSAOBCForce)
     return potentials.GeneralizedBorn(
         q, radii, scales, model="OBC2", solute_dielectric=force.getSoluteDielectric(),
         solvent_dielectric=force.getSolventDielectric(),
@@ -700,9 +692,9 @@ def _gbsa_obc(force, f_index, n, box):
         cutoff=cutoff, coulomb=OPENMM_COULOMB * KJ_PER_MOL * NM, inside=True)
 
 
-def _gb_cutoff(force, f_index, name, box, cls):
-    """A GB force's cutoff [Å] (None without one), its periodicity checked against the
-    system's."""
+def _cutoff_of(force, f_index, name, box, cls):
+    """The cutoff [Å] of a CustomNonbondedForce or a GB force (of class ``cls``: its method
+    constants), None without one; its periodicity checked against the system's."""
     method = force.getNonbondedMethod()
     where = f"from_openmm: force #{f_index} {name}"
     if method == cls.CutoffPeriodic and box is None:
@@ -864,7 +856,7 @@ def _custom_gb(force, f_index, n, box):
     for other in (offset, offset_i):
         if other is not None and abs(other - offset_e) > 1e-12:
             refuse(f"offsets {other} and {offset_e} in I or B and the energy")
-    cutoff = _gb_cutoff(force, f_index, name, box, cgb)
+    cutoff = _cutoff_of(force, f_index, name, box, cgb)
     if (shift is None) != (cutoff is None) or (
             cutoff is not None and abs(float(shift) - NM / cutoff) > 1e-9 * NM / cutoff):
         refuse(f"a pair term shifted by {shift} with the cutoff "
@@ -882,7 +874,10 @@ def _custom_gb(force, f_index, n, box):
         model = (column["alpha"], column["beta"], column["gamma"])
     extra = {}
     if neck is not None:
-        tables = _neck_tables(force, f"from_openmm: force #{f_index} {name}")
+        tables = _type_tables(force, f"from_openmm: force #{f_index} {name}",
+                              ("getm0", "getd0"), "a neck table")
+        if len({t.shape for t in tables.values()} | {(len(tables["getm0"]),) * 2}) != 1:
+            refuse(f"neck tables of shapes {[t.shape for t in tables.values()]} (square)")
         types = column["radindex"]
         if not np.array_equal(types, np.round(types)) or (types < 0).any() or \
                 types.max() >= len(tables["getm0"]):
@@ -897,8 +892,10 @@ def _custom_gb(force, f_index, n, box):
         coulomb=k_self * KJ_PER_MOL * NM, inside=False, **extra)
 
 
-def _neck_tables(force, where):
-    """{"getm0", "getd0"}: GBn's neck tables by (type of i, type of j) [nm^-1, nm]."""
+def _type_tables(force, where, names=("acoef", "bcoef"), what="a type-pair table"):
+    """{name: table}: a custom force's Discrete2DFunction tables by (first index, second
+    index), f(a, b) = values[a + nx b]: the type-pair Lennard-Jones's acoef and bcoef, or GBn's
+    neck tables getm0 and getd0 (square)."""
     openmm = _openmm()
     tables = {}
     for k in range(force.getNumTabulatedFunctions()):
@@ -906,30 +903,12 @@ def _neck_tables(force, where):
         label = force.getTabulatedFunctionName(k)
         if not isinstance(fn, openmm.Discrete2DFunction):
             raise InputError(f"{where}: its function {label!r} is a {type(fn).__name__}, not "
-                             "the Discrete2DFunction of a neck table")
-        nx, ny, values = fn.getFunctionParameters()
-        if nx != ny:
-            raise InputError(f"{where}: its table {label!r} is {nx} x {ny}, not square")
-        tables[label] = np.array(values, float).reshape(ny, nx).T  # f(a, b) = values[a + nx b]
-    if sorted(tables) != ["getd0", "getm0"]:
-        raise InputError(f"{where}: its tables are {sorted(tables)}, not getm0 and getd0")
-    return tables
-
-
-def _type_tables(force, where):
-    """{"acoef", "bcoef"}: the two Discrete2DFunction tables of a type-pair Lennard-Jones."""
-    openmm = _openmm()
-    tables = {}
-    for k in range(force.getNumTabulatedFunctions()):
-        fn = force.getTabulatedFunction(k)
-        label = force.getTabulatedFunctionName(k)
-        if not isinstance(fn, openmm.Discrete2DFunction):
-            raise InputError(f"{where}: its function {label!r} is a {type(fn).__name__}, not "
-                             "the Discrete2DFunction of a type-pair table")
+                             f"the Discrete2DFunction of {what}")
         nx, ny, values = fn.getFunctionParameters()
         tables[label] = np.array(values, float).reshape(ny, nx).T  # values[a + nx b]
-    if sorted(tables) != ["acoef", "bcoef"]:
-        raise InputError(f"{where}: its tables are {sorted(tables)}, not acoef and bcoef")
+    if sorted(tables) != sorted(names):
+        raise InputError(f"{where}: its tables are {sorted(tables)}, not "
+                         f"{' and '.join(names)}")
     return tables
 
 

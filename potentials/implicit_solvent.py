@@ -190,6 +190,33 @@ def _pair_term(qq, r2, b_i, b_j, k_e, inv_in, inv_out, kappa, shift):
 
 
 @njit(cache=True, inline="always")
+def _separation(x, i, j, box):
+    """(dx, dy, dz, r^2) of x_i - x_j, the minimum image in a periodic box."""
+    dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], box)
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, inline="always")
+def _central(pushes, b, i, j, fr, dx, dy, dz, w, with_virial):
+    """The central pair force -fr d on i (and +fr d on j) into block b's buffer, its virial
+    into w ``with_virial``."""
+    if with_virial:
+        add_pair_virial(w, -fr, dx, dy, dz)
+    pushes[b, i, 0] -= fr * dx
+    pushes[b, i, 1] -= fr * dy
+    pushes[b, i, 2] -= fr * dz
+    pushes[b, j, 0] += fr * dx
+    pushes[b, j, 1] += fr * dy
+    pushes[b, j, 2] += fr * dz
+
+
+@njit(cache=True, inline="always")
+def _cache_offset(n, i):
+    """Where the pair cache (2 floats a pair i < j, row by row) holds row i's first pair."""
+    return 3 * n + 2 * (i * (n - 1) - i * (i - 1) // 2)
+
+
+@njit(cache=True, inline="always")
 def _row_start(n, pairs):
     """The first row i whose pairs (i, j > i) begin at or after pair number ``pairs``."""
     lo, hi = 0, n
@@ -241,13 +268,10 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
     pushes = np.zeros((blocks, n, 3))
     # 1. the descreening sums (per block), then the Born radii
     for b in prange(blocks):
-        r0 = starts[b]
-        p = 3 * n + 2 * (r0 * (n - 1) - r0 * (r0 - 1) // 2)
-        for i in range(r0, starts[b + 1]):
+        p = _cache_offset(n, starts[b])
+        for i in range(starts[b], starts[b + 1]):
             for j in range(i + 1, n):
-                dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2],
-                                   box)
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = _separation(x, i, j, box)
                 if r2 > cut2:
                     p += 2
                     continue
@@ -275,9 +299,7 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
             sums[b, i] += dv
             q_i, b_i = params[1 + i, 0], born[i]
             for j in range(i + 1, n):
-                dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2],
-                                   box)
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = _separation(x, i, j, box)
                 if r2 > cut2:
                     continue
                 e, fr, dv_dbb = _pair_term(q_i * params[1 + j, 0], r2, b_i, born[j], k_e,
@@ -285,14 +307,7 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
                 e_b += e
                 sums[b, i] += dv_dbb * born[j]
                 sums[b, j] += dv_dbb * b_i
-                if with_virial:
-                    add_pair_virial(w, -fr, dx, dy, dz)
-                pushes[b, i, 0] -= fr * dx
-                pushes[b, i, 1] -= fr * dy
-                pushes[b, i, 2] -= fr * dz
-                pushes[b, j, 0] += fr * dx
-                pushes[b, j, 1] += fr * dy
-                pushes[b, j, 2] += fr * dz
+                _central(pushes, b, i, j, fr, dx, dy, dz, w, with_virial)
         energies[b] = e_b
     for i in range(n):
         dv = 0.0
@@ -301,13 +316,10 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
         dvdb[i] = dv * chain[i]
     # 3. the forces through the radii (per block)
     for b in prange(blocks):
-        r0 = starts[b]
-        p = 3 * n + 2 * (r0 * (n - 1) - r0 * (r0 - 1) // 2)
-        for i in range(r0, starts[b + 1]):
+        p = _cache_offset(n, starts[b])
+        for i in range(starts[b], starts[b + 1]):
             for j in range(i + 1, n):
-                dx, dy, dz = image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2],
-                                   box)
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = _separation(x, i, j, box)
                 p += 2
                 if r2 > cut2:
                     continue
@@ -318,14 +330,7 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
                     _, dg_ij, _, dg_ji = _integrals(r, i, j, params, idx, inside, neck,
                                                     neck_cut, neck_scale, table, n_types)
                     fr = (dvdb[i] * dg_ij + dvdb[j] * dg_ji) / r
-                if with_virial:
-                    add_pair_virial(w, -fr, dx, dy, dz)
-                pushes[b, i, 0] -= fr * dx
-                pushes[b, i, 1] -= fr * dy
-                pushes[b, i, 2] -= fr * dz
-                pushes[b, j, 0] += fr * dx
-                pushes[b, j, 1] += fr * dy
-                pushes[b, j, 2] += fr * dz
+                _central(pushes, b, i, j, fr, dx, dy, dz, w, with_virial)
     energy = 0.0
     for b in range(blocks):
         energy += energies[b]
