@@ -211,9 +211,15 @@ def _central(pushes, b, i, j, fr, dx, dy, dz, w, with_virial):
 
 
 @njit(cache=True, inline="always")
+def _pairs_before(n, i):
+    """How many pairs (k, j > k) the rows k < i hold."""
+    return i * (n - 1) - i * (i - 1) // 2
+
+
+@njit(cache=True, inline="always")
 def _cache_offset(n, i):
     """Where the pair cache (2 floats a pair i < j, row by row) holds row i's first pair."""
-    return 3 * n + 2 * (i * (n - 1) - i * (i - 1) // 2)
+    return 3 * n + 2 * _pairs_before(n, i)
 
 
 @njit(cache=True, inline="always")
@@ -222,7 +228,7 @@ def _row_start(n, pairs):
     lo, hi = 0, n
     while lo < hi:
         mid = (lo + hi) // 2
-        if mid * (n - 1) - mid * (mid - 1) // 2 < pairs:
+        if _pairs_before(n, mid) < pairs:
             lo = mid + 1
         else:
             hi = mid
@@ -242,9 +248,7 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
     the serial kernel, the thread count for the threaded one: read in Python when the arrays
     were made), each summing into buffers of its own that are added in block order: a given
     block count gives the same bits however the threads run (in a parallel caller the
-    blocks' loops are ``prange``). The buffers, fresh arrays, also make the serial kernel
-    faster than one summing into the workspace (8.9 against 11.5 ms on the 582-atom
-    peptide: benchmarks/README.md)."""
+    blocks' loops are ``prange``)."""
     n = x.shape[0]
     h = params[0]
     cutoff, k_e, inv_in, inv_out, kappa = h[0], h[1], h[2], h[3], h[4]
@@ -272,8 +276,8 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
         for i in range(starts[b], starts[b + 1]):
             for j in range(i + 1, n):
                 dx, dy, dz, r2 = _separation(x, i, j, box)
+                p += 2
                 if r2 > cut2:
-                    p += 2
                     continue
                 r = math.sqrt(r2)
                 g_ij, dg_ij, g_ji, dg_ji = _integrals(r, i, j, params, idx, inside, neck,
@@ -281,9 +285,8 @@ def _generalized_born(x, box, idx, params, fwork, forces, w, with_virial):
                 sums[b, i] += g_ij
                 sums[b, j] += g_ji
                 if cached:
-                    fwork[p] = dg_ij / r
-                    fwork[p + 1] = dg_ji / r
-                p += 2
+                    fwork[p - 2] = dg_ij / r
+                    fwork[p - 1] = dg_ji / r
     for i in range(n):
         sum_i = 0.0
         for b in range(blocks):

@@ -208,6 +208,34 @@ def test_threaded_kernel_agrees_with_serial_in_any_block_count(blocks):
     assert np.abs(runs[1] - runs[0]).max() < 1e-10
 
 
+def test_checkpoint_rebuilds_gbn2_like_potentials_and_continues_bit_for_bit(tmp_path):
+    """Per-atom coefficients, neck tables and the threaded kernel are stored as plain data
+    (potentials.registry rebuilds them): a run continued from a checkpoint equals the run
+    that went on."""
+    x, q, radii, scales = cluster()
+    m0, d0 = neck_tables()
+    rng = np.random.default_rng(6)
+    model = tuple(rng.uniform(0.4, 1.0, len(x)) for _ in range(3))
+    gb = GeneralizedBorn(q, radii, scales, model=model, coulomb=KE, surface_energy=SURFACE,
+                         neck_types=np.arange(14) % 3, neck_m0=m0, neck_d0=d0, neck_scale=0.8,
+                         neck_cutoff=3.2, threads=True)
+    atoms = Atoms("C14", positions=x)
+    atoms.set_velocities(rng.normal(scale=0.01, size=x.shape))
+    bonds = HarmonicBond([(i, i + 1) for i in range(13)], k=5.0,
+                         r0=np.linalg.norm(np.diff(x, axis=0), axis=1))
+    sim = Simulation(atoms, [Subsystem(bonds, 0.7 * units.fs), Subsystem(gb, 1.9 * units.fs)])
+    sim.run(20 * units.fs)
+    sim.save_checkpoint(tmp_path / "gb.npz")
+    sim.run(30 * units.fs)
+    again = Simulation.from_checkpoint(tmp_path / "gb.npz")
+    rebuilt = again.subsystems[1].potential
+    assert isinstance(rebuilt, GeneralizedBorn) and rebuilt is not gb and rebuilt.threads
+    assert np.array_equal(rebuilt.neck_m0, m0) and np.array_equal(rebuilt.model[2], model[2])
+    again.run(30 * units.fs)
+    assert np.array_equal(again.get_positions(), sim.get_positions())
+    assert np.array_equal(again.get_velocities(), sim.get_velocities())
+
+
 def test_periodic_box_takes_the_minimum_image():
     x, q, radii, scales = cluster()
     box = np.array([9.0, 9.5, 10.0])
