@@ -14,6 +14,7 @@ Example (every key is listed in :data:`SCHEMA`)::
     #            switch, createSystem's switchDistance), constraints = "HBonds",
     #            rigid_water = true, direct_split = [5.0, 7.0],  # [Å]: .direct.near/.far
     #            exclusion_correction = "reciprocal",  # PME's erf share (default "direct")
+    #            kappa_per_nm = 0.93,  # implicit solvent's salt screening (implicit/*.xml)
     #            dt_fs = { NonbondedForce = 2.0,
     #            "NonbondedForce.reciprocal" = 4.0, HarmonicAngleForce = 1.0, ... } }
 
@@ -307,7 +308,7 @@ class Config:
     #: The keys of [system] openmm = {...} (avimd.forcefield.from_openmm_files).
     OPENMM_KEYS = {"pdb", "forcefield", "nonbonded", "cutoff_nm", "switch_nm", "constraints",
                    "rigid_water", "ewald_error_tolerance", "dt_fs", "skin", "direct_split",
-                   "exclusion_correction"}
+                   "exclusion_correction", "kappa_per_nm"}
 
     def _openmm(self, table):
         """``[system] openmm = { pdb = ..., forcefield = [...], nonbonded = "PME", cutoff_nm =
@@ -335,7 +336,7 @@ class Config:
         for key in ("nonbonded", "constraints"):
             if key in table:
                 kwargs[key] = table[key]
-        for key in ("cutoff_nm", "switch_nm", "ewald_error_tolerance", "skin"):
+        for key in ("cutoff_nm", "switch_nm", "ewald_error_tolerance", "skin", "kappa_per_nm"):
             if key in table:
                 kwargs[key] = self.number(f"system.openmm.{key}", table[key])
         if "direct_split" in table:

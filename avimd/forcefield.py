@@ -1229,7 +1229,7 @@ def from_openmm(system, positions, dt, box_vectors=None, constraints="keep", top
 def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
                       constraints=None, rigid_water=False, ewald_error_tolerance=5e-4,
                       keep_constraints="keep", skin=1.0, direct_split=None, switch_nm=None,
-                      exclusion_correction="direct"):
+                      exclusion_correction="direct", kappa_per_nm=None):
     """``(atoms, subsystems)`` from a PDB file and OpenMM force-field XML files, through
     ``openmm.app.ForceField.createSystem``.
 
@@ -1249,6 +1249,11 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
     constraints : {None, "HBonds", "AllBonds", "HAngles"}
         OpenMM's createSystem constraints; ``rigid_water`` its rigidWater.
     ewald_error_tolerance : float
+    kappa_per_nm : float, optional
+        The Debye screening of an implicit solvent's salt [1/nm] (createSystem's
+        implicitSolventKappa for ``implicit/*.xml``'s generalized Born; 367.434915
+        sqrt(c / (eps_solvent T)) for c in mol/L, as AmberPrmtopFile converts: 0.93 / nm for
+        0.15 M at 300 K).
     keep_constraints, skin, direct_split, exclusion_correction
         :func:`from_openmm`'s ``constraints``, ``skin``, ``direct_split`` and
         ``exclusion_correction``.
@@ -1268,12 +1273,18 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
     if not (isinstance(cutoff_nm, numbers.Real) and math.isfinite(cutoff_nm) and cutoff_nm > 0):
         raise InputError(f"from_openmm_files: cutoff_nm must be a number > 0, got "
                          f"{cutoff_nm!r}")
-    switch = {}
+    options = {}  # createSystem's optional arguments
     if switch_nm is not None:
         if not (isinstance(switch_nm, numbers.Real) and 0 < switch_nm < cutoff_nm):
             raise InputError(f"from_openmm_files: switch_nm must be a number between 0 and "
                              f"cutoff_nm ({cutoff_nm:g} nm), got {switch_nm!r}")
-        switch["switchDistance"] = switch_nm * openmm.unit.nanometer
+        options["switchDistance"] = switch_nm * openmm.unit.nanometer
+    if kappa_per_nm is not None:
+        if isinstance(kappa_per_nm, bool) or not isinstance(kappa_per_nm, numbers.Real) or \
+                not math.isfinite(kappa_per_nm) or kappa_per_nm < 0:
+            raise InputError(f"from_openmm_files: kappa_per_nm must be a number >= 0 [1/nm], "
+                             f"got {kappa_per_nm!r}")
+        options["implicitSolventKappa"] = kappa_per_nm / openmm.unit.nanometer
     try:
         structure = app.PDBFile(str(pdb))
     except Exception as err:
@@ -1291,7 +1302,7 @@ def from_openmm_files(pdb, forcefield_xmls, dt, nonbonded="PME", cutoff_nm=0.9,
         system = ff.createSystem(structure.topology, nonbondedMethod=getattr(app, nonbonded),
                                  nonbondedCutoff=cutoff_nm * openmm.unit.nanometer,
                                  constraints=kinds[constraints], rigidWater=rigid_water,
-                                 ewaldErrorTolerance=ewald_error_tolerance, **switch)
+                                 ewaldErrorTolerance=ewald_error_tolerance, **options)
     except Exception as err:
         raise InputError(f"from_openmm_files: OpenMM could not build the system: {err}") \
             from err

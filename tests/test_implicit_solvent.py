@@ -442,6 +442,28 @@ plans = [
     cfg = Config.from_string(text, base=tmp_path)
     sim = cfg.prepare()[0]
     assert "CustomGBForce" in sim.names
+    # salt (createSystem's implicitSolventKappa): the Debye screening, OpenMM's energy
+    from openmm import unit
+
+    from avimd.forcefield import KJ_PER_MOL
+    from avimd.config import ConfigError
+
+    salted = Config.from_string(text.replace('dt_fs = 1.0 }', 'dt_fs = 1.0, kappa_per_nm = 0.927 }',
+                                             1), base=tmp_path).prepare()[0]
+    gb = salted.subsystems[salted.names.index("CustomGBForce")].potential
+    assert gb.kappa == pytest.approx(0.0927, rel=1e-12)  # [1/Å]
+    system = app.ForceField("amber14-all.xml", "implicit/obc2.xml").createSystem(
+        top, constraints=app.HBonds, implicitSolventKappa=0.927 / unit.nanometer)
+    k = next(i for i, f in enumerate(system.getForces()) if "GB" in type(f).__name__)
+    system.getForce(k).setForceGroup(31)
+    ctx = _reference(system, salted.get_positions() / 10)
+    e_ref = ctx.getState(getEnergy=True, groups={31}).getPotentialEnergy().value_in_unit(
+        unit.kilojoule_per_mole) * KJ_PER_MOL
+    assert gb.evaluate(salted.get_positions(), np.zeros(3))[0] == pytest.approx(e_ref,
+                                                                               rel=1e-12)
+    with pytest.raises(ConfigError, match=r"system.openmm.kappa_per_nm"):
+        Config.from_string(text.replace('dt_fs = 1.0 }', 'dt_fs = 1.0, kappa_per_nm = "high" }',
+                                        1), base=tmp_path).prepare()
     assert isinstance(sim.subsystems[sim.names.index("CustomGBForce")].potential,
                       GeneralizedBorn)
     rows = compare(cfg)
