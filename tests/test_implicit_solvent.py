@@ -374,36 +374,20 @@ def test_velocity_verlet_with_obc2_matches_openmm_verlet_integrator():
     """amber14 with implicit/obc2.xml, no cutoff: every part on 1 fs (velocity Verlet) against
     OpenMM's VerletIntegrator (leapfrog from v(-h/2)) without its CMMotionRemover, 20 steps:
     equal to round-off, the whole force field's forces being OpenMM's."""
-    openmm = _openmm()
+    _openmm()
     from openmm import app
 
     from avimd.forcefield import from_openmm
+    from test_virtual_sites import verlet_against_openmm
 
     top, pos = peptide()
     system = app.ForceField("amber14-all.xml", "implicit/obc2.xml").createSystem(top)
-    h, steps = 1.0 * units.fs, 20
+    h = 1.0 * units.fs
     atoms, subs = from_openmm(system, pos, h, topology=top)
-    rng = np.random.default_rng(0)
-    v = rng.normal(scale=0.005, size=(len(atoms), 3))
-    m = atoms.get_masses()
-    atoms.set_velocities(v - (m[:, None] * v).sum(axis=0) / m.sum())
-    sim = Simulation(atoms, subs)
-    for k in reversed(range(system.getNumForces())):
-        if isinstance(system.getForce(k), openmm.CMMotionRemover):
-            system.removeForce(k)
-    x0, v0 = sim.get_positions(), sim.get_velocities()
-    a0 = sim.get_forces() / sim.masses[:, None]
-    sim.run(steps * h)
-    ps = 1000 * units.fs
-    integrator = openmm.VerletIntegrator(h / ps)
-    ctx = _reference(system, x0 / 10, integrator)
-    ctx.setVelocities((v0 - 0.5 * h * a0) / 10 * ps)
-    integrator.step(steps)
-    x = ctx.getState(getPositions=True).getPositions(asNumpy=True)._value * 10
-    moved = np.abs(x - x0).max()
-    diff = np.abs(sim.get_positions() - x).max()
+    moved, diff = verlet_against_openmm(system, atoms, subs, h, 20, seed=0, speed=0.005,
+                                        rigid=False)
     assert moved > 0.02
-    assert diff < 1e-11, (diff, moved)  # measured 2.1e-13 Å
+    assert diff < 1e-11, (diff, moved)  # measured 2.3e-13 Å
 
 
 def test_config_runs_and_compares_implicit_solvent_plans(tmp_path):
